@@ -1,0 +1,1 @@
+"""Data files shipped with jaxvib (installed as the package ``jaxvib.data``)."""

@@ -1,0 +1,35 @@
+"""Mass and stiffness matrices as Hessians of the energies, paper eq. (6)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import jax
+import jax.numpy as jnp
+
+from jaxvib.models import Model
+
+jax.config.update("jax_enable_x64", True)
+
+
+def mass_stiffness(
+    model: Model, p: Mapping, *, formulation: str
+) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """(M, K), each (n, n): M = d2T/dqd dqd (kg, kg m, kg m^2), K = d2V/dq dq (N/m, N, N m).
+
+    Pure in ``p`` (a mapping of scalars), so it jits, vmaps and differentiates. The energies
+    are quadratic forms, so their Hessian at zero is exact and independent of the point.
+    """
+    model.check_formulation(formulation)
+    zero = jnp.zeros(model.n_dof, dtype=jnp.result_type(float))
+
+    def kinetic(qd):
+        return jnp.sum(model.kinetic_terms(qd, p, formulation))
+
+    def potential(q):
+        return model.potential(q, p)
+
+    m = jax.hessian(kinetic)(zero)
+    k = jax.hessian(potential)(zero)
+    # Hessians of smooth scalars are symmetric up to rounding; make it exact.
+    return 0.5 * (m + m.T), 0.5 * (k + k.T)

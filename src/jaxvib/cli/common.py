@@ -1,0 +1,48 @@
+"""Options and error handling shared by the CLI commands."""
+
+from __future__ import annotations
+
+import functools
+import sys
+from pathlib import Path
+
+import typer
+
+from jaxvib.models import get_model
+from jaxvib.params import ParameterError, ParameterSet, parse_assignments, read_user_file
+
+
+class UsageError(Exception):
+    """Bad user input; printed as one line and exit code 2."""
+
+
+def cli_errors(func):
+    """Turn the library's input errors into one readable line and exit code 2 (no traceback)."""
+    from jaxvib.mlrf import RuleError
+    from jaxvib.modal import NotPositiveDefiniteError
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        try:
+            return func(*args, **kwargs)
+        except (ParameterError, RuleError, NotPositiveDefiniteError, UsageError, ValueError) as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(code=2) from None
+
+    return wrapper
+
+
+def load_parameters(model_name: str, params_file: Path | None, assignments: list[str]) -> ParameterSet:
+    """The model's reference set, or the user's file, with ``--set NAME=VALUE`` applied."""
+    model = get_model(model_name)
+    reference = model.reference_parameters()
+    base = read_user_file(params_file, reference) if params_file else reference
+    if assignments:
+        base = base.replace(parse_assignments(assignments), where="--set")
+    return base
+
+
+def echo_json(obj) -> None:
+    import json
+
+    sys.stdout.write(json.dumps(obj, indent=2) + "\n")

@@ -1,0 +1,144 @@
+"""``jaxvib modes`` and ``jaxvib params``: one design's modes, MLRF and parameter listing."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import typer
+
+from jaxvib.cli.common import cli_errors, echo_json, load_parameters
+from jaxvib.mlrf import DEFAULT_RULE
+
+FORMULATION_HELP = (
+    "paper: eq. (1) literally (block hops relative to Tg, non-diagonal M); absolute: every "
+    "coordinate absolute (diagonal M); both: print both."
+)
+RULE_HELP = (
+    "MLRF selection rule: lowest | mode:N | share:TARGETS>=X | mac:RULE "
+    f"(default {DEFAULT_RULE}: the lowest mode with at least half its kinetic energy in the "
+    "middle and back tyres; see README)."
+)
+
+
+def _mode_rows(model, report, top: int) -> list[dict]:
+    rows = []
+    for j, f in enumerate(report.frequencies_hz):
+        shares = report.body_shares[:, j]
+        order = np.argsort(-shares)[:top]
+        rows.append(
+            {
+                "mode": j + 1,
+                "frequency_hz": float(f),
+                "label": report.labels[j],
+                "top_body_shares": {model.bodies[i]: round(float(shares[i]), 4) for i in order},
+            }
+        )
+    return rows
+
+
+def _as_json(model, report, top: int) -> dict:
+    return {
+        "model": model.name,
+        "formulation": report.formulation,
+        "frequencies_hz": [float(f) for f in report.frequencies_hz],
+        "labels": list(report.labels),
+        "mlrf_hz": report.mlrf_hz,
+        "mlrf_mode": report.mlrf_mode + 1,
+        "mlrf_label": report.mlrf_label,
+        "rule": report.rule,
+        "modes": _mode_rows(model, report, top),
+    }
+
+
+def _print_table(model, report, top: int) -> None:
+    typer.echo(f"{model.name}, formulation '{report.formulation}': {model.n_dof} modes")
+    typer.echo(f"{'mode':>4}  {'Hz':>9}  {"label":<44} top kinetic-energy shares by body")
+    for row in _mode_rows(model, report, top):
+        shares = ", ".join(f"{b} {s:.2f}" for b, s in row["top_body_shares"].items())
+        mark = " <- MLRF" if row["mode"] == report.mlrf_mode + 1 else ""
+        typer.echo(
+            f"{row['mode']:>4}  {row['frequency_hz']:9.4f}  {row["label"]:<44} {shares}{mark}"
+        )
+    typer.echo(
+        f"MLRF = {report.mlrf_hz:.4f} Hz (mode {report.mlrf_mode + 1}, {report.mlrf_label}); "
+        f"rule {report.rule}"
+    )
+
+
+def register(app: typer.Typer) -> None:
+    @app.command()
+    @cli_errors
+    def modes(
+        formulation: str = typer.Option("both", "--formulation", "-f", help=FORMULATION_HELP),
+        rule: str = typer.Option(DEFAULT_RULE, "--rule", "-r", help=RULE_HELP),
+        params: Path = typer.Option(
+            None, "--params", "-p", help="Your own complete parameter file (TOML).", dir_okay=False
+        ),
+        set_: list[str] = typer.Option(
+            [], "--set", "-s", help="Override one parameter, NAME=VALUE in SI units; repeatable."
+        ),
+        model: str = typer.Option("howitzer", "--model", help="Registered model name."),
+        top: int = typer.Option(3, "--top", help="How many body shares to show per mode."),
+        json_: bool = typer.Option(False, "--json", help="Print one JSON object instead."),
+    ) -> None:
+        """Natural frequencies (Hz, ascending), mode labels, energy shares and the MLRF of one
+        design: the appendix values unless --params/--set say otherwise.
+
+        Example: jaxvib modes --formulation paper --set K_SF=6e4 --rule lowest
+        """
+        from jaxvib.design import analyse
+        from jaxvib.models import get_model
+
+        mdl = get_model(model)
+        values = load_parameters(model, params, set_).values
+        names = mdl.formulations if formulation == "both" else (formulation,)
+        for name in names:
+            mdl.check_formulation(name)
+        reports = [analyse(mdl, values, formulation=n, rule=rule) for n in names]
+        if json_:
+            first = _as_json(mdl, reports[0], top)
+            if len(reports) > 1:
+                first["by_formulation"] = {r.formulation: _as_json(mdl, r, top) for r in reports}
+            echo_json(first)
+            return
+        for i, report in enumerate(reports):
+            if i:
+                typer.echo("")
+            _print_table(mdl, report, top)
+
+    @app.command()
+    @cli_errors
+    def params(
+        params: Path = typer.Option(
+            None, "--params", "-p", help="List this parameter file instead.", dir_okay=False
+        ),
+        set_: list[str] = typer.Option([], "--set", "-s", help="Override NAME=VALUE (SI)."),
+        model: str = typer.Option("howitzer", "--model", help="Registered model name."),
+        json_: bool = typer.Option(False, "--json", help="Print one JSON object instead."),
+    ) -> None:
+        """Every model parameter with its value, unit, kind and source (appendix row or the
+        MODEL.md assumption that supplies it)."""
+        pset = load_parameters(model, params, set_)
+        if json_:
+            echo_json(
+                {
+                    name: {
+                        "value": pset.values[name],
+                        "unit": spec.unit,
+                        "kind": spec.kind,
+                        "source": spec.source,
+                        "overridden": name in pset.overrides,
+                    }
+                    for name, spec in pset.specs.items()
+                }
+            )
+            return
+        typer.echo(f"parameters from {pset.origin}")
+        typer.echo(f"{'name':<10} {'value':>12}  {'unit':<7} {'kind':<9} source")
+        for name, spec in pset.specs.items():
+            mark = " (overridden)" if name in pset.overrides else ""
+            typer.echo(
+                f"{name:<10} {pset.values[name]:>12.6g}  {spec.unit:<7} {spec.kind:<9} "
+                f"{spec.source}{mark}"
+            )

@@ -1,0 +1,137 @@
+"""The generalized eigenproblem K x = w^2 M x (paper eq. 7): frequencies, shapes, energy shares.
+
+Solved by Cholesky reduction (M = L L^T, A = L^-1 K L^-T, A y = w^2 y, x = L^-T y), so the
+shapes come out M-normalised (x^T M x = 1). The eigenvalues carry an exact derivative rule,
+d lambda_i = x_i^T (dK - lambda_i dM) x_i, that needs no eigenvector derivative: it stays
+finite and correct when two modes are nearly degenerate (left/right tyre pairs), where
+differentiating through ``eigh``'s eigenvectors gives huge or NaN values. The shapes are
+returned without a derivative (their tangent is zero by construction; see ``generalized_eigh``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.scipy.linalg import solve_triangular
+
+from jaxvib.assemble import mass_stiffness
+from jaxvib.models import Model
+
+
+class NotPositiveDefiniteError(ValueError):
+    """The mass matrix is not positive definite, so the eigenproblem has no physical meaning."""
+
+
+@jax.custom_jvp
+def generalized_eigh(m: jnp.ndarray, k: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """Eigenvalues (ascending, (n,)) and M-normalised eigenvectors (columns, (n, n)) of (K, M).
+
+    A mass matrix that is not positive definite has no Cholesky factor and gives NaN
+    everywhere; :class:`Modes` ``.ok`` is False then, and :func:`check_mass_matrix` names it.
+    """
+    chol = jnp.linalg.cholesky(m)
+    a = solve_triangular(chol, solve_triangular(chol, k, lower=True).T, lower=True)
+    a = 0.5 * (a + a.T)
+    lam, y = jnp.linalg.eigh(a)
+    x = solve_triangular(chol.T, y, lower=False)
+    return lam, x
+
+
+@generalized_eigh.defjvp
+def _generalized_eigh_jvp(primals, tangents):
+    m, k = primals
+    dm, dk = tangents
+    lam, x = generalized_eigh(m, k)
+    x = jax.lax.stop_gradient(x)
+    # d lambda_i = x_i^T (dK - lambda_i dM) x_i for M-normalised x_i (first-order perturbation).
+    dlam = jnp.einsum("ji,jk,ki->i", x, dk, x) - lam * jnp.einsum("ji,jk,ki->i", x, dm, x)
+    # Eigenvector tangents are declared zero: nothing in jaxvib differentiates a mode shape,
+    # and the true ones diverge at degeneracies. Do not differentiate the shapes.
+    return (lam, x), (dlam, jnp.zeros_like(x))
+
+
+def frequencies_hz(eigenvalues: jnp.ndarray) -> jnp.ndarray:
+    """f = w / 2 pi in Hz; a negative eigenvalue (an unstable mode) gives a negative number."""
+    return jnp.sign(eigenvalues) * jnp.sqrt(jnp.abs(eigenvalues)) / (2.0 * jnp.pi)
+
+
+class Modes(NamedTuple):
+    """Modal solution of one design; index j runs over modes in ascending frequency.
+
+    eigenvalues: (n,) w^2 in rad^2/s^2. frequencies_hz: (n,). shapes: (n_dof, n) M-normalised
+    columns. dof_shares: (n_dof, n) x_ij (M x_j)_i, each column sums to 1 (entries may be
+    slightly negative when M is not diagonal). body_shares: (n_body, n) each body's share of the
+    mode's kinetic energy, >= 0, columns sum to 1. ok: every eigenvalue is finite (False when
+    M is not positive definite, or a parameter is NaN).
+    """
+
+    eigenvalues: jnp.ndarray
+    frequencies_hz: jnp.ndarray
+    shapes: jnp.ndarray
+    dof_shares: jnp.ndarray
+    body_shares: jnp.ndarray
+    ok: jnp.ndarray
+
+
+def body_shares(model: Model, p: Mapping, shapes: jnp.ndarray, *, formulation: str):
+    """Each body's share (n_body, n_modes) of the kinetic energy of M-normalised ``shapes``."""
+    terms = jax.vmap(lambda x: model.kinetic_terms(x, p, formulation), in_axes=1, out_axes=1)
+    energy = terms(shapes)
+    return energy / jnp.sum(energy, axis=0, keepdims=True)
+
+
+def modes_from_matrices(model: Model, p: Mapping, m, k, *, formulation: str) -> Modes:
+    """Solve (eq. 7) one design whose (M, K) are already assembled. Pure and jittable."""
+    lam, x = generalized_eigh(m, k)
+    xs = jax.lax.stop_gradient(x)
+    dof_shares = xs * (jax.lax.stop_gradient(m) @ xs)
+    return Modes(
+        eigenvalues=lam,
+        frequencies_hz=frequencies_hz(lam),
+        shapes=xs,
+        dof_shares=dof_shares,
+        body_shares=body_shares(model, jax.lax.stop_gradient(p), xs, formulation=formulation),
+        ok=jnp.all(jnp.isfinite(lam)),
+    )
+
+
+def solve_modes(model: Model, p: Mapping, *, formulation: str) -> Modes:
+    """Assemble (eq. 6) and solve (eq. 7) one design. Pure: jits, vmaps, differentiates."""
+    m, k = mass_stiffness(model, p, formulation=formulation)
+    return modes_from_matrices(model, p, m, k, formulation=formulation)
+
+
+def check_mass_matrix(m, *, where: str = "mass matrix") -> None:
+    """Raise :class:`NotPositiveDefiniteError` with M's smallest eigenvalue if M is not PD."""
+    m = np.asarray(m)
+    smallest = float(np.linalg.eigvalsh(0.5 * (m + m.T))[0])
+    if not np.all(np.isfinite(m)) or smallest <= 0.0:
+        raise NotPositiveDefiniteError(
+            f"{where} is not positive definite: smallest eigenvalue {smallest:.6g}; "
+            "check the masses and inertias (and, for the paper formulation, the block distances)"
+        )
+
+
+def mode_label(model: Model, dof_shares: np.ndarray) -> str:
+    """A readable name for one mode from its DOF energy shares ("Tg pitch", "tyre BR hop").
+
+    The DOF holding the largest share names the mode; a second DOF is added ("+ ...") when the
+    first holds less than half of the energy.
+    """
+    shares = np.asarray(dof_shares)
+    order = np.argsort(-shares)
+    first, second = order[0], order[1]
+    label = model.dof_labels[first]
+    if shares[first] < 0.5 and shares[second] > 0.15:
+        label += f" + {model.dof_labels[second]}"
+    return label
+
+
+def mode_labels(model: Model, modes: Modes) -> list[str]:
+    """Labels of every mode of one solved design, in ascending frequency."""
+    shares = np.asarray(modes.dof_shares)
+    return [mode_label(model, shares[:, j]) for j in range(shares.shape[1])]

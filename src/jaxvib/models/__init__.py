@@ -1,0 +1,19 @@
+"""Registered models. Add a model by writing one module and naming it here."""
+
+from __future__ import annotations
+
+from jaxvib.models.base import Model
+from jaxvib.models.howitzer import MODEL as HOWITZER
+
+MODELS: dict[str, Model] = {HOWITZER.name: HOWITZER}
+
+
+def get_model(name: str) -> Model:
+    """The registered model called ``name``; a clear error lists the known ones."""
+    try:
+        return MODELS[name]
+    except KeyError:
+        raise ValueError(f"unknown model {name!r}; known models: {', '.join(MODELS)}") from None
+
+
+__all__ = ["Model", "MODELS", "get_model", "HOWITZER"]

@@ -1,0 +1,158 @@
+"""The paper's 23-DOF truck-mounted howitzer: DOF names and the energies of eq. (1) and (2).
+
+Sign conventions (shared/MODEL.md): roll ``th`` positive lifts the left side (a point on the
+right moves by ``-psi*th``), pitch ``ph`` positive lifts the front (a point ahead of the Tg
+centre moves by ``+zeta*ph``). Every distance parameter is a positive number; the signs below say
+the side.
+
+Two formulations of the kinetic energy:
+
+``paper``
+    eq. (1) read literally: the mounted blocks' hop coordinates are relative to Tg, so the
+    mass matrix is not diagonal.
+``absolute``
+    every coordinate absolute, as eq. (2) already measures the springs; M is diagonal.
+
+The potential energy, eq. (2), is the same in both.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import jax.numpy as jnp
+
+from jaxvib.models.base import Model
+
+# eq. (5), in the paper's order.
+DOF_NAMES = (
+    "y_tFR", "y_tFL", "y_tMR", "y_tML", "y_tBR", "y_tBL",
+    "y_Tg", "th_Tg", "ph_Tg",
+    "y_dv", "th_dv", "ph_dv",
+    "y_fp", "th_fp", "ph_fp",
+    "y_rp", "th_rp", "ph_rp",
+    "y_feR", "y_feL", "y_feB", "y_f", "y_o",
+)  # fmt: skip
+
+_BODY_TEXT = {
+    "tFR": "tyre FR", "tFL": "tyre FL", "tMR": "tyre MR", "tML": "tyre ML",
+    "tBR": "tyre BR", "tBL": "tyre BL", "Tg": "Tg", "dv": "cab dv", "fp": "front depot fp",
+    "rp": "rear depot rp", "feR": "foot FR", "feL": "foot FL", "feB": "foot B",
+    "f": "fuel tank", "o": "oil tank",
+}  # fmt: skip
+_MOTION_TEXT = {"y": "bounce", "th": "roll", "ph": "pitch"}
+
+
+def _dof_label(dof: str) -> str:
+    motion, body = dof.split("_", 1)
+    if body.startswith("t") and body != "Tg" or body in ("feR", "feL", "feB", "f", "o"):
+        return f"{_BODY_TEXT[body]} hop"
+    return f"{_BODY_TEXT[body]} {_MOTION_TEXT[motion]}"
+
+
+TYRES = ("tFR", "tFL", "tMR", "tML", "tBR", "tBL")
+BLOCKS = ("dv", "fp", "rp")  # blocks with their own bounce, roll and pitch
+HOPPERS = ("feR", "feL", "feB", "f", "o")  # hop-only blocks that turn with Tg
+BODIES = TYRES + ("Tg",) + BLOCKS + HOPPERS
+DOF_LABELS = tuple(_dof_label(d) for d in DOF_NAMES)
+BODY_OF_DOF = tuple(d.split("_", 1)[1] for d in DOF_NAMES)
+_I = {name: i for i, name in enumerate(DOF_NAMES)}
+
+RIGHT, LEFT = -1.0, 1.0  # roll sign of a point on that side
+AHEAD, BEHIND = 1.0, -1.0  # pitch sign of a point ahead of / behind the Tg centre
+_AXLE_SIDE = {"F": AHEAD, "M": AHEAD, "B": BEHIND}
+_BLOCK_SIDE = {"dv": AHEAD, "fp": AHEAD, "rp": BEHIND}
+# (roll sign, pitch sign) of each hop-only block's attachment, as in eq. (1) and (2).
+_HOPPER_SIGNS = {
+    "feR": (RIGHT, AHEAD),
+    "feL": (LEFT, AHEAD),
+    "feB": (LEFT, BEHIND),
+    "f": (RIGHT, AHEAD),
+    "o": (RIGHT, BEHIND),
+}
+_MOUNTS = (("F", 1.0), ("B", -1.0))  # front mount +a*ph_block, back mount -a*ph_block
+_SIDES = (("R", RIGHT), ("L", LEFT))
+
+
+def _tg_point(q, roll: float, psi, pitch: float, zeta):
+    """Vertical motion of a point of Tg at lateral ``psi`` and longitudinal ``zeta``."""
+    return q[_I["y_Tg"]] + roll * psi * q[_I["th_Tg"]] + pitch * zeta * q[_I["ph_Tg"]]
+
+
+def potential_energy(q, p: Mapping) -> jnp.ndarray:
+    """Potential energy, eq. (2), in joules for displacements ``q`` (23,) in m and rad."""
+    v = 0.5 * p["K_t"] * sum(q[_I["y_" + t]] ** 2 for t in TYRES)  # tyres to ground
+    for tyre in TYRES:  # suspension: Tg above the axle end minus the axle end
+        axle, side = tyre[1], tyre[2]
+        roll = RIGHT if side == "R" else LEFT
+        deflection = _tg_point(
+            q, roll, p["psi_t" + side], _AXLE_SIDE[axle], p["zeta_t" + axle]
+        ) - q[_I["y_" + tyre]]
+        v += 0.5 * p["K_S" + axle] * deflection**2
+    for block in BLOCKS:  # four mounts per block: block point minus Tg point
+        y, th, ph = (q[_I[f"{m}_{block}"]] for m in ("y", "th", "ph"))
+        for mount, fore in _MOUNTS:
+            for side, roll in _SIDES:
+                block_point = y + roll * p[f"b_{block}{side}"] * th + fore * p[
+                    f"a_{block}{mount}"
+                ] * ph
+                tg_point = _tg_point(
+                    q, roll, p[f"psi_{block}{side}"], _BLOCK_SIDE[block], p[f"zeta_{block}{mount}"]
+                )
+                v += 0.5 * p["K_" + block] * (block_point - tg_point) ** 2
+    for hopper in HOPPERS:
+        roll, pitch = _HOPPER_SIGNS[hopper]
+        deflection = _tg_point(q, roll, p["psi_" + hopper], pitch, p["zeta_" + hopper]) - q[
+            _I["y_" + hopper]
+        ]
+        v += 0.5 * p["K_" + hopper] * deflection**2
+    return v
+
+
+def kinetic_terms(qd, p: Mapping, formulation: str) -> jnp.ndarray:
+    """Kinetic energy of each body (``BODIES`` order) in joules, eq. (1); ``qd`` (23,)."""
+    thd, phd = qd[_I["th_Tg"]], qd[_I["ph_Tg"]]
+    ydtg = qd[_I["y_Tg"]]
+    paper = formulation == "paper"
+    if formulation not in ("paper", "absolute"):
+        raise ValueError(f"formulation must be 'paper' or 'absolute'; got {formulation!r}")
+    terms = [0.5 * p["m_t"] * qd[_I["y_" + t]] ** 2 for t in TYRES]
+    terms.append(0.5 * (p["m_Tg"] * ydtg**2 + p["I_XTg"] * thd**2 + p["I_ZTg"] * phd**2))
+    for block in BLOCKS:
+        yd = qd[_I["y_" + block]]
+        own = 0.5 * (
+            p["i_x" + block] * qd[_I["th_" + block]] ** 2
+            + p["i_z" + block] * qd[_I["ph_" + block]] ** 2
+        )
+        if paper:  # block hop relative to Tg; its inertia about the Tg axes rides on Tg
+            absolute = yd + ydtg + _BLOCK_SIDE[block] * p["zeta_" + block] * phd
+            riding = 0.5 * (p["I_X" + block] * thd**2 + p["I_Z" + block] * phd**2)
+            terms.append(0.5 * p["m_" + block] * absolute**2 + own + riding)
+        else:
+            terms.append(0.5 * p["m_" + block] * yd**2 + own)
+    for hopper in HOPPERS:
+        yd = qd[_I["y_" + hopper]]
+        riding = 0.5 * (p["I_X" + hopper] * thd**2 + p["I_Z" + hopper] * phd**2)
+        if paper:
+            roll, pitch = _HOPPER_SIGNS[hopper]
+            absolute = yd + ydtg + roll * p["psi_" + hopper] * thd + pitch * p[
+                "zeta_" + hopper
+            ] * phd
+            terms.append(0.5 * p["m_" + hopper] * absolute**2 + riding)
+        else:
+            terms.append(0.5 * p["m_" + hopper] * yd**2 + riding)
+    return jnp.stack(terms)
+
+
+MODEL = Model(
+    name="howitzer",
+    dof_names=DOF_NAMES,
+    dof_labels=DOF_LABELS,
+    bodies=BODIES,
+    body_labels=tuple(_BODY_TEXT[b] for b in BODIES),
+    body_of_dof=BODY_OF_DOF,
+    formulations=("paper", "absolute"),
+    kinetic_terms=kinetic_terms,
+    potential=potential_energy,
+    reference_file="howitzer_appendix.toml",
+)

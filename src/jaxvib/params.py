@@ -1,0 +1,173 @@
+"""Parameter sets as data: load, validate and override the model's named parameters.
+
+A parameter file is TOML with one table per parameter::
+
+    [K_SF]
+    value = 5.0e4
+    unit = "N/m"
+    kind = "stiffness"      # mass | inertia | stiffness | length
+    source = "appendix K_SF"
+
+The model's reference file (``data/howitzer_appendix.toml``) fixes the schema: the set of names,
+their units and kinds. A user's own file must give every name; an entry may be a bare number
+(``K_SF = 6e4``) or a table with ``value`` (and, if given, the same ``unit``).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+KINDS = ("mass", "inertia", "stiffness", "length")
+POSITIVE_KINDS = ("mass", "inertia", "stiffness")
+
+
+class ParameterError(ValueError):
+    """A parameter file or override is invalid; the message names file, key and value."""
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """What one parameter is: its unit, kind, source and a one-line description."""
+
+    name: str
+    unit: str
+    kind: str
+    source: str
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class ParameterSet:
+    """A validated, complete set of parameter values (SI) with their specs and origin."""
+
+    values: Mapping[str, float]
+    specs: Mapping[str, ParameterSpec]
+    origin: str = "<built-in>"
+    overrides: Mapping[str, float] = field(default_factory=dict)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(self.values)
+
+    def __getitem__(self, name: str) -> float:
+        return self.values[name]
+
+    def as_dict(self) -> dict[str, float]:
+        return dict(self.values)
+
+    def replace(self, changes: Mapping[str, float], *, where: str = "override") -> ParameterSet:
+        """A new set with ``changes`` applied and validated (``where`` names them in errors)."""
+        vals = dict(self.values)
+        for key, value in changes.items():
+            _check_known(key, self.specs, where)
+            vals[key] = _check_value(key, value, self.specs[key], where)
+        return ParameterSet(vals, self.specs, self.origin, {**self.overrides, **changes})
+
+
+def _check_known(key: str, specs: Mapping[str, ParameterSpec], where: str) -> None:
+    if key not in specs:
+        close = _close_names(key, specs)
+        hint = f"; did you mean {', '.join(close)}?" if close else ""
+        raise ParameterError(f"{where}: unknown parameter {key!r}{hint}")
+
+
+def _close_names(key: str, names: Iterable[str]) -> list[str]:
+    import difflib
+
+    return difflib.get_close_matches(key, list(names), n=3, cutoff=0.6)
+
+
+def _check_value(key: str, value: object, spec: ParameterSpec, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ParameterError(f"{where}: [{key}] value must be a number; got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ParameterError(f"{where}: [{key}] value must be finite; got {value!r}")
+    if spec.kind in POSITIVE_KINDS and value <= 0:
+        raise ParameterError(
+            f"{where}: [{key}] is a {spec.kind} and must be > 0 ({spec.unit}); got {value!r}"
+        )
+    if spec.kind == "length" and value < 0:
+        raise ParameterError(
+            f"{where}: [{key}] is a distance and must be >= 0 m (the model's signs say the side);"
+            f" got {value!r}"
+        )
+    return value
+
+
+def _read_toml(path: Path) -> dict:
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ParameterError(f"{path}: parameter file not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"{path}: not valid TOML: {exc}") from None
+
+
+def read_reference(path: Path) -> ParameterSet:
+    """Read a model's reference parameter file, which defines names, units and kinds."""
+    raw = _read_toml(path)
+    specs: dict[str, ParameterSpec] = {}
+    values: dict[str, float] = {}
+    for key, entry in raw.items():
+        if not isinstance(entry, dict):
+            raise ParameterError(f"{path}: [{key}] must be a table with value/unit/kind/source")
+        for needed in ("value", "unit", "kind", "source"):
+            if needed not in entry:
+                raise ParameterError(f"{path}: [{key}] is missing {needed!r}")
+        if entry["kind"] not in KINDS:
+            raise ParameterError(
+                f"{path}: [{key}] kind must be one of {', '.join(KINDS)}; got {entry['kind']!r}"
+            )
+        spec = ParameterSpec(
+            key, entry["unit"], entry["kind"], entry["source"], entry.get("description", "")
+        )
+        specs[key] = spec
+        values[key] = _check_value(key, entry["value"], spec, str(path))
+    return ParameterSet(values, specs, str(path))
+
+
+def read_user_file(path: Path, reference: ParameterSet) -> ParameterSet:
+    """Read a user's complete parameter file against the reference schema."""
+    raw = _read_toml(Path(path))
+    where = str(path)
+    values: dict[str, float] = {}
+    for key, entry in raw.items():
+        _check_known(key, reference.specs, where)
+        spec = reference.specs[key]
+        if isinstance(entry, dict):
+            if "value" not in entry:
+                raise ParameterError(f"{where}: [{key}] has no 'value'")
+            unit = entry.get("unit", spec.unit)
+            if unit != spec.unit:
+                raise ParameterError(
+                    f"{where}: [{key}] unit must be {spec.unit!r} (values are SI); got {unit!r}"
+                )
+            entry = entry["value"]
+        values[key] = _check_value(key, entry, spec, where)
+    missing = [k for k in reference.specs if k not in values]
+    if missing:
+        shown = ", ".join(missing[:8]) + (" ..." if len(missing) > 8 else "")
+        raise ParameterError(f"{where}: missing {len(missing)} parameter(s): {shown}")
+    ordered = {k: values[k] for k in reference.specs}
+    return ParameterSet(ordered, reference.specs, where)
+
+
+def parse_assignments(items: Iterable[str], *, where: str = "--set") -> dict[str, float]:
+    """Parse ``NAME=VALUE`` strings (the CLI's ``--set``) into a mapping of floats."""
+    out: dict[str, float] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise ParameterError(f"{where}: expected NAME=VALUE; got {item!r}")
+        try:
+            out[name] = float(text)
+        except ValueError:
+            raise ParameterError(f"{where}: [{name}] value must be a number; got {text!r}") from None
+    return out
