@@ -53,12 +53,12 @@ def _as_json(model, report, top: int) -> dict:
 
 def _print_table(model, report, top: int) -> None:
     typer.echo(f"{model.name}, formulation '{report.formulation}': {model.n_dof} modes")
-    typer.echo(f"{'mode':>4}  {'Hz':>9}  {"label":<44} top kinetic-energy shares by body")
+    typer.echo(f"{'mode':>4}  {'Hz':>9}  {'label':<44} top kinetic-energy shares by body")
     for row in _mode_rows(model, report, top):
         shares = ", ".join(f"{b} {s:.2f}" for b, s in row["top_body_shares"].items())
         mark = " <- MLRF" if row["mode"] == report.mlrf_mode + 1 else ""
         typer.echo(
-            f"{row['mode']:>4}  {row['frequency_hz']:9.4f}  {row["label"]:<44} {shares}{mark}"
+            f"{row['mode']:>4}  {row['frequency_hz']:9.4f}  {row['label']:<44} {shares}{mark}"
         )
     typer.echo(
         f"MLRF = {report.mlrf_hz:.4f} Hz (mode {report.mlrf_mode + 1}, {report.mlrf_label}); "
