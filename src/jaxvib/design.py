@@ -28,37 +28,44 @@ def make_evaluator(
     formulation: str,
     rule: MlrfRule,
     n_frequencies: int = 6,
-    gradients: Sequence[str] = (),
-) -> Callable[[Mapping], dict]:
-    """``evaluate_one(p) -> dict`` for ONE design ``p`` (name -> scalar); pure, jit/vmap-able.
+    inputs: Mapping[str, Sequence[str]] | None = None,
+    gradients: bool = False,
+) -> Callable[[Mapping, Mapping], dict]:
+    """``evaluate_one(x, p) -> dict`` for ONE design; pure, jit- and vmap-able.
+
+    ``p`` maps every model parameter to a scalar (SI units); ``x`` maps each input name of
+    ``inputs`` to a scalar that replaces the parameters it targets (``inputs = {"K_S": ("K_SM",
+    "K_SB")}`` ties two springs to one input; default: no inputs). Batch over ``x`` with
+    ``jax.vmap(evaluate_one, in_axes=(0, None))``.
 
     Output: ``frequencies_hz`` (n_frequencies,) lowest natural frequencies; ``mlrf_hz``;
-    ``mlrf_mode`` (0-based index); ``status`` (int8, see STATUS_*); and, when ``gradients``
-    names parameters, ``grad`` = {name: d mlrf_hz / d name} in Hz per SI unit. A failed
-    design's numbers are NaN and its status says why; nothing is dropped.
+    ``mlrf_mode`` (0-based index); ``status`` (int8, see STATUS_*); and, with ``gradients``,
+    ``grad`` = {input: d mlrf_hz / d input} in Hz per SI unit (a tied input's derivative is the
+    sum over its targets). A failed design's numbers are NaN and its status says why.
     """
     model.check_formulation(formulation)
     if rule.kind == "mac" and rule.reference is None:
         raise ValueError(f"rule {rule.text!r} must be bound to a nominal design first (bind)")
-    grad_names = tuple(gradients)
+    targets = {name: tuple(t) for name, t in (inputs or {}).items()}
     n_freq = int(n_frequencies)
 
-    def mlrf_and_aux(wrt: Mapping, p: Mapping):
-        full = {**p, **wrt}
+    def mlrf_and_aux(x: Mapping, p: Mapping):
+        full = dict(p)
+        for name, names in targets.items():
+            for target in names:
+                full[target] = x[name]
         m, k = mass_stiffness(model, full, formulation=formulation)
         modes: Modes = modes_from_matrices(model, full, m, k, formulation=formulation)
         index, found = select_mode(rule, modes, m)
         return modes.frequencies_hz[index], (modes, index, found)
 
-    def evaluate_one(p: Mapping) -> dict:
-        if grad_names:
-            wrt = {n: p[n] for n in grad_names}
+    def evaluate_one(x: Mapping, p: Mapping) -> dict:
+        if gradients:
             (mlrf, (modes, index, found)), grad = jax.value_and_grad(mlrf_and_aux, has_aux=True)(
-                wrt, p
+                x, p
             )
         else:
-            mlrf, (modes, index, found) = mlrf_and_aux({}, p)
-            grad = {}
+            mlrf, (modes, index, found) = mlrf_and_aux(x, p)
         status = jnp.where(
             ~modes.ok, STATUS_SOLVE_FAILED, jnp.where(found, STATUS_OK, STATUS_NO_MODE)
         ).astype(jnp.int8)
@@ -69,7 +76,7 @@ def make_evaluator(
             "mlrf_mode": index,
             "status": status,
         }
-        if grad_names:
+        if gradients:
             out["grad"] = {n: jnp.where(good, g, jnp.nan) for n, g in grad.items()}
         return out
 
@@ -117,11 +124,17 @@ def analyse(
         rule = parse_rule(rule, model)
     nominal = nominal if nominal is not None else model.reference_parameters().values
     rule = bind(rule, model, nominal, formulation=formulation)
-    names = tuple(p) if gradient else ()
+    inputs = {name: (name,) for name in p} if gradient else {}
     evaluate = make_evaluator(
-        model, formulation=formulation, rule=rule, n_frequencies=model.n_dof, gradients=names
+        model,
+        formulation=formulation,
+        rule=rule,
+        n_frequencies=model.n_dof,
+        inputs=inputs,
+        gradients=gradient,
     )
-    out = jax.jit(evaluate)(p)
+    x = {name: p[name] for name in inputs}
+    out = jax.jit(evaluate)(x, p)
     modes = modes_from_matrices(model, p, m, k, formulation=formulation)
     if int(out["status"]) == STATUS_NO_MODE:
         raise ValueError(f"no mode of this design satisfies the MLRF rule {rule.text!r}")
