@@ -3,7 +3,7 @@ report for the CLI and for local sensitivities."""
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import jax
@@ -28,15 +28,17 @@ def make_evaluator(
     formulation: str,
     rule: MlrfRule,
     n_frequencies: int = 6,
-    inputs: Mapping[str, Sequence[str]] | None = None,
+    inputs: Mapping[str, Mapping[str, float]] | None = None,
     gradients: bool = False,
 ) -> Callable[[Mapping, Mapping], dict]:
     """``evaluate_one(x, p) -> dict`` for ONE design; pure, jit- and vmap-able.
 
     ``p`` maps every model parameter to a scalar (SI units); ``x`` maps each input name of
-    ``inputs`` to a scalar that replaces the parameters it targets (``inputs = {"K_S": ("K_SM",
-    "K_SB")}`` ties two springs to one input; default: no inputs). Batch over ``x`` with
-    ``jax.vmap(evaluate_one, in_axes=(0, None))``.
+    ``inputs`` to a scalar. ``inputs[name]`` maps each parameter the input sets to an offset:
+    target = x[name] + offset. ``{"K_S": {"K_SM": 0, "K_SB": 0}}`` ties two springs to one
+    input; ``{"zeta_fp": {"zeta_fp": 0, "zeta_fpB": 0, "zeta_fpF": 0.86}}`` moves a block with
+    its mounts. Default: no inputs. Batch over ``x`` with ``jax.vmap(evaluate_one,
+    in_axes=(0, None))``.
 
     Output: ``frequencies_hz`` (n_frequencies,) lowest natural frequencies; ``mlrf_hz``;
     ``mlrf_mode`` (0-based index); ``status`` (int8, see STATUS_*); and, with ``gradients``,
@@ -46,14 +48,14 @@ def make_evaluator(
     model.check_formulation(formulation)
     if rule.kind == "mac" and rule.reference is None:
         raise ValueError(f"rule {rule.text!r} must be bound to a nominal design first (bind)")
-    targets = {name: tuple(t) for name, t in (inputs or {}).items()}
+    targets = {name: dict(t) for name, t in (inputs or {}).items()}
     n_freq = int(n_frequencies)
 
     def mlrf_and_aux(x: Mapping, p: Mapping):
         full = dict(p)
-        for name, names in targets.items():
-            for target in names:
-                full[target] = x[name]
+        for name, offsets in targets.items():
+            for target, offset in offsets.items():
+                full[target] = x[name] + offset
         m, k = mass_stiffness(model, full, formulation=formulation)
         modes: Modes = modes_from_matrices(model, full, m, k, formulation=formulation)
         index, found = select_mode(rule, modes, m)
@@ -124,7 +126,7 @@ def analyse(
         rule = parse_rule(rule, model)
     nominal = nominal if nominal is not None else model.reference_parameters().values
     rule = bind(rule, model, nominal, formulation=formulation)
-    inputs = {name: (name,) for name in p} if gradient else {}
+    inputs = {name: {name: 0.0} for name in p} if gradient else {}
     evaluate = make_evaluator(
         model,
         formulation=formulation,

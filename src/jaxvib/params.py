@@ -169,5 +169,7 @@ def parse_assignments(items: Iterable[str], *, where: str = "--set") -> dict[str
         try:
             out[name] = float(text)
         except ValueError:
-            raise ParameterError(f"{where}: [{name}] value must be a number; got {text!r}") from None
+            raise ParameterError(
+                f"{where}: [{name}] value must be a number; got {text!r}"
+            ) from None
     return out

@@ -32,7 +32,9 @@ def cli_errors(func):
     return wrapper
 
 
-def load_parameters(model_name: str, params_file: Path | None, assignments: list[str]) -> ParameterSet:
+def load_parameters(
+    model_name: str, params_file: Path | None, assignments: list[str]
+) -> ParameterSet:
     """The model's reference set, or the user's file, with ``--set NAME=VALUE`` applied."""
     model = get_model(model_name)
     reference = model.reference_parameters()

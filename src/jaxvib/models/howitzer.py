@@ -85,26 +85,28 @@ def potential_energy(q, p: Mapping) -> jnp.ndarray:
     for tyre in TYRES:  # suspension: Tg above the axle end minus the axle end
         axle, side = tyre[1], tyre[2]
         roll = RIGHT if side == "R" else LEFT
-        deflection = _tg_point(
-            q, roll, p["psi_t" + side], _AXLE_SIDE[axle], p["zeta_t" + axle]
-        ) - q[_I["y_" + tyre]]
+        deflection = (
+            _tg_point(q, roll, p["psi_t" + side], _AXLE_SIDE[axle], p["zeta_t" + axle])
+            - q[_I["y_" + tyre]]
+        )
         v += 0.5 * p["K_S" + axle] * deflection**2
     for block in BLOCKS:  # four mounts per block: block point minus Tg point
         y, th, ph = (q[_I[f"{m}_{block}"]] for m in ("y", "th", "ph"))
         for mount, fore in _MOUNTS:
             for side, roll in _SIDES:
-                block_point = y + roll * p[f"b_{block}{side}"] * th + fore * p[
-                    f"a_{block}{mount}"
-                ] * ph
+                block_point = (
+                    y + roll * p[f"b_{block}{side}"] * th + fore * p[f"a_{block}{mount}"] * ph
+                )
                 tg_point = _tg_point(
                     q, roll, p[f"psi_{block}{side}"], _BLOCK_SIDE[block], p[f"zeta_{block}{mount}"]
                 )
                 v += 0.5 * p["K_" + block] * (block_point - tg_point) ** 2
     for hopper in HOPPERS:
         roll, pitch = _HOPPER_SIGNS[hopper]
-        deflection = _tg_point(q, roll, p["psi_" + hopper], pitch, p["zeta_" + hopper]) - q[
-            _I["y_" + hopper]
-        ]
+        deflection = (
+            _tg_point(q, roll, p["psi_" + hopper], pitch, p["zeta_" + hopper])
+            - q[_I["y_" + hopper]]
+        )
         v += 0.5 * p["K_" + hopper] * deflection**2
     return v
 
@@ -135,9 +137,9 @@ def kinetic_terms(qd, p: Mapping, formulation: str) -> jnp.ndarray:
         riding = 0.5 * (p["I_X" + hopper] * thd**2 + p["I_Z" + hopper] * phd**2)
         if paper:
             roll, pitch = _HOPPER_SIGNS[hopper]
-            absolute = yd + ydtg + roll * p["psi_" + hopper] * thd + pitch * p[
-                "zeta_" + hopper
-            ] * phd
+            absolute = (
+                yd + ydtg + roll * p["psi_" + hopper] * thd + pitch * p["zeta_" + hopper] * phd
+            )
             terms.append(0.5 * p["m_" + hopper] * absolute**2 + riding)
         else:
             terms.append(0.5 * p["m_" + hopper] * yd**2 + riding)
