@@ -299,7 +299,10 @@ def parse_study_text(text: str, *, source: str) -> Study:
 
 
 def _suggest(key: str, known) -> str:
-    close = difflib.get_close_matches(key, list(known), n=3, cutoff=0.6)
+    known = list(known)
+    same_case = [k for k in known if k.lower() == key.lower()]
+    close = same_case + difflib.get_close_matches(key, known, n=3, cutoff=0.6)
+    close = list(dict.fromkeys(close))[:3]
     return f"; did you mean {', '.join(close)}?" if close else ""
 
 
