@@ -1,0 +1,96 @@
+"""``jaxvib run`` and ``jaxvib summary``: run (or resume) a Monte-Carlo study, summarise one."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import typer
+
+from jaxvib.cli.common import cli_errors, echo_json
+
+
+def _finite(obj):
+    """Replace NaN/inf by None so the JSON output is valid JSON."""
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def register(app: typer.Typer) -> None:
+    @app.command()
+    @cli_errors
+    def run(
+        study_file: Path = typer.Argument(
+            None,
+            help="Study file (TOML). Without one: the built-in default study (the six Table "
+            "III variables, uniform over Table III's ranges).",
+            dir_okay=False,
+        ),
+        out: Path = typer.Option(
+            None, "--out", "-o", help="Output directory (default: the study's output_dir)."
+        ),
+        n_samples: int = typer.Option(None, "--n-samples", "-n", help="Override n_samples."),
+        chunk_size: int = typer.Option(None, "--chunk-size", "-c", help="Override chunk_size."),
+        below: float = typer.Option(
+            None, "--below", help="Also report P(MLRF < X Hz) with a 95 % Wilson interval."
+        ),
+        no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar."),
+    ) -> None:
+        """Run a study (or resume it in the same directory) and print its MLRF summary."""
+        from jaxvib.engine import run_study
+        from jaxvib.study import load_study
+        from jaxvib.summary import format_summary, summarize_directory
+
+        study = load_study(study_file)
+        changes = {}
+        if n_samples is not None:
+            changes["n_samples"] = n_samples
+        if chunk_size is not None:
+            changes["chunk_size"] = chunk_size
+        if changes:
+            study = study.replace(**changes)
+        for note in study.notes():
+            typer.echo(f"note: {note}", err=True)
+        out_dir = out if out is not None else Path(study.output_dir)
+        typer.echo(
+            f"study {study.source}: {study.n_samples} samples of {', '.join(study.varied_names)}"
+            f" ({study.design}, seed {study.seed}) -> {out_dir}",
+            err=True,
+        )
+        info = run_study(study, out_dir, progress=not no_progress)
+        rate = info["samples_per_s"]
+        typer.echo(
+            f"computed {info['computed']} chunk(s), kept {info['skipped']} in {info['seconds']:.1f}"
+            " s" + (f" ({rate:.0f} samples/s)" if rate else ""),
+            err=True,
+        )
+        typer.echo(format_summary(summarize_directory(out_dir, below=below)))
+
+    @app.command()
+    @cli_errors
+    def summary(
+        directory: Path = typer.Argument(..., help="A results directory written by jaxvib run."),
+        below: float = typer.Option(
+            None, "--below", help="Report P(MLRF < X Hz) with a Wilson confidence interval."
+        ),
+        confidence: float = typer.Option(0.95, "--confidence", help="Level of that interval."),
+        as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+        hist: Path = typer.Option(None, "--hist", help="Write a histogram PNG here."),
+    ) -> None:
+        """N, failures, MLRF mean, sd, quantiles, P(MLRF < X) and a histogram of a study."""
+        from jaxvib.summary import format_summary, summarize_directory
+
+        if not directory.is_dir():
+            raise ValueError(f"{directory}: no such results directory")
+        if not 0.0 < confidence < 1.0:
+            raise ValueError(f"--confidence must be in (0, 1); got {confidence}")
+        result = summarize_directory(directory, below=below, confidence=confidence, hist=hist)
+        if as_json:
+            echo_json(_finite(result))
+        else:
+            typer.echo(format_summary(result))
