@@ -1,0 +1,120 @@
+"""The 23-DOF model's matrices and the eigensolver against independent references."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import reference_matrices as ref
+import scipy.linalg as sla
+
+from jaxvib import generalized_eigh, mass_stiffness, solve_modes
+from jaxvib.modal import NotPositiveDefiniteError, check_mass_matrix
+
+FORMULATIONS = ("paper", "absolute")
+
+
+@pytest.fixture(scope="module")
+def matrices(model, nominal):
+    return {
+        f: tuple(np.asarray(a) for a in mass_stiffness(model, nominal, formulation=f))
+        for f in FORMULATIONS
+    }
+
+
+def test_dof_order_is_eq5(model):
+    assert model.dof_names == tuple(ref.DOFS)
+    assert model.n_dof == 23
+
+
+@pytest.mark.parametrize("formulation", FORMULATIONS)
+def test_matrices_symmetric_and_positive_definite(matrices, formulation):
+    m, k = matrices[formulation]
+    np.testing.assert_array_equal(m, m.T)
+    np.testing.assert_array_equal(k, k.T)
+    assert np.linalg.eigvalsh(m)[0] > 0
+    # the tyres tie the truck to the ground, so there is no rigid-body mode
+    assert np.linalg.eigvalsh(k)[0] > 0
+
+
+@pytest.mark.parametrize("formulation", FORMULATIONS)
+def test_matrices_equal_independent_construction(matrices, nominal, formulation):
+    m, k = matrices[formulation]
+    # entries are sums of products of a handful of parameters: agreement to rounding
+    np.testing.assert_allclose(m, ref.mass(nominal, formulation), rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(k, ref.stiffness(nominal), rtol=1e-12, atol=1e-6)
+
+
+def test_absolute_mass_is_diagonal_paper_is_not(matrices):
+    m_abs, _ = matrices["absolute"]
+    m_pap, _ = matrices["paper"]
+    assert np.count_nonzero(m_abs - np.diag(np.diag(m_abs))) == 0
+    assert np.count_nonzero(m_pap - np.diag(np.diag(m_pap))) > 0
+
+
+@pytest.mark.parametrize("formulation", FORMULATIONS)
+def test_frequencies_equal_scipy(model, nominal, matrices, formulation):
+    m, k = matrices[formulation]
+    expected = np.sqrt(sla.eigh(k, m, eigvals_only=True)) / (2 * np.pi)
+    modes = solve_modes(model, nominal, formulation=formulation)
+    np.testing.assert_allclose(np.asarray(modes.frequencies_hz), expected, rtol=1e-9)
+    assert np.all(np.diff(np.asarray(modes.frequencies_hz)) >= 0)
+    x = np.asarray(modes.shapes)
+    np.testing.assert_allclose(x.T @ m @ x, np.eye(23), atol=1e-9)  # M-normalised
+    np.testing.assert_allclose(x.T @ k @ x, np.diag(np.asarray(modes.eigenvalues)), atol=1e-6)
+    np.testing.assert_allclose(np.asarray(modes.body_shares).sum(axis=0), 1.0, rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(modes.dof_shares).sum(axis=0), 1.0, rtol=1e-9)
+    assert np.all(np.asarray(modes.body_shares) >= -1e-12)
+
+
+def test_one_dof_closed_form():
+    m, k = 95.8, 2.4e5
+    lam, x = generalized_eigh(jnp.array([[m]]), jnp.array([[k]]))
+    np.testing.assert_allclose(float(lam[0]), k / m, rtol=1e-14)
+    np.testing.assert_allclose(float(x[0, 0]) ** 2 * m, 1.0, rtol=1e-14)
+
+
+def test_two_dof_closed_form():
+    # quarter car: body m1 on suspension k1, wheel m2 on tyre k2
+    m1, m2, k1, k2 = 4023.0 / 4, 95.8, 2.1e5, 2.4e5
+    mm = jnp.diag(jnp.array([m1, m2]))
+    kk = jnp.array([[k1, -k1], [-k1, k1 + k2]])
+    lam, _ = generalized_eigh(mm, kk)
+    # det(K - l M) = 0: m1 m2 l^2 - (k1 m2 + (k1 + k2) m1) l + k1 k2 = 0
+    a, b, c = m1 * m2, -(k1 * m2 + (k1 + k2) * m1), k1 * k2
+    disc = np.sqrt(b * b - 4 * a * c)
+    expected = np.array([(-b - disc) / (2 * a), (-b + disc) / (2 * a)])
+    np.testing.assert_allclose(np.asarray(lam), expected, rtol=1e-12)
+
+
+def test_single_vmapped_and_jitted_agree_and_no_recompile(model, nominal):
+    def freqs(p):
+        return solve_modes(model, p, formulation="paper").frequencies_hz
+
+    scale = jnp.array([0.8, 1.0, 1.25])
+    batch = {k: jnp.full(3, v) for k, v in nominal.items()}
+    batch["K_t"] = nominal["K_t"] * scale
+    batch["m_dv"] = nominal["m_dv"] / scale
+    vmapped = jax.vmap(freqs)(batch)
+    jitted = jax.jit(freqs)
+    for i in range(3):
+        p = {k: v[i] for k, v in batch.items()}
+        single = freqs(p)
+        np.testing.assert_allclose(np.asarray(jitted(p)), np.asarray(single), rtol=1e-12)
+        np.testing.assert_allclose(np.asarray(vmapped[i]), np.asarray(single), rtol=1e-12)
+    assert jitted._cache_size() == 1  # new values, same shapes: compiled once
+
+
+def test_non_positive_definite_mass_is_reported(model, nominal):
+    bad = dict(nominal, m_Tg=-100.0)  # bypasses file validation on purpose
+    m, _ = mass_stiffness(model, bad, formulation="absolute")
+    with pytest.raises(NotPositiveDefiniteError, match="not positive definite"):
+        check_mass_matrix(m)
+    modes = solve_modes(model, bad, formulation="absolute")
+    assert not bool(modes.ok)  # flagged, not silently NaN
+
+
+def test_unknown_formulation(model, nominal):
+    with pytest.raises(ValueError, match="formulation must be one of"):
+        mass_stiffness(model, nominal, formulation="relative")
