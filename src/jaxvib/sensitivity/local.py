@@ -1,0 +1,242 @@
+"""Local sensitivities of the MLRF at one design: exact gradients, elasticities, FD check.
+
+The gradient dMLRF/dp of every model parameter comes from autodiff through the assembled
+(M, K) and the eigenvalue's exact derivative (`jaxvib.design.analyse(gradient=True)`; for a
+simple eigenvalue d lambda = phi^T (dK - lambda dM) phi, paper eq. (6) gives M and K). The
+elasticity e_p = d ln f / d ln p = (p / f) df/dp is the relative change of the MLRF per relative
+change of p, comparable across units: +1 % in p moves the MLRF by about e_p %.
+
+The central finite-difference check evaluates the same selected frequency at p (1 +- delta) for
+every parameter in one compiled, vmapped batch (two designs per parameter).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from jaxvib.design import STATUS_OK, analyse
+from jaxvib.mlrf import MlrfRule, bind, parse_rule
+from jaxvib.models import Model
+
+# Relative FD step. Truncation error of the central difference is ~ C delta^2 relative, rounding
+# error ~ eps_eig / (delta e) with eps_eig ~ 1e-15 the eigenvalue's relative accuracy and e the
+# elasticity. At the appendix design the selected mode (10.9080 Hz) has a nearly degenerate
+# neighbour (10.9095 Hz, gap 1.4e-4 relative), which makes C large for the springs that couple
+# the pair (measured for K_SB: relative error 5.4e-5, 5.4e-7, 5.6e-9, 2.6e-9, 4.8e-8 at
+# delta = 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, i.e. C ~ 54). delta = 1e-5 keeps both errors below
+# 1e-8 and the perturbation (delta e f ~ 5e-5 Hz) far below the 1.5e-3 Hz gap, so the pair
+# neither crosses nor switches within the stencil.
+DEFAULT_REL_STEP = 1e-5
+
+
+@dataclass(frozen=True)
+class LocalRow:
+    """One parameter's local sensitivity. ``gradient`` in Hz per SI unit of the parameter."""
+
+    name: str
+    unit: str
+    value: float
+    gradient: float
+    elasticity: float
+    fd_gradient: float = float("nan")  # central difference; NaN if not asked
+    fd_step: float = float("nan")  # absolute step h (SI units)
+    fd_mode_switched: bool = False  # the selected mode index differs at p +- h
+
+    @property
+    def fd_rel_error(self) -> float:
+        """|FD - AD| / |AD| (NaN without FD)."""
+        return abs(self.fd_gradient - self.gradient) / max(abs(self.gradient), 1e-300)
+
+
+@dataclass(frozen=True)
+class LocalSensitivity:
+    """The MLRF of one design and its local sensitivities, ranked by |elasticity|."""
+
+    formulation: str
+    rule: str
+    mlrf_hz: float
+    mlrf_mode: int  # 0-based
+    mlrf_label: str
+    rows: tuple[LocalRow, ...]
+    rel_step: float | None  # FD relative step, None without FD
+
+    def top(self, n: int | None) -> tuple[LocalRow, ...]:
+        return self.rows if n is None or n <= 0 else self.rows[:n]
+
+    def to_dict(self, top: int | None = None) -> dict:
+        rows = []
+        for rank, r in enumerate(self.top(top), start=1):
+            row = {
+                "rank": rank,
+                "name": r.name,
+                "unit": r.unit,
+                "value": r.value,
+                "gradient": r.gradient,
+                "elasticity": r.elasticity,
+            }
+            if self.rel_step is not None:
+                row.update(
+                    fd_gradient=r.fd_gradient,
+                    fd_step=r.fd_step,
+                    fd_rel_error=r.fd_rel_error,
+                    fd_mode_switched=r.fd_mode_switched,
+                )
+            rows.append(row)
+        return {
+            "formulation": self.formulation,
+            "rule": self.rule,
+            "mlrf_hz": self.mlrf_hz,
+            "mlrf_mode": self.mlrf_mode + 1,
+            "mlrf_label": self.mlrf_label,
+            "fd_rel_step": self.rel_step,
+            "parameters": rows,
+        }
+
+
+def _bound_rule(model: Model, rule: str | MlrfRule, nominal, formulation: str) -> MlrfRule:
+    if isinstance(rule, str):
+        rule = parse_rule(rule, model)
+    return bind(rule, model, nominal, formulation=formulation)
+
+
+def central_differences(
+    model: Model,
+    params: Mapping[str, float],
+    names: Sequence[str],
+    *,
+    formulation: str,
+    rule: str | MlrfRule,
+    nominal: Mapping[str, float] | None = None,
+    rel_step: float = DEFAULT_REL_STEP,
+) -> dict[str, tuple[float, float, bool]]:
+    """Central differences (f(p + h) - f(p - h)) / 2h of the MLRF for each parameter in names.
+
+    h = rel_step |p| (rel_step where p = 0). All 2 len(names) designs are one vmapped batch.
+    Returns name -> (derivative in Hz per SI unit, h, mode_switched) where mode_switched says
+    the rule selected a different mode index at p + h or p - h than at p (the difference then
+    mixes two branches and does not approximate the derivative).
+    """
+    import jax
+    import jax.numpy as jnp
+
+    from jaxvib.design import make_evaluator
+
+    nominal = nominal if nominal is not None else model.reference_parameters().values
+    bound = _bound_rule(model, rule, nominal, formulation)
+    evaluate = make_evaluator(model, formulation=formulation, rule=bound, n_frequencies=1)
+    base = {k: float(v) for k, v in params.items()}
+    steps = [rel_step * abs(base[n]) if base[n] != 0.0 else rel_step for n in names]
+    rows = [dict(base)]
+    for name, h in zip(names, steps, strict=True):
+        rows.append({**base, name: base[name] + h})
+        rows.append({**base, name: base[name] - h})
+    batch = {k: jnp.asarray([r[k] for r in rows], dtype=jnp.float64) for k in base}
+    out = jax.jit(jax.vmap(evaluate, in_axes=(None, 0)))({}, batch)
+    f = np.asarray(out["mlrf_hz"])
+    mode = np.asarray(out["mlrf_mode"])
+    status = np.asarray(out["status"])
+    if status[0] != STATUS_OK:
+        raise ValueError("the MLRF rule selects no mode at this design")
+    result = {}
+    for j, (name, h) in enumerate(zip(names, steps, strict=True)):
+        plus, minus = 1 + 2 * j, 2 + 2 * j
+        switched = bool(mode[plus] != mode[0] or mode[minus] != mode[0])
+        switched |= bool(status[plus] != STATUS_OK or status[minus] != STATUS_OK)
+        result[name] = (float((f[plus] - f[minus]) / (2.0 * h)), float(h), switched)
+    return result
+
+
+def local_sensitivity(
+    model: Model,
+    params,
+    *,
+    formulation: str,
+    rule: str | MlrfRule,
+    nominal: Mapping[str, float] | None = None,
+    fd: bool = False,
+    rel_step: float = DEFAULT_REL_STEP,
+) -> LocalSensitivity:
+    """Gradient and elasticity of the MLRF w.r.t. every parameter, ranked by |elasticity|.
+
+    ``params``: a `ParameterSet` (units are taken from its specs) or a mapping name -> value
+    (SI). ``fd=True`` adds the central finite-difference derivative of each parameter.
+    """
+    values = dict(getattr(params, "values", params))
+    specs = getattr(params, "specs", None) or model.reference_parameters().specs
+    report = analyse(
+        model, values, formulation=formulation, rule=rule, nominal=nominal, gradient=True
+    )
+    f = report.mlrf_hz
+    fd_values = (
+        central_differences(
+            model,
+            values,
+            list(values),
+            formulation=formulation,
+            rule=rule,
+            nominal=nominal,
+            rel_step=rel_step,
+        )
+        if fd
+        else {}
+    )
+    rows = []
+    for name, value in values.items():
+        g = report.gradient[name]
+        extra = {}
+        if name in fd_values:
+            d, h, switched = fd_values[name]
+            extra = {"fd_gradient": d, "fd_step": h, "fd_mode_switched": switched}
+        unit = specs[name].unit if name in specs else ""
+        rows.append(
+            LocalRow(
+                name=name,
+                unit=unit,
+                value=float(value),
+                gradient=g,
+                elasticity=g * float(value) / f,
+                **extra,
+            )
+        )
+    rows.sort(key=lambda r: -abs(r.elasticity))
+    return LocalSensitivity(
+        formulation=formulation,
+        rule=report.rule,
+        mlrf_hz=f,
+        mlrf_mode=report.mlrf_mode,
+        mlrf_label=report.mlrf_label,
+        rows=tuple(rows),
+        rel_step=rel_step if fd else None,
+    )
+
+
+def tornado_chart(result: LocalSensitivity, path, *, top: int = 15, title: str | None = None):
+    """Horizontal bar chart of the ``top`` elasticities (largest at the top), saved as PNG.
+
+    A bar of length e says: +1 % in that parameter moves the MLRF by about e %.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = list(result.top(top))[::-1]
+    fig, ax = plt.subplots(figsize=(7.0, 0.35 * len(rows) + 1.5))
+    values = [r.elasticity for r in rows]
+    colors = ["tab:red" if v < 0 else "tab:blue" for v in values]
+    ax.barh([r.name for r in rows], values, color=colors)
+    ax.axvline(0.0, color="black", lw=0.8)
+    ax.set_xlabel("elasticity d ln(MLRF) / d ln(p)")
+    ax.set_title(
+        title
+        or f"MLRF {result.mlrf_hz:.4f} Hz ({result.mlrf_label}); {result.formulation}, "
+        f"{result.rule}",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

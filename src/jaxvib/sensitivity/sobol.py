@@ -1,0 +1,297 @@
+"""Variance-based (Sobol) sensitivity indices from a Saltelli A, B, AB_i design.
+
+Pure numpy functions of arrays: the design (`saltelli_unit`, `saltelli_design`), the
+estimators (`sobol_indices`) and the row bootstrap (`bootstrap_row_means`) need no model.
+
+Design (Saltelli et al. 2010, sec. 3): draw N points of a 2d-dimensional unit sample; A is the
+first d columns, B the last d, and AB_i is A with its column i taken from B. The model is run on
+A, B and the d matrices AB_i: N (d + 2) evaluations.
+
+Estimators, with f centred by the mean of all N (d + 2) evaluations (as SALib does; the indices
+are shift-invariant in expectation and centring lowers the variance of the first-order one) and
+V = Var(f_A ++ f_B) (population variance of the 2N values):
+
+    S_i  = mean(f_B (f_ABi - f_A)) / V         first order, Saltelli et al. 2010, table 2 (b)
+    ST_i = mean((f_A - f_ABi)^2) / (2 V)       total order, Jansen 1999 (table 2 (f))
+
+Confidence intervals: percentile intervals over bootstrap resamples of the N base rows (a row is
+the tuple f_A, f_B, f_AB1..f_ABd of one base point). Every estimator is a function of row means,
+so a resample is a vector of multinomial counts and all resamples are one matrix product.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+DEFAULT_BOOTSTRAP = 1000
+DEFAULT_CONFIDENCE = 0.95
+
+
+def saltelli_unit(
+    n_dims: int, start: int, stop: int, *, seed: int, sequence: str = "sobol"
+) -> np.ndarray:
+    """Base points ``start..stop-1`` of the 2d-dimensional unit sample, shape (stop-start, 2d).
+
+    ``sequence="sobol"``: a scrambled Sobol sequence (``scipy.stats.qmc.Sobol``, Owen scrambling
+    keyed by ``seed``); point k is the same whatever ``start``/``stop`` select it, so a design
+    can grow without re-evaluating the points it already has (keep N a power of 2 for the
+    sequence's balance). ``sequence="random"``: iid uniforms from ``numpy.random.default_rng``,
+    also a pure function of (seed, point index) through ``SeedSequence(seed, index block)``.
+    """
+    from scipy.stats import qmc
+
+    if not 0 <= start <= stop:
+        raise ValueError(f"need 0 <= start <= stop; got start={start}, stop={stop}")
+    width = 2 * int(n_dims)
+    if sequence == "sobol":
+        engine = qmc.Sobol(d=width, scramble=True, seed=np.random.default_rng(seed))
+        if start:
+            engine.fast_forward(start)
+        return engine.random(stop - start)
+    if sequence == "random":
+        # one independent stream per block of 1024 points keeps every point a function of its
+        # index alone
+        block = 1024
+        out = np.empty((stop - start, width))
+        for b in range(start // block, -(-stop // block) if stop else 0):
+            lo, hi = b * block, (b + 1) * block
+            rows = np.random.default_rng([seed, b]).random((block, width))
+            s, e = max(lo, start), min(hi, stop)
+            if s < e:
+                out[s - start : e - start] = rows[s - lo : e - lo]
+        return out
+    raise ValueError(f"sequence must be 'sobol' or 'random'; got {sequence!r}")
+
+
+def saltelli_design(
+    unit: np.ndarray, ppfs: Sequence[Callable[[np.ndarray], np.ndarray]]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A (N, d), B (N, d) and AB (d, N, d) in input units from unit points (N, 2d).
+
+    ``ppfs[i]`` maps u in (0, 1) to input i's values (its inverse CDF). ``AB[i]`` is A with
+    column i from B.
+    """
+    unit = np.asarray(unit, dtype=np.float64)
+    d = len(ppfs)
+    if unit.ndim != 2 or unit.shape[1] != 2 * d:
+        raise ValueError(f"unit sample must have shape (N, {2 * d}); got {unit.shape}")
+    x = np.column_stack([ppfs[i % d](unit[:, i]) for i in range(2 * d)])
+    a, b = x[:, :d], x[:, d:]
+    ab = np.repeat(a[None], d, axis=0)
+    for i in range(d):
+        ab[i, :, i] = b[:, i]
+    return a, b, ab
+
+
+def stack_design(a: np.ndarray, b: np.ndarray, ab: np.ndarray) -> np.ndarray:
+    """All evaluation points as one (N (d + 2), d) array in the order A, B, AB_1, ..., AB_d."""
+    return np.concatenate([a, b, *ab], axis=0)
+
+
+def split_outputs(y: np.ndarray, n: int, d: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Inverse of `stack_design` for outputs: f_A (N,), f_B (N,), f_AB (N, d)."""
+    y = np.asarray(y, dtype=np.float64)
+    if y.shape != (n * (d + 2),):
+        raise ValueError(f"expected {n * (d + 2)} outputs for N={n}, d={d}; got {y.shape}")
+    return y[:n], y[n : 2 * n], y[2 * n :].reshape(d, n).T
+
+
+def _row_table(fa: np.ndarray, fb: np.ndarray, fab: np.ndarray) -> np.ndarray:
+    """Per-row quantities whose means determine every estimator, shape (N, 4 + 4d).
+
+    Columns: a, b, a^2, b^2, then per input i: ab_i, b (ab_i - a), ab_i - a, (a - ab_i)^2.
+    Values are pre-shifted by the overall mean so the moments are well conditioned.
+    """
+    c0 = np.mean(np.concatenate([fa, fb, fab.ravel()]))
+    a, b, ab = fa - c0, fb - c0, fab - c0
+    diff = ab - a[:, None]
+    return np.column_stack([a, b, a * a, b * b, ab, b[:, None] * diff, diff, diff * diff])
+
+
+def _indices_from_means(m: np.ndarray, d: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(S1, ST, V) from row means ``m`` (..., 4 + 4d) of `_row_table`."""
+    ma, mb, ma2, mb2 = m[..., 0], m[..., 1], m[..., 2], m[..., 3]
+    mab = m[..., 4 : 4 + d]
+    mbdiff = m[..., 4 + d : 4 + 2 * d]
+    mdiff = m[..., 4 + 2 * d : 4 + 3 * d]
+    mdiff2 = m[..., 4 + 3 * d : 4 + 4 * d]
+    var = 0.5 * (ma2 + mb2) - (0.5 * (ma + mb)) ** 2
+    centre = (ma + mb + mab.sum(axis=-1)) / (d + 2)
+    s1 = (mbdiff - centre[..., None] * mdiff) / var[..., None]
+    st = 0.5 * mdiff2 / var[..., None]
+    return s1, st, var
+
+
+def bootstrap_row_means(
+    table: np.ndarray, n_boot: int, *, seed: int, max_cells: int = 4_000_000
+) -> np.ndarray:
+    """Means of ``table`` (N, k) over ``n_boot`` resamples of its rows with replacement.
+
+    Each resample is a multinomial count vector over the N rows; the resampled means are
+    ``counts @ table / N``, computed in blocks of at most ``max_cells`` counts. Returns
+    (n_boot, k). Deterministic for a given ``seed``.
+    """
+    table = np.asarray(table, dtype=np.float64)
+    n = table.shape[0]
+    rng = np.random.default_rng(seed)
+    per_block = max(1, max_cells // max(n, 1))
+    out = np.empty((n_boot, table.shape[1]))
+    for lo in range(0, n_boot, per_block):
+        hi = min(n_boot, lo + per_block)
+        counts = rng.multinomial(n, np.full(n, 1.0 / n), size=hi - lo).astype(np.float64)
+        out[lo:hi] = counts @ table / n
+    return out
+
+
+def percentile_ci(samples: np.ndarray, confidence: float) -> tuple[np.ndarray, np.ndarray]:
+    """Equal-tailed percentile interval over axis 0 of bootstrap replicates."""
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1); got {confidence}")
+    tail = 50.0 * (1.0 - confidence)
+    lo, hi = np.percentile(samples, [tail, 100.0 - tail], axis=0)
+    return lo, hi
+
+
+@dataclass(frozen=True)
+class SobolResult:
+    """First- and total-order indices of d inputs with bootstrap percentile intervals.
+
+    Arrays have shape (d,). ``variance`` is V = Var(f_A ++ f_B) in output units squared;
+    ``n`` the number of base rows used (rows with a non-finite output dropped: ``n_dropped``).
+    """
+
+    names: tuple[str, ...]
+    s1: np.ndarray
+    s1_ci: np.ndarray  # (d, 2)
+    st: np.ndarray
+    st_ci: np.ndarray  # (d, 2)
+    variance: float
+    mean: float
+    n: int
+    n_dropped: int
+    n_boot: int
+    confidence: float
+
+    @property
+    def max_halfwidth(self) -> float:
+        """Largest CI half-width over every S1 and ST interval."""
+        widths = np.concatenate([np.diff(self.s1_ci, axis=1), np.diff(self.st_ci, axis=1)])
+        return float(np.max(widths) / 2.0)
+
+    def halfwidths(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.diff(self.s1_ci, axis=1)[:, 0] / 2.0, np.diff(self.st_ci, axis=1)[:, 0] / 2.0
+
+
+def finite_rows(fa: np.ndarray, fb: np.ndarray, fab: np.ndarray) -> np.ndarray:
+    """Mask (N,) of base rows whose N (d + 2) outputs are all finite."""
+    return np.isfinite(fa) & np.isfinite(fb) & np.all(np.isfinite(fab), axis=1)
+
+
+def sobol_indices(
+    fa: np.ndarray,
+    fb: np.ndarray,
+    fab: np.ndarray,
+    *,
+    names: Sequence[str] | None = None,
+    n_boot: int = DEFAULT_BOOTSTRAP,
+    confidence: float = DEFAULT_CONFIDENCE,
+    seed: int = 0,
+) -> SobolResult:
+    """Saltelli 2010 first-order and Jansen total-order indices with bootstrap CIs.
+
+    ``fa``, ``fb``: model outputs (N,) on A and B; ``fab``: (N, d), column i on AB_i. A base
+    row with any non-finite output (a failed design) is dropped whole; the count is reported.
+    ``n_boot`` resamples of the rows give percentile intervals at ``confidence``.
+    """
+    fa, fb, fab = (np.asarray(v, dtype=np.float64) for v in (fa, fb, fab))
+    if fab.ndim != 2 or fa.shape != fb.shape or fab.shape[0] != fa.shape[0]:
+        raise ValueError(
+            f"need fa (N,), fb (N,), fab (N, d); got {fa.shape}, {fb.shape}, {fab.shape}"
+        )
+    d = fab.shape[1]
+    names = tuple(names) if names is not None else tuple(f"x{i + 1}" for i in range(d))
+    if len(names) != d:
+        raise ValueError(f"{len(names)} names for {d} inputs")
+    keep = finite_rows(fa, fb, fab)
+    fa, fb, fab = fa[keep], fb[keep], fab[keep]
+    n = fa.shape[0]
+    if n < 2:
+        raise ValueError(f"need at least 2 base rows with finite outputs; got {n}")
+    if not np.ptp(np.concatenate([fa, fb])) > 0.0:
+        raise ValueError("the output is constant over the sample (zero variance)")
+    table = _row_table(fa, fb, fab)
+    s1, st, var = _indices_from_means(table.mean(axis=0), d)
+    boot = bootstrap_row_means(table, n_boot, seed=seed)
+    b1, bt, _ = _indices_from_means(boot, d)
+    s1_lo, s1_hi = percentile_ci(b1, confidence)
+    st_lo, st_hi = percentile_ci(bt, confidence)
+    return SobolResult(
+        names=names,
+        s1=s1,
+        s1_ci=np.column_stack([s1_lo, s1_hi]),
+        st=st,
+        st_ci=np.column_stack([st_lo, st_hi]),
+        variance=float(var),
+        mean=float(np.mean(np.concatenate([fa, fb]))),
+        n=n,
+        n_dropped=int(np.count_nonzero(~keep)),
+        n_boot=int(n_boot),
+        confidence=float(confidence),
+    )
+
+
+def adaptive_sobol(
+    evaluate: Callable[[np.ndarray], np.ndarray],
+    ppfs: Sequence[Callable[[np.ndarray], np.ndarray]],
+    *,
+    names: Sequence[str] | None = None,
+    n_start: int,
+    target_halfwidth: float | None,
+    max_n: int,
+    seed: int,
+    sequence: str = "sobol",
+    n_boot: int = DEFAULT_BOOTSTRAP,
+    confidence: float = DEFAULT_CONFIDENCE,
+    on_step: Callable[[SobolResult], None] | None = None,
+) -> tuple[SobolResult, dict]:
+    """Sobol indices, doubling N until every CI half-width < ``target_halfwidth`` or N = max_n.
+
+    ``evaluate(x)`` maps points (m, d) in input units to outputs (m,) (NaN for a failed
+    design); it only ever sees the NEW base rows of each doubling, so no point is evaluated
+    twice. ``target_halfwidth=None`` runs N = ``n_start`` once. Returns the last result and a
+    dict with the design (``a``, ``b``, ``ab``) and outputs (``fa``, ``fb``, ``fab``) of all N
+    rows, for callers that need them (gradients at A, storage).
+    """
+    d = len(ppfs)
+    if n_start < 2 or max_n < n_start:
+        raise ValueError(f"need 2 <= n_start <= max_n; got n_start={n_start}, max_n={max_n}")
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("a", "b", "ab", "fa", "fb", "fab")}
+    have, want = 0, int(n_start)
+    while True:
+        unit = saltelli_unit(d, have, want, seed=seed, sequence=sequence)
+        a, b, ab = saltelli_design(unit, ppfs)
+        y = np.asarray(evaluate(stack_design(a, b, ab)), dtype=np.float64)
+        fa, fb, fab = split_outputs(y, want - have, d)
+        for key, value in (("a", a), ("b", b), ("ab", ab), ("fa", fa), ("fb", fb), ("fab", fab)):
+            parts[key].append(value)
+        have = want
+        result = sobol_indices(
+            np.concatenate(parts["fa"]),
+            np.concatenate(parts["fb"]),
+            np.concatenate(parts["fab"]),
+            names=names,
+            n_boot=n_boot,
+            confidence=confidence,
+            seed=seed,
+        )
+        if on_step is not None:
+            on_step(result)
+        if target_halfwidth is None or result.max_halfwidth < target_halfwidth or have >= max_n:
+            break
+        want = min(2 * have, int(max_n))
+    data = {k: np.concatenate(v, axis=1 if k == "ab" else 0) for k, v in parts.items()}
+    data["converged"] = target_halfwidth is None or result.max_halfwidth < target_halfwidth
+    return result, data

@@ -1,0 +1,179 @@
+"""Sobol indices (Saltelli 2010 first order, Jansen total order) against closed forms and SALib."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from jaxvib.sensitivity.sobol import (
+    adaptive_sobol,
+    saltelli_design,
+    saltelli_unit,
+    sobol_indices,
+    split_outputs,
+    stack_design,
+)
+
+PI = np.pi
+
+
+def ishigami(x, a=7.0, b=0.1):
+    return np.sin(x[:, 0]) + a * np.sin(x[:, 1]) ** 2 + b * x[:, 2] ** 4 * np.sin(x[:, 0])
+
+
+def uniform_ppf(low, high):
+    return lambda u: low + (high - low) * u
+
+
+ISHIGAMI_S1 = np.array([0.3139, 0.4424, 0.0])
+ISHIGAMI_ST = np.array([0.5576, 0.4424, 0.2437])
+G_A = np.array([0.0, 1.0, 4.5, 9.0, 99.0, 99.0])
+
+
+def g_function(x, a=G_A):
+    return np.prod((np.abs(4.0 * x - 2.0) + a) / (1.0 + a), axis=1)
+
+
+def g_exact(a=G_A):
+    vi = 1.0 / (3.0 * (1.0 + a) ** 2)
+    v = np.prod(1.0 + vi) - 1.0
+    st = np.array([vi[i] * np.prod(np.delete(1.0 + vi, i)) for i in range(a.size)]) / v
+    return vi / v, st
+
+
+def run(func, ppfs, n, sequence, seed=11):
+    unit = saltelli_unit(len(ppfs), 0, n, seed=seed, sequence=sequence)
+    a, b, ab = saltelli_design(unit, ppfs)
+    fa, fb, fab = split_outputs(func(stack_design(a, b, ab)), n, len(ppfs))
+    return sobol_indices(fa, fb, fab, n_boot=1000, seed=seed), (a, b, ab, fa, fb, fab)
+
+
+def assert_inside_widened_ci(estimate, ci, exact, widen=2.0):
+    """exact within the 95 % bootstrap interval widened by ``widen`` about its centre.
+
+    A 95 % interval spans about +-1.96 standard errors; doubled it spans +-3.9 s.e., so a
+    correct estimator misses with probability ~1e-4 per index, a biased one (bias > 4 s.e.)
+    is caught."""
+    centre = ci.mean(axis=1)
+    half = widen * np.diff(ci, axis=1)[:, 0] / 2.0
+    assert np.all(np.abs(exact - centre) <= half), (estimate, ci, exact)
+
+
+@pytest.mark.parametrize("sequence", ["random", "sobol"])
+def test_ishigami_indices_inside_bootstrap_ci(sequence):
+    ppfs = [uniform_ppf(-PI, PI)] * 3
+    res, _ = run(ishigami, ppfs, 2**14, sequence)
+    assert_inside_widened_ci(res.s1, res.s1_ci, ISHIGAMI_S1)
+    assert_inside_widened_ci(res.st, res.st_ci, ISHIGAMI_ST)
+    # the intervals are informative: +-0.03 at N = 16384 (analytic s.e. of S1 ~ 0.01)
+    assert res.max_halfwidth < 0.03
+    assert np.all(res.s1_ci[:, 0] <= res.s1) and np.all(res.s1 <= res.s1_ci[:, 1])
+    # and the point estimates are close in absolute terms
+    np.testing.assert_allclose(res.s1, ISHIGAMI_S1, atol=0.03)
+    np.testing.assert_allclose(res.st, ISHIGAMI_ST, atol=0.03)
+    assert res.n == 2**14 and res.n_dropped == 0
+
+
+def test_g_function_indices_inside_bootstrap_ci():
+    s1, st = g_exact()
+    # by hand: V1 = 1/3, V2 = 1/12, V = prod(1 + V_i) - 1 = 0.46533 -> S1 = 0.7163, 0.1791
+    np.testing.assert_allclose(s1[:2], [0.7163, 0.1791], atol=1e-4)
+    res, _ = run(g_function, [uniform_ppf(0.0, 1.0)] * G_A.size, 2**13, "sobol")
+    assert_inside_widened_ci(res.s1, res.s1_ci, s1)
+    assert_inside_widened_ci(res.st, res.st_ci, st)
+    assert res.max_halfwidth < 0.04
+
+
+def salib_layout(a, b, ab):
+    """SALib's row order for calc_second_order=False: per base row A, AB_1..AB_d, B."""
+    n, d = a.shape
+    x = np.empty((n, d + 2, d))
+    x[:, 0], x[:, -1] = a, b
+    for i in range(d):
+        x[:, 1 + i] = ab[i]
+    return x.reshape(-1, d)
+
+
+@pytest.mark.parametrize(
+    "func,ppfs",
+    [
+        (ishigami, [uniform_ppf(-PI, PI)] * 3),
+        (g_function, [uniform_ppf(0.0, 1.0)] * 6),
+    ],
+)
+def test_same_estimates_as_salib(func, ppfs):
+    from SALib.analyze import sobol as salib_sobol
+
+    d = len(ppfs)
+    res, (a, b, ab, *_) = run(func, ppfs, 1024, "sobol")
+    y = func(salib_layout(a, b, ab))
+    problem = {"num_vars": d, "names": [f"x{i}" for i in range(d)], "bounds": [[0, 1]] * d}
+    ref = salib_sobol.analyze(problem, y, calc_second_order=False, num_resamples=10, seed=1)
+    np.testing.assert_allclose(res.s1, ref["S1"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(res.st, ref["ST"], rtol=0, atol=1e-12)
+
+
+def test_dropped_rows_and_constant_output():
+    ppfs = [uniform_ppf(-PI, PI)] * 3
+    _, (a, b, ab, fa, fb, fab) = run(ishigami, ppfs, 512, "random")
+    fab = fab.copy()
+    fab[5, 1] = np.nan
+    res = sobol_indices(fa, fb, fab)
+    ref = sobol_indices(np.delete(fa, 5), np.delete(fb, 5), np.delete(fab, 5, axis=0))
+    assert res.n == 511 and res.n_dropped == 1
+    np.testing.assert_array_equal(res.s1, ref.s1)
+    with pytest.raises(ValueError, match="zero variance"):
+        sobol_indices(np.ones(8), np.ones(8), np.ones((8, 2)))
+
+
+def test_unit_sample_is_a_function_of_the_point_index():
+    for sequence in ("sobol", "random"):
+        whole = saltelli_unit(3, 0, 4096, seed=5, sequence=sequence)
+        tail = saltelli_unit(3, 1024, 4096, seed=5, sequence=sequence)
+        np.testing.assert_array_equal(whole[1024:], tail)
+        assert whole.shape == (4096, 6) and 0.0 < whole.min() and whole.max() < 1.0
+    assert not np.array_equal(saltelli_unit(3, 0, 8, seed=5), saltelli_unit(3, 0, 8, seed=6))
+
+
+def test_design_columns():
+    unit = saltelli_unit(2, 0, 16, seed=0)
+    a, b, ab = saltelli_design(unit, [uniform_ppf(0.0, 1.0), uniform_ppf(10.0, 20.0)])
+    np.testing.assert_array_equal(a[:, 0], unit[:, 0])
+    np.testing.assert_allclose(b[:, 1], 10.0 + 10.0 * unit[:, 3])
+    np.testing.assert_array_equal(ab[0][:, 0], b[:, 0])
+    np.testing.assert_array_equal(ab[0][:, 1], a[:, 1])
+    np.testing.assert_array_equal(ab[1][:, 1], b[:, 1])
+
+
+def test_adaptive_growth_evaluates_each_point_once_and_stops_at_target():
+    ppfs = [uniform_ppf(-PI, PI)] * 3
+    seen = []
+
+    def evaluate(x):
+        seen.append(x.shape[0])
+        return ishigami(x)
+
+    steps = []
+    res, data = adaptive_sobol(
+        evaluate,
+        ppfs,
+        n_start=256,
+        target_halfwidth=0.05,
+        max_n=2**15,
+        seed=3,
+        n_boot=300,
+        on_step=steps.append,
+    )
+    n_steps = len(steps)
+    assert res.max_halfwidth < 0.05 and data["converged"]
+    assert all(s.max_halfwidth >= 0.05 for s in steps[:-1])
+    assert [s.n for s in steps] == [256 * 2**k for k in range(n_steps)]
+    assert sum(seen) == res.n * 5  # N (d + 2) evaluations in all: none repeated
+    # the grown design equals the one drawn at once
+    whole, _ = run(ishigami, ppfs, res.n, "sobol", seed=3)
+    np.testing.assert_allclose(res.s1, whole.s1, rtol=0, atol=1e-13)
+    # max_n caps the growth
+    capped, cdata = adaptive_sobol(
+        ishigami, ppfs, n_start=256, target_halfwidth=1e-6, max_n=1024, seed=3, n_boot=100
+    )
+    assert capped.n == 1024 and not cdata["converged"]
