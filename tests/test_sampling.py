@@ -199,3 +199,43 @@ def test_design_notes_flag_non_power_of_two_sobol():
     assert "16384" in sampling.design_notes("sobol", 20000)[0]
     assert sampling.design_notes("sobol", 16384) == ()
     assert sampling.design_notes("lhs", 20000) == ()
+
+
+def test_sobol_is_scipys_scrambled_sequence():
+    """Independent reference: scipy's own engine with the same seeding, drawn in one go."""
+    from scipy.stats import qmc
+
+    d, seed, n = 4, 99, 3000
+    rng = np.random.default_rng(np.random.SeedSequence([seed, sampling._STREAM_SOBOL, d]))
+    ref = qmc.Sobol(d, scramble=True, bits=sampling.SOBOL_BITS, rng=rng)
+    with pytest.warns(UserWarning, match="power of 2"):
+        expected = ref.random(n) + 2.0 ** -(sampling.SOBOL_BITS + 1)
+    np.testing.assert_array_equal(unit_samples("sobol", d, seed, 0, n, n), expected)
+    np.testing.assert_array_equal(
+        unit_samples("sobol", d, seed, 1234, 2000, n), expected[1234:2000]
+    )
+
+
+@pytest.mark.parametrize("design", ["mc", "lhs"])
+def test_cost_is_per_chunk_not_per_study(design):
+    """A chunk of a 10**12-point study: anything O(n_total) would not finish (or fit)."""
+    n_total = 10**12
+    u = unit_samples(design, 3, 4, n_total - 500, n_total, n_total)
+    assert u.shape == (500, 3) and u.min() > 0 and u.max() < 1
+    if design == "lhs":  # distinct strata among these 500 of 10**12
+        strata = np.floor(u[:, 0] * n_total)
+        assert len(np.unique(strata)) == 500
+
+
+def test_threads_asking_at_once_get_the_serial_values():
+    from concurrent.futures import ThreadPoolExecutor
+
+    study = default_study().replace(n_samples=8192)
+    starts = list(range(0, study.n_samples, 512))
+    serial = {a: sampling.sample_inputs(study, a, a + 512) for a in starts}
+    with ThreadPoolExecutor(4) as pool:
+        futures = {a: pool.submit(sampling.sample_inputs, study, a, a + 512) for a in starts[::-1]}
+        got = {a: f.result() for a, f in futures.items()}
+    for a in starts:
+        for name in study.varied_names:
+            np.testing.assert_array_equal(got[a][name], serial[a][name])

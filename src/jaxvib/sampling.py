@@ -48,8 +48,8 @@ from __future__ import annotations
 
 import math
 import threading
-import warnings
 from collections.abc import Mapping
+from functools import lru_cache
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -183,6 +183,7 @@ def truncated_mass(args: Mapping[str, float]) -> float:
 # counter-based hashing
 
 
+@lru_cache(maxsize=4096)
 def _key(seed: int, *words: int) -> int:
     """A 64-bit key from the seed and stream words (stable across processes and platforms)."""
     return int(np.random.SeedSequence([int(seed), *map(int, words)]).generate_state(1, _U64)[0])
@@ -291,9 +292,14 @@ def _sobol(n_dims: int, seed: int, start: int, stop: int) -> np.ndarray:
             engine, position = _sobol_engine(n_dims, seed), 0
         if start > position:
             engine.fast_forward(start - position)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # scipy warns on non-power-of-two draws
-            pts = engine.random(stop - start)
+        n = stop - start
+        if start == 0 and n & (n - 1):
+            # scipy warns when a first draw is not a power of two; draw the largest power of
+            # two first (same points, no process-global warning filters touched from a thread)
+            head = 1 << (n.bit_length() - 1)
+            pts = np.concatenate([engine.random(head), engine.random(n - head)])
+        else:
+            pts = engine.random(n)
         _SOBOL_CACHE[(n_dims, seed)] = (engine, stop)
         if len(_SOBOL_CACHE) > 8:
             _SOBOL_CACHE.pop(next(iter(_SOBOL_CACHE)))
