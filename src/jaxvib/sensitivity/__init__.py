@@ -1,1 +1,51 @@
-"""Sensitivity analysis of the MLRF: one-at-a-time sweeps, local gradients, Sobol, DGSM."""
+"""Sensitivity analysis of the MLRF: one-at-a-time sweeps, local gradients, Sobol, DGSM.
+
+- `local`: dMLRF/dp and elasticities d ln f / d ln p of every parameter at one design,
+  ranked, with a central finite-difference check and a tornado chart.
+- `sobol`: Saltelli A, B, AB_i design; Saltelli 2010 first-order and Jansen total-order
+  indices; row-bootstrap percentile CIs; adaptive doubling of N to a CI half-width target;
+  `study_sensitivity` runs it (and DGSM) on a study's MLRF through the batched engine.
+- `dgsm`: nu_i = E[(df/dx_i)^2], the Sobol-Kucherenko upper bounds on ST_i, linear shares.
+"""
+
+from jaxvib.sensitivity.dgsm import DgsmResult, dgsm, poincare_constant
+from jaxvib.sensitivity.local import (
+    DEFAULT_REL_STEP,
+    LocalRow,
+    LocalSensitivity,
+    central_differences,
+    local_sensitivity,
+    tornado_chart,
+)
+from jaxvib.sensitivity.sobol import (
+    SobolResult,
+    StudySensitivity,
+    adaptive_sobol,
+    saltelli_design,
+    saltelli_unit,
+    sobol_indices,
+    split_outputs,
+    stack_design,
+    study_sensitivity,
+)
+
+__all__ = [
+    "DEFAULT_REL_STEP",
+    "DgsmResult",
+    "LocalRow",
+    "LocalSensitivity",
+    "SobolResult",
+    "StudySensitivity",
+    "adaptive_sobol",
+    "central_differences",
+    "dgsm",
+    "local_sensitivity",
+    "poincare_constant",
+    "saltelli_design",
+    "saltelli_unit",
+    "sobol_indices",
+    "split_outputs",
+    "stack_design",
+    "study_sensitivity",
+    "tornado_chart",
+]

@@ -295,3 +295,153 @@ def adaptive_sobol(
     data = {k: np.concatenate(v, axis=1 if k == "ab" else 0) for k, v in parts.items()}
     data["converged"] = target_halfwidth is None or result.max_halfwidth < target_halfwidth
     return result, data
+
+
+# ---------------------------------------------------------------------------------------------
+# a study's MLRF: Sobol + DGSM + linear shares from one Saltelli design
+
+
+@dataclass(frozen=True)
+class StudySensitivity:
+    """Sobol indices, DGSM bounds and linear shares of one study's MLRF (same design).
+
+    ``sobol`` from f on A, B, AB_i; ``dgsm`` from the per-sample gradients at A (the A rows
+    are a sample of the input distribution); ``labels`` counts the label of the selected MLRF
+    mode over the A rows (how often the rule's choice switches mode); provenance fields say
+    which study, N, seed and design produced the numbers.
+    """
+
+    sobol: SobolResult
+    dgsm: object  # jaxvib.sensitivity.dgsm.DgsmResult
+    distributions: tuple[str, ...]
+    labels: dict[str, int]
+    study_hash: str
+    seed: int
+    sequence: str
+    converged: bool
+    target_halfwidth: float | None
+    n_evaluations: int
+    n_failed: int
+
+    def rows(self) -> list[dict]:
+        """One tidy row per varied input: S1 / ST with their intervals, DGSM, linear share."""
+        s, g = self.sobol, self.dgsm
+        return [
+            {
+                "parameter": name,
+                "distribution": self.distributions[i],
+                "S1": float(s.s1[i]),
+                "S1_lo": float(s.s1_ci[i, 0]),
+                "S1_hi": float(s.s1_ci[i, 1]),
+                "ST": float(s.st[i]),
+                "ST_lo": float(s.st_ci[i, 0]),
+                "ST_hi": float(s.st_ci[i, 1]),
+                "dgsm_nu": float(g.nu[i]),
+                "dgsm_bound": float(g.bound[i]),
+                "linear_share": float(g.linear_share[i]),
+                "mean_gradient": float(g.mean_gradient[i]),
+            }
+            for i, name in enumerate(s.names)
+        ]
+
+    def metadata(self) -> dict[str, str]:
+        """Provenance as string key-values (for Parquet metadata and JSON)."""
+        s = self.sobol
+        return {
+            "study_hash": self.study_hash,
+            "n": str(s.n),
+            "n_dropped": str(s.n_dropped),
+            "n_evaluations": str(self.n_evaluations),
+            "n_failed": str(self.n_failed),
+            "seed": str(self.seed),
+            "sequence": self.sequence,
+            "n_boot": str(s.n_boot),
+            "confidence": repr(s.confidence),
+            "variance_hz2": repr(s.variance),
+            "mean_hz": repr(s.mean),
+            "converged": str(self.converged).lower(),
+            "target_halfwidth": repr(self.target_halfwidth),
+            "estimators": "S1 Saltelli 2010, ST Jansen 1999, DGSM Sobol-Kucherenko 2009",
+        }
+
+
+def study_sensitivity(
+    study,
+    *,
+    n: int,
+    target_halfwidth: float | None = None,
+    max_n: int | None = None,
+    n_boot: int = DEFAULT_BOOTSTRAP,
+    confidence: float = DEFAULT_CONFIDENCE,
+    evaluator=None,
+    on_step: Callable[[SobolResult], None] | None = None,
+) -> StudySensitivity:
+    """Sobol indices (with bootstrap CIs, optionally grown to a target) and DGSM of the MLRF.
+
+    The Saltelli base points come from a scrambled Sobol sequence keyed by ``study.seed`` when
+    ``study.design == "sobol"``, otherwise from iid uniforms keyed by the seed (an LHS cannot
+    be doubled without re-drawing it); each varied input maps its column through its ``ppf``.
+    ``n`` is the first number of base rows (N (d + 2) MLRF evaluations), doubled up to
+    ``max_n`` until every half-width < ``target_halfwidth``. ``evaluator``: a
+    `jaxvib.engine.BatchEvaluator` of the study with gradients on (built if None). A failed
+    design (status != ok) drops its base row from the estimators.
+    """
+    from jaxvib.engine import build_batch_evaluator
+    from jaxvib.sensitivity.dgsm import dgsm, poincare_constant
+
+    if not study.gradients:
+        study = study.replace(gradients=True)
+    if evaluator is None:
+        evaluator = build_batch_evaluator(study)
+    names = study.varied_names
+    d = len(names)
+    if d == 0:
+        raise ValueError(f"{study.source}: the study varies no parameter")
+    sequence = "sobol" if study.design == "sobol" else "random"
+    grads_a, labels_a, failed = [], [], [0]
+
+    def evaluate(x: np.ndarray) -> np.ndarray:
+        out = evaluator({name: x[:, i] for i, name in enumerate(names)})
+        m = x.shape[0] // (d + 2)  # the first m rows of each call are the new A rows
+        grads_a.append(np.column_stack([out[f"grad_{name}"][:m] for name in names]))
+        labels_a.append(out["mlrf_label"][:m])
+        failed[0] += int(np.count_nonzero(out["status"] != 0))
+        return np.where(out["status"] == 0, out["mlrf_hz"], np.nan)
+
+    result, data = adaptive_sobol(
+        evaluate,
+        [v.ppf for v in study.varied],
+        names=names,
+        n_start=n,
+        target_halfwidth=target_halfwidth,
+        max_n=max_n if max_n is not None else n,
+        seed=study.seed,
+        sequence=sequence,
+        n_boot=n_boot,
+        confidence=confidence,
+        on_step=on_step,
+    )
+    variances = [v.variance() for v in study.varied]
+    constants = [poincare_constant(v.distribution, v.variance(), v.args) for v in study.varied]
+    measures = dgsm(
+        np.concatenate(grads_a),
+        input_variances=variances,
+        poincare=constants,
+        output_variance=result.variance,
+        names=names,
+    )
+    labels, counts = np.unique(np.concatenate(labels_a).astype(str), return_counts=True)
+    order = np.argsort(-counts)
+    return StudySensitivity(
+        sobol=result,
+        dgsm=measures,
+        distributions=tuple(v.distribution for v in study.varied),
+        labels={str(labels[i]): int(counts[i]) for i in order},
+        study_hash=study.content_hash(),
+        seed=int(study.seed),
+        sequence=sequence,
+        converged=bool(data["converged"]),
+        target_halfwidth=target_halfwidth,
+        n_evaluations=int(data["fa"].size * (d + 2)),
+        n_failed=failed[0],
+    )
