@@ -120,8 +120,6 @@ def analyse(
     ``gradient=True`` adds d mlrf / d p for every parameter.
     """
     p = {k: jnp.asarray(float(v), dtype=jnp.float64) for k, v in params.items()}
-    m, k = mass_stiffness(model, p, formulation=formulation)
-    check_mass_matrix(m, where=f"{model.name} ({formulation}) mass matrix")
     if isinstance(rule, str):
         rule = parse_rule(rule, model)
     nominal = nominal if nominal is not None else model.reference_parameters().values
@@ -135,9 +133,14 @@ def analyse(
         inputs=inputs,
         gradients=gradient,
     )
-    x = {name: p[name] for name in inputs}
-    out = jax.jit(evaluate)(x, p)
-    modes = modes_from_matrices(model, p, m, k, formulation=formulation)
+
+    @jax.jit
+    def everything(x, p):
+        m, k = mass_stiffness(model, p, formulation=formulation)
+        return m, modes_from_matrices(model, p, m, k, formulation=formulation), evaluate(x, p)
+
+    m, modes, out = everything({name: p[name] for name in inputs}, p)
+    check_mass_matrix(m, where=f"{model.name} ({formulation}) mass matrix")
     if int(out["status"]) == STATUS_NO_MODE:
         raise ValueError(f"no mode of this design satisfies the MLRF rule {rule.text!r}")
     return DesignReport(

@@ -19,7 +19,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
-COMMAND_MODULES = ("modes", "run", "sensitivity")
+COMMAND_MODULES = ("modes", "run", "sweep", "sensitivity")
 
 for _name in COMMAND_MODULES:
     importlib.import_module(f"jaxvib.cli.{_name}").register(app)
