@@ -47,7 +47,7 @@ def test_default_study_is_table_iii():
         "sobol",
     )
     assert (s.n_samples, s.seed, s.chunk_size, s.n_frequencies, s.gradients, s.output_dir) == (
-        20000, 2016, 4096, 6, True, "runs/default",
+        16384, 2016, 4096, 6, True, "runs/default",
     )  # fmt: skip
     assert dict(s.parameters) == dict(NOMINAL)
     assert load_study(None) == s

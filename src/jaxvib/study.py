@@ -240,7 +240,7 @@ model = "howitzer"
 formulation = "paper"
 rule = "{DEFAULT_RULE}"
 design = "sobol"
-n_samples = 20000
+n_samples = 16384
 seed = 2016
 chunk_size = 4096
 output_dir = "runs/default"
@@ -285,7 +285,7 @@ high = 1550.0
 
 
 def default_study() -> Study:
-    """The six Table III variables, uniform over Table III's ranges (SI), Sobol, 20000."""
+    """The six Table III variables, uniform over Table III's ranges (SI), Sobol, 16384 = 2**14 points."""
     return parse_study_text(DEFAULT_STUDY_TOML, source=DEFAULT_SOURCE)
 
 
