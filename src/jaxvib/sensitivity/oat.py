@@ -1,0 +1,489 @@
+"""One-at-a-time (OAT) sweeps of the MLRF and the lowest natural frequencies (paper Table III).
+
+A sweep varies one *input* over given values with every other parameter held at a base design.
+An input is either a model parameter (it sets itself) or a named Table III input that sets
+several parameters at once, with the same ``{target: offset}`` mechanism as
+:func:`jaxvib.design.make_evaluator` (``inputs=``): each target takes ``x + offset``.
+
+Built-in Table III inputs (:data:`TABLE3_INPUTS`, offsets taken from the base design):
+
+``K_S``      the rear suspension springs K_SM and K_SB tied (the appendix 210 kN/m pair), N/m;
+``zeta_fp``  the front depot's centre zeta_fp moved with both its mounts zeta_fpF, zeta_fpB, m;
+``zeta_rp``  the rear depot likewise (zeta_rp, zeta_rpF, zeta_rpB), m.
+
+Numerics: one ``jax.jit(jax.vmap(evaluate_one))`` per (formulation, rule, input set), reused for
+every sweep value (:func:`compile_sweep`). Mode labels of the selected modes come from one more
+batched solve per (formulation, input set).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxvib.design import STATUS_NAMES, make_evaluator
+from jaxvib.mlrf import MlrfRule, bind, parse_rule
+from jaxvib.modal import mode_label, solve_modes
+from jaxvib.models import Model
+
+# name -> (kind, targets): "same" targets take the input's value (offset 0); "shift" targets
+# keep their base-design distance to the input's own parameter (offset = base[t] - base[name]).
+TABLE3_INPUTS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "K_S": ("same", ("K_SM", "K_SB")),
+    "zeta_fp": ("shift", ("zeta_fp", "zeta_fpF", "zeta_fpB")),
+    "zeta_rp": ("shift", ("zeta_rp", "zeta_rpF", "zeta_rpB")),
+}
+
+
+class SweepError(ValueError):
+    """A sweep request that cannot be run; the message names the input and the value."""
+
+
+def input_targets(name: str, base: Mapping[str, float], model: Model) -> dict[str, float]:
+    """``{target: offset}`` of input ``name`` at the base design (see module doc).
+
+    ``name`` is a :data:`TABLE3_INPUTS` key or any model parameter (then ``{name: 0.0}``).
+    """
+    if name in TABLE3_INPUTS:
+        kind, targets = TABLE3_INPUTS[name]
+        if kind == "same":
+            return {t: 0.0 for t in targets}
+        anchor = float(base[name])
+        return {t: float(base[t]) - anchor for t in targets}
+    if name in base:
+        return {name: 0.0}
+    raise SweepError(
+        f"sweep input {name!r} is neither a {model.name} parameter nor a Table III input "
+        f"({', '.join(TABLE3_INPUTS)})"
+    )
+
+
+def base_value(name: str, base: Mapping[str, float]) -> float:
+    """The input's value at the base design (its first target for a tied ``same`` input)."""
+    if name in TABLE3_INPUTS and TABLE3_INPUTS[name][0] == "same":
+        return float(base[TABLE3_INPUTS[name][1][0]])
+    return float(base[name])
+
+
+@dataclass(frozen=True)
+class CompiledSweep:
+    """Batched evaluator for one (formulation, rule, input set); call with arrays per input."""
+
+    model: Model
+    formulation: str
+    rule: MlrfRule
+    inputs: Mapping[str, Mapping[str, float]]
+    n_frequencies: int
+    _evaluate: object = field(repr=False)
+    _shares: object = field(repr=False)
+
+    def __call__(self, x: Mapping[str, np.ndarray], p: Mapping[str, float]) -> dict:
+        """Evaluate every point: ``x[input]`` (n,) in SI units, ``p`` the base design.
+
+        Returns numpy arrays: ``mlrf_hz`` (n,), ``mlrf_mode`` (n,) 0-based, ``status`` (n,),
+        ``frequencies_hz`` (n, k), ``mlrf_label`` list of n strings.
+        """
+        pj = {k: jnp.asarray(float(v), dtype=jnp.float64) for k, v in p.items()}
+        xj = {k: jnp.asarray(np.asarray(v, dtype=np.float64)) for k, v in x.items()}
+        out = {k: np.asarray(v) for k, v in self._evaluate(xj, pj).items()}
+        shares = np.asarray(self._shares(xj, pj))  # (n, n_dof, n_dof)
+        labels = []
+        for i, (mode, status) in enumerate(zip(out["mlrf_mode"], out["status"], strict=True)):
+            if status == 0:
+                labels.append(mode_label(self.model, shares[i][:, int(mode)]))
+            else:
+                labels.append(STATUS_NAMES[int(status)])
+        out["mlrf_label"] = labels
+        return out
+
+
+def compile_sweep(
+    model: Model,
+    *,
+    formulation: str,
+    rule: str | MlrfRule,
+    inputs: Mapping[str, Mapping[str, float]],
+    nominal: Mapping[str, float],
+    n_frequencies: int = 6,
+) -> CompiledSweep:
+    """Jit+vmap ``make_evaluator`` once for this (formulation, rule, inputs).
+
+    ``nominal`` binds a ``mac`` rule's reference shape (the design the sweep starts from).
+    """
+    if isinstance(rule, str):
+        rule = parse_rule(rule, model)
+    rule = bind(rule, model, nominal, formulation=formulation)
+    inputs = {n: dict(t) for n, t in inputs.items()}
+    evaluate_one = make_evaluator(
+        model, formulation=formulation, rule=rule, inputs=inputs, n_frequencies=n_frequencies
+    )
+
+    def dof_shares_one(x, p):
+        full = dict(p)
+        for name, offsets in inputs.items():
+            for target, offset in offsets.items():
+                full[target] = x[name] + offset
+        return solve_modes(model, full, formulation=formulation).dof_shares
+
+    return CompiledSweep(
+        model=model,
+        formulation=formulation,
+        rule=rule,
+        inputs=inputs,
+        n_frequencies=int(n_frequencies),
+        _evaluate=jax.jit(jax.vmap(evaluate_one, in_axes=(0, None))),
+        _shares=jax.jit(jax.vmap(dof_shares_one, in_axes=(0, None))),
+    )
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """One OAT sweep: the input's values (SI) and, per value, the MLRF and k lowest modes."""
+
+    name: str
+    formulation: str
+    rule: str
+    targets: Mapping[str, float]
+    values: np.ndarray  # (n,) SI units
+    mlrf_hz: np.ndarray  # (n,)
+    mlrf_mode: np.ndarray  # (n,) 0-based
+    mlrf_label: tuple[str, ...]
+    status: np.ndarray  # (n,) int8
+    frequencies_hz: np.ndarray  # (n, k)
+
+    def rows(self) -> list[dict]:
+        """One dict per sweep value (mode numbers 1-based, as the mode tables print them)."""
+        rows = []
+        for i, v in enumerate(self.values):
+            row = {
+                "input": self.name,
+                "value": float(v),
+                "formulation": self.formulation,
+                "rule": self.rule,
+                "mlrf_hz": float(self.mlrf_hz[i]),
+                "mlrf_mode": int(self.mlrf_mode[i]) + 1,
+                "mlrf_label": self.mlrf_label[i],
+                "status": STATUS_NAMES[int(self.status[i])],
+            }
+            for j, f in enumerate(self.frequencies_hz[i]):
+                row[f"f{j + 1}_hz"] = float(f)
+            rows.append(row)
+        return rows
+
+    def to_frame(self):
+        import pandas as pd
+
+        return pd.DataFrame(self.rows())
+
+
+def run_sweep(
+    model: Model,
+    base: Mapping[str, float],
+    name: str,
+    values: Sequence[float],
+    *,
+    formulation: str,
+    rule: str | MlrfRule,
+    n_frequencies: int = 6,
+    compiled: CompiledSweep | None = None,
+) -> SweepResult:
+    """Sweep input ``name`` over ``values`` (SI) from the ``base`` design.
+
+    Pass ``compiled`` (from :func:`compile_sweep` with ``inputs={name: input_targets(...)}``)
+    to reuse one compilation across calls.
+    """
+    values = np.asarray(values, dtype=np.float64).reshape(-1)
+    if values.size == 0:
+        raise SweepError(f"sweep of {name!r}: no values given")
+    if not np.all(np.isfinite(values)):
+        raise SweepError(f"sweep of {name!r}: values must be finite; got {values.tolist()}")
+    targets = input_targets(name, base, model)
+    if compiled is None:
+        compiled = compile_sweep(
+            model,
+            formulation=formulation,
+            rule=rule,
+            inputs={name: targets},
+            nominal=base,
+            n_frequencies=n_frequencies,
+        )
+    out = compiled({name: values}, base)
+    return SweepResult(
+        name=name,
+        formulation=compiled.formulation,
+        rule=compiled.rule.text,
+        targets=targets,
+        values=values,
+        mlrf_hz=out["mlrf_hz"],
+        mlrf_mode=out["mlrf_mode"],
+        mlrf_label=tuple(out["mlrf_label"]),
+        status=out["status"],
+        frequencies_hz=out["frequencies_hz"],
+    )
+
+
+def sweep_values(
+    values: str | None = None, range_: str | None = None, *, log: bool = False
+) -> np.ndarray:
+    """Sweep points from ``"v1,v2,..."`` or ``"LOW:HIGH:N"`` (linear; geometric with ``log``)."""
+    if (values is None) == (range_ is None):
+        raise SweepError("give exactly one of --values V1,V2,... or --range LOW:HIGH:N")
+    if values is not None:
+        try:
+            return np.array([float(v) for v in values.split(",") if v.strip()], dtype=np.float64)
+        except ValueError:
+            raise SweepError(f"--values must be comma-separated numbers; got {values!r}") from None
+    parts = range_.split(":")
+    try:
+        low, high, n = float(parts[0]), float(parts[1]), int(parts[2])
+        if len(parts) != 3:
+            raise ValueError
+    except (ValueError, IndexError):
+        raise SweepError(f"--range must be LOW:HIGH:N (N an integer); got {range_!r}") from None
+    if n < 1:
+        raise SweepError(f"--range {range_!r}: N must be >= 1; got {n}")
+    if log:
+        if low <= 0 or high <= 0:
+            raise SweepError(f"--range {range_!r} with --log needs LOW, HIGH > 0")
+        return np.geomspace(low, high, n)
+    return np.linspace(low, high, n)
+
+
+# --- Table III of the paper: the printed sweeps as data, run through the model --------------
+
+
+@dataclass(frozen=True)
+class Reading:
+    """One interpretation of a Table III sweep: the jaxvib input and the parameters it sets."""
+
+    name: str
+    input: str
+    targets: Mapping[str, float]
+
+
+@dataclass(frozen=True)
+class Table3Sweep:
+    """One Table III sweep: printed values and MLRFs, units and readings (table3.toml)."""
+
+    name: str
+    label: str
+    unit: str
+    si_unit: str
+    to_si: float  # printed value * to_si = SI value
+    baseline: float  # printed baseline row
+    appendix: str  # appendix parameter the baseline equals (after to_si)
+    default_reading: str
+    readings: Mapping[str, Reading]
+    values: np.ndarray  # printed values, (n,)
+    paper_hz: np.ndarray  # printed MLRF, (n,)
+
+    def values_si(self) -> np.ndarray:
+        return self.values * self.to_si
+
+    def from_si(self, values_si) -> np.ndarray:
+        return np.asarray(values_si, dtype=np.float64) / self.to_si
+
+
+def load_table3(data_dir) -> dict[str, Table3Sweep]:
+    """Read ``table3.csv`` and ``table3.toml`` from ``data_dir``; sweeps in table order."""
+    import tomllib
+    from pathlib import Path
+
+    import pandas as pd
+
+    data_dir = Path(data_dir)
+    csv_path, toml_path = data_dir / "table3.csv", data_dir / "table3.toml"
+    table = pd.read_csv(csv_path)
+    expected = ["sweep", "value", "value_unit", "mlrf_hz"]
+    if list(table.columns[:4]) != expected:
+        raise SweepError(f"{csv_path}: columns must start {expected}; got {list(table.columns)}")
+    with open(toml_path, "rb") as fh:
+        meta = tomllib.load(fh).get("sweeps", {})
+    sweeps = {}
+    for name in dict.fromkeys(table["sweep"]):
+        if name not in meta:
+            raise SweepError(f"{toml_path}: no [sweeps.{name}] for the CSV's sweep {name!r}")
+        m = meta[name]
+        rows = table[table["sweep"] == name]
+        units = set(rows["value_unit"])
+        if units != {m["unit"].split(" ")[0]}:
+            raise SweepError(
+                f"{csv_path}: sweep {name!r} value_unit {sorted(units)} does not match "
+                f"{toml_path} [sweeps.{name}] unit = {m['unit']!r}"
+            )
+        readings = {
+            r: Reading(r, spec["input"], {t: float(o) for t, o in spec["targets"].items()})
+            for r, spec in m["readings"].items()
+        }
+        if m["default_reading"] not in readings:
+            raise SweepError(
+                f"{toml_path}: [sweeps.{name}] default_reading {m['default_reading']!r} "
+                f"is not one of {list(readings)}"
+            )
+        if float(m["baseline"]) not in set(rows["value"].astype(float)):
+            raise SweepError(f"{toml_path}: [sweeps.{name}] baseline {m['baseline']} not in CSV")
+        sweeps[name] = Table3Sweep(
+            name=name,
+            label=m["label"],
+            unit=m["unit"],
+            si_unit=m["si_unit"],
+            to_si=float(m["to_si"]),
+            baseline=float(m["baseline"]),
+            appendix=m["appendix"],
+            default_reading=m["default_reading"],
+            readings=readings,
+            values=rows["value"].to_numpy(dtype=np.float64),
+            paper_hz=rows["mlrf_hz"].to_numpy(dtype=np.float64),
+        )
+    return sweeps
+
+
+def table3_inputs(sweeps: Mapping[str, Table3Sweep]) -> dict[str, dict[str, float]]:
+    """Every input any reading uses, ``{input: {target: offset}}`` (one evaluator for all)."""
+    inputs: dict[str, dict[str, float]] = {}
+    for sweep in sweeps.values():
+        for reading in sweep.readings.values():
+            targets = dict(reading.targets)
+            if inputs.setdefault(reading.input, targets) != targets:
+                raise SweepError(
+                    f"table3.toml: input {reading.input!r} has two target sets: "
+                    f"{inputs[reading.input]} and {targets} ([sweeps.{sweep.name}])"
+                )
+    return inputs
+
+
+def run_table3(
+    model: Model,
+    base: Mapping[str, float],
+    sweeps: Mapping[str, Table3Sweep],
+    *,
+    formulations: Sequence[str],
+    rules: Sequence[str],
+    n_frequencies: int | None = None,
+):
+    """Every sweep and reading for every (formulation, rule): a long pandas DataFrame.
+
+    Columns: ``sweep, value, paper_hz, jaxvib_hz, rule, formulation`` then ``reading, input,
+    value_si, mlrf_mode`` (1-based), ``mlrf_label, status, abs_err_hz, rel_err``.
+    ``nearest_hz`` is the model frequency (of all ``n_frequencies``, default every mode)
+    closest to the paper's value: the best any selection rule could do at that point.
+    One compile per (formulation, rule): the evaluator takes every input at once and each
+    sweep's points hold the other inputs at the base design.
+    """
+    import pandas as pd
+
+    inputs = table3_inputs(sweeps)
+    n_frequencies = model.n_dof if n_frequencies is None else int(n_frequencies)
+    for name, targets in inputs.items():
+        for target in targets:
+            if target not in base:
+                raise SweepError(f"table3.toml: input {name!r} target {target!r} is no parameter")
+    anchor = {
+        name: float(base[next(iter(t))]) - next(iter(t.values())) for name, t in inputs.items()
+    }
+    blocks, x = [], {name: [] for name in inputs}
+    for sweep in sweeps.values():
+        for reading in sweep.readings.values():
+            blocks.append((sweep, reading))
+            for name in inputs:
+                if name == reading.input:
+                    x[name].append(sweep.values_si())
+                else:
+                    x[name].append(np.full(sweep.values.size, anchor[name]))
+    x = {name: np.concatenate(v) for name, v in x.items()}
+    frames = []
+    for formulation in formulations:
+        for rule in rules:
+            compiled = compile_sweep(
+                model,
+                formulation=formulation,
+                rule=rule,
+                inputs=inputs,
+                nominal=base,
+                n_frequencies=n_frequencies,
+            )
+            out = compiled(x, base)
+            start = 0
+            for sweep, reading in blocks:
+                sl = slice(start, start + sweep.values.size)
+                start = sl.stop
+                jax_hz = out["mlrf_hz"][sl]
+                frame = pd.DataFrame(
+                    {
+                        "sweep": sweep.name,
+                        "value": sweep.values,
+                        "paper_hz": sweep.paper_hz,
+                        "jaxvib_hz": jax_hz,
+                        "rule": rule,
+                        "formulation": formulation,
+                        "reading": reading.name,
+                        "input": reading.input,
+                        "value_si": sweep.values_si(),
+                        "mlrf_mode": out["mlrf_mode"][sl] + 1,
+                        "mlrf_label": out["mlrf_label"][sl],
+                        "status": [STATUS_NAMES[int(s)] for s in out["status"][sl]],
+                        "abs_err_hz": jax_hz - sweep.paper_hz,
+                        "rel_err": (jax_hz - sweep.paper_hz) / sweep.paper_hz,
+                        "nearest_hz": _nearest(out["frequencies_hz"][sl], sweep.paper_hz),
+                    }
+                )
+                frames.append(frame)
+    return pd.concat(frames, ignore_index=True)
+
+
+def _nearest(frequencies: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Per row, the natural frequency closest to ``target`` (any mode: what no rule can beat)."""
+    idx = np.nanargmin(np.abs(frequencies - target[:, None]), axis=1)
+    return frequencies[np.arange(target.size), idx]
+
+
+def pearson(a: np.ndarray, b: np.ndarray) -> float:
+    """Pearson correlation of two curves; NaN when undefined (NaN point, constant curve)."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if a.size < 2 or not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        return float("nan")
+    da, db = a - a.mean(), b - b.mean()
+    na, nb = np.sqrt(da @ da), np.sqrt(db @ db)
+    scale = max(np.abs(a).max(), np.abs(b).max(), 1.0)
+    if na <= 1e-9 * scale * np.sqrt(a.size) or nb <= 1e-9 * scale * np.sqrt(a.size):
+        return float("nan")
+    return float(da @ db / (na * nb))
+
+
+def table3_metrics(results):
+    """Per (sweep, reading, rule, formulation): mean and max |relative error| and Pearson r.
+
+    ``pearson`` is NaN where undefined: a NaN point (no mode passed the rule) or a constant
+    jaxvib curve (then ``pearson_note`` says which).
+    """
+    import pandas as pd
+
+    rows = []
+    keys = ["sweep", "reading", "input", "rule", "formulation"]
+    for key, group in results.groupby(keys, sort=False):
+        rel = np.abs(group["rel_err"].to_numpy())
+        jax_hz = group["jaxvib_hz"].to_numpy()
+        r = pearson(group["paper_hz"].to_numpy(), jax_hz)
+        note = ""
+        if not np.all(np.isfinite(jax_hz)):
+            note = f"{int(np.sum(~np.isfinite(jax_hz)))} point(s) without a mode"
+        elif np.isnan(r):
+            note = "jaxvib curve constant"
+        rows.append(
+            dict(
+                zip(keys, key, strict=True),
+                mean_rel_err=float(np.nanmean(rel)) if np.any(np.isfinite(rel)) else np.nan,
+                max_rel_err=float(np.nanmax(rel)) if np.any(np.isfinite(rel)) else np.nan,
+                pearson=r,
+                pearson_note=note,
+                nearest_mean_rel_err=float(
+                    np.mean(np.abs(group["nearest_hz"] / group["paper_hz"] - 1.0))
+                ),
+                n_points=int(group.shape[0]),
+            )
+        )
+    return pd.DataFrame(rows)
