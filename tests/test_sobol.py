@@ -12,6 +12,7 @@ from jaxvib.sensitivity.sobol import (
     sobol_indices,
     split_outputs,
     stack_design,
+    study_sensitivity,
 )
 
 PI = np.pi
@@ -177,3 +178,94 @@ def test_adaptive_growth_evaluates_each_point_once_and_stops_at_target():
         ishigami, ppfs, n_start=256, target_halfwidth=1e-6, max_n=1024, seed=3, n_boot=100
     )
     assert capped.n == 1024 and not cdata["converged"]
+
+
+# --- the study driver, with a closed-form stand-in for the engine's BatchEvaluator ----------
+
+SMALL_STUDY = """
+[study]
+model = "howitzer"
+design = "sobol"
+n_samples = 256
+seed = 7
+[vary.K_t]
+distribution = "uniform"
+low = 1.5e5
+high = 3.5e5
+[vary.m_t]
+distribution = "truncnormal"
+mean = 95.8
+sd = 5.0
+low = 80.0
+high = 110.0
+"""
+C1, C2, M0 = 1e-5, 0.1, 95.8
+
+
+class FakeEvaluator:
+    """f = C1 K_t + C2 (m_t - M0)^2 with its exact gradients; status 1 where ``fail(x)``."""
+
+    def __init__(self, fail=None):
+        self.fail = fail
+        self.calls = 0
+
+    def __call__(self, inputs):
+        self.calls += 1
+        k, m = inputs["K_t"], inputs["m_t"]
+        status = np.zeros(k.size, dtype=np.int8)
+        if self.fail is not None:
+            status[self.fail(k, m)] = 1
+        f = np.where(status == 0, C1 * k + C2 * (m - M0) ** 2, np.nan)
+        return {
+            "mlrf_hz": f,
+            "status": status,
+            "mlrf_label": np.where(m > M0, "heavy", "light"),
+            "grad_K_t": np.full(k.size, C1),
+            "grad_m_t": 2 * C2 * (m - M0),
+        }
+
+
+def test_study_driver_wires_design_gradients_and_constants():
+    from jaxvib.study import parse_study_text
+
+    study = parse_study_text(SMALL_STUDY, source="small.toml")
+    res = study_sensitivity(study, n=2048, n_boot=400, evaluator=FakeEvaluator())
+    s, g = res.sobol, res.dgsm
+    assert s.names == ("K_t", "m_t") and s.n == 2048 and res.n_evaluations == 2048 * 4
+    # the A matrix the driver used, rebuilt independently: DGSM must be its mean g^2
+    unit = saltelli_unit(2, 0, 2048, seed=7, sequence="sobol")
+    a, _, _ = saltelli_design(unit, [v.ppf for v in study.varied])
+    nu_m = np.mean((2 * C2 * (a[:, 1] - M0)) ** 2)
+    np.testing.assert_allclose(g.nu, [C1**2, nu_m], rtol=1e-12)
+    var_k, var_m = (v.variance() for v in study.varied)
+    np.testing.assert_allclose(
+        g.bound, [C1**2 * (2e5) ** 2 / PI**2 / s.variance, nu_m * 25.0 / s.variance], rtol=1e-12
+    )
+    mean_gm = np.mean(2 * C2 * (a[:, 1] - M0))
+    np.testing.assert_allclose(
+        g.linear_share, [C1**2 * var_k / s.variance, mean_gm**2 * var_m / s.variance], rtol=1e-12
+    )
+    # additive f: S_i = ST_i = Var_i(f) / Var f, exact from the input distributions
+    rng_m = study.varied[1].ppf(np.random.default_rng(0).random(2_000_000))
+    v1, v2 = C1**2 * var_k, np.var(C2 * (rng_m - M0) ** 2)
+    exact = np.array([v1, v2]) / (v1 + v2)
+    assert_inside_widened_ci(s.s1, s.s1_ci, exact)
+    assert_inside_widened_ci(s.st, s.st_ci, exact)
+    assert set(res.labels) == {"heavy", "light"} and sum(res.labels.values()) == 2048
+    meta = res.metadata()
+    assert meta["study_hash"] == study.content_hash() and meta["seed"] == "7"
+    assert [r["parameter"] for r in res.rows()] == ["K_t", "m_t"]
+
+
+def test_study_driver_drops_failed_designs_and_grows():
+    from jaxvib.study import parse_study_text
+
+    study = parse_study_text(SMALL_STUDY, source="small.toml")
+    fake = FakeEvaluator(fail=lambda k, m: m > 108.0)
+    res = study_sensitivity(
+        study, n=256, target_halfwidth=1e-9, max_n=1024, n_boot=100, evaluator=fake
+    )
+    assert fake.calls == 3  # N = 256, 512, 1024: each new block evaluated once
+    assert not res.converged and res.sobol.n + res.sobol.n_dropped == 1024
+    assert res.sobol.n_dropped > 0 and res.n_failed >= res.sobol.n_dropped
+    assert res.dgsm.n == 1024  # the gradients of failed designs are finite here

@@ -62,6 +62,15 @@ class LocalSensitivity:
     mlrf_label: str
     rows: tuple[LocalRow, ...]
     rel_step: float | None  # FD relative step, None without FD
+    frequencies_hz: tuple[float, ...] = ()  # all natural frequencies of the design, ascending
+
+    @property
+    def neighbour_gap(self) -> float:
+        """Relative distance of the selected frequency to its nearest neighbour (a small gap
+        makes the eigenvalue's derivative change fast: near-degenerate modes)."""
+        f = np.asarray(self.frequencies_hz)
+        others = np.delete(f, self.mlrf_mode)
+        return float(np.min(np.abs(others - self.mlrf_hz)) / self.mlrf_hz)
 
     def top(self, n: int | None) -> tuple[LocalRow, ...]:
         return self.rows if n is None or n <= 0 else self.rows[:n]
@@ -92,6 +101,7 @@ class LocalSensitivity:
             "mlrf_mode": self.mlrf_mode + 1,
             "mlrf_label": self.mlrf_label,
             "fd_rel_step": self.rel_step,
+            "neighbour_gap": self.neighbour_gap,
             "parameters": rows,
         }
 
@@ -210,6 +220,7 @@ def local_sensitivity(
         mlrf_label=report.mlrf_label,
         rows=tuple(rows),
         rel_step=rel_step if fd else None,
+        frequencies_hz=tuple(float(v) for v in report.frequencies_hz),
     )
 
 
