@@ -472,7 +472,7 @@ def table3_metrics(results):
         if not np.all(np.isfinite(jax_hz)):
             note = f"{int(np.sum(~np.isfinite(jax_hz)))} point(s) without a mode"
         elif np.isnan(r):
-            note = "jaxvib curve constant"
+            note = f"jaxvib curve constant (range {np.ptp(jax_hz):.1e} Hz)"
         rows.append(
             dict(
                 zip(keys, key, strict=True),

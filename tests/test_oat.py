@@ -1,0 +1,159 @@
+"""One-at-a-time sweeps (jaxvib.sensitivity.oat, ``jaxvib sweep``) against analyse() at the
+appendix design and against scipy.linalg.eigh on matrices assembled for the sweep points."""
+
+from __future__ import annotations
+
+import json
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.linalg
+from typer.testing import CliRunner
+
+from jaxvib.assemble import mass_stiffness
+from jaxvib.cli import app
+from jaxvib.design import analyse
+from jaxvib.mlrf import DEFAULT_RULE
+from jaxvib.sensitivity.oat import (
+    SweepError,
+    compile_sweep,
+    input_targets,
+    pearson,
+    run_sweep,
+    sweep_values,
+)
+
+K_S_VALUES = np.array([5.0e4, 2.1e5, 4.0e5])  # 2.1e5 N/m: the appendix K_SM = K_SB
+
+
+def scipy_frequencies(model, params, formulation):
+    """All natural frequencies (Hz) from scipy's generalized symmetric eigensolver."""
+    p = {k: jnp.asarray(float(v), dtype=jnp.float64) for k, v in params.items()}
+    m, k = mass_stiffness(model, p, formulation=formulation)
+    w2 = scipy.linalg.eigh(np.asarray(k), np.asarray(m), eigvals_only=True)
+    return np.sqrt(np.clip(w2, 0.0, None)) / (2 * np.pi)
+
+
+@pytest.fixture(scope="module")
+def k_s_sweep(model, nominal):
+    return run_sweep(
+        model, nominal, "K_S", K_S_VALUES, formulation="paper", rule=DEFAULT_RULE, n_frequencies=6
+    )
+
+
+def test_table3_inputs_set_their_targets(model, nominal):
+    assert input_targets("K_S", nominal, model) == {"K_SM": 0.0, "K_SB": 0.0}
+    fp = input_targets("zeta_fp", nominal, model)
+    assert fp["zeta_fp"] == 0.0 and fp["zeta_fpB"] == pytest.approx(0.0, abs=1e-12)
+    assert fp["zeta_fpF"] == pytest.approx(3.12 - 2.26, abs=1e-12)
+    assert input_targets("m_dv", nominal, model) == {"m_dv": 0.0}
+    with pytest.raises(SweepError, match="nope"):
+        input_targets("nope", nominal, model)
+
+
+def test_sweep_at_baseline_equals_analyse(model, nominal, k_s_sweep):
+    report = analyse(model, nominal, formulation="paper", rule=DEFAULT_RULE)
+    i = 1  # K_S = 2.1e5 is the appendix design
+    assert k_s_sweep.mlrf_hz[i] == pytest.approx(report.mlrf_hz, rel=1e-10)
+    assert int(k_s_sweep.mlrf_mode[i]) == report.mlrf_mode
+    assert k_s_sweep.mlrf_label[i] == report.mlrf_label
+    np.testing.assert_allclose(k_s_sweep.frequencies_hz[i], report.frequencies_hz[:6], rtol=1e-10)
+
+
+def test_k_s_sweep_against_scipy(model, nominal, k_s_sweep):
+    # eigenvalues span 2.5 .. 7.4e4 rad^2/s^2; float64 Cholesky reduction keeps ~1e-9 relative
+    for i in (0, 2):
+        p = dict(nominal, K_SM=K_S_VALUES[i], K_SB=K_S_VALUES[i])
+        ref = scipy_frequencies(model, p, "paper")
+        np.testing.assert_allclose(k_s_sweep.frequencies_hz[i], ref[:6], rtol=1e-7)
+        assert k_s_sweep.mlrf_hz[i] == pytest.approx(ref[int(k_s_sweep.mlrf_mode[i])], rel=1e-7)
+        assert k_s_sweep.status[i] == 0
+    # the rear-tyre hop stiffens with the rear springs
+    assert k_s_sweep.mlrf_hz[0] < k_s_sweep.mlrf_hz[1] < k_s_sweep.mlrf_hz[2]
+
+
+def test_moved_block_against_scipy(model, nominal):
+    values = np.array([0.5, 3.0])
+    compiled = compile_sweep(
+        model,
+        formulation="absolute",
+        rule="lowest",
+        inputs={"zeta_fp": input_targets("zeta_fp", nominal, model)},
+        nominal=nominal,
+        n_frequencies=4,
+    )
+    result = run_sweep(
+        model, nominal, "zeta_fp", values, formulation="absolute", rule="lowest", compiled=compiled
+    )
+    for i, z in enumerate(values):
+        p = dict(nominal, zeta_fp=z, zeta_fpB=z, zeta_fpF=z + 0.86)
+        ref = scipy_frequencies(model, p, "absolute")
+        np.testing.assert_allclose(result.frequencies_hz[i], ref[:4], rtol=1e-7)
+        assert result.mlrf_hz[i] == pytest.approx(ref[0], rel=1e-7)
+    # the same compiled sweep is reused for new values (one compile per formulation/rule/input)
+    again = run_sweep(
+        model,
+        nominal,
+        "zeta_fp",
+        values[::-1],
+        formulation="absolute",
+        rule="lowest",
+        compiled=compiled,
+    )
+    np.testing.assert_allclose(again.mlrf_hz, result.mlrf_hz[::-1], rtol=1e-12)
+
+
+def test_sweep_values_parsing():
+    np.testing.assert_allclose(sweep_values("5e3, 5e4,5e5"), [5e3, 5e4, 5e5])
+    np.testing.assert_allclose(sweep_values(range_="1:3:3"), [1.0, 2.0, 3.0])
+    np.testing.assert_allclose(sweep_values(range_="1e3:1e5:3", log=True), [1e3, 1e4, 1e5])
+    for bad in ({"values": "1,x"}, {"range_": "1:2"}, {"range_": "0:2:3", "log": True}, {}):
+        with pytest.raises(SweepError):
+            sweep_values(**bad)
+    with pytest.raises(SweepError):
+        sweep_values("1", "1:2:3")
+
+
+def test_pearson_against_numpy():
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=7), rng.normal(size=7)
+    assert pearson(a, b) == pytest.approx(np.corrcoef(a, b)[0, 1], rel=1e-12)
+    assert np.isnan(pearson(a, np.full(7, 3.0)))  # constant curve: undefined
+    assert np.isnan(pearson(a, np.r_[b[:-1], np.nan]))
+
+
+def test_cli_sweep_json_and_file(tmp_path, k_s_sweep):
+    out = tmp_path / "sweep.csv"
+    result = CliRunner().invoke(
+        app,
+        [
+            "sweep",
+            "--param",
+            "m_dv",
+            "--values",
+            "1000,1308",
+            "--k",
+            "3",
+            "--out",
+            str(out),
+            "--json",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.stdout)
+    assert data["targets"] == {"m_dv": 0.0} and len(data["rows"]) == 2
+    # m_dv = 1308 kg is the appendix design: same MLRF as the K_S sweep's baseline point
+    assert data["rows"][1]["mlrf_hz"] == pytest.approx(float(k_s_sweep.mlrf_hz[1]), rel=1e-10)
+    import pandas as pd
+
+    frame = pd.read_csv(out)
+    assert list(frame["value"]) == [1000.0, 1308.0]
+    assert {"mlrf_hz", "mlrf_mode", "mlrf_label", "f1_hz", "f3_hz"} <= set(frame.columns)
+
+
+def test_cli_sweep_bad_input():
+    result = CliRunner().invoke(app, ["sweep", "--param", "nope", "--values", "1"])
+    assert result.exit_code == 2 and "nope" in result.output
+    result = CliRunner().invoke(app, ["sweep", "--param", "K_t"])
+    assert result.exit_code == 2 and "--values" in result.output
