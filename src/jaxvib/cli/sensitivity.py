@@ -12,6 +12,7 @@ from jaxvib.cli.common import UsageError, cli_errors, echo_json, load_parameters
 from jaxvib.cli.modes import RULE_HELP
 from jaxvib.mlrf import DEFAULT_RULE
 
+NEGLIGIBLE_ELASTICITY = 1e-8  # FD rounding noise of an elasticity at h = 1e-5 |p| is ~1e-10
 DEFAULT_N = 4096  # base rows: 4096 (d + 2) = 32768 MLRF evaluations for the default study
 
 
@@ -128,10 +129,19 @@ def _print_local(res, top: int | None) -> None:
         )
         if fd:
             flag = " mode switch" if r.fd_mode_switched else ""
-            line += f"  {r.fd_gradient:12.5g} {r.fd_rel_error:9.2e}{flag}"
+            # below |e| ~ 1e-8 the FD difference is rounding noise: show it as an elasticity
+            err = (
+                f"{r.fd_rel_error:9.2e}"
+                if abs(r.elasticity) > NEGLIGIBLE_ELASTICITY
+                else f"|de|={abs(r.fd_elasticity - r.elasticity):.0e}"
+            )
+            line += f"  {r.fd_gradient:12.5g} {err:>9}{flag}"
         typer.echo(line)
     if fd:
-        typer.echo(f"central differences with h = {res.rel_step:g} |p|")
+        typer.echo(
+            f"central differences with h = {res.rel_step:g} |p|; where |elasticity| < "
+            f"{NEGLIGIBLE_ELASTICITY:g} the check compares elasticities (|de|) instead"
+        )
 
 
 def register(app: typer.Typer) -> None:

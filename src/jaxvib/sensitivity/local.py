@@ -42,6 +42,7 @@ class LocalRow:
     gradient: float
     elasticity: float
     fd_gradient: float = float("nan")  # central difference; NaN if not asked
+    fd_elasticity: float = float("nan")  # the FD derivative as an elasticity (p / f) df/dp
     fd_step: float = float("nan")  # absolute step h (SI units)
     fd_mode_switched: bool = False  # the selected mode index differs at p +- h
 
@@ -89,6 +90,7 @@ class LocalSensitivity:
             if self.rel_step is not None:
                 row.update(
                     fd_gradient=r.fd_gradient,
+                    fd_elasticity=r.fd_elasticity,
                     fd_step=r.fd_step,
                     fd_rel_error=r.fd_rel_error,
                     fd_mode_switched=r.fd_mode_switched,
@@ -199,7 +201,12 @@ def local_sensitivity(
         extra = {}
         if name in fd_values:
             d, h, switched = fd_values[name]
-            extra = {"fd_gradient": d, "fd_step": h, "fd_mode_switched": switched}
+            extra = {
+                "fd_gradient": d,
+                "fd_elasticity": d * float(value) / f,
+                "fd_step": h,
+                "fd_mode_switched": switched,
+            }
         unit = specs[name].unit if name in specs else ""
         rows.append(
             LocalRow(

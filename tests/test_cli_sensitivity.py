@@ -1,0 +1,124 @@
+"""``jaxvib sensitivity`` and ``jaxvib gradient`` through typer's CliRunner on small cases."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+from jaxvib.cli import app
+
+STUDY = """
+[study]
+model = "howitzer"
+design = "sobol"
+n_samples = 256
+seed = 7
+chunk_size = 512
+[outputs]
+n_frequencies = 2
+gradients = false
+[vary.K_t]
+distribution = "uniform"
+low = 1.5e5
+high = 3.5e5
+[vary.m_t]
+distribution = "truncnormal"
+mean = 95.8
+sd = 5.0
+low = 80.0
+high = 110.0
+"""
+
+
+@pytest.fixture(scope="module")
+def runner():
+    return CliRunner()
+
+
+@pytest.fixture(scope="module")
+def study_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("study") / "small.toml"
+    path.write_text(STUDY)
+    return path
+
+
+@pytest.fixture(scope="module")
+def sensitivity_json(runner, study_file, tmp_path_factory):
+    out = tmp_path_factory.mktemp("sens")
+    args = ["sensitivity", str(study_file), "--n", "256", "--bootstrap", "200"]
+    result = runner.invoke(app, [*args, "--out", str(out), "--json"])
+    assert result.exit_code == 0, result.output
+    return json.loads(result.stdout), out
+
+
+def test_sensitivity_json(sensitivity_json):
+    obj, out = sensitivity_json
+    assert list(obj["parameters"]) == ["K_t", "m_t"]
+    assert obj["n"] == 256 and obj["n_evaluations"] == 256 * 4 and obj["n_failed"] == 0
+    for name, p in obj["parameters"].items():
+        for key in ("S1", "ST"):
+            lo, hi = p[key]["ci"]
+            assert lo <= p[key]["value"] <= hi, (name, key)
+        # Sobol-Kucherenko: ST <= bound (a theorem); allow the estimate's own interval
+        assert p["dgsm_bound"] >= p["ST"]["ci"][0]
+    # the MLRF here is a tyre mode, f ~ sqrt(K / m): K_t and m_t act almost additively and
+    # almost linearly over these ranges, so the three measures agree to the CI width
+    k = obj["parameters"]["K_t"]
+    assert k["S1"]["value"] == pytest.approx(k["linear_share"], abs=0.15)
+    assert sum(p["S1"]["value"] for p in obj["parameters"].values()) == pytest.approx(1, abs=0.1)
+    # Parquet file with the same numbers and provenance
+    table = pq.read_table(out / "sobol.parquet")
+    meta = {k.decode(): v.decode() for k, v in table.schema.metadata.items()}
+    assert meta["n"] == "256" and meta["seed"] == "7" and meta["study_hash"] == obj["study_hash"]
+    frame = table.to_pandas().set_index("parameter")
+    np.testing.assert_allclose(frame.loc["K_t", "S1"], k["S1"]["value"], rtol=1e-15)
+    np.testing.assert_allclose(
+        frame.loc["m_t", "dgsm_bound"], obj["parameters"]["m_t"]["dgsm_bound"]
+    )
+
+
+def test_sensitivity_table_with_target(runner, study_file, tmp_path):
+    args = ["sensitivity", str(study_file), "--n", "128", "--bootstrap", "100"]
+    result = runner.invoke(
+        app, [*args, "--target-halfwidth", "1e-6", "--max-n", "256", "--out", str(tmp_path)]
+    )
+    assert result.exit_code == 0, result.output
+    text = result.stdout
+    assert "N = 256 base rows" in text and "NOT reached" in text
+    assert "K_t" in text and "DGSM bound" in text
+    assert (tmp_path / "sobol.parquet").exists()
+
+
+def test_sensitivity_bad_input(runner, study_file, tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(STUDY.replace("low = 1.5e5", "low = 5.5e5"))
+    result = runner.invoke(app, ["sensitivity", str(bad), "--n", "64"])
+    assert result.exit_code == 2 and "error:" in result.output and "K_t" in result.output
+    result = runner.invoke(app, ["sensitivity", str(study_file), "--n", "1"])
+    assert result.exit_code == 2 and "--n" in result.output
+
+
+def test_gradient_command(runner, tmp_path):
+    png = tmp_path / "tornado.png"
+    args = ["gradient", "--set", "K_t=3e5", "--top", "5", "--fd", "--tornado", str(png)]
+    result = runner.invoke(app, [*args, "--json"])
+    assert result.exit_code == 0, result.output
+    obj = json.loads(result.stdout)
+    rows = obj["parameters"]
+    assert len(rows) == 5 and rows[0]["name"] == "m_t"
+    assert rows[0]["elasticity"] == pytest.approx(-0.5, abs=1e-6)
+    assert obj["mlrf_hz"] > 11.0  # a stiffer tyre than the appendix's 2.4e5 N/m
+    for row in rows:
+        assert not row["fd_mode_switched"]
+        if abs(row["elasticity"]) > 1e-6:  # resolvable by FD: relative check
+            assert row["fd_rel_error"] < 1e-5, row
+        else:  # the mode does not feel it (|e| ~ 1e-29): FD must see nothing either
+            assert abs(row["fd_elasticity"] - row["elasticity"]) < 1e-8, row
+    assert sum(abs(r["elasticity"]) > 1e-6 for r in rows) >= 4  # m_t, K_t, K_SM, K_SB
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    result = runner.invoke(app, ["gradient", "--formulation", "bogus"])
+    assert result.exit_code == 2 and "error:" in result.output
