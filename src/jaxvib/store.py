@@ -90,10 +90,15 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
+def _text(value: bytes | str) -> str:
+    return value.decode() if isinstance(value, bytes) else value
+
+
 def write_part(out_dir: Path, chunk: int, table: pa.Table, metadata: dict[str, str]) -> Path:
     """Write ``table`` as chunk ``chunk``'s part atomically (temporary name, fsync, rename)."""
     out_dir = Path(out_dir)
-    table = table.replace_schema_metadata({**(table.schema.metadata or {}), **metadata})
+    old = {_text(k): _text(v) for k, v in (table.schema.metadata or {}).items()}
+    table = table.replace_schema_metadata({**old, **metadata})
     tmp = out_dir / temporary_name(chunk)
     final = out_dir / part_name(chunk)
     with open(tmp, "wb") as handle:

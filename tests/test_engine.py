@@ -1,0 +1,287 @@
+"""The study engine: batch evaluator vs scipy, no recompiles, chunk-size invariance, resume,
+refusal of a different study, failed samples kept and flagged, gradients vs differences."""
+
+from __future__ import annotations
+
+import shutil
+
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+import scipy.linalg
+
+import jaxvib.sampling
+from jaxvib import engine, store
+from jaxvib.assemble import mass_stiffness
+from jaxvib.modal import mode_label
+from jaxvib.models import HOWITZER
+from jaxvib.study import parse_study_text
+from jaxvib.summary import summarize_directory
+
+# A cheap study: 3 inputs, plain Monte Carlo, 4 frequencies, no gradients.
+STUDY_TEXT = """
+[study]
+design = "mc"
+n_samples = 5000
+seed = 7
+chunk_size = 1000
+output_dir = "unused"
+[outputs]
+n_frequencies = 4
+gradients = false
+[vary.K_S]
+same = ["K_SM", "K_SB"]
+distribution = "uniform"
+low = 5.0e3
+high = 5.0e5
+[vary.K_t]
+distribution = "uniform"
+low = 5.0e3
+high = 5.0e5
+[vary.m_dv]
+distribution = "uniform"
+low = 500.0
+high = 1500.0
+"""
+
+
+def frame(out_dir) -> pd.DataFrame:
+    df = pd.read_parquet(out_dir)
+    df["mlrf_label"] = df["mlrf_label"].astype(str)
+    df["status"] = df["status"].astype(str)
+    return df.sort_values("sample_id").reset_index(drop=True)
+
+
+@pytest.fixture(scope="module")
+def study():
+    return parse_study_text(STUDY_TEXT, source="test_engine.py")
+
+
+@pytest.fixture(scope="module")
+def evaluator(study):
+    return engine.build_batch_evaluator(study)
+
+
+@pytest.fixture(scope="module")
+def reference_run(study, evaluator, tmp_path_factory):
+    """An uninterrupted run (chunk size 1000) that the resume tests copy and damage."""
+    out = tmp_path_factory.mktemp("ref") / "run"
+    info = engine.run_study(study, out, progress=False, evaluator=evaluator)
+    return out, info, frame(out)
+
+
+def copy_run(reference_run, tmp_path):
+    out = tmp_path / "run"
+    shutil.copytree(reference_run[0], out)
+    return out
+
+
+def test_evaluator_matches_scipy_eigh(study, evaluator):
+    x = jaxvib.sampling.sample_inputs(study, 10, 15)
+    out = evaluator(x)
+    model = HOWITZER
+    for i in range(5):
+        p = dict(study.parameters)
+        for v in study.varied:
+            for target, offset in v.targets.items():
+                p[target] = x[v.name][i] + offset
+        m, k = mass_stiffness(
+            model, {n: jnp.float64(val) for n, val in p.items()}, formulation="paper"
+        )
+        m, k = np.asarray(m), np.asarray(k)
+        lam, shapes = scipy.linalg.eigh(k, m)  # M-normalised columns
+        f = np.sqrt(lam) / (2 * np.pi)
+        # eigenvalues of a well-conditioned 23x23 pencil: agreement to ~1e-10 relative
+        np.testing.assert_allclose(out["frequencies_hz"][i], f[:4], rtol=1e-8)
+        j = out["mlrf_mode"][i]
+        assert out["status"][i] == 0
+        assert out["mlrf_hz"][i] == pytest.approx(f[j], rel=1e-8)
+        shares = shapes[:, j] * (m @ shapes[:, j])
+        named = out["mlrf_label"][i].split(" + ")
+        if len(named) == 1:
+            assert named[0] == mode_label(model, shares)
+        # The label names the DOF(s) with the largest kinetic-energy shares. The rear tyre
+        # hops are nearly degenerate here (relative gaps ~1e-6, ~25 % share each), so which
+        # of near-equal shares comes first depends on the eigensolver: compare shares, not
+        # names, with a tolerance of 0.02 in share.
+        index = {lab: d for d, lab in enumerate(model.dof_labels)}
+        top = np.sort(shares)[::-1]
+        for rank, lab in enumerate(named):
+            assert shares[index[lab]] >= top[rank] - 0.02, (out["mlrf_label"][i], top[:4])
+
+
+def test_any_batch_size_compiles_once(study, evaluator):
+    x = jaxvib.sampling.sample_inputs(study, 0, 2500)
+    whole = evaluator(x)
+    small = evaluator({k: v[:3] for k, v in x.items()})
+    assert evaluator.compilations == 1  # 2500 = 1000 + 1000 + padded 500; 3 = padded 3
+    np.testing.assert_array_equal(small["mlrf_hz"], whole["mlrf_hz"][:3])
+    assert whole["frequencies_hz"].shape == (2500, 4)
+
+
+def test_run_writes_every_row(study, reference_run):
+    out, info, df = reference_run
+    assert info["computed"] == 5 and info["complete"] and info["compilations"] == 1
+    assert sorted(p.name for p in out.iterdir()) == [
+        "_manifest.json",
+        "_study.toml",
+        *[store.part_name(c) for c in range(5)],
+    ]
+    assert list(df.columns) == engine.result_columns(study)
+    np.testing.assert_array_equal(df["sample_id"], np.arange(5000))
+    x = jaxvib.sampling.sample_inputs(study, 0, 5000)
+    for name in study.varied_names:
+        np.testing.assert_array_equal(df[name], x[name])
+    assert (df["status"] == "ok").all() and np.isfinite(df["mlrf_hz"]).all()
+    assert (df[[f"f{j}_hz" for j in range(1, 5)]].diff(axis=1).iloc[:, 1:] >= 0).all().all()
+
+
+def test_chunk_size_does_not_change_rows(study, reference_run, tmp_path):
+    other = study.replace(chunk_size=4096)
+    engine.run_study(other, tmp_path / "big", progress=False)
+    # bit-identical: the same samples by global id, independent per-sample solves
+    pd.testing.assert_frame_equal(frame(tmp_path / "big"), reference_run[2], check_exact=True)
+
+
+def test_resume_after_deleted_part(study, evaluator, reference_run, tmp_path):
+    out = copy_run(reference_run, tmp_path)
+    (out / store.part_name(3)).unlink()
+    before = {c: p.stat().st_mtime_ns for c, p in store.part_files(out).items()}
+    info = engine.run_study(study, out, progress=False, evaluator=evaluator)
+    assert info["computed"] == 1 and info["skipped"] == 4
+    after = {c: p.stat().st_mtime_ns for c, p in store.part_files(out).items()}
+    assert all(after[c] == t for c, t in before.items())  # written parts untouched
+    pd.testing.assert_frame_equal(frame(out), reference_run[2], check_exact=True)
+
+
+def test_resume_removes_leftover_temporary(study, evaluator, reference_run, tmp_path):
+    out = copy_run(reference_run, tmp_path)
+    # a killed writer leaves a half-written temporary and no part
+    (out / store.part_name(2)).unlink()
+    (out / store.temporary_name(2)).write_bytes(b"PAR1 half a file")
+    assert pd.read_parquet(out).shape[0] == 4000  # readers ignore the hidden temporary
+    info = engine.run_study(study, out, progress=False, evaluator=evaluator)
+    assert info["removed"] == [store.temporary_name(2)] and info["computed"] == 1
+    assert not (out / store.temporary_name(2)).exists()
+    pd.testing.assert_frame_equal(frame(out), reference_run[2], check_exact=True)
+
+
+def test_resume_after_truncated_part(study, evaluator, reference_run, tmp_path):
+    out = copy_run(reference_run, tmp_path)
+    part = out / store.part_name(1)
+    size = part.stat().st_size
+    with open(part, "r+b") as handle:
+        handle.truncate(size // 2)
+    info = engine.run_study(study, out, progress=False, evaluator=evaluator)
+    assert info["computed"] == 1
+    assert len(info["problems"]) == 1 and info["problems"][0].startswith("part-000001.parquet")
+    assert "unreadable" in info["problems"][0]
+    assert (out / ".part-000001.parquet.bad").stat().st_size == size // 2  # kept, not lost
+    pd.testing.assert_frame_equal(frame(out), reference_run[2], check_exact=True)
+
+
+@pytest.mark.parametrize("damage", ["rows", "sample_id", "metadata"])
+def test_resume_after_inconsistent_part(study, evaluator, reference_run, tmp_path, damage):
+    out = copy_run(reference_run, tmp_path)
+    part = out / store.part_name(4)
+    table = pq.read_table(part)
+    meta = store.part_metadata(study, 4, 4000, 5000)
+    if damage == "rows":
+        table = table.slice(0, 10)
+    elif damage == "sample_id":
+        ids = table.column("sample_id").to_numpy() + 1
+        table = table.set_column(0, "sample_id", pa.array(ids))
+    else:
+        meta["start"] = "4001"
+    store.write_part(out, 4, table, meta)
+    info = engine.run_study(study, out, progress=False, evaluator=evaluator)
+    assert info["computed"] == 1 and "part-000004.parquet" in info["problems"][0]
+    assert {"rows": "rows", "sample_id": "sample_id", "metadata": "start"}[damage] in (
+        info["problems"][0]
+    )
+    pd.testing.assert_frame_equal(frame(out), reference_run[2], check_exact=True)
+
+
+@pytest.mark.parametrize("change", [{"seed": 8}, {"n_frequencies": 3}, {"chunk_size": 500}])
+def test_different_study_is_refused(study, reference_run, tmp_path, change):
+    out = copy_run(reference_run, tmp_path)
+    other = study.replace(**change)
+    listing = sorted(p.name for p in out.iterdir())
+    with pytest.raises(store.StoreError) as err:
+        engine.run_study(other, out, progress=False)
+    text = str(err.value)
+    assert str(out) in text and "different study" in text
+    assert study.content_hash()[:12] in text and other.content_hash()[:12] in text
+    assert sorted(p.name for p in out.iterdir()) == listing  # nothing touched
+
+
+def test_run_chunk_is_idempotent(study, evaluator, reference_run, tmp_path):
+    out = copy_run(reference_run, tmp_path)
+    record = engine.run_chunk(study, 0, out, evaluator=evaluator)
+    assert record["skipped"] and record["rows"] == 1000 and record["failed"] == 0
+    (out / store.part_name(0)).unlink()
+    record = engine.run_chunk(study, 0, out, evaluator=evaluator)
+    assert not record["skipped"] and (record["start"], record["stop"]) == (0, 1000)
+    manifest = engine.finalize(study, out)
+    assert manifest["complete"] and manifest["chunks_done"]["4"] == 1000
+    pd.testing.assert_frame_equal(frame(out), reference_run[2], check_exact=True)
+
+
+def test_failed_samples_are_kept_flagged_and_counted(study, evaluator, tmp_path, monkeypatch):
+    # The study's validation refuses any distribution that can give a negative mass, so the
+    # failures are injected below the engine: sample_inputs is wrapped to give sample 17 a
+    # negative cab mass (M not positive definite) and sample 1203 a NaN tyre stiffness (M is
+    # fine, the eigensolve of K is not). Both must be kept, flagged and counted.
+    real = jaxvib.sampling.sample_inputs
+
+    def injected(st, start, stop):
+        x = {k: v.copy() for k, v in real(st, start, stop).items()}
+        if start <= 17 < stop:
+            x["m_dv"][17 - start] = -800.0
+        if start <= 1203 < stop:
+            x["K_t"][1203 - start] = np.nan
+        return x
+
+    monkeypatch.setattr(jaxvib.sampling, "sample_inputs", injected)
+    small = study.replace(n_samples=2000)
+    info = engine.run_study(small, tmp_path / "bad", progress=False, evaluator=evaluator)
+    assert info["failed"] == 2
+    df = frame(tmp_path / "bad")
+    assert len(df) == 2000
+    assert df.loc[17, "status"] == "mass_not_pd" and df.loc[1203, "status"] == "solve_failed"
+    assert np.isnan(df.loc[[17, 1203], "mlrf_hz"]).all()
+    assert (df.loc[[17, 1203], "mlrf_mode"] == -1).all()
+    assert (df.drop(index=[17, 1203])["status"] == "ok").all()
+    summary = summarize_directory(tmp_path / "bad")
+    assert summary["n"] == 2000 and summary["failed"] == 2
+    assert summary["status_counts"] == {"mass_not_pd": 1, "ok": 1998, "solve_failed": 1}
+    ok = df["status"] == "ok"
+    assert summary["mlrf_mean_hz"] == pytest.approx(df.loc[ok, "mlrf_hz"].mean(), rel=1e-12)
+
+
+def test_gradients_match_central_differences():
+    study = parse_study_text(
+        STUDY_TEXT.replace("gradients = false", "gradients = true").replace(
+            "chunk_size = 1000", "chunk_size = 16"
+        ),
+        source="test_engine.py",
+    )
+    ev = engine.build_batch_evaluator(study)
+    x0 = {k: v[:1] for k, v in jaxvib.sampling.sample_inputs(study, 0, 1).items()}
+    rows = [dict((k, float(v[0])) for k, v in x0.items())]
+    steps = {}
+    for name in study.varied_names:
+        h = 1e-5 * abs(rows[0][name])
+        steps[name] = h
+        rows += [{**rows[0], name: rows[0][name] + h}, {**rows[0], name: rows[0][name] - h}]
+    batch = {n: np.array([r[n] for r in rows]) for n in study.varied_names}
+    out = ev(batch)
+    assert len(set(out["mlrf_mode"])) == 1  # the same mode is selected at every step
+    for i, name in enumerate(study.varied_names):
+        fd = (out["mlrf_hz"][1 + 2 * i] - out["mlrf_hz"][2 + 2 * i]) / (2 * steps[name])
+        # central difference error O(h^2) ~ 1e-10 relative plus rounding ~1e-16/1e-5
+        assert out[f"grad_{name}"][0] == pytest.approx(fd, rel=1e-6)
+    assert ev.compilations == 1
