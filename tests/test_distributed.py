@@ -1,0 +1,228 @@
+"""Dask distributed runs: the same rows as the local engine on a 2-worker loopback cluster,
+a worker killed mid-run loses nothing, a stopped client resumes, a dead scheduler address
+fails fast with a clear error.
+
+One LocalCluster (2 one-thread worker processes, spawn, loopback) serves the whole module and
+one study is used throughout, so each worker compiles the study's evaluator once (cached by
+study hash). The worker-kill test runs last: the nanny restarts the killed worker, which would
+have to compile again.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import socket
+
+import pandas as pd
+import pytest
+
+from jaxvib import distributed as jd
+from jaxvib import engine, store
+from jaxvib.study import parse_study_text
+
+# 3 inputs, plain Monte Carlo, 4 frequencies, gradients on: 8 chunks of 500.
+STUDY_TEXT = """
+[study]
+design = "mc"
+n_samples = 4000
+seed = 11
+chunk_size = 500
+output_dir = "unused"
+[outputs]
+n_frequencies = 4
+gradients = true
+[vary.K_S]
+same = ["K_SM", "K_SB"]
+distribution = "uniform"
+low = 5.0e3
+high = 5.0e5
+[vary.K_t]
+distribution = "uniform"
+low = 5.0e3
+high = 5.0e5
+[vary.m_dv]
+distribution = "uniform"
+low = 500.0
+high = 1500.0
+"""
+N_CHUNKS = 8
+
+pytestmark = pytest.mark.timeout(240)
+
+
+def frame(out_dir) -> pd.DataFrame:
+    df = pd.read_parquet(out_dir)
+    df["mlrf_label"] = df["mlrf_label"].astype(str)
+    df["status"] = df["status"].astype(str)
+    return df.sort_values("sample_id").reset_index(drop=True)
+
+
+def leftovers(out_dir) -> list[str]:
+    return sorted(p.name for p in out_dir.iterdir() if p.name.endswith((".tmp", ".bad")))
+
+
+@pytest.fixture(scope="module")
+def study():
+    return parse_study_text(STUDY_TEXT, source="test_distributed.py")
+
+
+@pytest.fixture(scope="module")
+def local_rows(study, tmp_path_factory):
+    """The in-process engine's rows: the reference every distributed run must equal."""
+    out = tmp_path_factory.mktemp("local") / "run"
+    info = engine.run_study(study, out, progress=False)
+    assert info["complete"]
+    return frame(out)
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    with jd.local_cluster(2) as cluster:
+        yield cluster
+
+
+@pytest.fixture(scope="module")
+def client(cluster):
+    with jd.open_client(scheduler=cluster.scheduler_address, connect_timeout=30) as client:
+        client.wait_for_workers(2, timeout=120)
+        yield client
+
+
+@pytest.fixture(scope="module")
+def distributed_run(study, client, tmp_path_factory):
+    out = tmp_path_factory.mktemp("dist") / "run"
+    info = jd.run_on_client(client, study, out, progress=False)
+    return out, info
+
+
+def test_two_workers_give_the_local_rows(study, local_rows, distributed_run):
+    out, info = distributed_run
+    assert info["complete"] and info["computed"] == N_CHUNKS and info["skipped"] == 0
+    assert info["workers"] == 2 and info["tasks"] == N_CHUNKS
+    assert sum(info["chunks_by_worker"].values()) == N_CHUNKS
+    rows = frame(out)
+    assert len(rows) == study.n_samples
+    pd.testing.assert_frame_equal(rows, local_rows, check_exact=True)
+    assert set(store.part_files(out)) == set(range(N_CHUNKS))
+    manifest = store.read_manifest(out)
+    assert manifest["complete"] and manifest["study_hash"] == study.content_hash()
+    assert leftovers(out) == []
+
+
+def test_run_study_distributed_through_the_scheduler_address(
+    study, cluster, local_rows, distributed_run, tmp_path
+):
+    """The public entry point on an existing scheduler; a rerun computes nothing."""
+    out = tmp_path / "run"
+    shutil.copytree(distributed_run[0], out)
+    for chunk in (1, 6):
+        (out / store.part_name(chunk)).unlink()
+    kept = {c: p.stat().st_mtime_ns for c, p in store.part_files(out).items()}
+    info = jd.run_study_distributed(study, out, scheduler=cluster.scheduler_address, progress=False)
+    assert info["computed"] == 2 and info["skipped"] == N_CHUNKS - 2 and info["complete"]
+    assert {c: p.stat().st_mtime_ns for c, p in store.part_files(out).items() if c in kept} == kept
+    pd.testing.assert_frame_equal(frame(out), local_rows, check_exact=True)
+    again = jd.run_study_distributed(
+        study, out, scheduler=cluster.scheduler_address, progress=False
+    )
+    assert again["computed"] == 0 and again["tasks"] == 0 and again["complete"]
+
+
+class _Stop(Exception):
+    pass
+
+
+def test_resume_after_the_client_stops(study, client, local_rows, tmp_path):
+    out = tmp_path / "run"
+    seen = []
+
+    def stop_after_two(record):
+        seen.append(record["chunk"])
+        if len(seen) == 2:
+            raise _Stop
+
+    with pytest.raises(_Stop):
+        jd.run_on_client(client, study, out, progress=False, on_record=stop_after_two)
+    manifest = store.read_manifest(out)
+    assert manifest is not None and not manifest["complete"]
+    reported = {c: (out / store.part_name(c)).stat().st_mtime_ns for c in seen}
+    # tasks already running when the client stopped may still finish: at least 2 parts kept
+    info = jd.run_on_client(client, study, out, progress=False)
+    assert info["skipped"] >= 2 and info["computed"] + info["skipped"] == N_CHUNKS
+    assert info["computed"] >= 1 and info["complete"]
+    assert {c: (out / store.part_name(c)).stat().st_mtime_ns for c in seen} == reported
+    rows = frame(out)
+    assert rows["sample_id"].is_unique and len(rows) == study.n_samples
+    pd.testing.assert_frame_equal(rows, local_rows, check_exact=True)
+    assert [n for n in leftovers(out) if n.endswith(".bad")] == []
+
+
+def test_a_different_study_is_refused_as_locally(study, client, distributed_run, tmp_path):
+    out = tmp_path / "run"
+    shutil.copytree(distributed_run[0], out)
+    other = study.replace(seed=12)
+    with pytest.raises(store.StoreError, match="different study"):
+        jd.run_on_client(client, other, out, progress=False)
+
+
+def test_a_corrupt_part_is_set_aside_and_recomputed(
+    study, client, local_rows, distributed_run, tmp_path
+):
+    out = tmp_path / "run"
+    shutil.copytree(distributed_run[0], out)
+    path = out / store.part_name(3)
+    path.write_bytes(path.read_bytes()[:-100])
+    (out / store.temporary_name(5)).write_bytes(b"half a part")
+    info = jd.run_on_client(client, study, out, progress=False)
+    assert info["computed"] == 1 and len(info["problems"]) == 1
+    assert info["removed"] == [store.temporary_name(5)]
+    assert leftovers(out) == [f".{store.part_name(3)}.bad"]
+    pd.testing.assert_frame_equal(frame(out), local_rows, check_exact=True)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.timeout(30)
+def test_a_scheduler_that_does_not_answer_fails_fast(study, tmp_path):
+    address = f"tcp://127.0.0.1:{_free_port()}"
+    with pytest.raises(jd.ClusterError, match=r"no Dask scheduler answers at .*127\.0\.0\.1"):
+        jd.run_study_distributed(study, tmp_path / "run", scheduler=address, connect_timeout=2)
+    assert not (tmp_path / "run").exists()  # nothing was prepared
+
+
+def test_workers_or_scheduler_exactly_one(study, tmp_path):
+    with pytest.raises(jd.ClusterError, match="exactly one"):
+        jd.run_study_distributed(study, tmp_path, workers=2, scheduler="tcp://127.0.0.1:1")
+    with pytest.raises(jd.ClusterError, match="exactly one"):
+        jd.run_study_distributed(study, tmp_path)
+
+
+async def _exit_now():
+    """Run on a worker: end its process at once, as a crash would (no cleanup)."""
+    os._exit(1)
+
+
+def test_a_killed_worker_loses_nothing(study, client, local_rows, tmp_path):
+    """Kill (os._exit) the worker that reported first, while the other chunks are pending."""
+    out = tmp_path / "run"
+    killed = []
+
+    def kill_first_reporter(record):
+        if not killed:
+            killed.append(record["worker"])
+            client.run(_exit_now, workers=[record["worker"]], wait=False)
+
+    info = jd.run_on_client(client, study, out, progress=False, on_record=kill_first_reporter)
+    assert len(killed) == 1 and info["complete"] and info["computed"] == N_CHUNKS
+    gone = client.run_on_scheduler(lambda dask_scheduler: killed[0] not in dask_scheduler.workers)
+    assert gone, f"worker {killed[0]} was not removed from the scheduler"
+    rows = frame(out)
+    assert rows["sample_id"].is_unique and len(rows) == study.n_samples
+    pd.testing.assert_frame_equal(rows, local_rows, check_exact=True)
+    assert set(store.part_files(out)) == set(range(N_CHUNKS))
+    assert leftovers(out) == []
