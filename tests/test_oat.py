@@ -157,3 +157,32 @@ def test_cli_sweep_bad_input():
     assert result.exit_code == 2 and "nope" in result.output
     result = CliRunner().invoke(app, ["sweep", "--param", "K_t"])
     assert result.exit_code == 2 and "--values" in result.output
+
+
+def test_model_obeys_the_eigenvalue_bounds(model, nominal, k_s_sweep):
+    # the bounds used to judge Table III's rows (oat.eigenvalue_bounds), checked on the model:
+    # ordered frequencies rise with a spring, at most like sqrt(k2/k1) ...
+    f = k_s_sweep.frequencies_hz
+    for i in range(len(K_S_VALUES) - 1):
+        ratio = f[i + 1] / f[i]
+        assert np.all(ratio >= 1 - 1e-9)
+        assert np.all(ratio <= np.sqrt(K_S_VALUES[i + 1] / K_S_VALUES[i]) + 1e-9)
+    # ... and fall with a mass, at most like sqrt(m1/m2) (scipy on the assembled matrices)
+    m1, m2 = 500.0, 1500.0
+    f1 = scipy_frequencies(model, dict(nominal, m_dv=m1), "paper")
+    f2 = scipy_frequencies(model, dict(nominal, m_dv=m2), "paper")
+    assert np.all(f2 <= f1 * (1 + 1e-9)) and np.all(f2 >= f1 * np.sqrt(m1 / m2) * (1 - 1e-9))
+
+
+def test_bounds_flag_the_paper_mass_rows():
+    from pathlib import Path
+
+    from jaxvib.sensitivity.oat import eigenvalue_bounds, load_table3
+
+    sweeps = load_table3(Path(__file__).resolve().parents[1] / "experiments/table3/data")
+    m_rp = eigenvalue_bounds(sweeps["m_rp"]).set_index("from")
+    # 654.5 -> 657.7 (+0.5 % mass): 9.94 -> 9.10 Hz, but at most 9.94 * sqrt(654.5/657.7) = 9.916
+    assert not m_rp.loc[654.5, "allowed"]
+    assert m_rp.loc[654.5, "allowed_low_hz"] == pytest.approx(9.94 * np.sqrt(654.5 / 657.7))
+    assert m_rp.loc[226.8, "allowed"]
+    assert eigenvalue_bounds(sweeps["zeta_fp"]) is None

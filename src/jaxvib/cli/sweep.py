@@ -80,7 +80,8 @@ def _figure(path: Path, sweeps, results, rules) -> None:
             )
         ax.plot(sweep.values, sweep.paper_hz, "ko", ms=5, label="paper Table III")
         ax.set_title(f"{sweep.name}: {sweep.label}", fontsize=9)
-        ax.set_xlabel(sweep.unit.split(" ")[0])
+        ax.set_xlabel(sweep.unit)
+        ax.set_ylim(0.0, 16.0)
         ax.set_ylabel("MLRF (Hz)")
         ax.grid(alpha=0.3)
     handles = [
@@ -90,7 +91,8 @@ def _figure(path: Path, sweeps, results, rules) -> None:
     handles += [plt.Line2D([], [], color="k", marker="o", ls="", label="paper Table III")]
     fig.legend(handles=handles, loc="lower center", ncol=4, fontsize=8, frameon=False)
     fig.suptitle(
-        "Table III / Fig. 4 re-run (thick: reading as labelled; thin: baseline reading)",
+        "Table III / Fig. 4 re-run (thick: reading as labelled; thin: baseline reading; "
+        "y clipped at 16 Hz)",
         fontsize=10,
     )
     fig.tight_layout(rect=(0, 0.1, 1, 0.96))
@@ -104,7 +106,7 @@ def write_outputs(out: Path, sweeps, results, *, rules, notes, figure: bool = Tr
     REPORT.md is generated: the numbers come from ``results``; the discussion is the committed
     ``analysis.md`` next to it (included verbatim when present).
     """
-    from jaxvib.sensitivity.oat import table3_metrics
+    from jaxvib.sensitivity.oat import eigenvalue_bounds, table3_metrics
 
     out = Path(out)
     (out / "tables").mkdir(parents=True, exist_ok=True)
@@ -184,6 +186,26 @@ def write_outputs(out: Path, sweeps, results, *, rules, notes, figure: bool = Tr
             ".3f",
         )
     )
+    lines += [
+        "",
+        "## Can any eigenfrequency of eq. (7) produce the paper's stiffness and mass rows?",
+        "",
+        "Model-independent bounds (min-max / Hellmann-Feynman; see "
+        "`jaxvib.sensitivity.oat.eigenvalue_bounds`): raising one spring from k1 to k2 keeps "
+        "every ordered or tracked frequency within [f1, f1 sqrt(k2/k1)]; raising one mass from "
+        "m1 to m2 keeps it within [f1 sqrt(m1/m2), f1]. Pairs of consecutive Table III rows "
+        "that break them (`allowed` False) cannot come from one mode of any model of the form "
+        "of eq. (1), (2), (7), whatever the other parameter values; only a jump to another "
+        "mode can.",
+        "",
+    ]
+    for sweep in sweeps.values():
+        bounds = eigenvalue_bounds(sweep)
+        if bounds is None:
+            continue
+        bad = int((~bounds["allowed"]).sum())
+        lines += [f"### {sweep.name}: {bad} of {len(bounds)} steps break the bounds", ""]
+        lines += [_md_table(bounds, ".4g"), ""]
     lines += ["", "## Per sweep: paper vs jaxvib at the best combination", ""]
     for row in best.itertuples(index=False):
         part = results[

@@ -487,3 +487,41 @@ def table3_metrics(results):
             )
         )
     return pd.DataFrame(rows)
+
+
+def eigenvalue_bounds(sweep: Table3Sweep):
+    """Which consecutive rows of a stiffness or mass sweep no eigenfrequency of eq. (7) allows.
+
+    With K = K0 + k B (B, K0 >= 0) and M = M0 + m A (A >= 0), min-max gives for the j-th
+    ordered eigenvalue, and Hellmann-Feynman for any smoothly tracked branch, whatever the
+    other parameters are: for k2 > k1, f(k1) <= f(k2) <= f(k1) sqrt(k2 / k1); for m2 > m1,
+    f(m1) sqrt(m1 / m2) <= f(m2) <= f(m1). Only a rule that jumps to another mode can leave
+    these bounds. Returns a DataFrame (one row per consecutive pair, ``allowed`` False where
+    the paper's pair breaks them) or None for sweeps without such a bound (positions).
+    """
+    import pandas as pd
+
+    if sweep.si_unit == "N/m":
+        power = 0.5
+    elif sweep.si_unit == "kg":
+        power = -0.5
+    else:
+        return None
+    order = np.argsort(sweep.values)
+    v, f = sweep.values_si()[order], sweep.paper_hz[order]
+    rows = []
+    for i in range(v.size - 1):
+        scale = (v[i + 1] / v[i]) ** power
+        low, high = (f[i], f[i] * scale) if power > 0 else (f[i] * scale, f[i])
+        rows.append(
+            {
+                "from": sweep.values[order][i],
+                "to": sweep.values[order][i + 1],
+                "paper_from_hz": f[i],
+                "paper_to_hz": f[i + 1],
+                "allowed_low_hz": low,
+                "allowed_high_hz": high,
+                "allowed": bool(low - 1e-9 <= f[i + 1] <= high + 1e-9),
+            }
+        )
+    return pd.DataFrame(rows)
