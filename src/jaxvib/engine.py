@@ -42,6 +42,9 @@ from jaxvib.models import get_model
 STATUS_MASS_NOT_PD = 3  # solve failed and the host found M not positive definite
 STATUS_NAMES = {**EVALUATOR_STATUS_NAMES, STATUS_MASS_NOT_PD: "mass_not_pd"}
 MASS_CHECK_BATCH = 256  # failed samples re-assembled on the host in pieces of this size
+# Largest batch compiled: a chunk of 4096 with gradients evaluated in one call peaked at
+# 1.63 GB RSS, in pieces of 1024 at 0.88 GB (measured, 2-core CPU), and was not slower.
+MAX_BATCH = 1024
 
 
 def _full_parameters(targets: Mapping[str, Mapping[str, float]], x: Mapping, p: Mapping) -> dict:
@@ -56,10 +59,11 @@ def _full_parameters(targets: Mapping[str, Mapping[str, float]], x: Mapping, p: 
 class BatchEvaluator:
     """One study's compiled batch evaluator: inputs (n,) per varied name -> numpy outputs.
 
-    Compiles ``jit(vmap(evaluate_one, in_axes=(0, None)))`` once at the study's chunk shape;
-    any n is evaluated in pieces of ``study.chunk_size``, the last one padded by repeating its
-    first row, so a call never recompiles. Fixed parameters (``study.parameters``) go in as
-    float64 scalars, so new fixed values would not recompile either.
+    Compiles ``jit(vmap(evaluate_one, in_axes=(0, None)))`` once, for batches of
+    ``batch_size`` (default min(study.chunk_size, MAX_BATCH)); any n is evaluated in pieces of
+    that size, the last one padded by repeating its first row, so a call never recompiles.
+    Fixed parameters (``study.parameters``) go in as float64 scalars, so new fixed values
+    would not recompile either.
 
     Returns ``mlrf_hz`` (n,) Hz, ``mlrf_mode`` (n,) 0-based (-1 where status is not ok),
     ``mlrf_label`` (n,) str ("" where not ok), ``status`` (n,) int8 (see STATUS_NAMES),
@@ -69,11 +73,11 @@ class BatchEvaluator:
     eigensolve with the evaluator's, measured: no extra eigh in the compiled program).
     """
 
-    def __init__(self, study):
+    def __init__(self, study, *, batch_size: int | None = None):
         self.study = study
         self.model = get_model(study.model)
         self.names = tuple(study.varied_names)
-        self.batch = int(study.chunk_size)
+        self.batch = int(batch_size or min(study.chunk_size, MAX_BATCH))
         self.targets = {v.name: dict(v.targets) for v in study.varied}
         rule = bind(
             parse_rule(study.rule, self.model),
@@ -204,9 +208,9 @@ def _concat(pieces: list):
     return jax.tree_util.tree_map(lambda *a: np.concatenate(a), *pieces)
 
 
-def build_batch_evaluator(study) -> BatchEvaluator:
+def build_batch_evaluator(study, *, batch_size: int | None = None) -> BatchEvaluator:
     """The study's compiled batch evaluator (see :class:`BatchEvaluator`)."""
-    return BatchEvaluator(study)
+    return BatchEvaluator(study, batch_size=batch_size)
 
 
 def plan_chunks(study) -> list[tuple[int, int, int]]:
@@ -356,13 +360,20 @@ class _Progress:
     def __init__(self, total: int, enabled: bool):
         self.total, self.enabled, self.done = total, enabled, 0
         self.t0 = time.perf_counter()
+        self.first: tuple[int, float] | None = None  # after the first chunk (it compiles)
 
     def update(self, n: int) -> None:
         self.done += n
+        now = time.perf_counter()
+        if self.first is None:
+            self.first = (self.done, now)
         if not self.enabled:
             return
-        elapsed = time.perf_counter() - self.t0
-        rate = self.done / elapsed if elapsed > 0 else 0.0
+        done0, t1 = self.first
+        if self.done > done0 and now > t1:
+            rate = (self.done - done0) / (now - t1)
+        else:
+            rate = self.done / (now - self.t0) if now > self.t0 else 0.0
         eta = (self.total - self.done) / rate if rate > 0 else float("nan")
         width = 30
         filled = int(width * self.done / self.total) if self.total else width

@@ -1,0 +1,133 @@
+"""`jaxvib run` and `jaxvib summary` through typer's test runner; summary statistics."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy.stats import norm
+from typer.testing import CliRunner
+
+from jaxvib.cli import app
+from jaxvib.summary import mlrf_summary, wilson_interval
+
+runner = CliRunner()
+
+SMALL_STUDY = """
+[study]
+design = "lhs"
+n_samples = 2000
+seed = 11
+chunk_size = 1024
+output_dir = "runs/small"
+[outputs]
+n_frequencies = 6
+gradients = true
+[vary.K_t]
+distribution = "uniform"
+low = 5.0e4
+high = 5.0e5
+[vary.m_dv]
+distribution = "triangular"
+low = 500.0
+mode = 900.0
+high = 1500.0
+"""
+
+
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory):
+    base = tmp_path_factory.mktemp("cli")
+    study = base / "small.toml"
+    study.write_text(SMALL_STUDY)
+    out = base / "out"
+    result = runner.invoke(app, ["run", str(study), "--out", str(out), "--below", "12"])
+    return study, out, result
+
+
+def test_run_prints_summary(small_run):
+    _, out, result = small_run
+    assert result.exit_code == 0, result.output
+    assert "N = 2000" in result.stdout and "failed = 0" in result.stdout
+    assert "P(MLRF < 12 Hz)" in result.stdout
+    df = pd.read_parquet(out)
+    assert len(df) == 2000 and {"grad_K_t", "grad_m_dv", "f6_hz"} <= set(df.columns)
+    mean = df["mlrf_hz"].mean()
+    assert f"MLRF mean = {mean:.4f} Hz" in result.stdout
+
+
+def test_summary_json_matches_the_rows(small_run):
+    _, out, _ = small_run
+    hist = out.parent / "hist.png"
+    result = runner.invoke(
+        app, ["summary", str(out), "--json", "--below", "11.5", "--hist", str(hist)]
+    )
+    assert result.exit_code == 0, result.output
+    s = json.loads(result.stdout)
+    values = pd.read_parquet(out, columns=["mlrf_hz"])["mlrf_hz"].to_numpy()
+    assert s["n"] == 2000 and s["failed"] == 0 and s["complete"] is True
+    assert s["mlrf_mean_hz"] == pytest.approx(values.mean(), rel=1e-12)
+    assert s["mlrf_sd_hz"] == pytest.approx(values.std(ddof=1), rel=1e-12)
+    for q in ("0.01", "0.05", "0.5", "0.95", "0.99"):
+        assert s["mlrf_quantiles_hz"][q] == pytest.approx(np.quantile(values, float(q)), rel=1e-12)
+    k = int((values < 11.5).sum())
+    assert s["below"]["count"] == k and s["below"]["p"] == pytest.approx(k / 2000)
+    lo, hi = s["below"]["ci"]
+    assert lo < k / 2000 < hi
+    assert hist.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_run_again_resumes_nothing(small_run):
+    study, out, _ = small_run
+    result = runner.invoke(app, ["run", str(study), "--out", str(out), "--no-progress"])
+    assert result.exit_code == 0, result.output
+    assert "computed 0 chunk(s), kept 2" in result.stderr
+    assert "N = 2000" in result.stdout
+
+
+def test_run_refuses_a_changed_study(small_run):
+    study, out, _ = small_run
+    result = runner.invoke(app, ["run", str(study), "--out", str(out), "--n-samples", "3000"])
+    assert result.exit_code == 2
+    lines = result.stderr.strip().splitlines()
+    assert lines[-1].startswith("error: ") and "different study" in lines[-1]
+    assert str(out) in lines[-1]
+
+
+def test_run_bad_study_is_one_line(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(SMALL_STUDY.replace("low = 5.0e4", "low = 6.0e5"))
+    result = runner.invoke(app, ["run", str(bad), "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2
+    assert result.stderr.count("\n") == 1 and result.stderr.startswith("error: ")
+    assert "bad.toml" in result.stderr and "K_t" in result.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_summary_of_missing_directory(tmp_path):
+    result = runner.invoke(app, ["summary", str(tmp_path / "nothing")])
+    assert result.exit_code == 2 and result.stderr.startswith("error: ")
+
+
+def test_wilson_interval_closed_forms():
+    z = norm.ppf(0.975)
+    # k = 0: the interval is [0, z^2 / (n + z^2)]
+    lo, hi = wilson_interval(0, 10)
+    assert lo == 0.0 and hi == pytest.approx(z * z / (10 + z * z), rel=1e-12)
+    # k = n/2: symmetric about 1/2 with half-width z sqrt(n/4 + z^2/4) / (n + z^2)
+    lo, hi = wilson_interval(50, 100)
+    half = z * np.sqrt(100 / 4 + z * z / 4) / (100 + z * z)
+    assert (lo, hi) == pytest.approx((0.5 - half, 0.5 + half), rel=1e-12)
+
+
+def test_mlrf_summary_excludes_and_counts_failures():
+    mlrf = np.array([10.0, np.nan, 12.0, 14.0, np.nan])
+    status = np.array(["ok", "mass_not_pd", "ok", "ok", "no_mode"])
+    s = mlrf_summary(mlrf, status, below=13.0)
+    assert s["n"] == 5 and s["n_ok"] == 3 and s["failed"] == 2
+    assert s["status_counts"] == {"mass_not_pd": 1, "no_mode": 1, "ok": 3}
+    assert s["mlrf_mean_hz"] == 12.0 and s["mlrf_sd_hz"] == 2.0
+    assert s["mlrf_quantiles_hz"]["0.5"] == 12.0
+    assert s["below"]["count"] == 2 and s["below"]["p"] == pytest.approx(2 / 3)

@@ -1,0 +1,172 @@
+"""The results directory: atomic parts, metadata round trip, manifest, study file, checks.
+
+No JAX computation here: rows are built from made-up outputs with the engine's table builder.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+
+from jaxvib import __version__, engine, store
+from jaxvib.study import default_study, parse_study_text
+
+
+@pytest.fixture(scope="module")
+def study():
+    return default_study().replace(n_samples=250, chunk_size=100, n_frequencies=3)
+
+
+def fake_table(study, start: int, stop: int):
+    """Rows for sample ids start..stop-1 with made-up, recognisable outputs."""
+    n = stop - start
+    ids = np.arange(start, stop)
+    inputs = {name: ids * 10.0 + j for j, name in enumerate(study.varied_names)}
+    status = np.zeros(n, dtype=np.int8)
+    status[::7] = engine.STATUS_MASS_NOT_PD
+    outputs = {
+        "mlrf_hz": np.where(status == 0, ids * 0.01, np.nan),
+        "mlrf_mode": np.where(status == 0, 15, -1).astype(np.int32),
+        "mlrf_label": np.array(["tyre MR hop" if i % 2 else "" for i in ids], dtype=object),
+        "status": status,
+        "frequencies_hz": np.tile(np.array([1.0, 2.0, 3.0]), (n, 1)) + ids[:, None],
+    }
+    for name in study.varied_names:
+        outputs[f"grad_{name}"] = ids * 1e-3
+    return engine.rows_table(study, start, inputs, outputs)
+
+
+def write_chunk(study, out, chunk):
+    _, lo, hi = engine.plan_chunks(study)[chunk]
+    return store.write_part(
+        out, chunk, fake_table(study, lo, hi), store.part_metadata(study, chunk, lo, hi)
+    )
+
+
+@pytest.fixture
+def filled(study, tmp_path):
+    out = tmp_path / "run"
+    store.open_directory(study, out, n_chunks=3)
+    for chunk in range(3):
+        write_chunk(study, out, chunk)
+    return out
+
+
+def test_plan_covers_every_sample_once(study):
+    plan = engine.plan_chunks(study)
+    assert plan == [(0, 0, 100), (1, 100, 200), (2, 200, 250)]
+
+
+def test_metadata_round_trips(study, filled):
+    meta = store.read_part_metadata(filled / "part-000002.parquet")
+    assert meta == {
+        "jaxvib_version": __version__,
+        "model": "howitzer",
+        "formulation": "paper",
+        "rule": study.rule,
+        "study_hash": study.content_hash(),
+        "seed": str(study.seed),
+        "chunk": "2",
+        "start": "200",
+        "stop": "250",
+    }
+
+
+def test_rows_round_trip_and_read_parquet_ignores_side_files(study, filled):
+    (filled / store.temporary_name(5)).write_bytes(b"half a part")
+    df = pd.read_parquet(filled)  # _manifest.json, _study.toml and .tmp must not break this
+    assert len(df) == 250 and list(df.columns) == engine.result_columns(study)
+    df = df.sort_values("sample_id").reset_index(drop=True)
+    np.testing.assert_array_equal(df["sample_id"], np.arange(250))
+    np.testing.assert_array_equal(df["K_S"], np.arange(250) * 10.0)
+    assert df["f3_hz"].iloc[17] == 17 + 3.0
+    assert str(df["status"].iloc[0]) == "mass_not_pd" and str(df["status"].iloc[1]) == "ok"
+    assert df["mlrf_mode"].iloc[0] == -1 and np.isnan(df["mlrf_hz"].iloc[0])
+    assert str(df["mlrf_label"].iloc[1]) == "tyre MR hop"
+    assert pq.read_schema(filled / "part-000000.parquet").field("mlrf_label").type.value_type == (
+        "string"
+    )
+    frame = store.read_results(filled, columns=["sample_id", "status"])
+    assert list(frame.columns) == ["sample_id", "status"] and len(frame) == 250
+
+
+def test_manifest_and_study_file(study, filled):
+    manifest = store.write_manifest(filled, study, {0: 100, 1: 100, 2: 50}, n_chunks=3)
+    on_disk = json.loads((filled / store.MANIFEST_NAME).read_text())
+    assert on_disk == manifest
+    assert on_disk["study_hash"] == study.content_hash() and on_disk["n_samples"] == 250
+    assert on_disk["chunk_size"] == 100 and on_disk["chunks_done"] == {"0": 100, "1": 100, "2": 50}
+    assert on_disk["complete"] and on_disk["jaxvib_version"] == __version__
+    assert on_disk["created"] <= on_disk["updated"]
+    again = parse_study_text((filled / store.STUDY_NAME).read_text(), source="_study.toml")
+    assert again == study and again.content_hash() == study.content_hash()
+
+
+def test_check_part_accepts_a_good_part(study, filled):
+    cols = engine.result_columns(study)
+    assert store.check_part(filled / "part-000001.parquet", study, 1, 100, 200, cols) is None
+    assert store.part_is_whole(filled / "part-000001.parquet", study, 1, 100, 200)
+
+
+def test_check_part_names_what_is_wrong(study, filled):
+    cols = engine.result_columns(study)
+    path = filled / "part-000001.parquet"
+    assert "chunk" in store.check_part(path, study, 2, 100, 200, cols)
+    assert "metadata start" in store.check_part(path, study, 1, 101, 200, cols)
+    # right metadata, wrong rows: a part claiming chunk 2 but holding 100..199
+    table = fake_table(study, 100, 200)
+    store.write_part(filled, 2, table, store.part_metadata(study, 2, 200, 250))
+    problem = store.check_part(filled / "part-000002.parquet", study, 2, 200, 250, cols)
+    assert problem == "100 rows, expected 50"
+    store.write_part(filled, 2, table.slice(0, 50), store.part_metadata(study, 2, 200, 250))
+    problem = store.check_part(filled / "part-000002.parquet", study, 2, 200, 250, cols)
+    assert problem == "sample_id is not 200..249"
+    path.write_bytes(path.read_bytes()[:-40])  # truncated footer
+    assert store.check_part(path, study, 1, 100, 200, cols).startswith("unreadable")
+    assert not store.part_is_whole(path, study, 1, 100, 200)
+
+
+def test_part_of_another_study_raises(study, filled):
+    other = study.replace(seed=study.seed + 1)
+    cols = engine.result_columns(other)
+    with pytest.raises(store.StoreError, match="belongs to study"):
+        store.check_part(filled / "part-000000.parquet", other, 0, 0, 100, cols)
+
+
+def test_open_directory_refuses_another_study_and_foreign_files(study, filled, tmp_path):
+    with pytest.raises(store.StoreError, match="different study") as err:
+        store.open_directory(study.replace(chunk_size=50), filled, n_chunks=5)
+    assert str(filled) in str(err.value) and "chunk_size 100" in str(err.value)
+    foreign = tmp_path / "home"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("mine")
+    with pytest.raises(store.StoreError, match="not a jaxvib results directory"):
+        store.open_directory(study, foreign, n_chunks=3)
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    with pytest.raises(store.StoreError, match="not a directory"):
+        store.open_directory(study, afile, n_chunks=3)
+
+
+def test_set_aside_keeps_every_copy(filled):
+    first = store.set_aside(filled / "part-000000.parquet")
+    (filled / "part-000000.parquet").write_bytes(b"second bad copy")
+    second = store.set_aside(filled / "part-000000.parquet")
+    assert first.name == ".part-000000.parquet.bad" and first.exists()
+    assert second.name == ".part-000000.parquet.bad1" and second.read_bytes() == b"second bad copy"
+    assert 0 not in store.part_files(filled)
+
+
+def test_remove_temporaries_only_touches_temporaries(filled):
+    (filled / store.temporary_name(1)).write_bytes(b"x")
+    assert store.remove_temporaries(filled) == [".part-000001.parquet.tmp"]
+    assert sorted(store.part_files(filled)) == [0, 1, 2]
+
+
+def test_read_results_of_empty_directory(tmp_path):
+    with pytest.raises(store.StoreError, match="no result parts"):
+        store.read_results(tmp_path)
