@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from jaxvib.cli.common import cli_errors, echo_json
+from jaxvib.cli.common import UsageError, cli_errors, echo_json
 
 
 def _finite(obj):
@@ -62,7 +62,10 @@ def register(app: typer.Typer) -> None:
             f" ({study.design}, seed {study.seed}) -> {out_dir}",
             err=True,
         )
-        info = run_study(study, out_dir, progress=not no_progress)
+        try:
+            info = run_study(study, out_dir, progress=not no_progress)
+        except OSError as exc:  # a directory or part that cannot be written or moved
+            raise UsageError(f"{out_dir}: {exc}") from None
         rate = info["samples_per_s"]
         typer.echo(
             f"computed {info['computed']} chunk(s), kept {info['skipped']} in {info['seconds']:.1f}"
