@@ -72,7 +72,7 @@ def measure(setup: str, study, scratch: Path, repeat: int) -> dict:
     workers, single = SETUPS[setup]
     load0 = _load()
     t0 = time.perf_counter()
-    rates, cpus, outs = [], [], []
+    rates, cpus, client_cpus, outs = [], [], [], []
     if workers is None:
         evaluator = engine.build_batch_evaluator(study)
         _warm_local(study, evaluator)
@@ -82,6 +82,7 @@ def measure(setup: str, study, scratch: Path, repeat: int) -> dict:
             cpu0 = _cpu_seconds()
             info = engine.run_study(study, out, progress=False, evaluator=evaluator)
             cpus.append(_cpu_seconds() - cpu0)
+            client_cpus.append(cpus[-1])
             rates.append(info["samples_per_s"])
             outs.append(out)
     else:
@@ -92,9 +93,11 @@ def measure(setup: str, study, scratch: Path, repeat: int) -> dict:
                 startup = time.perf_counter() - t0
                 for r in range(repeat):
                     out = scratch / f"{setup}-{r}"
-                    cpu0 = _cpu_seconds() + sum(c.run(_cpu_seconds).values())
+                    own0, cpu0 = _cpu_seconds(), sum(c.run(_cpu_seconds).values())
                     info = jd.run_on_client(c, study, out, progress=False)
-                    cpus.append(_cpu_seconds() + sum(c.run(_cpu_seconds).values()) - cpu0)
+                    own = _cpu_seconds() - own0
+                    cpus.append(sum(c.run(_cpu_seconds).values()) - cpu0 + own)
+                    client_cpus.append(own)
                     rates.append(info["samples_per_s"])
                     outs.append(out)
     best = rates.index(max(rates))
@@ -104,6 +107,7 @@ def measure(setup: str, study, scratch: Path, repeat: int) -> dict:
         "rates": rates,
         "cpu_per_k": 1000 * cpus[best] / study.n_samples,
         "cores": cpus[best] * rates[best] / study.n_samples,
+        "client_cores": client_cpus[best] * rates[best] / study.n_samples,
         "startup": startup,
         "out": outs[0],
         "load": f"{load0} -> {_load()}",
@@ -170,8 +174,8 @@ def main() -> None:
             )
             print(f"gradients {grad}:")
             print(
-                f"  {'setup':38s} {'samples/s':>10s} {'ratio':>6s} {'start+compile':>14s}"
-                "  rows  load avg (before -> after)"
+                f"  {'setup':36s} {'samples/s':>9s} {'ratio':>5s} {'cpu s/1k':>8s} "
+                f"{'cores':>5s} {'client':>6s} {'start':>7s}  rows  load avg (before -> after)"
             )
             base = None
             for setup in setups:
@@ -183,14 +187,14 @@ def main() -> None:
                 ratio = m["rate"] / base["rate"]
                 print(
                     f"  {_describe(setup):36s} {m['rate']:9.0f} {ratio:5.2f} "
-                    f"{m['cpu_per_k']:8.3f} {m['cores']:5.2f} {m['startup']:6.1f}s  {same}  "
-                    f"{m['load']}",
+                    f"{m['cpu_per_k']:8.3f} {m['cores']:5.2f} {m['client_cores']:6.2f} "
+                    f"{m['startup']:6.1f}s  {same}  {m['load']}",
                     flush=True,
                 )
             print(
-                f"  (ratio: samples/s over the {_describe(setups[0])}'s; cpu s/1k: CPU seconds"
-                " per 1000 samples, client + workers; cores: CPU s / wall s of the timed run;"
-                " start: cluster start + compile, s)\n"
+                f"  ratio: samples/s over the {_describe(setups[0])}'s; cpu s/1k: CPU seconds"
+                " per 1000 samples (client + workers); cores: CPU s / wall s of the timed run;"
+                " client: the client process's part; start: cluster start + compile (s)\n"
             )
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
