@@ -6,7 +6,7 @@ pyarrow skips names starting with ``_`` or ``.``)::
     part-000000.parquet ...   one per chunk, rows sample_id start..stop-1
     _manifest.json            study hash, n_samples, chunk_size, chunks done (rows), version
     _study.toml               the study's canonical TOML (``Study.to_toml``)
-    .part-000003.parquet.tmp  a part being written (renamed into place when whole)
+    .part-000003.parquet.PID.tmp  a part being written by process PID (renamed when whole)
     .part-000003.parquet.bad  a part found corrupt, set aside (never deleted)
 
 Every part is written to its temporary name, fsynced and renamed (``os.replace``), so a killed
@@ -53,9 +53,10 @@ def part_name(chunk: int) -> str:
     return f"part-{chunk:06d}.parquet"
 
 
-def temporary_name(chunk: int) -> str:
-    """Hidden name a part is written under before it is renamed into place."""
-    return f".{part_name(chunk)}.tmp"
+def temporary_name(chunk: int, tag: str = "") -> str:
+    """Hidden name a part is written under before it is renamed into place; ``write_part``
+    tags it with the process id so two processes writing the same chunk never share it."""
+    return f".{part_name(chunk)}.{tag}.tmp" if tag else f".{part_name(chunk)}.tmp"
 
 
 def _version() -> str:
@@ -99,7 +100,7 @@ def write_part(out_dir: Path, chunk: int, table: pa.Table, metadata: dict[str, s
     out_dir = Path(out_dir)
     old = {_text(k): _text(v) for k, v in (table.schema.metadata or {}).items()}
     table = table.replace_schema_metadata({**old, **metadata})
-    tmp = out_dir / temporary_name(chunk)
+    tmp = out_dir / temporary_name(chunk, str(os.getpid()))
     final = out_dir / part_name(chunk)
     with open(tmp, "wb") as handle:
         pq.write_table(table, handle, compression="zstd", write_page_checksum=True)
@@ -181,9 +182,11 @@ def set_aside(path: Path) -> Path:
 
 
 def remove_temporaries(out_dir: Path) -> list[str]:
-    """Delete parts left half-written by a killed run (``.part-*.parquet.tmp``); their names."""
+    """Delete parts left half-written by a killed run (``.part-*.parquet*.tmp``); their names.
+
+    Call it only while no other process writes into ``out_dir``."""
     removed = []
-    for tmp in sorted(Path(out_dir).glob(".part-*.parquet.tmp")):
+    for tmp in sorted(Path(out_dir).glob(".part-*.parquet*.tmp")):
         tmp.unlink()
         removed.append(tmp.name)
     return removed
