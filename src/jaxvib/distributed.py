@@ -43,8 +43,9 @@ from pathlib import Path
 
 from jaxvib import engine, store
 
-# One XLA thread per worker process: Eigen's intra-op pool off. Each worker then uses one core
-# and the cluster's parallelism comes from its processes (see benchmarks/workers.py).
+# One XLA thread per worker process (Eigen's intra-op pool off): the cluster's parallelism
+# comes from its processes; measured as fast as or faster than XLA's default threads with
+# two workers on 2 cores, which oversubscribe them (benchmarks/workers.py).
 WORKER_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 CONNECT_TIMEOUT_S = 5.0  # how long to try reaching a scheduler before giving up
 WORKER_WAIT_S = 60.0  # how long to wait for a first worker on a scheduler that has none
@@ -152,18 +153,29 @@ def _chunk_lock(out_dir: Path, chunk: int):
 # the client side
 
 
+def cpu_cores() -> int:
+    """CPU cores this process may run on (its affinity mask; all cores where unknown)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - platforms without affinity masks
+        return os.cpu_count() or 1
+
+
 @contextmanager
 def local_cluster(n_workers: int, *, single_thread_xla: bool = True):
     """A loopback ``LocalCluster`` of ``n_workers`` one-thread worker processes (``spawn``).
 
-    ``single_thread_xla`` gives each worker :data:`WORKER_XLA_FLAGS` (added to any XLA_FLAGS
-    of this process). Yields the cluster; closes it on exit.
+    ``n_workers=0`` means one per CPU core this process may use. ``single_thread_xla`` gives
+    each worker :data:`WORKER_XLA_FLAGS` (added to any XLA_FLAGS of this process), measured
+    as fast or faster than XLA's default threads (benchmarks/workers.py). Yields the
+    cluster; closes it on exit.
     """
     import dask
     from distributed import LocalCluster
 
-    if n_workers < 1:
-        raise ClusterError(f"--workers must be >= 1; got {n_workers}")
+    if n_workers < 0:
+        raise ClusterError(f"--workers must be >= 0 (0: one per core); got {n_workers}")
+    n_workers = n_workers or cpu_cores()
     env = {}
     if single_thread_xla:
         env["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {WORKER_XLA_FLAGS}".strip()
@@ -224,9 +236,10 @@ def open_client(
             client.close()
 
 
-def _wait_for_workers(client, address: str, timeout: float) -> dict:
-    info = client.scheduler_info()
-    if not info["workers"]:
+def _wait_for_workers(client, address: str, timeout: float) -> dict[str, int]:
+    """Worker address -> threads, after waiting up to ``timeout`` s for a first worker."""
+    nthreads = client.nthreads()
+    if not nthreads:
         try:
             client.wait_for_workers(1, timeout=timeout)
         except TimeoutError:
@@ -234,14 +247,14 @@ def _wait_for_workers(client, address: str, timeout: float) -> dict:
                 f"the scheduler at {address} has no workers after {timeout:g} s; start some "
                 f"with `dask worker {address} --nthreads 1 --nworkers K`"
             ) from None
-        info = client.scheduler_info()
-    for addr, w in info["workers"].items():
-        if int(w.get("nthreads", 1)) > 1:
+        nthreads = client.nthreads()
+    for addr, n in nthreads.items():
+        if n > 1:
             sys.stderr.write(
-                f"warning: worker {addr} has {w['nthreads']} threads; jaxvib runs one task at "
-                "a time per worker process (start workers with --nthreads 1)\n"
+                f"warning: worker {addr} has {n} threads; jaxvib runs one task at a time per "
+                "worker process (start workers with --nthreads 1)\n"
             )
-    return info["workers"]
+    return nthreads
 
 
 class _Progress:
@@ -392,8 +405,9 @@ def run_study_distributed(
     """Run (or resume) ``study`` into ``out_dir`` on Dask: the same rows as the local engine.
 
     Give exactly one of ``workers=N`` (start a loopback ``LocalCluster`` of N one-thread
-    worker processes, closed at the end) or ``scheduler="tcp://host:8786"`` (use an existing
-    cluster; its workers must see ``out_dir`` at the same path). ``connect_timeout`` (s)
+    worker processes, closed at the end; 0: one per core) or
+    ``scheduler="tcp://host:8786"`` (use an existing cluster; its workers must see
+    ``out_dir`` at the same path). ``connect_timeout`` (s)
     bounds the wait for a scheduler that does not answer.
 
     Returns ``{"out_dir", "n_chunks", "computed", "skipped", "failed", "problems", "removed",
