@@ -19,6 +19,10 @@ def mass_stiffness(
 
     Pure in ``p`` (a mapping of scalars), so it jits, vmaps and differentiates. The energies
     are quadratic forms, so their Hessian at zero is exact and independent of the point.
+
+    Forward-over-forward (``jacfwd(jacfwd)``) rather than ``jax.hessian``'s forward-over-reverse:
+    both give the exact Hessian, but for a 23-vector input the forward-only program is 4x faster
+    per batched sample here (14 vs 56 us, benchmarks/throughput.py) and compiles in half the time.
     """
     model.check_formulation(formulation)
     zero = jnp.zeros(model.n_dof, dtype=jnp.result_type(float))
@@ -29,7 +33,7 @@ def mass_stiffness(
     def potential(q):
         return model.potential(q, p)
 
-    m = jax.hessian(kinetic)(zero)
-    k = jax.hessian(potential)(zero)
+    m = jax.jacfwd(jax.jacfwd(kinetic))(zero)
+    k = jax.jacfwd(jax.jacfwd(potential))(zero)
     # Hessians of smooth scalars are symmetric up to rounding; make it exact.
     return 0.5 * (m + m.T), 0.5 * (k + k.T)
