@@ -100,6 +100,14 @@ def test_evaluator_matches_scipy_eigh(study, evaluator):
         assert out["status"][i] == 0
         assert out["mlrf_hz"][i] == pytest.approx(f[j], rel=1e-8)
         shares = shapes[:, j] * (m @ shapes[:, j])
+        if out["mlrf_label"][i].endswith("tyres hop"):
+            # a nearly degenerate tyre cluster is named by its axle group: the group holds
+            # most of the mode's energy whatever basis the eigensolver picked inside it
+            group = {"front": "tF", "rear": ("tM", "tB"), "tyres": "t"}
+            prefix = group[out["mlrf_label"][i].split()[0]]
+            held = sum(s for d, s in zip(model.body_of_dof, shares) if d.startswith(prefix))
+            assert held >= 0.5, (out["mlrf_label"][i], held)
+            continue
         named = out["mlrf_label"][i].split(" + ")
         if len(named) == 1:
             assert named[0] == mode_label(model, shares)

@@ -22,6 +22,15 @@ STATUS_NO_MODE = 2  # no mode satisfies the MLRF rule
 STATUS_NAMES = {STATUS_OK: "ok", STATUS_SOLVE_FAILED: "solve_failed", STATUS_NO_MODE: "no_mode"}
 
 
+def apply_inputs(inputs: Mapping[str, Mapping[str, float]], x: Mapping, p: Mapping) -> dict:
+    """The full parameter mapping of one design: each input sets its targets to x + offset."""
+    full = dict(p)
+    for name, offsets in inputs.items():
+        for target, offset in offsets.items():
+            full[target] = x[name] + offset
+    return full
+
+
 def make_evaluator(
     model: Model,
     *,
@@ -41,7 +50,9 @@ def make_evaluator(
     in_axes=(0, None))``.
 
     Output: ``frequencies_hz`` (n_frequencies,) lowest natural frequencies; ``mlrf_hz``;
-    ``mlrf_mode`` (0-based index); ``status`` (int8, see STATUS_*); and, with ``gradients``,
+    ``mlrf_mode`` (0-based index); ``mlrf_top_dofs`` (2,) and ``mlrf_top_shares`` (2,), the
+    selected mode's two largest DOF energy shares, which name it (``modal.label_from_top``);
+    ``status`` (int8, see STATUS_*); and, with ``gradients``,
     ``grad`` = {input: d mlrf_hz / d input} in Hz per SI unit (a tied input's derivative is the
     sum over its targets). A failed design's numbers are NaN and its status says why.
     """
@@ -52,10 +63,7 @@ def make_evaluator(
     n_freq = int(n_frequencies)
 
     def mlrf_and_aux(x: Mapping, p: Mapping):
-        full = dict(p)
-        for name, offsets in targets.items():
-            for target, offset in offsets.items():
-                full[target] = x[name] + offset
+        full = apply_inputs(targets, x, p)
         m, k = mass_stiffness(model, full, formulation=formulation)
         modes: Modes = modes_from_matrices(model, full, m, k, formulation=formulation)
         index, found = select_mode(rule, modes, m)
@@ -72,10 +80,13 @@ def make_evaluator(
             ~modes.ok, STATUS_SOLVE_FAILED, jnp.where(found, STATUS_OK, STATUS_NO_MODE)
         ).astype(jnp.int8)
         good = status == STATUS_OK
+        top_shares, top_dofs = jax.lax.top_k(modes.dof_shares[:, index], 2)
         out = {
             "frequencies_hz": jnp.where(modes.ok, modes.frequencies_hz[:n_freq], jnp.nan),
             "mlrf_hz": jnp.where(good, mlrf, jnp.nan),
             "mlrf_mode": index,
+            "mlrf_top_dofs": top_dofs.astype(jnp.int32),
+            "mlrf_top_shares": top_shares,
             "status": status,
         }
         if gradients:

@@ -34,9 +34,9 @@ import pyarrow as pa
 from jaxvib import store
 from jaxvib.assemble import mass_stiffness
 from jaxvib.design import STATUS_NAMES as EVALUATOR_STATUS_NAMES
-from jaxvib.design import STATUS_OK, STATUS_SOLVE_FAILED, make_evaluator
+from jaxvib.design import STATUS_OK, STATUS_SOLVE_FAILED, apply_inputs, make_evaluator
 from jaxvib.mlrf import bind, parse_rule
-from jaxvib.modal import modes_from_matrices
+from jaxvib.modal import label_from_top
 from jaxvib.models import get_model
 
 STATUS_MASS_NOT_PD = 3  # solve failed and the host found M not positive definite
@@ -45,15 +45,6 @@ MASS_CHECK_BATCH = 256  # failed samples re-assembled on the host in pieces of t
 # Largest batch compiled: a chunk of 4096 with gradients evaluated in one call peaked at
 # 1.63 GB RSS, in pieces of 1024 at 0.88 GB (measured, 2-core CPU), and was not slower.
 MAX_BATCH = 1024
-
-
-def _full_parameters(targets: Mapping[str, Mapping[str, float]], x: Mapping, p: Mapping) -> dict:
-    """The design's parameters: each input sets its targets to x + offset (as make_evaluator)."""
-    full = dict(p)
-    for name, offsets in targets.items():
-        for target, offset in offsets.items():
-            full[target] = x[name] + offset
-    return full
 
 
 class BatchEvaluator:
@@ -68,9 +59,8 @@ class BatchEvaluator:
     Returns ``mlrf_hz`` (n,) Hz, ``mlrf_mode`` (n,) 0-based (-1 where status is not ok),
     ``mlrf_label`` (n,) str ("" where not ok), ``status`` (n,) int8 (see STATUS_NAMES),
     ``frequencies_hz`` (n, k) Hz and ``grad_<name>`` (n,) Hz per SI unit if study.gradients.
-    The label names the selected mode by the DOF(s) holding most of its kinetic energy, as
-    :func:`jaxvib.modal.mode_label` does, computed in the same compiled call (XLA shares the
-    eigensolve with the evaluator's, measured: no extra eigh in the compiled program).
+    The label names the selected mode by the DOF(s) holding most of its kinetic energy
+    (:func:`jaxvib.modal.label_from_top`, from the evaluator's ``mlrf_top_dofs/shares``).
     """
 
     def __init__(self, study, *, batch_size: int | None = None):
@@ -94,21 +84,8 @@ class BatchEvaluator:
             gradients=study.gradients,
         )
         self._p = {k: jnp.asarray(float(v), dtype=jnp.float64) for k, v in study.parameters.items()}
-        self._fn = jax.jit(jax.vmap(self._one, in_axes=(0, None)))
+        self._fn = jax.jit(jax.vmap(self._evaluate_one, in_axes=(0, None)))
         self._mass_fn = None
-        labels = np.asarray(self.model.dof_labels, dtype=object)
-        self._dof_labels = labels
-
-    def _one(self, x: Mapping, p: Mapping) -> dict:
-        out = self._evaluate_one(x, p)
-        full = _full_parameters(self.targets, x, p)
-        m, k = mass_stiffness(self.model, full, formulation=self.study.formulation)
-        modes = modes_from_matrices(self.model, full, m, k, formulation=self.study.formulation)
-        shares = modes.dof_shares[:, out["mlrf_mode"]]
-        top, index = jax.lax.top_k(shares, 2)
-        out["label_dofs"] = index.astype(jnp.int32)
-        out["label_shares"] = top
-        return out
 
     @property
     def compilations(self) -> int:
@@ -120,7 +97,7 @@ class BatchEvaluator:
         if self._mass_fn is None:
 
             def mass_one(xi, p):
-                full = _full_parameters(self.targets, xi, p)
+                full = apply_inputs(self.targets, xi, p)
                 return mass_stiffness(self.model, full, formulation=self.study.formulation)[0]
 
             self._mass_fn = jax.jit(jax.vmap(mass_one, in_axes=(0, None)))
@@ -135,8 +112,8 @@ class BatchEvaluator:
         return np.concatenate(out)
 
     def _labels(self, dofs: np.ndarray, shares: np.ndarray, ok: np.ndarray) -> np.ndarray:
-        """Mode labels from the top-2 DOFs: the first, "+ second" when first < 0.5 < ..."""
-        n_dof = len(self._dof_labels)
+        """Mode labels ("" where not ok), one :func:`label_from_top` call per distinct case."""
+        n_dof = self.model.n_dof
         second = (shares[:, 0] < 0.5) & (shares[:, 1] > 0.15)
         code = np.where(second, dofs[:, 0] * n_dof + dofs[:, 1], n_dof * n_dof + dofs[:, 0])
         code = np.where(ok, code, -1)
@@ -145,9 +122,9 @@ class BatchEvaluator:
             if c < 0:
                 text = ""
             elif c >= n_dof * n_dof:
-                text = self._dof_labels[c - n_dof * n_dof]
+                text = self.model.dof_labels[c - n_dof * n_dof]
             else:
-                text = f"{self._dof_labels[c // n_dof]} + {self._dof_labels[c % n_dof]}"
+                text = label_from_top(self.model, c // n_dof, c % n_dof, 0.0, 1.0)
             labels[code == c] = text
         return labels
 
@@ -178,7 +155,7 @@ class BatchEvaluator:
         result = {
             "mlrf_hz": np.asarray(raw["mlrf_hz"], dtype=np.float64),
             "mlrf_mode": np.where(ok, raw["mlrf_mode"], -1).astype(np.int32),
-            "mlrf_label": self._labels(raw["label_dofs"], raw["label_shares"], ok),
+            "mlrf_label": self._labels(raw["mlrf_top_dofs"], raw["mlrf_top_shares"], ok),
             "status": status,
             "frequencies_hz": np.asarray(raw["frequencies_hz"], dtype=np.float64),
         }

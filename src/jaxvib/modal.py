@@ -116,19 +116,33 @@ def check_mass_matrix(m, *, where: str = "mass matrix") -> None:
         )
 
 
-def mode_label(model: Model, dof_shares: np.ndarray) -> str:
-    """A readable name for one mode from its DOF energy shares ("Tg pitch", "tyre BR hop").
+def label_from_top(model: Model, first: int, second: int, share_first, share_second) -> str:
+    """A mode's name from its two largest DOF energy shares ("Tg pitch", "rear tyres hop").
 
-    The DOF holding the largest share names the mode; a second DOF is added ("+ ...") when the
-    first holds less than half of the energy.
+    The first DOF names the mode; a second DOF is added ("+ ...") when the first holds less
+    than half of the energy and the second more than 15 %. When both are tyre hops the mode is
+    named by its axle group ("front tyres hop", "rear tyres hop"): the left/right and
+    middle/back tyre modes are nearly degenerate, so which single tyre leads is decided by
+    rounding, not by physics.
     """
+    if share_first >= 0.5 or share_second <= 0.15:
+        return model.dof_labels[first]
+    bodies = model.body_of_dof[first], model.body_of_dof[second]
+    if all(b in _TYRE_GROUP for b in bodies):
+        groups = {_TYRE_GROUP[b] for b in bodies}
+        return f"{groups.pop()} tyres hop" if len(groups) == 1 else "tyres hop"
+    return f"{model.dof_labels[first]} + {model.dof_labels[second]}"
+
+
+_TYRE_GROUP = {"tFR": "front", "tFL": "front", "tMR": "rear", "tML": "rear", "tBR": "rear",
+               "tBL": "rear"}  # fmt: skip
+
+
+def mode_label(model: Model, dof_shares: np.ndarray) -> str:
+    """A readable name for one mode from its DOF energy shares (see :func:`label_from_top`)."""
     shares = np.asarray(dof_shares)
-    order = np.argsort(-shares)
-    first, second = order[0], order[1]
-    label = model.dof_labels[first]
-    if shares[first] < 0.5 and shares[second] > 0.15:
-        label += f" + {model.dof_labels[second]}"
-    return label
+    first, second = np.argsort(-shares)[:2]
+    return label_from_top(model, int(first), int(second), shares[first], shares[second])
 
 
 def mode_labels(model: Model, modes: Modes) -> list[str]:
