@@ -59,6 +59,23 @@ def _rows(out_dir: Path):
     return read_results(out_dir)
 
 
+def _differences(rows, base) -> str:
+    """Which columns of ``rows`` differ from ``base`` and by how much ("" if none)."""
+    if list(rows.columns) != list(base.columns) or len(rows) != len(base):
+        return f"columns/length differ: {list(rows.columns)} x {len(rows)}"
+    out = []
+    for col in base.columns:
+        a, b = rows[col], base[col]
+        if a.equals(b):
+            continue
+        if a.dtype.kind == "f":
+            d = (a - b).abs()
+            out.append(f"{col}: {int((d > 0).sum())} rows, max |diff| {d.max():.3g}")
+        else:
+            out.append(f"{col}: {int((a.astype(str) != b.astype(str)).sum())} rows")
+    return "; ".join(out)
+
+
 def _load() -> str:
     return "/".join(f"{x:.1f}" for x in os.getloadavg())
 
@@ -168,7 +185,7 @@ def main() -> None:
     print(f"study: built-in default (6 inputs, sobol), N={args.n}, chunk {args.chunk}\n")
     scratch = Path(tempfile.mkdtemp(prefix="jaxvib-bench-workers-"))
     try:
-        for grad in [g.strip() for g in args.gradients.split(",")]:
+        for i, grad in enumerate(g.strip() for g in args.gradients.split(",")):
             study = default_study().replace(
                 n_samples=args.n, chunk_size=args.chunk, gradients=grad == "on"
             )
@@ -179,11 +196,12 @@ def main() -> None:
             )
             base = None
             for setup in setups:
-                m = measure(setup, study, scratch / f"grad-{grad}", args.repeat)
+                m = measure(setup, study, scratch / f"{i}-grad-{grad}", args.repeat)
                 rows = _rows(m["out"])
                 if base is None:
                     base = m | {"rows": rows}
-                same = "same" if rows.equals(base["rows"]) else "DIFFER"
+                diff = _differences(rows, base["rows"])
+                same = "DIFFER" if diff else "same"
                 ratio = m["rate"] / base["rate"]
                 print(
                     f"  {_describe(setup):36s} {m['rate']:9.0f} {ratio:5.2f} "
@@ -191,6 +209,8 @@ def main() -> None:
                     f"{m['startup']:6.1f}s  {same}  {m['load']}",
                     flush=True,
                 )
+                if diff:
+                    print(f"    rows differ from the {_describe(setups[0])}'s: {diff}")
             print(
                 f"  ratio: samples/s over the {_describe(setups[0])}'s; cpu s/1k: CPU seconds"
                 " per 1000 samples (client + workers); cores: CPU s / wall s of the timed run;"

@@ -136,10 +136,10 @@ def _chunk_lock(out_dir: Path, chunk: int):
     """Hold an exclusive POSIX record lock on byte ``chunk`` of ``out_dir/.chunks.lock``.
 
     The scheduler may run one chunk twice at once (a worker it believed lost, a new run
-    started while a stopped client's last tasks still run); the engine writes every part
-    through the same temporary name, so the second writer waits here and then finds the
-    part written (``run_chunk`` skips it). The kernel drops the lock if the process dies;
-    record locks also work across hosts on NFS with a lock manager.
+    started while a stopped client's last tasks still run): the second task waits here, then
+    ``run_chunk`` finds the part whole and skips it, so the chunk is computed once and no
+    part is replaced while another task checks it. The kernel drops the lock if the process
+    dies; record locks also work across hosts on NFS with a lock manager.
     """
     fd = os.open(out_dir / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o666)
     try:
