@@ -181,6 +181,34 @@ def test_a_corrupt_part_is_set_aside_and_recomputed(
     pd.testing.assert_frame_equal(frame(out), local_rows, check_exact=True)
 
 
+def test_several_chunks_per_task(study, client, local_rows, tmp_path):
+    out = tmp_path / "run"
+    info = jd.run_on_client(client, study, out, progress=False, chunks_per_task=3)
+    assert info["tasks"] == 3 and info["complete"]  # chunks 0-2, 3-5, 6-7
+    pd.testing.assert_frame_equal(frame(out), local_rows, check_exact=True)
+
+
+def test_a_task_failing_on_a_worker_is_reported(study, client, tmp_path, monkeypatch):
+    """A worker whose jaxvib version differs from the client's refuses; the client says so."""
+    import jaxvib
+
+    monkeypatch.setattr(jaxvib, "__version__", "0.0.0+client")
+    with pytest.raises(jd.ClusterError, match=r"runs jaxvib .*, the client 0\.0\.0\+client"):
+        jd.run_on_client(client, study, tmp_path / "run", progress=False)
+    assert store.part_files(tmp_path / "run") == {}
+
+
+def test_task_refuses_other_rows_or_an_unseen_directory(study, tmp_path):
+    """The worker-side checks, called directly (before anything is compiled)."""
+    import jaxvib
+
+    text, digest = study.to_toml(), study.content_hash()
+    with pytest.raises(jd.ClusterError, match="cannot see .*_manifest.json.*shared"):
+        jd.run_chunks_task(text, digest, jaxvib.__version__, [0], str(tmp_path / "nowhere"))
+    with pytest.raises(jd.ClusterError, match="computes study hash"):
+        jd.run_chunks_task(text, "0" * 64, jaxvib.__version__, [0], str(tmp_path))
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
