@@ -108,7 +108,7 @@ def matrices(study, n: int):
     import numpy as np
 
     from jaxvib.assemble import mass_stiffness
-    from jaxvib.engine import _full_parameters
+    from jaxvib.design import apply_inputs
     from jaxvib.models import get_model
     from jaxvib.sampling import sample_inputs
 
@@ -117,7 +117,7 @@ def matrices(study, n: int):
     p = {k: jax.numpy.float64(v) for k, v in study.parameters.items()}
 
     def one(x, p):
-        return mass_stiffness(model, _full_parameters(targets, x, p), formulation=study.formulation)
+        return mass_stiffness(model, apply_inputs(targets, x, p), formulation=study.formulation)
 
     fn = jax.jit(jax.vmap(one, in_axes=(0, None)))
     x = sample_inputs(study, 0, n)
