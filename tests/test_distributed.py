@@ -230,6 +230,34 @@ def test_workers_or_scheduler_exactly_one(study, tmp_path):
         jd.run_study_distributed(study, tmp_path)
 
 
+def test_cli_run_on_the_scheduler(cluster, local_rows, tmp_path):
+    from typer.testing import CliRunner
+
+    from jaxvib.cli import app
+
+    path, out = tmp_path / "study.toml", tmp_path / "run"
+    path.write_text(STUDY_TEXT)
+    args = ["run", str(path), "--out", str(out), "--scheduler", cluster.scheduler_address]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert "/4000 samples" in result.output  # the progress line
+    assert f"on 2 Dask worker(s) at {cluster.scheduler_address}" in result.output
+    pd.testing.assert_frame_equal(frame(out), local_rows, check_exact=True)
+
+
+@pytest.mark.timeout(30)
+def test_cli_dead_scheduler_is_a_one_line_error(tmp_path):
+    from typer.testing import CliRunner
+
+    from jaxvib.cli import app
+
+    address = f"tcp://127.0.0.1:{_free_port()}"
+    result = CliRunner().invoke(app, ["run", "--scheduler", address, "-o", str(tmp_path / "r")])
+    assert result.exit_code == 2
+    assert f"error: no Dask scheduler answers at '{address}'" in result.output
+    assert "Traceback" not in result.output
+
+
 async def _exit_now():
     """Run on a worker: end its process at once, as a crash would (no cleanup)."""
     os._exit(1)

@@ -40,6 +40,19 @@ def register(app: typer.Typer) -> None:
             None, "--below", help="Also report P(MLRF < X Hz) with a 95 % Wilson interval."
         ),
         no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar."),
+        workers: int = typer.Option(
+            None,
+            "--workers",
+            "-w",
+            help="Run on a local Dask cluster of N worker processes (loopback; 0: one per "
+            "core). Same rows as without it.",
+        ),
+        scheduler: str = typer.Option(
+            None,
+            "--scheduler",
+            help="Run on the Dask cluster of this scheduler (e.g. tcp://HOST:8786); its "
+            "workers must see --out at the same path and run the same jaxvib.",
+        ),
     ) -> None:
         """Run a study (or resume it in the same directory) and print its MLRF summary."""
         from jaxvib.engine import run_study
@@ -63,13 +76,26 @@ def register(app: typer.Typer) -> None:
             err=True,
         )
         try:
-            info = run_study(study, out_dir, progress=not no_progress)
+            if workers is None and scheduler is None:
+                info = run_study(study, out_dir, progress=not no_progress)
+            else:
+                from jaxvib.distributed import run_study_distributed
+
+                info = run_study_distributed(
+                    study, out_dir, workers=workers, scheduler=scheduler, progress=not no_progress
+                )
         except OSError as exc:  # a directory or part that cannot be written or moved
             raise UsageError(f"{out_dir}: {exc}") from None
         rate = info["samples_per_s"]
         typer.echo(
             f"computed {info['computed']} chunk(s), kept {info['skipped']} in {info['seconds']:.1f}"
-            " s" + (f" ({rate:.0f} samples/s)" if rate else ""),
+            " s"
+            + (f" ({rate:.0f} samples/s)" if rate else "")
+            + (
+                f" on {info['workers']} Dask worker(s) at {info['scheduler']}"
+                if "workers" in info
+                else ""
+            ),
             err=True,
         )
         typer.echo(format_summary(summarize_directory(out_dir, below=below)))
