@@ -32,7 +32,9 @@ def test_modes_json_both_formulations(modes_json):
 
 
 def test_modes_table_with_override_and_rule():
-    result = runner.invoke(app, ["modes", "-f", "paper", "-s", "K_o=620", "-s", "K_f=620", "--rule", "lowest"])
+    result = runner.invoke(
+        app, ["modes", "-f", "paper", "-s", "K_o=620", "-s", "K_f=620", "--rule", "lowest"]
+    )
     assert result.exit_code == 0, result.output
     assert "23 modes" in result.output and "<- MLRF" in result.output
     assert "rule lowest" in result.output

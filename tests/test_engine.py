@@ -105,7 +105,9 @@ def test_evaluator_matches_scipy_eigh(study, evaluator):
             # most of the mode's energy whatever basis the eigensolver picked inside it
             group = {"front": "tF", "rear": ("tM", "tB"), "tyres": "t"}
             prefix = group[out["mlrf_label"][i].split()[0]]
-            held = sum(s for d, s in zip(model.body_of_dof, shares) if d.startswith(prefix))
+            held = sum(
+                s for d, s in zip(model.body_of_dof, shares, strict=True) if d.startswith(prefix)
+            )
             assert held >= 0.5, (out["mlrf_label"][i], held)
             continue
         named = out["mlrf_label"][i].split(" + ")

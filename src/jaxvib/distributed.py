@@ -370,24 +370,19 @@ def run_on_client(
             f"{out_dir}: chunks {lost[:10]} have no valid part after every task finished; "
             "run again to compute them"
         )
-    seconds = time.perf_counter() - t0
-    return {
-        "out_dir": str(out_dir),
-        "n_chunks": len(plan),
-        "computed": len(prepared.missing),
-        "skipped": len(prepared.done),
-        "failed": failed,
-        "problems": list(prepared.problems),
-        "removed": list(prepared.removed),
-        "complete": manifest["complete"],
-        "seconds": seconds,
-        "samples_per_s": todo / seconds if todo and seconds > 0 else None,
-        "scheduler": address,
-        "workers": n_workers,
-        "tasks": len(groups),
-        "chunks_by_worker": by_worker,
-        "found_written": written,
-    }
+    return engine.run_summary(
+        out_dir,
+        plan,
+        prepared,
+        manifest,
+        failed=failed,
+        seconds=time.perf_counter() - t0,
+        scheduler=address,
+        workers=n_workers,
+        tasks=len(groups),
+        chunks_by_worker=by_worker,
+        found_written=written,
+    )
 
 
 def run_study_distributed(

@@ -409,6 +409,26 @@ class _Writer(threading.Thread):
                 continue
 
 
+def run_summary(
+    out_dir, plan, prepared: Prepared, manifest: dict, *, failed: int, seconds: float, **extra
+) -> dict:
+    """The summary record a run returns (in-process or distributed); ``extra`` is appended."""
+    todo = sum(hi - lo for _, lo, hi in prepared.missing)
+    return {
+        "out_dir": str(out_dir),
+        "n_chunks": len(plan),
+        "computed": len(prepared.missing),
+        "skipped": len(prepared.done),
+        "failed": failed,
+        "problems": list(prepared.problems),
+        "removed": list(prepared.removed),
+        "complete": manifest["complete"],
+        "seconds": seconds,
+        "samples_per_s": todo / seconds if todo and seconds > 0 else None,
+        **extra,
+    }
+
+
 def run_study(study, out_dir: Path | None = None, *, progress: bool = True, evaluator=None) -> dict:
     """Run (or resume) ``study`` into ``out_dir`` (default ``study.output_dir``).
 
@@ -442,17 +462,12 @@ def run_study(study, out_dir: Path | None = None, *, progress: bool = True, eval
         if writer.error is not None:
             raise writer.error
     manifest = finalize(study, out_dir)
-    seconds = time.perf_counter() - t0
-    return {
-        "out_dir": str(out_dir),
-        "n_chunks": len(plan),
-        "computed": len(prepared.missing),
-        "skipped": len(prepared.done),
-        "failed": failed,
-        "problems": list(prepared.problems),
-        "removed": list(prepared.removed),
-        "complete": manifest["complete"],
-        "seconds": seconds,
-        "samples_per_s": todo / seconds if todo and seconds > 0 else None,
-        "compilations": evaluator.compilations if evaluator is not None else 0,
-    }
+    return run_summary(
+        out_dir,
+        plan,
+        prepared,
+        manifest,
+        failed=failed,
+        seconds=time.perf_counter() - t0,
+        compilations=evaluator.compilations if evaluator is not None else 0,
+    )

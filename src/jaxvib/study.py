@@ -285,7 +285,7 @@ high = 1550.0
 
 
 def default_study() -> Study:
-    """The six Table III variables, uniform over Table III's ranges (SI), Sobol, 16384 = 2**14 points."""
+    """The six Table III variables, uniform over their Table III ranges (SI), 2**14 Sobol points."""
     return parse_study_text(DEFAULT_STUDY_TOML, source=DEFAULT_SOURCE)
 
 
