@@ -193,20 +193,19 @@ def test_a_task_failing_on_a_worker_is_reported(study, client, tmp_path, monkeyp
     import jaxvib
 
     monkeypatch.setattr(jaxvib, "__version__", "0.0.0+client")
-    with pytest.raises(jd.ClusterError, match=r"runs jaxvib .*, the client 0\.0\.0\+client"):
+    with pytest.raises(jd.ClusterError, match=r"runs jaxvib .*, the client 0\.0\.0\+client \(code"):
         jd.run_on_client(client, study, tmp_path / "run", progress=False)
     assert store.part_files(tmp_path / "run") == {}
 
 
 def test_task_refuses_other_rows_or_an_unseen_directory(study, tmp_path):
     """The worker-side checks, called directly (before anything is compiled)."""
-    import jaxvib
 
     text, digest = study.to_toml(), study.content_hash()
     with pytest.raises(jd.ClusterError, match="cannot see .*_manifest.json.*shared"):
-        jd.run_chunks_task(text, digest, jaxvib.__version__, [0], str(tmp_path / "nowhere"))
+        jd.run_chunks_task(text, digest, jd.build_id(), [0], str(tmp_path / "nowhere"))
     with pytest.raises(jd.ClusterError, match="computes study hash"):
-        jd.run_chunks_task(text, "0" * 64, jaxvib.__version__, [0], str(tmp_path))
+        jd.run_chunks_task(text, "0" * 64, jd.build_id(), [0], str(tmp_path))
 
 
 def _free_port() -> int:

@@ -65,6 +65,7 @@ def test_metadata_round_trips(study, filled):
     meta = store.read_part_metadata(filled / "part-000002.parquet")
     assert meta == {
         "jaxvib_version": __version__,
+        "jaxvib_code": store.code_fingerprint(),
         "model": "howitzer",
         "formulation": "paper",
         "rule": study.rule,

@@ -89,25 +89,33 @@ def worker_evaluator(study) -> engine.BatchEvaluator:
     return evaluator
 
 
+def build_id() -> str:
+    """This process's jaxvib version and source fingerprint, which client and workers share."""
+    import jaxvib
+
+    return f"{jaxvib.__version__} (code {store.code_fingerprint()})"
+
+
 def run_chunks_task(
     study_text: str, study_hash: str, version: str, chunks: list[int], out_dir: str
 ) -> list[dict]:
     """One Dask task: compute and write ``chunks`` of the study into ``out_dir``.
 
     ``study_text`` is the study's canonical TOML (``Study.to_toml``), ``study_hash`` its
-    ``content_hash`` on the client and ``version`` the client's jaxvib version; a worker that
-    would compute other rows (another jaxvib or scipy) refuses with :class:`ClusterError`.
+    ``content_hash`` on the client and ``version`` the client's jaxvib version with its source
+    fingerprint (:func:`jaxvib.store.code_fingerprint`); a worker that would compute other rows
+    (another jaxvib, a patched source, another scipy) refuses with :class:`ClusterError`.
     Returns one :func:`jaxvib.engine.run_chunk` record per chunk, plus ``worker`` (address)
     and ``pid``. Idempotent: a chunk whose valid part exists is skipped (``skipped=True``).
     """
-    import jaxvib
     from jaxvib.study import parse_study_text
 
     where = _worker_address()
-    if jaxvib.__version__ != version:
+    mine = build_id()
+    if mine != version:
         raise ClusterError(
-            f"worker {where} runs jaxvib {jaxvib.__version__}, the client {version}: "
-            "install the same jaxvib version on every worker"
+            f"worker {where} runs jaxvib {mine}, the client {version}: "
+            "install the same jaxvib (same version and source) on every worker"
         )
     study = parse_study_text(study_text, source=f"<study sent to worker {where}>")
     if study.content_hash() != study_hash:
@@ -312,8 +320,6 @@ def run_on_client(
     """
     from distributed import as_completed
 
-    import jaxvib
-
     t0 = time.perf_counter()
     out_dir = Path(out_dir if out_dir is not None else study.output_dir).resolve()
     address = client.scheduler.address
@@ -333,7 +339,7 @@ def run_on_client(
                 run_chunks_task,
                 text,
                 digest,
-                jaxvib.__version__,
+                build_id(),
                 group,
                 str(out_dir),
                 key=f"jaxvib-chunk-{group[0]:06d}-{run_id}",

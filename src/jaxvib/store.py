@@ -17,6 +17,8 @@ run leaves only whole parts. Each carries key-value metadata (``jaxvib_version``
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import json
 import os
 import re
@@ -33,6 +35,7 @@ STUDY_NAME = "_study.toml"
 PART_RE = re.compile(r"^part-(\d{6})\.parquet$")
 METADATA_KEYS = (
     "jaxvib_version",
+    "jaxvib_code",
     "model",
     "formulation",
     "rule",
@@ -65,10 +68,29 @@ def _version() -> str:
     return __version__
 
 
+@functools.cache
+def code_fingerprint() -> str:
+    """sha256 (16 hex digits) of jaxvib's own source and data files.
+
+    The version string does not change with an editable install or a local patch, yet the
+    rows can (a changed assembly changes the last bits); the fingerprint on every part, and
+    the distributed workers' check against the client's, make such a mix visible.
+    """
+    from importlib.resources import files
+
+    digest = hashlib.sha256()
+    for root in (Path(__file__).parent, Path(str(files("jaxvib.data")))):
+        for path in sorted(p for p in root.rglob("*") if p.suffix in (".py", ".toml")):
+            digest.update(str(path.relative_to(root)).encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
 def part_metadata(study, chunk: int, start: int, stop: int) -> dict[str, str]:
     """Key-value metadata written on chunk ``chunk``'s part (all values strings)."""
     return {
         "jaxvib_version": _version(),
+        "jaxvib_code": code_fingerprint(),
         "model": study.model,
         "formulation": study.formulation,
         "rule": study.rule,
