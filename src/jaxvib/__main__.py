@@ -1,0 +1,5 @@
+"""``python -m jaxvib ...`` runs the command line, as the ``jaxvib`` script does."""
+
+from jaxvib.cli import main
+
+main()
