@@ -19,10 +19,10 @@ from jaxvib.sensitivity.oat import (
     SweepError,
     compile_sweep,
     input_targets,
-    pearson,
     run_sweep,
     sweep_values,
 )
+from jaxvib.sensitivity.table3 import pearson
 
 K_S_VALUES = np.array([5.0e4, 2.1e5, 4.0e5])  # 2.1e5 N/m: the appendix K_SM = K_SB
 
@@ -160,7 +160,7 @@ def test_cli_sweep_bad_input():
 
 
 def test_model_obeys_the_eigenvalue_bounds(model, nominal, k_s_sweep):
-    # the bounds used to judge Table III's rows (oat.eigenvalue_bounds), checked on the model:
+    # the bounds used to judge Table III's rows (table3.eigenvalue_bounds), checked on the model:
     # ordered frequencies rise with a spring, at most like sqrt(k2/k1) ...
     f = k_s_sweep.frequencies_hz
     for i in range(len(K_S_VALUES) - 1):
@@ -177,7 +177,7 @@ def test_model_obeys_the_eigenvalue_bounds(model, nominal, k_s_sweep):
 def test_bounds_flag_the_paper_mass_rows():
     from pathlib import Path
 
-    from jaxvib.sensitivity.oat import eigenvalue_bounds, load_table3
+    from jaxvib.sensitivity.table3 import eigenvalue_bounds, load_table3
 
     sweeps = load_table3(Path(__file__).resolve().parents[1] / "experiments/table3/data")
     m_rp = eigenvalue_bounds(sweeps["m_rp"]).set_index("from")

@@ -10,7 +10,8 @@ import pytest
 from typer.testing import CliRunner
 
 from jaxvib.cli import app
-from jaxvib.sensitivity.oat import input_targets, load_table3, table3_inputs
+from jaxvib.sensitivity.oat import input_targets
+from jaxvib.sensitivity.table3 import load_table3, table3_inputs
 
 DATA = Path(__file__).resolve().parents[1] / "experiments" / "table3" / "data"
 REQUIRED = ["sweep", "value", "paper_hz", "jaxvib_hz", "rule", "formulation"]

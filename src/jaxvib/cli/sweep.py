@@ -106,7 +106,7 @@ def write_outputs(out: Path, sweeps, results, *, rules, notes, figure: bool = Tr
     REPORT.md is generated: the numbers come from ``results``; the discussion is the committed
     ``analysis.md`` next to it (included verbatim when present).
     """
-    from jaxvib.sensitivity.oat import eigenvalue_bounds, table3_metrics
+    from jaxvib.sensitivity.table3 import eigenvalue_bounds, table3_metrics
 
     out = Path(out)
     (out / "tables").mkdir(parents=True, exist_ok=True)
@@ -191,7 +191,7 @@ def write_outputs(out: Path, sweeps, results, *, rules, notes, figure: bool = Tr
         "## Can any eigenfrequency of eq. (7) produce the paper's stiffness and mass rows?",
         "",
         "Model-independent bounds (min-max / Hellmann-Feynman; see "
-        "`jaxvib.sensitivity.oat.eigenvalue_bounds`): raising one spring from k1 to k2 keeps "
+        "`jaxvib.sensitivity.table3.eigenvalue_bounds`): raising one spring from k1 to k2 keeps "
         "every ordered or tracked frequency within [f1, f1 sqrt(k2/k1)]; raising one mass from "
         "m1 to m2 keeps it within [f1 sqrt(m1/m2), f1]. Pairs of consecutive Table III rows "
         "that break them (`allowed` False) cannot come from one mode of any model of the form "
@@ -330,7 +330,7 @@ def register(app: typer.Typer) -> None:
         """Re-run the paper's Table III (six sweeps) for each formulation and MLRF rule; write
         results.csv, per-sweep tables, metrics.csv, fig4.png and REPORT.md under --out."""
         from jaxvib.models import get_model
-        from jaxvib.sensitivity.oat import load_table3, run_table3
+        from jaxvib.sensitivity.table3 import load_table3, run_table3
 
         mdl = get_model(model)
         names = mdl.formulations if formulation == "both" else (formulation,)

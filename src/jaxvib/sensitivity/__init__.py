@@ -1,7 +1,7 @@
 """Sensitivity analysis of the MLRF: one-at-a-time sweeps, local gradients, Sobol, DGSM.
 
-- `oat`: one-at-a-time sweeps and the Table III re-run (import it as
-  `jaxvib.sensitivity.oat`; not re-exported here, so this package imports without it).
+- `oat`: one-at-a-time sweeps (import it as `jaxvib.sensitivity.oat`).
+- `table3`: the paper's Table III as data and its six sweeps re-run, scored and bounded.
 - `local`: dMLRF/dp and elasticities d ln f / d ln p of every parameter at one design,
   ranked, with a central finite-difference check and a tornado chart.
 - `sobol`: Saltelli A, B, AB_i design; Saltelli 2010 first-order and Jansen total-order

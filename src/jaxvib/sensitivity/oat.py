@@ -12,8 +12,8 @@ Built-in Table III inputs (:data:`TABLE3_INPUTS`, offsets taken from the base de
 ``zeta_rp``  the rear depot likewise (zeta_rp, zeta_rpF, zeta_rpB), m.
 
 Numerics: one ``jax.jit(jax.vmap(evaluate_one))`` per (formulation, rule, input set), reused for
-every sweep value (:func:`compile_sweep`). Mode labels of the selected modes come from one more
-batched solve per (formulation, input set).
+every sweep value (:func:`compile_sweep`); the selected modes' labels come from the same call
+(:func:`jaxvib.modal.label_from_top`).
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ import numpy as np
 
 from jaxvib.design import STATUS_NAMES, make_evaluator
 from jaxvib.mlrf import MlrfRule, bind, parse_rule
-from jaxvib.modal import mode_label, solve_modes
+from jaxvib.modal import label_from_top
 from jaxvib.models import Model
 
 # name -> (kind, targets): "same" targets take the input's value (offset 0); "shift" targets
@@ -79,7 +79,6 @@ class CompiledSweep:
     inputs: Mapping[str, Mapping[str, float]]
     n_frequencies: int
     _evaluate: object = field(repr=False)
-    _shares: object = field(repr=False)
 
     def __call__(self, x: Mapping[str, np.ndarray], p: Mapping[str, float]) -> dict:
         """Evaluate every point: ``x[input]`` (n,) in SI units, ``p`` the base design.
@@ -90,11 +89,11 @@ class CompiledSweep:
         pj = {k: jnp.asarray(float(v), dtype=jnp.float64) for k, v in p.items()}
         xj = {k: jnp.asarray(np.asarray(v, dtype=np.float64)) for k, v in x.items()}
         out = {k: np.asarray(v) for k, v in self._evaluate(xj, pj).items()}
-        shares = np.asarray(self._shares(xj, pj))  # (n, n_dof, n_dof)
         labels = []
-        for i, (mode, status) in enumerate(zip(out["mlrf_mode"], out["status"], strict=True)):
+        for i, status in enumerate(out["status"]):
             if status == 0:
-                labels.append(mode_label(self.model, shares[i][:, int(mode)]))
+                (first, second), (s1, s2) = out["mlrf_top_dofs"][i], out["mlrf_top_shares"][i]
+                labels.append(label_from_top(self.model, int(first), int(second), s1, s2))
             else:
                 labels.append(STATUS_NAMES[int(status)])
         out["mlrf_label"] = labels
@@ -122,13 +121,6 @@ def compile_sweep(
         model, formulation=formulation, rule=rule, inputs=inputs, n_frequencies=n_frequencies
     )
 
-    def dof_shares_one(x, p):
-        full = dict(p)
-        for name, offsets in inputs.items():
-            for target, offset in offsets.items():
-                full[target] = x[name] + offset
-        return solve_modes(model, full, formulation=formulation).dof_shares
-
     return CompiledSweep(
         model=model,
         formulation=formulation,
@@ -136,7 +128,6 @@ def compile_sweep(
         inputs=inputs,
         n_frequencies=int(n_frequencies),
         _evaluate=jax.jit(jax.vmap(evaluate_one, in_axes=(0, None))),
-        _shares=jax.jit(jax.vmap(dof_shares_one, in_axes=(0, None))),
     )
 
 
@@ -251,277 +242,3 @@ def sweep_values(
             raise SweepError(f"--range {range_!r} with --log needs LOW, HIGH > 0")
         return np.geomspace(low, high, n)
     return np.linspace(low, high, n)
-
-
-# --- Table III of the paper: the printed sweeps as data, run through the model --------------
-
-
-@dataclass(frozen=True)
-class Reading:
-    """One interpretation of a Table III sweep: the jaxvib input and the parameters it sets."""
-
-    name: str
-    input: str
-    targets: Mapping[str, float]
-
-
-@dataclass(frozen=True)
-class Table3Sweep:
-    """One Table III sweep: printed values and MLRFs, units and readings (table3.toml)."""
-
-    name: str
-    label: str
-    unit: str
-    si_unit: str
-    to_si: float  # printed value * to_si = SI value
-    baseline: float  # printed baseline row
-    appendix: str  # appendix parameter the baseline equals (after to_si)
-    default_reading: str
-    readings: Mapping[str, Reading]
-    values: np.ndarray  # printed values, (n,)
-    paper_hz: np.ndarray  # printed MLRF, (n,)
-
-    def values_si(self) -> np.ndarray:
-        return self.values * self.to_si
-
-    def from_si(self, values_si) -> np.ndarray:
-        return np.asarray(values_si, dtype=np.float64) / self.to_si
-
-
-def load_table3(data_dir) -> dict[str, Table3Sweep]:
-    """Read ``table3.csv`` and ``table3.toml`` from ``data_dir``; sweeps in table order."""
-    import tomllib
-    from pathlib import Path
-
-    import pandas as pd
-
-    data_dir = Path(data_dir)
-    csv_path, toml_path = data_dir / "table3.csv", data_dir / "table3.toml"
-    table = pd.read_csv(csv_path)
-    expected = ["sweep", "value", "value_unit", "mlrf_hz"]
-    if list(table.columns[:4]) != expected:
-        raise SweepError(f"{csv_path}: columns must start {expected}; got {list(table.columns)}")
-    with open(toml_path, "rb") as fh:
-        meta = tomllib.load(fh).get("sweeps", {})
-    sweeps = {}
-    for name in dict.fromkeys(table["sweep"]):
-        if name not in meta:
-            raise SweepError(f"{toml_path}: no [sweeps.{name}] for the CSV's sweep {name!r}")
-        m = meta[name]
-        rows = table[table["sweep"] == name]
-        units = set(rows["value_unit"])
-        if units != {m["unit"].split(" ")[0]}:
-            raise SweepError(
-                f"{csv_path}: sweep {name!r} value_unit {sorted(units)} does not match "
-                f"{toml_path} [sweeps.{name}] unit = {m['unit']!r}"
-            )
-        readings = {
-            r: Reading(r, spec["input"], {t: float(o) for t, o in spec["targets"].items()})
-            for r, spec in m["readings"].items()
-        }
-        if m["default_reading"] not in readings:
-            raise SweepError(
-                f"{toml_path}: [sweeps.{name}] default_reading {m['default_reading']!r} "
-                f"is not one of {list(readings)}"
-            )
-        if float(m["baseline"]) not in set(rows["value"].astype(float)):
-            raise SweepError(f"{toml_path}: [sweeps.{name}] baseline {m['baseline']} not in CSV")
-        sweeps[name] = Table3Sweep(
-            name=name,
-            label=m["label"],
-            unit=m["unit"],
-            si_unit=m["si_unit"],
-            to_si=float(m["to_si"]),
-            baseline=float(m["baseline"]),
-            appendix=m["appendix"],
-            default_reading=m["default_reading"],
-            readings=readings,
-            values=rows["value"].to_numpy(dtype=np.float64),
-            paper_hz=rows["mlrf_hz"].to_numpy(dtype=np.float64),
-        )
-    return sweeps
-
-
-def table3_inputs(sweeps: Mapping[str, Table3Sweep]) -> dict[str, dict[str, float]]:
-    """Every input any reading uses, ``{input: {target: offset}}`` (one evaluator for all)."""
-    inputs: dict[str, dict[str, float]] = {}
-    for sweep in sweeps.values():
-        for reading in sweep.readings.values():
-            targets = dict(reading.targets)
-            if inputs.setdefault(reading.input, targets) != targets:
-                raise SweepError(
-                    f"table3.toml: input {reading.input!r} has two target sets: "
-                    f"{inputs[reading.input]} and {targets} ([sweeps.{sweep.name}])"
-                )
-    return inputs
-
-
-def run_table3(
-    model: Model,
-    base: Mapping[str, float],
-    sweeps: Mapping[str, Table3Sweep],
-    *,
-    formulations: Sequence[str],
-    rules: Sequence[str],
-    n_frequencies: int | None = None,
-):
-    """Every sweep and reading for every (formulation, rule): a long pandas DataFrame.
-
-    Columns: ``sweep, value, paper_hz, jaxvib_hz, rule, formulation`` then ``reading, input,
-    value_si, mlrf_mode`` (1-based), ``mlrf_label, status, abs_err_hz, rel_err``.
-    ``nearest_hz`` is the model frequency (of all ``n_frequencies``, default every mode)
-    closest to the paper's value: the best any selection rule could do at that point.
-    One compile per (formulation, rule): the evaluator takes every input at once and each
-    sweep's points hold the other inputs at the base design.
-    """
-    import pandas as pd
-
-    inputs = table3_inputs(sweeps)
-    n_frequencies = model.n_dof if n_frequencies is None else int(n_frequencies)
-    for name, targets in inputs.items():
-        for target in targets:
-            if target not in base:
-                raise SweepError(f"table3.toml: input {name!r} target {target!r} is no parameter")
-    anchor = {
-        name: float(base[next(iter(t))]) - next(iter(t.values())) for name, t in inputs.items()
-    }
-    blocks, x = [], {name: [] for name in inputs}
-    for sweep in sweeps.values():
-        for reading in sweep.readings.values():
-            blocks.append((sweep, reading))
-            for name in inputs:
-                if name == reading.input:
-                    x[name].append(sweep.values_si())
-                else:
-                    x[name].append(np.full(sweep.values.size, anchor[name]))
-    x = {name: np.concatenate(v) for name, v in x.items()}
-    frames = []
-    for formulation in formulations:
-        for rule in rules:
-            compiled = compile_sweep(
-                model,
-                formulation=formulation,
-                rule=rule,
-                inputs=inputs,
-                nominal=base,
-                n_frequencies=n_frequencies,
-            )
-            out = compiled(x, base)
-            start = 0
-            for sweep, reading in blocks:
-                sl = slice(start, start + sweep.values.size)
-                start = sl.stop
-                jax_hz = out["mlrf_hz"][sl]
-                frame = pd.DataFrame(
-                    {
-                        "sweep": sweep.name,
-                        "value": sweep.values,
-                        "paper_hz": sweep.paper_hz,
-                        "jaxvib_hz": jax_hz,
-                        "rule": rule,
-                        "formulation": formulation,
-                        "reading": reading.name,
-                        "input": reading.input,
-                        "value_si": sweep.values_si(),
-                        "mlrf_mode": out["mlrf_mode"][sl] + 1,
-                        "mlrf_label": out["mlrf_label"][sl],
-                        "status": [STATUS_NAMES[int(s)] for s in out["status"][sl]],
-                        "abs_err_hz": jax_hz - sweep.paper_hz,
-                        "rel_err": (jax_hz - sweep.paper_hz) / sweep.paper_hz,
-                        "nearest_hz": _nearest(out["frequencies_hz"][sl], sweep.paper_hz),
-                    }
-                )
-                frames.append(frame)
-    return pd.concat(frames, ignore_index=True)
-
-
-def _nearest(frequencies: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """Per row, the natural frequency closest to ``target`` (any mode: what no rule can beat)."""
-    idx = np.nanargmin(np.abs(frequencies - target[:, None]), axis=1)
-    return frequencies[np.arange(target.size), idx]
-
-
-def pearson(a: np.ndarray, b: np.ndarray) -> float:
-    """Pearson correlation of two curves; NaN when undefined (NaN point, constant curve)."""
-    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-    if a.size < 2 or not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
-        return float("nan")
-    da, db = a - a.mean(), b - b.mean()
-    na, nb = np.sqrt(da @ da), np.sqrt(db @ db)
-    scale = max(np.abs(a).max(), np.abs(b).max(), 1.0)
-    if na <= 1e-9 * scale * np.sqrt(a.size) or nb <= 1e-9 * scale * np.sqrt(a.size):
-        return float("nan")
-    return float(da @ db / (na * nb))
-
-
-def table3_metrics(results):
-    """Per (sweep, reading, rule, formulation): mean and max |relative error| and Pearson r.
-
-    ``pearson`` is NaN where undefined: a NaN point (no mode passed the rule) or a constant
-    jaxvib curve (then ``pearson_note`` says which).
-    """
-    import pandas as pd
-
-    rows = []
-    keys = ["sweep", "reading", "input", "rule", "formulation"]
-    for key, group in results.groupby(keys, sort=False):
-        rel = np.abs(group["rel_err"].to_numpy())
-        jax_hz = group["jaxvib_hz"].to_numpy()
-        r = pearson(group["paper_hz"].to_numpy(), jax_hz)
-        note = ""
-        if not np.all(np.isfinite(jax_hz)):
-            note = f"{int(np.sum(~np.isfinite(jax_hz)))} point(s) without a mode"
-        elif np.isnan(r):
-            note = f"jaxvib curve constant (range {np.ptp(jax_hz):.1e} Hz)"
-        rows.append(
-            dict(
-                zip(keys, key, strict=True),
-                mean_rel_err=float(np.nanmean(rel)) if np.any(np.isfinite(rel)) else np.nan,
-                max_rel_err=float(np.nanmax(rel)) if np.any(np.isfinite(rel)) else np.nan,
-                pearson=r,
-                pearson_note=note,
-                nearest_mean_rel_err=float(
-                    np.mean(np.abs(group["nearest_hz"] / group["paper_hz"] - 1.0))
-                ),
-                n_points=int(group.shape[0]),
-            )
-        )
-    return pd.DataFrame(rows)
-
-
-def eigenvalue_bounds(sweep: Table3Sweep):
-    """Which consecutive rows of a stiffness or mass sweep no eigenfrequency of eq. (7) allows.
-
-    With K = K0 + k B (B, K0 >= 0) and M = M0 + m A (A >= 0), min-max gives for the j-th
-    ordered eigenvalue, and Hellmann-Feynman for any smoothly tracked branch, whatever the
-    other parameters are: for k2 > k1, f(k1) <= f(k2) <= f(k1) sqrt(k2 / k1); for m2 > m1,
-    f(m1) sqrt(m1 / m2) <= f(m2) <= f(m1). Only a rule that jumps to another mode can leave
-    these bounds. Returns a DataFrame (one row per consecutive pair, ``allowed`` False where
-    the paper's pair breaks them) or None for sweeps without such a bound (positions).
-    """
-    import pandas as pd
-
-    if sweep.si_unit == "N/m":
-        power = 0.5
-    elif sweep.si_unit == "kg":
-        power = -0.5
-    else:
-        return None
-    order = np.argsort(sweep.values)
-    v, f = sweep.values_si()[order], sweep.paper_hz[order]
-    rows = []
-    for i in range(v.size - 1):
-        scale = (v[i + 1] / v[i]) ** power
-        low, high = (f[i], f[i] * scale) if power > 0 else (f[i] * scale, f[i])
-        rows.append(
-            {
-                "from": sweep.values[order][i],
-                "to": sweep.values[order][i + 1],
-                "paper_from_hz": f[i],
-                "paper_to_hz": f[i + 1],
-                "allowed_low_hz": low,
-                "allowed_high_hz": high,
-                "allowed": bool(low - 1e-9 <= f[i + 1] <= high + 1e-9),
-            }
-        )
-    return pd.DataFrame(rows)
