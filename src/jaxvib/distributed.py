@@ -265,35 +265,6 @@ def _wait_for_workers(client, address: str, timeout: float) -> dict[str, int]:
     return nthreads
 
 
-class _Progress:
-    """One line on stderr: samples done across workers, samples/s, ETA, workers seen."""
-
-    def __init__(self, total: int, enabled: bool):
-        self.total, self.enabled, self.done = total, enabled, 0
-        self.workers: set[str] = set()
-        self.t0 = time.perf_counter()
-
-    def update(self, rows: int, worker: str) -> None:
-        self.done += rows
-        self.workers.add(worker)
-        if not self.enabled:
-            return
-        elapsed = time.perf_counter() - self.t0
-        rate = self.done / elapsed if elapsed > 0 else 0.0
-        eta = (self.total - self.done) / rate if rate > 0 else float("nan")
-        filled = int(30 * self.done / self.total) if self.total else 30
-        sys.stderr.write(
-            f"\r[{'#' * filled}{'.' * (30 - filled)}] {self.done}/{self.total} samples  "
-            f"{rate:8.0f} samples/s  ETA {eta:6.0f} s  {len(self.workers)} worker(s)"
-        )
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        if self.enabled:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
-
-
 def _groups(missing: list[tuple[int, int, int]], chunks_per_task: int | None) -> list[list[int]]:
     ids = [c for c, _, _ in missing]
     size = chunks_per_task or max(1, math.ceil(len(ids) / MAX_TASKS))
@@ -346,7 +317,8 @@ def run_on_client(
                 pure=False,
             )
         )
-    bar = _Progress(todo, progress)
+    bar = engine.Progress(todo, progress)
+    seen: set[str] = set()
     failed, written, by_worker = 0, 0, {}
     try:
         for future in pending:
@@ -361,7 +333,8 @@ def run_on_client(
                 failed += record["failed"]
                 written += record["skipped"]
                 by_worker[record["worker"]] = by_worker.get(record["worker"], 0) + 1
-                bar.update(record["rows"], record["worker"])
+                seen.add(record["worker"])
+                bar.update(record["rows"], f"{len(seen)} worker(s)")
                 if on_record is not None:
                     on_record(record)
     except BaseException:  # an error, Ctrl-C or a stopping caller: drop the queued tasks

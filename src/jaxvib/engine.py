@@ -331,15 +331,19 @@ def finalize(study, out_dir: Path) -> dict:
     )
 
 
-class _Progress:
-    """A one-line progress report on stderr: samples done, samples/s, ETA."""
+class Progress:
+    """A one-line progress report on stderr: samples done, samples/s, ETA (and a note).
+
+    The rate leaves out the first update (the first chunk pays the compile). The distributed
+    driver passes a ``note`` such as "2 worker(s)".
+    """
 
     def __init__(self, total: int, enabled: bool):
         self.total, self.enabled, self.done = total, enabled, 0
         self.t0 = time.perf_counter()
         self.first: tuple[int, float] | None = None  # after the first chunk (it compiles)
 
-    def update(self, n: int) -> None:
+    def update(self, n: int, note: str = "") -> None:
         self.done += n
         now = time.perf_counter()
         if self.first is None:
@@ -356,7 +360,7 @@ class _Progress:
         filled = int(width * self.done / self.total) if self.total else width
         sys.stderr.write(
             f"\r[{'#' * filled}{'.' * (width - filled)}] {self.done}/{self.total} samples  "
-            f"{rate:8.0f} samples/s  ETA {eta:6.0f} s"
+            f"{rate:8.0f} samples/s  ETA {eta:6.0f} s" + (f"  {note}" if note else "")
         )
         sys.stderr.flush()
 
@@ -448,7 +452,7 @@ def run_study(study, out_dir: Path | None = None, *, progress: bool = True, eval
         evaluator = evaluator or build_batch_evaluator(study)
         writer = _Writer(study, prepared, len(plan))
         writer.start()
-        bar = _Progress(todo, progress)
+        bar = Progress(todo, progress)
         try:
             for chunk, start, stop in prepared.missing:
                 table, n_failed = compute_chunk(study, chunk, start, stop, evaluator)
