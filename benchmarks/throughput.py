@@ -1,6 +1,6 @@
 """Throughput and memory of the study engine against plain scipy/numpy baselines.
 
-Run:  python benchmarks/throughput.py [--n 16384] [--loop-n 2000] [--quick]
+Run:  python benchmarks/throughput.py [--n 16384] [--loop-n 2000] [--quick] [--dask]
 
 All methods solve the same designs: the built-in default study (six Table III variables,
 uniform, Sobol), its first N samples.
@@ -160,6 +160,9 @@ def main() -> None:
     parser.add_argument("--n", type=int, default=16384, help="designs for the throughput runs")
     parser.add_argument("--loop-n", type=int, default=2000, help="designs for the scipy loop")
     parser.add_argument("--quick", action="store_true", help="skip the 10^6 memory run")
+    parser.add_argument(
+        "--dask", action="store_true", help="also run benchmarks/workers.py: local vs --workers 2"
+    )
     parser.add_argument("--child", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
@@ -210,6 +213,11 @@ def main() -> None:
             f"  N = {n:>9,}: {r['seconds']:7.1f} s  {r['samples_per_s']:7.0f} samples/s  "
             f"peak RSS {r['peak_rss_mb']:7.0f} MB  (load avg now {os.getloadavg()[0]:.1f})"
         )
+
+    if args.dask:  # the in-process engine against a local Dask cluster, same study and rows
+        print("\nin-process engine vs --workers 2 (benchmarks/workers.py):", flush=True)
+        script = Path(__file__).with_name("workers.py")
+        subprocess.run([sys.executable, str(script), "--setups", "local,w2"], check=True)
 
 
 if __name__ == "__main__":
