@@ -11,6 +11,26 @@ import typer
 from jaxvib.models import get_model
 from jaxvib.params import ParameterError, ParameterSet, parse_assignments, read_user_file
 
+# Options several commands share (typer reads an OptionInfo as the parameter's default).
+PARAMS_OPTION = typer.Option(
+    None, "--params", "-p", help="Your own complete parameter file (TOML).", dir_okay=False
+)
+SET_OPTION = typer.Option(
+    [],
+    "--set",
+    "-s",
+    metavar="NAME=VALUE",
+    help="Override one parameter, NAME=VALUE in SI units; repeatable.",
+)
+MODEL_OPTION = typer.Option("howitzer", "--model", help="Registered model name.")
+JSON_OPTION = typer.Option(False, "--json", help="Print one JSON object instead.")
+STUDY_ARGUMENT = typer.Argument(
+    None,
+    help="Study file (TOML). Without one: the built-in default study (the six Table III "
+    "variables, uniform over Table III's ranges).",
+    dir_okay=False,
+)
+
 
 class UsageError(Exception):
     """Bad user input; printed as one line and exit code 2."""

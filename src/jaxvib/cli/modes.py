@@ -7,7 +7,15 @@ from pathlib import Path
 import numpy as np
 import typer
 
-from jaxvib.cli.common import cli_errors, echo_json, load_parameters
+from jaxvib.cli.common import (
+    JSON_OPTION,
+    MODEL_OPTION,
+    PARAMS_OPTION,
+    SET_OPTION,
+    cli_errors,
+    echo_json,
+    load_parameters,
+)
 from jaxvib.mlrf import DEFAULT_RULE
 
 FORMULATION_HELP = (
@@ -72,15 +80,11 @@ def register(app: typer.Typer) -> None:
     def modes(
         formulation: str = typer.Option("both", "--formulation", "-f", help=FORMULATION_HELP),
         rule: str = typer.Option(DEFAULT_RULE, "--rule", "-r", help=RULE_HELP),
-        params: Path = typer.Option(
-            None, "--params", "-p", help="Your own complete parameter file (TOML).", dir_okay=False
-        ),
-        set_: list[str] = typer.Option(
-            [], "--set", "-s", help="Override one parameter, NAME=VALUE in SI units; repeatable."
-        ),
-        model: str = typer.Option("howitzer", "--model", help="Registered model name."),
+        params: Path = PARAMS_OPTION,
+        set_: list[str] = SET_OPTION,
+        model: str = MODEL_OPTION,
         top: int = typer.Option(3, "--top", help="How many body shares to show per mode."),
-        json_: bool = typer.Option(False, "--json", help="Print one JSON object instead."),
+        json_: bool = JSON_OPTION,
     ) -> None:
         """Natural frequencies (Hz, ascending), mode labels, energy shares and the MLRF of one
         design: the appendix values unless --params/--set say otherwise.
@@ -113,9 +117,9 @@ def register(app: typer.Typer) -> None:
         params: Path = typer.Option(
             None, "--params", "-p", help="List this parameter file instead.", dir_okay=False
         ),
-        set_: list[str] = typer.Option([], "--set", "-s", help="Override NAME=VALUE (SI)."),
-        model: str = typer.Option("howitzer", "--model", help="Registered model name."),
-        json_: bool = typer.Option(False, "--json", help="Print one JSON object instead."),
+        set_: list[str] = SET_OPTION,
+        model: str = MODEL_OPTION,
+        json_: bool = JSON_OPTION,
     ) -> None:
         """Every model parameter with its value, unit, kind and source (appendix row or the
         MODEL.md assumption that supplies it)."""

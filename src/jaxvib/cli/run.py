@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from jaxvib.cli.common import UsageError, cli_errors, echo_json
+from jaxvib.cli.common import STUDY_ARGUMENT, UsageError, cli_errors, echo_json
 
 
 def _finite(obj):
@@ -25,12 +25,7 @@ def register(app: typer.Typer) -> None:
     @app.command()
     @cli_errors
     def run(
-        study_file: Path = typer.Argument(
-            None,
-            help="Study file (TOML). Without one: the built-in default study (the six Table "
-            "III variables, uniform over Table III's ranges).",
-            dir_okay=False,
-        ),
+        study_file: Path = STUDY_ARGUMENT,
         out: Path = typer.Option(
             None, "--out", "-o", help="Output directory (default: the study's output_dir)."
         ),

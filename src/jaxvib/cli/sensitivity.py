@@ -8,7 +8,17 @@ from pathlib import Path
 
 import typer
 
-from jaxvib.cli.common import UsageError, cli_errors, echo_json, load_parameters
+from jaxvib.cli.common import (
+    JSON_OPTION,
+    MODEL_OPTION,
+    PARAMS_OPTION,
+    SET_OPTION,
+    STUDY_ARGUMENT,
+    UsageError,
+    cli_errors,
+    echo_json,
+    load_parameters,
+)
 from jaxvib.cli.modes import RULE_HELP
 from jaxvib.mlrf import DEFAULT_RULE
 
@@ -148,12 +158,7 @@ def register(app: typer.Typer) -> None:
     @app.command()
     @cli_errors
     def sensitivity(
-        study_file: Path = typer.Argument(
-            None,
-            help="Study file (TOML). Without one: the built-in default study (the six Table "
-            "III variables, uniform over Table III's ranges).",
-            dir_okay=False,
-        ),
+        study_file: Path = STUDY_ARGUMENT,
         n: int = typer.Option(
             DEFAULT_N,
             "--n",
@@ -177,7 +182,7 @@ def register(app: typer.Typer) -> None:
             "-o",
             help="Directory for sobol.parquet (default: <study output_dir>/sensitivity).",
         ),
-        json_: bool = typer.Option(False, "--json", help="Print one JSON object instead."),
+        json_: bool = JSON_OPTION,
     ) -> None:
         """Sobol first-order (Saltelli 2010) and total (Jansen) indices of the MLRF with
         bootstrap CIs, DGSM upper bounds on the total indices and linearised variance shares,
@@ -232,13 +237,9 @@ def register(app: typer.Typer) -> None:
             "paper", "--formulation", "-f", help="paper (eq. 1 literally) or absolute."
         ),
         rule: str = typer.Option(DEFAULT_RULE, "--rule", "-r", help=RULE_HELP),
-        params: Path = typer.Option(
-            None, "--params", "-p", help="Your own complete parameter file (TOML).", dir_okay=False
-        ),
-        set_: list[str] = typer.Option(
-            [], "--set", "-s", help="Override one parameter, NAME=VALUE in SI units; repeatable."
-        ),
-        model: str = typer.Option("howitzer", "--model", help="Registered model name."),
+        params: Path = PARAMS_OPTION,
+        set_: list[str] = SET_OPTION,
+        model: str = MODEL_OPTION,
         top: int = typer.Option(
             15, "--top", help="Show the N largest |elasticities| (0: all parameters)."
         ),
@@ -251,7 +252,7 @@ def register(app: typer.Typer) -> None:
             help="Write a tornado chart of the top elasticities (PNG).",
             dir_okay=False,
         ),
-        json_: bool = typer.Option(False, "--json", help="Print one JSON object instead."),
+        json_: bool = JSON_OPTION,
     ) -> None:
         """dMLRF/dp (autodiff, exact eigenvalue derivative) and elasticities d ln f / d ln p of
         every parameter at one design, ranked by |elasticity|.

@@ -7,7 +7,16 @@ from pathlib import Path
 
 import typer
 
-from jaxvib.cli.common import UsageError, cli_errors, echo_json, load_parameters
+from jaxvib.cli.common import (
+    JSON_OPTION,
+    MODEL_OPTION,
+    PARAMS_OPTION,
+    SET_OPTION,
+    UsageError,
+    cli_errors,
+    echo_json,
+    load_parameters,
+)
 from jaxvib.cli.modes import FORMULATION_HELP, RULE_HELP
 from jaxvib.mlrf import DEFAULT_RULE
 
@@ -257,14 +266,12 @@ def register(app: typer.Typer) -> None:
         log: bool = typer.Option(False, "--log", help="Geometric spacing for --range."),
         formulation: str = typer.Option("paper", "--formulation", "-f", help=FORMULATION_HELP),
         rule: str = typer.Option(DEFAULT_RULE, "--rule", "-r", help=RULE_HELP),
-        params: Path = typer.Option(
-            None, "--params", "-p", help="Your own complete parameter file (TOML).", dir_okay=False
-        ),
-        set_: list[str] = typer.Option([], "--set", "-s", help="Override NAME=VALUE (SI)."),
+        params: Path = PARAMS_OPTION,
+        set_: list[str] = SET_OPTION,
         k: int = typer.Option(6, "--k", help="How many lowest frequencies to report."),
         out: Path = typer.Option(None, "--out", "-o", help="Store rows in FILE (.csv/.parquet)."),
-        model: str = typer.Option("howitzer", "--model", help="Registered model name."),
-        json_: bool = typer.Option(False, "--json", help="Print one JSON object instead."),
+        model: str = MODEL_OPTION,
+        json_: bool = JSON_OPTION,
     ) -> None:
         """MLRF (Hz, mode, label) and the k lowest frequencies along a one-at-a-time sweep.
 
@@ -325,7 +332,7 @@ def register(app: typer.Typer) -> None:
             [], "--rule", "-r", help="Rules to compare (repeatable; default: the built-in list)."
         ),
         no_figure: bool = typer.Option(False, "--no-figure", help="Skip the PNG."),
-        model: str = typer.Option("howitzer", "--model", help="Registered model name."),
+        model: str = MODEL_OPTION,
     ) -> None:
         """Re-run the paper's Table III (six sweeps) for each formulation and MLRF rule; write
         results.csv, per-sweep tables, metrics.csv, fig4.png and REPORT.md under --out."""
