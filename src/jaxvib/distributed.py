@@ -342,6 +342,9 @@ def run_on_client(
         raise
     finally:
         bar.close()
+    # Every task of this run has finished, so a temporary part still here was left by a worker
+    # killed mid-write (its chunk was recomputed elsewhere): remove it, as a local resume would.
+    stale = store.remove_temporaries(out_dir)
     manifest = engine.finalize(study, out_dir)
     if groups and not manifest["complete"]:
         lost = sorted(set(range(len(plan))) - {int(c) for c in manifest["chunks_done"]})
@@ -361,6 +364,7 @@ def run_on_client(
         tasks=len(groups),
         chunks_by_worker=by_worker,
         found_written=written,
+        removed_after=stale,
     )
 
 
