@@ -88,10 +88,11 @@ def child(n: int) -> None:
 def engine_rate(study, n: int) -> tuple[float, float]:
     """(samples/s with compile excluded, compile seconds) of a full run_study of n samples."""
     from jaxvib import engine
+    from jaxvib.evaluate import BatchEvaluator
     from jaxvib.sampling import sample_inputs
 
     t0 = time.perf_counter()
-    ev = engine.build_batch_evaluator(study)
+    ev = BatchEvaluator(study)
     ev({k: v[:1] for k, v in sample_inputs(study, 0, 1).items()})  # compile
     compile_s = time.perf_counter() - t0
     with tempfile.TemporaryDirectory() as tmp:
@@ -108,7 +109,7 @@ def matrices(study, n: int):
     import numpy as np
 
     from jaxvib.assemble import mass_stiffness
-    from jaxvib.design import apply_inputs
+    from jaxvib.evaluate import apply_inputs
     from jaxvib.models import get_model
     from jaxvib.sampling import sample_inputs
 

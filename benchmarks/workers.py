@@ -85,13 +85,14 @@ def measure(setup: str, study, scratch: Path, repeat: int) -> dict:
     (client and workers together) and its start-up seconds."""
     from jaxvib import distributed as jd
     from jaxvib import engine
+    from jaxvib.evaluate import BatchEvaluator
 
     workers, single = SETUPS[setup]
     load0 = _load()
     t0 = time.perf_counter()
     rates, cpus, client_cpus, outs = [], [], [], []
     if workers is None:
-        evaluator = engine.build_batch_evaluator(study)
+        evaluator = BatchEvaluator(study)
         _warm_local(study, evaluator)
         startup = time.perf_counter() - t0
         for r in range(repeat):

@@ -16,6 +16,7 @@ import scipy.linalg
 import jaxvib.sampling
 from jaxvib import engine, store
 from jaxvib.assemble import mass_stiffness
+from jaxvib.evaluate import BatchEvaluator
 from jaxvib.modal import mode_label
 from jaxvib.models import HOWITZER
 from jaxvib.study import parse_study_text
@@ -62,7 +63,7 @@ def study():
 
 @pytest.fixture(scope="module")
 def evaluator(study):
-    return engine.build_batch_evaluator(study)
+    return BatchEvaluator(study)
 
 
 @pytest.fixture(scope="module")
@@ -279,7 +280,7 @@ def test_gradients_match_central_differences():
         ),
         source="test_engine.py",
     )
-    ev = engine.build_batch_evaluator(study)
+    ev = BatchEvaluator(study)
     x0 = {k: v[:1] for k, v in jaxvib.sampling.sample_inputs(study, 0, 1).items()}
     rows = [dict((k, float(v[0])) for k, v in x0.items())]
     steps = {}

@@ -1,4 +1,4 @@
-"""One-at-a-time sweeps (jaxvib.sensitivity.oat, ``jaxvib sweep``) against analyse() at the
+"""One-at-a-time sweeps (jaxvib.analysis.oat, ``jaxvib sweep``) against analyse() at the
 appendix design and against scipy.linalg.eigh on matrices assembled for the sweep points."""
 
 from __future__ import annotations
@@ -11,18 +11,18 @@ import pytest
 import scipy.linalg
 from typer.testing import CliRunner
 
-from jaxvib.assemble import mass_stiffness
-from jaxvib.cli import app
-from jaxvib.design import analyse
-from jaxvib.mlrf import DEFAULT_RULE
-from jaxvib.sensitivity.oat import (
+from jaxvib.analysis.oat import (
     SweepError,
     compile_sweep,
     input_targets,
     run_sweep,
     sweep_values,
 )
-from jaxvib.sensitivity.table3 import pearson
+from jaxvib.analysis.table3 import pearson
+from jaxvib.assemble import mass_stiffness
+from jaxvib.cli import app
+from jaxvib.evaluate import analyse
+from jaxvib.mlrf import DEFAULT_RULE
 
 K_S_VALUES = np.array([5.0e4, 2.1e5, 4.0e5])  # 2.1e5 N/m: the appendix K_SM = K_SB
 
@@ -175,11 +175,10 @@ def test_model_obeys_the_eigenvalue_bounds(model, nominal, k_s_sweep):
 
 
 def test_bounds_flag_the_paper_mass_rows():
-    from pathlib import Path
+    from jaxvib.analysis.table3 import eigenvalue_bounds, load_table3
+    from jaxvib.models import HOWITZER
 
-    from jaxvib.sensitivity.table3 import eigenvalue_bounds, load_table3
-
-    sweeps = load_table3(Path(__file__).resolve().parents[1] / "experiments/table3/data")
+    sweeps = load_table3(HOWITZER.reference_data_path("table3"))
     m_rp = eigenvalue_bounds(sweeps["m_rp"]).set_index("from")
     # 654.5 -> 657.7 (+0.5 % mass): 9.94 -> 9.10 Hz, but at most 9.94 * sqrt(654.5/657.7) = 9.916
     assert not m_rp.loc[654.5, "allowed"]

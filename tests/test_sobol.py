@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from jaxvib.sensitivity.sobol import (
+from jaxvib.analysis.sobol import (
     adaptive_sobol,
     saltelli_design,
     saltelli_unit,

@@ -13,6 +13,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from jaxvib import __version__, engine, store
+from jaxvib.store.status import Status
 from jaxvib.study import default_study, parse_study_text
 
 
@@ -27,7 +28,7 @@ def fake_table(study, start: int, stop: int):
     ids = np.arange(start, stop)
     inputs = {name: ids * 10.0 + j for j, name in enumerate(study.varied_names)}
     status = np.zeros(n, dtype=np.int8)
-    status[::7] = engine.STATUS_MASS_NOT_PD
+    status[::7] = Status.MASS_NOT_PD
     outputs = {
         "mlrf_hz": np.where(status == 0, ids * 0.01, np.nan),
         "mlrf_mode": np.where(status == 0, 15, -1).astype(np.int32),

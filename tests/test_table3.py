@@ -2,18 +2,17 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
+from jaxvib.analysis.oat import input_targets
+from jaxvib.analysis.table3 import load_table3, table3_inputs
 from jaxvib.cli import app
-from jaxvib.sensitivity.oat import input_targets
-from jaxvib.sensitivity.table3 import load_table3, table3_inputs
+from jaxvib.models import HOWITZER
 
-DATA = Path(__file__).resolve().parents[1] / "experiments" / "table3" / "data"
+DATA = HOWITZER.reference_data_path("table3")  # the TOML; the CSV of the same name beside it
 REQUIRED = ["sweep", "value", "paper_hz", "jaxvib_hz", "rule", "formulation"]
 
 
@@ -31,7 +30,7 @@ def test_table_shape(sweeps):
 
 
 def test_units_round_trip(sweeps):
-    csv = pd.read_csv(DATA / "table3.csv")
+    csv = pd.read_csv(DATA.with_suffix(".csv"))
     for s in sweeps.values():
         printed = csv.loc[csv["sweep"] == s.name, "value"].to_numpy()
         np.testing.assert_allclose(s.from_si(s.values_si()), printed, rtol=1e-12)
@@ -68,7 +67,7 @@ def test_readings_match_the_input_mechanism(sweeps, model, nominal):
 
 
 def test_cli_table3_one_rule(tmp_path, model, nominal):
-    from jaxvib.design import analyse
+    from jaxvib.evaluate import analyse
 
     result = CliRunner().invoke(
         app,
@@ -76,8 +75,6 @@ def test_cli_table3_one_rule(tmp_path, model, nominal):
             "table3",
             "--out",
             str(tmp_path),
-            "--data",
-            str(DATA),
             "--formulation",
             "paper",
             "--rule",

@@ -11,5 +11,5 @@ from jaxvib.cli import app
 HERE = Path(__file__).resolve().parent
 
 if __name__ == "__main__":
-    args = ["table3", "--out", str(HERE), "--data", str(HERE / "data"), *sys.argv[1:]]
+    args = ["table3", "--out", str(HERE), *sys.argv[1:]]
     app(args)

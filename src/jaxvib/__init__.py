@@ -9,12 +9,14 @@ Public API::
 
 from __future__ import annotations
 
-import jax
+import jax  # noqa: I001 - x64 must be on before any jaxvib module builds an array
 
-jax.config.update("jax_enable_x64", True)  # float64 eigenproblems by default
+# The one place float64 is switched on (eigenproblems of springs spanning 5e3..4e6 N/m need
+# it): importing any jaxvib module imports this package first.
+jax.config.update("jax_enable_x64", True)
 
 from jaxvib.assemble import mass_stiffness  # noqa: E402
-from jaxvib.design import DesignReport, analyse, make_evaluator  # noqa: E402
+from jaxvib.evaluate import DesignReport, analyse, make_evaluator  # noqa: E402
 from jaxvib.mlrf import DEFAULT_RULE, MlrfRule, bind, parse_rule, select_mode  # noqa: E402
 from jaxvib.modal import (  # noqa: E402
     Modes,

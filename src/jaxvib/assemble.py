@@ -9,8 +9,6 @@ import jax.numpy as jnp
 
 from jaxvib.models import Model
 
-jax.config.update("jax_enable_x64", True)
-
 
 def mass_stiffness(
     model: Model, p: Mapping, *, formulation: str

@@ -42,6 +42,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from jaxvib import engine, store
+from jaxvib.evaluate import BatchEvaluator
 
 # One XLA thread per worker process (Eigen's intra-op pool off): the cluster's parallelism
 # comes from its processes; measured as fast as or faster than XLA's default threads with
@@ -53,7 +54,7 @@ MAX_TASKS = 10_000  # more missing chunks than this are grouped, several chunks 
 EVALUATOR_CACHE_SIZE = 4  # compiled studies kept per worker process
 LOCK_NAME = ".chunks.lock"  # byte c of this hidden file is locked while chunk c is written
 
-_EVALUATORS: OrderedDict[tuple[str, int], engine.BatchEvaluator] = OrderedDict()
+_EVALUATORS: OrderedDict[tuple[str, int], BatchEvaluator] = OrderedDict()
 _TASK_LOCK = threading.Lock()  # one JAX computation at a time per process, whatever nthreads
 
 
@@ -75,12 +76,12 @@ def _worker_address() -> str:
         return f"pid {os.getpid()}"
 
 
-def worker_evaluator(study) -> engine.BatchEvaluator:
+def worker_evaluator(study) -> BatchEvaluator:
     """This process's compiled evaluator of ``study``, built on first use and then reused."""
     key = (study.content_hash(), int(study.chunk_size))
     evaluator = _EVALUATORS.get(key)
     if evaluator is None:
-        evaluator = engine.build_batch_evaluator(study)
+        evaluator = BatchEvaluator(study)
         _EVALUATORS[key] = evaluator
         while len(_EVALUATORS) > EVALUATOR_CACHE_SIZE:
             _EVALUATORS.popitem(last=False)

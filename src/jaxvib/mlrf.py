@@ -37,15 +37,6 @@ from jaxvib.models import Model
 
 DEFAULT_RULE = "share:rear_tyres>=0.5"
 
-GROUPS = {
-    "tyres": ("tFR", "tFL", "tMR", "tML", "tBR", "tBL"),
-    "front_tyres": ("tFR", "tFL"),
-    "rear_tyres": ("tMR", "tML", "tBR", "tBL"),
-    "blocks": ("dv", "fp", "rp"),
-    "feet": ("feR", "feL", "feB"),
-    "tanks": ("f", "o"),
-}
-
 
 class RuleError(ValueError):
     """An MLRF rule string that cannot be read; the message says what was expected."""
@@ -94,8 +85,8 @@ def parse_rule(text: str, model: Model) -> MlrfRule:
             raise RuleError(f"rule {text!r}: threshold must be in (0, 1]; got {threshold}")
         bodies, dofs = set(), set()
         for name in (t.strip() for t in targets.split(",")):
-            if name in GROUPS:
-                bodies.update(GROUPS[name])
+            if name in model.groups:
+                bodies.update(model.groups[name])
             elif name in model.bodies:
                 bodies.add(name)
             elif name in model.dof_names:
@@ -104,7 +95,7 @@ def parse_rule(text: str, model: Model) -> MlrfRule:
                 raise RuleError(
                     f"rule {text!r}: unknown target {name!r}; use a body "
                     f"({', '.join(model.bodies)}), a DOF ({', '.join(model.dof_names)}) "
-                    f"or a group ({', '.join(GROUPS)})"
+                    f"or a group ({', '.join(model.groups) or 'none'})"
                 )
         if bodies and dofs:
             raise RuleError(f"rule {text!r}: mix either bodies/groups or DOFs, not both")

@@ -120,22 +120,17 @@ def label_from_top(model: Model, first: int, second: int, share_first, share_sec
     """A mode's name from its two largest DOF energy shares ("Tg pitch", "rear tyres hop").
 
     The first DOF names the mode; a second DOF is added ("+ ...") when the first holds less
-    than half of the energy and the second more than 15 %. When both are tyre hops the mode is
-    named by its axle group ("front tyres hop", "rear tyres hop"): the left/right and
-    middle/back tyre modes are nearly degenerate, so which single tyre leads is decided by
-    rounding, not by physics.
+    than half of the energy and the second more than 15 %. When both DOFs belong to bodies of
+    the model's ``label_groups`` the mode is named by the group ("rear tyres hop"): inside a
+    near-degenerate cluster which single body leads is decided by rounding, not by physics.
     """
     if share_first >= 0.5 or share_second <= 0.15:
         return model.dof_labels[first]
     bodies = model.body_of_dof[first], model.body_of_dof[second]
-    if all(b in _TYRE_GROUP for b in bodies):
-        groups = {_TYRE_GROUP[b] for b in bodies}
-        return f"{groups.pop()} tyres hop" if len(groups) == 1 else "tyres hop"
+    if all(b in model.label_groups for b in bodies):
+        groups = {model.label_groups[b] for b in bodies}
+        return " + ".join(sorted(groups)) + " hop"
     return f"{model.dof_labels[first]} + {model.dof_labels[second]}"
-
-
-_TYRE_GROUP = {"tFR": "front", "tFL": "front", "tMR": "rear", "tML": "rear", "tBR": "rear",
-               "tBL": "rear"}  # fmt: skip
 
 
 def mode_label(model: Model, dof_shares: np.ndarray) -> str:

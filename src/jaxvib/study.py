@@ -82,7 +82,6 @@ from pathlib import Path
 import numpy as np
 
 from jaxvib import sampling
-from jaxvib.mlrf import DEFAULT_RULE
 
 DEFAULT_SOURCE = "<built-in default>"
 
@@ -96,7 +95,7 @@ class VariedParameter:
     """One varied input: its name, the parameters it sets and its distribution.
 
     ``targets`` maps each parameter the input sets to an offset: value = x + offset (SI), which
-    is exactly :func:`jaxvib.design.make_evaluator`'s ``inputs[name]``. ``args`` are the
+    is exactly :func:`jaxvib.evaluate.make_evaluator`'s ``inputs[name]``. ``args`` are the
     distribution's resolved absolute parameters (see :mod:`jaxvib.sampling`).
     """
 
@@ -144,7 +143,7 @@ class Study:
 
     @property
     def inputs(self) -> dict[str, dict[str, float]]:
-        """``{input: {target: offset}}``, as :func:`jaxvib.design.make_evaluator` takes it."""
+        """``{input: {target: offset}}``, as :func:`jaxvib.evaluate.make_evaluator` takes it."""
         return {v.name: dict(v.targets) for v in self.varied}
 
     def notes(self) -> tuple[str, ...]:
@@ -216,61 +215,11 @@ def load_study(path: str | Path | None = None) -> Study:
     return parse_study_text(text, source=str(path))
 
 
-DEFAULT_STUDY_TOML = f"""\
-# The six design variables of the paper's Table III, uniform over the ranges of Table III
-# (SI units; Table III's mass rows are kg / 2.20462 although labelled lb, see MODEL.md).
-[study]
-model = "howitzer"
-formulation = "paper"
-rule = "{DEFAULT_RULE}"
-design = "sobol"
-n_samples = 16384
-seed = 2016
-chunk_size = 4096
-output_dir = "runs/default"
-
-[outputs]
-n_frequencies = 6
-gradients = true
-
-[vary.K_S]   # suspension stiffness, middle and back axles tied
-same = ["K_SM", "K_SB"]
-distribution = "uniform"
-low = 5.0e3
-high = 5.0e5
-
-[vary.K_t]   # tyre stiffness
-distribution = "uniform"
-low = 5.0e3
-high = 5.0e5
-
-[vary.zeta_fp]   # front depot position; its mounts move with it
-shift = ["zeta_fpF", "zeta_fpB"]
-distribution = "uniform"
-low = 0.5
-high = 4.0
-
-[vary.zeta_rp]   # rear depot position; its mounts move with it
-shift = ["zeta_rpF", "zeta_rpB"]
-distribution = "uniform"
-low = 0.1
-high = 3.0
-
-[vary.m_dv]
-distribution = "uniform"
-low = 500.0
-high = 1500.0
-
-[vary.m_rp]
-distribution = "uniform"
-low = 500.0
-high = 1550.0
-"""
-
-
 def default_study() -> Study:
     """The six Table III variables, uniform over their Table III ranges (SI), 2**14 Sobol points."""
-    return parse_study_text(DEFAULT_STUDY_TOML, source=DEFAULT_SOURCE)
+    from jaxvib.models import get_model
+
+    return parse_study_text(get_model("howitzer").default_study_text(), source=DEFAULT_SOURCE)
 
 
 def parse_study_text(text: str, *, source: str) -> Study:

@@ -64,7 +64,30 @@ def load_parameters(
     return base
 
 
+def strict_json(obj):
+    """``obj`` with every non-finite float (NaN, inf) as None and numpy scalars as Python
+    numbers, so ``json.dumps(..., allow_nan=False)`` writes standard JSON (no ``NaN``)."""
+    import math
+
+    import numpy as np
+
+    if isinstance(obj, dict):
+        return {str(k): strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [strict_json(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return strict_json(obj.tolist())
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, float | np.floating):
+        return float(obj) if math.isfinite(obj) else None
+    return obj
+
+
 def echo_json(obj) -> None:
+    """Print ``obj`` as strict JSON (NaN and inf as null): the one JSON writer of the CLI."""
     import json
 
-    sys.stdout.write(json.dumps(obj, indent=2) + "\n")
+    sys.stdout.write(json.dumps(strict_json(obj), indent=2, allow_nan=False) + "\n")

@@ -91,7 +91,7 @@ def register(app: typer.Typer) -> None:
 
         Example: jaxvib modes --formulation paper --set K_SF=6e4 --rule lowest
         """
-        from jaxvib.design import analyse
+        from jaxvib.evaluate import analyse
         from jaxvib.models import get_model
 
         mdl = get_model(model)

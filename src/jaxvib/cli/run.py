@@ -2,23 +2,11 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import typer
 
 from jaxvib.cli.common import STUDY_ARGUMENT, UsageError, cli_errors, echo_json
-
-
-def _finite(obj):
-    """Replace NaN/inf by None so the JSON output is valid JSON."""
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_finite(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 def register(app: typer.Typer) -> None:
@@ -115,6 +103,6 @@ def register(app: typer.Typer) -> None:
             raise ValueError(f"--confidence must be in (0, 1); got {confidence}")
         result = summarize_directory(directory, below=below, confidence=confidence, hist=hist)
         if as_json:
-            echo_json(_finite(result))
+            echo_json(result)
         else:
             typer.echo(format_summary(result))

@@ -26,21 +26,17 @@ NEGLIGIBLE_ELASTICITY = 1e-8  # FD rounding noise of an elasticity at h = 1e-5 |
 DEFAULT_N = 4096  # base rows: 4096 (d + 2) = 32768 MLRF evaluations for the default study
 
 
-def _num(x: float):
-    return float(x) if math.isfinite(x) else None
-
-
 def _json_report(res, out_path: Path | None) -> dict:
     meta = res.metadata()
     per = {}
     for row in res.rows():
         per[row["parameter"]] = {
             "distribution": row["distribution"],
-            "S1": {"value": _num(row["S1"]), "ci": [_num(row["S1_lo"]), _num(row["S1_hi"])]},
-            "ST": {"value": _num(row["ST"]), "ci": [_num(row["ST_lo"]), _num(row["ST_hi"])]},
-            "dgsm_nu": _num(row["dgsm_nu"]),
-            "dgsm_bound": _num(row["dgsm_bound"]),
-            "linear_share": _num(row["linear_share"]),
+            "S1": {"value": row["S1"], "ci": [row["S1_lo"], row["S1_hi"]]},
+            "ST": {"value": row["ST"], "ci": [row["ST_lo"], row["ST_hi"]]},
+            "dgsm_nu": row["dgsm_nu"],
+            "dgsm_bound": row["dgsm_bound"],
+            "linear_share": row["linear_share"],
         }
     return {
         "parameters": per,
@@ -190,7 +186,7 @@ def register(app: typer.Typer) -> None:
 
         Example: jaxvib sensitivity --n 4096 --target-halfwidth 0.02 --max-n 32768
         """
-        from jaxvib.sensitivity.sobol import study_sensitivity
+        from jaxvib.analysis.sobol import study_sensitivity
         from jaxvib.study import load_study
 
         study = load_study(study_file)
@@ -259,8 +255,8 @@ def register(app: typer.Typer) -> None:
 
         Example: jaxvib gradient --set K_t=3e5 --top 10 --fd --tornado tornado.png
         """
+        from jaxvib.analysis.local import local_sensitivity, tornado_chart
         from jaxvib.models import get_model
-        from jaxvib.sensitivity.local import local_sensitivity, tornado_chart
 
         mdl = get_model(model)
         mdl.check_formulation(formulation)

@@ -39,7 +39,6 @@ RULE_NOTES = {
     "share:Tg>=0.3": "lowest mode with >= 30% kinetic energy in Tg (truck + gun)",
     "share:ph_Tg,ph_dv,ph_fp,ph_rp>=0.5": "'longitudinal': lowest pitch-dominated mode",
 }
-DEFAULT_DATA = Path("experiments/table3/data")
 DEFAULT_OUT = Path("experiments/table3")
 
 
@@ -115,7 +114,7 @@ def write_outputs(out: Path, sweeps, results, *, rules, notes, figure: bool = Tr
     REPORT.md is generated: the numbers come from ``results``; the discussion is the committed
     ``analysis.md`` next to it (included verbatim when present).
     """
-    from jaxvib.sensitivity.table3 import eigenvalue_bounds, table3_metrics
+    from jaxvib.analysis.table3 import eigenvalue_bounds, table3_metrics
 
     out = Path(out)
     (out / "tables").mkdir(parents=True, exist_ok=True)
@@ -200,7 +199,7 @@ def write_outputs(out: Path, sweeps, results, *, rules, notes, figure: bool = Tr
         "## Can any eigenfrequency of eq. (7) produce the paper's stiffness and mass rows?",
         "",
         "Model-independent bounds (min-max / Hellmann-Feynman; see "
-        "`jaxvib.sensitivity.table3.eigenvalue_bounds`): raising one spring from k1 to k2 keeps "
+        "`jaxvib.analysis.table3.eigenvalue_bounds`): raising one spring from k1 to k2 keeps "
         "every ordered or tracked frequency within [f1, f1 sqrt(k2/k1)]; raising one mass from "
         "m1 to m2 keeps it within [f1 sqrt(m1/m2), f1]. Pairs of consecutive Table III rows "
         "that break them (`allowed` False) cannot come from one mode of any model of the form "
@@ -279,8 +278,8 @@ def register(app: typer.Typer) -> None:
 
         Example: jaxvib sweep --param K_S --range 5e3:5e5:8 --formulation paper
         """
+        from jaxvib.analysis.oat import run_sweep, sweep_values
         from jaxvib.models import get_model
-        from jaxvib.sensitivity.oat import run_sweep, sweep_values
 
         mdl = get_model(model)
         mdl.check_formulation(formulation)
@@ -325,7 +324,10 @@ def register(app: typer.Typer) -> None:
     def table3(
         out: Path = typer.Option(DEFAULT_OUT, "--out", "-o", help="Output directory."),
         data: Path = typer.Option(
-            DEFAULT_DATA, "--data", help="Directory with table3.csv and table3.toml."
+            None,
+            "--data",
+            help="A Table III description (TOML, with the CSV of the same name beside it); "
+            "default: the copy shipped with the model.",
         ),
         formulation: str = typer.Option("both", "--formulation", "-f", help=FORMULATION_HELP),
         rule: list[str] = typer.Option(
@@ -336,15 +338,15 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Re-run the paper's Table III (six sweeps) for each formulation and MLRF rule; write
         results.csv, per-sweep tables, metrics.csv, fig4.png and REPORT.md under --out."""
+        from jaxvib.analysis.table3 import load_table3, run_table3
         from jaxvib.models import get_model
-        from jaxvib.sensitivity.table3 import load_table3, run_table3
 
         mdl = get_model(model)
         names = mdl.formulations if formulation == "both" else (formulation,)
         for name in names:
             mdl.check_formulation(name)
         rules = tuple(rule) or TABLE3_RULES
-        sweeps = load_table3(data)
+        sweeps = load_table3(data if data is not None else mdl.reference_data_path("table3"))
         base = mdl.reference_parameters().values
         typer.echo(
             f"Table III: {len(sweeps)} sweeps x {len(names)} formulation(s) x {len(rules)} rules"

@@ -1,16 +1,52 @@
-"""What a model is: DOF names, body bookkeeping and its two energy functions.
+"""What a model is: its DOFs, energies and everything else it knows.
 
 A new model is one module under ``jaxvib.models`` that builds a :class:`Model` and is listed in
-``jaxvib.models.MODELS``; the assembler, solver, engine and CLI need no change.
+``jaxvib.models.MODELS``; the assembler, solver, rules, study code, driver and CLI need no
+change. Besides the energies a model declares its body groups (for MLRF share rules), its label
+groups (how a near-degenerate cluster is named), its named inputs (one input setting several
+parameters), its named MLRF presets and default formulation, the bodies whose energy share says
+a mode is a "frame" mode, its default study and any reference data (files under
+``jaxvib.data``).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from functools import cached_property
 from importlib.resources import files
 from pathlib import Path
+
+
+@dataclass(frozen=True)
+class NamedInput:
+    """A design input that sets several parameters at once.
+
+    ``kind == "same"``: every target takes the input's value (tied springs). ``kind ==
+    "shift"``: every target keeps its nominal distance to the input's own parameter (a block
+    moved with its mounts); the input must then be a parameter and its own first target.
+    """
+
+    name: str
+    kind: str  # "same" | "shift"
+    targets: tuple[str, ...]
+    description: str = ""
+
+    def offsets(self, nominal: Mapping[str, float]) -> dict[str, float]:
+        """``{target: offset}`` at the ``nominal`` design: target = x + offset."""
+        if self.kind == "same":
+            return {t: 0.0 for t in self.targets}
+        anchor = float(nominal[self.name])
+        return {t: float(nominal[t]) - anchor for t in self.targets}
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A named MLRF definition: a rule text (see :mod:`jaxvib.mlrf`) and what it means."""
+
+    name: str
+    rule: str
+    description: str
 
 
 @dataclass(frozen=True)
@@ -33,6 +69,15 @@ class Model:
     kinetic_terms: Callable
     potential: Callable
     reference_file: str
+    groups: Mapping[str, tuple[str, ...]] = field(default_factory=dict)  # body groups, rules
+    label_groups: Mapping[str, str] = field(default_factory=dict)  # body -> cluster name
+    inputs: Mapping[str, NamedInput] = field(default_factory=dict)
+    presets: Mapping[str, Preset] = field(default_factory=dict)
+    default_preset: str = "lowest"
+    default_formulation: str = ""  # "" means formulations[0]
+    frame_bodies: tuple[str, ...] = ()  # bodies whose energy share marks a "frame" mode
+    default_study_file: str = ""  # study TOML under jaxvib.data
+    reference_data: Mapping[str, str] = field(default_factory=dict)  # name -> jaxvib.data file
 
     @property
     def n_dof(self) -> int:
@@ -40,7 +85,23 @@ class Model:
 
     @property
     def reference_path(self) -> Path:
-        return Path(str(files("jaxvib.data") / self.reference_file))
+        return data_path(self.reference_file)
+
+    @property
+    def formulation(self) -> str:
+        """The formulation studies and commands use unless told otherwise."""
+        return self.default_formulation or self.formulations[0]
+
+    def default_study_text(self) -> str:
+        """The model's built-in study file (TOML text); empty if it has none."""
+        return data_path(self.default_study_file).read_text() if self.default_study_file else ""
+
+    def reference_data_path(self, name: str) -> Path:
+        """Path of the model's reference data set ``name`` (for example ``"table3"``)."""
+        if name not in self.reference_data:
+            known = ", ".join(self.reference_data) or "none"
+            raise ValueError(f"model {self.name!r} has no reference data {name!r}; it has {known}")
+        return data_path(self.reference_data[name])
 
     @cached_property
     def _reference(self):
@@ -59,3 +120,8 @@ class Model:
                 f"{', '.join(self.formulations)}; got {formulation!r}"
             )
         return formulation
+
+
+def data_path(name: str) -> Path:
+    """Path of a file shipped as package data (``jaxvib.data``)."""
+    return Path(str(files("jaxvib.data") / name))

@@ -22,7 +22,7 @@ from collections.abc import Mapping
 
 import jax.numpy as jnp
 
-from jaxvib.models.base import Model
+from jaxvib.models.base import Model, NamedInput, Preset
 
 # eq. (5), in the paper's order.
 DOF_NAMES = (
@@ -146,6 +146,49 @@ def kinetic_terms(qd, p: Mapping, formulation: str) -> jnp.ndarray:
     return jnp.stack(terms)
 
 
+# Body groups usable in share rules (``share:rear_tyres>=0.5``).
+GROUPS = {
+    "tyres": TYRES,
+    "front_tyres": ("tFR", "tFL"),
+    "rear_tyres": ("tMR", "tML", "tBR", "tBL"),
+    "blocks": BLOCKS,
+    "feet": ("feR", "feL", "feB"),
+    "tanks": ("f", "o"),
+}
+# Near-degenerate clusters are named by axle group: left/right and middle/back tyre modes differ
+# by < 0.5 %, so which single tyre leads such a mode is decided by rounding, not by physics.
+LABEL_GROUPS = {
+    "tFR": "front tyres", "tFL": "front tyres",
+    "tMR": "rear tyres", "tML": "rear tyres", "tBR": "rear tyres", "tBL": "rear tyres",
+}  # fmt: skip
+# The paper's Table III inputs that set several parameters at once.
+INPUTS = {
+    "K_S": NamedInput(
+        "K_S", "same", ("K_SM", "K_SB"), "rear suspension springs K_SM and K_SB tied, N/m"
+    ),
+    "zeta_fp": NamedInput(
+        "zeta_fp",
+        "shift",
+        ("zeta_fp", "zeta_fpF", "zeta_fpB"),
+        "front depot centre moved with both its mounts, m",
+    ),
+    "zeta_rp": NamedInput(
+        "zeta_rp",
+        "shift",
+        ("zeta_rp", "zeta_rpF", "zeta_rpB"),
+        "rear depot centre moved with both its mounts, m",
+    ),
+}
+PRESETS = {
+    "paper-number": Preset(
+        "paper-number",
+        "share:rear_tyres>=0.5",
+        "the lowest mode with >= 50 % of its kinetic energy in the middle and back tyres: the "
+        "rear wheel-hop cluster, whose 10.908 Hz matches the paper's 10.86 Hz; the frame does "
+        "not move in it, so no layout variable moves it",
+    ),
+}
+
 MODEL = Model(
     name="howitzer",
     dof_names=DOF_NAMES,
@@ -157,4 +200,13 @@ MODEL = Model(
     kinetic_terms=kinetic_terms,
     potential=potential_energy,
     reference_file="howitzer_appendix.toml",
+    groups=GROUPS,
+    label_groups=LABEL_GROUPS,
+    inputs=INPUTS,
+    presets=PRESETS,
+    default_preset="paper-number",
+    default_formulation="paper",
+    frame_bodies=("Tg",),
+    default_study_file="howitzer_study.toml",
+    reference_data={"table3": "howitzer_table3.toml"},
 )

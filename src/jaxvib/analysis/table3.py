@@ -1,12 +1,13 @@
 """The paper's Table III as data, and its six sweeps re-run through the model.
 
-``experiments/table3/data/`` holds the table exactly as printed (``table3.csv``) and what each
-sweep means (``table3.toml``: printed unit, conversion to SI, baseline, and the readings: which
-jaxvib input it sets). :func:`run_table3` runs every sweep for the given formulations and MLRF
-rules with one compile per (formulation, rule) (:func:`jaxvib.sensitivity.oat.compile_sweep`);
-:func:`table3_metrics` scores them; :func:`eigenvalue_bounds` gives the bounds any model of the
-form of eq. (1), (2), (7) obeys between neighbouring rows (Rayleigh: a stiffer spring raises
-each frequency by at most sqrt(k2/k1), a heavier mass lowers it by at most sqrt(m1/m2)).
+The model's reference data ``table3`` (package data ``howitzer_table3.csv`` and ``.toml``)
+holds the table exactly as printed (the CSV) and what each sweep means (the TOML: printed
+unit, conversion to SI, baseline, and the readings: which jaxvib input it sets).
+:func:`run_table3` runs every sweep for the given formulations and MLRF rules with one compile
+per (formulation, rule) (:func:`jaxvib.analysis.oat.compile_sweep`); :func:`table3_metrics`
+scores them; :func:`eigenvalue_bounds` gives the bounds any model of the form of eq. (1), (2),
+(7) obeys between neighbouring rows (Rayleigh: a stiffer spring raises each frequency by at
+most sqrt(k2/k1), a heavier mass lowers it by at most sqrt(m1/m2)).
 """
 
 from __future__ import annotations
@@ -16,9 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from jaxvib.design import STATUS_NAMES
+from jaxvib.analysis.oat import SweepError, compile_sweep
 from jaxvib.models import Model
-from jaxvib.sensitivity.oat import SweepError, compile_sweep
+from jaxvib.store.status import STATUS_NAMES
 
 
 @dataclass(frozen=True)
@@ -53,15 +54,18 @@ class Table3Sweep:
         return np.asarray(values_si, dtype=np.float64) / self.to_si
 
 
-def load_table3(data_dir) -> dict[str, Table3Sweep]:
-    """Read ``table3.csv`` and ``table3.toml`` from ``data_dir``; sweeps in table order."""
+def load_table3(toml_path) -> dict[str, Table3Sweep]:
+    """Read a Table III description (TOML) and the CSV of the same name; sweeps in table order.
+
+    The model's own copy is ``model.reference_data_path("table3")``.
+    """
     import tomllib
     from pathlib import Path
 
     import pandas as pd
 
-    data_dir = Path(data_dir)
-    csv_path, toml_path = data_dir / "table3.csv", data_dir / "table3.toml"
+    toml_path = Path(toml_path)
+    csv_path = toml_path.with_suffix(".csv")
     table = pd.read_csv(csv_path)
     expected = ["sweep", "value", "value_unit", "mlrf_hz"]
     if list(table.columns[:4]) != expected:

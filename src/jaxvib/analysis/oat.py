@@ -3,13 +3,10 @@
 A sweep varies one *input* over given values with every other parameter held at a base design.
 An input is either a model parameter (it sets itself) or a named Table III input that sets
 several parameters at once, with the same ``{target: offset}`` mechanism as
-:func:`jaxvib.design.make_evaluator` (``inputs=``): each target takes ``x + offset``.
+:func:`jaxvib.evaluate.make_evaluator` (``inputs=``): each target takes ``x + offset``.
 
-Built-in Table III inputs (:data:`TABLE3_INPUTS`, offsets taken from the base design):
-
-``K_S``      the rear suspension springs K_SM and K_SB tied (the appendix 210 kN/m pair), N/m;
-``zeta_fp``  the front depot's centre zeta_fp moved with both its mounts zeta_fpF, zeta_fpB, m;
-``zeta_rp``  the rear depot likewise (zeta_rp, zeta_rpF, zeta_rpB), m.
+The model's named inputs (``model.inputs``; for the howitzer K_S, zeta_fp, zeta_rp) take
+their offsets from the base design.
 
 Numerics: one ``jax.jit(jax.vmap(evaluate_one))`` per (formulation, rule, input set), reused for
 every sweep value (:func:`compile_sweep`); the selected modes' labels come from the same call
@@ -25,18 +22,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxvib.design import STATUS_NAMES, make_evaluator
+from jaxvib.evaluate import make_evaluator
 from jaxvib.mlrf import MlrfRule, bind, parse_rule
 from jaxvib.modal import label_from_top
 from jaxvib.models import Model
-
-# name -> (kind, targets): "same" targets take the input's value (offset 0); "shift" targets
-# keep their base-design distance to the input's own parameter (offset = base[t] - base[name]).
-TABLE3_INPUTS: dict[str, tuple[str, tuple[str, ...]]] = {
-    "K_S": ("same", ("K_SM", "K_SB")),
-    "zeta_fp": ("shift", ("zeta_fp", "zeta_fpF", "zeta_fpB")),
-    "zeta_rp": ("shift", ("zeta_rp", "zeta_rpF", "zeta_rpB")),
-}
+from jaxvib.store.status import STATUS_NAMES, Status
 
 
 class SweepError(ValueError):
@@ -46,27 +36,17 @@ class SweepError(ValueError):
 def input_targets(name: str, base: Mapping[str, float], model: Model) -> dict[str, float]:
     """``{target: offset}`` of input ``name`` at the base design (see module doc).
 
-    ``name`` is a :data:`TABLE3_INPUTS` key or any model parameter (then ``{name: 0.0}``).
+    ``name`` is one of the model's named inputs (``model.inputs``) or any model parameter
+    (then ``{name: 0.0}``).
     """
-    if name in TABLE3_INPUTS:
-        kind, targets = TABLE3_INPUTS[name]
-        if kind == "same":
-            return {t: 0.0 for t in targets}
-        anchor = float(base[name])
-        return {t: float(base[t]) - anchor for t in targets}
+    if name in model.inputs:
+        return model.inputs[name].offsets(base)
     if name in base:
         return {name: 0.0}
     raise SweepError(
         f"sweep input {name!r} is neither a {model.name} parameter nor a Table III input "
-        f"({', '.join(TABLE3_INPUTS)})"
+        f"({', '.join(model.inputs)})"
     )
-
-
-def base_value(name: str, base: Mapping[str, float]) -> float:
-    """The input's value at the base design (its first target for a tied ``same`` input)."""
-    if name in TABLE3_INPUTS and TABLE3_INPUTS[name][0] == "same":
-        return float(base[TABLE3_INPUTS[name][1][0]])
-    return float(base[name])
 
 
 @dataclass(frozen=True)
@@ -91,7 +71,7 @@ class CompiledSweep:
         out = {k: np.asarray(v) for k, v in self._evaluate(xj, pj).items()}
         labels = []
         for i, status in enumerate(out["status"]):
-            if status == 0:
+            if status == Status.OK:
                 (first, second), (s1, s2) = out["mlrf_top_dofs"][i], out["mlrf_top_shares"][i]
                 labels.append(label_from_top(self.model, int(first), int(second), s1, s2))
             else:

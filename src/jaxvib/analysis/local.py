@@ -1,7 +1,7 @@
 """Local sensitivities of the MLRF at one design: exact gradients, elasticities, FD check.
 
 The gradient dMLRF/dp of every model parameter comes from autodiff through the assembled
-(M, K) and the eigenvalue's exact derivative (`jaxvib.design.analyse(gradient=True)`; for a
+(M, K) and the eigenvalue's exact derivative (`jaxvib.evaluate.analyse(gradient=True)`; for a
 simple eigenvalue d lambda = phi^T (dK - lambda dM) phi, paper eq. (6) gives M and K). The
 elasticity e_p = d ln f / d ln p = (p / f) df/dp is the relative change of the MLRF per relative
 change of p, comparable across units: +1 % in p moves the MLRF by about e_p %.
@@ -17,9 +17,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from jaxvib.design import STATUS_OK, analyse
+from jaxvib.evaluate import analyse
 from jaxvib.mlrf import MlrfRule, bind, parse_rule
 from jaxvib.models import Model
+from jaxvib.store.status import Status
 
 # Relative FD step. Truncation error of the central difference is ~ C delta^2 relative, rounding
 # error ~ eps_eig / (delta e) with eps_eig ~ 1e-15 the eigenvalue's relative accuracy and e the
@@ -134,7 +135,7 @@ def central_differences(
     import jax
     import jax.numpy as jnp
 
-    from jaxvib.design import make_evaluator
+    from jaxvib.evaluate import make_evaluator
 
     nominal = nominal if nominal is not None else model.reference_parameters().values
     bound = _bound_rule(model, rule, nominal, formulation)
@@ -150,13 +151,13 @@ def central_differences(
     f = np.asarray(out["mlrf_hz"])
     mode = np.asarray(out["mlrf_mode"])
     status = np.asarray(out["status"])
-    if status[0] != STATUS_OK:
+    if status[0] != Status.OK:
         raise ValueError("the MLRF rule selects no mode at this design")
     result = {}
     for j, (name, h) in enumerate(zip(names, steps, strict=True)):
         plus, minus = 1 + 2 * j, 2 + 2 * j
         switched = bool(mode[plus] != mode[0] or mode[minus] != mode[0])
-        switched |= bool(status[plus] != STATUS_OK or status[minus] != STATUS_OK)
+        switched |= bool(status[plus] != Status.OK or status[minus] != Status.OK)
         result[name] = (float((f[plus] - f[minus]) / (2.0 * h)), float(h), switched)
     return result
 

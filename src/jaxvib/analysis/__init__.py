@@ -1,6 +1,6 @@
 """Sensitivity analysis of the MLRF: one-at-a-time sweeps, local gradients, Sobol, DGSM.
 
-- `oat`: one-at-a-time sweeps (import it as `jaxvib.sensitivity.oat`).
+- `oat`: one-at-a-time sweeps (import it as `jaxvib.analysis.oat`).
 - `table3`: the paper's Table III as data and its six sweeps re-run, scored and bounded.
 - `local`: dMLRF/dp and elasticities d ln f / d ln p of every parameter at one design,
   ranked, with a central finite-difference check and a tornado chart.
@@ -10,8 +10,8 @@
 - `dgsm`: nu_i = E[(df/dx_i)^2], the Sobol-Kucherenko upper bounds on ST_i, linear shares.
 """
 
-from jaxvib.sensitivity.dgsm import DgsmResult, dgsm, poincare_constant
-from jaxvib.sensitivity.local import (
+from jaxvib.analysis.dgsm import DgsmResult, dgsm, poincare_constant
+from jaxvib.analysis.local import (
     DEFAULT_REL_STEP,
     LocalRow,
     LocalSensitivity,
@@ -19,7 +19,7 @@ from jaxvib.sensitivity.local import (
     local_sensitivity,
     tornado_chart,
 )
-from jaxvib.sensitivity.sobol import (
+from jaxvib.analysis.sobol import (
     SobolResult,
     StudySensitivity,
     adaptive_sobol,

@@ -79,7 +79,7 @@ def code_fingerprint() -> str:
     from importlib.resources import files
 
     digest = hashlib.sha256()
-    for root in (Path(__file__).parent, Path(str(files("jaxvib.data")))):
+    for root in (Path(__file__).parents[1], Path(str(files("jaxvib.data")))):
         for path in sorted(p for p in root.rglob("*") if p.suffix in (".py", ".toml")):
             digest.update(str(path.relative_to(root)).encode())
             digest.update(path.read_bytes())

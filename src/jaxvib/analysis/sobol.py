@@ -312,7 +312,7 @@ class StudySensitivity:
     """
 
     sobol: SobolResult
-    dgsm: object  # jaxvib.sensitivity.dgsm.DgsmResult
+    dgsm: object  # jaxvib.analysis.dgsm.DgsmResult
     distributions: tuple[str, ...]
     labels: dict[str, int]
     study_hash: str
@@ -383,16 +383,17 @@ def study_sensitivity(
     be doubled without re-drawing it); each varied input maps its column through its ``ppf``.
     ``n`` is the first number of base rows (N (d + 2) MLRF evaluations), doubled up to
     ``max_n`` until every half-width < ``target_halfwidth``. ``evaluator``: a
-    `jaxvib.engine.BatchEvaluator` of the study with gradients on (built if None). A failed
+    `jaxvib.BatchEvaluator` of the study with gradients on (built if None). A failed
     design (status != ok) drops its base row from the estimators.
     """
-    from jaxvib.engine import build_batch_evaluator
-    from jaxvib.sensitivity.dgsm import dgsm, poincare_constant
+    from jaxvib.analysis.dgsm import dgsm, poincare_constant
+    from jaxvib.evaluate import BatchEvaluator
+    from jaxvib.store.status import Status
 
     if not study.gradients:
         study = study.replace(gradients=True)
     if evaluator is None:
-        evaluator = build_batch_evaluator(study)
+        evaluator = BatchEvaluator(study)
     names = study.varied_names
     d = len(names)
     if d == 0:
@@ -405,8 +406,8 @@ def study_sensitivity(
         m = x.shape[0] // (d + 2)  # the first m rows of each call are the new A rows
         grads_a.append(np.column_stack([out[f"grad_{name}"][:m] for name in names]))
         labels_a.append(out["mlrf_label"][:m])
-        failed[0] += int(np.count_nonzero(out["status"] != 0))
-        return np.where(out["status"] == 0, out["mlrf_hz"], np.nan)
+        failed[0] += int(np.count_nonzero(out["status"] != Status.OK))
+        return np.where(out["status"] == Status.OK, out["mlrf_hz"], np.nan)
 
     result, data = adaptive_sobol(
         evaluate,

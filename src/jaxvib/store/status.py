@@ -1,0 +1,26 @@
+"""Status of one evaluated design: the one owner of every status code and name.
+
+Stored in each row's ``status`` column as its name (a dictionary-encoded string), so a reader
+never needs these integers; the evaluator and the drivers use the enum.
+"""
+
+from __future__ import annotations
+
+from enum import IntEnum
+
+
+class Status(IntEnum):
+    """Why a design's MLRF is (or is not) a usable number. Only ``OK`` rows enter statistics."""
+
+    OK = 0
+    SOLVE_FAILED = 1  # the eigenproblem gave a non-finite eigenvalue
+    NO_MODE = 2  # no mode satisfies the MLRF rule
+    MASS_NOT_PD = 3  # the solve failed and the host found M not positive definite
+
+    @property
+    def label(self) -> str:
+        """The name stored in Parquet (``"ok"``, ``"solve_failed"``, ...)."""
+        return self.name.lower()
+
+
+STATUS_NAMES: dict[int, str] = {int(s): s.label for s in Status}
