@@ -30,6 +30,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from jaxvib.store.atomic import write_table, write_text
+
 MANIFEST_NAME = "_manifest.json"
 STUDY_NAME = "_study.toml"
 PART_RE = re.compile(r"^part-(\d{6})\.parquet$")
@@ -102,35 +104,13 @@ def part_metadata(study, chunk: int, start: int, stop: int) -> dict[str, str]:
     }
 
 
-def _fsync_dir(path: Path) -> None:
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:  # pragma: no cover - platforms without directory fds
-        return
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 def _text(value: bytes | str) -> str:
     return value.decode() if isinstance(value, bytes) else value
 
 
 def write_part(out_dir: Path, chunk: int, table: pa.Table, metadata: dict[str, str]) -> Path:
-    """Write ``table`` as chunk ``chunk``'s part atomically (temporary name, fsync, rename)."""
-    out_dir = Path(out_dir)
-    old = {_text(k): _text(v) for k, v in (table.schema.metadata or {}).items()}
-    table = table.replace_schema_metadata({**old, **metadata})
-    tmp = out_dir / temporary_name(chunk, str(os.getpid()))
-    final = out_dir / part_name(chunk)
-    with open(tmp, "wb") as handle:
-        pq.write_table(table, handle, compression="zstd", write_page_checksum=True)
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, final)
-    _fsync_dir(out_dir)
-    return final
+    """Write ``table`` as chunk ``chunk``'s part atomically (:func:`atomic.write_table`)."""
+    return write_table(Path(out_dir) / part_name(chunk), table, metadata)
 
 
 def read_part_metadata(path: Path) -> dict[str, str]:
@@ -255,9 +235,7 @@ def write_manifest(
         "created": created or _now(),
         "updated": _now(),
     }
-    tmp = out_dir / f".{MANIFEST_NAME}.tmp"
-    tmp.write_text(json.dumps(manifest, indent=2) + "\n")
-    os.replace(tmp, out_dir / MANIFEST_NAME)
+    write_text(out_dir / MANIFEST_NAME, json.dumps(manifest, indent=2) + "\n")
     return manifest
 
 
@@ -293,9 +271,7 @@ def open_directory(study, out_dir: Path, *, n_chunks: int) -> dict:
             )
     study_file = out_dir / STUDY_NAME
     if not study_file.exists():
-        tmp = out_dir / f".{STUDY_NAME}.tmp"
-        tmp.write_text(study.to_toml())
-        os.replace(tmp, study_file)
+        write_text(study_file, study.to_toml())
     if manifest is None:
         manifest = write_manifest(out_dir, study, {}, n_chunks=n_chunks)
     return manifest

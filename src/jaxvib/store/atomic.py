@@ -1,0 +1,108 @@
+"""Atomic file writes: a unique, exclusive temporary beside the target, fsync, rename, fsync dir.
+
+Hand-written because no library does all of it: pyarrow writes straight to the final name,
+and ``tempfile`` follows no naming scheme a resume scan can recognise. The temporary is
+``.NAME.PID.RANDOM.tmp`` in the target's directory, opened with ``O_CREAT | O_EXCL |
+O_NOFOLLOW`` so a planted file or symlink of that name makes the write fail instead of being
+followed; the PID in the name lets a later run tell its own or a dead process's leftovers
+(:func:`temporary_owner`) from a live writer's.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import secrets
+from pathlib import Path
+
+TEMPORARY_RE = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)\.(?P<tag>[0-9a-f]{8})\.tmp$")
+_FLAGS = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0)
+
+
+def temporary_path(path: Path) -> Path:
+    """A fresh temporary name beside ``path``: ``.NAME.PID.RANDOM.tmp``."""
+    path = Path(path)
+    return path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+
+
+def temporary_owner(name: str) -> int | None:
+    """The writer PID encoded in a temporary's file name; None if it is not one of ours."""
+    match = TEMPORARY_RE.match(name)
+    return int(match.group("pid")) if match else None
+
+
+def fsync_dir(path: Path) -> None:
+    """fsync a directory, so a rename inside it survives a crash."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:  # pragma: no cover - platforms without directory fds
+        return
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _open_exclusive(path: Path) -> tuple[Path, int]:
+    for _ in range(16):  # a clash of 32 random bits in one PID is not expected at all
+        tmp = temporary_path(path)
+        try:
+            return tmp, os.open(tmp, _FLAGS, 0o644)
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"{path}: could not create a unique temporary beside it")
+
+
+def _commit(tmp: Path, path: Path, fd: int) -> Path:
+    os.fsync(fd)
+    os.close(fd)
+    os.replace(tmp, path)
+    fsync_dir(path.parent)
+    return path
+
+
+def write_bytes(path: Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically (exclusive unique temporary, fsync, rename)."""
+    path = Path(path)
+    tmp, fd = _open_exclusive(path)
+    try:
+        view = memoryview(data)
+        while view:
+            view = view[os.write(fd, view) :]
+    except BaseException:
+        os.close(fd)
+        tmp.unlink(missing_ok=True)
+        raise
+    return _commit(tmp, path, fd)
+
+
+def write_text(path: Path, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically; see :func:`write_bytes`."""
+    return write_bytes(path, text.encode("utf-8"))
+
+
+def _text(value: bytes | str) -> str:
+    return value.decode() if isinstance(value, bytes) else value
+
+
+def write_table(path: Path, table, metadata: dict[str, str] | None = None) -> Path:
+    """Write an Arrow ``table`` as Parquet at ``path`` atomically; returns ``path``.
+
+    ``metadata`` (str -> str) is merged into the schema's key-value metadata. Written with
+    zstd compression and page checksums (which the verified reader checks).
+    """
+    import pyarrow.parquet as pq
+
+    path = Path(path)
+    if metadata:
+        old = {_text(k): _text(v) for k, v in (table.schema.metadata or {}).items()}
+        table = table.replace_schema_metadata({**old, **metadata})
+    tmp, fd = _open_exclusive(path)
+    try:
+        with os.fdopen(os.dup(fd), "wb") as handle:
+            pq.write_table(table, handle, compression="zstd", write_page_checksum=True)
+    except BaseException:
+        os.close(fd)
+        tmp.unlink(missing_ok=True)
+        raise
+    return _commit(tmp, path, fd)
