@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import pytest
 
-from jaxvib.analysis.local import DEFAULT_REL_STEP, local_sensitivity, tornado_chart
+from jaxvib.analysis.local import DEFAULT_REL_STEP, local_sensitivity
 from jaxvib.mlrf import DEFAULT_RULE
 from jaxvib.models import HOWITZER
+from jaxvib.report.tornado import tornado_chart
 
 
 @pytest.fixture(scope="module")

@@ -3,7 +3,8 @@
 - `oat`: one-at-a-time sweeps (import it as `jaxvib.analysis.oat`).
 - `table3`: the paper's Table III as data and its six sweeps re-run, scored and bounded.
 - `local`: dMLRF/dp and elasticities d ln f / d ln p of every parameter at one design,
-  ranked, with a central finite-difference check and a tornado chart.
+  ranked, with a central finite-difference check (the tornado chart is in
+  `jaxvib.report.tornado`).
 - `sobol`: Saltelli A, B, AB_i design; Saltelli 2010 first-order and Jansen total-order
   indices; row-bootstrap percentile CIs; adaptive doubling of N to a CI half-width target;
   `study_sensitivity` runs it (and DGSM) on a study's MLRF through the batched engine.
@@ -17,7 +18,6 @@ from jaxvib.analysis.local import (
     LocalSensitivity,
     central_differences,
     local_sensitivity,
-    tornado_chart,
 )
 from jaxvib.analysis.sobol import (
     SobolResult,
@@ -49,5 +49,4 @@ __all__ = [
     "split_outputs",
     "stack_design",
     "study_sensitivity",
-    "tornado_chart",
 ]

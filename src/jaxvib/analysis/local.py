@@ -31,6 +31,8 @@ from jaxvib.store.status import Status
 # 1e-8 and the perturbation (delta e f ~ 5e-5 Hz) far below the 1.5e-3 Hz gap, so the pair
 # neither crosses nor switches within the stencil.
 DEFAULT_REL_STEP = 1e-5
+# An elasticity below this is FD rounding noise at DEFAULT_REL_STEP (~1e-10): treat it as zero.
+NEGLIGIBLE_ELASTICITY = 1e-8
 
 
 @dataclass(frozen=True)
@@ -230,32 +232,3 @@ def local_sensitivity(
         rel_step=rel_step if fd else None,
         frequencies_hz=tuple(float(v) for v in report.frequencies_hz),
     )
-
-
-def tornado_chart(result: LocalSensitivity, path, *, top: int = 15, title: str | None = None):
-    """Horizontal bar chart of the ``top`` elasticities (largest at the top), saved as PNG.
-
-    A bar of length e says: +1 % in that parameter moves the MLRF by about e %.
-    """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    rows = list(result.top(top))[::-1]
-    fig, ax = plt.subplots(figsize=(7.0, 0.35 * len(rows) + 1.5))
-    values = [r.elasticity for r in rows]
-    colors = ["tab:red" if v < 0 else "tab:blue" for v in values]
-    ax.barh([r.name for r in rows], values, color=colors)
-    ax.axvline(0.0, color="black", lw=0.8)
-    ax.set_xlabel("elasticity d ln(MLRF) / d ln(p)")
-    ax.set_title(
-        title
-        or f"MLRF {result.mlrf_hz:.4f} Hz ({result.mlrf_label}); {result.formulation}, "
-        f"{result.rule}",
-        fontsize=9,
-    )
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path

@@ -1,0 +1,133 @@
+"""Sensitivity reports: the Sobol/DGSM table of a study, the local (one-design) table, their
+JSON forms and the sensitivity Parquet file."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from jaxvib.analysis.local import NEGLIGIBLE_ELASTICITY
+
+
+def study_json(res, out_path: Path | None) -> dict:
+    """The JSON object ``jaxvib sensitivity --json`` prints."""
+    meta = res.metadata()
+    per = {}
+    for row in res.rows():
+        per[row["parameter"]] = {
+            "distribution": row["distribution"],
+            "S1": {"value": row["S1"], "ci": [row["S1_lo"], row["S1_hi"]]},
+            "ST": {"value": row["ST"], "ci": [row["ST_lo"], row["ST_hi"]]},
+            "dgsm_nu": row["dgsm_nu"],
+            "dgsm_bound": row["dgsm_bound"],
+            "linear_share": row["linear_share"],
+        }
+    return {
+        "parameters": per,
+        "n": res.sobol.n,
+        "n_evaluations": res.n_evaluations,
+        "n_failed": res.n_failed,
+        "seed": res.seed,
+        "sequence": res.sequence,
+        "study_hash": res.study_hash,
+        "confidence": res.sobol.confidence,
+        "n_boot": res.sobol.n_boot,
+        "mlrf_mean_hz": res.sobol.mean,
+        "mlrf_variance_hz2": res.sobol.variance,
+        "max_halfwidth": res.sobol.max_halfwidth,
+        "converged": res.converged,
+        "target_halfwidth": res.target_halfwidth,
+        "mlrf_labels_at_A": res.labels,
+        "estimators": meta["estimators"],
+        "parquet": str(out_path) if out_path is not None else None,
+    }
+
+
+def study_lines(res, out_path: Path | None) -> list[str]:
+    """The text table ``jaxvib sensitivity`` prints: S1, ST with CIs, DGSM bound, linear share."""
+    s = res.sobol
+    pct = round(100 * s.confidence)
+    lines = [
+        f"MLRF over N = {s.n} base rows ({res.n_evaluations} evaluations, {res.sequence} "
+        f"design, seed {res.seed}): mean {s.mean:.4f} Hz, variance {s.variance:.4f} Hz^2",
+        f"{'parameter':<10} {'S1':>7} {f'[{pct}% CI]':>17}  {'ST':>7} {f'[{pct}% CI]':>17}  "
+        f"{'DGSM bound':>10}  {'linear':>7}",
+    ]
+    for r in res.rows():
+        bound = f"{r['dgsm_bound']:10.4f}" if math.isfinite(r["dgsm_bound"]) else f"{'n/a':>10}"
+        lines.append(
+            f"{r['parameter']:<10} {r['S1']:7.4f} [{r['S1_lo']:7.4f},{r['S1_hi']:7.4f}]  "
+            f"{r['ST']:7.4f} [{r['ST_lo']:7.4f},{r['ST_hi']:7.4f}]  {bound}  "
+            f"{r['linear_share']:7.4f}"
+        )
+    target = ""
+    if res.target_halfwidth is not None:
+        state = "reached" if res.converged else "NOT reached"
+        target = f" (target {res.target_halfwidth}: {state})"
+    lines.append(
+        f"sum S1 = {float(s.s1.sum()):.4f}, sum linear = {float(res.dgsm.linear_share.sum()):.4f};"
+        f" max CI half-width {s.max_halfwidth:.4f}{target}"
+    )
+    if s.n_dropped:
+        lines.append(f"{s.n_dropped} base rows dropped (a failed design among their evaluations)")
+    top = ", ".join(f"{k} {v / s.n:.0%}" for k, v in list(res.labels.items())[:4])
+    lines.append(f"selected MLRF mode at A: {top}")
+    if out_path is not None:
+        lines.append(f"wrote {out_path}")
+    return lines
+
+
+def write_study_parquet(res, path: Path, study) -> Path:
+    """One row per varied input (``res.rows()``) with the provenance as schema metadata."""
+    import pyarrow as pa
+
+    import jaxvib
+    from jaxvib.store.atomic import write_table
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    meta = {
+        **res.metadata(),
+        "jaxvib_version": getattr(jaxvib, "__version__", "unknown"),
+        "model": study.model,
+        "formulation": study.formulation,
+        "rule": study.rule,
+        "study_source": study.source,
+    }
+    table = pa.Table.from_pylist(res.rows())
+    return write_table(path, table, metadata={k: str(v) for k, v in meta.items()})
+
+
+def local_lines(res, top: int | None) -> list[str]:
+    """The text table ``jaxvib gradient`` prints (ranked by |elasticity|, optional FD check)."""
+    lines = [
+        f"MLRF {res.mlrf_hz:.4f} Hz (mode {res.mlrf_mode + 1}, {res.mlrf_label}); "
+        f"formulation {res.formulation}, rule {res.rule}"
+    ]
+    fd = res.rel_step is not None
+    head = (
+        f"{'rank':>4}  {'parameter':<10} {'value':>11} {'unit':<7} {'dMLRF/dp':>12} {'elast.':>9}"
+    )
+    if fd:
+        head += f"  {'central FD':>12} {'rel. err':>9}"
+    lines.append(head)
+    for rank, r in enumerate(res.top(top), start=1):
+        line = (
+            f"{rank:>4}  {r.name:<10} {r.value:11.5g} {r.unit:<7} {r.gradient:12.5g} "
+            f"{r.elasticity:9.5f}"
+        )
+        if fd:
+            flag = " mode switch" if r.fd_mode_switched else ""
+            err = (
+                f"{r.fd_rel_error:9.2e}"
+                if abs(r.elasticity) > NEGLIGIBLE_ELASTICITY
+                else f"|de|={abs(r.fd_elasticity - r.elasticity):.0e}"
+            )
+            line += f"  {r.fd_gradient:12.5g} {err:>9}{flag}"
+        lines.append(line)
+    if fd:
+        lines.append(
+            f"central differences with h = {res.rel_step:g} |p|; where |elasticity| < "
+            f"{NEGLIGIBLE_ELASTICITY:g} the check compares elasticities (|de|) instead"
+        )
+    return lines
