@@ -269,3 +269,14 @@ def test_study_driver_drops_failed_designs_and_grows():
     assert not res.converged and res.sobol.n + res.sobol.n_dropped == 1024
     assert res.sobol.n_dropped > 0 and res.n_failed >= res.sobol.n_dropped
     assert res.dgsm.n == 1024  # the gradients of failed designs are finite here
+
+
+def test_unit_sample_is_the_studies_unit_sample():
+    """One source of unit-cube points: the Saltelli base points are jaxvib.sampling's."""
+    from jaxvib.sampling import unit_samples
+
+    for sequence, design in (("sobol", "sobol"), ("random", "mc")):
+        got = saltelli_unit(3, 16, 80, seed=9, sequence=sequence)
+        np.testing.assert_array_equal(got, unit_samples(design, 6, 9, 16, 80, 80))
+    with pytest.raises(ValueError, match="sequence"):
+        saltelli_unit(3, 0, 8, seed=1, sequence="lhs")

@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from jaxvib.analysis.oat import input_targets
+from jaxvib.analysis.sweep import input_targets
 from jaxvib.analysis.table3 import load_table3, table3_inputs
 from jaxvib.cli import app
 from jaxvib.models import HOWITZER

@@ -1,6 +1,6 @@
 """Sensitivity analysis of the MLRF: one-at-a-time sweeps, local gradients, Sobol, DGSM.
 
-- `oat`: one-at-a-time sweeps (import it as `jaxvib.analysis.oat`).
+- `sweep`: one-at-a-time sweeps (import it as `jaxvib.analysis.sweep`).
 - `table3`: the paper's Table III as data and its six sweeps re-run, scored and bounded.
 - `local`: dMLRF/dp and elasticities d ln f / d ln p of every parameter at one design,
   ranked, with a central finite-difference check (the tornado chart is in

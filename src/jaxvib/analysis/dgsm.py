@@ -25,12 +25,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-POINCARE_NOTE = {
-    "uniform": "(b - a)^2 / pi^2",
-    "normal": "sigma^2",
-    "truncnormal": "sigma^2 of the parent normal (upper bound)",
-}
-
 
 def poincare_constant(distribution: str, variance: float, args: Mapping[str, float]) -> float:
     """Poincare constant C (input units squared) of a one-dimensional input distribution.

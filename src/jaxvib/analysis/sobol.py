@@ -35,35 +35,21 @@ def saltelli_unit(
 ) -> np.ndarray:
     """Base points ``start..stop-1`` of the 2d-dimensional unit sample, shape (stop-start, 2d).
 
-    ``sequence="sobol"``: a scrambled Sobol sequence (``scipy.stats.qmc.Sobol``, Owen scrambling
-    keyed by ``seed``); point k is the same whatever ``start``/``stop`` select it, so a design
-    can grow without re-evaluating the points it already has (keep N a power of 2 for the
-    sequence's balance). ``sequence="random"``: iid uniforms from ``numpy.random.default_rng``,
-    also a pure function of (seed, point index) through ``SeedSequence(seed, index block)``.
+    The points come from :func:`jaxvib.sampling.unit_samples`, the one source of unit-cube
+    points: ``sequence="sobol"`` is its scrambled Sobol design, ``sequence="random"`` its
+    counter-keyed Monte-Carlo design (``"mc"``). Point k is a function of (seed, k) alone, so
+    a design can grow without re-evaluating the points it already has (keep N a power of 2
+    for the Sobol sequence's balance).
     """
-    from scipy.stats import qmc
+    from jaxvib.sampling import unit_samples
 
     if not 0 <= start <= stop:
         raise ValueError(f"need 0 <= start <= stop; got start={start}, stop={stop}")
+    designs = {"sobol": "sobol", "random": "mc"}
+    if sequence not in designs:
+        raise ValueError(f"sequence must be 'sobol' or 'random'; got {sequence!r}")
     width = 2 * int(n_dims)
-    if sequence == "sobol":
-        engine = qmc.Sobol(d=width, scramble=True, seed=np.random.default_rng(seed))
-        if start:
-            engine.fast_forward(start)
-        return engine.random(stop - start)
-    if sequence == "random":
-        # one independent stream per block of 1024 points keeps every point a function of its
-        # index alone
-        block = 1024
-        out = np.empty((stop - start, width))
-        for b in range(start // block, -(-stop // block) if stop else 0):
-            lo, hi = b * block, (b + 1) * block
-            rows = np.random.default_rng([seed, b]).random((block, width))
-            s, e = max(lo, start), min(hi, stop)
-            if s < e:
-                out[s - start : e - start] = rows[s - lo : e - lo]
-        return out
-    raise ValueError(f"sequence must be 'sobol' or 'random'; got {sequence!r}")
+    return unit_samples(designs[sequence], width, int(seed), start, stop, stop)
 
 
 def saltelli_design(
@@ -180,9 +166,6 @@ class SobolResult:
         """Largest CI half-width over every S1 and ST interval."""
         widths = np.concatenate([np.diff(self.s1_ci, axis=1), np.diff(self.st_ci, axis=1)])
         return float(np.max(widths) / 2.0)
-
-    def halfwidths(self) -> tuple[np.ndarray, np.ndarray]:
-        return np.diff(self.s1_ci, axis=1)[:, 0] / 2.0, np.diff(self.st_ci, axis=1)[:, 0] / 2.0
 
 
 def finite_rows(fa: np.ndarray, fb: np.ndarray, fab: np.ndarray) -> np.ndarray:

@@ -4,7 +4,7 @@ The model's reference data ``table3`` (package data ``howitzer_table3.csv`` and 
 holds the table exactly as printed (the CSV) and what each sweep means (the TOML: printed
 unit, conversion to SI, baseline, and the readings: which jaxvib input it sets).
 :func:`run_table3` runs every sweep for the given formulations and MLRF rules with one compile
-per (formulation, rule) (:func:`jaxvib.analysis.oat.compile_sweep`); :func:`table3_metrics`
+per (formulation, rule) (:func:`jaxvib.analysis.sweep.compile_sweep`); :func:`table3_metrics`
 scores them; :func:`eigenvalue_bounds` gives the bounds any model of the form of eq. (1), (2),
 (7) obeys between neighbouring rows (Rayleigh: a stiffer spring raises each frequency by at
 most sqrt(k2/k1), a heavier mass lowers it by at most sqrt(m1/m2)).
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from jaxvib.analysis.oat import SweepError, compile_sweep
+from jaxvib.analysis.sweep import SweepError, compile_sweep
 from jaxvib.models import Model
 from jaxvib.store.status import STATUS_NAMES
 

@@ -1,4 +1,4 @@
-"""One-at-a-time sweeps (jaxvib.analysis.oat, ``jaxvib sweep``) against analyse() at the
+"""One-at-a-time sweeps (jaxvib.analysis.sweep, ``jaxvib sweep``) against analyse() at the
 appendix design and against scipy.linalg.eigh on matrices assembled for the sweep points."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import pytest
 import scipy.linalg
 from typer.testing import CliRunner
 
-from jaxvib.analysis.oat import (
+from jaxvib.analysis.sweep import (
     SweepError,
     compile_sweep,
     input_targets,

@@ -59,6 +59,7 @@ class CompiledSweep:
     inputs: Mapping[str, Mapping[str, float]]
     n_frequencies: int
     _evaluate: object = field(repr=False)
+    _labelled: bool = False  # _evaluate is a jaxvib.evaluate.compiled_batch (labels, numpy)
 
     def __call__(self, x: Mapping[str, np.ndarray], p: Mapping[str, float]) -> dict:
         """Evaluate every point: ``x[input]`` (n,) in SI units, ``p`` the base design.
@@ -66,6 +67,10 @@ class CompiledSweep:
         Returns numpy arrays: ``mlrf_hz`` (n,), ``mlrf_mode`` (n,) 0-based, ``status`` (n,),
         ``frequencies_hz`` (n, k), ``mlrf_label`` list of n strings.
         """
+        if self._labelled:
+            out = dict(self._evaluate(x, p))
+            out["mlrf_label"] = list(out["mlrf_label"])
+            return out
         pj = {k: jnp.asarray(float(v), dtype=jnp.float64) for k, v in p.items()}
         xj = {k: jnp.asarray(np.asarray(v, dtype=np.float64)) for k, v in x.items()}
         out = {k: np.asarray(v) for k, v in self._evaluate(xj, pj).items()}
@@ -89,18 +94,34 @@ def compile_sweep(
     nominal: Mapping[str, float],
     n_frequencies: int = 6,
 ) -> CompiledSweep:
-    """Jit+vmap ``make_evaluator`` once for this (formulation, rule, inputs).
+    """A batched evaluator for this (formulation, rule, inputs), compiled once.
+
+    Uses ``jaxvib.evaluate.compiled_batch`` (one compilation per process and key) where the
+    evaluate package has it, otherwise jit+vmaps ``make_evaluator`` here.
 
     ``nominal`` binds a ``mac`` rule's reference shape (the design the sweep starts from).
     """
+    from jaxvib import evaluate
+
     if isinstance(rule, str):
         rule = parse_rule(rule, model)
-    rule = bind(rule, model, nominal, formulation=formulation)
     inputs = {n: dict(t) for n, t in inputs.items()}
+    batch = getattr(evaluate, "compiled_batch", None)
+    if batch is not None:  # the model owner's per-process compile cache
+        fn = batch(
+            model,
+            formulation=formulation,
+            rule=rule,
+            inputs=inputs,
+            n_frequencies=n_frequencies,
+            gradients=False,
+            nominal=nominal,
+        )
+        return CompiledSweep(model, formulation, rule, inputs, int(n_frequencies), fn, True)
+    rule = bind(rule, model, nominal, formulation=formulation)
     evaluate_one = make_evaluator(
         model, formulation=formulation, rule=rule, inputs=inputs, n_frequencies=n_frequencies
     )
-
     return CompiledSweep(
         model=model,
         formulation=formulation,
