@@ -1,0 +1,385 @@
+"""Robust design: choose design variables to maximise a statistic of the MLRF under tolerances.
+
+Sample-average approximation with common random numbers: the tolerance inputs are drawn ONCE
+as unit points u (the study's design and seed) and mapped x = F^-1(u), so the Monte-Carlo
+statistic S(d) is a deterministic, piecewise-smooth function of the design d. Its gradient is
+the exact pathwise one: each sample's d mlrf / d d comes from autodiff through the eigenvalue
+(:func:`jaxvib.evaluate.make_evaluator` with the design variables as inputs), and
+
+- ``mean``: S = mean f_i, dS = mean g_i;
+- ``mean-ksd``: S = mean - k sd (ddof 1), dS = mean g - k sum (f_i - mean) g_i / ((n-1) sd);
+- ``quantile``: the Harrell-Davis smoothed quantile S = sum_i w_i f_(i) with Beta weights
+  w_i = I_{i/n}(q(n+1), (1-q)(n+1)) - I_{(i-1)/n}(...); dS = sum_i w_i g_(i) (the ranking is
+  locally constant, and where it changes the swapped values are equal, so S is continuous);
+- ``prob-below``: minimise P(f < F) smoothed by a logistic indicator, P_h = mean s((F - f_i)/h)
+  with s(z) = 1/(1 + e^-z); h is fixed before the search (default 0.25 x the sd of f at the
+  start design, times n^-1/5); dP_h = -mean s'(z_i) g_i / h.
+
+The optimiser is scipy's L-BFGS-B on normalised design coordinates z in [0, 1]. Only OK rows
+enter a statistic. The improvement is verified on an independent fresh Monte-Carlo sample
+(another seed), start and optimum evaluated on the SAME fresh rows (paired), with a paired
+bootstrap percentile interval; ``prob-below`` is verified with the exact (unsmoothed) indicator.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from scipy import optimize, special
+
+from jaxvib import sampling
+from jaxvib.evaluate import make_evaluator
+from jaxvib.mlrf import bind, parse_rule
+from jaxvib.models import Model, get_model
+from jaxvib.store.status import Status
+
+STATISTICS = ("mean", "quantile", "mean-ksd", "prob-below")
+MAX_BATCH = 1024  # samples per compiled call (memory; see evaluate.batch.MAX_BATCH)
+ACTIVE_TOL = 1e-6  # a normalised coordinate within this of 0 or 1 sits on its bound
+
+
+@dataclass(frozen=True)
+class DesignVariable:
+    """A design variable: the parameters it sets (target = x + offset) and its bounds (SI)."""
+
+    name: str
+    targets: Mapping[str, float]
+    low: float
+    high: float
+    start: float
+
+
+@dataclass(frozen=True)
+class Statistic:
+    """What to optimise: kind in STATISTICS; q (quantile), k (mean-ksd), below (prob-below)."""
+
+    kind: str = "quantile"
+    q: float = 0.05
+    k: float = 2.0
+    below: float = float("nan")
+    bandwidth: float = float("nan")  # prob-below: logistic width h in Hz (NaN: automatic)
+
+    @property
+    def maximise(self) -> bool:
+        return self.kind != "prob-below"
+
+    def describe(self) -> str:
+        if self.kind == "quantile":
+            return f"{100 * self.q:g} % quantile of the MLRF (Harrell-Davis), maximised"
+        if self.kind == "mean-ksd":
+            return f"MLRF mean - {self.k:g} sd, maximised"
+        if self.kind == "prob-below":
+            return f"P(MLRF < {self.below:g} Hz), minimised"
+        return "MLRF mean, maximised"
+
+
+@dataclass(frozen=True)
+class RobustProblem:
+    """Everything the search needs; built from a study by :func:`problem_from_study`."""
+
+    model: Model
+    formulation: str
+    rule: str
+    nominal: Mapping[str, float]
+    design: tuple[DesignVariable, ...]
+    tolerances: tuple  # VariedParameter-like: name, targets, ppf(u)
+    sample_design: str = "sobol"
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class HistoryRow:
+    iteration: int
+    statistic: float
+    grad_norm: float  # norm of the gradient in normalised coordinates
+    design: Mapping[str, float]
+
+
+@dataclass(frozen=True)
+class Verification:
+    """The improvement measured on a fresh, independent MC sample (paired)."""
+
+    n: int
+    seed: int
+    start: float
+    optimum: float
+    improvement: float  # optimum - start for maximised statistics, start - optimum otherwise
+    ci: tuple[float, float]
+    confidence: float
+    n_ok_start: int
+    n_ok_optimum: int
+
+
+@dataclass(frozen=True)
+class RobustResult:
+    statistic: Statistic
+    design_names: tuple[str, ...]
+    tolerance_names: tuple[str, ...]
+    start: Mapping[str, float]
+    optimum: Mapping[str, float]
+    bounds: Mapping[str, tuple[float, float]]
+    active_bounds: Mapping[str, str]  # name -> "low" | "high" (only those on a bound)
+    gradient: Mapping[str, float]  # dS / d design at the optimum, per SI unit
+    saa_start: float
+    saa_optimum: float
+    n_saa: int
+    n_ok: int
+    history: tuple[HistoryRow, ...]
+    converged: bool
+    message: str
+    n_function_evals: int
+    n_solves: int
+    verification: Verification | None
+    bandwidth: float  # prob-below: the logistic width used (Hz); NaN otherwise
+
+
+def problem_from_study(
+    study,
+    design: Sequence[str],
+    *,
+    bounds: Mapping[str, tuple[float, float]] | None = None,
+    start: Mapping[str, float] | None = None,
+    rule: str | None = None,
+) -> RobustProblem:
+    """Design variables ``design`` (study inputs or model inputs/parameters) against the
+    study's other varied inputs as tolerances. Bounds default to a varied input's support."""
+    model = get_model(study.model)
+    nominal = dict(study.parameters)
+    varied = {v.name: v for v in study.varied}
+    bounds = dict(bounds or {})
+    start = dict(start or {})
+    out = []
+    for name in design:
+        if name in varied:
+            targets = dict(varied[name].targets)
+            lo, hi = varied[name].support()
+        elif name in model.inputs:
+            targets = model.inputs[name].offsets(nominal)
+            lo = hi = float("nan")
+        elif name in nominal:
+            targets, lo, hi = {name: 0.0}, float("nan"), float("nan")
+        else:
+            raise ValueError(f"design variable {name!r} is neither a study input nor a parameter")
+        lo, hi = bounds.pop(name, (lo, hi))
+        if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+            raise ValueError(f"design variable {name!r}: give finite bounds low < high; got "
+                             f"{lo}, {hi} (--bounds {name}=LOW:HIGH)")  # fmt: skip
+        if name in start:
+            x0 = start.pop(name)
+        elif name in nominal:
+            x0 = nominal[name]
+        else:  # an alias (a tied input): its first target's nominal minus the offset
+            first = next(iter(targets))
+            x0 = nominal[first] - targets[first]
+        out.append(DesignVariable(name, targets, float(lo), float(hi), float(np.clip(x0, lo, hi))))
+    if bounds:
+        raise ValueError(f"bounds given for {sorted(bounds)}, which are not design variables")
+    tolerances = tuple(v for v in study.varied if v.name not in design)
+    if not tolerances:
+        raise ValueError("no tolerance inputs left: every varied input is a design variable")
+    return RobustProblem(
+        model, study.formulation, rule or study.rule, nominal, tuple(out), tolerances,
+        study.design, study.seed,
+    )  # fmt: skip
+
+
+class SampleEvaluator:
+    """jit(vmap) of (design, tolerance) -> (mlrf, status, d mlrf / d design) over samples."""
+
+    def __init__(self, problem: RobustProblem, n: int):
+        pr = problem
+        rule = bind(parse_rule(pr.rule, pr.model), pr.model, pr.nominal, formulation=pr.formulation)
+        inputs = {d.name: dict(d.targets) for d in pr.design}
+        inputs.update({t.name: dict(t.targets) for t in pr.tolerances})
+        one = make_evaluator(
+            pr.model, formulation=pr.formulation, rule=rule, n_frequencies=1,
+            inputs=inputs, gradients=True,
+        )  # fmt: skip
+        self.problem = pr
+        self.batch = int(min(n, MAX_BATCH))
+        self._p = {k: jnp.asarray(float(v), dtype=jnp.float64) for k, v in pr.nominal.items()}
+        self._fn = jax.jit(jax.vmap(one, in_axes=(0, None)))
+        self.n_solves = 0
+
+    def __call__(self, d: Mapping[str, float], tol: Mapping[str, np.ndarray]):
+        """(f (n,), ok (n,), grads (n, n_design)) at design ``d`` for tolerance rows ``tol``."""
+        names = [v.name for v in self.problem.design]
+        n = len(next(iter(tol.values())))
+        f, ok, g = [], [], []
+        for lo in range(0, n, self.batch):
+            size = min(self.batch, n - lo)
+            x = {k: _pad(v[lo : lo + size], self.batch) for k, v in tol.items()}
+            x.update({k: np.full(self.batch, float(d[k])) for k in names})
+            out = jax.device_get(self._fn(x, self._p))
+            f.append(np.asarray(out["mlrf_hz"])[:size])
+            ok.append(np.asarray(out["status"])[:size] == Status.OK)
+            g.append(np.stack([np.asarray(out["grad"][k])[:size] for k in names], axis=1))
+            self.n_solves += size
+        return np.concatenate(f), np.concatenate(ok), np.concatenate(g)
+
+
+def _pad(v: np.ndarray, size: int) -> np.ndarray:
+    return v if len(v) == size else np.concatenate([v, np.full(size - len(v), v[0])])
+
+
+def harrell_davis_weights(n: int, q: float) -> np.ndarray:
+    """Weights w_i (sum 1) of the Harrell-Davis quantile estimator for n sorted values."""
+    a, b = q * (n + 1), (1.0 - q) * (n + 1)
+    edges = special.betainc(a, b, np.arange(n + 1) / n)
+    return np.diff(edges)
+
+
+def statistic_value(stat: Statistic, f: np.ndarray, g: np.ndarray | None = None, h: float = 0.0):
+    """(S, dS) of samples ``f`` (n,) with per-sample gradients ``g`` (n, d) (or None)."""
+    n = len(f)
+    if n < 2:
+        return float("nan"), None if g is None else np.full(g.shape[1], np.nan)
+    if stat.kind == "mean":
+        return float(f.mean()), None if g is None else g.mean(axis=0)
+    if stat.kind == "mean-ksd":
+        m, s = f.mean(), f.std(ddof=1)
+        dS = None
+        if g is not None:
+            dsd = ((f - m) @ g) / ((n - 1) * s) if s > 0 else np.zeros(g.shape[1])
+            dS = g.mean(axis=0) - stat.k * dsd
+        return float(m - stat.k * s), dS
+    if stat.kind == "quantile":
+        order = np.argsort(f, kind="stable")
+        w = harrell_davis_weights(n, stat.q)
+        return float(w @ f[order]), None if g is None else w @ g[order]
+    if stat.kind == "prob-below":
+        z = (stat.below - f) / h
+        s = special.expit(z)
+        return float(s.mean()), None if g is None else -((s * (1 - s)) @ g) / (n * h)
+    raise ValueError(f"unknown statistic {stat.kind!r}; known: {', '.join(STATISTICS)}")
+
+
+def exact_statistic(stat: Statistic, f: np.ndarray) -> float:
+    """The statistic as reported on fresh rows (prob-below: the exact indicator mean)."""
+    if stat.kind == "prob-below":
+        return float(np.mean(f < stat.below))
+    return statistic_value(stat, f)[0]
+
+
+def tolerance_rows(problem: RobustProblem, n: int, *, design: str, seed: int) -> dict:
+    """n rows of the tolerance inputs: x = F^-1(u), u from the one unit-sample source."""
+    u = sampling.unit_samples(design, len(problem.tolerances), seed, 0, n, n)
+    return {t.name: np.asarray(t.ppf(u[:, j]), dtype=np.float64)
+            for j, t in enumerate(problem.tolerances)}  # fmt: skip
+
+
+def optimise(
+    problem: RobustProblem,
+    statistic: Statistic,
+    *,
+    n: int = 1024,
+    n_verify: int = 4096,
+    verify_seed: int | None = None,
+    max_iter: int = 50,
+    tol: float = 1e-9,
+    confidence: float = 0.95,
+    n_boot: int = 2000,
+) -> RobustResult:
+    """Run the SAA search with L-BFGS-B and verify the improvement on fresh rows."""
+    if statistic.kind not in STATISTICS:
+        raise ValueError(f"statistic {statistic.kind!r}: use one of {', '.join(STATISTICS)}")
+    if statistic.kind == "quantile" and not 0.0 < statistic.q < 1.0:
+        raise ValueError(f"quantile q must be in (0, 1); got {statistic.q}")
+    if statistic.kind == "prob-below" and not np.isfinite(statistic.below):
+        raise ValueError("prob-below needs a finite threshold --below F (Hz)")
+    dv = problem.design
+    names = tuple(v.name for v in dv)
+    lo = np.array([v.low for v in dv])
+    span = np.array([v.high - v.low for v in dv])
+    rows = tolerance_rows(problem, n, design=problem.sample_design, seed=problem.seed)
+    ev = SampleEvaluator(problem, n)
+    sign = -1.0 if statistic.maximise else 1.0
+    z0 = (np.array([v.start for v in dv]) - lo) / span
+
+    def at(z):
+        return dict(zip(names, lo + np.asarray(z) * span, strict=True))
+
+    h = statistic.bandwidth
+    if statistic.kind == "prob-below" and not np.isfinite(h):
+        f0, ok0, _ = ev(at(z0), rows)
+        h = 0.25 * float(np.std(f0[ok0])) * ok0.sum() ** -0.2
+    h = float(h) if statistic.kind == "prob-below" else float("nan")
+    history: list[HistoryRow] = []
+    cache: dict = {}
+
+    def fun(z):
+        key = tuple(np.round(z, 15))
+        if key not in cache:
+            f, ok, g = ev(at(z), rows)
+            s, ds = statistic_value(statistic, f[ok], g[ok], h)
+            if not np.isfinite(s) or not np.all(np.isfinite(ds)):
+                raise ValueError(f"statistic not finite at design {at(z)} ({ok.sum()}/{n} ok)")
+            cache.clear()
+            cache[key] = (s, ds * span, int(ok.sum()))
+        s, gz, _ = cache[key]
+        return sign * s, sign * gz
+
+    def record(z):
+        s, gz = fun(z)
+        history.append(HistoryRow(len(history), sign * s, float(np.linalg.norm(gz)), at(z)))
+
+    record(z0)
+    s_start = history[0].statistic
+    res = optimize.minimize(
+        fun, z0, jac=True, method="L-BFGS-B", bounds=[(0.0, 1.0)] * len(dv), callback=record,
+        options={"maxiter": max_iter, "ftol": tol, "gtol": 1e-8},
+    )  # fmt: skip
+    z = np.clip(res.x, 0.0, 1.0)
+    s_opt, gz = fun(z)
+    n_ok = cache[tuple(np.round(z, 15))][2]
+    if history[-1].design != at(z):
+        record(z)
+    active = {}
+    for i, name in enumerate(names):
+        if z[i] <= ACTIVE_TOL:
+            active[name] = "low"
+        elif z[i] >= 1.0 - ACTIVE_TOL:
+            active[name] = "high"
+    verification = None
+    if n_verify > 0:
+        seed = problem.seed + 1 if verify_seed is None else verify_seed
+        verification = verify(problem, statistic, at(z0), at(z), n=n_verify, seed=seed,
+                              confidence=confidence, n_boot=n_boot)  # fmt: skip
+    return RobustResult(
+        statistic=statistic, design_names=names,
+        tolerance_names=tuple(t.name for t in problem.tolerances),
+        start=at(z0), optimum=at(z), bounds={v.name: (v.low, v.high) for v in dv},
+        active_bounds=active, gradient=dict(zip(names, sign * gz / span, strict=True)),
+        saa_start=s_start, saa_optimum=sign * s_opt, n_saa=n, n_ok=n_ok,
+        history=tuple(history), converged=bool(res.success), message=str(res.message),
+        n_function_evals=int(res.nfev), n_solves=ev.n_solves, verification=verification,
+        bandwidth=h,
+    )  # fmt: skip
+
+
+def verify(problem, statistic, start, optimum, *, n, seed, confidence=0.95, n_boot=2000):
+    """Paired comparison of two designs on n fresh MC rows (independent of the search)."""
+    rows = tolerance_rows(problem, n, design="mc", seed=seed)
+    ev = SampleEvaluator(problem, n)
+    f0, ok0, _ = ev(start, rows)
+    f1, ok1, _ = ev(optimum, rows)
+    both = ok0 & ok1
+    a, b = f0[both], f1[both]
+    sign = 1.0 if statistic.maximise else -1.0
+    diff = sign * (exact_statistic(statistic, b) - exact_statistic(statistic, a))
+    rng = np.random.default_rng(seed)
+    boot = np.empty(n_boot)
+    for i in range(n_boot):
+        idx = rng.integers(0, len(a), len(a))
+        boot[i] = sign * (exact_statistic(statistic, b[idx]) - exact_statistic(statistic, a[idx]))
+    alpha = 1.0 - confidence
+    ci = (float(np.quantile(boot, alpha / 2)), float(np.quantile(boot, 1 - alpha / 2)))
+    return Verification(
+        n=n, seed=seed, start=exact_statistic(statistic, a), optimum=exact_statistic(statistic, b),
+        improvement=float(diff), ci=ci, confidence=confidence, n_ok_start=int(ok0.sum()),
+        n_ok_optimum=int(ok1.sum()),
+    )  # fmt: skip
