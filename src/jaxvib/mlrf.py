@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -36,6 +37,10 @@ from jaxvib.modal import Modes, modes_from_matrices
 from jaxvib.models import Model
 
 DEFAULT_RULE = "share:rear_tyres>=0.5"
+# A tracked mode is AMBIGUOUS when its (summed) MAC is below TRACK_MAC_MIN or beats the
+# runner-up by less than TRACK_MARGIN_MIN.
+TRACK_MAC_MIN = 0.5
+TRACK_MARGIN_MIN = 0.1
 
 
 class RuleError(ValueError):
@@ -116,23 +121,50 @@ def parse_rule(text: str, model: Model) -> MlrfRule:
     )
 
 
-def select_mode(rule: MlrfRule, modes: Modes, m: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
-    """(index, found) of the rule's mode in one solved design; ``m`` is its mass matrix.
+class Selection(NamedTuple):
+    """The rule's choice in one solved design (all JAX scalars/arrays, jittable).
+
+    ``index`` int32 0-based; ``found`` bool; ``mac``/``margin`` the tracking confidence (NaN
+    for rules that do not track); ``scores`` the (reference clusters, modes) summed-MAC matrix
+    of a ``mac`` rule ((1, 1) zeros otherwise); ``injective`` whether the per-mode best
+    clusters form a feasible assignment (then it is the optimal one); ``ambiguous`` whether the
+    match is below the thresholds (the evaluator gives such samples status AMBIGUOUS).
+    """
+
+    index: jnp.ndarray
+    found: jnp.ndarray
+    mac: jnp.ndarray
+    margin: jnp.ndarray
+    scores: jnp.ndarray
+    injective: jnp.ndarray
+    ambiguous: jnp.ndarray
+
+
+def _plain(index, found) -> Selection:
+    nan = jnp.float64(jnp.nan)
+    return Selection(
+        jnp.asarray(index, jnp.int32), found, nan, nan, jnp.zeros((1, 1)), jnp.bool_(True),
+        jnp.bool_(False),
+    )  # fmt: skip
+
+
+def select_mode(rule: MlrfRule, modes: Modes, m: jnp.ndarray) -> Selection:
+    """The rule's mode in one solved design; ``m`` is its mass matrix. Pure and jittable.
 
     ``found`` is False when no mode passes a ``share`` threshold (index is then 0) or the
-    solve failed. Pure and jittable; returns int32 and bool scalars.
+    solve failed.
     """
     if rule.kind == "lowest":
-        return jnp.int32(0), modes.ok
+        return _plain(0, modes.ok)
     if rule.kind == "mode":
-        return jnp.int32(rule.mode), modes.ok
+        return _plain(rule.mode, modes.ok)
     if rule.kind == "share":
         if rule.body_mask:
             share = jnp.asarray(rule.body_mask) @ modes.body_shares
         else:
             share = jnp.asarray(rule.dof_mask) @ modes.dof_shares
         passing = share >= rule.threshold
-        return jnp.argmax(passing).astype(jnp.int32), jnp.any(passing) & modes.ok
+        return _plain(jnp.argmax(passing), jnp.any(passing) & modes.ok)
     if rule.kind == "mac":
         if rule.reference is None:
             raise RuleError(f"rule {rule.text!r} is not bound to a nominal design; use bind()")
@@ -140,7 +172,11 @@ def select_mode(rule: MlrfRule, modes: Modes, m: jnp.ndarray) -> tuple[jnp.ndarr
         m = jax.lax.stop_gradient(m)
         mref = m @ ref
         mac = (mref @ modes.shapes) ** 2 / (ref @ mref)
-        return jnp.argmax(mac).astype(jnp.int32), modes.ok
+        index = jnp.argmax(mac).astype(jnp.int32)
+        best = mac[index]
+        margin = best - jnp.max(jnp.where(jnp.arange(mac.shape[0]) == index, -jnp.inf, mac))
+        ambiguous = (best < TRACK_MAC_MIN) | (margin < TRACK_MARGIN_MIN)
+        return Selection(index, modes.ok, best, margin, mac[None, :], jnp.bool_(True), ambiguous)
     raise RuleError(f"unknown rule kind {rule.kind!r}")
 
 
@@ -151,19 +187,9 @@ def bind(rule: MlrfRule, model: Model, nominal: Mapping, *, formulation: str) ->
     p = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in nominal.items()}
     m, k = mass_stiffness(model, p, formulation=formulation)
     modes = modes_from_matrices(model, p, m, k, formulation=formulation)
-    index, found = select_mode(rule.base, modes, m)
+    sel = select_mode(rule.base, modes, m)
+    index, found = sel.index, sel.found
     if not bool(found):
         raise RuleError(f"rule {rule.text!r}: no mode of the nominal design passes {rule.base}")
     shape = np.asarray(modes.shapes)[:, int(index)]
     return MlrfRule(rule.text, "mac", base=rule.base, reference=tuple(float(v) for v in shape))
-
-
-def mlrf_of(rule: MlrfRule, model: Model, p: Mapping, *, formulation: str):
-    """(mlrf_hz, index, found) for one design: the selected mode's frequency and its index.
-
-    Differentiable in ``p``: d mlrf / dp is the selected eigenvalue's exact derivative.
-    """
-    m, k = mass_stiffness(model, p, formulation=formulation)
-    modes = modes_from_matrices(model, p, m, k, formulation=formulation)
-    index, found = select_mode(rule, modes, m)
-    return modes.frequencies_hz[index], index, found

@@ -130,6 +130,11 @@ class BatchEvaluator:
             "mlrf_hz": np.asarray(raw["mlrf_hz"], dtype=np.float64),
             "mlrf_mode": np.where(ok, raw["mlrf_mode"], -1).astype(np.int32),
             "mlrf_label": self._labels(raw["mlrf_top_dofs"], raw["mlrf_top_shares"], ok),
+            "mlrf_frame_share": np.asarray(raw["mlrf_frame_share"], dtype=np.float64),
+            "mlrf_gap": np.asarray(raw["mlrf_gap"], dtype=np.float64),
+            "mlrf_cluster": np.asarray(raw["mlrf_cluster"], dtype=np.int8),
+            "mlrf_mac": np.asarray(raw["mlrf_mac"], dtype=np.float64),
+            "mlrf_mac_margin": np.asarray(raw["mlrf_mac_margin"], dtype=np.float64),
             "status": status,
             "frequencies_hz": np.asarray(raw["frequencies_hz"], dtype=np.float64),
         }

@@ -17,6 +17,10 @@ from jaxvib.models import Model
 from jaxvib.store.status import Status
 
 
+class UnstableDesignError(ValueError):
+    """The design's K is not positive semi-definite, or its MLRF is not a positive frequency."""
+
+
 @dataclass(frozen=True)
 class DesignReport:
     """Eager modal analysis of one design, as numpy arrays and strings."""
@@ -73,6 +77,13 @@ def analyse(
 
     m, modes, out = everything({name: p[name] for name in inputs}, p)
     check_mass_matrix(m, where=f"{model.name} ({formulation}) mass matrix")
+    if int(out["status"]) == Status.UNSTABLE:
+        raise UnstableDesignError(
+            f"{model.name} ({formulation}): the design is not physically valid: K is not positive"
+            " semi-definite within round-off or the selected frequency is not resolved above "
+            f"zero (eigenvalues {float(modes.eigenvalues[0]):.6g} .. "
+            f"{float(modes.eigenvalues[-1]):.6g} rad^2/s^2); check for extreme parameter values"
+        )
     if int(out["status"]) == Status.NO_MODE:
         raise ValueError(f"no mode of this design satisfies the MLRF rule {rule.text!r}")
     return DesignReport(

@@ -1,7 +1,31 @@
 """The pure evaluator of ONE design: inputs -> (M, K) -> modes -> the MLRF rule's mode.
 
-``make_evaluator`` returns ``evaluate_one(x, p) -> dict``; batching is ``jax.vmap`` at the
-edge (:mod:`jaxvib.evaluate.batch`), one-design analysis is :mod:`jaxvib.evaluate.design`.
+This is the one place the assemble -> solve -> select path is written: the batch evaluator
+(:mod:`jaxvib.evaluate.batch`), the cached compiled batches (:mod:`jaxvib.evaluate.cache`) and
+the one-design report (:func:`jaxvib.evaluate.analyse`) all call :func:`make_evaluator`.
+
+Diagnostics of the selected mode (all per design):
+
+``mlrf_frame_share``
+    the share of its kinetic energy in ``model.frame_bodies``.
+``mlrf_gap``
+    relative frequency gap to the nearest other mode, min_j |f_j - f_sel| / f_sel.
+``mlrf_cluster``
+    how many modes (itself included) lie within ``CLUSTER_RTOL`` of it; 1 = simple. Where it
+    is > 1 the selected eigenvalue is (numerically) repeated and has no gradient: the gradient
+    output is then that of the cluster's mean frequency, which is smooth (see
+    :mod:`jaxvib.evaluate.cluster` for the directional derivatives of one design).
+``mlrf_mac``, ``mlrf_mac_margin``
+    tracking confidence of a ``mac`` rule (:func:`jaxvib.mlrf.select_mode`); NaN otherwise.
+
+Status (:class:`jaxvib.store.status.Status`): ``SOLVE_FAILED`` for a non-finite solve,
+``UNSTABLE`` when K is not positive semi-definite within round-off -- the smallest eigenvalue
+of (K, M) below ``-tol * lambda_max`` with ``tol = UNSTABLE_TOL_FACTOR * n * eps`` (the
+backward error of a Cholesky-reduced symmetric eigensolve is a modest multiple of n eps
+||A||) -- or when the selected eigenvalue is not resolved above zero (``<= tol *
+lambda_max``, so its frequency is round-off, not physics), ``NO_MODE`` when the rule finds no
+mode, ``AMBIGUOUS`` for a ``mac`` match below :data:`jaxvib.mlrf.TRACK_MAC_MIN` /
+:data:`jaxvib.mlrf.TRACK_MARGIN_MIN`.
 """
 
 from __future__ import annotations
@@ -10,12 +34,21 @@ from collections.abc import Callable, Mapping
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxvib.assemble import mass_stiffness
 from jaxvib.mlrf import MlrfRule, select_mode
 from jaxvib.modal import Modes, modes_from_matrices
 from jaxvib.models import Model
 from jaxvib.store.status import Status
+
+# Two modes whose frequencies differ by less than this (relative) form a cluster whose
+# eigenvalues are treated as repeated: below it the eigenvalue's first-order expansion holds
+# only for relative steps < 1e-6, and LAPACK's eigenvectors inside the cluster rotate by up
+# to eps * lambda_max / (gap * lambda) (~1e-6 here at the 1e4 spread of this spectrum), so a
+# plain Rayleigh-quotient gradient would depend on the basis picked.
+CLUSTER_RTOL = 1e-6
+UNSTABLE_TOL_FACTOR = 10.0
 
 
 def apply_inputs(inputs: Mapping[str, Mapping[str, float]], x: Mapping, p: Mapping) -> dict:
@@ -27,6 +60,11 @@ def apply_inputs(inputs: Mapping[str, Mapping[str, float]], x: Mapping, p: Mappi
     return full
 
 
+def unstable_tolerance(n_dof: int) -> float:
+    """Relative round-off tolerance on eigenvalues of (K, M): ``UNSTABLE_TOL_FACTOR*n*eps``."""
+    return UNSTABLE_TOL_FACTOR * n_dof * float(np.finfo(np.float64).eps)
+
+
 def make_evaluator(
     model: Model,
     *,
@@ -35,60 +73,109 @@ def make_evaluator(
     n_frequencies: int = 6,
     inputs: Mapping[str, Mapping[str, float]] | None = None,
     gradients: bool = False,
-) -> Callable[[Mapping, Mapping], dict]:
-    """``evaluate_one(x, p) -> dict`` for ONE design; pure, jit- and vmap-able.
+    details: bool = False,
+) -> Callable[..., dict]:
+    """``evaluate_one(x, p, force=-1) -> dict`` for ONE design; pure, jit- and vmap-able.
 
     ``p`` maps every model parameter to a scalar (SI units); ``x`` maps each input name of
     ``inputs`` to a scalar. ``inputs[name]`` maps each parameter the input sets to an offset:
     target = x[name] + offset. ``{"K_S": {"K_SM": 0, "K_SB": 0}}`` ties two springs to one
-    input; ``{"zeta_fp": {"zeta_fp": 0, "zeta_fpB": 0, "zeta_fpF": 0.86}}`` moves a block with
-    its mounts. Default: no inputs. Batch over ``x`` with ``jax.vmap(evaluate_one,
-    in_axes=(0, None))``.
+    input. Default: no inputs. Batch over ``x`` with ``jax.vmap(evaluate_one, in_axes=(0,
+    None))``. ``force`` >= 0 overrides the rule's choice with that mode index (the host's
+    assignment or continuation fallback of a ``mac`` rule uses it).
 
-    Output: ``frequencies_hz`` (n_frequencies,) lowest natural frequencies; ``mlrf_hz``;
-    ``mlrf_mode`` (0-based index); ``mlrf_top_dofs`` (2,) and ``mlrf_top_shares`` (2,), the
-    selected mode's two largest DOF energy shares, which name it (``modal.label_from_top``);
-    ``status`` (int8, see :class:`jaxvib.store.status.Status`); and, with ``gradients``,
-    ``grad`` = {input: d mlrf_hz / d input} in Hz per SI unit (a tied input's derivative is the
-    sum over its targets). A failed design's numbers are NaN and its status says why.
+    Output: ``frequencies_hz`` (n_frequencies,); ``mlrf_hz``; ``mlrf_mode`` (0-based);
+    ``mlrf_top_dofs``/``mlrf_top_shares`` (2,), the selected mode's two largest DOF energy
+    shares (they name it: ``modal.label_from_top``); ``status`` (int8); the diagnostics of the
+    module doc; ``track_scores`` (mac rules: the reference-cluster x mode summed-MAC matrix)
+    and ``track_injective``; with ``gradients``, ``grad`` = {input: d mlrf_hz / d input} in Hz
+    per SI unit (the cluster-mean gradient where ``mlrf_cluster > 1``). ``details=True`` adds
+    ``modes`` (the :class:`~jaxvib.modal.Modes`), ``mass`` (M) and, with gradients,
+    ``dmass``/``dstiffness`` {input: dM/dx, dK/dx}. A failed design's numbers are NaN.
     """
     model.check_formulation(formulation)
     if rule.kind == "mac" and rule.reference is None:
         raise ValueError(f"rule {rule.text!r} must be bound to a nominal design first (bind)")
     targets = {name: dict(t) for name, t in (inputs or {}).items()}
     n_freq = int(n_frequencies)
+    frame = jnp.asarray([float(b in model.frame_bodies) for b in model.bodies])
+    tol = unstable_tolerance(model.n_dof)
 
-    def mlrf_and_aux(x: Mapping, p: Mapping):
+    def solve(x: Mapping, p: Mapping, force):
         full = apply_inputs(targets, x, p)
         m, k = mass_stiffness(model, full, formulation=formulation)
         modes: Modes = modes_from_matrices(model, full, m, k, formulation=formulation)
-        index, found = select_mode(rule, modes, m)
-        return modes.frequencies_hz[index], (modes, index, found)
+        sel = select_mode(rule, modes, m)
+        forced = force >= 0
+        index = jnp.where(forced, force, sel.index).astype(jnp.int32)
+        found = jnp.where(forced, modes.ok, sel.found)
+        f = jax.lax.stop_gradient(modes.frequencies_hz)
+        rel = jnp.abs(f - f[index]) / jnp.abs(f[index])
+        in_cluster = rel <= CLUSTER_RTOL
+        # the gradient target: the selected frequency, or the cluster mean where repeated
+        weights = in_cluster / jnp.sum(in_cluster)
+        smooth = weights @ modes.frequencies_hz
+        return smooth, (modes, m, index, found, sel, rel, in_cluster)
 
-    def evaluate_one(x: Mapping, p: Mapping) -> dict:
+    def evaluate_one(x: Mapping, p: Mapping, force=-1) -> dict:
+        force = jnp.asarray(force, dtype=jnp.int32)
         if gradients:
-            (mlrf, (modes, index, found)), grad = jax.value_and_grad(mlrf_and_aux, has_aux=True)(
-                x, p
-            )
+            (_, aux), grad = jax.value_and_grad(solve, has_aux=True)(x, p, force)
         else:
-            mlrf, (modes, index, found) = mlrf_and_aux(x, p)
+            _, aux = solve(x, p, force)
+        modes, m, index, found, sel, rel, in_cluster = aux
+        lam = modes.eigenvalues
+        lam_max = jnp.max(jnp.abs(lam))
+        unstable = (lam[0] < -tol * lam_max) | ~(lam[index] > tol * lam_max)
         status = jnp.where(
             ~modes.ok,
             int(Status.SOLVE_FAILED),
-            jnp.where(found, int(Status.OK), int(Status.NO_MODE)),
+            jnp.where(
+                unstable,
+                int(Status.UNSTABLE),
+                jnp.where(
+                    found,
+                    jnp.where(sel.ambiguous & (force < 0), int(Status.AMBIGUOUS), int(Status.OK)),
+                    int(Status.NO_MODE),
+                ),
+            ),
         ).astype(jnp.int8)
         good = status == int(Status.OK)
         top_shares, top_dofs = jax.lax.top_k(modes.dof_shares[:, index], 2)
+        gap = jnp.min(jnp.where(jnp.arange(lam.shape[0]) == index, jnp.inf, rel))
         out = {
-            "frequencies_hz": jnp.where(modes.ok, modes.frequencies_hz[:n_freq], jnp.nan),
-            "mlrf_hz": jnp.where(good, mlrf, jnp.nan),
+            # eigenvalues within round-off of zero are a rigid-body mode: 0 Hz, not a sign
+            "frequencies_hz": jnp.where(
+                modes.ok,
+                jnp.where(jnp.abs(lam) <= tol * lam_max, 0.0, modes.frequencies_hz)[:n_freq],
+                jnp.nan,
+            ),
+            "mlrf_hz": jnp.where(good, modes.frequencies_hz[index], jnp.nan),
             "mlrf_mode": index,
             "mlrf_top_dofs": top_dofs.astype(jnp.int32),
             "mlrf_top_shares": top_shares,
+            "mlrf_frame_share": jnp.where(modes.ok, frame @ modes.body_shares[:, index], jnp.nan),
+            "mlrf_gap": jnp.where(modes.ok, gap, jnp.nan),
+            "mlrf_cluster": jnp.where(modes.ok, jnp.sum(in_cluster), 0).astype(jnp.int8),
+            "mlrf_mac": sel.mac,
+            "mlrf_mac_margin": sel.margin,
+            "track_scores": sel.scores,
+            "track_injective": sel.injective,
             "status": status,
         }
         if gradients:
             out["grad"] = {n: jnp.where(good, g, jnp.nan) for n, g in grad.items()}
+        if details:
+            out["modes"] = modes
+            out["mass"] = m
+            if gradients:
+                out["dmass"], out["dstiffness"] = _matrix_derivatives(x, p)
         return out
+
+    def _matrix_derivatives(x, p):
+        def matrices(xx):
+            return mass_stiffness(model, apply_inputs(targets, xx, p), formulation=formulation)
+
+        return jax.jacfwd(matrices)(x)
 
     return evaluate_one

@@ -16,6 +16,11 @@ class Status(IntEnum):
     SOLVE_FAILED = 1  # the eigenproblem gave a non-finite eigenvalue
     NO_MODE = 2  # no mode satisfies the MLRF rule
     MASS_NOT_PD = 3  # the solve failed and the host found M not positive definite
+    # K not positive semi-definite within round-off (smallest eigenvalue of (K, M) below
+    # -tol * largest, tol = UNSTABLE_TOL_FACTOR * n * eps in jaxvib.evaluate.one), or the
+    # selected eigenvalue not resolved above zero (<= tol * largest) or not finite
+    UNSTABLE = 4
+    AMBIGUOUS = 5  # a tracked (mac) mode whose match is below jaxvib.mlrf's stated threshold
 
     @property
     def label(self) -> str:
