@@ -1,0 +1,131 @@
+"""``jaxvib optimise``: robust design of chosen variables against a study's other inputs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from jaxvib.cli.common import JSON_OPTION, STUDY_ARGUMENT, UsageError, cli_errors, echo_json
+
+
+def parse_bounds(items: list[str], *, option: str = "--bounds") -> dict[str, tuple[float, float]]:
+    """``NAME=LOW:HIGH`` items -> {name: (low, high)}; one clear error per bad item."""
+    out = {}
+    for item in items:
+        name, sep, rest = item.partition("=")
+        low, sep2, high = rest.partition(":")
+        try:
+            if not (sep and sep2 and name.strip()):
+                raise ValueError
+            lo, hi = float(low), float(high)
+        except ValueError:
+            raise UsageError(
+                f"{option} {item!r}: expected NAME=LOW:HIGH, e.g. m_dv=500:1500"
+            ) from None
+        if not lo < hi:
+            raise UsageError(f"{option} {item!r}: LOW must be < HIGH; got {lo}, {hi}")
+        out[name.strip()] = (lo, hi)
+    return out
+
+
+def parse_values(items: list[str], *, option: str) -> dict[str, float]:
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            if not (sep and name.strip()):
+                raise ValueError
+            out[name.strip()] = float(value)
+        except ValueError:
+            raise UsageError(f"{option} {item!r}: expected NAME=VALUE (SI units)") from None
+    return out
+
+
+def register(app: typer.Typer) -> None:
+    @app.command()
+    @cli_errors
+    def optimise(
+        study_file: Path = STUDY_ARGUMENT,
+        design: list[str] = typer.Option(
+            [],
+            "--design",
+            "-d",
+            help="Design variable (a study input or model parameter); "
+            "repeatable. The study's other varied inputs are the tolerances.",
+        ),  # fmt: skip
+        statistic: str = typer.Option(
+            "quantile", "--statistic", help="mean | quantile | mean-ksd | prob-below"
+        ),
+        q: float = typer.Option(0.05, "--q", help="Quantile level for --statistic quantile."),
+        k: float = typer.Option(2.0, "--k", help="k of mean - k sd."),
+        below: float = typer.Option(None, "--below", help="F (Hz) of P(MLRF < F)."),
+        bandwidth: float = typer.Option(
+            None,
+            "--bandwidth",
+            help="Logistic smoothing width h (Hz) for prob-below "
+            "(default 0.25 sd(f) n^-1/5 at the start design).",
+        ),  # fmt: skip
+        bounds: list[str] = typer.Option(
+            [], "--bounds", help="NAME=LOW:HIGH (SI); default: a varied input's range."
+        ),
+        start: list[str] = typer.Option([], "--start", help="NAME=VALUE start (default nominal)."),
+        rule: str = typer.Option(None, "--rule", "-r", help="MLRF rule (default: the study's)."),
+        n: int = typer.Option(1024, "--n", "-n", help="SAA sample size (common random numbers)."),
+        n_verify: int = typer.Option(4096, "--n-verify", help="Fresh MC rows for the check."),
+        verify_seed: int = typer.Option(None, "--verify-seed", help="Default: study seed + 1."),
+        max_iter: int = typer.Option(50, "--max-iter", help="L-BFGS-B iterations at most."),
+        confidence: float = typer.Option(0.95, "--confidence", help="CI level."),
+        out: Path = typer.Option(
+            None, "--out", "-o", help="Output directory (default <study output_dir>/robust)."
+        ),
+        json_: bool = JSON_OPTION,
+    ) -> None:
+        """Maximise a statistic of the MLRF (mean, quantile, mean - k sd) or minimise
+        P(MLRF < F) over bounded design variables, with exact pathwise gradients of the
+        Monte-Carlo statistic (common random numbers) and L-BFGS-B; the improvement is
+        verified on an independent fresh sample.
+
+        Example: jaxvib optimise -d zeta_fp -d zeta_rp -d m_dv -d m_rp --statistic quantile
+        """
+        from jaxvib.analysis.robust import STATISTICS, Statistic, optimise, problem_from_study
+        from jaxvib.report.robust import as_json, table_text, write_outputs
+        from jaxvib.study import load_study
+
+        if not design:
+            raise UsageError("give at least one --design NAME")
+        if statistic not in STATISTICS:
+            raise UsageError(f"--statistic {statistic!r}: use one of {', '.join(STATISTICS)}")
+        if statistic == "prob-below" and below is None:
+            raise UsageError("--statistic prob-below needs --below F (Hz)")
+        if n < 8:
+            raise UsageError(f"--n must be >= 8; got {n}")
+        if n_verify < 0:
+            raise UsageError(f"--n-verify must be >= 0; got {n_verify}")
+        if not 0 < confidence < 1:
+            raise UsageError(f"--confidence must be in (0, 1); got {confidence}")
+        study = load_study(study_file)
+        problem = problem_from_study(
+            study, design, bounds=parse_bounds(bounds),
+            start=parse_values(start, option="--start"), rule=rule,
+        )  # fmt: skip
+        stat = Statistic(
+            statistic, q=q, k=k, below=float("nan") if below is None else below,
+            bandwidth=float("nan") if bandwidth is None else bandwidth,
+        )  # fmt: skip
+        typer.echo(
+            f"study {study.source}: {stat.describe()} over {', '.join(design)}; "
+            f"tolerances {', '.join(t.name for t in problem.tolerances)}",
+            err=True,
+        )
+        res = optimise(
+            problem, stat, n=n, n_verify=n_verify, verify_seed=verify_seed, max_iter=max_iter,
+            confidence=confidence,
+        )  # fmt: skip
+        out_dir = out if out is not None else Path(study.output_dir) / "robust"
+        files = write_outputs(res, out_dir)
+        if json_:
+            echo_json(as_json(res, files))
+            return
+        typer.echo(table_text(res))
+        typer.echo(f"wrote {', '.join(files.values())}")

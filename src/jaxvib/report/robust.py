@@ -1,0 +1,161 @@
+"""Robust-design report: table text, JSON object, Parquet/CSV files and the history figure."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from jaxvib.analysis.robust import RobustResult
+
+
+def design_rows(res: RobustResult) -> list[dict]:
+    """One row per design variable: bounds, start, optimum, active bound, gradient."""
+    return [
+        {
+            "variable": name,
+            "low": res.bounds[name][0],
+            "high": res.bounds[name][1],
+            "start": float(res.start[name]),
+            "optimum": float(res.optimum[name]),
+            "active_bound": res.active_bounds.get(name, ""),
+            "gradient": float(res.gradient[name]),
+        }
+        for name in res.design_names
+    ]
+
+
+def history_rows(res: RobustResult) -> list[dict]:
+    return [
+        {"iteration": h.iteration, "statistic": h.statistic, "grad_norm": h.grad_norm,
+         **{k: float(v) for k, v in h.design.items()}}
+        for h in res.history
+    ]  # fmt: skip
+
+
+def as_json(res: RobustResult, files: dict | None = None) -> dict:
+    v = res.verification
+    return {
+        "statistic": res.statistic.kind,
+        "description": res.statistic.describe(),
+        "q": res.statistic.q,
+        "k": res.statistic.k,
+        "below_hz": res.statistic.below,
+        "bandwidth_hz": res.bandwidth,
+        "design": design_rows(res),
+        "tolerances": list(res.tolerance_names),
+        "saa": {
+            "n": res.n_saa,
+            "n_ok": res.n_ok,
+            "start": res.saa_start,
+            "optimum": res.saa_optimum,
+        },  # fmt: skip
+        "verification": None
+        if v is None
+        else {
+            "n": v.n,
+            "seed": v.seed,
+            "start": v.start,
+            "optimum": v.optimum,
+            "improvement": v.improvement,
+            "ci": list(v.ci),
+            "confidence": v.confidence,
+            "n_ok_start": v.n_ok_start,
+            "n_ok_optimum": v.n_ok_optimum,
+        },  # fmt: skip
+        "converged": res.converged,
+        "message": res.message,
+        "n_function_evals": res.n_function_evals,
+        "n_solves": res.n_solves,
+        "history": history_rows(res),
+        "files": files or {},
+    }
+
+
+def table_text(res: RobustResult) -> str:
+    s = res.statistic
+    lines = [
+        f"robust design: {s.describe()}",
+        f"tolerances: {', '.join(res.tolerance_names)}; SAA with common random numbers, "
+        f"n = {res.n_saa} ({res.n_ok} ok)",
+    ]
+    if s.kind == "prob-below":
+        lines.append(f"logistic smoothing width h = {res.bandwidth:.4g} Hz")
+    lines.append(
+        f"{'variable':<10} {'low':>10} {'high':>10} {'start':>11} {'optimum':>11} "
+        f"{'bound':>6} {'dS/dx at opt':>13}"
+    )
+    for r in design_rows(res):
+        lines.append(
+            f"{r['variable']:<10} {r['low']:10.5g} {r['high']:10.5g} {r['start']:11.6g} "
+            f"{r['optimum']:11.6g} {r['active_bound'] or '-':>6} {r['gradient']:13.4g}"
+        )
+    lines.append(
+        f"SAA statistic: start {res.saa_start:.6g}, optimum {res.saa_optimum:.6g} "
+        f"({len(res.history) - 1} iterations, {res.n_function_evals} evaluations, "
+        f"{res.n_solves} solves; {res.message})"
+    )
+    v = res.verification
+    if v is not None:
+        pct = round(100 * v.confidence)
+        lines.append(
+            f"fresh MC sample (n = {v.n}, seed {v.seed}, paired): start {v.start:.6g}, "
+            f"optimum {v.optimum:.6g}, improvement {v.improvement:.4g} "
+            f"[{pct}% CI {v.ci[0]:.4g}, {v.ci[1]:.4g}]"
+        )
+        verdict = "significant" if v.ci[0] > 0 else "NOT significant (CI includes 0 or below)"
+        lines.append(f"verified improvement: {verdict}")
+    return "\n".join(lines)
+
+
+def write_outputs(res: RobustResult, out_dir: Path) -> dict[str, str]:
+    """``history.parquet``, ``history.csv``, ``optimum.csv`` and ``history.png`` in out_dir."""
+    import pandas as pd
+    import pyarrow as pa
+
+    from jaxvib.store.atomic import write_table
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    hist = pd.DataFrame(history_rows(res))
+    meta = {"jaxvib.robust.statistic": res.statistic.describe()}
+    write_table(out_dir / "history.parquet", pa.Table.from_pandas(hist, preserve_index=False),
+                metadata=meta)  # fmt: skip
+    hist.to_csv(out_dir / "history.csv", index=False, float_format="%.10g")
+    pd.DataFrame(design_rows(res)).to_csv(out_dir / "optimum.csv", index=False,
+                                          float_format="%.10g")  # fmt: skip
+    png = out_dir / "history.png"
+    history_figure(res, png)
+    return {k: str(out_dir / k) for k in ("history.parquet", "history.csv", "optimum.csv")} | {
+        "history.png": str(png)
+    }
+
+
+def history_figure(res: RobustResult, path: Path) -> None:
+    """Statistic per iteration (left) and the normalised design variables (right)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    it = [h.iteration for h in res.history]
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
+    a.plot(it, [h.statistic for h in res.history], "o-")
+    a.set_xlabel("L-BFGS-B iteration")
+    a.set_ylabel("SAA statistic (Hz)" if res.statistic.kind != "prob-below" else "smoothed P")
+    a.set_title(res.statistic.describe(), fontsize=9)
+    for name in res.design_names:
+        lo, hi = res.bounds[name]
+        b.plot(it, [(h.design[name] - lo) / (hi - lo) for h in res.history], "o-", label=name)
+    b.set_ylim(-0.05, 1.05)
+    b.set_xlabel("L-BFGS-B iteration")
+    b.set_ylabel("(x - low) / (high - low)")
+    b.legend(fontsize=8)
+    v = res.verification
+    if v is not None:
+        fig.suptitle(
+            f"fresh sample: improvement {v.improvement:.3g} "
+            f"[{round(100 * v.confidence)}% CI {v.ci[0]:.3g}, {v.ci[1]:.3g}]",
+            fontsize=9,
+        )
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
