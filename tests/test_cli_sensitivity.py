@@ -105,6 +105,7 @@ def test_sensitivity_bad_input(runner, study_file, tmp_path):
 def test_gradient_command(runner, tmp_path):
     png = tmp_path / "tornado.png"
     args = ["gradient", "--set", "K_t=3e5", "--top", "5", "--fd", "--tornado", str(png)]
+    args += ["--rule", "paper-number"]  # the rear wheel hop: f = sqrt((K_t + K_S) / m_t) / 2 pi
     result = runner.invoke(app, [*args, "--json"])
     assert result.exit_code == 0, result.output
     obj = json.loads(result.stdout)
@@ -122,3 +123,31 @@ def test_gradient_command(runner, tmp_path):
     assert png.read_bytes()[:4] == b"\x89PNG"
     result = runner.invoke(app, ["gradient", "--formulation", "bogus"])
     assert result.exit_code == 2 and "error:" in result.output
+
+
+def test_sensitivity_refuses_a_design_that_does_not_fit(runner, study_file, tmp_path):
+    """The memory a design needs is estimated before anything is allocated."""
+    from jaxvib.analysis.sobol import check_memory, memory_estimate
+
+    result = runner.invoke(app, ["sensitivity", str(study_file), "--n", "100000000000"])
+    assert result.exit_code == 2, result.output
+    assert "GiB" in result.output and "100000000000" in result.output
+    assert not (tmp_path / "sensitivity").exists()
+    # the estimate grows linearly in N and the check refuses exactly above the fraction
+    assert memory_estimate(2048, 6, 6) - memory_estimate(1024, 6, 6) == (
+        memory_estimate(3072, 6, 6) - memory_estimate(2048, 6, 6)
+    )
+    need = memory_estimate(4096, 6, 6)
+    assert check_memory(4096, 6, 6, available=2 * need) == need
+    with pytest.raises(ValueError, match="GiB"):
+        check_memory(4096, 6, 6, available=2 * need - 2)
+
+
+def test_command_summaries_are_whole_sentences():
+    """--help lists each command by the first paragraph of its docstring: one short sentence."""
+    import typer.main
+
+    commands = typer.main.get_command(app).commands
+    for name in ("sweep", "table3", "sensitivity", "gradient"):
+        first = commands[name].help.strip().split("\n\n")[0]
+        assert "\n" not in first and len(first) <= 72 and first.endswith("."), (name, first)

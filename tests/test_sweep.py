@@ -15,6 +15,7 @@ from jaxvib.analysis.sweep import (
     SweepError,
     compile_sweep,
     input_targets,
+    resolve_rule,
     run_sweep,
     sweep_values,
 )
@@ -22,7 +23,6 @@ from jaxvib.analysis.table3 import pearson
 from jaxvib.assemble import mass_stiffness
 from jaxvib.cli import app
 from jaxvib.evaluate import analyse
-from jaxvib.mlrf import DEFAULT_RULE
 
 K_S_VALUES = np.array([5.0e4, 2.1e5, 4.0e5])  # 2.1e5 N/m: the appendix K_SM = K_SB
 
@@ -38,7 +38,13 @@ def scipy_frequencies(model, params, formulation):
 @pytest.fixture(scope="module")
 def k_s_sweep(model, nominal):
     return run_sweep(
-        model, nominal, "K_S", K_S_VALUES, formulation="paper", rule=DEFAULT_RULE, n_frequencies=6
+        model,
+        nominal,
+        "K_S",
+        K_S_VALUES,
+        formulation=model.formulation,
+        rule=model.default_preset,
+        n_frequencies=6,
     )
 
 
@@ -53,7 +59,8 @@ def test_table3_inputs_set_their_targets(model, nominal):
 
 
 def test_sweep_at_baseline_equals_analyse(model, nominal, k_s_sweep):
-    report = analyse(model, nominal, formulation="paper", rule=DEFAULT_RULE)
+    rule = resolve_rule(model, model.default_preset)
+    report = analyse(model, nominal, formulation=model.formulation, rule=rule)
     i = 1  # K_S = 2.1e5 is the appendix design
     assert k_s_sweep.mlrf_hz[i] == pytest.approx(report.mlrf_hz, rel=1e-10)
     assert int(k_s_sweep.mlrf_mode[i]) == report.mlrf_mode
@@ -65,7 +72,7 @@ def test_k_s_sweep_against_scipy(model, nominal, k_s_sweep):
     # eigenvalues span 2.5 .. 7.4e4 rad^2/s^2; float64 Cholesky reduction keeps ~1e-9 relative
     for i in (0, 2):
         p = dict(nominal, K_SM=K_S_VALUES[i], K_SB=K_S_VALUES[i])
-        ref = scipy_frequencies(model, p, "paper")
+        ref = scipy_frequencies(model, p, model.formulation)
         np.testing.assert_allclose(k_s_sweep.frequencies_hz[i], ref[:6], rtol=1e-7)
         assert k_s_sweep.mlrf_hz[i] == pytest.approx(ref[int(k_s_sweep.mlrf_mode[i])], rel=1e-7)
         assert k_s_sweep.status[i] == 0
@@ -157,6 +164,50 @@ def test_cli_sweep_bad_input():
     assert result.exit_code == 2 and "nope" in result.output
     result = CliRunner().invoke(app, ["sweep", "--param", "K_t"])
     assert result.exit_code == 2 and "--values" in result.output
+
+
+def test_sweep_values_are_checked_like_set(model, nominal):
+    """One validation path: a value --set refuses is refused by a sweep, for named inputs too."""
+    from jaxvib.params import ParameterError
+
+    runner = CliRunner()
+    refused = runner.invoke(app, ["modes", "--set", "K_t=-1"])
+    assert refused.exit_code == 2
+    result = runner.invoke(app, ["sweep", "--param", "K_t", "--values", "-1,2"])
+    assert result.exit_code == 2, result.output
+    assert "K_t" in result.output and "-1" in result.output and "> 0" in result.output
+    with pytest.raises(ParameterError, match="K_SM"):  # K_S sets K_SM and K_SB
+        run_sweep(model, nominal, "K_S", [1e5, 0.0], formulation=model.formulation, rule="lowest")
+
+
+def test_cli_sweep_both_formulations_strict_json(model):
+    """-f both gives one block of rows per formulation; a point without a mode is JSON null."""
+
+    def no_constants(name):
+        raise AssertionError(f"non-standard JSON constant {name}")
+
+    result = CliRunner().invoke(
+        app,
+        ["sweep", "--param", "m_dv", "--values", "1000,1308", "-f", "both", "--k", "2", "--json"],
+    )
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.stdout, parse_constant=no_constants)
+    assert data["formulations"] == list(model.formulations)
+    assert [r["formulation"] for r in data["rows"]] == [
+        f for f in model.formulations for _ in range(2)
+    ]
+    # a share threshold no mode reaches: no mode, NaN in the library, null in the JSON
+    result = CliRunner().invoke(
+        app, ["sweep", "--param", "m_dv", "--values", "1000", "-r", "share:K_t_nope>=1"]
+    )
+    assert result.exit_code == 2  # unknown target: refused, not a traceback
+    nan_rule = f"share:{model.bodies[0]}>=1"
+    result = CliRunner().invoke(
+        app, ["sweep", "--param", "m_dv", "--values", "1000", "-r", nan_rule, "--json"]
+    )
+    assert result.exit_code == 0, result.output
+    rows = json.loads(result.stdout, parse_constant=no_constants)["rows"]
+    assert rows[0]["mlrf_hz"] is None and rows[0]["status"] == "no_mode"
 
 
 def test_model_obeys_the_eigenvalue_bounds(model, nominal, k_s_sweep):

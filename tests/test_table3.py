@@ -66,15 +66,17 @@ def test_readings_match_the_input_mechanism(sweeps, model, nominal):
     assert sweeps["suspension"].readings["baseline"].input == "K_t"
 
 
-def test_cli_table3_one_rule(tmp_path, model, nominal):
+def test_cli_table3_one_rule(tmp_path, model, nominal, monkeypatch):
+    """Works from any directory: the data are the model's package data."""
     from jaxvib.evaluate import analyse
 
+    monkeypatch.chdir(tmp_path)
     result = CliRunner().invoke(
         app,
         [
             "table3",
             "--out",
-            str(tmp_path),
+            "out",
             "--formulation",
             "paper",
             "--rule",
@@ -82,6 +84,7 @@ def test_cli_table3_one_rule(tmp_path, model, nominal):
         ],
     )
     assert result.exit_code == 0, result.output
+    tmp_path = tmp_path / "out"
     res = pd.read_csv(tmp_path / "results.csv")
     assert list(res.columns[:6]) == REQUIRED
     assert len(res) == 8 * 2 + 8 * 2 + 7 * 4  # two readings for each stiffness sweep

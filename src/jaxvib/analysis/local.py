@@ -20,6 +20,7 @@ import numpy as np
 from jaxvib.evaluate import analyse
 from jaxvib.mlrf import MlrfRule, bind, parse_rule
 from jaxvib.models import Model
+from jaxvib.params import ParameterSet
 from jaxvib.store.status import Status
 
 # Relative FD step. Truncation error of the central difference is ~ C delta^2 relative, rounding
@@ -179,7 +180,7 @@ def local_sensitivity(
     ``params``: a `ParameterSet` (units are taken from its specs) or a mapping name -> value
     (SI). ``fd=True`` adds the central finite-difference derivative of each parameter.
     """
-    values = dict(getattr(params, "values", params))
+    values = dict(params.values if isinstance(params, ParameterSet) else params)
     specs = getattr(params, "specs", None) or model.reference_parameters().specs
     report = analyse(
         model, values, formulation=formulation, rule=rule, nominal=nominal, gradient=True

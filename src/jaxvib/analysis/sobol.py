@@ -28,6 +28,46 @@ import numpy as np
 
 DEFAULT_BOOTSTRAP = 1000
 DEFAULT_CONFIDENCE = 0.95
+MEMORY_FRACTION = 0.5  # refuse a design whose estimate exceeds this share of available memory
+
+
+def memory_estimate(n: int, d: int, n_frequencies: int) -> int:
+    """Bytes of host memory a Saltelli design of N = ``n`` base rows over ``d`` inputs holds.
+
+    An estimate, counted per base row in float64: the design (A, B, AB_i; the stacked points;
+    the per-input columns the evaluator gets) 3 d (d + 2) values, the evaluator's outputs for
+    the d + 2 evaluations (k frequencies, MLRF, mode, status, label, d gradients and five
+    tracking/cluster columns: k + d + 9 each), the estimators' row table 4 + 4d, all doubled
+    for the concatenations that join the pieces; plus the bootstrap's fixed 4e6-cell blocks.
+    """
+    per_row = 3 * d * (d + 2) + (d + 2) * (n_frequencies + d + 9) + 4 + 4 * d
+    return int(2 * 8 * per_row * int(n) + 2 * 8 * 4_000_000)
+
+
+def available_memory() -> int:
+    """Bytes of memory available to this process now (physical memory where unknown)."""
+    import os
+
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
+        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+
+
+def check_memory(n: int, d: int, n_frequencies: int, *, available: int | None = None) -> int:
+    """Refuse (ValueError) a design of N = ``n`` base rows whose estimate exceeds
+    ``MEMORY_FRACTION`` of the available memory, before anything is allocated; returns the
+    estimate in bytes."""
+    need = memory_estimate(n, d, n_frequencies)
+    have = available_memory() if available is None else int(available)
+    if need > MEMORY_FRACTION * have:
+        raise ValueError(
+            f"N = {n} base rows ({n * (d + 2)} MLRF evaluations over {d} inputs) need about "
+            f"{need / 2**30:.3g} GiB of memory; {have / 2**30:.3g} GiB are available and at "
+            f"most {MEMORY_FRACTION:.0%} is used: choose N <= "
+            f"{int(n * MEMORY_FRACTION * have / need)}"
+        )
+    return need
 
 
 def saltelli_unit(
@@ -375,6 +415,7 @@ def study_sensitivity(
 
     if not study.gradients:
         study = study.replace(gradients=True)
+    check_memory(max(n, max_n or n), len(study.varied), study.n_frequencies)
     if evaluator is None:
         evaluator = BatchEvaluator(study)
     names = study.varied_names

@@ -23,14 +23,44 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxvib.evaluate import make_evaluator
-from jaxvib.mlrf import MlrfRule, bind, parse_rule
+from jaxvib.mlrf import MlrfRule, RuleError, bind, parse_rule
 from jaxvib.modal import label_from_top
 from jaxvib.models import Model
+from jaxvib.params import ParameterSet
 from jaxvib.store.status import STATUS_NAMES, Status
 
 
 class SweepError(ValueError):
     """A sweep request that cannot be run; the message names the input and the value."""
+
+
+def resolve_rule(model: Model, rule: str | MlrfRule) -> MlrfRule:
+    """``rule`` parsed for ``model``: a raw rule string or one of the model's preset names."""
+    if isinstance(rule, MlrfRule):
+        return rule
+    try:
+        return parse_rule(rule, model)
+    except RuleError:
+        if rule in model.presets:  # parse_rule that predates preset names
+            return parse_rule(model.presets[rule].rule, model)
+        raise
+
+
+def check_values(model: Model, base, name: str, values: np.ndarray, targets) -> None:
+    """Every sweep value through the parameter checks ``--set`` uses (``ParameterSet.replace``).
+
+    ``base`` is a :class:`jaxvib.params.ParameterSet` or a mapping of SI values (checked
+    against the model's reference specs). Raises :class:`jaxvib.params.ParameterError` naming
+    the sweep input, the parameter and the value.
+    """
+    pset = base
+    if not isinstance(pset, ParameterSet):
+        pset = model.reference_parameters().replace(dict(base), where="sweep base design")
+    for value in values:
+        pset.replace(
+            {t: float(value) + o for t, o in targets.items()},
+            where=f"sweep --param {name} value {float(value):g}",
+        )
 
 
 def input_targets(name: str, base: Mapping[str, float], model: Model) -> dict[str, float]:
@@ -103,8 +133,7 @@ def compile_sweep(
     """
     from jaxvib import evaluate
 
-    if isinstance(rule, str):
-        rule = parse_rule(rule, model)
+    rule = resolve_rule(model, rule)
     inputs = {n: dict(t) for n, t in inputs.items()}
     batch = getattr(evaluate, "compiled_batch", None)
     if batch is not None:  # the model owner's per-process compile cache
@@ -185,15 +214,20 @@ def run_sweep(
 ) -> SweepResult:
     """Sweep input ``name`` over ``values`` (SI) from the ``base`` design.
 
-    Pass ``compiled`` (from :func:`compile_sweep` with ``inputs={name: input_targets(...)}``)
-    to reuse one compilation across calls.
+    ``base``: a :class:`jaxvib.params.ParameterSet` or a mapping of SI values; every value
+    is checked like ``--set`` checks it (:func:`check_values`). Pass ``compiled`` (from
+    :func:`compile_sweep` with ``inputs={name: input_targets(...)}``) to reuse one
+    compilation across calls.
     """
     values = np.asarray(values, dtype=np.float64).reshape(-1)
     if values.size == 0:
         raise SweepError(f"sweep of {name!r}: no values given")
     if not np.all(np.isfinite(values)):
         raise SweepError(f"sweep of {name!r}: values must be finite; got {values.tolist()}")
-    targets = input_targets(name, base, model)
+    values_of_base = dict(base.values if isinstance(base, ParameterSet) else base)
+    targets = input_targets(name, values_of_base, model)
+    check_values(model, base, name, values, targets)
+    base = values_of_base
     if compiled is None:
         compiled = compile_sweep(
             model,

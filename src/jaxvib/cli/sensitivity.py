@@ -18,8 +18,6 @@ from jaxvib.cli.common import (
     echo_json,
     load_parameters,
 )
-from jaxvib.cli.modes import RULE_HELP
-from jaxvib.mlrf import DEFAULT_RULE
 
 DEFAULT_N = 4096  # base rows: 4096 (d + 2) = 32768 MLRF evaluations for the default study
 
@@ -54,9 +52,12 @@ def register(app: typer.Typer) -> None:
         ),
         json_: bool = JSON_OPTION,
     ) -> None:
-        """Sobol first-order (Saltelli 2010) and total (Jansen) indices of the MLRF with
-        bootstrap CIs, DGSM upper bounds on the total indices and linearised variance shares,
-        for every varied parameter of a study, from one Saltelli A, B, AB_i design.
+        """Sobol, DGSM and linear-share sensitivities of a study's MLRF.
+
+        First-order (Saltelli 2010) and total (Jansen) Sobol indices with bootstrap CIs, DGSM
+        upper bounds on the total indices and linearised variance shares for every varied
+        parameter, from one Saltelli A, B, AB_i design. The memory a design needs is
+        estimated first and a design that does not fit is refused.
 
         Example: jaxvib sensitivity --n 4096 --target-halfwidth 0.02 --max-n 32768
         """
@@ -105,9 +106,11 @@ def register(app: typer.Typer) -> None:
     @cli_errors
     def gradient(
         formulation: str = typer.Option(
-            "paper", "--formulation", "-f", help="paper (eq. 1 literally) or absolute."
+            None, "--formulation", "-f", help="One of the model's formulations (default: its own)."
         ),
-        rule: str = typer.Option(DEFAULT_RULE, "--rule", "-r", help=RULE_HELP),
+        rule: str = typer.Option(
+            None, "--rule", "-r", help="MLRF rule or preset name (default: the model's preset)."
+        ),
         params: Path = PARAMS_OPTION,
         set_: list[str] = SET_OPTION,
         model: str = MODEL_OPTION,
@@ -125,22 +128,26 @@ def register(app: typer.Typer) -> None:
         ),
         json_: bool = JSON_OPTION,
     ) -> None:
-        """dMLRF/dp (autodiff, exact eigenvalue derivative) and elasticities d ln f / d ln p of
-        every parameter at one design, ranked by |elasticity|.
+        """Gradient and elasticities of the MLRF at one design.
+
+        dMLRF/dp (autodiff, exact eigenvalue derivative) and elasticities d ln f / d ln p of
+        every parameter, ranked by |elasticity|.
 
         Example: jaxvib gradient --set K_t=3e5 --top 10 --fd --tornado tornado.png
         """
         from jaxvib.analysis.local import local_sensitivity
+        from jaxvib.analysis.sweep import resolve_rule
         from jaxvib.models import get_model
         from jaxvib.report.sensitivity import local_lines
         from jaxvib.report.tornado import tornado_chart
 
         mdl = get_model(model)
-        mdl.check_formulation(formulation)
+        formulation = mdl.check_formulation(formulation or mdl.formulation)
+        mlrf_rule = resolve_rule(mdl, rule or mdl.default_preset)
         if top < 0:
             raise UsageError(f"--top must be >= 0; got {top}")
         pset = load_parameters(model, params, set_)
-        res = local_sensitivity(mdl, pset, formulation=formulation, rule=rule, fd=fd)
+        res = local_sensitivity(mdl, pset, formulation=formulation, rule=mlrf_rule, fd=fd)
         if tornado is not None:
             tornado_chart(res, tornado, top=top or len(res.rows))
         if json_:

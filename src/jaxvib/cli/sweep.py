@@ -17,8 +17,9 @@ from jaxvib.cli.common import (
     echo_json,
     load_parameters,
 )
-from jaxvib.cli.modes import FORMULATION_HELP, RULE_HELP
+from jaxvib.cli.modes import FORMULATION_HELP
 from jaxvib.mlrf import DEFAULT_RULE
+from jaxvib.report.sweep import sweep_lines
 
 # the rules table3 compares (README "Which mode is the MLRF"; experiments/table3/REPORT.md)
 TABLE3_RULES = (
@@ -42,14 +43,30 @@ RULE_NOTES = {
 DEFAULT_OUT = Path("experiments/table3")
 
 
-def _write_table(frame, out: Path) -> None:
+def _formulations(model, option: str | None) -> tuple[str, ...]:
+    """``--formulation``: one of the model's, ``both`` (all of them) or None (the default)."""
+    if option is None:
+        return (model.formulation,)
+    if option == "both":
+        return tuple(model.formulations)
+    return (model.check_formulation(option),)
+
+
+def _write_table(rows: list[dict], out: Path) -> None:
+    """Sweep rows as CSV or Parquet (atomic: jaxvib.store.atomic)."""
+    import pyarrow as pa
+
+    from jaxvib.store.atomic import write_table, write_text
+
+    if out.suffix not in (".parquet", ".csv"):
+        raise UsageError(f"--out {out}: use a .csv or .parquet file name")
     out.parent.mkdir(parents=True, exist_ok=True)
     if out.suffix == ".parquet":
-        frame.to_parquet(out, index=False)
-    elif out.suffix == ".csv":
-        frame.to_csv(out, index=False)
+        write_table(out, pa.Table.from_pylist(rows))
     else:
-        raise UsageError(f"--out {out}: use a .csv or .parquet file name")
+        import pandas as pd
+
+        write_text(out, pd.DataFrame(rows).to_csv(index=False))
 
 
 def register(app: typer.Typer) -> None:
@@ -57,13 +74,17 @@ def register(app: typer.Typer) -> None:
     @cli_errors
     def sweep(
         param: str = typer.Option(
-            ..., "--param", help="Model parameter, or a Table III input: K_S, zeta_fp, zeta_rp."
+            ..., "--param", help="A model parameter, or one of the model's named inputs (K_S...)."
         ),
         values: str = typer.Option(None, "--values", help="Comma list of values (SI units)."),
         range_: str = typer.Option(None, "--range", help="LOW:HIGH:N, N points (SI units)."),
         log: bool = typer.Option(False, "--log", help="Geometric spacing for --range."),
-        formulation: str = typer.Option("paper", "--formulation", "-f", help=FORMULATION_HELP),
-        rule: str = typer.Option(DEFAULT_RULE, "--rule", "-r", help=RULE_HELP),
+        formulation: str = typer.Option(
+            None, "--formulation", "-f", help=FORMULATION_HELP + " Default: the model's."
+        ),
+        rule: str = typer.Option(
+            None, "--rule", "-r", help="MLRF rule or preset name (default: the model's preset)."
+        ),
         params: Path = PARAMS_OPTION,
         set_: list[str] = SET_OPTION,
         k: int = typer.Option(6, "--k", help="How many lowest frequencies to report."),
@@ -71,50 +92,45 @@ def register(app: typer.Typer) -> None:
         model: str = MODEL_OPTION,
         json_: bool = JSON_OPTION,
     ) -> None:
-        """MLRF (Hz, mode, label) and the k lowest frequencies along a one-at-a-time sweep.
+        """MLRF and the lowest frequencies along a one-at-a-time sweep.
 
-        K_S ties K_SM and K_SB; zeta_fp / zeta_rp move a depot with both its mounts.
+        Named inputs set several parameters (howitzer: K_S ties K_SM and K_SB; zeta_fp and
+        zeta_rp move a depot with both its mounts). Every value is checked like --set checks
+        it. -f both runs each formulation.
 
-        Example: jaxvib sweep --param K_S --range 5e3:5e5:8 --formulation paper
+        Example: jaxvib sweep --param K_S --range 5e3:5e5:8 -f both
         """
-        from jaxvib.analysis.oat import run_sweep, sweep_values
+        from jaxvib.analysis.sweep import resolve_rule, run_sweep, sweep_values
         from jaxvib.models import get_model
 
         mdl = get_model(model)
-        mdl.check_formulation(formulation)
+        formulations = _formulations(mdl, formulation)
         if not 1 <= k <= mdl.n_dof:
             raise UsageError(f"--k must be in 1..{mdl.n_dof}; got {k}")
         points = sweep_values(values, range_, log=log)
-        base = load_parameters(model, params, set_).values
-        result = run_sweep(
-            mdl, base, param, points, formulation=formulation, rule=rule, n_frequencies=k
-        )
-        frame = result.to_frame()
+        base = load_parameters(model, params, set_)
+        mlrf_rule = resolve_rule(mdl, rule if rule is not None else mdl.default_preset)
+        results = [
+            run_sweep(mdl, base, param, points, formulation=f, rule=mlrf_rule, n_frequencies=k)
+            for f in formulations
+        ]
+        rows = [row for result in results for row in result.rows()]
         if out is not None:
-            _write_table(frame, out)
+            _write_table(rows, out)
         if json_:
             echo_json(
                 {
-                    "input": result.name,
-                    "targets": dict(result.targets),
-                    "formulation": result.formulation,
-                    "rule": result.rule,
-                    "rows": result.rows(),
+                    "input": param,
+                    "targets": dict(results[0].targets),
+                    "formulations": list(formulations),
+                    "rule": results[0].rule,
+                    "rule_name": getattr(mlrf_rule, "name", rule or mdl.default_preset),
+                    "rows": rows,
                 }
             )
             return
-        targets = ", ".join(f"{t}{o:+g}" if o else t for t, o in result.targets.items())
-        typer.echo(
-            f"sweep of {param} (sets {targets}); formulation '{formulation}', rule {result.rule}"
-        )
-        head = " ".join(f"{'f' + str(j + 1):>8}" for j in range(k))
-        typer.echo(f"{'value':>12}  {'MLRF Hz':>9} {'mode':>4}  {'label':<40} {head}")
-        for row in result.rows():
-            freqs = " ".join(f"{row[f'f{j + 1}_hz']:8.3f}" for j in range(k))
-            typer.echo(
-                f"{row['value']:12.6g}  {row['mlrf_hz']:9.4f} {row['mlrf_mode']:>4}  "
-                f"{row['mlrf_label'][:40]:<40} {freqs}"
-            )
+        for line in sweep_lines(results, k):
+            typer.echo(line)
         if out is not None:
             typer.echo(f"wrote {out}")
 
@@ -135,8 +151,11 @@ def register(app: typer.Typer) -> None:
         no_figure: bool = typer.Option(False, "--no-figure", help="Skip the PNG."),
         model: str = MODEL_OPTION,
     ) -> None:
-        """Re-run the paper's Table III (six sweeps) for each formulation and MLRF rule; write
-        results.csv, per-sweep tables, metrics.csv, fig4.png and REPORT.md under --out."""
+        """Re-run the model's Table III sweeps and write a report.
+
+        For each formulation and MLRF rule: results.csv, per-sweep tables, metrics.csv,
+        fig4.png and REPORT.md under --out.
+        """
         from jaxvib.analysis.table3 import load_table3, run_table3
         from jaxvib.models import get_model
         from jaxvib.report.table3 import write_table3_report
