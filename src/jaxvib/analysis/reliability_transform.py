@@ -1,0 +1,143 @@
+"""The isoprobabilistic (Nataf / Gaussian-copula) map from standard-normal space to the inputs.
+
+    u ~ N(0, I)  ->  z = L u  ->  x_i = F_i^-1(Phi(z_i))
+
+with L the lower Cholesky factor of the study's Gaussian-copula correlation R (``L = I`` when
+``study.correlation`` is None). Because the study *defines* its dependence as a Gaussian copula
+with matrix R, this map is exact: no Nataf correction of the correlation is needed (that is
+only needed when a correlation of the x themselves is prescribed). The Jacobian is
+
+    dx_i / du_j = phi(z_i) / f_i(x_i) * L_ij,
+
+so grad_u f = J^T grad_x f is exact given the exact grad_x f of the evaluator.
+x_i is computed by the input's own ``ppf`` (the same function the sampler uses); the density
+f_i by the frozen scipy.stats distribution of the input (``VariedParameter.dist`` when the study
+provides it, else built here from the distribution name and its resolved arguments).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import special, stats
+
+
+def frozen_distribution(vp):
+    """The frozen scipy.stats distribution of a varied input (same parametrisation as
+    :mod:`jaxvib.sampling`)."""
+    dist = getattr(vp, "dist", None)
+    if dist is not None:
+        return dist
+    a = vp.args
+    name = vp.distribution
+    if name == "uniform":
+        return stats.uniform(loc=a["low"], scale=a["high"] - a["low"])
+    if name == "normal":
+        return stats.norm(loc=a["mean"], scale=a["sd"])
+    if name == "lognormal":
+        return stats.lognorm(s=a["sigma"], scale=a["median"])
+    if name == "triangular":
+        width = a["high"] - a["low"]
+        return stats.triang(c=(a["mode"] - a["low"]) / width, loc=a["low"], scale=width)
+    if name == "truncnormal":
+        mu, sd = a["mean"], a["sd"]
+        return stats.truncnorm((a["low"] - mu) / sd, (a["high"] - mu) / sd, loc=mu, scale=sd)
+    raise ValueError(f"input {vp.name!r}: no density for distribution {name!r}")
+
+
+def correlation_of(study) -> np.ndarray | None:
+    """The study's Gaussian-copula correlation (d, d), or None for independent inputs."""
+    r = getattr(study, "correlation", None)
+    if r is None:
+        return None
+    r = np.asarray(r, dtype=np.float64)
+    d = len(study.varied)
+    if r.shape != (d, d):
+        raise ValueError(f"{study.source}: correlation has shape {r.shape}, expected ({d}, {d})")
+    if np.allclose(r, np.eye(d), rtol=0.0, atol=0.0):
+        return None
+    return r
+
+
+@dataclass(frozen=True)
+class NatafTransform:
+    """u (standard normal, independent) -> inputs x, with its Jacobian."""
+
+    names: tuple[str, ...]
+    varied: tuple
+    chol: np.ndarray | None  # lower Cholesky factor of the copula correlation, or None
+
+    @classmethod
+    def from_study(cls, study) -> NatafTransform:
+        return cls.from_inputs(study.varied, correlation_of(study))
+
+    @classmethod
+    def from_inputs(cls, varied: Sequence, correlation: np.ndarray | None = None):
+        chol = None
+        if correlation is not None:
+            try:
+                chol = np.linalg.cholesky(np.asarray(correlation, dtype=np.float64))
+            except np.linalg.LinAlgError:
+                raise ValueError("correlation matrix is not positive definite") from None
+        return cls(tuple(v.name for v in varied), tuple(varied), chol)
+
+    @property
+    def dim(self) -> int:
+        return len(self.names)
+
+    def z_of_u(self, u: np.ndarray) -> np.ndarray:
+        u = np.atleast_2d(np.asarray(u, dtype=np.float64))
+        return u if self.chol is None else u @ self.chol.T
+
+    def x_of_u(self, u: np.ndarray) -> np.ndarray:
+        """(n, d) standard-normal points -> (n, d) input values."""
+        z = self.z_of_u(u)
+        return self._x_of_z(z)
+
+    def _x_of_z(self, z: np.ndarray) -> np.ndarray:
+        cols = []
+        for j, vp in enumerate(self.varied):
+            # lower tail by ndtr(z), upper tail by the survival function: keeps 1 - Phi exact
+            p = special.ndtr(z[:, j])
+            x = vp.ppf(np.clip(p, 1e-300, 1.0 - 2**-53))
+            up = z[:, j] > 0
+            if np.any(up):
+                x[up] = frozen_distribution(vp).isf(special.ndtr(-z[up, j]))
+            cols.append(x)
+        return np.column_stack(cols)
+
+    def jacobian_diag(self, z: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """(n, d) dx_i/dz_i = phi(z_i) / f_i(x_i) (0 where the density is 0 or infinite)."""
+        out = np.empty_like(x)
+        phi = np.exp(-0.5 * z * z) / np.sqrt(2.0 * np.pi)
+        for j, vp in enumerate(self.varied):
+            dens = frozen_distribution(vp).pdf(x[:, j])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                out[:, j] = np.where(dens > 0, phi[:, j] / dens, 0.0)
+        return np.where(np.isfinite(out), out, 0.0)
+
+    def grad_u(self, u: np.ndarray, grad_x: np.ndarray) -> np.ndarray:
+        """(n, d) grad_u f from (n, d) grad_x f at the points x(u)."""
+        z = self.z_of_u(u)
+        x = self._x_of_z(z)
+        gz = self.jacobian_diag(z, x) * grad_x
+        return gz if self.chol is None else gz @ self.chol
+
+    def u_of_x(self, x: np.ndarray) -> np.ndarray:
+        """Inverse map: (n, d) input values -> (n, d) standard-normal points."""
+        x = np.atleast_2d(np.asarray(x, dtype=np.float64))
+        z = np.column_stack(
+            [
+                np.where(
+                    x[:, j] > frozen_distribution(vp).median(),
+                    -special.ndtri(frozen_distribution(vp).sf(x[:, j])),
+                    special.ndtri(frozen_distribution(vp).cdf(x[:, j])),
+                )
+                for j, vp in enumerate(self.varied)
+            ]
+        )
+        if self.chol is None:
+            return z
+        return np.linalg.solve(self.chol, z.T).T

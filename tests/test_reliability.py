@@ -1,0 +1,271 @@
+"""FORM (iHL-RF), importance sampling and the Nataf map against closed-form probabilities."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy import integrate, special, stats
+
+from jaxvib.analysis.reliability import ReliabilityProblem, mc_estimate, reliability
+from jaxvib.analysis.reliability_form import form_ihlrf, importance_sampling, inverse_form
+from jaxvib.analysis.reliability_transform import NatafTransform
+from jaxvib.study import VariedParameter
+
+EPS = np.finfo(float).eps
+
+
+def _vp(name, distribution, **args):
+    return VariedParameter(name=name, targets={name: 0.0}, distribution=distribution, args=args)
+
+
+def _counted(fn):
+    """A limit state on u (n, d) from fn(u) -> (g, grad), every point ok."""
+
+    def g(u):
+        val, grad = fn(np.atleast_2d(u))
+        return val, grad, np.ones(len(val), dtype=bool)
+
+    return g
+
+
+def test_linear_limit_state_in_normal_space_is_exact():
+    a = np.array([1.0, -2.0, 0.5])
+    beta0 = 3.2
+    g = _counted(
+        lambda u: (beta0 - u @ a / np.linalg.norm(a), np.tile(-a / np.linalg.norm(a), (len(u), 1)))
+    )
+    res = form_ihlrf(g, 3)
+    assert res.converged
+    # rounding bound: a few eps times beta (one HL-RF step lands on the plane exactly)
+    assert abs(res.beta - beta0) <= 16 * EPS * beta0
+    np.testing.assert_allclose(res.alpha, a / np.linalg.norm(a), rtol=0, atol=16 * EPS)
+    np.testing.assert_allclose(res.importance.sum(), 1.0, rtol=0, atol=16 * EPS)
+    assert res.p == pytest.approx(special.ndtr(-beta0), rel=64 * EPS * beta0**2)
+    assert res.iterations == 1 and res.solver_calls == 2  # origin + one accepted step
+
+
+def test_linear_limit_state_of_normal_inputs_through_the_transform():
+    """g = c - sum a_i x_i with normal x: beta = (c - a.mu) / |a sigma| exactly."""
+    mu, sd, a, c = np.array([10.0, 4.0]), np.array([2.0, 0.5]), np.array([1.0, 3.0]), 40.0
+    t = NatafTransform.from_inputs(
+        [_vp("p", "normal", mean=mu[0], sd=sd[0]), _vp("q", "normal", mean=mu[1], sd=sd[1])]
+    )
+
+    def fn(u):
+        x = t.x_of_u(u)
+        return c - x @ a, t.grad_u(u, np.tile(-a, (len(u), 1)))
+
+    res = form_ihlrf(_counted(fn), 2)
+    beta = (c - a @ mu) / np.linalg.norm(a * sd)
+    assert res.converged and abs(res.beta - beta) <= 64 * EPS * beta
+    np.testing.assert_allclose(res.importance, (a * sd) ** 2 / np.sum((a * sd) ** 2), atol=1e-12)
+
+
+def test_lognormal_product_and_importance_sampling():
+    """g = c - x1 x2, x_i lognormal: ln(x1 x2) is normal, so P(g <= 0) is closed form and the
+    limit-state surface is a hyperplane in u (FORM exact), although g is non-linear in u."""
+    m1, s1, m2, s2, c = 2.0, 0.3, 5.0, 0.2, 25.0
+    t = NatafTransform.from_inputs(
+        [_vp("a", "lognormal", median=m1, sigma=s1), _vp("b", "lognormal", median=m2, sigma=s2)]
+    )
+
+    def fn(u):
+        x = t.x_of_u(u)
+        grad_x = -np.column_stack([x[:, 1], x[:, 0]])
+        return c - x[:, 0] * x[:, 1], t.grad_u(u, grad_x)
+
+    beta = (math.log(c) - math.log(m1 * m2)) / math.hypot(s1, s2)
+    res = form_ihlrf(_counted(fn), 2)
+    # distance to the (flat) surface from the last iterate: |g| / |grad g| (Newton step)
+    gnorm = np.linalg.norm(fn(res.u_star[None, :])[1])
+    assert res.converged and abs(res.beta - beta) <= abs(res.g_star) / gnorm + 64 * EPS * beta
+    exact = special.ndtr(-beta)
+    imp = importance_sampling(_counted(fn), res.u_star, 4000, seed=3)
+    # on a flat limit state the IS weights of hits have a small spread; exact lies in 4.5 se
+    assert abs(imp.p - exact) <= 4.5 * imp.se
+    assert imp.cov < 0.05
+
+
+def test_curved_limit_state_form_error_is_measured_by_importance_sampling():
+    """g = b0 - u1 + k u2^2: FORM gives Phi(-b0) (too high), the exact P is a 1-D integral."""
+    b0, k = 3.0, 0.25
+
+    def fn(u):
+        return b0 - u[:, 0] + k * u[:, 1] ** 2, np.column_stack([-np.ones(len(u)), 2 * k * u[:, 1]])
+
+    exact = integrate.quad(
+        lambda t: stats.norm.pdf(t) * special.ndtr(-(b0 + k * t * t)),
+        -np.inf,
+        np.inf,
+        epsabs=0,
+        epsrel=1e-12,
+    )[0]
+    res = form_ihlrf(_counted(fn), 2)
+    assert res.converged and res.beta == pytest.approx(b0, rel=1e-10)
+    imp = importance_sampling(_counted(fn), res.u_star, 20000, seed=5)
+    assert abs(imp.p - exact) <= 4.5 * imp.se
+    assert res.p - exact > 10 * imp.se  # FORM's error is larger than IS's noise, and seen
+
+
+def test_ihlrf_step_control_on_a_strongly_nonlinear_limit_state():
+    """g = 6 - u1 - 0.02 exp(2 u2)...: plain HL-RF overshoots; iHL-RF converges to the
+    design point, checked against scipy SLSQP minimising |u| on g = 0."""
+    from scipy.optimize import minimize
+
+    def gval(u):
+        return 4.0 - u[..., 0] + 0.5 * np.sin(2.0 * u[..., 1]) + 0.1 * u[..., 1] ** 2
+
+    def fn(u):
+        grad = np.column_stack([-np.ones(len(u)), np.cos(2 * u[:, 1]) + 0.2 * u[:, 1]])
+        return gval(u), grad
+
+    res = form_ihlrf(_counted(fn), 2)
+    ref = minimize(
+        lambda u: u @ u,
+        np.array([4.0, 0.0]),
+        jac=lambda u: 2 * u,
+        method="SLSQP",
+        constraints=[{"type": "eq", "fun": gval}],
+        options={"ftol": 1e-14},
+    )
+    assert res.converged
+    assert abs(gval(res.u_star)) <= 1e-8 * 4.0
+    assert res.beta == pytest.approx(np.linalg.norm(ref.x), rel=1e-6)
+
+
+def test_inverse_form_gives_the_target_beta():
+    """h = sum u_i (a linear response): the lowest h on |u| = beta is -beta sqrt(d)."""
+
+    def h(u):
+        return u.sum(axis=1), np.ones_like(u), np.ones(len(u), dtype=bool)
+
+    u, val, calls = inverse_form(h, 3, 2.5)
+    assert val == pytest.approx(-2.5 * math.sqrt(3), rel=1e-9) and calls >= 1
+
+
+def test_nataf_correlated_map_and_inverse():
+    r = np.array([[1.0, 0.6], [0.6, 1.0]])
+    vps = [_vp("a", "uniform", low=1.0, high=3.0), _vp("b", "lognormal", median=2.0, sigma=0.4)]
+    t = NatafTransform.from_inputs(vps, r)
+    u = np.random.default_rng(0).standard_normal((2000, 2))
+    x = t.x_of_u(u)
+    np.testing.assert_allclose(t.u_of_x(x), u, atol=1e-9)
+    # Jacobian against central differences (error ~ h^2 f''' + eps x / h)
+    h = 1e-5
+    gx = np.random.default_rng(1).standard_normal((5, 2))
+    for j in range(2):
+        e = np.zeros(2)
+        e[j] = h
+        fd = ((t.x_of_u(u[:5] + e) - t.x_of_u(u[:5] - e)) * gx).sum(axis=1) / (2 * h)
+        np.testing.assert_allclose(t.grad_u(u[:5], gx)[:, j], fd, rtol=1e-6, atol=1e-8)
+    # rank correlation of the copula: Spearman = 6/pi asin(r/2)
+    rho = stats.spearmanr(x[:, 0], x[:, 1])[0]
+    assert abs(rho - 6 / math.pi * math.asin(0.3)) < 4.0 / math.sqrt(len(u))
+
+
+def test_unreachable_failure_set_is_reported_not_converged():
+    def fn(u):  # g > 0.5 everywhere: no failure set
+        return 0.5 + np.exp(-u[:, 0]), np.column_stack([-np.exp(-u[:, 0]), 0 * u[:, 0]])
+
+    res = form_ihlrf(_counted(fn), 2, max_iter=200)
+    assert not res.converged and "not reached" in res.message
+
+
+def test_mc_estimate_below_and_above():
+    v = np.arange(100.0)
+    below = mc_estimate(v, 110, 110, 10.0, "below")
+    above = mc_estimate(v, 110, 110, 89.5, "above")
+    assert (below.count, below.n_ok, below.n_failed) == (10, 100, 10)
+    assert above.count == 10 and above.ci[0] < 0.1 < above.ci[1]
+
+
+def test_bad_direction_is_refused_before_any_solve():
+    from jaxvib.study import default_study
+
+    with pytest.raises(ValueError, match="direction"):
+        reliability(default_study(), thresholds=[8.0], direction="sideways")
+
+
+HOWITZER_STUDY = """
+[study]
+design = "mc"
+n_samples = 1000
+seed = 5
+chunk_size = 1024
+[outputs]
+n_frequencies = 4
+gradients = true
+[vary.K_t]
+distribution = "uniform"
+low = 1.0e5
+high = 5.0e5
+[vary.m_dv]
+distribution = "lognormal"
+sigma = 0.1
+"""
+
+
+@pytest.mark.slow
+def test_howitzer_is_agrees_with_large_mc():
+    from jaxvib.study import parse_study_text
+
+    study = parse_study_text(HOWITZER_STUDY, source="test")
+    prob = ReliabilityProblem(study)
+    values, n, calls = prob.monte_carlo_values(40000, 11)
+    f = float(np.quantile(values, 0.01))
+    mc = mc_estimate(values, n, calls, f, "below")
+    form, _ = prob.form(f, "below")
+    assert form.converged
+    imp = prob.importance(f, "below", form.u_star, 2000, 12)
+    se_mc = (mc.ci[1] - mc.ci[0]) / (2 * 1.96)
+    assert abs(imp.p - mc.p) <= 4.0 * math.hypot(imp.se, se_mc)
+    assert imp.se < se_mc  # 2000 IS calls beat 40000 MC calls
+    assert form.solver_calls < 100
+
+
+def _app():
+    import typer
+
+    from jaxvib.cli.reliability import register
+
+    app = typer.Typer()
+    register(app)
+
+    @app.callback()
+    def _root():  # a group, so the command keeps its name
+        pass
+
+    return app
+
+
+def test_cli_refuses_both_directions(tmp_path):
+    from typer.testing import CliRunner
+
+    r = CliRunner().invoke(_app(), ["reliability", "--below", "8", "--above", "12"])
+    assert r.exit_code == 2 and "not both" in r.output
+
+
+@pytest.mark.slow
+def test_cli_reliability_json_and_files(tmp_path):
+    import json
+
+    import pandas as pd
+    from typer.testing import CliRunner
+
+    study = tmp_path / "s.toml"
+    study.write_text(HOWITZER_STUDY)
+    out = tmp_path / "rel"
+    args = ["reliability", str(study), "--below", "10", "--mc", "2000", "--is", "500"]
+    r = CliRunner().invoke(_app(), [*args, "--out", str(out), "--format", "csv", "--json"])
+    assert r.exit_code == 0, r.output
+    data = json.loads(r.stdout)
+    (row,) = data["thresholds"]
+    assert row["form"]["converged"] and row["mc"]["n_ok"] + row["mc"]["n_failed"] == 2000
+    assert row["form"]["p"] == pytest.approx(special.ndtr(-row["form"]["beta"]), rel=1e-12)
+    table = pd.read_csv(out / "reliability.csv")
+    assert list(table["method"]) == ["MC", "FORM", "IS"]
+    assert (out / "reliability.png").stat().st_size > 0
+    total = 2000 + row["form"]["solver_calls"] + 500
+    assert data["solver_calls"] == total
