@@ -139,7 +139,7 @@ def _chunked(study, size, order=None):
     starts = list(range(0, study.n_samples, size))
     if order is not None:
         starts = [starts[i] for i in order(len(starts))]
-    parts = {a: sampling.sample_inputs(study, a, min(a + size, study.n_samples)) for a in starts}
+    parts = {a: study.sample_inputs(a, min(a + size, study.n_samples)) for a in starts}
     return {
         name: np.concatenate([parts[a][name] for a in sorted(parts)]) for name in study.varied_names
     }
@@ -148,7 +148,7 @@ def _chunked(study, size, order=None):
 @pytest.mark.parametrize("design", sampling.DESIGNS)
 def test_same_values_for_any_chunking_and_order(design):
     study = default_study().replace(design=design, n_samples=10_000)
-    whole = sampling.sample_inputs(study, 0, study.n_samples)
+    whole = study.sample_inputs(0, study.n_samples)
     by_1000 = _chunked(study, 1000)
     by_4096 = _chunked(study, 4096)
     rng = np.random.default_rng(0)
@@ -179,7 +179,7 @@ low = -0.1
 high = 0.2
 """
     study = parse_study_text(text, source="inline")
-    x = sampling.sample_inputs(study, 0, study.n_samples)
+    x = study.sample_inputs(0, study.n_samples)
     for vp in study.varied:
         se = math.sqrt(vp.variance() / study.n_samples)
         assert abs(x[vp.name].mean() - vp.mean()) < 5 * se
@@ -232,9 +232,9 @@ def test_threads_asking_at_once_get_the_serial_values():
 
     study = default_study().replace(n_samples=8192)
     starts = list(range(0, study.n_samples, 512))
-    serial = {a: sampling.sample_inputs(study, a, a + 512) for a in starts}
+    serial = {a: study.sample_inputs(a, a + 512) for a in starts}
     with ThreadPoolExecutor(4) as pool:
-        futures = {a: pool.submit(sampling.sample_inputs, study, a, a + 512) for a in starts[::-1]}
+        futures = {a: pool.submit(study.sample_inputs, a, a + 512) for a in starts[::-1]}
         got = {a: f.result() for a, f in futures.items()}
     for a in starts:
         for name in study.varied_names:

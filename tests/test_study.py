@@ -163,7 +163,7 @@ def test_content_hash_changes_with_every_row_deciding_field():
     untied = VariedParameter(first.name, {"K_SM": 0.0}, "uniform", dict(first.args))
     changed = {
         "seed": s.replace(seed=1),
-        "n_samples": s.replace(n_samples=1000),
+        "n_samples (lhs)": s.replace(design="lhs", n_samples=1000),
         "design": s.replace(design="lhs"),
         "formulation": s.replace(formulation="absolute"),
         "rule": s.replace(rule="lowest"),

@@ -1,0 +1,193 @@
+"""Field checks used by :func:`jaxvib.study.spec.validate` (one message per bad value, naming
+the study's source, the key and the value)."""
+
+from __future__ import annotations
+
+import difflib
+import math
+from collections.abc import Mapping
+
+import numpy as np
+
+from jaxvib import sampling
+from jaxvib.params import POSITIVE_KINDS
+
+SYMMETRY_TOL = 1e-12  # |R - R^T| and |diag(R) - 1| allowed in a correlation matrix given
+
+
+def suggest(key, known) -> str:
+    """ "; did you mean X?" for the known names closest to ``key`` (or "")."""
+    known = list(known)
+    same_case = [k for k in known if k.lower() == str(key).lower()]
+    close = same_case + difflib.get_close_matches(str(key), known, n=3, cutoff=0.6)
+    close = list(dict.fromkeys(close))[:3]
+    return f"; did you mean {', '.join(close)}?" if close else ""
+
+
+class StudyError(ValueError):
+    """A study is invalid; the message names the file, the key and what is wrong."""
+
+
+def fail(study, where: str, message: str) -> StudyError:
+    return StudyError(f"{study.source}: [{where}] {message}")
+
+
+def choice(study, where, key, value, choices) -> None:
+    if not isinstance(value, str):
+        raise fail(study, where, f"{key} must be a string; got {value!r}")
+    if value not in choices:
+        raise fail(
+            study,
+            where,
+            f"{key} must be one of {', '.join(choices)}; got {value!r}{suggest(value, choices)}",
+        )
+
+
+def integer(study, where, key, value, low: int, high: int | None = None, why="") -> None:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        raise fail(study, where, f"{key} must be an integer; got {value!r}")
+    if value < low or (high is not None and value > high):
+        bound = f">= {low}" if high is None or (why and value < low) else f"in {low}..{high}"
+        if why and value > high:
+            bound = f"<= {high} {why}"
+        raise fail(study, where, f"{key} must be {bound}; got {value}")
+
+
+def check_parameters(study, specs) -> None:
+    missing = [k for k in specs if k not in study.parameters]
+    if missing:
+        raise StudyError(f"{study.source}: parameters lack {', '.join(missing)}")
+    for key, value in study.parameters.items():
+        where = f"fixed.{key}"
+        if key not in specs:
+            raise fail(study, where, f"unknown parameter {key!r} of model {study.model}")
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, int | float)
+            or not math.isfinite(value)
+        ):
+            raise fail(study, where, f"value must be a finite number; got {value!r}")
+        kind = specs[key].kind
+        if kind in POSITIVE_KINDS and value <= 0:
+            raise fail(study, where, f"{key} is a {kind} and must be > 0; got {value!r}")
+        if kind == "length" and value < 0:
+            raise fail(study, where, f"{key} is a distance and must be >= 0 m; got {value!r}")
+
+
+def check_varied(study, vp, specs) -> None:
+    w = f"vary.{vp.name}"
+    if not all(hasattr(vp, a) for a in ("name", "targets", "distribution", "args", "ppf")):
+        raise StudyError(f"{study.source}: varied entries must be VariedParameter; got {vp!r}")
+    if not vp.targets:
+        raise fail(study, w, "an input must set at least one parameter")
+    for target, offset in vp.targets.items():
+        if target not in specs:
+            raise fail(study, w, f"no parameter {target!r} in model {study.model}")
+        if not isinstance(offset, int | float) or not math.isfinite(offset):
+            raise fail(study, w, f"offset of {target} must be finite; got {offset!r}")
+    if vp.name in specs and vp.targets.get(vp.name) != 0.0:
+        raise fail(study, w, "a parameter input must set itself (offset 0)")
+    units = {specs[t].unit for t in vp.targets}
+    if len(units) > 1:
+        shown = ", ".join(f"{t} ({specs[t].unit})" for t in vp.targets)
+        raise fail(study, w, f"targets must share one unit; got {shown}")
+    choice(study, w, "distribution", vp.distribution, tuple(sampling.DISTRIBUTIONS))
+    needed = sampling.DISTRIBUTIONS[vp.distribution]
+    if set(vp.args) != set(needed):
+        raise fail(study, w, f"{vp.distribution} takes {', '.join(needed)}; got {dict(vp.args)}")
+    for key, value in vp.args.items():
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise fail(study, w, f"{key} must be a number; got {value!r}")
+        if not math.isfinite(value):
+            raise fail(study, w, f"{key} must be finite; got {value!r}")
+    _check_args(study, w, vp.distribution, vp.args)
+    _check_physical(study, w, vp, specs)
+
+
+def _check_args(study, w: str, dist: str, a: Mapping[str, float]) -> None:
+    if "low" in a and not a["low"] < a["high"]:
+        raise fail(study, w, f"low must be < high; got low={a['low']!r}, high={a['high']!r}")
+    if "sd" in a and not a["sd"] > 0:
+        raise fail(study, w, f"sd must be > 0; got sd={a['sd']!r}")
+    if "sigma" in a and not a["sigma"] > 0:
+        raise fail(study, w, f"sigma must be > 0; got sigma={a['sigma']!r}")
+    if "median" in a and not a["median"] > 0:
+        raise fail(study, w, f"median of a lognormal must be > 0; got median={a['median']!r}")
+    if "mode" in a and not a["low"] <= a["mode"] <= a["high"]:
+        raise fail(
+            study,
+            w,
+            f"mode must lie in [low, high]; got low={a['low']!r}, mode={a['mode']!r}, "
+            f"high={a['high']!r}",
+        )
+    if dist == "truncnormal":
+        mass = sampling.truncated_mass(a)
+        if not mass >= sampling.MIN_TRUNCATED_MASS:
+            raise fail(
+                study,
+                w,
+                f"[low, high] = [{a['low']!r}, {a['high']!r}] holds {mass:.3g} of the normal's "
+                f"probability (mean={a['mean']!r}, sd={a['sd']!r}); move mean or widen it",
+            )
+
+
+def _check_physical(study, w: str, vp, specs) -> None:
+    """Masses, inertias, stiffnesses stay > 0 and offset-0 lengths >= 0 over the support."""
+    lo, _ = vp.support()
+    for target, offset in vp.targets.items():
+        kind = specs[target].kind
+        strict = kind in POSITIVE_KINDS
+        if not strict and not (kind == "length" and offset == 0.0):
+            continue  # lengths reached through a shift may cross zero (module doc)
+        what = f"{target} is a {kind}" if strict else f"{target} is a distance"
+        bound = "> 0" if strict else ">= 0"
+        if lo == -math.inf:
+            raise fail(
+                study,
+                w,
+                f"{what} and must stay {bound}, but a {vp.distribution} distribution is "
+                "unbounded below; use truncnormal (with low) or lognormal",
+            )
+        low_value = lo + offset
+        ok = (
+            low_value > 0
+            or (not strict and low_value >= 0)
+            or (vp.distribution == "lognormal" and offset == 0.0)  # open at 0
+        )
+        if not ok:
+            src = "low" if offset == 0.0 else f"low + offset ({lo!r} + {offset!r})"
+            raise fail(study, w, f"{what} and must stay {bound}; {src} gives {low_value!r}")
+
+
+def check_correlation(study) -> None:
+    r = study.correlation
+    if r is None:
+        return
+    names, d = study.varied_names, len(study.varied)
+    w = "correlation"
+    if r.shape != (d, d):
+        raise fail(study, w, f"matrix must be {d} x {d} (one row per varied input); got {r.shape}")
+    if not np.all(np.isfinite(r)):
+        raise fail(study, w, f"entries must be finite; got {r.tolist()}")
+    for i in range(d):
+        if abs(r[i, i] - 1.0) > SYMMETRY_TOL:
+            raise fail(study, w, f"{names[i]},{names[i]} = {r[i, i]!r}: the diagonal must be 1")
+        for j in range(i + 1, d):
+            pair = f"{names[i]},{names[j]}"
+            if abs(r[i, j] - r[j, i]) > SYMMETRY_TOL:
+                raise fail(
+                    study, w, f"matrix must be symmetric; {pair} = {r[i, j]!r} but "
+                    f"{names[j]},{names[i]} = {r[j, i]!r}",
+                )  # fmt: skip
+            if not -1.0 <= r[i, j] <= 1.0:
+                raise fail(study, w, f"{pair} = {r[i, j]!r} must be in [-1, 1]")
+    try:
+        np.linalg.cholesky(r)
+    except np.linalg.LinAlgError:
+        low = float(np.linalg.eigvalsh(r)[0])
+        raise fail(
+            study,
+            w,
+            f"matrix must be positive definite (Cholesky fails; smallest eigenvalue {low:.3g}; "
+            f"a pair at +-1 or an inconsistent triple); got {r.tolist()}",
+        ) from None
