@@ -171,16 +171,17 @@ def check_correlation(study) -> None:
         raise fail(study, w, f"entries must be finite; got {r.tolist()}")
     for i in range(d):
         if abs(r[i, i] - 1.0) > SYMMETRY_TOL:
-            raise fail(study, w, f"{names[i]},{names[i]} = {r[i, i]!r}: the diagonal must be 1")
+            got = float(r[i, i])
+            raise fail(study, w, f"{names[i]},{names[i]} = {got!r}: the diagonal must be 1")
         for j in range(i + 1, d):
             pair = f"{names[i]},{names[j]}"
             if abs(r[i, j] - r[j, i]) > SYMMETRY_TOL:
                 raise fail(
-                    study, w, f"matrix must be symmetric; {pair} = {r[i, j]!r} but "
-                    f"{names[j]},{names[i]} = {r[j, i]!r}",
+                    study, w, f"matrix must be symmetric; {pair} = {float(r[i, j])!r} but "
+                    f"{names[j]},{names[i]} = {float(r[j, i])!r}",
                 )  # fmt: skip
             if not -1.0 <= r[i, j] <= 1.0:
-                raise fail(study, w, f"{pair} = {r[i, j]!r} must be in [-1, 1]")
+                raise fail(study, w, f"{pair} = {float(r[i, j])!r} must be in [-1, 1]")
     try:
         np.linalg.cholesky(r)
     except np.linalg.LinAlgError:
@@ -189,5 +190,5 @@ def check_correlation(study) -> None:
             study,
             w,
             f"matrix must be positive definite (Cholesky fails; smallest eigenvalue {low:.3g}; "
-            f"a pair at +-1 or an inconsistent triple); got {r.tolist()}",
+            f"a pair at +-1 or an inconsistent triple); got rows {', '.join(names)}: {r.tolist()}",
         ) from None
