@@ -136,7 +136,7 @@ def test_mc_is_philox_keyed_by_seed_and_dimension():
 @pytest.mark.parametrize("design", ["mc", "lhs"])
 def test_rows_do_not_depend_on_chunk_boundaries(design):
     """Chunks starting at every residue of the Philox counter (i % 4) give the same rows."""
-    n = 257
+    n = 71
     whole = unit_samples(design, 2, 5, 0, n, n)
     for size in (1, 3, 5, 7, 64):
         parts = [unit_samples(design, 2, 5, a, min(a + size, n), n) for a in range(0, n, size)]

@@ -179,6 +179,7 @@ def test_content_hash_changes_with_every_row_deciding_field():
     assert len(set(hashes.values())) == len(hashes)
 
 
+@pytest.mark.slow  # a fresh interpreter imports jax (~5 s)
 def test_content_hash_is_stable_across_processes():
     code = (
         "from jaxvib.study import load_study;"
