@@ -15,6 +15,7 @@ import jax  # noqa: I001 - x64 must be on before any jaxvib module builds an arr
 # it): importing any jaxvib module imports this package first.
 jax.config.update("jax_enable_x64", True)
 
+from jaxvib._version import __version__  # noqa: E402
 from jaxvib.assemble import mass_stiffness  # noqa: E402
 from jaxvib.evaluate import DesignReport, analyse, make_evaluator  # noqa: E402
 from jaxvib.mlrf import DEFAULT_RULE, MlrfRule, bind, parse_rule, select_mode  # noqa: E402
@@ -27,7 +28,6 @@ from jaxvib.modal import (  # noqa: E402
 from jaxvib.models import HOWITZER, MODELS, Model, get_model  # noqa: E402
 from jaxvib.params import ParameterError, ParameterSet  # noqa: E402
 
-__version__ = "0.1.0"
 
 __all__ = [
     "DEFAULT_RULE", "DesignReport", "HOWITZER", "MODELS", "MlrfRule", "Model", "Modes",

@@ -10,14 +10,33 @@ import importlib
 
 import typer
 
+from jaxvib._version import __version__
+from jaxvib.models import DEFAULT_MODEL
+
 app = typer.Typer(
     name="jaxvib",
-    help="Spatial free vibration of a truck-mounted howitzer: modes, MLRF, Monte-Carlo "
-    "studies and sensitivities (JAX, float64).",
+    help="Spatial free vibration of rigid blocks on springs (default model: "
+    f"{DEFAULT_MODEL}): modes, MLRF, Monte-Carlo studies and sensitivities (JAX, float64).",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
 )
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        typer.echo(f"jaxvib {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(
+    version: bool = typer.Option(
+        False, "--version", callback=_print_version, is_eager=True, help="Print the version."
+    ),
+) -> None:
+    """Spatial free vibration: modes, MLRF, Monte-Carlo studies and sensitivities."""
+
 
 COMMAND_MODULES = ("modes", "run", "sweep", "sensitivity")
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import typer
 
-from jaxvib.models import get_model
+from jaxvib.models import DEFAULT_MODEL, MODELS, get_model
 from jaxvib.params import ParameterError, ParameterSet, parse_assignments, read_user_file
 
 # Options several commands share (typer reads an OptionInfo as the parameter's default).
@@ -22,7 +22,9 @@ SET_OPTION = typer.Option(
     metavar="NAME=VALUE",
     help="Override one parameter, NAME=VALUE in SI units; repeatable.",
 )
-MODEL_OPTION = typer.Option("howitzer", "--model", help="Registered model name.")
+MODEL_OPTION = typer.Option(
+    DEFAULT_MODEL, "--model", help=f"Registered model: {', '.join(MODELS)}."
+)
 JSON_OPTION = typer.Option(False, "--json", help="Print one JSON object instead.")
 STUDY_ARGUMENT = typer.Argument(
     None,

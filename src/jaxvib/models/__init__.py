@@ -6,6 +6,7 @@ from jaxvib.models.base import Model
 from jaxvib.models.howitzer import MODEL as HOWITZER
 
 MODELS: dict[str, Model] = {HOWITZER.name: HOWITZER}
+DEFAULT_MODEL = HOWITZER.name  # what every command and the default study use unless told
 
 
 def get_model(name: str) -> Model:
@@ -16,4 +17,4 @@ def get_model(name: str) -> Model:
         raise ValueError(f"unknown model {name!r}; known models: {', '.join(MODELS)}") from None
 
 
-__all__ = ["Model", "MODELS", "get_model", "HOWITZER"]
+__all__ = ["DEFAULT_MODEL", "HOWITZER", "MODELS", "Model", "get_model"]

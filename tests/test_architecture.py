@@ -1,0 +1,183 @@
+"""The package's shape, checked: one-way imports, no circles, small modules, and no howitzer
+names outside ``models/`` (a second model must need no change elsewhere).
+
+Data flows one way (DESIGN.md): cli -> report -> analysis -> driver -> study -> sampling ->
+evaluate -> store -> mlrf -> modal -> assemble -> models -> params. A module may import only
+from its own layer's package or from layers below it; lazy (function-level) imports count too.
+"""
+
+from __future__ import annotations
+
+import ast
+import re
+from pathlib import Path
+
+import pytest
+
+SRC = Path(__file__).resolve().parents[1] / "src" / "jaxvib"
+MAX_LINES = 400
+
+# (layer, module prefixes), top to bottom
+LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("cli", ("jaxvib.cli", "jaxvib.__main__")),
+    ("report", ("jaxvib.report",)),
+    ("analysis", ("jaxvib.analysis",)),
+    ("driver", ("jaxvib.driver", "jaxvib.executors")),
+    ("study", ("jaxvib.study",)),
+    ("sampling", ("jaxvib.sampling",)),
+    ("evaluate", ("jaxvib.evaluate",)),
+    ("store", ("jaxvib.store",)),
+    ("mlrf", ("jaxvib.mlrf",)),
+    ("modal", ("jaxvib.modal",)),
+    ("assemble", ("jaxvib.assemble",)),
+    ("models", ("jaxvib.models",)),
+    ("params", ("jaxvib.params", "jaxvib._version")),
+)
+
+
+def _modules() -> dict[str, Path]:
+    found = {}
+    for path in sorted(SRC.rglob("*.py")):
+        parts = ("jaxvib", *path.relative_to(SRC).with_suffix("").parts)
+        name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+        found[name] = path
+    return found
+
+
+MODULES = _modules()
+
+
+def _layer(module: str) -> int | None:
+    best = None
+    for rank, (_, prefixes) in enumerate(LAYERS):
+        for prefix in prefixes:
+            if module == prefix or module.startswith(prefix + "."):
+                best = rank
+    return best
+
+
+def _imports(module: str, path: Path) -> set[str]:
+    """jaxvib modules imported anywhere in ``path`` (TYPE_CHECKING blocks excluded)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    skip: set[int] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.dump(node.test):
+            skip.update(id(n) for n in ast.walk(node))
+    package = module if path.name == "__init__.py" else module.rsplit(".", 1)[0]
+    out: set[str] = set()
+    for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names if a.name.startswith("jaxvib"))
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                parts = package.split(".")
+                parts = parts[: len(parts) - (node.level - 1)]
+                base = ".".join([*parts, base] if base else parts)
+            if not base.startswith("jaxvib"):
+                continue
+            for alias in node.names:  # `from jaxvib import store` imports jaxvib.store
+                sub = f"{base}.{alias.name}"
+                out.add(sub if sub in MODULES else base)
+    out.discard(module)
+    return out
+
+
+GRAPH = {m: _imports(m, p) for m, p in MODULES.items()}
+
+
+def test_every_module_has_a_layer():
+    unplaced = [m for m in MODULES if m != "jaxvib" and _layer(m) is None]
+    assert not unplaced, f"modules outside the layering (place them in LAYERS): {unplaced}"
+
+
+def test_imports_point_down():
+    bad = []
+    for module, deps in GRAPH.items():
+        if module == "jaxvib":  # the public API re-exports from every layer
+            continue
+        mine = _layer(module)
+        for dep in deps:
+            theirs = _layer(dep)
+            if dep == "jaxvib" or theirs is None or mine is None or theirs < mine:
+                bad.append(
+                    f"{module} ({LAYERS[mine][0] if mine is not None else '?'}) "
+                    f"imports {dep} ({LAYERS[theirs][0] if theirs is not None else '?'})"
+                )
+    assert not bad, "imports against the one-way flow:\n" + "\n".join(sorted(bad))
+
+
+def test_no_import_circles():
+    state: dict[str, int] = {}
+    cycles = []
+
+    def visit(node: str, stack: list[str]) -> None:
+        state[node] = 1
+        stack.append(node)
+        for dep in sorted(GRAPH.get(node, ())):
+            if dep == "jaxvib":
+                continue
+            if state.get(dep) == 1:
+                cycles.append(stack[stack.index(dep) :] + [dep])
+            elif dep not in state:
+                visit(dep, stack)
+        stack.pop()
+        state[node] = 2
+
+    for module in sorted(GRAPH):
+        if module != "jaxvib" and module not in state:
+            visit(module, [])
+    assert not cycles, "import circles: " + "; ".join(" -> ".join(c) for c in cycles)
+
+
+@pytest.mark.parametrize("module", sorted(MODULES))
+def test_module_is_small(module):
+    lines = MODULES[module].read_text(encoding="utf-8").count("\n")
+    assert lines <= MAX_LINES, f"{MODULES[module]} has {lines} lines (> {MAX_LINES})"
+
+
+def _model_names() -> set[str]:
+    """Identifiers that belong to the howitzer: its parameters, bodies, DOFs, groups, presets."""
+    from jaxvib.models import MODELS
+
+    names = set()
+    for model in MODELS.values():
+        if model.name == "howitzer":
+            names |= set(model.reference_parameters().names)
+            names |= set(model.bodies) | set(model.dof_names) | set(model.groups)
+            names |= set(model.presets) | set(model.inputs) | {model.name}
+    return {n for n in names if len(n) > 1}
+
+
+def _string_constants(path: Path) -> set[str]:
+    """String literals of a module's code, without docstrings."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    docstrings = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef):
+            body = node.body
+            if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+                docstrings.add(id(body[0].value))
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Constant) and isinstance(node.value, str):
+            if id(node) not in docstrings:
+                found.add(node.value)
+    return found
+
+
+def test_no_howitzer_names_outside_models():
+    names = _model_names()
+    bad = {}
+    for module, path in MODULES.items():
+        if module.startswith("jaxvib.models"):
+            continue
+        words = set()
+        for text in _string_constants(path):  # "share:ph_Tg>=0.3" holds ph_Tg
+            words.update(re.findall(r"[A-Za-z_][A-Za-z0-9_]*", text))
+        hits = sorted(names & words)
+        if hits:
+            bad[module] = hits
+    assert not bad, f"howitzer names in model-agnostic code (move them into models/): {bad}"
