@@ -1,0 +1,328 @@
+"""Model updating: calibrate parameters to target frequencies of MAC-matched mode families.
+
+Each target names a mode family by an MLRF rule (or preset) evaluated ONCE at the nominal
+design; that mode's shape phi is the family's reference. At any other design the family's mode
+is the one with the largest mass-weighted MAC, (phi^T M x_j)^2 / (phi^T M phi) for
+M-normalised x_j, so the frequency followed is the same physical mode, not the same index.
+
+Unknowns are log-ratios theta_i = ln(x_i / x0_i) (scaling: every unknown is O(1) whatever its
+unit). Residuals are relative, r_j = (f_j(theta) - t_j) / t_j. The Jacobian is exact (forward
+autodiff through the eigenvalue rule of :mod:`jaxvib.modal`). The search is scipy's bounded
+trust-region reflective least squares (``least_squares(method="trf")``), a bounded
+Levenberg-Marquardt-type method; bounds default to x0 / 10 .. 10 x0.
+
+Statistics at the solution, from J = U S V^T: Cov(theta) = s^2 V S^-2 V^T with
+s^2 = RSS / (m - n) when there are more targets m than unknowns n, else the stated measurement
+error ``sigma`` (relative, default 1 %) squared. Singular values below ``RCOND`` x the largest
+(and the n - m missing ones when m < n) span directions the data do not see: a parameter with
+any loading > ``NULL_LOADING`` on them has an infinite standard error. A parameter is
+``undetermined`` when its standard error in theta exceeds ln 2 (a factor 2 either way).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from scipy import optimize
+
+from jaxvib.assemble import mass_stiffness
+from jaxvib.mlrf import parse_rule, select_mode
+from jaxvib.modal import modes_from_matrices
+from jaxvib.models import Model
+
+RCOND = 1e-8  # singular values below RCOND * s_max count as zero
+NULL_LOADING = 1e-6  # squared loading on a zero direction that makes a parameter unseen
+UNDETERMINED_SE = float(np.log(2.0))  # SE of ln(x) above this: the data do not fix x
+DEFAULT_SIGMA = 0.01  # relative frequency error assumed when m <= n
+DEFAULT_FACTOR = 10.0  # default bounds: x0 / factor .. x0 * factor
+
+
+@dataclass(frozen=True)
+class Target:
+    """A mode family (rule text as given, and the resolved rule) and its target frequency."""
+
+    name: str
+    rule: str
+    hz: float
+
+
+@dataclass(frozen=True)
+class UpdateResult:
+    parameters: tuple[str, ...]
+    targets: tuple[Target, ...]
+    nominal: Mapping[str, float]
+    estimate: Mapping[str, float]
+    bounds: Mapping[str, tuple[float, float]]
+    active_bounds: Mapping[str, str]
+    se_log: Mapping[str, float]  # standard error of ln(x): relative SE of x
+    correlation: np.ndarray  # (n, n), NaN where a variance is infinite
+    singular_values: np.ndarray  # (min(m, n),) of J (relative residual / log parameter)
+    right_vectors: np.ndarray  # (n, n) rows = directions in theta, by singular value
+    undetermined: tuple[str, ...]
+    nominal_hz: np.ndarray  # (m,) family frequencies at the nominal design
+    fitted_hz: np.ndarray  # (m,) at the estimate
+    residuals: np.ndarray  # (m,) relative
+    mac: np.ndarray  # (m,) matched MAC at the estimate
+    mac_margin: np.ndarray  # (m,) best minus second-best MAC at the estimate
+    fitted_mode: np.ndarray  # (m,) 0-based index of the matched mode at the estimate
+    s2: float
+    s2_source: str  # "residuals" | "assumed sigma"
+    success: bool
+    message: str
+    n_evaluations: int
+
+    @property
+    def ratio(self) -> dict[str, float]:
+        return {k: self.estimate[k] / self.nominal[k] for k in self.parameters}
+
+
+def resolve_rule(model: Model, text: str) -> str:
+    """A preset name -> its rule text; any other text is returned as is."""
+    preset = model.presets.get(text)
+    return preset.rule if preset is not None else text
+
+
+def parameter_targets(model: Model, nominal: Mapping[str, float], name: str) -> dict:
+    """``{target: offset}`` of a calibrated name: a model input or a plain parameter."""
+    if name in model.inputs:
+        return model.inputs[name].offsets(nominal)
+    if name in nominal:
+        return {name: 0.0}
+    raise ValueError(f"unknown parameter {name!r}: not a parameter or input of {model.name}")
+
+
+def _nominal_value(name: str, targets: Mapping[str, float], nominal: Mapping) -> float:
+    if name in nominal:
+        return float(nominal[name])
+    first = next(iter(targets))
+    return float(nominal[first] - targets[first])
+
+
+def reference_mode(model, nominal, rule: str, *, formulation) -> tuple[np.ndarray, float]:
+    """(M-normalised shape, Hz) of the mode ``rule`` picks at ``nominal`` (a ``mac:RULE``
+    family is defined by its RULE there). Raises if M is not PD or no mode passes the rule."""
+    parsed = parse_rule(rule, model)
+    if parsed.kind == "mac":
+        parsed = parsed.base
+    p = {k: jnp.asarray(float(v), dtype=jnp.float64) for k, v in nominal.items()}
+    m, k = mass_stiffness(model, p, formulation=formulation)
+    modes = modes_from_matrices(model, p, m, k, formulation=formulation)
+    chosen = select_mode(parsed, modes, m)  # (index, found, ...)
+    if not bool(modes.ok):
+        raise ValueError(f"{model.name}: the nominal design has no modal solution (M not PD)")
+    if not bool(chosen[1]):
+        raise ValueError(f"rule {rule!r}: no mode of the nominal design passes it")
+    index = int(chosen[0])
+    return np.asarray(modes.shapes)[:, index], float(modes.frequencies_hz[index])
+
+
+class FamilyModel:
+    """theta (n,) -> matched frequencies (m,), MACs and margins; jitted, with exact Jacobian."""
+
+    def __init__(self, model, nominal, names, targets, *, formulation):
+        self.model, self.formulation = model, formulation
+        self.nominal = {k: float(v) for k, v in nominal.items()}
+        self.names = tuple(names)
+        self.inputs = {n: parameter_targets(model, self.nominal, n) for n in self.names}
+        self.x0 = np.array([_nominal_value(n, self.inputs[n], self.nominal) for n in self.names])
+        for n, x0 in zip(self.names, self.x0, strict=True):
+            for t, off in self.inputs[n].items():
+                if not np.isclose(self.nominal[t], x0 + off, rtol=1e-12, atol=0.0):
+                    raise ValueError(f"input {n!r}: target {t} = {self.nominal[t]:g} is not "
+                                     f"{n} + offset at nominal ({x0:g} + {off:g})")  # fmt: skip
+        if np.any(self.x0 <= 0):
+            bad = [n for n, v in zip(self.names, self.x0, strict=True) if v <= 0]
+            raise ValueError(f"log-parameter updating needs positive nominal values; got {bad}")
+        refs, nom_hz = [], []
+        for t in targets:
+            shape, f = reference_mode(model, self.nominal, t.rule, formulation=formulation)
+            refs.append(shape)
+            nom_hz.append(f)
+        self.refs = jnp.asarray(np.stack(refs))
+        self.nominal_hz = np.array(nom_hz)
+        self._p = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in self.nominal.items()}
+        self._x0 = jnp.asarray(self.x0)
+        self._full = jax.jit(self._evaluate)
+        self._jac = jax.jit(jax.jacfwd(lambda th, p: self._evaluate(th, p)[0]))
+        self.n_evaluations = 0
+
+    def _evaluate(self, theta, p):
+        # additive moves from nominal, so overlapping inputs (K_S and K_SB) both act:
+        # target = nominal + sum over inputs setting it of (x_i - x0_i)
+        full = dict(p)
+        for i, n in enumerate(self.names):
+            delta = self._x0[i] * jnp.expm1(theta[i])
+            for t in self.inputs[n]:
+                full[t] = full[t] + delta
+        m, k = mass_stiffness(self.model, full, formulation=self.formulation)
+        modes = modes_from_matrices(self.model, full, m, k, formulation=self.formulation)
+        ms = jax.lax.stop_gradient(m)
+        mref = self.refs @ ms  # (m_targets, n_dof)
+        mac = (mref @ modes.shapes) ** 2 / jnp.sum(mref * self.refs, axis=1, keepdims=True)
+        index = jnp.argmax(mac, axis=1)
+        top2 = jax.lax.top_k(mac, 2)[0]
+        return modes.frequencies_hz[index], top2[:, 0], top2[:, 0] - top2[:, 1], index
+
+    def frequencies(self, theta):
+        self.n_evaluations += 1
+        f, mac, margin, index = jax.device_get(self._full(jnp.asarray(theta), self._p))
+        return np.asarray(f), np.asarray(mac), np.asarray(margin), np.asarray(index)
+
+    def jacobian(self, theta) -> np.ndarray:
+        """d f_j / d theta_i (m, n) in Hz per unit log-ratio."""
+        return np.asarray(self._jac(jnp.asarray(theta), self._p))
+
+
+def update(
+    model: Model,
+    nominal: Mapping[str, float],
+    parameters: Sequence[str],
+    targets: Sequence[Target],
+    *,
+    formulation: str,
+    bounds: Mapping[str, tuple[float, float]] | None = None,
+    sigma: float = DEFAULT_SIGMA,
+    tol: float = 1e-12,
+    family: FamilyModel | None = None,
+) -> UpdateResult:
+    """Bounded least-squares calibration of ``parameters`` to ``targets`` (see module doc).
+
+    ``family`` (a :class:`FamilyModel` over a superset of ``parameters`` for these targets)
+    avoids a recompile: the parameters it has but ``parameters`` lacks stay at nominal.
+    """
+    if not parameters or not targets:
+        raise ValueError("give at least one parameter to fit and one target")
+    for t in targets:
+        if not (np.isfinite(t.hz) and t.hz > 0):
+            raise ValueError(f"target {t.name}: frequency must be > 0 Hz; got {t.hz}")
+    fm = family or FamilyModel(model, nominal, parameters, targets, formulation=formulation)
+    free = np.array([fm.names.index(p) for p in parameters])
+    names = tuple(parameters)
+    x0 = fm.x0[free]
+    hz = np.array([t.hz for t in targets])
+    bounds = dict(bounds or {})
+    lo, hi = [], []
+    for name, x in zip(names, x0, strict=True):
+        b = bounds.pop(name, (x / DEFAULT_FACTOR, x * DEFAULT_FACTOR))
+        if not 0 < b[0] <= x <= b[1]:
+            raise ValueError(f"bounds of {name}: need 0 < low <= nominal {x:g} <= high; got {b}")
+        lo.append(np.log(b[0] / x))
+        hi.append(np.log(b[1] / x))
+    if bounds:
+        raise ValueError(f"bounds given for {sorted(bounds)}, which are not fitted parameters")
+
+    def embed(theta):
+        full = np.zeros(len(fm.names))
+        full[free] = theta
+        return full
+
+    def res(theta):
+        return (fm.frequencies(embed(theta))[0] - hz) / hz
+
+    def jac(theta):
+        return fm.jacobian(embed(theta))[:, free] / hz[:, None]
+
+    sol = optimize.least_squares(
+        res, np.zeros(len(names)), jac=jac, bounds=(np.array(lo), np.array(hi)),
+        method="trf", xtol=tol, ftol=tol, gtol=tol, max_nfev=200,
+    )  # fmt: skip
+    theta = sol.x
+    f, mac, margin, index = fm.frequencies(embed(theta))
+    r = (f - hz) / hz
+    J = jac(theta)
+    m, n = J.shape
+    _, s, vt = np.linalg.svd(J, full_matrices=True)
+    if m > n:
+        s2, source = float(r @ r / (m - n)), "residuals"
+    else:
+        s2, source = float(sigma**2), "assumed sigma"
+    s_full = np.zeros(n)
+    s_full[: len(s)] = s
+    keep = s_full > RCOND * max(s_full.max(), np.finfo(float).tiny)
+    v = vt.T  # columns = directions
+    cov = (v[:, keep] / s_full[keep] ** 2) @ v[:, keep].T * s2
+    null_loading = np.sum(v[:, ~keep] ** 2, axis=1)
+    var = np.where(null_loading > NULL_LOADING, np.inf, np.diag(cov))
+    se = np.sqrt(var)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.sqrt(np.outer(np.diag(cov), np.diag(cov)))
+    corr[~np.isfinite(np.outer(var, var))] = np.nan
+    est = x0 * np.exp(theta)
+    active = {}
+    for i, name in enumerate(names):
+        if theta[i] <= lo[i] + 1e-9:
+            active[name] = "low"
+        elif theta[i] >= hi[i] - 1e-9:
+            active[name] = "high"
+    return UpdateResult(
+        parameters=names, targets=tuple(targets),
+        nominal=dict(zip(names, x0.tolist(), strict=True)),
+        estimate=dict(zip(names, est.tolist(), strict=True)),
+        bounds={nm: (float(x0[i] * np.exp(lo[i])), float(x0[i] * np.exp(hi[i])))
+                for i, nm in enumerate(names)},  # fmt: skip
+        active_bounds=active, se_log=dict(zip(names, se.tolist(), strict=True)),
+        correlation=corr, singular_values=s_full, right_vectors=vt,
+        undetermined=tuple(nm for nm, e in zip(names, se, strict=True)
+                           if not e <= UNDETERMINED_SE),  # fmt: skip
+        nominal_hz=fm.nominal_hz, fitted_hz=f, residuals=r, mac=mac, mac_margin=margin,
+        fitted_mode=index, s2=s2, s2_source=source, success=bool(sol.success),
+        message=str(sol.message), n_evaluations=int(sol.nfev),
+    )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class SingleChange:
+    """One parameter alone calibrated to one target: how far it must move, and whether it can."""
+
+    parameter: str
+    elasticity: float  # d ln f / d ln x at nominal
+    ratio: float  # x_fit / x0
+    reached: bool  # |residual| below REACHED of the target
+    residual: float
+    at_bound: str
+    mac: float  # matched MAC at the fit (low: the family's mode changed shape on the way)
+
+
+REACHED = 1e-6  # relative residual under which a single-parameter fit hits its target
+
+
+def positive_names(model, nominal, names) -> list[str]:
+    """The ``names`` whose nominal value is > 0 (log-parameters need it)."""
+    return [n for n in names
+            if _nominal_value(n, parameter_targets(model, nominal, n), nominal) > 0]  # fmt: skip
+
+
+def elasticities(fm: FamilyModel) -> np.ndarray:
+    """d ln f_j / d ln x_i (m, n) at the nominal design of a :class:`FamilyModel`."""
+    return fm.jacobian(np.zeros(len(fm.names))) / fm.nominal_hz[:, None]
+
+
+def single_changes(
+    model, nominal, target: Target, names, *, formulation, min_elasticity: float = 1e-3,
+    factor: float = DEFAULT_FACTOR,
+) -> list[SingleChange]:  # fmt: skip
+    """For each parameter whose elasticity exceeds ``min_elasticity``: the one-parameter fit
+    (one compiled family model for all of them), largest elasticity first."""
+    names = positive_names(model, nominal, names)
+    fm = FamilyModel(model, nominal, names, [target], formulation=formulation)
+    el = dict(zip(names, elasticities(fm)[0].tolist(), strict=True))
+    out = []
+    for name, e in sorted(el.items(), key=lambda kv: -abs(kv[1])):
+        if abs(e) < min_elasticity:
+            continue
+        x0 = fm.x0[fm.names.index(name)]
+        r = update(model, nominal, [name], [target], formulation=formulation,
+                   bounds={name: (x0 / factor, x0 * factor)}, family=fm)  # fmt: skip
+        out.append(SingleChange(name, e, r.ratio[name], bool(abs(r.residuals[0]) < REACHED),
+                                float(r.residuals[0]), r.active_bounds.get(name, ""),
+                                float(r.mac[0])))  # fmt: skip
+    return out
+
+
+def make_target(model: Model, text: str, hz: float) -> Target:
+    """A target from a rule or preset name and a frequency in Hz."""
+    return Target(text, resolve_rule(model, text), float(hz))
