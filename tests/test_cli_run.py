@@ -10,8 +10,8 @@ import pytest
 from scipy.stats import norm
 from typer.testing import CliRunner
 
+from jaxvib.analysis.summary import mlrf_summary, wilson_interval
 from jaxvib.cli import app
-from jaxvib.summary import mlrf_summary, wilson_interval
 
 runner = CliRunner()
 
@@ -50,7 +50,7 @@ def small_run(tmp_path_factory):
 def test_run_prints_summary(small_run):
     _, out, result = small_run
     assert result.exit_code == 0, result.output
-    assert "N = 2000" in result.stdout and "failed = 0" in result.stdout
+    assert "N = 2000" in result.stdout and "excluded = 0" in result.stdout
     assert "P(MLRF < 12 Hz)" in result.stdout
     df = pd.read_parquet(out)
     assert len(df) == 2000 and {"grad_K_t", "grad_m_dv", "f6_hz"} <= set(df.columns)
@@ -89,11 +89,20 @@ def test_run_again_resumes_nothing(small_run):
 
 def test_run_refuses_a_changed_study(small_run):
     study, out, _ = small_run
-    result = runner.invoke(app, ["run", str(study), "--out", str(out), "--n-samples", "3000"])
+    result = runner.invoke(app, ["run", str(study), "--out", str(out), "--chunk-size", "512"])
     assert result.exit_code == 2
     lines = result.stderr.strip().splitlines()
     assert lines[-1].startswith("error: ") and "different study" in lines[-1]
     assert str(out) in lines[-1]
+
+
+def test_run_refuses_to_grow_an_lhs_study_with_the_reason(small_run):
+    study, out, _ = small_run
+    listing = sorted(p.name for p in out.rglob("*"))
+    result = runner.invoke(app, ["run", str(study), "--out", str(out), "--n-samples", "3000"])
+    assert result.exit_code == 2
+    assert "cannot grow this lhs study" in result.stderr and "LHS strata" in result.stderr
+    assert sorted(p.name for p in out.rglob("*")) == listing
 
 
 def test_run_bad_study_is_one_line(tmp_path):
@@ -104,6 +113,12 @@ def test_run_bad_study_is_one_line(tmp_path):
     assert result.stderr.count("\n") == 1 and result.stderr.startswith("error: ")
     assert "bad.toml" in result.stderr and "K_t" in result.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_summary_refuses_a_nan_threshold(small_run):
+    _, out, _ = small_run
+    result = runner.invoke(app, ["summary", str(out), "--below", "nan"])
+    assert result.exit_code == 2 and "--below must be a finite" in result.stderr
 
 
 def test_summary_of_missing_directory(tmp_path):
@@ -128,6 +143,17 @@ def test_mlrf_summary_excludes_and_counts_failures():
     s = mlrf_summary(mlrf, status, below=13.0)
     assert s["n"] == 5 and s["n_ok"] == 3 and s["failed"] == 2
     assert s["status_counts"] == {"mass_not_pd": 1, "no_mode": 1, "ok": 3}
+    assert s["excluded"] == {"mass_not_pd": 1, "no_mode": 1}
     assert s["mlrf_mean_hz"] == 12.0 and s["mlrf_sd_hz"] == 2.0
     assert s["mlrf_quantiles_hz"]["0.5"] == 12.0
     assert s["below"]["count"] == 2 and s["below"]["p"] == pytest.approx(2 / 3)
+
+
+def test_mlrf_summary_excludes_unstable_and_ambiguous_rows():
+    mlrf = np.array([10.0, -3.0, 1e9, 12.0, np.nan])
+    status = np.array(["ok", "unstable", "ambiguous", "ok", "ok"])
+    s = mlrf_summary(mlrf, status)
+    assert s["n_ok"] == 2 and s["mlrf_mean_hz"] == 11.0 and s["mlrf_max_hz"] == 12.0
+    assert s["excluded"] == {"ambiguous": 1, "unstable": 1, "ok_not_finite": 1}
+    with pytest.raises(ValueError, match="finite"):
+        mlrf_summary(mlrf, status, below=float("nan"))

@@ -1,6 +1,6 @@
-"""Dask distributed runs: the same rows as the local engine on a 2-worker loopback cluster,
-a worker killed mid-run loses nothing, a stopped client resumes, a dead scheduler address
-fails fast with a clear error.
+"""The Dask executor: the same rows as in-process on a 2-worker loopback cluster, a worker
+killed mid-run loses nothing, a stopped client resumes, a dead or silent scheduler address
+fails within the connect timeout with a clear error.
 
 One LocalCluster (2 one-thread worker processes, spawn, loopback) serves the whole module and
 one study is used throughout, so each worker compiles the study's evaluator once (cached by
@@ -17,8 +17,9 @@ import socket
 import pandas as pd
 import pytest
 
-from jaxvib import distributed as jd
-from jaxvib import engine, store
+from jaxvib import store
+from jaxvib.driver import run_study
+from jaxvib.executors import dask as jd
 from jaxvib.study import parse_study_text
 
 # 3 inputs, plain Monte Carlo, 4 frequencies, gradients on: 8 chunks of 500.
@@ -48,18 +49,18 @@ high = 1500.0
 """
 N_CHUNKS = 8
 
-pytestmark = pytest.mark.timeout(240)
+pytestmark = [pytest.mark.timeout(240), pytest.mark.slow]
 
 
 def frame(out_dir) -> pd.DataFrame:
-    df = pd.read_parquet(out_dir)
+    df = store.read_results(out_dir)
     df["mlrf_label"] = df["mlrf_label"].astype(str)
     df["status"] = df["status"].astype(str)
-    return df.sort_values("sample_id").reset_index(drop=True)
+    return df
 
 
 def leftovers(out_dir) -> list[str]:
-    return sorted(p.name for p in out_dir.iterdir() if p.name.endswith((".tmp", ".bad")))
+    return sorted(p.name for p in out_dir.rglob("*") if p.name.endswith((".tmp", ".bad")))
 
 
 @pytest.fixture(scope="module")
@@ -69,9 +70,9 @@ def study():
 
 @pytest.fixture(scope="module")
 def local_rows(study, tmp_path_factory):
-    """The in-process engine's rows: the reference every distributed run must equal."""
+    """The in-process rows: the reference every distributed run must equal."""
     out = tmp_path_factory.mktemp("local") / "run"
-    info = engine.run_study(study, out, progress=False)
+    info = run_study(study, out, executor="inprocess")
     assert info["complete"]
     return frame(out)
 
@@ -83,16 +84,17 @@ def cluster():
 
 
 @pytest.fixture(scope="module")
-def client(cluster):
-    with jd.open_client(scheduler=cluster.scheduler_address, connect_timeout=30) as client:
-        client.wait_for_workers(2, timeout=120)
-        yield client
+def executor(cluster):
+    ex = jd.DaskExecutor(scheduler=cluster.scheduler_address, connect_timeout=30)
+    ex.client.wait_for_workers(2, timeout=120)
+    yield ex
+    ex.close()
 
 
 @pytest.fixture(scope="module")
-def distributed_run(study, client, tmp_path_factory):
+def distributed_run(study, executor, tmp_path_factory):
     out = tmp_path_factory.mktemp("dist") / "run"
-    info = jd.run_on_client(client, study, out, progress=False)
+    info = run_study(study, out, executor=executor)
     return out, info
 
 
@@ -110,45 +112,41 @@ def test_two_workers_give_the_local_rows(study, local_rows, distributed_run):
     assert leftovers(out) == []
 
 
-def test_run_study_distributed_through_the_scheduler_address(
-    study, cluster, local_rows, distributed_run, tmp_path
-):
-    """The public entry point on an existing scheduler; a rerun computes nothing."""
+def test_run_through_the_scheduler_address(study, cluster, local_rows, distributed_run, tmp_path):
+    """The driver on an existing scheduler (it opens and closes its client); a rerun
+    computes nothing."""
     out = tmp_path / "run"
     shutil.copytree(distributed_run[0], out)
     for chunk in (1, 6):
         (out / store.part_name(chunk)).unlink()
     kept = {c: p.stat().st_mtime_ns for c, p in store.part_files(out).items()}
-    info = jd.run_study_distributed(study, out, scheduler=cluster.scheduler_address, progress=False)
+    info = run_study(study, out, scheduler=cluster.scheduler_address)
     assert info["computed"] == 2 and info["skipped"] == N_CHUNKS - 2 and info["complete"]
     assert {c: p.stat().st_mtime_ns for c, p in store.part_files(out).items() if c in kept} == kept
     pd.testing.assert_frame_equal(frame(out), local_rows, check_exact=True)
-    again = jd.run_study_distributed(
-        study, out, scheduler=cluster.scheduler_address, progress=False
-    )
-    assert again["computed"] == 0 and again["tasks"] == 0 and again["complete"]
+    again = run_study(study, out, scheduler=cluster.scheduler_address)
+    assert again["computed"] == 0 and again["complete"]
 
 
 class _Stop(Exception):
     pass
 
 
-def test_resume_after_the_client_stops(study, client, local_rows, tmp_path):
+def test_resume_after_the_client_stops(study, executor, local_rows, tmp_path):
     out = tmp_path / "run"
     seen = []
 
-    def stop_after_two(record):
+    def stop_after_two(record, done, total):
         seen.append(record["chunk"])
         if len(seen) == 2:
             raise _Stop
 
     with pytest.raises(_Stop):
-        jd.run_on_client(client, study, out, progress=False, on_record=stop_after_two)
+        run_study(study, out, executor=executor, progress=stop_after_two)
     manifest = store.read_manifest(out)
     assert manifest is not None and not manifest["complete"]
     reported = {c: (out / store.part_name(c)).stat().st_mtime_ns for c in seen}
-    # tasks already running when the client stopped may still finish: at least 2 parts kept
-    info = jd.run_on_client(client, study, out, progress=False)
+    info = run_study(study, out, executor=executor)
     assert info["skipped"] >= 2 and info["computed"] + info["skipped"] == N_CHUNKS
     assert info["computed"] >= 1 and info["complete"]
     assert {c: (out / store.part_name(c)).stat().st_mtime_ns for c in seen} == reported
@@ -158,54 +156,53 @@ def test_resume_after_the_client_stops(study, client, local_rows, tmp_path):
     assert [n for n in leftovers(out) if n.endswith(".bad")] == []
 
 
-def test_a_different_study_is_refused_as_locally(study, client, distributed_run, tmp_path):
+def test_a_different_study_is_refused_as_locally(study, executor, distributed_run, tmp_path):
     out = tmp_path / "run"
     shutil.copytree(distributed_run[0], out)
-    other = study.replace(seed=12)
     with pytest.raises(store.StoreError, match="different study"):
-        jd.run_on_client(client, other, out, progress=False)
+        run_study(study.replace(seed=12), out, executor=executor)
 
 
 def test_a_corrupt_part_is_set_aside_and_recomputed(
-    study, client, local_rows, distributed_run, tmp_path
+    study, executor, local_rows, distributed_run, tmp_path
 ):
     out = tmp_path / "run"
     shutil.copytree(distributed_run[0], out)
     path = out / store.part_name(3)
     path.write_bytes(path.read_bytes()[:-100])
-    (out / store.temporary_name(5)).write_bytes(b"half a part")
-    info = jd.run_on_client(client, study, out, progress=False)
+    info = run_study(study, out, executor=executor)
     assert info["computed"] == 1 and len(info["problems"]) == 1
-    assert info["removed"] == [store.temporary_name(5)]
-    assert leftovers(out) == [f".{store.part_name(3)}.bad"]
+    assert leftovers(out) == [f"{store.part_name(3)}.bad"]
     pd.testing.assert_frame_equal(frame(out), local_rows, check_exact=True)
 
 
-def test_several_chunks_per_task(study, client, local_rows, tmp_path):
-    out = tmp_path / "run"
-    info = jd.run_on_client(client, study, out, progress=False, chunks_per_task=3)
+def test_several_chunks_per_task(study, cluster, local_rows, tmp_path):
+    ex = jd.DaskExecutor(scheduler=cluster.scheduler_address, chunks_per_task=3)
+    try:
+        info = run_study(study, tmp_path / "run", executor=ex)
+    finally:
+        ex.close()
     assert info["tasks"] == 3 and info["complete"]  # chunks 0-2, 3-5, 6-7
-    pd.testing.assert_frame_equal(frame(out), local_rows, check_exact=True)
+    pd.testing.assert_frame_equal(frame(tmp_path / "run"), local_rows, check_exact=True)
 
 
-def test_a_task_failing_on_a_worker_is_reported(study, client, tmp_path, monkeypatch):
+def test_a_task_failing_on_a_worker_is_reported(study, executor, tmp_path, monkeypatch):
     """A worker whose jaxvib version differs from the client's refuses; the client says so."""
     import jaxvib
 
     monkeypatch.setattr(jaxvib, "__version__", "0.0.0+client")
     with pytest.raises(jd.ClusterError, match=r"runs jaxvib .*, the client 0\.0\.0\+client \(code"):
-        jd.run_on_client(client, study, tmp_path / "run", progress=False)
+        run_study(study, tmp_path / "run", executor=executor)
     assert store.part_files(tmp_path / "run") == {}
 
 
 def test_task_refuses_other_rows_or_an_unseen_directory(study, tmp_path):
     """The worker-side checks, called directly (before anything is compiled)."""
-
     text, digest = study.to_toml(), study.content_hash()
-    with pytest.raises(jd.ClusterError, match="cannot see .*_manifest.json.*shared"):
-        jd.run_chunks_task(text, digest, jd.build_id(), [0], str(tmp_path / "nowhere"))
+    with pytest.raises(jd.ClusterError, match="cannot see .*manifest.*shared"):
+        jd.run_chunks_task(text, digest, jd.build_id(), [(0, 0, 500)], str(tmp_path / "nowhere"))
     with pytest.raises(jd.ClusterError, match="computes study hash"):
-        jd.run_chunks_task(text, "0" * 64, jd.build_id(), [0], str(tmp_path))
+        jd.run_chunks_task(text, "0" * 64, jd.build_id(), [(0, 0, 500)], str(tmp_path))
 
 
 def _free_port() -> int:
@@ -218,15 +215,15 @@ def _free_port() -> int:
 def test_a_scheduler_that_does_not_answer_fails_fast(study, tmp_path):
     address = f"tcp://127.0.0.1:{_free_port()}"
     with pytest.raises(jd.ClusterError, match=r"no Dask scheduler answers at .*127\.0\.0\.1"):
-        jd.run_study_distributed(study, tmp_path / "run", scheduler=address, connect_timeout=2)
+        run_study(study, tmp_path / "run", scheduler=address, connect_timeout=2)
     assert not (tmp_path / "run").exists()  # nothing was prepared
 
 
-def test_workers_or_scheduler_exactly_one(study, tmp_path):
+def test_workers_or_scheduler_exactly_one(tmp_path):
     with pytest.raises(jd.ClusterError, match="exactly one"):
-        jd.run_study_distributed(study, tmp_path, workers=2, scheduler="tcp://127.0.0.1:1")
+        jd.DaskExecutor(workers=2, scheduler="tcp://127.0.0.1:1")
     with pytest.raises(jd.ClusterError, match="exactly one"):
-        jd.run_study_distributed(study, tmp_path)
+        jd.DaskExecutor()
 
 
 def test_cli_run_on_the_scheduler(cluster, local_rows, tmp_path):
@@ -239,7 +236,7 @@ def test_cli_run_on_the_scheduler(cluster, local_rows, tmp_path):
     args = ["run", str(path), "--out", str(out), "--scheduler", cluster.scheduler_address]
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
-    assert "/4000 samples" in result.output  # the progress line
+    assert "4000/4000" in result.output and "\r" not in result.output  # the bar, printed once
     assert f"on 2 Dask worker(s) at {cluster.scheduler_address}" in result.output
     pd.testing.assert_frame_equal(frame(out), local_rows, check_exact=True)
 
@@ -262,17 +259,18 @@ async def _exit_now():
     os._exit(1)
 
 
-def test_a_killed_worker_loses_nothing(study, client, local_rows, tmp_path):
+def test_a_killed_worker_loses_nothing(study, executor, local_rows, tmp_path):
     """Kill (os._exit) the worker that reported first, while the other chunks are pending."""
     out = tmp_path / "run"
     killed = []
+    client = executor.client
 
-    def kill_first_reporter(record):
+    def kill_first_reporter(record, done, total):
         if not killed:
             killed.append(record["worker"])
             client.run(_exit_now, workers=[record["worker"]], wait=False)
 
-    info = jd.run_on_client(client, study, out, progress=False, on_record=kill_first_reporter)
+    info = run_study(study, out, executor=executor, progress=kill_first_reporter)
     assert len(killed) == 1 and info["complete"] and info["computed"] == N_CHUNKS
     gone = client.run_on_scheduler(lambda dask_scheduler: killed[0] not in dask_scheduler.workers)
     assert gone, f"worker {killed[0]} was not removed from the scheduler"

@@ -1,18 +1,16 @@
 """The results directory: atomic parts, metadata round trip, manifest, study file, checks.
 
-No JAX computation here: rows are built from made-up outputs with the engine's table builder.
+No JAX computation here: rows are built from made-up outputs with the store's table builder.
 """
 
 from __future__ import annotations
-
-import json
 
 import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
-from jaxvib import __version__, engine, store
+from jaxvib import __version__, store
 from jaxvib.store.status import Status
 from jaxvib.study import default_study, parse_study_text
 
@@ -38,11 +36,11 @@ def fake_table(study, start: int, stop: int):
     }
     for name in study.varied_names:
         outputs[f"grad_{name}"] = ids * 1e-3
-    return engine.rows_table(study, start, inputs, outputs)
+    return store.rows_table(study, start, inputs, outputs)
 
 
 def write_chunk(study, out, chunk):
-    _, lo, hi = engine.plan_chunks(study)[chunk]
+    _, lo, hi = store.plan_chunks(study.n_samples, study.chunk_size)[chunk]
     return store.write_part(
         out, chunk, fake_table(study, lo, hi), store.part_metadata(study, chunk, lo, hi)
     )
@@ -51,14 +49,16 @@ def write_chunk(study, out, chunk):
 @pytest.fixture
 def filled(study, tmp_path):
     out = tmp_path / "run"
-    store.open_directory(study, out, n_chunks=3)
+    prepared = store.open_run(study, out)
     for chunk in range(3):
         write_chunk(study, out, chunk)
+    store.finalize(study, prepared)
+    prepared.close()
     return out
 
 
 def test_plan_covers_every_sample_once(study):
-    plan = engine.plan_chunks(study)
+    plan = store.plan_chunks(study.n_samples, study.chunk_size)
     assert plan == [(0, 0, 100), (1, 100, 200), (2, 200, 250)]
 
 
@@ -79,9 +79,9 @@ def test_metadata_round_trips(study, filled):
 
 
 def test_rows_round_trip_and_read_parquet_ignores_side_files(study, filled):
-    (filled / store.temporary_name(5)).write_bytes(b"half a part")
-    df = pd.read_parquet(filled)  # _manifest.json, _study.toml and .tmp must not break this
-    assert len(df) == 250 and list(df.columns) == engine.result_columns(study)
+    (filled / ".part-000005.parquet.h.1.0123abcd.tmp").write_bytes(b"half a part")
+    df = pd.read_parquet(filled)  # _jaxvib/ and .tmp must not break this
+    assert len(df) == 250 and list(df.columns) == store.result_columns(study)
     df = df.sort_values("sample_id").reset_index(drop=True)
     np.testing.assert_array_equal(df["sample_id"], np.arange(250))
     np.testing.assert_array_equal(df["K_S"], np.arange(250) * 10.0)
@@ -98,24 +98,28 @@ def test_rows_round_trip_and_read_parquet_ignores_side_files(study, filled):
 
 def test_manifest_and_study_file(study, filled):
     manifest = store.write_manifest(filled, study, {0: 100, 1: 100, 2: 50}, n_chunks=3)
-    on_disk = json.loads((filled / store.MANIFEST_NAME).read_text())
+    on_disk = store.read_manifest(filled)
     assert on_disk == manifest
     assert on_disk["study_hash"] == study.content_hash() and on_disk["n_samples"] == 250
     assert on_disk["chunk_size"] == 100 and on_disk["chunks_done"] == {"0": 100, "1": 100, "2": 50}
     assert on_disk["complete"] and on_disk["jaxvib_version"] == __version__
     assert on_disk["created"] <= on_disk["updated"]
-    again = parse_study_text((filled / store.STUDY_NAME).read_text(), source="_study.toml")
-    assert again == study and again.content_hash() == study.content_hash()
+    again = parse_study_text(store.read_study_text(filled), source="manifest")
+    assert again.content_hash() == study.content_hash()
+    assert again.output_dir == str(filled)  # the study file describes the run that made it
+    # the manifest is a zero-row file of the row schema, so any reader of DIR ignores it
+    assert pq.read_table(filled / store.MANIFEST_NAME).num_rows == 0
+    assert pq.read_schema(filled / store.MANIFEST_NAME).names == store.result_columns(study)
 
 
 def test_check_part_accepts_a_good_part(study, filled):
-    cols = engine.result_columns(study)
+    cols = store.result_columns(study)
     assert store.check_part(filled / "part-000001.parquet", study, 1, 100, 200, cols) is None
     assert store.part_is_whole(filled / "part-000001.parquet", study, 1, 100, 200)
 
 
 def test_check_part_names_what_is_wrong(study, filled):
-    cols = engine.result_columns(study)
+    cols = store.result_columns(study)
     path = filled / "part-000001.parquet"
     assert "chunk" in store.check_part(path, study, 2, 100, 200, cols)
     assert "metadata start" in store.check_part(path, study, 1, 101, 200, cols)
@@ -134,38 +138,52 @@ def test_check_part_names_what_is_wrong(study, filled):
 
 def test_part_of_another_study_raises(study, filled):
     other = study.replace(seed=study.seed + 1)
-    cols = engine.result_columns(other)
+    cols = store.result_columns(other)
     with pytest.raises(store.StoreError, match="belongs to study"):
         store.check_part(filled / "part-000000.parquet", other, 0, 0, 100, cols)
 
 
-def test_open_directory_refuses_another_study_and_foreign_files(study, filled, tmp_path):
+def test_open_run_refuses_another_study_and_foreign_files(study, filled, tmp_path):
     with pytest.raises(store.StoreError, match="different study") as err:
-        store.open_directory(study.replace(chunk_size=50), filled, n_chunks=5)
+        store.open_run(study.replace(chunk_size=50), filled)
     assert str(filled) in str(err.value) and "chunk_size 100" in str(err.value)
     foreign = tmp_path / "home"
     foreign.mkdir()
     (foreign / "notes.txt").write_text("mine")
     with pytest.raises(store.StoreError, match="not a jaxvib results directory"):
-        store.open_directory(study, foreign, n_chunks=3)
+        store.open_run(study, foreign)
+    assert sorted(p.name for p in foreign.iterdir()) == ["notes.txt"]  # nothing written
     afile = tmp_path / "afile"
     afile.write_text("x")
     with pytest.raises(store.StoreError, match="not a directory"):
-        store.open_directory(study, afile, n_chunks=3)
+        store.open_run(study, afile)
 
 
 def test_set_aside_keeps_every_copy(filled):
     first = store.set_aside(filled / "part-000000.parquet")
     (filled / "part-000000.parquet").write_bytes(b"second bad copy")
     second = store.set_aside(filled / "part-000000.parquet")
-    assert first.name == ".part-000000.parquet.bad" and first.exists()
-    assert second.name == ".part-000000.parquet.bad1" and second.read_bytes() == b"second bad copy"
+    assert first == filled / "_jaxvib/bad/part-000000.parquet.bad" and first.exists()
+    assert second.name == "part-000000.parquet.bad1" and second.read_bytes() == b"second bad copy"
     assert 0 not in store.part_files(filled)
 
 
-def test_remove_temporaries_only_touches_temporaries(filled):
-    (filled / store.temporary_name(1)).write_bytes(b"x")
-    assert store.remove_temporaries(filled) == [".part-000001.parquet.tmp"]
+def test_remove_temporaries_only_touches_dead_writers(filled):
+    import os
+    import subprocess
+    import sys
+
+    from jaxvib.store.atomic import host_tag
+
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    dead = filled / f".part-000001.parquet.{host_tag()}.{proc.pid}.0123abcd.tmp"
+    live = filled / f".part-000002.parquet.{host_tag()}.{os.getppid()}.0123abcd.tmp"
+    other = filled / f".part-000002.parquet.otherhost.{proc.pid}.0123abcd.tmp"
+    for path in (dead, live, other):
+        path.write_bytes(b"x")
+    assert store.remove_temporaries(filled) == [dead.name]
+    assert live.exists() and other.exists()
     assert sorted(store.part_files(filled)) == [0, 1, 2]
 
 

@@ -22,16 +22,16 @@ def test_write_table_round_trips_with_metadata(tmp_path):
 def test_temporaries_are_unique_and_carry_the_pid(tmp_path):
     names = {atomic.temporary_path(tmp_path / "x").name for _ in range(100)}
     assert len(names) == 100
-    assert all(atomic.temporary_owner(n) == os.getpid() for n in names)
+    assert all(atomic.temporary_owner(n) == (atomic.host_tag(), os.getpid()) for n in names)
     assert atomic.temporary_owner("._manifest.json.tmp") is None
 
 
 def test_a_planted_symlink_is_not_followed(tmp_path, monkeypatch):
     victim = tmp_path / "victim"
     victim.write_text("precious")
-    planted = tmp_path / ".target.json.123.deadbeef.tmp"
+    planted = tmp_path / ".target.json.h.123.deadbeef.tmp"
     planted.symlink_to(victim)
-    names = iter([planted, tmp_path / ".target.json.123.cafef00d.tmp"])
+    names = iter([planted, tmp_path / ".target.json.h.123.cafef00d.tmp"])
     monkeypatch.setattr(atomic, "temporary_path", lambda path: next(names))
     atomic.write_text(tmp_path / "target.json", "{}")
     assert victim.read_text() == "precious"  # the symlink's target is untouched
@@ -58,3 +58,17 @@ def test_a_failed_write_leaves_no_temporary(tmp_path, monkeypatch):
     with pytest.raises(OSError, match="disk full"):
         atomic.write_table(tmp_path / "t.parquet", pa.table({"a": [1]}))
     assert list(tmp_path.iterdir()) == []
+
+
+def test_only_dead_local_writers_are_dead(tmp_path):
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    host = atomic.host_tag()
+    assert atomic.owner_is_dead(f".p.parquet.{host}.{proc.pid}.0123abcd.tmp")
+    assert not atomic.owner_is_dead(f".p.parquet.{host}.1.0123abcd.tmp")  # init is alive
+    assert not atomic.owner_is_dead(f".p.parquet.otherhost.{proc.pid}.0123abcd.tmp")
+    assert not atomic.owner_is_dead(f".p.parquet.{host}.{proc.pid}.0123abcd.tmp", {proc.pid})
+    assert not atomic.owner_is_dead("._manifest.json.tmp")

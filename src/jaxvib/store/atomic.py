@@ -2,7 +2,7 @@
 
 Hand-written because no library does all of it: pyarrow writes straight to the final name,
 and ``tempfile`` follows no naming scheme a resume scan can recognise. The temporary is
-``.NAME.PID.RANDOM.tmp`` in the target's directory, opened with ``O_CREAT | O_EXCL |
+``.NAME.HOST.PID.RANDOM.tmp`` in the target's directory, opened with ``O_CREAT | O_EXCL |
 O_NOFOLLOW`` so a planted file or symlink of that name makes the write fail instead of being
 followed; the PID in the name lets a later run tell its own or a dead process's leftovers
 (:func:`temporary_owner`) from a live writer's.
@@ -13,22 +13,48 @@ from __future__ import annotations
 import os
 import re
 import secrets
+import socket
 from pathlib import Path
 
-TEMPORARY_RE = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)\.(?P<tag>[0-9a-f]{8})\.tmp$")
+TEMPORARY_RE = re.compile(
+    r"^\.(?P<name>.+)\.(?P<host>[A-Za-z0-9-]+)\.(?P<pid>\d+)\.(?P<tag>[0-9a-f]{8})\.tmp$"
+)
 _FLAGS = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0)
 
 
+def host_tag() -> str:
+    """This host's name as it appears in temporaries (letters, digits and '-' only)."""
+    return re.sub(r"[^A-Za-z0-9-]", "-", socket.gethostname()) or "host"
+
+
 def temporary_path(path: Path) -> Path:
-    """A fresh temporary name beside ``path``: ``.NAME.PID.RANDOM.tmp``."""
+    """A fresh temporary name beside ``path``: ``.NAME.HOST.PID.RANDOM.tmp``."""
     path = Path(path)
-    return path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+    tag = f"{host_tag()}.{os.getpid()}.{secrets.token_hex(4)}"
+    return path.with_name(f".{path.name}.{tag}.tmp")
 
 
-def temporary_owner(name: str) -> int | None:
-    """The writer PID encoded in a temporary's file name; None if it is not one of ours."""
+def temporary_owner(name: str) -> tuple[str, int] | None:
+    """(host, PID) of the writer encoded in a temporary's name; None if it is not ours."""
     match = TEMPORARY_RE.match(name)
-    return int(match.group("pid")) if match else None
+    return (match.group("host"), int(match.group("pid"))) if match else None
+
+
+def owner_is_dead(name: str, alive: set[int] = frozenset()) -> bool:
+    """True only if the temporary ``name`` was written on this host by a process that no
+    longer exists (and is not in ``alive``); a temporary of another host is never dead."""
+    owner = temporary_owner(name)
+    if owner is None or owner[0] != host_tag() or owner[1] in alive:
+        return False
+    if owner[1] == os.getpid():
+        return True  # this process's own leftover from an earlier, failed write
+    try:
+        os.kill(owner[1], 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:  # alive, someone else's
+        return False
+    return False
 
 
 def fsync_dir(path: Path) -> None:

@@ -1,5 +1,6 @@
-"""The study engine: batch evaluator vs scipy, no recompiles, chunk-size invariance, resume,
-refusal of a different study, failed samples kept and flagged, gradients vs differences."""
+"""The run driver (in-process executor): batch evaluator vs scipy, no recompiles, chunk-size
+invariance, resume, refusal of a different study, failed samples kept and flagged, gradients
+vs differences."""
 
 from __future__ import annotations
 
@@ -13,14 +14,15 @@ import pyarrow.parquet as pq
 import pytest
 import scipy.linalg
 
-import jaxvib.sampling
-from jaxvib import engine, store
+from jaxvib import store
 from jaxvib.assemble import mass_stiffness
+from jaxvib.driver import run_study
 from jaxvib.evaluate import BatchEvaluator
+from jaxvib.executors import InProcess, chunk
 from jaxvib.modal import mode_label
 from jaxvib.models import HOWITZER
+from jaxvib.report.summary import summarize_directory
 from jaxvib.study import parse_study_text
-from jaxvib.summary import summarize_directory
 
 # A cheap study: 3 inputs, plain Monte Carlo, 4 frequencies, no gradients.
 STUDY_TEXT = """
@@ -58,7 +60,7 @@ def frame(out_dir) -> pd.DataFrame:
 
 @pytest.fixture(scope="module")
 def study():
-    return parse_study_text(STUDY_TEXT, source="test_engine.py")
+    return parse_study_text(STUDY_TEXT, source="test_driver.py")
 
 
 @pytest.fixture(scope="module")
@@ -70,8 +72,20 @@ def evaluator(study):
 def reference_run(study, evaluator, tmp_path_factory):
     """An uninterrupted run (chunk size 1000) that the resume tests copy and damage."""
     out = tmp_path_factory.mktemp("ref") / "run"
-    info = engine.run_study(study, out, progress=False, evaluator=evaluator)
+    info = run_study(study, out, executor=InProcess(evaluator))
     return out, info, frame(out)
+
+
+def dead_temporary(name: str) -> str:
+    """A temporary name of ``name`` written by a process of this host that has exited."""
+    import subprocess
+    import sys
+
+    from jaxvib.store.atomic import host_tag
+
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    return f".{name}.{host_tag()}.{proc.pid}.0badf00d.tmp"
 
 
 def copy_run(reference_run, tmp_path):
@@ -81,7 +95,7 @@ def copy_run(reference_run, tmp_path):
 
 
 def test_evaluator_matches_scipy_eigh(study, evaluator):
-    x = jaxvib.sampling.sample_inputs(study, 10, 15)
+    x = chunk.sample(study, 10, 15)
     out = evaluator(x)
     model = HOWITZER
     for i in range(5):
@@ -125,7 +139,7 @@ def test_evaluator_matches_scipy_eigh(study, evaluator):
 
 
 def test_any_batch_size_compiles_once(study, evaluator):
-    x = jaxvib.sampling.sample_inputs(study, 0, 2500)
+    x = chunk.sample(study, 0, 2500)
     whole = evaluator(x)
     small = evaluator({k: v[:3] for k, v in x.items()})
     assert evaluator.compilations == 1  # 2500 = 1000 + 1000 + padded 500; 3 = padded 3
@@ -137,13 +151,14 @@ def test_run_writes_every_row(study, reference_run):
     out, info, df = reference_run
     assert info["computed"] == 5 and info["complete"] and info["compilations"] == 1
     assert sorted(p.name for p in out.iterdir()) == [
-        "_manifest.json",
-        "_study.toml",
+        "_jaxvib",
         *[store.part_name(c) for c in range(5)],
     ]
-    assert list(df.columns) == engine.result_columns(study)
+    assert sorted(p.name for p in (out / "_jaxvib").iterdir()) == ["lock", "manifest.parquet"]
+    assert (out / "_jaxvib" / "lock").stat().st_size == 0
+    assert list(df.columns) == store.result_columns(study)
     np.testing.assert_array_equal(df["sample_id"], np.arange(5000))
-    x = jaxvib.sampling.sample_inputs(study, 0, 5000)
+    x = chunk.sample(study, 0, 5000)
     for name in study.varied_names:
         np.testing.assert_array_equal(df[name], x[name])
     assert (df["status"] == "ok").all() and np.isfinite(df["mlrf_hz"]).all()
@@ -152,7 +167,7 @@ def test_run_writes_every_row(study, reference_run):
 
 def test_chunk_size_does_not_change_rows(study, reference_run, tmp_path):
     other = study.replace(chunk_size=4096)
-    engine.run_study(other, tmp_path / "big", progress=False)
+    run_study(other, tmp_path / "big", executor="inprocess")
     # bit-identical: the same samples by global id, independent per-sample solves
     pd.testing.assert_frame_equal(frame(tmp_path / "big"), reference_run[2], check_exact=True)
 
@@ -161,7 +176,7 @@ def test_resume_after_deleted_part(study, evaluator, reference_run, tmp_path):
     out = copy_run(reference_run, tmp_path)
     (out / store.part_name(3)).unlink()
     before = {c: p.stat().st_mtime_ns for c, p in store.part_files(out).items()}
-    info = engine.run_study(study, out, progress=False, evaluator=evaluator)
+    info = run_study(study, out, executor=InProcess(evaluator))
     assert info["computed"] == 1 and info["skipped"] == 4
     after = {c: p.stat().st_mtime_ns for c, p in store.part_files(out).items()}
     assert all(after[c] == t for c, t in before.items())  # written parts untouched
@@ -172,11 +187,12 @@ def test_resume_removes_leftover_temporary(study, evaluator, reference_run, tmp_
     out = copy_run(reference_run, tmp_path)
     # a killed writer leaves a half-written temporary and no part
     (out / store.part_name(2)).unlink()
-    (out / store.temporary_name(2)).write_bytes(b"PAR1 half a file")
+    tmp = out / dead_temporary(store.part_name(2))
+    tmp.write_bytes(b"PAR1 half a file")
     assert pd.read_parquet(out).shape[0] == 4000  # readers ignore the hidden temporary
-    info = engine.run_study(study, out, progress=False, evaluator=evaluator)
-    assert info["removed"] == [store.temporary_name(2)] and info["computed"] == 1
-    assert not (out / store.temporary_name(2)).exists()
+    info = run_study(study, out, executor=InProcess(evaluator))
+    assert info["removed"] == [tmp.name] and info["computed"] == 1
+    assert not tmp.exists()
     pd.testing.assert_frame_equal(frame(out), reference_run[2], check_exact=True)
 
 
@@ -186,11 +202,11 @@ def test_resume_after_truncated_part(study, evaluator, reference_run, tmp_path):
     size = part.stat().st_size
     with open(part, "r+b") as handle:
         handle.truncate(size // 2)
-    info = engine.run_study(study, out, progress=False, evaluator=evaluator)
+    info = run_study(study, out, executor=InProcess(evaluator))
     assert info["computed"] == 1
     assert len(info["problems"]) == 1 and info["problems"][0].startswith("part-000001.parquet")
     assert "unreadable" in info["problems"][0]
-    assert (out / ".part-000001.parquet.bad").stat().st_size == size // 2  # kept, not lost
+    assert (out / "_jaxvib/bad/part-000001.parquet.bad").stat().st_size == size // 2  # kept
     pd.testing.assert_frame_equal(frame(out), reference_run[2], check_exact=True)
 
 
@@ -208,7 +224,7 @@ def test_resume_after_inconsistent_part(study, evaluator, reference_run, tmp_pat
     else:
         meta["start"] = "4001"
     store.write_part(out, 4, table, meta)
-    info = engine.run_study(study, out, progress=False, evaluator=evaluator)
+    info = run_study(study, out, executor=InProcess(evaluator))
     assert info["computed"] == 1 and "part-000004.parquet" in info["problems"][0]
     assert {"rows": "rows", "sample_id": "sample_id", "metadata": "start"}[damage] in (
         info["problems"][0]
@@ -222,7 +238,7 @@ def test_different_study_is_refused(study, reference_run, tmp_path, change):
     other = study.replace(**change)
     listing = sorted(p.name for p in out.iterdir())
     with pytest.raises(store.StoreError) as err:
-        engine.run_study(other, out, progress=False)
+        run_study(other, out, executor="inprocess")
     text = str(err.value)
     assert str(out) in text and "different study" in text
     assert study.content_hash()[:12] in text and other.content_hash()[:12] in text
@@ -231,13 +247,14 @@ def test_different_study_is_refused(study, reference_run, tmp_path, change):
 
 def test_run_chunk_is_idempotent(study, evaluator, reference_run, tmp_path):
     out = copy_run(reference_run, tmp_path)
-    record = engine.run_chunk(study, 0, out, evaluator=evaluator)
+    record = chunk.run_chunk(study, 0, 0, 1000, out, evaluator)
     assert record["skipped"] and record["rows"] == 1000 and record["failed"] == 0
     (out / store.part_name(0)).unlink()
-    record = engine.run_chunk(study, 0, out, evaluator=evaluator)
+    record = chunk.run_chunk(study, 0, 0, 1000, out, evaluator)
     assert not record["skipped"] and (record["start"], record["stop"]) == (0, 1000)
-    manifest = engine.finalize(study, out)
-    assert manifest["complete"] and manifest["chunks_done"]["4"] == 1000
+    info = run_study(study, out, executor=InProcess(evaluator))
+    assert info["complete"] and info["computed"] == 0
+    assert store.read_manifest(out)["chunks_done"]["4"] == 1000
     pd.testing.assert_frame_equal(frame(out), reference_run[2], check_exact=True)
 
 
@@ -246,7 +263,7 @@ def test_failed_samples_are_kept_flagged_and_counted(study, evaluator, tmp_path,
     # failures are injected below the engine: sample_inputs is wrapped to give sample 17 a
     # negative cab mass (M not positive definite) and sample 1203 a NaN tyre stiffness (M is
     # fine, the eigensolve of K is not). Both must be kept, flagged and counted.
-    real = jaxvib.sampling.sample_inputs
+    real = chunk.sample
 
     def injected(st, start, stop):
         x = {k: v.copy() for k, v in real(st, start, stop).items()}
@@ -256,9 +273,9 @@ def test_failed_samples_are_kept_flagged_and_counted(study, evaluator, tmp_path,
             x["K_t"][1203 - start] = np.nan
         return x
 
-    monkeypatch.setattr(jaxvib.sampling, "sample_inputs", injected)
+    monkeypatch.setattr(chunk, "sample", injected)
     small = study.replace(n_samples=2000)
-    info = engine.run_study(small, tmp_path / "bad", progress=False, evaluator=evaluator)
+    info = run_study(small, tmp_path / "bad", executor=InProcess(evaluator))
     assert info["failed"] == 2
     df = frame(tmp_path / "bad")
     assert len(df) == 2000
@@ -269,6 +286,7 @@ def test_failed_samples_are_kept_flagged_and_counted(study, evaluator, tmp_path,
     summary = summarize_directory(tmp_path / "bad")
     assert summary["n"] == 2000 and summary["failed"] == 2
     assert summary["status_counts"] == {"mass_not_pd": 1, "ok": 1998, "solve_failed": 1}
+    assert summary["excluded"] == {"mass_not_pd": 1, "solve_failed": 1}
     ok = df["status"] == "ok"
     assert summary["mlrf_mean_hz"] == pytest.approx(df.loc[ok, "mlrf_hz"].mean(), rel=1e-12)
 
@@ -278,10 +296,10 @@ def test_gradients_match_central_differences():
         STUDY_TEXT.replace("gradients = false", "gradients = true").replace(
             "chunk_size = 1000", "chunk_size = 16"
         ),
-        source="test_engine.py",
+        source="test_driver.py",
     )
     ev = BatchEvaluator(study)
-    x0 = {k: v[:1] for k, v in jaxvib.sampling.sample_inputs(study, 0, 1).items()}
+    x0 = {k: v[:1] for k, v in chunk.sample(study, 0, 1).items()}
     rows = [dict((k, float(v[0])) for k, v in x0.items())]
     steps = {}
     for name in study.varied_names:

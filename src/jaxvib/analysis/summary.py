@@ -1,0 +1,89 @@
+"""Summary statistics of a study's MLRF distribution: pure functions of arrays.
+
+Only ``ok`` rows enter a statistic; every other status (``unstable``, ``ambiguous``,
+``no_mode``, ``solve_failed``, ``mass_not_pd``) is counted in ``excluded`` by name.
+P(MLRF < x) is the fraction of ok samples below x with a Wilson score interval
+(``scipy.stats.binomtest(...).proportion_ci(method="wilson")``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+QUANTILES = (0.01, 0.05, 0.50, 0.95, 0.99)
+
+
+def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval for a binomial proportion k/n; (nan, nan) if n = 0."""
+    from scipy.stats import binomtest
+
+    if n <= 0:
+        return (math.nan, math.nan)
+    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=confidence, method="wilson")
+    return (float(ci.low), float(ci.high))
+
+
+def check_threshold(below: float | None) -> None:
+    """Refuse a non-finite P(MLRF < x) threshold (``--below nan`` is not a question)."""
+    if below is not None and not math.isfinite(below):
+        raise ValueError(f"--below must be a finite frequency in Hz; got {below}")
+
+
+def mlrf_summary(
+    mlrf_hz: np.ndarray,
+    status: Sequence[str] | np.ndarray,
+    *,
+    below: float | None = None,
+    confidence: float = 0.95,
+    quantiles: Sequence[float] = QUANTILES,
+) -> dict:
+    """N, counts by status, MLRF mean/sd/min/max/quantiles (Hz) of the ok rows, and
+    optionally P(MLRF < below) with its Wilson interval.
+
+    ``mlrf_hz`` (n,) Hz; ``status`` (n,) status labels. An ``ok`` row whose MLRF is not a
+    positive finite number is not trusted either: it is counted as ``ok_not_finite``. The
+    sd is the sample sd (ddof=1); quantiles use numpy's default (linear) interpolation.
+    """
+    check_threshold(below)
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1); got {confidence}")
+    mlrf = np.asarray(mlrf_hz, dtype=np.float64)
+    status = np.asarray(status, dtype=object).astype(str)
+    is_ok = status == "ok"
+    good = is_ok & np.isfinite(mlrf) & (mlrf > 0)
+    values = mlrf[good]
+    names, counts = np.unique(status, return_counts=True)
+    by_status = {str(k): int(c) for k, c in zip(names, counts, strict=True)}
+    excluded = {k: c for k, c in by_status.items() if k != "ok"}
+    if int(np.count_nonzero(is_ok & ~good)):
+        excluded["ok_not_finite"] = int(np.count_nonzero(is_ok & ~good))
+    out = {
+        "n": int(mlrf.size),
+        "n_ok": int(values.size),
+        "failed": int(mlrf.size - values.size),
+        "status_counts": by_status,
+        "excluded": excluded,
+        "mlrf_mean_hz": float(values.mean()) if values.size else math.nan,
+        "mlrf_sd_hz": float(values.std(ddof=1)) if values.size > 1 else math.nan,
+        "mlrf_min_hz": float(values.min()) if values.size else math.nan,
+        "mlrf_max_hz": float(values.max()) if values.size else math.nan,
+        "mlrf_quantiles_hz": {
+            f"{q:g}": (float(np.quantile(values, q)) if values.size else math.nan)
+            for q in quantiles
+        },
+    }
+    if below is not None:
+        k = int(np.count_nonzero(values < below))
+        lo, hi = wilson_interval(k, values.size, confidence)
+        out["below"] = {
+            "x_hz": float(below),
+            "count": k,
+            "p": k / values.size if values.size else math.nan,
+            "ci": [lo, hi],
+            "confidence": confidence,
+            "method": "wilson",
+        }
+    return out

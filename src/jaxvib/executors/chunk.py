@@ -1,0 +1,56 @@
+"""One chunk's work, the same in every executor: sample by global id, evaluate, build rows."""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+from jaxvib import store
+from jaxvib.store.schema import count_not_ok, rows_table
+
+# One XLA thread per worker process (Eigen's intra-op pool off): the parallelism comes from
+# the processes; measured as fast as or faster than XLA's default threads with two workers
+# on 2 cores, which oversubscribe them (benchmarks/workers.py).
+WORKER_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+
+
+def cpu_cores() -> int:
+    """CPU cores this process may run on (its affinity mask; all cores where unknown)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - platforms without affinity masks
+        return os.cpu_count() or 1
+
+
+def sample(study, start: int, stop: int) -> dict:
+    """The study's inputs for global sample ids ``start..stop-1``."""
+    if hasattr(study, "sample_inputs"):
+        return study.sample_inputs(start, stop)
+    from jaxvib.sampling import sample_inputs  # until the study owner adds Study.sample_inputs
+
+    return sample_inputs(study, start, stop)
+
+
+def compute_chunk(study, start: int, stop: int, evaluator):
+    """(Arrow table, samples not ok) of the rows ``start..stop-1``."""
+    inputs = sample(study, start, stop)
+    outputs = evaluator(inputs)
+    return rows_table(study, start, inputs, outputs), count_not_ok(outputs)
+
+
+def run_chunk(study, chunk: int, start: int, stop: int, out_dir: Path, evaluator) -> dict:
+    """Compute and write one chunk's part (keeps a valid existing part: idempotent)."""
+    out_dir = Path(out_dir)
+    t0 = time.perf_counter()
+    record = {"chunk": chunk, "start": start, "stop": stop, "rows": stop - start}
+    path = out_dir / store.part_name(chunk)
+    if path.exists() and store.part_is_whole(path, study, chunk, start, stop):
+        cols = store.result_columns(study)
+        if store.check_part(path, study, chunk, start, stop, cols) is None:
+            failed = store.count_failed(path)
+            return {**record, "failed": failed, "skipped": True, "seconds": 0.0, "pid": os.getpid()}
+    table, failed = compute_chunk(study, start, stop, evaluator)
+    store.write_part(out_dir, chunk, table, store.part_metadata(study, chunk, start, stop))
+    seconds = time.perf_counter() - t0
+    return {**record, "failed": failed, "skipped": False, "seconds": seconds, "pid": os.getpid()}

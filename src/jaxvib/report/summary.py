@@ -1,0 +1,104 @@
+"""The summary of a results directory for a person: text lines and a histogram PNG.
+
+Reads through the verified reader (:func:`jaxvib.store.load_results`), so a damaged part is
+named (an error, or with ``on_damage="exclude"`` a warning and ``complete: false``) and
+missing parts make ``complete: false``.
+"""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from jaxvib.analysis.summary import check_threshold, mlrf_summary
+
+
+def histogram_png(mlrf_hz: np.ndarray, path: Path, *, bins: int = 60, title: str = "") -> Path:
+    """Write a histogram of the given MLRF values (Hz; non-finite ones dropped) as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    values = np.asarray(mlrf_hz, dtype=np.float64)
+    values = values[np.isfinite(values)]
+    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
+    ax.hist(values, bins=bins, color="#4477aa", edgecolor="white", linewidth=0.4)
+    ax.set_xlabel("MLRF (Hz)")
+    ax.set_ylabel("samples")
+    ax.set_title(title or f"MLRF distribution, {values.size} ok samples")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def summarize_directory(
+    out_dir: Path,
+    *,
+    below: float | None = None,
+    confidence: float = 0.95,
+    hist: Path | None = None,
+    on_damage: str = "raise",
+) -> dict:
+    """:func:`mlrf_summary` of a results directory, with ``complete``, ``damaged_parts``,
+    ``missing_chunks`` and ``warnings`` from the verified read."""
+    from jaxvib.store import load_results
+
+    check_threshold(below)
+    with warnings.catch_warnings(record=True):
+        warnings.simplefilter("always")
+        res = load_results(out_dir, ["mlrf_hz", "status"], on_damage=on_damage)
+    frame = res.frame
+    out = {"directory": str(out_dir)}
+    if res.manifest is not None:
+        out["study_hash"] = res.manifest.get("study_hash")
+    out["n_samples_planned"] = res.n_planned
+    out["complete"] = res.complete
+    out["damaged_parts"] = res.damaged
+    out["missing_chunks"] = res.missing
+    out["warnings"] = res.warnings
+    status = frame["status"].astype(str).to_numpy()
+    mlrf = frame["mlrf_hz"].to_numpy(dtype=np.float64, na_value=np.nan)
+    out.update(mlrf_summary(mlrf, status, below=below, confidence=confidence))
+    if hist is not None:
+        ok = (status == "ok") & np.isfinite(mlrf) & (mlrf > 0)
+        out["histogram"] = str(histogram_png(mlrf[ok], hist))
+    return out
+
+
+def format_summary(summary: dict) -> str:
+    """The summary as a few readable lines."""
+    excluded = summary.get("excluded", {})
+    lines = [
+        f"results: {summary.get('directory', '')}",
+        f"N = {summary['n']}  ok = {summary['n_ok']}  excluded = {summary['failed']}"
+        + ("  (" + ", ".join(f"{k}: {v}" for k, v in excluded.items()) + ")" if excluded else ""),
+        f"MLRF mean = {summary['mlrf_mean_hz']:.4f} Hz  sd = {summary['mlrf_sd_hz']:.4f} Hz  "
+        f"min = {summary['mlrf_min_hz']:.4f}  max = {summary['mlrf_max_hz']:.4f}  "
+        f"(ok rows only)",
+        "quantiles (Hz): "
+        + "  ".join(
+            f"{float(q) * 100:g}%: {v:.4f}" for q, v in summary["mlrf_quantiles_hz"].items()
+        ),
+    ]
+    if "below" in summary:
+        b = summary["below"]
+        lines.append(
+            f"P(MLRF < {b['x_hz']:g} Hz) = {b['p']:.4f}  ({b['count']}/{summary['n_ok']}; "
+            f"{b['confidence'] * 100:g}% Wilson CI [{b['ci'][0]:.4f}, {b['ci'][1]:.4f}])"
+        )
+    for line in summary.get("warnings", []):
+        lines.append(f"WARNING: {line}")
+    if summary.get("complete") is False:
+        lines.append(
+            f"note: incomplete results ({summary['n']} of {summary.get('n_samples_planned')}"
+            " planned samples read): complete = false"
+        )
+    if "histogram" in summary:
+        lines.append(f"histogram: {summary['histogram']}")
+    return "\n".join(lines)

@@ -1,0 +1,56 @@
+"""Names in a results directory ``DIR``.
+
+``DIR`` holds the Parquet parts and one ``_jaxvib/`` folder for the run's own state::
+
+    part-000000.parquet ...        one per chunk, rows sample_id start..stop-1
+    .part-000003.parquet.H.P.R.tmp a part being written by PID P on host H (renamed when whole)
+    _jaxvib/manifest.parquet       zero rows of the row schema; its key-value metadata holds
+                                   the manifest (JSON: study hash, chunks done, writer) and
+                                   the study TOML that made the run (output_dir: this DIR)
+    _jaxvib/lock                   the writer lock (flock; always empty)
+    _jaxvib/bad/                   parts found damaged, set aside (never deleted)
+
+Why a Parquet manifest: polars walks a directory recursively and refuses one holding any
+non-empty file whose extension is not ``.parquet`` ("directory contained paths with
+different file extensions", polars 2.2), while pyarrow.dataset (and so pandas) skip names
+starting with ``_``. A zero-row file of the same schema, and an empty lock file (polars
+skips empty files), keep ``pl.read_parquet(DIR)`` and ``pd.read_parquet(DIR)`` equal.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+RUN_DIR = "_jaxvib"
+MANIFEST_NAME = f"{RUN_DIR}/manifest.parquet"
+BAD_DIR = f"{RUN_DIR}/bad"
+PART_RE = re.compile(r"^part-(\d{6})\.parquet$")
+
+
+class StoreError(ValueError):
+    """A results directory that cannot be used or read; the message says which and why."""
+
+
+def part_name(chunk: int) -> str:
+    """File name of chunk ``chunk``'s part: ``part-000042.parquet``."""
+    return f"part-{chunk:06d}.parquet"
+
+
+def part_files(out_dir: Path) -> dict[int, Path]:
+    """chunk id -> path of every ``part-NNNNNN.parquet`` in ``out_dir`` (sorted)."""
+    found = {}
+    out_dir = Path(out_dir)
+    if not out_dir.is_dir():
+        return {}
+    for path in out_dir.iterdir():
+        match = PART_RE.match(path.name)
+        if match:
+            found[int(match.group(1))] = path
+    return dict(sorted(found.items()))
+
+
+def plan_chunks(n_samples: int, chunk_size: int) -> list[tuple[int, int, int]]:
+    """(chunk id, start, stop) for every chunk; the last may be shorter."""
+    n, size = int(n_samples), int(chunk_size)
+    return [(c, lo, min(lo + size, n)) for c, lo in enumerate(range(0, n, size))]

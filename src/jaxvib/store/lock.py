@@ -1,0 +1,90 @@
+"""One writer per results directory: an exclusive ``flock`` on ``DIR/_jaxvib/lock``.
+
+Hand-written (a dozen lines) because the stdlib has no named, holder-reporting file lock and
+``filelock`` would be a new dependency for the same ``fcntl.flock`` call. The holder writes
+its PID, host and start time into the file, so a refused run names who holds it; the kernel
+drops the lock when the holder's process dies (kill -9 included), so no stale lock remains.
+Worker processes of the holder (a process pool, Dask workers) write parts under it without
+taking it.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import socket
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+from jaxvib.store.layout import RUN_DIR, StoreError
+
+LOCK_NAME = "lock"
+
+
+class LockedError(StoreError):
+    """Another run holds the directory's lock; the message names its PID and host."""
+
+
+def _holder(fd: int) -> str:
+    try:
+        os.lseek(fd, 0, os.SEEK_SET)
+        info = json.loads(os.read(fd, 4096) or b"{}")
+        return f"PID {info['pid']} on host {info['host']} (since {info['started']})"
+    except (OSError, ValueError, KeyError):
+        return "another process (no holder recorded)"
+
+
+class RunLock:
+    """``with RunLock(out_dir, wait=False):`` hold the directory's writer lock.
+
+    ``wait=False`` refuses at once with :class:`LockedError` if it is held; ``wait=True``
+    waits for it (at most ``timeout`` s when given). Creates ``DIR/_jaxvib/``.
+    """
+
+    def __init__(self, out_dir: Path, *, wait: bool = False, timeout: float | None = None):
+        self.path = Path(out_dir) / RUN_DIR / LOCK_NAME
+        self.wait, self.timeout = wait, timeout
+        self.fd: int | None = None
+
+    def acquire(self) -> RunLock:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o644)
+        deadline = None if self.timeout is None else time.monotonic() + self.timeout
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if not self.wait or (deadline is not None and time.monotonic() > deadline):
+                    who = _holder(fd)
+                    os.close(fd)
+                    waited = " after waiting" if self.wait else ""
+                    raise LockedError(
+                        f"{self.path.parents[1]}: another jaxvib run writes here{waited}: "
+                        f"{who}; wait for it (--wait) or use another --out directory"
+                    ) from None
+                time.sleep(0.2)
+        info = {
+            "pid": os.getpid(),
+            "host": socket.gethostname(),
+            "started": datetime.now(UTC).isoformat(timespec="seconds"),
+        }
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, json.dumps(info).encode(), 0)
+        self.fd = fd
+        return self
+
+    def release(self) -> None:
+        if self.fd is not None:
+            os.ftruncate(self.fd, 0)
+            fcntl.flock(self.fd, fcntl.LOCK_UN)
+            os.close(self.fd)
+            self.fd = None
+
+    def __enter__(self) -> RunLock:
+        return self.acquire()
+
+    def __exit__(self, *exc) -> None:
+        self.release()

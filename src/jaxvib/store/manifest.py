@@ -1,0 +1,131 @@
+"""The manifest of a results directory: ``DIR/_jaxvib/manifest.parquet``.
+
+A zero-row Parquet file of the run's row schema (see :mod:`jaxvib.store.layout` for why
+not JSON beside the parts) whose key-value metadata holds ``jaxvib.manifest`` (JSON: study
+hash, the hashes it grew from, n_samples, chunk_size, chunks done, complete, version,
+created/updated, the writer's PID and host) and ``jaxvib.study`` (the study's TOML, with
+``output_dir`` set to the directory itself). A missing or damaged manifest is rebuilt from
+the parts, whose metadata carry the study hash (:func:`rebuild_from_parts`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+from collections import Counter
+from datetime import UTC, datetime
+from pathlib import Path
+
+import pyarrow.parquet as pq
+
+from jaxvib.store.atomic import write_table
+from jaxvib.store.layout import MANIFEST_NAME, StoreError, part_files
+from jaxvib.store.parts import _version, part_footer
+from jaxvib.store.schema import result_schema
+
+MANIFEST_KEY = "jaxvib.manifest"
+STUDY_KEY = "jaxvib.study"
+
+
+def _now() -> str:
+    return datetime.now(UTC).isoformat(timespec="seconds")
+
+
+def study_for_directory(study, out_dir: Path):
+    """The study as run into ``out_dir``: its ``output_dir`` is that directory."""
+    if str(study.output_dir) == str(out_dir):
+        return study
+    return study.replace(output_dir=str(out_dir))
+
+
+def write_manifest(
+    out_dir: Path,
+    study,
+    chunks: dict[int, int],
+    *,
+    n_chunks: int,
+    created: str | None = None,
+    grown_from: list[str] | tuple = (),
+) -> dict:
+    """Write the manifest atomically; ``chunks`` maps each chunk done to its row count."""
+    import pyarrow as pa
+
+    out_dir = Path(out_dir)
+    manifest = {
+        "study_hash": study.content_hash(),
+        "grown_from": list(grown_from),
+        "n_samples": int(study.n_samples),
+        "chunk_size": int(study.chunk_size),
+        "n_chunks": int(n_chunks),
+        "chunks_done": {str(c): int(r) for c, r in sorted(chunks.items())},
+        "complete": len(chunks) == n_chunks,
+        "jaxvib_version": _version(),
+        "created": created or _now(),
+        "updated": _now(),
+        "writer": {"pid": os.getpid(), "host": socket.gethostname()},
+    }
+    text = study_for_directory(study, out_dir).to_toml()
+    schema = result_schema(study)
+    table = pa.Table.from_batches([], schema=schema)
+    (out_dir / MANIFEST_NAME).parent.mkdir(parents=True, exist_ok=True)
+    write_table(
+        out_dir / MANIFEST_NAME, table, {MANIFEST_KEY: json.dumps(manifest), STUDY_KEY: text}
+    )
+    return manifest
+
+
+def _metadata(out_dir: Path) -> dict[str, str] | None:
+    path = Path(out_dir) / MANIFEST_NAME
+    if not path.exists():
+        return None
+    raw = pq.read_schema(path).metadata or {}
+    return {k.decode(): v.decode() for k, v in raw.items()}
+
+
+def read_manifest(out_dir: Path) -> dict | None:
+    """The directory's manifest; None if it has none; :class:`StoreError` if it is damaged."""
+    path = Path(out_dir) / MANIFEST_NAME
+    try:
+        meta = _metadata(out_dir)
+        if meta is None:
+            return None
+        manifest = json.loads(meta[MANIFEST_KEY])
+        if not isinstance(manifest, dict) or "study_hash" not in manifest:
+            raise ValueError("no study_hash")
+        return manifest
+    except (OSError, ValueError, KeyError) as exc:
+        raise StoreError(f"{path}: damaged manifest ({type(exc).__name__}: {exc})") from None
+    except Exception as exc:  # noqa: BLE001 - pyarrow raises its own errors on garbage
+        raise StoreError(f"{path}: damaged manifest ({type(exc).__name__}: {exc})") from None
+
+
+def read_study_text(out_dir: Path) -> str | None:
+    """The TOML of the study that made the run (None without a readable manifest)."""
+    try:
+        meta = _metadata(out_dir)
+    except Exception:  # noqa: BLE001
+        return None
+    return None if meta is None else meta.get(STUDY_KEY)
+
+
+def rebuild_from_parts(out_dir: Path) -> dict | None:
+    """A manifest-like record from the parts' footers: the study hash most parts carry,
+    the chunks done and their rows; None if there are no readable parts."""
+    hashes: Counter = Counter()
+    done: dict[str, int] = {}
+    for chunk, path in part_files(out_dir).items():
+        footer = part_footer(path)
+        if footer is None or "study_hash" not in footer[0]:
+            continue
+        hashes[footer[0]["study_hash"]] += 1
+        done[str(chunk)] = footer[1]
+    if not hashes:
+        return None
+    (digest, _), *others = hashes.most_common()
+    return {
+        "study_hash": digest,
+        "other_hashes": [h for h, _ in others],
+        "chunks_done": done,
+        "rebuilt": True,
+    }

@@ -1,0 +1,130 @@
+"""Verified reads of a results directory: page checksums, part metadata, completeness.
+
+Every part is read whole with Parquet page checksums verified and its metadata checked
+against the manifest (study hash, chunk bounds, rows, columns, sample ids). A damaged part is
+named: ``on_damage="raise"`` raises :class:`DamagedError`; ``"exclude"`` leaves it out with
+a loud warning and the result is not complete. Missing parts make it not complete, with a
+warning. (A plain ``pd.read_parquet(DIR)`` verifies none of this.)
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from jaxvib.store.layout import MANIFEST_NAME, StoreError, part_files, plan_chunks
+from jaxvib.store.manifest import read_manifest, rebuild_from_parts
+from jaxvib.store.parts import part_footer, verify_part
+
+
+class DamagedError(StoreError):
+    """One or more parts failed verification; the message names each."""
+
+
+class ResultsWarning(UserWarning):
+    """Results read with parts missing or excluded."""
+
+
+@dataclass
+class Results:
+    """Rows read from a directory, with what the verification found."""
+
+    frame: object  # pandas DataFrame sorted by sample_id
+    complete: bool
+    n_planned: int | None
+    damaged: list[str] = field(default_factory=list)  # "part-...: why"
+    missing: list[int] = field(default_factory=list)  # chunk ids without a part
+    warnings: list[str] = field(default_factory=list)
+    manifest: dict | None = None
+
+
+def load_results(out_dir: Path, columns: list[str] | None = None, *, on_damage: str = "raise"):
+    """Verified :class:`Results` of ``out_dir`` (see the module doc)."""
+    if on_damage not in ("raise", "exclude"):
+        raise ValueError(f"on_damage must be 'raise' or 'exclude'; got {on_damage!r}")
+    out_dir = Path(out_dir)
+    parts = part_files(out_dir)
+    if not parts:
+        raise StoreError(f"{out_dir}: no result parts (part-*.parquet) found")
+    notes: list[str] = []
+    try:
+        manifest = read_manifest(out_dir)
+    except StoreError as exc:
+        manifest = None
+        notes.append(str(exc))
+    if manifest is not None:
+        hashes = {manifest["study_hash"], *manifest.get("grown_from", [])}
+        plan = plan_chunks(manifest["n_samples"], manifest["chunk_size"])
+        expected = pq.read_schema(out_dir / MANIFEST_NAME).names
+    else:
+        rebuilt = rebuild_from_parts(out_dir)
+        hashes = {rebuilt["study_hash"]} if rebuilt else set()
+        plan, expected = None, None
+        notes.append(f"{out_dir}: no readable manifest; completeness is unknown")
+    bounds = {c: (lo, hi) for c, lo, hi in plan} if plan else {}
+    tables, damaged, reference = [], [], None
+    for chunk, path in parts.items():
+        if plan is not None and chunk not in bounds:
+            damaged.append(f"{path.name}: chunk {chunk} is not in the study's plan")
+            continue
+        if plan is None:
+            meta = (part_footer(path) or ({}, 0))[0]
+            lo, hi = int(meta.get("start", -1)), int(meta.get("stop", -1))
+        else:
+            lo, hi = bounds[chunk]
+        names = expected or (reference.column_names if reference is not None else None)
+        table, problem = verify_part(
+            path,
+            hashes=hashes,
+            chunk=chunk,
+            start=lo,
+            stop=hi,
+            columns=names if names is not None else _columns_of(path),
+        )
+        if problem is not None:
+            damaged.append(f"{path.name}: {problem}")
+            continue
+        reference = reference or table
+        tables.append(table.select(columns) if columns else table)
+    if damaged and on_damage == "raise":
+        raise DamagedError(
+            f"{out_dir}: {len(damaged)} damaged part(s): "
+            + "; ".join(damaged)
+            + " (run the study again on this directory to set them aside and recompute them)"
+        )
+    missing = sorted(set(bounds) - set(parts)) if plan is not None else []
+    for line in damaged:
+        notes.append(f"EXCLUDED damaged part {line}")
+    if missing:
+        notes.append(
+            f"{out_dir}: {len(missing)} of {len(plan)} part(s) missing: chunks {missing[:10]}"
+        )
+    for line in notes:
+        warnings.warn(line, ResultsWarning, stacklevel=2)
+    if not tables:
+        raise StoreError(f"{out_dir}: no part passed verification ({'; '.join(damaged)})")
+    table = pa.concat_tables(
+        [t.replace_schema_metadata(None) for t in tables], promote_options="permissive"
+    )
+    frame = table.to_pandas()
+    if "sample_id" in frame:
+        frame = frame.sort_values("sample_id", kind="stable").reset_index(drop=True)
+    complete = plan is not None and not damaged and not missing
+    n_planned = manifest["n_samples"] if manifest is not None else None
+    return Results(frame, complete, n_planned, damaged, missing, notes, manifest)
+
+
+def _columns_of(path: Path) -> list[str]:
+    try:
+        return pq.read_schema(path).names
+    except Exception:  # noqa: BLE001 - verify_part reports the unreadable file
+        return []
+
+
+def read_results(out_dir: Path, columns: list[str] | None = None, *, on_damage: str = "raise"):
+    """All verified rows of a results directory as a pandas DataFrame sorted by sample_id."""
+    return load_results(out_dir, columns, on_damage=on_damage).frame

@@ -1,0 +1,174 @@
+"""Open a results directory for a run: check everything, then lock, then scan and repair.
+
+Order matters (issue 10.3): every check that can refuse the run is made before anything is
+written; then the writer lock is taken and the checks are made again under it; only then are
+dead temporaries removed, damaged parts set aside and the manifest written.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from jaxvib.store.layout import PART_RE, RUN_DIR, StoreError, part_files, plan_chunks
+from jaxvib.store.lock import RunLock
+from jaxvib.store.manifest import read_manifest, rebuild_from_parts, write_manifest
+from jaxvib.store.parts import check_part, part_footer, remove_temporaries, set_aside
+from jaxvib.store.schema import result_columns
+
+
+@dataclass
+class Prepared:
+    """A directory opened for a run (holding its lock until :meth:`close`)."""
+
+    out_dir: Path
+    plan: list[tuple[int, int, int]]
+    done: dict[int, int]  # chunk -> rows of each valid part
+    missing: list[tuple[int, int, int]]  # (chunk, start, stop) still to compute
+    problems: list[str] = field(default_factory=list)
+    removed: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    created: str | None = None
+    grown_from: list[str] = field(default_factory=list)
+    lock: RunLock | None = None
+
+    def close(self) -> None:
+        if self.lock is not None:
+            self.lock.release()
+            self.lock = None
+
+
+def _prefix_stable(study) -> bool:
+    stable = getattr(study, "prefix_stable", None)
+    return bool(stable) if stable is not None else study.design != "lhs"
+
+
+def _check(study, out_dir: Path) -> tuple[dict | None, list[str], list[str]]:
+    """Read-only checks: (manifest or None, hashes the study grew from, notes); raises."""
+    if out_dir.exists() and not out_dir.is_dir():
+        raise StoreError(f"{out_dir}: exists and is not a directory")
+    if not out_dir.exists():
+        return None, [], []
+    notes: list[str] = []
+    try:
+        manifest = read_manifest(out_dir)
+    except StoreError as exc:
+        manifest = None
+        notes.append(f"{exc}; rebuilding it from the parts' metadata")
+    if manifest is None:
+        stray = [
+            p.name
+            for p in out_dir.iterdir()
+            if not p.name.startswith((".", "_")) and not PART_RE.match(p.name)
+        ]
+        if stray:
+            raise StoreError(
+                f"{out_dir} is not a jaxvib results directory (it holds {', '.join(stray[:5])});"
+                " use an empty or new --out directory"
+            )
+        rebuilt = rebuild_from_parts(out_dir)
+        if rebuilt is None:
+            return None, [], notes
+        if rebuilt["study_hash"] != study.content_hash() or rebuilt["other_hashes"]:
+            raise StoreError(
+                f"{out_dir} holds parts of a different study (hash "
+                f"{rebuilt['study_hash'][:12]}); this study has hash "
+                f"{study.content_hash()[:12]}; refusing to mix them: use another --out directory"
+            )
+        return None, [], notes
+    digest, old_hash = study.content_hash(), manifest.get("study_hash")
+    old_n, old_chunk = manifest.get("n_samples"), manifest.get("chunk_size")
+    lineage = list(manifest.get("grown_from", []))
+    if old_hash == digest and old_chunk == study.chunk_size:
+        return manifest, lineage, notes
+    if old_chunk == study.chunk_size and isinstance(old_n, int) and old_n < study.n_samples:
+        if study.replace(n_samples=old_n).content_hash() == old_hash:
+            if not _prefix_stable(study):
+                raise StoreError(
+                    f"{out_dir}: cannot grow this {study.design} study from {old_n} to "
+                    f"{study.n_samples} samples in place: its first {old_n} rows would change "
+                    "(LHS strata depend on n_samples); use another --out directory"
+                )
+            notes.append(f"growing the study from {old_n} to {study.n_samples} samples")
+            return manifest, [*lineage, old_hash], notes
+    raise StoreError(
+        f"{out_dir} holds a different study (hash {str(old_hash)[:12]}, n_samples {old_n}, "
+        f"chunk_size {old_chunk}); this study has hash {digest[:12]}, n_samples "
+        f"{study.n_samples}, chunk_size {study.chunk_size}; refusing to mix them: use another "
+        "--out directory"
+    )
+
+
+def _scan(study, out_dir: Path, plan, lineage: list[str]):
+    columns = result_columns(study)
+    bounds = {c: (lo, hi) for c, lo, hi in plan}
+    done, problems = {}, []
+    for chunk, path in part_files(out_dir).items():
+        if chunk not in bounds:
+            aside = set_aside(path)
+            problems.append(
+                f"{path.name}: chunk {chunk} is not in this study (set aside as {aside})"
+            )
+            continue
+        lo, hi = bounds[chunk]
+        footer = part_footer(path)
+        if footer is not None and footer[0].get("study_hash") in lineage:
+            if footer[0].get("stop") != str(hi):  # the old last chunk of a grown study
+                continue  # recomputed whole; the new part replaces it atomically
+        problem = check_part(path, study, chunk, lo, hi, columns, hashes=lineage)
+        if problem is None:
+            done[chunk] = hi - lo
+        else:
+            aside = set_aside(path)
+            problems.append(f"{path.name}: {problem}; set aside as {aside}, recomputing")
+    missing = [(c, lo, hi) for c, lo, hi in plan if c not in done]
+    return done, missing, problems
+
+
+def open_run(study, out_dir: Path, *, wait: bool = False, timeout: float | None = None) -> Prepared:
+    """Check, lock and prepare ``out_dir`` for ``study``; the caller closes the result."""
+    out_dir = Path(out_dir)
+    _check(study, out_dir)  # refuse before writing anything
+    out_dir.mkdir(parents=True, exist_ok=True)
+    lock = RunLock(out_dir, wait=wait, timeout=timeout).acquire()
+    try:
+        manifest, lineage, notes = _check(study, out_dir)  # again, now that we hold the lock
+        plan = plan_chunks(study.n_samples, study.chunk_size)
+        removed = remove_temporaries(out_dir)
+        done, missing, problems = _scan(study, out_dir, plan, lineage)
+        created = manifest.get("created") if manifest else None
+        write_manifest(
+            out_dir, study, done, n_chunks=len(plan), created=created, grown_from=lineage
+        )
+        return Prepared(
+            out_dir, plan, done, missing, problems, removed, notes, created, lineage, lock
+        )
+    except BaseException:
+        lock.release()
+        raise
+
+
+def finalize(study, prepared: Prepared, alive: set[int] = frozenset()) -> dict:
+    """Remove dead temporaries and write the manifest from the valid parts on disk."""
+    out_dir = prepared.out_dir
+    prepared.removed += remove_temporaries(out_dir, alive)
+    hashes = {study.content_hash(), *prepared.grown_from}
+    done = {}
+    for chunk, lo, hi in prepared.plan:
+        footer = part_footer(out_dir / f"part-{chunk:06d}.parquet")
+        if footer is None:
+            continue
+        meta, rows = footer
+        if meta.get("study_hash") in hashes and meta.get("stop") == str(hi) and rows == hi - lo:
+            done[chunk] = rows
+    return write_manifest(
+        out_dir,
+        study,
+        done,
+        n_chunks=len(prepared.plan),
+        created=prepared.created,
+        grown_from=prepared.grown_from,
+    )
+
+
+__all__ = ["Prepared", "RUN_DIR", "finalize", "open_run"]

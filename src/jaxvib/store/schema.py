@@ -1,0 +1,92 @@
+"""The Parquet row schema of a study's results and the Arrow table of one chunk.
+
+Columns, in order: ``sample_id`` int64, one float64 per varied input, ``mlrf_hz`` float64,
+``mlrf_mode`` int32, ``mlrf_label`` dictionary<string>, ``mlrf_frame_share``, ``mlrf_gap``
+float64, ``mlrf_cluster`` int8, ``mlrf_mac``, ``mlrf_mac_margin`` float64, ``f1_hz..fk_hz``
+float64, ``grad_<input>`` float64 (if gradients) and ``status`` dictionary<string> (the
+:class:`~jaxvib.store.status.Status` label). A NaN from the evaluator is written as a null.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+import pyarrow as pa
+
+from jaxvib.store.status import STATUS_NAMES
+
+# The selected mode's diagnostics (evaluator keys = column names) and their Arrow types.
+MLRF_DETAILS: tuple[tuple[str, pa.DataType], ...] = (
+    ("mlrf_frame_share", pa.float64()),
+    ("mlrf_gap", pa.float64()),
+    ("mlrf_cluster", pa.int8()),
+    ("mlrf_mac", pa.float64()),
+    ("mlrf_mac_margin", pa.float64()),
+)
+_LABELS = pa.dictionary(pa.int32(), pa.string())
+
+
+def result_schema(study) -> pa.Schema:
+    """The Arrow schema of ``study``'s rows (no key-value metadata)."""
+    fields = [pa.field("sample_id", pa.int64(), nullable=False)]
+    fields += [pa.field(name, pa.float64()) for name in study.varied_names]
+    fields += [
+        pa.field("mlrf_hz", pa.float64()),
+        pa.field("mlrf_mode", pa.int32()),
+        pa.field("mlrf_label", _LABELS),
+    ]
+    fields += [pa.field(name, kind) for name, kind in MLRF_DETAILS]
+    fields += [pa.field(f"f{j + 1}_hz", pa.float64()) for j in range(study.n_frequencies)]
+    if study.gradients:
+        fields += [pa.field(f"grad_{name}", pa.float64()) for name in study.varied_names]
+    fields.append(pa.field("status", _LABELS))
+    return pa.schema(fields)
+
+
+def result_columns(study) -> list[str]:
+    """The Parquet column names of a study's rows, in order."""
+    return result_schema(study).names
+
+
+def _floats(values) -> pa.Array:
+    return pa.array(np.asarray(values, dtype=np.float64), type=pa.float64(), from_pandas=True)
+
+
+def rows_table(study, start: int, inputs: Mapping, outputs: Mapping) -> pa.Table:
+    """One chunk's rows (sample ids ``start..``) from the evaluator's ``outputs``.
+
+    A diagnostic key of :data:`MLRF_DETAILS` that the evaluator does not return is written
+    as an all-null column (unknown, never a made-up value).
+    """
+    n = len(outputs["mlrf_hz"])
+    schema = result_schema(study)
+    cols: dict[str, pa.Array] = {"sample_id": pa.array(np.arange(start, start + n, dtype=np.int64))}
+    for name in study.varied_names:
+        cols[name] = _floats(inputs[name])
+    cols["mlrf_hz"] = _floats(outputs["mlrf_hz"])
+    cols["mlrf_mode"] = pa.array(np.asarray(outputs["mlrf_mode"]).astype(np.int32))
+    labels = pa.array(np.asarray(outputs["mlrf_label"], dtype=object), type=pa.string())
+    cols["mlrf_label"] = labels.dictionary_encode()
+    for name, kind in MLRF_DETAILS:
+        if name not in outputs:
+            cols[name] = pa.nulls(n, type=kind)
+        elif kind == pa.float64():
+            cols[name] = _floats(outputs[name])
+        else:
+            cols[name] = pa.array(np.asarray(outputs[name]).astype(np.int8))
+    freqs = np.asarray(outputs["frequencies_hz"], dtype=np.float64)
+    for j in range(study.n_frequencies):
+        cols[f"f{j + 1}_hz"] = _floats(freqs[:, j])
+    if study.gradients:
+        for name in study.varied_names:
+            cols[f"grad_{name}"] = _floats(outputs[f"grad_{name}"])
+    names = np.array([STATUS_NAMES[s] for s in range(max(STATUS_NAMES) + 1)], dtype=object)
+    status = pa.array(names[np.asarray(outputs["status"]).astype(np.int64)], type=pa.string())
+    cols["status"] = status.dictionary_encode()
+    return pa.table([cols[f.name] for f in schema], schema=schema)
+
+
+def count_not_ok(outputs: Mapping) -> int:
+    """Samples of an evaluator output whose status is not ``ok``."""
+    return int(np.count_nonzero(np.asarray(outputs["status"]) != 0))
