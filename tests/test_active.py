@@ -175,3 +175,26 @@ def test_cli_analyse_a_real_run(tmp_path):
     assert data["n_used"] + sum(data["excluded"].values()) >= 1024
     assert (tmp_path / "run_analysis" / "active.png").stat().st_size > 0
     assert not (run / "active.parquet").exists()  # nothing written into the run directory
+
+
+def test_correlated_inputs_use_the_independent_nataf_coordinates():
+    """f = sin(b . u), u the independent normals of the copula: w1 = b / |b| in u-space."""
+    from jaxvib.analysis.reliability_transform import NatafTransform
+
+    study = parse_study_text(STUDY + '[correlation]\n"K_t,m_dv" = 0.7\n', source="test")
+    t = NatafTransform.from_study(study)
+    b = np.array([0.3, 0.9, -0.2])
+    u = np.random.default_rng(2).standard_normal((3000, 3))
+    x = t.x_of_u(u)
+    grad_u = np.cos(u @ b)[:, None] * b
+    # grad_u = (D L)^T grad_x, D = diag(dx/dz): solve for the stored grad_x
+    dxdz = t.jacobian_diag(t.z_of_u(u), x)
+    grad_x = np.linalg.solve(t.chol.T, grad_u.T).T / dxdz
+    frame = pd.DataFrame({n: x[:, j] for j, n in enumerate(study.varied_names)})
+    for j, n in enumerate(study.varied_names):
+        frame[f"grad_{n}"] = grad_x[:, j]
+    frame["mlrf_hz"] = 10 + np.sin(u @ b)
+    frame["status"] = "ok"
+    res = analyse_frame(frame, study, n_boot=20)
+    assert res.active.scaling == ("nataf u",) * 3
+    np.testing.assert_allclose(res.active.w1, b / np.linalg.norm(b), atol=1e-8)

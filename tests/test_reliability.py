@@ -269,3 +269,50 @@ def test_cli_reliability_json_and_files(tmp_path):
     assert (out / "reliability.png").stat().st_size > 0
     total = 2000 + row["form"]["solver_calls"] + 500
     assert data["solver_calls"] == total
+
+
+def test_correlated_lognormal_product_is_exact_through_the_nataf_map():
+    """Gaussian copula rho on two lognormals: ln(x1 x2) ~ N(ln m1 m2, s1^2 + s2^2 + 2 rho s1 s2)."""
+    m1, s1, m2, s2, c, rho = 2.0, 0.3, 5.0, 0.2, 25.0, 0.6
+    r = np.array([[1.0, rho], [rho, 1.0]])
+    vps = [_vp("a", "lognormal", median=m1, sigma=s1), _vp("b", "lognormal", median=m2, sigma=s2)]
+    t = NatafTransform.from_inputs(vps, r)
+
+    def fn(u):
+        x = t.x_of_u(u)
+        return c - x[:, 0] * x[:, 1], t.grad_u(u, -np.column_stack([x[:, 1], x[:, 0]]))
+
+    beta = (math.log(c) - math.log(m1 * m2)) / math.sqrt(s1**2 + s2**2 + 2 * rho * s1 * s2)
+    res = form_ihlrf(_counted(fn), 2)
+    gnorm = np.linalg.norm(fn(res.u_star[None, :])[1])
+    assert res.converged and abs(res.beta - beta) <= abs(res.g_star) / gnorm + 64 * EPS * beta
+    imp = importance_sampling(_counted(fn), res.u_star, 4000, seed=9)
+    assert abs(imp.p - special.ndtr(-beta)) <= 4.5 * imp.se
+
+
+def test_study_correlation_is_used_by_the_problem():
+    """The problem's transform takes study.correlation (no solve: a stub evaluator)."""
+    from jaxvib.study import parse_study_text
+
+    text = HOWITZER_STUDY + '[correlation]\n"K_t,m_dv" = 0.5\n'
+    study = parse_study_text(text, source="test")
+
+    class Stub:
+        batch = 64
+
+        def __call__(self, x):  # MLRF = K_t / 1e4 + m_dv / 100 (a linear response)
+            n = len(x["K_t"])
+            return {
+                "mlrf_hz": x["K_t"] / 1e4 + x["m_dv"] / 100.0,
+                "status": np.zeros(n, dtype=np.int8),
+                "grad_K_t": np.full(n, 1e-4),
+                "grad_m_dv": np.full(n, 1e-2),
+            }
+
+    prob = ReliabilityProblem(study, evaluator=Stub())
+    assert prob.transform.chol is not None
+    values, _, _ = prob.monte_carlo_values(20000, 1)
+    k_t = values - 0.0  # MLRF values; check the copula through their variance
+    vk, vm = (study.varied[0].variance() / 1e8, study.varied[1].variance() / 1e4)
+    # Var(a + b) = Var a + Var b + 2 cov; cov > 0 for rho = 0.5 (independent: 2 cov = 0)
+    assert np.var(k_t) > vk + vm + 0.5 * np.sqrt(vk * vm)

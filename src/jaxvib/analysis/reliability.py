@@ -30,12 +30,8 @@ from jaxvib.analysis.reliability_form import (
     inverse_form,
 )
 from jaxvib.analysis.reliability_transform import NatafTransform
+from jaxvib.analysis.summary import wilson_interval
 from jaxvib.sampling import unit_samples
-
-try:  # the store owner may move the summary statistics into the analysis layer
-    from jaxvib.analysis.summary import wilson_interval
-except ImportError:  # pragma: no cover - depends on the tree's state
-    from jaxvib.summary import wilson_interval
 
 DIRECTIONS = ("below", "above")
 TARGETS = (1e-1, 1e-2, 1e-4)
