@@ -1,0 +1,117 @@
+"""``jaxvib update``: calibrate parameters to target frequencies of MAC-matched mode families."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from jaxvib.cli.common import (
+    JSON_OPTION,
+    MODEL_OPTION,
+    PARAMS_OPTION,
+    SET_OPTION,
+    UsageError,
+    cli_errors,
+    echo_json,
+    load_parameters,
+)
+from jaxvib.cli.optimise import parse_bounds
+
+
+def parse_targets(items: list[str]) -> list[tuple[str, float]]:
+    """``RULE=HZ`` (split at the last '='; RULE may be a preset or a rule text)."""
+    out = []
+    for item in items:
+        rule, sep, value = item.rpartition("=")
+        try:
+            if not (sep and rule.strip()):
+                raise ValueError
+            hz = float(value)
+        except ValueError:
+            raise UsageError(
+                f"--target {item!r}: expected RULE=HZ, e.g. mode:18=10.86 or PRESET=10.86"
+            ) from None
+        if not hz > 0:
+            raise UsageError(f"--target {item!r}: the frequency must be > 0 Hz; got {hz}")
+        out.append((rule.strip(), hz))
+    return out
+
+
+def register(app: typer.Typer) -> None:
+    @app.command()
+    @cli_errors
+    def update(
+        target: list[str] = typer.Option(
+            [],
+            "--target",
+            "-t",
+            help="RULE=HZ: the mode RULE (or preset) picks at the nominal "
+            "design, followed by MAC, should have HZ; repeatable.",
+        ),  # fmt: skip
+        fit: list[str] = typer.Option(
+            [], "--fit", help="Parameter or model input to calibrate; repeatable."
+        ),
+        bounds: list[str] = typer.Option(
+            [], "--bounds", help="NAME=LOW:HIGH (SI); default nominal/10 .. 10 x nominal."
+        ),
+        sigma: float = typer.Option(
+            0.01, "--sigma", help="Relative frequency error assumed when targets <= unknowns."
+        ),
+        each: bool = typer.Option(
+            False, "--each", help="Also: for each target, every parameter (or --fit) alone."
+        ),
+        formulation: str = typer.Option(None, "--formulation", "-f", help="Model formulation."),
+        model_name: str = MODEL_OPTION,
+        params_file: Path = PARAMS_OPTION,
+        assignments: list[str] = SET_OPTION,
+        out: Path = typer.Option(Path("runs/update"), "--out", "-o", help="Output directory."),
+        json_: bool = JSON_OPTION,
+    ) -> None:
+        """Bounded least-squares (trust-region reflective) calibration on the exact Jacobian,
+        in log-parameters; estimates, standard errors, correlations, singular values and the
+        parameters the data cannot determine. --each adds the one-parameter changes.
+
+        Example: jaxvib update -t mode:18=10.86 --fit K_t --fit m_t --each
+        """
+        from jaxvib.analysis.updating import make_target, single_changes
+        from jaxvib.analysis.updating import update as run_update
+        from jaxvib.models import get_model
+        from jaxvib.report.updating import as_json, table_lines, write_outputs
+
+        model = get_model(model_name)
+        formulation = model.check_formulation(formulation or model.formulation)
+        if not target:
+            raise UsageError("give at least one --target RULE=HZ")
+        if not fit and not each:
+            raise UsageError("give --fit NAME (repeatable), or --each to scan every parameter")
+        if not 0 < sigma < 1:
+            raise UsageError(f"--sigma must be in (0, 1); got {sigma}")
+        nominal = load_parameters(model_name, params_file, assignments).as_dict()
+        targets = [make_target(model, r, hz) for r, hz in parse_targets(target)]
+        names = list(fit) or list(nominal) + list(model.inputs)
+        single = {}
+        if each:
+            for t in targets:
+                typer.echo(f"scanning single changes for {t.name} = {t.hz:g} Hz", err=True)
+                single[f"{t.name}={t.hz:g}"] = single_changes(
+                    model, nominal, t, names, formulation=formulation
+                )
+        if not fit:  # a scan alone: the joint fit is over the parameters the scan found
+            names = list(dict.fromkeys(c.parameter for v in single.values() for c in v))
+            names = [
+                n
+                for n in names
+                if n not in {t for i in model.inputs.values() for t in i.targets if i.name in names}
+            ]
+        if not names:
+            raise UsageError("no parameter moves these targets (all elasticities < 1e-3)")
+        res = run_update(model, nominal, names, targets, formulation=formulation,
+                         bounds=parse_bounds(bounds), sigma=sigma)  # fmt: skip
+        files = write_outputs(res, out, single)
+        if json_:
+            echo_json(as_json(res, single, files))
+            return
+        for line in table_lines(res, single):
+            typer.echo(line)
+        typer.echo(f"wrote {', '.join(files.values())}")

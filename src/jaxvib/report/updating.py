@@ -1,0 +1,182 @@
+"""Model-updating report: tables, JSON object, Parquet/CSV files and the figure."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from jaxvib.analysis.updating import SingleChange, UpdateResult
+
+
+def parameter_rows(res: UpdateResult) -> list[dict]:
+    return [
+        {
+            "parameter": p,
+            "nominal": res.nominal[p],
+            "estimate": res.estimate[p],
+            "ratio": res.ratio[p],
+            "se_log": res.se_log[p],
+            "low": res.bounds[p][0],
+            "high": res.bounds[p][1],
+            "active_bound": res.active_bounds.get(p, ""),
+            "undetermined": p in res.undetermined,
+        }
+        for p in res.parameters
+    ]
+
+
+def target_rows(res: UpdateResult) -> list[dict]:
+    return [
+        {
+            "target": t.name,
+            "rule": t.rule,
+            "target_hz": t.hz,
+            "nominal_hz": float(res.nominal_hz[j]),
+            "fitted_hz": float(res.fitted_hz[j]),
+            "residual": float(res.residuals[j]),
+            "mode": int(res.fitted_mode[j]) + 1,
+            "mac": float(res.mac[j]),
+            "mac_margin": float(res.mac_margin[j]),
+        }
+        for j, t in enumerate(res.targets)
+    ]
+
+
+def single_rows(changes: dict[str, list[SingleChange]]) -> list[dict]:
+    return [
+        {"target": name, "parameter": c.parameter, "elasticity": c.elasticity,
+         "ratio": c.ratio, "change_pct": 100 * (c.ratio - 1), "reached": c.reached,
+         "residual": c.residual, "at_bound": c.at_bound, "mac": c.mac}
+        for name, rows in changes.items() for c in rows
+    ]  # fmt: skip
+
+
+def as_json(res: UpdateResult, single: dict | None = None, files: dict | None = None) -> dict:
+    return {
+        "parameters": parameter_rows(res),
+        "targets": target_rows(res),
+        "singular_values": res.singular_values.tolist(),
+        "right_singular_vectors": res.right_vectors.tolist(),
+        "correlation": res.correlation.tolist(),
+        "undetermined": list(res.undetermined),
+        "s2": res.s2,
+        "s2_source": res.s2_source,
+        "success": res.success,
+        "message": res.message,
+        "n_evaluations": res.n_evaluations,
+        "single_changes": single_rows(single or {}),
+        "files": files or {},
+    }
+
+
+def _fmt_se(se: float) -> str:
+    return "inf" if not math.isfinite(se) else f"{100 * se:.3g} %"
+
+
+def table_lines(res: UpdateResult, single: dict | None = None) -> list[str]:
+    lines = ["targets (families matched by mass-weighted MAC to the nominal design's modes):"]
+    lines.append(
+        f"  {'target':<24} {'target Hz':>10} {'nominal Hz':>10} {'fitted Hz':>10} "
+        f"{'residual':>10} {'mode':>4} {'MAC':>7} {'margin':>7}"
+    )
+    for r in target_rows(res):
+        lines.append(
+            f"  {r['target']:<24} {r['target_hz']:10.4f} {r['nominal_hz']:10.4f} "
+            f"{r['fitted_hz']:10.4f} {r['residual']:10.2e} {r['mode']:4d} {r['mac']:7.4f} "
+            f"{r['mac_margin']:7.4f}"
+        )
+    lines.append(f"estimates (SE of ln x from (J^T J)^-1 s^2, s^2 = {res.s2:.3g}, "
+                 f"{res.s2_source}):")  # fmt: skip
+    lines.append(
+        f"  {'parameter':<10} {'nominal':>11} {'estimate':>11} {'change':>9} {'SE':>9} "
+        f"{'bound':>5} determined"
+    )
+    for r in parameter_rows(res):
+        lines.append(
+            f"  {r['parameter']:<10} {r['nominal']:11.5g} {r['estimate']:11.5g} "
+            f"{100 * (r['ratio'] - 1):+8.3f}% {_fmt_se(r['se_log']):>9} "
+            f"{r['active_bound'] or '-':>5} {'NO' if r['undetermined'] else 'yes'}"
+        )
+    sv = ", ".join(f"{s:.3g}" for s in res.singular_values)
+    lines.append(f"singular values of J (d rel. residual / d ln x): {sv}")
+    for k, s in enumerate(res.singular_values):
+        v = res.right_vectors[k]
+        combo = " ".join(f"{v[i]:+.2f} ln {p}" for i, p in enumerate(res.parameters)
+                         if abs(v[i]) >= 0.05)  # fmt: skip
+        lines.append(f"  direction {k + 1} (s = {s:.3g}): {combo}")
+    if len(res.parameters) > 1:
+        corr = res.correlation
+        pairs = [
+            f"{res.parameters[i]}/{res.parameters[j]} {corr[i, j]:+.3f}"
+            for i in range(len(res.parameters)) for j in range(i + 1, len(res.parameters))
+            if np.isfinite(corr[i, j])
+        ]  # fmt: skip
+        lines.append(f"correlations: {', '.join(pairs) or 'n/a (undetermined)'}")
+    lines.append(f"undetermined by these data: {', '.join(res.undetermined) or 'none'}; "
+                 f"{res.message} ({res.n_evaluations} evaluations)")  # fmt: skip
+    for name, changes in (single or {}).items():
+        lines.append(f"single-parameter changes that give {name}:")
+        lines.append(f"  {'parameter':<10} {'elasticity':>10} {'change':>10} {'reached':>7} "
+                     f"{'MAC':>7}")  # fmt: skip
+        for c in changes:
+            lines.append(
+                f"  {c.parameter:<10} {c.elasticity:10.4f} {100 * (c.ratio - 1):+9.3f}% "
+                f"{'yes' if c.reached else 'no (' + (c.at_bound or 'stuck') + ')':>7} "
+                f"{c.mac:7.4f}"
+            )
+    return lines
+
+
+def write_outputs(res: UpdateResult, out_dir: Path, single: dict | None = None) -> dict:
+    """``update.parquet``/``update.csv`` (parameters), ``targets.csv``, ``single.csv`` (if
+    any), ``update.png``."""
+    import pandas as pd
+    import pyarrow as pa
+
+    from jaxvib.store.atomic import write_table
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    params = pd.DataFrame(parameter_rows(res))
+    write_table(out_dir / "update.parquet", pa.Table.from_pandas(params, preserve_index=False),
+                metadata={"jaxvib.update.s2_source": res.s2_source})  # fmt: skip
+    params.to_csv(out_dir / "update.csv", index=False, float_format="%.10g")
+    pd.DataFrame(target_rows(res)).to_csv(out_dir / "targets.csv", index=False,
+                                          float_format="%.10g")  # fmt: skip
+    files = {k: str(out_dir / k) for k in ("update.parquet", "update.csv", "targets.csv")}
+    if single:
+        pd.DataFrame(single_rows(single)).to_csv(out_dir / "single.csv", index=False,
+                                                 float_format="%.10g")  # fmt: skip
+        files["single.csv"] = str(out_dir / "single.csv")
+    figure(res, out_dir / "update.png")
+    files["update.png"] = str(out_dir / "update.png")
+    return files
+
+
+def figure(res: UpdateResult, path: Path) -> None:
+    """Parameter changes with +-1 SE (left) and the singular values of J (right)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
+    names = list(res.parameters)
+    change = np.array([100 * (res.ratio[p] - 1) for p in names])
+    se = np.array([res.se_log[p] for p in names])
+    finite = np.isfinite(se)
+    err = np.where(finite, 100 * np.array([res.ratio[p] for p in names]) * se, 0.0)
+    colors = ["tab:blue" if f else "tab:red" for f in finite]
+    a.barh(names, change, xerr=err, color=colors)
+    a.axvline(0, color="k", lw=0.8)
+    a.set_xlabel("change from nominal (%), +-1 SE; red: undetermined (SE infinite)")
+    b.semilogy(np.arange(1, len(res.singular_values) + 1),
+               np.maximum(res.singular_values, 1e-17), "o-")  # fmt: skip
+    b.set_xlabel("singular value index")
+    b.set_ylabel("singular value of J")
+    b.set_title("identifiability (0 plotted at 1e-17)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
