@@ -21,7 +21,7 @@ def parse_bounds(items: list[str], *, option: str = "--bounds") -> dict[str, tup
             lo, hi = float(low), float(high)
         except ValueError:
             raise UsageError(
-                f"{option} {item!r}: expected NAME=LOW:HIGH, e.g. m_dv=500:1500"
+                f"{option} {item!r}: expected NAME=LOW:HIGH, e.g. x=0.5:4"
             ) from None
         if not lo < hi:
             raise UsageError(f"{option} {item!r}: LOW must be < HIGH; got {lo}, {hi}")
