@@ -66,6 +66,7 @@ def test_readings_match_the_input_mechanism(sweeps, model, nominal):
     assert sweeps["suspension"].readings["baseline"].input == "K_t"
 
 
+@pytest.mark.slow
 def test_cli_table3_one_rule(tmp_path, model, nominal, monkeypatch):
     """Works from any directory: the data are the model's package data."""
     from jaxvib.evaluate import analyse
@@ -87,16 +88,82 @@ def test_cli_table3_one_rule(tmp_path, model, nominal, monkeypatch):
     tmp_path = tmp_path / "out"
     res = pd.read_csv(tmp_path / "results.csv")
     assert list(res.columns[:6]) == REQUIRED
-    assert len(res) == 8 * 2 + 8 * 2 + 7 * 4  # two readings for each stiffness sweep
-    assert set(res["rule"]) == {"lowest"} and set(res["formulation"]) == {"paper"}
+    points = 8 * 2 + 8 * 2 + 7 * 4  # two readings for each stiffness sweep
+    rules = {model.default_preset, "lowest"}  # the default preset always runs, first
+    assert len(res) == 2 * points
+    assert set(res["rule"]) == rules and set(res["formulation"]) == {"paper"}
+    res = res[res["rule"] == "lowest"]
     np.testing.assert_allclose(res["rel_err"], res["jaxvib_hz"] / res["paper_hz"] - 1, rtol=1e-5)
     # every baseline row but the (re-labelled) stiffness ones is the appendix design
     lowest = analyse(model, nominal, formulation="paper", rule="lowest").mlrf_hz
     base = res[res["sweep"].isin(["m_dv", "zeta_rp"]) & res["value"].isin([593.3, 151.5])]
     np.testing.assert_allclose(base["jaxvib_hz"], lowest, rtol=1e-4)  # value printed to 1e-4
     metrics = pd.read_csv(tmp_path / "metrics.csv")
-    assert len(metrics) == 8 and metrics["mean_rel_err"].between(0, 10).all()
+    assert len(metrics) == 16 and metrics["mean_rel_err"].between(0, 10).all()
     png = tmp_path / "fig4.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size < 300_000
     report = (tmp_path / "REPORT.md").read_text()
-    assert "Best mean relative error per sweep" in report and "`lowest`" in report
+    assert "## The whole search" in report and "`lowest`" in report
+    summary = pd.read_csv(tmp_path / "summary.csv")
+    assert list(summary["sweep"]) == list(load_table3(DATA))
+    assert (summary["best_mean_rel_err"] <= summary["default_mean_rel_err"]).all()
+    assert (summary["nearest_floor"] <= summary["best_mean_rel_err"]).all()
+
+
+# The best mean relative error per sweep that the seven hand-picked rules reached before the
+# whole search existed (experiments/table3/REPORT.md of commit f706e33).
+BEST_HAND_PICKED = {
+    "suspension": 0.309,
+    "tyres": 0.259,
+    "zeta_fp": 0.334,
+    "zeta_rp": 0.352,
+    "m_dv": 0.296,
+    "m_rp": 0.163,
+}
+
+
+@pytest.fixture(scope="module")
+def search(model, nominal, sweeps):
+    from jaxvib.analysis.table3_search import search_table3
+
+    return search_table3(model, nominal, sweeps, formulations=model.formulations)
+
+
+@pytest.mark.slow
+def test_search_finds_a_fixed_mode_better_than_the_hand_picked_best(search, sweeps):
+    frame, _ = search
+    for name, previous in BEST_HAND_PICKED.items():
+        modes = frame[(frame["sweep"] == name) & (frame["family"] == "mode")]
+        best = modes["mean_rel_err"].min()
+        assert best < previous, (name, best, previous)
+        # the floor (nearest mode at every point) bounds every reading from below
+        assert (
+            frame[frame["sweep"] == name]["mean_rel_err"].dropna()
+            >= modes["nearest_mean_rel_err"].min() - 1e-12
+        ).all()
+
+
+def test_search_candidates_come_from_the_model(model):
+    from jaxvib.analysis.table3_search import SHARE_THRESHOLDS, candidate_rules
+    from jaxvib.mlrf import parse_rule
+
+    rules = candidate_rules(model)
+    names = [r[0] for r in rules]
+    assert names[: model.n_dof] == [f"mode:{n}" for n in range(1, model.n_dof + 1)]
+    n_targets = len(model.groups) + len(model.bodies) + len(model.dof_names)
+    assert len(names) == model.n_dof + n_targets * len(SHARE_THRESHOLDS) == len(set(names))
+    for text in names:  # every candidate is a rule a user can write
+        parse_rule(text, model)
+
+
+@pytest.mark.slow
+def test_search_selection_equals_the_evaluator(model, nominal, sweeps, search):
+    """The numpy selection of the search picks what jaxvib.mlrf.select_mode picks."""
+    from jaxvib.analysis.table3 import run_table3
+
+    _, curves = search
+    rules = ["mode:16", "share:front_tyres>=0.5", "share:ph_Tg>=0.3", "share:Tg>=0.7"]
+    res = run_table3(model, nominal, sweeps, formulations=[model.formulation], rules=rules)
+    for (sweep, reading, rule), g in res.groupby(["sweep", "reading", "rule"]):
+        got = curves[(sweep, reading, model.formulation, rule)]
+        np.testing.assert_allclose(got, g["jaxvib_hz"].to_numpy(), rtol=1e-9, equal_nan=True)

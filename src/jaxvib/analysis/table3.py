@@ -125,6 +125,33 @@ def table3_inputs(sweeps: Mapping[str, Table3Sweep]) -> dict[str, dict[str, floa
     return inputs
 
 
+def table3_points(sweeps: Mapping[str, Table3Sweep], base: Mapping[str, float]):
+    """Every sweep point of every reading as one batch: ``(inputs, blocks, x)``.
+
+    ``inputs`` ``{input: {target: offset}}`` (one evaluator for all), ``blocks`` the (sweep,
+    reading) of each consecutive run of ``sweep.values.size`` points, ``x`` ``{input: (P,)}``
+    with every input other than the block's own held at the base design.
+    """
+    inputs = table3_inputs(sweeps)
+    for name, targets in inputs.items():
+        for target in targets:
+            if target not in base:
+                raise SweepError(f"table3.toml: input {name!r} target {target!r} is no parameter")
+    anchor = {
+        name: float(base[next(iter(t))]) - next(iter(t.values())) for name, t in inputs.items()
+    }
+    blocks, x = [], {name: [] for name in inputs}
+    for sweep in sweeps.values():
+        for reading in sweep.readings.values():
+            blocks.append((sweep, reading))
+            for name in inputs:
+                if name == reading.input:
+                    x[name].append(sweep.values_si())
+                else:
+                    x[name].append(np.full(sweep.values.size, anchor[name]))
+    return inputs, blocks, {name: np.concatenate(v) for name, v in x.items()}
+
+
 def run_table3(
     model: Model,
     base: Mapping[str, float],
@@ -145,25 +172,8 @@ def run_table3(
     """
     import pandas as pd
 
-    inputs = table3_inputs(sweeps)
+    inputs, blocks, x = table3_points(sweeps, base)
     n_frequencies = model.n_dof if n_frequencies is None else int(n_frequencies)
-    for name, targets in inputs.items():
-        for target in targets:
-            if target not in base:
-                raise SweepError(f"table3.toml: input {name!r} target {target!r} is no parameter")
-    anchor = {
-        name: float(base[next(iter(t))]) - next(iter(t.values())) for name, t in inputs.items()
-    }
-    blocks, x = [], {name: [] for name in inputs}
-    for sweep in sweeps.values():
-        for reading in sweep.readings.values():
-            blocks.append((sweep, reading))
-            for name in inputs:
-                if name == reading.input:
-                    x[name].append(sweep.values_si())
-                else:
-                    x[name].append(np.full(sweep.values.size, anchor[name]))
-    x = {name: np.concatenate(v) for name, v in x.items()}
     frames = []
     for formulation in formulations:
         for rule in rules:
@@ -187,7 +197,7 @@ def run_table3(
                         "value": sweep.values,
                         "paper_hz": sweep.paper_hz,
                         "jaxvib_hz": jax_hz,
-                        "rule": rule,
+                        "rule": getattr(rule, "text", rule),
                         "formulation": formulation,
                         "reading": reading.name,
                         "input": reading.input,

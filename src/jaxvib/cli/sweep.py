@@ -18,28 +18,8 @@ from jaxvib.cli.common import (
     load_parameters,
 )
 from jaxvib.cli.modes import FORMULATION_HELP
-from jaxvib.mlrf import DEFAULT_RULE
 from jaxvib.report.sweep import sweep_lines
 
-# the rules table3 compares (README "Which mode is the MLRF"; experiments/table3/REPORT.md)
-TABLE3_RULES = (
-    "lowest",
-    DEFAULT_RULE,
-    f"mac:{DEFAULT_RULE}",
-    "mode:18",
-    "share:ph_Tg>=0.3",
-    "share:Tg>=0.3",
-    "share:ph_Tg,ph_dv,ph_fp,ph_rp>=0.5",
-)
-RULE_NOTES = {
-    "lowest": "lowest mode overall",
-    DEFAULT_RULE: "lowest mode with >= 50% kinetic energy in the middle/back tyres (default)",
-    f"mac:{DEFAULT_RULE}": "the default's baseline mode, tracked by MAC",
-    "mode:18": "fixed 18th mode (the default's mode at the appendix design)",
-    "share:ph_Tg>=0.3": "lowest mode with >= 30% kinetic energy in Tg pitch",
-    "share:Tg>=0.3": "lowest mode with >= 30% kinetic energy in Tg (truck + gun)",
-    "share:ph_Tg,ph_dv,ph_fp,ph_rp>=0.5": "'longitudinal': lowest pitch-dominated mode",
-}
 DEFAULT_OUT = Path("experiments/table3")
 
 
@@ -146,7 +126,11 @@ def register(app: typer.Typer) -> None:
         ),
         formulation: str = typer.Option("both", "--formulation", "-f", help=FORMULATION_HELP),
         rule: list[str] = typer.Option(
-            [], "--rule", "-r", help="Rules to compare (repeatable; default: the built-in list)."
+            [],
+            "--rule",
+            "-r",
+            help="Rules to run through the evaluator besides the default preset (repeatable; "
+            "default: every preset and its MAC-tracked form).",
         ),
         no_figure: bool = typer.Option(False, "--no-figure", help="Skip the PNG."),
         model: str = MODEL_OPTION,
@@ -156,23 +140,26 @@ def register(app: typer.Typer) -> None:
         For each formulation and MLRF rule: results.csv, per-sweep tables, metrics.csv,
         fig4.png and REPORT.md under --out.
         """
-        from jaxvib.analysis.table3 import load_table3, run_table3
+        from jaxvib.analysis.table3 import load_table3
+        from jaxvib.analysis.table3_search import run_table3_search
         from jaxvib.models import get_model
         from jaxvib.report.table3 import write_table3_report
 
         mdl = get_model(model)
-        names = mdl.formulations if formulation == "both" else (formulation,)
-        for name in names:
-            mdl.check_formulation(name)
-        rules = tuple(rule) or TABLE3_RULES
+        names = _formulations(mdl, formulation)
         sweeps = load_table3(data if data is not None else mdl.reference_data_path("table3"))
         base = mdl.reference_parameters().values
         typer.echo(
-            f"Table III: {len(sweeps)} sweeps x {len(names)} formulation(s) x {len(rules)} rules"
+            f"Table III: {len(sweeps)} sweeps x {len(names)} formulation(s): every fixed mode, "
+            "share rule, preset and tracked preset"
         )
-        results = run_table3(mdl, base, sweeps, formulations=names, rules=rules)
-        written = write_table3_report(
-            out, sweeps, results, rules=rules, notes=RULE_NOTES, figure=not no_figure
-        )
-        for path in written:
+        run = run_table3_search(mdl, base, sweeps, formulations=names, rules=tuple(rule))
+        for row in run.summary.itertuples(index=False):
+            typer.echo(
+                f"  {row.sweep:<11} best {row.best_rule} ({row.best_reading}, "
+                f"{row.best_formulation}) {row.best_mean_rel_err:.3f}; best fixed mode "
+                f"{row.best_mode} {row.best_mode_mean_rel_err:.3f}; floor "
+                f"{row.nearest_floor:.3f}; default {row.default_mean_rel_err:.3f}"
+            )
+        for path in write_table3_report(out, run, mdl, sweeps, figure=not no_figure):
             typer.echo(f"wrote {path}")

@@ -1,145 +1,104 @@
-"""The Table III report: results and metric tables, Fig. 4 and the generated REPORT.md."""
+"""The Table III report: result and metric tables, the whole search, Fig. 4 and REPORT.md.
+
+Input is a :class:`jaxvib.analysis.table3_search.Table3Run`; REPORT.md is generated (numbers
+from the run), the hand-written discussion is ``analysis.md`` beside it (included verbatim).
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from jaxvib.analysis.table3 import eigenvalue_bounds, table3_metrics
+from jaxvib.analysis.table3 import eigenvalue_bounds
 from jaxvib.report.markdown import md_table
 
+TOP_READINGS = 5  # readings listed per sweep in the ranking table
 
-def fig4(path: Path, sweeps, results, rules) -> None:
-    """Fig. 4 style: one panel per sweep, the paper's points and jaxvib's curves."""
-    import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def _csv(frame, path: Path, written: list) -> None:
+    from jaxvib.store.atomic import write_text
 
-    fig, axes = plt.subplots(2, 3, figsize=(13, 7.5), dpi=72)
-    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    styles = {"paper": "-", "absolute": "--"}
-    for ax, sweep in zip(axes.flat, sweeps.values(), strict=False):
-        part = results[results["sweep"] == sweep.name]
-        for (rule, formulation, reading), g in part.groupby(
-            ["rule", "formulation", "reading"], sort=False
-        ):
-            colour = colours[list(rules).index(rule) % len(colours)]
-            ax.plot(
-                g["value"],
-                g["jaxvib_hz"],
-                styles.get(formulation, ":"),
-                color=colour,
-                lw=1.2 if reading == sweep.default_reading else 0.6,
-                alpha=1.0 if reading == sweep.default_reading else 0.5,
+    write_text(path, frame.to_csv(index=False, float_format="%.6g"))
+    written.append(path)
+
+
+def rule_notes(model, rules) -> list[str]:
+    """One markdown bullet per evaluator rule: a preset's description, or what it tracks."""
+    lines = []
+    for rule in rules:
+        if rule in model.presets:
+            default = " (the default)" if rule == model.default_preset else ""
+            preset = model.presets[rule]
+            lines.append(f"- `{rule}`{default} = `{preset.rule}`: {preset.description}")
+        elif rule.startswith("mac:"):
+            lines.append(
+                f"- `{rule}`: the mode `{rule[4:]}` picks at the appendix design, tracked "
+                "by mass-weighted MAC"
             )
-        ax.plot(sweep.values, sweep.paper_hz, "ko", ms=5, label="paper Table III")
-        ax.set_title(f"{sweep.name}: {sweep.label}", fontsize=9)
-        ax.set_xlabel(sweep.unit)
-        ax.set_ylim(0.0, 16.0)
-        ax.set_ylabel("MLRF (Hz)")
-        ax.grid(alpha=0.3)
-    handles = [
-        plt.Line2D([], [], color=colours[i % len(colours)], label=r) for i, r in enumerate(rules)
+        else:
+            lines.append(f"- `{rule}`")
+    return lines
+
+
+def search_section(run) -> list[str]:
+    """The summary of the whole search and the ranking of readings per sweep."""
+    s = run.summary
+    table = s.assign(
+        best=[
+            f"`{r}` ({rd}, {f})"
+            for r, rd, f in s[["best_rule", "best_reading", "best_formulation"]].values
+        ],
+        best_fixed_mode=[
+            f"`{r}` ({rd}, {f})"
+            for r, rd, f in s[["best_mode", "best_mode_reading", "best_mode_formulation"]].values
+        ],
+    )[
+        [
+            "sweep",
+            "best",
+            "best_mean_rel_err",
+            "best_fixed_mode",
+            "best_mode_mean_rel_err",
+            "nearest_floor",
+            "default_mean_rel_err",
+        ]
     ]
-    handles += [plt.Line2D([], [], color="k", ls=s, label=f) for f, s in styles.items()]
-    handles += [plt.Line2D([], [], color="k", marker="o", ls="", label="paper Table III")]
-    fig.legend(handles=handles, loc="lower center", ncol=4, fontsize=8, frameon=False)
-    fig.suptitle(
-        "Table III / Fig. 4 re-run (thick: reading as labelled; thin: baseline reading; "
-        "y clipped at 16 Hz)",
-        fontsize=10,
-    )
-    fig.tight_layout(rect=(0, 0.1, 1, 0.96))
-    fig.savefig(path)
-    plt.close(fig)
-
-
-def write_table3_report(out: Path, sweeps, results, *, rules, notes, figure: bool = True) -> list:
-    """results.csv, tables/<sweep>.csv, metrics.csv, fig4.png and REPORT.md under ``out``.
-
-    REPORT.md is generated: the numbers come from ``results``; the discussion is the committed
-    ``analysis.md`` next to it (included verbatim when present).
-    """
-    out = Path(out)
-    (out / "tables").mkdir(parents=True, exist_ok=True)
-    written = []
-    results.to_csv(out / "results.csv", index=False, float_format="%.6g")
-    written.append(out / "results.csv")
-    for name in sweeps:
-        path = out / "tables" / f"{name}.csv"
-        results[results["sweep"] == name].to_csv(path, index=False, float_format="%.6g")
-        written.append(path)
-    metrics = table3_metrics(results)
-    metrics.to_csv(out / "metrics.csv", index=False, float_format="%.6g")
-    written.append(out / "metrics.csv")
-    if figure:
-        fig4(out / "fig4.png", sweeps, results, rules)
-        written.append(out / "fig4.png")
+    search = run.search
+    n_candidates = search.groupby(["sweep", "reading", "formulation"]).size().iloc[0]
     lines = [
-        "# Table III and Fig. 4 of the paper, re-run with jaxvib",
+        "## The whole search",
         "",
-        "Generated by `jaxvib table3` (equivalently `python experiments/table3/run.py`); do not "
-        "edit by hand: the discussion lives in `analysis.md`, the numbers in `results.csv` and "
-        "`metrics.csv`.",
+        f"Per sweep, both readings of the stiffness rows and every formulation: every fixed "
+        f"mode index and every body, DOF and group share rule at the thresholds "
+        f"{', '.join(sorted({r.split('>=')[1] for r in search['rule'] if '>=' in r}))} "
+        f"({n_candidates} spectrum readings), and the evaluator's rules (the presets and their "
+        "MAC-tracked forms). Errors are the mean |relative error| over the sweep's points; a "
+        "reading that finds no mode at some point is not ranked. `nearest_floor` picks, point "
+        "by point, the model frequency closest to the paper's (a different mode per point "
+        "allowed): no selection rule can do better. `default_mean_rel_err` is the default "
+        f"rule `{run.default_rule}` at formulation {run.default_formulation}, the row labels' "
+        "reading.",
         "",
-        "## Rules compared",
+        md_table(table, ".3f"),
+        "",
+        f"### The {TOP_READINGS} best readings per sweep",
         "",
     ]
-    lines += [f"- `{r}`: {notes.get(r, '')}" for r in rules]
-    lines += [
-        "",
-        "## Best mean relative error per sweep",
-        "",
-        "Best over every rule, formulation and reading; `nearest` is the mean relative error of "
-        "the model frequency closest to each paper point (any mode, a different mode per point "
-        "allowed): no selection rule can do better than that.",
-        "",
+    import pandas as pd
+
+    cols = ["sweep", "reading", "formulation", "rule", "family", "mean_rel_err", "max_rel_err"]
+    cols += ["pearson"]
+    evaluated = run.metrics.assign(family="evaluator")[cols]
+    every = pd.concat([search[cols], evaluated], ignore_index=True).dropna(subset=["mean_rel_err"])
+    parts = [
+        every[every["sweep"] == name].nsmallest(TOP_READINGS, "mean_rel_err")
+        for name in run.summary["sweep"]
     ]
-    best = metrics.loc[metrics.groupby("sweep", sort=False)["mean_rel_err"].idxmin()]
-    nearest = metrics.groupby(["sweep", "reading", "formulation"], sort=False)[
-        "nearest_mean_rel_err"
-    ].first()
-    best = best.assign(
-        nearest=[nearest[(s, r, f)] for s, r, f in best[["sweep", "reading", "formulation"]].values]
-    )
-    lines.append(
-        md_table(
-            best[
-                [
-                    "sweep",
-                    "reading",
-                    "input",
-                    "rule",
-                    "formulation",
-                    "mean_rel_err",
-                    "max_rel_err",
-                    "pearson",
-                    "nearest",
-                ]
-            ],
-            ".3f",
-        )
-    )
-    lines += ["", "## Mean relative error and trend correlation, every combination", ""]
-    lines.append(
-        md_table(
-            metrics[
-                [
-                    "sweep",
-                    "reading",
-                    "rule",
-                    "formulation",
-                    "mean_rel_err",
-                    "max_rel_err",
-                    "pearson",
-                    "pearson_note",
-                ]
-            ],
-            ".3f",
-        )
-    )
-    lines += [
-        "",
+    lines += [md_table(pd.concat(parts), ".3f"), ""]
+    return lines
+
+
+def bounds_section(sweeps) -> list[str]:
+    lines = [
         "## Can any eigenfrequency of eq. (7) produce the paper's stiffness and mass rows?",
         "",
         "Model-independent bounds (min-max / Hellmann-Feynman; see "
@@ -158,40 +117,83 @@ def write_table3_report(out: Path, sweeps, results, *, rules, notes, figure: boo
         bad = int((~bounds["allowed"]).sum())
         lines += [f"### {sweep.name}: {bad} of {len(bounds)} steps break the bounds", ""]
         lines += [md_table(bounds, ".4g"), ""]
-    lines += ["", "## Per sweep: paper vs jaxvib at the best combination", ""]
-    for row in best.itertuples(index=False):
-        part = results[
-            (results["sweep"] == row.sweep)
-            & (results["rule"] == row.rule)
-            & (results["formulation"] == row.formulation)
-            & (results["reading"] == row.reading)
-        ]
+    return lines
+
+
+def points_section(run, sweeps) -> list[str]:
+    """Paper vs the best reading and the default, point by point."""
+    import pandas as pd
+
+    lines = ["## Per sweep: the paper, the best reading and the default, point by point", ""]
+    for row in run.summary.itertuples(index=False):
         sweep = sweeps[row.sweep]
+        best = run.curve(row.sweep, row.best_reading, row.best_formulation, row.best_rule)
+        default = run.curve(
+            row.sweep, sweep.default_reading, run.default_formulation, run.default_rule
+        )
+        frame = pd.DataFrame(
+            {
+                "value": sweep.values,
+                "paper_hz": sweep.paper_hz,
+                "best_hz": best,
+                "best_rel_err": best / sweep.paper_hz - 1.0,
+                "default_hz": default,
+                "default_rel_err": default / sweep.paper_hz - 1.0,
+            }
+        )
         lines += [
-            f"### {row.sweep} ({sweep.label}; reading {row.reading} = {row.input}; "
-            f"rule `{row.rule}`, {row.formulation})",
+            f"### {row.sweep} ({sweep.label}); best `{row.best_rule}` ({row.best_reading}, "
+            f"{row.best_formulation}); default `{run.default_rule}`",
             "",
-            md_table(
-                part[
-                    [
-                        "value",
-                        "value_si",
-                        "paper_hz",
-                        "jaxvib_hz",
-                        "abs_err_hz",
-                        "rel_err",
-                        "mlrf_mode",
-                        "mlrf_label",
-                        "nearest_hz",
-                    ]
-                ],
-                ".4g",
-            ),
+            md_table(frame, ".4g"),
             "",
         ]
+    return lines
+
+
+def write_table3_report(out: Path, run, model, sweeps, *, figure: bool = True) -> list[Path]:
+    """results.csv, tables/<sweep>.csv, metrics.csv, search.csv, summary.csv, fig4.png and
+    REPORT.md under ``out``; returns the paths written."""
+    from jaxvib.report.fig4 import fig4
+    from jaxvib.store.atomic import write_text
+
+    out = Path(out)
+    (out / "tables").mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    _csv(run.results, out / "results.csv", written)
+    for name in sweeps:
+        _csv(run.results[run.results["sweep"] == name], out / "tables" / f"{name}.csv", written)
+    _csv(run.metrics, out / "metrics.csv", written)
+    _csv(run.search, out / "search.csv", written)
+    _csv(run.summary, out / "summary.csv", written)
+    if figure:
+        written.append(fig4(out / "fig4.png", run, model, sweeps))
+    metrics = run.metrics[
+        ["sweep", "reading", "rule", "formulation", "mean_rel_err", "max_rel_err", "pearson"]
+        + ["pearson_note"]
+    ]
+    lines = [
+        "# Table III and Fig. 4 of the paper, re-run with jaxvib",
+        "",
+        "Generated by `jaxvib table3` (equivalently `python experiments/table3/run.py`); do not "
+        "edit by hand: the discussion lives in `analysis.md`, the numbers in `results.csv`, "
+        "`metrics.csv`, `search.csv` and `summary.csv`. Every run uses the appendix design and "
+        "changes only the swept input; nothing is fitted.",
+        "",
+        "## Rules run through the evaluator",
+        "",
+        *rule_notes(model, run.rules),
+        "",
+        *search_section(run),
+        "## The evaluator's rules, every combination",
+        "",
+        md_table(metrics, ".3f"),
+        "",
+        *bounds_section(sweeps),
+        *points_section(run, sweeps),
+    ]
     analysis = out / "analysis.md"
     if analysis.exists():
         lines += ["", analysis.read_text().rstrip(), ""]
-    (out / "REPORT.md").write_text("\n".join(lines) + "\n")
-    written.append(out / "REPORT.md")
+    written.append(write_text(out / "REPORT.md", "\n".join(lines) + "\n"))
     return written

@@ -1,0 +1,81 @@
+"""Fig. 4 of the paper as a designer would show it: one panel per Table III sweep.
+
+Each panel has the paper's points and at most four curves: the model's default MLRF rule,
+the best single reading the whole search found for that sweep, and the model's other presets
+(for the howitzer the number-matching one), each at the formulation and reading named in the
+legend. The full comparison of every rule is a table in REPORT.md, not more curves.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+MAX_CURVES = 4
+STYLES = (
+    {"color": "tab:blue", "lw": 2.0, "ls": "-"},
+    {"color": "tab:orange", "lw": 2.0, "ls": "--"},
+    {"color": "tab:green", "lw": 1.6, "ls": "-."},
+    {"color": "tab:purple", "lw": 1.6, "ls": ":"},
+)
+
+
+def panel_curves(run, model, sweep) -> list[tuple[str, str, str, str]]:
+    """``(legend, rule, reading, formulation)`` of the curves of one panel, at most four."""
+    best = run.summary.set_index("sweep").loc[sweep.name]
+    form = run.default_formulation
+    out = [
+        (f"default: {run.default_rule}", run.default_rule, sweep.default_reading, form),
+        (
+            f"best: {best['best_rule']} ({best['best_reading']}, {best['best_formulation']}; "
+            f"{best['best_mean_rel_err']:.1%})",
+            best["best_rule"],
+            best["best_reading"],
+            best["best_formulation"],
+        ),
+    ]
+    for name in model.presets:
+        if len(out) < MAX_CURVES and name != run.default_rule and name in run.rules:
+            out.append((f"preset: {name}", name, sweep.default_reading, form))
+    return out
+
+
+def fig4(path: Path, run, model, sweeps, *, dpi: int = 150) -> Path:
+    """Write the figure (PNG at ``dpi``); returns ``path``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = len(sweeps)
+    cols = 3 if n > 4 else max(n, 1)
+    rows = math.ceil(n / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 4.4 * rows), squeeze=False)
+    for ax, sweep in zip(axes.flat, sweeps.values(), strict=False):
+        order = sweep.values.argsort()
+        top = float(sweep.paper_hz.max())
+        for style, (label, rule, reading, formulation) in zip(
+            STYLES, panel_curves(run, model, sweep), strict=False
+        ):
+            hz = run.curve(sweep.name, reading, formulation, rule)
+            ax.plot(sweep.values[order], hz[order], marker=".", label=label, **style)
+            if hz.size and hz[order].max() == hz[order].max():  # not NaN
+                top = max(top, float(hz[order].max()))
+        ax.plot(sweep.values, sweep.paper_hz, "ko", ms=6, label="paper, Table III", zorder=5)
+        ax.set_title(sweep.label, fontsize=10)
+        ax.set_xlabel(f"{sweep.name} ({sweep.unit.split(' ')[0]})", fontsize=9)
+        ax.set_ylabel("MLRF (Hz)", fontsize=9)
+        ax.set_ylim(0.0, 1.08 * top)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="best", framealpha=0.85)
+    for ax in list(axes.flat)[n:]:
+        ax.set_visible(False)
+    fig.suptitle(
+        f"Table III / Fig. 4 re-run with jaxvib (model {model.name}; default formulation "
+        f"{run.default_formulation}); dots: the paper's points",
+        fontsize=11,
+    )
+    fig.tight_layout(rect=(0, 0, 1, 0.96))
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return Path(path)
