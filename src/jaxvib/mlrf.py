@@ -1,7 +1,9 @@
 """Which mode is the MLRF: named, stated selection rules.
 
 The paper never defines its "minimum longitudinal resonance frequency" by a formula, so jaxvib
-makes the choice explicit. A rule is written as text (CLI ``--rule``, study files):
+makes the choice explicit. A rule is written as text (CLI ``--rule``, study files), or as the
+name of one of the model's presets (``model.presets``; :attr:`MlrfRule.name` keeps the name,
+:attr:`MlrfRule.text` the resolved rule):
 
 ``lowest``
     the lowest mode overall.
@@ -9,38 +11,53 @@ makes the choice explicit. A rule is written as text (CLI ``--rule``, study file
     the N-th lowest mode (1-based, as the mode tables print it).
 ``share:TARGETS>=X``
     the lowest mode whose kinetic-energy share in TARGETS is at least X (0 < X <= 1). TARGETS
-    is a comma list of bodies (``Tg``, ``dv``, ``tBR``...), DOF names (``ph_Tg``) or groups
-    (``tyres``, ``front_tyres``, ``rear_tyres``, ``blocks``, ``feet``, ``tanks``).
+    is a comma list of the model's bodies, DOF names or body groups (``model.groups``).
 ``mac:RULE``
-    at the nominal design pick a mode by RULE; in every other design the mode with the largest
-    mass-weighted modal assurance criterion against it, MAC_j = (phi_ref^T M x_j)^2 /
-    (phi_ref^T M phi_ref) for M-normalised x_j, so a design's MLRF is the same physical mode
-    even when modes swap order.
+    at the nominal design pick a mode by RULE, then follow it into every other design by the
+    mass-weighted modal assurance criterion (MAC). The nominal modes are grouped into clusters
+    (neighbours closer than ``TRACK_CLUSTER_RTOL`` in frequency, chained): inside a
+    near-degenerate cluster single eigenvectors rotate freely, so a cluster is tracked as a
+    subspace by its summed MAC S_kj = sum_{i in cluster k} (phi_i^T M x_j)^2 / (phi_i^T M
+    phi_i) (the squared cosine between x_j and the cluster's span). Every sample mode is then
+    assigned to a reference cluster one-to-one (cluster k takes as many modes as it has): when
+    each sample mode's best cluster already fills every cluster exactly, that assignment is the
+    optimal one (it attains the column-wise maxima); otherwise the host solves the linear
+    assignment (``scipy.optimize.linear_sum_assignment``) for that sample. The MLRF is the
+    mode of the target's cluster at the target's rank inside it. Confidence: ``mlrf_mac`` (the
+    cluster's mean summed MAC, the plain MAC for a simple mode) and ``mlrf_mac_margin`` (its
+    weakest member's S minus the best S among modes outside it); below ``TRACK_MAC_MIN`` or
+    ``TRACK_MARGIN_MIN`` the evaluator steps from the nominal design to the sample in
+    ``CONTINUATION_STEPS`` increments, re-tracking at each, and marks the sample AMBIGUOUS if
+    that does not resolve it.
 
-The default, ``share:rear_tyres>=0.5``, is argued in the README ("Which mode is the MLRF").
 Selection is discrete and carries no derivative; the MLRF's derivative is that of the selected
-eigenvalue (see :mod:`jaxvib.modal`).
+eigenvalue (see :mod:`jaxvib.modal`), or of its cluster's mean where it is repeated
+(:mod:`jaxvib.evaluate.one`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxvib.assemble import mass_stiffness
-from jaxvib.modal import Modes, modes_from_matrices
-from jaxvib.models import Model
+from jaxvib.modal import Modes, assemble_and_solve
+from jaxvib.models import DEFAULT_MODEL, Model, get_model
 
-DEFAULT_RULE = "share:rear_tyres>=0.5"
+_DEFAULT = get_model(DEFAULT_MODEL)
+# The default model's default preset, resolved (kept for callers that want the text).
+DEFAULT_RULE = _DEFAULT.presets[_DEFAULT.default_preset].rule
 # A tracked mode is AMBIGUOUS when its (summed) MAC is below TRACK_MAC_MIN or beats the
-# runner-up by less than TRACK_MARGIN_MIN.
+# runner-up by less than TRACK_MARGIN_MIN, after the continuation fallback.
 TRACK_MAC_MIN = 0.5
 TRACK_MARGIN_MIN = 0.1
+# Nominal modes closer than this (relative frequency gap, chained) are tracked as one subspace.
+TRACK_CLUSTER_RTOL = 0.01
+CONTINUATION_STEPS = 8
 
 
 class RuleError(ValueError):
@@ -49,7 +66,13 @@ class RuleError(ValueError):
 
 @dataclass(frozen=True)
 class MlrfRule:
-    """A parsed MLRF rule bound to a model (and, for ``mac``, to a reference shape)."""
+    """A parsed MLRF rule bound to a model (and, for ``mac``, to the nominal modes).
+
+    ``text`` is the resolved rule string, ``name`` the preset name it came from (or the text).
+    A bound ``mac`` rule carries ``reference`` (all nominal M-normalised shapes, n_dof x n, as
+    nested tuples), ``clusters`` (each nominal mode's cluster id) and ``target`` (the nominal
+    mode its base rule picked).
+    """
 
     text: str
     kind: str  # "lowest" | "mode" | "share" | "mac"
@@ -58,15 +81,39 @@ class MlrfRule:
     dof_mask: tuple[float, ...] = ()  # per DOF, 1.0 if targeted ("share")
     threshold: float = 0.5
     base: MlrfRule | None = None  # "mac": the rule that picks the reference mode
-    reference: tuple[float, ...] | None = None  # "mac": reference shape, set by ``bind``
+    reference: tuple[tuple[float, ...], ...] | None = None  # "mac": nominal shapes (bind)
+    clusters: tuple[int, ...] = ()
+    target: int = -1
+    name: str = field(default="", compare=False)
+
+    def __post_init__(self):
+        if not self.name:
+            object.__setattr__(self, "name", self.text)
 
     def __str__(self) -> str:
         return self.text
 
+    @property
+    def tracks(self) -> bool:
+        return self.kind == "mac"
+
+    @property
+    def rank(self) -> int:
+        """The target's position inside its nominal cluster (0 = the cluster's lowest)."""
+        return sum(1 for c in self.clusters[: self.target] if c == self.clusters[self.target])
+
+    @property
+    def cluster_sizes(self) -> tuple[int, ...]:
+        return tuple(self.clusters.count(k) for k in range(max(self.clusters) + 1))
+
 
 def parse_rule(text: str, model: Model) -> MlrfRule:
-    """Read a rule string (see module doc) for ``model``; raise :class:`RuleError` if bad."""
+    """Read a rule string or preset name (see module doc) for ``model``; raise
+    :class:`RuleError` if bad."""
     text = text.strip()
+    if text in model.presets:
+        rule = parse_rule(model.presets[text].rule, model)
+        return _renamed(rule, text)
     head, _, rest = text.partition(":")
     if head == "lowest" and not rest:
         return MlrfRule(text, "lowest")
@@ -115,10 +162,17 @@ def parse_rule(text: str, model: Model) -> MlrfRule:
         base = parse_rule(rest, model)
         if base.kind == "mac":
             raise RuleError(f"rule {text!r}: mac:RULE takes a non-mac RULE")
-        return MlrfRule(text, "mac", base=base)
+        return MlrfRule(f"mac:{base.text}", "mac", base=base)
+    presets = f" or a preset ({', '.join(model.presets)})" if model.presets else ""
     raise RuleError(
-        f"unknown MLRF rule {text!r}; expected lowest, mode:N, share:TARGETS>=X or mac:RULE"
+        f"unknown MLRF rule {text!r}; expected lowest, mode:N, share:TARGETS>=X, mac:RULE" + presets
     )
+
+
+def _renamed(rule: MlrfRule, name: str) -> MlrfRule:
+    from dataclasses import replace
+
+    return replace(rule, name=name)
 
 
 class Selection(NamedTuple):
@@ -168,28 +222,73 @@ def select_mode(rule: MlrfRule, modes: Modes, m: jnp.ndarray) -> Selection:
     if rule.kind == "mac":
         if rule.reference is None:
             raise RuleError(f"rule {rule.text!r} is not bound to a nominal design; use bind()")
-        ref = jnp.asarray(rule.reference)
-        m = jax.lax.stop_gradient(m)
-        mref = m @ ref
-        mac = (mref @ modes.shapes) ** 2 / (ref @ mref)
-        index = jnp.argmax(mac).astype(jnp.int32)
-        best = mac[index]
-        margin = best - jnp.max(jnp.where(jnp.arange(mac.shape[0]) == index, -jnp.inf, mac))
-        ambiguous = (best < TRACK_MAC_MIN) | (margin < TRACK_MARGIN_MIN)
-        return Selection(index, modes.ok, best, margin, mac[None, :], jnp.bool_(True), ambiguous)
+        scores = cluster_scores(rule, modes.shapes, jax.lax.stop_gradient(m))
+        best = jnp.argmax(scores, axis=0)  # each sample mode's best reference cluster
+        sizes = jnp.asarray(rule.cluster_sizes)
+        counts = jnp.sum(best[None, :] == jnp.arange(sizes.shape[0])[:, None], axis=1)
+        injective = jnp.all(counts == sizes)
+        members = best == rule.clusters[rule.target]
+        index, mac, margin = pick_in_cluster(rule, scores, members)
+        ambiguous = ~injective | (mac < TRACK_MAC_MIN) | (margin < TRACK_MARGIN_MIN)
+        return Selection(index, modes.ok, mac, margin, scores, injective, ambiguous)
     raise RuleError(f"unknown rule kind {rule.kind!r}")
 
 
+def cluster_scores(rule: MlrfRule, shapes, m, xp=jnp):
+    """(r, n) summed MAC of each sample mode (columns of M-normalised ``shapes``) against each
+    nominal reference cluster; ``m`` is the sample's mass matrix. Works with jnp and numpy."""
+    ref = xp.asarray(rule.reference)
+    mref = m @ ref
+    mac = (mref.T @ shapes) ** 2 / xp.sum(ref * mref, axis=0)[:, None]
+    clusters = np.asarray(rule.clusters)
+    onehot = (clusters[None, :] == np.arange(clusters.max() + 1)[:, None]).astype(float)
+    return xp.asarray(onehot) @ mac
+
+
+def pick_in_cluster(rule: MlrfRule, scores, members, xp=jnp):
+    """(index, mac, margin) given which sample modes (bool (n,)) hold the target's cluster."""
+    row = scores[rule.clusters[rule.target]]
+    size = rule.cluster_sizes[rule.clusters[rule.target]]
+    order = xp.cumsum(members) - 1
+    index = xp.argmax(members & (order == rule.rank)).astype(xp.int32)
+    mac = xp.sum(xp.where(members, row, 0.0)) / size
+    margin = xp.min(xp.where(members, row, xp.inf)) - xp.max(xp.where(members, -xp.inf, row))
+    return index, mac, margin
+
+
+def nominal_clusters(frequencies_hz) -> tuple[int, ...]:
+    """Cluster id of each mode (ascending frequencies): neighbours closer than
+    ``TRACK_CLUSTER_RTOL`` (relative) share one, chained."""
+    f = np.asarray(frequencies_hz, dtype=float)
+    gaps = np.abs(np.diff(f)) / np.maximum(np.abs(f[1:]), np.finfo(float).tiny)
+    return tuple(int(c) for c in np.concatenate([[0], np.cumsum(gaps >= TRACK_CLUSTER_RTOL)]))
+
+
+_SOLVERS: dict = {}
+
+
+def _nominal_solver(model: Model, formulation: str):
+    key = (model.name, id(model), formulation)
+    if key not in _SOLVERS:
+        _SOLVERS[key] = jax.jit(lambda p: assemble_and_solve(model, p, formulation=formulation))
+    return _SOLVERS[key]
+
+
 def bind(rule: MlrfRule, model: Model, nominal: Mapping, *, formulation: str) -> MlrfRule:
-    """Fix a ``mac`` rule's reference shape at the ``nominal`` design; other rules pass."""
+    """Fix a ``mac`` rule's reference at the ``nominal`` design; other rules pass unchanged."""
     if rule.kind != "mac":
         return rule
-    p = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in nominal.items()}
-    m, k = mass_stiffness(model, p, formulation=formulation)
-    modes = modes_from_matrices(model, p, m, k, formulation=formulation)
+    from dataclasses import replace
+
+    p = {k: jnp.asarray(float(v), dtype=jnp.float64) for k, v in nominal.items()}
+    m, _, modes = _nominal_solver(model, formulation)(p)
     sel = select_mode(rule.base, modes, m)
-    index, found = sel.index, sel.found
-    if not bool(found):
+    if not bool(sel.found):
         raise RuleError(f"rule {rule.text!r}: no mode of the nominal design passes {rule.base}")
-    shape = np.asarray(modes.shapes)[:, int(index)]
-    return MlrfRule(rule.text, "mac", base=rule.base, reference=tuple(float(v) for v in shape))
+    shapes = np.asarray(modes.shapes)
+    return replace(
+        rule,
+        reference=tuple(tuple(float(v) for v in row) for row in shapes),
+        clusters=nominal_clusters(np.asarray(modes.frequencies_hz)),
+        target=int(sel.index),
+    )

@@ -99,10 +99,16 @@ def modes_from_matrices(model: Model, p: Mapping, m, k, *, formulation: str) -> 
     )
 
 
+def assemble_and_solve(model: Model, p: Mapping, *, formulation: str):
+    """(M, K, Modes) of one design: assemble (eq. 6) and solve (eq. 7); the one place both
+    steps are chained. Pure: jits, vmaps, differentiates."""
+    m, k = mass_stiffness(model, p, formulation=formulation)
+    return m, k, modes_from_matrices(model, p, m, k, formulation=formulation)
+
+
 def solve_modes(model: Model, p: Mapping, *, formulation: str) -> Modes:
     """Assemble (eq. 6) and solve (eq. 7) one design. Pure: jits, vmaps, differentiates."""
-    m, k = mass_stiffness(model, p, formulation=formulation)
-    return modes_from_matrices(model, p, m, k, formulation=formulation)
+    return assemble_and_solve(model, p, formulation=formulation)[2]
 
 
 def check_mass_matrix(m, *, where: str = "mass matrix") -> None:
@@ -116,6 +122,17 @@ def check_mass_matrix(m, *, where: str = "mass matrix") -> None:
         )
 
 
+# A mode is named by its leading DOF alone when that DOF holds at least LABEL_LEAD of the
+# energy or the runner-up no more than LABEL_SECOND; otherwise by both.
+LABEL_LEAD = 0.5
+LABEL_SECOND = 0.15
+
+
+def names_second(share_first, share_second):
+    """Whether a label names the second DOF too (works on scalars and numpy arrays)."""
+    return (np.asarray(share_first) < LABEL_LEAD) & (np.asarray(share_second) > LABEL_SECOND)
+
+
 def label_from_top(model: Model, first: int, second: int, share_first, share_second) -> str:
     """A mode's name from its two largest DOF energy shares ("Tg pitch", "rear tyres hop").
 
@@ -124,7 +141,7 @@ def label_from_top(model: Model, first: int, second: int, share_first, share_sec
     the model's ``label_groups`` the mode is named by the group ("rear tyres hop"): inside a
     near-degenerate cluster which single body leads is decided by rounding, not by physics.
     """
-    if share_first >= 0.5 or share_second <= 0.15:
+    if not names_second(share_first, share_second):
         return model.dof_labels[first]
     bodies = model.body_of_dof[first], model.body_of_dof[second]
     if all(b in model.label_groups for b in bodies):

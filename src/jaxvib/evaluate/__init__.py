@@ -1,8 +1,15 @@
-"""The evaluate path: one design (``make_evaluator``), a compiled batch (``BatchEvaluator``)
-and an eager, checked report of one design (``analyse``)."""
+"""The evaluate path: one design (``make_evaluator``, the only place assemble -> solve ->
+select is written), cached compiled batches (``compiled_batch``), a study's batch evaluator
+(``BatchEvaluator``) and an eager, checked report of one design (``analyse``)."""
 
 from jaxvib.evaluate.batch import BatchEvaluator
-from jaxvib.evaluate.design import DesignReport, analyse
-from jaxvib.evaluate.one import apply_inputs, make_evaluator
+from jaxvib.evaluate.cache import CompiledBatch, cache_size, compiled_batch
+from jaxvib.evaluate.cluster import ClusterDerivatives
+from jaxvib.evaluate.design import DesignReport, UnstableDesignError, analyse
+from jaxvib.evaluate.one import CLUSTER_RTOL, apply_inputs, make_evaluator
 
-__all__ = ["BatchEvaluator", "DesignReport", "analyse", "apply_inputs", "make_evaluator"]
+__all__ = [
+    "BatchEvaluator", "CLUSTER_RTOL", "ClusterDerivatives", "CompiledBatch", "DesignReport",
+    "UnstableDesignError", "analyse", "apply_inputs", "cache_size", "compiled_batch",
+    "make_evaluator",
+]  # fmt: skip

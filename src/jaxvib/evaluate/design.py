@@ -1,18 +1,22 @@
-"""Eager modal analysis of one design for the CLI and local sensitivities."""
+"""Eager modal analysis of one design for the CLI and local sensitivities.
+
+:func:`analyse` runs the cached compiled evaluator (:func:`jaxvib.evaluate.compiled_batch`)
+on a batch of one, so repeated calls with the same (model, formulation, rule, gradient) do not
+recompile.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
-from jaxvib.assemble import mass_stiffness
-from jaxvib.evaluate.one import make_evaluator
-from jaxvib.mlrf import MlrfRule, bind, parse_rule
-from jaxvib.modal import check_mass_matrix, mode_labels, modes_from_matrices
+from jaxvib.evaluate.cache import compiled_batch
+from jaxvib.evaluate.cluster import ClusterDerivatives, cluster_derivatives
+from jaxvib.evaluate.one import CLUSTER_RTOL
+from jaxvib.mlrf import MlrfRule, parse_rule
+from jaxvib.modal import check_mass_matrix, mode_labels
 from jaxvib.models import Model
 from jaxvib.store.status import Status
 
@@ -23,10 +27,17 @@ class UnstableDesignError(ValueError):
 
 @dataclass(frozen=True)
 class DesignReport:
-    """Eager modal analysis of one design, as numpy arrays and strings."""
+    """Eager modal analysis of one design, as numpy arrays and strings.
+
+    ``gradient`` is d mlrf_hz / d p (Hz per SI unit; empty if not asked). Where the selected
+    eigenvalue is repeated (``cluster`` is not None, ``cluster.size > 1``) it has no gradient:
+    ``gradient`` then holds the cluster-mean gradient (as the batch evaluator does) and
+    ``cluster`` the one-sided directional derivatives.
+    """
 
     formulation: str
-    rule: str
+    rule: str  # the resolved rule text
+    rule_name: str  # the preset name, or the rule text
     frequencies_hz: np.ndarray  # (n,)
     labels: list[str]
     dof_shares: np.ndarray  # (n_dof, n)
@@ -34,11 +45,22 @@ class DesignReport:
     shapes: np.ndarray  # (n_dof, n) M-normalised
     mlrf_hz: float
     mlrf_mode: int  # 0-based
-    gradient: dict[str, float]  # d mlrf_hz / d p, Hz per SI unit (empty if not asked)
+    gradient: dict[str, float]
+    status: str = "ok"  # a Status label: ok, or ambiguous for an unresolved tracked match
+    frame_share: float = float("nan")
+    gap: float = float("nan")
+    cluster_size: int = 1
+    mac: float = float("nan")
+    mac_margin: float = float("nan")
+    cluster: ClusterDerivatives | None = None
 
     @property
     def mlrf_label(self) -> str:
         return self.labels[self.mlrf_mode]
+
+    @property
+    def clustered(self) -> bool:
+        return self.cluster_size > 1
 
 
 def analyse(
@@ -50,51 +72,88 @@ def analyse(
     nominal: Mapping[str, float] | None = None,
     gradient: bool = False,
 ) -> DesignReport:
-    """Modes and MLRF of one design, checked: a non-PD mass matrix raises a clear error.
+    """Modes and MLRF of one design, checked: a non-PD mass matrix raises
+    :class:`~jaxvib.modal.NotPositiveDefiniteError`, an unstable design
+    :class:`UnstableDesignError`, a rule no mode satisfies ``ValueError``.
 
     ``nominal`` is the design a ``mac`` rule tracks from (default: the model's reference set).
-    ``gradient=True`` adds d mlrf / d p for every parameter.
+    ``gradient=True`` adds d mlrf / d p for every parameter (see :class:`DesignReport`).
     """
-    p = {k: jnp.asarray(float(v), dtype=jnp.float64) for k, v in params.items()}
     if isinstance(rule, str):
         rule = parse_rule(rule, model)
     nominal = nominal if nominal is not None else model.reference_parameters().values
-    rule = bind(rule, model, nominal, formulation=formulation)
-    inputs = {name: {name: 0.0} for name in p} if gradient else {}
-    evaluate = make_evaluator(
+    values = {k: float(v) for k, v in params.items()}
+    evaluate = compiled_batch(
         model,
         formulation=formulation,
         rule=rule,
+        inputs={name: {name: 0.0} for name in values},
         n_frequencies=model.n_dof,
-        inputs=inputs,
         gradients=gradient,
+        nominal=nominal,
+        details=True,
     )
-
-    @jax.jit
-    def everything(x, p):
-        m, k = mass_stiffness(model, p, formulation=formulation)
-        return m, modes_from_matrices(model, p, m, k, formulation=formulation), evaluate(x, p)
-
-    m, modes, out = everything({name: p[name] for name in inputs}, p)
-    check_mass_matrix(m, where=f"{model.name} ({formulation}) mass matrix")
-    if int(out["status"]) == Status.UNSTABLE:
+    out = evaluate({k: np.array([v]) for k, v in values.items()}, values)
+    modes = out["modes"]
+    check_mass_matrix(out["mass"][0], where=f"{model.name} ({formulation}) mass matrix")
+    status = Status(int(out["status"][0]))
+    lam = np.asarray(modes.eigenvalues[0])
+    if status == Status.UNSTABLE:
         raise UnstableDesignError(
             f"{model.name} ({formulation}): the design is not physically valid: K is not positive"
             " semi-definite within round-off or the selected frequency is not resolved above "
-            f"zero (eigenvalues {float(modes.eigenvalues[0]):.6g} .. "
-            f"{float(modes.eigenvalues[-1]):.6g} rad^2/s^2); check for extreme parameter values"
+            f"zero (eigenvalues {lam[0]:.6g} .. {lam[-1]:.6g} rad^2/s^2); check for extreme "
+            "parameter values"
         )
-    if int(out["status"]) == Status.NO_MODE:
+    if status == Status.NO_MODE:
         raise ValueError(f"no mode of this design satisfies the MLRF rule {rule.text!r}")
+    index = int(np.asarray(out["mlrf_mode"])[0]) if status == Status.OK else -1
+    if index < 0:  # ambiguous: report the host's best match, flagged
+        index = _best_guess(evaluate, values)
+    freqs = np.asarray(modes.frequencies_hz[0])
+    cluster_size = int(out["mlrf_cluster"][0])
+    grad = {n: float(out[f"grad_{n}"][0]) for n in values} if gradient else {}
+    cluster = None
+    if gradient and cluster_size > 1:
+        members = np.abs(freqs - freqs[index]) / abs(freqs[index]) <= CLUSTER_RTOL
+        dmass, dstiffness = evaluate.matrix_derivatives(values, values)
+        m = np.asarray(out["mass"][0])
+
+        def pick(shapes):
+            return evaluate.select(lam, shapes, m, values)
+
+        cluster = cluster_derivatives(
+            freqs, lam, np.asarray(modes.shapes[0]), members, index, dmass, dstiffness, pick
+        )
+    one = {k: modes._asdict()[k][0] for k in ("dof_shares", "body_shares", "shapes")}
+    labels = mode_labels(model, type(modes)(**{k: v[0] for k, v in modes._asdict().items()}))
     return DesignReport(
         formulation=formulation,
         rule=rule.text,
-        frequencies_hz=np.asarray(modes.frequencies_hz),
-        labels=mode_labels(model, modes),
-        dof_shares=np.asarray(modes.dof_shares),
-        body_shares=np.asarray(modes.body_shares),
-        shapes=np.asarray(modes.shapes),
-        mlrf_hz=float(out["mlrf_hz"]),
-        mlrf_mode=int(out["mlrf_mode"]),
-        gradient={n: float(g) for n, g in out.get("grad", {}).items()},
+        rule_name=rule.name,
+        frequencies_hz=freqs,
+        labels=labels,
+        dof_shares=np.asarray(one["dof_shares"]),
+        body_shares=np.asarray(one["body_shares"]),
+        shapes=np.asarray(one["shapes"]),
+        mlrf_hz=float(freqs[index]),
+        mlrf_mode=index,
+        gradient=grad,
+        status=status.label,
+        frame_share=float(out["mlrf_frame_share"][0]),
+        gap=float(out["mlrf_gap"][0]),
+        cluster_size=cluster_size,
+        mac=float(out["mlrf_mac"][0]),
+        mac_margin=float(out["mlrf_mac_margin"][0]),
+        cluster=cluster,
     )
+
+
+def _best_guess(evaluate, values) -> int:
+    """The tracked mode index of an ambiguous design (the evaluator's raw choice)."""
+    raw = evaluate._fn(
+        {k: np.array([v]) for k, v in values.items()},
+        {k: np.float64(v) for k, v in values.items()},
+        np.array([-1], dtype=np.int32),
+    )
+    return int(np.asarray(raw["mlrf_mode"])[0])

@@ -36,9 +36,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxvib.assemble import mass_stiffness
 from jaxvib.mlrf import MlrfRule, select_mode
-from jaxvib.modal import Modes, modes_from_matrices
+from jaxvib.modal import assemble_and_solve
 from jaxvib.models import Model
 from jaxvib.store.status import Status
 
@@ -90,8 +89,8 @@ def make_evaluator(
     module doc; ``track_scores`` (mac rules: the reference-cluster x mode summed-MAC matrix)
     and ``track_injective``; with ``gradients``, ``grad`` = {input: d mlrf_hz / d input} in Hz
     per SI unit (the cluster-mean gradient where ``mlrf_cluster > 1``). ``details=True`` adds
-    ``modes`` (the :class:`~jaxvib.modal.Modes`), ``mass`` (M) and, with gradients,
-    ``dmass``/``dstiffness`` {input: dM/dx, dK/dx}. A failed design's numbers are NaN.
+    ``modes`` (the :class:`~jaxvib.modal.Modes`) and ``mass`` (M). A failed design's numbers
+    are NaN.
     """
     model.check_formulation(formulation)
     if rule.kind == "mac" and rule.reference is None:
@@ -103,8 +102,7 @@ def make_evaluator(
 
     def solve(x: Mapping, p: Mapping, force):
         full = apply_inputs(targets, x, p)
-        m, k = mass_stiffness(model, full, formulation=formulation)
-        modes: Modes = modes_from_matrices(model, full, m, k, formulation=formulation)
+        m, _, modes = assemble_and_solve(model, full, formulation=formulation)
         sel = select_mode(rule, modes, m)
         forced = force >= 0
         index = jnp.where(forced, force, sel.index).astype(jnp.int32)
@@ -168,14 +166,6 @@ def make_evaluator(
         if details:
             out["modes"] = modes
             out["mass"] = m
-            if gradients:
-                out["dmass"], out["dstiffness"] = _matrix_derivatives(x, p)
         return out
-
-    def _matrix_derivatives(x, p):
-        def matrices(xx):
-            return mass_stiffness(model, apply_inputs(targets, xx, p), formulation=formulation)
-
-        return jax.jacfwd(matrices)(x)
 
     return evaluate_one

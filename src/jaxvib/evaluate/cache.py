@@ -1,0 +1,288 @@
+"""Compiled batch evaluators, cached per process: ``compiled_batch(model, ...)``.
+
+One compiled function per (model, formulation, rule, inputs, n_frequencies, gradients):
+:func:`jaxvib.evaluate.analyse`, the study's :class:`~jaxvib.evaluate.BatchEvaluator` and
+sweeps all get theirs here, so a second call with the same key compiles nothing. Inputs are
+evaluated in pieces of a fixed batch size (the last one padded by repeating its first row), so
+a call never recompiles for a new length either.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxvib.evaluate.one import apply_inputs, make_evaluator
+from jaxvib.evaluate.tracking import resolve
+from jaxvib.mlrf import MlrfRule, bind, parse_rule, select_mode
+from jaxvib.modal import (
+    Modes,
+    assemble_and_solve,
+    body_shares,
+    frequencies_hz,
+    label_from_top,
+    names_second,
+)
+from jaxvib.models import Model
+from jaxvib.store.status import Status
+
+# Largest batch compiled: a chunk of 4096 with gradients evaluated in one call peaked at
+# 1.63 GB RSS, in pieces of 1024 at 0.88 GB (measured, 2-core CPU), and was not slower.
+MAX_BATCH = 1024
+_CACHE: dict = {}
+
+
+def compiled_batch(
+    model: Model,
+    *,
+    formulation: str,
+    rule: str | MlrfRule,
+    inputs: Mapping[str, Mapping[str, float]],
+    n_frequencies: int,
+    gradients: bool,
+    nominal: Mapping[str, float],
+    details: bool = False,
+) -> CompiledBatch:
+    """The cached compiled evaluator: ``fn(x: {input: (n,) array}, p: {name: float}) -> dict``.
+
+    Output keys as :class:`~jaxvib.evaluate.BatchEvaluator`'s (numpy arrays); ``rule`` is a
+    rule string, preset name or :class:`~jaxvib.mlrf.MlrfRule`; a ``mac`` rule is bound at
+    ``nominal`` (which must hold every parameter). ``details=True`` adds the full per-design
+    ``modes``, ``mass`` (and with gradients ``dmass``/``dstiffness``) for one-design reports.
+    """
+    if isinstance(rule, str):
+        rule = parse_rule(rule, model)
+    frozen_inputs = tuple(sorted((n, tuple(sorted(t.items()))) for n, t in inputs.items()))
+    tracked = rule.kind == "mac" and rule.reference is None
+    nominal_key = tuple(sorted((k, float(v)) for k, v in nominal.items())) if tracked else ()
+    key = (
+        model.name, id(model), formulation, rule.text, hash(rule.reference), frozen_inputs,
+        int(n_frequencies), bool(gradients), bool(details), nominal_key,
+    )  # fmt: skip
+    if key not in _CACHE:
+        bound = bind(rule, model, nominal, formulation=formulation)
+        _CACHE[key] = CompiledBatch(
+            model, formulation, bound, inputs, n_frequencies, gradients, details, nominal
+        )
+    return _CACHE[key]
+
+
+def cache_size() -> int:
+    """How many compiled evaluators this process holds (tests assert it does not grow)."""
+    return len(_CACHE)
+
+
+class CompiledBatch:
+    """A jit(vmap(evaluate_one)) with its host post-processing; see :func:`compiled_batch`."""
+
+    def __init__(self, model, formulation, rule, inputs, n_frequencies, gradients, details, nom):
+        self.model, self.formulation, self.rule = model, formulation, rule
+        self.inputs = {n: dict(t) for n, t in inputs.items()}
+        self.names = tuple(self.inputs)
+        self.gradients, self.details = bool(gradients), bool(details)
+        evaluate_one = make_evaluator(
+            model,
+            formulation=formulation,
+            rule=rule,
+            n_frequencies=n_frequencies,
+            inputs=self.inputs,
+            gradients=gradients,
+            details=details,
+        )
+        self._fn = jax.jit(jax.vmap(evaluate_one, in_axes=(0, None, 0)))
+        self._aux = None
+        self._tangent = None
+        self._select = None
+        # input values at the nominal design (the start of a continuation path)
+        self.x_nominal = {
+            n: float(nom[next(iter(t))]) - next(iter(t.values())) for n, t in self.inputs.items()
+        }
+
+    @property
+    def compilations(self) -> int:
+        """How many times the batch function has been compiled."""
+        return int(self._fn._cache_size())
+
+    def _auxiliary(self):
+        """jit(vmap) of (M, shapes) per design: the mass check and the continuation path."""
+        if self._aux is None:
+
+            def one(xi, p):
+                m, _, modes = assemble_and_solve(
+                    self.model, apply_inputs(self.inputs, xi, p), formulation=self.formulation
+                )
+                return modes.shapes, m
+
+            self._aux = jax.jit(jax.vmap(one, in_axes=(0, None)))
+        return self._aux
+
+    def _run(self, fn, x, p, batch, extra=None):
+        n = len(next(iter(x.values()))) if x else 1
+        if not x:
+            x = {}
+        pieces = []
+        for lo in range(0, n, batch):
+            size = min(batch, n - lo)
+            piece = _padded({k: v[lo : lo + size] for k, v in x.items()}, batch)
+            args = (piece, p)
+            if extra is not None:
+                args += (_padded({"f": extra[lo : lo + size]}, batch)["f"],)
+            pieces.append(_trim(jax.device_get(fn(*args)), size))
+        return _concat(pieces)
+
+    def __call__(self, x: Mapping, p: Mapping, *, batch_size: int | None = None) -> dict:
+        missing = [n for n in self.names if n not in x]
+        if missing:
+            raise ValueError(f"inputs lack the varied parameters {missing}")
+        x = {n: np.atleast_1d(np.asarray(x[n], dtype=np.float64)) for n in self.names}
+        n = len(x[self.names[0]]) if self.names else 1
+        batch = int(batch_size or min(MAX_BATCH, 1 << max(n - 1, 0).bit_length()))
+        pj = {k: jnp.asarray(float(v), dtype=jnp.float64) for k, v in p.items()}
+        force = np.full(n, -1, dtype=np.int32)
+        raw = self._run(self._fn, x, pj, batch, force)
+        status = np.asarray(raw["status"], dtype=np.int8).copy()
+        mac = np.asarray(raw["mlrf_mac"], dtype=np.float64).copy()
+        margin = np.asarray(raw["mlrf_mac_margin"], dtype=np.float64).copy()
+        unsure = np.flatnonzero(status == Status.AMBIGUOUS)
+        if unsure.size and self.rule.kind == "mac":
+            raw, status, mac, margin = self._track(raw, x, pj, unsure, mac, margin, batch)
+        failed = np.flatnonzero(status == Status.SOLVE_FAILED)
+        if failed.size:
+            status[failed[self._mass_not_pd({k: v[failed] for k, v in x.items()}, pj)]] = (
+                Status.MASS_NOT_PD
+            )
+        ok = status == Status.OK
+        out = {
+            "mlrf_hz": np.asarray(raw["mlrf_hz"], dtype=np.float64),
+            "mlrf_mode": np.where(ok, raw["mlrf_mode"], -1).astype(np.int32),
+            "mlrf_label": self._labels(raw["mlrf_top_dofs"], raw["mlrf_top_shares"], ok),
+            "mlrf_frame_share": np.asarray(raw["mlrf_frame_share"], dtype=np.float64),
+            "mlrf_gap": np.asarray(raw["mlrf_gap"], dtype=np.float64),
+            "mlrf_cluster": np.asarray(raw["mlrf_cluster"], dtype=np.int8),
+            "mlrf_mac": mac,
+            "mlrf_mac_margin": margin,
+            "status": status,
+            "frequencies_hz": np.asarray(raw["frequencies_hz"], dtype=np.float64),
+        }
+        if self.details:
+            out.update(modes=raw["modes"], mass=raw["mass"])
+        if self.gradients:
+            for name in self.names:
+                out[f"grad_{name}"] = np.asarray(raw["grad"][name], dtype=np.float64)
+        return out
+
+    def _track(self, raw, x, pj, unsure, mac, margin, batch):
+        """Assignment and continuation for the AMBIGUOUS rows, then re-evaluate them at the
+        chosen mode (so frequency, label and gradient belong to it)."""
+
+        def path_modes(xb):
+            shapes, masses = self._run(self._auxiliary(), xb, pj, MAX_BATCH)
+            return np.asarray(shapes), np.asarray(masses)
+
+        sub = {k: v[unsure] for k, v in x.items()}
+        scores = np.asarray(raw["track_scores"])[unsure]
+        index, mac_u, margin_u, resolved = resolve(
+            self.rule, scores, path_modes, self.x_nominal, sub
+        )
+        redo = self._run(self._fn, sub, pj, batch, index)
+        raw = jax.tree_util.tree_map(lambda a: np.asarray(a).copy(), raw)
+
+        def put(full, part):
+            full[unsure] = part
+
+        jax.tree_util.tree_map(put, raw, redo)
+        status = np.asarray(raw["status"], dtype=np.int8).copy()
+        status[unsure[(status[unsure] == Status.OK) & ~resolved]] = Status.AMBIGUOUS
+        mac[unsure], margin[unsure] = mac_u, margin_u
+        bad = status[unsure] != Status.OK
+        raw["mlrf_hz"][unsure[bad]] = np.nan
+        return raw, status, mac, margin
+
+    def matrix_derivatives(self, x: Mapping[str, float], p: Mapping) -> tuple[dict, dict]:
+        """({input: dM/dx}, {input: dK/dx}) of one design, one compiled JVP per input."""
+        if self._tangent is None:
+
+            def tangent(xi, dx, p):
+                def matrices(xx):
+                    full = apply_inputs(self.inputs, xx, p)
+                    return assemble_and_solve(self.model, full, formulation=self.formulation)[:2]
+
+                return jax.jvp(matrices, (xi,), (dx,))[1]
+
+            self._tangent = jax.jit(jax.vmap(tangent, in_axes=(None, 0, None)))
+        xj = {k: jnp.float64(v) for k, v in x.items()}
+        pj = {k: jnp.asarray(float(v), dtype=jnp.float64) for k, v in p.items()}
+        eye = np.eye(len(self.names))
+        dx = {k: eye[i] for i, k in enumerate(self.names)}
+        dm, dk = jax.device_get(self._tangent(xj, dx, pj))
+        dmass = {k: np.asarray(dm[i]) for i, k in enumerate(self.names)}
+        dstiff = {k: np.asarray(dk[i]) for i, k in enumerate(self.names)}
+        return dmass, dstiff
+
+    def select(self, eigenvalues, shapes, m, p: Mapping) -> int:
+        """The rule's mode index for a given full set of M-normalised ``shapes`` of one design
+        (its eigenvalues and mass matrix ``m``); one compiled call."""
+        if self._select is None:
+
+            def one(lam, x, m, p):
+                full = apply_inputs({}, {}, p)
+                modes = Modes(
+                    lam, frequencies_hz(lam), x, x * (m @ x),
+                    body_shares(self.model, full, x, formulation=self.formulation),
+                    jnp.all(jnp.isfinite(lam)),
+                )  # fmt: skip
+                return select_mode(self.rule, modes, m).index
+
+            self._select = jax.jit(one)
+        pj = {k: jnp.asarray(float(v), dtype=jnp.float64) for k, v in p.items()}
+        return int(self._select(jnp.asarray(eigenvalues), jnp.asarray(shapes), jnp.asarray(m), pj))
+
+    def _mass_not_pd(self, x, pj) -> np.ndarray:
+        """Bool per failed design: the host finds its M not positive definite."""
+        _, m = self._run(self._auxiliary(), x, pj, min(256, MAX_BATCH))
+        sym = 0.5 * (m + np.swapaxes(m, 1, 2))
+        finite = np.all(np.isfinite(sym), axis=(1, 2))
+        smallest = np.full(len(m), -np.inf)
+        if finite.any():
+            smallest[finite] = np.linalg.eigvalsh(sym[finite])[:, 0]
+        return smallest <= 0.0
+
+    def _labels(self, dofs: np.ndarray, shares: np.ndarray, ok: np.ndarray) -> np.ndarray:
+        """Mode labels ("" where not ok), one :func:`label_from_top` call per distinct case."""
+        n_dof = self.model.n_dof
+        second = names_second(shares[:, 0], shares[:, 1])
+        code = np.where(second, dofs[:, 0] * n_dof + dofs[:, 1], n_dof * n_dof + dofs[:, 0])
+        code = np.where(ok, code, -1)
+        labels = np.empty(len(code), dtype=object)
+        for c in np.unique(code):
+            if c < 0:
+                text = ""
+            elif c >= n_dof * n_dof:
+                text = self.model.dof_labels[c - n_dof * n_dof]
+            else:  # shares that force the two-DOF label
+                text = label_from_top(self.model, c // n_dof, c % n_dof, 0.0, 1.0)
+            labels[code == c] = text
+        return labels
+
+
+def _padded(x: dict, size: int) -> dict:
+    """Pad each (m,) array to (size,) by repeating its first value (a valid design)."""
+    out = {}
+    for k, v in x.items():
+        if len(v) < size:
+            v = np.concatenate([v, np.full(size - len(v), v[0])])
+        out[k] = v
+    return out
+
+
+def _trim(tree, size: int):
+    return jax.tree_util.tree_map(lambda a: np.asarray(a)[:size], tree)
+
+
+def _concat(pieces: list):
+    if len(pieces) == 1:
+        return pieces[0]
+    return jax.tree_util.tree_map(lambda *a: np.concatenate(a), *pieces)
