@@ -89,6 +89,7 @@ class RobustProblem:
     tolerances: tuple  # VariedParameter-like: name, targets, ppf(u)
     sample_design: str = "sobol"
     seed: int = 0
+    correlation: np.ndarray | None = None  # Gaussian-copula R over ``tolerances`` (or None)
 
 
 @dataclass(frozen=True)
@@ -178,12 +179,17 @@ def problem_from_study(
         out.append(DesignVariable(name, targets, float(lo), float(hi), float(np.clip(x0, lo, hi))))
     if bounds:
         raise ValueError(f"bounds given for {sorted(bounds)}, which are not design variables")
-    tolerances = tuple(v for v in study.varied if v.name not in design)
+    keep = [i for i, v in enumerate(study.varied) if v.name not in design]
+    tolerances = tuple(study.varied[i] for i in keep)
     if not tolerances:
         raise ValueError("no tolerance inputs left: every varied input is a design variable")
+    # The copula's marginal over the tolerances is the copula of the sub-matrix; correlations
+    # with design variables are dropped (a design variable is chosen, not drawn).
+    corr = getattr(study, "correlation", None)
+    corr = None if corr is None else np.asarray(corr)[np.ix_(keep, keep)]
     return RobustProblem(
         model, study.formulation, rule or study.rule, nominal, tuple(out), tolerances,
-        study.design, study.seed,
+        study.design, study.seed, corr,
     )  # fmt: skip
 
 
@@ -266,10 +272,10 @@ def exact_statistic(stat: Statistic, f: np.ndarray) -> float:
 
 
 def tolerance_rows(problem: RobustProblem, n: int, *, design: str, seed: int) -> dict:
-    """n rows of the tolerance inputs: x = F^-1(u), u from the one unit-sample source."""
-    u = sampling.unit_samples(design, len(problem.tolerances), seed, 0, n, n)
-    return {t.name: np.asarray(t.ppf(u[:, j]), dtype=np.float64)
-            for j, t in enumerate(problem.tolerances)}  # fmt: skip
+    """n rows of the tolerance inputs: x = F^-1(u), u from the one unit-sample source
+    (through the study's Gaussian copula when the tolerances are correlated)."""
+    dists = {t.name: t.dist for t in problem.tolerances}
+    return sampling.sample_inputs(design, dists, seed, 0, n, n, problem.correlation)
 
 
 def optimise(
