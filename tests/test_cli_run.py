@@ -7,11 +7,15 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
+import typer
 from scipy.stats import norm
 from typer.testing import CliRunner
 
 from jaxvib.analysis.summary import mlrf_summary, wilson_interval
-from jaxvib.cli import app
+from jaxvib.cli.run import register
+
+app = typer.Typer()  # only this module's commands: others' modules may be mid-change
+register(app)
 
 runner = CliRunner()
 
@@ -101,7 +105,7 @@ def test_run_refuses_to_grow_an_lhs_study_with_the_reason(small_run):
     listing = sorted(p.name for p in out.rglob("*"))
     result = runner.invoke(app, ["run", str(study), "--out", str(out), "--n-samples", "3000"])
     assert result.exit_code == 2
-    assert "cannot grow this lhs study" in result.stderr and "LHS strata" in result.stderr
+    assert "cannot grow this lhs study from 2000 to 3000" in result.stderr
     assert sorted(p.name for p in out.rglob("*")) == listing
 
 

@@ -16,6 +16,7 @@ import socket
 
 import pandas as pd
 import pytest
+import typer
 
 from jaxvib import store
 from jaxvib.driver import run_study
@@ -188,9 +189,9 @@ def test_several_chunks_per_task(study, cluster, local_rows, tmp_path):
 
 def test_a_task_failing_on_a_worker_is_reported(study, executor, tmp_path, monkeypatch):
     """A worker whose jaxvib version differs from the client's refuses; the client says so."""
-    import jaxvib
+    from jaxvib import _version
 
-    monkeypatch.setattr(jaxvib, "__version__", "0.0.0+client")
+    monkeypatch.setattr(_version, "__version__", "0.0.0+client")
     with pytest.raises(jd.ClusterError, match=r"runs jaxvib .*, the client 0\.0\.0\+client \(code"):
         run_study(study, tmp_path / "run", executor=executor)
     assert store.part_files(tmp_path / "run") == {}
@@ -229,7 +230,10 @@ def test_workers_or_scheduler_exactly_one(tmp_path):
 def test_cli_run_on_the_scheduler(cluster, local_rows, tmp_path):
     from typer.testing import CliRunner
 
-    from jaxvib.cli import app
+    from jaxvib.cli.run import register
+
+    app = typer.Typer()
+    register(app)
 
     path, out = tmp_path / "study.toml", tmp_path / "run"
     path.write_text(STUDY_TEXT)
@@ -245,7 +249,10 @@ def test_cli_run_on_the_scheduler(cluster, local_rows, tmp_path):
 def test_cli_dead_scheduler_is_a_one_line_error(tmp_path):
     from typer.testing import CliRunner
 
-    from jaxvib.cli import app
+    from jaxvib.cli.run import register
+
+    app = typer.Typer()
+    register(app)
 
     address = f"tcp://127.0.0.1:{_free_port()}"
     result = CliRunner().invoke(app, ["run", "--scheduler", address, "-o", str(tmp_path / "r")])

@@ -57,9 +57,10 @@ def _require() -> None:
 
 
 def build_id() -> str:
-    import jaxvib
+    """This process's jaxvib version and source fingerprint (client and workers compare)."""
+    from jaxvib import _version
 
-    return f"{jaxvib.__version__} (code {store.code_fingerprint()})"
+    return f"{_version.__version__} (code {store.code_fingerprint()})"
 
 
 def worker_evaluator(study):

@@ -29,7 +29,7 @@ CHECKED_KEYS = ("model", "formulation", "rule", "seed", "chunk", "start", "stop"
 
 
 def _version() -> str:
-    from jaxvib import __version__
+    from jaxvib._version import __version__
 
     return __version__
 

@@ -79,18 +79,27 @@ def _check(study, out_dir: Path) -> tuple[dict | None, list[str], list[str]]:
     digest, old_hash = study.content_hash(), manifest.get("study_hash")
     old_n, old_chunk = manifest.get("n_samples"), manifest.get("chunk_size")
     lineage = list(manifest.get("grown_from", []))
+    same_rows = old_hash == digest or (
+        isinstance(old_n, int) and study.replace(n_samples=old_n).content_hash() == old_hash
+    )
+    if same_rows and old_chunk == study.chunk_size and old_n != study.n_samples:
+        if old_n > study.n_samples:
+            raise StoreError(
+                f"{out_dir} holds {old_n} samples of this study; refusing to shrink it to "
+                f"{study.n_samples}: use --n-samples {old_n} or more, or another --out directory"
+            )
+        if not _prefix_stable(study) or old_hash != digest:
+            reason = getattr(study, "growth_refusal", None) or (
+                f"the first {old_n} rows of a {study.design} design depend on n_samples"
+            )
+            raise StoreError(
+                f"{out_dir}: cannot grow this {study.design} study from {old_n} to "
+                f"{study.n_samples} samples in place: {reason}; use another --out directory"
+            )
+        notes.append(f"growing the study from {old_n} to {study.n_samples} samples")
+        return manifest, lineage, notes
     if old_hash == digest and old_chunk == study.chunk_size:
         return manifest, lineage, notes
-    if old_chunk == study.chunk_size and isinstance(old_n, int) and old_n < study.n_samples:
-        if study.replace(n_samples=old_n).content_hash() == old_hash:
-            if not _prefix_stable(study):
-                raise StoreError(
-                    f"{out_dir}: cannot grow this {study.design} study from {old_n} to "
-                    f"{study.n_samples} samples in place: its first {old_n} rows would change "
-                    "(LHS strata depend on n_samples); use another --out directory"
-                )
-            notes.append(f"growing the study from {old_n} to {study.n_samples} samples")
-            return manifest, [*lineage, old_hash], notes
     raise StoreError(
         f"{out_dir} holds a different study (hash {str(old_hash)[:12]}, n_samples {old_n}, "
         f"chunk_size {old_chunk}); this study has hash {digest[:12]}, n_samples "
@@ -99,7 +108,7 @@ def _check(study, out_dir: Path) -> tuple[dict | None, list[str], list[str]]:
     )
 
 
-def _scan(study, out_dir: Path, plan, lineage: list[str]):
+def _scan(study, out_dir: Path, plan, lineage: list[str], old_n: int | None):
     columns = result_columns(study)
     bounds = {c: (lo, hi) for c, lo, hi in plan}
     done, problems = {}, []
@@ -112,9 +121,9 @@ def _scan(study, out_dir: Path, plan, lineage: list[str]):
             continue
         lo, hi = bounds[chunk]
         footer = part_footer(path)
-        if footer is not None and footer[0].get("study_hash") in lineage:
-            if footer[0].get("stop") != str(hi):  # the old last chunk of a grown study
-                continue  # recomputed whole; the new part replaces it atomically
+        if footer is not None and footer[0].get("study_hash") in {*lineage, study.content_hash()}:
+            if old_n is not None and hi != old_n and footer[0].get("stop") == str(old_n):
+                continue  # the old last chunk of a grown study: recomputed whole, replaced
         problem = check_part(path, study, chunk, lo, hi, columns, hashes=lineage)
         if problem is None:
             done[chunk] = hi - lo
@@ -135,7 +144,8 @@ def open_run(study, out_dir: Path, *, wait: bool = False, timeout: float | None 
         manifest, lineage, notes = _check(study, out_dir)  # again, now that we hold the lock
         plan = plan_chunks(study.n_samples, study.chunk_size)
         removed = remove_temporaries(out_dir)
-        done, missing, problems = _scan(study, out_dir, plan, lineage)
+        old_n = manifest.get("n_samples") if manifest else None
+        done, missing, problems = _scan(study, out_dir, plan, lineage, old_n)
         created = manifest.get("created") if manifest else None
         write_manifest(
             out_dir, study, done, n_chunks=len(plan), created=created, grown_from=lineage
