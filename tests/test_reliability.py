@@ -316,3 +316,26 @@ def test_study_correlation_is_used_by_the_problem():
     vk, vm = (study.varied[0].variance() / 1e8, study.varied[1].variance() / 1e4)
     # Var(a + b) = Var a + Var b + 2 cov; cov > 0 for rho = 0.5 (independent: 2 cov = 0)
     assert np.var(k_t) > vk + vm + 0.5 * np.sqrt(vk * vm)
+
+
+def test_failed_solves_are_stepped_back_in_form_and_left_out_of_is():
+    calls = []
+
+    def g(u):  # linear, beta = 3; the first trial step (call 2) "fails to solve"
+        calls.append(len(u))
+        ok = np.ones(len(u), dtype=bool)
+        if len(calls) == 2:
+            ok[:] = False
+        return 3.0 - u[:, 0], np.tile([-1.0, 0.0], (len(u), 1)), ok
+
+    res = form_ihlrf(g, 2)
+    assert res.converged and res.beta == pytest.approx(3.0, rel=1e-12)
+    assert res.solver_calls == sum(calls) and res.history[1][3] == 0.5  # halved, then on
+
+    def g_is(u):  # every 10th point fails
+        ok = np.arange(len(u)) % 10 != 0
+        return 3.0 - u[:, 0], np.zeros_like(u), ok
+
+    imp = importance_sampling(g_is, np.array([3.0, 0.0]), 4000, seed=1)  # one batch
+    assert imp.n_failed == 400 and imp.n_ok == 3600
+    assert abs(imp.p - special.ndtr(-3.0)) <= 4.5 * imp.se
