@@ -95,7 +95,7 @@ def test_every_reader_opens_the_directory(study, run):
     except ImportError:
         duckdb = None
     if duckdb is not None:
-        assert duckdb.sql(f"select count(*) from '{run}/*.parquet'").fetchone()[0] == n
+        assert duckdb.sql(f"select count(*) from '{run}/*.parquet'").fetchall()[0][0] == n
 
 
 def test_no_bit_flip_reads_as_other_data(study, run, tmp_path):
