@@ -180,6 +180,14 @@ INPUTS = {
     ),
 }
 PRESETS = {
+    "longitudinal": Preset(
+        "longitudinal",
+        "mac:share:ph_Tg>=0.3",
+        "the paper's reading of the MLRF: the longitudinal (pitch) rigid-body vibration of the "
+        "frame Tg, picked at the nominal design as the lowest mode with >= 30 % of its kinetic "
+        "energy in Tg pitch and tracked by MAC into every other design; it moves with the "
+        "suspension, the tyres and the depots' positions and masses",
+    ),
     "paper-number": Preset(
         "paper-number",
         "share:rear_tyres>=0.5",
