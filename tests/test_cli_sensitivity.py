@@ -18,6 +18,7 @@ design = "sobol"
 n_samples = 256
 seed = 7
 chunk_size = 512
+rule = "paper-number"
 [outputs]
 n_frequencies = 2
 gradients = false
@@ -74,6 +75,11 @@ def test_sensitivity_json(sensitivity_json):
     table = pq.read_table(out / "sobol.parquet")
     meta = {k.decode(): v.decode() for k, v in table.schema.metadata.items()}
     assert meta["n"] == "256" and meta["seed"] == "7" and meta["study_hash"] == obj["study_hash"]
+    # the rule's name and text, the flagged-sample counts and the gradient rule are recorded
+    assert obj["rule_name"] == meta["rule_name"] == "paper-number"
+    assert obj["rule"] == meta["rule"] and obj["rule"] != "paper-number"
+    assert obj["n_flagged_cluster"] + obj["n_not_ok_a_rows"] + obj["n_gradient_rows"] == 256
+    assert meta["gradient_rule"] == obj["gradient_rule"] and "mlrf_cluster" in obj["gradient_rule"]
     frame = table.to_pandas().set_index("parameter")
     np.testing.assert_allclose(frame.loc["K_t", "S1"], k["S1"]["value"], rtol=1e-15)
     np.testing.assert_allclose(
@@ -90,6 +96,7 @@ def test_sensitivity_table_with_target(runner, study_file, tmp_path):
     text = result.stdout
     assert "N = 256 base rows" in text and "NOT reached" in text
     assert "K_t" in text and "DGSM bound" in text
+    assert "flagged at a repeated eigenvalue" in text and "MLRF = rule paper-number" in text
     assert (tmp_path / "sobol.parquet").exists()
 
 
@@ -151,3 +158,24 @@ def test_command_summaries_are_whole_sentences():
     for name in ("sweep", "table3", "sensitivity", "gradient"):
         first = commands[name].help.strip().split("\n\n")[0]
         assert "\n" not in first and len(first) <= 72 and first.endswith("."), (name, first)
+
+
+@pytest.mark.slow
+def test_gradient_at_a_repeated_eigenvalue_flags_it(runner):
+    """K_SF = K_SM = K_SB makes the rear hop cluster three-fold: no plain gradient is printed."""
+    args = ["gradient", "--set", "K_SF=210000", "--rule", "paper-number", "--top", "5"]
+    text = runner.invoke(app, args)
+    assert text.exit_code == 0, text.output
+    assert "FLAG: the selected eigenvalue is repeated" in text.stdout and "d mean/dp" in text.stdout
+    result = runner.invoke(app, [*args, "--json"])
+    obj = json.loads(result.stdout)
+    assert obj["gradient_defined"] is False and obj["cluster"]["size"] == 3
+    c = obj["cluster"]
+    assert len(c["modes"]) == 3 and obj["mlrf_mode"] in c["modes"]
+    for row in obj["parameters"]:  # the rows hold the cluster mean's gradient, and say so
+        assert row["gradient"] == pytest.approx(c["mean_gradient"][row["name"]], rel=1e-12)
+        slopes = c["directional_derivatives"][row["name"]]
+        # the mean of the branch slopes is the slope of the mean
+        assert np.mean(slopes) == pytest.approx(row["gradient"], rel=1e-9, abs=1e-18)
+    away = runner.invoke(app, ["gradient", "--rule", "paper-number", "--top", "3", "--json"])
+    assert json.loads(away.stdout)["gradient_defined"] is True

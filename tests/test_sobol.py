@@ -12,8 +12,8 @@ from jaxvib.analysis.sobol import (
     sobol_indices,
     split_outputs,
     stack_design,
-    study_sensitivity,
 )
+from jaxvib.analysis.study_sensitivity import study_sensitivity
 
 PI = np.pi
 
@@ -268,7 +268,45 @@ def test_study_driver_drops_failed_designs_and_grows():
     assert fake.calls == 3  # N = 256, 512, 1024: each new block evaluated once
     assert not res.converged and res.sobol.n + res.sobol.n_dropped == 1024
     assert res.sobol.n_dropped > 0 and res.n_failed >= res.sobol.n_dropped
-    assert res.dgsm.n == 1024  # the gradients of failed designs are finite here
+    # gradients of designs that are not ok never enter DGSM (GRADIENT_RULE), though finite here
+    assert res.n_not_ok > 0 and res.dgsm.n == 1024 - res.n_not_ok
+
+
+class ClusteredEvaluator(FakeEvaluator):
+    """As FakeEvaluator, but a repeated selected eigenvalue (mlrf_cluster 2) where m_t > 100
+    (its grad_* there is a deliberately wrong value) and < 1 % frame energy where K_t > 3e5."""
+
+    def __call__(self, inputs):
+        out = super().__call__(inputs)
+        k, m = inputs["K_t"], inputs["m_t"]
+        out["mlrf_cluster"] = np.where(m > 100.0, 2, 1).astype(np.int8)
+        out["grad_m_t"] = np.where(m > 100.0, 1e9, out["grad_m_t"])
+        out["mlrf_frame_share"] = np.where(k > 3e5, 0.001, 0.5)
+        return out
+
+
+def test_gradient_statistics_exclude_clustered_samples():
+    from jaxvib.analysis.study_sensitivity import GRADIENT_RULE, GRADIENT_RULE_NAME
+    from jaxvib.study import parse_study_text
+
+    study = parse_study_text(SMALL_STUDY, source="small.toml")
+    res = study_sensitivity(study, n=1024, n_boot=100, evaluator=ClusteredEvaluator())
+    unit = saltelli_unit(2, 0, 1024, seed=7, sequence="sobol")
+    a, b, ab = saltelli_design(unit, [v.ppf for v in study.varied])
+    keep = a[:, 1] <= 100.0
+    assert res.n_flagged == int(np.count_nonzero(~keep)) > 0 and res.n_not_ok == 0
+    assert res.dgsm.n == int(np.count_nonzero(keep)) and res.dgsm.n_dropped == res.n_flagged
+    nu_m = np.mean((2 * C2 * (a[keep, 1] - M0)) ** 2)  # the wrong 1e9 slopes never enter
+    np.testing.assert_allclose(res.dgsm.nu, [C1**2, nu_m], rtol=1e-12)
+    # the low-frame warning counts every ok evaluation (A, B and AB_i)
+    x = np.concatenate([a, b, *ab])
+    assert res.low_frame_fraction == pytest.approx(np.mean(x[:, 0] > 3e5), abs=1e-15)
+    assert res.low_frame_warning is not None and res.rule_name in res.low_frame_warning
+    meta = res.metadata()
+    assert (
+        meta["gradient_rule"] == GRADIENT_RULE and meta["gradient_rule_name"] == GRADIENT_RULE_NAME
+    )
+    assert meta["n_flagged_cluster"] == str(res.n_flagged) and meta["rule"] == res.rule_text
 
 
 def test_unit_sample_is_the_studies_unit_sample():

@@ -5,9 +5,12 @@
 - `local`: dMLRF/dp and elasticities d ln f / d ln p of every parameter at one design,
   ranked, with a central finite-difference check (the tornado chart is in
   `jaxvib.report.tornado`).
+- `table3_search`: every fixed mode index and share rule scored against Table III.
 - `sobol`: Saltelli A, B, AB_i design; Saltelli 2010 first-order and Jansen total-order
   indices; row-bootstrap percentile CIs; adaptive doubling of N to a CI half-width target;
-  `study_sensitivity` runs it (and DGSM) on a study's MLRF through the batched engine.
+  the memory estimate of a design.
+- `study_sensitivity`: Sobol, DGSM and linear shares of a study's MLRF through the batch
+  evaluator, with the rule for samples at repeated eigenvalues.
 - `dgsm`: nu_i = E[(df/dx_i)^2], the Sobol-Kucherenko upper bounds on ST_i, linear shares.
 """
 
@@ -21,15 +24,14 @@ from jaxvib.analysis.local import (
 )
 from jaxvib.analysis.sobol import (
     SobolResult,
-    StudySensitivity,
     adaptive_sobol,
     saltelli_design,
     saltelli_unit,
     sobol_indices,
     split_outputs,
     stack_design,
-    study_sensitivity,
 )
+from jaxvib.analysis.study_sensitivity import StudySensitivity, study_sensitivity
 
 __all__ = [
     "DEFAULT_REL_STEP",

@@ -58,7 +58,13 @@ class LocalRow:
 
 @dataclass(frozen=True)
 class LocalSensitivity:
-    """The MLRF of one design and its local sensitivities, ranked by |elasticity|."""
+    """The MLRF of one design and its local sensitivities, ranked by |elasticity|.
+
+    Where the selected eigenvalue is repeated (``cluster`` is a
+    :class:`jaxvib.evaluate.ClusterDerivatives`) the MLRF has no gradient: the rows' gradient
+    and elasticity are then those of the cluster's mean frequency (smooth), and ``cluster``
+    holds the directional derivatives and the selected branch's one-sided derivatives.
+    """
 
     formulation: str
     rule: str
@@ -68,6 +74,13 @@ class LocalSensitivity:
     rows: tuple[LocalRow, ...]
     rel_step: float | None  # FD relative step, None without FD
     frequencies_hz: tuple[float, ...] = ()  # all natural frequencies of the design, ascending
+    rule_name: str = ""  # the preset name, or the rule text
+    cluster: object = None  # jaxvib.evaluate.ClusterDerivatives at a repeated eigenvalue
+
+    @property
+    def gradient_defined(self) -> bool:
+        """False at a repeated selected eigenvalue (only directional derivatives exist)."""
+        return self.cluster is None or self.cluster.size <= 1
 
     @property
     def neighbour_gap(self) -> float:
@@ -107,8 +120,29 @@ class LocalSensitivity:
             "mlrf_mode": self.mlrf_mode + 1,
             "mlrf_label": self.mlrf_label,
             "fd_rel_step": self.rel_step,
+            "rule_name": self.rule_name or self.rule,
             "neighbour_gap": self.neighbour_gap,
+            "gradient_defined": self.gradient_defined,
+            "gradient_meaning": "d MLRF / dp"
+            if self.gradient_defined
+            else "d (cluster mean frequency) / dp: the MLRF has no gradient here",
+            "cluster": None if self.gradient_defined else self._cluster_dict(top),
             "parameters": rows,
+        }
+
+    def _cluster_dict(self, top: int | None) -> dict:
+        c = self.cluster
+        names = [r.name for r in self.top(top)]
+        return {
+            "size": c.size,
+            "modes": [int(j) + 1 for j in c.members],
+            "gap": c.gap,
+            "separation": c.separation,
+            "rank": c.rank,
+            "directional_derivatives": {n: list(c.directional_derivatives[n]) for n in names},
+            "right": {n: c.right[n] for n in names},
+            "left": {n: c.left[n] for n in names},
+            "mean_gradient": {n: c.mean_gradient[n] for n in names},
         }
 
 
@@ -232,4 +266,6 @@ def local_sensitivity(
         rows=tuple(rows),
         rel_step=rel_step if fd else None,
         frequencies_hz=tuple(float(v) for v in report.frequencies_hz),
+        rule_name=getattr(report, "rule_name", report.rule),
+        cluster=getattr(report, "cluster", None),
     )

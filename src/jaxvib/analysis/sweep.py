@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxvib.evaluate import make_evaluator
-from jaxvib.mlrf import MlrfRule, RuleError, bind, parse_rule
+from jaxvib.mlrf import MlrfRule, bind, parse_rule
 from jaxvib.modal import label_from_top
 from jaxvib.models import Model
 from jaxvib.params import ParameterSet
@@ -36,14 +36,7 @@ class SweepError(ValueError):
 
 def resolve_rule(model: Model, rule: str | MlrfRule) -> MlrfRule:
     """``rule`` parsed for ``model``: a raw rule string or one of the model's preset names."""
-    if isinstance(rule, MlrfRule):
-        return rule
-    try:
-        return parse_rule(rule, model)
-    except RuleError:
-        if rule in model.presets:  # parse_rule that predates preset names
-            return parse_rule(model.presets[rule].rule, model)
-        raise
+    return rule if isinstance(rule, MlrfRule) else parse_rule(rule, model)
 
 
 def check_values(model: Model, base, name: str, values: np.ndarray, targets) -> None:

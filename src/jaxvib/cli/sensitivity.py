@@ -61,7 +61,7 @@ def register(app: typer.Typer) -> None:
 
         Example: jaxvib sensitivity --n 4096 --target-halfwidth 0.02 --max-n 32768
         """
-        from jaxvib.analysis.sobol import study_sensitivity
+        from jaxvib.analysis.study_sensitivity import study_sensitivity
         from jaxvib.report.sensitivity import study_json, study_lines, write_study_parquet
         from jaxvib.study import load_study
 
@@ -95,6 +95,8 @@ def register(app: typer.Typer) -> None:
             confidence=confidence,
             on_step=step,
         )
+        if res.low_frame_warning:
+            typer.echo(res.low_frame_warning, err=True)
         path = write_study_parquet(res, out_dir / "sobol.parquet", study)
         if json_:
             echo_json(study_json(res, path))
@@ -137,6 +139,7 @@ def register(app: typer.Typer) -> None:
         """
         from jaxvib.analysis.local import local_sensitivity
         from jaxvib.analysis.sweep import resolve_rule
+        from jaxvib.evaluate import CLUSTER_RTOL
         from jaxvib.models import get_model
         from jaxvib.report.sensitivity import local_lines
         from jaxvib.report.tornado import tornado_chart
@@ -153,6 +156,7 @@ def register(app: typer.Typer) -> None:
         if json_:
             obj = res.to_dict(top or None)
             obj["model"] = mdl.name
+            obj["cluster_tolerance"] = CLUSTER_RTOL
             obj["tornado"] = str(tornado) if tornado is not None else None
             echo_json(obj)
             return

@@ -24,6 +24,14 @@ def study_json(res, out_path: Path | None) -> dict:
         }
     return {
         "parameters": per,
+        "rule_name": res.rule_name,
+        "rule": res.rule_text,
+        "n_flagged_cluster": res.n_flagged,
+        "n_not_ok_a_rows": res.n_not_ok,
+        "n_gradient_rows": res.dgsm.n,
+        "gradient_rule_name": meta["gradient_rule_name"],
+        "gradient_rule": meta["gradient_rule"],
+        "low_frame_fraction": res.low_frame_fraction,
         "n": res.sobol.n,
         "n_evaluations": res.n_evaluations,
         "n_failed": res.n_failed,
@@ -47,7 +55,9 @@ def study_lines(res, out_path: Path | None) -> list[str]:
     """The text table ``jaxvib sensitivity`` prints: S1, ST with CIs, DGSM bound, linear share."""
     s = res.sobol
     pct = round(100 * s.confidence)
+    meta = res.metadata()
     lines = [
+        f"MLRF = rule {res.rule_name} ({res.rule_text})",
         f"MLRF over N = {s.n} base rows ({res.n_evaluations} evaluations, {res.sequence} "
         f"design, seed {res.seed}): mean {s.mean:.4f} Hz, variance {s.variance:.4f} Hz^2",
         f"{'parameter':<10} {'S1':>7} {f'[{pct}% CI]':>17}  {'ST':>7} {f'[{pct}% CI]':>17}  "
@@ -70,6 +80,11 @@ def study_lines(res, out_path: Path | None) -> list[str]:
     )
     if s.n_dropped:
         lines.append(f"{s.n_dropped} base rows dropped (a failed design among their evaluations)")
+    lines.append(
+        f"DGSM and linear shares from {res.dgsm.n} of {s.n + s.n_dropped} A rows: "
+        f"{res.n_flagged} flagged at a repeated eigenvalue (mlrf_cluster > 1), "
+        f"{res.n_not_ok} not ok; rule {meta['gradient_rule_name']}: {meta['gradient_rule']}"
+    )
     top = ", ".join(f"{k} {v / s.n:.0%}" for k, v in list(res.labels.items())[:4])
     lines.append(f"selected MLRF mode at A: {top}")
     if out_path is not None:
@@ -91,23 +106,47 @@ def write_study_parquet(res, path: Path, study) -> Path:
         "jaxvib_version": getattr(jaxvib, "__version__", "unknown"),
         "model": study.model,
         "formulation": study.formulation,
-        "rule": study.rule,
         "study_source": study.source,
     }
     table = pa.Table.from_pylist(res.rows())
     return write_table(path, table, metadata={k: str(v) for k, v in meta.items()})
 
 
+def cluster_lines(res, top: int | None) -> list[str]:
+    """The flag and the defined derivatives at a repeated selected eigenvalue (else [])."""
+    if res.gradient_defined:
+        return []
+    c = res.cluster
+    modes = ", ".join(str(int(j) + 1) for j in c.members)
+    lines = [
+        f"FLAG: the selected eigenvalue is repeated: modes {modes} lie within a relative gap "
+        f"of {c.gap:.1e} (cluster separation {c.separation:.1e}); the MLRF has NO gradient "
+        "here. The dMLRF/dp column below is the gradient of the cluster's mean frequency; "
+        "the selected branch's one-sided derivatives and the cluster's directional "
+        "derivatives (branch slopes along +p) are:",
+        f"{'parameter':<10} {'d+/dp':>12} {'d-/dp':>12} {'d mean/dp':>12}  branch slopes",
+    ]
+    for r in res.top(top):
+        slopes = ", ".join(f"{v:.5g}" for v in c.directional_derivatives[r.name])
+        lines.append(
+            f"{r.name:<10} {c.right[r.name]:12.5g} {c.left[r.name]:12.5g} "
+            f"{c.mean_gradient[r.name]:12.5g}  [{slopes}]"
+        )
+    return lines
+
+
 def local_lines(res, top: int | None) -> list[str]:
-    """The text table ``jaxvib gradient`` prints (ranked by |elasticity|, optional FD check)."""
+    """The text table ``jaxvib gradient`` prints (ranked by |elasticity|, optional FD check);
+    at a repeated eigenvalue a flag and the directional derivatives first."""
     lines = [
         f"MLRF {res.mlrf_hz:.4f} Hz (mode {res.mlrf_mode + 1}, {res.mlrf_label}); "
-        f"formulation {res.formulation}, rule {res.rule}"
+        f"formulation {res.formulation}, rule {res.rule_name or res.rule} = {res.rule}; "
+        f"relative gap to the nearest mode {res.neighbour_gap:.2e}"
     ]
+    lines += cluster_lines(res, top)
     fd = res.rel_step is not None
-    head = (
-        f"{'rank':>4}  {'parameter':<10} {'value':>11} {'unit':<7} {'dMLRF/dp':>12} {'elast.':>9}"
-    )
+    deriv = "dMLRF/dp" if res.gradient_defined else "d mean/dp"
+    head = f"{'rank':>4}  {'parameter':<10} {'value':>11} {'unit':<7} {deriv:>12} {'elast.':>9}"
     if fd:
         head += f"  {'central FD':>12} {'rel. err':>9}"
     lines.append(head)

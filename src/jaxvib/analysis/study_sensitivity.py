@@ -1,0 +1,227 @@
+"""A study's MLRF: Sobol indices, DGSM and linear shares from one Saltelli design.
+
+Sobol indices use every base row whose N (d + 2) designs are all ``ok`` (a frequency is
+continuous across a repeated eigenvalue, so clustered samples stay in). Gradient statistics
+obey :data:`GRADIENT_RULE`: at a selected eigenvalue that is repeated (the evaluator's
+``mlrf_cluster > 1``) the frequency has no gradient (only directional derivatives; the
+evaluator's ``grad_*`` there is the cluster mean's), so those A rows, and rows whose status is
+not ok, are left out of DGSM and the linear shares and counted (``n_flagged``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from jaxvib.analysis.sobol import (
+    DEFAULT_BOOTSTRAP,
+    DEFAULT_CONFIDENCE,
+    SobolResult,
+    adaptive_sobol,
+    check_memory,
+)
+
+GRADIENT_RULE_NAME = "exclude-clustered"
+GRADIENT_RULE = (
+    "DGSM and linear shares use the A rows with status ok and mlrf_cluster == 1; rows at a "
+    "repeated selected eigenvalue (mlrf_cluster > 1: no gradient exists there) and rows that "
+    "are not ok are excluded and counted"
+)
+LOW_FRAME_SHARE = 0.01  # the selected mode carries < 1 % of its kinetic energy in the frame
+LOW_FRAME_FRACTION = 0.01  # ... in more than 1 % of the ok evaluations: warn
+
+
+@dataclass(frozen=True)
+class StudySensitivity:
+    """Sobol indices, DGSM bounds and linear shares of one study's MLRF (same design).
+
+    ``sobol`` from f on A, B, AB_i; ``dgsm`` from the per-sample gradients at the A rows that
+    :data:`GRADIENT_RULE` keeps; ``labels`` counts the label of the selected MLRF mode over the
+    A rows; ``n_flagged`` A rows at a cluster, ``n_not_ok`` A rows not ok (both excluded
+    from the gradient statistics); ``low_frame_fraction`` the share of ok evaluations whose
+    mode has < 1 % frame energy; provenance fields say which study, rule, N, seed and design.
+    """
+
+    sobol: SobolResult
+    dgsm: object  # jaxvib.analysis.dgsm.DgsmResult
+    distributions: tuple[str, ...]
+    labels: dict[str, int]
+    study_hash: str
+    seed: int
+    sequence: str
+    converged: bool
+    target_halfwidth: float | None
+    n_evaluations: int
+    n_failed: int
+    rule_name: str = ""
+    rule_text: str = ""
+    n_flagged: int = 0
+    n_not_ok: int = 0
+    low_frame_fraction: float = 0.0
+
+    @property
+    def low_frame_warning(self) -> str | None:
+        """The warning to print when the selected mode is rarely a frame mode, else None."""
+        if self.low_frame_fraction <= LOW_FRAME_FRACTION:
+            return None
+        return (
+            f"warning: in {self.low_frame_fraction:.1%} of the ok evaluations the selected mode "
+            f"(rule {self.rule_name} = {self.rule_text}) carries < {LOW_FRAME_SHARE:.0%} of its "
+            "kinetic energy in the model's frame bodies: the MLRF there is not a frame mode"
+        )
+
+    def rows(self) -> list[dict]:
+        """One tidy row per varied input: S1 / ST with their intervals, DGSM, linear share."""
+        s, g = self.sobol, self.dgsm
+        return [
+            {
+                "parameter": name,
+                "distribution": self.distributions[i],
+                "S1": float(s.s1[i]),
+                "S1_lo": float(s.s1_ci[i, 0]),
+                "S1_hi": float(s.s1_ci[i, 1]),
+                "ST": float(s.st[i]),
+                "ST_lo": float(s.st_ci[i, 0]),
+                "ST_hi": float(s.st_ci[i, 1]),
+                "dgsm_nu": float(g.nu[i]),
+                "dgsm_bound": float(g.bound[i]),
+                "linear_share": float(g.linear_share[i]),
+                "mean_gradient": float(g.mean_gradient[i]),
+                "n_gradient_rows": int(g.n),
+            }
+            for i, name in enumerate(s.names)
+        ]
+
+    def metadata(self) -> dict[str, str]:
+        """Provenance as string key-values (for Parquet metadata and JSON)."""
+        s = self.sobol
+        return {
+            "study_hash": self.study_hash,
+            "rule_name": self.rule_name,
+            "rule": self.rule_text,
+            "n": str(s.n),
+            "n_dropped": str(s.n_dropped),
+            "n_evaluations": str(self.n_evaluations),
+            "n_failed": str(self.n_failed),
+            "n_flagged_cluster": str(self.n_flagged),
+            "n_not_ok_a_rows": str(self.n_not_ok),
+            "gradient_rule_name": GRADIENT_RULE_NAME,
+            "gradient_rule": GRADIENT_RULE,
+            "low_frame_fraction": repr(self.low_frame_fraction),
+            "seed": str(self.seed),
+            "sequence": self.sequence,
+            "n_boot": str(s.n_boot),
+            "confidence": repr(s.confidence),
+            "variance_hz2": repr(s.variance),
+            "mean_hz": repr(s.mean),
+            "converged": str(self.converged).lower(),
+            "target_halfwidth": repr(self.target_halfwidth),
+            "estimators": "S1 Saltelli 2010, ST Jansen 1999, DGSM Sobol-Kucherenko 2009",
+        }
+
+
+def study_sensitivity(
+    study,
+    *,
+    n: int,
+    target_halfwidth: float | None = None,
+    max_n: int | None = None,
+    n_boot: int = DEFAULT_BOOTSTRAP,
+    confidence: float = DEFAULT_CONFIDENCE,
+    evaluator=None,
+    on_step: Callable[[SobolResult], None] | None = None,
+) -> StudySensitivity:
+    """Sobol indices (with bootstrap CIs, optionally grown to a target) and DGSM of the MLRF.
+
+    The Saltelli base points come from :func:`jaxvib.sampling.unit_samples` (the study's
+    Sobol design when ``study.design == "sobol"``, else its counter-keyed MC stream: an LHS
+    cannot be doubled without re-drawing it); each varied input maps its column through its
+    ``ppf``. ``n`` is the first number of base rows (N (d + 2) MLRF evaluations), doubled up
+    to ``max_n`` until every half-width < ``target_halfwidth``; a design whose memory estimate
+    does not fit is refused first. ``evaluator``: a `jaxvib.BatchEvaluator` of the study with
+    gradients on (built if None). A design that is not ok drops its base row from the Sobol
+    estimators; gradient statistics follow :data:`GRADIENT_RULE`.
+    """
+    from jaxvib.analysis.dgsm import dgsm, poincare_constant
+    from jaxvib.evaluate import BatchEvaluator
+    from jaxvib.mlrf import parse_rule
+    from jaxvib.models import get_model
+    from jaxvib.store.status import Status
+
+    if not study.gradients:
+        study = study.replace(gradients=True)
+    check_memory(max(n, max_n or n), len(study.varied), study.n_frequencies)
+    rule = parse_rule(study.rule, get_model(study.model))
+    if evaluator is None:
+        evaluator = BatchEvaluator(study)
+    names = study.varied_names
+    d = len(names)
+    if d == 0:
+        raise ValueError(f"{study.source}: the study varies no parameter")
+    sequence = "sobol" if study.design == "sobol" else "random"
+    grads_a, labels_a, keep_a, counts = [], [], [], {"failed": 0, "ok": 0, "low": 0}
+    flags = {"cluster": 0, "not_ok": 0}
+
+    def evaluate(x: np.ndarray) -> np.ndarray:
+        out = evaluator({name: x[:, i] for i, name in enumerate(names)})
+        m = x.shape[0] // (d + 2)  # the first m rows of each call are the new A rows
+        ok = out["status"] == Status.OK
+        cluster = np.asarray(out.get("mlrf_cluster", np.ones(ok.size)))[:m]
+        grads_a.append(np.column_stack([out[f"grad_{name}"][:m] for name in names]))
+        labels_a.append(out["mlrf_label"][:m])
+        clustered = ok[:m] & (cluster > 1)
+        keep_a.append(ok[:m] & ~clustered)
+        flags["cluster"] += int(np.count_nonzero(clustered))
+        flags["not_ok"] += int(np.count_nonzero(~ok[:m]))
+        counts["failed"] += int(np.count_nonzero(~ok))
+        counts["ok"] += int(np.count_nonzero(ok))
+        if "mlrf_frame_share" in out:
+            counts["low"] += int(np.count_nonzero(ok & (out["mlrf_frame_share"] < LOW_FRAME_SHARE)))
+        return np.where(ok, out["mlrf_hz"], np.nan)
+
+    result, data = adaptive_sobol(
+        evaluate,
+        [v.ppf for v in study.varied],
+        names=names,
+        n_start=n,
+        target_halfwidth=target_halfwidth,
+        max_n=max_n if max_n is not None else n,
+        seed=study.seed,
+        sequence=sequence,
+        n_boot=n_boot,
+        confidence=confidence,
+        on_step=on_step,
+    )
+    variances = [v.variance() for v in study.varied]
+    constants = [poincare_constant(v.distribution, v.variance(), v.args) for v in study.varied]
+    grads = np.concatenate(grads_a)
+    grads[~np.concatenate(keep_a)] = np.nan  # dgsm drops non-finite rows
+    measures = dgsm(
+        grads,
+        input_variances=variances,
+        poincare=constants,
+        output_variance=result.variance,
+        names=names,
+    )
+    labels, label_counts = np.unique(np.concatenate(labels_a).astype(str), return_counts=True)
+    order = np.argsort(-label_counts)
+    return StudySensitivity(
+        sobol=result,
+        dgsm=measures,
+        distributions=tuple(v.distribution for v in study.varied),
+        labels={str(labels[i]): int(label_counts[i]) for i in order},
+        study_hash=study.content_hash(),
+        seed=int(study.seed),
+        sequence=sequence,
+        converged=bool(data["converged"]),
+        target_halfwidth=target_halfwidth,
+        n_evaluations=int(data["fa"].size * (d + 2)),
+        n_failed=counts["failed"],
+        rule_name=rule.name,
+        rule_text=rule.text,
+        n_flagged=flags["cluster"],
+        n_not_ok=flags["not_ok"],
+        low_frame_fraction=counts["low"] / counts["ok"] if counts["ok"] else 0.0,
+    )
