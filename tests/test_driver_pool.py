@@ -1,0 +1,80 @@
+"""The local process-pool executor: rows bit-identical to in-process (gradients on), the
+automatic choice, and a pool reused across runs of one study."""
+
+from __future__ import annotations
+
+import pandas as pd
+import pytest
+
+from jaxvib import executors, store
+from jaxvib.driver import run_study
+from jaxvib.executors import InProcess, ProcessPool
+from jaxvib.study import parse_study_text
+
+STUDY_TEXT = """
+[study]
+design = "sobol"
+n_samples = 2048
+seed = 5
+chunk_size = 256
+output_dir = "unused"
+[outputs]
+n_frequencies = 4
+gradients = true
+[vary.K_S]
+same = ["K_SM", "K_SB"]
+distribution = "uniform"
+low = 5.0e3
+high = 5.0e5
+[vary.K_t]
+distribution = "uniform"
+low = 5.0e3
+high = 5.0e5
+[vary.m_dv]
+distribution = "uniform"
+low = 500.0
+high = 1500.0
+"""
+
+
+@pytest.fixture(scope="module")
+def study():
+    return parse_study_text(STUDY_TEXT, source="test_driver_pool.py")
+
+
+def test_auto_choice(monkeypatch):
+    monkeypatch.setattr(executors, "cpu_cores", lambda: 2)
+    big, small = executors.POOL_MIN_SAMPLES, executors.POOL_MIN_SAMPLES - 1
+    assert isinstance(executors.choose("auto", n_todo=big), ProcessPool)
+    assert executors.choose("auto", n_todo=big).workers == 2
+    assert isinstance(executors.choose("auto", n_todo=small), InProcess)
+    assert isinstance(executors.choose("auto", n_todo=big, processes=1), InProcess)
+    assert executors.choose("pool", n_todo=10, processes=3).workers == 3
+    assert isinstance(executors.choose("inprocess", n_todo=big), InProcess)
+    monkeypatch.setattr(executors, "cpu_cores", lambda: 1)
+    assert isinstance(executors.choose("auto", n_todo=10 * big), InProcess)
+    with pytest.raises(executors.ExecutorError, match="unknown executor"):
+        executors.choose("threads")
+    with pytest.raises(executors.ExecutorError, match="--processes must be >= 1"):
+        executors.choose("pool", processes=0)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(280)
+def test_pool_rows_are_bit_identical_to_in_process(study, tmp_path):
+    local = run_study(study, tmp_path / "local", executor="inprocess")
+    pool = ProcessPool(2)
+    try:
+        info = run_study(study, tmp_path / "pool", executor=pool)
+        assert info["complete"] and info["computed"] == 8
+        assert info["executor"] == "2 local worker process(es)"
+        # a second run of the same study reuses the workers (no new compile)
+        (tmp_path / "pool" / store.part_name(5)).unlink()
+        again = run_study(study, tmp_path / "pool", executor=pool)
+        assert again["computed"] == 1 and pool.compilations == 2
+    finally:
+        pool.close()
+    assert local["complete"]
+    a, b = store.read_results(tmp_path / "local"), store.read_results(tmp_path / "pool")
+    pd.testing.assert_frame_equal(a, b, check_exact=True)
+    assert not list((tmp_path / "pool").glob(".*.tmp"))
