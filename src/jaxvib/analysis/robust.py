@@ -15,10 +15,12 @@ the exact pathwise one: each sample's d mlrf / d d comes from autodiff through t
   with s(z) = 1/(1 + e^-z); h is fixed before the search (default 0.25 x the sd of f at the
   start design, times n^-1/5); dP_h = -mean s'(z_i) g_i / h.
 
-The optimiser is scipy's L-BFGS-B on normalised design coordinates z in [0, 1]. Only OK rows
-enter a statistic. The improvement is verified on an independent fresh Monte-Carlo sample
-(another seed), start and optimum evaluated on the SAME fresh rows (paired), with a paired
-bootstrap percentile interval; ``prob-below`` is verified with the exact (unsmoothed) indicator.
+The optimiser is scipy's L-BFGS-B on normalised design coordinates z in [0, 1]. The search
+counts a row whose design has no valid MLRF (status not OK) as 0 Hz with zero gradient, so it
+cannot gain by pushing rows out of the rule; every reported statistic uses OK rows only. The
+improvement is verified on an independent fresh Monte-Carlo sample (another seed), start and
+optimum evaluated on the SAME fresh rows (paired, rows OK for both), with a paired bootstrap
+percentile interval; ``prob-below`` is verified with the exact (unsmoothed) indicator.
 """
 
 from __future__ import annotations
@@ -113,6 +115,7 @@ class Verification:
     confidence: float
     n_ok_start: int
     n_ok_optimum: int
+    n_both: int
 
 
 @dataclass(frozen=True)
@@ -128,7 +131,8 @@ class RobustResult:
     saa_start: float
     saa_optimum: float
     n_saa: int
-    n_ok: int
+    n_ok: int  # OK rows at the optimum
+    n_ok_start: int
     history: tuple[HistoryRow, ...]
     converged: bool
     message: str
@@ -321,12 +325,16 @@ def optimise(
         key = tuple(np.round(z, 15))
         if key not in cache:
             f, ok, g = ev(at(z), rows)
-            s, ds = statistic_value(statistic, f[ok], g[ok], h)
+            # the search counts a row without a valid MLRF as 0 Hz (a failure, zero gradient)
+            # so it cannot gain by pushing rows out of the rule; reports use OK rows only
+            f, g = np.where(ok, f, 0.0), np.where(ok[:, None], g, 0.0)
+            s, ds = statistic_value(statistic, f, g, h)
             if not np.isfinite(s) or not np.all(np.isfinite(ds)):
                 raise ValueError(f"statistic not finite at design {at(z)} ({ok.sum()}/{n} ok)")
+            s_ok = statistic_value(statistic, f[ok], None, h)[0]
             cache.clear()
-            cache[key] = (s, ds * span, int(ok.sum()))
-        s, gz, _ = cache[key]
+            cache[key] = (s, ds * span, int(ok.sum()), s_ok)
+        s, gz, _, _ = cache[key]
         return sign * s, sign * gz
 
     def record(z):
@@ -334,14 +342,15 @@ def optimise(
         history.append(HistoryRow(len(history), sign * s, float(np.linalg.norm(gz)), at(z)))
 
     record(z0)
-    s_start = history[0].statistic
+    key0 = tuple(np.round(z0, 15))
+    n_ok_start, s_start = cache[key0][2], cache[key0][3]
     res = optimize.minimize(
         fun, z0, jac=True, method="L-BFGS-B", bounds=[(0.0, 1.0)] * len(dv), callback=record,
         options={"maxiter": max_iter, "ftol": tol, "gtol": 1e-8},
     )  # fmt: skip
     z = np.clip(res.x, 0.0, 1.0)
-    s_opt, gz = fun(z)
-    n_ok = cache[tuple(np.round(z, 15))][2]
+    _, gz = fun(z)
+    n_ok, s_opt = cache[tuple(np.round(z, 15))][2:]
     if history[-1].design != at(z):
         record(z)
     active = {}
@@ -360,7 +369,7 @@ def optimise(
         tolerance_names=tuple(t.name for t in problem.tolerances),
         start=at(z0), optimum=at(z), bounds={v.name: (v.low, v.high) for v in dv},
         active_bounds=active, gradient=dict(zip(names, sign * gz / span, strict=True)),
-        saa_start=s_start, saa_optimum=sign * s_opt, n_saa=n, n_ok=n_ok,
+        saa_start=s_start, saa_optimum=s_opt, n_saa=n, n_ok=n_ok, n_ok_start=n_ok_start,
         history=tuple(history), converged=bool(res.success), message=str(res.message),
         n_function_evals=int(res.nfev), n_solves=ev.n_solves, verification=verification,
         bandwidth=h,
@@ -387,5 +396,5 @@ def verify(problem, statistic, start, optimum, *, n, seed, confidence=0.95, n_bo
     return Verification(
         n=n, seed=seed, start=exact_statistic(statistic, a), optimum=exact_statistic(statistic, b),
         improvement=float(diff), ci=ci, confidence=confidence, n_ok_start=int(ok0.sum()),
-        n_ok_optimum=int(ok1.sum()),
+        n_ok_optimum=int(ok1.sum()), n_both=int(both.sum()),
     )  # fmt: skip

@@ -6,6 +6,8 @@ from pathlib import Path
 
 from jaxvib.analysis.robust import RobustResult
 
+FLAT = 1e-9  # |gradient| (normalised coordinates) / |S| below this: S does not see the design
+
 
 def design_rows(res: RobustResult) -> list[dict]:
     """One row per design variable: bounds, start, optimum, active bound, gradient."""
@@ -75,7 +77,7 @@ def table_text(res: RobustResult) -> str:
     lines = [
         f"robust design: {s.describe()}",
         f"tolerances: {', '.join(res.tolerance_names)}; SAA with common random numbers, "
-        f"n = {res.n_saa} ({res.n_ok} ok)",
+        f"n = {res.n_saa} ({res.n_ok_start} ok at the start, {res.n_ok} at the optimum)",
     ]
     if s.kind == "prob-below":
         lines.append(f"logistic smoothing width h = {res.bandwidth:.4g} Hz")
@@ -97,12 +99,24 @@ def table_text(res: RobustResult) -> str:
     if v is not None:
         pct = round(100 * v.confidence)
         lines.append(
-            f"fresh MC sample (n = {v.n}, seed {v.seed}, paired): start {v.start:.6g}, "
+            f"fresh MC sample (n = {v.n}, seed {v.seed}; paired over the {v.n_both} rows ok for "
+            f"both): start {v.start:.6g}, "
             f"optimum {v.optimum:.6g}, improvement {v.improvement:.4g} "
             f"[{pct}% CI {v.ci[0]:.4g}, {v.ci[1]:.4g}]"
         )
-        verdict = "significant" if v.ci[0] > 0 else "NOT significant (CI includes 0 or below)"
+        if v.ci[0] > 0:
+            verdict = "significant (the CI excludes 0)"
+        elif v.ci == (0.0, 0.0) and v.improvement == 0.0:
+            verdict = "none (start and optimum give identical values on every fresh row)"
+        else:
+            verdict = "NOT significant (the CI includes 0 or lies below it)"
         lines.append(f"verified improvement: {verdict}")
+    g0 = res.history[0].grad_norm
+    if g0 <= FLAT * max(1.0, abs(res.saa_start)):
+        lines.append(
+            f"note: |dS/dz| at the start is {g0:.2g}, zero to round-off: under this rule the "
+            "MLRF does not depend on these design variables"
+        )
     return "\n".join(lines)
 
 
