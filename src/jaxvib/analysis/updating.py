@@ -254,9 +254,9 @@ def update(
     est = x0 * np.exp(theta)
     active = {}
     for i, name in enumerate(names):
-        if theta[i] <= lo[i] + 1e-9:
+        if theta[i] <= lo[i] + 1e-6:
             active[name] = "low"
-        elif theta[i] >= hi[i] - 1e-9:
+        elif theta[i] >= hi[i] - 1e-6:
             active[name] = "high"
     return UpdateResult(
         parameters=names, targets=tuple(targets),
