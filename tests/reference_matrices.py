@@ -103,3 +103,18 @@ def mass(p, formulation: str) -> np.ndarray:
         term(p["I_X" + h], _vec(th_Tg=1.0))
         term(p["I_Z" + h], _vec(ph_Tg=1.0))
     return m
+
+
+def frequencies(p, formulation) -> np.ndarray:
+    """All natural frequencies (Hz, ascending) by scipy from this independent construction."""
+    import scipy.linalg as sla
+
+    w = sla.eigh(stiffness(p), mass(p, formulation), eigvals_only=True)
+    return np.sqrt(np.abs(w)) * np.sign(w) / (2 * np.pi)
+
+
+def roundoff_hz(p, formulation, f_hz: float) -> float:
+    """Round-off of one computed frequency: eps * lambda_max in the eigenvalue (backward
+    stability of the symmetric solve), in Hz via d f = d lambda / (8 pi^2 f)."""
+    lam_max = (2 * np.pi * frequencies(p, formulation)[-1]) ** 2
+    return 4 * len(DOFS) * np.finfo(float).eps * lam_max / (8 * np.pi**2 * abs(f_hz))
