@@ -154,7 +154,7 @@ def history_figure(res: RobustResult, path: Path) -> None:
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
     a.plot(it, [h.statistic for h in res.history], "o-")
     a.set_xlabel("L-BFGS-B iteration")
-    a.set_ylabel("SAA statistic (Hz)" if res.statistic.kind != "prob-below" else "smoothed P")
+    a.set_ylabel("SAA objective, failed rows as 0 Hz" if res.statistic.maximise else "smoothed P")
     a.set_title(res.statistic.describe(), fontsize=9)
     for name in res.design_names:
         lo, hi = res.bounds[name]
