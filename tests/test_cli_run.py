@@ -119,6 +119,18 @@ def test_run_bad_study_is_one_line(tmp_path):
     assert not (tmp_path / "o").exists()
 
 
+def test_the_recorded_study_describes_the_run(small_run):
+    from jaxvib.study import parse_study_text
+
+    study, out, _ = small_run
+    result = runner.invoke(app, ["summary", str(out), "--study"])
+    assert result.exit_code == 0, result.output
+    recorded = parse_study_text(result.stdout, source="recorded")
+    assert recorded.output_dir == str(out)  # --out, not the file's runs/small
+    original = parse_study_text(study.read_text(), source="file")
+    assert recorded.content_hash() == original.content_hash()
+
+
 def test_summary_refuses_a_nan_threshold(small_run):
     _, out, _ = small_run
     result = runner.invoke(app, ["summary", str(out), "--below", "nan"])

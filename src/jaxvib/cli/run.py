@@ -171,6 +171,9 @@ def register(app: typer.Typer) -> None:
             "--exclude-damaged",
             help="Leave damaged parts out with a warning (complete: false) instead of failing.",
         ),
+        show_study: bool = typer.Option(
+            False, "--study", help="Print the study TOML that made the run, and nothing else."
+        ),
     ) -> None:
         """Verified summary of a results directory: counts by status, MLRF statistics of the
         ok rows, P(MLRF < X), a histogram."""
@@ -180,6 +183,14 @@ def register(app: typer.Typer) -> None:
         check_threshold(below)
         if not directory.is_dir():
             raise ValueError(f"{directory}: no such results directory")
+        if show_study:
+            from jaxvib.store import read_study_text
+
+            text = read_study_text(directory)
+            if text is None:
+                raise ValueError(f"{directory}: no readable manifest with the study")
+            typer.echo(text, nl=False)
+            return
         if not 0.0 < confidence < 1.0:
             raise ValueError(f"--confidence must be in (0, 1); got {confidence}")
         result = summarize_directory(
