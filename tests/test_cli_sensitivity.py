@@ -56,6 +56,7 @@ def sensitivity_json(runner, study_file, tmp_path_factory):
     return json.loads(result.stdout), out
 
 
+@pytest.mark.slow
 def test_sensitivity_json(sensitivity_json):
     obj, out = sensitivity_json
     assert list(obj["parameters"]) == ["K_t", "m_t"]
@@ -87,6 +88,7 @@ def test_sensitivity_json(sensitivity_json):
     )
 
 
+@pytest.mark.slow
 def test_sensitivity_table_with_target(runner, study_file, tmp_path):
     args = ["sensitivity", str(study_file), "--n", "128", "--bootstrap", "100"]
     result = runner.invoke(
@@ -109,6 +111,7 @@ def test_sensitivity_bad_input(runner, study_file, tmp_path):
     assert result.exit_code == 2 and "--n" in result.output
 
 
+@pytest.mark.slow
 def test_gradient_command(runner, tmp_path):
     png = tmp_path / "tornado.png"
     args = ["gradient", "--set", "K_t=3e5", "--top", "5", "--fd", "--tornado", str(png)]

@@ -80,6 +80,7 @@ def test_k_s_sweep_against_scipy(model, nominal, k_s_sweep):
     assert k_s_sweep.mlrf_hz[0] < k_s_sweep.mlrf_hz[1] < k_s_sweep.mlrf_hz[2]
 
 
+@pytest.mark.slow
 def test_moved_block_against_scipy(model, nominal):
     values = np.array([0.5, 3.0])
     compiled = compile_sweep(
@@ -130,6 +131,7 @@ def test_pearson_against_numpy():
     assert np.isnan(pearson(a, np.r_[b[:-1], np.nan]))
 
 
+@pytest.mark.slow
 def test_cli_sweep_json_and_file(tmp_path, k_s_sweep):
     out = tmp_path / "sweep.csv"
     result = CliRunner().invoke(
@@ -180,6 +182,7 @@ def test_sweep_values_are_checked_like_set(model, nominal):
         run_sweep(model, nominal, "K_S", [1e5, 0.0], formulation=model.formulation, rule="lowest")
 
 
+@pytest.mark.slow
 def test_cli_sweep_both_formulations_strict_json(model):
     """-f both gives one block of rows per formulation; a point without a mode is JSON null."""
 
