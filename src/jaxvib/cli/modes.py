@@ -16,16 +16,14 @@ from jaxvib.cli.common import (
     echo_json,
     load_parameters,
 )
-from jaxvib.mlrf import DEFAULT_RULE
 
 FORMULATION_HELP = (
-    "paper: eq. (1) literally (block hops relative to Tg, non-diagonal M); absolute: every "
-    "coordinate absolute (diagonal M); both: print both."
+    "One of the model's formulations, or 'both' (every formulation the model has; the "
+    "default). `jaxvib modes --help` of each model: see README."
 )
 RULE_HELP = (
-    "MLRF selection rule: lowest | mode:N | share:TARGETS>=X | mac:RULE "
-    f"(default {DEFAULT_RULE}: the lowest mode with at least half its kinetic energy in the "
-    "middle and back tyres; see README)."
+    "MLRF selection rule: a preset name of the model, or lowest | mode:N | "
+    "share:TARGETS>=X | mac:RULE (default: the model's default preset; see README)."
 )
 
 
@@ -55,6 +53,13 @@ def _as_json(model, report, top: int) -> dict:
         "mlrf_mode": report.mlrf_mode + 1,
         "mlrf_label": report.mlrf_label,
         "rule": report.rule,
+        "rule_name": report.rule_name,
+        "status": report.status,
+        "mlrf_frame_share": report.frame_share,
+        "mlrf_gap": report.gap,
+        "mlrf_cluster": report.cluster_size,
+        "mlrf_mac": report.mac,
+        "mlrf_mac_margin": report.mac_margin,
         "modes": _mode_rows(model, report, top),
     }
 
@@ -68,10 +73,26 @@ def _print_table(model, report, top: int) -> None:
         typer.echo(
             f"{row['mode']:>4}  {row['frequency_hz']:9.4f}  {row['label']:<44} {shares}{mark}"
         )
+    named = (
+        f"{report.rule_name} = {report.rule}" if report.rule_name != report.rule else report.rule
+    )
     typer.echo(
         f"MLRF = {report.mlrf_hz:.4f} Hz (mode {report.mlrf_mode + 1}, {report.mlrf_label}); "
-        f"rule {report.rule}"
+        f"rule {named}"
     )
+    notes = []
+    if model.frame_bodies:
+        notes.append(f"{'+'.join(model.frame_bodies)} energy share {report.frame_share:.3f}")
+    if np.isfinite(report.mac):
+        notes.append(f"MAC {report.mac:.3f} (margin {report.mac_margin:.3f})")
+    if report.cluster_size > 1:
+        notes.append(
+            f"repeated eigenvalue: {report.cluster_size} modes within the cluster tolerance"
+        )
+    if report.status != "ok":
+        notes.append(f"status {report.status}")
+    if notes:
+        typer.echo("  " + "; ".join(notes))
 
 
 def register(app: typer.Typer) -> None:
@@ -79,7 +100,7 @@ def register(app: typer.Typer) -> None:
     @cli_errors
     def modes(
         formulation: str = typer.Option("both", "--formulation", "-f", help=FORMULATION_HELP),
-        rule: str = typer.Option(DEFAULT_RULE, "--rule", "-r", help=RULE_HELP),
+        rule: str = typer.Option(None, "--rule", "-r", help=RULE_HELP),
         params: Path = PARAMS_OPTION,
         set_: list[str] = SET_OPTION,
         model: str = MODEL_OPTION,
@@ -89,7 +110,7 @@ def register(app: typer.Typer) -> None:
         """Natural frequencies (Hz, ascending), mode labels, energy shares and the MLRF of one
         design: the appendix values unless --params/--set say otherwise.
 
-        Example: jaxvib modes --formulation paper --set K_SF=6e4 --rule lowest
+        Example: jaxvib modes --model halfcar --set k_f=5e4 --rule lowest
         """
         from jaxvib.evaluate import analyse
         from jaxvib.models import get_model
@@ -99,6 +120,7 @@ def register(app: typer.Typer) -> None:
         names = mdl.formulations if formulation == "both" else (formulation,)
         for name in names:
             mdl.check_formulation(name)
+        rule = rule or mdl.default_preset
         reports = [analyse(mdl, values, formulation=n, rule=rule) for n in names]
         if json_:
             first = _as_json(mdl, reports[0], top)

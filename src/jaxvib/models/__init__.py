@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 from jaxvib.models.base import Model
+from jaxvib.models.halfcar import MODEL as HALFCAR
 from jaxvib.models.howitzer import MODEL as HOWITZER
 
-MODELS: dict[str, Model] = {HOWITZER.name: HOWITZER}
+MODELS: dict[str, Model] = {HOWITZER.name: HOWITZER, HALFCAR.name: HALFCAR}
 DEFAULT_MODEL = HOWITZER.name  # what every command and the default study use unless told
 
 
@@ -17,4 +18,4 @@ def get_model(name: str) -> Model:
         raise ValueError(f"unknown model {name!r}; known models: {', '.join(MODELS)}") from None
 
 
-__all__ = ["DEFAULT_MODEL", "HOWITZER", "MODELS", "Model", "get_model"]
+__all__ = ["DEFAULT_MODEL", "HALFCAR", "HOWITZER", "MODELS", "Model", "get_model"]

@@ -1,0 +1,95 @@
+"""The 4-DOF half-car model against an independent numpy construction and closed forms."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+from typer.testing import CliRunner
+
+from jaxvib import mass_stiffness
+from jaxvib.cli import app
+from jaxvib.evaluate import BatchEvaluator, analyse
+from jaxvib.mlrf import TRACK_MAC_MIN
+from jaxvib.models import get_model
+from jaxvib.store.status import Status
+from jaxvib.study import default_study
+
+
+@pytest.fixture(scope="module")
+def car():
+    return get_model("halfcar")
+
+
+@pytest.fixture(scope="module")
+def values(car):
+    return dict(car.reference_parameters().values)
+
+
+def _reference(p):
+    """M and K written directly: each spring k a a^T with a its deflection's coefficients."""
+    m = np.diag([p["m_b"], p["I_b"], p["m_wf"], p["m_wr"]])
+    k = np.zeros((4, 4))
+    for stiff, a in (
+        (p["k_f"], [1.0, p["a"], -1.0, 0.0]),
+        (p["k_r"], [1.0, -p["b"], 0.0, -1.0]),
+        (p["k_tf"], [0.0, 0.0, 1.0, 0.0]),
+        (p["k_tr"], [0.0, 0.0, 0.0, 1.0]),
+    ):
+        a = np.asarray(a)
+        k += stiff * np.outer(a, a)
+    return m, k
+
+
+def test_matrices_and_frequencies_equal_independent_construction(car, values):
+    m, k = (np.asarray(a) for a in mass_stiffness(car, values, formulation="absolute"))
+    m_ref, k_ref = _reference(values)
+    np.testing.assert_allclose(m, m_ref, rtol=1e-15)
+    np.testing.assert_allclose(k, k_ref, rtol=1e-15, atol=1e-15 * np.abs(k_ref).max())
+    w = sla.eigh(k_ref, m_ref, eigvals_only=True)
+    report = analyse(car, values, formulation="absolute", rule="lowest")
+    # backward-stable solve: eigenvalue error <= c n eps lambda_max, in Hz d f = d lam / (8 pi^2 f)
+    f_ref = np.sqrt(w) / (2 * np.pi)
+    tol = 16 * 4 * np.finfo(float).eps * w.max() / (8 * np.pi**2 * f_ref)
+    assert np.all(np.abs(report.frequencies_hz - f_ref) <= tol)
+    assert report.labels[:2] == ["body bounce", "body pitch"]
+
+
+def test_decoupled_closed_form_with_nearly_rigid_tyres(car, values):
+    """a k_f = b k_r decouples bounce and pitch; tyres 1e6 x stiffer than the suspension
+    leave the body frequencies within O(k_s / k_t) of the rigid-tyre closed form."""
+    p = dict(values, k_r=values["k_f"] * values["a"] / values["b"])
+    ratio = 1e6
+    p["k_tf"] = p["k_tr"] = ratio * p["k_f"]
+    report = analyse(car, p, formulation="absolute", rule="lowest")
+    bounce = np.sqrt((p["k_f"] + p["k_r"]) / p["m_b"]) / (2 * np.pi)
+    pitch = np.sqrt((p["k_f"] * p["a"] ** 2 + p["k_r"] * p["b"] ** 2) / p["I_b"]) / (2 * np.pi)
+    np.testing.assert_allclose(np.sort(report.frequencies_hz[:2]), np.sort([bounce, pitch]),
+                               rtol=10 / ratio)  # fmt: skip
+    i = report.labels.index("body pitch")
+    assert report.dof_shares[car.dof_names.index("y_b"), i] < 10 / ratio
+
+
+def test_presets_and_default_study_run(car):
+    study = default_study("halfcar").replace(n_samples=32, chunk_size=32)
+    out = BatchEvaluator(study)(study.sample_inputs(0, 32))
+    assert np.all(out["status"] == Status.OK)
+    # the tracked pitch mode is one of the two body modes (they mix where a k_f != b k_r, so
+    # its leading DOF may be bounce, yet it is the one most like the nominal pitch mode)
+    assert set(out["mlrf_mode"]) <= {0, 1} and np.all(out["mlrf_mac"] >= TRACK_MAC_MIN)
+    assert np.all(np.isfinite(out["grad_k_t"]))
+    assert np.all(out["mlrf_frame_share"] > 0.5)
+
+
+def test_modes_cli_on_the_halfcar():
+    runner = CliRunner()
+    result = runner.invoke(app, ["modes", "--model", "halfcar", "--json"])
+    assert result.exit_code == 0, result.output
+    out = json.loads(result.stdout)
+    assert out["model"] == "halfcar" and out["formulation"] == "absolute"
+    assert len(out["frequencies_hz"]) == 4 and out["mlrf_label"] == "body pitch"
+    assert out["rule_name"] == "body-pitch"
+    table = runner.invoke(app, ["modes", "--model", "halfcar", "-s", "k_f=50000"])
+    assert table.exit_code == 0 and "halfcar, formulation 'absolute': 4 modes" in table.output
