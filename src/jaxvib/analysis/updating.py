@@ -188,6 +188,7 @@ def update(
     sigma: float = DEFAULT_SIGMA,
     tol: float = 1e-12,
     family: FamilyModel | None = None,
+    factor: float = DEFAULT_FACTOR,
 ) -> UpdateResult:
     """Bounded least-squares calibration of ``parameters`` to ``targets`` (see module doc).
 
@@ -207,7 +208,7 @@ def update(
     bounds = dict(bounds or {})
     lo, hi = [], []
     for name, x in zip(names, x0, strict=True):
-        b = bounds.pop(name, (x / DEFAULT_FACTOR, x * DEFAULT_FACTOR))
+        b = bounds.pop(name, (x / factor, x * factor))
         if not 0 < b[0] <= x <= b[1]:
             raise ValueError(f"bounds of {name}: need 0 < low <= nominal {x:g} <= high; got {b}")
         lo.append(np.log(b[0] / x))

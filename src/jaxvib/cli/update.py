@@ -53,7 +53,10 @@ def register(app: typer.Typer) -> None:
             [], "--fit", help="Parameter or model input to calibrate; repeatable."
         ),
         bounds: list[str] = typer.Option(
-            [], "--bounds", help="NAME=LOW:HIGH (SI); default nominal/10 .. 10 x nominal."
+            [], "--bounds", help="NAME=LOW:HIGH (SI); default from --factor."
+        ),
+        factor: float = typer.Option(
+            10.0, "--factor", help="Default bounds nominal/FACTOR .. FACTOR x nominal."
         ),
         sigma: float = typer.Option(
             0.01, "--sigma", help="Relative frequency error assumed when targets <= unknowns."
@@ -85,6 +88,8 @@ def register(app: typer.Typer) -> None:
             raise UsageError("give at least one --target RULE=HZ")
         if not fit and not each:
             raise UsageError("give --fit NAME (repeatable), or --each to scan every parameter")
+        if not factor > 1:
+            raise UsageError(f"--factor must be > 1; got {factor}")
         if not 0 < sigma < 1:
             raise UsageError(f"--sigma must be in (0, 1); got {sigma}")
         nominal = load_parameters(model_name, params_file, assignments).as_dict()
@@ -95,7 +100,7 @@ def register(app: typer.Typer) -> None:
             for t in targets:
                 typer.echo(f"scanning single changes for {t.name} = {t.hz:g} Hz", err=True)
                 single[f"{t.name}={t.hz:g}"] = single_changes(
-                    model, nominal, t, names, formulation=formulation
+                    model, nominal, t, names, formulation=formulation, factor=factor
                 )
         if not fit:  # a scan alone: the joint fit is over the parameters the scan found
             names = list(dict.fromkeys(c.parameter for v in single.values() for c in v))
@@ -107,7 +112,7 @@ def register(app: typer.Typer) -> None:
         if not names:
             raise UsageError("no parameter moves these targets (all elasticities < 1e-3)")
         res = run_update(model, nominal, names, targets, formulation=formulation,
-                         bounds=parse_bounds(bounds), sigma=sigma)  # fmt: skip
+                         bounds=parse_bounds(bounds), sigma=sigma, factor=factor)  # fmt: skip
         files = write_outputs(res, out, single)
         if json_:
             echo_json(as_json(res, single, files))
