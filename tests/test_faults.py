@@ -5,7 +5,6 @@ and every row exactly once; a silent scheduler times out. (Bit flips: test_store
 
 from __future__ import annotations
 
-import os
 import signal
 import socket
 import subprocess
@@ -142,13 +141,3 @@ def test_missing_dask_gives_the_install_hint(monkeypatch):
     monkeypatch.setattr(jd, "distributed", None)
     with pytest.raises(jd.ClusterError, match=r"pip install 'jaxvib\[dask\]'"):
         jd.DaskExecutor(workers=2)
-
-
-def test_pid_of_this_process_is_not_a_holder_elsewhere(tmp_path):
-    """A lock held in this process refuses a second open in the same process too."""
-    lock = store.RunLock(tmp_path).acquire()
-    try:
-        with pytest.raises(store.LockedError, match=f"PID {os.getpid()}"):
-            store.RunLock(tmp_path).acquire()
-    finally:
-        lock.release()

@@ -5,8 +5,6 @@ writes nothing, a garbage manifest is rebuilt, growth of a prefix-stable study."
 from __future__ import annotations
 
 import os
-import subprocess
-import sys
 import warnings
 
 import numpy as np
@@ -181,29 +179,19 @@ def test_summary_counts_only_ok_rows(study, run):
     assert s["mlrf_mean_hz"] == pytest.approx(df.loc[ok, "mlrf_hz"].mean(), rel=1e-12)
 
 
-def _hold_lock(out):
-    code = (
-        "import sys, time; from jaxvib.store import RunLock; "
-        f"RunLock({str(out)!r}).acquire(); print('held', flush=True); time.sleep(60)"
-    )
-    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
-    assert proc.stdout.readline().strip() == "held"
-    return proc
-
-
 def test_a_second_writer_is_refused_naming_the_holder(study, run):
-    holder = _hold_lock(run)
+    holder = store.open_run(study, run)  # flock is per open file: this process conflicts too
     try:
-        listing = sorted(p.name for p in run.rglob("*"))
-        with pytest.raises(store.LockedError, match=rf"PID {holder.pid} on host"):
+        listing = {p: p.stat().st_mtime_ns for p in run.rglob("*")}
+        with pytest.raises(store.LockedError, match=rf"PID {os.getpid()} on host"):
             store.open_run(study, run)
         with pytest.raises(store.LockedError, match="after waiting"):
             store.open_run(study, run, wait=True, timeout=0.5)
-        assert sorted(p.name for p in run.rglob("*")) == listing
+        assert {p: p.stat().st_mtime_ns for p in run.rglob("*")} == listing
     finally:
-        holder.kill()
-        holder.wait()
-    store.open_run(study, run).close()  # the kernel dropped the dead holder's lock
+        holder.close()
+    store.open_run(study, run).close()
+    assert (run / "_jaxvib" / "lock").stat().st_size == 0  # polars skips the empty lock
 
 
 def test_a_refused_run_writes_nothing(study, run, tmp_path):

@@ -88,6 +88,7 @@ def run_study(
                     n_chunks=len(prepared.plan),
                     created=prepared.created,
                     grown_from=prepared.grown_from,
+                    since=prepared.since,
                 )
                 if progress is not None:
                     progress(record, rows, todo)

@@ -1,17 +1,16 @@
 """One writer per results directory: an exclusive ``flock`` on ``DIR/_jaxvib/lock``.
 
 Hand-written (a dozen lines) because the stdlib has no named, holder-reporting file lock and
-``filelock`` would be a new dependency for the same ``fcntl.flock`` call. The holder writes
-its PID, host and start time into the file, so a refused run names who holds it; the kernel
-drops the lock when the holder's process dies (kill -9 included), so no stale lock remains.
-Worker processes of the holder (a process pool, Dask workers) write parts under it without
-taking it.
+``filelock`` would be a new dependency for the same ``fcntl.flock`` call. The lock file
+stays empty (polars skips empty files); the holder records its PID and host in the manifest
+it writes at once, so a refused run names who holds the lock. The kernel drops the lock when
+the holder's process dies (kill -9 included), so no stale lock remains. Worker processes of
+the holder (a process pool, Dask workers) write parts under it without taking it.
 """
 
 from __future__ import annotations
 
 import fcntl
-import json
 import os
 import socket
 import time
@@ -27,13 +26,23 @@ class LockedError(StoreError):
     """Another run holds the directory's lock; the message names its PID and host."""
 
 
-def _holder(fd: int) -> str:
+def _holder(out_dir: Path) -> str:
+    """Who holds the lock, from the writer the manifest records (if it is still alive)."""
+    from jaxvib.store.manifest import read_manifest
+
     try:
-        os.lseek(fd, 0, os.SEEK_SET)
-        info = json.loads(os.read(fd, 4096) or b"{}")
-        return f"PID {info['pid']} on host {info['host']} (since {info['started']})"
-    except (OSError, ValueError, KeyError):
-        return "another process (no holder recorded)"
+        writer = (read_manifest(out_dir) or {}).get("writer") or {}
+        pid, host = int(writer["pid"]), str(writer["host"])
+    except (StoreError, KeyError, TypeError, ValueError):
+        return "a process that has not recorded itself yet"
+    if host == socket.gethostname():
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return "a process that has not recorded itself yet"
+        except PermissionError:
+            pass
+    return f"PID {pid} on host {host} (since {writer.get('since', '?')})"
 
 
 class RunLock:
@@ -58,27 +67,20 @@ class RunLock:
                 break
             except BlockingIOError:
                 if not self.wait or (deadline is not None and time.monotonic() > deadline):
-                    who = _holder(fd)
                     os.close(fd)
+                    who = _holder(self.path.parents[1])
                     waited = " after waiting" if self.wait else ""
                     raise LockedError(
                         f"{self.path.parents[1]}: another jaxvib run writes here{waited}: "
                         f"{who}; wait for it (--wait) or use another --out directory"
                     ) from None
                 time.sleep(0.2)
-        info = {
-            "pid": os.getpid(),
-            "host": socket.gethostname(),
-            "started": datetime.now(UTC).isoformat(timespec="seconds"),
-        }
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, json.dumps(info).encode(), 0)
         self.fd = fd
+        self.since = datetime.now(UTC).isoformat(timespec="seconds")
         return self
 
     def release(self) -> None:
         if self.fd is not None:
-            os.ftruncate(self.fd, 0)
             fcntl.flock(self.fd, fcntl.LOCK_UN)
             os.close(self.fd)
             self.fd = None

@@ -47,8 +47,10 @@ def write_manifest(
     n_chunks: int,
     created: str | None = None,
     grown_from: list[str] | tuple = (),
+    since: str | None = None,
 ) -> dict:
-    """Write the manifest atomically; ``chunks`` maps each chunk done to its row count."""
+    """Write the manifest atomically; ``chunks`` maps each chunk done to its row count;
+    ``since``: when this writer took the directory's lock."""
     import pyarrow as pa
 
     out_dir = Path(out_dir)
@@ -63,7 +65,7 @@ def write_manifest(
         "jaxvib_version": _version(),
         "created": created or _now(),
         "updated": _now(),
-        "writer": {"pid": os.getpid(), "host": socket.gethostname()},
+        "writer": {"pid": os.getpid(), "host": socket.gethostname(), "since": since or _now()},
     }
     text = study_for_directory(study, out_dir).to_toml()
     schema = result_schema(study)

@@ -32,6 +32,11 @@ class Prepared:
     grown_from: list[str] = field(default_factory=list)
     lock: RunLock | None = None
 
+    @property
+    def since(self) -> str | None:
+        """When this run took the directory's lock."""
+        return self.lock.since if self.lock is not None else None
+
     def close(self) -> None:
         if self.lock is not None:
             self.lock.release()
@@ -142,13 +147,31 @@ def open_run(study, out_dir: Path, *, wait: bool = False, timeout: float | None 
     lock = RunLock(out_dir, wait=wait, timeout=timeout).acquire()
     try:
         manifest, lineage, notes = _check(study, out_dir)  # again, now that we hold the lock
+        created = manifest.get("created") if manifest else None
+        old = {int(c): r for c, r in (manifest or {}).get("chunks_done", {}).items()}
+        if manifest is not None and manifest.get("n_samples") == study.n_samples:
+            # record this writer at once (a refused run names it); the chunks as they were
+            write_manifest(
+                out_dir,
+                study,
+                old,
+                n_chunks=manifest.get("n_chunks", 0),
+                created=created,
+                grown_from=lineage,
+                since=lock.since,
+            )
         plan = plan_chunks(study.n_samples, study.chunk_size)
         removed = remove_temporaries(out_dir)
         old_n = manifest.get("n_samples") if manifest else None
         done, missing, problems = _scan(study, out_dir, plan, lineage, old_n)
-        created = manifest.get("created") if manifest else None
         write_manifest(
-            out_dir, study, done, n_chunks=len(plan), created=created, grown_from=lineage
+            out_dir,
+            study,
+            done,
+            n_chunks=len(plan),
+            created=created,
+            grown_from=lineage,
+            since=lock.since,
         )
         return Prepared(
             out_dir, plan, done, missing, problems, removed, notes, created, lineage, lock
@@ -178,6 +201,7 @@ def finalize(study, prepared: Prepared, alive: set[int] = frozenset()) -> dict:
         n_chunks=len(prepared.plan),
         created=prepared.created,
         grown_from=prepared.grown_from,
+        since=prepared.since,
     )
 
 
