@@ -1,14 +1,18 @@
 """MLRF derivatives by autodiff against central finite differences of an independent solve.
 
 The reference is scipy.linalg.eigh on the independently built matrices (reference_matrices),
-at p*(1 +- h) with the mode index held at the one the rule selects at p. Step h = 1e-6
-(relative): the central-difference truncation error scales with h^2 times the third derivative,
-which near the closest crossing (modes 18/19 of the paper formulation are 1e-4 apart in
-frequency) is about (h/gap)^2 ~ 1e-4 of the derivative at h = 1e-6 for a direct coupling, and
-far less for these parameters. The rounding error of the reference is the eigensolver's
-relative error on the eigenvalue (~1e-13 for the 0.25 Hz tank modes, whose eigenvalue is 1e-4
-of the largest) divided by h: ~1e-7 in elasticity units (d ln f / d ln p). Agreement is
-required to 1e-5 relative in elasticity units, plus that 2e-7 rounding floor.
+at p +- h with the mode index held at the one the rule selects at p. No tolerance is a
+constant: each comes from an error estimate of the finite difference itself,
+
+- truncation, from two step sizes: a central difference's error scales with h^2, so
+  d(h) - d(h/2) = 3 e(h/2) estimates the error of the finer one;
+- round-off, from the eigensolver's backward error: each computed eigenvalue is off by up to
+  c n eps lambda_max, so a frequency by that over 8 pi^2 f (reference_matrices.roundoff_hz) and
+  the difference quotient by twice that over 2h. For a 0.4 Hz mode beside a 43 Hz one this is
+  ~1e-3 of the derivative at h = 1e-6 relative, which is why a fixed 1e-5 failed on another
+  CPU (issue 10.0).
+
+Agreement is required within twice the sum of the two.
 """
 
 from __future__ import annotations
@@ -18,7 +22,6 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import reference_matrices as ref
-import scipy.linalg as sla
 
 from jaxvib import bind, generalized_eigh, make_evaluator, parse_rule
 
@@ -28,8 +31,13 @@ PARAMS = ("K_t", "m_t", "K_SB", "K_SF", "m_dv", "I_ZTg", "psi_tR", "zeta_fp", "b
 
 
 def _scipy_freq(p, formulation, index):
-    w = sla.eigh(ref.stiffness(p), ref.mass(p, formulation), eigvals_only=True)
-    return np.sqrt(w[index]) / (2 * np.pi)
+    return ref.frequencies(p, formulation)[index]
+
+
+def _central(p, name, h, formulation, index):
+    plus = _scipy_freq(dict(p, **{name: p[name] + h}), formulation, index)
+    minus = _scipy_freq(dict(p, **{name: p[name] - h}), formulation, index)
+    return (plus - minus) / (2 * h)
 
 
 @pytest.fixture(scope="module")
@@ -58,17 +66,16 @@ def test_mlrf_gradient_matches_finite_differences(evaluators, nominal, formulati
     assert int(out["status"]) == 0
     index = int(out["mlrf_mode"])
     f0 = _scipy_freq(nominal, formulation, index)
-    np.testing.assert_allclose(float(out["mlrf_hz"]), f0, rtol=1e-10)
+    rounding = ref.roundoff_hz(nominal, formulation, f0)
+    assert abs(float(out["mlrf_hz"]) - f0) <= 2 * rounding
     for name in PARAMS:
         h = 1e-6 * nominal[name]
-        plus = _scipy_freq(dict(nominal, **{name: nominal[name] + h}), formulation, index)
-        minus = _scipy_freq(dict(nominal, **{name: nominal[name] - h}), formulation, index)
-        fd = (plus - minus) / (2 * h)
+        coarse = _central(nominal, name, h, formulation, index)
+        fine = _central(nominal, name, h / 2, formulation, index)
+        bound = abs(coarse - fine) / 3 + 2 * rounding / h
         ad = float(out["grad"][name])
         assert np.isfinite(ad)
-        # elasticity scale: |d f / d p| * p / f; compare in those units
-        scale = nominal[name] / f0
-        assert abs(ad - fd) * scale <= 1e-5 * abs(fd) * scale + 2e-7, (name, ad, fd)
+        assert abs(ad - fine) <= 2 * bound, (name, ad, fine, bound)
 
 
 def test_eigenvalue_derivative_finite_at_exact_degeneracy():

@@ -56,13 +56,19 @@ def test_absolute_mass_is_diagonal_paper_is_not(matrices):
 @pytest.mark.parametrize("formulation", FORMULATIONS)
 def test_frequencies_equal_scipy(model, nominal, matrices, formulation):
     m, k = matrices[formulation]
-    expected = np.sqrt(sla.eigh(k, m, eigvals_only=True)) / (2 * np.pi)
+    w = sla.eigh(k, m, eigvals_only=True)
+    expected = np.sqrt(w) / (2 * np.pi)
     modes = solve_modes(model, nominal, formulation=formulation)
-    np.testing.assert_allclose(np.asarray(modes.frequencies_hz), expected, rtol=1e-9)
+    # both solves are backward stable: each eigenvalue within c n eps lambda_max (c = 4 per
+    # solve), so a frequency within that over 8 pi^2 f
+    eps_lam = 2 * 4 * 23 * np.finfo(float).eps * w.max()
+    assert np.all(
+        np.abs(np.asarray(modes.frequencies_hz) - expected) <= eps_lam / (8 * np.pi**2 * expected)
+    )
     assert np.all(np.diff(np.asarray(modes.frequencies_hz)) >= 0)
     x = np.asarray(modes.shapes)
     np.testing.assert_allclose(x.T @ m @ x, np.eye(23), atol=1e-9)  # M-normalised
-    np.testing.assert_allclose(x.T @ k @ x, np.diag(np.asarray(modes.eigenvalues)), atol=1e-6)
+    np.testing.assert_allclose(x.T @ k @ x, np.diag(np.asarray(modes.eigenvalues)), atol=eps_lam)
     np.testing.assert_allclose(np.asarray(modes.body_shares).sum(axis=0), 1.0, rtol=1e-12)
     np.testing.assert_allclose(np.asarray(modes.dof_shares).sum(axis=0), 1.0, rtol=1e-9)
     assert np.all(np.asarray(modes.body_shares) >= -1e-12)
