@@ -9,6 +9,8 @@ import numpy as np
 
 from jaxvib.analysis.updating import SingleChange, UpdateResult
 
+SAME_MODE_MAC = 0.8  # below this the matched mode no longer has the family's shape (stated)
+
 
 def parameter_rows(res: UpdateResult) -> list[dict]:
     return [
@@ -86,6 +88,12 @@ def table_lines(res: UpdateResult, single: dict | None = None) -> list[str]:
             f"  {r['target']:<24} {r['target_hz']:10.4f} {r['nominal_hz']:10.4f} "
             f"{r['fitted_hz']:10.4f} {r['residual']:10.2e} {r['mode']:4d} {r['mac']:7.4f} "
             f"{r['mac_margin']:7.4f}"
+        )
+    lost = [r["target"] for r in target_rows(res) if r["mac"] < SAME_MODE_MAC]
+    if lost:
+        lines.append(
+            f"  warning: MAC < {SAME_MODE_MAC} for {', '.join(lost)}: the fitted mode is no "
+            "longer the nominal family's shape, so this is not a calibration of it"
         )
     lines.append(f"estimates (SE of ln x from (J^T J)^-1 s^2, s^2 = {res.s2:.3g}, "
                  f"{res.s2_source}):")  # fmt: skip
