@@ -165,6 +165,7 @@ def test_run_writes_every_row(study, reference_run):
     assert (df[[f"f{j}_hz" for j in range(1, 5)]].diff(axis=1).iloc[:, 1:] >= 0).all().all()
 
 
+@pytest.mark.slow
 def test_chunk_size_does_not_change_rows(study, reference_run, tmp_path):
     other = study.replace(chunk_size=4096)
     run_study(other, tmp_path / "big", executor="inprocess")
@@ -291,6 +292,7 @@ def test_failed_samples_are_kept_flagged_and_counted(study, evaluator, tmp_path,
     assert summary["mlrf_mean_hz"] == pytest.approx(df.loc[ok, "mlrf_hz"].mean(), rel=1e-12)
 
 
+@pytest.mark.slow
 def test_gradients_match_central_differences():
     study = parse_study_text(
         STUDY_TEXT.replace("gradients = false", "gradients = true").replace(
@@ -299,18 +301,25 @@ def test_gradients_match_central_differences():
         source="test_driver.py",
     )
     ev = BatchEvaluator(study)
-    x0 = {k: v[:1] for k, v in chunk.sample(study, 0, 1).items()}
-    rows = [dict((k, float(v[0])) for k, v in x0.items())]
-    steps = {}
+    x0 = {k: float(v[0]) for k, v in chunk.sample(study, 0, 1).items()}
+    rel_steps = (2e-5, 1e-5)
+    rows = [x0]
     for name in study.varied_names:
-        h = 1e-5 * abs(rows[0][name])
-        steps[name] = h
-        rows += [{**rows[0], name: rows[0][name] + h}, {**rows[0], name: rows[0][name] - h}]
-    batch = {n: np.array([r[n] for r in rows]) for n in study.varied_names}
+        for r in rel_steps:
+            h = r * abs(x0[name])
+            rows += [{**x0, name: x0[name] + h}, {**x0, name: x0[name] - h}]
+    batch = {n: np.array([row[n] for row in rows]) for n in study.varied_names}
     out = ev(batch)
     assert len(set(out["mlrf_mode"])) == 1  # the same mode is selected at every step
+    f, eps = out["mlrf_hz"], np.finfo(float).eps
     for i, name in enumerate(study.varied_names):
-        fd = (out["mlrf_hz"][1 + 2 * i] - out["mlrf_hz"][2 + 2 * i]) / (2 * steps[name])
-        # central difference error O(h^2) ~ 1e-10 relative plus rounding ~1e-16/1e-5
-        assert out[f"grad_{name}"][0] == pytest.approx(fd, rel=1e-6)
+        fds = []
+        for j, r in enumerate(rel_steps):
+            k = 1 + 4 * i + 2 * j
+            fds.append((f[k] - f[k + 1]) / (2 * r * abs(x0[name])))
+        # error estimate from two step sizes (the O(h^2) truncation shrinks 4x from h to h/2)
+        # plus the round-off bound of the smaller step: a few eps * |f| / h
+        truncation = abs(fds[0] - fds[1]) / 3
+        roundoff = 8 * eps * abs(f[0]) / (rel_steps[1] * abs(x0[name]))
+        assert abs(out[f"grad_{name}"][0] - fds[1]) <= 4 * (truncation + roundoff), name
     assert ev.compilations == 1
