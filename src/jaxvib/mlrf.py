@@ -128,7 +128,9 @@ def parse_rule(text: str, model: Model) -> MlrfRule:
     if head == "share":
         targets, sep, value = rest.partition(">=")
         if not sep:
-            raise RuleError(f"rule {text!r}: expected share:TARGETS>=X, e.g. share:Tg>=0.5")
+            raise RuleError(
+                f"rule {text!r}: expected share:TARGETS>=X, e.g. share:{model.bodies[0]}>=0.5"
+            )
         try:
             threshold = float(value)
         except ValueError:

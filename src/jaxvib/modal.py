@@ -3,7 +3,7 @@
 Solved by Cholesky reduction (M = L L^T, A = L^-1 K L^-T, A y = w^2 y, x = L^-T y), so the
 shapes come out M-normalised (x^T M x = 1). The eigenvalues carry an exact derivative rule,
 d lambda_i = x_i^T (dK - lambda_i dM) x_i, that needs no eigenvector derivative: it stays
-finite and correct when two modes are nearly degenerate (left/right tyre pairs), where
+finite and correct when two modes are nearly degenerate (mirror-image pairs), where
 differentiating through ``eigh``'s eigenvectors gives huge or NaN values. The shapes are
 returned without a derivative (their tangent is zero by construction; see ``generalized_eigh``).
 """
@@ -134,11 +134,11 @@ def names_second(share_first, share_second):
 
 
 def label_from_top(model: Model, first: int, second: int, share_first, share_second) -> str:
-    """A mode's name from its two largest DOF energy shares ("Tg pitch", "rear tyres hop").
+    """A mode's name from its two largest DOF energy shares ("body pitch", "wheels hop").
 
     The first DOF names the mode; a second DOF is added ("+ ...") when the first holds less
     than half of the energy and the second more than 15 %. When both DOFs belong to bodies of
-    the model's ``label_groups`` the mode is named by the group ("rear tyres hop"): inside a
+    the model's ``label_groups`` the mode is named by the group ("<group> hop"): inside a
     near-degenerate cluster which single body leads is decided by rounding, not by physics.
     """
     if not names_second(share_first, share_second):

@@ -2,15 +2,15 @@
 
 A parameter file is TOML with one table per parameter::
 
-    [K_SF]
-    value = 5.0e4
+    [k_f]
+    value = 4.0e4
     unit = "N/m"
     kind = "stiffness"      # mass | inertia | stiffness | length
-    source = "appendix K_SF"
+    source = "where the value comes from"
 
-The model's reference file (``data/howitzer_appendix.toml``) fixes the schema: the set of names,
-their units and kinds. A user's own file must give every name; an entry may be a bare number
-(``K_SF = 6e4``) or a table with ``value`` (and, if given, the same ``unit``).
+The model's reference file (``Model.reference_file`` under ``jaxvib.data``) fixes the schema:
+the set of names, their units and kinds. A user's own file must give every name; an entry may
+be a bare number (``k_f = 6e4``) or a table with ``value`` (and, if given, the same ``unit``).
 """
 
 from __future__ import annotations

@@ -78,7 +78,7 @@ def make_evaluator(
 
     ``p`` maps every model parameter to a scalar (SI units); ``x`` maps each input name of
     ``inputs`` to a scalar. ``inputs[name]`` maps each parameter the input sets to an offset:
-    target = x[name] + offset. ``{"K_S": {"K_SM": 0, "K_SB": 0}}`` ties two springs to one
+    target = x[name] + offset. ``{"k": {"k_left": 0, "k_right": 0}}`` ties two springs to one
     input. Default: no inputs. Batch over ``x`` with ``jax.vmap(evaluate_one, in_axes=(0,
     None))``. ``force`` >= 0 overrides the rule's choice with that mode index (the host's
     assignment or continuation fallback of a ``mac`` rule uses it).
