@@ -50,7 +50,7 @@ def fig4(path: Path, run, model, sweeps, *, dpi: int = 150) -> Path:
     n = len(sweeps)
     cols = 3 if n > 4 else max(n, 1)
     rows = math.ceil(n / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 4.4 * rows), squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(5.4 * cols, 5.6 * rows), squeeze=False)
     for ax, sweep in zip(axes.flat, sweeps.values(), strict=False):
         order = sweep.values.argsort()
         top = float(sweep.paper_hz.max())
@@ -67,7 +67,8 @@ def fig4(path: Path, run, model, sweeps, *, dpi: int = 150) -> Path:
         ax.set_ylabel("MLRF (Hz)", fontsize=9)
         ax.set_ylim(0.0, 1.08 * top)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="best", framealpha=0.85)
+        # below the panel, so no legend hides a paper point
+        ax.legend(fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.16), frameon=False)
     for ax in list(axes.flat)[n:]:
         ax.set_visible(False)
     fig.suptitle(
