@@ -38,7 +38,9 @@ def _main(
     """Spatial free vibration: modes, MLRF, Monte-Carlo studies and sensitivities."""
 
 
-COMMAND_MODULES = ("modes", "run", "sweep", "sensitivity")
+COMMAND_MODULES = (
+    "modes", "run", "sweep", "sensitivity", "reliability", "analyse", "optimise", "update",
+)
 
 for _name in COMMAND_MODULES:
     importlib.import_module(f"jaxvib.cli.{_name}").register(app)
