@@ -85,6 +85,13 @@ def study_lines(res, out_path: Path | None) -> list[str]:
         f"{res.n_flagged} flagged at a repeated eigenvalue (mlrf_cluster > 1), "
         f"{res.n_not_ok} not ok; rule {meta['gradient_rule_name']}: {meta['gradient_rule']}"
     )
+    broken = [r["parameter"] for r in res.rows() if r["dgsm_bound"] < r["ST_lo"]]
+    if broken:
+        lines.append(
+            f"DGSM bound below the ST interval for {', '.join(broken)}: the bound holds for an "
+            "MLRF differentiable over the whole input box; this one is not (it jumps where the "
+            "selected mode changes), and per-sample gradients do not see the jumps"
+        )
     top = ", ".join(f"{k} {v / s.n:.0%}" for k, v in list(res.labels.items())[:4])
     lines.append(f"selected MLRF mode at A: {top}")
     if out_path is not None:

@@ -1,0 +1,56 @@
+"""The sensitivity report's text: rule, flagged counts and a broken DGSM bound are said."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from jaxvib.analysis.study_sensitivity import study_sensitivity
+from jaxvib.report.sensitivity import study_json, study_lines
+
+STUDY = """
+[study]
+model = "howitzer"
+design = "sobol"
+n_samples = 256
+seed = 3
+rule = "paper-number"
+[vary.K_t]
+distribution = "uniform"
+low = 1.5e5
+high = 3.5e5
+[vary.m_t]
+distribution = "uniform"
+low = 90.0
+high = 100.0
+"""
+
+
+class StepEvaluator:
+    """f jumps by 1 Hz at K_t = 2.5e5 and is smooth in m_t; its gradients miss the jump."""
+
+    def __call__(self, inputs):
+        k, m = inputs["K_t"], inputs["m_t"]
+        n = k.size
+        return {
+            "mlrf_hz": 10.0 + (k > 2.5e5) + 0.01 * m,
+            "status": np.zeros(n, dtype=np.int8),
+            "mlrf_label": np.full(n, "hop"),
+            "mlrf_cluster": np.ones(n, dtype=np.int8),
+            "grad_K_t": np.zeros(n),
+            "grad_m_t": np.full(n, 0.01),
+        }
+
+
+def test_report_says_rule_counts_and_a_broken_dgsm_bound():
+    from jaxvib.study import parse_study_text
+
+    study = parse_study_text(STUDY, source="step.toml")
+    res = study_sensitivity(study, n=512, n_boot=100, evaluator=StepEvaluator())
+    text = "\n".join(study_lines(res, None))
+    assert "MLRF = rule paper-number (share:" in text
+    assert "0 flagged at a repeated eigenvalue" in text
+    # Sobol sees the jump (ST of K_t near 1); the gradient-based bound is 0: said, not hidden
+    assert res.sobol.st[0] > 0.5 and res.dgsm.bound[0] == 0.0
+    assert "DGSM bound below the ST interval for K_t:" in text and "m_t:" not in text
+    obj = study_json(res, None)
+    assert obj["rule_name"] == "paper-number" and obj["n_gradient_rows"] == 512
