@@ -40,6 +40,7 @@ def run_study(
     scheduler: str | None = None,
     connect_timeout: float | None = None,
     warn: Callable[[str], None] | None = None,
+    inform: Callable[[str], None] | None = None,
 ) -> dict:
     """Run (or resume, or grow) ``study`` into ``out_dir`` (default ``study.output_dir``).
 
@@ -52,6 +53,7 @@ def run_study(
     """
     out_dir = Path(out_dir if out_dir is not None else study.output_dir)
     warn = warn or (lambda line: sys.stderr.write(f"warning: {line}\n"))
+    inform = inform or (lambda line: sys.stderr.write(f"note: {line}\n"))
     t0, cpu0 = time.perf_counter(), _cpu_seconds()
     owned = isinstance(executor, str)
     runner = None
@@ -66,7 +68,9 @@ def run_study(
             runner.close()
         raise
     try:
-        for line in prepared.notes + prepared.problems:
+        for line in prepared.notes:
+            inform(line)
+        for line in prepared.problems:
             warn(line)
         todo = sum(hi - lo for _, lo, hi in prepared.missing)
         if runner is None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import typer
@@ -29,20 +30,18 @@ class _Bar:
         self.progress = Progress(
             BarColumn(),
             MofNCompleteColumn(),
-            TextColumn("samples  {task.fields[rate]}  {task.fields[note]}"),
+            TextColumn("samples  {task.fields[rate]}{task.fields[note]}"),
             TimeRemainingColumn(),
             console=Console(stderr=True),
         )
         self.task = self.progress.add_task("run", total=total, rate="", note=note)
+        self.t0 = time.perf_counter()
         self.progress.start()
 
     def __call__(self, record: dict, done: int, total: int) -> None:
         if self.progress is not None:
-            rate = (
-                f"{record['rows'] / record['seconds']:.0f}/s per worker"
-                if record.get("seconds")
-                else ""
-            )
+            elapsed = time.perf_counter() - self.t0
+            rate = f"{done / elapsed:.0f} samples/s" if elapsed > 0 else ""
             self.progress.update(self.task, completed=done, rate=rate)
 
     def close(self) -> None:
@@ -140,6 +139,7 @@ def register(app: typer.Typer) -> None:
                 wait=wait,
                 progress=progress,
                 warn=lambda line: typer.echo(f"warning: {line}", err=True),
+                inform=lambda line: typer.echo(f"note: {line}", err=True),
             )
         except OSError as exc:  # a directory or part that cannot be written or moved
             raise UsageError(f"{out_dir}: {exc}") from None
