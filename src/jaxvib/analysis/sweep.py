@@ -1,11 +1,11 @@
-"""One-at-a-time (OAT) sweeps of the MLRF and the lowest natural frequencies (paper Table III).
+"""One-at-a-time (OAT) sweeps of the MLRF and the lowest natural frequencies.
 
 A sweep varies one *input* over given values with every other parameter held at a base design.
-An input is either a model parameter (it sets itself) or a named Table III input that sets
+An input is either a model parameter (it sets itself) or one of the model's named inputs that sets
 several parameters at once, with the same ``{target: offset}`` mechanism as
 :func:`jaxvib.evaluate.make_evaluator` (``inputs=``): each target takes ``x + offset``.
 
-The model's named inputs (``model.inputs``; for the howitzer K_S, zeta_fp, zeta_rp) take
+The model's named inputs (``model.inputs``: tied springs, a block moved with its mounts) take
 their offsets from the base design.
 
 Numerics: one ``jax.jit(jax.vmap(evaluate_one))`` per (formulation, rule, input set), reused for
@@ -67,7 +67,7 @@ def input_targets(name: str, base: Mapping[str, float], model: Model) -> dict[st
     if name in base:
         return {name: 0.0}
     raise SweepError(
-        f"sweep input {name!r} is neither a {model.name} parameter nor a Table III input "
+        f"sweep input {name!r} is neither a {model.name} parameter nor one of its named inputs "
         f"({', '.join(model.inputs)})"
     )
 

@@ -135,7 +135,7 @@ def register(app: typer.Typer) -> None:
         dMLRF/dp (autodiff, exact eigenvalue derivative) and elasticities d ln f / d ln p of
         every parameter, ranked by |elasticity|.
 
-        Example: jaxvib gradient --set K_t=3e5 --top 10 --fd --tornado tornado.png
+        Example: jaxvib gradient --set NAME=VALUE --top 10 --fd --tornado tornado.png
         """
         from jaxvib.analysis.local import local_sensitivity
         from jaxvib.analysis.sweep import resolve_rule

@@ -54,7 +54,9 @@ def register(app: typer.Typer) -> None:
     @cli_errors
     def sweep(
         param: str = typer.Option(
-            ..., "--param", help="A model parameter, or one of the model's named inputs (K_S...)."
+            ...,
+            "--param",
+            help="A model parameter (see jaxvib params) or one of the model's named inputs.",
         ),
         values: str = typer.Option(None, "--values", help="Comma list of values (SI units)."),
         range_: str = typer.Option(None, "--range", help="LOW:HIGH:N, N points (SI units)."),
@@ -74,11 +76,11 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """MLRF and the lowest frequencies along a one-at-a-time sweep.
 
-        Named inputs set several parameters (howitzer: K_S ties K_SM and K_SB; zeta_fp and
-        zeta_rp move a depot with both its mounts). Every value is checked like --set checks
-        it. -f both runs each formulation.
+        A named input of the model sets several parameters (tied springs, a block moved with
+        its mounts). Every value is checked like --set checks it. -f both runs each
+        formulation.
 
-        Example: jaxvib sweep --param K_S --range 5e3:5e5:8 -f both
+        Example: jaxvib sweep --param NAME --range LOW:HIGH:8 -f both
         """
         from jaxvib.analysis.sweep import resolve_rule, run_sweep, sweep_values
         from jaxvib.models import get_model

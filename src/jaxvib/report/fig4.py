@@ -2,8 +2,8 @@
 
 Each panel has the paper's points and at most four curves: the model's default MLRF rule,
 the best single reading the whole search found for that sweep, and the model's other presets
-(for the howitzer the number-matching one), each at the formulation and reading named in the
-legend. The full comparison of every rule is a table in REPORT.md, not more curves.
+(the number-matching reading, if the model has one), each at the formulation and reading
+named in the legend. The full comparison of every rule is a table in REPORT.md, not more curves.
 """
 
 from __future__ import annotations
