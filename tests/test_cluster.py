@@ -13,6 +13,7 @@ from jaxvib.evaluate import BatchEvaluator, analyse
 from jaxvib.study import default_study
 
 FORMULATION = "paper"
+pytestmark = pytest.mark.slow  # one compile of the 88-input gradient (~10 s)
 NAMES = ("K_SF", "K_SM", "m_t", "zeta_tF")
 
 
@@ -82,7 +83,6 @@ def test_central_differences_away_from_the_degeneracy(model, degenerate):
         assert abs(report.gradient[name] - fd[1]) <= 2 * bound, (name, report.gradient[name], fd)
 
 
-@pytest.mark.slow
 def test_batch_gives_the_cluster_mean_gradient_and_flags_it(model, nominal):
     base = default_study()
     study = base.replace(

@@ -57,6 +57,7 @@ def evaluators(model, nominal):
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("formulation", ["paper", "absolute"])
 @pytest.mark.parametrize("rule", RULES)
 def test_mlrf_gradient_matches_finite_differences(evaluators, nominal, formulation, rule):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from jaxvib.evaluate import BatchEvaluator, analyse, cache_size, compiled_batch
 from jaxvib.study import default_study
@@ -25,6 +26,7 @@ def test_second_identical_analyse_does_not_recompile(model, nominal):
     assert third.mlrf_hz == first.mlrf_hz and second.mlrf_hz != first.mlrf_hz
 
 
+@pytest.mark.slow
 def test_batch_evaluator_and_analyse_are_one_path(model, nominal):
     study = default_study().replace(n_samples=4, chunk_size=4, gradients=True)
     ev = BatchEvaluator(study)

@@ -23,6 +23,7 @@ def test_preset_names_resolve(model):
         parse_rule("no-such-preset", model)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("formulation", ["paper", "absolute"])
 def test_longitudinal_picks_the_frame_pitch_mode(model, nominal, formulation):
     report = analyse(model, nominal, formulation=formulation, rule="longitudinal")

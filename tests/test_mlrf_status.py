@@ -65,6 +65,7 @@ def test_output_columns_are_typed(study):
         assert np.all(np.isnan(out["mlrf_mac"]))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("change", [{"m_dv": 1e-300}, {"m_dv": 1e-30}])
 def test_eager_analyse_refuses_unstable_design(model, nominal, change):
     for formulation in model.formulations:

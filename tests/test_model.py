@@ -94,6 +94,7 @@ def test_two_dof_closed_form():
     np.testing.assert_allclose(np.asarray(lam), expected, rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_single_vmapped_and_jitted_agree_and_no_recompile(model, nominal):
     def freqs(p):
         return solve_modes(model, p, formulation="paper").frequencies_hz
