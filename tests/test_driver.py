@@ -24,6 +24,10 @@ from jaxvib.models import HOWITZER
 from jaxvib.report.summary import summarize_directory
 from jaxvib.study import parse_study_text
 
+# The module compiles a batch evaluator (~5 s alone, more on a busy machine): the fast lane
+# keeps the CLI's end-to-end run (test_cli_run.py) and the store tests without JAX.
+pytestmark = pytest.mark.slow
+
 # A cheap study: 3 inputs, plain Monte Carlo, 4 frequencies, no gradients.
 STUDY_TEXT = """
 [study]
@@ -165,7 +169,6 @@ def test_run_writes_every_row(study, reference_run):
     assert (df[[f"f{j}_hz" for j in range(1, 5)]].diff(axis=1).iloc[:, 1:] >= 0).all().all()
 
 
-@pytest.mark.slow
 def test_chunk_size_does_not_change_rows(study, reference_run, tmp_path):
     other = study.replace(chunk_size=4096)
     run_study(other, tmp_path / "big", executor="inprocess")
@@ -292,7 +295,6 @@ def test_failed_samples_are_kept_flagged_and_counted(study, evaluator, tmp_path,
     assert summary["mlrf_mean_hz"] == pytest.approx(df.loc[ok, "mlrf_hz"].mean(), rel=1e-12)
 
 
-@pytest.mark.slow
 def test_gradients_match_central_differences():
     study = parse_study_text(
         STUDY_TEXT.replace("gradients = false", "gradients = true").replace(
