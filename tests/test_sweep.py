@@ -110,6 +110,13 @@ def test_moved_block_against_scipy(model, nominal):
         compiled=compiled,
     )
     np.testing.assert_allclose(again.mlrf_hz, result.mlrf_hz[::-1], rtol=1e-12)
+    # a fresh sweep with the same key comes from the per-process compile cache
+    from jaxvib.evaluate import cache_size
+
+    run_sweep(model, nominal, "zeta_fp", [1.0], formulation="absolute", rule="lowest")
+    held = cache_size()
+    run_sweep(model, nominal, "zeta_fp", [2.0, 2.5], formulation="absolute", rule="lowest")
+    assert cache_size() == held
 
 
 def test_sweep_values_parsing():

@@ -8,9 +8,9 @@ several parameters at once, with the same ``{target: offset}`` mechanism as
 The model's named inputs (``model.inputs``: tied springs, a block moved with its mounts) take
 their offsets from the base design.
 
-Numerics: one ``jax.jit(jax.vmap(evaluate_one))`` per (formulation, rule, input set), reused for
-every sweep value (:func:`compile_sweep`); the selected modes' labels come from the same call
-(:func:`jaxvib.modal.label_from_top`).
+Numerics: one compiled batch evaluator per (formulation, rule, input set) and process, from
+:func:`jaxvib.evaluate.compiled_batch` (the evaluate path's cache), reused for every sweep
+value and every later sweep with the same key (:func:`compile_sweep`).
 """
 
 from __future__ import annotations
@@ -18,16 +18,13 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
-from jaxvib.evaluate import make_evaluator
-from jaxvib.mlrf import MlrfRule, bind, parse_rule
-from jaxvib.modal import label_from_top
+from jaxvib.evaluate import compiled_batch
+from jaxvib.mlrf import MlrfRule, parse_rule
 from jaxvib.models import Model
 from jaxvib.params import ParameterSet
-from jaxvib.store.status import STATUS_NAMES, Status
+from jaxvib.store.status import STATUS_NAMES
 
 
 class SweepError(ValueError):
@@ -81,30 +78,17 @@ class CompiledSweep:
     rule: MlrfRule
     inputs: Mapping[str, Mapping[str, float]]
     n_frequencies: int
-    _evaluate: object = field(repr=False)
-    _labelled: bool = False  # _evaluate is a jaxvib.evaluate.compiled_batch (labels, numpy)
+    _evaluate: object = field(repr=False)  # a jaxvib.evaluate.CompiledBatch
 
     def __call__(self, x: Mapping[str, np.ndarray], p: Mapping[str, float]) -> dict:
         """Evaluate every point: ``x[input]`` (n,) in SI units, ``p`` the base design.
 
-        Returns numpy arrays: ``mlrf_hz`` (n,), ``mlrf_mode`` (n,) 0-based, ``status`` (n,),
-        ``frequencies_hz`` (n, k), ``mlrf_label`` list of n strings.
+        Returns the batch evaluator's numpy arrays (``mlrf_hz``, ``mlrf_mode`` 0-based and -1
+        where not ok, ``status``, ``frequencies_hz`` (n, k), the diagnostics) with
+        ``mlrf_label`` as a list of n strings ("" where not ok).
         """
-        if self._labelled:
-            out = dict(self._evaluate(x, p))
-            out["mlrf_label"] = list(out["mlrf_label"])
-            return out
-        pj = {k: jnp.asarray(float(v), dtype=jnp.float64) for k, v in p.items()}
-        xj = {k: jnp.asarray(np.asarray(v, dtype=np.float64)) for k, v in x.items()}
-        out = {k: np.asarray(v) for k, v in self._evaluate(xj, pj).items()}
-        labels = []
-        for i, status in enumerate(out["status"]):
-            if status == Status.OK:
-                (first, second), (s1, s2) = out["mlrf_top_dofs"][i], out["mlrf_top_shares"][i]
-                labels.append(label_from_top(self.model, int(first), int(second), s1, s2))
-            else:
-                labels.append(STATUS_NAMES[int(status)])
-        out["mlrf_label"] = labels
+        out = dict(self._evaluate(x, p))
+        out["mlrf_label"] = [str(v) for v in out["mlrf_label"]]
         return out
 
 
@@ -117,41 +101,22 @@ def compile_sweep(
     nominal: Mapping[str, float],
     n_frequencies: int = 6,
 ) -> CompiledSweep:
-    """A batched evaluator for this (formulation, rule, inputs), compiled once.
-
-    Uses ``jaxvib.evaluate.compiled_batch`` (one compilation per process and key) where the
-    evaluate package has it, otherwise jit+vmaps ``make_evaluator`` here.
-
-    ``nominal`` binds a ``mac`` rule's reference shape (the design the sweep starts from).
+    """The batched evaluator of this (formulation, rule, inputs) from the per-process compile
+    cache (:func:`jaxvib.evaluate.compiled_batch`): a second sweep with the same key does not
+    recompile. ``nominal`` binds a ``mac`` rule's reference shape (the sweep's base design).
     """
-    from jaxvib import evaluate
-
     rule = resolve_rule(model, rule)
     inputs = {n: dict(t) for n, t in inputs.items()}
-    batch = getattr(evaluate, "compiled_batch", None)
-    if batch is not None:  # the model owner's per-process compile cache
-        fn = batch(
-            model,
-            formulation=formulation,
-            rule=rule,
-            inputs=inputs,
-            n_frequencies=n_frequencies,
-            gradients=False,
-            nominal=nominal,
-        )
-        return CompiledSweep(model, formulation, rule, inputs, int(n_frequencies), fn, True)
-    rule = bind(rule, model, nominal, formulation=formulation)
-    evaluate_one = make_evaluator(
-        model, formulation=formulation, rule=rule, inputs=inputs, n_frequencies=n_frequencies
-    )
-    return CompiledSweep(
-        model=model,
+    fn = compiled_batch(
+        model,
         formulation=formulation,
         rule=rule,
         inputs=inputs,
-        n_frequencies=int(n_frequencies),
-        _evaluate=jax.jit(jax.vmap(evaluate_one, in_axes=(0, None))),
+        n_frequencies=n_frequencies,
+        gradients=False,
+        nominal=nominal,
     )
+    return CompiledSweep(model, formulation, rule, inputs, int(n_frequencies), fn)
 
 
 @dataclass(frozen=True)
