@@ -128,7 +128,7 @@ def test_a_silent_scheduler_times_out():
     ).start()
     address = f"tcp://127.0.0.1:{listener.getsockname()[1]}"
     t0 = time.monotonic()
-    with pytest.raises(jd.ClusterError, match="never answered"):
+    with pytest.raises(jd.ClusterError, match="no connection and handshake completed in time"):
         jd.connect(address, timeout=1.5)
     assert time.monotonic() - t0 < 1.5 + 3.0
     assert accepted  # it did connect: the wait for the handshake was what timed out

@@ -175,7 +175,7 @@ def connect(address: str, *, timeout: float = CONNECT_TIMEOUT_S):
         with dask.config.set({"distributed.comm.timeouts.connect": f"{timeout}s"}):
             return distributed.Client(address, timeout=timeout, set_as_default=False)
     except (OSError, TimeoutError, ValueError, TypeError) as exc:
-        detail = str(exc) or "it accepted the connection but never answered"
+        detail = str(exc) or "no connection and handshake completed in time"
         raise ClusterError(
             f"no Dask scheduler answers at {address!r} within {timeout:g} s "
             f"({type(exc).__name__}: {detail});"
