@@ -9,14 +9,15 @@ else in-process.
 
 from __future__ import annotations
 
-import os
-
 from jaxvib.executors.chunk import cpu_cores
 from jaxvib.executors.local import InProcess
 from jaxvib.executors.pool import ProcessPool
 
-# Break-even of the pool against in-process (measured, see the driver's README section):
-# each worker pays ~3-5 s of start-up and compilation before its first chunk.
+# Studies at least this big use the pool by default. Each worker pays a spawn, the jax
+# import and its own compilation (~3 s more than in-process on 2 quiet cores); with ~1.7x the
+# in-process rate that is repaid after about 7 s of in-process work (~50k samples with
+# gradients). Measured on a 2-core machine under load 6 from other jobs: 0.39x at 65536,
+# 1.42x at 131072 (benchmarks/workers.py); to be re-measured on a quiet machine.
 POOL_MIN_SAMPLES = 65536
 EXECUTORS = ("auto", "inprocess", "pool", "dask")
 
@@ -51,8 +52,7 @@ def choose(
     if executor == "auto" and (processes or 0) > 1:
         return ProcessPool(processes)
     if executor == "auto" and processes is None and cores >= 2 and n_todo >= POOL_MIN_SAMPLES:
-        if os.environ.get("JAXVIB_EXECUTOR", "") != "inprocess":
-            return ProcessPool(cores)
+        return ProcessPool(cores)
     return InProcess(evaluator)
 
 
