@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from jaxvib.evaluate import analyse
-from jaxvib.mlrf import MlrfRule, bind, parse_rule
+from jaxvib.mlrf import MlrfRule
 from jaxvib.models import Model
 from jaxvib.params import ParameterSet
 from jaxvib.store.status import Status
@@ -146,12 +146,6 @@ class LocalSensitivity:
         }
 
 
-def _bound_rule(model: Model, rule: str | MlrfRule, nominal, formulation: str) -> MlrfRule:
-    if isinstance(rule, str):
-        rule = parse_rule(rule, model)
-    return bind(rule, model, nominal, formulation=formulation)
-
-
 def central_differences(
     model: Model,
     params: Mapping[str, float],
@@ -164,27 +158,31 @@ def central_differences(
 ) -> dict[str, tuple[float, float, bool]]:
     """Central differences (f(p + h) - f(p - h)) / 2h of the MLRF for each parameter in names.
 
-    h = rel_step |p| (rel_step where p = 0). All 2 len(names) designs are one vmapped batch.
+    h = rel_step |p| (rel_step where p = 0). All 2 len(names) designs are one batch of the
+    cached compiled evaluator (:func:`jaxvib.evaluate.compiled_batch`).
     Returns name -> (derivative in Hz per SI unit, h, mode_switched) where mode_switched says
     the rule selected a different mode index at p + h or p - h than at p (the difference then
     mixes two branches and does not approximate the derivative).
     """
-    import jax
-    import jax.numpy as jnp
-
-    from jaxvib.evaluate import make_evaluator
+    from jaxvib.evaluate import compiled_batch
 
     nominal = nominal if nominal is not None else model.reference_parameters().values
-    bound = _bound_rule(model, rule, nominal, formulation)
-    evaluate = make_evaluator(model, formulation=formulation, rule=bound, n_frequencies=1)
     base = {k: float(v) for k, v in params.items()}
+    evaluate = compiled_batch(
+        model,
+        formulation=formulation,
+        rule=rule,
+        inputs={k: {k: 0.0} for k in base},  # every parameter an input: one batch of designs
+        n_frequencies=1,
+        gradients=False,
+        nominal=nominal,
+    )
     steps = [rel_step * abs(base[n]) if base[n] != 0.0 else rel_step for n in names]
     rows = [dict(base)]
     for name, h in zip(names, steps, strict=True):
         rows.append({**base, name: base[name] + h})
         rows.append({**base, name: base[name] - h})
-    batch = {k: jnp.asarray([r[k] for r in rows], dtype=jnp.float64) for k in base}
-    out = jax.jit(jax.vmap(evaluate, in_axes=(None, 0)))({}, batch)
+    out = evaluate({k: np.array([r[k] for r in rows]) for k in base}, base)
     f = np.asarray(out["mlrf_hz"])
     mode = np.asarray(out["mlrf_mode"])
     status = np.asarray(out["status"])
