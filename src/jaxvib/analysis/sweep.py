@@ -133,6 +133,7 @@ class SweepResult:
     mlrf_label: tuple[str, ...]
     status: np.ndarray  # (n,) int8
     frequencies_hz: np.ndarray  # (n, k)
+    rule_name: str = ""  # the preset name, or the rule text
 
     def rows(self) -> list[dict]:
         """One dict per sweep value (mode numbers 1-based, as the mode tables print them)."""
@@ -207,6 +208,7 @@ def run_sweep(
         mlrf_label=tuple(out["mlrf_label"]),
         status=out["status"],
         frequencies_hz=out["frequencies_hz"],
+        rule_name=compiled.rule.name,
     )
 
 

@@ -106,7 +106,7 @@ def register(app: typer.Typer) -> None:
                     "targets": dict(results[0].targets),
                     "formulations": list(formulations),
                     "rule": results[0].rule,
-                    "rule_name": getattr(mlrf_rule, "name", rule or mdl.default_preset),
+                    "rule_name": mlrf_rule.name,
                     "rows": rows,
                 }
             )

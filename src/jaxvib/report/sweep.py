@@ -10,7 +10,7 @@ def sweep_lines(results, k: int) -> list[str]:
         targets = ", ".join(f"{t}{o:+g}" if o else t for t, o in result.targets.items())
         lines.append(
             f"sweep of {result.name} (sets {targets}); formulation {result.formulation}, "
-            f"rule {result.rule}"
+            f"rule {result.rule_name or result.rule} = {result.rule}"
         )
         head = " ".join(f"{'f' + str(j + 1):>8}" for j in range(k))
         lines.append(f"{'value':>12}  {'MLRF Hz':>9} {'mode':>4}  {'label':<40} {head}")
