@@ -1,21 +1,25 @@
-"""Throughput and memory of the study engine against plain scipy/numpy baselines.
+"""Throughput, stage profile, compile time and memory of jaxvib against scipy/numpy baselines.
 
-Run:  python benchmarks/throughput.py [--n 16384] [--loop-n 2000] [--quick] [--dask]
+Run:  python benchmarks/throughput.py [--quick] [--n 16384] [--repeat 3] [--rule R]
+      [--formulation F]
 
-All methods solve the same designs: the built-in default study (six Table III variables,
-uniform, Sobol), its first N samples.
+Every row solves the same designs (the default study's first N samples, its model's default
+rule and formulation unless overridden) in this one process, so the ratios to the scipy loop
+compare like with like on a shared, noisy machine (best of ``--repeat`` for each row):
 
-1. engine: the full pipeline (sample + assemble + solve + MLRF + label + write Parquet), with
-   and without gradients, compile excluded (reported separately);
-2. scipy loop: ``scipy.linalg.eigh(K, M)`` one design at a time (what a user of the paper's
-   method would write), on the first ``--loop-n`` designs' pre-assembled matrices;
-3. numpy batched: ``np.linalg.cholesky`` + ``solve`` + ``np.linalg.eigh`` on all N
-   pre-assembled (M, K) stacks (the reduction the engine does, without JAX).
-
-Baselines 2 and 3 get the matrices for free (assembled beforehand by jaxvib) and stop at the
-eigenpairs: no MLRF selection, no labels, no I/O. Then the peak memory (RSS high-water mark,
-``resource.getrusage``) of full engine runs (default study, gradients on) at N = 10^5 and
-10^6, each in a fresh subprocess (``--quick`` skips 10^6).
+a. ``scipy.linalg.eigh(K, M)`` one design at a time on pre-assembled matrices (ratio 1.00);
+b. numpy batched ``eigh`` of the Cholesky-reduced A = L^-1 K L^-T (and with the reduction);
+c. numpy batched ``eigvalsh`` of A (LAPACK's eigenvalue-only rate);
+d. JAX building blocks: the assembly alone, ``vmap(eigh)`` of A, Cholesky + triangular solves
+   + eigh of (M, K) (``jaxvib.modal.generalized_eigh``);
+e. the engine's batch evaluator (``jaxvib.evaluate.BatchEvaluator``), no I/O, +/- gradients;
+f. end to end through ``jaxvib.driver.run_study`` (sample, assemble, solve, select, labels,
+   gradients, Parquet), +/- gradients, default executor; cores used = (process + children CPU
+   time) / wall;
+g. compile time per study and the latency of a second one-design ``analyse`` (fresh process);
+h. peak RSS of 1e5 (and without ``--quick`` 1e6) samples with gradients, fresh process each;
+i. per-stage profile of the evaluator: cumulative prefixes of the pipeline compiled and timed
+   on the same batch; each stage's cost is the difference to the previous prefix.
 """
 
 from __future__ import annotations
@@ -30,6 +34,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+BATCH = 1024
 
 
 def machine() -> dict:
@@ -50,7 +56,8 @@ def machine() -> dict:
     return {
         "cpu": cpu,
         "cores": os.cpu_count(),
-        "load_avg_1m": os.getloadavg()[0],
+        "affinity": len(os.sched_getaffinity(0)),
+        "load_avg": [round(v, 2) for v in os.getloadavg()],
         "python": platform.python_version(),
         "jax": jax.__version__,
         "jaxlib": jaxlib.__version__,
@@ -60,165 +67,448 @@ def machine() -> dict:
     }
 
 
-def child(n: int) -> None:
-    """One full engine run of the default study with n samples; print time and peak RSS."""
-    from jaxvib import engine
-    from jaxvib.study import default_study
-
-    study = default_study().replace(n_samples=n)
-    with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        info = engine.run_study(study, Path(tmp) / "run", progress=False)
-        seconds = time.perf_counter() - t0
-    peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
-    print(
-        json.dumps(
-            {
-                "n": n,
-                "seconds": seconds,
-                "samples_per_s": n / seconds,
-                "peak_rss_mb": peak_kb / 1024,
-                "failed": info["failed"],
-                "compilations": info["compilations"],
-            }
-        )
-    )
+def best(fn, repeat: int) -> float:
+    """Best wall time of ``fn()`` over ``repeat`` runs (the machine is shared)."""
+    return race([fn], repeat)[0]
 
 
-def engine_rate(study, n: int) -> tuple[float, float]:
-    """(samples/s with compile excluded, compile seconds) of a full run_study of n samples."""
-    from jaxvib import engine
-    from jaxvib.evaluate import BatchEvaluator
-    from jaxvib.sampling import sample_inputs
-
-    t0 = time.perf_counter()
-    ev = BatchEvaluator(study)
-    ev({k: v[:1] for k, v in sample_inputs(study, 0, 1).items()})  # compile
-    compile_s = time.perf_counter() - t0
-    with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        info = engine.run_study(study, Path(tmp) / "run", progress=False, evaluator=ev)
-        seconds = time.perf_counter() - t0
-    assert info["compilations"] == 1 and info["computed"] == len(engine.plan_chunks(study))
-    return n / seconds, compile_s
+def race(fns, repeat: int) -> list[float]:
+    """Best wall time of each of ``fns`` over ``repeat`` rounds, run round-robin so that a
+    change of the machine's load hits every entry alike."""
+    times = [float("inf")] * len(fns)
+    for _ in range(repeat):
+        for i, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            fn()
+            times[i] = min(times[i], time.perf_counter() - t0)
+    return times
 
 
-def matrices(study, n: int):
-    """(M, K) stacks (n, 23, 23) of the study's first n designs, assembled by jaxvib."""
+def batched(fn, arrays, batch: int = BATCH):
+    """Run a jitted ``fn`` over leading-axis pieces of ``arrays`` (a dict or tuple of arrays)
+    of exactly ``batch`` rows (N is a multiple of it) and block on every result."""
     import jax
+
+    n = len(next(iter(arrays.values())) if isinstance(arrays, dict) else arrays[0])
+    out = None
+    for lo in range(0, n, batch):
+        if isinstance(arrays, dict):
+            piece = ({k: v[lo : lo + batch] for k, v in arrays.items()},)
+        else:
+            piece = tuple(a[lo : lo + batch] for a in arrays)
+        out = jax.block_until_ready(fn(*piece))
+    return out
+
+
+def setup(study):
+    """(model, targets, p, x, M, K, A) for the study's first n designs (numpy stacks)."""
+    import jax
+    import jax.numpy as jnp
     import numpy as np
 
     from jaxvib.assemble import mass_stiffness
     from jaxvib.evaluate import apply_inputs
     from jaxvib.models import get_model
-    from jaxvib.sampling import sample_inputs
 
     model = get_model(study.model)
     targets = {v.name: dict(v.targets) for v in study.varied}
-    p = {k: jax.numpy.float64(v) for k, v in study.parameters.items()}
+    p = {k: jnp.float64(v) for k, v in study.parameters.items()}
+    x = study.sample_inputs(0, study.n_samples)
 
-    def one(x, p):
-        return mass_stiffness(model, apply_inputs(targets, x, p), formulation=study.formulation)
+    def one(xi):
+        return mass_stiffness(model, apply_inputs(targets, xi, p), formulation=study.formulation)
 
-    fn = jax.jit(jax.vmap(one, in_axes=(0, None)))
-    x = sample_inputs(study, 0, n)
+    fn = jax.jit(jax.vmap(one))
     ms, ks = [], []
-    for lo in range(0, n, 1024):
-        m, k = fn({a: b[lo : lo + 1024] for a, b in x.items()}, p)
+    for lo in range(0, study.n_samples, BATCH):
+        m, k = fn({a: b[lo : lo + BATCH] for a, b in x.items()})
         ms.append(np.asarray(m))
         ks.append(np.asarray(k))
-    return np.concatenate(ms), np.concatenate(ks)
+    m, k = np.concatenate(ms), np.concatenate(ks)
+    return model, targets, p, x, m, k, reduce_numpy(m, k)[0]
 
 
-def scipy_loop_rate(m, k):
+def reduce_numpy(m, k):
+    """(A = L^-1 K L^-T symmetrised, L) by numpy, batched."""
+    import numpy as np
+
+    chol = np.linalg.cholesky(m)
+    b = np.linalg.solve(chol, k)
+    a = np.linalg.solve(chol, np.swapaxes(b, 1, 2))
+    return 0.5 * (a + np.swapaxes(a, 1, 2)), chol
+
+
+def baselines(m, k, a, loop_n: int) -> tuple[list, float]:
+    """Entries (name, samples, fn) of the scipy and numpy baselines; the scipy-numpy check."""
     import numpy as np
     import scipy.linalg
 
-    lam = np.empty(m.shape[:2])
-    t0 = time.perf_counter()
-    for i in range(len(m)):
-        lam[i] = scipy.linalg.eigh(k[i], m[i])[0]
-    return len(m) / (time.perf_counter() - t0), lam
+    lam_sp = np.empty((loop_n, m.shape[1]))
+
+    def scipy_loop():
+        for i in range(loop_n):
+            lam_sp[i] = scipy.linalg.eigh(k[i], m[i])[0]
+
+    def numpy_full():
+        a2, chol = reduce_numpy(m, k)
+        _, y = np.linalg.eigh(a2)
+        np.linalg.solve(np.swapaxes(chol, 1, 2), y)
+
+    n = len(m)
+    scipy_loop()
+    lam_np = np.linalg.eigvalsh(a[:loop_n])
+    err = float(np.max(np.abs(lam_np - lam_sp) / np.abs(lam_sp).max(axis=1)[:, None]))
+    return [
+        ("(a) scipy.linalg.eigh(K, M) loop, pre-assembled", loop_n, scipy_loop),
+        ("(b) numpy batched eigh of reduced A", n, lambda: np.linalg.eigh(a)),
+        ("(b') numpy Cholesky reduction + eigh + back-transform", n, numpy_full),
+        ("(c) numpy batched eigvalsh of reduced A", n, lambda: np.linalg.eigvalsh(a)),
+    ], err
 
 
-def numpy_batched_rate(m, k):
+def jax_blocks(study, model, targets, p, x, m, k, a) -> list:
+    import jax
+    import jax.numpy as jnp
+
+    from jaxvib.assemble import mass_stiffness
+    from jaxvib.evaluate import apply_inputs
+    from jaxvib.modal import generalized_eigh
+
+    n = study.n_samples
+
+    def assembly(xi):
+        return mass_stiffness(model, apply_inputs(targets, xi, p), formulation=study.formulation)
+
+    fns = [  # fmt: skip
+        ("(d) JAX assembly alone (x -> M, K)", jax.jit(jax.vmap(assembly)), x),
+        ("(d) JAX vmap(eigh) of reduced A", jax.jit(jax.vmap(jnp.linalg.eigh)), (a,)),
+        (
+            "(d) JAX Cholesky + triangular solves + eigh",
+            jax.jit(jax.vmap(generalized_eigh)),
+            (m, k),
+        ),
+    ]
+    entries = []
+    for name, fn, args in fns:
+        batched(fn, {kk: v[:BATCH] for kk, v in args.items()} if isinstance(args, dict) else
+                tuple(v[:BATCH] for v in args))  # fmt: skip
+        entries.append((name, n, lambda fn=fn, args=args: batched(fn, args)))
+    return entries
+
+
+def evaluator_entries(study, x) -> list:
+    from jaxvib.evaluate import BatchEvaluator
+
+    entries = []
+    for grads in (False, True):
+        ev = BatchEvaluator(study.replace(gradients=grads))
+        ev({kk: v[:1] for kk, v in x.items()})
+        name = f"(e) batch evaluator, no I/O, gradients={'on' if grads else 'off'}"
+        entries.append((name, study.n_samples, lambda ev=ev: ev(x)))
+    return entries
+
+
+def cpu_seconds() -> float:
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+def pids_cpu(pids) -> float:
+    """User + system CPU seconds of live processes (the kept-open pool's workers)."""
+    total, tick = 0.0, os.sysconf("SC_CLK_TCK")
+    for pid in pids:
+        try:
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        total += (int(fields[11]) + int(fields[12])) / tick
+    return total
+
+
+def end_to_end(study, executor: str = "auto") -> tuple[list, dict]:
+    """Entries of driver runs +/- gradients (in-process the evaluator is compiled first and
+    passed in; a pool's workers pay their own start-up, included) and their run records."""
+    from jaxvib import driver
+    from jaxvib.evaluate import BatchEvaluator
+
+    entries, records = [], {}
+    for grads in (False, True):
+        s = study.replace(gradients=grads)
+        ev = BatchEvaluator(s)
+        ev({kk: v[:1] for kk, v in s.sample_inputs(0, 1).items()})
+
+        def run(s=s, ev=ev, grads=grads):
+            with tempfile.TemporaryDirectory() as tmp:
+                t0, c0 = time.perf_counter(), cpu_seconds()
+                rec = driver.run_study(s, Path(tmp) / "run", executor=executor, evaluator=ev)
+                wall = time.perf_counter() - t0
+                rec["cores_measured"] = (cpu_seconds() - c0) / wall
+                rec["wall"] = wall
+            if grads not in records or wall < records[grads]["wall"]:
+                records[grads] = rec
+
+        name = f"(f) end to end (driver, executor={executor}), gradients={'on' if grads else 'off'}"
+        entries.append((name, s.n_samples, run))
+    # the process pool kept open across rounds: the first round pays its start-up (spawn,
+    # import, compile per worker), the best round is warm
+    from jaxvib.executors import ProcessPool
+    from jaxvib.executors.chunk import cpu_cores
+
+    pool = ProcessPool(cpu_cores())
+    s = study.replace(gradients=True)
+
+    def run_pool():
+        with tempfile.TemporaryDirectory() as tmp:
+            t0, c0 = time.perf_counter(), cpu_seconds() + pids_cpu(pool.alive_pids())
+            rec = driver.run_study(s, Path(tmp) / "run", executor=pool)
+            wall = time.perf_counter() - t0
+            c1 = cpu_seconds() + pids_cpu(pool.alive_pids())
+            rec["cores_measured"] = (c1 - c0) / wall
+            rec["wall"] = wall
+        if "pool" not in records or wall < records["pool"]["wall"]:
+            records["pool"] = rec
+
+    name = f"(f) end to end (driver, kept-open pool of {pool.workers}, warm), gradients=on"
+    entries.append((name, s.n_samples, run_pool))
+    records["_pool"] = pool
+    return entries, records
+
+
+def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
+    """[(stage, us/sample)] by cumulative prefixes of the evaluator on the same designs (the
+    first ``size``), each timed as the best of ``4 * repeat`` short rounds, round-robin."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+    from jax.scipy.linalg import solve_triangular
+
+    from jaxvib import store
+    from jaxvib.assemble import mass_stiffness
+    from jaxvib.evaluate import BatchEvaluator, apply_inputs, make_evaluator
+    from jaxvib.mlrf import bind, parse_rule
+    from jaxvib.modal import generalized_eigh
+    from jaxvib.models import get_model
+    from jaxvib.store.schema import rows_table
+
+    model = get_model(study.model)
+    targets = {v.name: dict(v.targets) for v in study.varied}
+    form = study.formulation
+    rule = bind(parse_rule(study.rule, model), model, study.parameters, formulation=form)
+    p = {kk: jnp.float64(v) for kk, v in study.parameters.items()}
+
+    def assembled(xi):
+        return mass_stiffness(model, apply_inputs(targets, xi, p), formulation=form)
+
+    def reduced(xi):
+        m, k = assembled(xi)
+        chol = jnp.linalg.cholesky(m)
+        a = solve_triangular(chol, solve_triangular(chol, k, lower=True).T, lower=True)
+        return chol, 0.5 * (a + a.T)
+
+    def solved(xi):
+        m, k = assembled(xi)
+        return generalized_eigh(m, k)
+
+    common = dict(formulation=form, rule=rule, n_frequencies=study.n_frequencies, inputs=targets)
+    plain = make_evaluator(model, gradients=False, **common)
+    graded = make_evaluator(model, gradients=True, **common)
+    # (the shares are not a prefix of their own: a checksum of all 23 x 23 DOF shares costs
+    # more than the evaluator, which reads one column of them; see benchmarks/levers.py)
+    prefixes = [  # fmt: skip
+        ("assembly (M, K Hessians)", assembled),
+        ("reduction (Cholesky, L^-1 K L^-T)", reduced),
+        ("solve (eigh + back-transform)", solved),
+        (
+            "energy shares, selection/tracking, status, top-2 DOFs, diagnostics",
+            lambda xi: plain(xi, p),
+        ),
+        ("gradient (reverse mode through the pipeline)", lambda xi: graded(xi, p)),
+    ]
+    x = {kk: v[:size] for kk, v in x.items()}
+    repeat = 4 * repeat
+    n = size
+    fns = []
+
+    def checksum(fn):
+        # one scalar per design that depends on every output of the prefix: the cost of the
+        # computation, not of writing its (n, 23, 23) intermediates back to memory
+        def one(xi):
+            leaves = jax.tree_util.tree_leaves(fn(xi))
+            return sum(jnp.sum(jnp.asarray(v, dtype=jnp.float64)) for v in leaves)
+
+        return one
+
+    for _, fn in prefixes:
+        f = jax.jit(jax.vmap(checksum(fn)))
+        batched(f, {kk: v[:BATCH] for kk, v in x.items()})
+        fns.append(lambda f=f: batched(f, x))
+    # host side: the evaluator's full call (device work, its outputs, post-processing and
+    # labels) minus the last prefix; then building the Arrow rows and writing the parts
+    s = study.replace(gradients=True)
+    ev = BatchEvaluator(s, batch_size=BATCH)
+    out = ev(x)
+    fns.append(lambda: ev(x))
+    with tempfile.TemporaryDirectory() as tmp:
+        meta = store.part_metadata(s, 0, 0, n)
+        fns.append(lambda: store.write_part(Path(tmp), 0, rows_table(s, 0, x, out), meta))
+        times = race(fns, repeat)
+    times[-1] += times[-2]
+    names = [name for name, _ in prefixes] + [
+        "outputs to host, labels, status fix-ups",
+        "rows (Arrow) + Parquet write",
+    ]
+    cost = np.diff([0.0] + times) / n * 1e6
+    return list(zip(names, cost, strict=True))
+
+
+def child_compile(study_text: str) -> None:
+    """In a fresh process: compile time of each study variant and analyse's latencies."""
     import numpy as np
 
-    t0 = time.perf_counter()
-    chol = np.linalg.cholesky(m)
-    b = np.linalg.solve(chol, k)  # L^-1 K
-    a = np.linalg.solve(chol, np.swapaxes(b, 1, 2))  # L^-1 (L^-1 K)^T = L^-1 K L^-T
-    a = 0.5 * (a + np.swapaxes(a, 1, 2))
-    lam, y = np.linalg.eigh(a)
-    x = np.linalg.solve(np.swapaxes(chol, 1, 2), y)  # L^-T y: M-normalised shapes
-    seconds = time.perf_counter() - t0
-    del x
-    return len(m) / seconds, lam
+    from jaxvib.evaluate import BatchEvaluator, analyse
+    from jaxvib.models import get_model
+    from jaxvib.study import parse_study_text
+
+    study = parse_study_text(study_text, source="<benchmark>")
+    res = {}
+    for grads in (False, True):
+        s = study.replace(gradients=grads)
+        t0 = time.perf_counter()
+        ev = BatchEvaluator(s)
+        ev({kk: v[:1] for kk, v in s.sample_inputs(0, 1).items()})
+        res[f"compile_s_gradients_{'on' if grads else 'off'}"] = time.perf_counter() - t0
+    model = get_model(study.model)
+    params = model.reference_parameters().values
+    for grads in (False, True):
+        lat = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            rep = analyse(model, params, formulation=study.formulation, rule=study.rule,
+                          gradient=grads)  # fmt: skip
+            lat.append(time.perf_counter() - t0)
+        tag = "on" if grads else "off"
+        res[f"analyse_first_s_gradient_{tag}"] = lat[0]
+        res[f"analyse_second_s_gradient_{tag}"] = float(np.min(lat[1:]))
+        del rep
+    print(json.dumps(res))
+
+
+def child_memory(study_text: str, n: int) -> None:
+    """One full driver run (gradients on) of n samples; time, cores and peak RSS."""
+    from jaxvib import driver
+    from jaxvib.study import parse_study_text
+
+    study = parse_study_text(study_text, source="<benchmark>").replace(n_samples=n, gradients=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0, c0 = time.perf_counter(), cpu_seconds()
+        rec = driver.run_study(study, Path(tmp) / "run")
+        wall = time.perf_counter() - t0
+        cores = (cpu_seconds() - c0) / wall
+    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    print(json.dumps({"n": n, "seconds": wall, "samples_per_s": n / wall, "cores": cores,
+                      "peak_rss_mb": own, "peak_child_rss_mb": kids,
+                      "executor": rec["executor"], "failed": rec["failed"]}))  # fmt: skip
+
+
+def in_child(*args: str) -> dict:
+    out = subprocess.run(
+        [sys.executable, __file__, "--child", *args], check=True, capture_output=True, text=True
+    )
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def study_of(args):
+    from jaxvib.study import default_study
+
+    study = default_study().replace(n_samples=args.n)
+    changes = {}
+    if args.rule:
+        changes["rule"] = args.rule
+    if args.formulation:
+        changes["formulation"] = args.formulation
+    return study.replace(**changes) if changes else study
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--n", type=int, default=16384, help="designs for the throughput runs")
-    parser.add_argument("--loop-n", type=int, default=2000, help="designs for the scipy loop")
+    parser.add_argument("--n", type=int, default=16384, help="designs (a multiple of 1024)")
+    parser.add_argument("--loop-n", type=int, default=4096, help="designs for the scipy loop")
+    parser.add_argument("--repeat", type=int, default=3, help="best of this many runs per row")
     parser.add_argument("--quick", action="store_true", help="skip the 10^6 memory run")
-    parser.add_argument(
-        "--dask", action="store_true", help="also run benchmarks/workers.py: local vs --workers 2"
-    )
-    parser.add_argument("--child", type=int, help=argparse.SUPPRESS)
+    parser.add_argument("--rule", help="override the default study's rule")
+    parser.add_argument("--formulation", help="override the default study's formulation")
+    parser.add_argument("--no-profile", action="store_true", help="skip the stage profile")
+    parser.add_argument("--child", nargs="+", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
-        child(args.child)
+        kind, text = args.child[0], Path(args.child[1]).read_text()
+        child_compile(text) if kind == "compile" else child_memory(text, int(kind))
         return
+    if args.n % BATCH:
+        parser.error(f"--n must be a multiple of {BATCH}")
 
-    import numpy as np
-
-    from jaxvib.study import default_study
-
-    info = machine()
-    print("machine:", json.dumps(info))
-    base = default_study().replace(n_samples=args.n)
-    print(f"default study, first N = {args.n} designs; scipy loop on {args.loop_n}")
-
-    rate_grad, compile_grad = engine_rate(base, args.n)
-    rate_plain, compile_plain = engine_rate(base.replace(gradients=False), args.n)
-    m, k = matrices(base, args.n)
-    rate_np, lam_np = numpy_batched_rate(m, k)
-    rate_sp, lam_sp = scipy_loop_rate(m[: args.loop_n], k[: args.loop_n])
-    # the same matrices give the same eigenvalues (relative to the largest, ~1e-12)
-    err = np.max(np.abs(lam_np[: args.loop_n] - lam_sp) / np.abs(lam_sp).max(axis=1)[:, None])
-
-    rows = [
-        ("engine, no gradients (assemble+solve+MLRF+write)", rate_plain),
-        ("engine, with gradients", rate_grad),
-        ("numpy batched cholesky+eigh (pre-assembled)", rate_np),
-        ("scipy.linalg.eigh loop (pre-assembled)", rate_sp),
-    ]
-    print(f"\n{'method':<52} {'samples/s':>11} {'x scipy loop':>13}")
+    study = study_of(args)
+    print("machine:", json.dumps(machine()))
+    print(
+        f"study: default ({study.formulation}, rule {study.rule!r}, {study.design}), first "
+        f"N = {args.n} designs, {len(study.varied)} varied inputs; scipy loop on the first "
+        f"{min(args.loop_n, args.n)}; best of {args.repeat}"
+    )
+    model, targets, p, x, m, k, a = setup(study)
+    base, err = baselines(m, k, a, min(args.loop_n, args.n))
+    e2e, records = end_to_end(study)
+    entries = base + jax_blocks(study, model, targets, p, x, m, k, a)
+    entries += evaluator_entries(study, x) + e2e
+    seconds = race([fn for _, _, fn in entries], args.repeat)
+    rows = [(name, n / t) for (name, n, _), t in zip(entries, seconds, strict=True)]
+    records.pop("_pool").close()
+    ev_rows, e2e_rows = rows[-5:-3], rows[-3:-1]
+    ref = rows[0][1]
+    print("\n| method | samples/s | x scipy loop |\n|---|---:|---:|")
     for name, rate in rows:
-        print(f"{name:<52} {rate:11.0f} {rate / rate_sp:13.2f}")
-    print(f"compile: {compile_plain:.1f} s (no gradients), {compile_grad:.1f} s (gradients)")
-    print(f"engine with gradients / without: {rate_grad / rate_plain:.2f}")
-    print(f"numpy vs scipy eigenvalues: max relative difference {err:.1e}")
+        print(f"| {name} | {rate:.0f} | {rate / ref:.2f} |")
+    grad_cost = e2e_rows[0][1] / e2e_rows[1][1]
+    print(f"\nend to end, gradients cost x{grad_cost:.2f} the forward pipeline; evaluator x"
+          f"{ev_rows[0][1] / ev_rows[1][1]:.2f}")  # fmt: skip
+    for g, rec in records.items():
+        tag = {False: "off", True: "on", "pool": "on, kept-open pool"}[g]
+        print(f"cores used, gradients={tag}: {rec['cores_measured']:.2f} (driver's record: "
+              f"{rec['cores_used']:.2f}; executor {rec['executor']})")  # fmt: skip
+    print(f"numpy vs scipy eigenvalues: max difference / lambda_max {err:.1e}")
+    print(f"load average now: {os.getloadavg()[0]:.2f}")
 
-    sizes = [100_000] if args.quick else [100_000, 1_000_000]
-    print("\npeak memory, full engine runs (default study, gradients on), fresh process each:")
-    for n in sizes:
-        out = subprocess.run(
-            [sys.executable, __file__, "--child", str(n)],
-            check=True,
-            capture_output=True,
-            text=True,
-        )
-        r = json.loads(out.stdout.strip().splitlines()[-1])
+    if not args.no_profile:
+        prof = stage_profile(study, x, args.repeat)
+        total = sum(c for _, c in prof)
+        print("\nper-stage profile (cumulative prefixes, same designs, gradients on):")
+        print("| stage | us/sample | share |\n|---|---:|---:|")
+        for name, c in prof:
+            print(f"| {name} | {c:.1f} | {c / total:.0%} |")
+        print(f"| total | {total:.1f} | 100% |")
+
+    with tempfile.TemporaryDirectory() as tmp:
+        text = Path(tmp) / "study.toml"
+        text.write_text(study.to_toml())
+        c = in_child("compile", str(text))
         print(
-            f"  N = {n:>9,}: {r['seconds']:7.1f} s  {r['samples_per_s']:7.0f} samples/s  "
-            f"peak RSS {r['peak_rss_mb']:7.0f} MB  (load avg now {os.getloadavg()[0]:.1f})"
+            f"\ncompile (fresh process): {c['compile_s_gradients_off']:.2f} s without, "
+            f"{c['compile_s_gradients_on']:.2f} s with gradients; one-design analyse: first "
+            f"{c['analyse_first_s_gradient_off']:.2f} s, second "
+            f"{c['analyse_second_s_gradient_off'] * 1e3:.0f} ms (gradient: first "
+            f"{c['analyse_first_s_gradient_on']:.2f} s, second "
+            f"{c['analyse_second_s_gradient_on'] * 1e3:.0f} ms)"
         )
-
-    if args.dask:  # the in-process engine against a local Dask cluster, same study and rows
-        print("\nin-process engine vs --workers 2 (benchmarks/workers.py):", flush=True)
-        script = Path(__file__).with_name("workers.py")
-        subprocess.run([sys.executable, str(script), "--setups", "local,w2"], check=True)
+        sizes = [100_000] if args.quick else [100_000, 1_000_000]
+        print("peak memory, driver runs with gradients, default executor, fresh process each:")
+        for size in sizes:
+            r = in_child(str(size), str(text))
+            print(
+                f"  N = {size:>9,}: {r['seconds']:6.1f} s {r['samples_per_s']:7.0f} samples/s "
+                f"{r['cores']:.2f} cores ({r['executor']}); peak RSS {r['peak_rss_mb']:.0f} MB "
+                f"(largest child {r['peak_child_rss_mb']:.0f} MB); load avg "
+                f"{os.getloadavg()[0]:.1f}"
+            )
 
 
 if __name__ == "__main__":
