@@ -10,7 +10,14 @@ import numpy as np
 import pytest
 
 from jaxvib import sampling
-from jaxvib.study import StudyError, default_study, load_study, parse_study_text, toml_io
+from jaxvib.study import (
+    StudyError,
+    default_study,
+    load_study,
+    parse_study_text,
+    toml_io,
+    toml_write,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 STUDIES = ROOT / "experiments" / "studies"
@@ -29,7 +36,7 @@ def test_replace_is_dataclasses_replace_plus_validate(monkeypatch):
         raise AssertionError("replace went through TOML")
 
     monkeypatch.setattr(toml_io, "parse_study_text", no_toml)
-    monkeypatch.setattr(toml_io, "study_to_toml", no_toml)
+    monkeypatch.setattr(toml_write, "study_to_toml", no_toml)
     t = s.replace(seed=7, chunk_size=100)
     assert (t.seed, t.chunk_size) == (7, 100) and t.varied is s.varied
     with pytest.raises(StudyError, match=r"\[study\] chunk_size must be >= 1; got 0"):

@@ -15,7 +15,7 @@ from jaxvib.models import DEFAULT_MODEL
 
 app = typer.Typer(
     name="jaxvib",
-    help="Spatial free vibration of rigid blocks on springs (default model: "
+    help="Spatial free vibration of rigid bodies on springs (default model: "
     f"{DEFAULT_MODEL}): modes, MLRF, Monte-Carlo studies and sensitivities (JAX, float64).",
     no_args_is_help=True,
     add_completion=False,

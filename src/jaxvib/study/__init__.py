@@ -13,7 +13,7 @@ placeholders for the model's own, see ``jaxvib modes --model NAME`` and the mode
 study in ``data/``)::
 
     [study]
-    model = "howitzer"
+    model = "NAME"                 # a registered model; default: jaxvib.models.DEFAULT_MODEL
     formulation = ...              # default: the model's default formulation
     rule = ...                     # MLRF rule or preset name; default: the model's preset
     design = "sobol"               # mc | lhs | sobol  (see jaxvib.sampling)
@@ -121,9 +121,11 @@ def load_study(path: str | Path | None = None) -> Study:
     return parse_study_text(text, source=str(path))
 
 
-def default_study(model: str = "howitzer") -> Study:
-    """The model's built-in study (its ``default_study_text()``)."""
-    from jaxvib.models import get_model
+def default_study(model: str | None = None) -> Study:
+    """The model's built-in study (its ``default_study_text()``; default: DEFAULT_MODEL)."""
+    from jaxvib.models import DEFAULT_MODEL, get_model
+
+    model = model or DEFAULT_MODEL
 
     try:
         m = get_model(model)

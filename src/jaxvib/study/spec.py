@@ -190,7 +190,7 @@ class Study:
     def to_toml(self) -> str:
         """Canonical TOML (absolute values; targets written as given); reading it back gives
         an equal Study."""
-        from jaxvib.study.toml_io import study_to_toml
+        from jaxvib.study.toml_write import study_to_toml
 
         return study_to_toml(self)
 

@@ -13,19 +13,17 @@ import tomllib
 from collections.abc import Mapping
 
 import numpy as np
-import tomli_w
 
 from jaxvib import sampling
 from jaxvib.mlrf import RuleError, parse_rule
-from jaxvib.models import MODELS, get_model
+from jaxvib.models import DEFAULT_MODEL, MODELS, get_model
 from jaxvib.study.checks import suggest
 from jaxvib.study.spec import Study, StudyError, VariedParameter, validate
+from jaxvib.study.toml_write import OUTPUT_KEYS as _OUTPUT_KEYS
+from jaxvib.study.toml_write import STUDY_KEYS as _STUDY_KEYS
+from jaxvib.study.toml_write import input_nominal
 
 _TOP = ("study", "outputs", "fixed", "vary", "correlation")
-_STUDY_KEYS = (
-    "model", "formulation", "rule", "design", "n_samples", "seed", "chunk_size", "output_dir",
-)  # fmt: skip
-_OUTPUT_KEYS = ("n_frequencies", "gradients")
 _VARY_KEYS = (
     "distribution", "relative", "same", "shift", "offsets", "range",
     "low", "high", "mean", "sd", "median", "sigma", "mode",
@@ -101,7 +99,7 @@ class StudyParser:
                 )
         head = self.table(raw, "study", _STUDY_KEYS, "[study]")
         outs = self.table(raw, "outputs", _OUTPUT_KEYS, "[outputs]")
-        model_name = head.get("model", "howitzer")
+        model_name = head.get("model", DEFAULT_MODEL)
         if not isinstance(model_name, str) or model_name not in MODELS:
             raise self.fail(
                 "study", f"model: unknown model {model_name!r}{suggest(model_name, MODELS)}"
@@ -315,71 +313,3 @@ class StudyParser:
             seen[pair] = key
             r[i, j] = r[j, i] = self.number(w, repr(key), value)
         return r
-
-
-def input_nominal(name, entry, nominal) -> float | None:
-    """The input's nominal: its own, or the common nominal of its ``same`` targets."""
-    if name in nominal:
-        return nominal[name]
-    same = entry.get("same", [])
-    values = {nominal[t] for t in same if isinstance(t, str) and t in nominal}
-    return values.pop() if len(values) == 1 and len(same) else None
-
-
-# ---------------------------------------------------------------------------------------------
-# writing
-
-
-def _vary_table(study: Study, vp: VariedParameter) -> dict:
-    nominal = study.parameters
-    rest = [t for t in vp.targets if t != vp.name]
-    same = [t for t in rest if vp.targets[t] == 0.0 and vp.given.get(t, "same") == "same"]
-    p0 = input_nominal(vp.name, {"same": same}, nominal)
-    shift, offsets = [], {}
-    for t in rest:  # written as given where that still gives the offset, else inferred
-        if t in same:
-            continue
-        if (
-            vp.given.get(t, "shift") == "shift"
-            and p0 is not None
-            and (vp.targets[t] == nominal[t] - p0)
-        ):
-            shift.append(t)
-        else:
-            offsets[t] = float(vp.targets[t])
-    out: dict = {}
-    if same:
-        out["same"] = same
-    if shift:
-        out["shift"] = shift
-    if offsets:
-        out["offsets"] = offsets
-    out["distribution"] = vp.distribution
-    for key in sampling.DISTRIBUTIONS[vp.distribution]:
-        out[key] = float(vp.args[key])
-    return out
-
-
-def study_to_toml(study: Study) -> str:
-    """The study's canonical TOML; :func:`parse_study_text` reads it back equal."""
-    reference = get_model(study.model).reference_parameters().values
-    doc: dict = {
-        "study": {key: getattr(study, key) for key in _STUDY_KEYS},
-        "outputs": {key: getattr(study, key) for key in _OUTPUT_KEYS},
-    }
-    for key in ("n_samples", "seed", "chunk_size"):
-        doc["study"][key] = int(doc["study"][key])
-    doc["outputs"]["n_frequencies"] = int(study.n_frequencies)
-    fixed = {k: float(v) for k, v in study.parameters.items() if reference.get(k) != float(v)}
-    if fixed:
-        doc["fixed"] = fixed
-    doc["vary"] = {vp.name: _vary_table(study, vp) for vp in study.varied}
-    if study.correlation is not None:
-        names, r = study.varied_names, study.correlation
-        doc["correlation"] = {
-            f"{names[i]},{names[j]}": float(r[i, j])
-            for i in range(len(names))
-            for j in range(i + 1, len(names))
-            if r[i, j] != 0.0
-        }
-    return tomli_w.dumps(doc)
