@@ -7,6 +7,11 @@ import numpy as np
 from jaxvib.analysis.local import NEGLIGIBLE_ELASTICITY, LocalSensitivity
 
 
+def _rule(result: LocalSensitivity) -> str:
+    name = result.rule_name or result.rule
+    return result.rule if name == result.rule else f"{name} = {result.rule}"
+
+
 def tornado_chart(
     result: LocalSensitivity, path, *, top: int = 15, title: str | None = None, dpi: int = 150
 ):
@@ -45,7 +50,7 @@ def tornado_chart(
     ax.set_title(
         title
         or f"MLRF {result.mlrf_hz:.3f} Hz, mode {result.mlrf_mode + 1} ({result.mlrf_label})\n"
-        f"rule {result.rule}, formulation {result.formulation}",
+        f"rule {_rule(result)}, formulation {result.formulation}",
         fontsize=9,
     )
     note = f"{len(rows)} largest of {len(shown)} parameters with |e| >= {NEGLIGIBLE_ELASTICITY:g}"
