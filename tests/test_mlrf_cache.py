@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import reference_matrices as ref
 
 from jaxvib.evaluate import BatchEvaluator, analyse, cache_size, compiled_batch
 from jaxvib.study import default_study
@@ -42,7 +43,9 @@ def test_batch_evaluator_and_analyse_are_one_path(model, nominal):
         report = analyse(
             model, params, formulation=study.formulation, rule=study.rule, gradient=False
         )
-        assert report.mlrf_hz == out["mlrf_hz"][i]
+        # same algorithm, different batch shapes: equal up to the solve's round-off
+        rounding = ref.roundoff_hz(params, study.formulation, report.mlrf_hz)
+        assert abs(report.mlrf_hz - out["mlrf_hz"][i]) <= 2 * rounding
         assert report.mlrf_label == out["mlrf_label"][i]
         assert report.mlrf_mode == out["mlrf_mode"][i]
     assert ev.compilations == 1

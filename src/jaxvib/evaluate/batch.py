@@ -40,6 +40,7 @@ class BatchEvaluator:
             n_frequencies=study.n_frequencies,
             gradients=study.gradients,
             nominal=study.parameters,
+            batch_size=self.batch,
         )
         self.rule = self._compiled.rule
 

@@ -45,13 +45,16 @@ def compiled_batch(
     gradients: bool,
     nominal: Mapping[str, float],
     details: bool = False,
+    batch_size: int | None = None,
 ) -> CompiledBatch:
     """The cached compiled evaluator: ``fn(x: {input: (n,) array}, p: {name: float}) -> dict``.
 
     Output keys as :class:`~jaxvib.evaluate.BatchEvaluator`'s (numpy arrays); ``rule`` is a
     rule string, preset name or :class:`~jaxvib.mlrf.MlrfRule`; a ``mac`` rule is bound at
     ``nominal`` (which must hold every parameter). ``details=True`` adds the full per-design
-    ``modes``, ``mass`` (and with gradients ``dmass``/``dstiffness``) for one-design reports.
+    ``modes`` and ``mass`` for one-design reports. ``batch_size`` fixes the compiled batch
+    shape (part of the key, so each caller's ``compilations`` counts its own shapes); without
+    it a call pads to the next power of two up to ``MAX_BATCH``.
     """
     if isinstance(rule, str):
         rule = parse_rule(rule, model)
@@ -60,13 +63,14 @@ def compiled_batch(
     nominal_key = tuple(sorted((k, float(v)) for k, v in nominal.items())) if tracked else ()
     key = (
         model.name, id(model), formulation, rule.text, hash(rule.reference), frozen_inputs,
-        int(n_frequencies), bool(gradients), bool(details), nominal_key,
+        int(n_frequencies), bool(gradients), bool(details), nominal_key, batch_size,
     )  # fmt: skip
     if key not in _CACHE:
         bound = bind(rule, model, nominal, formulation=formulation)
         _CACHE[key] = CompiledBatch(
             model, formulation, bound, inputs, n_frequencies, gradients, details, nominal
         )
+        _CACHE[key].batch_size = batch_size
     return _CACHE[key]
 
 
@@ -93,6 +97,7 @@ class CompiledBatch:
             details=details,
         )
         self._fn = jax.jit(jax.vmap(evaluate_one, in_axes=(0, None, 0)))
+        self.batch_size: int | None = None
         self._aux = None
         self._tangent = None
         self._select = None
@@ -139,7 +144,8 @@ class CompiledBatch:
             raise ValueError(f"inputs lack the varied parameters {missing}")
         x = {n: np.atleast_1d(np.asarray(x[n], dtype=np.float64)) for n in self.names}
         n = len(x[self.names[0]]) if self.names else 1
-        batch = int(batch_size or min(MAX_BATCH, 1 << max(n - 1, 0).bit_length()))
+        batch = batch_size or self.batch_size
+        batch = int(batch or min(MAX_BATCH, 1 << max(n - 1, 0).bit_length()))
         pj = {k: jnp.asarray(float(v), dtype=jnp.float64) for k, v in p.items()}
         force = np.full(n, -1, dtype=np.int32)
         raw = self._run(self._fn, x, pj, batch, force)
