@@ -20,15 +20,24 @@ def modes_json():
     return json.loads(result.stdout)
 
 
-def test_modes_json_both_formulations(modes_json):
+def test_modes_json_both_formulations(modes_json, model):
     out = modes_json
-    assert out["formulation"] == "paper" and out["rule"] == "share:rear_tyres>=0.5"
+    preset = model.presets[model.default_preset]
+    assert out["formulation"] == model.formulations[0] and out["rule"] == preset.rule
+    assert out["rule_name"] == model.default_preset
     assert len(out["frequencies_hz"]) == 23 and len(out["labels"]) == 23
     assert np.all(np.diff(out["frequencies_hz"]) >= 0)
-    assert out["mlrf_hz"] == pytest.approx(10.908, abs=1e-3)
-    assert "tyre" in out["mlrf_label"]
+    assert out["mlrf_hz"] == out["frequencies_hz"][out["mlrf_mode"] - 1]
     assert set(out["by_formulation"]) == {"paper", "absolute"}
     assert out["by_formulation"]["absolute"]["frequencies_hz"][0] == pytest.approx(0.2555, abs=1e-3)
+
+
+def test_paper_number_preset_matches_the_papers_number():
+    result = runner.invoke(app, ["modes", "--json", "-f", "paper", "--rule", "paper-number"])
+    assert result.exit_code == 0, result.output
+    out = json.loads(result.stdout)
+    assert out["rule"] == "share:rear_tyres>=0.5" and out["rule_name"] == "paper-number"
+    assert out["mlrf_hz"] == pytest.approx(10.908, abs=1e-3) and "tyre" in out["mlrf_label"]
 
 
 def test_modes_table_with_override_and_rule():
