@@ -14,6 +14,27 @@ from collections.abc import Sequence
 import numpy as np
 
 QUANTILES = (0.01, 0.05, 0.50, 0.95, 0.99)
+LOW_FRAME_SHARE = 0.01  # a selected mode with < 1 % of its kinetic energy in the frame bodies
+LOW_FRAME_FRACTION = 0.01  # ... in more than 1 % of the ok samples: the MLRF is not a frame mode
+
+
+def low_frame_fraction(frame_share: np.ndarray, ok: np.ndarray) -> float:
+    """Fraction of the ok samples whose selected mode has < LOW_FRAME_SHARE frame energy."""
+    ok = np.asarray(ok, dtype=bool)
+    share = np.asarray(frame_share, dtype=np.float64)
+    n = int(np.count_nonzero(ok))
+    return float(np.count_nonzero(ok & (share < LOW_FRAME_SHARE))) / n if n else 0.0
+
+
+def low_frame_warning(fraction: float, rule: str) -> str | None:
+    """The warning for a rule whose mode is rarely a frame mode (None when it is not due)."""
+    if fraction <= LOW_FRAME_FRACTION:
+        return None
+    return (
+        f"in {fraction:.1%} of the ok samples the selected mode (rule {rule}) carries "
+        f"< {LOW_FRAME_SHARE:.0%} of its kinetic energy in the model's frame bodies: there the "
+        "MLRF is not a frame mode, and the layout cannot move it"
+    )
 
 
 def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
@@ -39,6 +60,8 @@ def mlrf_summary(
     below: float | None = None,
     confidence: float = 0.95,
     quantiles: Sequence[float] = QUANTILES,
+    frame_share: np.ndarray | None = None,
+    rule: str = "",
 ) -> dict:
     """N, counts by status, MLRF mean/sd/min/max/quantiles (Hz) of the ok rows, and
     optionally P(MLRF < below) with its Wilson interval.
@@ -46,6 +69,8 @@ def mlrf_summary(
     ``mlrf_hz`` (n,) Hz; ``status`` (n,) status labels. An ``ok`` row whose MLRF is not a
     positive finite number is not trusted either: it is counted as ``ok_not_finite``. The
     sd is the sample sd (ddof=1); quantiles use numpy's default (linear) interpolation.
+    ``frame_share`` (n,), the selected mode's frame energy share, adds ``low_frame_fraction``
+    and, when it is due, a warning naming ``rule`` (its name and text) in ``warnings``.
     """
     check_threshold(below)
     if not 0.0 < confidence < 1.0:
@@ -75,6 +100,13 @@ def mlrf_summary(
             for q in quantiles
         },
     }
+    if rule:
+        out["rule"] = rule
+    if frame_share is not None:
+        fraction = low_frame_fraction(frame_share, good)
+        out["low_frame_fraction"] = fraction
+        warning = low_frame_warning(fraction, rule or "?")
+        out["warnings"] = [warning] if warning else []
     if below is not None:
         k = int(np.count_nonzero(values < below))
         lo, hi = wilson_interval(k, values.size, confidence)

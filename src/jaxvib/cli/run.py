@@ -49,6 +49,16 @@ class _Bar:
             self.progress.stop()
 
 
+def _rule_line(study) -> str:
+    """``name = text, formulation F`` of a study's MLRF rule (a preset shows its meaning)."""
+    from jaxvib.mlrf import parse_rule
+    from jaxvib.models import get_model
+
+    rule = parse_rule(study.rule, get_model(study.model))
+    named = rule.text if rule.name == rule.text else f"{rule.name} = {rule.text}"
+    return f"{named}, formulation {study.formulation}"
+
+
 def register(app: typer.Typer) -> None:
     @app.command()
     @cli_errors
@@ -119,6 +129,7 @@ def register(app: typer.Typer) -> None:
             f" ({study.design}, seed {study.seed}) -> {out_dir}",
             err=True,
         )
+        typer.echo(f"MLRF rule {_rule_line(study)}", err=True)
         bar: _Bar | None = None
 
         def progress(record, done, total):
@@ -154,7 +165,10 @@ def register(app: typer.Typer) -> None:
             + f" on {info['executor']}",
             err=True,
         )
-        typer.echo(format_summary(summarize_directory(out_dir, below=below)))
+        result = summarize_directory(out_dir, below=below)
+        for line in result.get("warnings", []):
+            typer.echo(f"warning: {line}", err=True)
+        typer.echo(format_summary(result))
 
     @app.command()
     @cli_errors

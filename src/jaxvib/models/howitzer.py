@@ -212,8 +212,8 @@ MODEL = Model(
     label_groups=LABEL_GROUPS,
     inputs=INPUTS,
     presets=PRESETS,
-    default_preset="paper-number",
-    default_formulation="paper",
+    default_preset="longitudinal",  # argued in the README, "Which mode is the MLRF"
+    default_formulation="absolute",  # generalised mass of the rigid bounce = total mass
     frame_bodies=("Tg",),
     default_study_file="howitzer_study.toml",
     reference_data={"table3": "howitzer_table3.toml"},

@@ -50,9 +50,15 @@ def summarize_directory(
     from jaxvib.store import load_results
 
     check_threshold(below)
+    rule = _recorded_rule(out_dir)
+    columns = ["mlrf_hz", "status", "mlrf_frame_share"]
     with warnings.catch_warnings(record=True):
         warnings.simplefilter("always")
-        res = load_results(out_dir, ["mlrf_hz", "status"], on_damage=on_damage)
+        try:
+            res = load_results(out_dir, columns, on_damage=on_damage)
+        except KeyError:  # results written before the frame share was a column
+            columns = columns[:2]
+            res = load_results(out_dir, columns, on_damage=on_damage)
     frame = res.frame
     out = {"directory": str(out_dir)}
     if res.manifest is not None:
@@ -61,21 +67,49 @@ def summarize_directory(
     out["complete"] = res.complete
     out["damaged_parts"] = res.damaged
     out["missing_chunks"] = res.missing
-    out["warnings"] = res.warnings
     status = frame["status"].astype(str).to_numpy()
     mlrf = frame["mlrf_hz"].to_numpy(dtype=np.float64, na_value=np.nan)
-    out.update(mlrf_summary(mlrf, status, below=below, confidence=confidence))
+    share = (
+        frame["mlrf_frame_share"].to_numpy(dtype=np.float64, na_value=np.nan)
+        if "mlrf_frame_share" in frame
+        else None
+    )
+    stats = mlrf_summary(
+        mlrf, status, below=below, confidence=confidence, frame_share=share, rule=rule
+    )
+    out["warnings"] = [*res.warnings, *stats.pop("warnings", [])]
+    out.update(stats)
     if hist is not None:
         ok = (status == "ok") & np.isfinite(mlrf) & (mlrf > 0)
         out["histogram"] = str(histogram_png(mlrf[ok], hist))
     return out
 
 
+def _recorded_rule(out_dir: Path) -> str:
+    """``name = text (formulation)`` of the MLRF rule of the study that made the run."""
+    from jaxvib.mlrf import parse_rule
+    from jaxvib.models import get_model
+    from jaxvib.store import read_study_text
+    from jaxvib.study import parse_study_text
+
+    text = read_study_text(out_dir)
+    if text is None:
+        return ""
+    try:
+        study = parse_study_text(text, source=f"{out_dir} (recorded study)")
+        rule = parse_rule(study.rule, get_model(study.model))
+    except ValueError:
+        return ""
+    named = rule.text if rule.name == rule.text else f"{rule.name} = {rule.text}"
+    return f"{named} ({study.formulation})"
+
+
 def format_summary(summary: dict) -> str:
     """The summary as a few readable lines."""
     excluded = summary.get("excluded", {})
     lines = [
-        f"results: {summary.get('directory', '')}",
+        f"results: {summary.get('directory', '')}"
+        + (f"; MLRF rule {summary['rule']}" if summary.get("rule") else ""),
         f"N = {summary['n']}  ok = {summary['n_ok']}  excluded = {summary['failed']}"
         + ("  (" + ", ".join(f"{k}: {v}" for k, v in excluded.items()) + ")" if excluded else ""),
         f"MLRF mean = {summary['mlrf_mean_hz']:.4f} Hz  sd = {summary['mlrf_sd_hz']:.4f} Hz  "
