@@ -12,7 +12,7 @@ sys.path.insert(0, str(Path(__file__).parent))  # tests/reference_matrices.py
 
 @pytest.fixture(scope="session")
 def model():
-    from jaxvib import HOWITZER
+    from jaxvib.models import HOWITZER
 
     return HOWITZER
 

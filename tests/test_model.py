@@ -9,8 +9,8 @@ import pytest
 import reference_matrices as ref
 import scipy.linalg as sla
 
-from jaxvib import generalized_eigh, mass_stiffness, solve_modes
-from jaxvib.modal import NotPositiveDefiniteError, check_mass_matrix
+from jaxvib import mass_stiffness, solve_modes
+from jaxvib.modal import NotPositiveDefiniteError, check_mass_matrix, generalized_eigh
 
 FORMULATIONS = ("paper", "absolute")
 

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from jaxvib import HOWITZER
 from jaxvib.mlrf import DEFAULT_RULE
+from jaxvib.models import HOWITZER
 from jaxvib.study import (
     Study,
     StudyError,

@@ -1,37 +1,93 @@
-"""jaxvib: spatial free vibration of a truck-mounted howitzer (23-DOF rigid blocks on springs).
+"""jaxvib: spatial free vibration of rigid bodies on springs (default: the paper's 23-DOF
+truck-mounted howitzer), in JAX and float64.
 
-Public API::
+The public API, for a Python user::
 
-    from jaxvib import HOWITZER, analyse, mass_stiffness, solve_modes, parse_rule
-    report = analyse(HOWITZER, HOWITZER.reference_parameters().values,
-                     formulation="paper", rule="share:rear_tyres>=0.5")
+    import jaxvib
+
+    model = jaxvib.get_model("howitzer")
+    report = jaxvib.analyse(model, model.reference_parameters().values,
+                            formulation=model.formulation, rule=model.default_preset,
+                            gradient=True)          # one design: modes, MLRF, dMLRF/dp
+    study = jaxvib.default_study()                  # or jaxvib.load_study("my.toml")
+    info = jaxvib.run_study(study, "runs/mine")     # chunked, resumable, both cores
+    rows = jaxvib.read_results("runs/mine")         # verified read (checksums, metadata)
+    sens = jaxvib.study_sensitivity(study, n=4096)  # Sobol, DGSM, linear shares
+    sweep = jaxvib.run_sweep(model, model.reference_parameters().values, "K_t",
+                             [1e5, 2e5], formulation=model.formulation,
+                             rule=model.default_preset)
+
+Also ``local_sensitivity``, ``reliability``, ``analyse_run`` (active subspaces of a finished
+run), ``optimise`` (robust design) and ``update`` (model updating), each returning a typed,
+frozen result. Everything not named here is an implementation detail.
+
+float64: this package switches on ``jax_enable_x64`` below, the one place it is set;
+importing any jaxvib module imports this package first, so every array jaxvib builds is
+float64 (eigenvalues of springs from 3e2 to 4e6 N/m need it).
 """
 
 from __future__ import annotations
 
+import importlib
+
 import jax  # noqa: I001 - x64 must be on before any jaxvib module builds an array
 
-# The one place float64 is switched on (eigenproblems of springs spanning 5e3..4e6 N/m need
-# it): importing any jaxvib module imports this package first.
 jax.config.update("jax_enable_x64", True)
 
 from jaxvib._version import __version__  # noqa: E402
 from jaxvib.assemble import mass_stiffness  # noqa: E402
-from jaxvib.evaluate import DesignReport, analyse, make_evaluator  # noqa: E402
-from jaxvib.mlrf import DEFAULT_RULE, MlrfRule, bind, parse_rule, select_mode  # noqa: E402
-from jaxvib.modal import (  # noqa: E402
-    Modes,
-    NotPositiveDefiniteError,
-    generalized_eigh,
-    solve_modes,
+from jaxvib.evaluate import (  # noqa: E402
+    ClusterDerivatives,
+    DesignReport,
+    UnstableDesignError,
+    analyse,
+    compiled_batch,
+    make_evaluator,
 )
-from jaxvib.models import HOWITZER, MODELS, Model, get_model  # noqa: E402
+from jaxvib.mlrf import MlrfRule, RuleError, parse_rule  # noqa: E402
+from jaxvib.modal import Modes, NotPositiveDefiniteError, solve_modes  # noqa: E402
+from jaxvib.models import DEFAULT_MODEL, MODELS, Model, get_model  # noqa: E402
 from jaxvib.params import ParameterError, ParameterSet  # noqa: E402
+from jaxvib.store.status import Status  # noqa: E402
+
+# Heavier parts (pandas, pyarrow, scipy.optimize, matplotlib) load on first use.
+_LAZY = {
+    "Study": "jaxvib.study",
+    "StudyError": "jaxvib.study",
+    "default_study": "jaxvib.study",
+    "load_study": "jaxvib.study",
+    "run_study": "jaxvib.driver",
+    "read_results": "jaxvib.store",
+    "load_results": "jaxvib.store",
+    "StoreError": "jaxvib.store",
+    "run_sweep": "jaxvib.analysis.sweep",
+    "SweepResult": "jaxvib.analysis.sweep",
+    "local_sensitivity": "jaxvib.analysis.local",
+    "LocalSensitivity": "jaxvib.analysis.local",
+    "study_sensitivity": "jaxvib.analysis.study_sensitivity",
+    "StudySensitivity": "jaxvib.analysis.study_sensitivity",
+    "reliability": "jaxvib.analysis.reliability",
+    "ReliabilityResult": "jaxvib.analysis.reliability",
+    "analyse_run": "jaxvib.analysis.active",
+    "RunAnalysis": "jaxvib.analysis.active",
+    "optimise": "jaxvib.analysis.robust",
+    "RobustResult": "jaxvib.analysis.robust",
+    "update": "jaxvib.analysis.updating",
+    "UpdateResult": "jaxvib.analysis.updating",
+}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'jaxvib' has no attribute {name!r}")
 
 
 __all__ = [
-    "DEFAULT_RULE", "DesignReport", "HOWITZER", "MODELS", "MlrfRule", "Model", "Modes",
-    "NotPositiveDefiniteError", "ParameterError", "ParameterSet", "analyse", "bind",
-    "generalized_eigh", "get_model", "make_evaluator", "mass_stiffness", "parse_rule",
-    "select_mode", "solve_modes", "__version__",
+    "ClusterDerivatives", "DEFAULT_MODEL", "DesignReport", "MODELS", "MlrfRule", "Model",
+    "Modes", "NotPositiveDefiniteError", "ParameterError", "ParameterSet", "RuleError",
+    "Status", "UnstableDesignError", "analyse", "compiled_batch", "get_model",
+    "make_evaluator", "mass_stiffness", "parse_rule", "solve_modes", "__version__", *_LAZY,
 ]  # fmt: skip

@@ -103,14 +103,14 @@ def write_study_parquet(res, path: Path, study) -> Path:
     """One row per varied input (``res.rows()``) with the provenance as schema metadata."""
     import pyarrow as pa
 
-    import jaxvib
+    from jaxvib._version import __version__
     from jaxvib.store.atomic import write_table
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     meta = {
         **res.metadata(),
-        "jaxvib_version": getattr(jaxvib, "__version__", "unknown"),
+        "jaxvib_version": __version__,
         "model": study.model,
         "formulation": study.formulation,
         "study_source": study.source,
