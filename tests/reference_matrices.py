@@ -1,8 +1,8 @@
-"""An independent construction of the howitzer's M and K, written straight from shared/MODEL.md.
+"""An independent construction of the howitzer's M and K, written straight from docs/model.md.
 
 Nothing here uses jaxvib's energy code: each spring contributes k a a^T, where a is the row of
 coefficients of its deflection in the 23 coordinates; each kinetic term m (c . qd)^2 / 2
-contributes m c c^T. Plain numpy, plain loops, one term per line of MODEL.md.
+contributes m c c^T. Plain numpy, plain loops, one term per energy term of the model.
 """
 
 from __future__ import annotations

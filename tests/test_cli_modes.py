@@ -77,7 +77,7 @@ def test_params_lists_values_units_sources():
         "source": "appendix K_SF (K_SFR = K_SFL, paper II.C)", "overridden": True,
     }  # fmt: skip
     table = runner.invoke(app, ["params"])
-    assert "zeta_dv" in table.output and "assumption (MODEL.md)" in table.output
+    assert "zeta_dv" in table.output and "assumption (docs/model.md)" in table.output
 
 
 def test_help_is_useful():

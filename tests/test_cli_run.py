@@ -65,18 +65,19 @@ def test_run_prints_summary(small_run):
 def test_summary_json_matches_the_rows(small_run):
     _, out, _ = small_run
     hist = out.parent / "hist.png"
+    values = pd.read_parquet(out, columns=["mlrf_hz"])["mlrf_hz"].to_numpy()
+    below = float(np.median(values))  # a threshold with samples on both sides
     result = runner.invoke(
-        app, ["summary", str(out), "--json", "--below", "11.5", "--hist", str(hist)]
+        app, ["summary", str(out), "--json", "--below", repr(below), "--hist", str(hist)]
     )
     assert result.exit_code == 0, result.output
     s = json.loads(result.stdout)
-    values = pd.read_parquet(out, columns=["mlrf_hz"])["mlrf_hz"].to_numpy()
     assert s["n"] == 2000 and s["failed"] == 0 and s["complete"] is True
     assert s["mlrf_mean_hz"] == pytest.approx(values.mean(), rel=1e-12)
     assert s["mlrf_sd_hz"] == pytest.approx(values.std(ddof=1), rel=1e-12)
     for q in ("0.01", "0.05", "0.5", "0.95", "0.99"):
         assert s["mlrf_quantiles_hz"][q] == pytest.approx(np.quantile(values, float(q)), rel=1e-12)
-    k = int((values < 11.5).sum())
+    k = int((values < below).sum())
     assert s["below"]["count"] == k and s["below"]["p"] == pytest.approx(k / 2000)
     lo, hi = s["below"]["ci"]
     assert lo < k / 2000 < hi

@@ -13,8 +13,8 @@ def test_reference_set_has_every_parameter_with_unit_and_source(model):
     assert ref["K_t"] == 2.4e5 and ref["m_t"] == 95.8 and ref["zeta_fp"] == 2.26
     for spec in ref.specs.values():
         assert spec.unit and spec.source and spec.kind in ("mass", "inertia", "stiffness", "length")
-    assert "MODEL.md" in ref.specs["zeta_dv"].source  # an assumption, and says so
-    assert "MODEL.md" in ref.specs["b_rpL"].source
+    assert "docs/model.md" in ref.specs["zeta_dv"].source  # an assumption, and says so
+    assert "docs/model.md" in ref.specs["b_rpL"].source
 
 
 def _write_full(tmp_path, model, **changes):

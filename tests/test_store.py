@@ -68,7 +68,7 @@ def test_metadata_round_trips(study, filled):
         "jaxvib_version": __version__,
         "jaxvib_code": store.code_fingerprint(),
         "model": "howitzer",
-        "formulation": "paper",
+        "formulation": study.formulation,
         "rule": study.rule,
         "study_hash": study.content_hash(),
         "seed": str(study.seed),

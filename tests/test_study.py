@@ -9,7 +9,6 @@ from pathlib import Path
 
 import pytest
 
-from jaxvib.mlrf import DEFAULT_RULE
 from jaxvib.models import HOWITZER
 from jaxvib.study import (
     Study,
@@ -42,8 +41,8 @@ def test_default_study_is_table_iii():
     assert inputs["zeta_rp"]["zeta_rpF"] == pytest.approx(1.23 - 1.515)
     assert (s.model, s.formulation, s.rule, s.design) == (
         "howitzer",
-        "paper",
-        DEFAULT_RULE,
+        HOWITZER.formulation,  # "absolute": argued in the README
+        HOWITZER.default_preset,  # "longitudinal": argued in the README
         "sobol",
     )
     assert (s.n_samples, s.seed, s.chunk_size, s.n_frequencies, s.gradients, s.output_dir) == (
@@ -165,7 +164,9 @@ def test_content_hash_changes_with_every_row_deciding_field():
         "seed": s.replace(seed=1),
         "n_samples (lhs)": s.replace(design="lhs", n_samples=1000),
         "design": s.replace(design="lhs"),
-        "formulation": s.replace(formulation="absolute"),
+        "formulation": s.replace(
+            formulation=next(f for f in ("paper", "absolute") if f != s.formulation)
+        ),
         "rule": s.replace(rule="lowest"),
         "n_frequencies": s.replace(n_frequencies=3),
         "gradients": s.replace(gradients=False),
