@@ -12,7 +12,7 @@ only needed when a correlation of the x themselves is prescribed). The Jacobian 
 so grad_u f = J^T grad_x f is exact given the exact grad_x f of the evaluator.
 x_i is computed by the input's own ``ppf`` (the same function the sampler uses); the density
 f_i by the frozen scipy.stats distribution of the input (``VariedParameter.dist`` when the study
-provides it, else built here from the distribution name and its resolved arguments).
+provides it, else the sampler's own `jaxvib.sampling.frozen`).
 """
 
 from __future__ import annotations
@@ -21,30 +21,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import special, stats
+from scipy import special
+
+from jaxvib import sampling
 
 
 def frozen_distribution(vp):
-    """The frozen scipy.stats distribution of a varied input (same parametrisation as
-    :mod:`jaxvib.sampling`)."""
-    dist = getattr(vp, "dist", None)
-    if dist is not None:
-        return dist
-    a = vp.args
-    name = vp.distribution
-    if name == "uniform":
-        return stats.uniform(loc=a["low"], scale=a["high"] - a["low"])
-    if name == "normal":
-        return stats.norm(loc=a["mean"], scale=a["sd"])
-    if name == "lognormal":
-        return stats.lognorm(s=a["sigma"], scale=a["median"])
-    if name == "triangular":
-        width = a["high"] - a["low"]
-        return stats.triang(c=(a["mode"] - a["low"]) / width, loc=a["low"], scale=width)
-    if name == "truncnormal":
-        mu, sd = a["mean"], a["sd"]
-        return stats.truncnorm((a["low"] - mu) / sd, (a["high"] - mu) / sd, loc=mu, scale=sd)
-    raise ValueError(f"input {vp.name!r}: no density for distribution {name!r}")
+    """The frozen scipy.stats distribution of a varied input (the sampler's own)."""
+    return getattr(vp, "dist", None) or sampling.frozen(vp.distribution, vp.args)
 
 
 def correlation_of(study) -> np.ndarray | None:
