@@ -13,9 +13,11 @@ round-robin with the current one (best of ``--rounds``), so the ratios hold on a
 2. ``energy-grad``: the MLRF gradient without differentiating the Hessian assembly:
    x^T (dK - lambda dM) x = d/dtheta [2 V(x; theta) - 2 lambda T(x; theta)] at fixed (x, lambda),
    one reverse pass through the energies at the solved modes;
+   ``nosym``: ``eigh(symmetrize_input=False)`` on the already symmetrised A;
 3. ``restricted``: entries of M and K that no varied input moves are assembled once per study;
    per design only the Hessian block of the DOFs some varied entry touches;
-4. ``lean-shares``: the DOF shares of the selected mode only (not all 23 columns);
+4. ``lean-shares``: the DOF shares (and, for rules that do not read them, the body energy
+   shares) of the selected mode only, not of all 23;
 5. ``callback``: numpy/LAPACK ``eigh`` through ``jax.pure_callback`` (vmap_method=broadcast_all);
 6. batch size of the BatchEvaluator (256 .. 4096);
 7. two XLA host devices in one process (``--xla_force_host_platform_device_count=2``,
@@ -72,6 +74,8 @@ def lever_evaluator(model, *, formulation, rule, n_frequencies, inputs, reduce="
     def sym_eigh(a):
         if eigh == "jax":
             return jnp.linalg.eigh(a)
+        if eigh == "nosym":  # a is symmetrised already: eigh's own 0.5 (a + a^T) is a no-op
+            return jnp.linalg.eigh(a, symmetrize_input=False)
         if eigh == "evr":  # the round-off floor: another LAPACK driver, one matrix at a time
             shapes = (
                 jax.ShapeDtypeStruct(a.shape[:-1], a.dtype),
@@ -105,6 +109,10 @@ def lever_evaluator(model, *, formulation, rule, n_frequencies, inputs, reduce="
         full = apply_inputs(targets, x, p)
         if assembly is None:
             m, k = mass_stiffness(model, full, formulation=formulation)
+        elif isinstance(assembly, tuple):  # the patch's form: base from p, unbatched in vmap
+            dofs_m, dofs_k, x_ref = assembly
+            base = mass_stiffness(model, apply_inputs(targets, x_ref, p), formulation=formulation)
+            m, k = assembled_blocks(model, full, base, formulation, dofs_m, dofs_k)
         else:
             m, k = assembly(full)
         lam, xs = eigenpairs(m, k)
@@ -114,9 +122,11 @@ def lever_evaluator(model, *, formulation, rule, n_frequencies, inputs, reduce="
             dof = xs * (ms @ xs)
         else:  # only what select_mode reads for body rules; the top-2 DOFs come later
             dof = jnp.zeros((n, n))
-        modes = Modes(lam, frequencies_hz(lam), xs, dof,
-                      body_shares(model, jax.lax.stop_gradient(full), xs, formulation=formulation),
-                      jnp.all(jnp.isfinite(lam)))  # fmt: skip
+        if shares == "lean" and rule.kind != "share":  # only the selected mode's, later
+            bodies = jnp.zeros((len(model.bodies), n))
+        else:
+            bodies = body_shares(model, jax.lax.stop_gradient(full), xs, formulation=formulation)
+        modes = Modes(lam, frequencies_hz(lam), xs, dof, bodies, jnp.all(jnp.isfinite(lam)))
         sel = select_mode(rule, modes, m)
         index = sel.index.astype(jnp.int32)
         f = jax.lax.stop_gradient(modes.frequencies_hz)
@@ -158,6 +168,12 @@ def lever_evaluator(model, *, formulation, rule, n_frequencies, inputs, reduce="
         col = modes.shapes[:, index]
         column = col * (m @ col) if shares == "lean" else modes.dof_shares[:, index]
         top_shares, top_dofs = jax.lax.top_k(column, 2)
+        if shares == "lean" and rule.kind != "share":
+            energy = model.kinetic_terms(col, jax.lax.stop_gradient(apply_inputs(targets, x, p)),
+                                         formulation)  # fmt: skip
+            selected_bodies = energy / jnp.sum(energy)
+        else:
+            selected_bodies = modes.body_shares[:, index]
         gap = jnp.min(jnp.where(jnp.arange(lam.shape[0]) == index, jnp.inf, rel))
         out = {
             "frequencies_hz": jnp.where(
@@ -169,7 +185,7 @@ def lever_evaluator(model, *, formulation, rule, n_frequencies, inputs, reduce="
             "mlrf_mode": index,
             "mlrf_top_dofs": top_dofs.astype(jnp.int32),
             "mlrf_top_shares": top_shares,
-            "mlrf_frame_share": jnp.where(modes.ok, frame @ modes.body_shares[:, index], jnp.nan),
+            "mlrf_frame_share": jnp.where(modes.ok, frame @ selected_bodies, jnp.nan),
             "mlrf_gap": jnp.where(modes.ok, gap, jnp.nan),
             "mlrf_cluster": jnp.where(modes.ok, jnp.sum(in_cluster), 0).astype(jnp.int8),
             "mlrf_mac": sel.mac,
@@ -249,7 +265,34 @@ def restricted_assembly(model, formulation, targets, p, x):
             out.append(base.at[ix].set(block(energy, dofs)))
         return tuple(out)
 
-    return assembly, {"M_block": len(sets[0]), "K_block": len(sets[1]), "n_dof": n}
+    info = {"M_block": len(sets[0]), "K_block": len(sets[1]), "n_dof": n, "sets": sets}
+    return assembly, info
+
+
+def assembled_blocks(model, full, base, formulation, dofs_m, dofs_k):
+    """(M, K): ``base`` (assembled at another design with the same fixed parameters) with the
+    rows and columns ``dofs_m`` / ``dofs_k`` re-assembled at ``full`` (the patch's form)."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    n = model.n_dof
+
+    def block(energy, dofs):
+        idx = jnp.asarray(dofs)
+        return jax.jacfwd(jax.jacfwd(lambda qs: energy(jnp.zeros(n).at[idx].set(qs))))(
+            jnp.zeros(len(dofs))
+        )
+
+    def kinetic(qd):
+        return jnp.sum(model.kinetic_terms(qd, full, formulation))
+
+    def potential(q):
+        return model.potential(q, full)
+
+    m = base[0].at[np.ix_(dofs_m, dofs_m)].set(block(kinetic, dofs_m))
+    k = base[1].at[np.ix_(dofs_k, dofs_k)].set(block(potential, dofs_k))
+    return m, k
 
 
 def compare(ref: dict, new: dict) -> dict:
@@ -336,14 +379,26 @@ def evaluator_levers(study, x, rounds: int) -> list:
         "grad=energy (no Hessian differentiation)": {"grad": "energy"},
         f"assembly=restricted (M {info['M_block']}, K {info['K_block']} of {info['n_dof']} "
         "DOFs per design)": {"grad": "energy", "assembly": restricted},
-        "shares=lean (DOF shares of the selected mode)": {"grad": "energy", "shares": "lean"},
+        "assembly=blocks (as restricted, base from p inside the jit: the patch's form)": {
+            "grad": "energy",
+            "assembly": (
+                tuple(info["sets"][0]),
+                tuple(info["sets"][1]),
+                {k: float(v[0]) for k, v in x.items()},
+            ),
+        },  # fmt: skip
+        "shares=lean (DOF and, unless a share rule, body shares of the selected mode only)": {
+            "grad": "energy",
+            "shares": "lean",
+        },
         "eigh=callback (numpy batched eigh)": {"grad": "energy", "eigh": "callback"},
+        "eigh=nosym (symmetrize_input=False)": {"grad": "energy", "reduce": "inv", "eigh": "nosym"},
     }
     if form == "absolute":
         variants["reduce=diag (D^-1/2 K D^-1/2)"] = {"grad": "energy", "reduce": "diag"}
-    best = {"grad": "energy", "assembly": restricted, "shares": "lean"}
+    best = {"grad": "energy", "assembly": restricted, "shares": "lean", "eigh": "nosym"}
     best["reduce"] = "diag" if form == "absolute" else "inv"
-    variants["combined: energy grad, restricted, lean, " + best["reduce"]] = best
+    variants["combined: energy grad, restricted, lean, nosym, " + best["reduce"]] = best
     variants["no gradients (current, for the gradient cost)"] = "plain"
     fns, names = [], []
     for name, opts in variants.items():
@@ -364,12 +419,13 @@ def evaluator_levers(study, x, rounds: int) -> list:
         o["labels"] = labels(model, o["mlrf_top_dofs"], o["mlrf_top_shares"])
     checks = [compare(outs[0], o) for o in outs]
     floor = checks.pop()
-    seconds = run_all(x, fns, rounds)
+    walls = run_all(x, fns, rounds)
+    seconds = list(tp.CPU_TIMES)  # process CPU time: the work, whatever share of cores we got
     n = len(next(iter(x.values())))
     rows = [("round-off floor: syevr instead of syevd (not timed)", form, float("nan"),
-             float("nan"), floor, passes(floor), True)]  # fmt: skip
-    for name, t, chk in zip(names, seconds, checks, strict=True):
-        rows.append((name, form, t / n * 1e6, seconds[0] / t, chk, passes(chk),
+             float("nan"), float("nan"), floor, passes(floor), True)]  # fmt: skip
+    for name, t, w, chk in zip(names, seconds, walls, checks, strict=True):
+        rows.append((name, form, t / n * 1e6, seconds[0] / t, walls[0] / w, chk, passes(chk),
                      passes(chk, floor)))  # fmt: skip
     return rows
 
@@ -383,14 +439,16 @@ def batch_size_rows(study, x, rounds: int) -> list:
         ev = BatchEvaluator(study, batch_size=b)
         ev({k: v[:b] for k, v in x.items()})
         evs.append(ev)
-    seconds = tp.race([lambda ev=ev: ev(x) for ev in evs], rounds)
+    tp.race([lambda ev=ev: ev(x) for ev in evs], rounds)
+    seconds = list(tp.CPU_TIMES)
     n = len(next(iter(x.values())))
     ref = seconds[sizes.index(1024)]
     return [(b, t / n * 1e6, ref / t) for b, t in zip(sizes, seconds, strict=True)]
 
 
 def child_devices(n: int, rounds: int) -> None:
-    """In a process with 2 host devices: one-device jit vs shard_map over both devices."""
+    """In a process with 2 host devices: one-device jit (batches of 1024) vs shard_map over
+    both devices (batches of 2048, 1024 per device); are the first 1024 rows bit-identical?"""
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -422,14 +480,15 @@ def child_devices(n: int, rounds: int) -> None:
         )
     )
     del spec
-    b = 2 * tp.BATCH
-    one = jax.device_get(single({k: v[:b] for k, v in x.items()}))
+    b = 2 * tp.BATCH  # one batch of 1024 per device, as the evaluator's fixed pieces
+    one = jax.device_get(tp.batched(single, {k: v[: tp.BATCH] for k, v in x.items()}))
     two = jax.device_get(sharded({k: v[:b] for k, v in x.items()}))
+    two = jax.tree_util.tree_map(lambda a: np.asarray(a)[: tp.BATCH], two)
     same = all(np.array_equal(np.asarray(a), np.asarray(c), equal_nan=True)
                for a, c in zip(jax.tree_util.tree_leaves(one), jax.tree_util.tree_leaves(two),
                                strict=True))  # fmt: skip
     t0, w0 = os.times(), time.perf_counter()
-    seconds = tp.race([lambda: tp.batched(single, x, b), lambda: tp.batched(sharded, x, b)],
+    seconds = tp.race([lambda: tp.batched(single, x), lambda: tp.batched(sharded, x, b)],
                       rounds)  # fmt: skip
     t1 = os.times()
     cpu = (t1.user + t1.system) - (t0.user + t0.system)
@@ -461,22 +520,24 @@ def main() -> None:
              "absolute" in only]  # fmt: skip
     if "evaluator" in only or "absolute" in only:
         print(
-            "\n| lever | formulation | us/sample | x current | max rel. diff (f, mlrf, grad; "
-            "grad per element) | discrete diffs | check |\n|---|---|---:|---:|---|---|---|"
+            "\n| lever | formulation | CPU us/sample | x current (CPU) | x current (wall) | max "
+            "rel. diff (f, mlrf, grad; grad per element) | status/mode/label/cluster diffs | "
+            "check |\n|---|---|---:|---:|---:|---|---|---|"
         )
         for form in dict.fromkeys(forms):
-            for name, fm, us, ratio, chk, ok, ok_floor in evaluator_levers(
+            for name, fm, us, ratio, ratio_wall, chk, ok, ok_floor in evaluator_levers(
                 study.replace(formulation=form), x, args.rounds
             ):
                 g = chk.get("grad", (float("nan"), float("nan")))
                 disc = sum(chk[k] for k in DISCRETE)
                 verdict = "pass" if ok else ("within floor" if ok_floor else "FAIL")
-                print(f"| {name} | {fm} | {us:.1f} | {ratio:.2f} | {chk['frequencies_hz'][0]:.1e},"
+                print(f"| {name} | {fm} | {us:.1f} | {ratio:.2f} | {ratio_wall:.2f} | "
+                      f"{chk['frequencies_hz'][0]:.1e},"
                       f" {chk['mlrf_hz'][0]:.1e}, {g[0]:.1e}; {g[1]:.1e} | {disc} | "
                       f"{verdict} |", flush=True)  # fmt: skip
     if "batch" in only:
         print("\nbatch size of the BatchEvaluator (gradients on, host post-processing included):")
-        print("| batch | us/sample | x batch 1024 |\n|---:|---:|---:|")
+        print("| batch | CPU us/sample | x batch 1024 |\n|---:|---:|---:|")
         for b, us, ratio in batch_size_rows(study, x, max(3, args.rounds // 3)):
             print(f"| {b} | {us:.1f} | {ratio:.2f} |", flush=True)
     if "devices" in only:

@@ -72,15 +72,24 @@ def best(fn, repeat: int) -> float:
     return race([fn], repeat)[0]
 
 
+CPU_TIMES: list[float] = []  # the last race's best process CPU seconds, per entry
+
+
 def race(fns, repeat: int) -> list[float]:
     """Best wall time of each of ``fns`` over ``repeat`` rounds, run round-robin so that a
-    change of the machine's load hits every entry alike."""
+    change of the machine's load hits every entry alike. The best process CPU time of each
+    (all threads of this process, no children) is left in ``CPU_TIMES``: on a machine
+    shared with other jobs it measures the work, where the wall time measures the share
+    of the cores this process got."""
     times = [float("inf")] * len(fns)
+    cpus = [float("inf")] * len(fns)
     for _ in range(repeat):
         for i, fn in enumerate(fns):
-            t0 = time.perf_counter()
+            c0, t0 = time.process_time(), time.perf_counter()
             fn()
             times[i] = min(times[i], time.perf_counter() - t0)
+            cpus[i] = min(cpus[i], time.process_time() - c0)
+    CPU_TIMES[:] = cpus
     return times
 
 
@@ -354,11 +363,14 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
         times = race(fns, repeat)
     times[-1] += times[-2]
     names = [name for name, _ in prefixes] + [
-        "outputs to host, labels, status fix-ups",
+        "host: outputs, MAC assignment + continuation of ambiguous rows, labels",
         "rows (Arrow) + Parquet write",
     ]
+    cpus = list(CPU_TIMES)
+    cpus[-1] += cpus[-2]
     cost = np.diff([0.0] + times) / n * 1e6
-    return list(zip(names, cost, strict=True))
+    cost_cpu = np.diff([0.0] + cpus) / n * 1e6
+    return list(zip(names, cost, cost_cpu, strict=True))
 
 
 def child_compile(study_text: str) -> None:
@@ -461,13 +473,18 @@ def main() -> None:
     entries = base + jax_blocks(study, model, targets, p, x, m, k, a)
     entries += evaluator_entries(study, x) + e2e
     seconds = race([fn for _, _, fn in entries], args.repeat)
+    cpu_rates = [n / c for (_, n, _), c in zip(entries, CPU_TIMES, strict=True)]
     rows = [(name, n / t) for (name, n, _), t in zip(entries, seconds, strict=True)]
     records.pop("_pool").close()
     ev_rows, e2e_rows = rows[-5:-3], rows[-3:-1]
     ref = rows[0][1]
-    print("\n| method | samples/s | x scipy loop |\n|---|---:|---:|")
-    for name, rate in rows:
-        print(f"| {name} | {rate:.0f} | {rate / ref:.2f} |")
+    print(
+        "\n| method | samples/s | x scipy loop | x scipy loop, by this process's CPU time |"
+        "\n|---|---:|---:|---:|"
+    )
+    for (name, rate), cpu_rate in zip(rows, cpu_rates, strict=True):
+        by_cpu = "(workers)" if "pool" in name else f"{cpu_rate / cpu_rates[0]:.2f}"
+        print(f"| {name} | {rate:.0f} | {rate / ref:.2f} | {by_cpu} |")
     grad_cost = e2e_rows[0][1] / e2e_rows[1][1]
     print(f"\nend to end, gradients cost x{grad_cost:.2f} the forward pipeline; evaluator x"
           f"{ev_rows[0][1] / ev_rows[1][1]:.2f}")  # fmt: skip
@@ -480,12 +497,14 @@ def main() -> None:
 
     if not args.no_profile:
         prof = stage_profile(study, x, args.repeat)
-        total = sum(c for _, c in prof)
+        total = sum(c for _, c, _ in prof)
+        total_cpu = sum(c for _, _, c in prof)
         print("\nper-stage profile (cumulative prefixes, same designs, gradients on):")
-        print("| stage | us/sample | share |\n|---|---:|---:|")
-        for name, c in prof:
-            print(f"| {name} | {c:.1f} | {c / total:.0%} |")
-        print(f"| total | {total:.1f} | 100% |")
+        print("| stage | us/sample (wall) | share | us/sample (CPU) | share |")
+        print("|---|---:|---:|---:|---:|")
+        for name, c, cc in prof:
+            print(f"| {name} | {c:.1f} | {c / total:.0%} | {cc:.1f} | {cc / total_cpu:.0%} |")
+        print(f"| total | {total:.1f} | 100% | {total_cpu:.1f} | 100% |")
 
     with tempfile.TemporaryDirectory() as tmp:
         text = Path(tmp) / "study.toml"
