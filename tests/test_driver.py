@@ -28,9 +28,12 @@ from jaxvib.study import parse_study_text
 # keeps the CLI's end-to-end run (test_cli_run.py) and the store tests without JAX.
 pytestmark = pytest.mark.slow
 
-# A cheap study: 3 inputs, plain Monte Carlo, 4 frequencies, no gradients.
+# A cheap study: 3 inputs, plain Monte Carlo, 4 frequencies, no gradients; the wheel-hop
+# preset in the paper formulation, whose labels and shares the checks below know.
 STUDY_TEXT = """
 [study]
+formulation = "paper"
+rule = "paper-number"
 design = "mc"
 n_samples = 5000
 seed = 7

@@ -236,15 +236,22 @@ def select_mode(rule: MlrfRule, modes: Modes, m: jnp.ndarray) -> Selection:
     raise RuleError(f"unknown rule kind {rule.kind!r}")
 
 
+def fixed_order_matmul(a, b, xp=jnp):
+    """``a @ b`` as an elementwise product and a sum: its rounding does not depend on how many
+    threads the matrix-product kernel uses (in-process, pool and Dask workers differ there),
+    so rows stay bit-identical whatever executor computed them. Cheap at n = 23."""
+    return xp.sum(a[..., :, :, None] * b[..., None, :, :], axis=-2)
+
+
 def cluster_scores(rule: MlrfRule, shapes, m, xp=jnp):
     """(r, n) summed MAC of each sample mode (columns of M-normalised ``shapes``) against each
     nominal reference cluster; ``m`` is the sample's mass matrix. Works with jnp and numpy."""
     ref = xp.asarray(rule.reference)
-    mref = m @ ref
-    mac = (mref.T @ shapes) ** 2 / xp.sum(ref * mref, axis=0)[:, None]
+    mref = fixed_order_matmul(m, ref, xp)
+    mac = fixed_order_matmul(mref.T, shapes, xp) ** 2 / xp.sum(ref * mref, axis=0)[:, None]
     clusters = np.asarray(rule.clusters)
-    onehot = (clusters[None, :] == np.arange(clusters.max() + 1)[:, None]).astype(float)
-    return xp.asarray(onehot) @ mac
+    onehot = clusters[None, :] == np.arange(clusters.max() + 1)[:, None]
+    return xp.sum(xp.where(xp.asarray(onehot)[:, :, None], mac[None, :, :], 0.0), axis=1)
 
 
 def pick_in_cluster(rule: MlrfRule, scores, members, xp=jnp):
