@@ -130,6 +130,8 @@ def test_cli_analyse_refuses_a_missing_directory(tmp_path):
 
 RUN_STUDY = """
 [study]
+formulation = "paper"
+rule = "paper-number"  # the wheel hop these checks know in closed form
 design = "sobol"
 n_samples = 1024
 seed = 4

@@ -190,6 +190,8 @@ def test_bad_direction_is_refused_before_any_solve():
 
 HOWITZER_STUDY = """
 [study]
+formulation = "paper"
+rule = "paper-number"  # the wheel hop these checks know in closed form
 design = "mc"
 n_samples = 1000
 seed = 5
