@@ -28,14 +28,11 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 from scipy import optimize, special
 
 from jaxvib import sampling
-from jaxvib.evaluate import make_evaluator
-from jaxvib.mlrf import bind, parse_rule
+from jaxvib.evaluate import compiled_batch
 from jaxvib.models import Model, get_model
 from jaxvib.store.status import Status
 
@@ -198,42 +195,33 @@ def problem_from_study(
 
 
 class SampleEvaluator:
-    """jit(vmap) of (design, tolerance) -> (mlrf, status, d mlrf / d design) over samples."""
+    """(design, tolerance) -> (mlrf, status, d mlrf / d design) over samples, through the one
+    evaluate path (:func:`jaxvib.evaluate.compiled_batch`, compiled once per process), so a
+    tracked rule's ambiguous samples get the same assignment and continuation as in a study."""
 
     def __init__(self, problem: RobustProblem, n: int):
         pr = problem
-        rule = bind(parse_rule(pr.rule, pr.model), pr.model, pr.nominal, formulation=pr.formulation)
         inputs = {d.name: dict(d.targets) for d in pr.design}
         inputs.update({t.name: dict(t.targets) for t in pr.tolerances})
-        one = make_evaluator(
-            pr.model, formulation=pr.formulation, rule=rule, n_frequencies=1,
-            inputs=inputs, gradients=True,
-        )  # fmt: skip
         self.problem = pr
         self.batch = int(min(n, MAX_BATCH))
-        self._p = {k: jnp.asarray(float(v), dtype=jnp.float64) for k, v in pr.nominal.items()}
-        self._fn = jax.jit(jax.vmap(one, in_axes=(0, None)))
+        self._p = {k: float(v) for k, v in pr.nominal.items()}
+        self._fn = compiled_batch(
+            pr.model, formulation=pr.formulation, rule=pr.rule, inputs=inputs,
+            n_frequencies=1, gradients=True, nominal=pr.nominal, batch_size=self.batch,
+        )  # fmt: skip
         self.n_solves = 0
 
     def __call__(self, d: Mapping[str, float], tol: Mapping[str, np.ndarray]):
         """(f (n,), ok (n,), grads (n, n_design)) at design ``d`` for tolerance rows ``tol``."""
         names = [v.name for v in self.problem.design]
         n = len(next(iter(tol.values())))
-        f, ok, g = [], [], []
-        for lo in range(0, n, self.batch):
-            size = min(self.batch, n - lo)
-            x = {k: _pad(v[lo : lo + size], self.batch) for k, v in tol.items()}
-            x.update({k: np.full(self.batch, float(d[k])) for k in names})
-            out = jax.device_get(self._fn(x, self._p))
-            f.append(np.asarray(out["mlrf_hz"])[:size])
-            ok.append(np.asarray(out["status"])[:size] == Status.OK)
-            g.append(np.stack([np.asarray(out["grad"][k])[:size] for k in names], axis=1))
-            self.n_solves += size
-        return np.concatenate(f), np.concatenate(ok), np.concatenate(g)
-
-
-def _pad(v: np.ndarray, size: int) -> np.ndarray:
-    return v if len(v) == size else np.concatenate([v, np.full(size - len(v), v[0])])
+        x = {k: np.asarray(v, dtype=np.float64) for k, v in tol.items()}
+        x.update({k: np.full(n, float(d[k])) for k in names})
+        out = self._fn(x, self._p)
+        self.n_solves += n
+        grads = np.stack([out[f"grad_{k}"] for k in names], axis=1)
+        return out["mlrf_hz"], out["status"] == Status.OK, grads
 
 
 def harrell_davis_weights(n: int, q: float) -> np.ndarray:
