@@ -137,3 +137,40 @@ def test_host_assignment_where_the_argmax_is_not_one_to_one():
     assert members.tolist() == [False, True]  # 0.6 + 0.45 beats 0.5 + 0.4
     index, mac, margin = pick_in_cluster(rule, scores, members, xp=np)
     assert int(index) == 1 and mac == pytest.approx(0.45) and margin == pytest.approx(0.05)
+
+
+def test_batched_host_tracking_equals_the_per_sample_form():
+    """The vectorised assignment, pick and continuation give, bit for bit, what the
+    per-sample forms (``assignment_members``, ``pick_in_cluster``, one path) give."""
+    from jaxvib.evaluate.tracking import (
+        assignment_members,
+        batch_members,
+        continuation,
+        pick_rows,
+    )
+    from jaxvib.mlrf import MlrfRule, pick_in_cluster
+
+    rng = np.random.default_rng(3)
+    n, k, steps = 9, 12, 4
+    reference = np.linalg.qr(rng.standard_normal((n, n)))[0]
+    for clusters, target in [(tuple(range(n)), 2), ((0, 1, 1, 1, 2, 3, 4, 5, 6), 3)]:
+        rule = MlrfRule("mac:lowest", "mac", reference=tuple(map(tuple, reference)),
+                        clusters=clusters, target=target)  # fmt: skip
+        scores = rng.random((k, max(clusters) + 1, n))
+        members = batch_members(rule, scores, np.zeros(k, dtype=bool))
+        index, mac, margin = pick_rows(rule, scores, members)
+        for s in range(k):
+            assert members[s].tolist() == assignment_members(rule, scores[s]).tolist()
+            i, a, b = pick_in_cluster(rule, scores[s], members[s], xp=np)
+            assert (int(i), float(a), float(b)) == (index[s], mac[s], margin[s])
+        # where the argmax fills every cluster it is the optimal assignment
+        one = np.eye(max(clusters) + 1)[np.asarray(clusters)].T[None] + 0.01 * scores[:1]
+        assert batch_members(rule, one, np.ones(1, bool))[0].tolist() == (
+            assignment_members(rule, one[0]).tolist()
+        )
+        shapes = rng.standard_normal((k, steps, n, n))
+        a = rng.standard_normal((k, steps, n, n))
+        masses = a @ np.swapaxes(a, -1, -2) + n * np.eye(n)
+        index, mac, margin = continuation(rule, shapes, masses)
+        for s in range(k):
+            assert continuation(rule, shapes[s], masses[s]) == (index[s], mac[s], margin[s])

@@ -190,8 +190,9 @@ class CompiledBatch:
 
         sub = {k: v[unsure] for k, v in x.items()}
         scores = np.asarray(raw["track_scores"])[unsure]
+        injective = np.asarray(raw["track_injective"], dtype=bool)[unsure]
         index, mac_u, margin_u, resolved = resolve(
-            self.rule, scores, path_modes, self.x_nominal, sub
+            self.rule, scores, path_modes, self.x_nominal, sub, injective
         )
         redo = self._run(self._fn, sub, pj, batch, index)
         raw = jax.tree_util.tree_map(lambda a: np.asarray(a).copy(), raw)

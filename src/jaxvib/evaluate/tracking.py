@@ -25,12 +25,12 @@ from jaxvib.mlrf import (
     TRACK_MAC_MIN,
     TRACK_MARGIN_MIN,
     MlrfRule,
-    pick_in_cluster,
 )
 
 
-def _confident(mac: float, margin: float) -> bool:
-    return mac >= TRACK_MAC_MIN and margin >= TRACK_MARGIN_MIN
+def _confident(mac, margin):
+    """Elementwise: the match passes both thresholds (works on scalars and arrays)."""
+    return (np.asarray(mac) >= TRACK_MAC_MIN) & (np.asarray(margin) >= TRACK_MARGIN_MIN)
 
 
 def assignment_members(rule: MlrfRule, scores: np.ndarray) -> np.ndarray:
@@ -41,40 +41,80 @@ def assignment_members(rule: MlrfRule, scores: np.ndarray) -> np.ndarray:
     return np.isin(np.arange(scores.shape[1]), cols[rows == rule.clusters[rule.target]])
 
 
+def batch_members(rule: MlrfRule, scores: np.ndarray, injective: np.ndarray) -> np.ndarray:
+    """Bool (k, n): :func:`assignment_members` of each of k samples ((k, r, n) ``scores``).
+
+    Where the per-mode best clusters already fill every cluster (``injective``) each mode
+    has its column maximum, so that assignment is optimal and is read off the argmax;
+    ``linear_sum_assignment`` runs only on the other samples.
+    """
+    target = rule.clusters[rule.target]
+    members = np.argmax(scores, axis=1) == target
+    for s in np.flatnonzero(~np.asarray(injective, dtype=bool)):
+        members[s] = assignment_members(rule, scores[s])
+    return members
+
+
+def pick_rows(rule: MlrfRule, scores: np.ndarray, members: np.ndarray):
+    """(index, mac, margin) per sample, :func:`jaxvib.mlrf.pick_in_cluster` over k rows."""
+    row = scores[:, rule.clusters[rule.target]]
+    size = rule.cluster_sizes[rule.clusters[rule.target]]
+    order = np.cumsum(members, axis=1) - 1
+    index = np.argmax(members & (order == rule.rank), axis=1).astype(np.int32)
+    mac = np.sum(np.where(members, row, 0.0), axis=1) / size
+    margin = np.min(np.where(members, row, np.inf), axis=1) - np.max(
+        np.where(members, -np.inf, row), axis=1
+    )
+    return index, mac, margin
+
+
 def continuation(rule: MlrfRule, shapes: np.ndarray, masses: np.ndarray):
-    """(index, mac, margin) by stepping along one path; ``shapes`` (steps, n_dof, n) and
-    ``masses`` (steps, n_dof, n_dof) of the designs at t = 1/steps .. 1."""
+    """(index, mac, margin) by stepping along k paths at once; ``shapes`` (k, steps, n_dof, n)
+    and ``masses`` (k, steps, n_dof, n_dof) of the designs at t = 1/steps .. 1 (a single path
+    without the leading k axis gives scalars)."""
+    single = shapes.ndim == 3
+    if single:
+        shapes, masses = shapes[None], masses[None]
+    k, n = shapes.shape[0], shapes.shape[-1]
     reference = np.asarray(rule.reference)
     members = np.asarray(rule.clusters) == rule.clusters[rule.target]
-    ref = reference[:, members]
-    size = ref.shape[1]
-    for x, m in zip(shapes, masses, strict=True):
-        mref = m @ ref
-        score = np.sum((mref.T @ x) ** 2 / np.sum(ref * mref, axis=0)[:, None], axis=0)
-        chosen = np.sort(np.argsort(-score)[:size])
-        inside = np.isin(np.arange(score.size), chosen)
-        mac = float(score[chosen].mean())
-        margin = float(score[chosen].min() - (score[~inside].max() if (~inside).any() else 0.0))
-        ref = x[:, chosen]
-    return int(chosen[rule.rank]), mac, margin
+    ref = np.broadcast_to(reference[:, members], (k, reference.shape[0], int(members.sum())))
+    size = ref.shape[2]
+    rows = np.arange(k)[:, None]
+    for step in range(shapes.shape[1]):
+        x, m = shapes[:, step], masses[:, step]
+        mref = m @ ref  # (k, n_dof, size), one gemm per path as in the one-path form
+        den = np.sum(ref * mref, axis=1)[:, :, None]
+        score = np.sum((np.swapaxes(mref, 1, 2) @ x) ** 2 / den, axis=1)  # (k, n)
+        chosen = np.sort(np.argsort(-score, axis=1)[:, :size], axis=1)
+        inside = np.zeros((k, n), dtype=bool)
+        inside[rows, chosen] = True
+        top = score[rows, chosen]
+        mac = top.mean(axis=1)
+        rest = np.max(np.where(inside, -np.inf, score), axis=1) if size < n else np.zeros(k)
+        margin = top.min(axis=1) - rest
+        # the chosen columns, laid out as ``x[:, chosen]`` is (column-major), so that each
+        # path's gemm is the one-path form's call, bit for bit
+        ref = np.swapaxes(np.take_along_axis(np.swapaxes(x, 1, 2), chosen[:, :, None], 1), 1, 2)
+    index = chosen[:, rule.rank].astype(np.int32)
+    if single:
+        return int(index[0]), float(mac[0]), float(margin[0])
+    return index, mac, margin
 
 
-def resolve(rule: MlrfRule, scores: np.ndarray, path_modes, x_nominal, x) -> tuple:
+def resolve(rule: MlrfRule, scores: np.ndarray, path_modes, x_nominal, x, injective=None):
     """For ambiguous samples: (index (k,), mac (k,), margin (k,), resolved (k,) bool).
 
-    ``scores`` (k, r, n) from the compiled evaluator; ``path_modes(xb) -> (shapes, masses)``
-    solves a batch of input designs; ``x_nominal``/``x`` the inputs at the nominal design and
-    at the k samples.
+    ``scores`` (k, r, n) from the compiled evaluator and ``injective`` (k,) its
+    ``track_injective`` (None: run the assignment on every sample);
+    ``path_modes(xb) -> (shapes, masses)`` solves a batch of input designs;
+    ``x_nominal``/``x`` the inputs at the nominal design and at the k samples.
     """
     k = scores.shape[0]
-    index = np.zeros(k, dtype=np.int32)
-    mac = np.zeros(k)
-    margin = np.zeros(k)
-    for s in range(k):
-        members = assignment_members(rule, scores[s])
-        i, a, b = pick_in_cluster(rule, scores[s], members, xp=np)
-        index[s], mac[s], margin[s] = int(i), float(a), float(b)
-    resolved = np.array([_confident(a, b) for a, b in zip(mac, margin, strict=True)], bool)
+    injective = np.zeros(k, dtype=bool) if injective is None else injective
+    members = batch_members(rule, scores, injective)
+    index, mac, margin = pick_rows(rule, scores, members)
+    resolved = _confident(mac, margin)
     todo = np.flatnonzero(~resolved)
     if todo.size:
         t = np.arange(1, CONTINUATION_STEPS + 1) / CONTINUATION_STEPS
@@ -85,8 +125,6 @@ def resolve(rule: MlrfRule, scores: np.ndarray, path_modes, x_nominal, x) -> tup
         shapes, masses = path_modes(path)
         shapes = shapes.reshape(todo.size, CONTINUATION_STEPS, *shapes.shape[1:])
         masses = masses.reshape(todo.size, CONTINUATION_STEPS, *masses.shape[1:])
-        for j, s in enumerate(todo):
-            i, a, b = continuation(rule, shapes[j], masses[j])
-            index[s], mac[s], margin[s] = i, a, b
-            resolved[s] = _confident(a, b)
+        index[todo], mac[todo], margin[todo] = continuation(rule, shapes, masses)
+        resolved[todo] = _confident(mac[todo], margin[todo])
     return index, mac, margin, resolved
