@@ -158,9 +158,10 @@ def test_command_summaries_are_whole_sentences():
     import typer.main
 
     commands = typer.main.get_command(app).commands
-    for name in ("sweep", "table3", "sensitivity", "gradient"):
-        first = commands[name].help.strip().split("\n\n")[0]
-        assert "\n" not in first and len(first) <= 72 and first.endswith("."), (name, first)
+    assert len(commands) >= 12
+    for name, command in commands.items():
+        first = command.help.strip().split("\n\n")[0]
+        assert "\n" not in first and len(first) <= 88 and first.endswith("."), (name, first)
 
 
 @pytest.mark.slow

@@ -39,7 +39,14 @@ def _main(
 
 
 COMMAND_MODULES = (
-    "modes", "run", "sweep", "sensitivity", "reliability", "analyse", "optimise", "update",
+    "modes",
+    "run",
+    "sweep",
+    "sensitivity",
+    "reliability",
+    "analyse",
+    "optimise",
+    "update",
 )
 
 for _name in COMMAND_MODULES:

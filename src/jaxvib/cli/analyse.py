@@ -28,7 +28,9 @@ def register(app: typer.Typer) -> None:
         fmt: str = typer.Option("parquet", "--format", help="Table format: parquet or csv."),
         as_json: bool = JSON_OPTION,
     ) -> None:
-        """Active subspace (eigenvalues, first direction, bootstrap intervals, sufficient-summary
+        """Active subspace, DGSM and linear shares of a finished run, from its stored gradients.
+
+        Active subspace (eigenvalues, first direction, bootstrap intervals, sufficient-summary
         plot), DGSM and linear shares of a run's MLRF, from its stored gradients."""
         from jaxvib.analysis.active import analyse_run
         from jaxvib.report.active import active_json, active_lines, active_png, write_active

@@ -107,8 +107,9 @@ def register(app: typer.Typer) -> None:
         top: int = typer.Option(3, "--top", help="How many body shares to show per mode."),
         json_: bool = JSON_OPTION,
     ) -> None:
-        """Natural frequencies (Hz, ascending), mode labels, energy shares and the MLRF of one
-        design: the appendix values unless --params/--set say otherwise.
+        """Natural frequencies, mode labels, energy shares and the MLRF of one design.
+
+        The model's reference values unless --params/--set say otherwise.
 
         Example: jaxvib modes --model halfcar --set k_f=5e4 --rule lowest
         """
@@ -143,8 +144,10 @@ def register(app: typer.Typer) -> None:
         model: str = MODEL_OPTION,
         json_: bool = JSON_OPTION,
     ) -> None:
-        """Every model parameter with its value, unit, kind and source (appendix row or the
-        MODEL.md assumption that supplies it)."""
+        """Every model parameter with its value, unit, kind and source.
+
+        The source is the paper's appendix row, or the assumption (docs/model.md) that supplies
+        the value."""
         pset = load_parameters(model, params, set_)
         if json_:
             echo_json(

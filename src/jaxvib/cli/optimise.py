@@ -20,9 +20,7 @@ def parse_bounds(items: list[str], *, option: str = "--bounds") -> dict[str, tup
                 raise ValueError
             lo, hi = float(low), float(high)
         except ValueError:
-            raise UsageError(
-                f"{option} {item!r}: expected NAME=LOW:HIGH, e.g. x=0.5:4"
-            ) from None
+            raise UsageError(f"{option} {item!r}: expected NAME=LOW:HIGH, e.g. x=0.5:4") from None
         if not lo < hi:
             raise UsageError(f"{option} {item!r}: LOW must be < HIGH; got {lo}, {hi}")
         out[name.strip()] = (lo, hi)
@@ -81,7 +79,9 @@ def register(app: typer.Typer) -> None:
         ),
         json_: bool = JSON_OPTION,
     ) -> None:
-        """Maximise a statistic of the MLRF (mean, quantile, mean - k sd) or minimise
+        """Robust design: optimise a statistic of the MLRF over bounded design variables.
+
+        Maximise a statistic of the MLRF (mean, quantile, mean - k sd) or minimise
         P(MLRF < F) over bounded design variables, with exact pathwise gradients of the
         Monte-Carlo statistic (common random numbers) and L-BFGS-B; the improvement is
         verified on an independent fresh sample.

@@ -51,7 +51,9 @@ def register(app: typer.Typer) -> None:
         fmt: str = typer.Option("parquet", "--format", help="Table format: parquet or csv."),
         as_json: bool = JSON_OPTION,
     ) -> None:
-        """Reliability of the MLRF: Monte Carlo (Wilson CI), FORM (iHL-RF design point, beta,
+        """Reliability of the MLRF by Monte Carlo, FORM and importance sampling.
+
+        Reliability of the MLRF: Monte Carlo (Wilson CI), FORM (iHL-RF design point, beta,
         importance factors) and importance sampling at the design point (its own CI)."""
         from jaxvib.analysis.reliability import reliability as run
         from jaxvib.report.reliability import (

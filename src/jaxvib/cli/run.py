@@ -189,8 +189,9 @@ def register(app: typer.Typer) -> None:
             False, "--study", help="Print the study TOML that made the run, and nothing else."
         ),
     ) -> None:
-        """Verified summary of a results directory: counts by status, MLRF statistics of the
-        ok rows, P(MLRF < X), a histogram."""
+        """Verified summary of a results directory: statuses, MLRF statistics, P(MLRF < X).
+
+        Statistics use the ok rows only; --hist writes a histogram."""
         from jaxvib.analysis.summary import check_threshold
         from jaxvib.report.summary import format_summary, summarize_directory
 

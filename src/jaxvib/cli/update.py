@@ -71,7 +71,9 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(Path("runs/update"), "--out", "-o", help="Output directory."),
         json_: bool = JSON_OPTION,
     ) -> None:
-        """Bounded least-squares (trust-region reflective) calibration on the exact Jacobian,
+        """Model updating: calibrate parameters to target frequencies of mode families.
+
+        Bounded least-squares (trust-region reflective) calibration on the exact Jacobian,
         in log-parameters; estimates, standard errors, correlations, singular values and the
         parameters the data cannot determine. --each adds the one-parameter changes.
 
