@@ -112,16 +112,48 @@ def make_evaluator(
         in_cluster = rel <= CLUSTER_RTOL
         # the gradient target: the selected frequency, or the cluster mean where repeated
         weights = in_cluster / jnp.sum(in_cluster)
-        smooth = weights @ modes.frequencies_hz
-        return smooth, (modes, m, index, found, sel, rel, in_cluster)
+        return modes, m, index, found, sel, rel, in_cluster, weights
+
+    def energy_gradient(x: Mapping, p: Mapping, modes, weights) -> dict:
+        """d (weights @ f) / d x from the energies at the fixed M-normalised modes.
+
+        d lambda_i = x_i^T (dK - lambda_i dM) x_i (the rule of ``modal.generalized_eigh``),
+        and x^T K x is the second derivative of V along x at zero (x^T M x likewise of T), so
+        the gradient is that of sum_i c_i (x_i^T K(theta) x_i - lambda_i x_i^T M(theta) x_i)
+        with c_i = weights_i d f_i / d lambda_i = weights_i / (4 pi sqrt(lambda_i)): one
+        reverse pass through the energies at 23 directions instead of through the Hessian
+        assembly and the solve.
+        """
+        lam = jax.lax.stop_gradient(modes.eigenvalues)
+        shapes = jax.lax.stop_gradient(modes.shapes)
+        c = weights / (4.0 * jnp.pi * jnp.sqrt(jnp.abs(lam)))
+
+        def along(energy, q):  # q^T H q with H the Hessian of ``energy`` at zero
+            def slope(s):
+                return jax.jvp(energy, (s * q,), (q,))[1]
+
+            return jax.jvp(slope, (jnp.zeros((), q.dtype),), (jnp.ones((), q.dtype),))[1]
+
+        def weighted(xx):
+            full = apply_inputs(targets, xx, p)
+
+            def potential(q):
+                return model.potential(q, full)
+
+            def kinetic(qd):
+                return jnp.sum(model.kinetic_terms(qd, full, formulation))
+
+            kq = jax.vmap(lambda q: along(potential, q), in_axes=1)(shapes)
+            mq = jax.vmap(lambda q: along(kinetic, q), in_axes=1)(shapes)
+            return jnp.sum(c * (kq - lam * mq))
+
+        return jax.grad(weighted)(x)
 
     def evaluate_one(x: Mapping, p: Mapping, force=-1) -> dict:
         force = jnp.asarray(force, dtype=jnp.int32)
+        modes, m, index, found, sel, rel, in_cluster, weights = solve(x, p, force)
         if gradients:
-            (_, aux), grad = jax.value_and_grad(solve, has_aux=True)(x, p, force)
-        else:
-            _, aux = solve(x, p, force)
-        modes, m, index, found, sel, rel, in_cluster = aux
+            grad = energy_gradient(x, p, modes, weights)
         lam = modes.eigenvalues
         lam_max = jnp.max(jnp.abs(lam))
         unstable = (lam[0] < -tol * lam_max) | ~(lam[index] > tol * lam_max)
