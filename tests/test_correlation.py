@@ -169,3 +169,17 @@ def test_replace_validates_a_correlation_matrix():
         s.replace(correlation=r)
     c = s.replace(correlation=np.where(np.eye(6) > 0, 1.0, 0.2))
     assert not c.correlation.flags.writeable
+
+
+def test_sobol_indices_are_refused_for_correlated_inputs():
+    """Sobol's decomposition assumes independent inputs: a correlated study gets the reason."""
+    from jaxvib.analysis.study_sensitivity import study_sensitivity
+    from jaxvib.study import default_study
+
+    base = default_study()
+    r = np.eye(len(base.varied))
+    r[0, 1] = r[1, 0] = 0.5
+    correlated = base.replace(correlation=r)
+    assert not correlated.independent
+    with pytest.raises(ValueError, match="assume independent inputs"):
+        study_sensitivity(correlated, n=8)

@@ -22,6 +22,7 @@ from jaxvib.analysis.sobol import (
     adaptive_sobol,
     check_memory,
 )
+from jaxvib.analysis.summary import LOW_FRAME_FRACTION, LOW_FRAME_SHARE
 
 GRADIENT_RULE_NAME = "exclude-clustered"
 GRADIENT_RULE = (
@@ -29,8 +30,6 @@ GRADIENT_RULE = (
     "repeated selected eigenvalue (mlrf_cluster > 1: no gradient exists there) and rows that "
     "are not ok are excluded and counted"
 )
-LOW_FRAME_SHARE = 0.01  # the selected mode carries < 1 % of its kinetic energy in the frame
-LOW_FRAME_FRACTION = 0.01  # ... in more than 1 % of the ok evaluations: warn
 
 
 @dataclass(frozen=True)
@@ -150,6 +149,14 @@ def study_sensitivity(
     from jaxvib.models import get_model
     from jaxvib.store.status import Status
 
+    if not getattr(study, "independent", True):
+        raise ValueError(
+            f"{study.source}: Sobol indices and the Saltelli design assume independent inputs, "
+            "and this study's [correlation] block correlates them (a variance decomposition "
+            "into per-input shares is not unique then); run the study and use `jaxvib "
+            "analyse RUN_DIR` (active subspaces and DGSM in the copula's independent normal "
+            "space) or `jaxvib reliability`, or drop the correlation"
+        )
     if not study.gradients:
         study = study.replace(gradients=True)
     check_memory(max(n, max_n or n), len(study.varied), study.n_frequencies)
