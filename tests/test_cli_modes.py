@@ -20,6 +20,7 @@ def modes_json():
     return json.loads(result.stdout)
 
 
+@pytest.mark.slow
 def test_modes_json_both_formulations(modes_json, model):
     out = modes_json
     preset = model.presets[model.default_preset]
@@ -32,6 +33,7 @@ def test_modes_json_both_formulations(modes_json, model):
     assert out["by_formulation"]["absolute"]["frequencies_hz"][0] == pytest.approx(0.2555, abs=1e-3)
 
 
+@pytest.mark.slow
 def test_paper_number_preset_matches_the_papers_number():
     result = runner.invoke(app, ["modes", "--json", "-f", "paper", "--rule", "paper-number"])
     assert result.exit_code == 0, result.output
@@ -40,6 +42,7 @@ def test_paper_number_preset_matches_the_papers_number():
     assert out["mlrf_hz"] == pytest.approx(10.908, abs=1e-3) and "tyre" in out["mlrf_label"]
 
 
+@pytest.mark.slow
 def test_modes_table_with_override_and_rule():
     result = runner.invoke(
         app, ["modes", "-f", "paper", "-s", "K_o=620", "-s", "K_f=620", "--rule", "lowest"]

@@ -115,6 +115,7 @@ def test_two_concurrent_runs_one_refused_rows_exactly_once(reference, tmp_path):
 
 
 @pytest.mark.timeout(30)
+@pytest.mark.slow
 def test_a_silent_scheduler_times_out():
     pytest.importorskip("distributed")
     from jaxvib.executors import dask as jd

@@ -72,6 +72,7 @@ def test_decoupled_closed_form_with_nearly_rigid_tyres(car, values):
     assert report.dof_shares[car.dof_names.index("y_b"), i] < 10 / ratio
 
 
+@pytest.mark.slow
 def test_presets_and_default_study_run(car):
     study = default_study("halfcar").replace(n_samples=32, chunk_size=32)
     out = BatchEvaluator(study)(study.sample_inputs(0, 32))

@@ -45,6 +45,7 @@ def test_lognormal_tiny_and_huge_masses_and_tyres_are_flagged(model, nominal, st
     _check_valid(out)
 
 
+@pytest.mark.slow
 def test_output_columns_are_typed(study):
     ev = BatchEvaluator(study.replace(n_samples=8, chunk_size=8, gradients=False))
     x = {v.name: v.ppf(np.linspace(0.05, 0.95, 8)) for v in study.varied}

@@ -225,6 +225,7 @@ class FakeEvaluator:
         }
 
 
+@pytest.mark.slow
 def test_study_driver_wires_design_gradients_and_constants():
     from jaxvib.study import parse_study_text
 

@@ -58,6 +58,7 @@ def test_table3_inputs_set_their_targets(model, nominal):
         input_targets("nope", nominal, model)
 
 
+@pytest.mark.slow
 def test_sweep_at_baseline_equals_analyse(model, nominal, k_s_sweep):
     rule = resolve_rule(model, model.default_preset)
     report = analyse(model, nominal, formulation=model.formulation, rule=rule)
@@ -68,6 +69,7 @@ def test_sweep_at_baseline_equals_analyse(model, nominal, k_s_sweep):
     np.testing.assert_allclose(k_s_sweep.frequencies_hz[i], report.frequencies_hz[:6], rtol=1e-10)
 
 
+@pytest.mark.slow
 def test_k_s_sweep_against_scipy(model, nominal, k_s_sweep):
     # eigenvalues span 2.5 .. 7.4e4 rad^2/s^2; float64 Cholesky reduction keeps ~1e-9 relative
     for i in (0, 2):
@@ -220,6 +222,7 @@ def test_cli_sweep_both_formulations_strict_json(model):
     assert rows[0]["mlrf_hz"] is None and rows[0]["status"] == "no_mode"
 
 
+@pytest.mark.slow
 def test_model_obeys_the_eigenvalue_bounds(model, nominal, k_s_sweep):
     # the bounds used to judge Table III's rows (table3.eigenvalue_bounds), checked on the model:
     # ordered frequencies rise with a spring, at most like sqrt(k2/k1) ...

@@ -73,6 +73,7 @@ def test_two_mode_crossing_is_tracked():
     np.testing.assert_allclose(out["grad_k1"], 1 / (4 * np.pi * np.sqrt(k1)), rtol=1e-10)
 
 
+@pytest.mark.slow
 def test_continuation_resolves_an_ambiguous_rotation():
     """At t near 45 degrees the direct MAC of the lower mode is ~0.5 against both modes (so
     ambiguous); stepping from t = 0 follows the lower mode as it rotates."""

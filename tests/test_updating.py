@@ -42,6 +42,7 @@ def _hz(k, m):
     return np.sqrt(k / m) / (2 * np.pi)
 
 
+@pytest.mark.slow
 def test_two_dof_closed_form_and_standard_errors():
     # families by MAC: "lowest" is oscillator a at nominal, mode:2 is b. Targets swap the
     # order (a above b after the fit), so matching by index would pick the wrong mode.
