@@ -29,12 +29,36 @@ def _one_sided(p, name, h, idx, f0):
     return np.sort((f - f0) / h)
 
 
-def test_degenerate_cluster_is_flagged(degenerate):
+def test_degenerate_cluster_is_flagged(model, degenerate):
     p, report = degenerate
     assert report.cluster_size == 3 and report.cluster is not None
     assert report.cluster.size == 3 and report.gap < 1e-12
-    # never a basis-dependent plain gradient: the reported gradient is the cluster mean's
-    assert report.gradient["K_SF"] == report.cluster.mean_gradient["K_SF"]
+    # never a basis-dependent plain gradient: the reported gradient is the cluster mean's,
+    # within the round-off of two evaluations of sum_j x_j^T (dK - lambda_j dM) x_j / c (the
+    # batch from the energies with each member's lambda_j, the report from dM, dK with the
+    # cluster mean): a dot product's error bound gamma_n on the sum of |terms|, plus the
+    # spread of lambda_j inside the cluster
+    from jaxvib.evaluate import compiled_batch
+
+    evaluate = compiled_batch(
+        model, formulation=FORMULATION, rule="paper-number", inputs={k: {k: 0.0} for k in p},
+        n_frequencies=model.n_dof, gradients=True, nominal=model.reference_parameters().values,
+        details=True,
+    )  # fmt: skip
+    dmass, dstiffness = evaluate.matrix_derivatives(p, p)
+    x = np.abs(report.shapes[:, list(report.cluster.members)])
+    lam_j = (2 * np.pi * report.frequencies_hz[list(report.cluster.members)]) ** 2
+    lam = lam_j.mean()
+    to_hz = 1.0 / (8 * np.pi**2 * report.mlrf_hz)
+    n, c = model.n_dof, report.cluster.size
+    for name in ("K_SF", "K_SM", "m_t"):
+        dk, dm = np.abs(dstiffness[name]), np.abs(dmass[name])
+        terms = np.sum(x * ((dk + lam * dm) @ x)) / c * to_hz
+        spread = np.max(np.abs(lam_j - lam)) * np.sum(x * (dm @ x)) / c * to_hz
+        eps = np.finfo(float).eps
+        bound = 2 * (n + 2) * eps * terms + spread + eps * abs(report.gradient[name])
+        diff = abs(report.gradient[name] - report.cluster.mean_gradient[name])
+        assert diff <= bound, (name, diff, bound)
 
 
 @pytest.mark.parametrize("name", NAMES)

@@ -34,10 +34,14 @@ def generalized_eigh(m: jnp.ndarray, k: jnp.ndarray) -> tuple[jnp.ndarray, jnp.n
     everywhere; :class:`Modes` ``.ok`` is False then, and :func:`check_mass_matrix` names it.
     """
     chol = jnp.linalg.cholesky(m)
-    a = solve_triangular(chol, solve_triangular(chol, k, lower=True).T, lower=True)
+    # L^-1 formed once: two matrix products replace three triangular solves (x1.26 for the
+    # whole batch evaluator, benchmarks/levers.py); the extra rounding of the explicit
+    # inverse is a few n eps cond(L), inside the eigensolve's own backward error.
+    linv = solve_triangular(chol, jnp.eye(m.shape[-1], dtype=m.dtype), lower=True)
+    a = linv @ k @ linv.T
     a = 0.5 * (a + a.T)
     lam, y = jnp.linalg.eigh(a)
-    x = solve_triangular(chol.T, y, lower=False)
+    x = linv.T @ y
     return lam, x
 
 
