@@ -99,6 +99,8 @@ def make_evaluator(
     n_freq = int(n_frequencies)
     frame = jnp.asarray([float(b in model.frame_bodies) for b in model.bodies])
     tol = unstable_tolerance(model.n_dof)
+    # share rules read every mode's shares to choose, one-design reports output them all
+    lean = rule.kind != "share" and not details
 
     def solve(x: Mapping, p: Mapping, force):
         full = apply_inputs(targets, x, p)
@@ -171,7 +173,14 @@ def make_evaluator(
             ),
         ).astype(jnp.int8)
         good = status == int(Status.OK)
-        top_shares, top_dofs = jax.lax.top_k(modes.dof_shares[:, index], 2)
+        if lean:  # only the selected mode's shares: nothing else reads the others
+            col = modes.shapes[:, index]
+            dof_column = col * (m @ col)
+            energy = model.kinetic_terms(col, apply_inputs(targets, x, p), formulation)
+            body_column = energy / jnp.sum(energy)
+        else:
+            dof_column, body_column = modes.dof_shares[:, index], modes.body_shares[:, index]
+        top_shares, top_dofs = jax.lax.top_k(dof_column, 2)
         gap = jnp.min(jnp.where(jnp.arange(lam.shape[0]) == index, jnp.inf, rel))
         out = {
             # eigenvalues within round-off of zero are a rigid-body mode: 0 Hz, not a sign
@@ -184,7 +193,7 @@ def make_evaluator(
             "mlrf_mode": index,
             "mlrf_top_dofs": top_dofs.astype(jnp.int32),
             "mlrf_top_shares": top_shares,
-            "mlrf_frame_share": jnp.where(modes.ok, frame @ modes.body_shares[:, index], jnp.nan),
+            "mlrf_frame_share": jnp.where(modes.ok, frame @ body_column, jnp.nan),
             "mlrf_gap": jnp.where(modes.ok, gap, jnp.nan),
             "mlrf_cluster": jnp.where(modes.ok, jnp.sum(in_cluster), 0).astype(jnp.int8),
             "mlrf_mac": sel.mac,
