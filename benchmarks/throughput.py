@@ -310,9 +310,10 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
 
     def reduced(xi):
         m, k = assembled(xi)
-        chol = jnp.linalg.cholesky(m)
-        a = solve_triangular(chol, solve_triangular(chol, k, lower=True).T, lower=True)
-        return chol, 0.5 * (a + a.T)
+        chol = jnp.linalg.cholesky(m)  # as jaxvib.modal.generalized_eigh: L^-1 once
+        linv = solve_triangular(chol, jnp.eye(m.shape[-1], dtype=m.dtype), lower=True)
+        a = linv @ k @ linv.T
+        return linv, 0.5 * (a + a.T)
 
     def solved(xi):
         m, k = assembled(xi)
@@ -331,7 +332,7 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
             "energy shares, selection/tracking, status, top-2 DOFs, diagnostics",
             lambda xi: plain(xi, p),
         ),
-        ("gradient (reverse mode through the pipeline)", lambda xi: graded(xi, p)),
+        ("gradient (from the energies at the fixed modes)", lambda xi: graded(xi, p)),
     ]
     x = {kk: v[:size] for kk, v in x.items()}
     repeat = 4 * repeat
