@@ -50,3 +50,17 @@ def test_run_prints_rule_and_warns_for_the_wheel_hop_preset(tmp_path):
     assert res.exit_code == 0, res.output
     assert "MLRF rule longitudinal = mac:share:ph_Tg>=0.3" in res.output
     assert "frame bodies" not in res.output
+
+
+@pytest.mark.slow
+def test_sweep_records_the_rule_and_warns_for_the_wheel_hop_preset():
+    from jaxvib.analysis.sweep import run_sweep
+    from jaxvib.models import HOWITZER
+
+    base = HOWITZER.reference_parameters().values
+    kw = {"formulation": HOWITZER.formulation, "n_frequencies": 2}
+    hop = run_sweep(HOWITZER, base, "K_S", [1e5, 3e5], rule="paper-number", **kw)
+    assert hop.rule_name == "paper-number" and hop.rule == "share:rear_tyres>=0.5"
+    assert "paper-number = share:rear_tyres>=0.5" in hop.low_frame_warning
+    pitch = run_sweep(HOWITZER, base, "K_S", [1e5, 3e5], rule=HOWITZER.default_preset, **kw)
+    assert pitch.low_frame_warning is None

@@ -20,11 +20,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from jaxvib.analysis.summary import low_frame_fraction, low_frame_warning
 from jaxvib.evaluate import compiled_batch
 from jaxvib.mlrf import MlrfRule, parse_rule
 from jaxvib.models import Model
 from jaxvib.params import ParameterSet
-from jaxvib.store.status import STATUS_NAMES
+from jaxvib.store.status import STATUS_NAMES, Status
 
 
 class SweepError(ValueError):
@@ -134,6 +135,18 @@ class SweepResult:
     status: np.ndarray  # (n,) int8
     frequencies_hz: np.ndarray  # (n, k)
     rule_name: str = ""  # the preset name, or the rule text
+    frame_share: np.ndarray | None = None  # (n,) the selected mode's frame energy share
+
+    @property
+    def low_frame_warning(self) -> str | None:
+        """The warning when the selected mode is rarely a frame mode (see analysis.summary)."""
+        if self.frame_share is None:
+            return None
+        ok = self.status == Status.OK
+        named = (
+            self.rule if self.rule_name in ("", self.rule) else f"{self.rule_name} = {self.rule}"
+        )
+        return low_frame_warning(low_frame_fraction(self.frame_share, ok), named)
 
     def rows(self) -> list[dict]:
         """One dict per sweep value (mode numbers 1-based, as the mode tables print them)."""
@@ -209,6 +222,7 @@ def run_sweep(
         status=out["status"],
         frequencies_hz=out["frequencies_hz"],
         rule_name=compiled.rule.name,
+        frame_share=out.get("mlrf_frame_share"),
     )
 
 

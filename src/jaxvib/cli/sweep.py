@@ -97,6 +97,9 @@ def register(app: typer.Typer) -> None:
             for f in formulations
         ]
         rows = [row for result in results for row in result.rows()]
+        for result in results:
+            if result.low_frame_warning:
+                typer.echo(f"warning: {result.formulation}: {result.low_frame_warning}", err=True)
         if out is not None:
             _write_table(rows, out)
         if json_:
