@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxvib.report.figure import save_figure
 from jaxvib.report.reliability import write_rows
 
 
@@ -159,8 +160,4 @@ def active_png(res, path: Path, *, max_points: int = 20000) -> Path:
     bx.set_title(f"eigenvalues, {round(100 * a.confidence)}% bootstrap CI", fontsize=9)
     bx.grid(True, which="both", alpha=0.3)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)

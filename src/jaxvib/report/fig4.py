@@ -11,6 +11,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from jaxvib.report.figure import save_figure
+
 MAX_CURVES = 4
 STYLES = (
     {"color": "tab:blue", "lw": 2.0, "ls": "-"},
@@ -77,6 +79,4 @@ def fig4(path: Path, run, model, sweeps, *, dpi: int = 150) -> Path:
         fontsize=11,
     )
     fig.tight_layout(rect=(0, 0, 1, 0.96))
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path, dpi=dpi)

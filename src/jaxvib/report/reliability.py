@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxvib.report.figure import save_figure
+
 SYMBOL = {"below": "<", "above": ">"}
 
 
@@ -304,8 +306,4 @@ def reliability_png(res, path: Path) -> Path:
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)

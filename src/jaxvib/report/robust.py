@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from jaxvib.analysis.robust import RobustResult
+from jaxvib.report.figure import save_figure
 
 FLAT = 1e-9  # |gradient| (normalised coordinates) / |S| below this: S does not see the design
 
@@ -171,5 +172,4 @@ def history_figure(res: RobustResult, path: Path) -> None:
             fontsize=9,
         )
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)

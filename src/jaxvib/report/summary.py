@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxvib.analysis.summary import check_threshold, mlrf_summary
+from jaxvib.report.figure import save_figure
 
 
 def histogram_png(mlrf_hz: np.ndarray, path: Path, *, bins: int = 60, title: str = "") -> Path:
@@ -30,11 +31,7 @@ def histogram_png(mlrf_hz: np.ndarray, path: Path, *, bins: int = 60, title: str
     ax.set_ylabel("samples")
     ax.set_title(title or f"MLRF distribution, {values.size} ok samples")
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def summarize_directory(

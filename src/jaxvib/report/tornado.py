@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from jaxvib.analysis.local import NEGLIGIBLE_ELASTICITY, LocalSensitivity
+from jaxvib.report.figure import save_figure
 
 
 def _rule(result: LocalSensitivity) -> str:
@@ -59,6 +60,4 @@ def tornado_chart(
     fig.text(0.01, 0.005, note, fontsize=7, color="0.35", va="bottom")
     ax.grid(axis="x", alpha=0.3)
     fig.tight_layout(rect=(0, 0.03, 1, 1))
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=dpi)

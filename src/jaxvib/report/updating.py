@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxvib.analysis.updating import SingleChange, UpdateResult
+from jaxvib.report.figure import save_figure
 
 SAME_MODE_MAC = 0.8  # below this the matched mode no longer has the family's shape (stated)
 
@@ -186,5 +187,4 @@ def figure(res: UpdateResult, path: Path) -> None:
     b.set_ylabel("singular value of J")
     b.set_title("identifiability (0 plotted at 1e-17)", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
