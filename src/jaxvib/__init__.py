@@ -5,7 +5,7 @@ The public API, for a Python user::
 
     import jaxvib
 
-    model = jaxvib.get_model("howitzer")
+    model = jaxvib.get_model(jaxvib.DEFAULT_MODEL)
     report = jaxvib.analyse(model, model.reference_parameters().values,
                             formulation=model.formulation, rule=model.default_preset,
                             gradient=True)          # one design: modes, MLRF, dMLRF/dp

@@ -1,6 +1,6 @@
 """The paper's Table III as data, and its six sweeps re-run through the model.
 
-The model's reference data ``table3`` (package data ``howitzer_table3.csv`` and ``.toml``)
+The model's reference data ``table3`` (a CSV and a TOML of the same name, package data)
 holds the table exactly as printed (the CSV) and what each sweep means (the TOML: printed
 unit, conversion to SI, baseline, and the readings: which jaxvib input it sets).
 :func:`run_table3` runs every sweep for the given formulations and MLRF rules with one compile

@@ -86,7 +86,8 @@ def register(app: typer.Typer) -> None:
         Monte-Carlo statistic (common random numbers) and L-BFGS-B; the improvement is
         verified on an independent fresh sample.
 
-        Example: jaxvib optimise -d zeta_fp -d zeta_rp -d m_dv -d m_rp --statistic quantile
+        Example: jaxvib optimise STUDY -d NAME -d NAME --statistic quantile (design variables
+        are varied inputs of the study; the other varied inputs act as tolerances)
         """
         from jaxvib.analysis.robust import STATISTICS, Statistic, optimise, problem_from_study
         from jaxvib.report.robust import as_json, table_text, write_outputs
