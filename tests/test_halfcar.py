@@ -84,6 +84,7 @@ def test_presets_and_default_study_run(car):
     assert np.all(out["mlrf_frame_share"] > 0.5)
 
 
+@pytest.mark.slow
 def test_modes_cli_on_the_halfcar():
     runner = CliRunner()
     result = runner.invoke(app, ["modes", "--model", "halfcar", "--json"])

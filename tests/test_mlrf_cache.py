@@ -10,6 +10,7 @@ from jaxvib.evaluate import BatchEvaluator, analyse, cache_size, compiled_batch
 from jaxvib.study import default_study
 
 
+@pytest.mark.slow
 def test_second_identical_analyse_does_not_recompile(model, nominal):
     rule = model.presets[model.default_preset].rule
     first = analyse(model, nominal, formulation=model.formulation, rule=rule)

@@ -113,6 +113,7 @@ def test_single_vmapped_and_jitted_agree_and_no_recompile(model, nominal):
     assert jitted._cache_size() == 1  # new values, same shapes: compiled once
 
 
+@pytest.mark.slow
 def test_non_positive_definite_mass_is_reported(model, nominal):
     bad = dict(nominal, m_Tg=-100.0)  # bypasses file validation on purpose
     m, _ = mass_stiffness(model, bad, formulation="absolute")

@@ -54,6 +54,7 @@ def _rotor_model() -> Model:
     )  # fmt: skip
 
 
+@pytest.mark.slow
 def test_two_mode_crossing_is_tracked():
     """k1 swept through k2: the b1 mode goes from first to second; tracking follows it."""
     model = _chain_model()

@@ -65,6 +65,7 @@ def test_two_dof_closed_form_and_standard_errors():
     assert not r.undetermined
 
 
+@pytest.mark.slow
 def test_two_dof_unidentifiable_pair_is_flagged():
     """k1 and m1 from f1 alone: only k1/m1 is seen; both SEs infinite, both undetermined."""
     f0 = _hz(NOM["k1"], NOM["m1"])
