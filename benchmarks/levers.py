@@ -23,6 +23,11 @@ round-robin with the current one (best of ``--rounds``), so the ratios hold on a
 7. two XLA host devices in one process (``--xla_force_host_platform_device_count=2``,
    ``shard_map`` over the batch), in a child process.
 
+Since levers 2 (``inv``), ``energy-grad`` and ``lean-shares`` landed in the evaluator,
+``lever_evaluator`` with no options is the evaluator as it was before them (the baseline the
+levers were measured against), not today's ``make_evaluator``; the "current" rows time the
+real evaluator, and the remaining open lever is ``restricted``.
+
 Correctness: eigenvalues/frequencies, mlrf_hz, gradients within 1e-12 of the current results
 (relative to each quantity's largest magnitude in the batch; the per-element relative error is
 printed too), and status, mode, top-2 DOFs identical.
@@ -374,7 +379,7 @@ def evaluator_levers(study, x, rounds: int) -> list:
     restricted, info = restricted_assembly(model, form, targets, p, x)
     variants = {
         "current (make_evaluator, gradients)": None,
-        "copy of current (this script)": {},
+        "pre-lever pipeline (this script)": {},
         "reduce=inv (L^-1 once, matmuls)": {"grad": "energy", "reduce": "inv"},
         "grad=energy (no Hessian differentiation)": {"grad": "energy"},
         f"assembly=restricted (M {info['M_block']}, K {info['K_block']} of {info['n_dof']} "

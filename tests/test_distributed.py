@@ -17,6 +17,7 @@ import socket
 import pandas as pd
 import pytest
 import typer
+from studies import THREE_INPUTS
 
 from jaxvib import store
 from jaxvib.driver import run_study
@@ -24,7 +25,8 @@ from jaxvib.executors import dask as jd
 from jaxvib.study import parse_study_text
 
 # 3 inputs, plain Monte Carlo, 4 frequencies, gradients on: 8 chunks of 500.
-STUDY_TEXT = """
+STUDY_TEXT = (
+    """
 [study]
 design = "mc"
 n_samples = 4000
@@ -34,20 +36,9 @@ output_dir = "unused"
 [outputs]
 n_frequencies = 4
 gradients = true
-[vary.K_S]
-same = ["K_SM", "K_SB"]
-distribution = "uniform"
-low = 5.0e3
-high = 5.0e5
-[vary.K_t]
-distribution = "uniform"
-low = 5.0e3
-high = 5.0e5
-[vary.m_dv]
-distribution = "uniform"
-low = 500.0
-high = 1500.0
 """
+    + THREE_INPUTS
+)
 N_CHUNKS = 8
 
 pytestmark = [pytest.mark.timeout(240), pytest.mark.slow]

@@ -13,6 +13,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 import scipy.linalg
+from studies import THREE_INPUTS
 
 from jaxvib import store
 from jaxvib.assemble import mass_stiffness
@@ -30,7 +31,8 @@ pytestmark = pytest.mark.slow
 
 # A cheap study: 3 inputs, plain Monte Carlo, 4 frequencies, no gradients; the wheel-hop
 # preset in the paper formulation, whose labels and shares the checks below know.
-STUDY_TEXT = """
+STUDY_TEXT = (
+    """
 [study]
 formulation = "paper"
 rule = "paper-number"
@@ -42,20 +44,9 @@ output_dir = "unused"
 [outputs]
 n_frequencies = 4
 gradients = false
-[vary.K_S]
-same = ["K_SM", "K_SB"]
-distribution = "uniform"
-low = 5.0e3
-high = 5.0e5
-[vary.K_t]
-distribution = "uniform"
-low = 5.0e3
-high = 5.0e5
-[vary.m_dv]
-distribution = "uniform"
-low = 500.0
-high = 1500.0
 """
+    + THREE_INPUTS
+)
 
 
 def frame(out_dir) -> pd.DataFrame:

@@ -5,13 +5,15 @@ from __future__ import annotations
 
 import pandas as pd
 import pytest
+from studies import THREE_INPUTS
 
 from jaxvib import executors, store
 from jaxvib.driver import run_study
 from jaxvib.executors import InProcess, ProcessPool
 from jaxvib.study import parse_study_text
 
-STUDY_TEXT = """
+STUDY_TEXT = (
+    """
 [study]
 design = "sobol"
 n_samples = 2048
@@ -21,20 +23,9 @@ output_dir = "unused"
 [outputs]
 n_frequencies = 4
 gradients = true
-[vary.K_S]
-same = ["K_SM", "K_SB"]
-distribution = "uniform"
-low = 5.0e3
-high = 5.0e5
-[vary.K_t]
-distribution = "uniform"
-low = 5.0e3
-high = 5.0e5
-[vary.m_dv]
-distribution = "uniform"
-low = 500.0
-high = 1500.0
 """
+    + THREE_INPUTS
+)
 
 
 @pytest.fixture(scope="module")
