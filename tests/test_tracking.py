@@ -3,10 +3,12 @@ subspaces, the continuation fallback, and the fraction of ambiguous samples."""
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxvib.assemble import mass_stiffness
 from jaxvib.evaluate import BatchEvaluator, compiled_batch
 from jaxvib.mlrf import TRACK_MAC_MIN, TRACK_MARGIN_MIN
 from jaxvib.models.base import Model
@@ -142,18 +144,13 @@ def test_host_assignment_where_the_argmax_is_not_one_to_one():
 
 
 def test_batched_host_tracking_equals_the_per_sample_form():
-    """The vectorised assignment, pick and continuation give, bit for bit, what the
-    per-sample forms (``assignment_members``, ``pick_in_cluster``, one path) give."""
-    from jaxvib.evaluate.tracking import (
-        assignment_members,
-        batch_members,
-        continuation,
-        pick_rows,
-    )
+    """The vectorised assignment and pick give, bit for bit, what the per-sample forms
+    (``assignment_members``, ``pick_in_cluster``) give."""
+    from jaxvib.evaluate.tracking import assignment_members, batch_members, pick_rows
     from jaxvib.mlrf import MlrfRule, pick_in_cluster
 
     rng = np.random.default_rng(3)
-    n, k, steps = 9, 12, 4
+    n, k = 9, 12
     reference = np.linalg.qr(rng.standard_normal((n, n)))[0]
     for clusters, target in [(tuple(range(n)), 2), ((0, 1, 1, 1, 2, 3, 4, 5, 6), 3)]:
         rule = MlrfRule("mac:lowest", "mac", reference=tuple(map(tuple, reference)),
@@ -170,9 +167,60 @@ def test_batched_host_tracking_equals_the_per_sample_form():
         assert batch_members(rule, one, np.ones(1, bool))[0].tolist() == (
             assignment_members(rule, one[0]).tolist()
         )
-        shapes = rng.standard_normal((k, steps, n, n))
-        a = rng.standard_normal((k, steps, n, n))
-        masses = a @ np.swapaxes(a, -1, -2) + n * np.eye(n)
-        index, mac, margin = continuation(rule, shapes, masses)
-        for s in range(k):
-            assert continuation(rule, shapes[s], masses[s]) == (index[s], mac[s], margin[s])
+
+
+
+def _reference_continuation(assemble, rule, inputs, nominal, x_nominal, x):
+    """One path stepped on the host: scipy's generalized eigh at each step, numpy scores;
+    (index, mac, margin, bound) with bound the eigenvector round-off the MACs can carry,
+    sum over steps of 8 eps lambda_max / gap (gap: the chosen modes' distance to the rest)."""
+    import scipy.linalg
+
+    from jaxvib.evaluate import apply_inputs
+    from jaxvib.mlrf import CONTINUATION_STEPS
+
+    members = np.asarray(rule.clusters) == rule.clusters[rule.target]
+    ref = np.asarray(rule.reference)[:, members]
+    size = ref.shape[1]
+    bound = 0.0
+    for t in np.arange(1, CONTINUATION_STEPS + 1) / CONTINUATION_STEPS:
+        design = {n: x_nominal[n] + t * (x[n] - x_nominal[n]) for n in x}
+        full = apply_inputs(inputs, design, {k: np.float64(v) for k, v in nominal.items()})
+        m, k = (np.asarray(a) for a in assemble(full))
+        lam, shapes = scipy.linalg.eigh(k, m)
+        mref = m @ ref
+        score = np.sum((mref.T @ shapes) ** 2 / np.sum(ref * mref, axis=0)[:, None], axis=0)
+        chosen = np.sort(np.argsort(-score)[:size])
+        rest = np.setdiff1d(np.arange(len(lam)), chosen)
+        gap = np.min(np.abs(lam[chosen][:, None] - lam[rest][None, :]))
+        bound += 8 * np.finfo(float).eps * np.max(np.abs(lam)) / gap
+        top = score[chosen]
+        mac, margin = top.mean(), top.min() - score[rest].max()
+        ref = shapes[:, chosen]
+    return int(chosen[rule.rank]), float(mac), float(margin), bound
+
+
+@pytest.mark.slow
+def test_compiled_continuation_matches_a_host_reference(model):
+    """``follow`` (one compiled scan per path, split over devices) picks the same mode as a
+    host stepping with scipy's eigh on paths to 24 designs of the default study (the path is
+    defined for any design; about 14 % need it); its MAC and margin agree within the
+    eigenvector round-off bound (MACs among the 13 modes below 2.6 Hz carry ~1e-11)."""
+    study = default_study().replace(n_samples=512, chunk_size=512, gradients=False)
+    ev = BatchEvaluator(study)
+    fn = ev._compiled
+    x = study.sample_inputs(0, 512)
+    p = {k: jnp.float64(v) for k, v in study.parameters.items()}
+    paths = {k: v[:24] for k, v in x.items()}
+    index, mac, margin = fn._run(fn._follow(), paths, p, 128)
+    assemble = jax.jit(lambda full: mass_stiffness(fn.model, full, formulation=fn.formulation))
+    checked = 0
+    for s in range(24):
+        one = {k: float(v[s]) for k, v in paths.items()}
+        i, a, b, bound = _reference_continuation(
+            assemble, fn.rule, fn.inputs, study.parameters, fn.x_nominal, one
+        )
+        assert int(index[s]) == i, (s, one)
+        assert abs(mac[s] - a) <= bound and abs(margin[s] - b) <= 2 * bound, (s, bound)
+        checked += 1
+    assert checked == 24

@@ -24,15 +24,50 @@ frozen result. Everything not named here is an implementation detail.
 float64: this package switches on ``jax_enable_x64`` below, the one place it is set;
 importing any jaxvib module imports this package first, so every array jaxvib builds is
 float64 (eigenvalues of springs from 3e2 to 4e6 N/m need it).
+
+Cores: XLA runs one batch on one CPU device and so on about one core. Unless told otherwise,
+importing jaxvib before any JAX computation has run gives JAX one CPU device per core this
+process may use (``jax_num_cpu_devices``), and the batch evaluators split each batch over
+them; ``JAXVIB_CPU_DEVICES=1`` (or a JAX computation run first, or the user's own
+``jax_num_cpu_devices`` / ``--xla_force_host_platform_device_count``) keeps one device. Process
+pool and Dask workers keep one each.
 """
 
 from __future__ import annotations
 
 import importlib
+import os
 
 import jax  # noqa: I001 - x64 must be on before any jaxvib module builds an array
 
 jax.config.update("jax_enable_x64", True)
+
+
+def _host_devices() -> None:
+    """One CPU device per core (see the package doc), where nobody chose otherwise."""
+    text = os.environ.get("JAXVIB_CPU_DEVICES", "").strip()
+    if text:
+        try:
+            wanted = int(text)
+        except ValueError:
+            wanted = 0
+        if wanted < 1:
+            raise ValueError(f"environment variable JAXVIB_CPU_DEVICES must be an integer >= 1;"
+                             f" got {text!r}")  # fmt: skip
+    else:
+        try:
+            wanted = len(os.sched_getaffinity(0))
+        except AttributeError:  # pragma: no cover - platforms without affinity masks
+            wanted = os.cpu_count() or 1
+    chosen = "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", "")
+    if wanted > 1 and not chosen and jax.config.jax_num_cpu_devices == -1:
+        try:
+            jax.config.update("jax_num_cpu_devices", wanted)
+        except RuntimeError:  # JAX already ran a computation: its devices stay as they are
+            pass
+
+
+_host_devices()
 
 from jaxvib._version import __version__  # noqa: E402
 from jaxvib.assemble import mass_stiffness  # noqa: E402

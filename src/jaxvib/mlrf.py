@@ -237,10 +237,24 @@ def select_mode(rule: MlrfRule, modes: Modes, m: jnp.ndarray) -> Selection:
 
 
 def fixed_order_matmul(a, b, xp=jnp):
-    """``a @ b`` as an elementwise product and a sum: its rounding does not depend on how many
-    threads the matrix-product kernel uses (in-process, pool and Dask workers differ there),
-    so rows stay bit-identical whatever executor computed them. Cheap at n = 23."""
-    return xp.sum(a[..., :, :, None] * b[..., None, :, :], axis=-2)
+    """``a @ b`` summed over the inner index in a fixed order (0, 1, ..., k-1): its rounding
+    does not depend on how many threads the matrix-product kernel uses (in-process, pool and
+    Dask workers differ there), so rows stay bit-identical whatever executor computed them.
+
+    In JAX the sum is a ``fori_loop`` of rank-one updates: written as one broadcast product
+    and reduction, XLA fused the assembly of ``a`` (the mass matrix) into the reduction and
+    recomputed it for each of the n^3 products (42 us instead of 6 us per design at n = 23,
+    benchmarks/levers.py); a loop's operands are materialised once. Same order, same bits.
+    """
+    if xp is not jnp:
+        return xp.sum(a[..., :, :, None] * b[..., None, :, :], axis=-2)
+
+    def update(j, acc):
+        column = jax.lax.dynamic_index_in_dim(a, j, -1, keepdims=True)
+        row = jax.lax.dynamic_index_in_dim(b, j, -2, keepdims=True)
+        return acc + column * row
+
+    return jax.lax.fori_loop(1, a.shape[-1], update, a[..., :, :1] * b[..., :1, :])
 
 
 def cluster_scores(rule: MlrfRule, shapes, m, xp=jnp):

@@ -14,9 +14,10 @@ from collections.abc import Mapping
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh, PartitionSpec
 
 from jaxvib.evaluate.one import apply_inputs, make_evaluator
-from jaxvib.evaluate.tracking import resolve
+from jaxvib.evaluate.tracking import follow, resolve
 from jaxvib.mlrf import MlrfRule, bind, parse_rule, select_mode
 from jaxvib.modal import (
     Modes,
@@ -32,6 +33,9 @@ from jaxvib.store.status import Status
 # Largest batch compiled: a chunk of 4096 with gradients evaluated in one call peaked at
 # 1.63 GB RSS, in pieces of 1024 at 0.88 GB (measured, 2-core CPU), and was not slower.
 MAX_BATCH = 1024
+# Continuation paths per compiled call (each path solves CONTINUATION_STEPS designs): a
+# 4096-design chunk of the default study sends about 600 paths, so padding stays small.
+PATH_BATCH = 128
 _CACHE: dict = {}
 
 
@@ -74,6 +78,42 @@ def compiled_batch(
     return _CACHE[key]
 
 
+class _Mapped:
+    """``jit(vmap(one))`` over a batch, split over this process's devices where it can be.
+
+    With several local devices (one CPU device per core, see :mod:`jaxvib`) a batch whose
+    length they divide runs as a ``shard_map``: each device evaluates its slice, so one call
+    keeps every core busy. Rows do not depend on the batch they are evaluated in (the
+    chunk-size and executor tests hold it), so splitting changes no bit.
+    """
+
+    def __init__(self, one, in_axes):
+        self._plain = jax.jit(jax.vmap(one, in_axes=in_axes))
+        devices = jax.local_devices()
+        self.devices = len(devices)
+        self._split = None
+        if self.devices > 1:
+            specs = tuple(PartitionSpec() if a is None else PartitionSpec("d") for a in in_axes)
+            self._split = jax.jit(
+                jax.shard_map(
+                    jax.vmap(one, in_axes=in_axes),
+                    mesh=Mesh(np.asarray(devices), ("d",)),
+                    in_specs=specs,
+                    out_specs=PartitionSpec("d"),
+                    check_vma=False,  # each device's slice is independent: nothing to check
+                )
+            )
+
+    def __call__(self, *args):
+        n = len(jax.tree_util.tree_leaves(args[0])[0])
+        if self._split is not None and n % self.devices == 0:
+            return self._split(*args)
+        return self._plain(*args)
+
+    def _cache_size(self) -> int:
+        return self._plain._cache_size() + (self._split._cache_size() if self._split else 0)
+
+
 def cache_size() -> int:
     """How many compiled evaluators this process holds (tests assert it does not grow)."""
     return len(_CACHE)
@@ -96,9 +136,10 @@ class CompiledBatch:
             gradients=gradients,
             details=details,
         )
-        self._fn = jax.jit(jax.vmap(evaluate_one, in_axes=(0, None, 0)))
+        self._fn = _Mapped(evaluate_one, (0, None, 0))
         self.batch_size: int | None = None
         self._aux = None
+        self._paths = None
         self._tangent = None
         self._select = None
         # input values at the nominal design (the start of a continuation path)
@@ -112,7 +153,7 @@ class CompiledBatch:
         return int(self._fn._cache_size())
 
     def _auxiliary(self):
-        """jit(vmap) of (M, shapes) per design: the mass check and the continuation path."""
+        """jit(vmap) of (M, shapes) per design: the mass check of failed designs."""
         if self._aux is None:
 
             def one(xi, p):
@@ -121,7 +162,7 @@ class CompiledBatch:
                 )
                 return modes.shapes, m
 
-            self._aux = jax.jit(jax.vmap(one, in_axes=(0, None)))
+            self._aux = _Mapped(one, (0, None))
         return self._aux
 
     def _run(self, fn, x, p, batch, extra=None):
@@ -137,6 +178,23 @@ class CompiledBatch:
                 args += (_padded({"f": extra[lo : lo + size]}, batch)["f"],)
             pieces.append(_trim(jax.device_get(fn(*args)), size))
         return _concat(pieces)
+
+    def _follow(self):
+        """jit(vmap) of :func:`~jaxvib.evaluate.tracking.follow` from the nominal design."""
+        if self._paths is None:
+
+            def one(xi, p):
+                def solve(design):
+                    m, _, modes = assemble_and_solve(
+                        self.model, apply_inputs(self.inputs, design, p),
+                        formulation=self.formulation,
+                    )  # fmt: skip
+                    return modes.shapes, m
+
+                return follow(self.rule, solve, self.x_nominal, xi)
+
+            self._paths = _Mapped(one, (0, None))
+        return self._paths
 
     def __call__(self, x: Mapping, p: Mapping, *, batch_size: int | None = None) -> dict:
         missing = [n for n in self.names if n not in x]
@@ -155,6 +213,9 @@ class CompiledBatch:
         unsure = np.flatnonzero(status == Status.AMBIGUOUS)
         if unsure.size and self.rule.kind == "mac":
             raw, status, mac, margin = self._track(raw, x, pj, unsure, mac, margin, batch)
+        # statistics read mlrf_hz of ok rows only; anything else (an unresolved match
+        # included) is NaN
+        raw["mlrf_hz"] = np.where(status == Status.OK, raw["mlrf_hz"], np.nan)
         failed = np.flatnonzero(status == Status.SOLVE_FAILED)
         if failed.size:
             status[failed[self._mass_not_pd({k: v[failed] for k, v in x.items()}, pj)]] = (
@@ -181,31 +242,37 @@ class CompiledBatch:
         return out
 
     def _track(self, raw, x, pj, unsure, mac, margin, batch):
-        """Assignment and continuation for the AMBIGUOUS rows, then re-evaluate them at the
-        chosen mode (so frequency, label and gradient belong to it)."""
+        """Assignment and continuation for the AMBIGUOUS rows; the rows whose chosen mode
+        differs from the compiled match are re-evaluated at it (so frequency, label and
+        gradient belong to it). A row whose match is confirmed keeps its compiled numbers:
+        forcing the same index computes the same values bit for bit."""
 
-        def path_modes(xb):
-            shapes, masses = self._run(self._auxiliary(), xb, pj, MAX_BATCH)
-            return np.asarray(shapes), np.asarray(masses)
+        def follow_paths(xb):
+            return self._run(self._follow(), xb, pj, PATH_BATCH)
 
         sub = {k: v[unsure] for k, v in x.items()}
         scores = np.asarray(raw["track_scores"])[unsure]
         injective = np.asarray(raw["track_injective"], dtype=bool)[unsure]
         index, mac_u, margin_u, resolved = resolve(
-            self.rule, scores, path_modes, self.x_nominal, sub, injective
+            self.rule, scores, follow_paths, sub, injective
         )
-        redo = self._run(self._fn, sub, pj, batch, index)
         raw = jax.tree_util.tree_map(lambda a: np.asarray(a).copy(), raw)
-
-        def put(full, part):
-            full[unsure] = part
-
-        jax.tree_util.tree_map(put, raw, redo)
         status = np.asarray(raw["status"], dtype=np.int8).copy()
+        # the compiled pass flags AMBIGUOUS only where the solve is fine and stable at its
+        # match, so the confirmed rows are OK
+        status[unsure] = Status.OK
+        moved = np.flatnonzero(index != raw["mlrf_mode"][unsure])
+        if moved.size:
+            rows = unsure[moved]
+            redo = self._run(self._fn, {k: v[rows] for k, v in x.items()}, pj, batch, index[moved])
+
+            def put(full, part):
+                full[rows] = part
+
+            jax.tree_util.tree_map(put, raw, redo)
+            status[rows] = redo["status"]
         status[unsure[(status[unsure] == Status.OK) & ~resolved]] = Status.AMBIGUOUS
         mac[unsure], margin[unsure] = mac_u, margin_u
-        bad = status[unsure] != Status.OK
-        raw["mlrf_hz"][unsure[bad]] = np.nan
         return raw, status, mac, margin
 
     def matrix_derivatives(self, x: Mapping[str, float], p: Mapping) -> tuple[dict, dict]:

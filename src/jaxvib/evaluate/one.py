@@ -88,7 +88,9 @@ def make_evaluator(
     shares (they name it: ``modal.label_from_top``); ``status`` (int8); the diagnostics of the
     module doc; ``track_scores`` (mac rules: the reference-cluster x mode summed-MAC matrix)
     and ``track_injective``; with ``gradients``, ``grad`` = {input: d mlrf_hz / d input} in Hz
-    per SI unit (the cluster-mean gradient where ``mlrf_cluster > 1``). ``details=True`` adds
+    per SI unit (the cluster-mean gradient where ``mlrf_cluster > 1``). ``mlrf_hz`` and ``grad``
+    are NaN unless status is ok or ambiguous (an ambiguous row carries the compiled match's
+    numbers, for the host's tracking to confirm or replace). ``details=True`` adds
     ``modes`` (the :class:`~jaxvib.modal.Modes`) and ``mass`` (M). A failed design's numbers
     are NaN.
     """
@@ -119,34 +121,24 @@ def make_evaluator(
     def energy_gradient(x: Mapping, p: Mapping, modes, weights) -> dict:
         """d (weights @ f) / d x from the energies at the fixed M-normalised modes.
 
-        d lambda_i = x_i^T (dK - lambda_i dM) x_i (the rule of ``modal.generalized_eigh``),
-        and x^T K x is the second derivative of V along x at zero (x^T M x likewise of T), so
-        the gradient is that of sum_i c_i (x_i^T K(theta) x_i - lambda_i x_i^T M(theta) x_i)
-        with c_i = weights_i d f_i / d lambda_i = weights_i / (4 pi sqrt(lambda_i)): one
-        reverse pass through the energies at 23 directions instead of through the Hessian
-        assembly and the solve.
+        d lambda_i = x_i^T (dK - lambda_i dM) x_i (the rule of ``modal.generalized_eigh``).
+        The energies are quadratic forms (eq. 1, 2: no linear or constant terms), so
+        x^T K x = 2 V(x) and x^T M x = 2 T(x) exactly, and the gradient is that of
+        sum_i c_i (2 V(x_i; theta) - 2 lambda_i T(x_i; theta)) with c_i = weights_i d f_i /
+        d lambda_i = weights_i / (4 pi sqrt(lambda_i)): one reverse pass through the energies
+        at 23 points, not through the Hessian assembly and the solve (and not through second
+        derivatives of the energies along each mode, which doubled the compile time).
         """
         lam = jax.lax.stop_gradient(modes.eigenvalues)
         shapes = jax.lax.stop_gradient(modes.shapes)
         c = weights / (4.0 * jnp.pi * jnp.sqrt(jnp.abs(lam)))
 
-        def along(energy, q):  # q^T H q with H the Hessian of ``energy`` at zero
-            def slope(s):
-                return jax.jvp(energy, (s * q,), (q,))[1]
-
-            return jax.jvp(slope, (jnp.zeros((), q.dtype),), (jnp.ones((), q.dtype),))[1]
-
         def weighted(xx):
             full = apply_inputs(targets, xx, p)
-
-            def potential(q):
-                return model.potential(q, full)
-
-            def kinetic(qd):
-                return jnp.sum(model.kinetic_terms(qd, full, formulation))
-
-            kq = jax.vmap(lambda q: along(potential, q), in_axes=1)(shapes)
-            mq = jax.vmap(lambda q: along(kinetic, q), in_axes=1)(shapes)
+            kq = jax.vmap(lambda q: 2.0 * model.potential(q, full), in_axes=1)(shapes)
+            mq = jax.vmap(
+                lambda q: 2.0 * jnp.sum(model.kinetic_terms(q, full, formulation)), in_axes=1
+            )(shapes)
             return jnp.sum(c * (kq - lam * mq))
 
         return jax.grad(weighted)(x)
@@ -172,7 +164,9 @@ def make_evaluator(
                 ),
             ),
         ).astype(jnp.int8)
-        good = status == int(Status.OK)
+        # an AMBIGUOUS row keeps its numbers: where the host's assignment or continuation
+        # (evaluate.cache) confirms the compiled match they stand, with no second evaluation
+        good = (status == int(Status.OK)) | (status == int(Status.AMBIGUOUS))
         if lean:  # only the selected mode's shares: nothing else reads the others
             col = modes.shapes[:, index]
             dof_column = col * (m @ col)

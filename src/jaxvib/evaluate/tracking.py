@@ -1,4 +1,4 @@
-"""Host side of ``mac`` tracking: the linear assignment and the continuation fallback.
+"""``mac`` tracking beyond the compiled match: the linear assignment and the continuation.
 
 The compiled evaluator (:func:`jaxvib.mlrf.select_mode`) assigns every sample mode to its best
 reference cluster; where that is not a feasible one-to-one assignment, or the match is weak,
@@ -17,6 +17,10 @@ A sample that neither resolves stays AMBIGUOUS.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
+import jax
+import jax.numpy as jnp
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
@@ -25,6 +29,7 @@ from jaxvib.mlrf import (
     TRACK_MAC_MIN,
     TRACK_MARGIN_MIN,
     MlrfRule,
+    fixed_order_matmul,
 )
 
 
@@ -68,47 +73,48 @@ def pick_rows(rule: MlrfRule, scores: np.ndarray, members: np.ndarray):
     return index, mac, margin
 
 
-def continuation(rule: MlrfRule, shapes: np.ndarray, masses: np.ndarray):
-    """(index, mac, margin) by stepping along k paths at once; ``shapes`` (k, steps, n_dof, n)
-    and ``masses`` (k, steps, n_dof, n_dof) of the designs at t = 1/steps .. 1 (a single path
-    without the leading k axis gives scalars)."""
-    single = shapes.ndim == 3
-    if single:
-        shapes, masses = shapes[None], masses[None]
-    k, n = shapes.shape[0], shapes.shape[-1]
-    reference = np.asarray(rule.reference)
+def follow(rule: MlrfRule, solve, x_nominal: Mapping, x: Mapping):
+    """(index, mac, margin) of ONE path by continuation; pure JAX (jit- and vmap-able).
+
+    Steps the inputs from ``x_nominal`` to ``x`` at t = 1/steps .. 1 (each step's design
+    x_nominal + t (x - x_nominal)); ``solve(design) -> (shapes, M)`` solves one design. At
+    each step the target cluster's subspace is the step's ``size`` modes with the largest
+    summed MAC against the previous step's (the nominal reference cluster at the first);
+    mac and margin are those of the last step. The step products are
+    :func:`jaxvib.mlrf.fixed_order_matmul`, so a path's result does not depend on the batch
+    or the executor. One compiled scan instead of solving every step's design, moving its
+    shapes and mass matrix to the host and scoring there (x1.9 less time per path, and no
+    (paths x steps x n x n) arrays in memory).
+    """
     members = np.asarray(rule.clusters) == rule.clusters[rule.target]
-    ref = np.broadcast_to(reference[:, members], (k, reference.shape[0], int(members.sum())))
-    size = ref.shape[2]
-    rows = np.arange(k)[:, None]
-    for step in range(shapes.shape[1]):
-        x, m = shapes[:, step], masses[:, step]
-        mref = m @ ref  # (k, n_dof, size), one gemm per path as in the one-path form
-        den = np.sum(ref * mref, axis=1)[:, :, None]
-        score = np.sum((np.swapaxes(mref, 1, 2) @ x) ** 2 / den, axis=1)  # (k, n)
-        chosen = np.sort(np.argsort(-score, axis=1)[:, :size], axis=1)
-        inside = np.zeros((k, n), dtype=bool)
-        inside[rows, chosen] = True
-        top = score[rows, chosen]
-        mac = top.mean(axis=1)
-        rest = np.max(np.where(inside, -np.inf, score), axis=1) if size < n else np.zeros(k)
-        margin = top.min(axis=1) - rest
-        # the chosen columns, laid out as ``x[:, chosen]`` is (column-major), so that each
-        # path's gemm is the one-path form's call, bit for bit
-        ref = np.swapaxes(np.take_along_axis(np.swapaxes(x, 1, 2), chosen[:, :, None], 1), 1, 2)
-    index = chosen[:, rule.rank].astype(np.int32)
-    if single:
-        return int(index[0]), float(mac[0]), float(margin[0])
-    return index, mac, margin
+    ref0 = jnp.asarray(np.asarray(rule.reference)[:, members])
+    size = ref0.shape[1]
+    t = jnp.asarray(np.arange(1, CONTINUATION_STEPS + 1) / CONTINUATION_STEPS)
+
+    def step(ref, ti):
+        design = {n: x_nominal[n] + ti * (x[n] - x_nominal[n]) for n in x}
+        shapes, m = solve(design)
+        n = shapes.shape[1]
+        mref = fixed_order_matmul(m, ref)  # (n_dof, size)
+        den = jnp.sum(ref * mref, axis=0)
+        score = jnp.sum(fixed_order_matmul(mref.T, shapes) ** 2 / den[:, None], axis=0)
+        chosen = jnp.sort(jax.lax.top_k(score, size)[1])
+        inside = jnp.zeros(n, dtype=bool).at[chosen].set(True)
+        top = score[chosen]
+        rest = jnp.max(jnp.where(inside, -jnp.inf, score)) if size < n else 0.0
+        return shapes[:, chosen], (chosen[rule.rank], jnp.mean(top), jnp.min(top) - rest)
+
+    _, (index, mac, margin) = jax.lax.scan(step, ref0, t)
+    return index[-1].astype(jnp.int32), mac[-1], margin[-1]
 
 
-def resolve(rule: MlrfRule, scores: np.ndarray, path_modes, x_nominal, x, injective=None):
+def resolve(rule: MlrfRule, scores: np.ndarray, follow_paths, x, injective=None):
     """For ambiguous samples: (index (k,), mac (k,), margin (k,), resolved (k,) bool).
 
     ``scores`` (k, r, n) from the compiled evaluator and ``injective`` (k,) its
     ``track_injective`` (None: run the assignment on every sample);
-    ``path_modes(xb) -> (shapes, masses)`` solves a batch of input designs;
-    ``x_nominal``/``x`` the inputs at the nominal design and at the k samples.
+    ``follow_paths(xb) -> (index, mac, margin)`` runs :func:`follow` from the nominal design
+    to each of a batch of input designs; ``x`` the inputs at the k samples.
     """
     k = scores.shape[0]
     injective = np.zeros(k, dtype=bool) if injective is None else injective
@@ -117,14 +123,6 @@ def resolve(rule: MlrfRule, scores: np.ndarray, path_modes, x_nominal, x, inject
     resolved = _confident(mac, margin)
     todo = np.flatnonzero(~resolved)
     if todo.size:
-        t = np.arange(1, CONTINUATION_STEPS + 1) / CONTINUATION_STEPS
-        path = {
-            n: (x_nominal[n] + t[None, :] * (v[todo, None] - x_nominal[n])).ravel()
-            for n, v in x.items()
-        }
-        shapes, masses = path_modes(path)
-        shapes = shapes.reshape(todo.size, CONTINUATION_STEPS, *shapes.shape[1:])
-        masses = masses.reshape(todo.size, CONTINUATION_STEPS, *masses.shape[1:])
-        index[todo], mac[todo], margin[todo] = continuation(rule, shapes, masses)
+        index[todo], mac[todo], margin[todo] = follow_paths({n: v[todo] for n, v in x.items()})
         resolved[todo] = _confident(mac[todo], margin[todo])
     return index, mac, margin, resolved

@@ -127,7 +127,7 @@ def local_cluster(n_workers: int, *, single_thread_xla: bool = True):
     _require()
     if n_workers < 0:
         raise ClusterError(f"--workers must be >= 0 (0: one per core); got {n_workers}")
-    env = {}
+    env = {"JAXVIB_CPU_DEVICES": "1"}  # the processes are the parallelism: one device each
     if single_thread_xla:
         env["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {WORKER_XLA_FLAGS}".strip()
     with dask.config.set({"distributed.worker.multiprocessing-method": "spawn"}):

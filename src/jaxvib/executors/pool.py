@@ -39,6 +39,11 @@ def _main_not_rerun():
 
 def _init_worker(study_text: str, study_hash: str, xla_flags: str) -> None:
     os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {xla_flags}".strip()
+    import jax
+
+    # the parallelism comes from the processes: one CPU device each (jaxvib's import asked
+    # for one per core; nothing has run yet, so this still applies)
+    jax.config.update("jax_num_cpu_devices", 1)
     from jaxvib.evaluate import BatchEvaluator
     from jaxvib.study import parse_study_text
 
