@@ -35,6 +35,11 @@ def study():
 
 def test_auto_choice(monkeypatch):
     monkeypatch.setattr(executors, "cpu_cores", lambda: 2)
+    monkeypatch.setattr(executors, "local_devices", lambda: 2)  # one device per core
+    big = executors.POOL_MIN_SAMPLES
+    assert isinstance(executors.choose("auto", n_todo=100 * big), InProcess)
+    assert executors.choose("auto", n_todo=big, processes=2).workers == 2
+    monkeypatch.setattr(executors, "local_devices", lambda: 1)  # JAXVIB_CPU_DEVICES=1
     big, small = executors.POOL_MIN_SAMPLES, executors.POOL_MIN_SAMPLES - 1
     assert isinstance(executors.choose("auto", n_todo=big), ProcessPool)
     assert executors.choose("auto", n_todo=big).workers == 2

@@ -44,8 +44,9 @@ def run_study(
 ) -> dict:
     """Run (or resume, or grow) ``study`` into ``out_dir`` (default ``study.output_dir``).
 
-    ``executor``: "auto" (default: a process pool for >= POOL_MIN_SAMPLES samples on >= 2
-    cores, else in-process), "inprocess", "pool", "dask", or an executor object (kept open
+    ``executor``: "auto" (default: in-process, each batch split over one CPU device per
+    core; a process pool for >= POOL_MIN_SAMPLES samples on >= 2 cores where this process
+    has a single device), "inprocess", "pool", "dask", or an executor object (kept open
     for the caller). ``workers``/``scheduler`` choose Dask. ``wait`` waits for another run's
     lock instead of refusing. Returns the run record: ``out_dir, n_chunks, computed,
     skipped, failed, problems, removed, notes, complete, seconds, samples_per_s,

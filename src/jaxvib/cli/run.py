@@ -78,8 +78,9 @@ def register(app: typer.Typer) -> None:
         executor: str = typer.Option(
             "auto",
             "--executor",
-            help="auto (a local process pool for >= 65536 samples on >= 2 cores, else "
-            "in-process), inprocess, or pool. Same rows in every case.",
+            help="auto (in-process on one JAX device per core; a local process pool for >= "
+            "65536 samples where JAXVIB_CPU_DEVICES=1), inprocess, or pool. Same rows in "
+            "every case.",
         ),
         processes: int = typer.Option(
             None, "--processes", "-j", help="Worker processes of the local pool (default: cores)."

@@ -2,22 +2,23 @@
 on Dask. Each executor's ``run(study, out_dir, chunks)`` yields one record per chunk once
 its part is written; :func:`jaxvib.driver.run_study` drives any of them.
 
-:func:`choose` picks one: Dask when asked (``workers``/``scheduler``), else the process pool
-for studies big enough to pay its start-up (:data:`POOL_MIN_SAMPLES`, >= 2 usable cores),
-else in-process.
+:func:`choose` picks one: Dask when asked (``workers``/``scheduler``), else in-process when
+this process has one JAX CPU device per core (the default: the batch is split over them), else
+the process pool for studies big enough to pay its start-up (:data:`POOL_MIN_SAMPLES`, >= 2
+usable cores), else in-process.
 """
 
 from __future__ import annotations
 
-from jaxvib.executors.chunk import cpu_cores
+from jaxvib.executors.chunk import cpu_cores, local_devices
 from jaxvib.executors.local import InProcess
 from jaxvib.executors.pool import ProcessPool
 
-# Studies at least this big use the pool by default. Each worker pays a spawn, the jax
-# import and its own compilation (~3 s more than in-process on 2 quiet cores); with ~1.7x the
-# in-process rate that is repaid after about 7 s of in-process work (~50k samples with
-# gradients). Measured on a 2-core machine under load 6 from other jobs: 0.39x at 65536,
-# 1.42x at 131072 (benchmarks/workers.py); to be re-measured on a quiet machine.
+# With one CPU device per core the in-process run uses the cores itself and beat the pool at
+# 1e5 samples with gradients on 2 cores (22.8 s, 644 MB against 25.3 s, 252 MB + 2 x 656 MB
+# workers: each worker compiles on its own). With one device (JAXVIB_CPU_DEVICES=1, or JAX
+# started before jaxvib) studies at least this big use the pool: each worker pays a spawn,
+# the jax import and its own compilation, repaid after ~50k samples (benchmarks/workers.py).
 POOL_MIN_SAMPLES = 65536
 EXECUTORS = ("auto", "inprocess", "pool", "dask")
 
@@ -51,7 +52,8 @@ def choose(
         return ProcessPool(processes or cores)
     if executor == "auto" and (processes or 0) > 1:
         return ProcessPool(processes)
-    if executor == "auto" and processes is None and cores >= 2 and n_todo >= POOL_MIN_SAMPLES:
+    big = n_todo >= POOL_MIN_SAMPLES and cores >= 2
+    if executor == "auto" and processes is None and big and local_devices() < cores:
         return ProcessPool(cores)
     return InProcess(evaluator)
 

@@ -23,6 +23,14 @@ def cpu_cores() -> int:
         return os.cpu_count() or 1
 
 
+def local_devices() -> int:
+    """JAX devices this process computes on (one CPU device per core unless told otherwise:
+    see :mod:`jaxvib`)."""
+    import jax
+
+    return jax.local_device_count()
+
+
 def sample(study, start: int, stop: int) -> dict:
     """The study's inputs for global sample ids ``start..stop-1``."""
     if hasattr(study, "sample_inputs"):
