@@ -417,11 +417,21 @@ def child_memory(study_text: str, n: int) -> None:
         rec = driver.run_study(study, Path(tmp) / "run")
         wall = time.perf_counter() - t0
         cores = (cpu_seconds() - c0) / wall
-    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
-    kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    own = peak_rss_mb()
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024  # KiB on Linux
     print(json.dumps({"n": n, "seconds": wall, "samples_per_s": n / wall, "cores": cores,
                       "peak_rss_mb": own, "peak_child_rss_mb": kids,
                       "executor": rec["executor"], "failed": rec["failed"]}))  # fmt: skip
+
+
+def peak_rss_mb() -> float:
+    """This process's peak resident memory since its exec (``VmHWM``): ``ru_maxrss`` keeps
+    the forking parent's size across exec, and this benchmark's parent holds ~1.2 GB of
+    baseline matrices, so it read 1217 MB for a run whose own peak was 644 MB."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # pragma: no cover
 
 
 def in_child(*args: str) -> dict:
@@ -526,7 +536,8 @@ def main() -> None:
             print(
                 f"  N = {size:>9,}: {r['seconds']:6.1f} s {r['samples_per_s']:7.0f} samples/s "
                 f"{r['cores']:.2f} cores ({r['executor']}); peak RSS {r['peak_rss_mb']:.0f} MB "
-                f"(largest child {r['peak_child_rss_mb']:.0f} MB); load avg "
+                f"(largest worker {r['peak_child_rss_mb']:.0f} MB, an upper bound: a forked "
+                f"worker's peak includes its parent's at the fork); load avg "
                 f"{os.getloadavg()[0]:.1f}"
             )
 

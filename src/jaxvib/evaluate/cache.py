@@ -14,7 +14,7 @@ from collections.abc import Mapping
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh, PartitionSpec
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxvib.evaluate.one import apply_inputs, make_evaluator
 from jaxvib.evaluate.tracking import follow, resolve
@@ -91,13 +91,15 @@ class _Mapped:
         self._plain = jax.jit(jax.vmap(one, in_axes=in_axes))
         devices = jax.local_devices()
         self.devices = len(devices)
-        self._split = None
+        self._split = self._replicated = None
         if self.devices > 1:
+            mesh = Mesh(np.asarray(devices), ("d",))
+            self._replicated = NamedSharding(mesh, PartitionSpec())
             specs = tuple(PartitionSpec() if a is None else PartitionSpec("d") for a in in_axes)
             self._split = jax.jit(
                 jax.shard_map(
                     jax.vmap(one, in_axes=in_axes),
-                    mesh=Mesh(np.asarray(devices), ("d",)),
+                    mesh=mesh,
                     in_specs=specs,
                     out_specs=PartitionSpec("d"),
                     check_vma=False,  # each device's slice is independent: nothing to check
@@ -112,6 +114,11 @@ class _Mapped:
 
     def _cache_size(self) -> int:
         return self._plain._cache_size() + (self._split._cache_size() if self._split else 0)
+
+    def shared(self, p):
+        """``p`` (an unbatched argument) placed on every device once, not once per call:
+        moving ~80 parameter scalars for each batch cost 0.4 of 2.2 s per 16384 designs."""
+        return p if self._replicated is None else jax.device_put(p, self._replicated)
 
 
 def cache_size() -> int:
@@ -166,17 +173,28 @@ class CompiledBatch:
         return self._aux
 
     def _run(self, fn, x, p, batch, extra=None):
+        """``fn`` over ``x`` in padded pieces of ``batch``; every piece is dispatched before
+        the first is fetched, so the devices never wait for the host between pieces. Only
+        the AMBIGUOUS rows keep their ``track_scores`` (the rest never read them: 2.9 kB a
+        design)."""
         n = len(next(iter(x.values()))) if x else 1
         if not x:
             x = {}
-        pieces = []
+        p = fn.shared(p)
+        pending = []
         for lo in range(0, n, batch):
             size = min(batch, n - lo)
             piece = _padded({k: v[lo : lo + size] for k, v in x.items()}, batch)
             args = (piece, p)
             if extra is not None:
                 args += (_padded({"f": extra[lo : lo + size]}, batch)["f"],)
-            pieces.append(_trim(jax.device_get(fn(*args)), size))
+            pending.append((fn(*args), size))
+        pieces = []
+        for out, size in pending:
+            out = _trim(jax.device_get(out), size)
+            if isinstance(out, dict) and "track_scores" in out:
+                out["track_scores"] = out["track_scores"][out["status"] == Status.AMBIGUOUS]
+            pieces.append(out)
         return _concat(pieces)
 
     def _follow(self):
@@ -251,8 +269,9 @@ class CompiledBatch:
             return self._run(self._follow(), xb, pj, PATH_BATCH)
 
         sub = {k: v[unsure] for k, v in x.items()}
-        scores = np.asarray(raw["track_scores"])[unsure]
-        injective = np.asarray(raw["track_injective"], dtype=bool)[unsure]
+        raw = dict(raw)
+        scores = np.asarray(raw.pop("track_scores"))  # the AMBIGUOUS rows' only (_run)
+        injective = np.asarray(raw.pop("track_injective"), dtype=bool)[unsure]
         index, mac_u, margin_u, resolved = resolve(
             self.rule, scores, follow_paths, sub, injective
         )
@@ -265,6 +284,7 @@ class CompiledBatch:
         if moved.size:
             rows = unsure[moved]
             redo = self._run(self._fn, {k: v[rows] for k, v in x.items()}, pj, batch, index[moved])
+            del redo["track_scores"], redo["track_injective"]
 
             def put(full, part):
                 full[rows] = part

@@ -1,0 +1,64 @@
+"""One JAX CPU device per core: how jaxvib asks for them, and that splitting a batch over
+them changes no bit of any row."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import jax
+import numpy as np
+import pytest
+
+from jaxvib.evaluate import BatchEvaluator
+from jaxvib.study import default_study
+
+
+def _devices_in_fresh_process(value: str | None) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if k != "JAXVIB_CPU_DEVICES"}
+    if value is not None:
+        env["JAXVIB_CPU_DEVICES"] = value
+    code = "import jaxvib, jax; print(jax.local_device_count())"
+    return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+
+
+@pytest.mark.parametrize("value, count", [("2", 2), ("1", 1)])
+def test_cpu_devices_follow_the_environment(value, count):
+    out = _devices_in_fresh_process(value)
+    assert out.returncode == 0, out.stderr
+    assert int(out.stdout.split()[-1]) == count
+
+
+def test_a_bad_device_count_is_refused_naming_the_variable():
+    out = _devices_in_fresh_process("two")
+    assert out.returncode != 0
+    assert "JAXVIB_CPU_DEVICES must be an integer >= 1; got 'two'" in out.stderr
+
+
+def test_a_user_who_started_jax_first_keeps_their_devices():
+    code = (
+        "import jax, jax.numpy as jnp; jnp.ones(1).block_until_ready(); "
+        "import jaxvib; print(jax.local_device_count())"
+    )
+    env = {**os.environ, "JAXVIB_CPU_DEVICES": "2"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert int(out.stdout.split()[-1]) == 1
+
+
+@pytest.mark.skipif(jax.local_device_count() < 2, reason="one device in this process")
+def test_rows_split_over_devices_equal_the_one_device_rows():
+    """The tracked half-car study evaluated as one ``shard_map`` over the devices and as one
+    plain ``jit(vmap)`` on one device: every output bit for bit (tracking scores included)."""
+    study = default_study("halfcar").replace(n_samples=256, chunk_size=256)
+    fn = BatchEvaluator(study)._compiled._fn
+    assert fn.devices >= 2 and fn._split is not None
+    x = study.sample_inputs(0, 256)
+    p = {k: np.float64(v) for k, v in study.parameters.items()}
+    force = np.full(256, -1, dtype=np.int32)
+    split = jax.device_get(fn(x, p, force))
+    plain = jax.device_get(fn._plain(x, p, force))
+    leaves = zip(jax.tree_util.tree_leaves(split), jax.tree_util.tree_leaves(plain), strict=True)
+    for a, b in leaves:
+        assert np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True)
