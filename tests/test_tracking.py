@@ -202,7 +202,7 @@ def _reference_continuation(assemble, rule, inputs, nominal, x_nominal, x):
 
 @pytest.mark.slow
 def test_compiled_continuation_matches_a_host_reference(model):
-    """``follow`` (one compiled scan per path, split over devices) picks the same mode as a
+    """the compiled continuation (``follow_step`` per t, split over devices) picks the same mode as a
     host stepping with scipy's eigh on paths to 24 designs of the default study (the path is
     defined for any design; about 14 % need it); its MAC and margin agree within the
     eigenvector round-off bound (MACs among the 13 modes below 2.6 Hz carry ~1e-11)."""
@@ -212,7 +212,7 @@ def test_compiled_continuation_matches_a_host_reference(model):
     x = study.sample_inputs(0, 512)
     p = {k: jnp.float64(v) for k, v in study.parameters.items()}
     paths = {k: v[:24] for k, v in x.items()}
-    index, mac, margin = fn._run(fn._follow(), paths, p, 128)
+    index, mac, margin = fn._follow_paths(paths, p)
     assemble = jax.jit(lambda full: mass_stiffness(fn.model, full, formulation=fn.formulation))
     checked = 0
     for s in range(24):

@@ -17,7 +17,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxvib.evaluate.one import apply_inputs, make_evaluator
-from jaxvib.evaluate.tracking import follow, resolve
+from jaxvib.evaluate.tracking import follow_step, path_start, path_times, resolve
 from jaxvib.mlrf import MlrfRule, bind, parse_rule, select_mode
 from jaxvib.modal import (
     Modes,
@@ -91,10 +91,11 @@ class _Mapped:
         self._plain = jax.jit(jax.vmap(one, in_axes=in_axes))
         devices = jax.local_devices()
         self.devices = len(devices)
-        self._split = self._replicated = None
+        self._split = self._replicated = self._rows = None
         if self.devices > 1:
             mesh = Mesh(np.asarray(devices), ("d",))
             self._replicated = NamedSharding(mesh, PartitionSpec())
+            self._rows = NamedSharding(mesh, PartitionSpec("d"))
             specs = tuple(PartitionSpec() if a is None else PartitionSpec("d") for a in in_axes)
             self._split = jax.jit(
                 jax.shard_map(
@@ -119,6 +120,13 @@ class _Mapped:
         """``p`` (an unbatched argument) placed on every device once, not once per call:
         moving ~80 parameter scalars for each batch cost 0.4 of 2.2 s per 16384 designs."""
         return p if self._replicated is None else jax.device_put(p, self._replicated)
+
+    def placed(self, a: np.ndarray, n: int):
+        """A batched argument of ``n`` rows placed as a split call's own outputs are, so a
+        call fed the previous call's output does not compile a second time."""
+        if self._split is None or n % self.devices:
+            return jnp.asarray(a)
+        return jax.device_put(a, self._rows)
 
 
 def cache_size() -> int:
@@ -146,7 +154,7 @@ class CompiledBatch:
         self._fn = _Mapped(evaluate_one, (0, None, 0))
         self.batch_size: int | None = None
         self._aux = None
-        self._paths = None
+        self._paths = None  # the continuation step, compiled on the first ambiguous row
         self._tangent = None
         self._select = None
         # input values at the nominal design (the start of a continuation path)
@@ -197,11 +205,12 @@ class CompiledBatch:
             pieces.append(out)
         return _concat(pieces)
 
-    def _follow(self):
-        """jit(vmap) of :func:`~jaxvib.evaluate.tracking.follow` from the nominal design."""
+    def _follow_step(self):
+        """jit(vmap) of :func:`~jaxvib.evaluate.tracking.follow_step` from the nominal
+        design: (inputs, previous columns, t, p) -> (columns, index, mac, margin)."""
         if self._paths is None:
 
-            def one(xi, p):
+            def one(xi, ref, t, p):
                 def solve(design):
                     m, _, modes = assemble_and_solve(
                         self.model, apply_inputs(self.inputs, design, p),
@@ -209,10 +218,29 @@ class CompiledBatch:
                     )  # fmt: skip
                     return modes.shapes, m
 
-                return follow(self.rule, solve, self.x_nominal, xi)
+                return follow_step(self.rule, solve, self.x_nominal, xi, ref, t)
 
-            self._paths = _Mapped(one, (0, None))
+            self._paths = _Mapped(one, (0, 0, None, None))
         return self._paths
+
+    def _follow_paths(self, x: Mapping, p) -> tuple:
+        """(index, mac, margin) of continuation paths to the designs ``x``: in pieces of
+        PATH_BATCH, each step's columns feeding the next on the device; every piece's steps
+        are dispatched before the first result is fetched."""
+        fn = self._follow_step()
+        p = fn.shared(p)
+        start = path_start(self.rule)
+        n = len(next(iter(x.values())))
+        pending = []
+        for lo in range(0, n, PATH_BATCH):
+            size = min(PATH_BATCH, n - lo)
+            piece = _padded({k: v[lo : lo + size] for k, v in x.items()}, PATH_BATCH)
+            ref = fn.placed(np.broadcast_to(start, (PATH_BATCH, *start.shape)), PATH_BATCH)
+            for t in path_times():
+                ref, index, mac, margin = fn(piece, ref, np.float64(t), p)
+            pending.append(((index, mac, margin), size))
+        pieces = [_trim(jax.device_get(out), size) for out, size in pending]
+        return tuple(np.concatenate(parts) for parts in zip(*pieces, strict=True))
 
     def __call__(self, x: Mapping, p: Mapping, *, batch_size: int | None = None) -> dict:
         missing = [n for n in self.names if n not in x]
@@ -266,7 +294,7 @@ class CompiledBatch:
         forcing the same index computes the same values bit for bit."""
 
         def follow_paths(xb):
-            return self._run(self._follow(), xb, pj, PATH_BATCH)
+            return self._follow_paths(xb, pj)
 
         sub = {k: v[unsure] for k, v in x.items()}
         raw = dict(raw)

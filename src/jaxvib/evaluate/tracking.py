@@ -73,39 +73,43 @@ def pick_rows(rule: MlrfRule, scores: np.ndarray, members: np.ndarray):
     return index, mac, margin
 
 
-def follow(rule: MlrfRule, solve, x_nominal: Mapping, x: Mapping):
-    """(index, mac, margin) of ONE path by continuation; pure JAX (jit- and vmap-able).
-
-    Steps the inputs from ``x_nominal`` to ``x`` at t = 1/steps .. 1 (each step's design
-    x_nominal + t (x - x_nominal)); ``solve(design) -> (shapes, M)`` solves one design. At
-    each step the target cluster's subspace is the step's ``size`` modes with the largest
-    summed MAC against the previous step's (the nominal reference cluster at the first);
-    mac and margin are those of the last step. The step products are
-    :func:`jaxvib.mlrf.fixed_order_matmul`, so a path's result does not depend on the batch
-    or the executor. One compiled scan instead of solving every step's design, moving its
-    shapes and mass matrix to the host and scoring there (x1.9 less time per path, and no
-    (paths x steps x n x n) arrays in memory).
-    """
+def path_start(rule: MlrfRule) -> np.ndarray:
+    """The nominal reference columns of the target's cluster (n_dof, size): where every
+    continuation path starts."""
     members = np.asarray(rule.clusters) == rule.clusters[rule.target]
-    ref0 = jnp.asarray(np.asarray(rule.reference)[:, members])
-    size = ref0.shape[1]
-    t = jnp.asarray(np.arange(1, CONTINUATION_STEPS + 1) / CONTINUATION_STEPS)
+    return np.asarray(rule.reference)[:, members]
 
-    def step(ref, ti):
-        design = {n: x_nominal[n] + ti * (x[n] - x_nominal[n]) for n in x}
-        shapes, m = solve(design)
-        n = shapes.shape[1]
-        mref = fixed_order_matmul(m, ref)  # (n_dof, size)
-        den = jnp.sum(ref * mref, axis=0)
-        score = jnp.sum(fixed_order_matmul(mref.T, shapes) ** 2 / den[:, None], axis=0)
-        chosen = jnp.sort(jax.lax.top_k(score, size)[1])
-        inside = jnp.zeros(n, dtype=bool).at[chosen].set(True)
-        top = score[chosen]
-        rest = jnp.max(jnp.where(inside, -jnp.inf, score)) if size < n else 0.0
-        return shapes[:, chosen], (chosen[rule.rank], jnp.mean(top), jnp.min(top) - rest)
 
-    _, (index, mac, margin) = jax.lax.scan(step, ref0, t)
-    return index[-1].astype(jnp.int32), mac[-1], margin[-1]
+def path_times() -> np.ndarray:
+    """The continuation's steps t = 1/steps .. 1 (x_nominal + t (x - x_nominal))."""
+    return np.arange(1, CONTINUATION_STEPS + 1) / CONTINUATION_STEPS
+
+
+def follow_step(rule: MlrfRule, solve, x_nominal: Mapping, x: Mapping, ref, t):
+    """One continuation step of ONE path; pure JAX (jit- and vmap-able).
+
+    Solves the design x_nominal + t (x - x_nominal) (``solve(design) -> (shapes, M)``) and
+    gives the target cluster's subspace there: the ``size`` modes with the largest summed MAC
+    against ``ref`` (the previous step's columns, :func:`path_start` at the first). Returns
+    (those columns, the target's index among them, their mean MAC, the margin to the best
+    mode outside); a path's result is that of its last step (t = 1). The products are
+    :func:`jaxvib.mlrf.fixed_order_matmul`, so a path does not depend on the batch or the
+    executor. One compiled step, called once per t with the columns kept on the device:
+    it compiles in half the time of a scan over the steps (1.0 against 2.2 s) and replaces
+    moving every step's shapes and mass matrix to the host to score them there.
+    """
+    design = {n: x_nominal[n] + t * (x[n] - x_nominal[n]) for n in x}
+    shapes, m = solve(design)
+    n, size = shapes.shape[1], ref.shape[1]
+    mref = fixed_order_matmul(m, ref)  # (n_dof, size)
+    den = jnp.sum(ref * mref, axis=0)
+    score = jnp.sum(fixed_order_matmul(mref.T, shapes) ** 2 / den[:, None], axis=0)
+    chosen = jnp.sort(jax.lax.top_k(score, size)[1])
+    inside = jnp.zeros(n, dtype=bool).at[chosen].set(True)
+    top = score[chosen]
+    rest = jnp.max(jnp.where(inside, -jnp.inf, score)) if size < n else 0.0
+    index = chosen[rule.rank].astype(jnp.int32)
+    return shapes[:, chosen], index, jnp.mean(top), jnp.min(top) - rest
 
 
 def resolve(rule: MlrfRule, scores: np.ndarray, follow_paths, x, injective=None):
@@ -113,8 +117,9 @@ def resolve(rule: MlrfRule, scores: np.ndarray, follow_paths, x, injective=None)
 
     ``scores`` (k, r, n) from the compiled evaluator and ``injective`` (k,) its
     ``track_injective`` (None: run the assignment on every sample);
-    ``follow_paths(xb) -> (index, mac, margin)`` runs :func:`follow` from the nominal design
-    to each of a batch of input designs; ``x`` the inputs at the k samples.
+    ``follow_paths(xb) -> (index, mac, margin)`` follows the paths (:func:`follow_step` at
+    each of :func:`path_times`) from the nominal design to each of a batch of input designs;
+    ``x`` the inputs at the k samples.
     """
     k = scores.shape[0]
     injective = np.zeros(k, dtype=bool) if injective is None else injective
