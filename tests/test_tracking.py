@@ -169,7 +169,6 @@ def test_batched_host_tracking_equals_the_per_sample_form():
         )
 
 
-
 def _reference_continuation(assemble, rule, inputs, nominal, x_nominal, x):
     """One path stepped on the host: scipy's generalized eigh at each step, numpy scores;
     (index, mac, margin, bound) with bound the eigenvector round-off the MACs can carry,
@@ -202,9 +201,9 @@ def _reference_continuation(assemble, rule, inputs, nominal, x_nominal, x):
 
 @pytest.mark.slow
 def test_compiled_continuation_matches_a_host_reference(model):
-    """the compiled continuation (``follow_step`` per t, split over devices) picks the same mode as a
-    host stepping with scipy's eigh on paths to 24 designs of the default study (the path is
-    defined for any design; about 14 % need it); its MAC and margin agree within the
+    """The compiled continuation (``follow_step`` per t, split over devices) picks the same
+    mode as a host stepping with scipy's eigh on paths to 24 designs of the default study (a
+    path is defined for any design; about 14 % need it); its MAC and margin agree within the
     eigenvector round-off bound (MACs among the 13 modes below 2.6 Hz carry ~1e-11)."""
     study = default_study().replace(n_samples=512, chunk_size=512, gradients=False)
     ev = BatchEvaluator(study)

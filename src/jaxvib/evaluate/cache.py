@@ -14,8 +14,8 @@ from collections.abc import Mapping
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from jaxvib.evaluate.devices import Mapped
 from jaxvib.evaluate.one import apply_inputs, make_evaluator
 from jaxvib.evaluate.tracking import follow_step, path_start, path_times, resolve
 from jaxvib.mlrf import MlrfRule, bind, parse_rule, select_mode
@@ -78,57 +78,6 @@ def compiled_batch(
     return _CACHE[key]
 
 
-class _Mapped:
-    """``jit(vmap(one))`` over a batch, split over this process's devices where it can be.
-
-    With several local devices (one CPU device per core, see :mod:`jaxvib`) a batch whose
-    length they divide runs as a ``shard_map``: each device evaluates its slice, so one call
-    keeps every core busy. Rows do not depend on the batch they are evaluated in (the
-    chunk-size and executor tests hold it), so splitting changes no bit.
-    """
-
-    def __init__(self, one, in_axes):
-        self._plain = jax.jit(jax.vmap(one, in_axes=in_axes))
-        devices = jax.local_devices()
-        self.devices = len(devices)
-        self._split = self._replicated = self._rows = None
-        if self.devices > 1:
-            mesh = Mesh(np.asarray(devices), ("d",))
-            self._replicated = NamedSharding(mesh, PartitionSpec())
-            self._rows = NamedSharding(mesh, PartitionSpec("d"))
-            specs = tuple(PartitionSpec() if a is None else PartitionSpec("d") for a in in_axes)
-            self._split = jax.jit(
-                jax.shard_map(
-                    jax.vmap(one, in_axes=in_axes),
-                    mesh=mesh,
-                    in_specs=specs,
-                    out_specs=PartitionSpec("d"),
-                    check_vma=False,  # each device's slice is independent: nothing to check
-                )
-            )
-
-    def __call__(self, *args):
-        n = len(jax.tree_util.tree_leaves(args[0])[0])
-        if self._split is not None and n % self.devices == 0:
-            return self._split(*args)
-        return self._plain(*args)
-
-    def _cache_size(self) -> int:
-        return self._plain._cache_size() + (self._split._cache_size() if self._split else 0)
-
-    def shared(self, p):
-        """``p`` (an unbatched argument) placed on every device once, not once per call:
-        moving ~80 parameter scalars for each batch cost 0.4 of 2.2 s per 16384 designs."""
-        return p if self._replicated is None else jax.device_put(p, self._replicated)
-
-    def placed(self, a: np.ndarray, n: int):
-        """A batched argument of ``n`` rows placed as a split call's own outputs are, so a
-        call fed the previous call's output does not compile a second time."""
-        if self._split is None or n % self.devices:
-            return jnp.asarray(a)
-        return jax.device_put(a, self._rows)
-
-
 def cache_size() -> int:
     """How many compiled evaluators this process holds (tests assert it does not grow)."""
     return len(_CACHE)
@@ -151,7 +100,7 @@ class CompiledBatch:
             gradients=gradients,
             details=details,
         )
-        self._fn = _Mapped(evaluate_one, (0, None, 0))
+        self._fn = Mapped(evaluate_one, (0, None, 0))
         self.batch_size: int | None = None
         self._aux = None
         self._paths = None  # the continuation step, compiled on the first ambiguous row
@@ -177,7 +126,7 @@ class CompiledBatch:
                 )
                 return modes.shapes, m
 
-            self._aux = _Mapped(one, (0, None))
+            self._aux = Mapped(one, (0, None))
         return self._aux
 
     def _run(self, fn, x, p, batch, extra=None):
@@ -220,7 +169,7 @@ class CompiledBatch:
 
                 return follow_step(self.rule, solve, self.x_nominal, xi, ref, t)
 
-            self._paths = _Mapped(one, (0, 0, None, None))
+            self._paths = Mapped(one, (0, 0, None, None))
         return self._paths
 
     def _follow_paths(self, x: Mapping, p) -> tuple:
@@ -300,9 +249,7 @@ class CompiledBatch:
         raw = dict(raw)
         scores = np.asarray(raw.pop("track_scores"))  # the AMBIGUOUS rows' only (_run)
         injective = np.asarray(raw.pop("track_injective"), dtype=bool)[unsure]
-        index, mac_u, margin_u, resolved = resolve(
-            self.rule, scores, follow_paths, sub, injective
-        )
+        index, mac_u, margin_u, resolved = resolve(self.rule, scores, follow_paths, sub, injective)
         raw = jax.tree_util.tree_map(lambda a: np.asarray(a).copy(), raw)
         status = np.asarray(raw["status"], dtype=np.int8).copy()
         # the compiled pass flags AMBIGUOUS only where the solve is fine and stable at its

@@ -1,0 +1,60 @@
+"""Compiled batch functions split over this process's devices (one CPU device per core,
+see :mod:`jaxvib`): ``Mapped(one, in_axes)``."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+
+class Mapped:
+    """``jit(vmap(one))`` over a batch, split over this process's devices where it can be.
+
+    With several local devices (one CPU device per core, see :mod:`jaxvib`) a batch whose
+    length they divide runs as a ``shard_map``: each device evaluates its slice, so one call
+    keeps every core busy. Rows do not depend on the batch they are evaluated in (the
+    chunk-size and executor tests hold it), so splitting changes no bit.
+    """
+
+    def __init__(self, one, in_axes):
+        self._plain = jax.jit(jax.vmap(one, in_axes=in_axes))
+        devices = jax.local_devices()
+        self.devices = len(devices)
+        self._split = self._replicated = self._rows = None
+        if self.devices > 1:
+            mesh = Mesh(np.asarray(devices), ("d",))
+            self._replicated = NamedSharding(mesh, PartitionSpec())
+            self._rows = NamedSharding(mesh, PartitionSpec("d"))
+            specs = tuple(PartitionSpec() if a is None else PartitionSpec("d") for a in in_axes)
+            self._split = jax.jit(
+                jax.shard_map(
+                    jax.vmap(one, in_axes=in_axes),
+                    mesh=mesh,
+                    in_specs=specs,
+                    out_specs=PartitionSpec("d"),
+                    check_vma=False,  # each device's slice is independent: nothing to check
+                )
+            )
+
+    def __call__(self, *args):
+        n = len(jax.tree_util.tree_leaves(args[0])[0])
+        if self._split is not None and n % self.devices == 0:
+            return self._split(*args)
+        return self._plain(*args)
+
+    def _cache_size(self) -> int:
+        return self._plain._cache_size() + (self._split._cache_size() if self._split else 0)
+
+    def shared(self, p):
+        """``p`` (an unbatched argument) placed on every device once, not once per call:
+        moving ~80 parameter scalars for each batch cost 0.4 of 2.2 s per 16384 designs."""
+        return p if self._replicated is None else jax.device_put(p, self._replicated)
+
+    def placed(self, a: np.ndarray, n: int):
+        """A batched argument of ``n`` rows placed as a split call's own outputs are, so a
+        call fed the previous call's output does not compile a second time."""
+        if self._split is None or n % self.devices:
+            return jnp.asarray(a)
+        return jax.device_put(a, self._rows)
