@@ -50,8 +50,17 @@ class BatchEvaluator:
         return self._compiled.compilations
 
     def __call__(self, inputs: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return self.finish(self.submit(inputs))
+
+    def submit(self, inputs: Mapping[str, np.ndarray]):
+        """Start evaluating ``inputs`` and return a handle for :meth:`finish` at once (the
+        compiled pass runs meanwhile)."""
         missing = [n for n in self.names if n not in inputs]
         if missing:
             raise ValueError(f"inputs lack the varied parameters {missing}")
         x = {n: np.asarray(inputs[n], dtype=np.float64) for n in self.names}
-        return self._compiled(x, self.study.parameters, batch_size=self.batch)
+        return self._compiled.submit(x, self.study.parameters, batch_size=self.batch)
+
+    def finish(self, handle) -> dict[str, np.ndarray]:
+        """The outputs of a :meth:`submit` (as :meth:`__call__` returns them)."""
+        return self._compiled.finish(handle)

@@ -130,10 +130,13 @@ class CompiledBatch:
         return self._aux
 
     def _run(self, fn, x, p, batch, extra=None):
-        """``fn`` over ``x`` in padded pieces of ``batch``; every piece is dispatched before
-        the first is fetched, so the devices never wait for the host between pieces. Only
-        the AMBIGUOUS rows keep their ``track_scores`` (the rest never read them: 2.9 kB a
-        design)."""
+        """``fn`` over ``x`` in padded pieces of ``batch`` (:meth:`_dispatch`, then
+        :meth:`_collect`)."""
+        return _collect(self._dispatch(fn, x, p, batch, extra))
+
+    def _dispatch(self, fn, x, p, batch, extra=None) -> list:
+        """Start ``fn`` on every padded piece of ``x`` (JAX dispatches asynchronously, so the
+        devices never wait for the host between pieces); :func:`_collect` fetches them."""
         n = len(next(iter(x.values()))) if x else 1
         if not x:
             x = {}
@@ -146,13 +149,7 @@ class CompiledBatch:
             if extra is not None:
                 args += (_padded({"f": extra[lo : lo + size]}, batch)["f"],)
             pending.append((fn(*args), size))
-        pieces = []
-        for out, size in pending:
-            out = _trim(jax.device_get(out), size)
-            if isinstance(out, dict) and "track_scores" in out:
-                out["track_scores"] = out["track_scores"][out["status"] == Status.AMBIGUOUS]
-            pieces.append(out)
-        return _concat(pieces)
+        return pending
 
     def _follow_step(self):
         """jit(vmap) of :func:`~jaxvib.evaluate.tracking.follow_step` from the nominal
@@ -192,6 +189,12 @@ class CompiledBatch:
         return tuple(np.concatenate(parts) for parts in zip(*pieces, strict=True))
 
     def __call__(self, x: Mapping, p: Mapping, *, batch_size: int | None = None) -> dict:
+        return self.finish(self.submit(x, p, batch_size=batch_size))
+
+    def submit(self, x: Mapping, p: Mapping, *, batch_size: int | None = None) -> tuple:
+        """Start the compiled pass over ``x`` and return at once; :meth:`finish` completes it
+        (tracking, labels). Between the two the host may finish the previous batch while the
+        devices compute this one: the in-process executor overlaps chunks so."""
         missing = [n for n in self.names if n not in x]
         if missing:
             raise ValueError(f"inputs lack the varied parameters {missing}")
@@ -201,7 +204,12 @@ class CompiledBatch:
         batch = int(batch or min(MAX_BATCH, 1 << max(n - 1, 0).bit_length()))
         pj = {k: jnp.asarray(float(v), dtype=jnp.float64) for k, v in p.items()}
         force = np.full(n, -1, dtype=np.int32)
-        raw = self._run(self._fn, x, pj, batch, force)
+        return x, pj, batch, self._dispatch(self._fn, x, pj, batch, force)
+
+    def finish(self, submitted: tuple) -> dict:
+        """The outputs of a :meth:`submit`: see :class:`~jaxvib.evaluate.BatchEvaluator`."""
+        x, pj, batch, pending = submitted
+        raw = _collect(pending)
         status = np.asarray(raw["status"], dtype=np.int8).copy()
         mac = np.asarray(raw["mlrf_mac"], dtype=np.float64).copy()
         margin = np.asarray(raw["mlrf_mac_margin"], dtype=np.float64).copy()
@@ -335,6 +343,18 @@ class CompiledBatch:
                 text = label_from_top(self.model, c // n_dof, c % n_dof, 0.0, 1.0)
             labels[code == c] = text
         return labels
+
+
+def _collect(pending: list) -> dict:
+    """Fetch dispatched pieces, trim their padding and join them; only the AMBIGUOUS rows
+    keep their ``track_scores`` (the rest never read them: 2.9 kB a design)."""
+    pieces = []
+    for out, size in pending:
+        out = _trim(jax.device_get(out), size)
+        if isinstance(out, dict) and "track_scores" in out:
+            out["track_scores"] = out["track_scores"][out["status"] == Status.AMBIGUOUS]
+        pieces.append(out)
+    return _concat(pieces)
 
 
 def _padded(x: dict, size: int) -> dict:

@@ -42,8 +42,22 @@ def sample(study, start: int, stop: int) -> dict:
 
 def compute_chunk(study, start: int, stop: int, evaluator):
     """(Arrow table, samples not ok) of the rows ``start..stop-1``."""
+    return finish_chunk(study, start_chunk(study, start, stop, evaluator), evaluator)
+
+
+def start_chunk(study, start: int, stop: int, evaluator):
+    """Sample rows ``start..stop-1`` and start their evaluation (see :func:`finish_chunk`):
+    an evaluator without ``submit`` evaluates here."""
     inputs = sample(study, start, stop)
-    outputs = evaluator(inputs)
+    if hasattr(evaluator, "submit"):
+        return start, inputs, evaluator.submit(inputs), True
+    return start, inputs, evaluator(inputs), False
+
+
+def finish_chunk(study, started, evaluator):
+    """(Arrow table, samples not ok) of a :func:`start_chunk`."""
+    start, inputs, handle, submitted = started
+    outputs = evaluator.finish(handle) if submitted else handle
     return rows_table(study, start, inputs, outputs), count_not_ok(outputs)
 
 

@@ -1,7 +1,9 @@
 """In-process executor: one compiled evaluator in this process, a writer thread for I/O.
 
 JAX runs only in the calling thread; the writer thread does pyarrow I/O only. Its queue holds
-at most one chunk, so memory is bounded by the chunk size, not by N.
+at most one chunk, and at most two chunks are being evaluated (the next one's compiled pass
+runs on the devices while the host finishes this one: tracking, labels, rows), so memory is
+bounded by the chunk size, not by N.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from jaxvib import store
-from jaxvib.executors.chunk import compute_chunk
+from jaxvib.executors.chunk import finish_chunk, start_chunk
 
 
 class _Writer(threading.Thread):
@@ -82,15 +84,22 @@ class InProcess:
         writer = _Writer(study, Path(out_dir))
         writer.start()
         try:
-            for chunk, start, stop in chunks:
-                t0 = time.perf_counter()
-                table, failed = compute_chunk(study, start, stop, self.evaluator)
-                record = {"chunk": chunk, "start": start, "stop": stop, "rows": stop - start}
-                record.update(failed=failed, skipped=False, pid=os.getpid())
-                record["seconds"] = time.perf_counter() - t0
-                writer.put((record, table))
-                del table
-                yield from writer.drain()
+            ahead = None  # (chunk, start, stop, t0, started): evaluating on the devices
+            for item in [*chunks, None]:
+                started = None
+                if item is not None:
+                    t0 = time.perf_counter()
+                    started = (*item, t0, start_chunk(study, item[1], item[2], self.evaluator))
+                if ahead is not None:
+                    chunk, start, stop, t0, work = ahead
+                    table, failed = finish_chunk(study, work, self.evaluator)
+                    record = {"chunk": chunk, "start": start, "stop": stop, "rows": stop - start}
+                    record.update(failed=failed, skipped=False, pid=os.getpid())
+                    record["seconds"] = time.perf_counter() - t0
+                    writer.put((record, table))
+                    del table, work
+                    yield from writer.drain()
+                ahead = started
         finally:
             writer.todo.put(None)
             writer.join()
