@@ -86,15 +86,7 @@ def run_study(
                 done[record["chunk"]] = record["rows"]
                 failed += record["failed"]
                 rows += record["rows"]
-                store.write_manifest(
-                    out_dir,
-                    study,
-                    done,
-                    n_chunks=len(prepared.plan),
-                    created=prepared.created,
-                    grown_from=prepared.grown_from,
-                    since=prepared.since,
-                )
+                prepared.record(study, done)
                 if progress is not None:
                     progress(record, rows, todo)
         finally:

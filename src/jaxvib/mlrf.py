@@ -243,8 +243,9 @@ def fixed_order_matmul(a, b, xp=jnp):
 
     In JAX the sum is a ``fori_loop`` of rank-one updates: written as one broadcast product
     and reduction, XLA fused the assembly of ``a`` (the mass matrix) into the reduction and
-    recomputed it for each of the n^3 products (42 us instead of 6 us per design at n = 23,
-    benchmarks/levers.py); a loop's operands are materialised once. Same order, same bits.
+    recomputed it for each of the n^3 products; a loop's operands are materialised once (the
+    selection stage of ``benchmarks/throughput.py``'s profile fell from 34.9 to 13.8-17.2 us
+    per design). Same order, same bits.
     """
     if xp is not jnp:
         return xp.sum(a[..., :, :, None] * b[..., None, :, :], axis=-2)

@@ -94,9 +94,9 @@ def follow_step(rule: MlrfRule, solve, x_nominal: Mapping, x: Mapping, ref, t):
     (those columns, the target's index among them, their mean MAC, the margin to the best
     mode outside); a path's result is that of its last step (t = 1). The products are
     :func:`jaxvib.mlrf.fixed_order_matmul`, so a path does not depend on the batch or the
-    executor. One compiled step, called once per t with the columns kept on the device:
-    it compiles in half the time of a scan over the steps (1.0 against 2.2 s) and replaces
-    moving every step's shapes and mass matrix to the host to score them there.
+    executor. One compiled step, called once per t with the columns kept on the device: it
+    compiled in 1.8 s where a scan over the steps took 2.8 s, and no step's shapes or mass
+    matrix go to the host.
     """
     design = {n: x_nominal[n] + t * (x[n] - x_nominal[n]) for n in x}
     shapes, m = solve(design)

@@ -46,18 +46,16 @@ def compute_chunk(study, start: int, stop: int, evaluator):
 
 
 def start_chunk(study, start: int, stop: int, evaluator):
-    """Sample rows ``start..stop-1`` and start their evaluation (see :func:`finish_chunk`):
-    an evaluator without ``submit`` evaluates here."""
+    """Sample rows ``start..stop-1`` and start their evaluation on the devices (a
+    :class:`~jaxvib.evaluate.BatchEvaluator`'s ``submit``); :func:`finish_chunk` ends it."""
     inputs = sample(study, start, stop)
-    if hasattr(evaluator, "submit"):
-        return start, inputs, evaluator.submit(inputs), True
-    return start, inputs, evaluator(inputs), False
+    return start, inputs, evaluator.submit(inputs)
 
 
 def finish_chunk(study, started, evaluator):
     """(Arrow table, samples not ok) of a :func:`start_chunk`."""
-    start, inputs, handle, submitted = started
-    outputs = evaluator.finish(handle) if submitted else handle
+    start, inputs, handle = started
+    outputs = evaluator.finish(handle)
     return rows_table(study, start, inputs, outputs), count_not_ok(outputs)
 
 

@@ -37,6 +37,18 @@ class Prepared:
         """When this run took the directory's lock."""
         return self.lock.since if self.lock is not None else None
 
+    def record(self, study, done: dict[int, int]) -> Path:
+        """Write the run's manifest with ``done`` (chunk -> rows) as its chunks done."""
+        return write_manifest(
+            self.out_dir,
+            study,
+            done,
+            n_chunks=len(self.plan),
+            created=self.created,
+            grown_from=self.grown_from,
+            since=self.since,
+        )
+
     def close(self) -> None:
         if self.lock is not None:
             self.lock.release()
@@ -194,15 +206,7 @@ def finalize(study, prepared: Prepared, alive: set[int] = frozenset()) -> dict:
         meta, rows = footer
         if meta.get("study_hash") in hashes and meta.get("stop") == str(hi) and rows == hi - lo:
             done[chunk] = rows
-    return write_manifest(
-        out_dir,
-        study,
-        done,
-        n_chunks=len(prepared.plan),
-        created=prepared.created,
-        grown_from=prepared.grown_from,
-        since=prepared.since,
-    )
+    return prepared.record(study, done)
 
 
 __all__ = ["Prepared", "RUN_DIR", "finalize", "open_run"]
