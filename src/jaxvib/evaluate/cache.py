@@ -202,7 +202,8 @@ class CompiledBatch:
         n = len(x[self.names[0]]) if self.names else 1
         batch = batch_size or self.batch_size
         batch = int(batch or min(MAX_BATCH, 1 << max(n - 1, 0).bit_length()))
-        pj = {k: jnp.asarray(float(v), dtype=jnp.float64) for k, v in p.items()}
+        # host float64 scalars: each call places them once (``Mapped.shared``), not twice
+        pj = {k: np.float64(v) for k, v in p.items()}
         force = np.full(n, -1, dtype=np.int32)
         return x, pj, batch, self._dispatch(self._fn, x, pj, batch, force)
 

@@ -48,9 +48,10 @@ class Mapped:
         return self._plain._cache_size() + (self._split._cache_size() if self._split else 0)
 
     def shared(self, p):
-        """``p`` (an unbatched argument) placed on every device once, not once per call:
-        moving ~80 parameter scalars for each batch cost 0.4 of 2.2 s per 16384 designs."""
-        return p if self._replicated is None else jax.device_put(p, self._replicated)
+        """``p`` (an unbatched argument) placed on every device once per call, not once per
+        piece: moving ~80 parameter scalars for each piece cost 0.4 of 2.2 s per 16384
+        designs (cProfile of the batch evaluator)."""
+        return jax.device_put(p, self._replicated)  # one device: its default placement
 
     def placed(self, a: np.ndarray, n: int):
         """A batched argument of ``n`` rows placed as a split call's own outputs are, so a
