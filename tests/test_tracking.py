@@ -213,7 +213,6 @@ def test_compiled_continuation_matches_a_host_reference(model):
     paths = {k: v[:24] for k, v in x.items()}
     index, mac, margin = fn._follow_paths(paths, p)
     assemble = jax.jit(lambda full: mass_stiffness(fn.model, full, formulation=fn.formulation))
-    checked = 0
     for s in range(24):
         one = {k: float(v[s]) for k, v in paths.items()}
         i, a, b, bound = _reference_continuation(
@@ -221,5 +220,3 @@ def test_compiled_continuation_matches_a_host_reference(model):
         )
         assert int(index[s]) == i, (s, one)
         assert abs(mac[s] - a) <= bound and abs(margin[s] - b) <= 2 * bound, (s, bound)
-        checked += 1
-    assert checked == 24
