@@ -10,7 +10,11 @@ from enum import IntEnum
 
 
 class Status(IntEnum):
-    """Why a design's MLRF is (or is not) a usable number. Only ``OK`` rows enter statistics."""
+    """Why a design's MLRF is (or is not) a usable number.
+
+    Statistics use ``OK`` and ``MIXED`` rows by default (:func:`usable`): a ``MIXED`` row's
+    number is the rule's choice, only its dominance is weak, and dropping those rows would bias
+    every statistic towards the designs where one mode dominates."""
 
     OK = 0
     SOLVE_FAILED = 1  # the eigenproblem gave a non-finite eigenvalue
@@ -21,6 +25,9 @@ class Status(IntEnum):
     # selected eigenvalue not resolved above zero (<= tol * largest) or not finite
     UNSTABLE = 4
     AMBIGUOUS = 5  # a tracked (mac) mode whose match is below jaxvib.mlrf's stated threshold
+    # no mode dominates the rule's measure (the chosen mode's fraction is below the rule's
+    # dominance threshold): the number is that of the largest contributor, flagged
+    MIXED = 6
 
     @property
     def label(self) -> str:
@@ -29,3 +36,18 @@ class Status(IntEnum):
 
 
 STATUS_NAMES: dict[int, str] = {int(s): s.label for s in Status}
+
+
+USABLE = (Status.OK, Status.MIXED)
+
+
+def usable(status, *, keep_mixed: bool = True):
+    """Bool mask of the rows whose MLRF enters statistics: ``ok``, and ``mixed`` unless
+    ``keep_mixed`` is False. ``status`` holds Status codes (ints) or their stored names."""
+    import numpy as np
+
+    status = np.asarray(status)
+    wanted = USABLE if keep_mixed else (Status.OK,)
+    if status.dtype.kind in "OUS":
+        return np.isin(status.astype(str), [s.label for s in wanted])
+    return np.isin(status, [int(s) for s in wanted])
