@@ -87,7 +87,9 @@ def test_rows_round_trip_and_read_parquet_ignores_side_files(study, filled):
     np.testing.assert_array_equal(df["K_S"], np.arange(250) * 10.0)
     assert df["f3_hz"].iloc[17] == 17 + 3.0
     assert str(df["status"].iloc[0]) == "mass_not_pd" and str(df["status"].iloc[1]) == "ok"
-    assert df["mlrf_mode"].iloc[0] == -1 and np.isnan(df["mlrf_hz"].iloc[0])
+    # mode numbers are stored 1-based, as every table prints them; no mode is a null
+    assert pd.isna(df["mlrf_mode"].iloc[0]) and np.isnan(df["mlrf_hz"].iloc[0])
+    assert df["mlrf_mode"].iloc[1] == 16
     assert str(df["mlrf_label"].iloc[1]) == "tyre MR hop"
     assert pq.read_schema(filled / "part-000000.parquet").field("mlrf_label").type.value_type == (
         "string"

@@ -12,6 +12,17 @@ name of one of the model's presets (``model.presets``; :attr:`MlrfRule.name` kee
 ``share:TARGETS>=X``
     the lowest mode whose kinetic-energy share in TARGETS is at least X (0 < X <= 1). TARGETS
     is a comma list of the model's bodies, DOF names or body groups (``model.groups``).
+``compliance:DOF`` (or ``compliance:DOF>X``)
+    the mode that carries the largest part of the static compliance of DOF: for M-normalised
+    modes x_j, (K^-1)_dd = sum_j x_j[d]^2 / lambda_j, and mode j's fraction is
+    x_j[d]^2 / lambda_j / (K^-1)_dd (modes within ``modal.CLUSTER_RTOL`` of each other are one
+    eigenvalue: their contributions are summed, because inside a repeated eigenvalue single
+    eigenvectors are arbitrary). A static generalised force on DOF d stores the strain energy
+    F^2 (K^-1)_dd / 2, and this is the mode that stores most of it: the resonance a load on d
+    excites most. The row is MIXED unless the chosen fraction exceeds X (default
+    ``DOMINANCE_MIN`` = 1/2): above one half the largest contributor is unique and stays the
+    largest along any path on which it stays above one half, so the MLRF is continuous there.
+    Confidence: ``mlrf_dominance`` (the fraction) and the runner-up's frequency and fraction.
 ``mac:RULE``
     at the nominal design pick a mode by RULE, then follow it into every other design by the
     mass-weighted modal assurance criterion (MAC). The nominal modes are grouped into clusters
@@ -45,12 +56,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxvib.modal import Modes, assemble_and_solve
-from jaxvib.models import DEFAULT_MODEL, Model, get_model
+from jaxvib.modal import CLUSTER_RTOL, Modes, assemble_and_solve
+from jaxvib.models import Model
 
-_DEFAULT = get_model(DEFAULT_MODEL)
-# The default model's default preset, resolved (kept for callers that want the text).
-DEFAULT_RULE = _DEFAULT.presets[_DEFAULT.default_preset].rule
+# A compliance rule's choice is MIXED unless it holds more than this fraction: the majority is
+# the one level at which the largest contributor is unique and cannot change along a path
+# without passing through a mixed design (README, "Which mode is the MLRF").
+DOMINANCE_MIN = 0.5
 # A tracked mode is AMBIGUOUS when its (summed) MAC is below TRACK_MAC_MIN or beats the
 # runner-up by less than TRACK_MARGIN_MIN, after the continuation fallback.
 TRACK_MAC_MIN = 0.5
@@ -75,8 +87,8 @@ class MlrfRule:
     """
 
     text: str
-    kind: str  # "lowest" | "mode" | "share" | "mac"
-    mode: int = 0  # 0-based index for "mode"
+    kind: str  # "lowest" | "mode" | "share" | "compliance" | "mac"
+    mode: int = 0  # 0-based index for "mode"; the DOF index for "compliance"
     body_mask: tuple[float, ...] = ()  # per body, 1.0 if targeted ("share")
     dof_mask: tuple[float, ...] = ()  # per DOF, 1.0 if targeted ("share")
     threshold: float = 0.5
@@ -160,6 +172,8 @@ def parse_rule(text: str, model: Model) -> MlrfRule:
             dof_mask=tuple(float(d in dofs) for d in model.dof_names) if dofs else (),
             threshold=threshold,
         )
+    if head == "compliance":
+        return _parse_compliance(text, rest, model)
     if head == "mac":
         base = parse_rule(rest, model)
         if base.kind == "mac":
@@ -167,8 +181,29 @@ def parse_rule(text: str, model: Model) -> MlrfRule:
         return MlrfRule(f"mac:{base.text}", "mac", base=base)
     presets = f" or a preset ({', '.join(model.presets)})" if model.presets else ""
     raise RuleError(
-        f"unknown MLRF rule {text!r}; expected lowest, mode:N, share:TARGETS>=X, mac:RULE" + presets
+        f"unknown MLRF rule {text!r}; expected lowest, mode:N, share:TARGETS>=X, "
+        "compliance:DOF[>X], mac:RULE" + presets
     )
+
+
+def _parse_compliance(text: str, rest: str, model: Model) -> MlrfRule:
+    dof, sep, value = rest.partition(">")
+    dof = dof.strip()
+    if dof not in model.dof_names:
+        raise RuleError(
+            f"rule {text!r}: compliance:DOF needs one of the model's DOFs "
+            f"({', '.join(model.dof_names)}); got {dof!r}"
+        )
+    threshold = DOMINANCE_MIN
+    if sep:
+        try:
+            threshold = float(value)
+        except ValueError:
+            raise RuleError(f"rule {text!r}: threshold must be a number; got {value!r}") from None
+        if not 0.0 <= threshold < 1.0:
+            raise RuleError(f"rule {text!r}: threshold must be in [0, 1); got {threshold}")
+    canonical = f"compliance:{dof}" + (f">{threshold:g}" if threshold != DOMINANCE_MIN else "")
+    return MlrfRule(canonical, "compliance", mode=model.dof_names.index(dof), threshold=threshold)
 
 
 def _renamed(rule: MlrfRule, name: str) -> MlrfRule:
@@ -185,6 +220,10 @@ class Selection(NamedTuple):
     of a ``mac`` rule ((1, 1) zeros otherwise); ``injective`` whether the per-mode best
     clusters form a feasible assignment (then it is the optimal one); ``ambiguous`` whether the
     match is below the thresholds (the evaluator gives such samples status AMBIGUOUS).
+    ``dominance`` the chosen mode's fraction of a ``compliance`` rule's measure, ``runner_up``
+    the largest other contributor (int32, -1 for other rules) and ``runner_share`` its
+    fraction (NaN for other rules); ``mixed`` whether the fraction is at or below the rule's
+    threshold (the evaluator gives such samples status MIXED).
     """
 
     index: jnp.ndarray
@@ -194,13 +233,50 @@ class Selection(NamedTuple):
     scores: jnp.ndarray
     injective: jnp.ndarray
     ambiguous: jnp.ndarray
+    dominance: jnp.ndarray
+    runner_up: jnp.ndarray
+    runner_share: jnp.ndarray
+    mixed: jnp.ndarray
 
 
-def _plain(index, found) -> Selection:
+def _selection(index, found, **fields) -> Selection:
     nan = jnp.float64(jnp.nan)
-    return Selection(
-        jnp.asarray(index, jnp.int32), found, nan, nan, jnp.zeros((1, 1)), jnp.bool_(True),
-        jnp.bool_(False),
+    base = {
+        "mac": nan, "margin": nan, "scores": jnp.zeros((1, 1)), "injective": jnp.bool_(True),
+        "ambiguous": jnp.bool_(False), "dominance": nan, "runner_up": jnp.int32(-1),
+        "runner_share": nan, "mixed": jnp.bool_(False),
+    }  # fmt: skip
+    base.update(fields)
+    return Selection(jnp.asarray(index, jnp.int32), found, **base)
+
+
+def compliance_fractions(eigenvalues, shapes_row, frequencies):
+    """Each mode's fraction of the static compliance of one DOF, repeated eigenvalues summed.
+
+    ``shapes_row`` (n,) holds the DOF's entry of every M-normalised mode. Contributions
+    x_j[d]^2 / lambda_j of modes closer than ``CLUSTER_RTOL`` in frequency are added, and
+    every member of such a cluster carries the cluster's sum, so the fraction does not depend
+    on the basis the eigensolver picked inside a repeated eigenvalue. Pure, jittable.
+    """
+    contribution = shapes_row**2 / jnp.abs(eigenvalues)
+    f = jnp.abs(frequencies)
+    same = jnp.abs(f[:, None] - f[None, :]) <= CLUSTER_RTOL * f[None, :]
+    summed = jnp.sum(jnp.where(same, contribution[:, None], 0.0), axis=0)
+    return summed / jnp.sum(contribution), same
+
+
+def _select_compliance(rule: MlrfRule, modes: Modes) -> Selection:
+    fraction, same = compliance_fractions(
+        modes.eigenvalues, modes.shapes[rule.mode], modes.frequencies_hz
+    )
+    index = jnp.argmax(fraction)  # the lowest member of the dominant cluster
+    others = jnp.where(same[:, index], -jnp.inf, fraction)
+    runner = jnp.argmax(others)
+    dominance = fraction[index]
+    return _selection(
+        index, modes.ok, dominance=dominance, runner_up=runner.astype(jnp.int32),
+        runner_share=jnp.where(jnp.isfinite(others[runner]), others[runner], 0.0),
+        mixed=~(dominance > rule.threshold),
     )  # fmt: skip
 
 
@@ -211,16 +287,18 @@ def select_mode(rule: MlrfRule, modes: Modes, m: jnp.ndarray) -> Selection:
     solve failed.
     """
     if rule.kind == "lowest":
-        return _plain(0, modes.ok)
+        return _selection(0, modes.ok)
     if rule.kind == "mode":
-        return _plain(rule.mode, modes.ok)
+        return _selection(rule.mode, modes.ok)
+    if rule.kind == "compliance":
+        return _select_compliance(rule, modes)
     if rule.kind == "share":
         if rule.body_mask:
             share = jnp.asarray(rule.body_mask) @ modes.body_shares
         else:
             share = jnp.asarray(rule.dof_mask) @ modes.dof_shares
         passing = share >= rule.threshold
-        return _plain(jnp.argmax(passing), jnp.any(passing) & modes.ok)
+        return _selection(jnp.argmax(passing), jnp.any(passing) & modes.ok)
     if rule.kind == "mac":
         if rule.reference is None:
             raise RuleError(f"rule {rule.text!r} is not bound to a nominal design; use bind()")
@@ -232,7 +310,10 @@ def select_mode(rule: MlrfRule, modes: Modes, m: jnp.ndarray) -> Selection:
         members = best == rule.clusters[rule.target]
         index, mac, margin = pick_in_cluster(rule, scores, members)
         ambiguous = ~injective | (mac < TRACK_MAC_MIN) | (margin < TRACK_MARGIN_MIN)
-        return Selection(index, modes.ok, mac, margin, scores, injective, ambiguous)
+        return _selection(
+            index, modes.ok, mac=mac, margin=margin, scores=scores, injective=injective,
+            ambiguous=ambiguous,
+        )  # fmt: skip
     raise RuleError(f"unknown rule kind {rule.kind!r}")
 
 

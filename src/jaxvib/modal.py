@@ -21,6 +21,13 @@ from jax.scipy.linalg import solve_triangular
 from jaxvib.assemble import mass_stiffness
 from jaxvib.models import Model
 
+# Two modes whose frequencies differ by less than this (relative) form a cluster whose
+# eigenvalues are treated as repeated: below it the eigenvalue's first-order expansion holds
+# only for relative steps < 1e-6, and LAPACK's eigenvectors inside the cluster rotate by up
+# to eps * lambda_max / (gap * lambda) (~1e-6 here at the 1e4 spread of this spectrum), so a
+# plain Rayleigh-quotient gradient would depend on the basis picked.
+CLUSTER_RTOL = 1e-6
+
 
 class NotPositiveDefiniteError(ValueError):
     """The mass matrix is not positive definite, so the eigenproblem has no physical meaning."""
@@ -115,14 +122,52 @@ def solve_modes(model: Model, p: Mapping, *, formulation: str) -> Modes:
     return assemble_and_solve(model, p, formulation=formulation)[2]
 
 
+# Relative round-off of a Cholesky-reduced symmetric eigensolve: its backward error is a
+# modest multiple of n eps ||A||, so quantities below ROUNDOFF_FACTOR * n * eps relative to the
+# largest are not resolved.
+ROUNDOFF_FACTOR = 10.0
+
+
+def roundoff_tolerance(n_dof: int) -> float:
+    """``ROUNDOFF_FACTOR * n * eps``: relative size below which an eigenvalue, or a mass
+    matrix's Cholesky pivot, is round-off."""
+    return ROUNDOFF_FACTOR * n_dof * float(np.finfo(np.float64).eps)
+
+
+def mass_pivot_ratio(m: jnp.ndarray) -> jnp.ndarray:
+    """min_i L_ii^2 / max_i M_ii for M = L L^T: the one verdict on M (:func:`mass_resolved`).
+
+    NaN where M has no Cholesky factor. Each pivot L_ii^2 is the Schur complement of M's
+    leading block, M's own measure of how far its i-th DOF's mass is from being carried by the
+    others; at or below round-off relative to the largest diagonal entry, M is singular in
+    float64 and every frequency computed from it is noise. Pure, jittable.
+    """
+    chol = jnp.linalg.cholesky(m)
+    pivots = jnp.diagonal(chol, axis1=-2, axis2=-1) ** 2
+    return jnp.min(pivots, axis=-1) / jnp.max(jnp.abs(jnp.diagonal(m, axis1=-2, axis2=-1)), -1)
+
+
+def mass_resolved(m: jnp.ndarray) -> jnp.ndarray:
+    """Whether M is positive definite beyond round-off: its :func:`mass_pivot_ratio` is
+    finite and above :func:`roundoff_tolerance`. The evaluator and :func:`check_mass_matrix`
+    both decide by it, so a design gets one verdict in every path."""
+    ratio = mass_pivot_ratio(m)
+    return jnp.isfinite(ratio) & (ratio > roundoff_tolerance(m.shape[-1]))
+
+
 def check_mass_matrix(m, *, where: str = "mass matrix") -> None:
-    """Raise :class:`NotPositiveDefiniteError` with M's smallest eigenvalue if M is not PD."""
-    m = np.asarray(m)
-    smallest = float(np.linalg.eigvalsh(0.5 * (m + m.T))[0])
-    if not np.all(np.isfinite(m)) or smallest <= 0.0:
+    """Raise :class:`NotPositiveDefiniteError` if M is not positive definite beyond round-off
+    (:func:`mass_resolved`), naming its smallest eigenvalue and pivot ratio."""
+    m = np.asarray(m, dtype=np.float64)
+    if not bool(mass_resolved(jnp.asarray(m))):
+        sym = 0.5 * (m + m.T)
+        smallest = float(np.linalg.eigvalsh(sym)[0]) if np.all(np.isfinite(sym)) else np.nan
+        ratio = float(mass_pivot_ratio(jnp.asarray(m)))
         raise NotPositiveDefiniteError(
-            f"{where} is not positive definite: smallest eigenvalue {smallest:.6g}; "
-            "check the masses and inertias (and, for the paper formulation, the block distances)"
+            f"{where} is not positive definite beyond round-off: smallest eigenvalue "
+            f"{smallest:.6g}, smallest Cholesky pivot / largest diagonal {ratio:.3g} (needs > "
+            f"{roundoff_tolerance(m.shape[-1]):.3g}); check the masses and inertias (and, for "
+            "the paper formulation, the block distances)"
         )
 
 

@@ -25,7 +25,7 @@ from jaxvib.evaluate import compiled_batch
 from jaxvib.mlrf import MlrfRule, parse_rule
 from jaxvib.models import Model
 from jaxvib.params import ParameterSet
-from jaxvib.store.status import STATUS_NAMES, Status
+from jaxvib.store.status import STATUS_NAMES, usable
 
 
 class SweepError(ValueError):
@@ -47,10 +47,13 @@ def check_values(model: Model, base, name: str, values: np.ndarray, targets) -> 
     pset = base
     if not isinstance(pset, ParameterSet):
         pset = model.reference_parameters().replace(dict(base), where="sweep base design")
+    # as in a study (jaxvib.study.checks): a distance reached through a shift is a signed
+    # position that may cross the frame's centre, so only its finiteness is checked
+    signed = {t for t, o in targets.items() if o != 0.0 and pset.specs[t].kind == "length"}
     for value in values:
         pset.replace(
-            {t: float(value) + o for t, o in targets.items()},
-            where=f"sweep --param {name} value {float(value):g}",
+            {t: float(value) + o for t, o in targets.items() if t not in signed},
+            where=f"sweep of {name} at {float(value):g}",
         )
 
 
@@ -136,13 +139,14 @@ class SweepResult:
     frequencies_hz: np.ndarray  # (n, k)
     rule_name: str = ""  # the preset name, or the rule text
     frame_share: np.ndarray | None = None  # (n,) the selected mode's frame energy share
+    dominance: np.ndarray | None = None  # (n,) a compliance rule's fraction (NaN otherwise)
 
     @property
     def low_frame_warning(self) -> str | None:
         """The warning when the selected mode is rarely a frame mode (see analysis.summary)."""
         if self.frame_share is None:
             return None
-        ok = self.status == Status.OK
+        ok = usable(self.status)
         named = (
             self.rule if self.rule_name in ("", self.rule) else f"{self.rule_name} = {self.rule}"
         )
@@ -162,6 +166,8 @@ class SweepResult:
                 "mlrf_label": self.mlrf_label[i],
                 "status": STATUS_NAMES[int(self.status[i])],
             }
+            if self.dominance is not None:
+                row["dominance"] = float(self.dominance[i])
             for j, f in enumerate(self.frequencies_hz[i]):
                 row[f"f{j + 1}_hz"] = float(f)
             rows.append(row)
@@ -179,18 +185,21 @@ def run_sweep(
     name: str,
     values: Sequence[float],
     *,
-    formulation: str,
-    rule: str | MlrfRule,
+    formulation: str | None = None,
+    rule: str | MlrfRule | None = None,
     n_frequencies: int = 6,
     compiled: CompiledSweep | None = None,
 ) -> SweepResult:
     """Sweep input ``name`` over ``values`` (SI) from the ``base`` design.
 
-    ``base``: a :class:`jaxvib.params.ParameterSet` or a mapping of SI values; every value
+    ``formulation`` and ``rule`` default to the model's. ``base``: a
+    :class:`jaxvib.params.ParameterSet` or a mapping of SI values; every value
     is checked like ``--set`` checks it (:func:`check_values`). Pass ``compiled`` (from
     :func:`compile_sweep` with ``inputs={name: input_targets(...)}``) to reuse one
     compilation across calls.
     """
+    formulation = formulation or model.default_formulation
+    rule = rule if rule is not None else model.default_preset
     values = np.asarray(values, dtype=np.float64).reshape(-1)
     if values.size == 0:
         raise SweepError(f"sweep of {name!r}: no values given")
@@ -223,6 +232,7 @@ def run_sweep(
         frequencies_hz=out["frequencies_hz"],
         rule_name=compiled.rule.name,
         frame_share=out.get("mlrf_frame_share"),
+        dominance=out.get("mlrf_dominance"),
     )
 
 

@@ -60,6 +60,9 @@ def _as_json(model, report, top: int) -> dict:
         "mlrf_cluster": report.cluster_size,
         "mlrf_mac": report.mac,
         "mlrf_mac_margin": report.mac_margin,
+        "mlrf_dominance": report.dominance,
+        "mlrf_runner_up_hz": report.runner_up_hz,
+        "mlrf_runner_up_share": report.runner_up_share,
         "modes": _mode_rows(model, report, top),
     }
 
@@ -85,6 +88,12 @@ def _print_table(model, report, top: int) -> None:
         notes.append(f"{'+'.join(model.frame_bodies)} energy share {report.frame_share:.3f}")
     if np.isfinite(report.mac):
         notes.append(f"MAC {report.mac:.3f} (margin {report.mac_margin:.3f})")
+    if np.isfinite(report.dominance):
+        runner = int(np.argmin(np.abs(report.frequencies_hz - report.runner_up_hz))) + 1
+        notes.append(
+            f"{report.dominance:.3f} of the compliance (runner-up mode {runner}, "
+            f"{report.runner_up_hz:.4f} Hz, {report.runner_up_share:.3f})"
+        )
     if report.cluster_size > 1:
         notes.append(
             f"repeated eigenvalue: {report.cluster_size} modes within the cluster tolerance"

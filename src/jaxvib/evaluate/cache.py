@@ -28,7 +28,12 @@ from jaxvib.modal import (
     names_second,
 )
 from jaxvib.models import Model
-from jaxvib.store.status import Status
+from jaxvib.store.status import Status, usable
+
+# Per-design diagnostics of the selected mode, passed through as the compiled pass gives them.
+DIAGNOSTICS = ("mlrf_frame_share", "mlrf_gap", "mlrf_cluster")
+# A compliance rule's confidence, NaN where the row carries no number.
+CONFIDENCE = ("mlrf_dominance", "mlrf_runner_up_hz", "mlrf_runner_up_share")
 
 # Largest batch compiled: a chunk of 4096 with gradients evaluated in one call peaked at
 # 1.63 GB RSS, in pieces of 1024 at 0.88 GB (measured, 2-core CPU), and was not slower.
@@ -102,7 +107,6 @@ class CompiledBatch:
         )
         self._fn = Mapped(evaluate_one, (0, None, 0))
         self.batch_size: int | None = None
-        self._aux = None
         self._paths = None  # the continuation step, compiled on the first ambiguous row
         self._tangent = None
         self._select = None
@@ -115,19 +119,6 @@ class CompiledBatch:
     def compilations(self) -> int:
         """How many times the batch function has been compiled."""
         return int(self._fn._cache_size())
-
-    def _auxiliary(self):
-        """jit(vmap) of (M, shapes) per design: the mass check of failed designs."""
-        if self._aux is None:
-
-            def one(xi, p):
-                m, _, modes = assemble_and_solve(
-                    self.model, apply_inputs(self.inputs, xi, p), formulation=self.formulation
-                )
-                return modes.shapes, m
-
-            self._aux = Mapped(one, (0, None))
-        return self._aux
 
     def _run(self, fn, x, p, batch, extra=None):
         """``fn`` over ``x`` in padded pieces of ``batch`` (:meth:`_dispatch`, then
@@ -217,27 +208,23 @@ class CompiledBatch:
         unsure = np.flatnonzero(status == Status.AMBIGUOUS)
         if unsure.size and self.rule.kind == "mac":
             raw, status, mac, margin = self._track(raw, x, pj, unsure, mac, margin, batch)
-        # statistics read mlrf_hz of ok rows only; anything else (an unresolved match
+        # statistics read mlrf_hz of usable rows only; anything else (an unresolved match
         # included) is NaN
-        raw["mlrf_hz"] = np.where(status == Status.OK, raw["mlrf_hz"], np.nan)
-        failed = np.flatnonzero(status == Status.SOLVE_FAILED)
-        if failed.size:
-            status[failed[self._mass_not_pd({k: v[failed] for k, v in x.items()}, pj)]] = (
-                Status.MASS_NOT_PD
-            )
-        ok = status == Status.OK
+        numbered = usable(status)
+        raw["mlrf_hz"] = np.where(numbered, raw["mlrf_hz"], np.nan)
         out = {
             "mlrf_hz": np.asarray(raw["mlrf_hz"], dtype=np.float64),
-            "mlrf_mode": np.where(ok, raw["mlrf_mode"], -1).astype(np.int32),
-            "mlrf_label": self._labels(raw["mlrf_top_dofs"], raw["mlrf_top_shares"], ok),
-            "mlrf_frame_share": np.asarray(raw["mlrf_frame_share"], dtype=np.float64),
-            "mlrf_gap": np.asarray(raw["mlrf_gap"], dtype=np.float64),
-            "mlrf_cluster": np.asarray(raw["mlrf_cluster"], dtype=np.int8),
-            "mlrf_mac": mac,
-            "mlrf_mac_margin": margin,
+            "mlrf_mode": np.where(numbered, raw["mlrf_mode"], -1).astype(np.int32),
+            "mlrf_label": self._labels(raw["mlrf_top_dofs"], raw["mlrf_top_shares"], numbered),
             "status": status,
             "frequencies_hz": np.asarray(raw["frequencies_hz"], dtype=np.float64),
+            "mlrf_mac": mac,
+            "mlrf_mac_margin": margin,
         }
+        for name in DIAGNOSTICS:
+            out[name] = np.asarray(raw[name])
+        for name in CONFIDENCE:
+            out[name] = np.where(numbered, raw[name], np.nan)
         if self.details:
             out.update(modes=raw["modes"], mass=raw["mass"])
         if self.gradients:
@@ -317,16 +304,6 @@ class CompiledBatch:
             self._select = jax.jit(one)
         pj = {k: jnp.asarray(float(v), dtype=jnp.float64) for k, v in p.items()}
         return int(self._select(jnp.asarray(eigenvalues), jnp.asarray(shapes), jnp.asarray(m), pj))
-
-    def _mass_not_pd(self, x, pj) -> np.ndarray:
-        """Bool per failed design: the host finds its M not positive definite."""
-        _, m = self._run(self._auxiliary(), x, pj, min(256, MAX_BATCH))
-        sym = 0.5 * (m + np.swapaxes(m, 1, 2))
-        finite = np.all(np.isfinite(sym), axis=(1, 2))
-        smallest = np.full(len(m), -np.inf)
-        if finite.any():
-            smallest[finite] = np.linalg.eigvalsh(sym[finite])[:, 0]
-        return smallest <= 0.0
 
     def _labels(self, dofs: np.ndarray, shares: np.ndarray, ok: np.ndarray) -> np.ndarray:
         """Mode labels ("" where not ok), one :func:`label_from_top` call per distinct case."""

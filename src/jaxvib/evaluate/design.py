@@ -14,11 +14,10 @@ import numpy as np
 
 from jaxvib.evaluate.cache import compiled_batch
 from jaxvib.evaluate.cluster import ClusterDerivatives, cluster_derivatives
-from jaxvib.evaluate.one import CLUSTER_RTOL
 from jaxvib.mlrf import MlrfRule, parse_rule
-from jaxvib.modal import check_mass_matrix, mode_labels
+from jaxvib.modal import CLUSTER_RTOL, check_mass_matrix, mode_labels
 from jaxvib.models import Model
-from jaxvib.store.status import Status
+from jaxvib.store.status import USABLE, Status
 
 
 class UnstableDesignError(ValueError):
@@ -46,12 +45,15 @@ class DesignReport:
     mlrf_hz: float
     mlrf_mode: int  # 0-based
     gradient: dict[str, float]
-    status: str = "ok"  # a Status label: ok, or ambiguous for an unresolved tracked match
+    status: str = "ok"  # a Status label: ok, mixed (no dominant mode) or ambiguous (mac rules)
     frame_share: float = float("nan")
     gap: float = float("nan")
     cluster_size: int = 1
     mac: float = float("nan")
     mac_margin: float = float("nan")
+    dominance: float = float("nan")  # a compliance rule's fraction for the selected mode
+    runner_up_hz: float = float("nan")  # ... and the largest other contributor's frequency
+    runner_up_share: float = float("nan")  # ... and fraction
     cluster: ClusterDerivatives | None = None
 
     @property
@@ -67,8 +69,8 @@ def analyse(
     model: Model,
     params: Mapping[str, float],
     *,
-    formulation: str,
-    rule: str | MlrfRule,
+    formulation: str | None = None,
+    rule: str | MlrfRule | None = None,
     nominal: Mapping[str, float] | None = None,
     gradient: bool = False,
 ) -> DesignReport:
@@ -76,9 +78,13 @@ def analyse(
     :class:`~jaxvib.modal.NotPositiveDefiniteError`, an unstable design
     :class:`UnstableDesignError`, a rule no mode satisfies ``ValueError``.
 
-    ``nominal`` is the design a ``mac`` rule tracks from (default: the model's reference set).
+    ``formulation`` and ``rule`` default to the model's (``model.default_formulation``,
+    ``model.default_preset``). ``nominal`` is the design a ``mac`` rule tracks from (default:
+    the model's reference set).
     ``gradient=True`` adds d mlrf / d p for every parameter (see :class:`DesignReport`).
     """
+    formulation = formulation or model.default_formulation
+    rule = model.default_preset if rule is None else rule
     if isinstance(rule, str):
         rule = parse_rule(rule, model)
     nominal = nominal if nominal is not None else model.reference_parameters().values
@@ -107,7 +113,7 @@ def analyse(
         )
     if status == Status.NO_MODE:
         raise ValueError(f"no mode of this design satisfies the MLRF rule {rule.text!r}")
-    index = int(np.asarray(out["mlrf_mode"])[0]) if status == Status.OK else -1
+    index = int(np.asarray(out["mlrf_mode"])[0]) if status in USABLE else -1
     if index < 0:  # ambiguous: report the host's best match, flagged
         index = _best_guess(evaluate, values)
     freqs = np.asarray(modes.frequencies_hz[0])
@@ -145,6 +151,9 @@ def analyse(
         cluster_size=cluster_size,
         mac=float(out["mlrf_mac"][0]),
         mac_margin=float(out["mlrf_mac_margin"][0]),
+        dominance=float(out["mlrf_dominance"][0]),
+        runner_up_hz=float(out["mlrf_runner_up_hz"][0]),
+        runner_up_share=float(out["mlrf_runner_up_share"][0]),
         cluster=cluster,
     )
 

@@ -17,15 +17,20 @@ Diagnostics of the selected mode (all per design):
     :mod:`jaxvib.evaluate.cluster` for the directional derivatives of one design).
 ``mlrf_mac``, ``mlrf_mac_margin``
     tracking confidence of a ``mac`` rule (:func:`jaxvib.mlrf.select_mode`); NaN otherwise.
+``mlrf_dominance``, ``mlrf_runner_up_hz``, ``mlrf_runner_up_share``
+    a ``compliance`` rule's confidence: the selected mode's fraction of the DOF's static
+    compliance, and the frequency and fraction of the largest other contributor; NaN otherwise.
 
-Status (:class:`jaxvib.store.status.Status`): ``SOLVE_FAILED`` for a non-finite solve,
-``UNSTABLE`` when K is not positive semi-definite within round-off -- the smallest eigenvalue
-of (K, M) below ``-tol * lambda_max`` with ``tol = UNSTABLE_TOL_FACTOR * n * eps`` (the
-backward error of a Cholesky-reduced symmetric eigensolve is a modest multiple of n eps
-||A||) -- or when the selected eigenvalue is not resolved above zero (``<= tol *
-lambda_max``, so its frequency is round-off, not physics), ``NO_MODE`` when the rule finds no
-mode, ``AMBIGUOUS`` for a ``mac`` match below :data:`jaxvib.mlrf.TRACK_MAC_MIN` /
-:data:`jaxvib.mlrf.TRACK_MARGIN_MIN`.
+Status (:class:`jaxvib.store.status.Status`), in this order: ``MASS_NOT_PD`` when M is not
+positive definite beyond round-off (:func:`jaxvib.modal.mass_resolved`, the same verdict the
+one-design report gives); ``SOLVE_FAILED`` for another non-finite solve; ``UNSTABLE`` when some
+eigenvalue of (K, M) is not resolved above zero, ``<= tol * lambda_max`` with ``tol =
+modal.roundoff_tolerance(n)`` (the backward error of a Cholesky-reduced symmetric eigensolve is
+a modest multiple of n eps ||A||: such a frequency is round-off, and both models are held by
+springs, so a zero or negative one means K is not positive definite in float64); ``NO_MODE``
+when the rule finds no mode; ``AMBIGUOUS`` for a ``mac`` match below
+:data:`jaxvib.mlrf.TRACK_MAC_MIN` / :data:`jaxvib.mlrf.TRACK_MARGIN_MIN`; ``MIXED`` for a
+``compliance`` choice at or below the rule's dominance threshold (its numbers stand).
 """
 
 from __future__ import annotations
@@ -34,20 +39,14 @@ from collections.abc import Callable, Mapping
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from jaxvib.mlrf import MlrfRule, select_mode
-from jaxvib.modal import assemble_and_solve
+from jaxvib.modal import CLUSTER_RTOL, assemble_and_solve, mass_resolved, roundoff_tolerance
 from jaxvib.models import Model
 from jaxvib.store.status import Status
 
-# Two modes whose frequencies differ by less than this (relative) form a cluster whose
-# eigenvalues are treated as repeated: below it the eigenvalue's first-order expansion holds
-# only for relative steps < 1e-6, and LAPACK's eigenvectors inside the cluster rotate by up
-# to eps * lambda_max / (gap * lambda) (~1e-6 here at the 1e4 spread of this spectrum), so a
-# plain Rayleigh-quotient gradient would depend on the basis picked.
-CLUSTER_RTOL = 1e-6
-UNSTABLE_TOL_FACTOR = 10.0
+# Statuses whose row carries the selected mode's numbers (frequency, gradient, confidence).
+_NUMBERED = (Status.OK, Status.MIXED, Status.AMBIGUOUS)
 
 
 def apply_inputs(inputs: Mapping[str, Mapping[str, float]], x: Mapping, p: Mapping) -> dict:
@@ -60,8 +59,8 @@ def apply_inputs(inputs: Mapping[str, Mapping[str, float]], x: Mapping, p: Mappi
 
 
 def unstable_tolerance(n_dof: int) -> float:
-    """Relative round-off tolerance on eigenvalues of (K, M): ``UNSTABLE_TOL_FACTOR*n*eps``."""
-    return UNSTABLE_TOL_FACTOR * n_dof * float(np.finfo(np.float64).eps)
+    """Relative round-off tolerance on eigenvalues of (K, M) (:func:`modal.roundoff_tolerance`)."""
+    return roundoff_tolerance(n_dof)
 
 
 def make_evaluator(
@@ -86,13 +85,13 @@ def make_evaluator(
     Output: ``frequencies_hz`` (n_frequencies,); ``mlrf_hz``; ``mlrf_mode`` (0-based);
     ``mlrf_top_dofs``/``mlrf_top_shares`` (2,), the selected mode's two largest DOF energy
     shares (they name it: ``modal.label_from_top``); ``status`` (int8); the diagnostics of the
-    module doc; ``track_scores`` (mac rules: the reference-cluster x mode summed-MAC matrix)
-    and ``track_injective``; with ``gradients``, ``grad`` = {input: d mlrf_hz / d input} in Hz
-    per SI unit (the cluster-mean gradient where ``mlrf_cluster > 1``). ``mlrf_hz`` and ``grad``
-    are NaN unless status is ok or ambiguous (an ambiguous row carries the compiled match's
-    numbers, for the host's tracking to confirm or replace). ``details=True`` adds
-    ``modes`` (the :class:`~jaxvib.modal.Modes`) and ``mass`` (M). A failed design's numbers
-    are NaN.
+    module doc; for mac rules ``track_scores`` (the reference-cluster x mode summed-MAC
+    matrix) and ``track_injective``; with ``gradients``, ``grad`` = {input: d mlrf_hz / d
+    input} in Hz per SI unit (the cluster-mean gradient where ``mlrf_cluster > 1``).
+    ``mlrf_hz`` and ``grad`` are NaN unless status is ok, mixed or ambiguous (an ambiguous row
+    carries the compiled match's numbers, for the host's tracking to confirm or replace).
+    ``details=True`` adds ``modes`` (the :class:`~jaxvib.modal.Modes`) and ``mass`` (M). A
+    failed design's numbers are NaN.
     """
     model.check_formulation(formulation)
     if rule.kind == "mac" and rule.reference is None:
@@ -103,6 +102,7 @@ def make_evaluator(
     tol = unstable_tolerance(model.n_dof)
     # share rules read every mode's shares to choose, one-design reports output them all
     lean = rule.kind != "share" and not details
+    tracked = rule.kind == "mac"
 
     def solve(x: Mapping, p: Mapping, force):
         full = apply_inputs(targets, x, p)
@@ -143,30 +143,32 @@ def make_evaluator(
 
         return jax.grad(weighted)(x)
 
+    def status_of(modes, m, index, found, sel, force):
+        lam = modes.eigenvalues
+        resolved = jnp.all(lam > tol * jnp.max(jnp.abs(lam)))
+        ladder = (
+            (~mass_resolved(m), Status.MASS_NOT_PD),
+            (~modes.ok, Status.SOLVE_FAILED),
+            (~resolved, Status.UNSTABLE),
+            (~found, Status.NO_MODE),
+            (sel.ambiguous & (force < 0), Status.AMBIGUOUS),
+            (sel.mixed, Status.MIXED),
+        )
+        status = jnp.int8(int(Status.OK))
+        for condition, code in reversed(ladder):  # the first true condition wins
+            status = jnp.where(condition, jnp.int8(int(code)), status)
+        return status
+
     def evaluate_one(x: Mapping, p: Mapping, force=-1) -> dict:
         force = jnp.asarray(force, dtype=jnp.int32)
         modes, m, index, found, sel, rel, in_cluster, weights = solve(x, p, force)
         if gradients:
             grad = energy_gradient(x, p, modes, weights)
         lam = modes.eigenvalues
-        lam_max = jnp.max(jnp.abs(lam))
-        unstable = (lam[0] < -tol * lam_max) | ~(lam[index] > tol * lam_max)
-        status = jnp.where(
-            ~modes.ok,
-            int(Status.SOLVE_FAILED),
-            jnp.where(
-                unstable,
-                int(Status.UNSTABLE),
-                jnp.where(
-                    found,
-                    jnp.where(sel.ambiguous & (force < 0), int(Status.AMBIGUOUS), int(Status.OK)),
-                    int(Status.NO_MODE),
-                ),
-            ),
-        ).astype(jnp.int8)
-        # an AMBIGUOUS row keeps its numbers: where the host's assignment or continuation
-        # (evaluate.cache) confirms the compiled match they stand, with no second evaluation
-        good = (status == int(Status.OK)) | (status == int(Status.AMBIGUOUS))
+        status = status_of(modes, m, index, found, sel, force)
+        # MIXED rows keep their numbers (statistics use them by default); an AMBIGUOUS row keeps
+        # the compiled match's, for the host's tracking (evaluate.cache) to confirm or replace
+        good = jnp.isin(status, jnp.asarray([int(s) for s in _NUMBERED], dtype=jnp.int8))
         if lean:  # only the selected mode's shares: nothing else reads the others
             col = modes.shapes[:, index]
             dof_column = col * (m @ col)
@@ -176,26 +178,29 @@ def make_evaluator(
             dof_column, body_column = modes.dof_shares[:, index], modes.body_shares[:, index]
         top_shares, top_dofs = jax.lax.top_k(dof_column, 2)
         gap = jnp.min(jnp.where(jnp.arange(lam.shape[0]) == index, jnp.inf, rel))
+        f = modes.frequencies_hz
+        solved = modes.ok & mass_resolved(m)
         out = {
-            # eigenvalues within round-off of zero are a rigid-body mode: 0 Hz, not a sign
-            "frequencies_hz": jnp.where(
-                modes.ok,
-                jnp.where(jnp.abs(lam) <= tol * lam_max, 0.0, modes.frequencies_hz)[:n_freq],
-                jnp.nan,
-            ),
-            "mlrf_hz": jnp.where(good, modes.frequencies_hz[index], jnp.nan),
+            "frequencies_hz": jnp.where(solved, f[:n_freq], jnp.nan),
+            "mlrf_hz": jnp.where(good, f[index], jnp.nan),
             "mlrf_mode": index,
             "mlrf_top_dofs": top_dofs.astype(jnp.int32),
             "mlrf_top_shares": top_shares,
-            "mlrf_frame_share": jnp.where(modes.ok, frame @ body_column, jnp.nan),
-            "mlrf_gap": jnp.where(modes.ok, gap, jnp.nan),
-            "mlrf_cluster": jnp.where(modes.ok, jnp.sum(in_cluster), 0).astype(jnp.int8),
+            "mlrf_frame_share": jnp.where(solved, frame @ body_column, jnp.nan),
+            "mlrf_gap": jnp.where(solved, gap, jnp.nan),
+            "mlrf_cluster": jnp.where(solved, jnp.sum(in_cluster), 0).astype(jnp.int8),
             "mlrf_mac": sel.mac,
             "mlrf_mac_margin": sel.margin,
-            "track_scores": sel.scores,
-            "track_injective": sel.injective,
+            "mlrf_dominance": jnp.where(good, sel.dominance, jnp.nan),
+            "mlrf_runner_up_hz": jnp.where(
+                good & (sel.runner_up >= 0), f[jnp.maximum(sel.runner_up, 0)], jnp.nan
+            ),
+            "mlrf_runner_up_share": jnp.where(good, sel.runner_share, jnp.nan),
             "status": status,
         }
+        if tracked:
+            out["track_scores"] = sel.scores
+            out["track_injective"] = sel.injective
         if gradients:
             out["grad"] = {n: jnp.where(good, g, jnp.nan) for n, g in grad.items()}
         if details:

@@ -57,14 +57,20 @@ INPUTS = {
 PRESETS = {
     "body-pitch": Preset(
         "body-pitch",
-        "mac:share:ph_b>=0.5",
-        "the body's pitch mode (>= 50 % of its kinetic energy in pitch at the nominal design), "
-        "tracked by MAC",
+        "compliance:ph_b",
+        "the mode carrying the largest part of the body's static pitch compliance (the pitch "
+        "resonance a pitch moment on the body excites most), decided in each design",
     ),
     "body-bounce": Preset(
         "body-bounce",
-        "mac:share:y_b>=0.5",
-        "the body's bounce mode (>= 50 % of its kinetic energy in bounce), tracked by MAC",
+        "compliance:y_b",
+        "the mode carrying the largest part of the body's static bounce compliance",
+    ),
+    "body-pitch-mac": Preset(
+        "body-pitch-mac",
+        "mac:share:ph_b>=0.5",
+        "jaxvib 0.2's body pitch: >= 50 % of its kinetic energy in pitch at the nominal design, "
+        "tracked by MAC",
     ),
     "wheel-hop": Preset(
         "wheel-hop", "share:wheels>=0.5", "the lowest mode with >= 50 % of its energy in a wheel"

@@ -182,11 +182,16 @@ INPUTS = {
 PRESETS = {
     "longitudinal": Preset(
         "longitudinal",
+        "compliance:ph_Tg",
+        "the paper's MLRF read physically: the mode that carries the largest part of the frame "
+        "Tg's static pitch compliance, i.e. the resonance the firing moment on the frame excites "
+        "most; decided in each design from its own modes (mixed where it holds half or less)",
+    ),
+    "longitudinal-mac": Preset(
+        "longitudinal-mac",
         "mac:share:ph_Tg>=0.3",
-        "the paper's reading of the MLRF: the longitudinal (pitch) rigid-body vibration of the "
-        "frame Tg, picked at the nominal design as the lowest mode with >= 30 % of its kinetic "
-        "energy in Tg pitch and tracked by MAC into every other design; it moves with the "
-        "suspension, the tyres and the depots' positions and masses",
+        "jaxvib 0.2's default: the lowest nominal mode with >= 30 % of its kinetic energy in Tg "
+        "pitch, followed into every other design by MAC tracking with a continuation fallback",
     ),
     "paper-number": Preset(
         "paper-number",

@@ -13,11 +13,16 @@ def sweep_lines(results, k: int) -> list[str]:
             f"rule {result.rule_name or result.rule} = {result.rule}"
         )
         head = " ".join(f"{'f' + str(j + 1):>8}" for j in range(k))
-        lines.append(f"{'value':>12}  {'MLRF Hz':>9} {'mode':>4}  {'label':<40} {head}")
+        lines.append(
+            f"{'value':>12}  {'MLRF Hz':>9} {'mode':>4} {'share':>5}  {'label':<36} "
+            f"{'status':<8} {head}"
+        )
         for row in result.rows():
             freqs = " ".join(f"{row[f'f{j + 1}_hz']:8.3f}" for j in range(k))
+            share = row.get("dominance", float("nan"))
+            share = f"{share:5.2f}" if share == share else f"{'-':>5}"
             lines.append(
-                f"{row['value']:12.6g}  {row['mlrf_hz']:9.4f} {row['mlrf_mode']:>4}  "
-                f"{row['mlrf_label'][:40]:<40} {freqs}"
+                f"{row['value']:12.6g}  {row['mlrf_hz']:9.4f} {row['mlrf_mode']:>4} {share}  "
+                f"{row['mlrf_label'][:36]:<36} {row['status']:<8} {freqs}"
             )
     return lines

@@ -1,9 +1,11 @@
 """The Parquet row schema of a study's results and the Arrow table of one chunk.
 
 Columns, in order: ``sample_id`` int64, one float64 per varied input, ``mlrf_hz`` float64,
-``mlrf_mode`` int32, ``mlrf_label`` dictionary<string>, ``mlrf_frame_share``, ``mlrf_gap``
-float64, ``mlrf_cluster`` int8, ``mlrf_mac``, ``mlrf_mac_margin`` float64, ``f1_hz..fk_hz``
-float64, ``grad_<input>`` float64 (if gradients) and ``status`` dictionary<string> (the
+``mlrf_mode`` int32 (the mode's number as every table prints it: 1 = the lowest; null where
+no mode is selected), ``mlrf_label`` dictionary<string>, ``mlrf_frame_share``, ``mlrf_gap``
+float64, ``mlrf_cluster`` int8, ``mlrf_mac``, ``mlrf_mac_margin``, ``mlrf_dominance``,
+``mlrf_runner_up_hz``, ``mlrf_runner_up_share`` float64, ``f1_hz..fk_hz`` float64,
+``grad_<input>`` float64 (if gradients) and ``status`` dictionary<string> (the
 :class:`~jaxvib.store.status.Status` label). A NaN from the evaluator is written as a null.
 """
 
@@ -23,6 +25,9 @@ MLRF_DETAILS: tuple[tuple[str, pa.DataType], ...] = (
     ("mlrf_cluster", pa.int8()),
     ("mlrf_mac", pa.float64()),
     ("mlrf_mac_margin", pa.float64()),
+    ("mlrf_dominance", pa.float64()),
+    ("mlrf_runner_up_hz", pa.float64()),
+    ("mlrf_runner_up_share", pa.float64()),
 )
 _LABELS = pa.dictionary(pa.int32(), pa.string())
 
@@ -65,7 +70,8 @@ def rows_table(study, start: int, inputs: Mapping, outputs: Mapping) -> pa.Table
     for name in study.varied_names:
         cols[name] = _floats(inputs[name])
     cols["mlrf_hz"] = _floats(outputs["mlrf_hz"])
-    cols["mlrf_mode"] = pa.array(np.asarray(outputs["mlrf_mode"]).astype(np.int32))
+    index = np.asarray(outputs["mlrf_mode"]).astype(np.int32)  # 0-based, -1 for none
+    cols["mlrf_mode"] = pa.array(index + 1, type=pa.int32(), mask=index < 0)
     labels = pa.array(np.asarray(outputs["mlrf_label"], dtype=object), type=pa.string())
     cols["mlrf_label"] = labels.dictionary_encode()
     for name, kind in MLRF_DETAILS:

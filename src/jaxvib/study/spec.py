@@ -155,6 +155,8 @@ class Study:
             "model": self.model,
             "formulation": self.formulation,
             "rule": self.rule,
+            # a preset's meaning can change between releases: the rows follow the resolved rule
+            "rule_text": parse_rule(self.rule, get_model(self.model)).text,
             "design": self.design,
             "seed": self.seed,
             "n_frequencies": self.n_frequencies,
