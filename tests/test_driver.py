@@ -279,7 +279,7 @@ def test_failed_samples_are_kept_flagged_and_counted(study, evaluator, tmp_path,
     assert len(df) == 2000
     assert df.loc[17, "status"] == "mass_not_pd" and df.loc[1203, "status"] == "solve_failed"
     assert np.isnan(df.loc[[17, 1203], "mlrf_hz"]).all()
-    assert (df.loc[[17, 1203], "mlrf_mode"] == -1).all()
+    assert df.loc[[17, 1203], "mlrf_mode"].isna().all()
     assert (df.drop(index=[17, 1203])["status"] == "ok").all()
     summary = summarize_directory(tmp_path / "bad")
     assert summary["n"] == 2000 and summary["failed"] == 2

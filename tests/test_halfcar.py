@@ -12,9 +12,8 @@ from typer.testing import CliRunner
 from jaxvib import mass_stiffness
 from jaxvib.cli import app
 from jaxvib.evaluate import BatchEvaluator, analyse
-from jaxvib.mlrf import TRACK_MAC_MIN
 from jaxvib.models import get_model
-from jaxvib.store.status import Status
+from jaxvib.store.status import usable
 from jaxvib.study import default_study
 
 
@@ -74,12 +73,17 @@ def test_decoupled_closed_form_with_nearly_rigid_tyres(car, values):
 
 @pytest.mark.slow
 def test_presets_and_default_study_run(car):
-    study = default_study("halfcar").replace(n_samples=32, chunk_size=32)
-    out = BatchEvaluator(study)(study.sample_inputs(0, 32))
-    assert np.all(out["status"] == Status.OK)
-    # the tracked pitch mode is one of the two body modes (they mix where a k_f != b k_r, so
-    # its leading DOF may be bounce, yet it is the one most like the nominal pitch mode)
-    assert set(out["mlrf_mode"]) <= {0, 1} and np.all(out["mlrf_mac"] >= TRACK_MAC_MIN)
+    study = default_study("halfcar").replace(n_samples=256, chunk_size=256)
+    x = study.sample_inputs(0, 256)
+    out = BatchEvaluator(study)(x)
+    assert np.all(usable(out["status"]))
+    # the pitch study selects a body mode, the pitch one: the body's two modes mix where
+    # k_f a != k_r b, and the mode storing most of the pitch compliance leads in pitch
+    # energy in >= 90 % of rows (the 0.2 MAC rule: 57 % here)
+    assert set(out["mlrf_mode"]) <= {0, 1}
+    assert np.mean(out["mlrf_label"] == "body pitch") >= 0.9
+    bounce = BatchEvaluator(study.replace(rule="body-bounce"))(x)
+    assert np.all(bounce["mlrf_mode"] != out["mlrf_mode"])  # the other body mode
     assert np.all(np.isfinite(out["grad_k_t"]))
     assert np.all(out["mlrf_frame_share"] > 0.5)
 

@@ -8,7 +8,7 @@ from scipy.stats import qmc
 
 from jaxvib.evaluate import BatchEvaluator, analyse
 from jaxvib.mlrf import RuleError, parse_rule
-from jaxvib.store.status import Status
+from jaxvib.store.status import usable
 from jaxvib.study import default_study
 
 
@@ -27,11 +27,14 @@ def test_preset_names_resolve(model):
 @pytest.mark.parametrize("formulation", ["paper", "absolute"])
 def test_longitudinal_picks_the_frame_pitch_mode(model, nominal, formulation):
     report = analyse(model, nominal, formulation=formulation, rule="longitudinal")
-    pitch = report.dof_shares[model.dof_names.index("ph_Tg"), report.mlrf_mode]
-    assert pitch >= 0.3 and report.mlrf_label == "Tg pitch"
-    assert report.mac == pytest.approx(1.0, abs=1e-9) and report.status == "ok"
-    lower = report.dof_shares[model.dof_names.index("ph_Tg"), : report.mlrf_mode]
-    assert np.all(lower < 0.3)  # it is the lowest such mode
+    assert report.rule == "compliance:ph_Tg" and report.mlrf_label == "Tg pitch"
+    assert report.dominance > 0.5 and report.status == "ok"
+    assert report.runner_up_share < 1.0 - report.dominance + 1e-12
+    # at the nominal design the 0.2 rule (lowest mode with >= 30 % pitch energy) agrees
+    old = analyse(model, nominal, formulation=formulation, rule="longitudinal-mac")
+    assert old.mlrf_mode == report.mlrf_mode
+    pitch = report.dof_shares[model.dof_names.index("ph_Tg"), : report.mlrf_mode + 1]
+    assert pitch[-1] >= 0.3 and np.all(pitch[:-1] < 0.3)
 
 
 def _jansen_totals(ev, study, n):
@@ -41,7 +44,7 @@ def _jansen_totals(ev, study, n):
 
     def f(units):
         out = ev({v.name: v.ppf(units[:, i]) for i, v in enumerate(study.varied)})
-        return np.where(out["status"] == Status.OK, out["mlrf_hz"], np.nan)
+        return np.where(usable(out["status"]), out["mlrf_hz"], np.nan)
 
     fa, fb = f(a), f(b)
     var = np.nanvar(np.concatenate([fa, fb]))

@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from jaxvib.evaluate import BatchEvaluator, analyse
-from jaxvib.evaluate.design import UnstableDesignError
-from jaxvib.store.status import Status
+from jaxvib.evaluate import BatchEvaluator, analyse, compiled_batch
+from jaxvib.modal import NotPositiveDefiniteError
+from jaxvib.store.status import Status, usable
 from jaxvib.study import default_study
 
 N = 256
@@ -22,9 +22,9 @@ def study(model):
 
 
 def _check_valid(out):
-    ok = out["status"] == Status.OK
+    ok = usable(out["status"])
     assert np.all(np.isfinite(out["mlrf_hz"][ok])) and np.all(out["mlrf_hz"][ok] > 0)
-    assert np.all(out["frequencies_hz"][ok] >= 0)
+    assert np.all(out["frequencies_hz"][ok] > 0)  # no unresolved frequency in a usable row
     return ok
 
 
@@ -37,7 +37,7 @@ def test_lognormal_tiny_and_huge_masses_and_tyres_are_flagged(model, nominal, st
     x["m_dv"] = nominal["m_dv"] * np.exp(15.0 * rng.standard_normal(N))
     out = ev(x)
     ok = _check_valid(out)
-    assert np.count_nonzero(out["status"] == Status.UNSTABLE) > 0
+    assert np.count_nonzero(out["status"] == Status.MASS_NOT_PD) > 0
     assert ok.sum() > 0
     x["m_dv"][:] = nominal["m_dv"]
     x["K_t"] = 10.0 ** rng.uniform(-300, 6, N)
@@ -67,21 +67,20 @@ def test_output_columns_are_typed(study):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("change", [{"m_dv": 1e-300}, {"m_dv": 1e-30}])
-def test_eager_analyse_refuses_unstable_design(model, nominal, change):
+@pytest.mark.parametrize("change", [{"m_dv": 1e-300}, {"m_dv": 1e-30}, {"m_dv": 2.3e19}])
+def test_one_mass_verdict_in_every_path(model, nominal, change):
+    """A mass matrix singular in float64 is refused by the one-design report and flagged
+    mass_not_pd by the batch evaluator: the same criterion (modal.mass_resolved) in both."""
     for formulation in model.formulations:
-        try:
-            report = analyse(
-                model,
-                dict(nominal, **change),
-                formulation=formulation,
-                rule=model.presets[model.default_preset].rule,
-            )
-        except UnstableDesignError as exc:
-            assert "not physically valid" in str(exc)
-            continue
-        assert report.mlrf_hz > 0 and np.isfinite(report.mlrf_hz)
-        assert np.all(report.frequencies_hz >= 0)
+        with pytest.raises(NotPositiveDefiniteError, match="beyond round-off"):
+            analyse(model, dict(nominal, **change), formulation=formulation)
+        batch = compiled_batch(
+            model, formulation=formulation, rule=model.default_preset,
+            inputs={"m_dv": {"m_dv": 0.0}}, n_frequencies=6, gradients=True, nominal=nominal,
+        )  # fmt: skip
+        out = batch({"m_dv": np.array([change["m_dv"], nominal["m_dv"]])}, nominal)
+        assert list(out["status"]) == [Status.MASS_NOT_PD, Status.OK]
+        assert np.isnan(out["mlrf_hz"][0]) and np.all(np.isnan(out["frequencies_hz"][0]))
 
 
 def test_status_codes_are_the_agreed_ones():

@@ -48,7 +48,7 @@ def test_run_prints_rule_and_warns_for_the_wheel_hop_preset(tmp_path):
         app, ["run", "-n", "256", "--out", str(tmp_path / "d"), "--no-progress"]
     )
     assert res.exit_code == 0, res.output
-    assert "MLRF rule longitudinal = mac:share:ph_Tg>=0.3" in res.output
+    assert "MLRF rule longitudinal = compliance:ph_Tg" in res.output
     assert "frame bodies" not in res.output
 
 

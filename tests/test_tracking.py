@@ -119,11 +119,11 @@ def test_rear_tyre_cluster_tracked_as_a_subspace(model):
 @pytest.mark.slow
 def test_fraction_of_ambiguous_samples_in_a_random_study(model):
     study = default_study().replace(
-        rule="longitudinal", n_samples=1024, chunk_size=1024, gradients=False
+        rule="longitudinal-mac", n_samples=1024, chunk_size=1024, gradients=False
     )
     out = BatchEvaluator(study)(study.sample_inputs(0, 1024))
     fraction = float(np.mean(out["status"] == Status.AMBIGUOUS))
-    print(f"ambiguous fraction ({study.formulation}, longitudinal, N=1024): {fraction:.4f}")
+    print(f"ambiguous fraction ({study.formulation}, longitudinal-mac, N=1024): {fraction:.4f}")
     assert fraction < 0.05
     ok = out["status"] == Status.OK
     assert np.all(out["mlrf_mac"][ok] >= TRACK_MAC_MIN)
@@ -205,7 +205,9 @@ def test_compiled_continuation_matches_a_host_reference(model):
     mode as a host stepping with scipy's eigh on paths to 24 designs of the default study (a
     path is defined for any design; about 14 % need it); its MAC and margin agree within the
     eigenvector round-off bound (MACs among the 13 modes below 2.6 Hz carry ~1e-11)."""
-    study = default_study().replace(n_samples=512, chunk_size=512, gradients=False)
+    study = default_study().replace(
+        rule="longitudinal-mac", n_samples=512, chunk_size=512, gradients=False
+    )
     ev = BatchEvaluator(study)
     fn = ev._compiled
     x = study.sample_inputs(0, 512)

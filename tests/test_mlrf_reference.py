@@ -1,0 +1,175 @@
+"""The default MLRF computed exactly as defined, checked by an independent implementation.
+
+The definition (README, "Which mode is the MLRF"): the mode carrying the largest part of the
+frame's static pitch compliance (K^-1)_dd, d = ph_Tg; repeated eigenvalues (relative gap <=
+1e-6) count as one; the row is mixed unless that part exceeds one half. The reference here
+shares no code with the evaluator: M and K from ``reference_matrices`` (written from
+docs/model.md), ``scipy.linalg.eigh`` one design at a time, the compliance total from
+``numpy.linalg.solve``. Only the designs (inputs and fixed parameters) come from the study.
+
+Error estimate: a computed M-normalised eigenvector of a symmetric-definite pair is within an
+angle of about n eps lambda_max / gap of the exact one (Davis-Kahan with the solve's backward
+error n eps ||A||), so a mode's compliance fraction, a square of one entry over the total, is
+known to ``FRACTION_TOL`` = 4 n eps lambda_max / gap relative to its size (two factors of 2:
+the square and the two implementations). Rows whose top two reference fractions lie closer
+than that are ties that no float64 implementation decides; any other disagreement fails.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+from reference_matrices import DOFS, mass, stiffness
+
+from jaxvib.analysis.table3 import load_table3
+from jaxvib.evaluate import BatchEvaluator, compiled_batch
+from jaxvib.models import get_model
+from jaxvib.store.status import Status
+from jaxvib.study import default_study
+
+PITCH = DOFS.index("ph_Tg")
+EPS = np.finfo(np.float64).eps
+
+
+def reference_choice(p: dict, formulation: str) -> dict:
+    """The definition, computed directly for one design (see module doc)."""
+    m, k = mass(p, formulation), stiffness(p)
+    lam, x = sla.eigh(k, m)
+    total = np.linalg.solve(k, np.eye(len(DOFS))[PITCH])[PITCH]
+    part = x[PITCH] ** 2 / lam
+    f = np.sqrt(lam) / (2 * np.pi)
+    same = np.abs(f[:, None] - f[None, :]) <= 1e-6 * f[None, :]
+    fraction = (same * part[:, None]).sum(axis=0) / total
+    order = np.argsort(-fraction, kind="stable")
+    best = order[0]
+    runner = next(j for j in order if not same[j, best])
+    gaps = np.abs(lam[:, None] - lam[None, :]) + np.diag(np.full(len(lam), np.inf))
+    tol = 4 * len(DOFS) * EPS * lam[-1] / gaps.min(axis=0)
+    return {
+        "index": int(best),
+        "hz": float(f[best]),
+        "fraction": float(fraction[best]),
+        "runner_fraction": float(fraction[runner]),
+        "tie": fraction[best] - fraction[runner] <= tol[best] + tol[runner],
+        "tol": float(tol[best]),
+        "sum_check": abs(part.sum() - total) / total,
+        "lam_max": float(lam[-1]),
+    }
+
+
+def design(study, x: dict, i: int) -> dict:
+    p = dict(study.parameters)
+    for v in study.varied:
+        for target, offset in v.targets.items():
+            p[target] = float(x[v.name][i]) + offset
+    return p
+
+
+def compare(out: dict, refs: list[dict]) -> None:
+    """Every usable row agrees with the reference, or is a float64 tie and not ok."""
+    n = len(refs)
+    status = np.asarray(out["status"])
+    assert np.all((status == Status.OK) | (status == Status.MIXED)), "unexpected statuses"
+    agree = np.array([out["mlrf_mode"][i] == r["index"] for i, r in enumerate(refs)])
+    assert agree.mean() >= 0.999, f"agreement {agree.mean():.5f} on {n} rows"
+    for i in np.flatnonzero(~agree):
+        assert refs[i]["tie"], f"row {i}: evaluator mode {out['mlrf_mode'][i]}, reference {refs[i]}"
+        assert status[i] != Status.OK
+    for i in np.flatnonzero(agree):
+        r = refs[i]
+        assert r["sum_check"] < 1e-9  # sum_j x_j[d]^2 / lambda_j = (K^-1)_dd
+        assert out["mlrf_dominance"][i] == pytest.approx(r["fraction"], abs=2 * r["tol"] + 1e-12)
+        # frequency round-off: eps lambda_max in the eigenvalue, d f = d lambda / (8 pi^2 f)
+        hz_tol = 4 * len(DOFS) * EPS * r["lam_max"] / (8 * np.pi**2 * r["hz"])
+        assert abs(out["mlrf_hz"][i] - r["hz"]) <= hz_tol
+        margin = abs(r["fraction"] - 0.5) > 2 * r["tol"]
+        if margin:
+            assert (status[i] == Status.MIXED) == (r["fraction"] <= 0.5)
+
+
+@pytest.mark.slow
+def test_default_study_is_computed_as_defined():
+    """Every row of the default study (16384 designs, both the ok and the mixed ones)."""
+    study = default_study()
+    assert study.rule == "longitudinal"
+    x = study.sample_inputs(0, study.n_samples)
+    out = BatchEvaluator(study)(x)
+    refs = [reference_choice(design(study, x, i), study.formulation) for i in range(len(x["K_S"]))]
+    compare(out, refs)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("formulation", ["absolute", "paper"])
+def test_table3_points_are_computed_as_defined(formulation):
+    """Every printed point of every Table III sweep, in every reading, both formulations."""
+    model = get_model("howitzer")
+    base = model.reference_parameters().values
+    for sweep in load_table3(model.reference_data_path("table3")).values():
+        for reading in sweep.readings.values():
+            evaluate = compiled_batch(
+                model, formulation=formulation, rule="longitudinal",
+                inputs={reading.input: dict(reading.targets)}, n_frequencies=6,
+                gradients=False, nominal=base,
+            )  # fmt: skip
+            values = sweep.values_si()
+            out = evaluate({reading.input: values}, base)
+            refs = []
+            for v in values:
+                p = dict(base)
+                p.update({t: float(v) + o for t, o in reading.targets.items()})
+                refs.append(reference_choice(p, formulation))
+            compare(out, refs)
+
+
+def _bisect_for_mixed(evaluate, name, a, b, base, depth=40):
+    """A mixed design between two ok designs whose selected modes differ, by bisection."""
+    for _ in range(depth):
+        mid = 0.5 * (a[0] + b[0])
+        out = evaluate({name: np.array([mid])}, base)
+        if out["status"][0] != Status.OK:
+            return mid
+        point = (mid, int(out["mlrf_mode"][0]))
+        a, b = (point, b) if point[1] == a[1] else (a, point)
+    return None
+
+
+# Rayleigh: raising one spring's stiffness from k1 to k2 raises every sorted frequency by a
+# factor in [1, sqrt(k2/k1)]; raising one mass from m1 to m2 lowers each by one in
+# [sqrt(m1/m2), 1]. The sweeps' stiffness and mass inputs, by the kind of their targets.
+MONOTONE = {"stiffness": 1.0, "mass": -1.0}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("formulation", ["absolute", "paper"])
+def test_table3_fine_sweeps_are_continuous_where_one_mode_dominates(formulation):
+    """Along each Table III sweep (121 points over its printed range, default reading),
+    neighbouring ok points that select the same mode move by no more than Rayleigh's bounds
+    allow (stiffness and mass sweeps; a sorted eigenvalue is continuous in the design), and
+    where neighbouring ok points select different modes a mixed design lies between them:
+    the MLRF never jumps between two ok rows without a row that says so."""
+    model = get_model("howitzer")
+    base = model.reference_parameters()
+    for sweep in load_table3(model.reference_data_path("table3")).values():
+        reading = sweep.readings[sweep.default_reading]
+        kinds = {base.specs[t].kind for t in reading.targets}
+        sign = MONOTONE.get(kinds.pop()) if len(kinds) == 1 else None
+        evaluate = compiled_batch(
+            model, formulation=formulation, rule="longitudinal",
+            inputs={reading.input: dict(reading.targets)}, n_frequencies=6, gradients=False,
+            nominal=base.values,
+        )  # fmt: skip
+        v = np.linspace(sweep.values_si().min(), sweep.values_si().max(), 121)
+        out = evaluate({reading.input: v}, base.values)
+        ok, mode, f = out["status"] == Status.OK, out["mlrf_mode"], out["mlrf_hz"]
+        for i in np.flatnonzero(ok[:-1] & ok[1:]):
+            if mode[i] == mode[i + 1]:
+                if sign is not None:
+                    ratio, limit = f[i + 1] / f[i], np.sqrt(v[i + 1] / v[i]) ** sign
+                    low, high = sorted((1.0, limit))
+                    assert low * (1 - 1e-12) <= ratio <= high * (1 + 1e-12), (sweep.name, v[i])
+                continue
+            between = _bisect_for_mixed(
+                evaluate, reading.input, (v[i], mode[i]), (v[i + 1], mode[i + 1]), base.values
+            )
+            assert between is not None, (sweep.name, v[i], v[i + 1])
