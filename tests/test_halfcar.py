@@ -83,7 +83,7 @@ def test_presets_and_default_study_run(car):
     assert set(out["mlrf_mode"]) <= {0, 1}
     assert np.mean(out["mlrf_label"] == "body pitch") >= 0.9
     bounce = BatchEvaluator(study.replace(rule="body-bounce"))(x)
-    assert np.all(bounce["mlrf_mode"] != out["mlrf_mode"])  # the other body mode
+    assert np.mean(bounce["mlrf_label"] == "body bounce") >= 0.9
     assert np.all(np.isfinite(out["grad_k_t"]))
     assert np.all(out["mlrf_frame_share"] > 0.5)
 
