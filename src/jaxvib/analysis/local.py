@@ -21,7 +21,7 @@ from jaxvib.evaluate import analyse
 from jaxvib.mlrf import MlrfRule
 from jaxvib.models import Model
 from jaxvib.params import ParameterSet
-from jaxvib.store.status import Status
+from jaxvib.store.status import usable
 
 # Relative FD step. Truncation error of the central difference is ~ C delta^2 relative, rounding
 # error ~ eps_eig / (delta e) with eps_eig ~ 1e-15 the eigenvalue's relative accuracy and e the
@@ -186,13 +186,14 @@ def central_differences(
     f = np.asarray(out["mlrf_hz"])
     mode = np.asarray(out["mlrf_mode"])
     status = np.asarray(out["status"])
-    if status[0] != Status.OK:
+    numbered = usable(status)
+    if not numbered[0]:
         raise ValueError("the MLRF rule selects no mode at this design")
     result = {}
     for j, (name, h) in enumerate(zip(names, steps, strict=True)):
         plus, minus = 1 + 2 * j, 2 + 2 * j
         switched = bool(mode[plus] != mode[0] or mode[minus] != mode[0])
-        switched |= bool(status[plus] != Status.OK or status[minus] != Status.OK)
+        switched |= bool(not numbered[plus] or not numbered[minus])
         result[name] = (float((f[plus] - f[minus]) / (2.0 * h)), float(h), switched)
     return result
 

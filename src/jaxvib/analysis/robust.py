@@ -34,7 +34,7 @@ from scipy import optimize, special
 from jaxvib import sampling
 from jaxvib.evaluate import compiled_batch
 from jaxvib.models import Model, get_model
-from jaxvib.store.status import Status
+from jaxvib.store.status import usable
 
 STATISTICS = ("mean", "quantile", "mean-ksd", "prob-below")
 MAX_BATCH = 1024  # samples per compiled call (memory; see evaluate.batch.MAX_BATCH)
@@ -221,7 +221,7 @@ class SampleEvaluator:
         out = self._fn(x, self._p)
         self.n_solves += n
         grads = np.stack([out[f"grad_{k}"] for k in names], axis=1)
-        return out["mlrf_hz"], out["status"] == Status.OK, grads
+        return out["mlrf_hz"], usable(out["status"]), grads
 
 
 def harrell_davis_weights(n: int, q: float) -> np.ndarray:
