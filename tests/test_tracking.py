@@ -213,12 +213,12 @@ def test_compiled_continuation_matches_a_host_reference(model):
     x = study.sample_inputs(0, 512)
     p = {k: jnp.float64(v) for k, v in study.parameters.items()}
     paths = {k: v[:24] for k, v in x.items()}
-    index, mac, margin = fn._follow_paths(paths, p)
+    index, mac, margin = fn.tracking.follow_paths(paths, p)
     assemble = jax.jit(lambda full: mass_stiffness(fn.model, full, formulation=fn.formulation))
     for s in range(24):
         one = {k: float(v[s]) for k, v in paths.items()}
         i, a, b, bound = _reference_continuation(
-            assemble, fn.rule, fn.inputs, study.parameters, fn.x_nominal, one
+            assemble, fn.rule, fn.inputs, study.parameters, fn.tracking.x_nominal, one
         )
         assert int(index[s]) == i, (s, one)
         assert abs(mac[s] - a) <= bound and abs(margin[s] - b) <= 2 * bound, (s, bound)

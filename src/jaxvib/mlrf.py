@@ -317,6 +317,13 @@ def select_mode(rule: MlrfRule, modes: Modes, m: jnp.ndarray) -> Selection:
     raise RuleError(f"unknown rule kind {rule.kind!r}")
 
 
+def solve_and_select(model: Model, p: Mapping, rule: MlrfRule, *, formulation: str):
+    """(M, K, Modes, Selection) of one design: assemble (eq. 6), solve (eq. 7) and apply the
+    rule; the one place the three steps are chained. Pure: jits, vmaps, differentiates."""
+    m, k, modes = assemble_and_solve(model, p, formulation=formulation)
+    return m, k, modes, select_mode(rule, modes, m)
+
+
 def fixed_order_matmul(a, b, xp=jnp):
     """``a @ b`` summed over the inner index in a fixed order (0, 1, ..., k-1): its rounding
     does not depend on how many threads the matrix-product kernel uses (in-process, pool and
@@ -375,7 +382,10 @@ _SOLVERS: dict = {}
 def _nominal_solver(model: Model, formulation: str):
     key = (model.name, id(model), formulation)
     if key not in _SOLVERS:
-        _SOLVERS[key] = jax.jit(lambda p: assemble_and_solve(model, p, formulation=formulation))
+        _SOLVERS[key] = jax.jit(
+            lambda p, base: solve_and_select(model, p, base, formulation=formulation),
+            static_argnums=1,
+        )
     return _SOLVERS[key]
 
 
@@ -386,8 +396,7 @@ def bind(rule: MlrfRule, model: Model, nominal: Mapping, *, formulation: str) ->
     from dataclasses import replace
 
     p = {k: jnp.asarray(float(v), dtype=jnp.float64) for k, v in nominal.items()}
-    m, _, modes = _nominal_solver(model, formulation)(p)
-    sel = select_mode(rule.base, modes, m)
+    _, _, modes, sel = _nominal_solver(model, formulation)(p, rule.base)
     if not bool(sel.found):
         raise RuleError(f"rule {rule.text!r}: no mode of the nominal design passes {rule.base}")
     shapes = np.asarray(modes.shapes)

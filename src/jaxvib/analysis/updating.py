@@ -30,7 +30,7 @@ import numpy as np
 from scipy import optimize
 
 from jaxvib.assemble import mass_stiffness
-from jaxvib.mlrf import parse_rule, select_mode
+from jaxvib.mlrf import parse_rule, solve_and_select
 from jaxvib.modal import modes_from_matrices
 from jaxvib.models import Model
 
@@ -109,14 +109,12 @@ def reference_mode(model, nominal, rule: str, *, formulation) -> tuple[np.ndarra
     if parsed.kind == "mac":
         parsed = parsed.base
     p = {k: jnp.asarray(float(v), dtype=jnp.float64) for k, v in nominal.items()}
-    m, k = mass_stiffness(model, p, formulation=formulation)
-    modes = modes_from_matrices(model, p, m, k, formulation=formulation)
-    chosen = select_mode(parsed, modes, m)  # (index, found, ...)
+    _, _, modes, chosen = solve_and_select(model, p, parsed, formulation=formulation)
     if not bool(modes.ok):
         raise ValueError(f"{model.name}: the nominal design has no modal solution (M not PD)")
-    if not bool(chosen[1]):
+    if not bool(chosen.found):
         raise ValueError(f"rule {rule!r}: no mode of the nominal design passes it")
-    index = int(chosen[0])
+    index = int(chosen.index)
     return np.asarray(modes.shapes)[:, index], float(modes.frequencies_hz[index])
 
 

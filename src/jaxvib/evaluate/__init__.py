@@ -3,8 +3,9 @@ select is written), cached compiled batches (``compiled_batch``), a study's batc
 (``BatchEvaluator``) and an eager, checked report of one design (``analyse``)."""
 
 from jaxvib.evaluate.batch import BatchEvaluator
-from jaxvib.evaluate.cache import CompiledBatch, cache_size, compiled_batch
+from jaxvib.evaluate.cache import cache_size, compiled_batch
 from jaxvib.evaluate.cluster import ClusterDerivatives
+from jaxvib.evaluate.compiled import CompiledBatch
 from jaxvib.evaluate.design import DesignReport, UnstableDesignError, analyse
 from jaxvib.evaluate.one import CLUSTER_RTOL, apply_inputs, make_evaluator
 

@@ -7,7 +7,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from jaxvib.evaluate.cache import MAX_BATCH, compiled_batch
+from jaxvib.evaluate.cache import compiled_batch
+from jaxvib.evaluate.compiled import MAX_BATCH
 from jaxvib.models import get_model
 
 

@@ -40,8 +40,8 @@ from collections.abc import Callable, Mapping
 import jax
 import jax.numpy as jnp
 
-from jaxvib.mlrf import MlrfRule, select_mode
-from jaxvib.modal import CLUSTER_RTOL, assemble_and_solve, mass_resolved, roundoff_tolerance
+from jaxvib.mlrf import MlrfRule, solve_and_select
+from jaxvib.modal import CLUSTER_RTOL, mass_resolved, roundoff_tolerance
 from jaxvib.models import Model
 from jaxvib.store.status import Status
 
@@ -106,8 +106,7 @@ def make_evaluator(
 
     def solve(x: Mapping, p: Mapping, force):
         full = apply_inputs(targets, x, p)
-        m, _, modes = assemble_and_solve(model, full, formulation=formulation)
-        sel = select_mode(rule, modes, m)
+        m, _, modes, sel = solve_and_select(model, full, rule, formulation=formulation)
         forced = force >= 0
         index = jnp.where(forced, force, sel.index).astype(jnp.int32)
         found = jnp.where(forced, modes.ok, sel.found)

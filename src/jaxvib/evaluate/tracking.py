@@ -24,6 +24,9 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from jaxvib.evaluate.devices import Mapped
+from jaxvib.evaluate.one import apply_inputs
+from jaxvib.evaluate.pieces import padded, run, trim
 from jaxvib.mlrf import (
     CONTINUATION_STEPS,
     TRACK_MAC_MIN,
@@ -31,6 +34,11 @@ from jaxvib.mlrf import (
     MlrfRule,
     fixed_order_matmul,
 )
+from jaxvib.modal import assemble_and_solve
+from jaxvib.store.status import Status
+
+# Continuation paths per compiled call (each path solves CONTINUATION_STEPS designs).
+PATH_BATCH = 128
 
 
 def _confident(mac, margin):
@@ -131,3 +139,89 @@ def resolve(rule: MlrfRule, scores: np.ndarray, follow_paths, x, injective=None)
         index[todo], mac[todo], margin[todo] = follow_paths({n: v[todo] for n, v in x.items()})
         resolved[todo] = _confident(mac[todo], margin[todo])
     return index, mac, margin, resolved
+
+
+class MacTracking:
+    """The host stage of a ``mac`` rule's compiled batch: the assignment (:func:`resolve`) and
+    the compiled continuation (:func:`follow_step`) of its AMBIGUOUS rows."""
+
+    def __init__(self, batch, nominal: Mapping[str, float]):
+        self.batch = batch  # the jaxvib.evaluate.compiled.CompiledBatch it completes
+        self._step = None  # the continuation step, compiled on the first ambiguous row
+        # input values at the nominal design (the start of a continuation path)
+        self.x_nominal = {
+            n: float(nominal[next(iter(t))]) - next(iter(t.values()))
+            for n, t in batch.inputs.items()
+        }
+
+    def follow_step(self):
+        """jit(vmap) of :func:`~jaxvib.evaluate.tracking.follow_step` from the nominal
+        design: (inputs, previous columns, t, p) -> (columns, index, mac, margin)."""
+        if self._step is None:
+
+            def one(xi, ref, t, p):
+                def solve(design):
+                    m, _, modes = assemble_and_solve(
+                        self.batch.model, apply_inputs(self.batch.inputs, design, p),
+                        formulation=self.batch.formulation,
+                    )  # fmt: skip
+                    return modes.shapes, m
+
+                return follow_step(self.batch.rule, solve, self.x_nominal, xi, ref, t)
+
+            self._step = Mapped(one, (0, 0, None, None))
+        return self._step
+
+    def follow_paths(self, x: Mapping, p) -> tuple:
+        """(index, mac, margin) of continuation paths to the designs ``x``: in pieces of
+        PATH_BATCH, each step's columns feeding the next on the device; every piece's steps
+        are dispatched before the first result is fetched."""
+        fn = self.follow_step()
+        p = fn.shared(p)
+        start = path_start(self.batch.rule)
+        n = len(next(iter(x.values())))
+        pending = []
+        for lo in range(0, n, PATH_BATCH):
+            size = min(PATH_BATCH, n - lo)
+            piece = padded({k: v[lo : lo + size] for k, v in x.items()}, PATH_BATCH)
+            ref = fn.placed(np.broadcast_to(start, (PATH_BATCH, *start.shape)), PATH_BATCH)
+            for t in path_times():
+                ref, index, mac, margin = fn(piece, ref, np.float64(t), p)
+            pending.append(((index, mac, margin), size))
+        pieces = [trim(jax.device_get(out), size) for out, size in pending]
+        return tuple(np.concatenate(parts) for parts in zip(*pieces, strict=True))
+
+    def track(self, raw, x, pj, unsure, mac, margin, batch):
+        """Assignment and continuation for the AMBIGUOUS rows; the rows whose chosen mode
+        differs from the compiled match are re-evaluated at it (so frequency, label and
+        gradient belong to it). A row whose match is confirmed keeps its compiled numbers:
+        forcing the same index computes the same values bit for bit."""
+
+        def follow_paths(xb):
+            return self.follow_paths(xb, pj)
+
+        sub = {k: v[unsure] for k, v in x.items()}
+        raw = dict(raw)
+        scores = np.asarray(raw.pop("track_scores"))  # the AMBIGUOUS rows' only (pieces.collect)
+        injective = np.asarray(raw.pop("track_injective"), dtype=bool)[unsure]
+        rule = self.batch.rule
+        index, mac_u, margin_u, resolved = resolve(rule, scores, follow_paths, sub, injective)
+        raw = jax.tree_util.tree_map(lambda a: np.asarray(a).copy(), raw)
+        status = np.asarray(raw["status"], dtype=np.int8).copy()
+        # the compiled pass flags AMBIGUOUS only where the solve is fine and stable at its
+        # match, so the confirmed rows are OK
+        status[unsure] = Status.OK
+        moved = np.flatnonzero(index != raw["mlrf_mode"][unsure])
+        if moved.size:
+            rows = unsure[moved]
+            redo = run(self.batch._fn, {k: v[rows] for k, v in x.items()}, pj, batch, index[moved])
+            del redo["track_scores"], redo["track_injective"]
+
+            def put(full, part):
+                full[rows] = part
+
+            jax.tree_util.tree_map(put, raw, redo)
+            status[rows] = redo["status"]
+        status[unsure[(status[unsure] == Status.OK) & ~resolved]] = Status.AMBIGUOUS
+        mac[unsure], margin[unsure] = mac_u, margin_u
+        return raw, status, mac, margin

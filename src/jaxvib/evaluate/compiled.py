@@ -1,0 +1,177 @@
+"""The compiled batch evaluator of one (model, formulation, rule, inputs, outputs) key.
+
+``submit`` dispatches the compiled pass (:func:`jaxvib.evaluate.one.make_evaluator`, vmapped
+and split over the devices) on fixed-size pieces; ``finish`` collects it, hands a ``mac``
+rule's AMBIGUOUS rows to its host stage (:class:`jaxvib.evaluate.tracking.MacTracking`) and
+builds the output arrays and labels. Every other rule is complete after the compiled pass.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxvib.evaluate.devices import Mapped
+from jaxvib.evaluate.one import apply_inputs, make_evaluator
+from jaxvib.evaluate.pieces import collect, dispatch
+from jaxvib.evaluate.tracking import MacTracking
+from jaxvib.mlrf import select_mode
+from jaxvib.modal import (
+    Modes,
+    assemble_and_solve,
+    body_shares,
+    frequencies_hz,
+    label_from_top,
+    names_second,
+)
+from jaxvib.store.status import Status, usable
+
+# Largest batch compiled: a chunk of 4096 with gradients evaluated in one call peaked at
+# 1.63 GB RSS, in pieces of 1024 at 0.88 GB, and was not slower.
+MAX_BATCH = 1024
+# Per-design diagnostics of the selected mode, passed through as the compiled pass gives them.
+DIAGNOSTICS = ("mlrf_frame_share", "mlrf_gap", "mlrf_cluster")
+# A compliance rule's confidence, NaN where the row carries no number.
+CONFIDENCE = ("mlrf_dominance", "mlrf_runner_up_hz", "mlrf_runner_up_share")
+
+
+class CompiledBatch:
+    """A jit(vmap(evaluate_one)) with its host post-processing; see :func:`compiled_batch`."""
+
+    def __init__(self, model, formulation, rule, inputs, n_frequencies, gradients, details, nom):
+        self.model, self.formulation, self.rule = model, formulation, rule
+        self.inputs = {n: dict(t) for n, t in inputs.items()}
+        self.names = tuple(self.inputs)
+        self.gradients, self.details = bool(gradients), bool(details)
+        evaluate_one = make_evaluator(
+            model,
+            formulation=formulation,
+            rule=rule,
+            n_frequencies=n_frequencies,
+            inputs=self.inputs,
+            gradients=gradients,
+            details=details,
+        )
+        self._fn = Mapped(evaluate_one, (0, None, 0))
+        self.batch_size: int | None = None
+        self._tangent = None
+        self._select = None
+        # a mac rule's host stage: assignment and continuation of its AMBIGUOUS rows
+        self.tracking = MacTracking(self, nom) if rule.kind == "mac" else None
+
+    @property
+    def compilations(self) -> int:
+        """How many times the batch function has been compiled."""
+        return int(self._fn._cache_size())
+
+    def __call__(self, x: Mapping, p: Mapping, *, batch_size: int | None = None) -> dict:
+        return self.finish(self.submit(x, p, batch_size=batch_size))
+
+    def submit(self, x: Mapping, p: Mapping, *, batch_size: int | None = None) -> tuple:
+        """Start the compiled pass over ``x`` and return at once; :meth:`finish` completes it
+        (tracking, labels). Between the two the host may finish the previous batch while the
+        devices compute this one: the in-process executor overlaps chunks so."""
+        missing = [n for n in self.names if n not in x]
+        if missing:
+            raise ValueError(f"inputs lack the varied parameters {missing}")
+        x = {n: np.atleast_1d(np.asarray(x[n], dtype=np.float64)) for n in self.names}
+        n = len(x[self.names[0]]) if self.names else 1
+        batch = batch_size or self.batch_size
+        batch = int(batch or min(MAX_BATCH, 1 << max(n - 1, 0).bit_length()))
+        # host float64 scalars: each call places them once (``Mapped.shared``), not twice
+        pj = {k: np.float64(v) for k, v in p.items()}
+        force = np.full(n, -1, dtype=np.int32)
+        return x, pj, batch, dispatch(self._fn, x, pj, batch, force)
+
+    def finish(self, submitted: tuple) -> dict:
+        """The outputs of a :meth:`submit`: see :class:`~jaxvib.evaluate.BatchEvaluator`."""
+        x, pj, batch, pending = submitted
+        raw = collect(pending)
+        status = np.asarray(raw["status"], dtype=np.int8).copy()
+        mac = np.asarray(raw["mlrf_mac"], dtype=np.float64).copy()
+        margin = np.asarray(raw["mlrf_mac_margin"], dtype=np.float64).copy()
+        unsure = np.flatnonzero(status == Status.AMBIGUOUS)
+        if unsure.size and self.tracking is not None:
+            raw, status, mac, margin = self.tracking.track(raw, x, pj, unsure, mac, margin, batch)
+        # statistics read mlrf_hz of usable rows only; anything else (an unresolved match
+        # included) is NaN
+        numbered = usable(status)
+        raw["mlrf_hz"] = np.where(numbered, raw["mlrf_hz"], np.nan)
+        out = {
+            "mlrf_hz": np.asarray(raw["mlrf_hz"], dtype=np.float64),
+            "mlrf_mode": np.where(numbered, raw["mlrf_mode"], -1).astype(np.int32),
+            "mlrf_label": self._labels(raw["mlrf_top_dofs"], raw["mlrf_top_shares"], numbered),
+            "status": status,
+            "frequencies_hz": np.asarray(raw["frequencies_hz"], dtype=np.float64),
+            "mlrf_mac": mac,
+            "mlrf_mac_margin": margin,
+        }
+        for name in DIAGNOSTICS:
+            out[name] = np.asarray(raw[name])
+        for name in CONFIDENCE:
+            out[name] = np.where(numbered, raw[name], np.nan)
+        if self.details:
+            out.update(modes=raw["modes"], mass=raw["mass"])
+        if self.gradients:
+            for name in self.names:
+                out[f"grad_{name}"] = np.asarray(raw["grad"][name], dtype=np.float64)
+        return out
+
+    def matrix_derivatives(self, x: Mapping[str, float], p: Mapping) -> tuple[dict, dict]:
+        """({input: dM/dx}, {input: dK/dx}) of one design, one compiled JVP per input."""
+        if self._tangent is None:
+
+            def tangent(xi, dx, p):
+                def matrices(xx):
+                    full = apply_inputs(self.inputs, xx, p)
+                    return assemble_and_solve(self.model, full, formulation=self.formulation)[:2]
+
+                return jax.jvp(matrices, (xi,), (dx,))[1]
+
+            self._tangent = jax.jit(jax.vmap(tangent, in_axes=(None, 0, None)))
+        xj = {k: jnp.float64(v) for k, v in x.items()}
+        pj = {k: jnp.asarray(float(v), dtype=jnp.float64) for k, v in p.items()}
+        eye = np.eye(len(self.names))
+        dx = {k: eye[i] for i, k in enumerate(self.names)}
+        dm, dk = jax.device_get(self._tangent(xj, dx, pj))
+        dmass = {k: np.asarray(dm[i]) for i, k in enumerate(self.names)}
+        dstiff = {k: np.asarray(dk[i]) for i, k in enumerate(self.names)}
+        return dmass, dstiff
+
+    def select(self, eigenvalues, shapes, m, p: Mapping) -> int:
+        """The rule's mode index for a given full set of M-normalised ``shapes`` of one design
+        (its eigenvalues and mass matrix ``m``); one compiled call."""
+        if self._select is None:
+
+            def one(lam, x, m, p):
+                full = apply_inputs({}, {}, p)
+                modes = Modes(
+                    lam, frequencies_hz(lam), x, x * (m @ x),
+                    body_shares(self.model, full, x, formulation=self.formulation),
+                    jnp.all(jnp.isfinite(lam)),
+                )  # fmt: skip
+                return select_mode(self.rule, modes, m).index
+
+            self._select = jax.jit(one)
+        pj = {k: jnp.asarray(float(v), dtype=jnp.float64) for k, v in p.items()}
+        return int(self._select(jnp.asarray(eigenvalues), jnp.asarray(shapes), jnp.asarray(m), pj))
+
+    def _labels(self, dofs: np.ndarray, shares: np.ndarray, ok: np.ndarray) -> np.ndarray:
+        """Mode labels ("" where not ok), one :func:`label_from_top` call per distinct case."""
+        n_dof = self.model.n_dof
+        second = names_second(shares[:, 0], shares[:, 1])
+        code = np.where(second, dofs[:, 0] * n_dof + dofs[:, 1], n_dof * n_dof + dofs[:, 0])
+        code = np.where(ok, code, -1)
+        labels = np.empty(len(code), dtype=object)
+        for c in np.unique(code):
+            if c < 0:
+                text = ""
+            elif c >= n_dof * n_dof:
+                text = self.model.dof_labels[c - n_dof * n_dof]
+            else:  # shares that force the two-DOF label
+                text = label_from_top(self.model, c // n_dof, c % n_dof, 0.0, 1.0)
+            labels[code == c] = text
+        return labels
