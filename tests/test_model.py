@@ -126,3 +126,25 @@ def test_non_positive_definite_mass_is_reported(model, nominal):
 def test_unknown_formulation(model, nominal):
     with pytest.raises(ValueError, match="formulation must be one of"):
         mass_stiffness(model, nominal, formulation="relative")
+
+
+@pytest.mark.parametrize("name", ["howitzer", "halfcar"])
+def test_diagonal_mass_formulations_are_diagonal_and_solve_alike(name):
+    """A model's ``diagonal_mass`` formulations have no off-diagonal mass term, and their
+    scaled reduction gives the Cholesky reduction's eigenvalues within the solve's round-off
+    (n eps lambda_max) and the same M-normalised shapes up to sign."""
+    from jaxvib.models import get_model
+
+    model = get_model(name)
+    assert model.diagonal_mass
+    p = {k: jnp.float64(v) for k, v in model.reference_parameters().values.items()}
+    for formulation in model.diagonal_mass:
+        m, k = mass_stiffness(model, p, formulation=formulation)
+        m, k = np.asarray(m), np.asarray(k)
+        assert np.all(m[~np.eye(len(m), dtype=bool)] == 0.0)
+        lam_d, x_d = generalized_eigh(jnp.asarray(m), jnp.asarray(k), True)
+        lam_c, x_c = generalized_eigh(jnp.asarray(m), jnp.asarray(k), False)
+        tol = 10 * len(m) * np.finfo(float).eps * float(lam_c[-1])
+        assert np.max(np.abs(np.asarray(lam_d) - np.asarray(lam_c))) <= tol
+        np.testing.assert_allclose(np.asarray(x_d).T @ m @ np.asarray(x_d), np.eye(len(m)),
+                                   atol=1e-10)  # fmt: skip

@@ -11,6 +11,7 @@ returned without a derivative (their tangent is zero by construction; see ``gene
 from __future__ import annotations
 
 from collections.abc import Mapping
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -33,17 +34,26 @@ class NotPositiveDefiniteError(ValueError):
     """The mass matrix is not positive definite, so the eigenproblem has no physical meaning."""
 
 
-@jax.custom_jvp
-def generalized_eigh(m: jnp.ndarray, k: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
+@partial(jax.custom_jvp, nondiff_argnums=(2,))
+def generalized_eigh(
+    m: jnp.ndarray, k: jnp.ndarray, diagonal: bool = False
+) -> tuple[jnp.ndarray, jnp.ndarray]:
     """Eigenvalues (ascending, (n,)) and M-normalised eigenvectors (columns, (n, n)) of (K, M).
 
-    A mass matrix that is not positive definite has no Cholesky factor and gives NaN
-    everywhere; :class:`Modes` ``.ok`` is False then, and :func:`check_mass_matrix` names it.
+    ``diagonal`` (static) says M is diagonal by construction (``Model.diagonal_mass``): the
+    reduction is then the scaling A = D^-1/2 K D^-1/2, exact, instead of a Cholesky factor and
+    its inverse. A mass matrix that is not positive definite gives NaN; :class:`Modes` ``.ok``
+    is False then, and :func:`check_mass_matrix` names it.
     """
+    if diagonal:
+        scale = 1.0 / jnp.sqrt(jnp.diagonal(m))
+        a = k * scale[:, None] * scale[None, :]
+        lam, y = jnp.linalg.eigh(0.5 * (a + a.T))
+        return lam, scale[:, None] * y
     chol = jnp.linalg.cholesky(m)
-    # L^-1 formed once: two matrix products replace three triangular solves (x1.26 for the
-    # whole batch evaluator, benchmarks/levers.py); the extra rounding of the explicit
-    # inverse is a few n eps cond(L), inside the eigensolve's own backward error.
+    # L^-1 formed once: two matrix products replace three triangular solves; the extra
+    # rounding of the explicit inverse is a few n eps cond(L), inside the eigensolve's own
+    # backward error.
     linv = solve_triangular(chol, jnp.eye(m.shape[-1], dtype=m.dtype), lower=True)
     a = linv @ k @ linv.T
     a = 0.5 * (a + a.T)
@@ -53,10 +63,10 @@ def generalized_eigh(m: jnp.ndarray, k: jnp.ndarray) -> tuple[jnp.ndarray, jnp.n
 
 
 @generalized_eigh.defjvp
-def _generalized_eigh_jvp(primals, tangents):
+def _generalized_eigh_jvp(diagonal, primals, tangents):
     m, k = primals
     dm, dk = tangents
-    lam, x = generalized_eigh(m, k)
+    lam, x = generalized_eigh(m, k, diagonal)
     x = jax.lax.stop_gradient(x)
     # d lambda_i = x_i^T (dK - lambda_i dM) x_i for M-normalised x_i (first-order perturbation).
     dlam = jnp.einsum("ji,jk,ki->i", x, dk, x) - lam * jnp.einsum("ji,jk,ki->i", x, dm, x)
@@ -97,7 +107,7 @@ def body_shares(model: Model, p: Mapping, shapes: jnp.ndarray, *, formulation: s
 
 def modes_from_matrices(model: Model, p: Mapping, m, k, *, formulation: str) -> Modes:
     """Solve (eq. 7) one design whose (M, K) are already assembled. Pure and jittable."""
-    lam, x = generalized_eigh(m, k)
+    lam, x = generalized_eigh(m, k, formulation in model.diagonal_mass)
     xs = jax.lax.stop_gradient(x)
     dof_shares = xs * (jax.lax.stop_gradient(m) @ xs)
     return Modes(
@@ -134,35 +144,39 @@ def roundoff_tolerance(n_dof: int) -> float:
     return ROUNDOFF_FACTOR * n_dof * float(np.finfo(np.float64).eps)
 
 
-def mass_pivot_ratio(m: jnp.ndarray) -> jnp.ndarray:
+def mass_pivot_ratio(m: jnp.ndarray, diagonal: bool = False) -> jnp.ndarray:
     """min_i L_ii^2 / max_i M_ii for M = L L^T: the one verdict on M (:func:`mass_resolved`).
 
     NaN where M has no Cholesky factor. Each pivot L_ii^2 is the Schur complement of M's
     leading block, M's own measure of how far its i-th DOF's mass is from being carried by the
     others; at or below round-off relative to the largest diagonal entry, M is singular in
-    float64 and every frequency computed from it is noise. Pure, jittable.
+    float64 and every frequency computed from it is noise. For a diagonal M (``diagonal``,
+    static) the pivots are its diagonal. Pure, jittable.
     """
-    chol = jnp.linalg.cholesky(m)
-    pivots = jnp.diagonal(chol, axis1=-2, axis2=-1) ** 2
+    if diagonal:
+        pivots = jnp.diagonal(m, axis1=-2, axis2=-1)
+        pivots = jnp.where(pivots > 0, pivots, jnp.nan)  # no Cholesky factor: NaN as below
+    else:
+        pivots = jnp.diagonal(jnp.linalg.cholesky(m), axis1=-2, axis2=-1) ** 2
     return jnp.min(pivots, axis=-1) / jnp.max(jnp.abs(jnp.diagonal(m, axis1=-2, axis2=-1)), -1)
 
 
-def mass_resolved(m: jnp.ndarray) -> jnp.ndarray:
+def mass_resolved(m: jnp.ndarray, diagonal: bool = False) -> jnp.ndarray:
     """Whether M is positive definite beyond round-off: its :func:`mass_pivot_ratio` is
     finite and above :func:`roundoff_tolerance`. The evaluator and :func:`check_mass_matrix`
     both decide by it, so a design gets one verdict in every path."""
-    ratio = mass_pivot_ratio(m)
+    ratio = mass_pivot_ratio(m, diagonal)
     return jnp.isfinite(ratio) & (ratio > roundoff_tolerance(m.shape[-1]))
 
 
-def check_mass_matrix(m, *, where: str = "mass matrix") -> None:
+def check_mass_matrix(m, *, where: str = "mass matrix", diagonal: bool = False) -> None:
     """Raise :class:`NotPositiveDefiniteError` if M is not positive definite beyond round-off
     (:func:`mass_resolved`), naming its smallest eigenvalue and pivot ratio."""
     m = np.asarray(m, dtype=np.float64)
-    if not bool(mass_resolved(jnp.asarray(m))):
+    if not bool(mass_resolved(jnp.asarray(m), diagonal)):
         sym = 0.5 * (m + m.T)
         smallest = float(np.linalg.eigvalsh(sym)[0]) if np.all(np.isfinite(sym)) else np.nan
-        ratio = float(mass_pivot_ratio(jnp.asarray(m)))
+        ratio = float(mass_pivot_ratio(jnp.asarray(m), diagonal))
         raise NotPositiveDefiniteError(
             f"{where} is not positive definite beyond round-off: smallest eigenvalue "
             f"{smallest:.6g}, smallest Cholesky pivot / largest diagonal {ratio:.3g} (needs > "

@@ -101,7 +101,11 @@ def analyse(
     )
     out = evaluate({k: np.array([v]) for k, v in values.items()}, values)
     modes = out["modes"]
-    check_mass_matrix(out["mass"][0], where=f"{model.name} ({formulation}) mass matrix")
+    check_mass_matrix(
+        out["mass"][0],
+        where=f"{model.name} ({formulation}) mass matrix",
+        diagonal=formulation in model.diagonal_mass,
+    )
     status = Status(int(out["status"][0]))
     lam = np.asarray(modes.eigenvalues[0])
     if status == Status.UNSTABLE:

@@ -103,6 +103,7 @@ def make_evaluator(
     # share rules read every mode's shares to choose, one-design reports output them all
     lean = rule.kind != "share" and not details
     tracked = rule.kind == "mac"
+    diagonal = formulation in model.diagonal_mass
 
     def solve(x: Mapping, p: Mapping, force):
         full = apply_inputs(targets, x, p)
@@ -146,7 +147,7 @@ def make_evaluator(
         lam = modes.eigenvalues
         resolved = jnp.all(lam > tol * jnp.max(jnp.abs(lam)))
         ladder = (
-            (~mass_resolved(m), Status.MASS_NOT_PD),
+            (~mass_resolved(m, diagonal), Status.MASS_NOT_PD),
             (~modes.ok, Status.SOLVE_FAILED),
             (~resolved, Status.UNSTABLE),
             (~found, Status.NO_MODE),
@@ -178,7 +179,7 @@ def make_evaluator(
         top_shares, top_dofs = jax.lax.top_k(dof_column, 2)
         gap = jnp.min(jnp.where(jnp.arange(lam.shape[0]) == index, jnp.inf, rel))
         f = modes.frequencies_hz
-        solved = modes.ok & mass_resolved(m)
+        solved = modes.ok & mass_resolved(m, diagonal)
         out = {
             "frequencies_hz": jnp.where(solved, f[:n_freq], jnp.nan),
             "mlrf_hz": jnp.where(good, f[index], jnp.nan),

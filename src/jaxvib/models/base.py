@@ -76,6 +76,9 @@ class Model:
     default_preset: str = "lowest"
     default_formulation: str = ""  # "" means formulations[0]
     frame_bodies: tuple[str, ...] = ()  # bodies whose energy share marks a "frame" mode
+    # formulations whose kinetic energy has no cross terms, so M is diagonal by construction
+    # (the solve then scales by sqrt(M_ii) instead of a Cholesky reduction; a test holds it)
+    diagonal_mass: tuple[str, ...] = ()
     default_study_file: str = ""  # study TOML under jaxvib.data
     reference_data: Mapping[str, str] = field(default_factory=dict)  # name -> jaxvib.data file
 

@@ -93,6 +93,7 @@ MODEL = Model(
     presets=PRESETS,
     default_preset="body-pitch",
     default_formulation="absolute",
+    diagonal_mass=("absolute",),
     frame_bodies=("body",),
     default_study_file="halfcar_study.toml",
 )

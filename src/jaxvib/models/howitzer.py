@@ -218,7 +218,8 @@ MODEL = Model(
     inputs=INPUTS,
     presets=PRESETS,
     default_preset="longitudinal",  # argued in the README, "Which mode is the MLRF"
-    default_formulation="absolute",  # generalised mass of the rigid bounce = total mass
+    default_formulation="absolute",
+    diagonal_mass=("absolute",),  # generalised mass of the rigid bounce = total mass
     frame_bodies=("Tg",),
     default_study_file="howitzer_study.toml",
     reference_data={"table3": "howitzer_table3.toml"},
