@@ -2,8 +2,9 @@
 names outside ``models/`` (a second model must need no change elsewhere).
 
 Data flows one way (DESIGN.md): cli -> report -> analysis -> driver -> study -> sampling ->
-evaluate -> store -> mlrf -> modal -> assemble -> models -> params. A module may import only
-from its own layer's package or from layers below it; lazy (function-level) imports count too.
+evaluate -> store -> mlrf -> modal -> assemble -> models -> params (with the leaves _version and
+jaxsetup). A module may import only from its own layer's package or from layers below it; lazy
+(function-level) imports count too.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("modal", ("jaxvib.modal",)),
     ("assemble", ("jaxvib.assemble",)),
     ("models", ("jaxvib.models",)),
-    ("params", ("jaxvib.params", "jaxvib._version")),
+    ("params", ("jaxvib.params", "jaxvib._version", "jaxvib.jaxsetup")),
 )
 
 

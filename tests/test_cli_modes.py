@@ -15,7 +15,7 @@ runner = CliRunner()
 
 @pytest.fixture(scope="module")
 def modes_json():
-    result = runner.invoke(app, ["modes", "--json"])
+    result = runner.invoke(app, ["modes", "--json", "-f", "both"])
     assert result.exit_code == 0, result.output
     return json.loads(result.stdout)
 

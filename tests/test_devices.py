@@ -1,5 +1,5 @@
-"""One JAX CPU device per core: how jaxvib asks for them, and that splitting a batch over
-them changes no bit of any row."""
+"""One JAX CPU device per core: how jaxvib.configure() asks for them, and that splitting a
+batch over them changes no bit of any row."""
 
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ def _devices_in_fresh_process(value: str | None) -> subprocess.CompletedProcess:
     env = {k: v for k, v in os.environ.items() if k != "JAXVIB_CPU_DEVICES"}
     if value is not None:
         env["JAXVIB_CPU_DEVICES"] = value
-    code = "import jaxvib, jax; print(jax.local_device_count())"
+    code = "import jaxvib, jax; jaxvib.configure(); print(jax.local_device_count())"
     return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
 
 
@@ -39,7 +39,7 @@ def test_a_bad_device_count_is_refused_naming_the_variable():
 def test_a_user_who_started_jax_first_keeps_their_devices():
     code = (
         "import jax, jax.numpy as jnp; jnp.ones(1).block_until_ready(); "
-        "import jaxvib; print(jax.local_device_count())"
+        "import jaxvib; jaxvib.configure(); print(jax.local_device_count())"
     )
     env = {**os.environ, "JAXVIB_CPU_DEVICES": "2"}
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)

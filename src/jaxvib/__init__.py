@@ -21,72 +21,42 @@ Also ``local_sensitivity``, ``reliability``, ``analyse_run`` (active subspaces o
 run), ``optimise`` (robust design) and ``update`` (model updating), each returning a typed,
 frozen result. Everything not named here is an implementation detail.
 
-float64: this package switches on ``jax_enable_x64`` below, the one place it is set;
-importing any jaxvib module imports this package first, so every array jaxvib builds is
-float64 (eigenvalues of springs from 3e2 to 4e6 N/m need it).
-
-Cores: XLA runs one batch on one CPU device and so on about one core. Unless told otherwise,
-importing jaxvib before any JAX computation has run gives JAX one CPU device per core this
-process may use (``jax_num_cpu_devices``), and the batch evaluators split each batch over
-them; ``JAXVIB_CPU_DEVICES=1`` (or a JAX computation run first, or the user's own
-``jax_num_cpu_devices`` / ``--xla_force_host_platform_device_count``) keeps one device. Process
-pool and Dask workers keep one each.
+JAX settings: importing jaxvib imports no JAX and changes none of its global defaults.
+:func:`configure` (``jaxvib.configure()``) switches on float64, gives JAX one CPU device per
+core where nobody chose otherwise, and turns on jaxvib's persistent compilation cache (see
+:mod:`jaxvib.jaxsetup`); the CLI and every API entry point that computes call it, so a user
+calls it only to apply the settings before their own JAX code runs. Every public name loads
+on first use.
 """
 
 from __future__ import annotations
 
 import importlib
-import os
 
-import jax  # noqa: I001 - x64 must be on before any jaxvib module builds an array
-
-jax.config.update("jax_enable_x64", True)
-
-
-def _host_devices() -> None:
-    """One CPU device per core (see the package doc), where nobody chose otherwise."""
-    text = os.environ.get("JAXVIB_CPU_DEVICES", "").strip()
-    if text:
-        try:
-            wanted = int(text)
-        except ValueError:
-            wanted = 0
-        if wanted < 1:
-            raise ValueError(f"environment variable JAXVIB_CPU_DEVICES must be an integer >= 1;"
-                             f" got {text!r}")  # fmt: skip
-    else:
-        try:
-            wanted = len(os.sched_getaffinity(0))
-        except AttributeError:  # pragma: no cover - platforms without affinity masks
-            wanted = os.cpu_count() or 1
-    chosen = "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", "")
-    if wanted > 1 and not chosen and jax.config.jax_num_cpu_devices == -1:
-        try:
-            jax.config.update("jax_num_cpu_devices", wanted)
-        except RuntimeError:  # JAX already ran a computation: its devices stay as they are
-            pass
-
-
-_host_devices()
-
-from jaxvib._version import __version__  # noqa: E402
-from jaxvib.assemble import mass_stiffness  # noqa: E402
-from jaxvib.evaluate import (  # noqa: E402
-    ClusterDerivatives,
-    DesignReport,
-    UnstableDesignError,
-    analyse,
-    compiled_batch,
-    make_evaluator,
-)
-from jaxvib.mlrf import MlrfRule, RuleError, parse_rule  # noqa: E402
-from jaxvib.modal import Modes, NotPositiveDefiniteError, solve_modes  # noqa: E402
-from jaxvib.models import DEFAULT_MODEL, MODELS, Model, get_model  # noqa: E402
-from jaxvib.params import ParameterError, ParameterSet  # noqa: E402
-from jaxvib.store.status import Status  # noqa: E402
-
-# Heavier parts (pandas, pyarrow, scipy.optimize, matplotlib) load on first use.
+# name -> the module that owns it; each loads on first use (JAX, pandas, pyarrow, scipy)
 _LAZY = {
+    "__version__": "jaxvib._version",
+    "configure": "jaxvib.jaxsetup",
+    "mass_stiffness": "jaxvib.assemble",
+    "ClusterDerivatives": "jaxvib.evaluate",
+    "DesignReport": "jaxvib.evaluate",
+    "UnstableDesignError": "jaxvib.evaluate",
+    "analyse": "jaxvib.evaluate",
+    "compiled_batch": "jaxvib.evaluate",
+    "make_evaluator": "jaxvib.evaluate",
+    "MlrfRule": "jaxvib.mlrf",
+    "RuleError": "jaxvib.mlrf",
+    "parse_rule": "jaxvib.mlrf",
+    "Modes": "jaxvib.modal",
+    "NotPositiveDefiniteError": "jaxvib.modal",
+    "solve_modes": "jaxvib.modal",
+    "DEFAULT_MODEL": "jaxvib.models",
+    "MODELS": "jaxvib.models",
+    "Model": "jaxvib.models",
+    "get_model": "jaxvib.models",
+    "ParameterError": "jaxvib.params",
+    "ParameterSet": "jaxvib.params",
+    "Status": "jaxvib.store.status",
     "Study": "jaxvib.study",
     "StudyError": "jaxvib.study",
     "default_study": "jaxvib.study",
@@ -120,9 +90,8 @@ def __getattr__(name: str):
     raise AttributeError(f"module 'jaxvib' has no attribute {name!r}")
 
 
-__all__ = [
-    "ClusterDerivatives", "DEFAULT_MODEL", "DesignReport", "MODELS", "MlrfRule", "Model",
-    "Modes", "NotPositiveDefiniteError", "ParameterError", "ParameterSet", "RuleError",
-    "Status", "UnstableDesignError", "analyse", "compiled_batch", "get_model",
-    "make_evaluator", "mass_stiffness", "parse_rule", "solve_modes", "__version__", *_LAZY,
-]  # fmt: skip
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_LAZY})
+
+
+__all__ = sorted(_LAZY)

@@ -19,6 +19,7 @@ from pathlib import Path
 
 from jaxvib import store
 from jaxvib.executors import choose
+from jaxvib.jaxsetup import configure
 
 
 def _cpu_seconds() -> float:
@@ -52,6 +53,7 @@ def run_study(
     skipped, failed, problems, removed, notes, complete, seconds, samples_per_s,
     cores_used, executor, compilations`` (+ Dask's ``scheduler, workers, tasks``).
     """
+    configure()  # float64 before any array: see jaxvib.jaxsetup
     out_dir = Path(out_dir if out_dir is not None else study.output_dir)
     warn = warn or (lambda line: sys.stderr.write(f"warning: {line}\n"))
     inform = inform or (lambda line: sys.stderr.write(f"note: {line}\n"))

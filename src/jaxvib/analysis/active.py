@@ -29,6 +29,7 @@ import numpy as np
 
 from jaxvib.analysis.dgsm import DgsmResult, dgsm, poincare_constant
 from jaxvib.analysis.reliability_transform import NatafTransform, correlation_of
+from jaxvib.jaxsetup import configure
 
 DEFAULT_BOOT = 500
 
@@ -234,6 +235,7 @@ def run_study(run_dir: Path):
 
 def analyse_run(run_dir: Path, *, keep_clusters: bool = False, **kw) -> RunAnalysis:
     """:func:`analyse_frame` of the rows of ``run_dir`` (read with the store's reader)."""
+    configure()  # float64 before any array: see jaxvib.jaxsetup
     from jaxvib.store import read_results
 
     run_dir = Path(run_dir)

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from jaxvib.evaluate import analyse
+from jaxvib.jaxsetup import configure
 from jaxvib.mlrf import MlrfRule
 from jaxvib.models import Model
 from jaxvib.params import ParameterSet
@@ -212,6 +213,7 @@ def local_sensitivity(
     ``params``: a `ParameterSet` (units are taken from its specs) or a mapping name -> value
     (SI). ``fd=True`` adds the central finite-difference derivative of each parameter.
     """
+    configure()  # float64 before any array: see jaxvib.jaxsetup
     values = dict(params.values if isinstance(params, ParameterSet) else params)
     specs = getattr(params, "specs", None) or model.reference_parameters().specs
     report = analyse(

@@ -31,6 +31,7 @@ from jaxvib.analysis.reliability_form import (
 )
 from jaxvib.analysis.reliability_transform import NatafTransform
 from jaxvib.analysis.summary import wilson_interval
+from jaxvib.jaxsetup import configure
 from jaxvib.sampling import unit_samples
 
 DIRECTIONS = ("below", "above")
@@ -205,6 +206,7 @@ def reliability(
     run has at least MIN_MC_HITS hits at that P, else the inverse-FORM threshold (FORM P equal
     to the target). ``n_mc = 0`` skips Monte Carlo; ``n_is = 0`` skips importance sampling.
     """
+    configure()  # float64 before any array: see jaxvib.jaxsetup
     _sign(direction)
     if n_mc < 0 or n_is < 0:
         raise ValueError(f"sample counts must be >= 0; got n_mc={n_mc}, n_is={n_is}")

@@ -33,6 +33,7 @@ from scipy import optimize, special
 
 from jaxvib import sampling
 from jaxvib.evaluate import compiled_batch
+from jaxvib.jaxsetup import configure
 from jaxvib.models import Model, get_model
 from jaxvib.store.status import Status
 
@@ -283,6 +284,7 @@ def optimise(
     n_boot: int = 2000,
 ) -> RobustResult:
     """Run the SAA search with L-BFGS-B and verify the improvement on fresh rows."""
+    configure()  # float64 before any array: see jaxvib.jaxsetup
     if statistic.kind not in STATISTICS:
         raise ValueError(f"statistic {statistic.kind!r}: use one of {', '.join(STATISTICS)}")
     if statistic.kind == "quantile" and not 0.0 < statistic.q < 1.0:

@@ -23,6 +23,7 @@ from jaxvib.analysis.sobol import (
     check_memory,
 )
 from jaxvib.analysis.summary import LOW_FRAME_FRACTION, LOW_FRAME_SHARE
+from jaxvib.jaxsetup import configure
 
 GRADIENT_RULE_NAME = "exclude-clustered"
 GRADIENT_RULE = (
@@ -143,6 +144,7 @@ def study_sensitivity(
     gradients on (built if None). A design that is not ok drops its base row from the Sobol
     estimators; gradient statistics follow :data:`GRADIENT_RULE`.
     """
+    configure()  # float64 before any array: see jaxvib.jaxsetup
     from jaxvib.analysis.dgsm import dgsm, poincare_constant
     from jaxvib.evaluate import BatchEvaluator
     from jaxvib.mlrf import parse_rule

@@ -22,6 +22,7 @@ import numpy as np
 
 from jaxvib.analysis.summary import low_frame_fraction, low_frame_warning
 from jaxvib.evaluate import compiled_batch
+from jaxvib.jaxsetup import configure
 from jaxvib.mlrf import MlrfRule, parse_rule
 from jaxvib.models import Model
 from jaxvib.params import ParameterSet
@@ -106,6 +107,7 @@ def compile_sweep(
     cache (:func:`jaxvib.evaluate.compiled_batch`): a second sweep with the same key does not
     recompile. ``nominal`` binds a ``mac`` rule's reference shape (the sweep's base design).
     """
+    configure()  # float64 before any array: see jaxvib.jaxsetup
     rule = resolve_rule(model, rule)
     inputs = {n: dict(t) for n, t in inputs.items()}
     fn = compiled_batch(
@@ -191,6 +193,7 @@ def run_sweep(
     :func:`compile_sweep` with ``inputs={name: input_targets(...)}``) to reuse one
     compilation across calls.
     """
+    configure()  # float64 before any array: see jaxvib.jaxsetup
     values = np.asarray(values, dtype=np.float64).reshape(-1)
     if values.size == 0:
         raise SweepError(f"sweep of {name!r}: no values given")

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from jaxvib.analysis.sweep import SweepError, compile_sweep
+from jaxvib.jaxsetup import configure
 from jaxvib.models import Model
 from jaxvib.store.status import STATUS_NAMES
 
@@ -170,6 +171,7 @@ def run_table3(
     One compile per (formulation, rule): the evaluator takes every input at once and each
     sweep's points hold the other inputs at the base design.
     """
+    configure()  # float64 before any array: see jaxvib.jaxsetup
     import pandas as pd
 
     inputs, blocks, x = table3_points(sweeps, base)

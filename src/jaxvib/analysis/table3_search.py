@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from jaxvib.analysis.table3 import Table3Sweep, pearson, table3_points
+from jaxvib.jaxsetup import configure
 from jaxvib.models import Model
 
 SHARE_THRESHOLDS = (0.3, 0.5, 0.7)
@@ -238,6 +239,7 @@ def run_table3_search(
 ) -> Table3Run:
     """The evaluator's rules (default :func:`table3_rules`; the model's default preset is
     always among them, first) and the whole spectrum search."""
+    configure()  # float64 before any array: see jaxvib.jaxsetup
     from jaxvib.analysis.table3 import run_table3, table3_metrics
 
     if rules:

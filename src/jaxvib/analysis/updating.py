@@ -30,6 +30,7 @@ import numpy as np
 from scipy import optimize
 
 from jaxvib.assemble import mass_stiffness
+from jaxvib.jaxsetup import configure
 from jaxvib.mlrf import parse_rule, select_mode
 from jaxvib.modal import modes_from_matrices
 from jaxvib.models import Model
@@ -195,6 +196,7 @@ def update(
     ``family`` (a :class:`FamilyModel` over a superset of ``parameters`` for these targets)
     avoids a recompile: the parameters it has but ``parameters`` lacks stay at nominal.
     """
+    configure()  # float64 before any array: see jaxvib.jaxsetup
     if not parameters or not targets:
         raise ValueError("give at least one parameter to fit and one target")
     for t in targets:

@@ -1,16 +1,22 @@
 """The ``jaxvib`` command line (typer). Parsing, validation and printing only; no numerics.
 
 Each command group lives in its own module here with a ``register(app)`` function; add a new
-one by writing the module and naming it in ``COMMAND_MODULES``.
+one by writing the module and naming it in ``COMMAND_MODULES``. A command module imports its
+heavy modules (JAX, pandas, the evaluators) inside the command, so ``--help``, ``--version``
+and the small commands start without them; every command not named in ``WITHOUT_JAX`` runs
+after :func:`jaxvib.jaxsetup.configure` (float64, CPU devices, compile cache).
 """
 
 from __future__ import annotations
 
+import functools
 import importlib
+import os
 
 import typer
 
 from jaxvib._version import __version__
+from jaxvib.jaxsetup import ENV_NO_CACHE
 from jaxvib.models import DEFAULT_MODEL
 
 app = typer.Typer(
@@ -34,8 +40,15 @@ def _main(
     version: bool = typer.Option(
         False, "--version", callback=_print_version, is_eager=True, help="Print the version."
     ),
+    no_compile_cache: bool = typer.Option(
+        False,
+        "--no-compile-cache",
+        help=f"Neither read nor write the persistent compilation cache (as {ENV_NO_CACHE}=1).",
+    ),
 ) -> None:
     """Spatial free vibration: modes, MLRF, Monte-Carlo studies and sensitivities."""
+    if no_compile_cache:
+        os.environ[ENV_NO_CACHE] = "1"  # so that pool and local Dask workers see it too
 
 
 COMMAND_MODULES = (
@@ -47,10 +60,35 @@ COMMAND_MODULES = (
     "analyse",
     "optimise",
     "update",
+    "cache",
 )
+# commands that compute nothing with JAX: they leave its configuration alone
+WITHOUT_JAX = frozenset({"params", "summary", "cache"})
+
+
+def _configured(callback):
+    """``callback`` run after jaxvib's JAX configuration (a bad setting: one line, rc 2)."""
+
+    @functools.wraps(callback)
+    def wrapper(*args, **kwargs):
+        from jaxvib.jaxsetup import configure
+
+        try:
+            configure()
+        except ValueError as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(code=2) from None
+        return callback(*args, **kwargs)
+
+    return wrapper
+
 
 for _name in COMMAND_MODULES:
     importlib.import_module(f"jaxvib.cli.{_name}").register(app)
+for _info in app.registered_commands:
+    _command = _info.name or _info.callback.__name__.replace("_", "-")
+    if _command not in WITHOUT_JAX:
+        _info.callback = _configured(_info.callback)
 
 
 def main() -> None:  # pragma: no cover - console entry point

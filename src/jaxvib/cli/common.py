@@ -9,7 +9,7 @@ from pathlib import Path
 import typer
 
 from jaxvib.models import DEFAULT_MODEL, MODELS, get_model
-from jaxvib.params import ParameterError, ParameterSet, parse_assignments, read_user_file
+from jaxvib.params import ParameterSet, parse_assignments, read_user_file
 
 # Options several commands share (typer reads an OptionInfo as the parameter's default).
 PARAMS_OPTION = typer.Option(
@@ -39,15 +39,17 @@ class UsageError(Exception):
 
 
 def cli_errors(func):
-    """Turn the library's input errors into one readable line and exit code 2 (no traceback)."""
-    from jaxvib.mlrf import RuleError
-    from jaxvib.modal import NotPositiveDefiniteError
+    """Turn the library's input errors into one readable line and exit code 2 (no traceback).
+
+    Every input error of the library (``ParameterError``, ``RuleError``,
+    ``NotPositiveDefiniteError``, ``StudyError``, ``StoreError``) is a ``ValueError``, so
+    catching that needs no import of the modules that define them (which import JAX)."""
 
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
         try:
             return func(*args, **kwargs)
-        except (ParameterError, RuleError, NotPositiveDefiniteError, UsageError, ValueError) as exc:
+        except (UsageError, ValueError) as exc:
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(code=2) from None
 

@@ -18,8 +18,8 @@ from jaxvib.cli.common import (
 )
 
 FORMULATION_HELP = (
-    "One of the model's formulations, or 'both' (every formulation the model has; the "
-    "default). `jaxvib modes --help` of each model: see README."
+    "One of the model's formulations, or 'both' (every formulation the model has). "
+    "`jaxvib modes --help` of each model: see README."
 )
 RULE_HELP = (
     "MLRF selection rule: a preset name of the model, or lowest | mode:N | "
@@ -99,7 +99,9 @@ def register(app: typer.Typer) -> None:
     @app.command()
     @cli_errors
     def modes(
-        formulation: str = typer.Option("both", "--formulation", "-f", help=FORMULATION_HELP),
+        formulation: str = typer.Option(
+            None, "--formulation", "-f", help=FORMULATION_HELP + " Default: the model's."
+        ),
         rule: str = typer.Option(None, "--rule", "-r", help=RULE_HELP),
         params: Path = PARAMS_OPTION,
         set_: list[str] = SET_OPTION,
@@ -118,6 +120,8 @@ def register(app: typer.Typer) -> None:
 
         mdl = get_model(model)
         values = load_parameters(model, params, set_).values
+        # one formulation unless asked: each one is a compile of its own
+        formulation = formulation or mdl.formulation
         names = mdl.formulations if formulation == "both" else (formulation,)
         for name in names:
             mdl.check_formulation(name)

@@ -25,7 +25,7 @@ def cpu_cores() -> int:
 
 def local_devices() -> int:
     """JAX devices this process computes on (one CPU device per core unless told otherwise:
-    see :mod:`jaxvib`)."""
+    see :mod:`jaxvib.jaxsetup`)."""
     import jax
 
     return jax.local_device_count()

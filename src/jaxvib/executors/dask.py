@@ -27,6 +27,7 @@ from pathlib import Path
 
 from jaxvib import store
 from jaxvib.executors.chunk import WORKER_XLA_FLAGS, cpu_cores, run_chunk
+from jaxvib.jaxsetup import configure
 
 try:
     import dask
@@ -67,6 +68,7 @@ def worker_evaluator(study):
     """This process's compiled evaluator of ``study``, built on first use and then reused."""
     from jaxvib.evaluate import BatchEvaluator
 
+    configure()  # float64 and the compile cache; a local cluster's env asks for one device
     key = (study.content_hash(), int(study.chunk_size))
     if key not in _EVALUATORS:
         _EVALUATORS[key] = BatchEvaluator(study)

@@ -19,6 +19,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from jaxvib.executors.chunk import WORKER_XLA_FLAGS, run_chunk
+from jaxvib.jaxsetup import configure
 
 _STATE: dict = {}  # in a worker process: the study and its compiled evaluator
 
@@ -41,9 +42,10 @@ def _init_worker(study_text: str, study_hash: str, xla_flags: str) -> None:
     os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {xla_flags}".strip()
     import jax
 
-    # the parallelism comes from the processes: one CPU device each (jaxvib's import asked
-    # for one per core; nothing has run yet, so this still applies)
+    # the parallelism comes from the processes: one CPU device each (nothing has run yet, so
+    # this still applies); then float64 and the compile cache, as in the parent
     jax.config.update("jax_num_cpu_devices", 1)
+    configure()
     from jaxvib.evaluate import BatchEvaluator
     from jaxvib.study import parse_study_text
 

@@ -1,0 +1,178 @@
+"""jaxvib's JAX configuration, the one owner of it: float64, CPU devices, compile cache.
+
+Nothing here runs at import: importing jaxvib leaves JAX's global defaults alone (a user's
+own JAX code in the same process keeps float32 and one device). :func:`configure` applies
+jaxvib's settings; the CLI calls it before a command that computes, and so does each API
+entry point that computes (``run_study``, ``run_sweep``, ``study_sensitivity``, ...). It
+changes process-wide JAX settings, because JAX cannot scope them to jaxvib's computations:
+
+- ``jax_enable_x64`` on: eigenvalues of springs from 3e2 to 4e6 N/m need float64.
+- ``jax_num_cpu_devices``: one CPU device per core this process may use (XLA runs one batch
+  on one device, so on about one core; the batch evaluators split each batch over the
+  devices), unless ``JAXVIB_CPU_DEVICES`` says how many, the user chose a count already
+  (``jax_num_cpu_devices``, ``JAX_NUM_CPU_DEVICES`` or
+  ``--xla_force_host_platform_device_count`` in ``XLA_FLAGS``), or JAX already started its
+  backends (their devices are fixed then).
+- the persistent compilation cache in :func:`cache_dir`, so a process reuses what an earlier
+  one compiled, unless ``JAXVIB_NO_COMPILE_CACHE=1`` (the CLI's ``--no-compile-cache``) or
+  the user set ``jax_compilation_cache_dir`` already.
+
+The cache directory is keyed by the jax and jaxlib versions and a hash of the CPU's feature
+flags: XLA compiles for the CPU it runs on, and an executable loaded on a CPU without those
+features dies of SIGILL. This module's path helpers import no jax (``jaxvib cache info``
+stays fast).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import platform
+import threading
+from importlib.metadata import version
+from pathlib import Path
+
+ENV_NO_CACHE = "JAXVIB_NO_COMPILE_CACHE"
+ENV_CACHE_DIR = "JAXVIB_CACHE_DIR"
+ENV_DEVICES = "JAXVIB_CPU_DEVICES"
+CACHE_PREFIX = "xla-"
+
+_LOCK = threading.Lock()
+_APPLIED: dict | None = None
+
+
+def cpu_flags_hash() -> str:
+    """12 hex digits of sha256 over the CPU's feature flags (``/proc/cpuinfo``'s ``flags``
+    line on Linux; elsewhere the processor name and machine type)."""
+    text = ""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as fh:
+            for line in fh:
+                if line.startswith(("flags", "Features")):  # x86 / ARM
+                    text = " ".join(sorted(line.split(":", 1)[1].split()))
+                    break
+    except OSError:
+        pass
+    if not text:
+        text = f"{platform.processor()}|{platform.machine()}"
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def cache_root() -> Path:
+    """jaxvib's cache directory: ``JAXVIB_CACHE_DIR`` or the user's cache directory
+    (``platformdirs.user_cache_dir("jaxvib")``)."""
+    text = os.environ.get(ENV_CACHE_DIR, "").strip()
+    if text:
+        return Path(text).expanduser()
+    import platformdirs
+
+    return Path(platformdirs.user_cache_dir("jaxvib"))
+
+
+def cache_dir() -> Path:
+    """This machine's and this JAX's compile cache: ``cache_root()/xla-jaxV-jaxlibV-FLAGS``."""
+    name = f"{CACHE_PREFIX}jax{version('jax')}-jaxlib{version('jaxlib')}-{cpu_flags_hash()}"
+    return cache_root() / name
+
+
+def cache_disabled() -> bool:
+    """Whether ``JAXVIB_NO_COMPILE_CACHE`` turns the compile cache off ("1"; "0" or unset:
+    on)."""
+    text = os.environ.get(ENV_NO_CACHE, "").strip()
+    if text not in ("", "0", "1"):
+        raise ValueError(f"environment variable {ENV_NO_CACHE} must be 0 or 1; got {text!r}")
+    return text == "1"
+
+
+def wanted_devices() -> int:
+    """CPU devices jaxvib asks for: ``JAXVIB_CPU_DEVICES``, or this process's cores."""
+    text = os.environ.get(ENV_DEVICES, "").strip()
+    if text:
+        try:
+            wanted = int(text)
+        except ValueError:
+            wanted = 0
+        if wanted < 1:
+            raise ValueError(
+                f"environment variable {ENV_DEVICES} must be an integer >= 1; got {text!r}"
+            )
+        return wanted
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - platforms without affinity masks
+        return os.cpu_count() or 1
+
+
+def configure(*, compile_cache: bool | None = None) -> dict:
+    """Apply jaxvib's JAX settings (see the module doc) once per process; later calls return
+    what the first one did: ``{"x64": True, "cpu_devices": int | None, "compile_cache":
+    str | None}`` (None: left as JAX or the user had it).
+
+    ``compile_cache=False`` keeps the persistent cache off, as ``JAXVIB_NO_COMPILE_CACHE=1``
+    does; None follows that variable.
+    """
+    global _APPLIED
+    with _LOCK:
+        if _APPLIED is not None:
+            return dict(_APPLIED)
+        use_cache = (not cache_disabled()) if compile_cache is None else bool(compile_cache)
+        devices = wanted_devices()  # bad input fails before JAX is touched
+        import jax
+
+        jax.config.update("jax_enable_x64", True)
+        applied = {"x64": True, "cpu_devices": _set_devices(jax, devices), "compile_cache": None}
+        if use_cache and jax.config.jax_compilation_cache_dir is None:
+            path = cache_dir()
+            path.mkdir(parents=True, exist_ok=True)
+            jax.config.update("jax_compilation_cache_dir", str(path))
+            # jaxvib's functions compile in well under JAX's default 1 s threshold each, and
+            # their sum is what a process start pays: cache every one, whatever its size
+            jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+            jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
+            applied["compile_cache"] = str(path)
+        _APPLIED = applied
+        return dict(applied)
+
+
+def _set_devices(jax, wanted: int) -> int | None:
+    chosen = "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", "")
+    if wanted <= 1 or chosen or jax.config.jax_num_cpu_devices != -1:
+        return None
+    try:
+        jax.config.update("jax_num_cpu_devices", wanted)
+    except RuntimeError:  # JAX already started its backends: their devices stay as they are
+        return None
+    return wanted
+
+
+def cache_listing() -> list[dict]:
+    """Every compile cache under :func:`cache_root` (this one and those of other jax versions
+    or CPUs): ``{"path", "current", "entries", "bytes"}``, the current one first."""
+    root, current = cache_root(), cache_dir()
+    found = [p for p in root.glob(f"{CACHE_PREFIX}*") if p.is_dir()] if root.is_dir() else []
+    if current not in found:
+        found.append(current)
+    rows = []
+    for path in sorted(found, key=lambda p: (p != current, p.name)):
+        files = [f for f in path.rglob("*") if f.is_file()] if path.is_dir() else []
+        rows.append(
+            {
+                "path": str(path),
+                "current": path == current,
+                "exists": path.is_dir(),
+                "entries": sum(f.name.endswith("-cache") for f in files),  # JAX's entry suffix
+                "bytes": sum(f.stat().st_size for f in files),
+            }
+        )
+    return rows
+
+
+def clear_caches() -> list[dict]:
+    """Delete every compile cache under :func:`cache_root` (only jaxvib's ``xla-*``
+    folders: the root may be a folder the user shares); what was deleted, as listed before."""
+    import shutil
+
+    removed = [row for row in cache_listing() if row["exists"]]
+    for row in removed:
+        shutil.rmtree(row["path"])
+    return removed

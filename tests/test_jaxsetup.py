@@ -1,0 +1,163 @@
+"""jaxvib's JAX configuration: nothing at import, configure() explicit and idempotent, and a
+persistent compilation cache that a second process hits instead of compiling.
+
+Each check runs in a fresh interpreter (this test process configured JAX at start-up), with
+a temporary cache root (``JAXVIB_CACHE_DIR``), never the user's."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from jaxvib import jaxsetup
+
+
+def _python(code: str, tmp_path, **env) -> subprocess.CompletedProcess:
+    full = {k: v for k, v in os.environ.items() if not k.startswith(("JAXVIB_", "JAX_"))}
+    full.update({"JAXVIB_CACHE_DIR": str(tmp_path / "cache"), **env})
+    return subprocess.run(
+        [sys.executable, "-c", code], env=full, capture_output=True, text=True, timeout=240
+    )
+
+
+def test_import_leaves_jax_alone(tmp_path):
+    code = (
+        "import sys, json, jaxvib\n"
+        "loaded = 'jax' in sys.modules\n"
+        "import jax\n"
+        "print(json.dumps({'loaded': loaded, 'x64': jax.config.jax_enable_x64,\n"
+        "  'devices': jax.config.jax_num_cpu_devices,\n"
+        "  'cache': jax.config.jax_compilation_cache_dir,\n"
+        "  'dir': [n for n in ('run_study', 'read_results', 'study_sensitivity', 'configure')\n"
+        "          if n in dir(jaxvib)]}))"
+    )
+    out = _python(code, tmp_path)
+    assert out.returncode == 0, out.stderr
+    got = json.loads(out.stdout)
+    assert got == {
+        "loaded": False,
+        "x64": False,
+        "devices": -1,
+        "cache": None,
+        "dir": ["run_study", "read_results", "study_sensitivity", "configure"],
+    }
+
+
+def test_configure_is_explicit_and_idempotent(tmp_path):
+    code = (
+        "import json, jaxvib, jax, jax.numpy as jnp\n"
+        "first = jaxvib.configure(); second = jaxvib.configure()\n"
+        "print(json.dumps({'same': first == second, 'first': first,\n"
+        "  'dtype': str(jnp.ones(1).dtype), 'devices': jax.local_device_count(),\n"
+        "  'cache': jax.config.jax_compilation_cache_dir}))"
+    )
+    out = _python(code, tmp_path, JAXVIB_CPU_DEVICES="2")
+    assert out.returncode == 0, out.stderr
+    got = json.loads(out.stdout)
+    assert got["same"] and got["dtype"] == "float64" and got["devices"] == 2
+    assert got["first"]["compile_cache"] == got["cache"]
+    assert got["cache"].startswith(str(tmp_path / "cache" / "xla-jax"))
+
+
+def test_the_cache_can_be_turned_off(tmp_path):
+    code = (
+        "import json, jaxvib, jax\n"
+        "print(json.dumps([jaxvib.configure(), jax.config.jax_compilation_cache_dir]))"
+    )
+    out = _python(code, tmp_path, JAXVIB_NO_COMPILE_CACHE="1")
+    assert out.returncode == 0, out.stderr
+    applied, where = json.loads(out.stdout)
+    assert applied["compile_cache"] is None and where is None
+    bad = _python(code, tmp_path, JAXVIB_NO_COMPILE_CACHE="yes")
+    assert bad.returncode != 0
+    assert "JAXVIB_NO_COMPILE_CACHE must be 0 or 1; got 'yes'" in bad.stderr
+
+
+def test_the_cli_flag_turns_the_cache_off(tmp_path):
+    code = (
+        "from jaxvib.cli import app\n"
+        "app(['--no-compile-cache', 'cache', 'info', '--json'], standalone_mode=False)"
+    )
+    out = _python(code, tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout)["disabled"] is True
+
+
+def test_cache_folder_is_keyed_by_versions_and_cpu(monkeypatch, tmp_path):
+    from importlib.metadata import version
+
+    monkeypatch.setenv("JAXVIB_CACHE_DIR", str(tmp_path))
+    path = jaxsetup.cache_dir()
+    assert path.parent == tmp_path
+    assert path.name == (
+        f"xla-jax{version('jax')}-jaxlib{version('jaxlib')}-{jaxsetup.cpu_flags_hash()}"
+    )
+    assert len(jaxsetup.cpu_flags_hash()) == 12
+
+
+def test_cache_info_and_clear_touch_only_jaxvib_folders(monkeypatch, tmp_path):
+    monkeypatch.setenv("JAXVIB_CACHE_DIR", str(tmp_path))
+    current = jaxsetup.cache_dir()
+    current.mkdir()
+    (current / "abc-cache").write_bytes(b"x" * 100)
+    (current / "abc-atime").write_bytes(b"t")
+    old = tmp_path / "xla-jax0.0.1-jaxlib0.0.1-000000000000"
+    old.mkdir()
+    (old / "def-cache").write_bytes(b"y" * 10)
+    mine = tmp_path / "notes.txt"  # the root may be a folder the user keeps other files in
+    mine.write_text("keep")
+    rows = jaxsetup.cache_listing()
+    assert [(r["current"], r["entries"], r["bytes"]) for r in rows] == [
+        (True, 1, 101),
+        (False, 1, 10),
+    ]
+    removed = jaxsetup.clear_caches()
+    assert sorted(r["path"] for r in removed) == sorted([str(current), str(old)])
+    assert not current.exists() and not old.exists() and mine.read_text() == "keep"
+
+
+COUNT_COMPILES = """
+import collections, json, sys
+import jax.monitoring
+events = collections.Counter()
+jax.monitoring.register_event_listener(lambda event, **kw: events.update([event]))
+from jaxvib.cli import app
+try:
+    app(["run", "-n", "32", "-c", "32", "--out", sys.argv[1], "--no-progress"])
+except SystemExit as exc:
+    assert not exc.code, exc.code
+finally:
+    keys = ("compile_requests_use_cache", "cache_hits", "cache_misses")
+    print(json.dumps({k: events[f"/jax/compilation_cache/{k}"] for k in keys}), file=sys.stderr)
+"""
+
+
+def _run_counting(tmp_path, out: str) -> dict:
+    full = {k: v for k, v in os.environ.items() if not k.startswith(("JAXVIB_", "JAX_"))}
+    full["JAXVIB_CACHE_DIR"] = str(tmp_path / "cache")
+    done = subprocess.run(
+        [sys.executable, "-c", COUNT_COMPILES, str(tmp_path / out)],
+        env=full,
+        capture_output=True,
+        text=True,
+        timeout=280,
+    )
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stderr.strip().splitlines()[-1])
+
+
+@pytest.mark.slow
+def test_a_second_run_compiles_nothing(tmp_path):
+    """The default study run twice in two fresh processes on one cache: the first compiles
+    and writes entries; every compile request of the second is a cache hit (JAX's own
+    monitoring events: a miss is an XLA compile)."""
+    first = _run_counting(tmp_path, "run1")
+    assert first["compile_requests_use_cache"] > 0 and first["cache_hits"] == 0
+    assert first["cache_misses"] == first["compile_requests_use_cache"]
+    second = _run_counting(tmp_path, "run2")
+    assert second["cache_misses"] == 0
+    assert second["cache_hits"] == second["compile_requests_use_cache"] > 0
