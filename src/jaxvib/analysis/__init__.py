@@ -12,16 +12,19 @@
 - `study_sensitivity`: Sobol, DGSM and linear shares of a study's MLRF through the batch
   evaluator, with the rule for samples at repeated eigenvalues.
 - `dgsm`: nu_i = E[(df/dx_i)^2], the Sobol-Kucherenko upper bounds on ST_i, linear shares.
+
+The names of ``local`` and ``study_sensitivity`` load on first use, so importing one module of
+this package (the summary statistics of ``jaxvib summary``, say) loads no JAX. Once the
+``study_sensitivity`` module has loaded, ``jaxvib.analysis.study_sensitivity`` is that module
+(Python binds a package's submodule to its name); the function is
+``jaxvib.study_sensitivity``.
 """
 
+from __future__ import annotations
+
+import importlib
+
 from jaxvib.analysis.dgsm import DgsmResult, dgsm, poincare_constant
-from jaxvib.analysis.local import (
-    DEFAULT_REL_STEP,
-    LocalRow,
-    LocalSensitivity,
-    central_differences,
-    local_sensitivity,
-)
 from jaxvib.analysis.sobol import (
     SobolResult,
     adaptive_sobol,
@@ -31,7 +34,30 @@ from jaxvib.analysis.sobol import (
     split_outputs,
     stack_design,
 )
-from jaxvib.analysis.study_sensitivity import StudySensitivity, study_sensitivity
+
+# these load the evaluators (and so JAX) on first use
+_LAZY = {
+    "DEFAULT_REL_STEP": "local",
+    "LocalRow": "local",
+    "LocalSensitivity": "local",
+    "central_differences": "local",
+    "local_sensitivity": "local",
+    "StudySensitivity": "study_sensitivity",
+    "study_sensitivity": "study_sensitivity",
+}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        value = getattr(importlib.import_module(f"jaxvib.analysis.{_LAZY[name]}"), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'jaxvib.analysis' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_LAZY})
+
 
 __all__ = [
     "DEFAULT_REL_STEP",

@@ -1,9 +1,13 @@
-"""Summary statistics of a study's MLRF distribution: pure functions of arrays.
+"""Summary statistics of a study's MLRF distribution: pure functions of arrays, fed whole
+(:func:`mlrf_summary`) or part by part (:class:`MlrfTally`).
 
-Only ``ok`` rows enter a statistic; every other status (``unstable``, ``ambiguous``,
-``no_mode``, ``solve_failed``, ``mass_not_pd``) is counted in ``excluded`` by name.
-P(MLRF < x) is the fraction of ok samples below x with a Wilson score interval
-(``scipy.stats.binomtest(...).proportion_ci(method="wilson")``).
+The statistics use the usable rows (:func:`jaxvib.store.status.usable`: ``ok`` and ``mixed``
+by default, ``ok`` only with ``keep_mixed=False``) whose MLRF is a positive finite number;
+every other row is counted in ``excluded`` by status (``unstable``, ``ambiguous``,
+``no_mode``, ``solve_failed``, ``mass_not_pd``; a usable row with a non-finite MLRF as
+``<status>_not_finite``). P(MLRF < x) is the fraction of those rows below x with a Wilson
+score interval (``scipy.stats.binomtest(...).proportion_ci(method="wilson")``). Quantiles are
+exact: the tally keeps the one float column of the rows used (8 bytes a row), nothing else.
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ def low_frame_warning(fraction: float, rule: str) -> str | None:
     if fraction <= LOW_FRAME_FRACTION:
         return None
     return (
-        f"in {fraction:.1%} of the ok samples the selected mode (rule {rule}) carries "
+        f"in {fraction:.1%} of the samples the selected mode (rule {rule}) carries "
         f"< {LOW_FRAME_SHARE:.0%} of its kinetic energy in the model's frame bodies: there the "
         "MLRF is not a frame mode, and the layout cannot move it"
     )
@@ -53,6 +57,103 @@ def check_threshold(below: float | None) -> None:
         raise ValueError(f"--below must be a finite frequency in Hz; got {below}")
 
 
+class MlrfTally:
+    """:func:`mlrf_summary` fed part by part: ``add`` each part's arrays, then ``summary``.
+
+    Holds the counts by status, the MLRF values of the rows used and the count of those whose
+    selected mode has < LOW_FRAME_SHARE frame energy; a part's arrays are not kept."""
+
+    def __init__(self, *, keep_mixed: bool = True):
+        self.keep_mixed = keep_mixed
+        self.counts: dict[str, int] = {}
+        self.not_finite: dict[str, int] = {}
+        self.values: list[np.ndarray] = []
+        self.n = 0
+        self.low_frame = 0
+        self.with_share = False
+
+    def add(self, mlrf_hz, status, frame_share=None) -> None:
+        """One part: ``mlrf_hz`` (n,) Hz, ``status`` (n,) status names, ``frame_share`` (n,)
+        the selected mode's frame energy share or None."""
+        from jaxvib.store.status import usable
+
+        mlrf = np.asarray(mlrf_hz, dtype=np.float64)
+        status = np.asarray(status, dtype=object).astype(str)
+        if status.shape != mlrf.shape:
+            raise ValueError(f"status has shape {status.shape}, mlrf_hz {mlrf.shape}")
+        names, counts = np.unique(status, return_counts=True)
+        for name, count in zip(names, counts, strict=True):
+            self.counts[str(name)] = self.counts.get(str(name), 0) + int(count)
+        wanted = usable(status, keep_mixed=self.keep_mixed)
+        good = wanted & np.isfinite(mlrf) & (mlrf > 0)
+        for name in np.unique(status[wanted & ~good]):
+            key = f"{name}_not_finite"
+            self.not_finite[key] = self.not_finite.get(key, 0) + int(
+                np.count_nonzero(wanted & ~good & (status == name))
+            )
+        self.values.append(mlrf[good])
+        self.n += mlrf.size
+        if frame_share is not None:
+            self.with_share = True
+            share = np.asarray(frame_share, dtype=np.float64)
+            self.low_frame += int(np.count_nonzero(good & (share < LOW_FRAME_SHARE)))
+
+    def summary(
+        self,
+        *,
+        below: float | None = None,
+        confidence: float = 0.95,
+        quantiles: Sequence[float] = QUANTILES,
+        rule: str = "",
+    ) -> dict:
+        """The statistics of every part added (the keys of :func:`mlrf_summary`)."""
+        check_threshold(below)
+        if not 0.0 < confidence < 1.0:
+            raise ValueError(f"confidence must be in (0, 1); got {confidence}")
+        values = np.concatenate(self.values) if self.values else np.empty(0)
+        used = ["ok", "mixed"] if self.keep_mixed else ["ok"]
+        by_status = dict(sorted(self.counts.items()))
+        excluded = {k: c for k, c in by_status.items() if k not in used}
+        excluded.update(self.not_finite)
+        n_ok = by_status.get("ok", 0) - self.not_finite.get("ok_not_finite", 0)
+        out = {
+            "n": self.n,
+            "n_used": int(values.size),
+            "n_ok": n_ok,
+            "used_statuses": used,
+            "failed": int(self.n - values.size),
+            "status_counts": by_status,
+            "excluded": excluded,
+            "mlrf_mean_hz": float(values.mean()) if values.size else math.nan,
+            "mlrf_sd_hz": float(values.std(ddof=1)) if values.size > 1 else math.nan,
+            "mlrf_min_hz": float(values.min()) if values.size else math.nan,
+            "mlrf_max_hz": float(values.max()) if values.size else math.nan,
+            "mlrf_quantiles_hz": {
+                f"{q:g}": (float(np.quantile(values, q)) if values.size else math.nan)
+                for q in quantiles
+            },
+        }
+        if rule:
+            out["rule"] = rule
+        if self.with_share:
+            fraction = self.low_frame / values.size if values.size else 0.0
+            out["low_frame_fraction"] = fraction
+            warning = low_frame_warning(fraction, rule or "?")
+            out["warnings"] = [warning] if warning else []
+        if below is not None:
+            k = int(np.count_nonzero(values < below))
+            lo, hi = wilson_interval(k, values.size, confidence)
+            out["below"] = {
+                "x_hz": float(below),
+                "count": k,
+                "p": k / values.size if values.size else math.nan,
+                "ci": [lo, hi],
+                "confidence": confidence,
+                "method": "wilson",
+            }
+        return out
+
+
 def mlrf_summary(
     mlrf_hz: np.ndarray,
     status: Sequence[str] | np.ndarray,
@@ -62,60 +163,20 @@ def mlrf_summary(
     quantiles: Sequence[float] = QUANTILES,
     frame_share: np.ndarray | None = None,
     rule: str = "",
+    keep_mixed: bool = True,
 ) -> dict:
-    """N, counts by status, MLRF mean/sd/min/max/quantiles (Hz) of the ok rows, and
-    optionally P(MLRF < below) with its Wilson interval.
+    """N, counts by status, MLRF mean/sd/min/max/quantiles (Hz) of the rows used (see the
+    module doc), and optionally P(MLRF < below) with its Wilson interval.
 
-    ``mlrf_hz`` (n,) Hz; ``status`` (n,) status labels. An ``ok`` row whose MLRF is not a
-    positive finite number is not trusted either: it is counted as ``ok_not_finite``. The
+    ``mlrf_hz`` (n,) Hz; ``status`` (n,) status labels. ``n_used`` rows enter the
+    statistics (``used_statuses``), ``n_ok`` of them ``ok``; ``failed`` = n - n_used. The
     sd is the sample sd (ddof=1); quantiles use numpy's default (linear) interpolation.
     ``frame_share`` (n,), the selected mode's frame energy share, adds ``low_frame_fraction``
-    and, when it is due, a warning naming ``rule`` (its name and text) in ``warnings``.
+    (of the rows used) and, when it is due, a warning naming ``rule`` in ``warnings``.
     """
     check_threshold(below)
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence must be in (0, 1); got {confidence}")
-    mlrf = np.asarray(mlrf_hz, dtype=np.float64)
-    status = np.asarray(status, dtype=object).astype(str)
-    is_ok = status == "ok"
-    good = is_ok & np.isfinite(mlrf) & (mlrf > 0)
-    values = mlrf[good]
-    names, counts = np.unique(status, return_counts=True)
-    by_status = {str(k): int(c) for k, c in zip(names, counts, strict=True)}
-    excluded = {k: c for k, c in by_status.items() if k != "ok"}
-    if int(np.count_nonzero(is_ok & ~good)):
-        excluded["ok_not_finite"] = int(np.count_nonzero(is_ok & ~good))
-    out = {
-        "n": int(mlrf.size),
-        "n_ok": int(values.size),
-        "failed": int(mlrf.size - values.size),
-        "status_counts": by_status,
-        "excluded": excluded,
-        "mlrf_mean_hz": float(values.mean()) if values.size else math.nan,
-        "mlrf_sd_hz": float(values.std(ddof=1)) if values.size > 1 else math.nan,
-        "mlrf_min_hz": float(values.min()) if values.size else math.nan,
-        "mlrf_max_hz": float(values.max()) if values.size else math.nan,
-        "mlrf_quantiles_hz": {
-            f"{q:g}": (float(np.quantile(values, q)) if values.size else math.nan)
-            for q in quantiles
-        },
-    }
-    if rule:
-        out["rule"] = rule
-    if frame_share is not None:
-        fraction = low_frame_fraction(frame_share, good)
-        out["low_frame_fraction"] = fraction
-        warning = low_frame_warning(fraction, rule or "?")
-        out["warnings"] = [warning] if warning else []
-    if below is not None:
-        k = int(np.count_nonzero(values < below))
-        lo, hi = wilson_interval(k, values.size, confidence)
-        out["below"] = {
-            "x_hz": float(below),
-            "count": k,
-            "p": k / values.size if values.size else math.nan,
-            "ci": [lo, hi],
-            "confidence": confidence,
-            "method": "wilson",
-        }
-    return out
+    tally = MlrfTally(keep_mixed=keep_mixed)
+    tally.add(mlrf_hz, status, frame_share)
+    return tally.summary(below=below, confidence=confidence, quantiles=quantiles, rule=rule)

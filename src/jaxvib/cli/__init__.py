@@ -3,8 +3,9 @@
 Each command group lives in its own module here with a ``register(app)`` function; add a new
 one by writing the module and naming it in ``COMMAND_MODULES``. A command module imports its
 heavy modules (JAX, pandas, the evaluators) inside the command, so ``--help``, ``--version``
-and the small commands start without them; every command not named in ``WITHOUT_JAX`` runs
-after :func:`jaxvib.jaxsetup.configure` (float64, CPU devices, compile cache).
+and the small commands start without them; every command not named in
+``NOT_CONFIGURED_HERE`` runs after :func:`jaxvib.jaxsetup.configure` (float64, CPU devices,
+compile cache).
 """
 
 from __future__ import annotations
@@ -62,8 +63,10 @@ COMMAND_MODULES = (
     "update",
     "cache",
 )
-# commands that compute nothing with JAX: they leave its configuration alone
-WITHOUT_JAX = frozenset({"params", "summary", "cache"})
+# commands not configured here: those that compute nothing with JAX leave it alone, and
+# ``run``'s entry point (run_study) configures it after the study file is read, so a bad
+# study is refused before JAX loads
+NOT_CONFIGURED_HERE = frozenset({"params", "summary", "cache", "run"})
 
 
 def _configured(callback):
@@ -87,7 +90,7 @@ for _name in COMMAND_MODULES:
     importlib.import_module(f"jaxvib.cli.{_name}").register(app)
 for _info in app.registered_commands:
     _command = _info.name or _info.callback.__name__.replace("_", "-")
-    if _command not in WITHOUT_JAX:
+    if _command not in NOT_CONFIGURED_HERE:
         _info.callback = _configured(_info.callback)
 
 

@@ -1,8 +1,8 @@
 """The summary of a results directory for a person: text lines and a histogram PNG.
 
-Reads through the verified reader (:func:`jaxvib.store.load_results`), so a damaged part is
-named (an error, or with ``on_damage="exclude"`` a warning and ``complete: false``) and
-missing parts make ``complete: false``.
+Reads part by part through the verified reader (:func:`jaxvib.store.reader.scan_results`), so
+a damaged part is named (an error, or with ``on_damage="exclude"`` a warning and ``complete:
+false``) and missing parts make ``complete: false``.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxvib.analysis.summary import check_threshold, mlrf_summary
+from jaxvib.analysis.summary import MlrfTally, check_threshold
 from jaxvib.report.figure import save_figure
 
 
@@ -29,7 +29,7 @@ def histogram_png(mlrf_hz: np.ndarray, path: Path, *, bins: int = 60, title: str
     ax.hist(values, bins=bins, color="#4477aa", edgecolor="white", linewidth=0.4)
     ax.set_xlabel("MLRF (Hz)")
     ax.set_ylabel("samples")
-    ax.set_title(title or f"MLRF distribution, {values.size} ok samples")
+    ax.set_title(title or f"MLRF distribution, {values.size} samples")
     fig.tight_layout()
     return save_figure(fig, path)
 
@@ -41,22 +41,40 @@ def summarize_directory(
     confidence: float = 0.95,
     hist: Path | None = None,
     on_damage: str = "raise",
+    keep_mixed: bool = True,
 ) -> dict:
     """:func:`mlrf_summary` of a results directory, with ``complete``, ``damaged_parts``,
-    ``missing_chunks`` and ``warnings`` from the verified read."""
-    from jaxvib.store import load_results
+    ``missing_chunks`` and ``warnings`` from the verified read.
+
+    Streams: each verified part gives its status, MLRF and frame-share columns to an
+    :class:`MlrfTally` and is dropped, so memory holds one part and the one float column of
+    the rows used (8 MB per 10^6 rows), whatever N."""
+    from jaxvib.store.reader import scan_results
 
     check_threshold(below)
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1); got {confidence}")
     rule = _recorded_rule(out_dir)
-    columns = ["mlrf_hz", "status", "mlrf_frame_share"]
-    with warnings.catch_warnings(record=True):
-        warnings.simplefilter("always")
-        try:
-            res = load_results(out_dir, columns, on_damage=on_damage)
-        except KeyError:  # results written before the frame share was a column
-            columns = columns[:2]
-            res = load_results(out_dir, columns, on_damage=on_damage)
-    frame = res.frame
+
+    def scan(columns):
+        tally = MlrfTally(keep_mixed=keep_mixed)
+
+        def consume(table):
+            share = table.column("mlrf_frame_share") if len(columns) > 2 else None
+            tally.add(
+                table.column("mlrf_hz").to_numpy(zero_copy_only=False),
+                table.column("status").to_numpy(zero_copy_only=False),
+                None if share is None else share.to_numpy(zero_copy_only=False),
+            )
+
+        with warnings.catch_warnings(record=True):
+            warnings.simplefilter("always")
+            return tally, scan_results(out_dir, consume, columns, on_damage=on_damage)
+
+    try:
+        tally, res = scan(["mlrf_hz", "status", "mlrf_frame_share"])
+    except KeyError:  # results written before the frame share was a column
+        tally, res = scan(["mlrf_hz", "status"])
     out = {"directory": str(out_dir)}
     if res.manifest is not None:
         out["study_hash"] = res.manifest.get("study_hash")
@@ -64,21 +82,12 @@ def summarize_directory(
     out["complete"] = res.complete
     out["damaged_parts"] = res.damaged
     out["missing_chunks"] = res.missing
-    status = frame["status"].astype(str).to_numpy()
-    mlrf = frame["mlrf_hz"].to_numpy(dtype=np.float64, na_value=np.nan)
-    share = (
-        frame["mlrf_frame_share"].to_numpy(dtype=np.float64, na_value=np.nan)
-        if "mlrf_frame_share" in frame
-        else None
-    )
-    stats = mlrf_summary(
-        mlrf, status, below=below, confidence=confidence, frame_share=share, rule=rule
-    )
+    stats = tally.summary(below=below, confidence=confidence, rule=rule)
     out["warnings"] = [*res.warnings, *stats.pop("warnings", [])]
     out.update(stats)
     if hist is not None:
-        ok = (status == "ok") & np.isfinite(mlrf) & (mlrf > 0)
-        out["histogram"] = str(histogram_png(mlrf[ok], hist))
+        values = np.concatenate(tally.values) if tally.values else np.empty(0)
+        out["histogram"] = str(histogram_png(values, hist))
     return out
 
 
@@ -104,14 +113,18 @@ def _recorded_rule(out_dir: Path) -> str:
 def format_summary(summary: dict) -> str:
     """The summary as a few readable lines."""
     excluded = summary.get("excluded", {})
+    counts = summary.get("status_counts", {})
+    used = " and ".join(
+        f"{name} ({counts.get(name, 0)})" for name in summary.get("used_statuses", ["ok"])
+    )
     lines = [
         f"results: {summary.get('directory', '')}"
         + (f"; MLRF rule {summary['rule']}" if summary.get("rule") else ""),
-        f"N = {summary['n']}  ok = {summary['n_ok']}  excluded = {summary['failed']}"
+        f"N = {summary['n']}  used = {summary['n_used']}  excluded = {summary['failed']}"
         + ("  (" + ", ".join(f"{k}: {v}" for k, v in excluded.items()) + ")" if excluded else ""),
         f"MLRF mean = {summary['mlrf_mean_hz']:.4f} Hz  sd = {summary['mlrf_sd_hz']:.4f} Hz  "
         f"min = {summary['mlrf_min_hz']:.4f}  max = {summary['mlrf_max_hz']:.4f}  "
-        f"(ok rows only)",
+        f"({used} rows)",
         "quantiles (Hz): "
         + "  ".join(
             f"{float(q) * 100:g}%: {v:.4f}" for q, v in summary["mlrf_quantiles_hz"].items()
@@ -120,7 +133,7 @@ def format_summary(summary: dict) -> str:
     if "below" in summary:
         b = summary["below"]
         lines.append(
-            f"P(MLRF < {b['x_hz']:g} Hz) = {b['p']:.4f}  ({b['count']}/{summary['n_ok']}; "
+            f"P(MLRF < {b['x_hz']:g} Hz) = {b['p']:.4f}  ({b['count']}/{summary['n_used']}; "
             f"{b['confidence'] * 100:g}% Wilson CI [{b['ci'][0]:.4f}, {b['ci'][1]:.4f}])"
         )
     for line in summary.get("warnings", []):

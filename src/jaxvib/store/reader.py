@@ -33,7 +33,7 @@ class ResultsWarning(UserWarning):
 class Results:
     """Rows read from a directory, with what the verification found."""
 
-    frame: object  # pandas DataFrame sorted by sample_id
+    frame: object  # pandas DataFrame sorted by sample_id (None from scan_results)
     complete: bool
     n_planned: int | None
     damaged: list[str] = field(default_factory=list)  # "part-...: why"
@@ -44,6 +44,24 @@ class Results:
 
 def load_results(out_dir: Path, columns: list[str] | None = None, *, on_damage: str = "raise"):
     """Verified :class:`Results` of ``out_dir`` (see the module doc)."""
+    tables: list[pa.Table] = []
+    res = scan_results(out_dir, tables.append, columns, on_damage=on_damage)
+    table = pa.concat_tables(
+        [t.replace_schema_metadata(None) for t in tables], promote_options="permissive"
+    )
+    frame = table.to_pandas()
+    if "sample_id" in frame:
+        frame = frame.sort_values("sample_id", kind="stable").reset_index(drop=True)
+    res.frame = frame
+    return res
+
+
+def scan_results(
+    out_dir: Path, consume, columns: list[str] | None = None, *, on_damage: str = "raise"
+) -> Results:
+    """:func:`load_results` part by part: ``consume(table)`` gets each verified part's
+    ``columns`` (in chunk order) and no rows are kept here, so a reader that reduces each
+    part holds one part at a time; the :class:`Results` returned has ``frame=None``."""
     if on_damage not in ("raise", "exclude"):
         raise ValueError(f"on_damage must be 'raise' or 'exclude'; got {on_damage!r}")
     out_dir = Path(out_dir)
@@ -66,7 +84,7 @@ def load_results(out_dir: Path, columns: list[str] | None = None, *, on_damage: 
         plan, expected = None, None
         notes.append(f"{out_dir}: no readable manifest; completeness is unknown")
     bounds = {c: (lo, hi) for c, lo, hi in plan} if plan else {}
-    tables, damaged, reference = [], [], None
+    damaged, reference, passed = [], None, 0
     for chunk, path in parts.items():
         if plan is not None and chunk not in bounds:
             damaged.append(f"{path.name}: chunk {chunk} is not in the study's plan")
@@ -89,7 +107,9 @@ def load_results(out_dir: Path, columns: list[str] | None = None, *, on_damage: 
             damaged.append(f"{path.name}: {problem}")
             continue
         reference = reference or table
-        tables.append(table.select(columns) if columns else table)
+        passed += 1
+        consume(table.select(columns) if columns else table)
+        del table
     if damaged and on_damage == "raise":
         raise DamagedError(
             f"{out_dir}: {len(damaged)} damaged part(s): "
@@ -104,18 +124,12 @@ def load_results(out_dir: Path, columns: list[str] | None = None, *, on_damage: 
             f"{out_dir}: {len(missing)} of {len(plan)} part(s) missing: chunks {missing[:10]}"
         )
     for line in notes:
-        warnings.warn(line, ResultsWarning, stacklevel=2)
-    if not tables:
+        warnings.warn(line, ResultsWarning, stacklevel=3)
+    if not passed:
         raise StoreError(f"{out_dir}: no part passed verification ({'; '.join(damaged)})")
-    table = pa.concat_tables(
-        [t.replace_schema_metadata(None) for t in tables], promote_options="permissive"
-    )
-    frame = table.to_pandas()
-    if "sample_id" in frame:
-        frame = frame.sort_values("sample_id", kind="stable").reset_index(drop=True)
     complete = plan is not None and not damaged and not missing
     n_planned = manifest["n_samples"] if manifest is not None else None
-    return Results(frame, complete, n_planned, damaged, missing, notes, manifest)
+    return Results(None, complete, n_planned, damaged, missing, notes, manifest)
 
 
 def _columns_of(path: Path) -> list[str]:

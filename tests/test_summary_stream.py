@@ -1,0 +1,86 @@
+"""The summary of a results directory streams: part by part, exact, flat in N.
+
+Synthetic runs written by the store's own writer (tests/synthetic_run.py), no JAX."""
+
+from __future__ import annotations
+
+import tracemalloc
+
+import numpy as np
+import pytest
+from synthetic_run import write_fake_run
+
+from jaxvib.analysis.summary import mlrf_summary
+from jaxvib.report.summary import format_summary, summarize_directory
+from jaxvib.store import read_results
+from jaxvib.study import default_study
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    study = default_study().replace(n_samples=5000, chunk_size=700)
+    return write_fake_run(study, tmp_path_factory.mktemp("run") / "r")
+
+
+def test_streamed_summary_equals_the_whole_column_summary(run_dir):
+    s = summarize_directory(run_dir, below=1.25)
+    frame = read_results(run_dir)
+    whole = mlrf_summary(
+        frame["mlrf_hz"].to_numpy(dtype=np.float64, na_value=np.nan),
+        frame["status"].astype(str).to_numpy(),
+        below=1.25,
+        frame_share=frame["mlrf_frame_share"].to_numpy(),
+        rule=s.get("rule", ""),
+    )
+    for key, value in whole.items():
+        if key != "warnings":
+            assert s[key] == value, key  # exact: the same rows, the same float operations
+    ids = np.arange(5000)
+    bad, mixed = ids % 7 == 0, (ids % 11 == 0) & (ids % 7 != 0)
+    assert s["status_counts"] == {
+        "mass_not_pd": int(bad.sum()),
+        "mixed": int(mixed.sum()),
+        "ok": int((~bad & ~mixed).sum()),
+    }
+    assert s["used_statuses"] == ["ok", "mixed"] and s["excluded"] == {"mass_not_pd": bad.sum()}
+    used = 1.0 + (ids[~bad] % 1000) / 1000.0
+    assert s["n_used"] == used.size and s["mlrf_quantiles_hz"]["0.5"] == np.quantile(used, 0.5)
+    text = format_summary(s)
+    assert f"used = {used.size}" in text
+    assert f"ok ({(~bad & ~mixed).sum()}) and mixed ({mixed.sum()})" in text
+
+
+def test_ok_only_statistics_leave_mixed_rows_out(run_dir):
+    s = summarize_directory(run_dir, keep_mixed=False)
+    ids = np.arange(5000)
+    bad, mixed = ids % 7 == 0, (ids % 11 == 0) & (ids % 7 != 0)
+    assert s["used_statuses"] == ["ok"]
+    assert s["excluded"] == {"mass_not_pd": int(bad.sum()), "mixed": int(mixed.sum())}
+    assert s["n_used"] == s["n_ok"] == int((~bad & ~mixed).sum())
+
+
+def _peak_bytes(out) -> int:
+    summarize_directory(out)  # first-use imports and caches outside the measurement
+    tracemalloc.start()
+    try:
+        summarize_directory(out)
+        return tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+def test_summary_memory_grows_by_the_float_column_only(tmp_path):
+    """Ten times the rows, in parts of the same size: the Python/numpy peak grows by at most
+    three copies of the used rows' float column (the tally's parts, their concatenation,
+    np.quantile's partitioned copy: 3 x 8 bytes a row) and 1 KiB of bookkeeping a part. A
+    reader holding whole columns (and their status strings) grows by > 50 bytes a row."""
+    sizes = (10_000, 100_000)
+    peaks, used, parts = [], [], []
+    for n in sizes:
+        study = default_study().replace(n_samples=n, chunk_size=1000)
+        out = write_fake_run(study, tmp_path / f"r{n}")
+        peaks.append(_peak_bytes(out))
+        used.append(summarize_directory(out)["n_used"])
+        parts.append(n // 1000)
+    bound = 3 * 8 * (used[1] - used[0]) + 1024 * (parts[1] - parts[0])
+    assert peaks[1] - peaks[0] <= bound, (peaks, bound)
