@@ -122,7 +122,7 @@ def test_cache_info_and_clear_touch_only_jaxvib_folders(monkeypatch, tmp_path):
 
 COUNT_COMPILES = """
 import collections, json, sys
-import jax.monitoring
+import jax, jax.monitoring
 events = collections.Counter()
 jax.monitoring.register_event_listener(lambda event, **kw: events.update([event]))
 from jaxvib.cli import app
@@ -132,7 +132,9 @@ except SystemExit as exc:
     assert not exc.code, exc.code
 finally:
     keys = ("compile_requests_use_cache", "cache_hits", "cache_misses")
-    print(json.dumps({k: events[f"/jax/compilation_cache/{k}"] for k in keys}), file=sys.stderr)
+    got = {k: events[f"/jax/compilation_cache/{k}"] for k in keys}
+    got.update(x64=jax.config.jax_enable_x64, devices=jax.local_device_count())
+    print(json.dumps(got), file=sys.stderr)
 """
 
 
@@ -154,8 +156,11 @@ def _run_counting(tmp_path, out: str) -> dict:
 def test_a_second_run_compiles_nothing(tmp_path):
     """The default study run twice in two fresh processes on one cache: the first compiles
     and writes entries; every compile request of the second is a cache hit (JAX's own
-    monitoring events: a miss is an XLA compile)."""
+    monitoring events: a miss is an XLA compile); the run computed in float64 on one device
+    per core."""
     first = _run_counting(tmp_path, "run1")
+    # run configures JAX itself (in run_study, after reading the study)
+    assert first["x64"] is True and first["devices"] == len(os.sched_getaffinity(0))
     assert first["compile_requests_use_cache"] > 0 and first["cache_hits"] == 0
     assert first["cache_misses"] == first["compile_requests_use_cache"]
     second = _run_counting(tmp_path, "run2")
