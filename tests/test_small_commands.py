@@ -1,0 +1,75 @@
+"""Small commands start without JAX: ``--version``, ``--help``, ``params``, ``cache info``,
+``summary`` and the refusal of a bad study file, each in a fresh interpreter.
+
+Until ``jaxvib.models`` and ``jaxvib.mlrf`` (which every command needs for the model names,
+parameters and rule parsing) load JAX only when they compute, these are expected to fail, and
+the marker says so; it lifts by itself once those two modules import without JAX."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+from synthetic_run import write_fake_run
+
+from jaxvib.study import default_study
+
+RUN_CLI = """
+import sys
+from jaxvib.cli import app
+try:
+    app(sys.argv[1:])
+except SystemExit as exc:
+    code = exc.code
+print("jax loaded:", "jax" in sys.modules, "rc:", code, file=sys.stderr)
+"""
+
+
+def _fresh(code: str, *args: str) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if k != "JAXVIB_NO_COMPILE_CACHE"}
+    return subprocess.run(
+        [sys.executable, "-c", code, *args], env=env, capture_output=True, text=True, timeout=120
+    )
+
+
+def _core_imports_jax() -> bool:
+    out = _fresh("import sys, jaxvib.models, jaxvib.mlrf; print('jax' in sys.modules)")
+    return out.stdout.strip() != "False"
+
+
+pytestmark = pytest.mark.xfail(
+    _core_imports_jax(),
+    reason="jaxvib.models / jaxvib.mlrf import JAX at module level",
+    strict=True,
+)
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    study = default_study().replace(n_samples=300, chunk_size=100)
+    return write_fake_run(study, tmp_path_factory.mktemp("small") / "run")
+
+
+@pytest.mark.parametrize(
+    "args, rc",
+    [(["--version"], 0), (["--help"], 0), (["params"], 0), (["cache", "info"], 0)],
+)
+def test_small_command_starts_without_jax(args, rc):
+    out = _fresh(RUN_CLI, *args)
+    assert out.stderr.strip().splitlines()[-1] == f"jax loaded: False rc: {rc}", out.stderr
+
+
+def test_summary_starts_without_jax(run_dir):
+    out = _fresh(RUN_CLI, "summary", str(run_dir))
+    assert "N = 300" in out.stdout
+    assert out.stderr.strip().splitlines()[-1] == "jax loaded: False rc: None", out.stderr
+
+
+def test_a_bad_study_is_refused_without_jax(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[study]\nn_sample = 10\n")
+    out = _fresh(RUN_CLI, "run", str(bad), "--out", str(tmp_path / "out"))
+    assert "unknown key 'n_sample'" in out.stderr
+    assert out.stderr.strip().splitlines()[-1] == "jax loaded: False rc: 2", out.stderr
