@@ -166,3 +166,24 @@ def test_a_second_run_compiles_nothing(tmp_path):
     second = _run_counting(tmp_path, "run2")
     assert second["cache_misses"] == 0
     assert second["cache_hits"] == second["compile_requests_use_cache"] > 0
+
+
+def test_cache_commands(monkeypatch, tmp_path):
+    from typer.testing import CliRunner
+
+    from jaxvib.cli import app
+
+    monkeypatch.setenv("JAXVIB_CACHE_DIR", str(tmp_path))
+    (jaxsetup.cache_dir()).mkdir()
+    (jaxsetup.cache_dir() / "k-cache").write_bytes(b"z" * 2048)
+    runner = CliRunner()
+    info = runner.invoke(app, ["cache", "info", "--json"])
+    assert info.exit_code == 0, info.output
+    got = json.loads(info.stdout)
+    assert got["root"] == str(tmp_path) and got["disabled"] is False
+    assert [(r["current"], r["entries"], r["bytes"]) for r in got["caches"]] == [(True, 1, 2048)]
+    text = runner.invoke(app, ["cache", "info"]).stdout
+    assert "this jax and CPU): 1 entries, 2.0 KiB" in text
+    cleared = runner.invoke(app, ["cache", "clear"])
+    assert cleared.exit_code == 0 and "removed 1 cache folder(s), 2.0 KiB" in cleared.stdout
+    assert not jaxsetup.cache_dir().exists()
