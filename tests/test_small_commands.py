@@ -19,6 +19,7 @@ from jaxvib.study import default_study
 RUN_CLI = """
 import sys
 from jaxvib.cli import app
+code = None
 try:
     app(sys.argv[1:])
 except SystemExit as exc:
@@ -64,7 +65,7 @@ def test_small_command_starts_without_jax(args, rc):
 def test_summary_starts_without_jax(run_dir):
     out = _fresh(RUN_CLI, "summary", str(run_dir))
     assert "N = 300" in out.stdout
-    assert out.stderr.strip().splitlines()[-1] == "jax loaded: False rc: None", out.stderr
+    assert out.stderr.strip().splitlines()[-1] == "jax loaded: False rc: 0", out.stderr
 
 
 def test_a_bad_study_is_refused_without_jax(tmp_path):
