@@ -77,6 +77,15 @@ def test_the_cache_can_be_turned_off(tmp_path):
     assert "JAXVIB_NO_COMPILE_CACHE must be 0 or 1; got 'yes'" in bad.stderr
 
 
+def test_an_unwritable_cache_root_warns_and_compiles_without(tmp_path):
+    (tmp_path / "file").write_text("not a folder")
+    code = "import json, jaxvib; print(json.dumps(jaxvib.configure()))"
+    out = _python(code, tmp_path, JAXVIB_CACHE_DIR=str(tmp_path / "file"))
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout)["compile_cache"] is None
+    assert "compiling without it" in out.stderr
+
+
 def test_the_cli_flag_turns_the_cache_off(tmp_path):
     code = (
         "from jaxvib.cli import app\n"

@@ -29,6 +29,7 @@ import hashlib
 import os
 import platform
 import threading
+import warnings
 from importlib.metadata import version
 from pathlib import Path
 
@@ -123,7 +124,12 @@ def configure(*, compile_cache: bool | None = None) -> dict:
         applied = {"x64": True, "cpu_devices": _set_devices(jax, devices), "compile_cache": None}
         if use_cache and jax.config.jax_compilation_cache_dir is None:
             path = cache_dir()
-            path.mkdir(parents=True, exist_ok=True)
+            try:
+                path.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:  # a read-only home: compile as without a cache
+                warnings.warn(f"compile cache {path}: {exc}; compiling without it", stacklevel=2)
+                _APPLIED = applied
+                return dict(applied)
             jax.config.update("jax_compilation_cache_dir", str(path))
             # jaxvib's functions compile in well under JAX's default 1 s threshold each, and
             # their sum is what a process start pays: cache every one, whatever its size
