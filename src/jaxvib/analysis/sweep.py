@@ -22,6 +22,7 @@ import numpy as np
 
 from jaxvib.analysis.summary import low_frame_fraction, low_frame_warning
 from jaxvib.evaluate import compiled_batch
+from jaxvib.jaxsetup import configure
 from jaxvib.mlrf import MlrfRule, parse_rule
 from jaxvib.models import Model
 from jaxvib.params import ParameterSet
@@ -109,6 +110,7 @@ def compile_sweep(
     cache (:func:`jaxvib.evaluate.compiled_batch`): a second sweep with the same key does not
     recompile. ``nominal`` binds a ``mac`` rule's reference shape (the sweep's base design).
     """
+    configure()  # float64 before any array: see jaxvib.jaxsetup
     rule = resolve_rule(model, rule)
     inputs = {n: dict(t) for n, t in inputs.items()}
     fn = compiled_batch(
@@ -198,6 +200,7 @@ def run_sweep(
     :func:`compile_sweep` with ``inputs={name: input_targets(...)}``) to reuse one
     compilation across calls.
     """
+    configure()  # float64 before any array: see jaxvib.jaxsetup
     formulation = formulation or model.default_formulation
     rule = rule if rule is not None else model.default_preset
     values = np.asarray(values, dtype=np.float64).reshape(-1)
