@@ -294,9 +294,10 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
     from jaxvib import store
     from jaxvib.assemble import mass_stiffness
     from jaxvib.evaluate import BatchEvaluator, apply_inputs, make_evaluator
-    from jaxvib.mlrf import bind, parse_rule
+    from jaxvib.mlrf import parse_rule
     from jaxvib.modal import generalized_eigh
     from jaxvib.models import get_model
+    from jaxvib.selection import bind
     from jaxvib.store.schema import rows_table
 
     model = get_model(study.model)
@@ -464,6 +465,9 @@ def main() -> None:
     parser.add_argument("--no-profile", action="store_true", help="skip the stage profile")
     parser.add_argument("--child", nargs="+", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    import jaxvib
+
+    jaxvib.configure()  # float64, one CPU device per core, the compile cache (as the CLI)
     if args.child:
         kind, text = args.child[0], Path(args.child[1]).read_text()
         child_compile(text) if kind == "compile" else child_memory(text, int(kind))

@@ -28,7 +28,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("sampling", ("jaxvib.sampling",)),
     ("evaluate", ("jaxvib.evaluate",)),
     ("store", ("jaxvib.store",)),
-    ("mlrf", ("jaxvib.mlrf",)),
+    ("mlrf", ("jaxvib.selection", "jaxvib.mlrf")),
     ("modal", ("jaxvib.modal",)),
     ("assemble", ("jaxvib.assemble",)),
     ("models", ("jaxvib.models",)),

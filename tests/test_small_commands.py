@@ -1,9 +1,6 @@
 """Small commands start without JAX: ``--version``, ``--help``, ``params``, ``cache info``,
-``summary`` and the refusal of a bad study file, each in a fresh interpreter.
-
-Until ``jaxvib.models`` and ``jaxvib.mlrf`` (which every command needs for the model names,
-parameters and rule parsing) load JAX only when they compute, these are expected to fail, and
-the marker says so; it lifts by itself once those two modules import without JAX."""
+``summary`` and the refusal of a bad study file, each in a fresh interpreter (the model
+names, parameters and rule grammar they need load without JAX)."""
 
 from __future__ import annotations
 
@@ -35,16 +32,10 @@ def _fresh(code: str, *args: str) -> subprocess.CompletedProcess:
     )
 
 
-def _core_imports_jax() -> bool:
-    out = _fresh("import sys, jaxvib.models, jaxvib.mlrf; print('jax' in sys.modules)")
-    return out.stdout.strip() != "False"
-
-
-pytestmark = pytest.mark.xfail(
-    _core_imports_jax(),
-    reason="jaxvib.models / jaxvib.mlrf import JAX at module level",
-    strict=True,
-)
+def test_the_core_names_load_without_jax():
+    code = "import sys, jaxvib.models, jaxvib.mlrf, jaxvib.study; print('jax' in sys.modules)"
+    out = _fresh(code)
+    assert out.stdout.strip() == "False", out.stderr
 
 
 @pytest.fixture(scope="module")

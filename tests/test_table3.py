@@ -158,7 +158,7 @@ def test_search_candidates_come_from_the_model(model):
 
 @pytest.mark.slow
 def test_search_selection_equals_the_evaluator(model, nominal, sweeps, search):
-    """The numpy selection of the search picks what jaxvib.mlrf.select_mode picks."""
+    """The numpy selection of the search picks what jaxvib.selection.select_mode picks."""
     from jaxvib.analysis.table3 import run_table3
 
     _, curves = search

@@ -132,7 +132,8 @@ def test_fraction_of_ambiguous_samples_in_a_random_study(model):
 
 def test_host_assignment_where_the_argmax_is_not_one_to_one():
     from jaxvib.evaluate.tracking import assignment_members
-    from jaxvib.mlrf import MlrfRule, pick_in_cluster
+    from jaxvib.mlrf import MlrfRule
+    from jaxvib.selection import pick_in_cluster
 
     rule = MlrfRule("mac:lowest", "mac", reference=((1.0, 0.0), (0.0, 1.0)), clusters=(0, 1),
                     target=1)  # fmt: skip
@@ -147,7 +148,8 @@ def test_batched_host_tracking_equals_the_per_sample_form():
     """The vectorised assignment and pick give, bit for bit, what the per-sample forms
     (``assignment_members``, ``pick_in_cluster``) give."""
     from jaxvib.evaluate.tracking import assignment_members, batch_members, pick_rows
-    from jaxvib.mlrf import MlrfRule, pick_in_cluster
+    from jaxvib.mlrf import MlrfRule
+    from jaxvib.selection import pick_in_cluster
 
     rng = np.random.default_rng(3)
     n, k = 9, 12

@@ -20,6 +20,7 @@ import numpy as np
 from jax.scipy.linalg import solve_triangular
 
 from jaxvib.assemble import mass_stiffness
+from jaxvib.jaxsetup import configure
 from jaxvib.models import Model
 
 # Two modes whose frequencies differ by less than this (relative) form a cluster whose
@@ -129,6 +130,7 @@ def assemble_and_solve(model: Model, p: Mapping, *, formulation: str):
 
 def solve_modes(model: Model, p: Mapping, *, formulation: str) -> Modes:
     """Assemble (eq. 6) and solve (eq. 7) one design. Pure: jits, vmaps, differentiates."""
+    configure()
     return assemble_and_solve(model, p, formulation=formulation)[2]
 
 

@@ -9,7 +9,7 @@ every candidate reading a rule can make of one solved spectrum:
   :data:`SHARE_THRESHOLDS` (the lowest mode whose share in T is at least X).
 
 Those are selected here, in numpy, from the same :class:`jaxvib.modal.Modes` arrays
-:func:`jaxvib.mlrf.select_mode` reads (``share = mask @ shares``; the lowest passing mode);
+:func:`jaxvib.selection.select_mode` reads (``share = mask @ shares``; the lowest passing mode);
 the tests compare both on every family. The model's presets and their MAC-tracked forms
 (``mac:RULE``) go through the evaluator itself (:func:`jaxvib.analysis.table3.run_table3`),
 so tracking has one implementation. Candidate names come from the model (bodies, DOF

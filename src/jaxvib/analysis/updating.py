@@ -31,9 +31,10 @@ from scipy import optimize
 
 from jaxvib.assemble import mass_stiffness
 from jaxvib.jaxsetup import configure
-from jaxvib.mlrf import parse_rule, solve_and_select
+from jaxvib.mlrf import parse_rule
 from jaxvib.modal import modes_from_matrices
 from jaxvib.models import Model
+from jaxvib.selection import solve_and_select
 
 RCOND = 1e-8  # singular values below RCOND * s_max count as zero
 NULL_LOADING = 1e-6  # squared loading on a zero direction that makes a parameter unseen

@@ -12,8 +12,10 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 from jaxvib.evaluate.compiled import CompiledBatch
-from jaxvib.mlrf import MlrfRule, bind, parse_rule
+from jaxvib.jaxsetup import configure
+from jaxvib.mlrf import MlrfRule, parse_rule
 from jaxvib.models import Model
+from jaxvib.selection import bind
 
 _CACHE: dict = {}
 
@@ -39,6 +41,7 @@ def compiled_batch(
     shape (part of the key, so each caller's ``compilations`` counts its own shapes); without
     it a call pads to the next power of two up to ``MAX_BATCH``.
     """
+    configure()
     if isinstance(rule, str):
         rule = parse_rule(rule, model)
     frozen_inputs = tuple(sorted((n, tuple(sorted(t.items()))) for n, t in inputs.items()))

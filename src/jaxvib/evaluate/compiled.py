@@ -18,7 +18,6 @@ from jaxvib.evaluate.devices import Mapped
 from jaxvib.evaluate.one import apply_inputs, make_evaluator
 from jaxvib.evaluate.pieces import collect, dispatch
 from jaxvib.evaluate.tracking import MacTracking
-from jaxvib.mlrf import select_mode
 from jaxvib.modal import (
     Modes,
     assemble_and_solve,
@@ -27,6 +26,7 @@ from jaxvib.modal import (
     label_from_top,
     names_second,
 )
+from jaxvib.selection import select_mode
 from jaxvib.store.status import Status, usable
 
 # Largest batch compiled: a chunk of 4096 with gradients evaluated in one call peaked at

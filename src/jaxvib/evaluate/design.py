@@ -14,6 +14,7 @@ import numpy as np
 
 from jaxvib.evaluate.cache import compiled_batch
 from jaxvib.evaluate.cluster import ClusterDerivatives, cluster_derivatives
+from jaxvib.jaxsetup import configure
 from jaxvib.mlrf import MlrfRule, parse_rule
 from jaxvib.modal import CLUSTER_RTOL, check_mass_matrix, mode_labels
 from jaxvib.models import Model
@@ -83,6 +84,7 @@ def analyse(
     the model's reference set).
     ``gradient=True`` adds d mlrf / d p for every parameter (see :class:`DesignReport`).
     """
+    configure()
     formulation = formulation or model.default_formulation
     rule = model.default_preset if rule is None else rule
     if isinstance(rule, str):

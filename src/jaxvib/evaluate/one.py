@@ -16,7 +16,7 @@ Diagnostics of the selected mode (all per design):
     output is then that of the cluster's mean frequency, which is smooth (see
     :mod:`jaxvib.evaluate.cluster` for the directional derivatives of one design).
 ``mlrf_mac``, ``mlrf_mac_margin``
-    tracking confidence of a ``mac`` rule (:func:`jaxvib.mlrf.select_mode`); NaN otherwise.
+    tracking confidence of a ``mac`` rule (:func:`jaxvib.selection.select_mode`); NaN otherwise.
 ``mlrf_dominance``, ``mlrf_runner_up_hz``, ``mlrf_runner_up_share``
     a ``compliance`` rule's confidence: the selected mode's fraction of the DOF's static
     compliance, and the frequency and fraction of the largest other contributor; NaN otherwise.
@@ -40,9 +40,11 @@ from collections.abc import Callable, Mapping
 import jax
 import jax.numpy as jnp
 
-from jaxvib.mlrf import MlrfRule, solve_and_select
+from jaxvib.jaxsetup import configure
+from jaxvib.mlrf import MlrfRule
 from jaxvib.modal import CLUSTER_RTOL, mass_resolved, roundoff_tolerance
 from jaxvib.models import Model
+from jaxvib.selection import solve_and_select
 from jaxvib.store.status import Status
 
 # Statuses whose row carries the selected mode's numbers (frequency, gradient, confidence).
@@ -93,6 +95,7 @@ def make_evaluator(
     ``details=True`` adds ``modes`` (the :class:`~jaxvib.modal.Modes`) and ``mass`` (M). A
     failed design's numbers are NaN.
     """
+    configure()
     model.check_formulation(formulation)
     if rule.kind == "mac" and rule.reference is None:
         raise ValueError(f"rule {rule.text!r} must be bound to a nominal design first (bind)")

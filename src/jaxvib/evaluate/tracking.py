@@ -1,6 +1,6 @@
 """``mac`` tracking beyond the compiled match: the linear assignment and the continuation.
 
-The compiled evaluator (:func:`jaxvib.mlrf.select_mode`) assigns every sample mode to its best
+The compiled evaluator (:func:`jaxvib.selection.select_mode`) assigns every sample mode to its best
 reference cluster; where that is not a feasible one-to-one assignment, or the match is weak,
 the sample comes here:
 
@@ -32,9 +32,9 @@ from jaxvib.mlrf import (
     TRACK_MAC_MIN,
     TRACK_MARGIN_MIN,
     MlrfRule,
-    fixed_order_matmul,
 )
 from jaxvib.modal import assemble_and_solve
+from jaxvib.selection import fixed_order_matmul
 from jaxvib.store.status import Status
 
 # Continuation paths per compiled call (each path solves CONTINUATION_STEPS designs).
@@ -69,7 +69,7 @@ def batch_members(rule: MlrfRule, scores: np.ndarray, injective: np.ndarray) -> 
 
 
 def pick_rows(rule: MlrfRule, scores: np.ndarray, members: np.ndarray):
-    """(index, mac, margin) per sample, :func:`jaxvib.mlrf.pick_in_cluster` over k rows."""
+    """(index, mac, margin) per sample, :func:`jaxvib.selection.pick_in_cluster` over k rows."""
     row = scores[:, rule.clusters[rule.target]]
     size = rule.cluster_sizes[rule.clusters[rule.target]]
     order = np.cumsum(members, axis=1) - 1
@@ -101,7 +101,7 @@ def follow_step(rule: MlrfRule, solve, x_nominal: Mapping, x: Mapping, ref, t):
     against ``ref`` (the previous step's columns, :func:`path_start` at the first). Returns
     (those columns, the target's index among them, their mean MAC, the margin to the best
     mode outside); a path's result is that of its last step (t = 1). The products are
-    :func:`jaxvib.mlrf.fixed_order_matmul`, so a path does not depend on the batch or the
+    :func:`jaxvib.selection.fixed_order_matmul`, so a path does not depend on the batch or the
     executor. One compiled step, called once per t with the columns kept on the device: it
     compiled in 1.8 s where a scan over the steps took 2.8 s, and no step's shapes or mass
     matrix go to the host.

@@ -17,8 +17,6 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
-import jax.numpy as jnp
-
 from jaxvib.models.base import Model, NamedInput, Preset
 
 DOF_NAMES = ("y_b", "ph_b", "y_wf", "y_wr")
@@ -28,10 +26,12 @@ BODY_LABELS = ("body", "front wheel", "rear wheel")
 BODY_OF_DOF = ("body", "body", "wf", "wr")
 
 
-def kinetic_terms(qd, p: Mapping, formulation: str) -> jnp.ndarray:
+def kinetic_terms(qd, p: Mapping, formulation: str):
     """Kinetic energy of the body and each wheel (``BODIES`` order), J."""
     if formulation != "absolute":
         raise ValueError(f"formulation must be 'absolute'; got {formulation!r}")
+    import jax.numpy as jnp  # energies are traced by JAX; the model's names load without it
+
     return 0.5 * jnp.stack(
         [
             p["m_b"] * qd[0] ** 2 + p["I_b"] * qd[1] ** 2,
@@ -41,7 +41,7 @@ def kinetic_terms(qd, p: Mapping, formulation: str) -> jnp.ndarray:
     )
 
 
-def potential_energy(q, p: Mapping) -> jnp.ndarray:
+def potential_energy(q, p: Mapping):
     """Suspension and tyre spring energy, J, for displacements ``q`` (4,) in m and rad."""
     front = q[0] + p["a"] * q[1] - q[2]
     rear = q[0] - p["b"] * q[1] - q[3]

@@ -20,8 +20,6 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
-import jax.numpy as jnp
-
 from jaxvib.models.base import Model, NamedInput, Preset
 
 # eq. (5), in the paper's order.
@@ -79,7 +77,7 @@ def _tg_point(q, roll: float, psi, pitch: float, zeta):
     return q[_I["y_Tg"]] + roll * psi * q[_I["th_Tg"]] + pitch * zeta * q[_I["ph_Tg"]]
 
 
-def potential_energy(q, p: Mapping) -> jnp.ndarray:
+def potential_energy(q, p: Mapping):
     """Potential energy, eq. (2), in joules for displacements ``q`` (23,) in m and rad."""
     v = 0.5 * p["K_t"] * sum(q[_I["y_" + t]] ** 2 for t in TYRES)  # tyres to ground
     for tyre in TYRES:  # suspension: Tg above the axle end minus the axle end
@@ -111,7 +109,7 @@ def potential_energy(q, p: Mapping) -> jnp.ndarray:
     return v
 
 
-def kinetic_terms(qd, p: Mapping, formulation: str) -> jnp.ndarray:
+def kinetic_terms(qd, p: Mapping, formulation: str):
     """Kinetic energy of each body (``BODIES`` order) in joules, eq. (1); ``qd`` (23,)."""
     thd, phd = qd[_I["th_Tg"]], qd[_I["ph_Tg"]]
     ydtg = qd[_I["y_Tg"]]
@@ -143,6 +141,8 @@ def kinetic_terms(qd, p: Mapping, formulation: str) -> jnp.ndarray:
             terms.append(0.5 * p["m_" + hopper] * absolute**2 + riding)
         else:
             terms.append(0.5 * p["m_" + hopper] * yd**2 + riding)
+    import jax.numpy as jnp  # energies are traced by JAX; the model's names load without it
+
     return jnp.stack(terms)
 
 
