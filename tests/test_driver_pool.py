@@ -51,7 +51,7 @@ def test_auto_choice(monkeypatch):
     assert isinstance(executors.choose("auto", n_todo=10 * big), InProcess)
     with pytest.raises(executors.ExecutorError, match="unknown executor"):
         executors.choose("threads")
-    with pytest.raises(executors.ExecutorError, match="--processes must be >= 1"):
+    with pytest.raises(executors.ExecutorError, match="processes must be >= 1"):
         executors.choose("pool", processes=0)
 
 

@@ -288,7 +288,7 @@ def optimise(
     if statistic.kind == "quantile" and not 0.0 < statistic.q < 1.0:
         raise ValueError(f"quantile q must be in (0, 1); got {statistic.q}")
     if statistic.kind == "prob-below" and not np.isfinite(statistic.below):
-        raise ValueError("prob-below needs a finite threshold --below F (Hz)")
+        raise ValueError("prob-below needs a finite threshold below=F (Hz)")
     dv = problem.design
     names = tuple(v.name for v in dv)
     lo = np.array([v.low for v in dv])

@@ -48,9 +48,10 @@ def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, fl
 
 
 def check_threshold(below: float | None) -> None:
-    """Refuse a non-finite P(MLRF < x) threshold (``--below nan`` is not a question)."""
-    if below is not None and not math.isfinite(below):
-        raise ValueError(f"--below must be a finite frequency in Hz; got {below}")
+    """Refuse a P(MLRF < x) threshold that is not a finite frequency > 0 Hz (``below=nan``
+    or ``inf`` is not a question, and no MLRF is below 0 Hz)."""
+    if below is not None and not (math.isfinite(below) and below > 0):
+        raise ValueError(f"below must be a finite frequency > 0 Hz; got {below}")
 
 
 def mlrf_summary(

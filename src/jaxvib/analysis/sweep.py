@@ -50,7 +50,7 @@ def check_values(model: Model, base, name: str, values: np.ndarray, targets) -> 
     for value in values:
         pset.replace(
             {t: float(value) + o for t, o in targets.items()},
-            where=f"sweep --param {name} value {float(value):g}",
+            where=f"sweep of {name}, value {float(value):g}",
         )
 
 
@@ -168,6 +168,7 @@ class SweepResult:
         return rows
 
     def to_frame(self):
+        """The rows as a pandas DataFrame (one row per sweep value)."""
         import pandas as pd
 
         return pd.DataFrame(self.rows())
@@ -196,6 +197,7 @@ def run_sweep(
         raise SweepError(f"sweep of {name!r}: no values given")
     if not np.all(np.isfinite(values)):
         raise SweepError(f"sweep of {name!r}: values must be finite; got {values.tolist()}")
+    check_sweep_size(values.size, model.n_dof)
     values_of_base = dict(base.values if isinstance(base, ParameterSet) else base)
     targets = input_targets(name, values_of_base, model)
     check_values(model, base, name, values, targets)
@@ -226,28 +228,58 @@ def run_sweep(
     )
 
 
+def sweep_memory_estimate(n_points: int, n_dof: int) -> int:
+    """Bytes a sweep of ``n_points`` designs holds at once, an estimate: per point the
+    evaluator's stiffness, mass and eigenvector matrices (3 n_dof^2 float64) and the Python row
+    dict the result hands out (about 1 kB with a few frequency columns)."""
+    return int(n_points) * (3 * 8 * n_dof * n_dof + 1024)
+
+
+def check_sweep_size(n_points: int, n_dof: int, *, available: int | None = None) -> None:
+    """Refuse (SweepError) a sweep whose :func:`sweep_memory_estimate` exceeds
+    ``MEMORY_FRACTION`` of the available memory, before any array is allocated."""
+    from jaxvib.analysis.sobol import MEMORY_FRACTION, available_memory
+
+    need = sweep_memory_estimate(n_points, n_dof)
+    have = available_memory() if available is None else int(available)
+    if need > MEMORY_FRACTION * have:
+        raise SweepError(
+            f"a sweep of {n_points} points needs about {need / 2**30:.3g} GiB of memory; "
+            f"{have / 2**30:.3g} GiB are available and at most {MEMORY_FRACTION:.0%} is used: "
+            f"choose at most {int(MEMORY_FRACTION * have / (need / n_points))} points"
+        )
+
+
 def sweep_values(
-    values: str | None = None, range_: str | None = None, *, log: bool = False
+    values: str | None = None,
+    range_: str | None = None,
+    *,
+    log: bool = False,
+    n_dof: int | None = None,
 ) -> np.ndarray:
-    """Sweep points from ``"v1,v2,..."`` or ``"LOW:HIGH:N"`` (linear; geometric with ``log``)."""
+    """Sweep points from ``values="v1,v2,..."`` or ``range_="LOW:HIGH:N"`` (linear; geometric
+    with ``log``). With ``n_dof`` (the model's), a range too large for memory is refused
+    (:func:`check_sweep_size`) before its points are made."""
     if (values is None) == (range_ is None):
-        raise SweepError("give exactly one of --values V1,V2,... or --range LOW:HIGH:N")
+        raise SweepError("give exactly one of values 'V1,V2,...' or range 'LOW:HIGH:N'")
     if values is not None:
         try:
             return np.array([float(v) for v in values.split(",") if v.strip()], dtype=np.float64)
         except ValueError:
-            raise SweepError(f"--values must be comma-separated numbers; got {values!r}") from None
+            raise SweepError(f"values must be comma-separated numbers; got {values!r}") from None
     parts = range_.split(":")
     try:
         low, high, n = float(parts[0]), float(parts[1]), int(parts[2])
         if len(parts) != 3:
             raise ValueError
     except (ValueError, IndexError):
-        raise SweepError(f"--range must be LOW:HIGH:N (N an integer); got {range_!r}") from None
+        raise SweepError(f"range must be LOW:HIGH:N (N an integer); got {range_!r}") from None
     if n < 1:
-        raise SweepError(f"--range {range_!r}: N must be >= 1; got {n}")
+        raise SweepError(f"range {range_!r}: N must be >= 1; got {n}")
+    if n_dof is not None:
+        check_sweep_size(n, n_dof)
     if log:
         if low <= 0 or high <= 0:
-            raise SweepError(f"--range {range_!r} with --log needs LOW, HIGH > 0")
+            raise SweepError(f"range {range_!r} on a log scale needs LOW, HIGH > 0")
         return np.geomspace(low, high, n)
     return np.linspace(low, high, n)

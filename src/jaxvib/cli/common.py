@@ -93,3 +93,70 @@ def echo_json(obj) -> None:
     import json
 
     sys.stdout.write(json.dumps(strict_json(obj), indent=2, allow_nan=False) + "\n")
+
+
+def check_output_path(
+    path: Path | str,
+    what: str,
+    *,
+    directory: bool = False,
+    suffixes: tuple[str, ...] = (),
+) -> Path:
+    """Refuse (UsageError) an output path that the command could not write, before any work.
+
+    ``what`` names the option (``--out``) in the message. A file (``directory=False``) must not
+    be an existing directory or a non-regular file, must end in one of ``suffixes`` when given
+    (``--hist DIR`` would otherwise make matplotlib write ``DIR.png``), and its folder must
+    already exist: a mistyped folder is an error, not a new tree. A directory (``directory=True``)
+    may be created, below its nearest existing ancestor. Either way a file is created and
+    removed in the folder that receives the output: as root, permission bits say nothing, and
+    only a real write tells ``/proc`` or a read-only mount from a usable folder.
+    """
+    path = Path(path)
+    if directory:
+        if path.exists() and not path.is_dir():
+            raise UsageError(f"{what} {path}: exists and is not a directory")
+        probe_in = path
+        while not probe_in.exists():
+            if probe_in.parent == probe_in:
+                break
+            probe_in = probe_in.parent
+        if not probe_in.is_dir():
+            raise UsageError(f"{what} {path}: cannot create it, {probe_in} is not a directory")
+    else:
+        if path.is_dir():
+            raise UsageError(f"{what} {path}: is a directory; give a file name")
+        if path.exists() and not path.is_file():
+            raise UsageError(f"{what} {path}: exists and is not a regular file")
+        if suffixes and path.suffix.lower() not in suffixes:
+            raise UsageError(f"{what} {path}: use a {' or '.join(suffixes)} file name")
+        probe_in = path.parent
+        if not probe_in.is_dir():
+            raise UsageError(f"{what} {path}: folder {probe_in} does not exist")
+    _probe_writable(probe_in, what, path)
+    return path
+
+
+def _probe_writable(folder: Path, what: str, path: Path) -> None:
+    import os
+    import tempfile
+
+    try:
+        fd, name = tempfile.mkstemp(prefix=".jaxvib-write-check-", dir=folder)
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise UsageError(f"{what} {path}: cannot write in {folder} ({reason})") from None
+    os.close(fd)
+    os.unlink(name)
+
+
+def check_positive_finite(value: float | None, what: str, unit: str = "") -> None:
+    """Refuse (UsageError) a value that is not a finite number > 0 (None passes: not given).
+    ``not value > 0`` alone lets NaN through comparisons written the other way round, and
+    ``inf`` is no threshold."""
+    import math
+
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise UsageError(
+            f"{what} must be a finite number > 0{' ' + unit if unit else ''}; got {value}"
+        )

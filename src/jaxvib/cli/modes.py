@@ -1,4 +1,5 @@
-"""``jaxvib modes`` and ``jaxvib params``: one design's modes, MLRF and parameter listing."""
+"""``jaxvib modes``, ``jaxvib params`` and ``jaxvib docs``: one design's modes and MLRF, the
+parameter listing, and where the documentation those listings cite is installed."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from jaxvib.cli.common import (
     MODEL_OPTION,
     PARAMS_OPTION,
     SET_OPTION,
+    UsageError,
     cli_errors,
     echo_json,
     load_parameters,
@@ -19,11 +21,11 @@ from jaxvib.cli.common import (
 
 FORMULATION_HELP = (
     "One of the model's formulations, or 'both' (every formulation the model has; the "
-    "default). `jaxvib modes --help` of each model: see README."
+    "default). The formulations are described in docs/model.md (`jaxvib docs` prints where)."
 )
 RULE_HELP = (
     "MLRF selection rule: a preset name of the model, or lowest | mode:N | "
-    "share:TARGETS>=X | mac:RULE (default: the model's default preset; see README)."
+    "share:TARGETS>=X | mac:RULE (default: the model's default preset; `jaxvib docs`)."
 )
 
 
@@ -117,6 +119,10 @@ def register(app: typer.Typer) -> None:
         from jaxvib.models import get_model
 
         mdl = get_model(model)
+        if not 1 <= top <= len(mdl.bodies):
+            raise UsageError(
+                f"--top must be in 1..{len(mdl.bodies)} (the model's bodies); got {top}"
+            )
         values = load_parameters(model, params, set_).values
         names = mdl.formulations if formulation == "both" else (formulation,)
         for name in names:
@@ -146,8 +152,8 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Every model parameter with its value, unit, kind and source.
 
-        The source is the paper's appendix row, or the assumption (docs/model.md) that supplies
-        the value."""
+        The source is the paper's appendix row, or the assumption (docs/model.md; `jaxvib docs`
+        prints where it is installed) that supplies the value."""
         pset = load_parameters(model, params, set_)
         if json_:
             echo_json(
@@ -171,3 +177,26 @@ def register(app: typer.Typer) -> None:
                 f"{name:<10} {pset.values[name]:>12.6g}  {spec.unit:<7} {spec.kind:<9} "
                 f"{spec.source}{mark}"
             )
+
+    @app.command()
+    @cli_errors
+    def docs() -> None:
+        """Print the folder of the installed documentation (model.md and the other pages)."""
+        folder = docs_folder()
+        typer.echo(str(folder))
+        for page in sorted(folder.glob("*.md")):
+            typer.echo(f"  {page.name}")
+
+
+def docs_folder() -> Path:
+    """The documentation folder: ``jaxvib/docs`` of an installed wheel, or the ``docs/`` of the
+    source checkout the package runs from (``PYTHONPATH=src``), where no wheel mapped it."""
+    try:
+        from importlib.resources import files
+
+        folder = Path(str(files("jaxvib.docs")))
+    except ModuleNotFoundError:
+        folder = Path(__file__).resolve().parents[3] / "docs"
+    if not (folder / "model.md").is_file():
+        raise UsageError(f"no documentation found at {folder} (model.md is missing)")
+    return folder

@@ -6,7 +6,15 @@ from pathlib import Path
 
 import typer
 
-from jaxvib.cli.common import JSON_OPTION, STUDY_ARGUMENT, UsageError, cli_errors, echo_json
+from jaxvib.cli.common import (
+    JSON_OPTION,
+    STUDY_ARGUMENT,
+    UsageError,
+    check_output_path,
+    cli_errors,
+    echo_json,
+)
+from jaxvib.cli.progress import Progress
 
 
 def parse_bounds(items: list[str], *, option: str = "--bounds") -> dict[str, tuple[float, float]]:
@@ -106,6 +114,8 @@ def register(app: typer.Typer) -> None:
         if not 0 < confidence < 1:
             raise UsageError(f"--confidence must be in (0, 1); got {confidence}")
         study = load_study(study_file)
+        out_dir = out if out is not None else Path(study.output_dir) / "robust"
+        check_output_path(out_dir, "--out", directory=True)
         problem = problem_from_study(
             study, design, bounds=parse_bounds(bounds),
             start=parse_values(start, option="--start"), rule=rule,
@@ -119,12 +129,14 @@ def register(app: typer.Typer) -> None:
             f"tolerances {', '.join(t.name for t in problem.tolerances)}",
             err=True,
         )
-        res = optimise(
-            problem, stat, n=n, n_verify=n_verify, verify_seed=verify_seed, max_iter=max_iter,
-            confidence=confidence,
-        )  # fmt: skip
-        out_dir = out if out is not None else Path(study.output_dir) / "robust"
-        files = write_outputs(res, out_dir)
+        with Progress("optimise") as bar:
+            bar.phase("compiling, optimising (L-BFGS-B) and verifying on a fresh sample")
+            res = optimise(
+                problem, stat, n=n, n_verify=n_verify, verify_seed=verify_seed,
+                max_iter=max_iter, confidence=confidence,
+            )  # fmt: skip
+            bar.phase("writing")
+            files = write_outputs(res, out_dir)
         if json_:
             echo_json(as_json(res, files))
             return

@@ -2,51 +2,19 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import typer
 
-from jaxvib.cli.common import STUDY_ARGUMENT, UsageError, cli_errors, echo_json
-
-
-class _Bar:
-    """A rich progress bar on stderr. On a terminal it redraws in place; into a log (not a
-    TTY) rich draws nothing live and the bar prints once, at the end: no ``\\r`` in logs."""
-
-    def __init__(self, total: int, note: str, enabled: bool):
-        self.progress = None
-        if not enabled or total <= 0:
-            return
-        from rich.console import Console
-        from rich.progress import (
-            BarColumn,
-            MofNCompleteColumn,
-            Progress,
-            TextColumn,
-            TimeRemainingColumn,
-        )
-
-        self.progress = Progress(
-            BarColumn(),
-            MofNCompleteColumn(),
-            TextColumn("samples  {task.fields[rate]}{task.fields[note]}"),
-            TimeRemainingColumn(),
-            console=Console(stderr=True),
-        )
-        self.task = self.progress.add_task("run", total=total, rate="", note=note)
-        self.t0 = time.perf_counter()
-        self.progress.start()
-
-    def __call__(self, record: dict, done: int, total: int) -> None:
-        if self.progress is not None:
-            elapsed = time.perf_counter() - self.t0
-            rate = f"{done / elapsed:.0f} samples/s" if elapsed > 0 else ""
-            self.progress.update(self.task, completed=done, rate=rate)
-
-    def close(self) -> None:
-        if self.progress is not None:
-            self.progress.stop()
+from jaxvib.cli.common import (
+    STUDY_ARGUMENT,
+    UsageError,
+    check_output_path,
+    check_positive_finite,
+    cli_errors,
+    echo_json,
+)
+from jaxvib.cli.progress import Progress
 
 
 def _rule_line(study) -> str:
@@ -74,7 +42,9 @@ def register(app: typer.Typer) -> None:
         below: float = typer.Option(
             None, "--below", help="Also report P(MLRF < X Hz) with a 95 % Wilson interval."
         ),
-        no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar."),
+        no_progress: bool = typer.Option(
+            False, "--no-progress", help="No live progress line (the final line stays)."
+        ),
         executor: str = typer.Option(
             "auto",
             "--executor",
@@ -111,9 +81,9 @@ def register(app: typer.Typer) -> None:
         from jaxvib.report.summary import format_summary, summarize_directory
         from jaxvib.study import load_study
 
+        check_positive_finite(below, "--below", "Hz")
         check_threshold(below)
-        if connect_timeout <= 0:
-            raise UsageError(f"--connect-timeout must be > 0 s; got {connect_timeout}")
+        check_positive_finite(connect_timeout, "--connect-timeout", "s")
         study = load_study(study_file)
         changes = {}
         if n_samples is not None:
@@ -121,6 +91,7 @@ def register(app: typer.Typer) -> None:
         if chunk_size is not None:
             changes["chunk_size"] = chunk_size
         out_dir = out if out is not None else Path(study.output_dir)
+        check_output_path(out_dir, "--out", directory=True)
         changes["output_dir"] = str(out_dir)
         study = study.replace(**changes)
         for note in study.notes():
@@ -131,42 +102,37 @@ def register(app: typer.Typer) -> None:
             err=True,
         )
         typer.echo(f"MLRF rule {_rule_line(study)}", err=True)
-        bar: _Bar | None = None
+        bar = Progress("run", unit="samples", live=not no_progress)
 
         def progress(record, done, total):
-            nonlocal bar
-            if bar is None:
-                bar = _Bar(total, "", not no_progress)
-            bar(record, done, total)
+            bar.phase("computing")
+            bar.update(done, total)
 
-        try:
-            info = run_study(
-                study,
-                out_dir,
-                executor=executor,
-                processes=processes,
-                workers=workers,
-                scheduler=scheduler,
-                connect_timeout=connect_timeout,
-                wait=wait,
-                progress=progress,
-                warn=lambda line: typer.echo(f"warning: {line}", err=True),
-                inform=lambda line: typer.echo(f"note: {line}", err=True),
+        with bar:
+            # the first chunk's evaluation includes the compile, so the line says both
+            bar.phase("compiling and computing the first chunk")
+            try:
+                info = run_study(
+                    study,
+                    out_dir,
+                    executor=executor,
+                    processes=processes,
+                    workers=workers,
+                    scheduler=scheduler,
+                    connect_timeout=connect_timeout,
+                    wait=wait,
+                    progress=progress,
+                    warn=lambda line: typer.echo(f"warning: {line}", err=True),
+                    inform=lambda line: typer.echo(f"note: {line}", err=True),
+                )
+            except OSError as exc:  # a directory or part that cannot be written or moved
+                raise UsageError(f"{out_dir}: {exc}") from None
+            bar.detail = (
+                f"computed {info['computed']} chunk(s), kept {info['skipped']}, "
+                f"{info['cores_used']:.2f} cores on {info['executor']}"
             )
-        except OSError as exc:  # a directory or part that cannot be written or moved
-            raise UsageError(f"{out_dir}: {exc}") from None
-        finally:
-            if bar is not None:
-                bar.close()
-        rate, cores = info["samples_per_s"], info["cores_used"]
-        typer.echo(
-            f"computed {info['computed']} chunk(s), kept {info['skipped']} in "
-            f"{info['seconds']:.1f} s"
-            + (f" ({rate:.0f} samples/s, {cores:.2f} cores)" if rate else "")
-            + f" on {info['executor']}",
-            err=True,
-        )
-        result = summarize_directory(out_dir, below=below)
+            bar.phase("reading the summary")
+            result = summarize_directory(out_dir, below=below)
         for line in result.get("warnings", []):
             typer.echo(f"warning: {line}", err=True)
         typer.echo(format_summary(result))
@@ -196,7 +162,10 @@ def register(app: typer.Typer) -> None:
         from jaxvib.analysis.summary import check_threshold
         from jaxvib.report.summary import format_summary, summarize_directory
 
+        check_positive_finite(below, "--below", "Hz")
         check_threshold(below)
+        if hist is not None:
+            check_output_path(hist, "--hist", suffixes=(".png",))
         if not directory.is_dir():
             raise ValueError(f"{directory}: no such results directory")
         if show_study:

@@ -13,11 +13,13 @@ from jaxvib.cli.common import (
     PARAMS_OPTION,
     SET_OPTION,
     UsageError,
+    check_output_path,
     cli_errors,
     echo_json,
     load_parameters,
 )
 from jaxvib.cli.modes import FORMULATION_HELP
+from jaxvib.cli.progress import Progress
 from jaxvib.report.sweep import sweep_lines
 
 DEFAULT_OUT = Path("experiments/table3")
@@ -38,9 +40,6 @@ def _write_table(rows: list[dict], out: Path) -> None:
 
     from jaxvib.store.atomic import write_table, write_text
 
-    if out.suffix not in (".parquet", ".csv"):
-        raise UsageError(f"--out {out}: use a .csv or .parquet file name")
-    out.parent.mkdir(parents=True, exist_ok=True)
     if out.suffix == ".parquet":
         write_table(out, pa.Table.from_pylist(rows))
     else:
@@ -71,6 +70,9 @@ def register(app: typer.Typer) -> None:
         set_: list[str] = SET_OPTION,
         k: int = typer.Option(6, "--k", help="How many lowest frequencies to report."),
         out: Path = typer.Option(None, "--out", "-o", help="Store rows in FILE (.csv/.parquet)."),
+        figure: Path = typer.Option(
+            None, "--figure", help="Write the sweep curve (MLRF against the input) as a PNG."
+        ),
         model: str = MODEL_OPTION,
         json_: bool = JSON_OPTION,
     ) -> None:
@@ -89,19 +91,36 @@ def register(app: typer.Typer) -> None:
         formulations = _formulations(mdl, formulation)
         if not 1 <= k <= mdl.n_dof:
             raise UsageError(f"--k must be in 1..{mdl.n_dof}; got {k}")
-        points = sweep_values(values, range_, log=log)
+        if (values is None) == (range_ is None):
+            raise UsageError("give exactly one of --values V1,V2,... or --range LOW:HIGH:N")
+        if out is not None:
+            check_output_path(out, "--out", suffixes=(".csv", ".parquet"))
+        if figure is not None:
+            check_output_path(figure, "--figure", suffixes=(".png",))
+        points = sweep_values(values, range_, log=log, n_dof=mdl.n_dof)
         base = load_parameters(model, params, set_)
         mlrf_rule = resolve_rule(mdl, rule if rule is not None else mdl.default_preset)
-        results = [
-            run_sweep(mdl, base, param, points, formulation=f, rule=mlrf_rule, n_frequencies=k)
-            for f in formulations
-        ]
-        rows = [row for result in results for row in result.rows()]
+        with Progress("sweep", unit="points") as bar:
+            results = []
+            for f in formulations:
+                bar.phase(f"compiling and sweeping ({f})")
+                results.append(
+                    run_sweep(
+                        mdl, base, param, points, formulation=f, rule=mlrf_rule, n_frequencies=k
+                    )
+                )
+                bar.update(len(results) * points.size, len(formulations) * points.size)
+            rows = [row for result in results for row in result.rows()]
+            bar.phase("writing")
+            if out is not None:
+                _write_table(rows, out)
+            if figure is not None:
+                from jaxvib.report.sweep import sweep_png
+
+                sweep_png(results, figure, log_x=log)
         for result in results:
             if result.low_frame_warning:
                 typer.echo(f"warning: {result.formulation}: {result.low_frame_warning}", err=True)
-        if out is not None:
-            _write_table(rows, out)
         if json_:
             echo_json(
                 {
@@ -116,8 +135,9 @@ def register(app: typer.Typer) -> None:
             return
         for line in sweep_lines(results, k):
             typer.echo(line)
-        if out is not None:
-            typer.echo(f"wrote {out}")
+        for path in (out, figure):
+            if path is not None:
+                typer.echo(f"wrote {path}")
 
     @app.command()
     @cli_errors
@@ -152,13 +172,18 @@ def register(app: typer.Typer) -> None:
 
         mdl = get_model(model)
         names = _formulations(mdl, formulation)
+        check_output_path(out, "--out", directory=True)
         sweeps = load_table3(data if data is not None else mdl.reference_data_path("table3"))
         base = mdl.reference_parameters().values
         typer.echo(
             f"Table III: {len(sweeps)} sweeps x {len(names)} formulation(s): every fixed mode, "
             "share rule, preset and tracked preset"
         )
-        run = run_table3_search(mdl, base, sweeps, formulations=names, rules=tuple(rule))
+        with Progress("table3") as bar:
+            bar.phase("compiling and evaluating every sweep, formulation and rule")
+            run = run_table3_search(mdl, base, sweeps, formulations=names, rules=tuple(rule))
+            bar.phase("writing the report")
+            paths = write_table3_report(out, run, mdl, sweeps, figure=not no_figure)
         for row in run.summary.itertuples(index=False):
             typer.echo(
                 f"  {row.sweep:<11} best {row.best_rule} ({row.best_reading}, "
@@ -166,5 +191,5 @@ def register(app: typer.Typer) -> None:
                 f"{row.best_mode} {row.best_mode_mean_rel_err:.3f}; floor "
                 f"{row.nearest_floor:.3f}; default {row.default_mean_rel_err:.3f}"
             )
-        for path in write_table3_report(out, run, mdl, sweeps, figure=not no_figure):
+        for path in paths:
             typer.echo(f"wrote {path}")

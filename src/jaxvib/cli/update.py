@@ -12,11 +12,13 @@ from jaxvib.cli.common import (
     PARAMS_OPTION,
     SET_OPTION,
     UsageError,
+    check_output_path,
     cli_errors,
     echo_json,
     load_parameters,
 )
 from jaxvib.cli.optimise import parse_bounds
+from jaxvib.cli.progress import Progress
 
 
 def parse_targets(items: list[str]) -> list[tuple[str, float]]:
@@ -94,28 +96,30 @@ def register(app: typer.Typer) -> None:
             raise UsageError(f"--factor must be > 1; got {factor}")
         if not 0 < sigma < 1:
             raise UsageError(f"--sigma must be in (0, 1); got {sigma}")
+        check_output_path(out, "--out", directory=True)
         nominal = load_parameters(model_name, params_file, assignments).as_dict()
         targets = [make_target(model, r, hz) for r, hz in parse_targets(target)]
         names = list(fit) or list(nominal) + list(model.inputs)
+        parsed_bounds = parse_bounds(bounds)
         single = {}
-        if each:
-            for t in targets:
-                typer.echo(f"scanning single changes for {t.name} = {t.hz:g} Hz", err=True)
-                single[f"{t.name}={t.hz:g}"] = single_changes(
-                    model, nominal, t, names, formulation=formulation, factor=factor
-                )
-        if not fit:  # a scan alone: the joint fit is over the parameters the scan found
-            names = list(dict.fromkeys(c.parameter for v in single.values() for c in v))
-            names = [
-                n
-                for n in names
-                if n not in {t for i in model.inputs.values() for t in i.targets if i.name in names}
-            ]
-        if not names:
-            raise UsageError("no parameter moves these targets (all elasticities < 1e-3)")
-        res = run_update(model, nominal, names, targets, formulation=formulation,
-                         bounds=parse_bounds(bounds), sigma=sigma, factor=factor)  # fmt: skip
-        files = write_outputs(res, out, single)
+        with Progress("update") as bar:
+            if each:
+                for t in targets:
+                    bar.phase(f"compiling and scanning single changes for {t.name}={t.hz:g} Hz")
+                    single[f"{t.name}={t.hz:g}"] = single_changes(
+                        model, nominal, t, names, formulation=formulation, factor=factor
+                    )
+            if not fit:  # a scan alone: the joint fit is over the parameters the scan found
+                names = list(dict.fromkeys(c.parameter for v in single.values() for c in v))
+                tied = {t for i in model.inputs.values() for t in i.targets if i.name in names}
+                names = [n for n in names if n not in tied]
+            if not names:
+                raise UsageError("no parameter moves these targets (all elasticities < 1e-3)")
+            bar.phase(f"compiling and calibrating {', '.join(names)}")
+            res = run_update(model, nominal, names, targets, formulation=formulation,
+                             bounds=parsed_bounds, sigma=sigma, factor=factor)  # fmt: skip
+            bar.phase("writing")
+            files = write_outputs(res, out, single)
         if json_:
             echo_json(as_json(res, single, files))
             return

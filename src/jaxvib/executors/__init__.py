@@ -47,7 +47,7 @@ def choose(
         return DaskExecutor(workers=workers, scheduler=scheduler, **kwargs)
     cores = cpu_cores()
     if processes is not None and processes < 1:
-        raise ExecutorError(f"--processes must be >= 1; got {processes}")
+        raise ExecutorError(f"processes must be >= 1; got {processes}")
     if executor == "pool":
         return ProcessPool(processes or cores)
     if executor == "auto" and (processes or 0) > 1:

@@ -50,7 +50,7 @@ class ClusterError(ValueError):
 def _require() -> None:
     if distributed is None:
         raise ClusterError(
-            "--workers/--scheduler need Dask, which is not installed: "
+            "a Dask cluster (workers or scheduler) needs Dask, which is not installed: "
             "pip install 'jaxvib[dask]' (or run without them: a local process pool is used "
             "for large studies)"
         )
@@ -126,7 +126,7 @@ def local_cluster(n_workers: int, *, single_thread_xla: bool = True):
     """A loopback ``LocalCluster`` of ``n_workers`` one-thread processes (0: one per core)."""
     _require()
     if n_workers < 0:
-        raise ClusterError(f"--workers must be >= 0 (0: one per core); got {n_workers}")
+        raise ClusterError(f"workers must be >= 0 (0: one per core); got {n_workers}")
     env = {"JAXVIB_CPU_DEVICES": "1"}  # the processes are the parallelism: one device each
     if single_thread_xla:
         env["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {WORKER_XLA_FLAGS}".strip()
@@ -180,7 +180,7 @@ def connect(address: str, *, timeout: float = CONNECT_TIMEOUT_S):
             f"no Dask scheduler answers at {address!r} within {timeout:g} s "
             f"({type(exc).__name__}: {detail});"
             " start one with `dask scheduler` and pass its "
-            "address, e.g. --scheduler tcp://HOST:8786"
+            "address, e.g. tcp://HOST:8786"
         ) from None
 
 
@@ -201,7 +201,7 @@ class DaskExecutor:
     ):
         _require()
         if (workers is None) == (scheduler is None):
-            raise ClusterError("give exactly one of --workers N and --scheduler ADDRESS")
+            raise ClusterError("give exactly one of workers=N and scheduler=ADDRESS")
         self._cluster_cm = None
         if workers is not None:
             self._cluster_cm = local_cluster(workers, single_thread_xla=single_thread_xla)

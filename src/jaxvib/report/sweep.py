@@ -21,3 +21,38 @@ def sweep_lines(results, k: int) -> list[str]:
                 f"{row['mlrf_label'][:40]:<40} {freqs}"
             )
     return lines
+
+
+def sweep_png(results, path, *, log_x: bool = False):
+    """The sweep curve: MLRF (Hz) against the swept input, one line per formulation.
+
+    Points whose status is not ``ok`` are drawn as open markers and named in the legend, so a
+    gap or a jump in the curve is explained where it is; ``log_x`` for a geometric sweep."""
+    import numpy as np
+
+    from jaxvib.report.figure import pyplot, save_figure
+    from jaxvib.store.status import Status
+
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=120)
+    first = results[0]
+    for result in results:
+        order = np.argsort(result.values)
+        x, y = result.values[order], result.mlrf_hz[order]
+        ok = result.status[order] == Status.OK
+        (line,) = ax.plot(x, np.where(ok, y, np.nan), marker=".", label=result.formulation)
+        if not ok.all():
+            ax.plot(
+                x[~ok], y[~ok], "o", mfc="none", color=line.get_color(),
+                label=f"{result.formulation}: status not ok ({int((~ok).sum())})",
+            )  # fmt: skip
+    if log_x:
+        ax.set_xscale("log")
+    targets = ", ".join(first.targets)
+    ax.set_xlabel(f"{first.name} (SI units; sets {targets})")
+    ax.set_ylabel("MLRF (Hz)")
+    ax.set_title(f"MLRF along a sweep of {first.name}; rule {first.rule_name or first.rule}")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return save_figure(fig, path)
