@@ -54,6 +54,16 @@ class ActiveSubspace:
     def w1(self) -> np.ndarray:
         return self.eigenvectors[:, 0]
 
+    def to_frame(self):
+        """One row per input: its weight in w1 with the interval, and the scaling used."""
+        import pandas as pd
+
+        return pd.DataFrame(
+            {"w1": self.w1, "w1_lo": self.w1_ci[:, 0], "w1_hi": self.w1_ci[:, 1],
+             "scaling": list(self.scaling)},
+            index=pd.Index(self.names, name="parameter"),
+        )  # fmt: skip
+
 
 @dataclass(frozen=True)
 class RunAnalysis:
@@ -69,6 +79,10 @@ class RunAnalysis:
     model: str
     formulation: str
     rule: str
+
+    def to_frame(self):
+        """One row per input: the active direction's weights beside the DGSM measures."""
+        return self.active.to_frame().join(self.dgsm.to_frame())
 
 
 def active_subspace(

@@ -59,6 +59,18 @@ class DgsmResult:
     n: int
     n_dropped: int
 
+    def to_frame(self):
+        """One row per input: nu, its standard error, the ST bound and the linear share."""
+        import pandas as pd
+
+        return pd.DataFrame(
+            {
+                "nu": self.nu, "nu_se": self.nu_se, "mean_gradient": self.mean_gradient,
+                "bound": self.bound, "linear_share": self.linear_share,
+            },
+            index=pd.Index(self.names, name="parameter"),
+        )  # fmt: skip
+
 
 def dgsm(
     gradients: np.ndarray,

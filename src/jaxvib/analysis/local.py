@@ -93,6 +93,16 @@ class LocalSensitivity:
     def top(self, n: int | None) -> tuple[LocalRow, ...]:
         return self.rows if n is None or n <= 0 else self.rows[:n]
 
+    def to_frame(self):
+        """One row per parameter, ranked by |elasticity| (the FD columns are NaN without FD)."""
+        from dataclasses import asdict
+
+        import pandas as pd
+
+        frame = pd.DataFrame([asdict(r) for r in self.rows])
+        frame.insert(0, "rank", range(1, len(frame) + 1))
+        return frame
+
     def to_dict(self, top: int | None = None) -> dict:
         rows = []
         for rank, r in enumerate(self.top(top), start=1):

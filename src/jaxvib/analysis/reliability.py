@@ -85,6 +85,28 @@ class ReliabilityResult:
     formulation: str
     rule: str
 
+    def to_frame(self):
+        """One row per threshold: the MC, FORM and IS estimates side by side (NaN where a
+        method was skipped)."""
+        import pandas as pd
+
+        nan = float("nan")
+        rows = []
+        for r in self.rows:
+            mc, form, is_ = r.mc, r.form, r.importance
+            rows.append(
+                {
+                    "threshold_hz": r.threshold, "direction": r.direction, "target": r.target,
+                    "chosen_by": r.chosen_by,
+                    "mc_p": mc.p if mc else nan,
+                    "mc_lo": mc.ci[0] if mc else nan, "mc_hi": mc.ci[1] if mc else nan,
+                    "form_beta": form.beta, "form_p": form.p, "form_converged": form.converged,
+                    "is_p": is_.p if is_ else nan,
+                    "is_lo": is_.ci[0] if is_ else nan, "is_hi": is_.ci[1] if is_ else nan,
+                }
+            )  # fmt: skip
+        return pd.DataFrame(rows)
+
 
 class ReliabilityProblem:
     """A study's MLRF as a function of standard-normal u, with the solves counted.

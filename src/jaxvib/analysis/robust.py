@@ -138,6 +138,22 @@ class RobustResult:
     verification: Verification | None
     bandwidth: float  # prob-below: the logistic width used (Hz); NaN otherwise
 
+    def to_frame(self):
+        """One row per design variable: start, optimum, bounds, the bound it sits on and the
+        statistic's gradient there (per SI unit)."""
+        import pandas as pd
+
+        return pd.DataFrame(
+            [
+                {
+                    "variable": n, "start": self.start[n], "optimum": self.optimum[n],
+                    "low": self.bounds[n][0], "high": self.bounds[n][1],
+                    "active_bound": self.active_bounds.get(n, ""), "gradient": self.gradient[n],
+                }
+                for n in self.design_names
+            ]
+        ).set_index("variable")  # fmt: skip
+
 
 def problem_from_study(
     study,

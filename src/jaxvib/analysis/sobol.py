@@ -207,6 +207,18 @@ class SobolResult:
         widths = np.concatenate([np.diff(self.s1_ci, axis=1), np.diff(self.st_ci, axis=1)])
         return float(np.max(widths) / 2.0)
 
+    def to_frame(self):
+        """One row per input: S1 and ST with their interval ends (pandas DataFrame)."""
+        import pandas as pd
+
+        return pd.DataFrame(
+            {
+                "S1": self.s1, "S1_lo": self.s1_ci[:, 0], "S1_hi": self.s1_ci[:, 1],
+                "ST": self.st, "ST_lo": self.st_ci[:, 0], "ST_hi": self.st_ci[:, 1],
+            },
+            index=pd.Index(self.names, name="parameter"),
+        )  # fmt: skip
+
 
 def finite_rows(fa: np.ndarray, fb: np.ndarray, fab: np.ndarray) -> np.ndarray:
     """Mask (N,) of base rows whose N (d + 2) outputs are all finite."""

@@ -214,6 +214,10 @@ class Table3Run:
     default_rule: str
     default_formulation: str
 
+    def to_frame(self):
+        """The per-sweep summary (best rule, best fixed mode, floor, default's error)."""
+        return self.summary
+
     def curve(self, sweep: str, reading: str, formulation: str, rule: str) -> np.ndarray:
         """The frequencies (Hz) of one reading along one sweep, whichever part produced it."""
         if (sweep, reading, formulation, rule) in self.curves:

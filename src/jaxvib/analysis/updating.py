@@ -79,6 +79,23 @@ class UpdateResult:
     def ratio(self) -> dict[str, float]:
         return {k: self.estimate[k] / self.nominal[k] for k in self.parameters}
 
+    def to_frame(self):
+        """One row per calibrated parameter: nominal, estimate, ratio, relative standard error
+        (SE of ln x), the bound it sits on and whether the targets determine it."""
+        import pandas as pd
+
+        return pd.DataFrame(
+            [
+                {
+                    "parameter": n, "nominal": self.nominal[n], "estimate": self.estimate[n],
+                    "ratio": self.ratio[n], "se_log": self.se_log[n],
+                    "active_bound": self.active_bounds.get(n, ""),
+                    "determined": n not in self.undetermined,
+                }
+                for n in self.parameters
+            ]
+        ).set_index("parameter")  # fmt: skip
+
 
 def resolve_rule(model: Model, text: str) -> str:
     """A preset name -> its rule text; any other text is returned as is."""
