@@ -288,7 +288,7 @@ def tolerance_rows(problem: RobustProblem, n: int, *, design: str, seed: int) ->
 
 def optimise(
     problem: RobustProblem,
-    statistic: Statistic,
+    statistic: Statistic | str,
     *,
     n: int = 1024,
     n_verify: int = 4096,
@@ -298,7 +298,13 @@ def optimise(
     confidence: float = 0.95,
     n_boot: int = 2000,
 ) -> RobustResult:
-    """Run the SAA search with L-BFGS-B and verify the improvement on fresh rows."""
+    """Run the SAA search with L-BFGS-B and verify the improvement on fresh rows.
+
+    ``problem`` from :func:`problem_from_study` (a study and the names of its design
+    variables); ``statistic`` a :class:`Statistic` or its kind with the defaults
+    (``"quantile"`` is the 5 % quantile, ``"mean"``, ``"mean-ksd"``)."""
+    if isinstance(statistic, str):
+        statistic = Statistic(statistic)
     if statistic.kind not in STATISTICS:
         raise ValueError(f"statistic {statistic.kind!r}: use one of {', '.join(STATISTICS)}")
     if statistic.kind == "quantile" and not 0.0 < statistic.q < 1.0:

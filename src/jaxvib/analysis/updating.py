@@ -198,7 +198,7 @@ def update(
     model: Model,
     nominal: Mapping[str, float],
     parameters: Sequence[str],
-    targets: Sequence[Target],
+    targets: Sequence[Target] | Mapping[str, float],
     *,
     formulation: str,
     bounds: Mapping[str, tuple[float, float]] | None = None,
@@ -209,9 +209,12 @@ def update(
 ) -> UpdateResult:
     """Bounded least-squares calibration of ``parameters`` to ``targets`` (see module doc).
 
+    ``targets``: :class:`Target` objects, ``(rule, hz)`` pairs or a ``{rule: hz}`` mapping
+    (a rule is a rule text or a preset name of the model, as :func:`make_target` takes).
     ``family`` (a :class:`FamilyModel` over a superset of ``parameters`` for these targets)
     avoids a recompile: the parameters it has but ``parameters`` lacks stay at nominal.
     """
+    targets = as_targets(model, targets)
     if not parameters or not targets:
         raise ValueError("give at least one parameter to fit and one target")
     for t in targets:
@@ -344,3 +347,21 @@ def single_changes(
 def make_target(model: Model, text: str, hz: float) -> Target:
     """A target from a rule or preset name and a frequency in Hz."""
     return Target(text, resolve_rule(model, text), float(hz))
+
+
+def as_targets(model: Model, targets) -> tuple[Target, ...]:
+    """Targets from :class:`Target` objects, ``(rule, hz)`` pairs or a ``{rule: hz}`` mapping."""
+    items = targets.items() if isinstance(targets, Mapping) else targets
+    out = []
+    for item in items:
+        if isinstance(item, Target):
+            out.append(item)
+            continue
+        try:
+            rule, hz = item
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"target {item!r}: expected a Target or a (rule, hz) pair, e.g. ('mode:18', 10.86)"
+            ) from None
+        out.append(make_target(model, str(rule), float(hz)))
+    return tuple(out)
