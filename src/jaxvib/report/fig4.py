@@ -1,15 +1,19 @@
 """Fig. 4 of the paper as a designer would show it: one panel per Table III sweep.
 
-Each panel has the paper's points and at most four curves: the model's default MLRF rule,
-the best single reading the whole search found for that sweep, and the model's other presets
-(the number-matching reading, if the model has one), each at the formulation and reading
-named in the legend. The full comparison of every rule is a table in REPORT.md, not more curves.
+Each panel has the paper's points and at most four curves: the model's default MLRF rule (on
+its own right-hand axis: its mode can sit an order of magnitude below the paper's points,
+where a shared axis draws it flat), the best single reading the whole search found for that
+sweep, and the model's other presets (the number-matching reading, if the model has one), each
+at the formulation and reading named in the legend. The full comparison of every rule is a
+table in REPORT.md, not more curves.
 """
 
 from __future__ import annotations
 
 import math
 from pathlib import Path
+
+import numpy as np
 
 from jaxvib.report.figure import save_figure
 
@@ -42,6 +46,19 @@ def panel_curves(run, model, sweep) -> list[tuple[str, str, str, str]]:
     return out
 
 
+def _default_axis(ax, hz: np.ndarray, color: str) -> None:
+    """The right axis of the default rule: limits from its own curve (10 % margin each side,
+    from 0 where the curve is near it), in the curve's colour, so its trend is readable."""
+    finite = hz[np.isfinite(hz)] if hz.size else hz
+    if finite.size:
+        low, high = float(finite.min()), float(finite.max())
+        pad = 0.1 * max(high - low, 0.05 * abs(high), 1e-12)
+        ax.set_ylim(max(low - pad, 0.0) if low - pad < 0.25 * high else low - pad, high + pad)
+    ax.set_ylabel("default rule's MLRF (Hz)", color=color, fontsize=9)
+    ax.tick_params(axis="y", colors=color, labelsize=8)
+    ax.spines["right"].set_color(color)
+
+
 def fig4(path: Path, run, model, sweeps, *, dpi: int = 150) -> Path:
     """Write the figure (PNG at ``dpi``); returns ``path``."""
     import matplotlib
@@ -56,21 +73,36 @@ def fig4(path: Path, run, model, sweeps, *, dpi: int = 150) -> Path:
     for ax, sweep in zip(axes.flat, sweeps.values(), strict=False):
         order = sweep.values.argsort()
         top = float(sweep.paper_hz.max())
-        for style, (label, rule, reading, formulation) in zip(
-            STYLES, panel_curves(run, model, sweep), strict=False
+        curves = panel_curves(run, model, sweep)
+        default_ax = ax.twinx()  # the default rule's own scale: its mode sits far below
+        handles = []
+        for i, (style, (label, rule, reading, formulation)) in enumerate(
+            zip(STYLES, curves, strict=False)
         ):
             hz = run.curve(sweep.name, reading, formulation, rule)
-            ax.plot(sweep.values[order], hz[order], marker=".", label=label, **style)
-            if hz.size and hz[order].max() == hz[order].max():  # not NaN
-                top = max(top, float(hz[order].max()))
-        ax.plot(sweep.values, sweep.paper_hz, "ko", ms=6, label="paper, Table III", zorder=5)
+            target = default_ax if i == 0 else ax
+            (line,) = target.plot(
+                sweep.values[order], hz[order], marker=".",
+                label=f"{label} (right axis)" if i == 0 else label, **style,
+            )  # fmt: skip
+            handles.append(line)
+            if i and hz.size and np.isfinite(hz).any():
+                top = max(top, float(np.nanmax(hz)))
+            if i == 0:
+                _default_axis(default_ax, hz, style["color"])
+        handles.append(
+            ax.plot(sweep.values, sweep.paper_hz, "ko", ms=6, label="paper, Table III", zorder=5)[0]
+        )
         ax.set_title(sweep.label, fontsize=10)
         ax.set_xlabel(f"{sweep.name} ({sweep.unit.split(' ')[0]})", fontsize=9)
-        ax.set_ylabel("MLRF (Hz)", fontsize=9)
+        ax.set_ylabel("MLRF (Hz): paper and the other rules", fontsize=9)
         ax.set_ylim(0.0, 1.08 * top)
         ax.grid(alpha=0.3)
         # below the panel, so no legend hides a paper point
-        ax.legend(fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.16), frameon=False)
+        ax.legend(
+            handles=handles, fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.16),
+            frameon=False,
+        )  # fmt: skip
     for ax in list(axes.flat)[n:]:
         ax.set_visible(False)
     fig.suptitle(

@@ -13,24 +13,50 @@ from pathlib import Path
 import numpy as np
 
 from jaxvib.analysis.summary import check_threshold, mlrf_summary
-from jaxvib.report.figure import save_figure
+from jaxvib.report.figure import pyplot, save_figure
 
 
-def histogram_png(mlrf_hz: np.ndarray, path: Path, *, bins: int = 60, title: str = "") -> Path:
-    """Write a histogram of the given MLRF values (Hz; non-finite ones dropped) as a PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+def histogram_png(
+    mlrf_hz: np.ndarray,
+    path: Path,
+    *,
+    bins: int = 60,
+    title: str = "",
+    below: float | None = None,
+    quantiles: tuple[float, ...] = (0.05, 0.5, 0.95),
+    left_out: dict[str, int] | None = None,
+) -> Path:
+    """Write a histogram of the given MLRF values (Hz; non-finite ones dropped) as a PNG, with
+    the ``quantiles`` of those values as dashed lines and the ``below`` threshold (with the
+    share of values under it) as a red line; ``left_out`` (status -> rows) is named in the
+    caption, so the reader sees which rows the picture does not show."""
+    plt = pyplot()
     values = np.asarray(mlrf_hz, dtype=np.float64)
     values = values[np.isfinite(values)]
-    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
+    fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=120)
     ax.hist(values, bins=bins, color="#4477aa", edgecolor="white", linewidth=0.4)
+    if values.size:
+        for q in quantiles:
+            x = float(np.quantile(values, q))
+            ax.axvline(x, color="0.25", ls="--", lw=1.0)
+            ax.annotate(
+                f"{q * 100:g} %\n{x:.3f}", (x, 1.0), xycoords=("data", "axes fraction"),
+                xytext=(2, -2), textcoords="offset points", va="top", fontsize=7, color="0.25",
+                bbox={"fc": "white", "ec": "none", "alpha": 0.8, "pad": 1},
+            )  # fmt: skip
+    if below is not None:
+        share = float(np.mean(values < below)) if values.size else float("nan")
+        ax.axvline(
+            below, color="#cc3311", lw=1.8, label=f"threshold {below:g} Hz: {share:.2%} below"
+        )
+        ax.legend(fontsize=8, loc="center left")
     ax.set_xlabel("MLRF (Hz)")
     ax.set_ylabel("samples")
-    ax.set_title(title or f"MLRF distribution, {values.size} ok samples")
-    fig.tight_layout()
+    ax.set_title(title or f"MLRF distribution, {values.size} samples", fontsize=10)
+    if left_out:
+        gone = ", ".join(f"{k} {v}" for k, v in left_out.items())
+        fig.text(0.01, 0.01, f"left out: {gone}", fontsize=7, color="0.3")
+    fig.tight_layout(rect=(0, 0.03 if left_out else 0, 1, 1))
     return save_figure(fig, path)
 
 
@@ -77,8 +103,14 @@ def summarize_directory(
     out["warnings"] = [*res.warnings, *stats.pop("warnings", [])]
     out.update(stats)
     if hist is not None:
-        ok = (status == "ok") & np.isfinite(mlrf) & (mlrf > 0)
-        out["histogram"] = str(histogram_png(mlrf[ok], hist))
+        from jaxvib.store.status import usable
+
+        shown = usable(status) & np.isfinite(mlrf) & (mlrf > 0)
+        names, counts = np.unique(status[~shown], return_counts=True)
+        left_out = {str(k): int(c) for k, c in zip(names, counts, strict=True)}
+        title = f"MLRF distribution, {int(shown.sum())} usable rows (ok and mixed)"
+        path = histogram_png(mlrf[shown], hist, title=title, below=below, left_out=left_out)
+        out["histogram"] = str(path)
     return out
 
 

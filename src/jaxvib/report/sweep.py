@@ -40,7 +40,9 @@ def sweep_png(results, path, *, log_x: bool = False):
         order = np.argsort(result.values)
         x, y = result.values[order], result.mlrf_hz[order]
         ok = result.status[order] == Status.OK
-        (line,) = ax.plot(x, np.where(ok, y, np.nan), marker=".", label=result.formulation)
+        (line,) = ax.plot(
+            x, np.where(ok, y, np.nan), marker=".", label=f"formulation {result.formulation}"
+        )
         if not ok.all():
             ax.plot(
                 x[~ok], y[~ok], "o", mfc="none", color=line.get_color(),

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxvib.analysis.updating import SingleChange, UpdateResult
-from jaxvib.report.figure import save_figure
+from jaxvib.report.figure import pyplot, save_figure
 
 SAME_MODE_MAC = 0.8  # below this the matched mode no longer has the family's shape (stated)
 
@@ -165,26 +165,61 @@ def write_outputs(res: UpdateResult, out_dir: Path, single: dict | None = None) 
 
 
 def figure(res: UpdateResult, path: Path) -> None:
-    """Parameter changes with +-1 SE (left) and the singular values of J (right)."""
-    import matplotlib
+    """Two titled panels: each parameter's change from nominal with its +-1 SE interval
+    (asymmetric: the SE is that of ln x), undetermined parameters (infinite SE) grey and
+    labelled, bound-limited ones marked; and the singular values of J on an integer index
+    axis, a zero singular value drawn on the panel's floor and named."""
+    from matplotlib.patches import Patch
+    from matplotlib.ticker import MaxNLocator
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
+    plt = pyplot()
     names = list(res.parameters)
-    change = np.array([100 * (res.ratio[p] - 1) for p in names])
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10.5, max(3.6, 0.45 * len(names) + 2.0)))
+    ratio = np.array([res.ratio[p] for p in names])
     se = np.array([res.se_log[p] for p in names])
     finite = np.isfinite(se)
-    err = np.where(finite, 100 * np.array([res.ratio[p] for p in names]) * se, 0.0)
-    colors = ["tab:blue" if f else "tab:red" for f in finite]
-    a.barh(names, change, xerr=err, color=colors)
+    change = 100 * (ratio - 1)
+    low = np.where(finite, 100 * ratio * (1 - np.exp(-np.where(finite, se, 0))), 0.0)
+    high = np.where(finite, 100 * ratio * (np.exp(np.where(finite, se, 0)) - 1), 0.0)
+    colors = np.where(finite, "tab:blue", "0.6")
+    y = np.arange(len(names))
+    a.barh(y, change, color=colors, height=0.6)
+    a.errorbar(change[finite], y[finite], xerr=[low[finite], high[finite]], fmt="none",
+               ecolor="k", capsize=4, lw=1.2)  # fmt: skip
+    for i, p in enumerate(names):
+        notes = [] if finite[i] else ["undetermined: SE infinite"]
+        if p in res.active_bounds:
+            notes.append(f"at its {res.active_bounds[p]} bound")
+        if notes:
+            right = max(change[i] + high[i], 0.0)
+            a.annotate("; ".join(notes), (right, y[i]), xytext=(4, 0),
+                       textcoords="offset points", va="center", fontsize=7.5)  # fmt: skip
+    a.set_yticks(y, names)
+    a.invert_yaxis()
     a.axvline(0, color="k", lw=0.8)
-    a.set_xlabel("change from nominal (%), +-1 SE; red: undetermined (SE infinite)")
-    b.semilogy(np.arange(1, len(res.singular_values) + 1),
-               np.maximum(res.singular_values, 1e-17), "o-")  # fmt: skip
+    a.set_xlabel("change from nominal (%)")
+    a.margins(x=0.35)  # room for the notes right of the bars
+    a.set_title("Calibrated parameters, +-1 standard error", fontsize=10)
+    a.legend(
+        handles=[Patch(color="tab:blue", label="determined (bars: +-1 SE)"),
+                 Patch(color="0.6", label="undetermined by the targets")],
+        fontsize=7.5, loc="best",
+    )  # fmt: skip
+    a.grid(axis="x", alpha=0.3)
+    sv = np.asarray(res.singular_values, dtype=np.float64)
+    index = np.arange(1, sv.size + 1)
+    positive = sv > 0
+    floor = float(sv[positive].min()) * 1e-3 if positive.any() else 1e-17
+    b.semilogy(index[positive], sv[positive], "o-", color="tab:blue", label="singular value")
+    if (~positive).any():
+        b.semilogy(index[~positive], np.full((~positive).sum(), floor), "v", color="0.4",
+                   ms=8, label="zero (drawn at the floor)")  # fmt: skip
+    b.xaxis.set_major_locator(MaxNLocator(integer=True))
+    b.set_xlim(0.5, sv.size + 0.5)
     b.set_xlabel("singular value index")
     b.set_ylabel("singular value of J")
-    b.set_title("identifiability (0 plotted at 1e-17)", fontsize=9)
+    b.set_title("Identifiability: a zero is a direction the targets cannot see", fontsize=10)
+    b.legend(fontsize=7.5)
+    b.grid(alpha=0.3)
     fig.tight_layout()
     save_figure(fig, path, dpi=110)

@@ -1,0 +1,72 @@
+"""The figures a designer puts in a report: each is written, and the scales that make it
+readable are the data's own (no model solve: the inputs are built by hand)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from jaxvib.analysis.sobol import sobol_indices
+from jaxvib.analysis.sweep import SweepResult
+from jaxvib.analysis.updating import Target, UpdateResult
+from jaxvib.report.fig4 import _default_axis
+from jaxvib.report.figure import pyplot
+from jaxvib.report.sobol_chart import sobol_png
+from jaxvib.report.summary import histogram_png
+from jaxvib.report.sweep import sweep_png
+from jaxvib.report.updating import figure as update_png
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def test_sobol_bar_chart(tmp_path):
+    rng = np.random.default_rng(1)
+    fa, fb = rng.normal(size=64), rng.normal(size=64)
+    res = sobol_indices(fa, fb, rng.normal(size=(64, 3)), names=["a", "b", "c"], n_boot=20)
+    assert sobol_png(res, tmp_path / "s.png").read_bytes()[:8] == PNG
+
+
+def test_sweep_curve_marks_points_that_are_not_ok(tmp_path):
+    values = np.linspace(1.0, 2.0, 5)
+    res = SweepResult(
+        name="K_t", formulation="absolute", rule="lowest", targets={"K_t": 0.0}, values=values,
+        mlrf_hz=values * 2, mlrf_mode=np.zeros(5, int), mlrf_label=("x",) * 5,
+        status=np.array([0, 0, 2, 0, 0], dtype=np.int8), frequencies_hz=np.ones((5, 2)),
+    )  # fmt: skip
+    assert sweep_png([res], tmp_path / "w.png").read_bytes()[:8] == PNG
+
+
+def test_histogram_with_threshold_and_quantiles(tmp_path):
+    values = np.random.default_rng(2).normal(10.0, 1.0, 500)
+    path = histogram_png(values, tmp_path / "h.png", below=9.0, left_out={"unstable": 3})
+    assert path.read_bytes()[:8] == PNG
+
+
+def test_update_figure_with_an_undetermined_parameter(tmp_path):
+    p = ("K_t", "m_t")
+    res = UpdateResult(
+        parameters=p, targets=(Target("mode:18", "mode:18", 10.86),),
+        nominal={"K_t": 2e5, "m_t": 500.0}, estimate={"K_t": 2.4e5, "m_t": 450.0},
+        bounds={k: (1.0, 1e9) for k in p}, active_bounds={}, se_log={"K_t": 0.05, "m_t": np.inf},
+        correlation=np.eye(2), singular_values=np.array([0.5, 0.0]), right_vectors=np.eye(2),
+        undetermined=("m_t",), nominal_hz=np.array([10.0]), fitted_hz=np.array([10.86]),
+        residuals=np.zeros(1), mac=np.ones(1), mac_margin=np.ones(1), fitted_mode=np.array([17]),
+        s2=1e-4, s2_source="assumed sigma", success=True, message="", n_evaluations=3,
+    )  # fmt: skip
+    update_png(res, tmp_path / "u.png")
+    assert (tmp_path / "u.png").read_bytes()[:8] == PNG
+
+
+@pytest.mark.parametrize("low, high", [(0.6, 0.72), (5.0, 5.2), (0.0, 3.0)])
+def test_the_default_curve_gets_an_axis_of_its_own_range(low, high):
+    """Fig. 4's right axis spans the default curve with margins of 10 % of its range (of 5 % of
+    its top where it is flatter than that, so round-off is not magnified), not the panel's
+    0..14 Hz: the curve fills most of the height, so its trend is visible."""
+    plt = pyplot()
+    fig, ax = plt.subplots()
+    _default_axis(ax, np.linspace(low, high, 7), "tab:blue")
+    bottom, top = ax.get_ylim()
+    assert bottom <= low and top >= high
+    span = max(high - low, 0.05 * high)
+    assert top - bottom <= 1.2 * span * (1 + 1e-12) or (bottom == 0.0 and top <= high + span)
+    plt.close(fig)
