@@ -44,6 +44,7 @@ WORK = (
     "jaxvib.analysis.updating.make_target",
     "jaxvib.evaluate.analyse",
     "jaxvib.store.load_results",
+    "jaxvib.report.html.write_report",
 )
 
 
@@ -94,6 +95,9 @@ def _output_cases(tmp: Path, study: Path) -> list[tuple[list[str], str]]:
         (["table3", "--out", "/proc/t3"], "cannot write"),
         (["optimise", str(study), "-d", "K_t", "--out", "/proc/r"], "cannot write"),
         (["update", "-t", "mode:18=10.86", "--fit", "K_t", "--out", "/proc/u"], "cannot write"),
+        (["report", str(tmp), "--out", str(a_dir)], "is a directory"),
+        (["report", str(tmp), "--out", "/proc/r.html"], "cannot write"),
+        (["report", str(tmp), "--out", str(tmp / "r.txt")], ".html"),
     ]
 
 

@@ -1,4 +1,5 @@
-"""``jaxvib run`` and ``jaxvib summary``: run (or resume, or grow) a study, summarise one."""
+"""``jaxvib run``, ``jaxvib summary`` and ``jaxvib report``: run (or resume, or grow) a study,
+summarise one, write its HTML report."""
 
 from __future__ import annotations
 
@@ -193,3 +194,28 @@ def register(app: typer.Typer) -> None:
             typer.echo(format_summary(result))
         if result["damaged_parts"]:
             raise typer.Exit(code=1)
+
+    @app.command()
+    @cli_errors
+    def report(
+        directory: Path = typer.Argument(..., help="A results directory written by jaxvib run."),
+        out: Path = typer.Option(
+            None, "--out", "-o", help="HTML file (default: RUN_DIR_report.html beside the run)."
+        ),
+        below: float = typer.Option(
+            None, "--below", help="Also report P(MLRF < X Hz) with a Wilson interval."
+        ),
+    ) -> None:
+        """One self-contained HTML page of a run: summary, histogram, gradient sensitivity
+        and tornado, and every figure and table of the analyses next to the run."""
+        from jaxvib.report.html import write_report
+
+        check_positive_finite(below, "--below", "Hz")
+        path = out if out is not None else directory.with_name(directory.name + "_report.html")
+        check_output_path(path, "--out", suffixes=(".html",))
+        if not directory.is_dir():
+            raise ValueError(f"{directory}: no such results directory")
+        with Progress("report") as bar:
+            bar.phase("reading the run and its analyses, drawing the figures")
+            written = write_report(directory, path, below=below)
+        typer.echo(f"wrote {written}")
