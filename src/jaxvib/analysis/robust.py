@@ -139,20 +139,14 @@ class RobustResult:
     bandwidth: float  # prob-below: the logistic width used (Hz); NaN otherwise
 
     def to_frame(self):
-        """One row per design variable: start, optimum, bounds, the bound it sits on and the
-        statistic's gradient there (per SI unit)."""
+        """One row per design variable: start, optimum, bounds, the bound it sits on, dS/dx."""
         import pandas as pd
 
-        return pd.DataFrame(
-            [
-                {
-                    "variable": n, "start": self.start[n], "optimum": self.optimum[n],
-                    "low": self.bounds[n][0], "high": self.bounds[n][1],
-                    "active_bound": self.active_bounds.get(n, ""), "gradient": self.gradient[n],
-                }
-                for n in self.design_names
-            ]
-        ).set_index("variable")  # fmt: skip
+        cols = ["start", "optimum", "low", "high", "active_bound", "gradient"]
+        rows = {n: (self.start[n], self.optimum[n], *self.bounds[n],
+                    self.active_bounds.get(n, ""), self.gradient[n])
+                for n in self.design_names}  # fmt: skip
+        return pd.DataFrame.from_dict(rows, orient="index", columns=cols).rename_axis("variable")
 
 
 def problem_from_study(
@@ -298,13 +292,8 @@ def optimise(
     confidence: float = 0.95,
     n_boot: int = 2000,
 ) -> RobustResult:
-    """Run the SAA search with L-BFGS-B and verify the improvement on fresh rows.
-
-    ``problem`` from :func:`problem_from_study` (a study and the names of its design
-    variables); ``statistic`` a :class:`Statistic` or its kind with the defaults
-    (``"quantile"`` is the 5 % quantile, ``"mean"``, ``"mean-ksd"``)."""
-    if isinstance(statistic, str):
-        statistic = Statistic(statistic)
+    """Run the SAA search with L-BFGS-B and verify the improvement on fresh rows."""
+    statistic = Statistic(statistic) if isinstance(statistic, str) else statistic  # a kind
     if statistic.kind not in STATISTICS:
         raise ValueError(f"statistic {statistic.kind!r}: use one of {', '.join(STATISTICS)}")
     if statistic.kind == "quantile" and not 0.0 < statistic.q < 1.0:
