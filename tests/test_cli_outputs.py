@@ -118,6 +118,8 @@ def test_every_output_path_is_refused_before_any_work(tmp_path, study):
         (["run", "--connect-timeout", "nan"], "--connect-timeout"),
         (["summary", ".", "--below", "-1"], "--below"),
         (["modes", "--top", "-3"], "--top"),
+        (["optimise", "-d", "K_t", "--statistic", "prob-below", "--below", "inf"], "--below"),
+        (["update", "-t", "mode:18=inf", "--fit", "K_t"], "finite"),
         (["modes", "--top", "0"], "--top"),
         (["sweep", "--param", "K_t", "--range", "1e5:2e5:1000000000000"], "GiB"),
     ],

@@ -11,6 +11,7 @@ from jaxvib.cli.common import (
     STUDY_ARGUMENT,
     UsageError,
     check_output_path,
+    check_positive_finite,
     cli_errors,
     echo_json,
 )
@@ -107,6 +108,8 @@ def register(app: typer.Typer) -> None:
             raise UsageError(f"--statistic {statistic!r}: use one of {', '.join(STATISTICS)}")
         if statistic == "prob-below" and below is None:
             raise UsageError("--statistic prob-below needs --below F (Hz)")
+        check_positive_finite(below, "--below", "Hz")
+        check_positive_finite(bandwidth, "--bandwidth", "Hz")
         if n < 8:
             raise UsageError(f"--n must be >= 8; got {n}")
         if n_verify < 0:

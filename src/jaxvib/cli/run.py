@@ -206,8 +206,10 @@ def register(app: typer.Typer) -> None:
             None, "--below", help="Also report P(MLRF < X Hz) with a Wilson interval."
         ),
     ) -> None:
-        """One self-contained HTML page of a run: summary, histogram, gradient sensitivity
-        and tornado, and every figure and table of the analyses next to the run."""
+        """Write one self-contained HTML page of a run and of its analyses.
+
+        Summary, histogram, the sensitivity and tornado of the run's gradients, and every
+        figure and table the analyses next to the run wrote (figures embedded as PNG)."""
         from jaxvib.report.html import write_report
 
         check_positive_finite(below, "--below", "Hz")

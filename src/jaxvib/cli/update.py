@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import typer
@@ -34,8 +35,10 @@ def parse_targets(items: list[str]) -> list[tuple[str, float]]:
             raise UsageError(
                 f"--target {item!r}: expected RULE=HZ, e.g. mode:18=10.86 or PRESET=10.86"
             ) from None
-        if not hz > 0:
-            raise UsageError(f"--target {item!r}: the frequency must be > 0 Hz; got {hz}")
+        if not (math.isfinite(hz) and hz > 0):
+            raise UsageError(
+                f"--target {item!r}: the frequency must be a finite number > 0 Hz; got {hz}"
+            )
         out.append((rule.strip(), hz))
     return out
 
