@@ -70,3 +70,18 @@ def test_the_default_curve_gets_an_axis_of_its_own_range(low, high):
     span = max(high - low, 0.05 * high)
     assert top - bottom <= 1.2 * span * (1 + 1e-12) or (bottom == 0.0 and top <= high + span)
     plt.close(fig)
+
+
+def test_summary_statistics_use_ok_and_mixed_rows_by_default():
+    """Mixed rows are usable (their number is the rule's choice); keep_mixed=False leaves them
+    out, and either way the rows left out are counted by status."""
+    from jaxvib.analysis.summary import mlrf_summary
+
+    mlrf = np.array([10.0, 12.0, 20.0, 1.0])
+    status = np.array(["ok", "ok", "mixed", "unstable"])
+    both = mlrf_summary(mlrf, status)
+    assert both["n_ok"] == 3 and both["mlrf_max_hz"] == 20.0
+    assert both["statuses_used"] == ["ok", "mixed"] and both["excluded"] == {"unstable": 1}
+    ok = mlrf_summary(mlrf, status, keep_mixed=False)
+    assert ok["n_ok"] == 2 and ok["mlrf_mean_hz"] == 11.0
+    assert ok["excluded"] == {"mixed": 1, "unstable": 1}

@@ -1,8 +1,10 @@
 """Summary statistics of a study's MLRF distribution: pure functions of arrays.
 
-Only ``ok`` rows enter a statistic; every other status (``unstable``, ``ambiguous``,
-``no_mode``, ``solve_failed``, ``mass_not_pd``) is counted in ``excluded`` by name.
-P(MLRF < x) is the fraction of ok samples below x with a Wilson score interval
+The usable rows (:func:`jaxvib.store.status.usable`: ``ok`` and ``mixed``, or ``ok`` alone
+with ``keep_mixed=False``) enter a statistic; every other status (``unstable``,
+``ambiguous``, ``no_mode``, ``solve_failed``, ``mass_not_pd``) is counted in ``excluded`` by
+name, and ``statuses_used`` names the ones kept. P(MLRF < x) is the fraction of used samples
+below x with a Wilson score interval
 (``scipy.stats.binomtest(...).proportion_ci(method="wilson")``).
 """
 
@@ -63,6 +65,7 @@ def mlrf_summary(
     quantiles: Sequence[float] = QUANTILES,
     frame_share: np.ndarray | None = None,
     rule: str = "",
+    keep_mixed: bool = True,
 ) -> dict:
     """N, counts by status, MLRF mean/sd/min/max/quantiles (Hz) of the ok rows, and
     optionally P(MLRF < below) with its Wilson interval.
@@ -77,13 +80,16 @@ def mlrf_summary(
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence must be in (0, 1); got {confidence}")
     mlrf = np.asarray(mlrf_hz, dtype=np.float64)
+    from jaxvib.store.status import USABLE, Status, usable
+
     status = np.asarray(status, dtype=object).astype(str)
-    is_ok = status == "ok"
+    used = [s.label for s in USABLE if keep_mixed or s == Status.OK]
+    is_ok = usable(status, keep_mixed=keep_mixed)
     good = is_ok & np.isfinite(mlrf) & (mlrf > 0)
     values = mlrf[good]
     names, counts = np.unique(status, return_counts=True)
     by_status = {str(k): int(c) for k, c in zip(names, counts, strict=True)}
-    excluded = {k: c for k, c in by_status.items() if k != "ok"}
+    excluded = {k: c for k, c in by_status.items() if k not in used}
     if int(np.count_nonzero(is_ok & ~good)):
         excluded["ok_not_finite"] = int(np.count_nonzero(is_ok & ~good))
     out = {
@@ -91,6 +97,7 @@ def mlrf_summary(
         "n_ok": int(values.size),
         "failed": int(mlrf.size - values.size),
         "status_counts": by_status,
+        "statuses_used": used,
         "excluded": excluded,
         "mlrf_mean_hz": float(values.mean()) if values.size else math.nan,
         "mlrf_sd_hz": float(values.std(ddof=1)) if values.size > 1 else math.nan,

@@ -159,7 +159,8 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Verified summary of a results directory: statuses, MLRF statistics, P(MLRF < X).
 
-        Statistics use the ok rows only; --hist writes a histogram."""
+        Statistics use the usable rows (ok and mixed; the others are counted by status);
+        --hist writes a histogram."""
         from jaxvib.analysis.summary import check_threshold
         from jaxvib.report.summary import format_summary, summarize_directory
 

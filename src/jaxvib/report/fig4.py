@@ -111,4 +111,4 @@ def fig4(path: Path, run, model, sweeps, *, dpi: int = 150) -> Path:
         fontsize=11,
     )
     fig.tight_layout(rect=(0, 0, 1, 0.96))
-    return save_figure(fig, path, dpi=dpi)
+    return save_figure(fig, path, dpi=dpi, palette=True)  # six panels of line art

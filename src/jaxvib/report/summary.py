@@ -105,11 +105,10 @@ def summarize_directory(
     if hist is not None:
         from jaxvib.store.status import usable
 
+        # the rows of the statistics: the same mask as mlrf_summary's
         shown = usable(status) & np.isfinite(mlrf) & (mlrf > 0)
-        names, counts = np.unique(status[~shown], return_counts=True)
-        left_out = {str(k): int(c) for k, c in zip(names, counts, strict=True)}
-        title = f"MLRF distribution, {int(shown.sum())} usable rows (ok and mixed)"
-        path = histogram_png(mlrf[shown], hist, title=title, below=below, left_out=left_out)
+        title = f"MLRF distribution, {int(shown.sum())} rows ({', '.join(out['statuses_used'])})"
+        path = histogram_png(mlrf[shown], hist, title=title, below=below, left_out=out["excluded"])
         out["histogram"] = str(path)
     return out
 
@@ -143,7 +142,7 @@ def format_summary(summary: dict) -> str:
         + ("  (" + ", ".join(f"{k}: {v}" for k, v in excluded.items()) + ")" if excluded else ""),
         f"MLRF mean = {summary['mlrf_mean_hz']:.4f} Hz  sd = {summary['mlrf_sd_hz']:.4f} Hz  "
         f"min = {summary['mlrf_min_hz']:.4f}  max = {summary['mlrf_max_hz']:.4f}  "
-        f"(ok rows only)",
+        f"(rows: {', '.join(summary.get('statuses_used', ['ok']))})",
         "quantiles (Hz): "
         + "  ".join(
             f"{float(q) * 100:g}%: {v:.4f}" for q, v in summary["mlrf_quantiles_hz"].items()
