@@ -31,12 +31,13 @@ def sweep_lines(results, k: int) -> list[str]:
 def sweep_png(results, path, *, log_x: bool = False):
     """The sweep curve: MLRF (Hz) against the swept input, one line per formulation.
 
-    Points whose status is not ``ok`` are drawn as open markers and named in the legend, so a
-    gap or a jump in the curve is explained where it is; ``log_x`` for a geometric sweep."""
+    Points whose status is not usable (:func:`jaxvib.store.status.usable`: ok and mixed are)
+    are drawn as open markers and named in the legend, so a gap or a jump in the curve is
+    explained where it is; ``log_x`` for a geometric sweep."""
     import numpy as np
 
     from jaxvib.report.figure import pyplot, save_figure
-    from jaxvib.store.status import Status
+    from jaxvib.store.status import usable
 
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=120)
@@ -44,14 +45,14 @@ def sweep_png(results, path, *, log_x: bool = False):
     for result in results:
         order = np.argsort(result.values)
         x, y = result.values[order], result.mlrf_hz[order]
-        ok = result.status[order] == Status.OK
+        ok = usable(result.status[order])
         (line,) = ax.plot(
             x, np.where(ok, y, np.nan), marker=".", label=f"formulation {result.formulation}"
         )
         if not ok.all():
             ax.plot(
                 x[~ok], y[~ok], "o", mfc="none", color=line.get_color(),
-                label=f"{result.formulation}: status not ok ({int((~ok).sum())})",
+                label=f"{result.formulation}: status not usable ({int((~ok).sum())})",
             )  # fmt: skip
     if log_x:
         ax.set_xscale("log")
