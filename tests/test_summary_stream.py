@@ -42,7 +42,7 @@ def test_streamed_summary_equals_the_whole_column_summary(run_dir):
         "mixed": int(mixed.sum()),
         "ok": int((~bad & ~mixed).sum()),
     }
-    assert s["used_statuses"] == ["ok", "mixed"] and s["excluded"] == {"mass_not_pd": bad.sum()}
+    assert s["statuses_used"] == ["ok", "mixed"] and s["excluded"] == {"mass_not_pd": bad.sum()}
     used = 1.0 + (ids[~bad] % 1000) / 1000.0
     assert s["n_used"] == used.size and s["mlrf_quantiles_hz"]["0.5"] == np.quantile(used, 0.5)
     text = format_summary(s)
@@ -54,7 +54,7 @@ def test_ok_only_statistics_leave_mixed_rows_out(run_dir):
     s = summarize_directory(run_dir, keep_mixed=False)
     ids = np.arange(5000)
     bad, mixed = ids % 7 == 0, (ids % 11 == 0) & (ids % 7 != 0)
-    assert s["used_statuses"] == ["ok"]
+    assert s["statuses_used"] == ["ok"]
     assert s["excluded"] == {"mass_not_pd": int(bad.sum()), "mixed": int(mixed.sum())}
     assert s["n_used"] == s["n_ok"] == int((~bad & ~mixed).sum())
 

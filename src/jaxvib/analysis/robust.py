@@ -139,6 +139,16 @@ class RobustResult:
     verification: Verification | None
     bandwidth: float  # prob-below: the logistic width used (Hz); NaN otherwise
 
+    def to_frame(self):
+        """One row per design variable: start, optimum, bounds, the bound it sits on, dS/dx."""
+        import pandas as pd
+
+        cols = ["start", "optimum", "low", "high", "active_bound", "gradient"]
+        rows = {n: (self.start[n], self.optimum[n], *self.bounds[n],
+                    self.active_bounds.get(n, ""), self.gradient[n])
+                for n in self.design_names}  # fmt: skip
+        return pd.DataFrame.from_dict(rows, orient="index", columns=cols).rename_axis("variable")
+
 
 def problem_from_study(
     study,
@@ -273,7 +283,7 @@ def tolerance_rows(problem: RobustProblem, n: int, *, design: str, seed: int) ->
 
 def optimise(
     problem: RobustProblem,
-    statistic: Statistic,
+    statistic: Statistic | str,
     *,
     n: int = 1024,
     n_verify: int = 4096,
@@ -285,12 +295,13 @@ def optimise(
 ) -> RobustResult:
     """Run the SAA search with L-BFGS-B and verify the improvement on fresh rows."""
     configure()  # float64 before any array: see jaxvib.jaxsetup
+    statistic = Statistic(statistic) if isinstance(statistic, str) else statistic  # a kind
     if statistic.kind not in STATISTICS:
         raise ValueError(f"statistic {statistic.kind!r}: use one of {', '.join(STATISTICS)}")
     if statistic.kind == "quantile" and not 0.0 < statistic.q < 1.0:
         raise ValueError(f"quantile q must be in (0, 1); got {statistic.q}")
     if statistic.kind == "prob-below" and not np.isfinite(statistic.below):
-        raise ValueError("prob-below needs a finite threshold --below F (Hz)")
+        raise ValueError("prob-below needs a finite threshold below=F (Hz)")
     dv = problem.design
     names = tuple(v.name for v in dv)
     lo = np.array([v.low for v in dv])

@@ -52,9 +52,10 @@ def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, fl
 
 
 def check_threshold(below: float | None) -> None:
-    """Refuse a non-finite P(MLRF < x) threshold (``--below nan`` is not a question)."""
-    if below is not None and not math.isfinite(below):
-        raise ValueError(f"--below must be a finite frequency in Hz; got {below}")
+    """Refuse a P(MLRF < x) threshold that is not a finite frequency > 0 Hz (``below=nan``
+    or ``inf`` is not a question, and no MLRF is below 0 Hz)."""
+    if below is not None and not (math.isfinite(below) and below > 0):
+        raise ValueError(f"below must be a finite frequency > 0 Hz; got {below}")
 
 
 class MlrfTally:
@@ -120,7 +121,7 @@ class MlrfTally:
             "n": self.n,
             "n_used": int(values.size),
             "n_ok": n_ok,
-            "used_statuses": used,
+            "statuses_used": used,
             "failed": int(self.n - values.size),
             "status_counts": by_status,
             "excluded": excluded,
@@ -169,7 +170,7 @@ def mlrf_summary(
     module doc), and optionally P(MLRF < below) with its Wilson interval.
 
     ``mlrf_hz`` (n,) Hz; ``status`` (n,) status labels. ``n_used`` rows enter the
-    statistics (``used_statuses``), ``n_ok`` of them ``ok``; ``failed`` = n - n_used. The
+    statistics (``statuses_used``), ``n_ok`` of them ``ok``; ``failed`` = n - n_used. The
     sd is the sample sd (ddof=1); quantiles use numpy's default (linear) interpolation.
     ``frame_share`` (n,), the selected mode's frame energy share, adds ``low_frame_fraction``
     (of the rows used) and, when it is due, a warning naming ``rule`` in ``warnings``.

@@ -81,6 +81,23 @@ class UpdateResult:
     def ratio(self) -> dict[str, float]:
         return {k: self.estimate[k] / self.nominal[k] for k in self.parameters}
 
+    def to_frame(self):
+        """One row per calibrated parameter: nominal, estimate, ratio, relative standard error
+        (SE of ln x), the bound it sits on and whether the targets determine it."""
+        import pandas as pd
+
+        return pd.DataFrame(
+            [
+                {
+                    "parameter": n, "nominal": self.nominal[n], "estimate": self.estimate[n],
+                    "ratio": self.ratio[n], "se_log": self.se_log[n],
+                    "active_bound": self.active_bounds.get(n, ""),
+                    "determined": n not in self.undetermined,
+                }
+                for n in self.parameters
+            ]
+        ).set_index("parameter")  # fmt: skip
+
 
 def resolve_rule(model: Model, text: str) -> str:
     """A preset name -> its rule text; any other text is returned as is."""
@@ -181,7 +198,7 @@ def update(
     model: Model,
     nominal: Mapping[str, float],
     parameters: Sequence[str],
-    targets: Sequence[Target],
+    targets: Sequence[Target] | Mapping[str, float],
     *,
     formulation: str,
     bounds: Mapping[str, tuple[float, float]] | None = None,
@@ -192,10 +209,13 @@ def update(
 ) -> UpdateResult:
     """Bounded least-squares calibration of ``parameters`` to ``targets`` (see module doc).
 
+    ``targets``: :class:`Target` objects, ``(rule, hz)`` pairs or a ``{rule: hz}`` mapping
+    (a rule is a rule text or a preset name of the model, as :func:`make_target` takes).
     ``family`` (a :class:`FamilyModel` over a superset of ``parameters`` for these targets)
     avoids a recompile: the parameters it has but ``parameters`` lacks stay at nominal.
     """
     configure()  # float64 before any array: see jaxvib.jaxsetup
+    targets = as_targets(model, targets)
     if not parameters or not targets:
         raise ValueError("give at least one parameter to fit and one target")
     for t in targets:
@@ -328,3 +348,21 @@ def single_changes(
 def make_target(model: Model, text: str, hz: float) -> Target:
     """A target from a rule or preset name and a frequency in Hz."""
     return Target(text, resolve_rule(model, text), float(hz))
+
+
+def as_targets(model: Model, targets) -> tuple[Target, ...]:
+    """Targets from :class:`Target` objects, ``(rule, hz)`` pairs or a ``{rule: hz}`` mapping."""
+    items = targets.items() if isinstance(targets, Mapping) else targets
+    out = []
+    for item in items:
+        if isinstance(item, Target):
+            out.append(item)
+            continue
+        try:
+            rule, hz = item
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"target {item!r}: expected a Target or a (rule, hz) pair, e.g. ('mode:18', 10.86)"
+            ) from None
+        out.append(make_target(model, str(rule), float(hz)))
+    return tuple(out)
