@@ -16,11 +16,11 @@ the exact pathwise one: each sample's d mlrf / d d comes from autodiff through t
   start design, times n^-1/5); dP_h = -mean s'(z_i) g_i / h.
 
 The optimiser is scipy's L-BFGS-B on normalised design coordinates z in [0, 1]. The search
-counts a row whose design has no valid MLRF (status not OK) as 0 Hz with zero gradient, so it
-cannot gain by pushing rows out of the rule; every reported statistic uses OK rows only. The
+counts a row with no usable MLRF (status neither ok nor mixed) as 0 Hz with zero gradient, so
+it cannot gain by pushing rows out of the rule; every reported statistic uses usable rows. The
 improvement is verified on an independent fresh Monte-Carlo sample (another seed), start and
-optimum evaluated on the SAME fresh rows (paired, rows OK for both), with a paired bootstrap
-percentile interval; ``prob-below`` is verified with the exact (unsmoothed) indicator.
+optimum evaluated on the SAME fresh rows (paired, rows usable for both), with a paired
+bootstrap interval; ``prob-below`` is verified with the exact (unsmoothed) indicator.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ from jaxvib.models import Model, get_model
 from jaxvib.store.status import usable
 
 STATISTICS = ("mean", "quantile", "mean-ksd", "prob-below")
-MAX_BATCH = 1024  # samples per compiled call (memory; see evaluate.batch.MAX_BATCH)
+MAX_BATCH = 1024  # samples per compiled call (memory; see evaluate.compiled.MAX_BATCH)
 ACTIVE_TOL = 1e-6  # a normalised coordinate within this of 0 or 1 sits on its bound
 
 
@@ -238,8 +238,7 @@ class SampleEvaluator:
 def harrell_davis_weights(n: int, q: float) -> np.ndarray:
     """Weights w_i (sum 1) of the Harrell-Davis quantile estimator for n sorted values."""
     a, b = q * (n + 1), (1.0 - q) * (n + 1)
-    edges = special.betainc(a, b, np.arange(n + 1) / n)
-    return np.diff(edges)
+    return np.diff(special.betainc(a, b, np.arange(n + 1) / n))
 
 
 def statistic_value(stat: Statistic, f: np.ndarray, g: np.ndarray | None = None, h: float = 0.0):
