@@ -84,7 +84,7 @@ def test_the_report_renders_in_a_browser_with_the_runs_numbers(tmp_path):
     assert result.exit_code == 0, result.output
     assert page_file.is_file()
     expected = {
-        "n": summary["n"], "n_ok": summary["n_ok"], "failed": summary["failed"],
+        "n": summary["n"], "n_used": summary["n_used"], "failed": summary["failed"],
         "mlrf_mean_hz": summary["mlrf_mean_hz"], "mlrf_sd_hz": summary["mlrf_sd_hz"],
         "mlrf_min_hz": summary["mlrf_min_hz"], "mlrf_max_hz": summary["mlrf_max_hz"],
         "below_p": summary["below"]["p"], "below_lo": summary["below"]["ci"][0],

@@ -7,15 +7,13 @@ The public API, for a Python user::
 
     model = jaxvib.get_model(jaxvib.DEFAULT_MODEL)
     report = jaxvib.analyse(model, model.reference_parameters().values,
-                            formulation=model.formulation, rule=model.default_preset,
                             gradient=True)          # one design: modes, MLRF, dMLRF/dp
     study = jaxvib.default_study()                  # or jaxvib.load_study("my.toml")
     info = jaxvib.run_study(study, "runs/mine")     # chunked, resumable, both cores
     rows = jaxvib.read_results("runs/mine")         # verified read (checksums, metadata)
     sens = jaxvib.study_sensitivity(study, n=4096)  # Sobol, DGSM, linear shares
-    sweep = jaxvib.run_sweep(model, model.reference_parameters().values, "K_t",
-                             [1e5, 2e5], formulation=model.formulation,
-                             rule=model.default_preset)
+    sweep = jaxvib.run_sweep(model, model.reference_parameters().values, "K_t", [1e5, 2e5])
+    study = jaxvib.from_salib(problem)              # a SALib problem dict -> a Study
 
 Also ``local_sensitivity``, ``reliability``, ``analyse_run`` (active subspaces of a finished
 run), ``optimise`` (robust design) and ``update`` (model updating), each returning a typed,
@@ -79,6 +77,14 @@ _LAZY = {
     "RobustResult": "jaxvib.analysis.robust",
     "update": "jaxvib.analysis.updating",
     "UpdateResult": "jaxvib.analysis.updating",
+    "Target": "jaxvib.analysis.updating",
+    "make_target": "jaxvib.analysis.updating",
+    "problem_from_study": "jaxvib.analysis.robust",
+    "RobustProblem": "jaxvib.analysis.robust",
+    "Statistic": "jaxvib.analysis.robust",
+    "from_salib": "jaxvib.study.salib",
+    "to_salib": "jaxvib.analysis.salib_export",
+    "write_report": "jaxvib.report.html",
 }
 
 

@@ -70,7 +70,7 @@ def _frame_table(frame, caption: str = "") -> str:
 def _summary_section(summary: dict) -> str:
     rows = [
         ("samples", "n", summary["n"]),
-        ("rows in the statistics", "n_ok", summary["n_ok"]),
+        ("rows in the statistics", "n_used", summary["n_used"]),
         ("rows left out", "failed", summary["failed"]),
         ("MLRF mean (Hz)", "mlrf_mean_hz", summary["mlrf_mean_hz"]),
         ("MLRF sd (Hz)", "mlrf_sd_hz", summary["mlrf_sd_hz"]),
