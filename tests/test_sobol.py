@@ -319,3 +319,92 @@ def test_unit_sample_is_the_studies_unit_sample():
         np.testing.assert_array_equal(got, unit_samples(design, 6, 9, 16, 80, 80))
     with pytest.raises(ValueError, match="sequence"):
         saltelli_unit(3, 0, 8, seed=1, sequence="lhs")
+
+
+# --- second order (Saltelli 2002) -------------------------------------------------------------
+
+
+def run_second_order(func, ppfs, n, seed=11, n_boot=1000):
+    from jaxvib.analysis.sobol import ba_design, split_outputs_second_order
+
+    d = len(ppfs)
+    a, b, ab = saltelli_design(saltelli_unit(d, 0, n, seed=seed), ppfs)
+    ba = ba_design(a, b)
+    outs = split_outputs_second_order(func(stack_design(a, b, ab, ba)), n, d)
+    return sobol_indices(*outs, n_boot=n_boot, seed=seed), (a, b, ab, ba)
+
+
+# Ishigami: x3 acts only through its product with x1, so S13 = ST3 and the other pairs are 0
+ISHIGAMI_S2 = {(0, 1): 0.0, (0, 2): ISHIGAMI_ST[2], (1, 2): 0.0}
+
+
+def test_ishigami_second_order_inside_bootstrap_ci():
+    res, _ = run_second_order(ishigami, [uniform_ppf(-PI, PI)] * 3, 2**13)
+    pairs = list(ISHIGAMI_S2)
+    est = np.array([res.s2[p] for p in pairs])
+    ci = np.array([res.s2_ci[p] for p in pairs])
+    assert_inside_widened_ci(est, ci, np.array(list(ISHIGAMI_S2.values())))
+    assert np.all(np.isnan(res.s2[np.tril_indices(3)]))
+    rows = res.s2_rows()
+    assert [(r["parameter_i"], r["parameter_j"]) for r in rows] == [
+        ("x1", "x2"),
+        ("x1", "x3"),
+        ("x2", "x3"),
+    ]
+    # adding BA_i changes only the centring of S1: still inside its CI
+    assert_inside_widened_ci(res.s1, res.s1_ci, ISHIGAMI_S1)
+
+
+def test_second_order_equals_salib_on_the_same_samples():
+    from SALib.analyze import sobol as salib_sobol
+
+    d, n, boot = 3, 1024, 2000
+    res, (a, b, ab, ba) = run_second_order(ishigami, [uniform_ppf(-PI, PI)] * d, n, n_boot=boot)
+    x = np.empty((n, 2 * d + 2, d))  # SALib's order: A, AB_1..AB_d, BA_1..BA_d, B
+    x[:, 0], x[:, -1] = a, b
+    for i in range(d):
+        x[:, 1 + i], x[:, 1 + d + i] = ab[i], ba[i]
+    problem = {"num_vars": d, "names": ["a", "b", "c"], "bounds": [[0, 1]] * d}
+    ref = salib_sobol.analyze(
+        problem, ishigami(x.reshape(-1, d)), calc_second_order=True, num_resamples=boot, seed=2
+    )
+    np.testing.assert_allclose(res.s1, ref["S1"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(res.st, ref["ST"], rtol=0, atol=1e-12)
+    iu = np.triu_indices(d, k=1)
+    np.testing.assert_allclose(res.s2[iu], ref["S2"][iu], rtol=0, atol=1e-12)
+    # both intervals estimate the same bootstrap spread from 2000 replicates: the Monte-Carlo
+    # error of SALib's normal half-width (1.96 sd) is 1/sqrt(2 B) = 1.6 %, of our 2.5 %
+    # percentile about sqrt(.025 .975 / B) / phi(1.96) / 1.96 = 3 %; 4 combined s.e. = 14 %
+    half = (res.s2_ci[..., 1] - res.s2_ci[..., 0])[iu] / 2.0
+    np.testing.assert_allclose(half, ref["S2_conf"][iu], rtol=0.14)
+
+
+def test_adaptive_second_order_grows_once_and_records_the_history():
+    from jaxvib.analysis.sobol import convergence_rows
+
+    ppfs = [uniform_ppf(-PI, PI)] * 3
+    seen = []
+
+    def evaluate(x):
+        seen.append(x.shape[0])
+        return ishigami(x)
+
+    res, data = adaptive_sobol(
+        evaluate,
+        ppfs,
+        n_start=128,
+        target_halfwidth=1e-6,
+        max_n=512,
+        seed=3,
+        n_boot=100,
+        second_order=True,
+    )
+    assert [s.n for s in data["steps"]] == [128, 256, 512]
+    assert sum(seen) == 512 * (2 * 3 + 2) and data["fba"].shape == (512, 3)
+    whole, _ = run_second_order(ishigami, ppfs, 512, seed=3, n_boot=100)
+    np.testing.assert_allclose(res.s2, whole.s2, rtol=0, atol=1e-13, equal_nan=True)
+    rows = convergence_rows(data["steps"])
+    assert len(rows) == 3 * (3 + 3 + 3)  # per N: S1 and ST of 3 inputs, S2 of 3 pairs
+    s2_13 = [r for r in rows if r["index"] == "S2" and r["parameter"] == "x1:x3"]
+    assert [r["n"] for r in s2_13] == [128, 256, 512]
+    assert s2_13[-1]["value"] == pytest.approx(float(res.s2[0, 2]), abs=0)

@@ -13,6 +13,11 @@ V = Var(f_A ++ f_B) (population variance of the 2N values):
 
     S_i  = mean(f_B (f_ABi - f_A)) / V         first order, Saltelli et al. 2010, table 2 (b)
     ST_i = mean((f_A - f_ABi)^2) / (2 V)       total order, Jansen 1999 (table 2 (f))
+    S_ij = mean(f_BAi f_ABj - f_A f_B) / V - S_i - S_j      second order, Saltelli 2002
+
+Second order (Saltelli 2002, as SALib's ``calc_second_order=True``) also needs BA_i, B with its
+column i from A: N (2d + 2) evaluations, and the centring mean then runs over all of them, so
+every point estimate equals SALib's on the same samples.
 
 Confidence intervals: percentile intervals over bootstrap resamples of the N base rows (a row is
 the tuple f_A, f_B, f_AB1..f_ABd of one base point). Every estimator is a function of row means,
@@ -31,16 +36,19 @@ DEFAULT_CONFIDENCE = 0.95
 MEMORY_FRACTION = 0.5  # refuse a design whose estimate exceeds this share of available memory
 
 
-def memory_estimate(n: int, d: int, n_frequencies: int) -> int:
+def memory_estimate(n: int, d: int, n_frequencies: int, second_order: bool = False) -> int:
     """Bytes of host memory a Saltelli design of N = ``n`` base rows over ``d`` inputs holds.
 
-    An estimate, counted per base row in float64: the design (A, B, AB_i; the stacked points;
-    the per-input columns the evaluator gets) 3 d (d + 2) values, the evaluator's outputs for
-    the d + 2 evaluations (k frequencies, MLRF, mode, status, label, d gradients and five
-    tracking/cluster columns: k + d + 9 each), the estimators' row table 4 + 4d, all doubled
-    for the concatenations that join the pieces; plus the bootstrap's fixed 4e6-cell blocks.
+    An estimate, counted per base row in float64, with e = d + 2 evaluations per row (2d + 2
+    with ``second_order``): the design (the stacked points; the per-input columns the
+    evaluator gets) 3 d e values, the evaluator's outputs (k frequencies, MLRF, mode, status,
+    label, d gradients and five tracking/cluster columns: k + d + 9 each), the estimators' row
+    table 4 + 4d (plus 1 + d + d (d - 1) / 2), all doubled for the concatenations that join
+    the pieces; plus the bootstrap's fixed 4e6-cell blocks.
     """
-    per_row = 3 * d * (d + 2) + (d + 2) * (n_frequencies + d + 9) + 4 + 4 * d
+    e = 2 * d + 2 if second_order else d + 2
+    table = 4 + 4 * d + ((1 + d + d * (d - 1) // 2) if second_order else 0)
+    per_row = 3 * d * e + e * (n_frequencies + d + 9) + table
     return int(2 * 8 * per_row * int(n) + 2 * 8 * 4_000_000)
 
 
@@ -54,15 +62,23 @@ def available_memory() -> int:
         return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
 
 
-def check_memory(n: int, d: int, n_frequencies: int, *, available: int | None = None) -> int:
+def check_memory(
+    n: int,
+    d: int,
+    n_frequencies: int,
+    *,
+    available: int | None = None,
+    second_order: bool = False,
+) -> int:
     """Refuse (ValueError) a design of N = ``n`` base rows whose estimate exceeds
     ``MEMORY_FRACTION`` of the available memory, before anything is allocated; returns the
     estimate in bytes."""
-    need = memory_estimate(n, d, n_frequencies)
+    need = memory_estimate(n, d, n_frequencies, second_order)
     have = available_memory() if available is None else int(available)
+    e = 2 * d + 2 if second_order else d + 2
     if need > MEMORY_FRACTION * have:
         raise ValueError(
-            f"N = {n} base rows ({n * (d + 2)} MLRF evaluations over {d} inputs) need about "
+            f"N = {n} base rows ({n * e} MLRF evaluations over {d} inputs) need about "
             f"{need / 2**30:.3g} GiB of memory; {have / 2**30:.3g} GiB are available and at "
             f"most {MEMORY_FRACTION:.0%} is used: choose N <= "
             f"{int(n * MEMORY_FRACTION * have / need)}"
@@ -112,9 +128,21 @@ def saltelli_design(
     return a, b, ab
 
 
-def stack_design(a: np.ndarray, b: np.ndarray, ab: np.ndarray) -> np.ndarray:
-    """All evaluation points as one (N (d + 2), d) array in the order A, B, AB_1, ..., AB_d."""
-    return np.concatenate([a, b, *ab], axis=0)
+def ba_design(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """BA (d, N, d) for second-order indices: ``BA[i]`` is B with column i from A."""
+    d = a.shape[1]
+    ba = np.repeat(np.asarray(b)[None], d, axis=0)
+    for i in range(d):
+        ba[i, :, i] = a[:, i]
+    return ba
+
+
+def stack_design(
+    a: np.ndarray, b: np.ndarray, ab: np.ndarray, ba: np.ndarray | None = None
+) -> np.ndarray:
+    """All evaluation points as one (N (d + 2), d) array in the order A, B, AB_1, ..., AB_d
+    (then BA_1, ..., BA_d when ``ba`` is given: N (2d + 2) rows)."""
+    return np.concatenate([a, b, *ab, *(ba if ba is not None else ())], axis=0)
 
 
 def split_outputs(y: np.ndarray, n: int, d: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -125,30 +153,72 @@ def split_outputs(y: np.ndarray, n: int, d: int) -> tuple[np.ndarray, np.ndarray
     return y[:n], y[n : 2 * n], y[2 * n :].reshape(d, n).T
 
 
-def _row_table(fa: np.ndarray, fb: np.ndarray, fab: np.ndarray) -> np.ndarray:
-    """Per-row quantities whose means determine every estimator, shape (N, 4 + 4d).
+def split_outputs_second_order(
+    y: np.ndarray, n: int, d: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Inverse of `stack_design` with ``ba``: f_A (N,), f_B (N,), f_AB (N, d), f_BA (N, d)."""
+    y = np.asarray(y, dtype=np.float64)
+    if y.shape != (n * (2 * d + 2),):
+        raise ValueError(f"expected {n * (2 * d + 2)} outputs for N={n}, d={d}; got {y.shape}")
+    fab = y[2 * n : (d + 2) * n].reshape(d, n).T
+    return y[:n], y[n : 2 * n], fab, y[(d + 2) * n :].reshape(d, n).T
 
-    Columns: a, b, a^2, b^2, then per input i: ab_i, b (ab_i - a), ab_i - a, (a - ab_i)^2.
+
+def _pairs(d: int) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs (i, j), i < j, in row-major order."""
+    return np.triu_indices(d, k=1)
+
+
+def _row_table(
+    fa: np.ndarray, fb: np.ndarray, fab: np.ndarray, fba: np.ndarray | None = None
+) -> np.ndarray:
+    """Per-row quantities whose means determine every estimator, shape (N, 4 + 4d), with
+    ``fba`` (N, 5 + 5d + d (d - 1) / 2).
+
+    Columns: a, b, a^2, b^2, then per input i: ab_i, b (ab_i - a), ab_i - a, (a - ab_i)^2;
+    with ``fba`` then a b, per input ba_i, and per pair i < j ba_i ab_j.
     Values are pre-shifted by the overall mean so the moments are well conditioned.
     """
-    c0 = np.mean(np.concatenate([fa, fb, fab.ravel()]))
+    every = [fa, fb, fab.ravel(), *(() if fba is None else (fba.ravel(),))]
+    c0 = np.mean(np.concatenate(every))
     a, b, ab = fa - c0, fb - c0, fab - c0
     diff = ab - a[:, None]
-    return np.column_stack([a, b, a * a, b * b, ab, b[:, None] * diff, diff, diff * diff])
+    cols = [a, b, a * a, b * b, ab, b[:, None] * diff, diff, diff * diff]
+    if fba is not None:
+        ba = fba - c0
+        i, j = _pairs(fab.shape[1])
+        cols += [a * b, ba, ba[:, i] * ab[:, j]]
+    return np.column_stack(cols)
 
 
-def _indices_from_means(m: np.ndarray, d: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(S1, ST, V) from row means ``m`` (..., 4 + 4d) of `_row_table`."""
+def _indices_from_means(
+    m: np.ndarray, d: int, second_order: bool = False
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    """(S1, ST, V, S2 or None) from row means ``m`` (..., k) of `_row_table`; S2 is
+    (..., d (d - 1) / 2) over the pairs of `_pairs`."""
     ma, mb, ma2, mb2 = m[..., 0], m[..., 1], m[..., 2], m[..., 3]
     mab = m[..., 4 : 4 + d]
     mbdiff = m[..., 4 + d : 4 + 2 * d]
     mdiff = m[..., 4 + 2 * d : 4 + 3 * d]
     mdiff2 = m[..., 4 + 3 * d : 4 + 4 * d]
     var = 0.5 * (ma2 + mb2) - (0.5 * (ma + mb)) ** 2
-    centre = (ma + mb + mab.sum(axis=-1)) / (d + 2)
-    s1 = (mbdiff - centre[..., None] * mdiff) / var[..., None]
+    if not second_order:
+        centre = (ma + mb + mab.sum(axis=-1)) / (d + 2)
+    else:
+        mba = m[..., 5 + 4 * d : 5 + 5 * d]
+        centre = (ma + mb + mab.sum(axis=-1) + mba.sum(axis=-1)) / (2 * d + 2)
+    c = centre[..., None]
+    s1 = (mbdiff - c * mdiff) / var[..., None]
     st = 0.5 * mdiff2 / var[..., None]
-    return s1, st, var
+    if not second_order:
+        return s1, st, var, None
+    i, j = _pairs(d)
+    mab_b = m[..., 4 + 4 * d]
+    mbaab = m[..., 5 + 5 * d :]
+    # mean((ba_i - c)(ab_j - c) - (a - c)(b - c)): the c^2 terms cancel
+    vij = mbaab - c * (mba[..., i] + mab[..., j]) - (mab_b - centre * (ma + mb))[..., None]
+    s2 = vij / var[..., None] - s1[..., i] - s1[..., j]
+    return s1, st, var, s2
 
 
 def bootstrap_row_means(
@@ -200,12 +270,33 @@ class SobolResult:
     n_dropped: int
     n_boot: int
     confidence: float
+    # second order (Saltelli 2002) when the design had BA_i: (d, d), S2[i, j] for i < j and
+    # NaN elsewhere; the CI (d, d, 2)
+    s2: np.ndarray | None = None
+    s2_ci: np.ndarray | None = None
 
     @property
     def max_halfwidth(self) -> float:
-        """Largest CI half-width over every S1 and ST interval."""
+        """Largest CI half-width over every S1 and ST interval (the growth target's measure;
+        S2 intervals are reported, not targeted)."""
         widths = np.concatenate([np.diff(self.s1_ci, axis=1), np.diff(self.st_ci, axis=1)])
         return float(np.max(widths) / 2.0)
+
+    def s2_rows(self) -> list[dict]:
+        """One row per pair i < j: S2 with its interval ([] without second order)."""
+        if self.s2 is None:
+            return []
+        i, j = _pairs(len(self.names))
+        return [
+            {
+                "parameter_i": self.names[a],
+                "parameter_j": self.names[b],
+                "S2": float(self.s2[a, b]),
+                "S2_lo": float(self.s2_ci[a, b, 0]),
+                "S2_hi": float(self.s2_ci[a, b, 1]),
+            }
+            for a, b in zip(i, j, strict=True)
+        ]
 
 
 def finite_rows(fa: np.ndarray, fb: np.ndarray, fab: np.ndarray) -> np.ndarray:
@@ -217,6 +308,7 @@ def sobol_indices(
     fa: np.ndarray,
     fb: np.ndarray,
     fab: np.ndarray,
+    fba: np.ndarray | None = None,
     *,
     names: Sequence[str] | None = None,
     n_boot: int = DEFAULT_BOOTSTRAP,
@@ -225,8 +317,9 @@ def sobol_indices(
 ) -> SobolResult:
     """Saltelli 2010 first-order and Jansen total-order indices with bootstrap CIs.
 
-    ``fa``, ``fb``: model outputs (N,) on A and B; ``fab``: (N, d), column i on AB_i. A base
-    row with any non-finite output (a failed design) is dropped whole; the count is reported.
+    ``fa``, ``fb``: model outputs (N,) on A and B; ``fab``: (N, d), column i on AB_i; ``fba``
+    (N, d), column i on BA_i, adds the second-order indices (Saltelli 2002). A base row with
+    any non-finite output (a failed design) is dropped whole; the count is reported.
     ``n_boot`` resamples of the rows give percentile intervals at ``confidence``.
     """
     fa, fb, fab = (np.asarray(v, dtype=np.float64) for v in (fa, fb, fab))
@@ -234,23 +327,39 @@ def sobol_indices(
         raise ValueError(
             f"need fa (N,), fb (N,), fab (N, d); got {fa.shape}, {fb.shape}, {fab.shape}"
         )
+    second = fba is not None
+    if second:
+        fba = np.asarray(fba, dtype=np.float64)
+        if fba.shape != fab.shape:
+            raise ValueError(f"need fba of fab's shape {fab.shape}; got {fba.shape}")
     d = fab.shape[1]
     names = tuple(names) if names is not None else tuple(f"x{i + 1}" for i in range(d))
     if len(names) != d:
         raise ValueError(f"{len(names)} names for {d} inputs")
     keep = finite_rows(fa, fb, fab)
+    if second:
+        keep &= np.all(np.isfinite(fba), axis=1)
+        fba = fba[keep]
     fa, fb, fab = fa[keep], fb[keep], fab[keep]
     n = fa.shape[0]
     if n < 2:
         raise ValueError(f"need at least 2 base rows with finite outputs; got {n}")
     if not np.ptp(np.concatenate([fa, fb])) > 0.0:
         raise ValueError("the output is constant over the sample (zero variance)")
-    table = _row_table(fa, fb, fab)
-    s1, st, var = _indices_from_means(table.mean(axis=0), d)
+    table = _row_table(fa, fb, fab, fba)
+    s1, st, var, s2 = _indices_from_means(table.mean(axis=0), d, second)
     boot = bootstrap_row_means(table, n_boot, seed=seed)
-    b1, bt, _ = _indices_from_means(boot, d)
+    b1, bt, _, b2 = _indices_from_means(boot, d, second)
     s1_lo, s1_hi = percentile_ci(b1, confidence)
     st_lo, st_hi = percentile_ci(bt, confidence)
+    s2_full = s2_ci = None
+    if second:
+        i, j = _pairs(d)
+        s2_full = np.full((d, d), np.nan)
+        s2_ci = np.full((d, d, 2), np.nan)
+        s2_full[i, j] = s2
+        s2_lo, s2_hi = percentile_ci(b2, confidence)
+        s2_ci[i, j, 0], s2_ci[i, j, 1] = s2_lo, s2_hi
     return SobolResult(
         names=names,
         s1=s1,
@@ -263,6 +372,8 @@ def sobol_indices(
         n_dropped=int(np.count_nonzero(~keep)),
         n_boot=int(n_boot),
         confidence=float(confidence),
+        s2=s2_full,
+        s2_ci=s2_ci,
     )
 
 
@@ -279,42 +390,88 @@ def adaptive_sobol(
     n_boot: int = DEFAULT_BOOTSTRAP,
     confidence: float = DEFAULT_CONFIDENCE,
     on_step: Callable[[SobolResult], None] | None = None,
+    second_order: bool = False,
 ) -> tuple[SobolResult, dict]:
     """Sobol indices, doubling N until every CI half-width < ``target_halfwidth`` or N = max_n.
 
     ``evaluate(x)`` maps points (m, d) in input units to outputs (m,) (NaN for a failed
     design); it only ever sees the NEW base rows of each doubling, so no point is evaluated
-    twice. ``target_halfwidth=None`` runs N = ``n_start`` once. Returns the last result and a
-    dict with the design (``a``, ``b``, ``ab``) and outputs (``fa``, ``fb``, ``fab``) of all N
-    rows, for callers that need them (gradients at A, storage).
+    twice. ``target_halfwidth=None`` runs N = ``n_start`` once. ``second_order`` adds the BA_i
+    matrices (N (2d + 2) evaluations, the points ordered as `stack_design` with ``ba``) and
+    S2. Returns the last result and a dict with the design (``a``, ``b``, ``ab``, ``ba``) and
+    outputs (``fa``, ``fb``, ``fab``, ``fba``) of all N rows, for callers that need them
+    (gradients at A, storage), and ``steps``: the result of every doubling (the convergence
+    history).
     """
     d = len(ppfs)
     if n_start < 2 or max_n < n_start:
         raise ValueError(f"need 2 <= n_start <= max_n; got n_start={n_start}, max_n={max_n}")
-    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("a", "b", "ab", "fa", "fb", "fab")}
+    keys = ("a", "b", "ab", "fa", "fb", "fab") + (("ba", "fba") if second_order else ())
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in keys}
+    steps: list[SobolResult] = []
     have, want = 0, int(n_start)
     while True:
         unit = saltelli_unit(d, have, want, seed=seed, sequence=sequence)
-        a, b, ab = saltelli_design(unit, ppfs)
-        y = np.asarray(evaluate(stack_design(a, b, ab)), dtype=np.float64)
-        fa, fb, fab = split_outputs(y, want - have, d)
-        for key, value in (("a", a), ("b", b), ("ab", ab), ("fa", fa), ("fb", fb), ("fab", fab)):
-            parts[key].append(value)
+        new = dict(zip(("a", "b", "ab"), saltelli_design(unit, ppfs), strict=True))
+        if second_order:
+            new["ba"] = ba_design(new["a"], new["b"])
+        y = np.asarray(
+            evaluate(stack_design(new["a"], new["b"], new["ab"], new.get("ba"))), dtype=np.float64
+        )
+        if second_order:
+            outs = split_outputs_second_order(y, want - have, d)
+        else:
+            outs = split_outputs(y, want - have, d)
+        new.update(zip(("fa", "fb", "fab", "fba"), outs, strict=False))
+        for key in keys:
+            parts[key].append(new[key])
         have = want
         result = sobol_indices(
             np.concatenate(parts["fa"]),
             np.concatenate(parts["fb"]),
             np.concatenate(parts["fab"]),
+            np.concatenate(parts["fba"]) if second_order else None,
             names=names,
             n_boot=n_boot,
             confidence=confidence,
             seed=seed,
         )
+        steps.append(result)
         if on_step is not None:
             on_step(result)
         if target_halfwidth is None or result.max_halfwidth < target_halfwidth or have >= max_n:
             break
         want = min(2 * have, int(max_n))
-    data = {k: np.concatenate(v, axis=1 if k == "ab" else 0) for k, v in parts.items()}
+    data = {k: np.concatenate(v, axis=1 if k in ("ab", "ba") else 0) for k, v in parts.items()}
     data["converged"] = target_halfwidth is None or result.max_halfwidth < target_halfwidth
+    data["steps"] = steps
     return result, data
+
+
+def convergence_rows(steps: Sequence[SobolResult]) -> list[dict]:
+    """The convergence table of a grown design: one row per (N, index, input) with the
+    estimate and its CI half-width, for every doubling (S2 rows name both inputs)."""
+    rows = []
+    for r in steps:
+        for k, name in enumerate(r.names):
+            for index, value, ci in (("S1", r.s1, r.s1_ci), ("ST", r.st, r.st_ci)):
+                rows.append(
+                    {
+                        "n": r.n,
+                        "index": index,
+                        "parameter": name,
+                        "value": float(value[k]),
+                        "halfwidth": float(ci[k, 1] - ci[k, 0]) / 2.0,
+                    }
+                )
+        for row in r.s2_rows():
+            rows.append(
+                {
+                    "n": r.n,
+                    "index": "S2",
+                    "parameter": f"{row['parameter_i']}:{row['parameter_j']}",
+                    "value": row["S2"],
+                    "halfwidth": (row["S2_hi"] - row["S2_lo"]) / 2.0,
+                }
+            )
+    return rows

@@ -1,11 +1,12 @@
 """A study's MLRF: Sobol indices, DGSM and linear shares from one Saltelli design.
 
-Sobol indices use every base row whose N (d + 2) designs are all ``ok`` (a frequency is
-continuous across a repeated eigenvalue, so clustered samples stay in). Gradient statistics
-obey :data:`GRADIENT_RULE`: at a selected eigenvalue that is repeated (the evaluator's
+Sobol indices use every base row whose N (d + 2) designs are all usable
+(:func:`jaxvib.store.status.usable`: ``ok`` and, unless ``keep_mixed=False``, ``mixed``; a
+frequency is continuous across a repeated eigenvalue, so clustered samples stay in). Gradient
+statistics obey :data:`GRADIENT_RULE`: at a selected eigenvalue that is repeated (the evaluator's
 ``mlrf_cluster > 1``) the frequency has no gradient (only directional derivatives; the
-evaluator's ``grad_*`` there is the cluster mean's), so those A rows, and rows whose status is
-not ok, are left out of DGSM and the linear shares and counted (``n_flagged``).
+evaluator's ``grad_*`` there is the cluster mean's), so those A rows, and rows that are not
+usable, are left out of DGSM and the linear shares and counted (``n_flagged``).
 """
 
 from __future__ import annotations
@@ -26,9 +27,9 @@ from jaxvib.analysis.summary import LOW_FRAME_FRACTION, LOW_FRAME_SHARE
 
 GRADIENT_RULE_NAME = "exclude-clustered"
 GRADIENT_RULE = (
-    "DGSM and linear shares use the A rows with status ok and mlrf_cluster == 1; rows at a "
-    "repeated selected eigenvalue (mlrf_cluster > 1: no gradient exists there) and rows that "
-    "are not ok are excluded and counted"
+    "DGSM and linear shares use the usable A rows (status ok, and mixed unless dropped) with "
+    "mlrf_cluster == 1; rows at a repeated selected eigenvalue (mlrf_cluster > 1: no gradient "
+    "exists there) and rows that are not usable are excluded and counted"
 )
 
 
@@ -59,6 +60,9 @@ class StudySensitivity:
     n_flagged: int = 0
     n_not_ok: int = 0
     low_frame_fraction: float = 0.0
+    steps: tuple[SobolResult, ...] = ()  # the result at every doubling (convergence history)
+    keep_mixed: bool = True
+    n_mixed: int = 0  # evaluations with status mixed (kept or dropped per keep_mixed)
 
     @property
     def low_frame_warning(self) -> str | None:
@@ -106,6 +110,8 @@ class StudySensitivity:
             "n_failed": str(self.n_failed),
             "n_flagged_cluster": str(self.n_flagged),
             "n_not_ok_a_rows": str(self.n_not_ok),
+            "keep_mixed": str(self.keep_mixed).lower(),
+            "n_mixed": str(self.n_mixed),
             "gradient_rule_name": GRADIENT_RULE_NAME,
             "gradient_rule": GRADIENT_RULE,
             "low_frame_fraction": repr(self.low_frame_fraction),
@@ -117,7 +123,9 @@ class StudySensitivity:
             "mean_hz": repr(s.mean),
             "converged": str(self.converged).lower(),
             "target_halfwidth": repr(self.target_halfwidth),
-            "estimators": "S1 Saltelli 2010, ST Jansen 1999, DGSM Sobol-Kucherenko 2009",
+            "second_order": str(s.s2 is not None).lower(),
+            "estimators": "S1 Saltelli 2010, ST Jansen 1999, S2 Saltelli 2002, "
+            "DGSM Sobol-Kucherenko 2009",
         }
 
 
@@ -131,6 +139,8 @@ def study_sensitivity(
     confidence: float = DEFAULT_CONFIDENCE,
     evaluator=None,
     on_step: Callable[[SobolResult], None] | None = None,
+    second_order: bool = False,
+    keep_mixed: bool = True,
 ) -> StudySensitivity:
     """Sobol indices (with bootstrap CIs, optionally grown to a target) and DGSM of the MLRF.
 
@@ -141,13 +151,15 @@ def study_sensitivity(
     to ``max_n`` until every half-width < ``target_halfwidth``; a design whose memory estimate
     does not fit is refused first. ``evaluator``: a `jaxvib.BatchEvaluator` of the study with
     gradients on (built if None). A design that is not ok drops its base row from the Sobol
-    estimators; gradient statistics follow :data:`GRADIENT_RULE`.
+    estimators; gradient statistics follow :data:`GRADIENT_RULE`. ``second_order`` adds the
+    BA_i matrices and S2 (N (2d + 2) evaluations). ``keep_mixed=False`` treats ``mixed``
+    evaluations as failed (their base rows dropped), for the comparison with them kept.
     """
     from jaxvib.analysis.dgsm import dgsm, poincare_constant
     from jaxvib.evaluate import BatchEvaluator
     from jaxvib.mlrf import parse_rule
     from jaxvib.models import get_model
-    from jaxvib.store.status import Status
+    from jaxvib.store.status import Status, usable
 
     if not getattr(study, "independent", True):
         raise ValueError(
@@ -159,7 +171,9 @@ def study_sensitivity(
         )
     if not study.gradients:
         study = study.replace(gradients=True)
-    check_memory(max(n, max_n or n), len(study.varied), study.n_frequencies)
+    check_memory(
+        max(n, max_n or n), len(study.varied), study.n_frequencies, second_order=second_order
+    )
     rule = parse_rule(study.rule, get_model(study.model))
     if evaluator is None:
         evaluator = BatchEvaluator(study)
@@ -168,13 +182,15 @@ def study_sensitivity(
     if d == 0:
         raise ValueError(f"{study.source}: the study varies no parameter")
     sequence = "sobol" if study.design == "sobol" else "random"
-    grads_a, labels_a, keep_a, counts = [], [], [], {"failed": 0, "ok": 0, "low": 0}
+    per_row = 2 * d + 2 if second_order else d + 2
+    grads_a, labels_a, keep_a, counts = [], [], [], {"failed": 0, "ok": 0, "low": 0, "mixed": 0}
     flags = {"cluster": 0, "not_ok": 0}
 
     def evaluate(x: np.ndarray) -> np.ndarray:
         out = evaluator({name: x[:, i] for i, name in enumerate(names)})
-        m = x.shape[0] // (d + 2)  # the first m rows of each call are the new A rows
-        ok = out["status"] == Status.OK
+        m = x.shape[0] // per_row  # the first m rows of each call are the new A rows
+        ok = usable(out["status"], keep_mixed=keep_mixed)
+        counts["mixed"] += int(np.count_nonzero(np.asarray(out["status"]) == Status.MIXED))
         cluster = np.asarray(out.get("mlrf_cluster", np.ones(ok.size)))[:m]
         grads_a.append(np.column_stack([out[f"grad_{name}"][:m] for name in names]))
         labels_a.append(out["mlrf_label"][:m])
@@ -200,6 +216,7 @@ def study_sensitivity(
         n_boot=n_boot,
         confidence=confidence,
         on_step=on_step,
+        second_order=second_order,
     )
     variances = [v.variance() for v in study.varied]
     constants = [poincare_constant(v.distribution, v.variance(), v.args) for v in study.varied]
@@ -224,11 +241,14 @@ def study_sensitivity(
         sequence=sequence,
         converged=bool(data["converged"]),
         target_halfwidth=target_halfwidth,
-        n_evaluations=int(data["fa"].size * (d + 2)),
+        n_evaluations=int(data["fa"].size * per_row),
         n_failed=counts["failed"],
         rule_name=rule.name,
         rule_text=rule.text,
         n_flagged=flags["cluster"],
         n_not_ok=flags["not_ok"],
         low_frame_fraction=counts["low"] / counts["ok"] if counts["ok"] else 0.0,
+        steps=tuple(data["steps"]),
+        keep_mixed=keep_mixed,
+        n_mixed=counts["mixed"],
     )

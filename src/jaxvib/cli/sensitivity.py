@@ -44,6 +44,17 @@ def register(app: typer.Typer) -> None:
         ),
         bootstrap: int = typer.Option(1000, "--bootstrap", help="Bootstrap resamples."),
         confidence: float = typer.Option(0.95, "--confidence", help="CI level."),
+        second_order: bool = typer.Option(
+            False,
+            "--second-order",
+            help="Add the second-order indices S2 with CIs (Saltelli 2002: N (2d + 2) "
+            "evaluations).",
+        ),
+        drop_mixed: bool = typer.Option(
+            False,
+            "--drop-mixed",
+            help="Treat designs with status mixed as failed (default: they are used).",
+        ),
         out: Path = typer.Option(
             None,
             "--out",
@@ -56,13 +67,22 @@ def register(app: typer.Typer) -> None:
 
         First-order (Saltelli 2010) and total (Jansen) Sobol indices with bootstrap CIs, DGSM
         upper bounds on the total indices and linearised variance shares for every varied
-        parameter, from one Saltelli A, B, AB_i design. The memory a design needs is
-        estimated first and a design that does not fit is refused.
+        parameter, from one Saltelli A, B, AB_i design (and BA_i with --second-order). The
+        memory a design needs is estimated first and a design that does not fit is refused.
+        With --target-halfwidth the convergence table (N, index, CI half-width per doubling)
+        is printed and written with its figure (convergence.parquet, convergence.png).
 
         Example: jaxvib sensitivity --n 4096 --target-halfwidth 0.02 --max-n 32768
         """
         from jaxvib.analysis.study_sensitivity import study_sensitivity
-        from jaxvib.report.sensitivity import study_json, study_lines, write_study_parquet
+        from jaxvib.report.reliability import write_rows
+        from jaxvib.report.sensitivity import (
+            convergence_png,
+            study_json,
+            study_lines,
+            write_convergence,
+            write_study_parquet,
+        )
         from jaxvib.study import load_study
 
         study = load_study(study_file)
@@ -77,9 +97,10 @@ def register(app: typer.Typer) -> None:
         if max_n < n:
             raise UsageError(f"--max-n ({max_n}) must be >= --n ({n})")
         out_dir = out if out is not None else Path(study.output_dir) / "sensitivity"
+        per_row = (2 if second_order else 1) * len(study.varied) + 2
         typer.echo(
             f"study {study.source}: Sobol/DGSM of the MLRF over {', '.join(study.varied_names)}"
-            f", N = {n} (x {len(study.varied) + 2} evaluations)",
+            f", N = {n} (x {per_row} evaluations)",
             err=True,
         )
 
@@ -94,15 +115,31 @@ def register(app: typer.Typer) -> None:
             n_boot=bootstrap,
             confidence=confidence,
             on_step=step,
+            second_order=second_order,
+            keep_mixed=not drop_mixed,
         )
         if res.low_frame_warning:
             typer.echo(res.low_frame_warning, err=True)
         path = write_study_parquet(res, out_dir / "sobol.parquet", study)
+        files = {}
+        if second_order:
+            files["second_order"] = str(
+                write_rows(res.sobol.s2_rows(), out_dir / "sobol_s2.parquet", res.metadata())
+            )
+        if target_halfwidth is not None:
+            files["convergence"] = str(
+                write_convergence(res.steps, out_dir / "convergence.parquet", res.metadata())
+            )
+            files["convergence_png"] = str(
+                convergence_png(res.steps, target_halfwidth, out_dir / "convergence.png")
+            )
         if json_:
-            echo_json(study_json(res, path))
+            echo_json({**study_json(res, path), "files": files})
             return
         for line in study_lines(res, path):
             typer.echo(line)
+        if files:
+            typer.echo(f"wrote {', '.join(files.values())}")
 
     @app.command()
     @cli_errors

@@ -1,5 +1,6 @@
-"""Sensitivity reports: the Sobol/DGSM table of a study, the local (one-design) table, their
-JSON forms and the sensitivity Parquet file."""
+"""Sensitivity reports: the Sobol/DGSM table of a study (with S2 and the convergence history of
+a grown design), the local (one-design) table, their JSON forms, the sensitivity Parquet files
+and the convergence figure."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import math
 from pathlib import Path
 
 from jaxvib.analysis.local import NEGLIGIBLE_ELASTICITY
+from jaxvib.analysis.sobol import convergence_rows
 
 
 def study_json(res, out_path: Path | None) -> dict:
@@ -47,6 +49,16 @@ def study_json(res, out_path: Path | None) -> dict:
         "target_halfwidth": res.target_halfwidth,
         "mlrf_labels_at_A": res.labels,
         "estimators": meta["estimators"],
+        "keep_mixed": res.keep_mixed,
+        "n_mixed": res.n_mixed,
+        "second_order": [
+            {
+                "parameters": [r["parameter_i"], r["parameter_j"]],
+                "S2": {"value": r["S2"], "ci": [r["S2_lo"], r["S2_hi"]]},
+            }
+            for r in res.sobol.s2_rows()
+        ],
+        "convergence": convergence_rows(res.steps),
         "parquet": str(out_path) if out_path is not None else None,
     }
 
@@ -80,6 +92,11 @@ def study_lines(res, out_path: Path | None) -> list[str]:
     )
     if s.n_dropped:
         lines.append(f"{s.n_dropped} base rows dropped (a failed design among their evaluations)")
+    mixed = "kept" if res.keep_mixed else "dropped (--drop-mixed)"
+    lines.append(f"{res.n_mixed} evaluations with status mixed: {mixed}")
+    lines += second_order_lines(s)
+    if res.target_halfwidth is not None:
+        lines += convergence_lines(res.steps, res.target_halfwidth)
     lines.append(
         f"DGSM and linear shares from {res.dgsm.n} of {s.n + s.n_dropped} A rows: "
         f"{res.n_flagged} flagged at a repeated eigenvalue (mlrf_cluster > 1), "
@@ -97,6 +114,73 @@ def study_lines(res, out_path: Path | None) -> list[str]:
     if out_path is not None:
         lines.append(f"wrote {out_path}")
     return lines
+
+
+def second_order_lines(s) -> list[str]:
+    """S2 of every pair with its interval ([] without second order)."""
+    rows = s.s2_rows()
+    if not rows:
+        return []
+    pct = round(100 * s.confidence)
+    lines = [f"second order (Saltelli 2002): {'pair':<21} {'S2':>7} {f'[{pct}% CI]':>17}"]
+    for r in rows:
+        pair = f"{r['parameter_i']} x {r['parameter_j']}"
+        lines.append(f"{'':<30}{pair:<21} {r['S2']:7.4f} [{r['S2_lo']:7.4f},{r['S2_hi']:7.4f}]")
+    return lines
+
+
+def convergence_lines(steps, target: float) -> list[str]:
+    """The convergence table of a grown design: per doubling N, the largest S1/ST half-width
+    and the index that has it, against the target."""
+    lines = [f"convergence (target half-width {target}):", f"{'N':>8} {'max half-width':>15}  at"]
+    for r in steps:
+        rows = [x for x in convergence_rows([r]) if x["index"] != "S2"]
+        worst = max(rows, key=lambda x: x["halfwidth"])
+        lines.append(f"{r.n:>8} {worst['halfwidth']:15.4f}  {worst['index']} {worst['parameter']}")
+    return lines
+
+
+def write_convergence(steps, path: Path, metadata: dict) -> Path:
+    """The convergence table (N, index, parameter, value, halfwidth per doubling)."""
+    from jaxvib.report.reliability import write_rows
+
+    return write_rows(convergence_rows(steps), path, metadata)
+
+
+def convergence_png(steps, target: float | None, path: Path) -> Path:
+    """CI half-width of every S1/ST (and S2) against N, log-log, with the target and the
+    N^-1/2 slope a Monte-Carlo estimator follows."""
+    import numpy as np
+
+    from jaxvib.report.figure import pyplot, save_figure
+
+    plt = pyplot()
+    rows = convergence_rows(steps)
+    fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=120)
+    styles = {"S1": "-o", "ST": "--s", "S2": ":^"}
+    for index in ("S1", "ST", "S2"):
+        for name in dict.fromkeys(r["parameter"] for r in rows if r["index"] == index):
+            pts = [
+                (r["n"], r["halfwidth"])
+                for r in rows
+                if (r["index"], r["parameter"]) == (index, name)
+            ]
+            n, h = np.array(pts).T
+            ax.plot(n, h, styles[index], ms=3, lw=1, label=f"{index} {name}")
+    ns = np.array([r.n for r in steps], dtype=float)
+    top = max(r["halfwidth"] for r in rows if r["n"] == ns[0])
+    ax.plot(ns, top * np.sqrt(ns[0] / ns), "k-", lw=0.6, alpha=0.5, label="N^-1/2")
+    if target is not None:
+        ax.axhline(target, color="#cc3311", lw=1, label=f"target {target}")
+    ax.set_xscale("log", base=2)
+    ax.set_yscale("log")
+    ax.set_xlabel("base rows N")
+    ax.set_ylabel("CI half-width")
+    ax.set_title("Sobol indices: CI half-width per doubling", fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    return save_figure(fig, path)
 
 
 def write_study_parquet(res, path: Path, study) -> Path:
