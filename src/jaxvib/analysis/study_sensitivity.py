@@ -165,9 +165,10 @@ def study_sensitivity(
         raise ValueError(
             f"{study.source}: Sobol indices and the Saltelli design assume independent inputs, "
             "and this study's [correlation] block correlates them (a variance decomposition "
-            "into per-input shares is not unique then); run the study and use `jaxvib "
-            "analyse RUN_DIR` (active subspaces and DGSM in the copula's independent normal "
-            "space) or `jaxvib reliability`, or drop the correlation"
+            "into per-input shares is not unique then); use `jaxvib shapley` (Shapley "
+            "effects, defined for dependent inputs), or run the study and use `jaxvib "
+            "analyse RUN_DIR` (given-data indices; active subspaces and DGSM in the copula's "
+            "independent normal space), or drop the correlation"
         )
     if not study.gradients:
         study = study.replace(gradients=True)

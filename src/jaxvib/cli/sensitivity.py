@@ -1,5 +1,6 @@
-"""``jaxvib sensitivity`` (Sobol + DGSM + linear shares of a study's MLRF) and ``jaxvib
-gradient`` (dMLRF/dp and elasticities of every parameter at one design)."""
+"""``jaxvib sensitivity`` (Sobol + DGSM + linear shares of a study's MLRF), ``jaxvib shapley``
+(Shapley effects, for dependent inputs) and ``jaxvib gradient`` (dMLRF/dp and elasticities of
+every parameter at one design)."""
 
 from __future__ import annotations
 
@@ -140,6 +141,102 @@ def register(app: typer.Typer) -> None:
             typer.echo(line)
         if files:
             typer.echo(f"wrote {', '.join(files.values())}")
+
+    @app.command()
+    @cli_errors
+    def shapley(
+        study_file: Path = STUDY_ARGUMENT,
+        permutations: int = typer.Option(
+            2000,
+            "--permutations",
+            "-m",
+            help="Random permutations M (each (d - 1) N_o N_i evaluations).",
+        ),
+        n_var: int = typer.Option(
+            4000, "--n-var", help="Independent draws N_v for the output variance."
+        ),
+        outer: int = typer.Option(1, "--outer", help="Outer draws N_o per conditional cost."),
+        inner: int = typer.Option(3, "--inner", help="Inner draws N_i per outer draw."),
+        confidence: float = typer.Option(0.95, "--confidence", help="CI level."),
+        drop_mixed: bool = typer.Option(
+            False,
+            "--drop-mixed",
+            help="Treat designs with status mixed as failed (default: they are used).",
+        ),
+        out: Path = typer.Option(
+            None,
+            "--out",
+            "-o",
+            help="Directory for shapley.parquet and shapley.png (default: <study "
+            "output_dir>/sensitivity).",
+        ),
+        json_: bool = JSON_OPTION,
+    ) -> None:
+        """Shapley effects of a study's MLRF, for correlated (or independent) inputs.
+
+        Song, Nelson and Staum (2016) random-permutation estimator with exact conditional
+        sampling from the study's Gaussian copula; the effects share Var(MLRF) among the
+        inputs and sum to 1. CIs by the delta method over the permutations.
+
+        Example: jaxvib shapley study.toml --permutations 2000 --n-var 4000
+        """
+        from jaxvib.analysis.shapley import study_shapley
+        from jaxvib.report.reliability import write_rows
+        from jaxvib.report.sensitivity import indices_png, shapley_json, shapley_lines
+        from jaxvib.study import load_study
+
+        study = load_study(study_file)
+        for flag, value, low in (
+            ("--permutations", permutations, 2),
+            ("--n-var", n_var, 2),
+            ("--outer", outer, 1),
+            ("--inner", inner, 2),
+        ):
+            if value < low:
+                raise UsageError(f"{flag} must be >= {low}; got {value}")
+        if not 0.0 < confidence < 1.0:
+            raise UsageError(f"--confidence must be in (0, 1); got {confidence}")
+        d = len(study.varied)
+        typer.echo(
+            f"study {study.source}: Shapley effects of the MLRF over "
+            f"{', '.join(study.varied_names)}, {n_var + permutations * (d - 1) * outer * inner} "
+            "evaluations",
+            err=True,
+        )
+        res = study_shapley(
+            study,
+            n_permutations=permutations,
+            n_var=n_var,
+            n_outer=outer,
+            n_inner=inner,
+            confidence=confidence,
+            keep_mixed=not drop_mixed,
+        )
+        out_dir = out if out is not None else Path(study.output_dir) / "sensitivity"
+        r = res.result
+        files = {
+            "table": str(
+                write_rows(
+                    res.to_frame().to_dict("records"), out_dir / "shapley.parquet", res.metadata()
+                )
+            ),
+            "png": str(
+                indices_png(
+                    r.names,
+                    r.effects,
+                    r.ci,
+                    out_dir / "shapley.png",
+                    title=f"Shapley effects of the MLRF, {round(100 * confidence)}% CI",
+                    label="Shapley effect",
+                )
+            ),
+        }
+        if json_:
+            echo_json(shapley_json(res, files))
+            return
+        for line in shapley_lines(res):
+            typer.echo(line)
+        typer.echo(f"wrote {files['table']}, {files['png']}")
 
     @app.command()
     @cli_errors
