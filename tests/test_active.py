@@ -95,11 +95,14 @@ def test_excluded_rows_are_counted():
     frame.loc[:9, "mlrf_hz"] = np.nan
     frame["mlrf_cluster"] = np.int8(1)
     frame.loc[10:14, "mlrf_cluster"] = 2
+    frame.loc[20:26, "status"] = "mixed"
     res = analyse_frame(frame, study, n_boot=10)
-    assert res.excluded == {"not ok": 10, "non-finite": 0, "cluster > 1": 5}
+    assert res.excluded == {"not usable": 10, "non-finite": 0, "mixed (kept)": 7, "cluster > 1": 5}
     assert res.n_used == 485
     kept = analyse_frame(frame, study, n_boot=10, keep_clusters=True)
     assert kept.n_used == 490
+    dropped = analyse_frame(frame, study, n_boot=10, keep_mixed=False)
+    assert dropped.n_used == 478 and dropped.excluded["not usable"] == 17
 
 
 def test_missing_gradients_are_refused_with_the_reason():
@@ -169,13 +172,21 @@ def test_cli_analyse_a_real_run(tmp_path):
     runner = CliRunner()
     r = runner.invoke(_app(), ["run", str(study), "--out", str(run), "--no-progress"])
     assert r.exit_code == 0, r.output
-    r = runner.invoke(_app(), ["analyse", str(run), "--boot", "100", "--json"])
+    args = ["analyse", str(run), "--boot", "100", "--gd-boot", "20", "--hsic-rows", "300"]
+    r = runner.invoke(_app(), [*args, "--json"])
     assert r.exit_code == 0, r.output
     data = json.loads(r.stdout)
     w1 = data["w1"]
     assert abs(w1["m_dv"]) < 0.05 and abs(w1["K_S"] - w1["K_t"]) < 0.05
     assert data["n_used"] + sum(data["excluded"].values()) >= 1024
     assert (tmp_path / "run_analysis" / "active.png").stat().st_size > 0
+    # given data from the same rows: the MLRF does not depend on m_dv, so its S1 and delta
+    # intervals reach 0 and its HSIC does not reject independence, while K_S and K_t matter
+    gd = data["given_data"]["rows_ok_and_mixed"]["parameters"]
+    assert gd["m_dv"]["S1"]["ci"][0] <= 0.0 < gd["K_t"]["S1"]["ci"][0]
+    assert gd["m_dv"]["delta"]["ci"][0] <= 0.0 < gd["K_S"]["delta"]["ci"][0]
+    assert gd["m_dv"]["hsic_pvalue"] > 0.01 and gd["K_t"]["hsic_pvalue"] < 0.05
+    assert (tmp_path / "run_analysis" / "given_data.png").stat().st_size > 0
     assert not (run / "active.parquet").exists()  # nothing written into the run directory
 
 

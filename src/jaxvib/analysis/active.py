@@ -13,7 +13,8 @@ of each eigenvalue, of each weight of the first eigenvector (each replicate's si
 the full-sample vector), and of the subspace distance ||W_k W_k^T - W_k^b W_k^b^T||_2 for each
 dimension k. The first direction is signed so that its largest weight is positive.
 
-Usable rows: status ``ok``, finite MLRF and gradients, and (where the run has the column) a
+Usable rows: status usable (:func:`jaxvib.store.status.usable`: ``ok``, and ``mixed`` unless
+``keep_mixed`` is False), finite MLRF and gradients, and (where the run has the column) a
 simple selected mode, ``mlrf_cluster <= 1``: the lowest eigenvalue of a degenerate cluster is
 not differentiable, so its gradient is one of several directional derivatives. How many rows
 each rule excluded is reported. DGSM and linear shares are computed from the same rows by
@@ -150,8 +151,23 @@ def normalise(study, x: np.ndarray, grad_x: np.ndarray):
     return np.column_stack(xs), np.column_stack(gs), tuple(labels)
 
 
-def analyse_frame(frame, study, *, directory: str = "", keep_clusters: bool = False, **kw):
+def has_gradients(frame, study) -> bool:
+    """Whether a results frame holds the gradient of every varied input."""
+    return all(f"grad_{n}" in frame.columns for n in study.varied_names)
+
+
+def analyse_frame(
+    frame,
+    study,
+    *,
+    directory: str = "",
+    keep_clusters: bool = False,
+    keep_mixed: bool = True,
+    **kw,
+):
     """:class:`RunAnalysis` of a results frame (the store's columns) of ``study``."""
+    from jaxvib.store.status import Status, usable
+
     names = study.varied_names
     missing = [
         c
@@ -170,11 +186,14 @@ def analyse_frame(frame, study, *, directory: str = "", keep_clusters: bool = Fa
     x = np.column_stack([frame[n].to_numpy(dtype=np.float64) for n in names])
     gx = np.column_stack([frame[f"grad_{n}"].to_numpy(dtype=np.float64) for n in names])
     mlrf = frame["mlrf_hz"].to_numpy(dtype=np.float64)
-    ok = frame["status"].astype(str).to_numpy() == "ok"
+    status = frame["status"].astype(str).to_numpy()
+    ok = usable(status, keep_mixed=keep_mixed)
     finite = np.isfinite(mlrf) & np.all(np.isfinite(gx), axis=1) & np.all(np.isfinite(x), axis=1)
+    mixed = int(np.count_nonzero(status == Status.MIXED.label))
     excluded = {
-        "not ok": int(np.count_nonzero(~ok)),
+        "not usable": int(np.count_nonzero(~ok)),
         "non-finite": int(np.count_nonzero(ok & ~finite)),
+        "mixed" + (" (kept)" if keep_mixed else " (dropped)"): mixed,
     }
     use = ok & finite
     if "mlrf_cluster" in frame.columns:

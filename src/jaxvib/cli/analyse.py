@@ -1,5 +1,6 @@
-"""``jaxvib analyse RUN_DIR``: active subspace, DGSM and linear shares from the gradients a
-finished run stored (no new solves)."""
+"""``jaxvib analyse RUN_DIR``: given-data indices (S1, Borgonovo's delta, HSIC) from a finished
+run's rows, and active subspace, DGSM and linear shares from its stored gradients (no new
+solves)."""
 
 from __future__ import annotations
 
@@ -15,12 +16,32 @@ def register(app: typer.Typer) -> None:
     @cli_errors
     def analyse(
         run_dir: Path = typer.Argument(..., help="A results directory written by jaxvib run."),
-        n_boot: int = typer.Option(500, "--boot", help="Bootstrap replicates (0: none)."),
+        n_boot: int = typer.Option(
+            500, "--boot", help="Bootstrap replicates of the active subspace (0: none)."
+        ),
+        gd_boot: int = typer.Option(
+            100, "--gd-boot", help="Bootstrap replicates of the given-data S1 and delta."
+        ),
+        hsic_rows: int = typer.Option(
+            1000, "--hsic-rows", help="Rows (a seeded random subset) the n x n HSIC uses."
+        ),
+        hsic_permutations: int = typer.Option(
+            100, "--hsic-permutations", help="Permutations for the HSIC p-value (0: none)."
+        ),
+        given_data: bool = typer.Option(
+            True, "--given-data/--no-given-data", help="Compute the given-data indices."
+        ),
         confidence: float = typer.Option(0.95, "--confidence", help="Interval level."),
         keep_clusters: bool = typer.Option(
             False,
             "--keep-clusters",
             help="Keep rows whose selected mode is in a cluster (mlrf_cluster > 1).",
+        ),
+        drop_mixed: bool = typer.Option(
+            False,
+            "--drop-mixed",
+            help="Leave rows with status mixed out of the active subspace and DGSM (the "
+            "given-data indices are reported both ways).",
         ),
         out: Path = typer.Option(
             None, "--out", "-o", help="Directory for the tables and PNG (default RUN_DIR_analysis)."
@@ -28,33 +49,90 @@ def register(app: typer.Typer) -> None:
         fmt: str = typer.Option("parquet", "--format", help="Table format: parquet or csv."),
         as_json: bool = JSON_OPTION,
     ) -> None:
-        """Active subspace, DGSM and linear shares of a finished run, from its stored gradients.
+        """Given-data indices, active subspace and DGSM of a finished run, with no new solves.
 
-        Active subspace (eigenvalues, first direction, bootstrap intervals, sufficient-summary
-        plot), DGSM and linear shares of a run's MLRF, from its stored gradients."""
-        from jaxvib.analysis.active import analyse_run
+        Given-data first-order indices (rank partition), Borgonovo's delta and HSIC from the
+        rows of any mc/lhs/sobol run, with the mixed rows kept and dropped; where the run
+        stored gradients, the active subspace (eigenvalues, first direction, bootstrap
+        intervals, sufficient-summary plot), DGSM and linear shares."""
+        from jaxvib.analysis.active import analyse_frame, has_gradients, run_study
+        from jaxvib.analysis.given_data import given_data_frame
         from jaxvib.report.active import active_json, active_lines, active_png, write_active
+        from jaxvib.report.given_data import (
+            given_data_json,
+            given_data_lines,
+            given_data_png,
+            write_given_data,
+        )
+        from jaxvib.store import read_results
 
         if fmt not in ("parquet", "csv"):
             raise UsageError(f"--format must be parquet or csv; got {fmt!r}")
-        if n_boot < 0:
-            raise UsageError(f"--boot must be >= 0; got {n_boot}")
+        for flag, value, low in (
+            ("--boot", n_boot, 0),
+            ("--gd-boot", gd_boot, 2),
+            ("--hsic-rows", hsic_rows, 4),
+            ("--hsic-permutations", hsic_permutations, 0),
+        ):
+            if value < low:
+                raise UsageError(f"{flag} must be >= {low}; got {value}")
         if not 0.0 < confidence < 1.0:
             raise UsageError(f"--confidence must be in (0, 1); got {confidence}")
-        res = analyse_run(
-            run_dir, keep_clusters=keep_clusters, n_boot=n_boot, confidence=confidence
-        )
+        if not run_dir.is_dir():
+            raise UsageError(f"{run_dir}: no such run directory")
+        study = run_study(run_dir)
+        frame = read_results(run_dir)
+        gradients = has_gradients(frame, study)
+        if not gradients and not given_data:
+            raise UsageError(
+                f"{run_dir}: the run stored no gradients ([outputs] gradients = false), so "
+                "only the given-data indices apply and --no-given-data leaves nothing to do"
+            )
         # outside the run directory: a run directory holds only what the store writes
         out_dir = out if out is not None else run_dir.with_name(run_dir.name + "_analysis")
+        files, lines, obj = {}, [], {}
         try:
-            table, eig = write_active(res, out_dir / f"active.{fmt}")
-            png = active_png(res, out_dir / "active.png")
+            if gradients:
+                res = analyse_frame(
+                    frame,
+                    study,
+                    directory=str(run_dir),
+                    keep_clusters=keep_clusters,
+                    keep_mixed=not drop_mixed,
+                    n_boot=n_boot,
+                    confidence=confidence,
+                )
+                table, eig = write_active(res, out_dir / f"active.{fmt}")
+                png = active_png(res, out_dir / "active.png")
+                files.update(inputs=str(table), eigenvalues=str(eig), png=str(png))
+                obj = active_json(res, files)
+                lines += active_lines(res)
+            else:
+                obj = {"directory": str(run_dir), "active": None}
+                lines.append(
+                    f"{run_dir}: no gradients stored ([outputs] gradients = false): active "
+                    "subspace and DGSM skipped"
+                )
+            if given_data:
+                gd = given_data_frame(
+                    frame,
+                    study,
+                    directory=str(run_dir),
+                    n_boot=gd_boot,
+                    confidence=confidence,
+                    hsic_rows=hsic_rows,
+                    hsic_permutations=hsic_permutations,
+                )
+                files["given_data"] = str(write_given_data(gd, out_dir / f"given_data.{fmt}"))
+                files["given_data_png"] = str(given_data_png(gd, out_dir / "given_data.png"))
+                obj["given_data"] = given_data_json(gd)
+                lines += given_data_lines(gd)
         except OSError as exc:
             raise UsageError(f"{out_dir}: {exc}") from None
-        files = {"inputs": str(table), "eigenvalues": str(eig), "png": str(png)}
+        obj["files"] = files
         if as_json:
-            echo_json(active_json(res, files))
+            echo_json(obj)
             return
-        for line in active_lines(res):
+        for line in lines:
             typer.echo(line)
-        typer.echo(f"wrote {table}, {eig}, {png}")
+        typer.echo(f"wrote {', '.join(files.values())}")

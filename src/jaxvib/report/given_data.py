@@ -1,0 +1,118 @@
+"""Given-data indices of a run (``jaxvib analyse``): the text table, JSON, the table file and
+the bar chart of S1, delta and R2-HSIC per input."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from jaxvib.report.figure import pyplot, save_figure
+from jaxvib.report.reliability import write_rows
+
+
+def _json_of(r) -> dict:
+    return {
+        "n": r.n,
+        "parameters": {
+            row["parameter"]: {
+                "S1": {"value": row["S1"], "ci": [row["S1_lo"], row["S1_hi"]]},
+                "delta": {"value": row["delta"], "ci": [row["delta_lo"], row["delta_hi"]]},
+                "hsic": row["hsic"],
+                "r2_hsic": row["r2_hsic"],
+                "hsic_pvalue": row["hsic_pvalue"],
+            }
+            for row in r.to_frame().to_dict("records")
+        },
+        "mlrf_variance_hz2": r.variance,
+    }
+
+
+def given_data_json(res) -> dict:
+    """The ``given_data`` object of ``jaxvib analyse --json``."""
+    k = res.kept
+    return {
+        "rows_ok_and_mixed": _json_of(k),
+        "rows_ok_only": _json_of(res.dropped) if res.dropped is not None else None,
+        "n_rows": res.n_rows,
+        "n_mixed": res.n_mixed,
+        "excluded": res.excluded,
+        "correlated": res.correlated,
+        "design": res.design,
+        "n_classes": k.n_classes,
+        "n_hsic_rows": k.n_hsic_rows,
+        "n_boot": k.n_boot,
+        "confidence": k.confidence,
+        "estimators": res.metadata()["estimators"],
+    }
+
+
+def _table(r, pct: int) -> list[str]:
+    lines = [
+        f"{'input':<10} {'S1':>7} {f'[{pct}% CI]':>17}  {'delta':>6} {f'[{pct}% CI]':>15}  "
+        f"{'R2-HSIC':>7} {'p':>6}"
+    ]
+    for row in r.to_frame().to_dict("records"):
+        lines.append(
+            f"{row['parameter']:<10} {row['S1']:7.4f} [{row['S1_lo']:7.4f},{row['S1_hi']:7.4f}]  "
+            f"{row['delta']:6.4f} [{row['delta_lo']:6.4f},{row['delta_hi']:6.4f}]  "
+            f"{row['r2_hsic']:7.4f} {row['hsic_pvalue']:6.3f}"
+        )
+    return lines
+
+
+def given_data_lines(res) -> list[str]:
+    """The text ``jaxvib analyse`` prints for the given-data indices."""
+    k = res.kept
+    pct = round(100 * k.confidence)
+    excl = ", ".join(f"{r} {v}" for r, v in res.excluded.items())
+    lines = [
+        f"given-data indices of the MLRF from {k.n} of {res.n_rows} rows ({res.design} design; "
+        f"excluded: {excl}); {k.n_classes} rank classes per input, {k.n_boot} bootstraps, "
+        f"HSIC on {k.n_hsic_rows} rows",
+        f"rows ok and mixed ({res.n_mixed} mixed, the default):",
+        *_table(k, pct),
+    ]
+    if res.dropped is not None:
+        lines += [f"rows ok only ({res.n_mixed} mixed rows dropped):", *_table(res.dropped, pct)]
+    else:
+        lines.append("no mixed rows: the ok-only indices are the same")
+    if res.correlated:
+        lines.append(
+            "inputs correlated (Gaussian copula): S1_i = Var E[MLRF | x_i] / Var MLRF includes "
+            "what x_i carries of its correlated partners, so the S1 may sum to more than 1"
+        )
+    return lines
+
+
+def write_given_data(res, path: Path) -> Path:
+    """The per-input table (both row sets) as Parquet or CSV."""
+    return write_rows(res.to_frame().to_dict("records"), path, res.metadata())
+
+
+def given_data_png(res, path: Path) -> Path:
+    """S1 and delta (with intervals) and R2-HSIC per input, mixed rows kept."""
+    r = res.kept
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(7.0, 3.8), dpi=120)
+    k = np.arange(len(r.names))
+    width = 0.27
+    for off, value, ci, label, color in (
+        (-width, r.s1, r.s1_ci, "S1 (partition)", "#0077bb"),
+        (0.0, r.delta, r.delta_ci, "Borgonovo delta", "#ee7733"),
+        (width, r.r2_hsic, None, "R2-HSIC", "#009988"),
+    ):
+        ax.bar(k + off, value, width, color=color, alpha=0.85, label=label)
+        if ci is not None:
+            err = np.abs(np.vstack([value - ci[:, 0], ci[:, 1] - value]))
+            ax.errorbar(k + off, value, yerr=err, fmt="none", color="k", capsize=2, lw=0.8)
+    ax.set_xticks(k, list(r.names), rotation=30)
+    ax.set_ylabel("index")
+    ax.set_title(
+        f"given-data indices of the MLRF ({r.n} rows, {round(100 * r.confidence)}% CI)",
+        fontsize=9,
+    )
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return save_figure(fig, path)
