@@ -1,6 +1,6 @@
 """``jaxvib sensitivity`` (Sobol + DGSM + linear shares of a study's MLRF), ``jaxvib shapley``
-(Shapley effects, for dependent inputs) and ``jaxvib gradient`` (dMLRF/dp and elasticities of
-every parameter at one design)."""
+(Shapley effects, for dependent inputs), ``jaxvib morris`` (screening) and ``jaxvib gradient``
+(dMLRF/dp and elasticities of every parameter at one design)."""
 
 from __future__ import annotations
 
@@ -235,6 +235,79 @@ def register(app: typer.Typer) -> None:
             echo_json(shapley_json(res, files))
             return
         for line in shapley_lines(res):
+            typer.echo(line)
+        typer.echo(f"wrote {files['table']}, {files['png']}")
+
+    @app.command()
+    @cli_errors
+    def morris(
+        study_file: Path = STUDY_ARGUMENT,
+        trajectories: int = typer.Option(
+            200, "--trajectories", "-r", help="Trajectories r (r (d + 1) evaluations)."
+        ),
+        levels: int = typer.Option(4, "--levels", help="Grid levels p (even)."),
+        bootstrap: int = typer.Option(1000, "--bootstrap", help="Bootstrap resamples of mu*."),
+        confidence: float = typer.Option(0.95, "--confidence", help="CI level."),
+        drop_mixed: bool = typer.Option(
+            False,
+            "--drop-mixed",
+            help="Treat designs with status mixed as failed (default: they are used).",
+        ),
+        out: Path = typer.Option(
+            None,
+            "--out",
+            "-o",
+            help="Directory for morris.parquet and morris.png (default: <study "
+            "output_dir>/sensitivity).",
+        ),
+        json_: bool = JSON_OPTION,
+    ) -> None:
+        """Morris screening of a study's MLRF, compared with its exact-gradient DGSM.
+
+        Elementary effects along r one-at-a-time trajectories of a p-level grid (mu, mu*,
+        sigma, a bootstrap interval of mu*), and at the same points the exact gradients'
+        E|df/du| and DGSM, with their rank agreement.
+
+        Example: jaxvib morris --trajectories 200 --levels 4
+        """
+        from jaxvib.analysis.morris import study_morris
+        from jaxvib.report.reliability import write_rows
+        from jaxvib.report.sensitivity import morris_json, morris_lines, morris_png
+        from jaxvib.study import load_study
+
+        study = load_study(study_file)
+        if trajectories < 2:
+            raise UsageError(f"--trajectories must be >= 2; got {trajectories}")
+        if levels < 2 or levels % 2:
+            raise UsageError(f"--levels must be an even number >= 2; got {levels}")
+        if bootstrap < 10:
+            raise UsageError(f"--bootstrap must be >= 10; got {bootstrap}")
+        if not 0.0 < confidence < 1.0:
+            raise UsageError(f"--confidence must be in (0, 1); got {confidence}")
+        typer.echo(
+            f"study {study.source}: Morris screening of the MLRF over "
+            f"{', '.join(study.varied_names)}, {trajectories * (len(study.varied) + 1)} "
+            "evaluations",
+            err=True,
+        )
+        res = study_morris(
+            study,
+            r=trajectories,
+            levels=levels,
+            n_boot=bootstrap,
+            confidence=confidence,
+            keep_mixed=not drop_mixed,
+        )
+        out_dir = out if out is not None else Path(study.output_dir) / "sensitivity"
+        rows = res.to_frame().to_dict("records")
+        files = {
+            "table": str(write_rows(rows, out_dir / "morris.parquet", res.metadata())),
+            "png": str(morris_png(res, out_dir / "morris.png")),
+        }
+        if json_:
+            echo_json(morris_json(res, files))
+            return
+        for line in morris_lines(res):
             typer.echo(line)
         typer.echo(f"wrote {files['table']}, {files['png']}")
 

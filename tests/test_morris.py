@@ -1,0 +1,124 @@
+"""Morris screening against closed forms, SALib's analyze on the same trajectories, and the
+exact gradients."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_sobol import G_A, SMALL_STUDY, FakeEvaluator, g_function
+
+from jaxvib.analysis.morris import (
+    gradient_agreement,
+    morris_indices,
+    morris_trajectories,
+    step,
+    study_morris,
+    unit_to_quantile,
+)
+
+
+def test_trajectories_move_each_input_once_by_delta_on_the_grid():
+    levels, d = 6, 5
+    traj = morris_trajectories(d, 40, levels=levels, seed=2)
+    assert traj.shape == (40, d + 1, d)
+    grid = np.arange(levels) / (levels - 1)
+    assert np.all(np.min(np.abs(traj[..., None] - grid), axis=-1) < 1e-12)
+    diff = np.diff(traj, axis=1)
+    moved = np.abs(diff) > 1e-12
+    assert np.all(moved.sum(axis=2) == 1) and np.all(moved.sum(axis=1) == 1)
+    np.testing.assert_allclose(np.abs(diff[moved]), step(levels), rtol=0, atol=1e-12)
+    q = unit_to_quantile(traj, levels)
+    assert q.min() == pytest.approx(1 / (2 * levels)) and q.max() == pytest.approx(1 - q.min())
+
+
+def test_linear_function_effects_are_its_slopes():
+    b = np.array([2.0, -1.0, 0.0, 0.5])
+    traj = morris_trajectories(4, 30, seed=1)
+    res = morris_indices(traj, traj @ b)
+    np.testing.assert_allclose(res.mu, b, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(res.mu_star, np.abs(b), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(res.sigma, 0.0, rtol=0, atol=1e-12)
+
+
+def test_quadratic_mean_effect_is_the_mean_derivative():
+    """f = u1^2: each EE is 2 u_lo + Delta with u_lo uniform on {0, 1/3} (p = 4), so
+    E[EE] = 2/6 + 2/3 = 1 = E[f'(U)] for U ~ U(0, 1)."""
+    traj = morris_trajectories(2, 400, seed=3)
+    res = morris_indices(traj, traj[..., 0] ** 2)
+    se = res.sigma[0] / np.sqrt(res.n_trajectories)
+    assert abs(res.mu[0] - 1.0) <= 4 * se and res.mu_star[1] == 0.0
+
+
+def test_same_indices_as_salib_on_the_same_trajectories():
+    from SALib.analyze import morris as salib_morris
+
+    d, r, boot = 6, 300, 2000
+    traj = morris_trajectories(d, r, seed=4)
+    x = traj.reshape(-1, d)
+    y = g_function(x, G_A)
+    res = morris_indices(traj, y.reshape(r, d + 1), n_boot=boot)
+    problem = {"num_vars": d, "names": [f"x{i}" for i in range(d)], "bounds": [[0, 1]] * d}
+    ref = salib_morris.analyze(problem, x, y, num_resamples=boot, num_levels=4, seed=5)
+    for key, ours in (("mu", res.mu), ("mu_star", res.mu_star), ("sigma", res.sigma)):
+        np.testing.assert_allclose(ours, ref[key], rtol=0, atol=1e-12)
+    # both estimate the bootstrap spread of mu* from 2000 replicates: 4 combined MC s.e. of
+    # a normal half-width (1.6 %) and a percentile one (3 %) = 14 %
+    half = np.diff(res.mu_star_ci, axis=1)[:, 0] / 2.0
+    np.testing.assert_allclose(half, ref["mu_star_conf"], rtol=0.14)
+
+
+def test_failed_trajectories_are_dropped():
+    traj = morris_trajectories(3, 20, seed=6)
+    y = traj.sum(axis=2)
+    y[4, 2] = np.nan
+    res = morris_indices(traj, y)
+    assert res.n_trajectories == 19 and res.n_dropped == 1 and res.effects.shape == (19, 3)
+    with pytest.raises(ValueError, match="levels must be even"):
+        morris_trajectories(3, 10, levels=5)
+    with pytest.raises(ValueError, match="r must be an integer >= 2"):
+        morris_trajectories(3, 1)
+
+
+def test_linear_gradients_agree_exactly():
+    b = np.array([3.0, -1.0, 0.2])
+    traj = morris_trajectories(3, 50, seed=7)
+    res = morris_indices(traj, traj @ b)
+    agree = gradient_agreement(res, np.tile(b, (50 * 4, 1)))
+    np.testing.assert_allclose(agree.ratio, 1.0, rtol=1e-12)
+    assert agree.spearman_mu_star_dgsm == pytest.approx(1.0) and agree.same_top
+
+
+def test_study_driver_maps_quantiles_and_compares_gradients():
+    from jaxvib.study import parse_study_text
+
+    study = parse_study_text(SMALL_STUDY, source="small.toml")
+    res = study_morris(study, r=200, n_boot=100, evaluator=FakeEvaluator())
+    m, a = res.morris, res.agreement
+    # K_t is uniform and f linear in it: EE = C1 (high - low) (p - 1) / p = its gradient in u
+    c1, width = 1e-5, 2e5
+    assert m.mu[0] == pytest.approx(c1 * width * 3 / 4, rel=1e-12)
+    assert a.gradient_mu_star[0] == pytest.approx(m.mu_star[0], rel=1e-12)
+    assert res.n_evaluations == 200 * 3 and res.n_failed == 0 and a.n_points == 600
+    frame = res.to_frame()
+    assert list(frame.columns[:2]) == ["parameter", "distribution"] and "ratio" in frame
+    failing = study_morris(
+        study, r=50, n_boot=50, evaluator=FakeEvaluator(fail=lambda k, mt: mt > 100.0)
+    )
+    assert failing.morris.n_dropped > 0 and failing.n_failed > 0
+    corr = parse_study_text(SMALL_STUDY + '[correlation]\n"K_t,m_t" = 0.5\n', source="c.toml")
+    with pytest.raises(ValueError, match="independent inputs"):
+        study_morris(corr, r=10, evaluator=FakeEvaluator())
+
+
+def test_report_lines_json_and_figure(tmp_path):
+    from jaxvib.report.sensitivity import morris_json, morris_lines, morris_png
+    from jaxvib.study import parse_study_text
+
+    study = parse_study_text(SMALL_STUDY, source="small.toml")
+    res = study_morris(study, r=40, n_boot=50, evaluator=FakeEvaluator())
+    text = "\n".join(morris_lines(res))
+    assert "Morris screening: 40 trajectories (0 dropped), 4 levels" in text
+    assert "Spearman rank correlation of mu* with sqrt(nu_u)" in text
+    obj = morris_json(res, {})
+    assert set(obj["parameters"]) == {"K_t", "m_t"} and obj["n_trajectories"] == "40"
+    assert morris_png(res, tmp_path / "m.png").read_bytes()[:4] == b"\x89PNG"
