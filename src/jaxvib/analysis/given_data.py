@@ -20,8 +20,12 @@ of the joint law, it needs no Saltelli design):
   p-value for independence. Kernel matrices are n x n, so at most ``max_rows`` rows (a seeded
   random subset, reported) enter it.
 
-Confidence intervals: percentile intervals over row bootstraps (S1, delta: each replicate's
-bias-reduced value 2 delta_hat - delta_hat*, the basic bootstrap).
+Confidence intervals: percentile intervals over row resamples of replicates whose resampling
+bias is removed (S1: each replicate corrected once for the sample's noise and once for the
+resample's; delta: the bias-reduced replicates 2 delta_hat - delta_hat*, the basic bootstrap).
+
+The delta estimate of an input that does not act is biased up by the noise of the class
+densities, the more the fewer rows a class holds: read it beside S1 and the HSIC test.
 """
 
 from __future__ import annotations
@@ -248,7 +252,11 @@ def partition_first_order(
     for i in range(d):
         s1[i] = corrected_first_order(first_order_partition(x[:, i], y, m), n, m)
         rep = np.array([first_order_partition(x[b, i], y[b], m) for b in boots])
-        ci[i] = np.percentile(corrected_first_order(rep, n, m), [tail, 100.0 - tail])
+        # a resample's class means carry the sample's noise and their own, so S*_raw sits one
+        # noise bias above S_raw, which sits one above S: corrected twice, the replicates
+        # centre on the corrected S
+        rep = corrected_first_order(corrected_first_order(rep, n, m), n, m)
+        ci[i] = np.percentile(rep, [tail, 100.0 - tail])
     return s1, ci
 
 

@@ -73,6 +73,17 @@ def given_data_lines(res) -> list[str]:
         f"rows ok and mixed ({res.n_mixed} mixed, the default):",
         *_table(k, pct),
     ]
+    quiet = [
+        name
+        for i, name in enumerate(k.names)
+        if k.s1_ci[i, 0] <= 0.0 <= k.s1_ci[i, 1] and k.hsic_pvalue[i] > 0.05
+    ]
+    if quiet:
+        lines.append(
+            f"{', '.join(quiet)}: S1 interval reaches 0 and HSIC does not reject independence, "
+            "so their delta cannot be told from the noise of the class densities (which biases "
+            "delta up, the more the fewer rows per class)"
+        )
     if res.dropped is not None:
         lines += [f"rows ok only ({res.n_mixed} mixed rows dropped):", *_table(res.dropped, pct)]
     else:
