@@ -450,14 +450,16 @@ def adaptive_sobol(
 
 def convergence_rows(steps: Sequence[SobolResult]) -> list[dict]:
     """The convergence table of a grown design: one row per (N, index, input) with the
-    estimate and its CI half-width, for every doubling (S2 rows name both inputs)."""
+    estimate and its CI half-width, for every doubling (S2 rows name both inputs). ``n`` is
+    the design's base rows, ``n_used`` those without a failed design."""
     rows = []
     for r in steps:
+        base = {"n": r.n + r.n_dropped, "n_used": r.n}
         for k, name in enumerate(r.names):
             for index, value, ci in (("S1", r.s1, r.s1_ci), ("ST", r.st, r.st_ci)):
                 rows.append(
                     {
-                        "n": r.n,
+                        **base,
                         "index": index,
                         "parameter": name,
                         "value": float(value[k]),
@@ -467,7 +469,7 @@ def convergence_rows(steps: Sequence[SobolResult]) -> list[dict]:
         for row in r.s2_rows():
             rows.append(
                 {
-                    "n": r.n,
+                    **base,
                     "index": "S2",
                     "parameter": f"{row['parameter_i']}:{row['parameter_j']}",
                     "value": row["S2"],

@@ -100,7 +100,7 @@ def study_lines(res, out_path: Path | None) -> list[str]:
     lines.append(
         f"DGSM and linear shares from {res.dgsm.n} of {s.n + s.n_dropped} A rows: "
         f"{res.n_flagged} flagged at a repeated eigenvalue (mlrf_cluster > 1), "
-        f"{res.n_not_ok} not ok; rule {meta['gradient_rule_name']}: {meta['gradient_rule']}"
+        f"{res.n_not_ok} not usable; rule {meta['gradient_rule_name']}: {meta['gradient_rule']}"
     )
     broken = [r["parameter"] for r in res.rows() if r["dgsm_bound"] < r["ST_lo"]]
     if broken:
@@ -132,11 +132,17 @@ def second_order_lines(s) -> list[str]:
 def convergence_lines(steps, target: float) -> list[str]:
     """The convergence table of a grown design: per doubling N, the largest S1/ST half-width
     and the index that has it, against the target."""
-    lines = [f"convergence (target half-width {target}):", f"{'N':>8} {'max half-width':>15}  at"]
+    lines = [
+        f"convergence (target half-width {target}):",
+        f"{'N':>8} {'used':>8} {'max half-width':>15}  at",
+    ]
     for r in steps:
         rows = [x for x in convergence_rows([r]) if x["index"] != "S2"]
         worst = max(rows, key=lambda x: x["halfwidth"])
-        lines.append(f"{r.n:>8} {worst['halfwidth']:15.4f}  {worst['index']} {worst['parameter']}")
+        lines.append(
+            f"{worst['n']:>8} {worst['n_used']:>8} {worst['halfwidth']:15.4f}  "
+            f"{worst['index']} {worst['parameter']}"
+        )
     return lines
 
 
@@ -167,7 +173,7 @@ def convergence_png(steps, target: float | None, path: Path) -> Path:
             ]
             n, h = np.array(pts).T
             ax.plot(n, h, styles[index], ms=3, lw=1, label=f"{index} {name}")
-    ns = np.array([r.n for r in steps], dtype=float)
+    ns = np.array([r.n + r.n_dropped for r in steps], dtype=float)
     top = max(r["halfwidth"] for r in rows if r["n"] == ns[0])
     ax.plot(ns, top * np.sqrt(ns[0] / ns), "k-", lw=0.6, alpha=0.5, label="N^-1/2")
     if target is not None:
