@@ -149,7 +149,7 @@ high = 300.0
 def test_run_frame_keeps_and_drops_mixed_rows(tmp_path):
     import pandas as pd
 
-    from jaxvib.analysis.given_data import given_data_frame
+    from jaxvib.analysis.given_data_run import given_data_frame
     from jaxvib.report.given_data import (
         given_data_json,
         given_data_lines,

@@ -111,7 +111,7 @@ def test_study_driver_maps_quantiles_and_compares_gradients():
 
 
 def test_report_lines_json_and_figure(tmp_path):
-    from jaxvib.report.sensitivity import morris_json, morris_lines, morris_png
+    from jaxvib.report.morris import morris_json, morris_lines, morris_png
     from jaxvib.study import parse_study_text
 
     study = parse_study_text(SMALL_STUDY, source="small.toml")

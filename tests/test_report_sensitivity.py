@@ -66,7 +66,7 @@ class MixedEvaluator(StepEvaluator):
 
 
 def test_second_order_convergence_and_mixed_rows(tmp_path):
-    from jaxvib.report.sensitivity import convergence_png, write_convergence
+    from jaxvib.report.convergence import convergence_png, write_convergence
     from jaxvib.study import parse_study_text
 
     study = parse_study_text(STUDY, source="step.toml")

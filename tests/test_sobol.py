@@ -380,7 +380,7 @@ def test_second_order_equals_salib_on_the_same_samples():
 
 
 def test_adaptive_second_order_grows_once_and_records_the_history():
-    from jaxvib.analysis.sobol import convergence_rows
+    from jaxvib.report.convergence import convergence_rows
 
     ppfs = [uniform_ppf(-PI, PI)] * 3
     seen = []

@@ -33,57 +33,6 @@ import numpy as np
 
 DEFAULT_BOOTSTRAP = 1000
 DEFAULT_CONFIDENCE = 0.95
-MEMORY_FRACTION = 0.5  # refuse a design whose estimate exceeds this share of available memory
-
-
-def memory_estimate(n: int, d: int, n_frequencies: int, second_order: bool = False) -> int:
-    """Bytes of host memory a Saltelli design of N = ``n`` base rows over ``d`` inputs holds.
-
-    An estimate, counted per base row in float64, with e = d + 2 evaluations per row (2d + 2
-    with ``second_order``): the design (the stacked points; the per-input columns the
-    evaluator gets) 3 d e values, the evaluator's outputs (k frequencies, MLRF, mode, status,
-    label, d gradients and five tracking/cluster columns: k + d + 9 each), the estimators' row
-    table 4 + 4d (plus 1 + d + d (d - 1) / 2), all doubled for the concatenations that join
-    the pieces; plus the bootstrap's fixed 4e6-cell blocks.
-    """
-    e = 2 * d + 2 if second_order else d + 2
-    table = 4 + 4 * d + ((1 + d + d * (d - 1) // 2) if second_order else 0)
-    per_row = 3 * d * e + e * (n_frequencies + d + 9) + table
-    return int(2 * 8 * per_row * int(n) + 2 * 8 * 4_000_000)
-
-
-def available_memory() -> int:
-    """Bytes of memory available to this process now (physical memory where unknown)."""
-    import os
-
-    try:
-        return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
-    except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
-        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
-
-
-def check_memory(
-    n: int,
-    d: int,
-    n_frequencies: int,
-    *,
-    available: int | None = None,
-    second_order: bool = False,
-) -> int:
-    """Refuse (ValueError) a design of N = ``n`` base rows whose estimate exceeds
-    ``MEMORY_FRACTION`` of the available memory, before anything is allocated; returns the
-    estimate in bytes."""
-    need = memory_estimate(n, d, n_frequencies, second_order)
-    have = available_memory() if available is None else int(available)
-    e = 2 * d + 2 if second_order else d + 2
-    if need > MEMORY_FRACTION * have:
-        raise ValueError(
-            f"N = {n} base rows ({n * e} MLRF evaluations over {d} inputs) need about "
-            f"{need / 2**30:.3g} GiB of memory; {have / 2**30:.3g} GiB are available and at "
-            f"most {MEMORY_FRACTION:.0%} is used: choose N <= "
-            f"{int(n * MEMORY_FRACTION * have / need)}"
-        )
-    return need
 
 
 def saltelli_unit(
@@ -446,34 +395,3 @@ def adaptive_sobol(
     data["converged"] = target_halfwidth is None or result.max_halfwidth < target_halfwidth
     data["steps"] = steps
     return result, data
-
-
-def convergence_rows(steps: Sequence[SobolResult]) -> list[dict]:
-    """The convergence table of a grown design: one row per (N, index, input) with the
-    estimate and its CI half-width, for every doubling (S2 rows name both inputs). ``n`` is
-    the design's base rows, ``n_used`` those without a failed design."""
-    rows = []
-    for r in steps:
-        base = {"n": r.n + r.n_dropped, "n_used": r.n}
-        for k, name in enumerate(r.names):
-            for index, value, ci in (("S1", r.s1, r.s1_ci), ("ST", r.st, r.st_ci)):
-                rows.append(
-                    {
-                        **base,
-                        "index": index,
-                        "parameter": name,
-                        "value": float(value[k]),
-                        "halfwidth": float(ci[k, 1] - ci[k, 0]) / 2.0,
-                    }
-                )
-        for row in r.s2_rows():
-            rows.append(
-                {
-                    **base,
-                    "index": "S2",
-                    "parameter": f"{row['parameter_i']}:{row['parameter_j']}",
-                    "value": row["S2"],
-                    "halfwidth": (row["S2_hi"] - row["S2_lo"]) / 2.0,
-                }
-            )
-    return rows

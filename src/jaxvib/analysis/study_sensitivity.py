@@ -21,8 +21,8 @@ from jaxvib.analysis.sobol import (
     DEFAULT_CONFIDENCE,
     SobolResult,
     adaptive_sobol,
-    check_memory,
 )
+from jaxvib.analysis.sobol_memory import check_memory
 from jaxvib.analysis.summary import LOW_FRAME_FRACTION, LOW_FRAME_SHARE
 
 GRADIENT_RULE_NAME = "exclude-clustered"

@@ -76,14 +76,9 @@ def register(app: typer.Typer) -> None:
         Example: jaxvib sensitivity --n 4096 --target-halfwidth 0.02 --max-n 32768
         """
         from jaxvib.analysis.study_sensitivity import study_sensitivity
+        from jaxvib.report.convergence import convergence_png, write_convergence
         from jaxvib.report.reliability import write_rows
-        from jaxvib.report.sensitivity import (
-            convergence_png,
-            study_json,
-            study_lines,
-            write_convergence,
-            write_study_parquet,
-        )
+        from jaxvib.report.sensitivity import study_json, study_lines, write_study_parquet
         from jaxvib.study import load_study
 
         study = load_study(study_file)
@@ -182,7 +177,7 @@ def register(app: typer.Typer) -> None:
         """
         from jaxvib.analysis.shapley import study_shapley
         from jaxvib.report.reliability import write_rows
-        from jaxvib.report.sensitivity import indices_png, shapley_json, shapley_lines
+        from jaxvib.report.shapley import indices_png, shapley_json, shapley_lines
         from jaxvib.study import load_study
 
         study = load_study(study_file)
@@ -271,8 +266,8 @@ def register(app: typer.Typer) -> None:
         Example: jaxvib morris --trajectories 200 --levels 4
         """
         from jaxvib.analysis.morris import study_morris
+        from jaxvib.report.morris import morris_json, morris_lines, morris_png
         from jaxvib.report.reliability import write_rows
-        from jaxvib.report.sensitivity import morris_json, morris_lines, morris_png
         from jaxvib.study import load_study
 
         study = load_study(study_file)

@@ -1,0 +1,76 @@
+"""Shapley-effect report of a study (``jaxvib shapley``): text, JSON, and the bar chart of one
+index per input with its interval."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def shapley_json(res, files: dict) -> dict:
+    """The JSON object ``jaxvib shapley --json`` prints."""
+    r = res.result
+    return {
+        "parameters": {
+            row["parameter"]: {
+                "distribution": row["distribution"],
+                "shapley": {"value": row["shapley"], "ci": [row["lo"], row["hi"]]},
+                "se": row["se"],
+                "shapley_hz2": row["shapley_unnormalised"],
+            }
+            for row in res.to_frame().to_dict("records")
+        },
+        **{k: v for k, v in res.metadata().items() if k not in ("variance_hz2", "confidence")},
+        "confidence": r.confidence,
+        "mlrf_variance_hz2": r.variance,
+        "mlrf_variance_se_hz2": r.variance_se,
+        "max_halfwidth": r.max_halfwidth,
+        "files": files,
+    }
+
+
+def shapley_lines(res) -> list[str]:
+    """The text table ``jaxvib shapley`` prints."""
+    r = res.result
+    pct = round(100 * r.confidence)
+    dep = "Gaussian copula (correlated)" if res.correlated else "independent"
+    lines = [
+        f"MLRF = rule {res.rule_name} ({res.rule_text}); inputs {dep}",
+        f"Shapley effects from {r.n_permutations} random permutations (N_o {r.n_outer}, "
+        f"N_i {r.n_inner}) and {r.n_var} variance draws: {r.n_evaluations} evaluations, "
+        f"seed {res.seed}; MLRF variance {r.variance:.4g} Hz^2 (s.e. {r.variance_se:.2g})",
+        f"{'parameter':<10} {'Shapley':>8} {f'[{pct}% CI]':>19}",
+    ]
+    for row in res.to_frame().to_dict("records"):
+        lines.append(
+            f"{row['parameter']:<10} {row['shapley']:8.4f} [{row['lo']:8.4f},{row['hi']:8.4f}]"
+        )
+    mixed = "kept" if res.keep_mixed else "dropped (--drop-mixed)"
+    lines.append(
+        f"sum = {float(r.effects.sum()):.4f} (1 by construction); {res.n_failed} evaluations "
+        f"not usable ({r.n_permutations_dropped} permutations and {r.n_var_dropped} variance "
+        f"draws dropped); {res.n_mixed} evaluations with status mixed: {mixed}"
+    )
+    return lines
+
+
+def indices_png(names, values, ci, path: Path, *, title: str, label: str) -> Path:
+    """Bar chart of one index per input with its interval (Shapley effects, given-data
+    indices)."""
+    import numpy as np
+
+    from jaxvib.report.figure import pyplot, save_figure
+
+    plt = pyplot()
+    values = np.asarray(values, dtype=float)
+    ci = np.asarray(ci, dtype=float)
+    fig, ax = plt.subplots(figsize=(6.0, 3.6), dpi=120)
+    k = np.arange(len(names))
+    err = np.abs(np.vstack([values - ci[:, 0], ci[:, 1] - values]))
+    ax.bar(k, values, color="#0077bb", alpha=0.8)
+    ax.errorbar(k, values, yerr=err, fmt="none", color="k", capsize=3, lw=1)
+    ax.set_xticks(k, list(names), rotation=30)
+    ax.set_ylabel(label)
+    ax.set_title(title, fontsize=9)
+    ax.grid(True, axis="y", alpha=0.3)
+    fig.tight_layout()
+    return save_figure(fig, path)
