@@ -24,6 +24,7 @@ from jaxvib.analysis.sobol import (
 )
 from jaxvib.analysis.sobol_memory import check_memory
 from jaxvib.analysis.summary import LOW_FRAME_FRACTION, LOW_FRAME_SHARE
+from jaxvib.jaxsetup import configure
 
 GRADIENT_RULE_NAME = "exclude-clustered"
 GRADIENT_RULE = (
@@ -155,6 +156,7 @@ def study_sensitivity(
     BA_i matrices and S2 (N (2d + 2) evaluations). ``keep_mixed=False`` treats ``mixed``
     evaluations as failed (their base rows dropped), for the comparison with them kept.
     """
+    configure()  # float64 before any array: see jaxvib.jaxsetup
     from jaxvib.analysis.dgsm import dgsm, poincare_constant
     from jaxvib.evaluate import BatchEvaluator
     from jaxvib.mlrf import parse_rule

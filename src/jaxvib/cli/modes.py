@@ -18,8 +18,8 @@ from jaxvib.cli.common import (
 )
 
 FORMULATION_HELP = (
-    "One of the model's formulations, or 'both' (every formulation the model has; the "
-    "default). `jaxvib modes --help` of each model: see README."
+    "One of the model's formulations, or 'both' (every formulation the model has). "
+    "`jaxvib modes --help` of each model: see README."
 )
 RULE_HELP = (
     "MLRF selection rule: a preset name of the model, or lowest | mode:N | "
@@ -60,6 +60,9 @@ def _as_json(model, report, top: int) -> dict:
         "mlrf_cluster": report.cluster_size,
         "mlrf_mac": report.mac,
         "mlrf_mac_margin": report.mac_margin,
+        "mlrf_dominance": report.dominance,
+        "mlrf_runner_up_hz": report.runner_up_hz,
+        "mlrf_runner_up_share": report.runner_up_share,
         "modes": _mode_rows(model, report, top),
     }
 
@@ -85,6 +88,12 @@ def _print_table(model, report, top: int) -> None:
         notes.append(f"{'+'.join(model.frame_bodies)} energy share {report.frame_share:.3f}")
     if np.isfinite(report.mac):
         notes.append(f"MAC {report.mac:.3f} (margin {report.mac_margin:.3f})")
+    if np.isfinite(report.dominance):
+        runner = int(np.argmin(np.abs(report.frequencies_hz - report.runner_up_hz))) + 1
+        notes.append(
+            f"{report.dominance:.3f} of the compliance (runner-up mode {runner}, "
+            f"{report.runner_up_hz:.4f} Hz, {report.runner_up_share:.3f})"
+        )
     if report.cluster_size > 1:
         notes.append(
             f"repeated eigenvalue: {report.cluster_size} modes within the cluster tolerance"
@@ -99,7 +108,9 @@ def register(app: typer.Typer) -> None:
     @app.command()
     @cli_errors
     def modes(
-        formulation: str = typer.Option("both", "--formulation", "-f", help=FORMULATION_HELP),
+        formulation: str = typer.Option(
+            None, "--formulation", "-f", help=FORMULATION_HELP + " Default: the model's."
+        ),
         rule: str = typer.Option(None, "--rule", "-r", help=RULE_HELP),
         params: Path = PARAMS_OPTION,
         set_: list[str] = SET_OPTION,
@@ -118,6 +129,8 @@ def register(app: typer.Typer) -> None:
 
         mdl = get_model(model)
         values = load_parameters(model, params, set_).values
+        # one formulation unless asked: each one is a compile of its own
+        formulation = formulation or mdl.formulation
         names = mdl.formulations if formulation == "both" else (formulation,)
         for name in names:
             mdl.check_formulation(name)
