@@ -29,6 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
+from jaxvib.jaxsetup import configure
+
 DEFAULT_LEVELS = 4
 DEFAULT_BOOT = 1000
 DEFAULT_CONFIDENCE = 0.95
@@ -292,6 +294,7 @@ def study_morris(
     points whose selected eigenvalue is simple (``mlrf_cluster <= 1``: no gradient exists at
     a repeated one).
     """
+    configure()  # float64 before any array: see jaxvib.jaxsetup
     from jaxvib.analysis.reliability_transform import frozen_distribution
     from jaxvib.mlrf import parse_rule
     from jaxvib.models import get_model

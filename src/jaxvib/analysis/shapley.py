@@ -38,6 +38,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
+from jaxvib.jaxsetup import configure
+
 DEFAULT_CONFIDENCE = 0.95
 
 
@@ -330,6 +332,7 @@ def study_shapley(
     `jaxvib.BatchEvaluator` of the study without gradients, built if None); an evaluation that
     is not usable counts as failed, which drops its permutation (or its variance draw).
     """
+    configure()  # float64 before any array: see jaxvib.jaxsetup
     from jaxvib.analysis.reliability_transform import NatafTransform, correlation_of
     from jaxvib.mlrf import parse_rule
     from jaxvib.models import get_model
