@@ -211,3 +211,21 @@ def test_correlated_inputs_use_the_independent_nataf_coordinates():
     res = analyse_frame(frame, study, n_boot=20)
     assert res.active.scaling == ("nataf u",) * 3
     np.testing.assert_allclose(res.active.w1, b / np.linalg.norm(b), atol=1e-8)
+
+
+def test_mixed_rows_are_compared_kept_and_dropped():
+    from jaxvib.report.active import mixed_comparison, mixed_comparison_lines
+
+    study = parse_study_text(STUDY, source="test")
+    frame, _ = _ridge_frame(study, 400, np.array([1.0, 0.5, 0.0]))
+    frame.loc[:99, "status"] = "mixed"
+    kept = analyse_frame(frame, study, n_boot=10)
+    dropped = analyse_frame(frame, study, n_boot=10, keep_mixed=False)
+    assert kept.n_mixed == 100 and kept.n_used == 400 and dropped.n_used == 300
+    c = mixed_comparison(kept, dropped)
+    assert c["n_used"] == {"kept": 400, "dropped": 300}
+    w1 = c["inputs"]["K_t"]["w1"]
+    assert w1["kept"] == pytest.approx(float(kept.active.w1[0]))
+    assert w1["dropped"] == pytest.approx(float(dropped.active.w1[0]))
+    text = "\n".join(mixed_comparison_lines(kept, dropped))
+    assert "with the mixed rows dropped (300 rows used, 400 with them)" in text

@@ -71,6 +71,7 @@ class RunAnalysis:
     model: str
     formulation: str
     rule: str
+    n_mixed: int = 0  # usable rows with status mixed (used unless keep_mixed was False)
 
 
 def active_subspace(
@@ -220,6 +221,7 @@ def analyse_frame(
         names=names,
     )
     return RunAnalysis(
+        n_mixed=int(np.count_nonzero((status == Status.MIXED.label) & finite)),
         directory=directory,
         active=active,
         dgsm=dg,

@@ -57,7 +57,14 @@ def register(app: typer.Typer) -> None:
         intervals, sufficient-summary plot), DGSM and linear shares."""
         from jaxvib.analysis.active import analyse_frame, has_gradients, run_study
         from jaxvib.analysis.given_data_run import given_data_frame
-        from jaxvib.report.active import active_json, active_lines, active_png, write_active
+        from jaxvib.report.active import (
+            active_json,
+            active_lines,
+            active_png,
+            mixed_comparison,
+            mixed_comparison_lines,
+            write_active,
+        )
         from jaxvib.report.given_data import (
             given_data_json,
             given_data_lines,
@@ -107,6 +114,19 @@ def register(app: typer.Typer) -> None:
                 files.update(inputs=str(table), eigenvalues=str(eig), png=str(png))
                 obj = active_json(res, files)
                 lines += active_lines(res)
+                if not drop_mixed and res.n_mixed:
+                    # the default keeps mixed rows; the same statistics without them beside it
+                    alt = analyse_frame(
+                        frame,
+                        study,
+                        directory=str(run_dir),
+                        keep_clusters=keep_clusters,
+                        keep_mixed=False,
+                        n_boot=n_boot,
+                        confidence=confidence,
+                    )
+                    obj["mixed_dropped"] = mixed_comparison(res, alt)
+                    lines += mixed_comparison_lines(res, alt)
             else:
                 obj = {"directory": str(run_dir), "active": None}
                 lines.append(

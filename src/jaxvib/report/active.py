@@ -161,3 +161,45 @@ def active_png(res, path: Path, *, max_points: int = 20000) -> Path:
     bx.grid(True, which="both", alpha=0.3)
     fig.tight_layout()
     return save_figure(fig, path)
+
+
+def mixed_comparison(kept, dropped) -> dict:
+    """The active subspace's and DGSM's numbers with the mixed rows dropped, beside the
+    default's (kept), per input: for the JSON and :func:`mixed_comparison_lines`."""
+    return {
+        "n_used": {"kept": kept.n_used, "dropped": dropped.n_used},
+        "eigenvalue_share_1": {
+            "kept": float(kept.active.eigenvalues[0] / kept.active.eigenvalues.sum()),
+            "dropped": float(dropped.active.eigenvalues[0] / dropped.active.eigenvalues.sum()),
+        },
+        "inputs": {
+            name: {
+                key: {"kept": float(k_vals[j]), "dropped": float(d_vals[j])}
+                for key, k_vals, d_vals in (
+                    ("w1", kept.active.w1, dropped.active.w1),
+                    ("dgsm_bound", kept.dgsm.bound, dropped.dgsm.bound),
+                    ("linear_share", kept.dgsm.linear_share, dropped.dgsm.linear_share),
+                )
+            }
+            for j, name in enumerate(kept.active.names)
+        },
+    }
+
+
+def mixed_comparison_lines(kept, dropped) -> list[str]:
+    """w1, DGSM bound and linear share of each input with the mixed rows kept and dropped."""
+    c = mixed_comparison(kept, dropped)
+    share = c["eigenvalue_share_1"]
+    lines = [
+        f"with the mixed rows dropped ({dropped.n_used} rows used, {kept.n_used} with them): "
+        f"first eigenvalue's share {share['dropped']:.4f} (kept {share['kept']:.4f})",
+        f"{'input':<10} {'w1 kept':>8} {'dropped':>8}  {'bound kept':>10} {'dropped':>8}  "
+        f"{'linear kept':>11} {'dropped':>8}",
+    ]
+    for name, v in c["inputs"].items():
+        lines.append(
+            f"{name:<10} {v['w1']['kept']:8.4f} {v['w1']['dropped']:8.4f}  "
+            f"{_f(v['dgsm_bound']['kept']):>10} {_f(v['dgsm_bound']['dropped']):>8}  "
+            f"{v['linear_share']['kept']:11.4f} {v['linear_share']['dropped']:8.4f}"
+        )
+    return lines
