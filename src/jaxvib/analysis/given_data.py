@@ -191,6 +191,7 @@ class GivenDataResult:
     n_boot: int
     confidence: float
     variance: float
+    hsic_permutations: int = 0  # the p-value's resolution is 1 / (hsic_permutations + 1)
 
     def to_frame(self):
         """One row per input: S1, delta (with intervals), HSIC, R2-HSIC and its p-value."""
@@ -329,4 +330,5 @@ def given_data_indices(
         n_boot=int(n_boot),
         confidence=float(confidence),
         variance=float(np.var(y)),
+        hsic_permutations=int(hsic_permutations),
     )

@@ -50,13 +50,17 @@ def given_data_json(res) -> dict:
 def _table(r, pct: int) -> list[str]:
     lines = [
         f"{'input':<10} {'S1':>7} {f'[{pct}% CI]':>17}  {'delta':>6} {f'[{pct}% CI]':>15}  "
-        f"{'R2-HSIC':>7} {'p':>6}"
+        f"{'R2-HSIC':>7} {'p':>7}"
     ]
+    floor = 1.0 / (r.hsic_permutations + 1)
     for row in r.to_frame().to_dict("records"):
+        p = row["hsic_pvalue"]
+        # no permutation reached the data's HSIC: the p-value is at most the resolution
+        shown = f"<={p:.3f}" if p <= floor else f"{p:.3f}"
         lines.append(
             f"{row['parameter']:<10} {row['S1']:7.4f} [{row['S1_lo']:7.4f},{row['S1_hi']:7.4f}]  "
             f"{row['delta']:6.4f} [{row['delta_lo']:6.4f},{row['delta_hi']:6.4f}]  "
-            f"{row['r2_hsic']:7.4f} {row['hsic_pvalue']:6.3f}"
+            f"{row['r2_hsic']:7.4f} {shown:>7}"
         )
     return lines
 
