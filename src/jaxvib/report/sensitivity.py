@@ -1,5 +1,6 @@
-"""Sensitivity reports: the Sobol/DGSM table of a study, the local (one-design) table, their
-JSON forms and the sensitivity Parquet file."""
+"""Sensitivity reports: the Sobol/DGSM table of a study (with S2 and the convergence history of
+a grown design), the local (one-design) table, their JSON forms, the sensitivity Parquet files
+and the convergence figure."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import math
 from pathlib import Path
 
 from jaxvib.analysis.local import NEGLIGIBLE_ELASTICITY
+from jaxvib.report.convergence import convergence_lines, convergence_rows
 
 
 def study_json(res, out_path: Path | None) -> dict:
@@ -47,6 +49,16 @@ def study_json(res, out_path: Path | None) -> dict:
         "target_halfwidth": res.target_halfwidth,
         "mlrf_labels_at_A": res.labels,
         "estimators": meta["estimators"],
+        "keep_mixed": res.keep_mixed,
+        "n_mixed": res.n_mixed,
+        "second_order": [
+            {
+                "parameters": [r["parameter_i"], r["parameter_j"]],
+                "S2": {"value": r["S2"], "ci": [r["S2_lo"], r["S2_hi"]]},
+            }
+            for r in res.sobol.s2_rows()
+        ],
+        "convergence": convergence_rows(res.steps),
         "parquet": str(out_path) if out_path is not None else None,
     }
 
@@ -80,10 +92,15 @@ def study_lines(res, out_path: Path | None) -> list[str]:
     )
     if s.n_dropped:
         lines.append(f"{s.n_dropped} base rows dropped (a failed design among their evaluations)")
+    mixed = "kept" if res.keep_mixed else "dropped (--drop-mixed)"
+    lines.append(f"{res.n_mixed} evaluations with status mixed: {mixed}")
+    lines += second_order_lines(s)
+    if res.target_halfwidth is not None:
+        lines += convergence_lines(res.steps, res.target_halfwidth)
     lines.append(
         f"DGSM and linear shares from {res.dgsm.n} of {s.n + s.n_dropped} A rows: "
         f"{res.n_flagged} flagged at a repeated eigenvalue (mlrf_cluster > 1), "
-        f"{res.n_not_ok} not ok; rule {meta['gradient_rule_name']}: {meta['gradient_rule']}"
+        f"{res.n_not_ok} not usable; rule {meta['gradient_rule_name']}: {meta['gradient_rule']}"
     )
     broken = [r["parameter"] for r in res.rows() if r["dgsm_bound"] < r["ST_lo"]]
     if broken:
@@ -96,6 +113,19 @@ def study_lines(res, out_path: Path | None) -> list[str]:
     lines.append(f"selected MLRF mode at A: {top}")
     if out_path is not None:
         lines.append(f"wrote {out_path}")
+    return lines
+
+
+def second_order_lines(s) -> list[str]:
+    """S2 of every pair with its interval ([] without second order)."""
+    rows = s.s2_rows()
+    if not rows:
+        return []
+    pct = round(100 * s.confidence)
+    lines = [f"second order (Saltelli 2002): {'pair':<21} {'S2':>7} {f'[{pct}% CI]':>17}"]
+    for r in rows:
+        pair = f"{r['parameter_i']} x {r['parameter_j']}"
+        lines.append(f"{'':<30}{pair:<21} {r['S2']:7.4f} [{r['S2_lo']:7.4f},{r['S2_hi']:7.4f}]")
     return lines
 
 
