@@ -98,6 +98,12 @@ class StudySensitivity:
             for i, name in enumerate(s.names)
         ]
 
+    def to_frame(self):
+        """:meth:`rows` as a pandas DataFrame indexed by parameter."""
+        import pandas as pd
+
+        return pd.DataFrame(self.rows()).set_index("parameter")
+
     def metadata(self) -> dict[str, str]:
         """Provenance as string key-values (for Parquet metadata and JSON)."""
         s = self.sobol

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import typer
 
-from jaxvib.cli.common import JSON_OPTION, UsageError, cli_errors, echo_json
+from jaxvib.cli.common import JSON_OPTION, UsageError, check_output_path, cli_errors, echo_json
 
 
 def register(app: typer.Typer) -> None:
@@ -97,6 +97,7 @@ def register(app: typer.Typer) -> None:
             )
         # outside the run directory: a run directory holds only what the store writes
         out_dir = out if out is not None else run_dir.with_name(run_dir.name + "_analysis")
+        check_output_path(out_dir, "--out", directory=True)
         files, lines, obj = {}, [], {}
         try:
             if gradients:

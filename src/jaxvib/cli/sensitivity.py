@@ -15,6 +15,7 @@ from jaxvib.cli.common import (
     SET_OPTION,
     STUDY_ARGUMENT,
     UsageError,
+    check_output_path,
     cli_errors,
     echo_json,
     load_parameters,
@@ -79,6 +80,7 @@ def register(app: typer.Typer) -> None:
         from jaxvib.report.convergence import convergence_png, write_convergence
         from jaxvib.report.reliability import write_rows
         from jaxvib.report.sensitivity import study_json, study_lines, write_study_parquet
+        from jaxvib.report.sobol_chart import sobol_png
         from jaxvib.study import load_study
 
         study = load_study(study_file)
@@ -93,6 +95,7 @@ def register(app: typer.Typer) -> None:
         if max_n < n:
             raise UsageError(f"--max-n ({max_n}) must be >= --n ({n})")
         out_dir = out if out is not None else Path(study.output_dir) / "sensitivity"
+        check_output_path(out_dir, "--out", directory=True)
         per_row = (2 if second_order else 1) * len(study.varied) + 2
         typer.echo(
             f"study {study.source}: Sobol/DGSM of the MLRF over {', '.join(study.varied_names)}"
@@ -117,7 +120,7 @@ def register(app: typer.Typer) -> None:
         if res.low_frame_warning:
             typer.echo(res.low_frame_warning, err=True)
         path = write_study_parquet(res, out_dir / "sobol.parquet", study)
-        files = {}
+        files = {"png": str(sobol_png(res.sobol, out_dir / "sobol.png"))}
         if second_order:
             files["second_order"] = str(
                 write_rows(res.sobol.s2_rows(), out_dir / "sobol_s2.parquet", res.metadata())
@@ -351,6 +354,8 @@ def register(app: typer.Typer) -> None:
         mlrf_rule = resolve_rule(mdl, rule or mdl.default_preset)
         if top < 0:
             raise UsageError(f"--top must be >= 0; got {top}")
+        if tornado is not None:
+            check_output_path(tornado, "--tornado", suffixes=(".png",))
         pset = load_parameters(model, params, set_)
         res = local_sensitivity(mdl, pset, formulation=formulation, rule=mlrf_rule, fd=fd)
         if tornado is not None:
