@@ -324,13 +324,13 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
     plain = make_evaluator(model, gradients=False, **common)
     graded = make_evaluator(model, gradients=True, **common)
     # (the shares are not a prefix of their own: a checksum of all 23 x 23 DOF shares costs
-    # more than the evaluator, which reads one column of them; see benchmarks/levers.py)
+    # more than the evaluator, which reads one column of them)
     prefixes = [  # fmt: skip
         ("assembly (M, K Hessians)", assembled),
         ("reduction (Cholesky, L^-1 K L^-T)", reduced),
         ("solve (eigh + back-transform)", solved),
         (
-            "energy shares, selection/tracking, status, top-2 DOFs, diagnostics",
+            "selection, status, selected mode's shares, top-2 DOFs, diagnostics",
             lambda xi: plain(xi, p),
         ),
         ("gradient (from the energies at the fixed modes)", lambda xi: graded(xi, p)),
@@ -365,7 +365,7 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
         times = race(fns, repeat)
     times[-1] += times[-2]
     names = [name for name, _ in prefixes] + [
-        "host: outputs, MAC assignment + continuation of ambiguous rows, labels",
+        "host: outputs, labels (and a mac rule's tracking of its ambiguous rows)",
         "rows (Arrow) + Parquet write",
     ]
     cpus = list(CPU_TIMES)
