@@ -309,8 +309,13 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
     def assembled(xi):
         return mass_stiffness(model, apply_inputs(targets, xi, p), formulation=form)
 
+    diagonal = form in model.diagonal_mass
+
     def reduced(xi):
         m, k = assembled(xi)
+        if diagonal:  # as jaxvib.modal.generalized_eigh: scaling by sqrt(M_ii)
+            scale = 1.0 / jnp.sqrt(jnp.diagonal(m))
+            return scale, k * scale[:, None] * scale[None, :]
         chol = jnp.linalg.cholesky(m)  # as jaxvib.modal.generalized_eigh: L^-1 once
         linv = solve_triangular(chol, jnp.eye(m.shape[-1], dtype=m.dtype), lower=True)
         a = linv @ k @ linv.T
@@ -318,7 +323,7 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
 
     def solved(xi):
         m, k = assembled(xi)
-        return generalized_eigh(m, k)
+        return generalized_eigh(m, k, diagonal)
 
     common = dict(formulation=form, rule=rule, n_frequencies=study.n_frequencies, inputs=targets)
     plain = make_evaluator(model, gradients=False, **common)
@@ -327,7 +332,7 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
     # more than the evaluator, which reads one column of them)
     prefixes = [  # fmt: skip
         ("assembly (M, K Hessians)", assembled),
-        ("reduction (Cholesky, L^-1 K L^-T)", reduced),
+        ("reduction (Cholesky L^-1 K L^-T, or sqrt(M_ii) scaling)", reduced),
         ("solve (eigh + back-transform)", solved),
         (
             "selection, status, selected mode's shares, top-2 DOFs, diagnostics",
