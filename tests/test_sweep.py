@@ -13,6 +13,7 @@ from typer.testing import CliRunner
 
 from jaxvib.analysis.sweep import (
     SweepError,
+    check_values,
     compile_sweep,
     input_targets,
     resolve_rule,
@@ -189,6 +190,11 @@ def test_sweep_values_are_checked_like_set(model, nominal):
     assert "K_t" in result.output and "-1" in result.output and "> 0" in result.output
     with pytest.raises(ParameterError, match="K_SM"):  # K_S sets K_SM and K_SB
         run_sweep(model, nominal, "K_S", [1e5, 0.0], formulation=model.formulation, rule="lowest")
+    # a depot moved so far back that a shifted mount distance crosses zero is a signed
+    # position, accepted as a study accepts it (the default study reaches zeta_rp = 0.1)
+    check_values(
+        model, nominal, "zeta_rp", np.array([0.1]), input_targets("zeta_rp", nominal, model)
+    )
 
 
 @pytest.mark.slow

@@ -251,7 +251,7 @@ def sweep_memory_estimate(n_points: int, n_dof: int) -> int:
 def check_sweep_size(n_points: int, n_dof: int, *, available: int | None = None) -> None:
     """Refuse (SweepError) a sweep whose :func:`sweep_memory_estimate` exceeds
     ``MEMORY_FRACTION`` of the available memory, before any array is allocated."""
-    from jaxvib.analysis.sobol import MEMORY_FRACTION, available_memory
+    from jaxvib.analysis.sobol_memory import MEMORY_FRACTION, available_memory
 
     need = sweep_memory_estimate(n_points, n_dof)
     have = available_memory() if available is None else int(available)
