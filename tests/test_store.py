@@ -136,11 +136,11 @@ def test_check_part_names_what_is_wrong(study, filled):
     assert not store.part_is_whole(path, study, 1, 100, 200)
 
 
-def test_part_of_another_study_raises(study, filled):
+def test_part_of_another_study_is_a_problem(study, filled):
     other = study.replace(seed=study.seed + 1)
     cols = store.result_columns(other)
-    with pytest.raises(store.StoreError, match="belongs to study"):
-        store.check_part(filled / "part-000000.parquet", other, 0, 0, 100, cols)
+    problem = store.check_part(filled / "part-000000.parquet", other, 0, 0, 100, cols)
+    assert problem == f"study_hash {study.content_hash()[:12]} is not this study's"
 
 
 def test_open_run_refuses_another_study_and_foreign_files(study, filled, tmp_path):

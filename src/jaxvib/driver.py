@@ -80,13 +80,14 @@ def run_study(
                 if not owned
                 else choose(executor, n_todo=todo, processes=processes, evaluator=evaluator)
             )
-        done, failed, rows = dict(prepared.done), 0, 0
+        done, digests, failed, rows = dict(prepared.done), dict(prepared.digests), 0, 0
         try:
             for record in runner.run(study, out_dir, prepared.missing):
                 done[record["chunk"]] = record["rows"]
+                digests[record["chunk"]] = record["sha256"]
                 failed += record["failed"]
                 rows += record["rows"]
-                prepared.record(study, done)
+                prepared.record(study, done, digests)
                 if progress is not None:
                     progress(record, rows, todo)
         finally:
@@ -94,7 +95,7 @@ def run_study(
             if owned:
                 runner.close()
                 alive = set()
-        manifest = store.finalize(study, prepared, alive)
+        manifest = store.finalize(study, prepared, alive, digests)
     finally:
         prepared.close()
     seconds = time.perf_counter() - t0

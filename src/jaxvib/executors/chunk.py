@@ -60,7 +60,8 @@ def finish_chunk(study, started, evaluator):
 
 
 def run_chunk(study, chunk: int, start: int, stop: int, out_dir: Path, evaluator) -> dict:
-    """Compute and write one chunk's part (keeps a valid existing part: idempotent)."""
+    """Compute and write one chunk's part (keeps a valid existing part: idempotent); the
+    record carries the part's content digest (``sha256``) for the manifest."""
     out_dir = Path(out_dir)
     t0 = time.perf_counter()
     record = {"chunk": chunk, "start": start, "stop": stop, "rows": stop - start}
@@ -68,9 +69,12 @@ def run_chunk(study, chunk: int, start: int, stop: int, out_dir: Path, evaluator
     if path.exists() and store.part_is_whole(path, study, chunk, start, stop):
         cols = store.result_columns(study)
         if store.check_part(path, study, chunk, start, stop, cols) is None:
-            failed = store.count_failed(path)
-            return {**record, "failed": failed, "skipped": True, "seconds": 0.0, "pid": os.getpid()}
+            failed, digest = store.count_failed(path), store.part_digest(path)
+            record.update(failed=failed, skipped=True, seconds=0.0, sha256=digest)
+            return {**record, "pid": os.getpid()}
     table, failed = compute_chunk(study, start, stop, evaluator)
-    store.write_part(out_dir, chunk, table, store.part_metadata(study, chunk, start, stop))
+    meta = store.part_metadata(study, chunk, start, stop)
+    digest = store.write_part(out_dir, chunk, table, meta)
     seconds = time.perf_counter() - t0
-    return {**record, "failed": failed, "skipped": False, "seconds": seconds, "pid": os.getpid()}
+    record.update(failed=failed, skipped=False, seconds=seconds, sha256=digest)
+    return {**record, "pid": os.getpid()}

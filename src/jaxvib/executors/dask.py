@@ -78,7 +78,12 @@ def worker_evaluator(study):
 
 @contextmanager
 def _chunk_lock(out_dir: Path, chunk: int):
-    fd = os.open(out_dir / CHUNK_LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+    path = Path(out_dir) / CHUNK_LOCK
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o644)
+    except OSError as exc:
+        kind = "a symbolic link" if path.is_symlink() else "not usable"
+        raise store.StoreError(f"{path}: is {kind} ({exc.strerror}); remove it") from None
     try:
         fcntl.lockf(fd, fcntl.LOCK_EX, 1, chunk, os.SEEK_SET)
         yield

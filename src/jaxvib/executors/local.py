@@ -36,7 +36,7 @@ class _Writer(threading.Thread):
                 meta = store.part_metadata(
                     self.study, record["chunk"], record["start"], record["stop"]
                 )
-                store.write_part(self.out_dir, record["chunk"], table, meta)
+                record["sha256"] = store.write_part(self.out_dir, record["chunk"], table, meta)
                 self.written.put(record)
             except BaseException as exc:  # noqa: BLE001 - re-raised in the main thread
                 self.error = exc

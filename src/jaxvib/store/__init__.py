@@ -22,7 +22,9 @@ from jaxvib.store.manifest import read_manifest, read_study_text, write_manifest
 from jaxvib.store.parts import (
     check_part,
     code_fingerprint,
+    content_digest,
     count_failed,
+    part_digest,
     part_is_whole,
     part_metadata,
     read_part_metadata,
@@ -36,9 +38,10 @@ from jaxvib.store.schema import result_columns, result_schema, rows_table
 
 __all__ = [
     "MANIFEST_NAME", "PART_RE", "RUN_DIR", "DamagedError", "LockedError", "Prepared", "Results",
-    "ResultsWarning", "RunLock", "StoreError", "check_part", "code_fingerprint", "count_failed",
-    "finalize", "load_results", "open_run", "part_files", "part_is_whole", "part_metadata",
-    "part_name", "plan_chunks", "read_manifest", "read_part_metadata", "read_results",
-    "read_study_text", "remove_temporaries", "result_columns", "result_schema", "rows_table",
-    "set_aside", "write_manifest", "write_part", "write_table", "write_text",
+    "ResultsWarning", "RunLock", "StoreError", "check_part", "code_fingerprint",
+    "content_digest", "count_failed", "finalize", "load_results", "open_run", "part_digest",
+    "part_files", "part_is_whole", "part_metadata", "part_name", "plan_chunks", "read_manifest",
+    "read_part_metadata", "read_results", "read_study_text", "remove_temporaries",
+    "result_columns", "result_schema", "rows_table", "set_aside", "write_manifest",
+    "write_part", "write_table", "write_text",
 ]  # fmt: skip

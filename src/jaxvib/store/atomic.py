@@ -111,24 +111,21 @@ def _text(value: bytes | str) -> str:
     return value.decode() if isinstance(value, bytes) else value
 
 
-def write_table(path: Path, table, metadata: dict[str, str] | None = None) -> Path:
-    """Write an Arrow ``table`` as Parquet at ``path`` atomically; returns ``path``.
-
-    ``metadata`` (str -> str) is merged into the schema's key-value metadata. Written with
-    zstd compression and page checksums (which the verified reader checks).
-    """
+def parquet_bytes(table, metadata: dict[str, str] | None = None) -> bytes:
+    """An Arrow ``table`` as Parquet bytes: zstd, page checksums (which the verified reader
+    checks), ``metadata`` (str -> str) merged into the schema's key-value metadata."""
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
-    path = Path(path)
     if metadata:
         old = {_text(k): _text(v) for k, v in (table.schema.metadata or {}).items()}
         table = table.replace_schema_metadata({**old, **metadata})
-    tmp, fd = _open_exclusive(path)
-    try:
-        with os.fdopen(os.dup(fd), "wb") as handle:
-            pq.write_table(table, handle, compression="zstd", write_page_checksum=True)
-    except BaseException:
-        os.close(fd)
-        tmp.unlink(missing_ok=True)
-        raise
-    return _commit(tmp, path, fd)
+    sink = pa.BufferOutputStream()
+    pq.write_table(table, sink, compression="zstd", write_page_checksum=True)
+    return sink.getvalue().to_pybytes()
+
+
+def write_table(path: Path, table, metadata: dict[str, str] | None = None) -> Path:
+    """Write an Arrow ``table`` as Parquet at ``path`` atomically (:func:`parquet_bytes`,
+    :func:`write_bytes`); returns ``path``."""
+    return write_bytes(path, parquet_bytes(table, metadata))

@@ -19,6 +19,7 @@ skips empty files), keep ``pl.read_parquet(DIR)`` and ``pd.read_parquet(DIR)`` e
 
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
 
@@ -30,6 +31,20 @@ PART_RE = re.compile(r"^part-(\d{6})\.parquet$")
 
 class StoreError(ValueError):
     """A results directory that cannot be used or read; the message says which and why."""
+
+
+def check_run_dirs(out_dir: Path) -> None:
+    """Refuse ``DIR/_jaxvib`` or ``DIR/_jaxvib/bad`` if either is a symbolic link or not a
+    directory: the lock, the manifest and set-aside parts would go where the link points."""
+    for name in (RUN_DIR, BAD_DIR):
+        path = Path(out_dir) / name
+        if path.is_symlink():
+            raise StoreError(
+                f"{path}: is a symbolic link (to {os.readlink(path)}); jaxvib follows no link "
+                "inside a results directory: remove it"
+            )
+        if path.exists() and not path.is_dir():
+            raise StoreError(f"{path}: exists and is not a directory; remove it")
 
 
 def part_name(chunk: int) -> str:

@@ -17,7 +17,7 @@ import time
 from datetime import UTC, datetime
 from pathlib import Path
 
-from jaxvib.store.layout import RUN_DIR, StoreError
+from jaxvib.store.layout import RUN_DIR, StoreError, check_run_dirs
 
 LOCK_NAME = "lock"
 
@@ -58,7 +58,9 @@ class RunLock:
         self.fd: int | None = None
 
     def acquire(self) -> RunLock:
+        check_run_dirs(self.path.parents[1])
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        check_run_dirs(self.path.parents[1])  # a link planted between the check and mkdir
         fd = os.open(self.path, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o644)
         deadline = None if self.timeout is None else time.monotonic() + self.timeout
         while True:

@@ -2,7 +2,8 @@
 
 A zero-row Parquet file of the run's row schema (see :mod:`jaxvib.store.layout` for why
 not JSON beside the parts) whose key-value metadata holds ``jaxvib.manifest`` (JSON: study
-hash, the hashes it grew from, n_samples, chunk_size, chunks done, complete, version,
+hash, the hashes it grew from, n_samples, chunk_size, chunks done and the sha256 of each
+one's part as written, complete, version,
 created/updated, the writer's PID and host) and ``jaxvib.study`` (the study's TOML, with
 ``output_dir`` set to the directory itself). A missing or damaged manifest is rebuilt from
 the parts, whose metadata carry the study hash (:func:`rebuild_from_parts`).
@@ -21,7 +22,7 @@ import pyarrow.parquet as pq
 
 from jaxvib.store.atomic import write_table
 from jaxvib.store.layout import MANIFEST_NAME, StoreError, part_files
-from jaxvib.store.parts import _version, part_footer
+from jaxvib.store.parts import _version, open_regular, part_footer
 from jaxvib.store.schema import result_schema
 
 MANIFEST_KEY = "jaxvib.manifest"
@@ -48,9 +49,11 @@ def write_manifest(
     created: str | None = None,
     grown_from: list[str] | tuple = (),
     since: str | None = None,
+    digests: dict[int, str] | None = None,
 ) -> dict:
-    """Write the manifest atomically; ``chunks`` maps each chunk done to its row count;
-    ``since``: when this writer took the directory's lock."""
+    """Write the manifest atomically; ``chunks`` maps each chunk done to its row count,
+    ``digests`` each to its part's content digest (sha256 of its bytes as written, which the
+    verified reader checks); ``since``: when this writer took the directory's lock."""
     import pyarrow as pa
 
     out_dir = Path(out_dir)
@@ -61,6 +64,7 @@ def write_manifest(
         "chunk_size": int(study.chunk_size),
         "n_chunks": int(n_chunks),
         "chunks_done": {str(c): int(r) for c, r in sorted(chunks.items())},
+        "digests": {str(c): str(digests[c]) for c in sorted(chunks) if c in (digests or {})},
         "complete": len(chunks) == n_chunks,
         "jaxvib_version": _version(),
         "created": created or _now(),
@@ -79,9 +83,10 @@ def write_manifest(
 
 def _metadata(out_dir: Path) -> dict[str, str] | None:
     path = Path(out_dir) / MANIFEST_NAME
-    if not path.exists():
+    if not os.path.lexists(path):
         return None
-    raw = pq.read_schema(path).metadata or {}
+    with open_regular(path) as handle:
+        raw = pq.read_schema(handle).metadata or {}
     return {k.decode(): v.decode() for k, v in raw.items()}
 
 

@@ -5,13 +5,18 @@ from __future__ import annotations
 import functools
 import hashlib
 import os
+import stat
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 
-from jaxvib.store.atomic import owner_is_dead, write_table
-from jaxvib.store.layout import BAD_DIR, StoreError, part_name
+from jaxvib.store.atomic import TEMPORARY_RE, owner_is_dead, parquet_bytes, write_bytes
+from jaxvib.store.layout import BAD_DIR, RUN_DIR, StoreError, check_run_dirs, part_name
+
+# O_NONBLOCK: opening a FIFO for reading must not wait for a writer (it is then refused)
+_READ_FLAGS = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0)
 
 METADATA_KEYS = (
     "jaxvib_version",
@@ -68,33 +73,90 @@ def part_metadata(study, chunk: int, start: int, stop: int) -> dict[str, str]:
     }
 
 
-def write_part(out_dir: Path, chunk: int, table, metadata: dict[str, str]) -> Path:
-    """Write ``table`` as chunk ``chunk``'s part atomically (:func:`atomic.write_table`)."""
-    return write_table(Path(out_dir) / part_name(chunk), table, metadata)
+def content_digest(data: bytes) -> str:
+    """sha256 (hex) of a part's bytes: recorded in the manifest when the part is committed."""
+    return hashlib.sha256(data).hexdigest()
+
+
+def write_part(out_dir: Path, chunk: int, table, metadata: dict[str, str]) -> str:
+    """Write ``table`` as chunk ``chunk``'s part atomically; returns its
+    :func:`content_digest`, which the manifest records (the reader checks it)."""
+    data = parquet_bytes(table, metadata)
+    write_bytes(Path(out_dir) / part_name(chunk), data)
+    return content_digest(data)
+
+
+def open_regular(path: Path):
+    """``path`` opened for binary reading; :class:`StoreError` naming it if it is a symbolic
+    link or not a regular file (a FIFO would block the reader, a link leads outside the
+    directory)."""
+    path = Path(path)
+    try:
+        fd = os.open(path, _READ_FLAGS)
+    except OSError as exc:
+        if os.path.islink(path):
+            raise StoreError(f"{path}: is a symbolic link; only regular files are read") from None
+        raise StoreError(f"{path}: cannot be opened ({exc.strerror})") from None
+    mode = os.fstat(fd).st_mode
+    if not stat.S_ISREG(mode):
+        os.close(fd)
+        raise StoreError(f"{path}: is not a regular file (mode {stat.filemode(mode)})")
+    return os.fdopen(fd, "rb")
+
+
+def read_regular(path: Path) -> bytes:
+    """All bytes of the regular file ``path`` (see :func:`open_regular`)."""
+    with open_regular(path) as handle:
+        return handle.read()
+
+
+def part_digest(path: Path) -> str:
+    """:func:`content_digest` of the part at ``path`` as it is on disk."""
+    return content_digest(read_regular(path))
 
 
 def _decoded(raw) -> dict[str, str]:
+    """Key-value metadata as text; ValueError (UnicodeDecodeError) if a byte is not UTF-8."""
     return {k.decode(): v.decode() for k, v in (raw or {}).items()}
 
 
 def read_part_metadata(path: Path) -> dict[str, str]:
     """The jaxvib key-value metadata of one part (raises if the footer is unreadable)."""
-    meta = _decoded(pq.read_schema(path).metadata)
+    with open_regular(path) as handle:
+        meta = _decoded(pq.read_schema(handle).metadata)
     return {k: v for k, v in meta.items() if k in METADATA_KEYS}
 
 
-def verify_part(path: Path, *, hashes, chunk: int, start: int, stop: int, columns, want=None):
+def verify_part(
+    path: Path, *, hashes, chunk: int, start: int, stop: int, columns, want=None, digest=None
+):
     """(table, problem) of one part: the whole file read with page checksums verified, its
     metadata, rows, columns and sample ids checked. ``problem`` is None for a good part.
 
     ``hashes`` are the study hashes accepted (the study's, and those it grew from);
-    ``want`` (optional) maps metadata keys to the values required.
+    ``want`` (optional) maps metadata keys to the values required; ``digest`` (optional) is
+    the :func:`content_digest` the manifest recorded when the part was committed: a part
+    rewritten since (even with valid checksums and metadata) is damaged.
     """
     try:
-        table = pq.read_table(path, page_checksum_verification=True)
+        data = read_regular(path)
+    except StoreError as exc:
+        return None, str(exc).removeprefix(f"{path}: ")
+    if digest is not None and content_digest(data) != digest:
+        return None, (
+            f"content (sha256 {content_digest(data)[:12]}) is not what was written "
+            f"(sha256 {digest[:12]} recorded in the manifest)"
+        )
+    try:
+        table = pq.read_table(pa.BufferReader(data), page_checksum_verification=True)
+        footer = pq.ParquetFile(pa.BufferReader(data)).metadata.metadata
     except Exception as exc:  # noqa: BLE001 - any read failure means "damaged"
         return None, f"unreadable ({type(exc).__name__}: {exc})"
-    meta = _decoded(table.schema.metadata)
+    try:  # the footer's key-value metadata (what part_footer reads) and the Arrow schema's
+        meta = _decoded(footer)
+        _decoded(table.schema.metadata)
+    except ValueError as exc:
+        return None, f"metadata is not valid UTF-8 ({exc})"
     if meta.get("study_hash") not in hashes:
         return table, f"study_hash {str(meta.get('study_hash'))[:12]} is not this study's"
     expected = {"chunk": str(chunk), "start": str(start), "stop": str(stop), **(want or {})}
@@ -112,31 +174,38 @@ def verify_part(path: Path, *, hashes, chunk: int, start: int, stop: int, column
     return table, None
 
 
-def check_part(path: Path, study, chunk: int, start: int, stop: int, columns, hashes=None):
+def check_part(
+    path: Path, study, chunk: int, start: int, stop: int, columns, hashes=None, digest=None
+):
     """What is wrong with the part at ``path`` for this chunk of ``study``; None if valid.
 
-    Raises :class:`StoreError` if the part is whole but belongs to an unrelated study.
+    A part of another study (or a Parquet file without jaxvib's metadata) is one more
+    problem: the caller sets it aside like any damaged part. ``digest``: see
+    :func:`verify_part`.
     """
     hashes = set(hashes or ()) | {study.content_hash()}
     want = {k: v for k, v in part_metadata(study, chunk, start, stop).items() if k in CHECKED_KEYS}
-    table, problem = verify_part(
-        path, hashes=hashes, chunk=chunk, start=start, stop=stop, columns=columns, want=want
+    _, problem = verify_part(
+        path,
+        hashes=hashes,
+        chunk=chunk,
+        start=start,
+        stop=stop,
+        columns=columns,
+        want=want,
+        digest=digest,
     )
-    if problem is not None and problem.startswith("study_hash"):
-        raise StoreError(
-            f"{path}: part belongs to study {problem.split()[1]}, not to this study "
-            f"{study.content_hash()[:12]}; use another --out directory"
-        )
     return problem
 
 
 def part_footer(path: Path) -> tuple[dict[str, str], int] | None:
     """(metadata, rows) from the footer only (no data read); None if unreadable."""
     try:
-        meta = pq.ParquetFile(path).metadata
-    except Exception:  # noqa: BLE001
+        with open_regular(path) as handle:
+            meta = pq.ParquetFile(handle).metadata
+            return _decoded(meta.metadata), meta.num_rows
+    except Exception:  # noqa: BLE001 - unreadable, not regular, or not UTF-8: no footer
         return None
-    return _decoded(meta.metadata), meta.num_rows
 
 
 def part_is_whole(path: Path, study, chunk: int, start: int, stop: int, hashes=()) -> bool:
@@ -154,15 +223,18 @@ def part_is_whole(path: Path, study, chunk: int, start: int, stop: int, hashes=(
 
 def count_failed(path: Path) -> int:
     """Rows of one part whose status is not ``ok``."""
-    status = pq.read_table(path, columns=["status"]).column("status").to_pylist()
+    with open_regular(path) as handle:
+        status = pq.read_table(handle, columns=["status"]).column("status").to_pylist()
     return sum(s != "ok" for s in status)
 
 
 def set_aside(path: Path) -> Path:
     """Move a damaged part to ``DIR/_jaxvib/bad/NAME.bad`` (kept for inspection)."""
     path = Path(path)
+    check_run_dirs(path.parent)
     bad = path.parent / BAD_DIR
     bad.mkdir(parents=True, exist_ok=True)
+    check_run_dirs(path.parent)  # also if a link was planted while it was made
     target = bad / f"{path.name}.bad"
     n = 1
     while target.exists():  # keep every earlier copy too
@@ -173,12 +245,18 @@ def set_aside(path: Path) -> Path:
 
 
 def stale_temporaries(out_dir: Path, alive: set[int] = frozenset()) -> list[Path]:
-    """Part temporaries in ``out_dir`` left by a dead process of this host (or this one)."""
-    return [
-        tmp
-        for tmp in sorted(Path(out_dir).glob(".part-*.parquet.*.tmp"))
-        if owner_is_dead(tmp.name, alive)
-    ]
+    """Temporaries of parts (in ``out_dir``) and of the manifest (in ``out_dir/_jaxvib``)
+    left by a dead process of this host (or this one)."""
+    out_dir = Path(out_dir)
+    found = []
+    for folder, names in ((out_dir, ("part-",)), (out_dir / RUN_DIR, ("manifest.parquet",))):
+        if not folder.is_dir() or folder.is_symlink():
+            continue
+        for tmp in sorted(folder.glob(".*.tmp")):
+            match = TEMPORARY_RE.match(tmp.name)
+            if match and match.group("name").startswith(names) and owner_is_dead(tmp.name, alive):
+                found.append(tmp)
+    return found
 
 
 def remove_temporaries(out_dir: Path, alive: set[int] = frozenset()) -> list[str]:

@@ -1,7 +1,11 @@
-"""Verified reads of a results directory: page checksums, part metadata, completeness.
+"""Verified reads of a results directory: content digests, page checksums, part metadata,
+completeness.
 
-Every part is read whole with Parquet page checksums verified and its metadata checked
-against the manifest (study hash, chunk bounds, rows, columns, sample ids). A damaged part is
+Every part is read whole (a regular file, never through a symbolic link), its sha256
+compared with the one the manifest recorded when the part was committed (a part rewritten
+since, or one the manifest does not list, is damaged), its Parquet page checksums verified
+and its metadata checked against the manifest (study hash, chunk bounds, rows, columns,
+sample ids). A damaged part is
 named: ``on_damage="raise"`` raises :class:`DamagedError`; ``"exclude"`` leaves it out with
 a loud warning and the result is not complete. Missing parts make it not complete, with a
 warning. (A plain ``pd.read_parquet(DIR)`` verifies none of this.)
@@ -16,9 +20,15 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from jaxvib.store.layout import MANIFEST_NAME, StoreError, part_files, plan_chunks
+from jaxvib.store.layout import (
+    MANIFEST_NAME,
+    StoreError,
+    check_run_dirs,
+    part_files,
+    plan_chunks,
+)
 from jaxvib.store.manifest import read_manifest, rebuild_from_parts
-from jaxvib.store.parts import part_footer, verify_part
+from jaxvib.store.parts import open_regular, part_footer, verify_part
 
 
 class DamagedError(StoreError):
@@ -47,6 +57,7 @@ def load_results(out_dir: Path, columns: list[str] | None = None, *, on_damage: 
     if on_damage not in ("raise", "exclude"):
         raise ValueError(f"on_damage must be 'raise' or 'exclude'; got {on_damage!r}")
     out_dir = Path(out_dir)
+    check_run_dirs(out_dir)
     parts = part_files(out_dir)
     if not parts:
         raise StoreError(f"{out_dir}: no result parts (part-*.parquet) found")
@@ -59,12 +70,24 @@ def load_results(out_dir: Path, columns: list[str] | None = None, *, on_damage: 
     if manifest is not None:
         hashes = {manifest["study_hash"], *manifest.get("grown_from", [])}
         plan = plan_chunks(manifest["n_samples"], manifest["chunk_size"])
-        expected = pq.read_schema(out_dir / MANIFEST_NAME).names
+        with open_regular(out_dir / MANIFEST_NAME) as handle:
+            expected = pq.read_schema(handle).names
+        digests = manifest.get("digests")
+        if digests is None:
+            notes.append(
+                f"{out_dir}: the manifest records no content digests (written by a jaxvib "
+                "that did not); parts checked by page checksums and metadata only: run the "
+                "study again on this directory to record them"
+            )
     else:
+        digests = None
         rebuilt = rebuild_from_parts(out_dir)
         hashes = {rebuilt["study_hash"]} if rebuilt else set()
         plan, expected = None, None
-        notes.append(f"{out_dir}: no readable manifest; completeness is unknown")
+        notes.append(
+            f"{out_dir}: no readable manifest; completeness is unknown and the parts' "
+            "content digests cannot be checked"
+        )
     bounds = {c: (lo, hi) for c, lo, hi in plan} if plan else {}
     tables, damaged, reference = [], [], None
     for chunk, path in parts.items():
@@ -76,6 +99,13 @@ def load_results(out_dir: Path, columns: list[str] | None = None, *, on_damage: 
             lo, hi = int(meta.get("start", -1)), int(meta.get("stop", -1))
         else:
             lo, hi = bounds[chunk]
+        digest = None if digests is None else digests.get(str(chunk))
+        if digests is not None and digest is None:
+            damaged.append(
+                f"{path.name}: not recorded in the manifest (no run committed it: left by a "
+                "run that ended before recording it, or put here from elsewhere)"
+            )
+            continue
         names = expected or (reference.column_names if reference is not None else None)
         table, problem = verify_part(
             path,
@@ -84,6 +114,7 @@ def load_results(out_dir: Path, columns: list[str] | None = None, *, on_damage: 
             start=lo,
             stop=hi,
             columns=names if names is not None else _columns_of(path),
+            digest=digest,
         )
         if problem is not None:
             damaged.append(f"{path.name}: {problem}")
@@ -120,7 +151,8 @@ def load_results(out_dir: Path, columns: list[str] | None = None, *, on_damage: 
 
 def _columns_of(path: Path) -> list[str]:
     try:
-        return pq.read_schema(path).names
+        with open_regular(path) as handle:
+            return pq.read_schema(handle).names
     except Exception:  # noqa: BLE001 - verify_part reports the unreadable file
         return []
 

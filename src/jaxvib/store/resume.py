@@ -10,10 +10,23 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from jaxvib.store.layout import PART_RE, RUN_DIR, StoreError, part_files, plan_chunks
+from jaxvib.store.layout import (
+    PART_RE,
+    RUN_DIR,
+    StoreError,
+    check_run_dirs,
+    part_files,
+    plan_chunks,
+)
 from jaxvib.store.lock import RunLock
 from jaxvib.store.manifest import read_manifest, rebuild_from_parts, write_manifest
-from jaxvib.store.parts import check_part, part_footer, remove_temporaries, set_aside
+from jaxvib.store.parts import (
+    check_part,
+    part_digest,
+    part_footer,
+    remove_temporaries,
+    set_aside,
+)
 from jaxvib.store.schema import result_columns
 
 
@@ -31,14 +44,16 @@ class Prepared:
     created: str | None = None
     grown_from: list[str] = field(default_factory=list)
     lock: RunLock | None = None
+    digests: dict[int, str] = field(default_factory=dict)  # chunk -> sha256 of its part
 
     @property
     def since(self) -> str | None:
         """When this run took the directory's lock."""
         return self.lock.since if self.lock is not None else None
 
-    def record(self, study, done: dict[int, int]) -> Path:
-        """Write the run's manifest with ``done`` (chunk -> rows) as its chunks done."""
+    def record(self, study, done: dict[int, int], digests: dict[int, str]) -> dict:
+        """Write the run's manifest with ``done`` (chunk -> rows) as its chunks done and
+        ``digests`` (chunk -> sha256) as their parts' content digests."""
         return write_manifest(
             self.out_dir,
             study,
@@ -47,6 +62,7 @@ class Prepared:
             created=self.created,
             grown_from=self.grown_from,
             since=self.since,
+            digests=digests,
         )
 
     def close(self) -> None:
@@ -66,6 +82,7 @@ def _check(study, out_dir: Path) -> tuple[dict | None, list[str], list[str]]:
         raise StoreError(f"{out_dir}: exists and is not a directory")
     if not out_dir.exists():
         return None, [], []
+    check_run_dirs(out_dir)
     notes: list[str] = []
     try:
         manifest = read_manifest(out_dir)
@@ -125,10 +142,14 @@ def _check(study, out_dir: Path) -> tuple[dict | None, list[str], list[str]]:
     )
 
 
-def _scan(study, out_dir: Path, plan, lineage: list[str], old_n: int | None):
+def _scan(study, out_dir: Path, plan, lineage: list[str], old_n: int | None, recorded):
+    """(done, digests, missing, problems): every part verified (against the digest the
+    manifest recorded for it, where it recorded one), the others set aside. ``recorded``:
+    chunk -> digest from the manifest; None for a manifest without digests (older jaxvib)
+    or none at all, whose parts are verified and their digests recorded now."""
     columns = result_columns(study)
     bounds = {c: (lo, hi) for c, lo, hi in plan}
-    done, problems = {}, []
+    done, digests, problems = {}, {}, []
     for chunk, path in part_files(out_dir).items():
         if chunk not in bounds:
             aside = set_aside(path)
@@ -141,14 +162,19 @@ def _scan(study, out_dir: Path, plan, lineage: list[str], old_n: int | None):
         if footer is not None and footer[0].get("study_hash") in {*lineage, study.content_hash()}:
             if old_n is not None and hi != old_n and footer[0].get("stop") == str(old_n):
                 continue  # the old last chunk of a grown study: recomputed whole, replaced
-        problem = check_part(path, study, chunk, lo, hi, columns, hashes=lineage)
+        digest = (recorded or {}).get(chunk)
+        problem = check_part(path, study, chunk, lo, hi, columns, hashes=lineage, digest=digest)
         if problem is None:
-            done[chunk] = hi - lo
+            done[chunk], digests[chunk] = hi - lo, digest or part_digest(path)
         else:
             aside = set_aside(path)
             problems.append(f"{path.name}: {problem}; set aside as {aside}, recomputing")
     missing = [(c, lo, hi) for c, lo, hi in plan if c not in done]
-    return done, missing, problems
+    return done, digests, missing, problems
+
+
+def _recorded(manifest: dict | None) -> dict[int, str]:
+    return {int(c): str(d) for c, d in ((manifest or {}).get("digests") or {}).items()}
 
 
 def open_run(study, out_dir: Path, *, wait: bool = False, timeout: float | None = None) -> Prepared:
@@ -161,6 +187,7 @@ def open_run(study, out_dir: Path, *, wait: bool = False, timeout: float | None 
         manifest, lineage, notes = _check(study, out_dir)  # again, now that we hold the lock
         created = manifest.get("created") if manifest else None
         old = {int(c): r for c, r in (manifest or {}).get("chunks_done", {}).items()}
+        recorded = _recorded(manifest)
         if manifest is not None and manifest.get("n_samples") == study.n_samples:
             # record this writer at once (a refused run names it); the chunks as they were
             write_manifest(
@@ -171,42 +198,51 @@ def open_run(study, out_dir: Path, *, wait: bool = False, timeout: float | None 
                 created=created,
                 grown_from=lineage,
                 since=lock.since,
+                digests=recorded,
             )
         plan = plan_chunks(study.n_samples, study.chunk_size)
         removed = remove_temporaries(out_dir)
         old_n = manifest.get("n_samples") if manifest else None
-        done, missing, problems = _scan(study, out_dir, plan, lineage, old_n)
-        write_manifest(
-            out_dir,
-            study,
-            done,
-            n_chunks=len(plan),
-            created=created,
-            grown_from=lineage,
-            since=lock.since,
+        done, digests, missing, problems = _scan(study, out_dir, plan, lineage, old_n, recorded)
+        prepared = Prepared(
+            out_dir, plan, done, missing, problems, removed, notes, created, lineage, lock, digests
         )
-        return Prepared(
-            out_dir, plan, done, missing, problems, removed, notes, created, lineage, lock
-        )
+        prepared.record(study, done, digests)
+        return prepared
     except BaseException:
         lock.release()
         raise
 
 
-def finalize(study, prepared: Prepared, alive: set[int] = frozenset()) -> dict:
-    """Remove dead temporaries and write the manifest from the valid parts on disk."""
+def finalize(
+    study, prepared: Prepared, alive: set[int] = frozenset(), digests: dict | None = None
+) -> dict:
+    """Remove dead temporaries and write the manifest from the parts on disk.
+
+    ``digests`` (chunk -> sha256) are those the run's writers reported (default: the ones
+    found when the directory was opened). A part on disk whose digest nobody reported (its
+    writer ended before reporting it) is verified whole and its digest recorded.
+    """
     out_dir = prepared.out_dir
     prepared.removed += remove_temporaries(out_dir, alive)
+    digests = dict(prepared.digests if digests is None else digests)
     hashes = {study.content_hash(), *prepared.grown_from}
-    done = {}
+    columns = result_columns(study)
+    done, kept = {}, {}
     for chunk, lo, hi in prepared.plan:
-        footer = part_footer(out_dir / f"part-{chunk:06d}.parquet")
+        path = out_dir / f"part-{chunk:06d}.parquet"
+        footer = part_footer(path)
         if footer is None:
             continue
         meta, rows = footer
-        if meta.get("study_hash") in hashes and meta.get("stop") == str(hi) and rows == hi - lo:
-            done[chunk] = rows
-    return prepared.record(study, done)
+        if meta.get("study_hash") not in hashes or meta.get("stop") != str(hi) or rows != hi - lo:
+            continue
+        if chunk not in digests:
+            if check_part(path, study, chunk, lo, hi, columns, hashes=prepared.grown_from):
+                continue
+            digests[chunk] = part_digest(path)
+        done[chunk], kept[chunk] = rows, digests[chunk]
+    return prepared.record(study, done, kept)
 
 
 __all__ = ["Prepared", "RUN_DIR", "finalize", "open_run"]
