@@ -142,11 +142,6 @@ def verify_part(
         data = read_regular(path)
     except StoreError as exc:
         return None, str(exc).removeprefix(f"{path}: ")
-    if digest is not None and content_digest(data) != digest:
-        return None, (
-            f"content (sha256 {content_digest(data)[:12]}) is not what was written "
-            f"(sha256 {digest[:12]} recorded in the manifest)"
-        )
     try:
         table = pq.read_table(pa.BufferReader(data), page_checksum_verification=True)
         footer = pq.ParquetFile(pa.BufferReader(data)).metadata.metadata
@@ -171,6 +166,11 @@ def verify_part(
     ids = table.column("sample_id").to_numpy()
     if not np.array_equal(ids, np.arange(start, stop, dtype=np.int64)):
         return table, f"sample_id is not {start}..{stop - 1}"
+    if digest is not None and content_digest(data) != digest:  # last: the other checks say more
+        return table, (
+            f"content (sha256 {content_digest(data)[:12]}) is not what was written "
+            f"(sha256 {digest[:12]} recorded in the manifest)"
+        )
     return table, None
 
 
