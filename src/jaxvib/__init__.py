@@ -31,6 +31,9 @@ process may use (``jax_num_cpu_devices``), and the batch evaluators split each b
 them; ``JAXVIB_CPU_DEVICES=1`` (or a JAX computation run first, or the user's own
 ``jax_num_cpu_devices`` / ``--xla_force_host_platform_device_count``) keeps one device. Process
 pool and Dask workers keep one each.
+
+Bits: every jaxvib process computes with the same XLA flags (:data:`XLA_FLAGS`, put in the
+environment at import), so rows do not depend on the executor that computed them.
 """
 
 from __future__ import annotations
@@ -67,6 +70,31 @@ def _host_devices() -> None:
             pass
 
 
+# The XLA flags every jaxvib process computes with: in-process runs, pool workers (which
+# inherit this environment) and Dask workers (which import jaxvib too). XLA's multi-threaded
+# Eigen kernels do not give the single-threaded kernels' last bits: with the flag in the
+# workers only, their rows differed from in-process rows in mlrf_frame_share and gradients.
+XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false"
+
+
+def _xla_flags() -> None:
+    """Add :data:`XLA_FLAGS` to the environment unless the user set the flag or this process
+    has started JAX's backend already (too late for it: its workers then inherit the
+    environment unchanged and compute as it does)."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_cpu_multi_thread_eigen" in flags:
+        return
+    try:
+        from jax._src import xla_bridge
+
+        started = xla_bridge.backends_are_initialized()
+    except (ImportError, AttributeError):  # pragma: no cover - another JAX layout: unknown
+        started = True
+    if not started:
+        os.environ["XLA_FLAGS"] = f"{flags} {XLA_FLAGS}".strip()
+
+
+_xla_flags()
 _host_devices()
 
 from jaxvib._version import __version__  # noqa: E402

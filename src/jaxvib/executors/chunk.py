@@ -9,11 +9,6 @@ from pathlib import Path
 from jaxvib import store
 from jaxvib.store.schema import count_not_ok, rows_table
 
-# One XLA thread per worker process (Eigen's intra-op pool off): the parallelism comes from
-# the processes; measured as fast as or faster than XLA's default threads with two workers
-# on 2 cores, which oversubscribe them (benchmarks/workers.py).
-WORKER_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
-
 
 def cpu_cores() -> int:
     """CPU cores this process may run on (its affinity mask; all cores where unknown)."""

@@ -26,7 +26,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from jaxvib import store
-from jaxvib.executors.chunk import WORKER_XLA_FLAGS, cpu_cores, run_chunk
+from jaxvib.executors.chunk import cpu_cores, run_chunk
 
 try:
     import dask
@@ -127,14 +127,14 @@ def run_chunks_task(study_text, study_hash, version, chunks, out_dir) -> list[di
 
 
 @contextmanager
-def local_cluster(n_workers: int, *, single_thread_xla: bool = True):
+def local_cluster(n_workers: int):
     """A loopback ``LocalCluster`` of ``n_workers`` one-thread processes (0: one per core)."""
     _require()
     if n_workers < 0:
         raise ClusterError(f"--workers must be >= 0 (0: one per core); got {n_workers}")
-    env = {"JAXVIB_CPU_DEVICES": "1"}  # the processes are the parallelism: one device each
-    if single_thread_xla:
-        env["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {WORKER_XLA_FLAGS}".strip()
+    # the processes are the parallelism: one device each; XLA_FLAGS is inherited from this
+    # process, so the workers compute with its flags (jaxvib.XLA_FLAGS) and give its bits
+    env = {"JAXVIB_CPU_DEVICES": "1"}
     with dask.config.set({"distributed.worker.multiprocessing-method": "spawn"}):
         cluster = distributed.LocalCluster(
             n_workers=n_workers or cpu_cores(),
@@ -202,14 +202,13 @@ class DaskExecutor:
         connect_timeout=CONNECT_TIMEOUT_S,
         chunks_per_task=None,
         worker_wait=WORKER_WAIT_S,
-        single_thread_xla=True,
     ):
         _require()
         if (workers is None) == (scheduler is None):
             raise ClusterError("give exactly one of --workers N and --scheduler ADDRESS")
         self._cluster_cm = None
         if workers is not None:
-            self._cluster_cm = local_cluster(workers, single_thread_xla=single_thread_xla)
+            self._cluster_cm = local_cluster(workers)
             cluster = self._cluster_cm.__enter__()
             address, timeout = cluster.scheduler_address, max(connect_timeout, 30.0)
         else:

@@ -1,10 +1,14 @@
 """A persistent pool of local worker processes (``spawn``), each compiling the study once.
 
-Each worker runs with one XLA thread (:data:`~jaxvib.executors.chunk.WORKER_XLA_FLAGS`),
-receives the study as its canonical TOML (never a pickled jitted function), builds one
-compiled evaluator in its initializer, and writes its own parts atomically; the parent only
-submits chunk ids and collects small records. At most two chunks per worker are in flight,
-so the parent's memory does not grow with N. The writer lock is held by the parent.
+Each worker inherits this process's environment, so it computes with the same XLA flags
+(:data:`jaxvib.XLA_FLAGS`) and gives the same bits; it receives the study as its canonical
+TOML (never a pickled jitted function), builds one compiled evaluator in its initializer,
+and writes its own parts atomically; the parent only submits chunk ids and collects small
+records. At most two chunks per worker are in flight, so the parent's memory does not grow
+with N. The writer lock is held by the parent, so a worker ends itself within
+:data:`PARENT_POLL_S` of its parent's death (kill -9 and an unhandled SIGTERM included): it
+never writes under another run's lock. A worker that dies ends the run with
+:class:`~jaxvib.executors.ExecutorError` (the parts written are kept).
 """
 
 from __future__ import annotations
@@ -12,15 +16,32 @@ from __future__ import annotations
 import multiprocessing
 import os
 import sys
+import threading
+import time
 import types
 from collections.abc import Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from pathlib import Path
 
-from jaxvib.executors.chunk import WORKER_XLA_FLAGS, run_chunk
+from jaxvib.executors.chunk import run_chunk
 
 _STATE: dict = {}  # in a worker process: the study and its compiled evaluator
+PARENT_POLL_S = 0.1  # how often a worker checks that the process that started it lives
+
+
+def _exit_with_parent(parent: int) -> None:
+    """End this worker as soon as ``parent`` is no longer its parent (it died: the worker
+    was re-parented), from a daemon thread. Polling ``getppid`` works on every POSIX system
+    and, unlike Linux's PR_SET_PDEATHSIG, does not depend on which parent thread spawned."""
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(PARENT_POLL_S)
+        os._exit(70)  # no cleanup: the parent's lock is gone, nothing may be written now
+
+    threading.Thread(target=watch, daemon=True, name="jaxvib-parent-watch").start()
 
 
 @contextmanager
@@ -37,8 +58,8 @@ def _main_not_rerun():
         sys.modules["__main__"] = main
 
 
-def _init_worker(study_text: str, study_hash: str, xla_flags: str) -> None:
-    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {xla_flags}".strip()
+def _init_worker(study_text: str, study_hash: str, parent: int) -> None:
+    _exit_with_parent(parent)
     import jax
 
     # the parallelism comes from the processes: one CPU device each (jaxvib's import asked
@@ -62,10 +83,10 @@ class ProcessPool:
 
     name = "pool"
 
-    def __init__(self, workers: int, *, xla_flags: str = WORKER_XLA_FLAGS):
+    def __init__(self, workers: int):
         if workers < 1:
             raise ValueError(f"a process pool needs >= 1 worker; got {workers}")
-        self.workers, self.xla_flags = int(workers), xla_flags
+        self.workers = int(workers)
         self._pool: ProcessPoolExecutor | None = None
         self._key: str | None = None
         self.compilations = 0
@@ -82,7 +103,7 @@ class ProcessPool:
                 max_workers=self.workers,
                 mp_context=multiprocessing.get_context("spawn"),
                 initializer=_init_worker,
-                initargs=(study.to_toml(), study.content_hash(), self.xla_flags),
+                initargs=(study.to_toml(), study.content_hash(), os.getpid()),
             )
             self._key = key
             self.compilations += self.workers
@@ -107,6 +128,15 @@ class ProcessPool:
                 finished, pending = wait(pending, return_when=FIRST_COMPLETED)
                 for future in finished:
                     yield future.result()
+        except BrokenProcessPool as exc:
+            from jaxvib.executors import ExecutorError
+
+            self.close()  # a broken pool cannot be reused: the next run starts a new one
+            raise ExecutorError(
+                f"a pool worker process died while computing ({exc}; killed, or out of "
+                f"memory); the parts written so far in {out_dir} are kept: run the study again "
+                "to compute the rest"
+            ) from None
         except BaseException:
             for future in pending:
                 future.cancel()

@@ -1,0 +1,120 @@
+"""A process-pool run that loses its parent or a worker (issue 21 items 2 and 3): workers end
+with their parent and write nothing after it; a killed worker ends the run with one clear
+error, and a resume completes the rows."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from studies import THREE_INPUTS
+
+from jaxvib import store
+from jaxvib.driver import run_study
+from jaxvib.executors import ExecutorError, InProcess, ProcessPool
+from jaxvib.study import parse_study_text
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(400)]
+
+
+def _study_text(n_samples: int, chunk: int) -> str:
+    head = f"""
+[study]
+design = "mc"
+n_samples = {n_samples}
+seed = 3
+chunk_size = {chunk}
+output_dir = "unused"
+[outputs]
+n_frequencies = 3
+gradients = true
+"""
+    return head + THREE_INPUTS
+
+
+def _children(pid: int) -> set[int]:
+    found = set()
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                found.add(int(entry.name))
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return False
+    return fields[0] != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads the process table from /proc")
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
+def test_workers_end_with_their_parent(sig, tmp_path):
+    """Item 2: after kill -9 (or an unhandled SIGTERM) of a pool run, its workers lived on
+    and wrote more parts, under the lock of the next run."""
+    study_file = tmp_path / "study.toml"
+    study_file.write_text(_study_text(64 * 400, 64))
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "jaxvib", "run", str(study_file), "--out", str(out),
+           "--executor", "pool", "--processes", "1", "--no-progress"]  # fmt: skip
+    parent = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 300
+        while not store.part_files(out):
+            assert parent.poll() is None, parent.stderr.read().decode()
+            assert time.monotonic() < deadline, "no part written in 300 s"
+            time.sleep(0.2)
+        workers = _children(parent.pid)
+        assert workers
+        parent.send_signal(sig)
+        parent.wait(timeout=30)
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+        parent.stderr.close()
+    deadline = time.monotonic() + 10
+    while any(_alive(pid) for pid in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(_alive(pid) for pid in workers), "a pool worker outlived its parent"
+    parts = {p.name for p in store.part_files(out).values()}
+    time.sleep(1.0)
+    assert {p.name for p in store.part_files(out).values()} == parts  # nothing written since
+
+
+def test_a_killed_worker_ends_the_run_with_one_clear_error(tmp_path):
+    """Item 3: a worker killed mid-run gave a raw BrokenProcessPool traceback."""
+    study = parse_study_text(_study_text(64 * 12, 64), source="test_pool_faults.py")
+    out = tmp_path / "run"
+
+    def kill_worker(record, done, total):
+        if done == record["rows"]:  # after the first part: kill the worker that wrote it
+            os.kill(record["pid"], signal.SIGKILL)
+
+    pool = ProcessPool(1)
+    try:
+        with pytest.raises(ExecutorError, match="a pool worker process died") as err:
+            run_study(study, out, executor=pool, progress=kill_worker)
+        assert str(out) in str(err.value) and "run the study again" in str(err.value)
+        assert store.part_files(out)
+    finally:
+        pool.close()
+    local = InProcess()
+    info = run_study(study, out, executor=local)
+    assert info["complete"] and info["skipped"] >= 1
+    again = tmp_path / "again"
+    run_study(study, again, executor=local)
+    pd.testing.assert_frame_equal(
+        store.read_results(out), store.read_results(again), check_exact=True
+    )
