@@ -241,6 +241,8 @@ BAD = [
     ("chunk-negative", BASE.replace("chunk_size = 10", "chunk_size = -1") + K_T, "[study]",
      "chunk_size must be >= 1"),
     ("seed-negative", BASE.replace("seed = 1", "seed = -3") + K_T, "[study]", "seed must be"),
+    ("chunk-too-big", BASE.replace("chunk_size = 10", "chunk_size = 1073741824") + K_T,
+     "[study]", "chunk_size must be <= 65536"),
     ("n-frequencies", BASE.replace("n_frequencies = 6", "n_frequencies = 30") + K_T, "[outputs]",
      "1..23"),
     ("gradients-not-bool", BASE.replace("gradients = true", 'gradients = "yes"') + K_T,
@@ -321,6 +323,18 @@ BAD = [
      "must be > 0"),
     ("fixed-not-number", BASE + '[fixed]\nm_Tg = "heavy"\n' + K_T, "[fixed.m_Tg]",
      "must be a number"),
+    ("fixed-tiny-mass", BASE + "[fixed]\nm_Tg = 1e-300\n" + K_T, "[fixed.m_Tg]",
+     "m_Tg is a mass and must lie in [0.001, 1e+09] kg; got 1e-300"),
+    ("fixed-huge-mass", BASE + "[fixed]\nm_Tg = 1e300\n" + K_T, "[fixed.m_Tg]",
+     "must lie in [0.001, 1e+09] kg"),
+    ("varied-tiny-mass", BASE + '[vary.m_dv]\ndistribution = "uniform"\nlow = 1e-300\n'
+     "high = 1000\n", "[vary.m_dv]", "must lie in [0.001, 1e+09] kg; low gives 1e-300"),
+    ("varied-huge-mass", BASE + '[vary.m_dv]\ndistribution = "uniform"\nlow = 500\n'
+     "high = 1e300\n", "[vary.m_dv]", "high gives 1e+300"),
+    ("lognormal-huge-median", BASE + '[vary.m_dv]\ndistribution = "lognormal"\n'
+     "median = 1e300\nsigma = 0.1\n", "[vary.m_dv]", "median gives 1e+300"),
+    ("huge-stiffness", BASE + '[vary.K_t]\ndistribution = "uniform"\nlow = 1e5\n'
+     "high = 1e300\n", "[vary.K_t]", "K_t is a stiffness and must lie in"),
 ]  # fmt: skip
 
 

@@ -24,6 +24,29 @@ from pathlib import Path
 KINDS = ("mass", "inertia", "stiffness", "length")
 POSITIVE_KINDS = ("mass", "inertia", "stiffness")
 
+# The values a part of a vehicle on springs can take, per kind (SI): a gram to a million
+# tonnes, a spring from 1 mN/m to 1 TN/m, lengths up to a kilometre. Outside these a value is
+# a unit slip or a typo, not a design (1e-300 kg is accepted as > 0 and gives NaN); inside
+# them a kind spans at most 1e12, so float64 (n * eps * 1e12 ~ 5e-3 for 23 DOF) still
+# resolves the modes. The one owner of this rule: parameter files, --set and studies
+# (fixed values and each varied input's range) all check it here.
+PHYSICAL_RANGE = {
+    "mass": (1e-3, 1e9),
+    "inertia": (1e-6, 1e12),
+    "stiffness": (1e-3, 1e12),
+    "length": (0.0, 1e3),
+}
+
+
+def physical_problem(key: str, kind: str, unit: str, value: float) -> str | None:
+    """What is wrong with ``value`` for parameter ``key`` of ``kind`` (None if it lies in
+    :data:`PHYSICAL_RANGE`); the caller adds where the value came from."""
+    low, high = PHYSICAL_RANGE[kind]
+    if low <= value <= high:
+        return None
+    what = "a distance" if kind == "length" else f"a {kind}"
+    return f"{key} is {what} and must lie in [{low:g}, {high:g}] {unit}"
+
 
 class ParameterError(ValueError):
     """A parameter file or override is invalid; the message names file, key and value."""
@@ -96,6 +119,9 @@ def _check_value(key: str, value: object, spec: ParameterSpec, where: str) -> fl
             f"{where}: [{key}] is a distance and must be >= 0 m (the model's signs say the side);"
             f" got {value!r}"
         )
+    problem = physical_problem(key, spec.kind, spec.unit, value)
+    if problem is not None:
+        raise ParameterError(f"{where}: [{key}] {problem}; got {value!r}")
     return value
 
 

@@ -10,7 +10,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from jaxvib import sampling
-from jaxvib.params import POSITIVE_KINDS
+from jaxvib.params import POSITIVE_KINDS, physical_problem
 
 SYMMETRY_TOL = 1e-12  # |R - R^T| and |diag(R) - 1| allowed in a correlation matrix given
 
@@ -72,6 +72,9 @@ def check_parameters(study, specs) -> None:
             raise fail(study, where, f"{key} is a {kind} and must be > 0; got {value!r}")
         if kind == "length" and value < 0:
             raise fail(study, where, f"{key} is a distance and must be >= 0 m; got {value!r}")
+        problem = physical_problem(key, kind, specs[key].unit, float(value))
+        if problem is not None:
+            raise fail(study, where, f"{problem}; got {value!r}")
 
 
 def check_varied(study, vp, specs) -> None:
@@ -157,6 +160,25 @@ def _check_physical(study, w: str, vp, specs) -> None:
         if not ok:
             src = "low" if offset == 0.0 else f"low + offset ({lo!r} + {offset!r})"
             raise fail(study, w, f"{what} and must stay {bound}; {src} gives {low_value!r}")
+        _check_range(study, w, vp, target, offset, specs[target])
+
+
+def _check_range(study, w: str, vp, target: str, offset: float, spec) -> None:
+    """The input's finite support ends and its median, moved by ``offset``, lie in the
+    physical range (:func:`jaxvib.params.physical_problem`); an open end at 0 (lognormal)
+    is not a value the input takes."""
+    lo, hi = vp.support()
+    points = {}
+    if math.isfinite(lo) and not (vp.distribution == "lognormal" and offset == 0.0):
+        points["low"] = lo
+    if math.isfinite(hi):
+        points["high"] = hi
+    points["median"] = float(vp.ppf(np.array([0.5]))[0])
+    for name, value in points.items():
+        problem = physical_problem(target, spec.kind, spec.unit, value + offset)
+        if problem is not None:
+            src = name if offset == 0.0 else f"{name} + offset ({value!r} + {offset!r})"
+            raise fail(study, w, f"{problem}; {src} gives {value + offset!r}")
 
 
 def check_correlation(study) -> None:

@@ -203,6 +203,13 @@ class Study:
 # validation
 
 
+# A chunk is evaluated whole, two at a time (one on the devices while the host finishes the
+# other), so memory grows with chunk_size (2**30 asked 48 GiB for its inputs alone, before
+# any matrix). The default 4096 already amortises the per-chunk overhead; 16 times that is
+# allowed, more would only run out of memory.
+MAX_CHUNK_SIZE = 2**16
+
+
 def max_samples(design: str) -> int:
     return sampling.MAX_SAMPLES[design]
 
@@ -227,7 +234,10 @@ def validate(study: Study) -> Study:
     why = f"(2**{top.bit_length() - 1}, the most a {study.design} design supports)"
     checks.integer(study, w, "n_samples", study.n_samples, 1, top, why)
     checks.integer(study, w, "seed", study.seed, 0, 2**63 - 1)
-    checks.integer(study, w, "chunk_size", study.chunk_size, 1)
+    checks.integer(
+        study, w, "chunk_size", study.chunk_size, 1, MAX_CHUNK_SIZE,
+        "(2**16: a chunk is evaluated whole, and its memory grows with it)",
+    )  # fmt: skip
     if not isinstance(study.output_dir, str) or not study.output_dir.strip():
         raise checks.fail(
             study, w, f"output_dir must be a non-empty string; got {study.output_dir!r}"
