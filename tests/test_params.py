@@ -43,6 +43,13 @@ def test_user_file_round_trip(tmp_path, model):
         ({"I_XTg": 0.0}, "[I_XTg] is a inertia and must be > 0"),
         ({"K_t": '"stiff"'}, "[K_t] value must be a number; got 'stiff'"),
         ({"zeta_fp": -1.0}, "[zeta_fp] is a distance and must be >= 0 m"),
+        ({"m_dv": 1e-300}, "[m_dv] m_dv is a mass and must lie in [0.001, 1e+09] kg; got 1e-300"),
+        ({"m_dv": 1e300}, "[m_dv] m_dv is a mass and must lie in [0.001, 1e+09] kg; got 1e+300"),
+        ({"K_t": 1e300}, "[K_t] K_t is a stiffness and must lie in [0.001, 1e+12] N/m"),
+        (
+            {"m_dv": '{ value = 1000.0, kind = "stiffness" }'},
+            "[m_dv] kind must be 'mass' (the model's); got 'stiffness'",
+        ),
     ],
 )
 def test_bad_user_file_names_file_key_and_value(tmp_path, model, changes, fragment):
@@ -74,6 +81,15 @@ def test_wrong_unit_and_bad_toml(tmp_path, model):
         read_user_file(tmp_path / "nope.toml", model.reference_parameters())
 
 
+def test_a_binary_file_is_named(tmp_path, model):
+    path = tmp_path / "image.png"
+    path.write_bytes(b"\x89PNG\r\n\x1a\n\xa1\x00")
+    with pytest.raises(ParameterError, match=r"image.png: not a text file \(byte 0x89 at offset 0"):
+        read_user_file(path, model.reference_parameters())
+    with pytest.raises(ParameterError, match=rf"{tmp_path.name}: cannot read the parameter file"):
+        read_user_file(tmp_path, model.reference_parameters())
+
+
 def test_overrides(model):
     ref = model.reference_parameters()
     assert parse_assignments(["K_SF=6e4"]) == {"K_SF": 6e4}
@@ -85,3 +101,5 @@ def test_overrides(model):
     assert changed["K_SF"] == 6e4 and ref["K_SF"] == 5e4 and "K_SF" in changed.overrides
     with pytest.raises(ParameterError, match=r"--set: \[m_t\] is a mass and must be > 0"):
         ref.replace({"m_t": -1.0}, where="--set")
+    with pytest.raises(ParameterError, match=r"--set: \[m_t\] m_t is a mass and must lie in"):
+        ref.replace({"m_t": 1e-300}, where="--set")

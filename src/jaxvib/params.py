@@ -10,7 +10,8 @@ A parameter file is TOML with one table per parameter::
 
 The model's reference file (``Model.reference_file`` under ``jaxvib.data``) fixes the schema:
 the set of names, their units and kinds. A user's own file must give every name; an entry may
-be a bare number (``k_f = 6e4``) or a table with ``value`` (and, if given, the same ``unit``).
+be a bare number (``k_f = 6e4``) or a table with ``value`` (and, if given, the same ``unit``
+and ``kind``). Every value lies in its kind's :data:`PHYSICAL_RANGE`.
 """
 
 from __future__ import annotations
@@ -131,8 +132,15 @@ def _read_toml(path: Path) -> dict:
             return tomllib.load(fh)
     except FileNotFoundError:
         raise ParameterError(f"{path}: parameter file not found") from None
+    except UnicodeDecodeError as exc:  # tomllib decodes the bytes before parsing
+        raise ParameterError(
+            f"{path}: not a text file (byte {exc.object[exc.start]:#04x} at offset {exc.start} "
+            "is not UTF-8); a parameter file is TOML"
+        ) from None
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"{path}: not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise ParameterError(f"{path}: cannot read the parameter file ({exc.strerror})") from None
 
 
 def read_reference(path: Path) -> ParameterSet:
@@ -173,6 +181,11 @@ def read_user_file(path: Path, reference: ParameterSet) -> ParameterSet:
             if unit != spec.unit:
                 raise ParameterError(
                     f"{where}: [{key}] unit must be {spec.unit!r} (values are SI); got {unit!r}"
+                )
+            kind = entry.get("kind", spec.kind)
+            if kind != spec.kind:
+                raise ParameterError(
+                    f"{where}: [{key}] kind must be {spec.kind!r} (the model's); got {kind!r}"
                 )
             entry = entry["value"]
         values[key] = _check_value(key, entry, spec, where)
