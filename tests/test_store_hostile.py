@@ -168,6 +168,10 @@ def test_dead_manifest_temporaries_are_removed(study, run):
     except ImportError:
         return
     assert pl.read_parquet(run).height == study.n_samples
+    (run / f".part-000001.parquet.{host_tag()}.{os.getpid()}.0123abcd.tmp").write_bytes(b"x")
+    (run / "_jaxvib" / "bad").mkdir()
+    (run / "_jaxvib" / "bad" / "part-000002.parquet.bad").write_bytes(b"set aside")
+    assert pl.read_parquet(run / "part-*.parquet").height == study.n_samples  # the README's way
 
 
 def test_links_inside_the_run_directory_are_refused(study, run, tmp_path):

@@ -7,6 +7,10 @@ its own parts with the store's atomic writer, so a re-run task skips a part alre
 Workers write under the client's directory lock; a per-chunk ``lockf`` record lock serialises
 two copies of one task. Dask is optional: ``pip install 'jaxvib[dask]'``.
 
+Trust: Dask sends task results back pickled, and unpickling runs code, so ``--scheduler``
+must name a cluster trusted as much as this process (the local cluster listens on 127.0.0.1
+only, without a dashboard).
+
 Traps (measured on 2 cores): two JAX computations at once in one process deadlock jaxlib's
 batched eigh, so workers run one thread each and a process lock serialises tasks;
 ``dask.dataframe.to_parquet`` is not atomic and is not used.

@@ -5,16 +5,24 @@
     part-000000.parquet ...        one per chunk, rows sample_id start..stop-1
     .part-000003.parquet.H.P.R.tmp a part being written by PID P on host H (renamed when whole)
     _jaxvib/manifest.parquet       zero rows of the row schema; its key-value metadata holds
-                                   the manifest (JSON: study hash, chunks done, writer) and
-                                   the study TOML that made the run (output_dir: this DIR)
+                                   the manifest (JSON: study hash, chunks done and the
+                                   sha256 of each one's part as written, writer) and the
+                                   study TOML that made the run (output_dir: this DIR)
+    _jaxvib/.manifest.parquet.H.P.R.tmp  the manifest being written (removed once dead)
     _jaxvib/lock                   the writer lock (flock; always empty)
     _jaxvib/bad/                   parts found damaged, set aside (never deleted)
+
+Only regular files are read, and ``_jaxvib`` and ``_jaxvib/bad`` must be real directories
+(:func:`check_run_dirs`): no link inside ``DIR`` is followed.
 
 Why a Parquet manifest: polars walks a directory recursively and refuses one holding any
 non-empty file whose extension is not ``.parquet`` ("directory contained paths with
 different file extensions", polars 2.2), while pyarrow.dataset (and so pandas) skip names
 starting with ``_``. A zero-row file of the same schema, and an empty lock file (polars
-skips empty files), keep ``pl.read_parquet(DIR)`` and ``pd.read_parquet(DIR)`` equal.
+skips empty files), keep ``pl.read_parquet(DIR)`` and ``pd.read_parquet(DIR)`` equal on a
+directory no run is writing and no repair has set a part aside in (a temporary or a
+``.bad`` file is such a file: polars walks ``_jaxvib`` too); ``pl.read_parquet(DIR /
+"part-*.parquet")`` reads the parts alone in every case.
 """
 
 from __future__ import annotations
