@@ -10,7 +10,7 @@ usable cores), else in-process.
 
 from __future__ import annotations
 
-from jaxvib.executors.chunk import cpu_cores, local_devices
+from jaxvib.executors.chunk import ExecutorError, cpu_cores, local_devices
 from jaxvib.executors.local import InProcess
 from jaxvib.executors.pool import ProcessPool
 
@@ -21,10 +21,6 @@ from jaxvib.executors.pool import ProcessPool
 # the jax import and its own compilation, repaid after ~50k samples (benchmarks/workers.py).
 POOL_MIN_SAMPLES = 65536
 EXECUTORS = ("auto", "inprocess", "pool", "dask")
-
-
-class ExecutorError(ValueError):
-    """An executor that cannot be used as asked; the message says why."""
 
 
 def choose(

@@ -10,6 +10,11 @@ from jaxvib import store
 from jaxvib.store.schema import count_not_ok, rows_table
 
 
+class ExecutorError(ValueError):
+    """An executor that cannot be used as asked, or that lost a worker; the message says
+    why."""
+
+
 def cpu_cores() -> int:
     """CPU cores this process may run on (its affinity mask; all cores where unknown)."""
     try:

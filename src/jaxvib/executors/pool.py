@@ -25,7 +25,7 @@ from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from pathlib import Path
 
-from jaxvib.executors.chunk import run_chunk
+from jaxvib.executors.chunk import ExecutorError, run_chunk
 
 _STATE: dict = {}  # in a worker process: the study and its compiled evaluator
 PARENT_POLL_S = 0.1  # how often a worker checks that the process that started it lives
@@ -129,8 +129,6 @@ class ProcessPool:
                 for future in finished:
                     yield future.result()
         except BrokenProcessPool as exc:
-            from jaxvib.executors import ExecutorError
-
             self.close()  # a broken pool cannot be reused: the next run starts a new one
             raise ExecutorError(
                 f"a pool worker process died while computing ({exc}; killed, or out of "
