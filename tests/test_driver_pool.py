@@ -74,3 +74,25 @@ def test_pool_rows_are_bit_identical_to_in_process(study, tmp_path):
     a, b = store.read_results(tmp_path / "local"), store.read_results(tmp_path / "pool")
     pd.testing.assert_frame_equal(a, b, check_exact=True)
     assert not list((tmp_path / "pool").glob(".*.tmp"))
+
+
+def test_every_process_gets_the_same_xla_flags():
+    """Workers inherit the environment, so jaxvib's import puts its XLA flags there (they are
+    what makes pool and Dask bits equal in-process bits) unless JAX already started: then the
+    environment stays as the running backend saw it."""
+    import os
+    import subprocess
+    import sys
+
+    import jaxvib
+
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    show = "import os; print(os.environ.get('XLA_FLAGS', ''))"
+    fresh = subprocess.run([sys.executable, "-c", f"import jaxvib; {show}"], env=env,
+                           capture_output=True, text=True, check=True)  # fmt: skip
+    assert fresh.stdout.strip() == jaxvib.XLA_FLAGS
+    started = f"import jax; jax.numpy.zeros(1).block_until_ready(); import jaxvib; {show}"
+    late = subprocess.run([sys.executable, "-c", started], env=env, capture_output=True,
+                          text=True, check=True)  # fmt: skip
+    assert late.stdout.strip() == ""
+    assert jaxvib.XLA_FLAGS in os.environ["XLA_FLAGS"]  # this test process: imported first
