@@ -72,8 +72,11 @@ def test_a_part_the_manifest_does_not_record_is_not_read(study, run):
     manifest = store.read_manifest(run)
     digests = {int(c): d for c, d in manifest["digests"].items() if c != "2"}
     store.write_manifest(run, study, {0: 100, 1: 100}, n_chunks=3, digests=digests)
-    res = _quiet_load(run, on_damage="exclude")
-    assert any("part-000002.parquet: not recorded in the manifest" in d for d in res.damaged)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = store.load_results(run)  # a run may be writing it: missing, not damaged
+    assert any("part-000002.parquet: not recorded in the" in str(w.message) for w in caught)
+    assert res.missing == [2] and not res.complete and len(res.frame) == 200
     prepared = store.open_run(study, run)
     prepared.close()
     assert prepared.missing == [] and prepared.problems == []

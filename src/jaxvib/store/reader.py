@@ -3,10 +3,9 @@ completeness.
 
 Every part is read whole (a regular file, never through a symbolic link), its sha256
 compared with the one the manifest recorded when the part was committed (a part rewritten
-since, or one the manifest does not list, is damaged), its Parquet page checksums verified
-and its metadata checked against the manifest (study hash, chunk bounds, rows, columns,
-sample ids). A damaged part is
-named: ``on_damage="raise"`` raises :class:`DamagedError`; ``"exclude"`` leaves it out with
+since is damaged, one the manifest does not list is left out as missing), its Parquet page
+checksums verified and its metadata checked against the manifest (study hash, chunk bounds,
+rows, columns, sample ids). A damaged part is named: ``on_damage="raise"`` raises :class:`DamagedError`; ``"exclude"`` leaves it out with
 a loud warning and the result is not complete. Missing parts make it not complete, with a
 warning. (A plain ``pd.read_parquet(DIR)`` verifies none of this.)
 """
@@ -89,7 +88,7 @@ def load_results(out_dir: Path, columns: list[str] | None = None, *, on_damage: 
             "content digests cannot be checked"
         )
     bounds = {c: (lo, hi) for c, lo, hi in plan} if plan else {}
-    tables, damaged, reference = [], [], None
+    tables, damaged, unrecorded, reference = [], [], [], None
     for chunk, path in parts.items():
         if plan is not None and chunk not in bounds:
             damaged.append(f"{path.name}: chunk {chunk} is not in the study's plan")
@@ -101,9 +100,10 @@ def load_results(out_dir: Path, columns: list[str] | None = None, *, on_damage: 
             lo, hi = bounds[chunk]
         digest = None if digests is None else digests.get(str(chunk))
         if digests is not None and digest is None:
-            damaged.append(
-                f"{path.name}: not recorded in the manifest (no run committed it: left by a "
-                "run that ended before recording it, or put here from elsewhere)"
+            unrecorded.append(chunk)
+            notes.append(
+                f"{path.name}: not recorded in the manifest, left out (a run is writing it, "
+                "or one ended before recording it, or it was put here: a run verifies it)"
             )
             continue
         names = expected or (reference.column_names if reference is not None else None)
@@ -127,7 +127,7 @@ def load_results(out_dir: Path, columns: list[str] | None = None, *, on_damage: 
             + "; ".join(damaged)
             + " (run the study again on this directory to set them aside and recompute them)"
         )
-    missing = sorted(set(bounds) - set(parts)) if plan is not None else []
+    missing = sorted(set(bounds) - set(parts) | set(unrecorded)) if plan is not None else []
     for line in damaged:
         notes.append(f"EXCLUDED damaged part {line}")
     if missing:
