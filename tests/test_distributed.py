@@ -277,3 +277,16 @@ def test_a_killed_worker_loses_nothing(study, executor, local_rows, tmp_path):
     pd.testing.assert_frame_equal(rows, local_rows, check_exact=True)
     assert set(store.part_files(out)) == set(range(N_CHUNKS))
     assert leftovers(out) == []
+
+
+def test_the_local_cluster_serves_no_dashboard(cluster):
+    """Item 11: dashboard_address=None still started distributed's HTTP server on :8787."""
+    import urllib.error
+    import urllib.request
+
+    port = cluster.scheduler.http_server.port
+    assert port != 8787
+    for path in ("/status", "/info/main/workers.html", "/health"):
+        with pytest.raises(urllib.error.HTTPError) as err:
+            urllib.request.urlopen(f"http://127.0.0.1:{port}{path}", timeout=5)
+        assert err.value.code == 404

@@ -139,13 +139,21 @@ def local_cluster(n_workers: int):
     # the processes are the parallelism: one device each; XLA_FLAGS is inherited from this
     # process, so the workers compute with its flags (jaxvib.XLA_FLAGS) and give its bits
     env = {"JAXVIB_CPU_DEVICES": "1"}
-    with dask.config.set({"distributed.worker.multiprocessing-method": "spawn"}):
+    # distributed's scheduler always starts an HTTP server (on :8787 when given no address,
+    # even with the dashboard off): here it gets no routes, an ephemeral loopback port and
+    # no dashboard, so a local run serves nothing and takes no well-known port
+    quiet_http = {
+        "distributed.worker.multiprocessing-method": "spawn",
+        "distributed.scheduler.http.routes": [],
+    }
+    with dask.config.set(quiet_http):
         cluster = distributed.LocalCluster(
             n_workers=n_workers or cpu_cores(),
             threads_per_worker=1,
             processes=True,
             host="127.0.0.1",
-            dashboard_address=None,
+            dashboard_address="127.0.0.1:0",
+            scheduler_kwargs={"dashboard": False},
             env=env,
         )
         try:
