@@ -207,3 +207,20 @@ def test_a_linked_chunk_lock_is_refused(tmp_path):
     (tmp_path / "_jaxvib" / "chunks.lock").symlink_to(outside)
     with pytest.raises(store.StoreError, match="chunks.lock"), _chunk_lock(tmp_path, 3):
         pass
+
+
+def test_a_run_refused_as_the_holder_starts_names_it(study, tmp_path):
+    """Minor: two runs started at the same instant; the refused one named "a process that
+    has not recorded itself yet" because the holder had not written the manifest yet."""
+    import threading
+
+    out = tmp_path / "fresh"
+    lock = store.RunLock(out).acquire()  # the holder, before its first manifest
+    try:
+        record = threading.Timer(0.3, store.write_manifest, (out, study, {}), {"n_chunks": 3})
+        record.start()
+        with pytest.raises(store.LockedError, match=rf"PID {os.getpid()} on host"):
+            store.open_run(study, out)
+        record.join()
+    finally:
+        lock.release()

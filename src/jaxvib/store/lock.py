@@ -26,23 +26,37 @@ class LockedError(StoreError):
     """Another run holds the directory's lock; the message names its PID and host."""
 
 
-def _holder(out_dir: Path) -> str:
-    """Who holds the lock, from the writer the manifest records (if it is still alive)."""
+# A holder records itself in the manifest just after taking the lock (after the resume scan
+# on a directory it grows); a run refused in that gap waits this long to name it.
+HOLDER_WAIT_S = 2.0
+
+
+def _recorded_holder(out_dir: Path) -> str | None:
+    """The live writer the manifest records, or None."""
     from jaxvib.store.manifest import read_manifest
 
     try:
         writer = (read_manifest(out_dir) or {}).get("writer") or {}
         pid, host = int(writer["pid"]), str(writer["host"])
     except (StoreError, KeyError, TypeError, ValueError):
-        return "a process that has not recorded itself yet"
+        return None
     if host == socket.gethostname():
         try:
             os.kill(pid, 0)
         except ProcessLookupError:
-            return "a process that has not recorded itself yet"
+            return None
         except PermissionError:
             pass
     return f"PID {pid} on host {host} (since {writer.get('since', '?')})"
+
+
+def _holder(out_dir: Path, patience: float = HOLDER_WAIT_S) -> str:
+    """Who holds the lock, from the writer the manifest records (if it is still alive),
+    waiting up to ``patience`` s for a holder that has just taken it to record itself."""
+    deadline = time.monotonic() + patience
+    while (who := _recorded_holder(out_dir)) is None and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return who or "a process that has not recorded itself yet"
 
 
 class RunLock:
