@@ -224,3 +224,23 @@ def test_a_run_refused_as_the_holder_starts_names_it(study, tmp_path):
         record.join()
     finally:
         lock.release()
+
+
+def test_a_complete_read_only_directory_can_be_run_again(study, run, monkeypatch):
+    """Minor: a complete directory on read-only storage failed creating the lock although
+    nothing was left to compute."""
+    import errno
+
+    from jaxvib.driver import run_study
+
+    def read_only(self):
+        raise OSError(errno.EROFS, "Read-only file system", str(self.path))
+
+    listing = {p: p.stat().st_mtime_ns for p in run.rglob("*")}
+    monkeypatch.setattr(store.RunLock, "acquire", read_only)
+    info = run_study(study, run, executor="inprocess")
+    assert info["complete"] and info["computed"] == 0 and "cannot be written" in info["notes"][0]
+    assert {p: p.stat().st_mtime_ns for p in run.rglob("*")} == listing  # nothing written
+    (run / "part-000002.parquet").unlink()
+    with pytest.raises(store.StoreError, match=r"Read-only file system\) and part-000002.parquet"):
+        store.open_run(study, run)

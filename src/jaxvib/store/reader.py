@@ -5,9 +5,10 @@ Every part is read whole (a regular file, never through a symbolic link), its sh
 compared with the one the manifest recorded when the part was committed (a part rewritten
 since is damaged, one the manifest does not list is left out as missing), its Parquet page
 checksums verified and its metadata checked against the manifest (study hash, chunk bounds,
-rows, columns, sample ids). A damaged part is named: ``on_damage="raise"`` raises :class:`DamagedError`; ``"exclude"`` leaves it out with
-a loud warning and the result is not complete. Missing parts make it not complete, with a
-warning. (A plain ``pd.read_parquet(DIR)`` verifies none of this.)
+rows, columns, sample ids). A damaged part is named: ``on_damage="raise"`` raises
+:class:`DamagedError`; ``"exclude"`` leaves it out with a loud warning and the result is not
+complete. Missing parts make it not complete, with a warning. (A plain
+``pd.read_parquet(DIR)`` verifies none of this.)
 """
 
 from __future__ import annotations

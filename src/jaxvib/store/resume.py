@@ -7,6 +7,7 @@ dead temporaries removed, damaged parts set aside and the manifest written.
 
 from __future__ import annotations
 
+import errno
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -45,6 +46,7 @@ class Prepared:
     grown_from: list[str] = field(default_factory=list)
     lock: RunLock | None = None
     digests: dict[int, str] = field(default_factory=dict)  # chunk -> sha256 of its part
+    manifest: dict | None = None  # set only when opened read-only (complete, nothing to write)
 
     @property
     def since(self) -> str | None:
@@ -180,9 +182,14 @@ def _recorded(manifest: dict | None) -> dict[int, str]:
 def open_run(study, out_dir: Path, *, wait: bool = False, timeout: float | None = None) -> Prepared:
     """Check, lock and prepare ``out_dir`` for ``study``; the caller closes the result."""
     out_dir = Path(out_dir)
-    _check(study, out_dir)  # refuse before writing anything
-    out_dir.mkdir(parents=True, exist_ok=True)
-    lock = RunLock(out_dir, wait=wait, timeout=timeout).acquire()
+    manifest, lineage, _ = _check(study, out_dir)  # refuse before writing anything
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        lock = RunLock(out_dir, wait=wait, timeout=timeout).acquire()
+    except OSError as exc:
+        if exc.errno not in _READ_ONLY or manifest is None:
+            raise
+        return _open_complete(study, out_dir, manifest, lineage, exc)
     try:
         manifest, lineage, notes = _check(study, out_dir)  # again, now that we hold the lock
         created = manifest.get("created") if manifest else None
@@ -214,6 +221,28 @@ def open_run(study, out_dir: Path, *, wait: bool = False, timeout: float | None 
         raise
 
 
+_READ_ONLY = (errno.EROFS, errno.EACCES, errno.EPERM)
+
+
+def _open_complete(study, out_dir: Path, manifest: dict, lineage, exc: OSError) -> Prepared:
+    """A directory that cannot be written (no lock can be taken): usable only if it is
+    complete and every part verifies against its recorded digest; nothing is written."""
+    plan = plan_chunks(study.n_samples, study.chunk_size)
+    recorded, columns = _recorded(manifest), result_columns(study)
+    why = f"{out_dir}: cannot take the writer lock ({exc.strerror})"
+    if manifest.get("n_samples") != study.n_samples or set(recorded) != {c for c, _, _ in plan}:
+        raise StoreError(f"{why} and the run is not complete: make it writable to finish it")
+    for chunk, lo, hi in plan:
+        path = out_dir / f"part-{chunk:06d}.parquet"
+        problem = check_part(path, study, chunk, lo, hi, columns, lineage, recorded[chunk])
+        if problem is not None:
+            raise StoreError(f"{why} and {path.name}: {problem}; make it writable to repair it")
+    done = {c: hi - lo for c, lo, hi in plan}
+    notes = [f"{out_dir} is complete and cannot be written: nothing to compute, nothing written"]
+    return Prepared(out_dir, plan, done, [], notes=notes, created=manifest.get("created"),
+                    grown_from=lineage, digests=recorded, manifest=manifest)  # fmt: skip
+
+
 def finalize(
     study, prepared: Prepared, alive: set[int] = frozenset(), digests: dict | None = None
 ) -> dict:
@@ -223,6 +252,8 @@ def finalize(
     found when the directory was opened). A part on disk whose digest nobody reported (its
     writer ended before reporting it) is verified whole and its digest recorded.
     """
+    if prepared.manifest is not None:  # opened without the lock: read-only and complete
+        return prepared.manifest
     out_dir = prepared.out_dir
     prepared.removed += remove_temporaries(out_dir, alive)
     digests = dict(prepared.digests if digests is None else digests)
