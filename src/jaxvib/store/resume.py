@@ -147,8 +147,9 @@ def _check(study, out_dir: Path) -> tuple[dict | None, list[str], list[str]]:
 def _scan(study, out_dir: Path, plan, lineage: list[str], old_n: int | None, recorded):
     """(done, digests, missing, problems): every part verified (against the digest the
     manifest recorded for it, where it recorded one), the others set aside. ``recorded``:
-    chunk -> digest from the manifest; None for a manifest without digests (older jaxvib)
-    or none at all, whose parts are verified and their digests recorded now."""
+    chunk -> digest from the manifest; a part it does not list (its writer ended before
+    recording it, or the manifest predates digests or is lost) is verified and its digest
+    recorded now."""
     columns = result_columns(study)
     bounds = {c: (lo, hi) for c, lo, hi in plan}
     done, digests, problems = {}, {}, []
