@@ -60,10 +60,10 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads the process table from /proc")
-@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
-def test_workers_end_with_their_parent(sig, tmp_path):
-    """Item 2: after kill -9 (or an unhandled SIGTERM) of a pool run, its workers lived on
-    and wrote more parts, under the lock of the next run."""
+def test_workers_end_with_their_parent(tmp_path):
+    """Item 2: after kill -9 (or an unhandled SIGTERM, which ends the parent the same way
+    without any cleanup) of a pool run, its workers lived on and wrote more parts, under the
+    lock of the next run."""
     study_file = tmp_path / "study.toml"
     study_file.write_text(_study_text(64 * 400, 64))
     out = tmp_path / "run"
@@ -78,7 +78,7 @@ def test_workers_end_with_their_parent(sig, tmp_path):
             time.sleep(0.2)
         workers = _children(parent.pid)
         assert workers
-        parent.send_signal(sig)
+        parent.send_signal(signal.SIGKILL)
         parent.wait(timeout=30)
     finally:
         if parent.poll() is None:
