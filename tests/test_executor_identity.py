@@ -27,8 +27,23 @@ def _frame(out_dir) -> pd.DataFrame:
     return df
 
 
+@pytest.fixture(scope="module")
+def dask_executor():
+    """One local Dask worker for both formulations (it keeps each study's evaluator)."""
+    try:
+        import distributed  # noqa: F401 - the optional extra
+    except ImportError:
+        yield None
+        return
+    from jaxvib.executors.dask import DaskExecutor
+
+    executor = DaskExecutor(workers=1)
+    yield executor
+    executor.close()
+
+
 @pytest.mark.parametrize("formulation", ["absolute", "paper"])
-def test_every_executor_gives_the_same_bits(formulation, tmp_path):
+def test_every_executor_gives_the_same_bits(formulation, dask_executor, tmp_path):
     from jaxvib.evaluate import BatchEvaluator
 
     base = default_study()
@@ -51,12 +66,7 @@ def test_every_executor_gives_the_same_bits(formulation, tmp_path):
     assert run_study(study, tmp_path / "pool", executor=local)["computed"] == 1
     pd.testing.assert_frame_equal(_frame(tmp_path / "pool"), reference, check_exact=True)
 
-    pytest.importorskip("distributed")
-    from jaxvib.executors.dask import DaskExecutor
-
-    dask = DaskExecutor(workers=1)
-    try:
-        assert run_study(study, tmp_path / "dask", executor=dask)["complete"]
-    finally:
-        dask.close()
+    if dask_executor is None:
+        pytest.skip("Dask is not installed (pip install 'jaxvib[dask]'): in-process and pool only")
+    assert run_study(study, tmp_path / "dask", executor=dask_executor)["complete"]
     pd.testing.assert_frame_equal(_frame(tmp_path / "dask"), reference, check_exact=True)
