@@ -23,8 +23,10 @@ JAX settings: importing jaxvib imports no JAX and changes none of its global def
 :func:`configure` (``jaxvib.configure()``) switches on float64, gives JAX one CPU device per
 core where nobody chose otherwise, and turns on jaxvib's persistent compilation cache (see
 :mod:`jaxvib.jaxsetup`); the CLI and every API entry point that computes call it, so a user
-calls it only to apply the settings before their own JAX code runs. Every public name loads
-on first use.
+calls it only to apply the settings before their own JAX code runs. It also puts
+:data:`XLA_FLAGS` in the environment before JAX starts, so every jaxvib process (in-process,
+pool and Dask workers, which inherit it) computes the same bits. Every public name loads on
+first use.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ import importlib
 _LAZY = {
     "__version__": "jaxvib._version",
     "configure": "jaxvib.jaxsetup",
+    "XLA_FLAGS": "jaxvib.jaxsetup",
     "mass_stiffness": "jaxvib.assemble",
     "ClusterDerivatives": "jaxvib.evaluate",
     "DesignReport": "jaxvib.evaluate",

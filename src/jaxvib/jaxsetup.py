@@ -104,6 +104,36 @@ def wanted_devices() -> int:
         return os.cpu_count() or 1
 
 
+# The XLA flags every jaxvib process computes with: in-process runs, pool workers (which
+# inherit this environment) and Dask workers (which call configure too). XLA's multi-threaded
+# Eigen kernels do not give the single-threaded kernels' last bits: with the flag in the
+# workers only, their rows differed from in-process rows in mlrf_frame_share and gradients.
+XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false"
+
+
+def _xla_flags() -> None:
+    """Add :data:`XLA_FLAGS` to the environment unless the user set the flag or this process
+    has started JAX's backend already (too late for it: its workers then inherit the
+    environment unchanged and compute as it does)."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_cpu_multi_thread_eigen" in flags:
+        return
+    import sys
+
+    started = True
+    if "jax" not in sys.modules:
+        started = False
+    else:
+        try:
+            from jax._src import xla_bridge
+
+            started = xla_bridge.backends_are_initialized()
+        except (ImportError, AttributeError):  # pragma: no cover - another JAX layout
+            pass
+    if not started:
+        os.environ["XLA_FLAGS"] = f"{flags} {XLA_FLAGS}".strip()
+
+
 def configure(*, compile_cache: bool | None = None) -> dict:
     """Apply jaxvib's JAX settings (see the module doc) once per process; later calls return
     what the first one did: ``{"x64": True, "cpu_devices": int | None, "compile_cache":
@@ -118,6 +148,7 @@ def configure(*, compile_cache: bool | None = None) -> dict:
             return dict(_APPLIED)
         use_cache = (not cache_disabled()) if compile_cache is None else bool(compile_cache)
         devices = wanted_devices()  # bad input fails before JAX is touched
+        _xla_flags()
         import jax
 
         jax.config.update("jax_enable_x64", True)

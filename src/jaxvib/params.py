@@ -10,7 +10,8 @@ A parameter file is TOML with one table per parameter::
 
 The model's reference file (``Model.reference_file`` under ``jaxvib.data``) fixes the schema:
 the set of names, their units and kinds. A user's own file must give every name; an entry may
-be a bare number (``k_f = 6e4``) or a table with ``value`` (and, if given, the same ``unit``).
+be a bare number (``k_f = 6e4``) or a table with ``value`` (and, if given, the same ``unit``
+and ``kind``). Every value lies in its kind's :data:`PHYSICAL_RANGE`.
 """
 
 from __future__ import annotations
@@ -23,6 +24,29 @@ from pathlib import Path
 
 KINDS = ("mass", "inertia", "stiffness", "length")
 POSITIVE_KINDS = ("mass", "inertia", "stiffness")
+
+# The values a part of a vehicle on springs can take, per kind (SI): a gram to a million
+# tonnes, a spring from 1 mN/m to 1 TN/m, lengths up to a kilometre. Outside these a value is
+# a unit slip or a typo, not a design (1e-300 kg is accepted as > 0 and gives NaN); inside
+# them a kind spans at most 1e12, so float64 (n * eps * 1e12 ~ 5e-3 for 23 DOF) still
+# resolves the modes. The one owner of this rule: parameter files, --set and studies
+# (fixed values and each varied input's range) all check it here.
+PHYSICAL_RANGE = {
+    "mass": (1e-3, 1e9),
+    "inertia": (1e-6, 1e12),
+    "stiffness": (1e-3, 1e12),
+    "length": (0.0, 1e3),
+}
+
+
+def physical_problem(key: str, kind: str, unit: str, value: float) -> str | None:
+    """What is wrong with ``value`` for parameter ``key`` of ``kind`` (None if it lies in
+    :data:`PHYSICAL_RANGE`); the caller adds where the value came from."""
+    low, high = PHYSICAL_RANGE[kind]
+    if low <= value <= high:
+        return None
+    what = "a distance" if kind == "length" else f"a {kind}"
+    return f"{key} is {what} and must lie in [{low:g}, {high:g}] {unit}"
 
 
 class ParameterError(ValueError):
@@ -96,6 +120,9 @@ def _check_value(key: str, value: object, spec: ParameterSpec, where: str) -> fl
             f"{where}: [{key}] is a distance and must be >= 0 m (the model's signs say the side);"
             f" got {value!r}"
         )
+    problem = physical_problem(key, spec.kind, spec.unit, value)
+    if problem is not None:
+        raise ParameterError(f"{where}: [{key}] {problem}; got {value!r}")
     return value
 
 
@@ -105,8 +132,15 @@ def _read_toml(path: Path) -> dict:
             return tomllib.load(fh)
     except FileNotFoundError:
         raise ParameterError(f"{path}: parameter file not found") from None
+    except UnicodeDecodeError as exc:  # tomllib decodes the bytes before parsing
+        raise ParameterError(
+            f"{path}: not a text file (byte {exc.object[exc.start]:#04x} at offset {exc.start} "
+            "is not UTF-8); a parameter file is TOML"
+        ) from None
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"{path}: not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise ParameterError(f"{path}: cannot read the parameter file ({exc.strerror})") from None
 
 
 def read_reference(path: Path) -> ParameterSet:
@@ -147,6 +181,11 @@ def read_user_file(path: Path, reference: ParameterSet) -> ParameterSet:
             if unit != spec.unit:
                 raise ParameterError(
                     f"{where}: [{key}] unit must be {spec.unit!r} (values are SI); got {unit!r}"
+                )
+            kind = entry.get("kind", spec.kind)
+            if kind != spec.kind:
+                raise ParameterError(
+                    f"{where}: [{key}] kind must be {spec.kind!r} (the model's); got {kind!r}"
                 )
             entry = entry["value"]
         values[key] = _check_value(key, entry, spec, where)

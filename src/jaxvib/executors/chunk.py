@@ -9,10 +9,10 @@ from pathlib import Path
 from jaxvib import store
 from jaxvib.store.schema import count_not_ok, rows_table
 
-# One XLA thread per worker process (Eigen's intra-op pool off): the parallelism comes from
-# the processes; measured as fast as or faster than XLA's default threads with two workers
-# on 2 cores, which oversubscribe them (benchmarks/workers.py).
-WORKER_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+
+class ExecutorError(ValueError):
+    """An executor that cannot be used as asked, or that lost a worker; the message says
+    why."""
 
 
 def cpu_cores() -> int:
@@ -60,7 +60,8 @@ def finish_chunk(study, started, evaluator):
 
 
 def run_chunk(study, chunk: int, start: int, stop: int, out_dir: Path, evaluator) -> dict:
-    """Compute and write one chunk's part (keeps a valid existing part: idempotent)."""
+    """Compute and write one chunk's part (keeps a valid existing part: idempotent); the
+    record carries the part's content digest (``sha256``) for the manifest."""
     out_dir = Path(out_dir)
     t0 = time.perf_counter()
     record = {"chunk": chunk, "start": start, "stop": stop, "rows": stop - start}
@@ -68,9 +69,12 @@ def run_chunk(study, chunk: int, start: int, stop: int, out_dir: Path, evaluator
     if path.exists() and store.part_is_whole(path, study, chunk, start, stop):
         cols = store.result_columns(study)
         if store.check_part(path, study, chunk, start, stop, cols) is None:
-            failed = store.count_failed(path)
-            return {**record, "failed": failed, "skipped": True, "seconds": 0.0, "pid": os.getpid()}
+            failed, digest = store.count_failed(path), store.part_digest(path)
+            record.update(failed=failed, skipped=True, seconds=0.0, sha256=digest)
+            return {**record, "pid": os.getpid()}
     table, failed = compute_chunk(study, start, stop, evaluator)
-    store.write_part(out_dir, chunk, table, store.part_metadata(study, chunk, start, stop))
+    meta = store.part_metadata(study, chunk, start, stop)
+    digest = store.write_part(out_dir, chunk, table, meta)
     seconds = time.perf_counter() - t0
-    return {**record, "failed": failed, "skipped": False, "seconds": seconds, "pid": os.getpid()}
+    record.update(failed=failed, skipped=False, seconds=seconds, sha256=digest)
+    return {**record, "pid": os.getpid()}

@@ -7,6 +7,10 @@ its own parts with the store's atomic writer, so a re-run task skips a part alre
 Workers write under the client's directory lock; a per-chunk ``lockf`` record lock serialises
 two copies of one task. Dask is optional: ``pip install 'jaxvib[dask]'``.
 
+Trust: Dask sends task results back pickled, and unpickling runs code, so ``--scheduler``
+must name a cluster trusted as much as this process (the local cluster listens on 127.0.0.1
+only, without a dashboard).
+
 Traps (measured on 2 cores): two JAX computations at once in one process deadlock jaxlib's
 batched eigh, so workers run one thread each and a process lock serialises tasks;
 ``dask.dataframe.to_parquet`` is not atomic and is not used.
@@ -26,7 +30,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from jaxvib import store
-from jaxvib.executors.chunk import WORKER_XLA_FLAGS, cpu_cores, run_chunk
+from jaxvib.executors.chunk import cpu_cores, run_chunk
 from jaxvib.jaxsetup import configure
 
 try:
@@ -80,7 +84,12 @@ def worker_evaluator(study):
 
 @contextmanager
 def _chunk_lock(out_dir: Path, chunk: int):
-    fd = os.open(out_dir / CHUNK_LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+    path = Path(out_dir) / CHUNK_LOCK
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o644)
+    except OSError as exc:
+        kind = "a symbolic link" if path.is_symlink() else "not usable"
+        raise store.StoreError(f"{path}: is {kind} ({exc.strerror}); remove it") from None
     try:
         fcntl.lockf(fd, fcntl.LOCK_EX, 1, chunk, os.SEEK_SET)
         yield
@@ -124,21 +133,29 @@ def run_chunks_task(study_text, study_hash, version, chunks, out_dir) -> list[di
 
 
 @contextmanager
-def local_cluster(n_workers: int, *, single_thread_xla: bool = True):
+def local_cluster(n_workers: int):
     """A loopback ``LocalCluster`` of ``n_workers`` one-thread processes (0: one per core)."""
     _require()
     if n_workers < 0:
         raise ClusterError(f"workers must be >= 0 (0: one per core); got {n_workers}")
-    env = {"JAXVIB_CPU_DEVICES": "1"}  # the processes are the parallelism: one device each
-    if single_thread_xla:
-        env["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {WORKER_XLA_FLAGS}".strip()
-    with dask.config.set({"distributed.worker.multiprocessing-method": "spawn"}):
+    # the processes are the parallelism: one device each; XLA_FLAGS is inherited from this
+    # process, so the workers compute with its flags (jaxvib.XLA_FLAGS) and give its bits
+    env = {"JAXVIB_CPU_DEVICES": "1"}
+    # distributed's scheduler always starts an HTTP server (on :8787 when given no address,
+    # even with the dashboard off): here it gets no routes, an ephemeral loopback port and
+    # no dashboard, so a local run serves nothing and takes no well-known port
+    quiet_http = {
+        "distributed.worker.multiprocessing-method": "spawn",
+        "distributed.scheduler.http.routes": [],
+    }
+    with dask.config.set(quiet_http):
         cluster = distributed.LocalCluster(
             n_workers=n_workers or cpu_cores(),
             threads_per_worker=1,
             processes=True,
             host="127.0.0.1",
-            dashboard_address=None,
+            dashboard_address="127.0.0.1:0",
+            scheduler_kwargs={"dashboard": False},
             env=env,
         )
         try:
@@ -199,14 +216,13 @@ class DaskExecutor:
         connect_timeout=CONNECT_TIMEOUT_S,
         chunks_per_task=None,
         worker_wait=WORKER_WAIT_S,
-        single_thread_xla=True,
     ):
         _require()
         if (workers is None) == (scheduler is None):
             raise ClusterError("give exactly one of workers=N and scheduler=ADDRESS")
         self._cluster_cm = None
         if workers is not None:
-            self._cluster_cm = local_cluster(workers, single_thread_xla=single_thread_xla)
+            self._cluster_cm = local_cluster(workers)
             cluster = self._cluster_cm.__enter__()
             address, timeout = cluster.scheduler_address, max(connect_timeout, 30.0)
         else:

@@ -5,20 +5,29 @@
     part-000000.parquet ...        one per chunk, rows sample_id start..stop-1
     .part-000003.parquet.H.P.R.tmp a part being written by PID P on host H (renamed when whole)
     _jaxvib/manifest.parquet       zero rows of the row schema; its key-value metadata holds
-                                   the manifest (JSON: study hash, chunks done, writer) and
-                                   the study TOML that made the run (output_dir: this DIR)
+                                   the manifest (JSON: study hash, chunks done and the
+                                   sha256 of each one's part as written, writer) and the
+                                   study TOML that made the run (output_dir: this DIR)
+    _jaxvib/.manifest.parquet.H.P.R.tmp  the manifest being written (removed once dead)
     _jaxvib/lock                   the writer lock (flock; always empty)
     _jaxvib/bad/                   parts found damaged, set aside (never deleted)
+
+Only regular files are read, and ``_jaxvib`` and ``_jaxvib/bad`` must be real directories
+(:func:`check_run_dirs`): no link inside ``DIR`` is followed.
 
 Why a Parquet manifest: polars walks a directory recursively and refuses one holding any
 non-empty file whose extension is not ``.parquet`` ("directory contained paths with
 different file extensions", polars 2.2), while pyarrow.dataset (and so pandas) skip names
 starting with ``_``. A zero-row file of the same schema, and an empty lock file (polars
-skips empty files), keep ``pl.read_parquet(DIR)`` and ``pd.read_parquet(DIR)`` equal.
+skips empty files), keep ``pl.read_parquet(DIR)`` and ``pd.read_parquet(DIR)`` equal on a
+directory no run is writing and no repair has set a part aside in (a temporary or a
+``.bad`` file is such a file: polars walks ``_jaxvib`` too); ``pl.read_parquet(DIR /
+"part-*.parquet")`` reads the parts alone in every case.
 """
 
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
 
@@ -30,6 +39,20 @@ PART_RE = re.compile(r"^part-(\d{6})\.parquet$")
 
 class StoreError(ValueError):
     """A results directory that cannot be used or read; the message says which and why."""
+
+
+def check_run_dirs(out_dir: Path) -> None:
+    """Refuse ``DIR/_jaxvib`` or ``DIR/_jaxvib/bad`` if either is a symbolic link or not a
+    directory: the lock, the manifest and set-aside parts would go where the link points."""
+    for name in (RUN_DIR, BAD_DIR):
+        path = Path(out_dir) / name
+        if path.is_symlink():
+            raise StoreError(
+                f"{path}: is a symbolic link (to {os.readlink(path)}); jaxvib follows no link "
+                "inside a results directory: remove it"
+            )
+        if path.exists() and not path.is_dir():
+            raise StoreError(f"{path}: exists and is not a directory; remove it")
 
 
 def part_name(chunk: int) -> str:
