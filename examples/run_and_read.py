@@ -13,7 +13,7 @@ from pathlib import Path
 import pandas as pd
 
 import jaxvib
-from jaxvib.store.status import usable
+from jaxvib.status import usable
 
 out = Path(sys.argv[1] if len(sys.argv) > 1 else "runs/example_run")
 
@@ -30,7 +30,7 @@ print(rows[["sample_id", "K_t", "m_dv", "mlrf_hz", "status"]].head())
 plain = pd.read_parquet(out)
 assert len(plain) == len(rows)
 
-# Statistics over the rows whose MLRF is usable (ok, and mixed: see jaxvib.store.status).
+# Statistics over the rows whose MLRF is usable (ok, and mixed: see jaxvib.status).
 keep = usable(rows["status"].astype(str))
 print(f"{int(keep.sum())} of {len(rows)} rows usable; left out: "
       f"{rows.loc[~keep, 'status'].astype(str).value_counts().to_dict()}")  # fmt: skip

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxvib import store
-from jaxvib.store.status import Status
+from jaxvib.status import Status
 
 
 def fake_outputs(study, start: int, stop: int) -> tuple[dict, dict]:

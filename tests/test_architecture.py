@@ -32,7 +32,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("modal", ("jaxvib.modal",)),
     ("assemble", ("jaxvib.assemble",)),
     ("models", ("jaxvib.models",)),
-    ("params", ("jaxvib.params", "jaxvib._version", "jaxvib.jaxsetup")),
+    ("params", ("jaxvib.params", "jaxvib._version", "jaxvib.jaxsetup", "jaxvib.status")),
 )
 
 

@@ -13,7 +13,7 @@ from jaxvib import mass_stiffness
 from jaxvib.cli import app
 from jaxvib.evaluate import BatchEvaluator, analyse
 from jaxvib.models import get_model
-from jaxvib.store.status import usable
+from jaxvib.status import usable
 from jaxvib.study import default_study
 
 

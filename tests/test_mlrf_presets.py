@@ -8,7 +8,7 @@ from scipy.stats import qmc
 
 from jaxvib.evaluate import BatchEvaluator, analyse
 from jaxvib.mlrf import RuleError, parse_rule
-from jaxvib.store.status import usable
+from jaxvib.status import usable
 from jaxvib.study import default_study
 
 

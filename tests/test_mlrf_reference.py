@@ -25,7 +25,7 @@ from reference_matrices import DOFS, mass, stiffness
 from jaxvib.analysis.table3 import load_table3
 from jaxvib.evaluate import BatchEvaluator, compiled_batch
 from jaxvib.models import get_model
-from jaxvib.store.status import Status
+from jaxvib.status import Status
 from jaxvib.study import default_study
 
 PITCH = DOFS.index("ph_Tg")

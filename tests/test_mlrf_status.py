@@ -8,7 +8,7 @@ import pytest
 
 from jaxvib.evaluate import BatchEvaluator, analyse, compiled_batch
 from jaxvib.modal import NotPositiveDefiniteError
-from jaxvib.store.status import Status, usable
+from jaxvib.status import Status, usable
 from jaxvib.study import default_study
 
 N = 256

@@ -11,7 +11,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from jaxvib import __version__, store
-from jaxvib.store.status import Status
+from jaxvib.status import Status
 from jaxvib.study import default_study, parse_study_text
 
 

@@ -15,7 +15,7 @@ import pytest
 import typer
 
 from jaxvib import store
-from jaxvib.store.status import Status
+from jaxvib.status import Status
 from jaxvib.study import default_study
 
 

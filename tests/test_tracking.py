@@ -12,7 +12,7 @@ from jaxvib.assemble import mass_stiffness
 from jaxvib.evaluate import BatchEvaluator, compiled_batch
 from jaxvib.mlrf import TRACK_MAC_MIN, TRACK_MARGIN_MIN
 from jaxvib.models.base import Model
-from jaxvib.store.status import Status
+from jaxvib.status import Status
 from jaxvib.study import default_study
 
 

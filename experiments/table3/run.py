@@ -3,6 +3,7 @@
 Usage: python experiments/table3/run.py [extra jaxvib table3 options]
 """
 
+import os
 import sys
 from pathlib import Path
 
@@ -11,5 +12,6 @@ from jaxvib.cli import app
 HERE = Path(__file__).resolve().parent
 
 if __name__ == "__main__":
-    args = ["table3", "--out", str(HERE), *sys.argv[1:]]
+    # relative, so the outputs that print it carry no path of the machine that made them
+    args = ["table3", "--out", os.path.relpath(HERE), *sys.argv[1:]]
     app(args)

@@ -57,7 +57,7 @@ _LAZY = {
     "get_model": "jaxvib.models",
     "ParameterError": "jaxvib.params",
     "ParameterSet": "jaxvib.params",
-    "Status": "jaxvib.store.status",
+    "Status": "jaxvib.status",
     "Study": "jaxvib.study",
     "StudyError": "jaxvib.study",
     "default_study": "jaxvib.study",

@@ -13,7 +13,7 @@ of each eigenvalue, of each weight of the first eigenvector (each replicate's si
 the full-sample vector), and of the subspace distance ||W_k W_k^T - W_k^b W_k^b^T||_2 for each
 dimension k. The first direction is signed so that its largest weight is positive.
 
-Usable rows: status usable (:func:`jaxvib.store.status.usable`: ``ok``, and ``mixed`` unless
+Usable rows: status usable (:func:`jaxvib.status.usable`: ``ok``, and ``mixed`` unless
 ``keep_mixed`` is False), finite MLRF and gradients, and (where the run has the column) a
 simple selected mode, ``mlrf_cluster <= 1``: the lowest eigenvalue of a degenerate cluster is
 not differentiable, so its gradient is one of several directional derivatives. How many rows
@@ -182,7 +182,7 @@ def analyse_frame(
     **kw,
 ):
     """:class:`RunAnalysis` of a results frame (the store's columns) of ``study``."""
-    from jaxvib.store.status import Status, usable
+    from jaxvib.status import Status, usable
 
     names = study.varied_names
     missing = [

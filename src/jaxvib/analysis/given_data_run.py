@@ -1,5 +1,5 @@
 """Given-data indices of a finished run's rows (``jaxvib analyse``): the rows statistics use
-(:func:`jaxvib.store.status.usable`), with the ``mixed`` rows kept and dropped."""
+(:func:`jaxvib.status.usable`), with the ``mixed`` rows kept and dropped."""
 
 from __future__ import annotations
 
@@ -66,7 +66,7 @@ def given_data_frame(
     to :func:`given_data_indices`. Rows that are not usable (status other than ok and mixed)
     or have a non-finite input or MLRF are left out and counted."""
     from jaxvib.analysis.reliability_transform import correlation_of
-    from jaxvib.store.status import Status, usable
+    from jaxvib.status import Status, usable
 
     names = study.varied_names
     missing = [c for c in [*names, "mlrf_hz", "status"] if c not in frame.columns]

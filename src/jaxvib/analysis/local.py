@@ -22,7 +22,7 @@ from jaxvib.jaxsetup import configure
 from jaxvib.mlrf import MlrfRule
 from jaxvib.models import Model
 from jaxvib.params import ParameterSet
-from jaxvib.store.status import usable
+from jaxvib.status import usable
 
 # Relative FD step. Truncation error of the central difference is ~ C delta^2 relative, rounding
 # error ~ eps_eig / (delta e) with eps_eig ~ 1e-15 the eigenvalue's relative accuracy and e the

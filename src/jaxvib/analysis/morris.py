@@ -298,7 +298,7 @@ def study_morris(
     from jaxvib.analysis.reliability_transform import frozen_distribution
     from jaxvib.mlrf import parse_rule
     from jaxvib.models import get_model
-    from jaxvib.store.status import Status, usable
+    from jaxvib.status import Status, usable
 
     if not getattr(study, "independent", True):
         raise ValueError(

@@ -35,7 +35,7 @@ from jaxvib import sampling
 from jaxvib.evaluate import compiled_batch
 from jaxvib.jaxsetup import configure
 from jaxvib.models import Model, get_model
-from jaxvib.store.status import usable
+from jaxvib.status import usable
 
 STATISTICS = ("mean", "quantile", "mean-ksd", "prob-below")
 MAX_BATCH = 1024  # samples per compiled call (memory; see evaluate.compiled.MAX_BATCH)

@@ -271,7 +271,7 @@ def linear_gaussian_shapley(beta: np.ndarray, cov: np.ndarray) -> np.ndarray:
 class StudyShapley:
     """Shapley effects of a study's MLRF and the provenance of the run that made them.
 
-    ``n_failed`` evaluations were not usable (:func:`jaxvib.store.status.usable`), ``n_mixed``
+    ``n_failed`` evaluations were not usable (:func:`jaxvib.status.usable`), ``n_mixed``
     had status mixed (kept unless ``keep_mixed`` is False)."""
 
     result: ShapleyResult
@@ -336,7 +336,7 @@ def study_shapley(
     from jaxvib.analysis.reliability_transform import NatafTransform, correlation_of
     from jaxvib.mlrf import parse_rule
     from jaxvib.models import get_model
-    from jaxvib.store.status import Status, usable
+    from jaxvib.status import Status, usable
 
     names = study.varied_names
     if len(names) < 2:

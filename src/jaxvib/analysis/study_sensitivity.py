@@ -1,7 +1,7 @@
 """A study's MLRF: Sobol indices, DGSM and linear shares from one Saltelli design.
 
 Sobol indices use every base row whose N (d + 2) designs are all usable
-(:func:`jaxvib.store.status.usable`: ``ok`` and, unless ``keep_mixed=False``, ``mixed``; a
+(:func:`jaxvib.status.usable`: ``ok`` and, unless ``keep_mixed=False``, ``mixed``; a
 frequency is continuous across a repeated eigenvalue, so clustered samples stay in). Gradient
 statistics obey :data:`GRADIENT_RULE`: at a selected eigenvalue that is repeated (the evaluator's
 ``mlrf_cluster > 1``) the frequency has no gradient (only directional derivatives; the
@@ -167,7 +167,7 @@ def study_sensitivity(
     from jaxvib.evaluate import BatchEvaluator
     from jaxvib.mlrf import parse_rule
     from jaxvib.models import get_model
-    from jaxvib.store.status import Status, usable
+    from jaxvib.status import Status, usable
 
     if not getattr(study, "independent", True):
         raise ValueError(

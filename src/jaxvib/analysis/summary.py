@@ -1,7 +1,7 @@
 """Summary statistics of a study's MLRF distribution: pure functions of arrays, fed whole
 (:func:`mlrf_summary`) or part by part (:class:`MlrfTally`).
 
-The statistics use the usable rows (:func:`jaxvib.store.status.usable`: ``ok`` and ``mixed``
+The statistics use the usable rows (:func:`jaxvib.status.usable`: ``ok`` and ``mixed``
 by default, ``ok`` only with ``keep_mixed=False``) whose MLRF is a positive finite number;
 every other row is counted in ``excluded`` by status (``unstable``, ``ambiguous``,
 ``no_mode``, ``solve_failed``, ``mass_not_pd``; a usable row with a non-finite MLRF as
@@ -76,7 +76,7 @@ class MlrfTally:
     def add(self, mlrf_hz, status, frame_share=None) -> None:
         """One part: ``mlrf_hz`` (n,) Hz, ``status`` (n,) status names, ``frame_share`` (n,)
         the selected mode's frame energy share or None."""
-        from jaxvib.store.status import usable
+        from jaxvib.status import usable
 
         mlrf = np.asarray(mlrf_hz, dtype=np.float64)
         status = np.asarray(status, dtype=object).astype(str)

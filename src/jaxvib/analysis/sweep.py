@@ -26,7 +26,7 @@ from jaxvib.jaxsetup import configure
 from jaxvib.mlrf import MlrfRule, parse_rule
 from jaxvib.models import Model
 from jaxvib.params import ParameterSet
-from jaxvib.store.status import STATUS_NAMES, usable
+from jaxvib.status import STATUS_NAMES, usable
 
 
 class SweepError(ValueError):

@@ -20,7 +20,7 @@ import numpy as np
 from jaxvib.analysis.sweep import SweepError, compile_sweep
 from jaxvib.jaxsetup import configure
 from jaxvib.models import Model
-from jaxvib.store.status import STATUS_NAMES
+from jaxvib.status import STATUS_NAMES
 
 
 @dataclass(frozen=True)

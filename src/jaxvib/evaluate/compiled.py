@@ -27,7 +27,7 @@ from jaxvib.modal import (
     names_second,
 )
 from jaxvib.selection import select_mode
-from jaxvib.store.status import Status, usable
+from jaxvib.status import Status, usable
 
 # Largest batch compiled: a chunk of 4096 with gradients evaluated in one call peaked at
 # 1.63 GB RSS, in pieces of 1024 at 0.88 GB, and was not slower.

@@ -18,7 +18,7 @@ from jaxvib.jaxsetup import configure
 from jaxvib.mlrf import MlrfRule, parse_rule
 from jaxvib.modal import CLUSTER_RTOL, check_mass_matrix, mode_labels
 from jaxvib.models import Model
-from jaxvib.store.status import USABLE, Status
+from jaxvib.status import USABLE, Status
 
 
 class UnstableDesignError(ValueError):

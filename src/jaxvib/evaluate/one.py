@@ -21,7 +21,7 @@ Diagnostics of the selected mode (all per design):
     a ``compliance`` rule's confidence: the selected mode's fraction of the DOF's static
     compliance, and the frequency and fraction of the largest other contributor; NaN otherwise.
 
-Status (:class:`jaxvib.store.status.Status`), in this order: ``MASS_NOT_PD`` when M is not
+Status (:class:`jaxvib.status.Status`), in this order: ``MASS_NOT_PD`` when M is not
 positive definite beyond round-off (:func:`jaxvib.modal.mass_resolved`, the same verdict the
 one-design report gives); ``SOLVE_FAILED`` for another non-finite solve; ``UNSTABLE`` when some
 eigenvalue of (K, M) is not resolved above zero, ``<= tol * lambda_max`` with ``tol =
@@ -45,7 +45,7 @@ from jaxvib.mlrf import MlrfRule
 from jaxvib.modal import CLUSTER_RTOL, mass_resolved, roundoff_tolerance
 from jaxvib.models import Model
 from jaxvib.selection import solve_and_select
-from jaxvib.store.status import Status
+from jaxvib.status import Status
 
 # Statuses whose row carries the selected mode's numbers (frequency, gradient, confidence).
 _NUMBERED = (Status.OK, Status.MIXED, Status.AMBIGUOUS)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import jax
 import numpy as np
 
-from jaxvib.store.status import Status
+from jaxvib.status import Status
 
 
 def dispatch(fn, x: dict, p, batch: int, extra=None) -> list:

@@ -35,7 +35,7 @@ from jaxvib.mlrf import (
 )
 from jaxvib.modal import assemble_and_solve
 from jaxvib.selection import fixed_order_matmul
-from jaxvib.store.status import Status
+from jaxvib.status import Status
 
 # Continuation paths per compiled call (each path solves CONTINUATION_STEPS designs).
 PATH_BATCH = 128

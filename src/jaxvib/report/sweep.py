@@ -31,13 +31,13 @@ def sweep_lines(results, k: int) -> list[str]:
 def sweep_png(results, path, *, log_x: bool = False):
     """The sweep curve: MLRF (Hz) against the swept input, one line per formulation.
 
-    Points whose status is not usable (:func:`jaxvib.store.status.usable`: ok and mixed are)
+    Points whose status is not usable (:func:`jaxvib.status.usable`: ok and mixed are)
     are drawn as open markers and named in the legend, so a gap or a jump in the curve is
     explained where it is; ``log_x`` for a geometric sweep."""
     import numpy as np
 
     from jaxvib.report.figure import pyplot, save_figure
-    from jaxvib.store.status import usable
+    from jaxvib.status import usable
 
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=120)

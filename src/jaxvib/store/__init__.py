@@ -4,7 +4,8 @@ Modules: :mod:`~jaxvib.store.layout` (names), :mod:`~jaxvib.store.schema` (the r
 :mod:`~jaxvib.store.atomic` (atomic writes), :mod:`~jaxvib.store.parts` (part metadata and
 checks), :mod:`~jaxvib.store.manifest`, :mod:`~jaxvib.store.lock` (the writer lock),
 :mod:`~jaxvib.store.resume` (open a directory for a run: check, lock, scan, repair),
-:mod:`~jaxvib.store.reader` (verified reads) and :mod:`~jaxvib.store.status` (the statuses).
+:mod:`~jaxvib.store.reader` (verified reads). The statuses it stores are
+:mod:`jaxvib.status`'s, which the evaluator produces.
 """
 
 from jaxvib.store.atomic import write_table, write_text

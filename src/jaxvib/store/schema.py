@@ -6,7 +6,7 @@ no mode is selected), ``mlrf_label`` dictionary<string>, ``mlrf_frame_share``, `
 float64, ``mlrf_cluster`` int8, ``mlrf_mac``, ``mlrf_mac_margin``, ``mlrf_dominance``,
 ``mlrf_runner_up_hz``, ``mlrf_runner_up_share`` float64, ``f1_hz..fk_hz`` float64,
 ``grad_<input>`` float64 (if gradients) and ``status`` dictionary<string> (the
-:class:`~jaxvib.store.status.Status` label). A NaN from the evaluator is written as a null.
+:class:`~jaxvib.status.Status` label). A NaN from the evaluator is written as a null.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from collections.abc import Mapping
 import numpy as np
 import pyarrow as pa
 
-from jaxvib.store.status import STATUS_NAMES
+from jaxvib.status import STATUS_NAMES
 
 # The selected mode's diagnostics (evaluator keys = column names) and their Arrow types.
 MLRF_DETAILS: tuple[tuple[str, pa.DataType], ...] = (

@@ -1,7 +1,8 @@
 """Status of one evaluated design: the one owner of every status code and name.
 
-Stored in each row's ``status`` column as its name (a dictionary-encoded string), so a reader
-never needs these integers; the evaluator and the drivers use the enum.
+The evaluator produces them; the store writes each row's as its name (a dictionary-encoded
+string), so a reader never needs these integers; the analyses read them through
+:func:`usable`. A vocabulary every layer shares, so it sits below all of them.
 """
 
 from __future__ import annotations
