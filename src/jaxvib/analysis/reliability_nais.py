@@ -1,0 +1,212 @@
+"""Non-parametric adaptive importance sampling (NAIS: Morio 2011, "Non-parametric adaptive
+importance sampling for the probability estimation of a launcher impact position", Reliab.
+Eng. Syst. Saf. 96; as in OpenTURNS' ``NAIS``) of P(g(U) <= 0), U ~ N(0, I), on a vectorised
+limit state g(u) (n, d) -> (n,) (NaN: a failed solve).
+
+Each level draws n points from the current proposal h (first N(0, I)), sets the level
+gamma = max(0, rho quantile of g) and makes the next h the Gaussian kernel density of the
+points with g <= gamma, weighted by phi(u) / h(u): a mixture with one component per point, so
+every failure region the levels reach keeps its mass, with the bandwidth of Silverman's rule
+for the weighted points (H = diag(s_j^2) (4 / ((d + 2) n_eff))^(2 / (d + 4)), s_j the weighted
+standard deviation, n_eff Kish's effective size). Once gamma = 0 the last proposal draws
+``n_final`` fresh points and only they estimate P = mean(1{g <= 0} phi / h): the plain
+importance-sampling mean of an independent sample, its CI the normal interval of the weights'
+sample variance (so the adaptation's randomness does not enter it).
+
+A parametric Gaussian mixture fitted by weighted EM (cross-entropy, Kurtz and Song 2013) was
+tried first and abandoned: with rho n = 100 points per level its components' covariances
+collapse onto a few heavy weights (Kish size 6 of 100 at the second level on the two-region
+test) and the estimate falls far below the truth, as Geyer, Papaioannou and Straub (2019,
+Struct. Saf. 76) report for CE-GM.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import special, stats
+
+from jaxvib.analysis.reliability_regions import Region, failure_regions, regions_frame
+
+Values = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass(frozen=True)
+class KernelMixture:
+    """Equal-bandwidth Gaussian mixture: weights (k,) summing to 1, centres (k, d) and the
+    shared diagonal covariance ``bandwidth`` (d,) (variances)."""
+
+    weights: np.ndarray
+    centres: np.ndarray
+    bandwidth: np.ndarray
+
+    @classmethod
+    def standard(cls, dim: int) -> KernelMixture:
+        return cls(np.ones(1), np.zeros((1, dim)), np.ones(dim))
+
+    def logpdf(self, u: np.ndarray) -> np.ndarray:
+        u = np.atleast_2d(u)
+        s = np.sqrt(self.bandwidth)
+        z2 = (
+            np.sum((u / s) ** 2, axis=1)[:, None]
+            - 2.0 * (u / s) @ (self.centres / s).T
+            + np.sum((self.centres / s) ** 2, axis=1)[None, :]
+        )
+        norm = -0.5 * (len(s) * np.log(2.0 * np.pi) + np.sum(np.log(self.bandwidth)))
+        return special.logsumexp(-0.5 * np.maximum(z2, 0.0), b=self.weights, axis=1) + norm
+
+    def sample(self, n: int, rng) -> np.ndarray:
+        k = rng.choice(len(self.weights), size=n, p=self.weights)
+        return self.centres[k] + np.sqrt(self.bandwidth) * rng.standard_normal(
+            (n, self.centres.shape[1])
+        )
+
+
+def kernel_mixture(u: np.ndarray, w: np.ndarray) -> KernelMixture:
+    """The weighted Gaussian kernel density of points u (n, d), Silverman's bandwidth."""
+    u = np.asarray(u, dtype=np.float64)
+    w = np.asarray(w, dtype=np.float64)
+    w = w / w.sum()
+    n_eff = 1.0 / np.sum(w * w)
+    d = u.shape[1]
+    mean = w @ u
+    var = w @ (u - mean) ** 2
+    factor = (4.0 / ((d + 2.0) * n_eff)) ** (2.0 / (d + 4.0))
+    return KernelMixture(w, u.copy(), np.maximum(var, 1e-12) * factor)
+
+
+@dataclass(frozen=True)
+class NaisResult:
+    """P of the final importance sample, its standard error and normal CI, the levels gamma,
+    the final proposal, the limit-state calls (adaptation and final sample) and the regions the
+    final sample's failure points cover (weighted by their share of P)."""
+
+    p: float
+    se: float
+    cov: float
+    ci: tuple[float, float]
+    confidence: float
+    levels: tuple[float, ...]
+    proposal: KernelMixture
+    n_final: int
+    n_hits: int
+    ess: float  # Kish's effective sample size of the final failure weights
+    solver_calls: int
+    n_failed: int
+    converged: bool
+    regions: tuple[Region, ...]
+    warnings: tuple[str, ...] = field(default=())
+    method: str = "nais"
+
+    @property
+    def regions_found(self) -> int:
+        return len(self.regions)
+
+    def to_frame(self):
+        import pandas as pd
+
+        return pd.DataFrame(
+            [
+                {
+                    "method": self.method,
+                    "p": self.p,
+                    "ci_lo": self.ci[0],
+                    "ci_hi": self.ci[1],
+                    "cov": self.cov,
+                    "solver_calls": self.solver_calls,
+                    "n_failed": self.n_failed,
+                    "levels": len(self.levels),
+                    "ess": self.ess,
+                    "regions_found": self.regions_found,
+                    "converged": self.converged,
+                }
+            ]
+        )
+
+    def regions_frame(self):
+        import pandas as pd
+
+        return pd.DataFrame(regions_frame(self.regions))
+
+
+def nais(
+    g: Values,
+    dim: int,
+    *,
+    n: int = 1000,
+    n_final: int = 2000,
+    rho: float = 0.1,
+    seed: int = 0,
+    confidence: float = 0.95,
+    max_levels: int = 30,
+) -> NaisResult:
+    """P(g(U) <= 0) by NAIS (see the module doc): ``n`` points per adaptation level,
+    ``n_final`` in the estimating sample."""
+    if not 0.0 < rho < 0.5 or n * rho < 2 or n_final < 2:
+        raise ValueError(
+            f"NAIS: need 0 < rho < 0.5, n * rho >= 2 and n_final >= 2; got n={n}, rho={rho}, "
+            f"n_final={n_final}"
+        )
+    rng = np.random.default_rng(seed)
+    h = KernelMixture.standard(dim)
+    levels, calls, n_failed, converged, gamma = [], 0, 0, False, np.inf
+    for _ in range(max_levels):
+        u = h.sample(n, rng)
+        gv = np.asarray(g(u), dtype=np.float64)
+        calls += n
+        bad = ~np.isfinite(gv)
+        n_failed += int(bad.sum())
+        u, gv = u[~bad], gv[~bad]
+        gamma = max(0.0, float(np.quantile(gv, rho)))
+        levels.append(gamma)
+        elite = gv <= gamma
+        logw = _log_phi(u[elite]) - h.logpdf(u[elite])
+        h = kernel_mixture(u[elite], np.exp(logw - logw.max()))
+        if gamma == 0.0:
+            converged = True
+            break
+    u = h.sample(n_final, rng)
+    gv = np.asarray(g(u), dtype=np.float64)
+    calls += n_final
+    ok = np.isfinite(gv)
+    n_failed += int(np.count_nonzero(~ok))
+    hit = ok & (gv <= 0.0)
+    v = np.zeros(n_final)
+    v[hit] = np.exp(_log_phi(u[hit]) - h.logpdf(u[hit]))
+    p = float(v[ok].mean())
+    se = float(v[ok].std(ddof=1) / np.sqrt(np.count_nonzero(ok)))
+    z = float(stats.norm.ppf(0.5 + confidence / 2.0))
+    wh = v[hit]
+    ess = float(wh.sum() ** 2 / np.sum(wh**2)) if wh.size else 0.0
+    warnings = []
+    if not converged:
+        warnings.append(f"the levels did not reach g = 0 in {max_levels} levels (last {gamma:g})")
+    if wh.size and ess < 0.1 * wh.size:
+        warnings.append(
+            f"the final weights are degenerate (effective sample size {ess:.0f} of {wh.size} "
+            "hits): the standard error is unreliable"
+        )
+    return NaisResult(
+        p=p,
+        se=se,
+        cov=se / p if p > 0 else float("nan"),
+        ci=(max(0.0, p - z * se), p + z * se),
+        confidence=confidence,
+        levels=tuple(levels),
+        proposal=h,
+        n_final=n_final,
+        n_hits=int(hit.sum()),
+        ess=ess,
+        solver_calls=calls,
+        n_failed=n_failed,
+        converged=converged,
+        regions=failure_regions(u[hit], wh, seed=seed),
+        warnings=tuple(warnings),
+    )
+
+
+def _log_phi(u: np.ndarray) -> np.ndarray:
+    u = np.atleast_2d(u)
+    return -0.5 * np.sum(u * u, axis=1) - 0.5 * u.shape[1] * np.log(2.0 * np.pi)
