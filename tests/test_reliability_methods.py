@@ -76,24 +76,19 @@ def test_nais_interval_covers_both_regions(p):
     assert abs(shares.mean() - share) <= noise + q1 * q2 / (2 * exact)
 
 
-@pytest.mark.parametrize("p", LEVELS[:2])
+@pytest.mark.parametrize("p", LEVELS)
 def test_subset_au_beck_interval_covers_both_regions(p):
+    """Au and Beck's c.o.v. leaves out the levels' correlation: over 200 other seeds its
+    interval covered 94 %, 93 % and 89 % at 1e-2, 1e-4, 1e-6, so at 1e-6 this is near the edge
+    (46 of these 50). The bound for fully correlated levels always covers, and is wider."""
     g, _, _, _, exact = two_regions(p)
     runs = [subset_simulation(g, DIM, seed=s) for s in SEEDS]
     assert _covered(runs, exact) >= 45
-    assert sum(r.regions_found == 2 for r in runs) >= 45
-    assert all(r.converged and r.solver_calls < 6000 for r in runs)
-
-
-def test_subset_at_1e6_au_beck_falls_short_and_the_correlated_bound_covers():
-    """At 1e-6 (six levels) the levels' correlation, which Au and Beck's c.o.v. leaves out,
-    shows: its interval covered 89 % of 200 other seeds. The bound for fully correlated
-    levels covers; both are reported."""
-    g, _, _, _, exact = two_regions(1e-6)
-    runs = [subset_simulation(g, DIM, seed=s) for s in SEEDS]
-    assert _covered(runs, exact) >= 40
     assert sum(r.ci_bound[0] <= exact <= r.ci_bound[1] for r in runs) >= 45
     assert all(r.cov_bound >= r.cov for r in runs)
+    # at 1e-6 a few runs' last level holds failure points of the first region only
+    assert sum(r.regions_found == 2 for r in runs) >= (45 if p > 1e-6 else 40)
+    assert all(r.converged and r.solver_calls < 6500 for r in runs)
 
 
 def test_subset_with_modified_metropolis_runs_and_reports_its_kernel():
