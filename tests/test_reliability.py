@@ -341,3 +341,117 @@ def test_failed_solves_are_stepped_back_in_form_and_left_out_of_is():
     imp = importance_sampling(g_is, np.array([3.0, 0.0]), 4000, seed=1)  # one batch
     assert imp.n_failed == 400 and imp.n_ok == 3600
     assert abs(imp.p - special.ndtr(-3.0)) <= 4.5 * imp.se
+
+
+TWO_REGION_STUDY = """
+[study]
+formulation = "paper"
+rule = "paper-number"
+design = "mc"
+n_samples = 100
+seed = 7
+[vary.K_t]
+distribution = "uniform"
+low = 1.0e5
+high = 5.0e5
+[vary.m_dv]
+distribution = "lognormal"
+sigma = 0.1
+"""
+B1, B2 = 2.6, 2.9  # the stub's failure set {MLRF < 0}: z1 < -B1 or z2 < -B2
+
+
+class TwoRegionStub:
+    """MLRF = min(B1 + z1, B2 + z2) with z_i = Phi^-1(F_i(x_i)): two failure regions (soft
+    K_t, light m_dv) of exactly known P; its exact gradient dz/dx = f(x) / phi(z)."""
+
+    batch = 256
+
+    def __init__(self, study):
+        self.dists = [v.dist for v in study.varied]
+        self.names = study.varied_names
+
+    def __call__(self, x):
+        xs = [np.asarray(x[n], dtype=np.float64) for n in self.names]
+        z = [special.ndtri(d.cdf(v)) for d, v in zip(self.dists, xs, strict=True)]
+        dz = [d.pdf(v) / stats.norm.pdf(zz) for d, v, zz in zip(self.dists, xs, z, strict=True)]
+        first = B1 + z[0] <= B2 + z[1]
+        n = len(xs[0])
+        return {
+            "mlrf_hz": np.minimum(B1 + z[0], B2 + z[1]),
+            "mlrf_mode": np.zeros(n, dtype=np.int32),
+            "status": np.zeros(n, dtype=np.int8),
+            "grad_K_t": np.where(first, dz[0], 0.0),
+            "grad_m_dv": np.where(first, 0.0, dz[1]),
+        }
+
+
+def _two_region_problem():
+    from jaxvib.study import parse_study_text
+
+    study = parse_study_text(TWO_REGION_STUDY, source="test")
+    return study, ReliabilityProblem(study, evaluator=TwoRegionStub(study))
+
+
+def test_every_method_side_by_side_on_two_regions_through_the_study_layer():
+    import json
+
+    from jaxvib.cli.common import strict_json
+    from jaxvib.report.reliability import method_rows, reliability_json, reliability_lines
+
+    study, prob = _two_region_problem()
+    q1, q2 = special.ndtr(-B1), special.ndtr(-B2)
+    exact = q1 + q2 - q1 * q2
+    res = reliability(study, thresholds=[0.0], n_mc=4000, with_sorm=False, problem=prob)
+    (r,) = res.rows
+    assert r.recommended is r.nais and r.nais.regions_found == 2
+    assert r.subset.regions_found == 2
+    # each interval is a 95 % one: a miss beyond 4.5 standard errors has probability < 1e-5
+    assert abs(r.nais.p - exact) <= 4.5 * r.nais.se
+    assert r.subset.ci_bound[0] <= exact <= r.subset.ci_bound[1]
+    assert r.multi_form.regions_found == 2 and r.multi_form.p == pytest.approx(exact, rel=1e-6)
+    assert r.form.p < 0.8 * exact and r.importance.regions_found == 1
+    assert "one design point" in r.importance.warnings[0]
+    # the regions in x: the soft-K_t region first (it holds the larger share)
+    low_kt = r.regions_x[0]["K_t"] < r.regions_x[1]["K_t"]
+    assert low_kt and r.nais.regions[0].share > 0.5
+    names = [row["method"] for row in method_rows(res)]
+    assert names == ["MC", "FORM", "IS", "FORM-multi", "subset", "NAIS"]
+    text = "\n".join(reliability_lines(res))
+    assert "recommended: nais; it found 2 failure regions" in text and "one design point" in text
+    data = json.loads(json.dumps(strict_json(reliability_json(res)), allow_nan=False))
+    item = data["thresholds"][0]
+    assert item["recommended"] == "nais" and len(item["form_multi"]["points"]) == 2
+    calls = (
+        r.mc.solver_calls + r.form.solver_calls + r.importance.solver_calls
+        + r.subset.solver_calls + r.nais.solver_calls + r.multi_form.solver_calls
+    )  # fmt: skip
+    assert data["solver_calls"] == calls == prob.solver_calls
+
+
+def test_target_threshold_comes_from_a_sample_independent_of_the_estimate():
+    from jaxvib.analysis.reliability import SELECT_SEED_OFFSET
+
+    study, prob = _two_region_problem()
+    n = 5000
+    res = reliability(
+        study, targets=[0.02], n_mc=n, n_is=0, n_subset=0, n_nais=0, with_sorm=False,
+        problem=prob,
+    )  # fmt: skip
+    (r,) = res.rows
+    picked, _, _ = ReliabilityProblem(study, evaluator=TwoRegionStub(study)).monte_carlo_values(
+        n, study.seed + SELECT_SEED_OFFSET
+    )
+    assert r.chosen_by == "mc-quantile" and r.threshold == np.quantile(picked, 0.02)
+    # the estimating sample is another one: its count at F is not the target's by construction
+    assert r.mc.count != round(0.02 * n) and res.selection_calls == n
+    assert not np.isin(res.mc_values, picked).any()
+
+
+def test_bad_sample_counts_are_refused_before_any_solve():
+    study, prob = _two_region_problem()
+    with pytest.raises(ValueError, match="n_subset"):
+        reliability(study, thresholds=[0.0], n_subset=15, problem=prob)
+    with pytest.raises(ValueError, match="n_nais"):
+        reliability(study, thresholds=[0.0], n_nais=-1, problem=prob)
+    assert prob.solver_calls == 0

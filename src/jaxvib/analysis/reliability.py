@@ -1,17 +1,31 @@
-"""P(MLRF < F) (or > F) of a study by Monte Carlo, FORM and importance sampling.
+"""P(MLRF < F) (or > F) of a study by Monte Carlo, FORM, SORM, importance sampling, subset
+simulation and NAIS.
 
 - Monte Carlo: iid points (the ``mc`` design of :mod:`jaxvib.sampling`, keyed by the study
-  seed) through the study's input map; P with a Wilson interval over the ok rows.
+  seed) through the study's input map; P with a Wilson interval over the usable rows. A
+  threshold chosen for a target P is the quantile of a *separate* sample (its own stream,
+  ``SELECT_SEED_OFFSET``): the quantile of the very sample that then estimates P makes that
+  estimate near the target by construction.
 - FORM: the design point in standard-normal space by iHL-RF
   (:func:`jaxvib.analysis.reliability_form.form_ihlrf`) on g(u) = s (MLRF(x(u)) - F),
   s = +1 for ``below`` and -1 for ``above``, with the evaluator's exact dMLRF/dx taken through
   the Nataf map (:mod:`jaxvib.analysis.reliability_transform`): correlated inputs (a Gaussian
   copula, ``study.correlation``) enter as z = L u. beta, P = Phi(-beta), alpha_i^2 (for
   correlated inputs the alpha refer to the independent u_j, j in the inputs' order).
-- Importance sampling: N(u*, I), so FORM's error is measured, not assumed.
+- Importance sampling: N(u*, I) at FORM's design point. Both sample or linearise one failure
+  region only, and say so (``regions_found`` 1 and a warning).
+- Subset simulation (:mod:`reliability_subset`) and NAIS (:mod:`reliability_nais`) on the
+  same g(u): they find every region their levels reach, and report them. NAIS is the
+  recommended estimate (its interval's coverage was 95 % on two separated regions down to
+  1e-6; subset simulation's Au-Beck interval 89-94 %).
+- Multi-start FORM: iHL-RF from the origin and from the most probable failure point of each
+  region the samplers found; every distinct design point and the series-system bounds.
+- SORM at each design point from the exact Hessian of the MLRF
+  (:mod:`reliability_hessian`) taken through the Nataf map.
 
-Every design evaluated is counted as one solver call. Failed designs (status not ok) enter
-no estimate: MC and IS report how many were left out, FORM's line search steps back.
+Every design evaluated is counted as one solver call. Rows whose status is not usable
+(:func:`jaxvib.store.status.usable`: ok and, by default, mixed) enter no estimate: MC, IS,
+subset simulation and NAIS report how many were left out, FORM's line search steps back.
 """
 
 from __future__ import annotations
@@ -25,19 +39,29 @@ from scipy import special
 from jaxvib.analysis.reliability_form import (
     FormResult,
     ImportanceSampling,
+    MultiFormResult,
     form_ihlrf,
     importance_sampling,
     inverse_form,
+    multi_start_form,
 )
+from jaxvib.analysis.reliability_nais import NaisResult, nais
+from jaxvib.analysis.reliability_regions import values_of
+from jaxvib.analysis.reliability_sorm import SormResult, series_sorm, sorm
+from jaxvib.analysis.reliability_subset import SubsetResult, subset_simulation
 from jaxvib.analysis.reliability_transform import NatafTransform
 from jaxvib.analysis.summary import wilson_interval
 from jaxvib.sampling import unit_samples
+from jaxvib.store.status import usable
 
 DIRECTIONS = ("below", "above")
 TARGETS = (1e-1, 1e-2, 1e-4)
 MIN_MC_HITS = 50  # a target P is set from an MC quantile only if n P >= this, else inverse FORM
 DEFAULT_BATCH = 64  # evaluator batch: ~10 ms per call, so one FORM step costs one small call
 IS_SEED_OFFSET = 0x15  # IS draws a stream apart from the study's own rows
+SELECT_SEED_OFFSET = 0x5E1EC7  # the sample that chooses thresholds, apart from the one estimating
+SUBSET_SEED_OFFSET, NAIS_SEED_OFFSET = 0x5B, 0xA15
+RECOMMENDED = "nais"
 
 
 @dataclass(frozen=True)
@@ -61,11 +85,24 @@ class ThresholdResult:
     threshold: float
     direction: str
     target: float | None
-    chosen_by: str  # "user", "mc-quantile" or "inverse-form"
+    chosen_by: str  # "user", "mc-quantile" (of the independent selection sample) or "inverse-form"
     mc: MonteCarlo | None
     form: FormResult
     x_star: dict[str, float]
     importance: ImportanceSampling | None
+    subset: SubsetResult | None = None
+    nais: NaisResult | None = None
+    multi_form: MultiFormResult | None = None
+    sorm: tuple[SormResult, ...] = ()  # one per multi-start design point
+    sorm_series: float = float("nan")  # their union to second order
+    sorm_calls: int = 0
+    regions_x: tuple[dict[str, float], ...] = ()  # the recommended method's regions, in x
+    design_points_x: tuple[dict[str, float], ...] = ()  # the multi-start design points, in x
+
+    @property
+    def recommended(self):
+        """The estimate to quote: NAIS, else subset simulation, else MC."""
+        return self.nais or self.subset or self.mc
 
 
 @dataclass(frozen=True)
@@ -75,9 +112,10 @@ class ReliabilityResult:
     mc_values: np.ndarray  # the ok MC MLRF values (Hz), for the exceedance curve
     n_mc: int
     n_is: int
+    n_select: int
     seed: int
     correlated: bool
-    selection_calls: int  # solves spent choosing thresholds by inverse FORM
+    selection_calls: int  # solves spent choosing thresholds (selection sample, inverse FORM)
     solver_calls: int  # all solves of the analysis
     study_source: str
     study_hash: str
@@ -104,6 +142,7 @@ class ReliabilityProblem:
             evaluator = BatchEvaluator(study, batch_size=batch_size)
         self.evaluator = evaluator
         self.solver_calls = 0
+        self._hessian = None
 
     def mlrf_u(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(MLRF (n,) Hz, grad_u MLRF (n, d), ok (n,)) at standard-normal points u (n, d)."""
@@ -113,7 +152,7 @@ class ReliabilityProblem:
         self.solver_calls += len(u)
         mlrf = np.asarray(out["mlrf_hz"], dtype=np.float64)
         grad_x = np.column_stack([out[f"grad_{n}"] for n in self.names])
-        ok = (np.asarray(out["status"]) == 0) & np.isfinite(mlrf)
+        ok = usable(out["status"]) & np.isfinite(mlrf)
         ok &= np.all(np.isfinite(grad_x), axis=1)
         return mlrf, self.transform.grad_u(u, grad_x), ok
 
@@ -127,6 +166,30 @@ class ReliabilityProblem:
 
         return g
 
+    def values(self, threshold: float, direction: str):
+        """g(u) -> (n,) for the samplers (NaN where a row is not usable)."""
+        return values_of(self.limit_state(threshold, direction))
+
+    def hessian_u(self, u: np.ndarray, direction: str) -> tuple[np.ndarray, np.ndarray, int]:
+        """(grad_u g, H_u g, solver calls) of g = s (MLRF - F) at one point u (d,): the mode
+        the rule selects there (one evaluator call), its exact Hessian in x
+        (:class:`~jaxvib.analysis.reliability_hessian.MlrfHessian`) through the Nataf map."""
+        from jaxvib.analysis.reliability_hessian import MlrfHessian
+
+        if self._hessian is None:
+            self._hessian = MlrfHessian(self.study)
+        s = _sign(direction)
+        u = np.asarray(u, dtype=np.float64)
+        x = self.transform.x_of_u(u[None, :])
+        out = self.evaluator({n: x[:, j] for j, n in enumerate(self.names)})
+        self.solver_calls += 1
+        index = int(out["mlrf_mode"][0])
+        if index < 0:
+            raise ValueError(f"SORM: the design point {x[0]} has no usable MLRF")
+        _, grad_x, hess_x = self._hessian(x[0], index)
+        grad_u = self.transform.grad_u(u[None, :], grad_x[None, :])[0]
+        return s * grad_u, s * self.transform.hessian_u(u, grad_x, hess_x), 1
+
     def monte_carlo_values(self, n: int, seed: int) -> tuple[np.ndarray, int, int]:
         """(ok MLRF values, n, calls) of n iid points."""
         d = len(self.names)
@@ -139,6 +202,11 @@ class ReliabilityProblem:
             mlrf, _, ok = self.mlrf_u(u)
             values.append(mlrf[ok])
         return np.concatenate(values), n, self.solver_calls - before
+
+    def x_of(self, u: np.ndarray) -> dict[str, float]:
+        """The inputs (by name) at one standard-normal point u (d,)."""
+        x = self.transform.x_of_u(np.asarray(u, dtype=np.float64)[None, :])[0]
+        return dict(zip(self.names, map(float, x), strict=True))
 
     def form(self, threshold: float, direction: str, **options) -> tuple[FormResult, dict]:
         res = form_ihlrf(self.limit_state(threshold, direction), len(self.names), **options)
@@ -194,20 +262,38 @@ def reliability(
     direction: str = "below",
     targets: Sequence[float] = TARGETS,
     n_mc: int = 20000,
+    n_select: int | None = None,
     n_is: int = 2000,
+    n_subset: int = 1000,
+    n_nais: int = 1000,
+    n_nais_final: int = 2000,
+    with_sorm: bool = True,
     seed: int | None = None,
     confidence: float = 0.95,
     problem: ReliabilityProblem | None = None,
 ) -> ReliabilityResult:
-    """MC, FORM and IS of P(MLRF below/above F) for each threshold.
+    """MC, FORM, IS, subset simulation, NAIS, multi-start FORM and SORM of P(MLRF below/above
+    F) for each threshold.
 
-    Without ``thresholds`` one threshold per target P is chosen: the MC quantile where the MC
-    run has at least MIN_MC_HITS hits at that P, else the inverse-FORM threshold (FORM P equal
-    to the target). ``n_mc = 0`` skips Monte Carlo; ``n_is = 0`` skips importance sampling.
+    Without ``thresholds`` one threshold per target P is chosen: the quantile of an independent
+    selection sample of ``n_select`` points (default ``n_mc``) where it has at least
+    MIN_MC_HITS hits at that P, else the inverse-FORM threshold (FORM P equal to the target).
+    A count of 0 skips that method (``n_subset`` points per level, ``n_nais`` per NAIS level
+    and ``n_nais_final`` in its estimating sample).
     """
     _sign(direction)
-    if n_mc < 0 or n_is < 0:
-        raise ValueError(f"sample counts must be >= 0; got n_mc={n_mc}, n_is={n_is}")
+    n_select = n_mc if n_select is None else int(n_select)
+    counts = {
+        "n_mc": n_mc, "n_select": n_select, "n_is": n_is, "n_subset": n_subset,
+        "n_nais": n_nais, "n_nais_final": n_nais_final,
+    }  # fmt: skip
+    bad = {k: v for k, v in counts.items() if v < 0}
+    if bad:
+        raise ValueError(f"sample counts must be >= 0; got {bad}")
+    if n_nais and n_nais_final < 2:
+        raise ValueError(f"n_nais_final must be >= 2 with NAIS; got {n_nais_final}")
+    if n_subset and (n_subset < 20 or n_subset % 10):
+        raise ValueError(f"n_subset must be a multiple of 10 (p0 = 0.1), >= 20; got {n_subset}")
     if not thresholds and not targets:
         raise ValueError("give thresholds or target probabilities")
     for p in targets:
@@ -216,16 +302,20 @@ def reliability(
     prob = problem or ReliabilityProblem(study)
     study = prob.study
     seed = study.seed if seed is None else int(seed)
+    d = len(prob.names)
     values, mc_calls = np.empty(0), 0
     if n_mc:
         values, _, mc_calls = prob.monte_carlo_values(n_mc, seed)
     chosen: list[tuple[float, float | None, str]] = [(float(f), None, "user") for f in thresholds]
     selection = 0
     if not thresholds:
+        picked = np.empty(0)
+        if n_select and any(p * n_select >= MIN_MC_HITS for p in targets):
+            picked, _, selection = prob.monte_carlo_values(n_select, seed + SELECT_SEED_OFFSET)
         for p in targets:
-            if values.size and p * values.size >= MIN_MC_HITS:
+            if picked.size and p * picked.size >= MIN_MC_HITS:
                 q = p if direction == "below" else 1.0 - p
-                chosen.append((float(np.quantile(values, q)), p, "mc-quantile"))
+                chosen.append((float(np.quantile(picked, q)), p, "mc-quantile"))
             else:
                 f, calls = prob.threshold_for(p, direction)
                 selection += calls
@@ -237,13 +327,59 @@ def reliability(
         imp = None
         if n_is:
             imp = prob.importance(f, direction, form.u_star, n_is, seed + IS_SEED_OFFSET + k)
-        rows.append(ThresholdResult(f, direction, p, how, mc, form, x_star, imp))
+        g = prob.values(f, direction)
+        sub = nai = None
+        if n_subset:
+            sub = subset_simulation(
+                g, d, n=n_subset, seed=seed + SUBSET_SEED_OFFSET + k, confidence=confidence
+            )
+        if n_nais:
+            nai = nais(
+                g,
+                d,
+                n=n_nais,
+                n_final=n_nais_final,
+                seed=seed + NAIS_SEED_OFFSET + k,
+                confidence=confidence,
+            )
+        starts = [np.zeros(d)] + [r.u_min for m in (sub, nai) if m for r in m.regions]
+        multi = multi_start_form(prob.limit_state(f, direction), d, np.array(starts))
+        sorms, sorm_calls, series = [], 0, float("nan")
+        if with_sorm and multi.points:
+            for point in multi.points:
+                grad, hess, calls = prob.hessian_u(point.u_star, direction)
+                sorm_calls += calls
+                sorms.append(sorm(point, grad, hess, solver_calls=calls))
+            series = series_sorm(sorms, multi.pair_tails)
+        best = nai or sub
+        regions_x = tuple(prob.x_of(r.u_min) for r in best.regions) if best else ()
+        rows.append(
+            ThresholdResult(
+                f,
+                direction,
+                p,
+                how,
+                mc,
+                form,
+                x_star,
+                imp,
+                subset=sub,
+                nais=nai,
+                multi_form=multi,
+                sorm=tuple(sorms),
+                sorm_series=series,
+                sorm_calls=sorm_calls,
+                regions_x=regions_x,
+                design_points_x=tuple(prob.x_of(pt.u_star) for pt in multi.points),
+            )  # fmt: skip
+        )
     return ReliabilityResult(
         names=prob.names,
         rows=tuple(rows),
         mc_values=np.sort(values),
         n_mc=n_mc,
         n_is=n_is,
+        n_select=n_select if not thresholds else 0,
         seed=seed,
         correlated=prob.transform.chol is not None,
         selection_calls=selection,

@@ -9,7 +9,11 @@ only needed when a correlation of the x themselves is prescribed). The Jacobian 
 
     dx_i / du_j = phi(z_i) / f_i(x_i) * L_ij,
 
-so grad_u f = J^T grad_x f is exact given the exact grad_x f of the evaluator.
+so grad_u f = J^T grad_x f is exact given the exact grad_x f of the evaluator. The second
+derivative of each marginal map, x_i'' = x_i' (-z_i - (d ln f_i / dx) x_i'), with d ln f_i / dx
+in closed form for each distribution of :mod:`jaxvib.sampling`, gives the exact Hessian
+
+    H_u f = L^T (D H_x f D + diag(grad_x f * x'')) L,   D = diag(x').
 x_i is computed by the input's own ``ppf`` (the same function the sampler uses); the density
 f_i by the frozen scipy.stats distribution of the input (``VariedParameter.dist`` when the study
 provides it, else the sampler's own `jaxvib.sampling.frozen`).
@@ -109,6 +113,16 @@ class NatafTransform:
         gz = self.jacobian_diag(z, x) * grad_x
         return gz if self.chol is None else gz @ self.chol
 
+    def hessian_u(self, u: np.ndarray, grad_x: np.ndarray, hess_x: np.ndarray) -> np.ndarray:
+        """(d, d) Hessian in u of f at one point u (d,), from grad_x f (d,) and H_x f (d, d)."""
+        z = self.z_of_u(u)
+        x = self._x_of_z(z)
+        d1 = self.jacobian_diag(z, x)[0]
+        dlog = np.array([dlogpdf(vp, x[0, j]) for j, vp in enumerate(self.varied)])
+        d2 = d1 * (-z[0] - dlog * d1)
+        h = d1[:, None] * np.asarray(hess_x) * d1[None, :] + np.diag(np.asarray(grad_x) * d2)
+        return h if self.chol is None else self.chol.T @ h @ self.chol
+
     def u_of_x(self, x: np.ndarray) -> np.ndarray:
         """Inverse map: (n, d) input values -> (n, d) standard-normal points."""
         x = np.atleast_2d(np.asarray(x, dtype=np.float64))
@@ -125,3 +139,17 @@ class NatafTransform:
         if self.chol is None:
             return z
         return np.linalg.solve(self.chol, z.T).T
+
+
+def dlogpdf(vp, x: float) -> float:
+    """d ln f / dx of a varied input's density at x (inside its support)."""
+    a, kind = vp.args, vp.distribution
+    if kind == "uniform":
+        return 0.0
+    if kind in ("normal", "truncnormal"):
+        return -(x - a["mean"]) / a["sd"] ** 2
+    if kind == "lognormal":
+        return -(1.0 + (np.log(x) - np.log(a["median"])) / a["sigma"] ** 2) / x
+    if kind == "triangular":
+        return 1.0 / (x - a["low"]) if x < a["mode"] else -1.0 / (a["high"] - x)
+    raise ValueError(f"input {vp.name!r}: no density derivative for distribution {kind!r}")

@@ -1,5 +1,6 @@
-"""``jaxvib reliability``: P(MLRF < F) or P(MLRF > F) by Monte Carlo, FORM and importance
-sampling, with the solver calls each used."""
+"""``jaxvib reliability``: P(MLRF < F) or P(MLRF > F) by Monte Carlo, FORM, importance
+sampling, subset simulation, NAIS, multi-start FORM and SORM side by side, with the solver
+calls each used and the failure regions found."""
 
 from __future__ import annotations
 
@@ -38,11 +39,27 @@ def register(app: typer.Typer) -> None:
             "1e-1,1e-2,1e-4",
             "--targets",
             help="Without --below/--above: choose one threshold (below) per target P, from the "
-            "MC quantile where MC has >= 50 hits, else by inverse FORM.",
+            "quantile of an independent selection sample where it has >= 50 hits, else by "
+            "inverse FORM.",
         ),
         n_mc: int = typer.Option(20000, "--mc", help="Monte-Carlo samples (0: skip MC)."),
+        n_select: int = typer.Option(
+            None, "--select", help="Selection sample for --targets (default: --mc)."
+        ),
         n_is: int = typer.Option(
-            2000, "--is", help="Importance samples per threshold (0: skip IS)."
+            2000, "--is", help="Importance samples at FORM's design point (0: skip IS)."
+        ),
+        n_subset: int = typer.Option(
+            1000, "--subset", help="Subset simulation: points per level, p0 = 0.1 (0: skip)."
+        ),
+        n_nais: int = typer.Option(
+            1000, "--nais", help="NAIS: points per adaptation level (0: skip)."
+        ),
+        n_nais_final: int = typer.Option(
+            2000, "--nais-final", help="NAIS: points of its estimating sample."
+        ),
+        with_sorm: bool = typer.Option(
+            True, "--sorm/--no-sorm", help="SORM at each design point (exact Hessian)."
         ),
         seed: int = typer.Option(None, "--seed", help="MC/IS seed (default: the study's)."),
         out: Path = typer.Option(
@@ -51,10 +68,13 @@ def register(app: typer.Typer) -> None:
         fmt: str = typer.Option("parquet", "--format", help="Table format: parquet or csv."),
         as_json: bool = JSON_OPTION,
     ) -> None:
-        """Reliability of the MLRF by Monte Carlo, FORM and importance sampling.
+        """Reliability of the MLRF by every method, side by side.
 
-        Reliability of the MLRF: Monte Carlo (Wilson CI), FORM (iHL-RF design point, beta,
-        importance factors) and importance sampling at the design point (its own CI)."""
+        Monte Carlo (Wilson CI), FORM (iHL-RF design point, beta, importance factors) and
+        importance sampling at its design point (both see one failure region only), subset
+        simulation (Au-Beck CI) and NAIS (the recommended estimate; both find every region
+        their levels reach and list them), FORM from a start in each region (every design
+        point, Ditlevsen's series bounds) and SORM (Breitung, Tvedt) from the exact Hessian."""
         from jaxvib.analysis.reliability import reliability as run
         from jaxvib.report.reliability import (
             reliability_json,
@@ -68,8 +88,17 @@ def register(app: typer.Typer) -> None:
             raise UsageError("give --below or --above, not both (one direction per run)")
         if fmt not in ("parquet", "csv"):
             raise UsageError(f"--format must be parquet or csv; got {fmt!r}")
-        if n_mc < 0 or n_is < 0:
-            raise UsageError(f"--mc and --is must be >= 0; got {n_mc}, {n_is}")
+        counts = {"--mc": n_mc, "--is": n_is, "--subset": n_subset, "--nais": n_nais}
+        counts["--nais-final"] = n_nais_final
+        if n_select is not None:
+            counts["--select"] = n_select
+        bad = [f"{k} {v}" for k, v in counts.items() if v < 0]
+        if bad:
+            raise UsageError(f"sample counts must be >= 0; got {', '.join(bad)}")
+        if n_subset and (n_subset < 20 or n_subset % 10):
+            raise UsageError(f"--subset must be a multiple of 10, >= 20; got {n_subset}")
+        if n_nais and n_nais_final < 2:
+            raise UsageError(f"--nais-final must be >= 2; got {n_nais_final}")
         direction = "above" if above else "below"
         thresholds = list(above or below)
         for f in thresholds:
@@ -83,18 +112,24 @@ def register(app: typer.Typer) -> None:
             direction=direction,
             targets=chosen,
             n_mc=n_mc,
+            n_select=n_select,
             n_is=n_is,
+            n_subset=n_subset,
+            n_nais=n_nais,
+            n_nais_final=n_nais_final,
+            with_sorm=with_sorm,
             seed=seed,
         )
         try:
-            table, alpha = write_reliability(res, out / f"reliability.{fmt}")
+            written = write_reliability(res, out / f"reliability.{fmt}")
             png = reliability_png(res, out / "reliability.png")
         except OSError as exc:
             raise UsageError(f"{out}: {exc}") from None
-        files = {"table": str(table), "importance": str(alpha), "png": str(png)}
+        files = dict(zip(("table", "importance", "regions"), map(str, written), strict=False))
+        files["png"] = str(png)
         if as_json:
             echo_json(reliability_json(res, files))
             return
         for line in reliability_lines(res):
             typer.echo(line)
-        typer.echo(f"wrote {table}, {alpha}, {png}")
+        typer.echo(f"wrote {', '.join(files.values())}")

@@ -1,5 +1,6 @@
-"""Reliability report: the MC / FORM / IS comparison table, importance factors, JSON, the
-Parquet/CSV table and the exceedance-probability figure."""
+"""Reliability report: the comparison table of every method (MC, FORM, IS, multi-start FORM,
+SORM, subset simulation, NAIS), the failure regions, importance factors, JSON, the
+Parquet/CSV tables and the exceedance-probability figure."""
 
 from __future__ import annotations
 
@@ -13,8 +14,60 @@ from jaxvib.report.figure import save_figure
 SYMBOL = {"below": "<", "above": ">"}
 
 
+def _row(base, method, p, ci=(math.nan, math.nan), beta=math.nan, calls=0, failed=0,
+         converged=True, regions=math.nan, recommended=False) -> dict:  # fmt: skip
+    return {
+        **base,
+        "method": method,
+        "p": p,
+        "ci_lo": ci[0],
+        "ci_hi": ci[1],
+        "beta": beta,
+        "solver_calls": int(calls),
+        "n_failed": int(failed),
+        "converged": bool(converged),
+        "regions_found": regions,
+        "recommended": recommended,
+    }
+
+
+def method_entries(r) -> list[dict]:
+    """The methods of one threshold row, in the order the table prints them."""
+    base: dict = {}
+    out = []
+    if r.mc is not None:
+        m = r.mc
+        out.append(_row(base, "MC", m.p, m.ci, calls=m.solver_calls, failed=m.n_failed))
+    f = r.form
+    out.append(_row(base, "FORM", f.p, beta=f.beta, calls=f.solver_calls,
+                    converged=f.converged, regions=1))  # fmt: skip
+    if r.importance is not None:
+        s = r.importance
+        out.append(_row(base, "IS", s.p, s.ci, calls=s.solver_calls, failed=s.n_failed,
+                        regions=1))  # fmt: skip
+    if r.multi_form is not None:
+        mf = r.multi_form
+        beta = mf.points[0].beta if mf.points else math.nan
+        out.append(_row(base, "FORM-multi", mf.p, mf.bounds, beta, mf.solver_calls,
+                        converged=bool(mf.points), regions=mf.regions_found))  # fmt: skip
+    if r.sorm:
+        beta = r.sorm[0].beta
+        out.append(_row(base, "SORM", r.sorm_series, beta=beta, calls=r.sorm_calls,
+                        converged=all(math.isfinite(x.p_breitung) for x in r.sorm),
+                        regions=len(r.sorm)))  # fmt: skip
+    rec = r.recommended
+    for name, m in (("subset", r.subset), ("NAIS", r.nais)):
+        if m is not None:
+            out.append(_row(base, name, m.p, m.ci, calls=m.solver_calls, failed=m.n_failed,
+                            converged=m.converged, regions=m.regions_found,
+                            recommended=m is rec))  # fmt: skip
+    return out
+
+
 def method_rows(res) -> list[dict]:
-    """One flat row per (threshold, method): the table written to Parquet/CSV."""
+    """One flat row per (threshold, method): the table written to Parquet/CSV. For
+    FORM-multi the CI columns hold Ditlevsen's series bounds; SORM is Breitung's, the union of
+    its design points to second order."""
     rows = []
     for k, r in enumerate(res.rows):
         base = {
@@ -24,50 +77,20 @@ def method_rows(res) -> list[dict]:
             "target_p": r.target if r.target is not None else math.nan,
             "chosen_by": r.chosen_by,
         }
-        if r.mc is not None:
-            rows.append(
-                {
-                    **base,
-                    "method": "MC",
-                    "p": r.mc.p,
-                    "ci_lo": r.mc.ci[0],
-                    "ci_hi": r.mc.ci[1],
-                    "beta": math.nan,
-                    "solver_calls": r.mc.solver_calls,
-                    "n_failed": r.mc.n_failed,
-                    "converged": True,
-                }
-            )
-        f = r.form
-        rows.append(
-            {
-                **base,
-                "method": "FORM",
-                "p": f.p,
-                "ci_lo": math.nan,
-                "ci_hi": math.nan,
-                "beta": f.beta,
-                "solver_calls": f.solver_calls,
-                "n_failed": 0,
-                "converged": f.converged,
-            }
-        )
-        if r.importance is not None:
-            s = r.importance
-            rows.append(
-                {
-                    **base,
-                    "method": "IS",
-                    "p": s.p,
-                    "ci_lo": s.ci[0],
-                    "ci_hi": s.ci[1],
-                    "beta": math.nan,
-                    "solver_calls": s.solver_calls,
-                    "n_failed": s.n_failed,
-                    "converged": True,
-                }
-            )
+        rows.extend({**base, **e} for e in method_entries(r))
     return rows
+
+
+def region_rows(res) -> list[dict]:
+    """One row per (threshold, region of the recommended sampler): share, beta_min, x."""
+    out = []
+    for k, r in enumerate(res.rows):
+        best = r.nais or r.subset
+        if best is None:
+            continue
+        for i, (reg, x) in enumerate(zip(best.regions, r.regions_x, strict=True)):
+            out.append({"threshold_id": k, "method": best.method, "region": i, **reg.row(), **x})
+    return out
 
 
 def importance_rows(res) -> list[dict]:
@@ -93,39 +116,65 @@ def _fmt_p(p: float) -> str:
     return f"{p:.3e}" if math.isfinite(p) else "n/a"
 
 
+def _ci(ci) -> str:
+    return f"[{_fmt_p(ci[0])}, {_fmt_p(ci[1])}]" if math.isfinite(ci[0]) else ""
+
+
+def _x_text(x: dict) -> str:
+    return ", ".join(f"{n} {v:.4g}" for n, v in x.items())
+
+
 def reliability_lines(res) -> list[str]:
     """The readable table `jaxvib reliability` prints."""
     dep = "Gaussian copula (Nataf)" if res.correlated else "independent"
     lines = [
         f"{res.model}, formulation {res.formulation!r}, rule {res.rule!r}; "
         f"{len(res.names)} inputs ({', '.join(res.names)}), {dep}",
-        f"{'F (Hz)':>9} {'target':>7}  {'method':<5} {'P':>10} {'95% CI':>23} {'beta':>7} "
-        f"{'calls':>6}",
+        f"{'F (Hz)':>9} {'target':>7}  {'method':<11} {'P':>10} {'95% CI / bounds':>23} "
+        f"{'beta':>7} {'calls':>6} {'regions':>7}",
     ]
+    pad = " " * 18
     for r in res.rows:
         sym = SYMBOL[r.direction]
         target = f"{r.target:.0e}" if r.target is not None else "-"
         head = f"{r.threshold:9.4f} {target:>7}"
-        entries = []
-        if r.mc is not None:
-            ci = f"[{_fmt_p(r.mc.ci[0])}, {_fmt_p(r.mc.ci[1])}]"
-            entries.append(("MC", r.mc.p, ci, "", r.mc.solver_calls))
-        f = r.form
-        note = "" if f.converged else " (not converged)"
-        entries.append(("FORM", f.p, note, f"{f.beta:7.3f}", f.solver_calls))
-        if r.importance is not None:
-            s = r.importance
-            entries.append(
-                ("IS", s.p, f"[{_fmt_p(s.ci[0])}, {_fmt_p(s.ci[1])}]", "", s.solver_calls)
-            )
-        for i, (m, p, ci, beta, calls) in enumerate(entries):
+        for i, e in enumerate(method_entries(r)):
+            name = e["method"] + (" *" if e["recommended"] else "")
+            note = "" if e["converged"] else " (not converged)"
+            beta = f"{e['beta']:7.3f}" if math.isfinite(e["beta"]) else ""
+            reg = f"{e['regions_found']:.0f}" if math.isfinite(e["regions_found"]) else ""
             lines.append(
-                f"{head if i == 0 else ' ' * len(head)}  {m:<5} {_fmt_p(p):>10} {ci:>23} "
-                f"{beta:>7} {calls:>6}"
+                f"{head if i == 0 else ' ' * len(head)}  {name:<11} {_fmt_p(e['p']):>10} "
+                f"{_ci((e['ci_lo'], e['ci_hi'])):>23} {beta:>7} {e['solver_calls']:>6} "
+                f"{reg:>7}{note}"
             )
+        how = (
+            "the independent selection sample's quantile"
+            if r.chosen_by == "mc-quantile"
+            else r.chosen_by
+        )
+        lines.append(f"{pad}P(MLRF {sym} {r.threshold:.4f} Hz); threshold from {how}")
+        best = r.nais or r.subset
+        if best is not None:
+            lines.append(
+                f"{pad}* recommended: {best.method}; it found {best.regions_found} failure "
+                f"region{'s' if best.regions_found != 1 else ''}:"
+            )
+            for i, (reg, x) in enumerate(zip(best.regions, r.regions_x, strict=True)):
+                lines.append(
+                    f"{pad}  {i + 1}. {reg.share:6.1%} of P, nearest sampled point at "
+                    f"|u| {reg.beta_min:.2f}: {_x_text(x)}"
+                )
+        if r.multi_form is not None and r.multi_form.points:
+            for i, (pt, x) in enumerate(zip(r.multi_form.points, r.design_points_x, strict=True)):
+                lines.append(
+                    f"{pad}design point {i + 1}: beta {pt.beta:.3f}, P {_fmt_p(pt.p)}"
+                    + (f", SORM {_fmt_p(r.sorm[i].p_breitung)} (Tvedt {_fmt_p(r.sorm[i].p_tvedt)})"
+                       if i < len(r.sorm) else "")
+                    + f": {_x_text(x)}"
+                )  # fmt: skip
         lines.append(
-            f"{'':>18}P(MLRF {sym} {r.threshold:.4f} Hz); threshold from {r.chosen_by}; "
-            + "importance alpha^2: "
+            f"{pad}FORM importance alpha^2: "
             + ", ".join(
                 f"{n} {a:.3f}"
                 for n, a in sorted(
@@ -134,20 +183,22 @@ def reliability_lines(res) -> list[str]:
                 if a >= 0.0005
             )
         )
-        failed = [
-            f"{m} {n}"
-            for m, n in (
-                ("MC", r.mc.n_failed if r.mc else 0),
-                ("IS", r.importance.n_failed if r.importance else 0),
-            )
-            if n
-        ]
+        if r.importance is not None:
+            lines.append(f"{pad}FORM and IS: {r.form.warnings[0]}")
+        for m in (r.subset, r.nais):
+            for w in m.warnings if m is not None else ():
+                lines.append(f"{pad}{m.method}: {w}")
+        for x in r.sorm:
+            for w in x.warnings:
+                lines.append(f"{pad}SORM: {w}")
+        failed = [f"{e['method']} {e['n_failed']}" for e in method_entries(r) if e["n_failed"]]
         if failed:
-            lines.append(f"{'':>18}failed designs left out: {', '.join(failed)}")
+            lines.append(f"{pad}rows not usable (not ok or mixed), left out: {', '.join(failed)}")
     lines.append(
         f"solver calls: {res.solver_calls} in all (MC {res.n_mc} shared by every threshold"
         + (
-            f", {res.selection_calls} choosing thresholds by inverse FORM"
+            f", {res.selection_calls} choosing thresholds (a selection sample of "
+            f"{res.n_select} apart from the MC estimate, or inverse FORM)"
             if res.selection_calls
             else ""
         )
@@ -203,6 +254,7 @@ def reliability_json(res, files: dict | None = None) -> dict:
                 "solver_calls": s.solver_calls,
                 "confidence": s.confidence,
             }
+        item.update(_rare_json(r, res.names))
         thresholds.append(item)
     return {
         "model": res.model,
@@ -214,12 +266,93 @@ def reliability_json(res, files: dict | None = None) -> dict:
         "correlated": res.correlated,
         "n_mc": res.n_mc,
         "n_is": res.n_is,
+        "n_select": res.n_select,
         "seed": res.seed,
         "solver_calls": res.solver_calls,
         "selection_calls": res.selection_calls,
         "thresholds": thresholds,
         "files": files or {},
     }
+
+
+def _regions_json(m, xs) -> list[dict]:
+    return [{**reg.row(), "x": x} for reg, x in zip(m.regions, xs, strict=True)]
+
+
+def _sampler_json(m, xs) -> dict:
+    out = {
+        "p": m.p,
+        "ci": list(m.ci),
+        "cov": m.cov,
+        "levels": list(m.levels),
+        "solver_calls": m.solver_calls,
+        "n_failed": m.n_failed,
+        "converged": m.converged,
+        "confidence": m.confidence,
+        "regions_found": m.regions_found,
+        "regions": _regions_json(m, xs) if xs else [{**reg.row()} for reg in m.regions],
+        "warnings": list(m.warnings),
+    }
+    if hasattr(m, "ci_bound"):
+        out |= {"cov_bound": m.cov_bound, "ci_bound": list(m.ci_bound), "sampler": m.sampler}
+        out["acceptance"] = list(m.acceptance)
+    else:
+        out |= {"se": m.se, "ess": m.ess, "n_final": m.n_final, "n_hits": m.n_hits}
+    return out
+
+
+def _rare_json(r, names) -> dict:
+    """The region-finding methods of one threshold row."""
+    out: dict = {"form_warnings": list(r.form.warnings)}
+    best = r.nais or r.subset
+    out["recommended"] = best.method if best is not None else ("mc" if r.mc else None)
+    for key, m in (("subset", r.subset), ("nais", r.nais)):
+        if m is not None:
+            out[key] = _sampler_json(m, r.regions_x if m is best else ())
+    mf = r.multi_form
+    if mf is not None:
+        out["form_multi"] = {
+            "p": mf.p,
+            "ditlevsen_bounds": list(mf.bounds),
+            "simple_bounds": list(mf.simple_bounds),
+            "regions_found": mf.regions_found,
+            "starts": mf.starts,
+            "failed_starts": list(mf.failed_starts),
+            "solver_calls": mf.solver_calls,
+            "correlation": mf.correlation,
+            "points": [
+                {
+                    "beta": pt.beta,
+                    "p": pt.p,
+                    "u_star": pt.u_star,
+                    "x_star": x,
+                    "alpha": dict(zip(names, pt.alpha, strict=True)),
+                    "iterations": pt.iterations,
+                    "solver_calls": pt.solver_calls,
+                }
+                for pt, x in zip(mf.points, r.design_points_x, strict=True)
+            ],
+            "warnings": list(mf.warnings),
+        }
+    if r.sorm:
+        out["sorm"] = {
+            "p_series": r.sorm_series,
+            "solver_calls": r.sorm_calls,
+            "points": [
+                {
+                    "beta": x.beta,
+                    "p_form": x.p_form,
+                    "p_breitung": x.p_breitung,
+                    "p_tvedt": x.p_tvedt,
+                    "curvatures": x.curvatures,
+                    "warnings": list(x.warnings),
+                }
+                for x in r.sorm
+            ],
+        }
+    if r.importance is not None:
+        out["is_warnings"] = list(r.importance.warnings)
+    return out
 
 
 def write_rows(rows: list[dict], path: Path, metadata: dict | None = None) -> Path:
@@ -245,7 +378,8 @@ def write_rows(rows: list[dict], path: Path, metadata: dict | None = None) -> Pa
 
 
 def write_reliability(res, path: Path) -> list[Path]:
-    """The method table at ``path`` and the importance factors beside it (``*_alpha``)."""
+    """The method table at ``path``, the importance factors beside it (``*_alpha``) and the
+    recommended sampler's failure regions (``*_regions``)."""
     meta = {
         "model": res.model,
         "formulation": res.formulation,
@@ -255,7 +389,12 @@ def write_reliability(res, path: Path) -> list[Path]:
     }
     path = Path(path)
     alpha = path.with_name(path.stem + "_alpha" + path.suffix)
-    return [write_rows(method_rows(res), path, meta), write_rows(importance_rows(res), alpha, meta)]
+    regions = path.with_name(path.stem + "_regions" + path.suffix)
+    out = [write_rows(method_rows(res), path, meta), write_rows(importance_rows(res), alpha, meta)]
+    rows = region_rows(res)
+    if rows:
+        out.append(write_rows(rows, regions, meta))
+    return out
 
 
 def reliability_png(res, path: Path) -> Path:
@@ -287,6 +426,20 @@ def reliability_png(res, path: Path) -> Path:
                 capsize=3,
                 label="IS (95% CI)" if lab else None,
             )
+        for m, mark, colour in ((r.subset, "D", "#009988"), (r.nais, "v", "#ee7733")):
+            if m is not None and m.p > 0 and math.isfinite(m.ci[0]):
+                ax.errorbar(
+                    r.threshold,
+                    m.p,
+                    yerr=[[m.p - m.ci[0]], [m.ci[1] - m.p]],
+                    fmt=mark,
+                    color=colour,
+                    capsize=3,
+                    label=f"{m.method} (95% CI)" if lab else None,
+                )
+        if r.multi_form is not None and r.multi_form.points:
+            ax.plot(r.threshold, r.multi_form.p, "x", color="#aa3377",
+                    label="FORM, all design points" if lab else None)  # fmt: skip
         if r.mc is not None and r.mc.p > 0:
             err = [[r.mc.p - r.mc.ci[0]], [r.mc.ci[1] - r.mc.p]]
             ax.errorbar(
@@ -302,7 +455,7 @@ def reliability_png(res, path: Path) -> Path:
     ax.set_yscale("log")
     ax.set_xlabel("threshold F (Hz)")
     ax.set_ylabel(f"P(MLRF {SYMBOL[direction]} F)")
-    ax.set_title(f"{res.model} ({res.formulation}): MC, FORM and IS")
+    ax.set_title(f"{res.model} ({res.formulation}): P by each method")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
