@@ -251,6 +251,7 @@ def test_cli_refuses_both_directions(tmp_path):
 
 @pytest.mark.slow
 def test_cli_reliability_json_and_files(tmp_path):
+    """Every method on the real model, small counts; SORM's Hessian compiled once."""
     import json
 
     import pandas as pd
@@ -260,17 +261,100 @@ def test_cli_reliability_json_and_files(tmp_path):
     study.write_text(HOWITZER_STUDY)
     out = tmp_path / "rel"
     args = ["reliability", str(study), "--below", "10", "--mc", "2000", "--is", "500"]
+    args += ["--subset", "200", "--nais", "200", "--nais-final", "400"]
     r = CliRunner().invoke(_app(), [*args, "--out", str(out), "--format", "csv", "--json"])
     assert r.exit_code == 0, r.output
     data = json.loads(r.stdout)
     (row,) = data["thresholds"]
     assert row["form"]["converged"] and row["mc"]["n_ok"] + row["mc"]["n_failed"] == 2000
     assert row["form"]["p"] == pytest.approx(special.ndtr(-row["form"]["beta"]), rel=1e-12)
+    assert row["recommended"] == "nais" and row["nais"]["regions_found"] >= 1
+    point = row["sorm"]["points"][0]
+    assert len(point["curvatures"]) == 1 and math.isfinite(point["p_breitung"])
     table = pd.read_csv(out / "reliability.csv")
-    assert list(table["method"]) == ["MC", "FORM", "IS"]
+    assert list(table["method"]) == ["MC", "FORM", "IS", "FORM-multi", "SORM", "subset", "NAIS"]
     assert (out / "reliability.png").stat().st_size > 0
-    total = 2000 + row["form"]["solver_calls"] + 500
-    assert data["solver_calls"] == total
+    assert (out / "reliability_regions.csv").stat().st_size > 0
+    assert data["solver_calls"] == int(table["solver_calls"].sum())  # one threshold: no sharing
+
+
+def test_transform_hessian_against_richardson_differences():
+    """H_u of f(x) = a^2 b + a c + c^2 through uniform / lognormal / triangular marginals and a
+    copula, against central differences of the exact grad_u at steps h and h/2: their
+    difference estimates the O(h^2) error of the finer one (Richardson)."""
+    r = np.array([[1.0, 0.3, 0.1], [0.3, 1.0, -0.2], [0.1, -0.2, 1.0]])
+    vps = [
+        _vp("a", "uniform", low=1.0, high=3.0),
+        _vp("b", "lognormal", median=2.0, sigma=0.4),
+        _vp("c", "triangular", low=0.0, mode=1.0, high=4.0),
+    ]
+    t = NatafTransform.from_inputs(vps, r)
+
+    def f_grad_hess(x):
+        a, b, c = x
+        g = np.array([2 * a * b + c, a * a, a + 2 * c])
+        h = np.array([[2 * b, 2 * a, 1.0], [2 * a, 0.0, 0.0], [1.0, 0.0, 2.0]])
+        return g, h
+
+    def grad_u(u):
+        x = t.x_of_u(u[None, :])[0]
+        return t.grad_u(u[None, :], f_grad_hess(x)[0][None, :])[0]
+
+    u0 = np.array([0.3, -0.4, 0.2])
+    x0 = t.x_of_u(u0[None, :])[0]
+    g, h = f_grad_hess(x0)
+    exact = t.hessian_u(u0, g, h)
+
+    def fd(step):
+        return np.column_stack(
+            [(grad_u(u0 + step * e) - grad_u(u0 - step * e)) / (2 * step) for e in np.eye(3)]
+        )
+
+    coarse, fine = fd(1e-3), fd(5e-4)
+    err = np.abs(coarse - fine) / 3.0  # the O(h^2) error of the finer difference
+    scale = np.abs(fine).max()
+    np.testing.assert_array_less(np.abs(exact - fine), 4 * err + 1e-8 * scale)
+    np.testing.assert_allclose(exact, exact.T, atol=1e-12 * scale)
+
+
+@pytest.mark.slow
+def test_mlrf_hessian_of_the_model_against_its_own_gradient():
+    """The exact MLRF Hessian in x at the nominal design: symmetric, its gradient the
+    evaluator's exact one, and the derivative of that gradient by Richardson differences."""
+    from jaxvib.analysis.reliability_hessian import MlrfHessian
+    from jaxvib.evaluate import BatchEvaluator
+    from jaxvib.study import parse_study_text
+
+    study = parse_study_text(HOWITZER_STUDY, source="test")
+    ev = BatchEvaluator(study, batch_size=4)
+    x0 = np.array([v.mean() for v in study.varied])
+    out = ev({n: np.array([x0[j]]) for j, n in enumerate(study.varied_names)})
+    index = int(out["mlrf_mode"][0])
+    hess = MlrfHessian(study)
+    f, g, h = hess(x0, index)
+    assert f == pytest.approx(out["mlrf_hz"][0], rel=1e-12)
+    # compared as x_j df/dx_j (Hz): a component that is zero up to round-off (m_dv here) has
+    # no relative accuracy, its absolute one is a few eps f
+    ref = np.array([out[f"grad_{n}"][0] for n in study.varied_names])
+    tiny = 64 * EPS * f
+    np.testing.assert_allclose(g * x0, ref * x0, rtol=1e-9, atol=tiny)
+    hs = h * np.outer(x0, x0)
+    np.testing.assert_allclose(hs, hs.T, rtol=1e-10, atol=tiny)
+
+    def fd(rel):
+        cols = []
+        for j in range(len(x0)):
+            step = rel * x0[j]
+            e = np.zeros(len(x0))
+            e[j] = step
+            cols.append((hess(x0 + e, index)[1] - hess(x0 - e, index)[1]) / (2 * step))
+        return np.column_stack(cols)
+
+    scale = np.outer(x0, x0)
+    coarse, fine = fd(2e-3) * scale, fd(1e-3) * scale
+    err = np.abs(coarse - fine) / 3.0
+    # + the round-off of a difference of gradients at relative step 1e-3: ~ eps f / 1e-3
+    np.testing.assert_array_less(np.abs(hs - fine), 4 * err + 1e3 * tiny)
 
 
 def test_correlated_lognormal_product_is_exact_through_the_nataf_map():
