@@ -481,7 +481,8 @@ def test_every_method_side_by_side_on_two_regions_through_the_study_layer():
     import json
 
     from jaxvib.cli.common import strict_json
-    from jaxvib.report.reliability import method_rows, reliability_json, reliability_lines
+    from jaxvib.report.reliability import method_rows, reliability_lines
+    from jaxvib.report.reliability_json import reliability_json
 
     study, prob = _two_region_problem()
     q1, q2 = special.ndtr(-B1), special.ndtr(-B2)

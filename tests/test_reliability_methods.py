@@ -17,13 +17,12 @@ from scipy import integrate, optimize, special, stats
 
 from jaxvib.analysis.reliability_form import (
     SINGLE_POINT_WARNING,
-    bivariate_tail,
     form_ihlrf,
     importance_sampling,
-    multi_start_form,
 )
 from jaxvib.analysis.reliability_nais import nais
 from jaxvib.analysis.reliability_regions import failure_regions
+from jaxvib.analysis.reliability_series import bivariate_tail, multi_start_form
 from jaxvib.analysis.reliability_sorm import breitung, jax_hessian, sorm, tvedt
 from jaxvib.analysis.reliability_subset import subset_simulation
 

@@ -39,14 +39,13 @@ from scipy import special
 from jaxvib.analysis.reliability_form import (
     FormResult,
     ImportanceSampling,
-    MultiFormResult,
     form_ihlrf,
     importance_sampling,
     inverse_form,
-    multi_start_form,
 )
 from jaxvib.analysis.reliability_nais import NaisResult, nais
 from jaxvib.analysis.reliability_regions import values_of
+from jaxvib.analysis.reliability_series import MultiFormResult, multi_start_form
 from jaxvib.analysis.reliability_sorm import SormResult, series_sorm, sorm
 from jaxvib.analysis.reliability_subset import SubsetResult, subset_simulation
 from jaxvib.analysis.reliability_transform import NatafTransform

@@ -77,11 +77,11 @@ def register(app: typer.Typer) -> None:
         point, Ditlevsen's series bounds) and SORM (Breitung, Tvedt) from the exact Hessian."""
         from jaxvib.analysis.reliability import reliability as run
         from jaxvib.report.reliability import (
-            reliability_json,
             reliability_lines,
             reliability_png,
             write_reliability,
         )
+        from jaxvib.report.reliability_json import reliability_json
         from jaxvib.study import load_study
 
         if below and above:
