@@ -149,6 +149,19 @@ def test_sampling_methods_refuse_bad_settings_before_any_call():
         nais(g, 2, rho=0.7)
 
 
+def test_subset_stops_and_says_so_where_most_solves_fail():
+    g0, _, _, _, _ = two_regions(1e-2)
+
+    def g(u):  # 19 of every 20 points fail: no level holds n p0 solved points
+        v = g0(u)
+        v[np.arange(len(v)) % 20 != 0] = np.nan
+        return v
+
+    r = subset_simulation(g, DIM, seed=2)
+    assert not r.converged and math.isnan(r.p) and math.isnan(r.ci[0])
+    assert r.n_failed == 950 and "fewer than 100" in r.warnings[0]
+
+
 def test_failed_points_are_counted_and_left_out():
     g0, _, _, _, exact = two_regions(1e-2)
 

@@ -157,16 +157,19 @@ def subset_simulation(
     n_failed = int(failed.sum())
     gv = np.where(failed, np.inf, gv)
     levels, covs, acc = [], [], []
-    p, delta2, converged = 1.0, 0.0, False
+    p, converged, stuck = 1.0, False, False
     chains = None  # the number of chains the current level's points come from (None: iid)
     for _ in range(max_levels):
         order = np.argsort(gv, kind="stable")
         b = float(gv[order[n_chains - 1]])
-        if b <= 0.0 or not np.isfinite(b):
+        if not np.isfinite(b):  # fewer than n p0 points of the level could be solved
+            stuck = True
+            break
+        if b <= 0.0:
             hits = gv <= 0.0
             p_last = float(hits.mean())
             levels.append(0.0)
-            converged = np.isfinite(b) or p_last > 0
+            converged = True
             covs.append(_level_cov(p_last, n, hits, chains))
             p *= p_last
             break
@@ -186,7 +189,9 @@ def subset_simulation(
     hits = gv <= 0.0
     regions = failure_regions(u[hits], seed=seed) if converged else ()
     warnings = []
-    if not converged:
+    if stuck:
+        warnings.append(f"stopped: fewer than {n_chains} of a level's {n} points were solved")
+    elif not converged:
         warnings.append(
             f"not converged in {max_levels} levels: P < {p:.1e} (last threshold {levels[-1]:g})"
         )
@@ -195,12 +200,14 @@ def subset_simulation(
             f"Metropolis acceptance down to {min(acc):.2f}: the chains barely move, the c.o.v. "
             "understates the error; lower the proposal width"
         )
+    # unconverged after max_levels, P is below the product so far; stuck, nothing is known
+    unknown = (float("nan"), float("nan")) if stuck else (0.0, float(p))
     return SubsetResult(
         p=float(p) if converged else float("nan"),
         cov=cov if converged else float("nan"),
-        ci=lognormal_ci(p, cov, confidence) if converged else (0.0, float(p)),
+        ci=lognormal_ci(p, cov, confidence) if converged else unknown,
         cov_bound=bound if converged else float("nan"),
-        ci_bound=lognormal_ci(p, bound, confidence) if converged else (0.0, float(p)),
+        ci_bound=lognormal_ci(p, bound, confidence) if converged else unknown,
         confidence=confidence,
         levels=tuple(levels),
         level_cov=tuple(map(float, covs)),
