@@ -151,7 +151,7 @@ def nais(
         )
     rng = np.random.default_rng(seed)
     h = KernelMixture.standard(dim)
-    levels, calls, n_failed, converged, gamma = [], 0, 0, False, np.inf
+    levels, calls, n_failed, converged, gamma, stuck = [], 0, 0, False, np.inf, False
     for _ in range(max_levels):
         u = h.sample(n, rng)
         gv = np.asarray(g(u), dtype=np.float64)
@@ -159,6 +159,9 @@ def nais(
         bad = ~np.isfinite(gv)
         n_failed += int(bad.sum())
         u, gv = u[~bad], gv[~bad]
+        if gv.size < max(2, rho * n):  # too few solved points to set a level
+            stuck = True
+            break
         gamma = max(0.0, float(np.quantile(gv, rho)))
         levels.append(gamma)
         elite = gv <= gamma
@@ -181,8 +184,12 @@ def nais(
     wh = v[hit]
     ess = float(wh.sum() ** 2 / np.sum(wh**2)) if wh.size else 0.0
     warnings = []
-    if not converged:
+    if stuck:
+        warnings.append(f"stopped: fewer than {rho * n:.0f} of a level's {n} points were solved")
+    elif not converged:
         warnings.append(f"the levels did not reach g = 0 in {max_levels} levels (last {gamma:g})")
+    if not wh.size:
+        warnings.append("no failure point in the final sample: P = 0 is only a bound")
     if wh.size and ess < 0.1 * wh.size:
         warnings.append(
             f"the final weights are degenerate (effective sample size {ess:.0f} of {wh.size} "
