@@ -24,9 +24,15 @@ The c.o.v. is Au and Beck's (2001, eqs. 26-29): level 0 (iid) delta_0^2 = (1 - p
 each conditional level delta_j^2 = (1 - p_j) / (p_j n) (1 + gamma_j) with gamma_j from the
 correlation of the next-level indicator along the chains, and delta^2 = sum delta_j^2 (the
 levels taken as uncorrelated, as Au and Beck recommend). The interval is log-normal, P
-exp(-+ z delta): P is a product of level estimates. Failed points (NaN) count as not in the
-level: a Metropolis candidate whose solve fails is rejected; level 0 leaves them out and
-reports how many.
+exp(-+ z delta): P is a product of level estimates. The levels are not uncorrelated (the seeds
+of a level are states of the previous level's chains), so this delta understates the error
+somewhat: on two separated regions in 4 dimensions (n = 1000) the interval covered the truth
+in 94, 93 and 89 % of 200 seeds at P = 1e-2, 1e-4, 1e-6. ``cov_bound`` is Au and Beck's bound
+for fully correlated levels, sum delta_j, and ``ci_bound`` its interval: never too narrow
+there, and much wider (a factor 50 between its ends at 1e-6).
+
+Failed points (NaN) count as not in the level: a chain's candidate whose solve fails is
+rejected; level 0 keeps them out of the seeds; both are counted.
 """
 
 from __future__ import annotations
