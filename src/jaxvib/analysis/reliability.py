@@ -31,7 +31,7 @@ subset simulation and NAIS report how many were left out, FORM's line search ste
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import special
@@ -60,7 +60,9 @@ DEFAULT_BATCH = 64  # evaluator batch: ~10 ms per call, so one FORM step costs o
 IS_SEED_OFFSET = 0x15  # IS draws a stream apart from the study's own rows
 SELECT_SEED_OFFSET = 0x5E1EC7  # the sample that chooses thresholds, apart from the one estimating
 SUBSET_SEED_OFFSET, NAIS_SEED_OFFSET = 0x5B, 0xA15
-RECOMMENDED = "nais"
+CLUSTER_NOTE = (
+    "the MLRF is a {}-fold repeated frequency at the design point: its Hessian is not defined"
+)
 
 
 @dataclass(frozen=True)
@@ -169,10 +171,12 @@ class ReliabilityProblem:
         """g(u) -> (n,) for the samplers (NaN where a row is not usable)."""
         return values_of(self.limit_state(threshold, direction))
 
-    def hessian_u(self, u: np.ndarray, direction: str) -> tuple[np.ndarray, np.ndarray, int]:
-        """(grad_u g, H_u g, solver calls) of g = s (MLRF - F) at one point u (d,): the mode
-        the rule selects there (one evaluator call), its exact Hessian in x
-        (:class:`~jaxvib.analysis.reliability_hessian.MlrfHessian`) through the Nataf map."""
+    def hessian_u(self, u: np.ndarray, direction: str) -> tuple[np.ndarray, np.ndarray, str]:
+        """(grad_u g, H_u g, note) of g = s (MLRF - F) at one point u (d,): the mode the rule
+        selects there (one evaluator call), its exact Hessian in x
+        (:class:`~jaxvib.analysis.reliability_hessian.MlrfHessian`) through the Nataf map.
+        ``note`` is a warning where the selected frequency is repeated there (a cluster: the
+        branch's Hessian is not defined), else ""."""
         from jaxvib.analysis.reliability_hessian import MlrfHessian
 
         if self._hessian is None:
@@ -185,9 +189,11 @@ class ReliabilityProblem:
         index = int(out["mlrf_mode"][0])
         if index < 0:
             raise ValueError(f"SORM: the design point {x[0]} has no usable MLRF")
+        cluster = int(np.asarray(out.get("mlrf_cluster", [1]))[0])
+        note = CLUSTER_NOTE.format(cluster) if cluster > 1 else ""
         _, grad_x, hess_x = self._hessian(x[0], index)
         grad_u = self.transform.grad_u(u[None, :], grad_x[None, :])[0]
-        return s * grad_u, s * self.transform.hessian_u(u, grad_x, hess_x), 1
+        return s * grad_u, s * self.transform.hessian_u(u, grad_x, hess_x), note
 
     def monte_carlo_values(self, n: int, seed: int) -> tuple[np.ndarray, int, int]:
         """(ok MLRF values, n, calls) of n iid points."""
@@ -346,9 +352,10 @@ def reliability(
         sorms, sorm_calls, series = [], 0, float("nan")
         if with_sorm and multi.points:
             for point in multi.points:
-                grad, hess, calls = prob.hessian_u(point.u_star, direction)
-                sorm_calls += calls
-                sorms.append(sorm(point, grad, hess, solver_calls=calls))
+                grad, hess, note = prob.hessian_u(point.u_star, direction)
+                sorm_calls += 1
+                res = sorm(point, grad, hess, solver_calls=1)
+                sorms.append(replace(res, warnings=(*res.warnings, note)) if note else res)
             series = series_sorm(sorms, multi.pair_tails)
         best = nai or sub
         regions_x = tuple(prob.x_of(r.u_min) for r in best.regions) if best else ()
