@@ -251,6 +251,7 @@ def test_cli_refuses_both_directions(tmp_path):
 
 @pytest.mark.slow
 def test_cli_reliability_json_and_files(tmp_path):
+    """Every method on the real model, small counts; SORM's Hessian compiled once."""
     import json
 
     import pandas as pd
@@ -260,17 +261,100 @@ def test_cli_reliability_json_and_files(tmp_path):
     study.write_text(HOWITZER_STUDY)
     out = tmp_path / "rel"
     args = ["reliability", str(study), "--below", "10", "--mc", "2000", "--is", "500"]
+    args += ["--subset", "200", "--nais", "200", "--nais-final", "400"]
     r = CliRunner().invoke(_app(), [*args, "--out", str(out), "--format", "csv", "--json"])
     assert r.exit_code == 0, r.output
     data = json.loads(r.stdout)
     (row,) = data["thresholds"]
     assert row["form"]["converged"] and row["mc"]["n_ok"] + row["mc"]["n_failed"] == 2000
     assert row["form"]["p"] == pytest.approx(special.ndtr(-row["form"]["beta"]), rel=1e-12)
+    assert row["recommended"] == "nais" and row["nais"]["regions_found"] >= 1
+    point = row["sorm"]["points"][0]
+    assert len(point["curvatures"]) == 1 and math.isfinite(point["p_breitung"])
     table = pd.read_csv(out / "reliability.csv")
-    assert list(table["method"]) == ["MC", "FORM", "IS"]
+    assert list(table["method"]) == ["MC", "FORM", "IS", "FORM-multi", "SORM", "subset", "NAIS"]
     assert (out / "reliability.png").stat().st_size > 0
-    total = 2000 + row["form"]["solver_calls"] + 500
-    assert data["solver_calls"] == total
+    assert (out / "reliability_regions.csv").stat().st_size > 0
+    assert data["solver_calls"] == int(table["solver_calls"].sum())  # one threshold: no sharing
+
+
+def test_transform_hessian_against_richardson_differences():
+    """H_u of f(x) = a^2 b + a c + c^2 through uniform / lognormal / triangular marginals and a
+    copula, against central differences of the exact grad_u at steps h and h/2: their
+    difference estimates the O(h^2) error of the finer one (Richardson)."""
+    r = np.array([[1.0, 0.3, 0.1], [0.3, 1.0, -0.2], [0.1, -0.2, 1.0]])
+    vps = [
+        _vp("a", "uniform", low=1.0, high=3.0),
+        _vp("b", "lognormal", median=2.0, sigma=0.4),
+        _vp("c", "triangular", low=0.0, mode=1.0, high=4.0),
+    ]
+    t = NatafTransform.from_inputs(vps, r)
+
+    def f_grad_hess(x):
+        a, b, c = x
+        g = np.array([2 * a * b + c, a * a, a + 2 * c])
+        h = np.array([[2 * b, 2 * a, 1.0], [2 * a, 0.0, 0.0], [1.0, 0.0, 2.0]])
+        return g, h
+
+    def grad_u(u):
+        x = t.x_of_u(u[None, :])[0]
+        return t.grad_u(u[None, :], f_grad_hess(x)[0][None, :])[0]
+
+    u0 = np.array([0.3, -0.4, 0.2])
+    x0 = t.x_of_u(u0[None, :])[0]
+    g, h = f_grad_hess(x0)
+    exact = t.hessian_u(u0, g, h)
+
+    def fd(step):
+        return np.column_stack(
+            [(grad_u(u0 + step * e) - grad_u(u0 - step * e)) / (2 * step) for e in np.eye(3)]
+        )
+
+    coarse, fine = fd(1e-3), fd(5e-4)
+    err = np.abs(coarse - fine) / 3.0  # the O(h^2) error of the finer difference
+    scale = np.abs(fine).max()
+    np.testing.assert_array_less(np.abs(exact - fine), 4 * err + 1e-8 * scale)
+    np.testing.assert_allclose(exact, exact.T, atol=1e-12 * scale)
+
+
+@pytest.mark.slow
+def test_mlrf_hessian_of_the_model_against_its_own_gradient():
+    """The exact MLRF Hessian in x at the nominal design: symmetric, its gradient the
+    evaluator's exact one, and the derivative of that gradient by Richardson differences."""
+    from jaxvib.analysis.reliability_hessian import MlrfHessian
+    from jaxvib.evaluate import BatchEvaluator
+    from jaxvib.study import parse_study_text
+
+    study = parse_study_text(HOWITZER_STUDY, source="test")
+    ev = BatchEvaluator(study, batch_size=4)
+    x0 = np.array([v.mean() for v in study.varied])
+    out = ev({n: np.array([x0[j]]) for j, n in enumerate(study.varied_names)})
+    index = int(out["mlrf_mode"][0])
+    hess = MlrfHessian(study)
+    f, g, h = hess(x0, index)
+    assert f == pytest.approx(out["mlrf_hz"][0], rel=1e-12)
+    # compared as x_j df/dx_j (Hz): a component that is zero up to round-off (m_dv here) has
+    # no relative accuracy, its absolute one is a few eps f
+    ref = np.array([out[f"grad_{n}"][0] for n in study.varied_names])
+    tiny = 64 * EPS * f
+    np.testing.assert_allclose(g * x0, ref * x0, rtol=1e-9, atol=tiny)
+    hs = h * np.outer(x0, x0)
+    np.testing.assert_allclose(hs, hs.T, rtol=1e-10, atol=tiny)
+
+    def fd(rel):
+        cols = []
+        for j in range(len(x0)):
+            step = rel * x0[j]
+            e = np.zeros(len(x0))
+            e[j] = step
+            cols.append((hess(x0 + e, index)[1] - hess(x0 - e, index)[1]) / (2 * step))
+        return np.column_stack(cols)
+
+    scale = np.outer(x0, x0)
+    coarse, fine = fd(2e-3) * scale, fd(1e-3) * scale
+    err = np.abs(coarse - fine) / 3.0
+    # + the round-off of a difference of gradients at relative step 1e-3: ~ eps f / 1e-3
+    np.testing.assert_array_less(np.abs(hs - fine), 4 * err + 1e3 * tiny)
 
 
 def test_correlated_lognormal_product_is_exact_through_the_nataf_map():
@@ -341,3 +425,118 @@ def test_failed_solves_are_stepped_back_in_form_and_left_out_of_is():
     imp = importance_sampling(g_is, np.array([3.0, 0.0]), 4000, seed=1)  # one batch
     assert imp.n_failed == 400 and imp.n_ok == 3600
     assert abs(imp.p - special.ndtr(-3.0)) <= 4.5 * imp.se
+
+
+TWO_REGION_STUDY = """
+[study]
+formulation = "paper"
+rule = "paper-number"
+design = "mc"
+n_samples = 100
+seed = 7
+[vary.K_t]
+distribution = "uniform"
+low = 1.0e5
+high = 5.0e5
+[vary.m_dv]
+distribution = "lognormal"
+sigma = 0.1
+"""
+B1, B2 = 2.6, 2.9  # the stub's failure set {MLRF < 0}: z1 < -B1 or z2 < -B2
+
+
+class TwoRegionStub:
+    """MLRF = min(B1 + z1, B2 + z2) with z_i = Phi^-1(F_i(x_i)): two failure regions (soft
+    K_t, light m_dv) of exactly known P; its exact gradient dz/dx = f(x) / phi(z)."""
+
+    batch = 256
+
+    def __init__(self, study):
+        self.dists = [v.dist for v in study.varied]
+        self.names = study.varied_names
+
+    def __call__(self, x):
+        xs = [np.asarray(x[n], dtype=np.float64) for n in self.names]
+        z = [special.ndtri(d.cdf(v)) for d, v in zip(self.dists, xs, strict=True)]
+        dz = [d.pdf(v) / stats.norm.pdf(zz) for d, v, zz in zip(self.dists, xs, z, strict=True)]
+        first = B1 + z[0] <= B2 + z[1]
+        n = len(xs[0])
+        return {
+            "mlrf_hz": np.minimum(B1 + z[0], B2 + z[1]),
+            "mlrf_mode": np.zeros(n, dtype=np.int32),
+            "status": np.zeros(n, dtype=np.int8),
+            "grad_K_t": np.where(first, dz[0], 0.0),
+            "grad_m_dv": np.where(first, 0.0, dz[1]),
+        }
+
+
+def _two_region_problem():
+    from jaxvib.study import parse_study_text
+
+    study = parse_study_text(TWO_REGION_STUDY, source="test")
+    return study, ReliabilityProblem(study, evaluator=TwoRegionStub(study))
+
+
+def test_every_method_side_by_side_on_two_regions_through_the_study_layer():
+    import json
+
+    from jaxvib.cli.common import strict_json
+    from jaxvib.report.reliability import method_rows, reliability_lines
+    from jaxvib.report.reliability_json import reliability_json
+
+    study, prob = _two_region_problem()
+    q1, q2 = special.ndtr(-B1), special.ndtr(-B2)
+    exact = q1 + q2 - q1 * q2
+    res = reliability(study, thresholds=[0.0], n_mc=4000, with_sorm=False, problem=prob)
+    (r,) = res.rows
+    assert r.recommended is r.nais and r.nais.regions_found == 2
+    assert r.subset.regions_found == 2
+    # each interval is a 95 % one: a miss beyond 4.5 standard errors has probability < 1e-5
+    assert abs(r.nais.p - exact) <= 4.5 * r.nais.se
+    assert r.subset.ci_bound[0] <= exact <= r.subset.ci_bound[1]
+    assert r.multi_form.regions_found == 2 and r.multi_form.p == pytest.approx(exact, rel=1e-6)
+    assert r.form.p < 0.8 * exact and r.importance.regions_found == 1
+    assert "one design point" in r.importance.warnings[0]
+    # the regions in x: the soft-K_t region first (it holds the larger share)
+    low_kt = r.regions_x[0]["K_t"] < r.regions_x[1]["K_t"]
+    assert low_kt and r.nais.regions[0].share > 0.5
+    names = [row["method"] for row in method_rows(res)]
+    assert names == ["MC", "FORM", "IS", "FORM-multi", "subset", "NAIS"]
+    text = "\n".join(reliability_lines(res))
+    assert "recommended: nais; it found 2 failure regions" in text and "one design point" in text
+    data = json.loads(json.dumps(strict_json(reliability_json(res)), allow_nan=False))
+    item = data["thresholds"][0]
+    assert item["recommended"] == "nais" and len(item["form_multi"]["points"]) == 2
+    calls = (
+        r.mc.solver_calls + r.form.solver_calls + r.importance.solver_calls
+        + r.subset.solver_calls + r.nais.solver_calls + r.multi_form.solver_calls
+    )  # fmt: skip
+    assert data["solver_calls"] == calls == prob.solver_calls
+
+
+def test_target_threshold_comes_from_a_sample_independent_of_the_estimate():
+    from jaxvib.analysis.reliability import SELECT_SEED_OFFSET
+
+    study, prob = _two_region_problem()
+    n = 5000
+    res = reliability(
+        study, targets=[0.02], n_mc=n, n_is=0, n_subset=0, n_nais=0, with_sorm=False,
+        problem=prob,
+    )  # fmt: skip
+    (r,) = res.rows
+    picked, _, _ = ReliabilityProblem(study, evaluator=TwoRegionStub(study)).monte_carlo_values(
+        n, study.seed + SELECT_SEED_OFFSET
+    )
+    assert r.chosen_by == "mc-quantile" and r.threshold == np.quantile(picked, 0.02)
+    # the estimating sample is another one: its count at F is not the target's by construction
+    assert r.mc.count != round(0.02 * n) and res.selection_calls == n
+    assert not np.isin(res.mc_values, picked).any()
+
+
+def test_bad_sample_counts_are_refused_before_any_solve():
+    study, prob = _two_region_problem()
+    with pytest.raises(ValueError, match="n_subset"):
+        reliability(study, thresholds=[0.0], n_subset=15, problem=prob)
+    with pytest.raises(ValueError, match="n_nais"):
+        reliability(study, thresholds=[0.0], n_nais=-1, problem=prob)
+    assert prob.solver_calls == 0

@@ -1,5 +1,6 @@
-"""FORM in standard-normal space: the improved HL-RF iteration, and importance sampling at the
-design point. Pure numpy on a limit-state callable; no study, no JAX.
+"""FORM in standard-normal space: the improved HL-RF iteration and importance sampling at a
+design point (FORM from several starts: :mod:`reliability_series`).
+Pure numpy on a limit-state callable; no study, no JAX.
 
 A limit state is ``g(u) -> (g (n,), grad_u g (n, d), ok (n,) bool)`` on a batch of points
 ``u`` (n, d); failure is ``g <= 0``; a point with ``ok`` False (a failed solve) has no value.
@@ -51,11 +52,34 @@ class FormResult:
     message: str
     history: tuple[tuple[int, float, float, float], ...]  # (iteration, |u|, g, step)
 
+    regions_found = 1
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        return (SINGLE_POINT_WARNING,)
+
+    def to_frame(self):
+        import pandas as pd
+
+        return pd.DataFrame(
+            [
+                {
+                    "method": "form",
+                    "beta": self.beta,
+                    "p": self.p,
+                    "solver_calls": self.solver_calls,
+                    "converged": self.converged,
+                    "regions_found": 1,
+                }
+            ]
+        )
+
 
 @dataclass(frozen=True)
 class ImportanceSampling:
     """IS estimate of P(g <= 0) with a N(u*, I) proposal; CI from the sample variance of the
-    weighted indicator (normal approximation, clipped at 0)."""
+    weighted indicator (normal approximation, clipped at 0). Centred at one design point it
+    samples one failure region: ``regions_found`` is 1 and ``warnings`` says so."""
 
     p: float
     se: float
@@ -67,6 +91,30 @@ class ImportanceSampling:
     n_hits: int
     solver_calls: int
     confidence: float
+
+    regions_found = 1
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        return (SINGLE_POINT_WARNING,)
+
+    def to_frame(self):
+        import pandas as pd
+
+        return pd.DataFrame(
+            [
+                {
+                    "method": "is",
+                    "p": self.p,
+                    "ci_lo": self.ci[0],
+                    "ci_hi": self.ci[1],
+                    "cov": self.cov,
+                    "solver_calls": self.solver_calls,
+                    "n_failed": self.n_failed,
+                    "regions_found": 1,
+                }
+            ]
+        )
 
 
 def _one(limit_state: LimitState, u: np.ndarray) -> tuple[float, np.ndarray, bool]:
@@ -257,3 +305,10 @@ def inverse_form(
     u *= beta / np.linalg.norm(u)
     h, _ = fun(u)
     return u, h, calls[0]
+
+
+SINGLE_POINT_WARNING = (
+    "one design point: P counts only the failure region around it; where the failure set has "
+    "other regions P is too low and no interval shows it (use multi-start FORM, subset "
+    "simulation or NAIS)"
+)
