@@ -24,7 +24,7 @@ simulation and NAIS.
   (:mod:`reliability_hessian`) taken through the Nataf map.
 
 Every design evaluated is counted as one solver call. Rows whose status is not usable
-(:func:`jaxvib.store.status.usable`: ok and, by default, mixed) enter no estimate: MC, IS,
+(:func:`jaxvib.status.usable`: ok and, by default, mixed) enter no estimate: MC, IS,
 subset simulation and NAIS report how many were left out, FORM's line search steps back.
 """
 
@@ -52,7 +52,7 @@ from jaxvib.analysis.reliability_transform import NatafTransform
 from jaxvib.analysis.summary import wilson_interval
 from jaxvib.jaxsetup import configure
 from jaxvib.sampling import unit_samples
-from jaxvib.store.status import usable
+from jaxvib.status import usable
 
 DIRECTIONS = ("below", "above")
 TARGETS = (1e-1, 1e-2, 1e-4)
