@@ -1,10 +1,10 @@
-"""The package's shape, checked: one-way imports, no circles, small modules, and no howitzer
-names outside ``models/`` (a second model must need no change elsewhere).
+"""The package's shape, checked: the layer graph of docs/architecture.md exactly, one-way
+imports, no circles, small modules, and no howitzer names outside ``models/`` (a second model
+must need no change elsewhere).
 
-Data flows one way (DESIGN.md): cli -> report -> analysis -> driver -> study -> sampling ->
-evaluate -> store -> mlrf -> modal -> assemble -> models -> params (with the leaves _version and
-jaxsetup). A module may import only from its own layer's package or from layers below it; lazy
-(function-level) imports count too.
+``LAYERS`` places every module in a layer, in a topological order (a module may import only
+from its own layer or from layers below it); ``EDGES`` is the graph itself: which layer imports
+which, exactly as docs/architecture.md draws it. Lazy (function-level) imports count too.
 """
 
 from __future__ import annotations
@@ -34,6 +34,27 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("models", ("jaxvib.models",)),
     ("params", ("jaxvib.params", "jaxvib._version", "jaxvib.jaxsetup", "jaxvib.status")),
 )
+
+
+# layer -> the layers it imports (docs/architecture.md draws this graph; a change to the code's
+# graph must change both)
+EDGES: dict[str, tuple[str, ...]] = {
+    "cli": ("report", "analysis", "driver", "study", "evaluate", "store", "mlrf", "models",
+            "params"),
+    "report": ("analysis", "study", "store", "mlrf", "models", "params"),
+    "analysis": ("study", "sampling", "evaluate", "store", "mlrf", "modal", "assemble", "models",
+                 "params"),
+    "driver": ("study", "sampling", "evaluate", "store", "params"),
+    "study": ("sampling", "mlrf", "models", "params"),
+    "sampling": (),
+    "evaluate": ("mlrf", "modal", "models", "params"),
+    "store": ("params",),
+    "mlrf": ("modal", "models"),
+    "modal": ("assemble", "models", "params"),
+    "assemble": ("models",),
+    "models": ("params",),
+    "params": (),
+}  # fmt: skip
 
 
 def _modules() -> dict[str, Path]:
@@ -108,6 +129,28 @@ def test_imports_point_down():
                     f"imports {dep} ({LAYERS[theirs][0] if theirs is not None else '?'})"
                 )
     assert not bad, "imports against the one-way flow:\n" + "\n".join(sorted(bad))
+
+
+def test_the_layer_graph_is_the_documented_one():
+    names = [name for name, _ in LAYERS]
+    found: dict[str, set[str]] = {name: set() for name in names}
+    for module, deps in GRAPH.items():
+        mine = _layer(module)
+        for dep in deps:
+            theirs = _layer(dep)
+            if module != "jaxvib" and dep != "jaxvib" and None not in (mine, theirs):
+                if mine != theirs:
+                    found[names[mine]].add(names[theirs])
+    expected = {name: set(EDGES[name]) for name in names}
+    diff = {
+        name: {"new": sorted(found[name] - expected[name]),
+               "gone": sorted(expected[name] - found[name])}
+        for name in names if found[name] != expected[name]
+    }  # fmt: skip
+    assert not diff, f"the layer graph changed (update EDGES and docs/architecture.md): {diff}"
+    doc = (SRC.parents[1] / "docs" / "architecture.md").read_text(encoding="utf-8")
+    drawn = set(re.findall(r"^\s*(\w+) --> (\w+)\s*$", doc, re.M))
+    assert drawn == {(a, b) for a, deps in EDGES.items() for b in deps}, "the drawing differs"
 
 
 def test_no_import_circles():
