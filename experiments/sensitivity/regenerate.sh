@@ -18,12 +18,15 @@ jaxvib sensitivity --out "$S/default" > "$S/default_run.txt" 2>&1
 # ... grown to a 0.01 CI half-width target (or N = 32768)
 jaxvib sensitivity --target-halfwidth 0.01 --max-n 32768 --out "$S/default_h001" \
   > "$S/default_h001_run.txt" 2>&1
+# ... with the mixed rows dropped, to show what leaving them out does
+jaxvib sensitivity --n 32768 --drop-mixed --out "$S/default_drop_mixed" \
+  > "$S/default_drop_mixed_run.txt" 2>&1
 # the default MLRF at the appendix design: gradient, FD check, tornado chart
 jaxvib gradient --top 8 --fd --tornado "$S/tornado_appendix.png" > "$S/gradient_appendix.txt" 2>&1
 # 2., 3. the same variables with the rules lowest and share:ph_Tg>=0.3
 jaxvib sensitivity "$S/table3_lowest.toml" --out "$S/table3_lowest" > "$S/table3_lowest_run.txt" 2>&1
 jaxvib sensitivity "$S/table3_tg_pitch.toml" --out "$S/table3_tg_pitch" \
   > "$S/table3_tg_pitch_run.txt" 2>&1
-for f in default_run default_h001_run gradient_appendix table3_lowest_run table3_tg_pitch_run; do
+for f in default_run default_h001_run default_drop_mixed_run gradient_appendix table3_lowest_run table3_tg_pitch_run; do
   echo "== $S/$f.txt"; cat "$S/$f.txt"
 done

@@ -149,6 +149,9 @@ def configure(*, compile_cache: bool | None = None) -> dict:
         use_cache = (not cache_disabled()) if compile_cache is None else bool(compile_cache)
         devices = wanted_devices()  # bad input fails before JAX is touched
         _xla_flags()
+        # XLA's C++ log prints a warning on every compile-cache load ("Assume version
+        # compatibility"); warnings of that log stay hidden unless the user asks for them
+        os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
         import jax
 
         jax.config.update("jax_enable_x64", True)
