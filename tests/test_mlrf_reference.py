@@ -22,7 +22,7 @@ import pytest
 import scipy.linalg as sla
 from reference_matrices import DOFS, mass, stiffness
 
-from jaxvib.analysis.table3 import load_table3
+from jaxvib.analysis.table3 import load_table3, table3_inputs
 from jaxvib.evaluate import BatchEvaluator, compiled_batch
 from jaxvib.models import get_model
 from jaxvib.status import Status
@@ -99,34 +99,51 @@ def test_default_study_is_computed_as_defined():
     compare(out, refs)
 
 
+def _table3_evaluator(formulation):
+    """One compiled batch over every Table III input (the others held at the base design),
+    the sweeps and the base design: one compile per formulation for all sweeps."""
+    model = get_model("howitzer")
+    base = model.reference_parameters()
+    sweeps = load_table3(model.reference_data_path("table3"))
+    inputs = table3_inputs(sweeps)
+    evaluate = compiled_batch(
+        model, formulation=formulation, rule="longitudinal", inputs=inputs, n_frequencies=6,
+        gradients=False, nominal=base.values,
+    )  # fmt: skip
+    anchor = {
+        n: float(base.values[next(iter(t))]) - next(iter(t.values())) for n, t in inputs.items()
+    }
+
+    def at(name, values):
+        x = {n: np.full(len(values), v) for n, v in anchor.items()}
+        x[name] = np.asarray(values, dtype=np.float64)
+        return evaluate(x, base.values)
+
+    return base, sweeps, at
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("formulation", ["absolute", "paper"])
 def test_table3_points_are_computed_as_defined(formulation):
     """Every printed point of every Table III sweep, in every reading, both formulations."""
-    model = get_model("howitzer")
-    base = model.reference_parameters().values
-    for sweep in load_table3(model.reference_data_path("table3")).values():
+    base, sweeps, at = _table3_evaluator(formulation)
+    for sweep in sweeps.values():
         for reading in sweep.readings.values():
-            evaluate = compiled_batch(
-                model, formulation=formulation, rule="longitudinal",
-                inputs={reading.input: dict(reading.targets)}, n_frequencies=6,
-                gradients=False, nominal=base,
-            )  # fmt: skip
             values = sweep.values_si()
-            out = evaluate({reading.input: values}, base)
+            out = at(reading.input, values)
             refs = []
             for v in values:
-                p = dict(base)
+                p = dict(base.values)
                 p.update({t: float(v) + o for t, o in reading.targets.items()})
                 refs.append(reference_choice(p, formulation))
             compare(out, refs)
 
 
-def _bisect_for_mixed(evaluate, name, a, b, base, depth=40):
+def _bisect_for_mixed(at, name, a, b, depth=40):
     """A mixed design between two ok designs whose selected modes differ, by bisection."""
     for _ in range(depth):
         mid = 0.5 * (a[0] + b[0])
-        out = evaluate({name: np.array([mid])}, base)
+        out = at(name, [mid])
         if out["status"][0] != Status.OK:
             return mid
         point = (mid, int(out["mlrf_mode"][0]))
@@ -148,19 +165,13 @@ def test_table3_fine_sweeps_are_continuous_where_one_mode_dominates(formulation)
     allow (stiffness and mass sweeps; a sorted eigenvalue is continuous in the design), and
     where neighbouring ok points select different modes a mixed design lies between them:
     the MLRF never jumps between two ok rows without a row that says so."""
-    model = get_model("howitzer")
-    base = model.reference_parameters()
-    for sweep in load_table3(model.reference_data_path("table3")).values():
+    base, sweeps, at = _table3_evaluator(formulation)
+    for sweep in sweeps.values():
         reading = sweep.readings[sweep.default_reading]
         kinds = {base.specs[t].kind for t in reading.targets}
         sign = MONOTONE.get(kinds.pop()) if len(kinds) == 1 else None
-        evaluate = compiled_batch(
-            model, formulation=formulation, rule="longitudinal",
-            inputs={reading.input: dict(reading.targets)}, n_frequencies=6, gradients=False,
-            nominal=base.values,
-        )  # fmt: skip
         v = np.linspace(sweep.values_si().min(), sweep.values_si().max(), 121)
-        out = evaluate({reading.input: v}, base.values)
+        out = at(reading.input, v)
         ok, mode, f = out["status"] == Status.OK, out["mlrf_mode"], out["mlrf_hz"]
         for i in np.flatnonzero(ok[:-1] & ok[1:]):
             if mode[i] == mode[i + 1]:
@@ -169,7 +180,5 @@ def test_table3_fine_sweeps_are_continuous_where_one_mode_dominates(formulation)
                     low, high = sorted((1.0, limit))
                     assert low * (1 - 1e-12) <= ratio <= high * (1 + 1e-12), (sweep.name, v[i])
                 continue
-            between = _bisect_for_mixed(
-                evaluate, reading.input, (v[i], mode[i]), (v[i + 1], mode[i + 1]), base.values
-            )
+            between = _bisect_for_mixed(at, reading.input, (v[i], mode[i]), (v[i + 1], mode[i + 1]))
             assert between is not None, (sweep.name, v[i], v[i + 1])

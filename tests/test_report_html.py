@@ -106,8 +106,9 @@ def test_the_report_renders_in_a_browser_with_the_runs_numbers(tmp_path):
             text = page.inner_text("body")
         finally:
             browser.close()
-    # histogram, tornado, the analyse figure, the Sobol bar chart
-    assert len(widths) == 4 and all(w > 0 for w in widths), widths
+    # histogram, tornado, the analyse figures (active subspace, given-data indices), the Sobol
+    # bar chart
+    assert len(widths) == 5 and all(w > 0 for w in widths), widths
     assert set(expected) <= set(shown)
     for key, value in expected.items():
         assert float(shown[key]) == pytest.approx(value, rel=REL_PRINTED), key
