@@ -49,16 +49,17 @@ def test_a_user_who_started_jax_first_keeps_their_devices():
 
 @pytest.mark.skipif(jax.local_device_count() < 2, reason="one device in this process")
 def test_rows_split_over_devices_equal_the_one_device_rows():
-    """The tracked half-car study evaluated as one ``shard_map`` over the devices and as one
-    plain ``jit(vmap)`` on one device: every output bit for bit (tracking scores included)."""
-    study = default_study("halfcar").replace(n_samples=256, chunk_size=256)
+    """The half-car study (its tracked rule, so the tracking scores are compared too)
+    evaluated as ``shard_map`` over the devices and as plain ``jit(vmap)`` on one device,
+    both stages (assembly, then the rest): every output bit for bit."""
+    study = default_study("halfcar").replace(n_samples=256, chunk_size=256, rule="body-pitch-mac")
     fn = BatchEvaluator(study)._compiled._fn
-    assert fn.devices >= 2 and fn._split is not None
+    assert fn.devices >= 2 and fn.split
     x = study.sample_inputs(0, 256)
     p = {k: np.float64(v) for k, v in study.parameters.items()}
     force = np.full(256, -1, dtype=np.int32)
     split = jax.device_get(fn(x, p, force))
-    plain = jax.device_get(fn._plain(x, p, force))
+    plain = jax.device_get(fn.plain(x, p, force))
     leaves = zip(jax.tree_util.tree_leaves(split), jax.tree_util.tree_leaves(plain), strict=True)
     for a, b in leaves:
         assert np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True)

@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxvib.assemble import mass_stiffness
 from jaxvib.evaluate.devices import Mapped
 from jaxvib.evaluate.one import apply_inputs, make_evaluator
 from jaxvib.evaluate.pieces import collect, dispatch
@@ -55,7 +56,7 @@ class CompiledBatch:
             gradients=gradients,
             details=details,
         )
-        self._fn = Mapped(evaluate_one, (0, None, 0))
+        self._fn = TwoStage(model, formulation, self.inputs, evaluate_one)
         self.batch_size: int | None = None
         self._tangent = None
         self._select = None
@@ -175,3 +176,40 @@ class CompiledBatch:
                 text = label_from_top(self.model, c // n_dof, c % n_dof, 0.0, 1.0)
             labels[code == c] = text
         return labels
+
+
+class TwoStage:
+    """The compiled pass as two programs per piece: the assembly of (M, K), then the solve,
+    selection and outputs from them. XLA CPU runs the eigensolver markedly slower inside one
+    program with the assembly than on the assembled matrices (benchmarks/throughput.py,
+    "solve" stage); the matrices stay on the devices between the two. Called like a
+    :class:`~jaxvib.evaluate.devices.Mapped` of ``evaluate_one(x, p, force)``."""
+
+    def __init__(self, model, formulation, inputs, evaluate_one):
+        def assemble(xi, p):
+            return mass_stiffness(model, apply_inputs(inputs, xi, p), formulation=formulation)
+
+        self._assemble = Mapped(assemble, (0, None))
+        self._main = Mapped(evaluate_one, (0, None, 0, 0))
+        self.devices = self._main.devices
+
+    def __call__(self, x, p, force):
+        return self._main(x, p, force, self._assemble(x, p))
+
+    def plain(self, x, p, force):
+        """Both stages as plain ``jit(vmap)`` on one device (the split's reference)."""
+        return self._main._plain(x, p, force, self._assemble._plain(x, p))
+
+    @property
+    def split(self) -> bool:
+        """Whether a batch the devices divide runs split over them."""
+        return self._main._split is not None
+
+    def _cache_size(self) -> int:
+        return self._main._cache_size()
+
+    def shared(self, p):
+        return self._main.shared(p)
+
+    def placed(self, a, n):
+        return self._main.placed(a, n)

@@ -108,9 +108,11 @@ def make_evaluator(
     tracked = rule.kind == "mac"
     diagonal = formulation in model.diagonal_mass
 
-    def solve(x: Mapping, p: Mapping, force):
+    def solve(x: Mapping, p: Mapping, force, matrices=None):
         full = apply_inputs(targets, x, p)
-        m, _, modes, sel = solve_and_select(model, full, rule, formulation=formulation)
+        m, _, modes, sel = solve_and_select(
+            model, full, rule, formulation=formulation, matrices=matrices
+        )
         forced = force >= 0
         index = jnp.where(forced, force, sel.index).astype(jnp.int32)
         found = jnp.where(forced, modes.ok, sel.found)
@@ -162,9 +164,9 @@ def make_evaluator(
             status = jnp.where(condition, jnp.int8(int(code)), status)
         return status
 
-    def evaluate_one(x: Mapping, p: Mapping, force=-1) -> dict:
+    def evaluate_one(x: Mapping, p: Mapping, force=-1, matrices=None) -> dict:
         force = jnp.asarray(force, dtype=jnp.int32)
-        modes, m, index, found, sel, rel, in_cluster, weights = solve(x, p, force)
+        modes, m, index, found, sel, rel, in_cluster, weights = solve(x, p, force, matrices)
         if gradients:
             grad = energy_gradient(x, p, modes, weights)
         lam = modes.eigenvalues
