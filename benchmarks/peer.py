@@ -77,7 +77,7 @@ def solve(study, n: int):
     assemble = jax.jit(
         jax.vmap(lambda p: jaxvib.mass_stiffness(model, p, formulation=study.formulation))
     )
-    x = study.sample_inputs(0, n)
+    x = study.replace(n_samples=n).sample_inputs(0, n)  # as `jaxvib run -n N` samples them
     mlrf, mode = np.full(n, np.nan), np.full(n, -1, dtype=np.int32)
     freqs, grads = np.full((n, N_FREQ), np.nan), np.full((n, len(names)), np.nan)
     steps = {v: 1e-6 * np.maximum(np.abs(x[v]), 1.0) for v in names}
