@@ -172,3 +172,22 @@ def test_a_failure_before_any_unit_adds_no_line(tmp_path):
         raise RuntimeError("refused")
     log.seek(0)
     assert log.read() == ""
+
+
+def test_help_shows_no_type_for_a_flag():
+    """A flag takes no value, so the help prints no ``<bool>`` beside it (typer 0.29 did); an
+    option that takes one still shows its type."""
+    for command in ("run", "summary", "modes", "sensitivity", "reliability"):
+        result = CliRunner().invoke(app, [command, "--help"], env={"COLUMNS": "120"})
+        assert result.exit_code == 0, result.output
+        assert "--help" in result.output and "<bool>" not in result.output
+        assert any(t in result.output for t in ("<float>", "<int>", "<path>")), command
+
+
+def test_reliability_refuses_an_infinite_threshold_and_a_bad_out_before_any_solve(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    for args in (["--below", "inf"], ["--below", "0.3", "--out", str(blocker / "sub")]):
+        result = CliRunner().invoke(app, ["reliability", *args])
+        assert result.exit_code == 2, result.output
+        assert result.output.count("error:") == 1

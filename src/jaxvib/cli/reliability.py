@@ -8,7 +8,15 @@ from pathlib import Path
 
 import typer
 
-from jaxvib.cli.common import JSON_OPTION, STUDY_ARGUMENT, UsageError, cli_errors, echo_json
+from jaxvib.cli.common import (
+    JSON_OPTION,
+    STUDY_ARGUMENT,
+    UsageError,
+    check_output_path,
+    check_positive_finite,
+    cli_errors,
+    echo_json,
+)
 
 
 def _targets(text: str) -> list[float]:
@@ -63,7 +71,11 @@ def register(app: typer.Typer) -> None:
         ),
         seed: int = typer.Option(None, "--seed", help="MC/IS seed (default: the study's)."),
         out: Path = typer.Option(
-            Path("runs/reliability"), "--out", "-o", help="Directory for the table and PNG."
+            None,
+            "--out",
+            "-o",
+            help="Directory for the tables and PNG (default: <study output_dir>_reliability, "
+            "where jaxvib report finds it).",
         ),
         fmt: str = typer.Option("parquet", "--format", help="Table format: parquet or csv."),
         as_json: bool = JSON_OPTION,
@@ -102,10 +114,13 @@ def register(app: typer.Typer) -> None:
         direction = "above" if above else "below"
         thresholds = list(above or below)
         for f in thresholds:
-            if not f > 0.0:
-                raise UsageError(f"--{direction}: a threshold must be > 0 Hz; got {f}")
+            check_positive_finite(f, f"--{direction}", "Hz")
         chosen = [] if thresholds else _targets(targets)
         study = load_study(study_file)
+        if out is None:
+            run_dir = Path(study.output_dir)
+            out = run_dir.with_name(run_dir.name + "_reliability")
+        check_output_path(out, "--out", directory=True)
         res = run(
             study,
             thresholds=thresholds,
