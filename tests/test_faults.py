@@ -96,7 +96,11 @@ def test_kill_9_at_random_moments_then_resume(reference, tmp_path):
 @pytest.mark.slow
 @pytest.mark.timeout(280)
 def test_two_concurrent_runs_one_refused_rows_exactly_once(reference, tmp_path):
-    study_file, expected = reference
+    # the reference study grown twenty times (mc rows are prefix-stable: its first 3000 rows
+    # are the reference's), so the first run still holds the lock when the second arrives
+    _, expected = reference
+    study_file = tmp_path / "long.toml"
+    study_file.write_text(STUDY_TEXT.replace("n_samples = 3000", "n_samples = 60000"))
     out = tmp_path / "run"
     first = start(study_file, out)
     deadline = time.monotonic() + 120
@@ -105,13 +109,14 @@ def test_two_concurrent_runs_one_refused_rows_exactly_once(reference, tmp_path):
         time.sleep(0.05)
     second = start(study_file, out)
     _, err2 = second.communicate(timeout=240)
+    assert first.poll() is None, "the first run ended before the second was refused"
     _, err1 = first.communicate(timeout=240)
     assert first.returncode == 0, err1
     assert second.returncode != 0
     assert "another jaxvib run writes here" in err2 and f"PID {first.pid}" in err2
     got = rows(out)
-    assert len(got) == 3000 and got["sample_id"].is_unique
-    pd.testing.assert_frame_equal(got, expected, check_exact=True)
+    assert len(got) == 60000 and got["sample_id"].is_unique
+    pd.testing.assert_frame_equal(got.iloc[:3000], expected, check_exact=True)
 
 
 @pytest.mark.timeout(30)
