@@ -92,6 +92,15 @@ def test_run_again_resumes_nothing(small_run):
     assert "N = 2000" in result.stdout
 
 
+def test_run_json_is_the_summary_and_the_run_record(small_run):
+    study, out, _ = small_run
+    result = runner.invoke(app, ["run", str(study), "--out", str(out), "--json"])
+    assert result.exit_code == 0, result.output
+    obj = json.loads(result.stdout)  # strict JSON: one object, nothing else on stdout
+    assert obj["n"] == 2000 and obj["complete"] is True
+    assert obj["run"]["computed"] == 0 and obj["run"]["skipped"] == 2
+
+
 def test_run_refuses_a_changed_study(small_run):
     study, out, _ = small_run
     result = runner.invoke(app, ["run", str(study), "--out", str(out), "--chunk-size", "512"])

@@ -8,6 +8,7 @@ from pathlib import Path
 import typer
 
 from jaxvib.cli.common import (
+    JSON_OPTION,
     STUDY_ARGUMENT,
     UsageError,
     check_output_path,
@@ -75,6 +76,7 @@ def register(app: typer.Typer) -> None:
         wait: bool = typer.Option(
             False, "--wait", help="Wait for another run on --out to finish instead of refusing."
         ),
+        as_json: bool = JSON_OPTION,
     ) -> None:
         """Run a study (or resume or grow it in the same directory) and print its summary."""
         from jaxvib.analysis.summary import check_threshold
@@ -136,6 +138,9 @@ def register(app: typer.Typer) -> None:
             result = summarize_directory(out_dir, below=below)
         for line in result.get("warnings", []):
             typer.echo(f"warning: {line}", err=True)
+        if as_json:  # the run's own record beside the summary of its directory
+            echo_json({**result, "run": {k: v for k, v in info.items() if not k.startswith("_")}})
+            return
         typer.echo(format_summary(result))
 
     @app.command()
