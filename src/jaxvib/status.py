@@ -20,14 +20,13 @@ class Status(IntEnum):
     OK = 0
     SOLVE_FAILED = 1  # the eigenproblem gave a non-finite eigenvalue
     NO_MODE = 2  # no mode satisfies the MLRF rule
-    MASS_NOT_PD = 3  # the solve failed and the host found M not positive definite
-    # K not positive semi-definite within round-off (smallest eigenvalue of (K, M) below
-    # -tol * largest, tol = UNSTABLE_TOL_FACTOR * n * eps in jaxvib.evaluate.one), or the
-    # selected eigenvalue not resolved above zero (<= tol * largest) or not finite
+    MASS_NOT_PD = 3  # M not positive definite beyond round-off (jaxvib.modal.mass_resolved)
+    # some eigenvalue of (K, M) not resolved above zero: <= tol * largest, with
+    # tol = jaxvib.modal.roundoff_tolerance(n) (both models are held by springs)
     UNSTABLE = 4
     AMBIGUOUS = 5  # a tracked (mac) mode whose match is below jaxvib.mlrf's stated threshold
-    # no mode dominates the rule's measure (the chosen mode's fraction is below the rule's
-    # dominance threshold): the number is that of the largest contributor, flagged
+    # no mode dominates the rule's measure (the chosen mode's fraction is at or below the
+    # rule's dominance threshold): the number is that of the largest contributor, flagged
     MIXED = 6
 
     @property

@@ -60,11 +60,6 @@ def apply_inputs(inputs: Mapping[str, Mapping[str, float]], x: Mapping, p: Mappi
     return full
 
 
-def unstable_tolerance(n_dof: int) -> float:
-    """Relative round-off tolerance on eigenvalues of (K, M) (:func:`modal.roundoff_tolerance`)."""
-    return roundoff_tolerance(n_dof)
-
-
 def make_evaluator(
     model: Model,
     *,
@@ -102,7 +97,7 @@ def make_evaluator(
     targets = {name: dict(t) for name, t in (inputs or {}).items()}
     n_freq = int(n_frequencies)
     frame = jnp.asarray([float(b in model.frame_bodies) for b in model.bodies])
-    tol = unstable_tolerance(model.n_dof)
+    tol = roundoff_tolerance(model.n_dof)
     # share rules read every mode's shares to choose, one-design reports output them all
     lean = rule.kind != "share" and not details
     tracked = rule.kind == "mac"
@@ -148,11 +143,11 @@ def make_evaluator(
 
         return jax.grad(weighted)(x)
 
-    def status_of(modes, m, index, found, sel, force):
+    def status_of(modes, mass_ok, found, sel, force):
         lam = modes.eigenvalues
         resolved = jnp.all(lam > tol * jnp.max(jnp.abs(lam)))
         ladder = (
-            (~mass_resolved(m, diagonal), Status.MASS_NOT_PD),
+            (~mass_ok, Status.MASS_NOT_PD),
             (~modes.ok, Status.SOLVE_FAILED),
             (~resolved, Status.UNSTABLE),
             (~found, Status.NO_MODE),
@@ -170,7 +165,8 @@ def make_evaluator(
         if gradients:
             grad = energy_gradient(x, p, modes, weights)
         lam = modes.eigenvalues
-        status = status_of(modes, m, index, found, sel, force)
+        mass_ok = mass_resolved(m, diagonal)
+        status = status_of(modes, mass_ok, found, sel, force)
         # MIXED rows keep their numbers (statistics use them by default); an AMBIGUOUS row keeps
         # the compiled match's, for the host's tracking (evaluate.cache) to confirm or replace
         good = jnp.isin(status, jnp.asarray([int(s) for s in _NUMBERED], dtype=jnp.int8))
@@ -184,7 +180,7 @@ def make_evaluator(
         top_shares, top_dofs = jax.lax.top_k(dof_column, 2)
         gap = jnp.min(jnp.where(jnp.arange(lam.shape[0]) == index, jnp.inf, rel))
         f = modes.frequencies_hz
-        solved = modes.ok & mass_resolved(m, diagonal)
+        solved = modes.ok & mass_ok
         out = {
             "frequencies_hz": jnp.where(solved, f[:n_freq], jnp.nan),
             "mlrf_hz": jnp.where(good, f[index], jnp.nan),
