@@ -54,6 +54,8 @@ def reference_choice(p: dict, formulation: str) -> dict:
         "tie": fraction[best] - fraction[runner] <= tol[best] + tol[runner],
         "tol": float(tol[best]),
         "sum_check": abs(part.sum() - total) / total,
+        # both sides carry the solves' relative error n eps lambda_max / lambda_min at most
+        "sum_tol": 4 * len(DOFS) * EPS * lam[-1] / lam[0],
         "lam_max": float(lam[-1]),
     }
 
@@ -78,7 +80,7 @@ def compare(out: dict, refs: list[dict]) -> None:
         assert status[i] != Status.OK
     for i in np.flatnonzero(agree):
         r = refs[i]
-        assert r["sum_check"] < 1e-9  # sum_j x_j[d]^2 / lambda_j = (K^-1)_dd
+        assert r["sum_check"] <= r["sum_tol"]  # sum_j x_j[d]^2 / lambda_j = (K^-1)_dd
         assert out["mlrf_dominance"][i] == pytest.approx(r["fraction"], abs=2 * r["tol"] + 1e-12)
         # frequency round-off: eps lambda_max in the eigenvalue, d f = d lambda / (8 pi^2 f)
         hz_tol = 4 * len(DOFS) * EPS * r["lam_max"] / (8 * np.pi**2 * r["hz"])
@@ -107,7 +109,7 @@ def _table3_evaluator(formulation):
     sweeps = load_table3(model.reference_data_path("table3"))
     inputs = table3_inputs(sweeps)
     evaluate = compiled_batch(
-        model, formulation=formulation, rule="longitudinal", inputs=inputs, n_frequencies=6,
+        model, formulation=formulation, rule="longitudinal", inputs=inputs, n_frequencies=23,
         gradients=False, nominal=base.values,
     )  # fmt: skip
     anchor = {
@@ -178,7 +180,11 @@ def test_table3_fine_sweeps_are_continuous_where_one_mode_dominates(formulation)
                 if sign is not None:
                     ratio, limit = f[i + 1] / f[i], np.sqrt(v[i + 1] / v[i]) ** sign
                     low, high = sorted((1.0, limit))
-                    assert low * (1 - 1e-12) <= ratio <= high * (1 + 1e-12), (sweep.name, v[i])
+                    # each frequency carries a relative round-off of n eps lambda_max /
+                    # (2 lambda) (the solve's backward error), so their ratio twice that
+                    top = out["frequencies_hz"][i : i + 2, -1]
+                    slack = len(DOFS) * EPS * float(np.max((top / f[i : i + 2]) ** 2))
+                    assert low * (1 - slack) <= ratio <= high * (1 + slack), (sweep.name, v[i])
                 continue
             between = _bisect_for_mixed(at, reading.input, (v[i], mode[i]), (v[i + 1], mode[i + 1]))
             assert between is not None, (sweep.name, v[i], v[i + 1])
