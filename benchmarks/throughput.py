@@ -11,7 +11,7 @@ a. ``scipy.linalg.eigh(K, M)`` one design at a time on pre-assembled matrices (r
 b. numpy batched ``eigh`` of the Cholesky-reduced A = L^-1 K L^-T (and with the reduction);
 c. numpy batched ``eigvalsh`` of A (LAPACK's eigenvalue-only rate);
 d. JAX building blocks: the assembly alone, ``vmap(eigh)`` of A, Cholesky + triangular solves
-   + eigh of (M, K) (``jaxvib.modal.generalized_eigh``);
+   + eigh of (M, K) (``jaxvib.core.modal.generalized_eigh``);
 e. the engine's batch evaluator (``jaxvib.evaluate.BatchEvaluator``), no I/O, +/- gradients;
 f. end to end through ``jaxvib.driver.run_study`` (sample, assemble, solve, select, labels,
    gradients, Parquet), +/- gradients, default executor; cores used = (process + children CPU
@@ -115,7 +115,7 @@ def setup(study):
     import jax.numpy as jnp
     import numpy as np
 
-    from jaxvib.assemble import mass_stiffness
+    from jaxvib.core.assemble import mass_stiffness
     from jaxvib.evaluate import apply_inputs
     from jaxvib.models import get_model
 
@@ -179,9 +179,9 @@ def jax_blocks(study, model, targets, p, x, m, k, a) -> list:
     import jax
     import jax.numpy as jnp
 
-    from jaxvib.assemble import mass_stiffness
+    from jaxvib.core.assemble import mass_stiffness
     from jaxvib.evaluate import apply_inputs
-    from jaxvib.modal import generalized_eigh
+    from jaxvib.core.modal import generalized_eigh
 
     n = study.n_samples
 
@@ -260,8 +260,8 @@ def end_to_end(study, executor: str = "auto") -> tuple[list, dict]:
         entries.append((name, s.n_samples, run))
     # the process pool kept open across rounds: the first round pays its start-up (spawn,
     # import, compile per worker), the best round is warm
-    from jaxvib.executors import ProcessPool
-    from jaxvib.executors.chunk import cpu_cores
+    from jaxvib.driver.executors import ProcessPool
+    from jaxvib.driver.chunk import cpu_cores
 
     pool = ProcessPool(cpu_cores())
     s = study.replace(gradients=True)
@@ -292,12 +292,12 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
     from jax.scipy.linalg import solve_triangular
 
     from jaxvib import store
-    from jaxvib.assemble import mass_stiffness
+    from jaxvib.core.assemble import mass_stiffness
     from jaxvib.evaluate import BatchEvaluator, apply_inputs, make_evaluator
-    from jaxvib.mlrf import parse_rule
-    from jaxvib.modal import generalized_eigh
+    from jaxvib.core.mlrf import parse_rule
+    from jaxvib.core.modal import generalized_eigh
     from jaxvib.models import get_model
-    from jaxvib.selection import bind
+    from jaxvib.core.selection import bind
     from jaxvib.store.schema import rows_table
 
     model = get_model(study.model)
@@ -315,10 +315,10 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
     # the evaluator does (jaxvib.evaluate.compiled.TwoStage); the assembly's cost is added back
     def reduced(xi, mk):
         m, k = mk
-        if diagonal:  # as jaxvib.modal.generalized_eigh: scaling by sqrt(M_ii)
+        if diagonal:  # as jaxvib.core.modal.generalized_eigh: scaling by sqrt(M_ii)
             scale = 1.0 / jnp.sqrt(jnp.diagonal(m))
             return scale, k * scale[:, None] * scale[None, :]
-        chol = jnp.linalg.cholesky(m)  # as jaxvib.modal.generalized_eigh: L^-1 once
+        chol = jnp.linalg.cholesky(m)  # as jaxvib.core.modal.generalized_eigh: L^-1 once
         linv = solve_triangular(chol, jnp.eye(m.shape[-1], dtype=m.dtype), lower=True)
         a = linv @ k @ linv.T
         return linv, 0.5 * (a + a.T)

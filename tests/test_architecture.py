@@ -23,14 +23,14 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("cli", ("jaxvib.cli", "jaxvib.__main__")),
     ("report", ("jaxvib.report",)),
     ("analysis", ("jaxvib.analysis",)),
-    ("driver", ("jaxvib.driver", "jaxvib.executors")),
+    ("driver", ("jaxvib.driver",)),
     ("study", ("jaxvib.study",)),
     ("sampling", ("jaxvib.sampling",)),
     ("evaluate", ("jaxvib.evaluate",)),
     ("store", ("jaxvib.store",)),
-    ("mlrf", ("jaxvib.selection", "jaxvib.mlrf")),
-    ("modal", ("jaxvib.modal",)),
-    ("assemble", ("jaxvib.assemble",)),
+    ("mlrf", ("jaxvib.core.selection", "jaxvib.core.mlrf")),
+    ("modal", ("jaxvib.core.modal",)),
+    ("assemble", ("jaxvib.core.assemble", "jaxvib.core")),
     ("models", ("jaxvib.models",)),
     ("params", ("jaxvib.params", "jaxvib._version", "jaxvib.jaxsetup", "jaxvib.status")),
 )
@@ -70,11 +70,12 @@ MODULES = _modules()
 
 
 def _layer(module: str) -> int | None:
-    best = None
+    """The layer of the longest prefix that names ``module`` or a package above it."""
+    best, length = None, -1
     for rank, (_, prefixes) in enumerate(LAYERS):
         for prefix in prefixes:
-            if module == prefix or module.startswith(prefix + "."):
-                best = rank
+            if (module == prefix or module.startswith(prefix + ".")) and len(prefix) > length:
+                best, length = rank, len(prefix)
     return best
 
 

@@ -16,11 +16,12 @@ import scipy.linalg
 from studies import THREE_INPUTS
 
 from jaxvib import store
-from jaxvib.assemble import mass_stiffness
+from jaxvib.core.assemble import mass_stiffness
 from jaxvib.driver import run_study
 from jaxvib.evaluate import BatchEvaluator
-from jaxvib.executors import InProcess, chunk
-from jaxvib.modal import mode_label
+from jaxvib.driver import chunk
+from jaxvib.driver.executors import InProcess
+from jaxvib.core.modal import mode_label
 from jaxvib.models import HOWITZER
 from jaxvib.report.summary import summarize_directory
 from jaxvib.study import parse_study_text

@@ -7,9 +7,10 @@ import pandas as pd
 import pytest
 from studies import THREE_INPUTS
 
-from jaxvib import executors, store
+from jaxvib import store
+from jaxvib.driver import executors
 from jaxvib.driver import run_study
-from jaxvib.executors import InProcess, ProcessPool
+from jaxvib.driver.executors import InProcess, ProcessPool
 from jaxvib.study import parse_study_text
 
 STUDY_TEXT = (

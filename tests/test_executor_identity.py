@@ -11,7 +11,7 @@ import pytest
 
 from jaxvib import store
 from jaxvib.driver import run_study
-from jaxvib.executors import InProcess, ProcessPool
+from jaxvib.driver.executors import InProcess, ProcessPool
 from jaxvib.study import default_study
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
@@ -35,7 +35,7 @@ def dask_executor():
     except ImportError:
         yield None
         return
-    from jaxvib.executors.dask import DaskExecutor
+    from jaxvib.driver.dask import DaskExecutor
 
     executor = DaskExecutor(workers=1)
     yield executor

@@ -123,7 +123,7 @@ def test_two_concurrent_runs_one_refused_rows_exactly_once(reference, tmp_path):
 @pytest.mark.slow
 def test_a_silent_scheduler_times_out():
     pytest.importorskip("distributed")
-    from jaxvib.executors import dask as jd
+    from jaxvib.driver import dask as jd
 
     listener = socket.socket()
     listener.bind(("127.0.0.1", 0))
@@ -142,7 +142,7 @@ def test_a_silent_scheduler_times_out():
 
 
 def test_missing_dask_gives_the_install_hint(monkeypatch):
-    from jaxvib.executors import dask as jd
+    from jaxvib.driver import dask as jd
 
     monkeypatch.setattr(jd, "distributed", None)
     with pytest.raises(jd.ClusterError, match=r"pip install 'jaxvib\[dask\]'"):

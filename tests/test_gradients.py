@@ -24,8 +24,8 @@ import pytest
 import reference_matrices as ref
 
 from jaxvib import make_evaluator, parse_rule
-from jaxvib.modal import generalized_eigh
-from jaxvib.selection import bind
+from jaxvib.core.modal import generalized_eigh
+from jaxvib.core.selection import bind
 
 RULES = ("lowest", "mode:18", "share:rear_tyres>=0.5", "mac:share:rear_tyres>=0.5",
          "share:ph_Tg>=0.3")  # fmt: skip

@@ -7,7 +7,7 @@ import pytest
 from scipy.stats import qmc
 
 from jaxvib.evaluate import BatchEvaluator, analyse
-from jaxvib.mlrf import RuleError, parse_rule
+from jaxvib.core.mlrf import RuleError, parse_rule
 from jaxvib.status import usable
 from jaxvib.study import default_study
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from jaxvib.evaluate import BatchEvaluator, analyse, compiled_batch
-from jaxvib.modal import NotPositiveDefiniteError
+from jaxvib.core.modal import NotPositiveDefiniteError
 from jaxvib.status import Status, usable
 from jaxvib.study import default_study
 

@@ -10,7 +10,7 @@ import reference_matrices as ref
 import scipy.linalg as sla
 
 from jaxvib import mass_stiffness, solve_modes
-from jaxvib.modal import NotPositiveDefiniteError, check_mass_matrix, generalized_eigh
+from jaxvib.core.modal import NotPositiveDefiniteError, check_mass_matrix, generalized_eigh
 
 FORMULATIONS = ("paper", "absolute")
 

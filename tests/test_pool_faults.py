@@ -17,7 +17,7 @@ from studies import THREE_INPUTS
 
 from jaxvib import store
 from jaxvib.driver import run_study
-from jaxvib.executors import ExecutorError, InProcess, ProcessPool
+from jaxvib.driver.executors import ExecutorError, InProcess, ProcessPool
 from jaxvib.study import parse_study_text
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(400)]

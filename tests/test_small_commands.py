@@ -33,7 +33,7 @@ def _fresh(code: str, *args: str) -> subprocess.CompletedProcess:
 
 
 def test_the_core_names_load_without_jax():
-    code = "import sys, jaxvib.models, jaxvib.mlrf, jaxvib.study; print('jax' in sys.modules)"
+    code = "import sys, jaxvib.models, jaxvib.core.mlrf, jaxvib.study; print('jax' in sys.modules)"
     out = _fresh(code)
     assert out.stdout.strip() == "False", out.stderr
 

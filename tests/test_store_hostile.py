@@ -199,7 +199,7 @@ def test_links_inside_the_run_directory_are_refused(study, run, tmp_path):
 
 
 def test_a_linked_chunk_lock_is_refused(tmp_path):
-    from jaxvib.executors.dask import _chunk_lock
+    from jaxvib.driver.dask import _chunk_lock
 
     outside = tmp_path / "target"
     outside.write_bytes(b"")

@@ -21,7 +21,7 @@ from jaxvib.analysis.sweep import (
     sweep_values,
 )
 from jaxvib.analysis.table3 import pearson
-from jaxvib.assemble import mass_stiffness
+from jaxvib.core.assemble import mass_stiffness
 from jaxvib.cli import app
 from jaxvib.evaluate import analyse
 

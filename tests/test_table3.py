@@ -145,7 +145,7 @@ def test_search_finds_a_fixed_mode_better_than_the_hand_picked_best(search, swee
 
 def test_search_candidates_come_from_the_model(model):
     from jaxvib.analysis.table3_search import SHARE_THRESHOLDS, candidate_rules
-    from jaxvib.mlrf import parse_rule
+    from jaxvib.core.mlrf import parse_rule
 
     rules = candidate_rules(model)
     names = [r[0] for r in rules]
@@ -158,7 +158,7 @@ def test_search_candidates_come_from_the_model(model):
 
 @pytest.mark.slow
 def test_search_selection_equals_the_evaluator(model, nominal, sweeps, search):
-    """The numpy selection of the search picks what jaxvib.selection.select_mode picks."""
+    """The numpy selection of the search picks what jaxvib.core.selection.select_mode picks."""
     from jaxvib.analysis.table3 import run_table3
 
     _, curves = search

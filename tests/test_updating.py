@@ -15,7 +15,7 @@ from jaxvib.analysis.updating import (
     single_changes,
     update,
 )
-from jaxvib.modal import solve_modes
+from jaxvib.core.modal import solve_modes
 from jaxvib.models import HOWITZER
 from jaxvib.models.base import Model
 
@@ -99,7 +99,7 @@ def _matched(nom, pert, index):
     pn = {k: jnp.asarray(v) for k, v in nom.items()}
     pp = {k: jnp.asarray(v) for k, v in pert.items()}
     rn, rp = _solve(pn), _solve(pp)
-    from jaxvib.assemble import mass_stiffness
+    from jaxvib.core.assemble import mass_stiffness
 
     m = np.asarray(mass_stiffness(HOWITZER, pp, formulation=HOWITZER.formulation)[0])
     ref = np.asarray(rn.shapes)[:, index]

@@ -20,11 +20,11 @@ class Status(IntEnum):
     OK = 0
     SOLVE_FAILED = 1  # the eigenproblem gave a non-finite eigenvalue
     NO_MODE = 2  # no mode satisfies the MLRF rule
-    MASS_NOT_PD = 3  # M not positive definite beyond round-off (jaxvib.modal.mass_resolved)
+    MASS_NOT_PD = 3  # M not positive definite beyond round-off (jaxvib.core.modal.mass_resolved)
     # some eigenvalue of (K, M) not resolved above zero: <= tol * largest, with
-    # tol = jaxvib.modal.roundoff_tolerance(n) (both models are held by springs)
+    # tol = jaxvib.core.modal.roundoff_tolerance(n) (both models are held by springs)
     UNSTABLE = 4
-    AMBIGUOUS = 5  # a tracked (mac) mode whose match is below jaxvib.mlrf's stated threshold
+    AMBIGUOUS = 5  # a tracked (mac) mode whose match is below jaxvib.core.mlrf's stated threshold
     # no mode dominates the rule's measure (the chosen mode's fraction is at or below the
     # rule's dominance threshold): the number is that of the largest contributor, flagged
     MIXED = 6

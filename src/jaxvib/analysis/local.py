@@ -19,7 +19,7 @@ import numpy as np
 
 from jaxvib.evaluate import analyse
 from jaxvib.jaxsetup import configure
-from jaxvib.mlrf import MlrfRule
+from jaxvib.core.mlrf import MlrfRule
 from jaxvib.models import Model
 from jaxvib.params import ParameterSet
 from jaxvib.status import usable

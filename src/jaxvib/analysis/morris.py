@@ -296,7 +296,7 @@ def study_morris(
     """
     configure()  # float64 before any array: see jaxvib.jaxsetup
     from jaxvib.analysis.reliability_transform import frozen_distribution
-    from jaxvib.mlrf import parse_rule
+    from jaxvib.core.mlrf import parse_rule
     from jaxvib.models import get_model
     from jaxvib.status import Status, usable
 

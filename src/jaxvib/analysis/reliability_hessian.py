@@ -1,10 +1,10 @@
 """The exact Hessian of a study's MLRF with respect to its inputs at one design, for SORM.
 
 The batch evaluator gives the MLRF and its exact gradient, not second derivatives: its
-eigensolver (:func:`jaxvib.modal.generalized_eigh`) has a custom JVP that declares the mode
+eigensolver (:func:`jaxvib.core.modal.generalized_eigh`) has a custom JVP that declares the mode
 shapes' tangents zero (nothing differentiates a shape), so a second derivative through it would
 drop the shape term 2 sum_j (x_j^T dA x_i)^2 / (lambda_i - lambda_j). Here the selected mode's
-frequency is rebuilt from the same assembly (:func:`jaxvib.assemble.mass_stiffness` at the
+frequency is rebuilt from the same assembly (:func:`jaxvib.core.assemble.mass_stiffness` at the
 study's parameters with the inputs applied as the evaluator applies them) and the symmetric
 reduced problem L^-1 K L^-T (M = L L^T) solved by ``jnp.linalg.eigh``, whose JVP carries the
 eigenvector tangents, so ``jax.hessian`` of f_i = sqrt(lambda_i) / (2 pi) is exact. The mode
@@ -25,7 +25,7 @@ class MlrfHessian:
         import jax
         import jax.numpy as jnp
 
-        from jaxvib.assemble import mass_stiffness
+        from jaxvib.core.assemble import mass_stiffness
         from jaxvib.evaluate.one import apply_inputs
         from jaxvib.models import get_model
 

@@ -334,7 +334,7 @@ def study_shapley(
     """
     configure()  # float64 before any array: see jaxvib.jaxsetup
     from jaxvib.analysis.reliability_transform import NatafTransform, correlation_of
-    from jaxvib.mlrf import parse_rule
+    from jaxvib.core.mlrf import parse_rule
     from jaxvib.models import get_model
     from jaxvib.status import Status, usable
 

@@ -165,7 +165,7 @@ def study_sensitivity(
     configure()  # float64 before any array: see jaxvib.jaxsetup
     from jaxvib.analysis.dgsm import dgsm, poincare_constant
     from jaxvib.evaluate import BatchEvaluator
-    from jaxvib.mlrf import parse_rule
+    from jaxvib.core.mlrf import parse_rule
     from jaxvib.models import get_model
     from jaxvib.status import Status, usable
 

@@ -23,7 +23,7 @@ import numpy as np
 from jaxvib.analysis.summary import low_frame_fraction, low_frame_warning
 from jaxvib.evaluate import compiled_batch
 from jaxvib.jaxsetup import configure
-from jaxvib.mlrf import MlrfRule, parse_rule
+from jaxvib.core.mlrf import MlrfRule, parse_rule
 from jaxvib.models import Model
 from jaxvib.params import ParameterSet
 from jaxvib.status import STATUS_NAMES, usable

@@ -8,8 +8,8 @@ every candidate reading a rule can make of one solved spectrum:
 - ``share:T>=X`` for every body, DOF and body group ``T`` of the model at the thresholds
   :data:`SHARE_THRESHOLDS` (the lowest mode whose share in T is at least X).
 
-Those are selected here, in numpy, from the same :class:`jaxvib.modal.Modes` arrays
-:func:`jaxvib.selection.select_mode` reads (``share = mask @ shares``; the lowest passing mode);
+Those are selected here, in numpy, from the same :class:`jaxvib.core.modal.Modes` arrays
+:func:`jaxvib.core.selection.select_mode` reads (``share = mask @ shares``; the lowest passing mode);
 the tests compare both on every family. The model's presets and their MAC-tracked forms
 (``mac:RULE``) go through the evaluator itself (:func:`jaxvib.analysis.table3.run_table3`),
 so tracking has one implementation. Candidate names come from the model (bodies, DOF
@@ -59,9 +59,9 @@ def solve_table3(model: Model, base: Mapping[str, float], sweeps, *, formulation
     import jax
     import jax.numpy as jnp
 
-    from jaxvib.assemble import mass_stiffness
+    from jaxvib.core.assemble import mass_stiffness
     from jaxvib.evaluate import apply_inputs
-    from jaxvib.modal import modes_from_matrices
+    from jaxvib.core.modal import modes_from_matrices
 
     inputs, blocks, x = table3_points(sweeps, base)
 

@@ -7,7 +7,7 @@ M-normalised x_j, so the frequency followed is the same physical mode, not the s
 
 Unknowns are log-ratios theta_i = ln(x_i / x0_i) (scaling: every unknown is O(1) whatever its
 unit). Residuals are relative, r_j = (f_j(theta) - t_j) / t_j. The Jacobian is exact (forward
-autodiff through the eigenvalue rule of :mod:`jaxvib.modal`). The search is scipy's bounded
+autodiff through the eigenvalue rule of :mod:`jaxvib.core.modal`). The search is scipy's bounded
 trust-region reflective least squares (``least_squares(method="trf")``), a bounded
 Levenberg-Marquardt-type method; bounds default to x0 / 10 .. 10 x0.
 
@@ -29,12 +29,12 @@ import jax.numpy as jnp
 import numpy as np
 from scipy import optimize
 
-from jaxvib.assemble import mass_stiffness
+from jaxvib.core.assemble import mass_stiffness
 from jaxvib.jaxsetup import configure
-from jaxvib.mlrf import parse_rule
-from jaxvib.modal import modes_from_matrices
+from jaxvib.core.mlrf import parse_rule
+from jaxvib.core.modal import modes_from_matrices
 from jaxvib.models import Model
-from jaxvib.selection import solve_and_select
+from jaxvib.core.selection import solve_and_select
 
 RCOND = 1e-8  # singular values below RCOND * s_max count as zero
 NULL_LOADING = 1e-6  # squared loading on a zero direction that makes a parameter unseen

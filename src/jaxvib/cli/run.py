@@ -21,7 +21,7 @@ from jaxvib.cli.progress import Progress
 
 def _rule_line(study) -> str:
     """``name = text, formulation F`` of a study's MLRF rule (a preset shows its meaning)."""
-    from jaxvib.mlrf import parse_rule
+    from jaxvib.core.mlrf import parse_rule
     from jaxvib.models import get_model
 
     rule = parse_rule(study.rule, get_model(study.model))

@@ -13,9 +13,9 @@ from collections.abc import Mapping
 
 from jaxvib.evaluate.compiled import CompiledBatch
 from jaxvib.jaxsetup import configure
-from jaxvib.mlrf import MlrfRule, parse_rule
+from jaxvib.core.mlrf import MlrfRule, parse_rule
 from jaxvib.models import Model
-from jaxvib.selection import bind
+from jaxvib.core.selection import bind
 
 _CACHE: dict = {}
 
@@ -35,7 +35,7 @@ def compiled_batch(
     """The cached compiled evaluator: ``fn(x: {input: (n,) array}, p: {name: float}) -> dict``.
 
     Output keys as :class:`~jaxvib.evaluate.BatchEvaluator`'s (numpy arrays); ``rule`` is a
-    rule string, preset name or :class:`~jaxvib.mlrf.MlrfRule`; a ``mac`` rule is bound at
+    rule string, preset name or :class:`~jaxvib.core.mlrf.MlrfRule`; a ``mac`` rule is bound at
     ``nominal`` (which must hold every parameter). ``details=True`` adds the full per-design
     ``modes`` and ``mass`` for one-design reports. ``batch_size`` fixes the compiled batch
     shape (part of the key, so each caller's ``compilations`` counts its own shapes); without

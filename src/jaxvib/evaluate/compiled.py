@@ -14,12 +14,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxvib.assemble import mass_stiffness
+from jaxvib.core.assemble import mass_stiffness
 from jaxvib.evaluate.devices import Mapped
 from jaxvib.evaluate.one import apply_inputs, make_evaluator
 from jaxvib.evaluate.pieces import collect, dispatch
 from jaxvib.evaluate.tracking import MacTracking
-from jaxvib.modal import (
+from jaxvib.core.modal import (
     Modes,
     assemble_and_solve,
     body_shares,
@@ -27,7 +27,7 @@ from jaxvib.modal import (
     label_from_top,
     names_second,
 )
-from jaxvib.selection import select_mode
+from jaxvib.core.selection import select_mode
 from jaxvib.status import Status, usable
 
 # Largest batch compiled: a chunk of 4096 with gradients evaluated in one call peaked at

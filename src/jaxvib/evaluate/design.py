@@ -15,8 +15,8 @@ import numpy as np
 from jaxvib.evaluate.cache import compiled_batch
 from jaxvib.evaluate.cluster import ClusterDerivatives, cluster_derivatives
 from jaxvib.jaxsetup import configure
-from jaxvib.mlrf import MlrfRule, parse_rule
-from jaxvib.modal import CLUSTER_RTOL, check_mass_matrix, mode_labels
+from jaxvib.core.mlrf import MlrfRule, parse_rule
+from jaxvib.core.modal import CLUSTER_RTOL, check_mass_matrix, mode_labels
 from jaxvib.models import Model
 from jaxvib.status import USABLE, Status
 
@@ -76,7 +76,7 @@ def analyse(
     gradient: bool = False,
 ) -> DesignReport:
     """Modes and MLRF of one design, checked: a non-PD mass matrix raises
-    :class:`~jaxvib.modal.NotPositiveDefiniteError`, an unstable design
+    :class:`~jaxvib.core.modal.NotPositiveDefiniteError`, an unstable design
     :class:`UnstableDesignError`, a rule no mode satisfies ``ValueError``.
 
     ``formulation`` and ``rule`` default to the model's (``model.default_formulation``,

@@ -16,20 +16,20 @@ Diagnostics of the selected mode (all per design):
     output is then that of the cluster's mean frequency, which is smooth (see
     :mod:`jaxvib.evaluate.cluster` for the directional derivatives of one design).
 ``mlrf_mac``, ``mlrf_mac_margin``
-    tracking confidence of a ``mac`` rule (:func:`jaxvib.selection.select_mode`); NaN otherwise.
+    tracking confidence of a ``mac`` rule (:func:`jaxvib.core.selection.select_mode`); NaN otherwise.
 ``mlrf_dominance``, ``mlrf_runner_up_hz``, ``mlrf_runner_up_share``
     a ``compliance`` rule's confidence: the selected mode's fraction of the DOF's static
     compliance, and the frequency and fraction of the largest other contributor; NaN otherwise.
 
 Status (:class:`jaxvib.status.Status`), in this order: ``MASS_NOT_PD`` when M is not
-positive definite beyond round-off (:func:`jaxvib.modal.mass_resolved`, the same verdict the
+positive definite beyond round-off (:func:`jaxvib.core.modal.mass_resolved`, the same verdict the
 one-design report gives); ``SOLVE_FAILED`` for another non-finite solve; ``UNSTABLE`` when some
 eigenvalue of (K, M) is not resolved above zero, ``<= tol * lambda_max`` with ``tol =
 modal.roundoff_tolerance(n)`` (the backward error of a Cholesky-reduced symmetric eigensolve is
 a modest multiple of n eps ||A||: such a frequency is round-off, and both models are held by
 springs, so a zero or negative one means K is not positive definite in float64); ``NO_MODE``
 when the rule finds no mode; ``AMBIGUOUS`` for a ``mac`` match below
-:data:`jaxvib.mlrf.TRACK_MAC_MIN` / :data:`jaxvib.mlrf.TRACK_MARGIN_MIN`; ``MIXED`` for a
+:data:`jaxvib.core.mlrf.TRACK_MAC_MIN` / :data:`jaxvib.core.mlrf.TRACK_MARGIN_MIN`; ``MIXED`` for a
 ``compliance`` choice at or below the rule's dominance threshold (its numbers stand).
 """
 
@@ -41,10 +41,10 @@ import jax
 import jax.numpy as jnp
 
 from jaxvib.jaxsetup import configure
-from jaxvib.mlrf import MlrfRule
-from jaxvib.modal import CLUSTER_RTOL, mass_resolved, roundoff_tolerance
+from jaxvib.core.mlrf import MlrfRule
+from jaxvib.core.modal import CLUSTER_RTOL, mass_resolved, roundoff_tolerance
 from jaxvib.models import Model
-from jaxvib.selection import solve_and_select
+from jaxvib.core.selection import solve_and_select
 from jaxvib.status import Status
 
 # Statuses whose row carries the selected mode's numbers (frequency, gradient, confidence).
@@ -87,7 +87,7 @@ def make_evaluator(
     input} in Hz per SI unit (the cluster-mean gradient where ``mlrf_cluster > 1``).
     ``mlrf_hz`` and ``grad`` are NaN unless status is ok, mixed or ambiguous (an ambiguous row
     carries the compiled match's numbers, for the host's tracking to confirm or replace).
-    ``details=True`` adds ``modes`` (the :class:`~jaxvib.modal.Modes`) and ``mass`` (M). A
+    ``details=True`` adds ``modes`` (the :class:`~jaxvib.core.modal.Modes`) and ``mass`` (M). A
     failed design's numbers are NaN.
     """
     configure()

@@ -1,14 +1,14 @@
 """``mac`` tracking beyond the compiled match: the linear assignment and the continuation.
 
-The compiled evaluator (:func:`jaxvib.selection.select_mode`) assigns every sample mode to its best
+The compiled evaluator (:func:`jaxvib.core.selection.select_mode`) assigns every sample mode to its best
 reference cluster; where that is not a feasible one-to-one assignment, or the match is weak,
 the sample comes here:
 
 1. the optimal assignment of the (clusters x modes) summed-MAC matrix, each cluster's row
    repeated as often as it has members (``scipy.optimize.linear_sum_assignment``);
-2. if that match is still below :data:`jaxvib.mlrf.TRACK_MAC_MIN` /
-   :data:`~jaxvib.mlrf.TRACK_MARGIN_MIN`: continuation, stepping the inputs from the nominal
-   design to the sample in :data:`~jaxvib.mlrf.CONTINUATION_STEPS` equal increments and
+2. if that match is still below :data:`jaxvib.core.mlrf.TRACK_MAC_MIN` /
+   :data:`~jaxvib.core.mlrf.TRACK_MARGIN_MIN`: continuation, stepping the inputs from the nominal
+   design to the sample in :data:`~jaxvib.core.mlrf.CONTINUATION_STEPS` equal increments and
    re-tracking the target cluster's subspace at each step against the previous step's (the
    step's modes with the largest summed MAC take the cluster).
 
@@ -27,14 +27,14 @@ from scipy.optimize import linear_sum_assignment
 from jaxvib.evaluate.devices import Mapped
 from jaxvib.evaluate.one import apply_inputs
 from jaxvib.evaluate.pieces import padded, run, trim
-from jaxvib.mlrf import (
+from jaxvib.core.mlrf import (
     CONTINUATION_STEPS,
     TRACK_MAC_MIN,
     TRACK_MARGIN_MIN,
     MlrfRule,
 )
-from jaxvib.modal import assemble_and_solve
-from jaxvib.selection import fixed_order_matmul
+from jaxvib.core.modal import assemble_and_solve
+from jaxvib.core.selection import fixed_order_matmul
 from jaxvib.status import Status
 
 # Continuation paths per compiled call (each path solves CONTINUATION_STEPS designs).
@@ -69,7 +69,7 @@ def batch_members(rule: MlrfRule, scores: np.ndarray, injective: np.ndarray) -> 
 
 
 def pick_rows(rule: MlrfRule, scores: np.ndarray, members: np.ndarray):
-    """(index, mac, margin) per sample, :func:`jaxvib.selection.pick_in_cluster` over k rows."""
+    """(index, mac, margin) per sample, :func:`jaxvib.core.selection.pick_in_cluster` over k rows."""
     row = scores[:, rule.clusters[rule.target]]
     size = rule.cluster_sizes[rule.clusters[rule.target]]
     order = np.cumsum(members, axis=1) - 1
@@ -101,7 +101,7 @@ def follow_step(rule: MlrfRule, solve, x_nominal: Mapping, x: Mapping, ref, t):
     against ``ref`` (the previous step's columns, :func:`path_start` at the first). Returns
     (those columns, the target's index among them, their mean MAC, the margin to the best
     mode outside); a path's result is that of its last step (t = 1). The products are
-    :func:`jaxvib.selection.fixed_order_matmul`, so a path does not depend on the batch or the
+    :func:`jaxvib.core.selection.fixed_order_matmul`, so a path does not depend on the batch or the
     executor. One compiled step, called once per t with the columns kept on the device: it
     compiled in 1.8 s where a scan over the steps took 2.8 s, and no step's shapes or mass
     matrix go to the host.

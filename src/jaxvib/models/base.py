@@ -42,7 +42,7 @@ class NamedInput:
 
 @dataclass(frozen=True)
 class Preset:
-    """A named MLRF definition: a rule text (see :mod:`jaxvib.mlrf`) and what it means."""
+    """A named MLRF definition: a rule text (see :mod:`jaxvib.core.mlrf`) and what it means."""
 
     name: str
     rule: str

@@ -121,7 +121,7 @@ def summarize_directory(
 
 def _recorded_rule(out_dir: Path) -> str:
     """``name = text (formulation)`` of the MLRF rule of the study that made the run."""
-    from jaxvib.mlrf import parse_rule
+    from jaxvib.core.mlrf import parse_rule
     from jaxvib.models import get_model
     from jaxvib.store import read_study_text
     from jaxvib.study import parse_study_text

@@ -18,7 +18,7 @@ from os import PathLike
 import numpy as np
 
 from jaxvib import sampling
-from jaxvib.mlrf import RuleError, parse_rule
+from jaxvib.core.mlrf import RuleError, parse_rule
 from jaxvib.models import MODELS, get_model
 from jaxvib.sampling import sample_inputs as _sample_inputs
 from jaxvib.study import checks

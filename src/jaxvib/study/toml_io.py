@@ -15,7 +15,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from jaxvib import sampling
-from jaxvib.mlrf import RuleError, parse_rule
+from jaxvib.core.mlrf import RuleError, parse_rule
 from jaxvib.models import DEFAULT_MODEL, MODELS, get_model
 from jaxvib.study.checks import suggest
 from jaxvib.study.spec import Study, StudyError, VariedParameter, validate

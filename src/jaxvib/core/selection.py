@@ -1,4 +1,4 @@
-"""A rule of :mod:`jaxvib.mlrf` applied to one solved design, inside compiled code.
+"""A rule of :mod:`jaxvib.core.mlrf` applied to one solved design, inside compiled code.
 
 :func:`select_mode` is the selection (pure, jittable); :func:`solve_and_select` chains the
 assembly, the solve and the selection; :func:`bind` fixes a ``mac`` rule's reference at its
@@ -15,14 +15,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxvib.mlrf import (
+from jaxvib.core.mlrf import (
     TRACK_MAC_MIN,
     TRACK_MARGIN_MIN,
     MlrfRule,
     RuleError,
     nominal_clusters,
 )
-from jaxvib.modal import CLUSTER_RTOL, Modes, assemble_and_solve, modes_from_matrices
+from jaxvib.core.modal import CLUSTER_RTOL, Modes, assemble_and_solve, modes_from_matrices
 from jaxvib.models import Model
 
 

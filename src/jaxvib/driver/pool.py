@@ -8,7 +8,7 @@ records. At most two chunks per worker are in flight, so the parent's memory doe
 with N. The writer lock is held by the parent, so a worker ends itself within
 :data:`PARENT_POLL_S` of its parent's death (kill -9 and an unhandled SIGTERM included): it
 never writes under another run's lock. A worker that dies ends the run with
-:class:`~jaxvib.executors.ExecutorError` (the parts written are kept).
+:class:`~jaxvib.driver.executors.ExecutorError` (the parts written are kept).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from pathlib import Path
 
-from jaxvib.executors.chunk import ExecutorError, run_chunk
+from jaxvib.driver.chunk import ExecutorError, run_chunk
 from jaxvib.jaxsetup import configure
 
 _STATE: dict = {}  # in a worker process: the study and its compiled evaluator

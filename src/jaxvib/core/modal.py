@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.scipy.linalg import solve_triangular
 
-from jaxvib.assemble import mass_stiffness
+from jaxvib.core.assemble import mass_stiffness
 from jaxvib.jaxsetup import configure
 from jaxvib.models import Model
 

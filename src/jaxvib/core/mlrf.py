@@ -42,9 +42,9 @@ name of one of the model's presets (``model.presets``; :attr:`MlrfRule.name` kee
     that does not resolve it.
 
 This module is the rules' grammar (no JAX: commands that only read or check a rule stay
-light); :mod:`jaxvib.selection` applies a rule to a solved design. Selection is discrete and
+light); :mod:`jaxvib.core.selection` applies a rule to a solved design. Selection is discrete and
 carries no derivative; the MLRF's derivative is that of the selected
-eigenvalue (see :mod:`jaxvib.modal`), or of its cluster's mean where it is repeated
+eigenvalue (see :mod:`jaxvib.core.modal`), or of its cluster's mean where it is repeated
 (:mod:`jaxvib.evaluate.one`).
 """
 

@@ -10,9 +10,9 @@ usable cores), else in-process.
 
 from __future__ import annotations
 
-from jaxvib.executors.chunk import ExecutorError, cpu_cores, local_devices
-from jaxvib.executors.local import InProcess
-from jaxvib.executors.pool import ProcessPool
+from jaxvib.driver.chunk import ExecutorError, cpu_cores, local_devices
+from jaxvib.driver.local import InProcess
+from jaxvib.driver.pool import ProcessPool
 
 # With one CPU device per core the in-process run uses the cores itself and beat the pool at
 # 1e5 samples with gradients on 2 cores (22.8 s, 644 MB against 25.3 s, 252 MB + 2 x 656 MB
@@ -37,7 +37,7 @@ def choose(
     if executor not in EXECUTORS:
         raise ExecutorError(f"unknown executor {executor!r}; known: {', '.join(EXECUTORS)}")
     if workers is not None or scheduler is not None or executor == "dask":
-        from jaxvib.executors.dask import DaskExecutor  # optional dependency, import late
+        from jaxvib.driver.dask import DaskExecutor  # optional dependency, import late
 
         kwargs = {} if connect_timeout is None else {"connect_timeout": connect_timeout}
         return DaskExecutor(workers=workers, scheduler=scheduler, **kwargs)

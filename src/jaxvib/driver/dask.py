@@ -30,7 +30,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from jaxvib import store
-from jaxvib.executors.chunk import cpu_cores, run_chunk
+from jaxvib.driver.chunk import cpu_cores, run_chunk
 from jaxvib.jaxsetup import configure
 
 try:

@@ -2,7 +2,7 @@
 
 ``run_study(study, out_dir, executor=...)`` opens the directory (checks first, then the
 writer lock, then the resume scan: :func:`jaxvib.store.open_run`), hands the missing chunks
-to an executor (in-process, a local process pool, or Dask; see :mod:`jaxvib.executors`),
+to an executor (in-process, a local process pool, or Dask; see :mod:`jaxvib.driver.executors`),
 keeps the manifest as parts land, calls ``progress(record, rows_done, rows_todo)`` after
 each chunk, and ends with the manifest rebuilt from the parts on disk. Rows are a pure
 function of the study and the global sample id, so they do not depend on the executor, the
@@ -18,7 +18,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from jaxvib import store
-from jaxvib.executors import choose
+from jaxvib.driver.executors import choose
 from jaxvib.jaxsetup import configure
 
 

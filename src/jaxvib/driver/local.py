@@ -16,7 +16,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from jaxvib import store
-from jaxvib.executors.chunk import finish_chunk, start_chunk
+from jaxvib.driver.chunk import finish_chunk, start_chunk
 
 
 class _Writer(threading.Thread):
