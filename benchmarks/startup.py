@@ -13,7 +13,8 @@ run) and, for a run, how many times faster than the peer at the same n it is.
 Cases: ``jaxvib run`` of the default study at ``--n`` designs with a cold compile cache
 (an empty ``JAXVIB_CACHE_DIR`` every time) and a warm one (filled by an untimed first run);
 the peer (benchmarks/peer.py, same designs); ``--version``, ``--help``, ``params``,
-``summary`` of a run, ``modes`` (cold and warm); then ``--grow`` sizes of run and peer
+``summary`` of a run, ``modes`` (cold and warm), a bare ``import jax`` (the floor of every
+command that computes, printed with the jax, jaxlib and ml_dtypes versions); then ``--grow`` sizes of run and peer
 (warm cache) for the gap as N grows; and one ``jaxvib run -n BIG`` for its peak RSS
 (``--big 0`` skips it). Every run writes into a new directory (a run into an existing one
 would resume and compute nothing).
@@ -29,6 +30,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from importlib import metadata
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -78,6 +80,8 @@ class Cases:
             return [*jaxvib, "summary", str(self.summary_dir)]
         if case == "modes":
             return [*jaxvib, "modes"]
+        if case == "import jax":  # the floor under every command that computes
+            return [sys.executable, "-c", "import jax"]
         return [*jaxvib, *case.split()]
 
 
@@ -112,6 +116,7 @@ def main(argv=None) -> int:
             ("run (cold cache)", "run", "cold"),
             ("run (warm cache)", "run", "warm"),
             ("peer", "peer", "cold"),
+            ("import jax", "import jax", "cold"),
             ("--version", "--version", "cold"),
             ("--help", "--help", "cold"),
             ("params", "params", "cold"),
@@ -139,12 +144,15 @@ def main(argv=None) -> int:
         if args.big:
             big = [timed(c.argv("run", args.big), c.env("warm"))]
             table[f"run n={args.big} (warm cache)"] = stats(big)
+    versions = {name: metadata.version(name) for name in ("jax", "jaxlib", "ml_dtypes")}
     for label, row in table.items():  # how many times faster than the peer at the same n
         peer = table[peers[label]]["median_s"] if label in peers else None
         row["speedup_vs_peer"] = peer / row["median_s"] if peer else None
     if args.json:
-        print(json.dumps({"n": args.n, "repeat": args.repeat, "cases": table}, indent=2))
+        out = {"n": args.n, "repeat": args.repeat, "versions": versions, "cases": table}
+        print(json.dumps(out, indent=2))
         return 0
+    print(f"jax {versions['jax']}, jaxlib {versions['jaxlib']}, ml_dtypes {versions['ml_dtypes']}")
     print(f"whole processes, n = {args.n}, {args.repeat} round(s), median [min, max]:")
     print(f"{'case':<30} {'median s':>9} {'min':>7} {'max':>7} {'peak MB':>8} {'vs peer':>8}")
     for label, row in table.items():

@@ -163,6 +163,20 @@ def test_wilson_interval_closed_forms():
     assert (lo, hi) == pytest.approx((0.5 - half, 0.5 + half), rel=1e-12)
 
 
+@pytest.mark.parametrize("confidence", [0.9, 0.95, 0.99])
+def test_wilson_interval_is_scipys(confidence):
+    """The written-out interval against scipy's, over k = 0..n edges and n up to 1e6: both
+    evaluate the same closed form of numbers in [0, 1], so they agree to a few ulps."""
+    from scipy.stats import binomtest
+
+    for n in (1, 2, 3, 7, 50, 1000, 16384, 10**6):
+        for k in sorted({0, 1, n // 3, n // 2, n - 1, n}):
+            ci = binomtest(k, n).proportion_ci(confidence_level=confidence, method="wilson")
+            lo, hi = wilson_interval(k, n, confidence)
+            assert abs(lo - ci.low) <= 64 * np.finfo(float).eps, (k, n)
+            assert abs(hi - ci.high) <= 64 * np.finfo(float).eps, (k, n)
+
+
 def test_mlrf_summary_excludes_and_counts_failures():
     mlrf = np.array([10.0, np.nan, 12.0, 14.0, np.nan])
     status = np.array(["ok", "mass_not_pd", "ok", "ok", "no_mode"])

@@ -6,7 +6,7 @@ by default, ``ok`` only with ``keep_mixed=False``) whose MLRF is a positive fini
 every other row is counted in ``excluded`` by status (``unstable``, ``ambiguous``,
 ``no_mode``, ``solve_failed``, ``mass_not_pd``; a usable row with a non-finite MLRF as
 ``<status>_not_finite``). P(MLRF < x) is the fraction of those rows below x with a Wilson
-score interval (``scipy.stats.binomtest(...).proportion_ci(method="wilson")``). Quantiles are
+score interval (:func:`wilson_interval`). Quantiles are
 exact: the tally keeps the one float column of the rows used (8 bytes a row), nothing else.
 """
 
@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from statistics import NormalDist
 
 import numpy as np
 
@@ -42,13 +43,21 @@ def low_frame_warning(fraction: float, rule: str) -> str | None:
 
 
 def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
-    """Wilson score interval for a binomial proportion k/n; (nan, nan) if n = 0."""
-    from scipy.stats import binomtest
+    """Wilson score interval for a binomial proportion k/n; (nan, nan) if n = 0.
 
+    The closed form (scipy's ``binomtest(k, n).proportion_ci(method="wilson")``, which the
+    tests compare it with), written out so that a summary does not import scipy.stats."""
     if n <= 0:
         return (math.nan, math.nan)
-    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=confidence, method="wilson")
-    return (float(ci.low), float(ci.high))
+    z = NormalDist().inv_cdf(0.5 + 0.5 * confidence)
+    p = k / n
+    t = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / t
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / t
+    # at k = 0 (k = n) the lower (upper) end is 0 (1) exactly; the difference rounds near it
+    lo = 0.0 if k == 0 else max(centre - half, 0.0)
+    hi = 1.0 if k == n else min(centre + half, 1.0)
+    return (lo, hi)
 
 
 def check_threshold(below: float | None) -> None:

@@ -143,8 +143,10 @@ def verify_part(
     except StoreError as exc:
         return None, str(exc).removeprefix(f"{path}: ")
     try:
-        table = pq.read_table(pa.BufferReader(data), page_checksum_verification=True)
-        footer = pq.ParquetFile(pa.BufferReader(data)).metadata.metadata
+        # ParquetFile, not read_table: read_table imports pyarrow.dataset (and pandas)
+        parquet = pq.ParquetFile(pa.BufferReader(data), page_checksum_verification=True)
+        table = parquet.read()
+        footer = parquet.metadata.metadata
     except Exception as exc:  # noqa: BLE001 - any read failure means "damaged"
         return None, f"unreadable ({type(exc).__name__}: {exc})"
     try:  # the footer's key-value metadata (what part_footer reads) and the Arrow schema's
@@ -224,7 +226,7 @@ def part_is_whole(path: Path, study, chunk: int, start: int, stop: int, hashes=(
 def count_failed(path: Path) -> int:
     """Rows of one part whose status is not ``ok``."""
     with open_regular(path) as handle:
-        status = pq.read_table(handle, columns=["status"]).column("status").to_pylist()
+        status = pq.ParquetFile(handle).read(columns=["status"]).column("status").to_pylist()
     return sum(s != "ok" for s in status)
 
 
