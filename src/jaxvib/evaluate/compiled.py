@@ -28,6 +28,7 @@ from jaxvib.core.modal import (
     names_second,
 )
 from jaxvib.core.selection import select_mode
+from jaxvib.models import MODELS
 from jaxvib.status import Status, usable
 
 # Largest batch compiled: a chunk of 4096 with gradients evaluated in one call peaked at
@@ -56,7 +57,8 @@ class CompiledBatch:
             gradients=gradients,
             details=details,
         )
-        self._fn = TwoStage(model, formulation, self.inputs, evaluate_one)
+        key = program_key(model, formulation, rule, self.inputs, n_frequencies, gradients, details)
+        self._fn = TwoStage(model, formulation, self.inputs, evaluate_one, key)
         self.batch_size: int | None = None
         self._tangent = None
         self._select = None
@@ -178,6 +180,24 @@ class CompiledBatch:
         return labels
 
 
+def program_key(model, formulation, rule, inputs, n_frequencies, gradients, details) -> str | None:
+    """What the batch functions close over, as text (:class:`~jaxvib.evaluate.programs.Program`
+    stores their traced programs under it); None where that is not all text: a model that is not
+    one of jaxvib's registered ones (its code is not in jaxvib's sources) or a mac rule (bound
+    to reference shapes)."""
+    if MODELS.get(model.name) is not model or rule.kind == "mac":
+        return None
+    targets = sorted((n, sorted(t.items())) for n, t in inputs.items())
+    return (
+        f"model={model.name}|formulation={formulation}|inputs={targets}|rule={rule.text}"
+        f"|n_frequencies={int(n_frequencies)}|gradients={bool(gradients)}|details={bool(details)}"
+    )
+
+
+def _named(key: str | None, stage: str) -> str | None:
+    return None if key is None else f"{key}|{stage}"
+
+
 class TwoStage:
     """The compiled pass as two programs per piece: the assembly of (M, K), then the solve,
     selection and outputs from them. XLA CPU runs the eigensolver markedly slower inside one
@@ -185,12 +205,12 @@ class TwoStage:
     "solve" stage); the matrices stay on the devices between the two. Called like a
     :class:`~jaxvib.evaluate.devices.Mapped` of ``evaluate_one(x, p, force)``."""
 
-    def __init__(self, model, formulation, inputs, evaluate_one):
+    def __init__(self, model, formulation, inputs, evaluate_one, key: str | None = None):
         def assemble(xi, p):
             return mass_stiffness(model, apply_inputs(inputs, xi, p), formulation=formulation)
 
-        self._assemble = Mapped(assemble, (0, None))
-        self._main = Mapped(evaluate_one, (0, None, 0, 0))
+        self._assemble = Mapped(assemble, (0, None), _named(key, "assemble"))
+        self._main = Mapped(evaluate_one, (0, None, 0, 0), _named(key, "main"))
         self.devices = self._main.devices
 
     def __call__(self, x, p, force):

@@ -103,12 +103,13 @@ def analyse(
     )
     out = evaluate({k: np.array([v]) for k, v in values.items()}, values)
     modes = out["modes"]
-    check_mass_matrix(
-        out["mass"][0],
-        where=f"{model.name} ({formulation}) mass matrix",
-        diagonal=formulation in model.diagonal_mass,
-    )
     status = Status(int(out["status"][0]))
+    if status == Status.MASS_NOT_PD:  # the batch's verdict; the check names the numbers
+        check_mass_matrix(
+            out["mass"][0],
+            where=f"{model.name} ({formulation}) mass matrix",
+            diagonal=formulation in model.diagonal_mass,
+        )
     lam = np.asarray(modes.eigenvalues[0])
     if status == Status.UNSTABLE:
         raise UnstableDesignError(

@@ -8,6 +8,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from jaxvib.evaluate.programs import Program
+
 
 class Mapped:
     """``jit(vmap(one))`` over a batch, split over this process's devices where it can be.
@@ -18,8 +20,10 @@ class Mapped:
     chunk-size and executor tests hold it), so splitting changes no bit.
     """
 
-    def __init__(self, one, in_axes):
-        self._plain = jax.jit(jax.vmap(one, in_axes=in_axes))
+    def __init__(self, one, in_axes, key: str | None = None):
+        """``key`` names what ``one`` closes over (see :class:`~jaxvib.evaluate.programs.Program`;
+        None: its traced programs are not stored)."""
+        self._plain = Program(jax.jit(jax.vmap(one, in_axes=in_axes)), _named(key, "plain"))
         devices = jax.local_devices()
         self.devices = len(devices)
         self._split = self._replicated = self._rows = None
@@ -28,7 +32,7 @@ class Mapped:
             self._replicated = NamedSharding(mesh, PartitionSpec())
             self._rows = NamedSharding(mesh, PartitionSpec("d"))
             specs = tuple(PartitionSpec() if a is None else PartitionSpec("d") for a in in_axes)
-            self._split = jax.jit(
+            split = jax.jit(
                 jax.shard_map(
                     jax.vmap(one, in_axes=in_axes),
                     mesh=mesh,
@@ -37,6 +41,9 @@ class Mapped:
                     check_vma=False,  # each device's slice is independent: nothing to check
                 )
             )
+            ins = tuple(self._replicated if a is None else self._rows for a in in_axes)
+            variant = _named(key, f"split over {self.devices}")
+            self._split = Program(split, variant, (ins, self._rows))
 
     def __call__(self, *args):
         n = len(jax.tree_util.tree_leaves(args[0])[0])
@@ -59,3 +66,7 @@ class Mapped:
         if self._split is None or n % self.devices:
             return jnp.asarray(a)
         return jax.device_put(a, self._rows)
+
+
+def _named(key: str | None, variant: str) -> str | None:
+    return None if key is None else f"{key}|{variant}"

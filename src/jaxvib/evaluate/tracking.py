@@ -22,7 +22,6 @@ from collections.abc import Mapping
 import jax
 import jax.numpy as jnp
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from jaxvib.evaluate.devices import Mapped
 from jaxvib.evaluate.one import apply_inputs
@@ -50,6 +49,8 @@ def assignment_members(rule: MlrfRule, scores: np.ndarray) -> np.ndarray:
     """Bool (n,): the sample modes the optimal one-to-one assignment gives the target's
     cluster; ``scores`` is one sample's (r, n) summed-MAC matrix."""
     rows = np.repeat(np.arange(scores.shape[0]), rule.cluster_sizes)
+    from scipy.optimize import linear_sum_assignment  # scipy.optimize: heavy, mac rules only
+
     _, cols = linear_sum_assignment(-scores[rows])
     return np.isin(np.arange(scores.shape[1]), cols[rows == rule.clusters[rule.target]])
 

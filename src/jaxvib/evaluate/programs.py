@@ -1,0 +1,151 @@
+"""Compiled programs traced once per machine: each jitted batch function runs through
+``jax.export``, and its exported (traced and lowered) module is kept beside the compile cache.
+
+JAX's persistent compile cache keys an executable by the lowered module, so a process must
+trace and lower its Python functions before it can find one; for the model's Hessians that
+tracing costs more than the cached compile saves. A :class:`Program` exports its function on
+the first call with a given argument signature, keeps the serialized module in
+:func:`store_dir` under a key, and a later process deserializes it and calls it (its compile
+then a cache hit). Every call goes through the exported module, stored or not, so rows do not
+depend on whether the store was on (XLA fuses a module embedded in a call slightly
+differently from the plain one: a share's last bit).
+
+An entry's name is a sha256 over everything the traced module depends on: the source of
+jaxvib and its data files, the jax and jaxlib versions, the x64 flag, the caller's key (model,
+formulation, rule, inputs, outputs: what the function closes over) and the arguments' tree,
+shapes, dtypes and placements. A changed source file or argument is a new entry, never a
+stale program; a caller that cannot name what its function closes over (a model built outside
+jaxvib's sources, a rule bound to reference shapes) passes ``key=None`` and is not stored.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import threading
+from functools import lru_cache
+from importlib.metadata import version
+from importlib.resources import files
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import export
+
+from jaxvib.core.modal import Modes
+from jaxvib.jaxsetup import configure
+
+export.register_namedtuple_serialization(Modes, serialized_name="jaxvib.core.modal.Modes")
+
+SUFFIX = ".exported"
+
+
+@lru_cache(maxsize=1)
+def source_digest() -> str:
+    """sha256 over jaxvib's Python sources and data files (path and content of each)."""
+    h = hashlib.sha256()
+    package = Path(__file__).resolve().parents[1]
+    found = [(p.relative_to(package).as_posix(), p) for p in package.rglob("*.py")]
+    data = files("jaxvib.data")
+    found += [(f"data/{p.name}", Path(str(p))) for p in data.iterdir() if p.is_file()]
+    for name, path in sorted(found):
+        h.update(name.encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def store_dir() -> Path | None:
+    """Where exported programs are kept: ``programs/`` in the compile cache jaxvib configured,
+    or None when the compile cache is off (then nothing is stored)."""
+    cache = configure()["compile_cache"]
+    return None if cache is None else Path(cache) / "programs"
+
+
+def _signature(args) -> str:
+    leaves, tree = jax.tree_util.tree_flatten(args)
+    parts = [str(tree)]
+    for leaf in leaves:
+        sharding = getattr(leaf, "sharding", None)
+        parts.append(f"{getattr(leaf, 'shape', ())}|{getattr(leaf, 'dtype', type(leaf))}|{sharding}")
+    return "\n".join(parts)
+
+
+class Program:
+    """``fn(*args)`` (``fn`` a ``jax.jit`` function) called through its exported module, one
+    export per argument signature, stored under ``key`` (None: kept in this process only)."""
+
+    def __init__(self, fn, key: str | None, shardings: tuple | None = None):
+        """``shardings``: (in_shardings, out_shardings) of a ``fn`` split over several devices
+        (its exported module is for that many; the call places its arguments so)."""
+        self._fn, self._key, self._shardings = fn, key, shardings
+        self._calls: dict[str, object] = {}
+        self._lock = threading.Lock()
+
+    def __call__(self, *args):
+        signature = _signature(args)
+        call = self._calls.get(signature)
+        if call is None:
+            with self._lock:
+                call = self._calls.get(signature)
+                if call is None:
+                    call = self._callable(self._exported(args, signature))
+                    self._calls[signature] = call
+        return call(*args)
+
+    def _callable(self, exported: export.Exported):
+        if self._shardings is None:
+            return jax.jit(exported.call)
+        ins, outs = self._shardings
+        return jax.jit(exported.call, in_shardings=ins, out_shardings=outs)
+
+    def _cache_size(self) -> int:
+        """Compiled variants: one per argument signature called."""
+        return sum(call._cache_size() for call in self._calls.values())
+
+    def _exported(self, args, signature: str) -> export.Exported:
+        path = self._path(signature)
+        if path is not None and path.is_file():
+            try:
+                exported = export.deserialize(bytearray(path.read_bytes()))
+            except Exception:  # noqa: BLE001 - an unreadable entry is traced again and replaced
+                pass
+            else:
+                _initialize_lapack()
+                return exported
+        exported = export.export(self._fn)(*args)
+        if path is not None:
+            _write(path, exported.serialize())
+        return exported
+
+    def _path(self, signature: str) -> Path | None:
+        if self._key is None:
+            return None
+        folder = store_dir()
+        if folder is None:
+            return None
+        words = (
+            source_digest(), version("jax"), version("jaxlib"),
+            str(jax.config.jax_enable_x64), self._key, signature,
+        )  # fmt: skip
+        name = hashlib.sha256("\n\0".join(words).encode()).hexdigest()
+        return folder / f"{name}{SUFFIX}"
+
+
+@lru_cache(maxsize=1)
+def _initialize_lapack() -> None:
+    """Load jaxlib's LAPACK kernels: jaxlib fills their function pointers when it lowers a
+    LAPACK call, so a deserialized program run in a process that lowered none would call a
+    null pointer (jax-ml/jax#29610). Lowering one float64 eigh loads them all."""
+    jax.jit(jnp.linalg.eigh).lower(np.eye(2))
+
+
+def _write(path: Path, blob: bytes) -> None:
+    """Write ``blob`` atomically (a temporary beside it, then a rename); a cache that cannot be
+    written is no error: the program is traced again next time."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_bytes(blob)
+        os.replace(tmp, path)
+    except OSError:
+        tmp.unlink(missing_ok=True)

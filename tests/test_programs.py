@@ -1,0 +1,125 @@
+"""Traced programs kept beside the compile cache (:mod:`jaxvib.evaluate.programs`): a second
+process loads them instead of tracing, computes the same bits, and a changed key, source or
+argument is a new entry, never a stale one."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxvib.evaluate import programs
+from jaxvib.evaluate.programs import SUFFIX, Program
+
+
+def _modes(tmp_path, *flags) -> tuple[dict, str]:
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("JAXVIB_", "JAX_"))}
+    env.update(JAXVIB_CACHE_DIR=str(tmp_path / "cache"), JAX_LOG_COMPILES="1")
+    env["TF_CPP_MIN_LOG_LEVEL"] = "0"
+    done = subprocess.run(
+        [sys.executable, "-m", "jaxvib", "modes", "--json", *flags],
+        env=env, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    return json.loads(done.stdout), done.stderr
+
+
+@pytest.mark.slow
+def test_a_second_process_loads_the_programs_and_computes_the_same(tmp_path):
+    """`jaxvib modes` twice on one cache: the first traces and stores both stages, the second
+    (a fresh process, so jaxlib's LAPACK kernels are loaded by the module, not by a trace)
+    traces neither and prints the same numbers."""
+    first, log1 = _modes(tmp_path)
+    stored = sorted((tmp_path / "cache").rglob(f"*{SUFFIX}"))
+    assert len(stored) == 2  # the assembly and the solve of one batch shape
+    second, log2 = _modes(tmp_path)
+    assert second == first
+    assert "Finished tracing + transforming assemble" in log1
+    assert "Finished tracing + transforming assemble" not in log2
+    assert sorted((tmp_path / "cache").rglob(f"*{SUFFIX}")) == stored
+
+
+def _double(x, p):
+    return {"y": 2.0 * sum(x.values()) + p}
+
+
+def test_a_program_is_stored_once_and_loaded_without_tracing(tmp_path, monkeypatch):
+    monkeypatch.setattr(programs, "store_dir", lambda: tmp_path)
+    args = ({"a": np.arange(4.0)}, np.float64(1.0))
+    first = Program(jax.jit(_double), "test|double")
+    assert np.array_equal(first(*args)["y"], 2.0 * np.arange(4.0) + 1.0)
+    assert len(list(tmp_path.glob(f"*{SUFFIX}"))) == 1
+
+    def no_trace(*_a, **_k):
+        raise AssertionError("traced although stored")
+
+    monkeypatch.setattr(programs.export, "export", no_trace)
+    again = Program(jax.jit(_double), "test|double")
+    assert np.array_equal(again(*args)["y"], first(*args)["y"])
+    assert again._cache_size() == 1
+
+
+def test_every_key_part_names_its_own_entry(tmp_path, monkeypatch):
+    monkeypatch.setattr(programs, "store_dir", lambda: tmp_path)
+    Program(jax.jit(_double), "test|double")({"a": np.arange(4.0)}, np.float64(1.0))
+    Program(jax.jit(_double), "test|other")({"a": np.arange(4.0)}, np.float64(1.0))
+    Program(jax.jit(_double), "test|double")({"a": np.arange(5.0)}, np.float64(1.0))
+    Program(jax.jit(_double), "test|double")({"b": np.arange(4.0)}, np.float64(1.0))
+    assert len(list(tmp_path.glob(f"*{SUFFIX}"))) == 4
+    programs.source_digest.cache_clear()
+    monkeypatch.setattr(programs, "source_digest", lambda: "another source")
+    Program(jax.jit(_double), "test|double")({"a": np.arange(4.0)}, np.float64(1.0))
+    assert len(list(tmp_path.glob(f"*{SUFFIX}"))) == 5
+
+
+def test_without_a_key_nothing_is_stored(tmp_path, monkeypatch):
+    monkeypatch.setattr(programs, "store_dir", lambda: tmp_path)
+    out = Program(jax.jit(_double), None)({"a": np.arange(3.0)}, np.float64(0.5))
+    assert np.array_equal(out["y"], 2.0 * np.arange(3.0) + 0.5)
+    assert not list(tmp_path.iterdir())
+
+
+def test_a_damaged_entry_is_traced_again_and_replaced(tmp_path, monkeypatch):
+    monkeypatch.setattr(programs, "store_dir", lambda: tmp_path)
+    args = ({"a": np.arange(4.0)}, np.float64(1.0))
+    Program(jax.jit(_double), "test|double")(*args)
+    (entry,) = tmp_path.glob(f"*{SUFFIX}")
+    entry.write_bytes(b"not a program")
+    out = Program(jax.jit(_double), "test|double")(*args)
+    assert np.array_equal(out["y"], 2.0 * np.arange(4.0) + 1.0)
+    assert entry.read_bytes() != b"not a program"
+
+
+def test_the_stored_call_computes_what_the_function_does(tmp_path, monkeypatch):
+    """A LAPACK call (eigh) through the exported module: the eigenvalues of the plain jit."""
+    monkeypatch.setattr(programs, "store_dir", lambda: tmp_path)
+    a = np.random.default_rng(0).normal(size=(3, 5, 5))
+    a = a @ np.swapaxes(a, 1, 2) + 5 * np.eye(5)
+
+    def fn(m):
+        return jnp.linalg.eigh(m)[0]
+
+    got = Program(jax.jit(fn), "test|eigh")(a)
+    np.testing.assert_allclose(np.asarray(got), np.linalg.eigvalsh(a), rtol=1e-12)
+
+
+def test_only_registered_models_and_text_rules_get_a_key():
+    from jaxvib.core.mlrf import parse_rule
+    from jaxvib.evaluate.compiled import program_key
+    from jaxvib.models import HOWITZER
+
+    rule = parse_rule("longitudinal", HOWITZER)
+    key = program_key(HOWITZER, "absolute", rule, {"K_t": {"K_t": 0.0}}, 23, True, False)
+    assert key is not None and "rule=compliance:ph_Tg" in key and "K_t" in key
+    import dataclasses
+
+    copy = dataclasses.replace(HOWITZER)  # equal, but not the registered object
+    assert program_key(copy, "absolute", rule, {}, 23, True, False) is None
+    mac = parse_rule("longitudinal-mac", HOWITZER)
+    assert program_key(HOWITZER, "absolute", mac, {}, 23, True, False) is None
