@@ -10,8 +10,8 @@ import pytest
 from scipy import stats
 
 from jaxvib import sampling
-from jaxvib.sampling import dist_mean, dist_variance, permutation, ppf, unit_samples
-from jaxvib.study import default_study, parse_study_text
+from jaxvib.sampling import permutation, ppf, unit_samples
+from jaxvib.study import VariedParameter, default_study, parse_study_text
 
 # (name, args, the same distribution in scipy.stats)
 CASES = [
@@ -43,10 +43,16 @@ CASES = [
 IDS = [f"{c[0]}-{i}" for i, c in enumerate(CASES)]
 
 
+def _input(name, args) -> VariedParameter:
+    """A varied input with this distribution (moments and support are the input's)."""
+    return VariedParameter("x", {"x": 0.0}, name, args)
+
+
 @pytest.mark.parametrize(("name", "args", "ref"), CASES, ids=IDS)
 def test_mean_variance_closed_form_match_scipy(name, args, ref):
-    assert dist_mean(name, args) == pytest.approx(ref.mean(), rel=1e-10, abs=1e-12)
-    assert dist_variance(name, args) == pytest.approx(ref.var(), rel=1e-8)
+    vp = _input(name, args)
+    assert vp.mean() == pytest.approx(ref.mean(), rel=1e-10, abs=1e-12)
+    assert vp.variance() == pytest.approx(ref.var(), rel=1e-8)
 
 
 @pytest.mark.parametrize(("name", "args", "ref"), CASES, ids=IDS)
@@ -62,13 +68,14 @@ def test_sample_moments_within_standard_error(name, args, ref):
     """ppf of 2e5 MC uniforms: mean and variance within 5 standard errors of the truth."""
     n = 200_000
     x = ppf(name, args, unit_samples("mc", 1, 11, 0, n, n)[:, 0])
-    mean, var = dist_mean(name, args), dist_variance(name, args)
+    vp = _input(name, args)
+    mean, var = vp.mean(), vp.variance()
     mu4 = ref.moment(4) - 4 * ref.moment(3) * mean + 6 * ref.moment(2) * mean**2 - 3 * mean**4
     se_mean = math.sqrt(var / n)
     se_var = math.sqrt((mu4 - var**2) / n)
     assert abs(x.mean() - mean) < 5 * se_mean
     assert abs(x.var(ddof=1) - var) < 5 * se_var
-    lo, hi = sampling.support(name, args)
+    lo, hi = vp.support()
     assert x.min() >= lo and x.max() <= hi
 
 

@@ -12,7 +12,7 @@ from scipy import special
 
 from jaxvib import sampling
 from jaxvib.sampling import unit_samples
-from jaxvib.study import default_study
+from jaxvib.study import VariedParameter, default_study
 
 
 # The hand-written formulas of SCHEME_VERSION 1, kept here as the regression reference.
@@ -107,9 +107,10 @@ def test_far_tail_truncnormal_is_more_accurate_than_before():
 @pytest.mark.parametrize(("name", "args"), CASES, ids=IDS)
 def test_scipy_moments_and_support_keep_the_old_values(name, args):
     mean, var = _old_moments(name, args)
-    assert sampling.dist_mean(name, args) == pytest.approx(mean, rel=REL, abs=1e-300)
-    assert sampling.dist_variance(name, args) == pytest.approx(var, rel=1e-11)
-    lo, hi = sampling.support(name, args)
+    vp = VariedParameter("x", {"x": 0.0}, name, args)
+    assert vp.mean() == pytest.approx(mean, rel=REL, abs=1e-300)
+    assert vp.variance() == pytest.approx(var, rel=1e-11)
+    lo, hi = vp.support()
     if name in ("uniform", "truncnormal", "triangular"):
         assert (lo, hi) == (args["low"], args["high"])
     else:

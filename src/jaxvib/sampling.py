@@ -134,20 +134,6 @@ def _ppf(dist, u: np.ndarray, q: np.ndarray | None = None) -> np.ndarray:
     return np.clip(x, lo, hi) if math.isfinite(lo) or math.isfinite(hi) else x
 
 
-def dist_mean(distribution: str, args: Mapping[str, float]) -> float:
-    return float(frozen(distribution, args).mean())
-
-
-def dist_variance(distribution: str, args: Mapping[str, float]) -> float:
-    return float(frozen(distribution, args).var())
-
-
-def support(distribution: str, args: Mapping[str, float]) -> tuple[float, float]:
-    """(lowest, highest) value the distribution can take (may be +-inf; lognormal open at 0)."""
-    lo, hi = frozen(distribution, args).support()
-    return float(lo), float(hi)
-
-
 def truncated_mass(args: Mapping[str, float]) -> float:
     """Probability the parent normal of a truncnormal gives to [low, high]."""
     mu, sd, lo, hi = args["mean"], args["sd"], args["low"], args["high"]

@@ -54,13 +54,15 @@ class VariedParameter:
         return sampling.ppf(self.distribution, self.args, u)
 
     def mean(self) -> float:
+        """The input's mean (SI): the one owner of a distribution's moments."""
         return float(self.dist.mean())
 
     def variance(self) -> float:
+        """The input's variance (SI units squared)."""
         return float(self.dist.var())
 
     def support(self) -> tuple[float, float]:
-        """(lowest, highest) value the input can take (may be infinite)."""
+        """(lowest, highest) value the input can take (may be infinite; lognormal open at 0)."""
         lo, hi = self.dist.support()
         return float(lo), float(hi)
 
