@@ -312,12 +312,12 @@ def correlate(u: np.ndarray, cholesky: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 
 def sample_inputs(
-    design,
-    dists: Mapping[str, object] | None = None,
-    seed: int = 0,
-    start: int = 0,
-    stop: int = 0,
-    n_total: int = 0,
+    design: str,
+    dists: Mapping[str, object],
+    seed: int,
+    start: int,
+    stop: int,
+    n_total: int,
     correlation: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """float64 values of each input for global sample ids ``start..stop-1``.
@@ -327,10 +327,6 @@ def sample_inputs(
     correlation matrix of a Gaussian copula over them (module doc). Any chunking gives the
     same values.
     """
-    if not isinstance(design, str) and hasattr(design, "sample_inputs"):
-        # transitional: engine.py still calls sample_inputs(study, start, stop); the driver
-        # calls Study.sample_inputs. Duck-typed, so this module never imports the study.
-        return design.sample_inputs(dists, seed)
     names = list(dists)
     u = unit_samples(design, len(names), seed, start, stop, n_total)
     if correlation is None:
