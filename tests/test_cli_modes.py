@@ -58,7 +58,7 @@ def test_modes_table_with_override_and_rule():
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["modes", "--set", "m_t=-1"], "[m_t] is a mass and must be > 0"),
+        (["modes", "--set", "m_t=-1"], "[m_t] m_t is a mass and must be > 0"),
         (["modes", "--set", "K_SFF=3"], "unknown parameter 'K_SFF'"),
         (["modes", "--rule", "share:Tgg>=0.5"], "unknown target 'Tgg'"),
         (["modes", "--formulation", "relative"], "formulation must be one of"),

@@ -39,10 +39,10 @@ def test_user_file_round_trip(tmp_path, model):
     "changes, fragment",
     [
         ({"K_SFF": 1.0}, "unknown parameter 'K_SFF'; did you mean K_SF"),
-        ({"m_dv": -5.0}, "[m_dv] is a mass and must be > 0 (kg); got -5.0"),
-        ({"I_XTg": 0.0}, "[I_XTg] is a inertia and must be > 0"),
+        ({"m_dv": -5.0}, "[m_dv] m_dv is a mass and must be > 0 kg; got -5.0"),
+        ({"I_XTg": 0.0}, "[I_XTg] I_XTg is an inertia and must be > 0"),
         ({"K_t": '"stiff"'}, "[K_t] value must be a number; got 'stiff'"),
-        ({"zeta_fp": -1.0}, "[zeta_fp] is a distance and must be >= 0 m"),
+        ({"zeta_fp": -1.0}, "[zeta_fp] zeta_fp is a distance and must be >= 0 m"),
         ({"m_dv": 1e-300}, "[m_dv] m_dv is a mass and must lie in [0.001, 1e+09] kg; got 1e-300"),
         ({"m_dv": 1e300}, "[m_dv] m_dv is a mass and must lie in [0.001, 1e+09] kg; got 1e+300"),
         ({"K_t": 1e300}, "[K_t] K_t is a stiffness and must lie in [0.001, 1e+12] N/m"),
@@ -99,7 +99,7 @@ def test_overrides(model):
         parse_assignments(["K_SF=abc"])
     changed = ref.replace({"K_SF": 6e4})
     assert changed["K_SF"] == 6e4 and ref["K_SF"] == 5e4 and "K_SF" in changed.overrides
-    with pytest.raises(ParameterError, match=r"--set: \[m_t\] is a mass and must be > 0"):
+    with pytest.raises(ParameterError, match=r"--set: \[m_t\] m_t is a mass and must be > 0"):
         ref.replace({"m_t": -1.0}, where="--set")
     with pytest.raises(ParameterError, match=r"--set: \[m_t\] m_t is a mass and must lie in"):
         ref.replace({"m_t": 1e-300}, where="--set")

@@ -282,15 +282,15 @@ BAD = [
     ("normal-on-length", BASE + '[vary.zeta_fp]\ndistribution = "normal"\nsd = 0.1\n',
      "[vary.zeta_fp]", "zeta_fp is a distance"),
     ("uniform-negative-stiffness", BASE + '[vary.K_t]\ndistribution = "uniform"\nlow = -1e4\n'
-     "high = 3e5\n", "[vary.K_t]", "K_t is a stiffness and must stay > 0"),
+     "high = 3e5\n", "[vary.K_t]", "K_t is a stiffness and must be > 0"),
     ("zero-mass", BASE + '[vary.m_dv]\ndistribution = "uniform"\nlow = 0.0\nhigh = 300\n',
-     "[vary.m_dv]", "must stay > 0"),
+     "[vary.m_dv]", "must be > 0"),
     ("relative-below-zero", BASE + '[vary.m_dv]\ndistribution = "uniform"\nrange = "+-120 %"\n',
-     "[vary.m_dv]", "must stay > 0"),
+     "[vary.m_dv]", "must be > 0"),
     ("truncnormal-below-zero", BASE + '[vary.K_t]\ndistribution = "truncnormal"\nmean = 1e5\n'
-     "sd = 5e4\nlow = -1e4\nhigh = 3e5\n", "[vary.K_t]", "must stay > 0"),
+     "sd = 5e4\nlow = -1e4\nhigh = 3e5\n", "[vary.K_t]", "must be > 0"),
     ("negative-length", BASE + '[vary.zeta_fp]\ndistribution = "uniform"\nlow = -0.5\nhigh = 1\n',
-     "[vary.zeta_fp]", "must stay >= 0"),
+     "[vary.zeta_fp]", "must be >= 0"),
     ("shifted-mass-negative", BASE + '[vary.m_dv]\noffsets = { m_rp = -1000.0 }\n'
      'distribution = "uniform"\nlow = 500\nhigh = 900\n', "[vary.m_dv]", "m_rp is a mass"),
     ("truncnormal-empty", BASE + '[vary.K_t]\ndistribution = "truncnormal"\nmean = 0.0\nsd = 1.0\n'

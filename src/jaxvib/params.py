@@ -27,9 +27,9 @@ POSITIVE_KINDS = ("mass", "inertia", "stiffness")
 
 # The values a part of a vehicle on springs can take, per kind (SI): a gram to a million
 # tonnes, a spring from 1 mN/m to 1 TN/m, lengths up to a kilometre. Outside these a value is
-# a unit slip or a typo, not a design (1e-300 kg is accepted as > 0 and gives NaN); inside
-# them a kind spans at most 1e12, so float64 (n * eps * 1e12 ~ 5e-3 for 23 DOF) still
-# resolves the modes. The one owner of this rule: parameter files, --set and studies
+# a unit slip or a typo, not a design (1e-300 kg is > 0 and gives NaN); inside them a kind
+# spans at most 1e12, so float64 (n * eps * 1e12 ~ 5e-3 for 23 DOF) still resolves the modes.
+# The one owner of this rule (:func:`physical_problem`): parameter files, --set and studies
 # (fixed values and each varied input's range) all check it here.
 PHYSICAL_RANGE = {
     "mass": (1e-3, 1e9),
@@ -40,12 +40,18 @@ PHYSICAL_RANGE = {
 
 
 def physical_problem(key: str, kind: str, unit: str, value: float) -> str | None:
-    """What is wrong with ``value`` for parameter ``key`` of ``kind`` (None if it lies in
-    :data:`PHYSICAL_RANGE`); the caller adds where the value came from."""
+    """What is wrong with ``value`` (a number, possibly infinite) for parameter ``key`` of
+    ``kind`` (None if it lies in :data:`PHYSICAL_RANGE`); the caller adds where the value came
+    from. A value of the wrong sign is named as such: masses, inertias and stiffnesses are
+    > 0, lengths >= 0 (distances: the model's signs say the side)."""
     low, high = PHYSICAL_RANGE[kind]
     if low <= value <= high:
         return None
-    what = "a distance" if kind == "length" else f"a {kind}"
+    what = {"length": "a distance", "inertia": "an inertia"}.get(kind, f"a {kind}")
+    if kind in POSITIVE_KINDS and value <= 0:
+        return f"{key} is {what} and must be > 0 {unit}"
+    if kind == "length" and value < 0:
+        return f"{key} is {what} and must be >= 0 {unit} (the model's signs say the side)"
     return f"{key} is {what} and must lie in [{low:g}, {high:g}] {unit}"
 
 
@@ -111,15 +117,6 @@ def _check_value(key: str, value: object, spec: ParameterSpec, where: str) -> fl
     value = float(value)
     if not math.isfinite(value):
         raise ParameterError(f"{where}: [{key}] value must be finite; got {value!r}")
-    if spec.kind in POSITIVE_KINDS and value <= 0:
-        raise ParameterError(
-            f"{where}: [{key}] is a {spec.kind} and must be > 0 ({spec.unit}); got {value!r}"
-        )
-    if spec.kind == "length" and value < 0:
-        raise ParameterError(
-            f"{where}: [{key}] is a distance and must be >= 0 m (the model's signs say the side);"
-            f" got {value!r}"
-        )
     problem = physical_problem(key, spec.kind, spec.unit, value)
     if problem is not None:
         raise ParameterError(f"{where}: [{key}] {problem}; got {value!r}")

@@ -10,7 +10,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from jaxvib import sampling
-from jaxvib.params import POSITIVE_KINDS, physical_problem
+from jaxvib.params import physical_problem
 
 SYMMETRY_TOL = 1e-12  # |R - R^T| and |diag(R) - 1| allowed in a correlation matrix given
 
@@ -67,12 +67,7 @@ def check_parameters(study, specs) -> None:
             or not math.isfinite(value)
         ):
             raise fail(study, where, f"value must be a finite number; got {value!r}")
-        kind = specs[key].kind
-        if kind in POSITIVE_KINDS and value <= 0:
-            raise fail(study, where, f"{key} is a {kind} and must be > 0; got {value!r}")
-        if kind == "length" and value < 0:
-            raise fail(study, where, f"{key} is a distance and must be >= 0 m; got {value!r}")
-        problem = physical_problem(key, kind, specs[key].unit, float(value))
+        problem = physical_problem(key, specs[key].kind, specs[key].unit, float(value))
         if problem is not None:
             raise fail(study, where, f"{problem}; got {value!r}")
 
@@ -135,50 +130,36 @@ def _check_args(study, w: str, dist: str, a: Mapping[str, float]) -> None:
 
 
 def _check_physical(study, w: str, vp, specs) -> None:
-    """Masses, inertias, stiffnesses stay > 0 and offset-0 lengths >= 0 over the support."""
-    lo, _ = vp.support()
+    """Every value a target can take lies in its physical range
+    (:func:`jaxvib.params.physical_problem`): the input's support ends and its median, moved
+    by the target's offset. A length reached through a non-zero offset (``shift``) may cross
+    zero and is not checked: the model's lengths are distances whose side the energies fix by
+    sign, and they stay exact for a point moved past the reference line. A lognormal's open
+    end at 0 is not a value it takes."""
+    lo, hi = vp.support()
     for target, offset in vp.targets.items():
-        kind = specs[target].kind
-        strict = kind in POSITIVE_KINDS
-        if not strict and not (kind == "length" and offset == 0.0):
-            continue  # lengths reached through a shift may cross zero (module doc)
-        what = f"{target} is a {kind}" if strict else f"{target} is a distance"
-        bound = "> 0" if strict else ">= 0"
+        spec = specs[target]
+        if spec.kind == "length" and offset != 0.0:
+            continue
         if lo == -math.inf:
+            problem = physical_problem(target, spec.kind, spec.unit, lo)
             raise fail(
                 study,
                 w,
-                f"{what} and must stay {bound}, but a {vp.distribution} distribution is "
-                "unbounded below; use truncnormal (with low) or lognormal",
+                f"{problem}, but a {vp.distribution} distribution is unbounded below; use "
+                "truncnormal (with low) or lognormal",
             )
-        low_value = lo + offset
-        ok = (
-            low_value > 0
-            or (not strict and low_value >= 0)
-            or (vp.distribution == "lognormal" and offset == 0.0)  # open at 0
-        )
-        if not ok:
-            src = "low" if offset == 0.0 else f"low + offset ({lo!r} + {offset!r})"
-            raise fail(study, w, f"{what} and must stay {bound}; {src} gives {low_value!r}")
-        _check_range(study, w, vp, target, offset, specs[target])
-
-
-def _check_range(study, w: str, vp, target: str, offset: float, spec) -> None:
-    """The input's finite support ends and its median, moved by ``offset``, lie in the
-    physical range (:func:`jaxvib.params.physical_problem`); an open end at 0 (lognormal)
-    is not a value the input takes."""
-    lo, hi = vp.support()
-    points = {}
-    if math.isfinite(lo) and not (vp.distribution == "lognormal" and offset == 0.0):
-        points["low"] = lo
-    if math.isfinite(hi):
-        points["high"] = hi
-    points["median"] = float(vp.ppf(np.array([0.5]))[0])
-    for name, value in points.items():
-        problem = physical_problem(target, spec.kind, spec.unit, value + offset)
-        if problem is not None:
-            src = name if offset == 0.0 else f"{name} + offset ({value!r} + {offset!r})"
-            raise fail(study, w, f"{problem}; {src} gives {value + offset!r}")
+        points = {}
+        if not (vp.distribution == "lognormal" and offset == 0.0):
+            points["low"] = lo
+        if math.isfinite(hi):
+            points["high"] = hi
+        points["median"] = float(vp.ppf(np.array([0.5]))[0])
+        for name, value in points.items():
+            problem = physical_problem(target, spec.kind, spec.unit, value + offset)
+            if problem is not None:
+                src = name if offset == 0.0 else f"{name} + offset ({value!r} + {offset!r})"
+                raise fail(study, w, f"{problem}; {src} gives {value + offset!r}")
 
 
 def check_correlation(study) -> None:
