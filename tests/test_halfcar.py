@@ -56,6 +56,14 @@ def test_matrices_and_frequencies_equal_independent_construction(car, values):
     assert report.labels[:2] == ["body bounce", "body pitch"]
 
 
+def test_an_unknown_formulation_is_refused_by_the_model_check(car, values):
+    """The base Model's check is the one owner: the half-car's energies do not restate it."""
+    with pytest.raises(ValueError, match="model 'halfcar': formulation must be one of absolute"):
+        mass_stiffness(car, values, formulation="paper")
+    with pytest.raises(ValueError, match="formulation must be one of absolute; got 'paper'"):
+        analyse(car, values, formulation="paper", rule="lowest")
+
+
 def test_decoupled_closed_form_with_nearly_rigid_tyres(car, values):
     """a k_f = b k_r decouples bounce and pitch; tyres 1e6 x stiffer than the suspension
     leave the body frequencies within O(k_s / k_t) of the rigid-tyre closed form."""

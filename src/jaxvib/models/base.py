@@ -57,6 +57,9 @@ class Model:
     ``bodies`` order for generalized velocities ``qd`` (n,); the total kinetic energy is their
     sum. ``potential(q, p)`` returns the potential energy (J). Both are pure JAX functions of a
     parameter mapping ``p`` (name -> scalar, SI units) and are quadratic in ``q``/``qd``.
+    ``formulation`` is one of ``formulations``: :meth:`check_formulation`, the one check, runs
+    where a formulation enters (the assembly of M and K, the one-design evaluator), so the
+    energies do not check it again.
     """
 
     name: str
@@ -117,6 +120,7 @@ class Model:
         return self._reference
 
     def check_formulation(self, formulation: str) -> str:
+        """``formulation`` if it is one of the model's ``formulations``; else a ValueError."""
         if formulation not in self.formulations:
             raise ValueError(
                 f"model {self.name!r}: formulation must be one of "

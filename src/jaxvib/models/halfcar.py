@@ -28,8 +28,6 @@ BODY_OF_DOF = ("body", "body", "wf", "wr")
 
 def kinetic_terms(qd, p: Mapping, formulation: str):
     """Kinetic energy of the body and each wheel (``BODIES`` order), J."""
-    if formulation != "absolute":
-        raise ValueError(f"formulation must be 'absolute'; got {formulation!r}")
     import jax.numpy as jnp  # energies are traced by JAX; the model's names load without it
 
     return 0.5 * jnp.stack(

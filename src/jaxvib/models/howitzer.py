@@ -1,6 +1,8 @@
-"""The paper's 23-DOF truck-mounted howitzer: DOF names and the energies of eq. (1) and (2).
+"""The 23-DOF truck-mounted howitzer of "Spatial Free Vibration Analysis for Truck-Mounted
+Howitzer" (IJMO 2016, DOI 10.7763/IJMO.2016.V6.512): DOF names and the energies of its eq. (1)
+and (2).
 
-Sign conventions (shared/MODEL.md): roll ``th`` positive lifts the left side (a point on the
+Sign conventions (docs/model.md): roll ``th`` positive lifts the left side (a point on the
 right moves by ``-psi*th``), pitch ``ph`` positive lifts the front (a point ahead of the Tg
 centre moves by ``+zeta*ph``). Every distance parameter is a positive number; the signs below say
 the side.
@@ -114,8 +116,6 @@ def kinetic_terms(qd, p: Mapping, formulation: str):
     thd, phd = qd[_I["th_Tg"]], qd[_I["ph_Tg"]]
     ydtg = qd[_I["y_Tg"]]
     paper = formulation == "paper"
-    if formulation not in ("paper", "absolute"):
-        raise ValueError(f"formulation must be 'paper' or 'absolute'; got {formulation!r}")
     terms = [0.5 * p["m_t"] * qd[_I["y_" + t]] ** 2 for t in TYRES]
     terms.append(0.5 * (p["m_Tg"] * ydtg**2 + p["I_XTg"] * thd**2 + p["I_ZTg"] * phd**2))
     for block in BLOCKS:
