@@ -6,10 +6,17 @@ import numpy as np
 import pytest
 from scipy.stats import qmc
 
+from jaxvib.core import mlrf
+from jaxvib.core.mlrf import MlrfRule, RuleError, parse_rule
 from jaxvib.evaluate import BatchEvaluator, analyse
-from jaxvib.core.mlrf import RuleError, parse_rule
 from jaxvib.status import usable
 from jaxvib.study import default_study
+
+
+def test_the_rule_grammar_holds_no_rule_of_its_own():
+    """A default rule is its model's (``model.default_preset``): the grammar module binds no
+    rule to a model at import."""
+    assert not [name for name, value in vars(mlrf).items() if isinstance(value, MlrfRule)]
 
 
 def test_preset_names_resolve(model):
