@@ -3,6 +3,7 @@ and a clear error (file + key + what is wrong) for every bad field."""
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -22,6 +23,21 @@ from jaxvib.study import (
 ROOT = Path(__file__).resolve().parents[1]
 STUDIES = ROOT / "experiments" / "studies"
 NOMINAL = HOWITZER.reference_parameters().values
+
+
+def test_the_documented_study_file_reads_with_the_defaults_it_states():
+    """docs/studies.md is the file format's one description: its example is a valid study, and
+    the defaults it shows are the reader's."""
+    text = (ROOT / "docs" / "studies.md").read_text(encoding="utf-8")
+    example = re.search(r"```toml\n(.*?)```", text, re.S).group(1)
+    s = parse_study_text(example, source="docs/studies.md")
+    bare = parse_study_text(
+        '[vary.K_t]\ndistribution = "uniform"\nrange = "+-10 %"\n', source="bare"
+    )
+    for key in ("model", "formulation", "rule", "design", "n_samples", "seed", "chunk_size",
+                "output_dir", "n_frequencies", "gradients"):  # fmt: skip
+        assert getattr(s, key) == getattr(bare, key), key
+    assert s.varied_names == ("K_S", "zeta_fp") and s.correlation[0, 1] == 0.3
 
 
 def test_default_study_is_table_iii():

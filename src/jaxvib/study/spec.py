@@ -2,7 +2,7 @@
 
 The TOML reader (:mod:`jaxvib.study.toml_io`) resolves a file into these types and calls
 :func:`validate`; :meth:`Study.replace` is ``dataclasses.replace`` plus :func:`validate`. The
-file format is documented in :mod:`jaxvib.study`.
+file format is documented in ``docs/studies.md``.
 """
 
 from __future__ import annotations
@@ -69,7 +69,7 @@ class VariedParameter:
 
 @dataclass(frozen=True, eq=False)
 class Study:
-    """A validated study. Equality ignores ``source``; see :mod:`jaxvib.study` for the file.
+    """A validated study. Equality ignores ``source``; ``docs/studies.md`` describes the file.
 
     ``correlation`` is None (independent inputs) or the read-only (d, d) normal-scores
     correlation matrix of a Gaussian copula over ``varied`` (in that order).

@@ -1,6 +1,6 @@
 """Study files: TOML tables -> a validated :class:`Study` (tomllib) and back (tomli-w).
 
-The format is documented in :mod:`jaxvib.study`. The reader resolves names, relative values
+The format is documented in ``docs/studies.md``. The reader resolves names, relative values
 and the correlation block into :mod:`jaxvib.study.spec` types (one error per bad field, naming
 the file and the key), then :func:`jaxvib.study.spec.validate` checks every value.
 """
