@@ -28,7 +28,7 @@ POSITIVE_KINDS = ("mass", "inertia", "stiffness")
 # The values a part of a vehicle on springs can take, per kind (SI): a gram to a million
 # tonnes, a spring from 1 mN/m to 1 TN/m, lengths up to a kilometre. Outside these a value is
 # a unit slip or a typo, not a design (1e-300 kg is > 0 and gives NaN); inside them a kind
-# spans at most 1e12, so float64 (n * eps * 1e12 ~ 5e-3 for 23 DOF) still resolves the modes.
+# spans at most 1e12, so float64 (n * eps * 1e12 ~ 2e-4 n for n DOF) still resolves the modes.
 # The one owner of this rule (:func:`physical_problem`): parameter files, --set and studies
 # (fixed values and each varied input's range) all check it here.
 PHYSICAL_RANGE = {

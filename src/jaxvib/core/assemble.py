@@ -19,8 +19,8 @@ def mass_stiffness(
     are quadratic forms, so their Hessian at zero is exact and independent of the point.
 
     Forward-over-forward (``jacfwd(jacfwd)``) rather than ``jax.hessian``'s forward-over-reverse:
-    both give the exact Hessian, but for a 23-vector input the forward-only program is 4x faster
-    per batched sample here (14 vs 56 us, benchmarks/throughput.py) and compiles in half the time.
+    both give the exact Hessian, and for inputs this short the forward-only program is the
+    faster one to run and to compile (``benchmarks/throughput.py`` times the assembly stage).
     """
     model.check_formulation(formulation)
     zero = jnp.zeros(model.n_dof, dtype=jnp.result_type(float))
@@ -33,7 +33,7 @@ def mass_stiffness(
 
     m = jax.jacfwd(jax.jacfwd(kinetic))(zero)
     k = jax.jacfwd(jax.jacfwd(potential))(zero)
-    # Forward-over-forward Hessians of these sums of products come out exactly symmetric
-    # (tests/test_model.py asserts it), and the solver reads only one triangle (Cholesky) or
-    # symmetrizes (eigh): an explicit 0.5 (A + A^T) here cost 30 us per batched sample.
+    # Not symmetrized: forward-over-forward Hessians of these sums of products come out
+    # exactly symmetric (tests/test_model.py asserts it), and the solver reads one triangle
+    # (Cholesky) or symmetrizes itself (eigh).
     return m, k

@@ -26,8 +26,8 @@ from jaxvib.models import Model
 # Two modes whose frequencies differ by less than this (relative) form a cluster whose
 # eigenvalues are treated as repeated: below it the eigenvalue's first-order expansion holds
 # only for relative steps < 1e-6, and LAPACK's eigenvectors inside the cluster rotate by up
-# to eps * lambda_max / (gap * lambda) (~1e-6 here at the 1e4 spread of this spectrum), so a
-# plain Rayleigh-quotient gradient would depend on the basis picked.
+# to eps * lambda_max / (gap * lambda) (about 1e-6 for a spectrum spanning 1e4 in lambda), so
+# a plain Rayleigh-quotient gradient would depend on the basis picked.
 CLUSTER_RTOL = 1e-6
 
 

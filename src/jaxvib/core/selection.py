@@ -148,11 +148,9 @@ def fixed_order_matmul(a, b, xp=jnp):
     does not depend on how many threads the matrix-product kernel uses (in-process, pool and
     Dask workers differ there), so rows stay bit-identical whatever executor computed them.
 
-    In JAX the sum is a ``fori_loop`` of rank-one updates: written as one broadcast product
-    and reduction, XLA fused the assembly of ``a`` (the mass matrix) into the reduction and
-    recomputed it for each of the n^3 products; a loop's operands are materialised once (the
-    selection stage of ``benchmarks/throughput.py``'s profile fell from 34.9 to 13.8-17.2 us
-    per design). Same order, same bits.
+    In JAX the sum is a ``fori_loop`` of rank-one updates: a loop's operands are materialised
+    once, where XLA fuses the assembly of ``a`` (the mass matrix) into a broadcast product's
+    reduction and recomputes it for each of the n^3 products. Same order, same bits.
     """
     if xp is not jnp:
         return xp.sum(a[..., :, :, None] * b[..., None, :, :], axis=-2)

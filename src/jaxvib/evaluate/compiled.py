@@ -30,8 +30,8 @@ from jaxvib.core.modal import (
 from jaxvib.core.selection import select_mode
 from jaxvib.status import Status, usable
 
-# Largest batch compiled: a chunk of 4096 with gradients evaluated in one call peaked at
-# 1.63 GB RSS, in pieces of 1024 at 0.88 GB, and was not slower.
+# Largest batch compiled: a larger piece only raises the peak memory (it holds every
+# design's matrices and gradients at once); pieces of this size keep the devices busy.
 MAX_BATCH = 1024
 # Per-design diagnostics of the selected mode, passed through as the compiled pass gives them.
 DIAGNOSTICS = ("mlrf_frame_share", "mlrf_gap", "mlrf_cluster")

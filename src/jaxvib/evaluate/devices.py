@@ -49,8 +49,7 @@ class Mapped:
 
     def shared(self, p):
         """``p`` (an unbatched argument) placed on every device once per call, not once per
-        piece: moving ~80 parameter scalars for each piece cost 0.4 of 2.2 s per 16384
-        designs (cProfile of the batch evaluator)."""
+        piece: every parameter is a scalar of its own, so placing them is a transfer each."""
         return jax.device_put(p, self._replicated)  # one device: its default placement
 
     def placed(self, a: np.ndarray, n: int):

@@ -16,7 +16,8 @@ Diagnostics of the selected mode (all per design):
     output is then that of the cluster's mean frequency, which is smooth (see
     :mod:`jaxvib.evaluate.cluster` for the directional derivatives of one design).
 ``mlrf_mac``, ``mlrf_mac_margin``
-    tracking confidence of a ``mac`` rule (:func:`jaxvib.core.selection.select_mode`); NaN otherwise.
+    tracking confidence of a ``mac`` rule (:func:`jaxvib.core.selection.select_mode`); NaN
+    otherwise.
 ``mlrf_dominance``, ``mlrf_runner_up_hz``, ``mlrf_runner_up_share``
     a ``compliance`` rule's confidence: the selected mode's fraction of the DOF's static
     compliance, and the frequency and fraction of the largest other contributor; NaN otherwise.
@@ -126,8 +127,8 @@ def make_evaluator(
         x^T K x = 2 V(x) and x^T M x = 2 T(x) exactly, and the gradient is that of
         sum_i c_i (2 V(x_i; theta) - 2 lambda_i T(x_i; theta)) with c_i = weights_i d f_i /
         d lambda_i = weights_i / (4 pi sqrt(lambda_i)): one reverse pass through the energies
-        at 23 points, not through the Hessian assembly and the solve (and not through second
-        derivatives of the energies along each mode, which doubled the compile time).
+        at the n_dof mode shapes, not through the Hessian assembly and the solve (nor through
+        second derivatives of the energies along each mode, a larger program to compile).
         """
         lam = jax.lax.stop_gradient(modes.eigenvalues)
         shapes = jax.lax.stop_gradient(modes.shapes)

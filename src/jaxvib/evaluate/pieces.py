@@ -38,7 +38,8 @@ def run(fn, x: dict, p, batch: int, extra=None) -> dict:
 
 def collect(pending: list) -> dict:
     """Fetch dispatched pieces, trim their padding and join them; only the AMBIGUOUS rows
-    keep their ``track_scores`` (the rest never read them: 2.9 kB a design)."""
+    keep their ``track_scores`` (the rest never read them, and they are the largest output:
+    a reference-cluster x mode matrix per design)."""
     pieces = []
     for out, size in pending:
         out = trim(jax.device_get(out), size)

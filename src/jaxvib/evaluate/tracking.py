@@ -1,8 +1,8 @@
 """``mac`` tracking beyond the compiled match: the linear assignment and the continuation.
 
-The compiled evaluator (:func:`jaxvib.core.selection.select_mode`) assigns every sample mode to its best
-reference cluster; where that is not a feasible one-to-one assignment, or the match is weak,
-the sample comes here:
+The compiled evaluator (:func:`jaxvib.core.selection.select_mode`) assigns every sample mode
+to its best reference cluster; where that is not a feasible one-to-one assignment, or the
+match is weak, the sample comes here:
 
 1. the optimal assignment of the (clusters x modes) summed-MAC matrix, each cluster's row
    repeated as often as it has members (``scipy.optimize.linear_sum_assignment``);
@@ -69,7 +69,8 @@ def batch_members(rule: MlrfRule, scores: np.ndarray, injective: np.ndarray) -> 
 
 
 def pick_rows(rule: MlrfRule, scores: np.ndarray, members: np.ndarray):
-    """(index, mac, margin) per sample, :func:`jaxvib.core.selection.pick_in_cluster` over k rows."""
+    """(index, mac, margin) per sample: :func:`jaxvib.core.selection.pick_in_cluster` over
+    k rows."""
     row = scores[:, rule.clusters[rule.target]]
     size = rule.cluster_sizes[rule.clusters[rule.target]]
     order = np.cumsum(members, axis=1) - 1
@@ -102,9 +103,9 @@ def follow_step(rule: MlrfRule, solve, x_nominal: Mapping, x: Mapping, ref, t):
     (those columns, the target's index among them, their mean MAC, the margin to the best
     mode outside); a path's result is that of its last step (t = 1). The products are
     :func:`jaxvib.core.selection.fixed_order_matmul`, so a path does not depend on the batch or the
-    executor. One compiled step, called once per t with the columns kept on the device: it
-    compiled in 1.8 s where a scan over the steps took 2.8 s, and no step's shapes or mass
-    matrix go to the host.
+    executor. One compiled step, called once per t with the columns kept on the device: a
+    step compiles faster than a scan over all the steps, and no step's shapes or mass matrix
+    go to the host.
     """
     design = {n: x_nominal[n] + t * (x[n] - x_nominal[n]) for n in x}
     shapes, m = solve(design)

@@ -208,8 +208,8 @@ class Study:
 
 
 # A chunk is evaluated whole, two at a time (one on the devices while the host finishes the
-# other), so memory grows with chunk_size (2**30 asked 48 GiB for its inputs alone, before
-# any matrix). The default 4096 already amortises the per-chunk overhead; 16 times that is
+# other), so memory grows with chunk_size (2**30 rows are 8 GiB per varied input before any
+# matrix). The default 4096 already amortises the per-chunk overhead; 16 times that is
 # allowed, more would only run out of memory.
 MAX_CHUNK_SIZE = 2**16
 
