@@ -53,7 +53,7 @@ def test_rows_split_over_devices_equal_the_one_device_rows():
     evaluated as ``shard_map`` over the devices and as plain ``jit(vmap)`` on one device,
     both stages (assembly, then the rest): every output bit for bit."""
     study = default_study("halfcar").replace(n_samples=256, chunk_size=256, rule="body-pitch-mac")
-    fn = BatchEvaluator(study)._compiled._fn
+    fn = BatchEvaluator(study)._compiled.program
     assert fn.devices >= 2 and fn.split
     x = study.sample_inputs(0, 256)
     p = {k: np.float64(v) for k, v in study.parameters.items()}

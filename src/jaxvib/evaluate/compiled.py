@@ -56,7 +56,9 @@ class CompiledBatch:
             gradients=gradients,
             details=details,
         )
-        self._fn = TwoStage(model, formulation, self.inputs, evaluate_one)
+        # the compiled pass itself, (x, p, force) -> raw outputs: the host stage (tracking,
+        # labels) and the one-design report run it on rows of their own
+        self.program = TwoStage(model, formulation, self.inputs, evaluate_one)
         self.batch_size: int | None = None
         self._tangent = None
         self._select = None
@@ -66,7 +68,7 @@ class CompiledBatch:
     @property
     def compilations(self) -> int:
         """How many times the batch function has been compiled."""
-        return int(self._fn._cache_size())
+        return int(self.program._cache_size())
 
     def __call__(self, x: Mapping, p: Mapping, *, batch_size: int | None = None) -> dict:
         return self.finish(self.submit(x, p, batch_size=batch_size))
@@ -85,7 +87,7 @@ class CompiledBatch:
         # host float64 scalars: each call places them once (``Mapped.shared``), not twice
         pj = {k: np.float64(v) for k, v in p.items()}
         force = np.full(n, -1, dtype=np.int32)
-        return x, pj, batch, dispatch(self._fn, x, pj, batch, force)
+        return x, pj, batch, dispatch(self.program, x, pj, batch, force)
 
     def finish(self, submitted: tuple) -> dict:
         """The outputs of a :meth:`submit`: see :class:`~jaxvib.evaluate.BatchEvaluator`."""

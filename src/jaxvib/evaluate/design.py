@@ -166,7 +166,7 @@ def analyse(
 
 def _best_guess(evaluate, values) -> int:
     """The tracked mode index of an ambiguous design (the evaluator's raw choice)."""
-    raw = evaluate._fn(
+    raw = evaluate.program(
         {k: np.array([v]) for k, v in values.items()},
         {k: np.float64(v) for k, v in values.items()},
         np.array([-1], dtype=np.int32),

@@ -215,7 +215,8 @@ class MacTracking:
         moved = np.flatnonzero(index != raw["mlrf_mode"][unsure])
         if moved.size:
             rows = unsure[moved]
-            redo = run(self.batch._fn, {k: v[rows] for k, v in x.items()}, pj, batch, index[moved])
+            sub_rows = {k: v[rows] for k, v in x.items()}
+            redo = run(self.batch.program, sub_rows, pj, batch, index[moved])
             del redo["track_scores"], redo["track_injective"]
 
             def put(full, part):
