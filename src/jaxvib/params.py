@@ -16,6 +16,7 @@ and ``kind``). Every value lies in its kind's :data:`PHYSICAL_RANGE`.
 
 from __future__ import annotations
 
+import difflib
 import math
 import tomllib
 from collections.abc import Iterable, Mapping
@@ -106,8 +107,6 @@ def _check_known(key: str, specs: Mapping[str, ParameterSpec], where: str) -> No
 
 
 def _close_names(key: str, names: Iterable[str]) -> list[str]:
-    import difflib
-
     return difflib.get_close_matches(key, list(names), n=3, cutoff=0.6)
 
 

@@ -67,6 +67,7 @@ from functools import lru_cache
 
 import numpy as np
 from scipy import special, stats
+from scipy.stats import qmc
 
 DESIGNS = ("mc", "lhs", "sobol")
 DISTRIBUTIONS: dict[str, tuple[str, ...]] = {
@@ -245,8 +246,6 @@ _SOBOL_LOCK = threading.Lock()
 
 
 def _sobol_engine(n_dims: int, seed: int):
-    from scipy.stats import qmc
-
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), _STREAM_SOBOL, n_dims]))
     return qmc.Sobol(n_dims, scramble=True, bits=SOBOL_BITS, rng=rng)
 

@@ -17,6 +17,8 @@ from functools import cached_property
 from importlib.resources import files
 from pathlib import Path
 
+from jaxvib.params import ParameterSet, read_reference
+
 
 @dataclass(frozen=True)
 class NamedInput:
@@ -110,13 +112,11 @@ class Model:
         return data_path(self.reference_data[name])
 
     @cached_property
-    def _reference(self):
-        from jaxvib.params import read_reference
-
+    def _reference(self) -> ParameterSet:
         return read_reference(self.reference_path)
 
-    def reference_parameters(self):
-        """The model's built-in parameter set (a :class:`jaxvib.params.ParameterSet`)."""
+    def reference_parameters(self) -> ParameterSet:
+        """The model's built-in parameter set (read once, on first use)."""
         return self._reference
 
     def check_formulation(self, formulation: str) -> str:

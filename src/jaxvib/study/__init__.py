@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from jaxvib.models import DEFAULT_MODEL, get_model
 from jaxvib.study.spec import DEFAULT_SOURCE, Study, StudyError, VariedParameter, validate
 from jaxvib.study.toml_io import parse_study_text
 
@@ -36,10 +37,7 @@ def load_study(path: str | Path | None = None) -> Study:
 
 def default_study(model: str | None = None) -> Study:
     """The model's built-in study (its ``default_study_text()``; default: DEFAULT_MODEL)."""
-    from jaxvib.models import DEFAULT_MODEL, get_model
-
     model = model or DEFAULT_MODEL
-
     try:
         m = get_model(model)
     except ValueError as exc:

@@ -26,7 +26,11 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
+import tomli_w
+
+from jaxvib.models import DEFAULT_MODEL, get_model
 from jaxvib.study.spec import Study, StudyError
+from jaxvib.study.toml_io import parse_study_text
 
 SOURCE = "SALib problem"
 
@@ -39,11 +43,6 @@ def from_salib(problem: Mapping, *, model: str | None = None, **study: object) -
     ``output_dir``...), checked like a study file's. SALib's ``groups`` have no jaxvib
     counterpart (a study's inputs are independent columns) and are refused.
     """
-    import tomli_w
-
-    from jaxvib.models import DEFAULT_MODEL, get_model
-    from jaxvib.study.toml_io import parse_study_text
-
     if not isinstance(problem, Mapping):
         raise StudyError(f"{SOURCE}: expected a dict with 'names' and 'bounds'; got {problem!r}")
     unknown = sorted(set(problem) - {"num_vars", "names", "bounds", "dists", "outputs"})

@@ -16,6 +16,7 @@ from functools import cached_property
 from os import PathLike
 
 import numpy as np
+import scipy
 
 from jaxvib import sampling
 from jaxvib.core.mlrf import RuleError, parse_rule
@@ -23,6 +24,7 @@ from jaxvib.models import MODELS, get_model
 from jaxvib.sampling import sample_inputs as _sample_inputs
 from jaxvib.study import checks
 from jaxvib.study.checks import StudyError
+from jaxvib.study.toml_write import study_to_toml
 
 DEFAULT_SOURCE = "<built-in default>"
 
@@ -179,8 +181,6 @@ class Study:
         if self.correlation is not None:
             out["correlation"] = self.correlation.tolist()
         if self.design == "sobol":  # scrambling comes from scipy's generator
-            import scipy
-
             out["sobol_impl"] = "scipy-" + ".".join(scipy.__version__.split(".")[:2])
         return out
 
@@ -194,8 +194,6 @@ class Study:
     def to_toml(self) -> str:
         """Canonical TOML (absolute values; targets written as given); reading it back gives
         an equal Study."""
-        from jaxvib.study.toml_write import study_to_toml
-
         return study_to_toml(self)
 
     def replace(self, **changes) -> Study:
