@@ -3,6 +3,7 @@ and a clear error (file + key + what is wrong) for every bad field."""
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -22,6 +23,21 @@ from jaxvib.study import (
 ROOT = Path(__file__).resolve().parents[1]
 STUDIES = ROOT / "experiments" / "studies"
 NOMINAL = HOWITZER.reference_parameters().values
+
+
+def test_the_documented_study_file_reads_with_the_defaults_it_states():
+    """docs/studies.md is the file format's one description: its example is a valid study, and
+    the defaults it shows are the reader's."""
+    text = (ROOT / "docs" / "studies.md").read_text(encoding="utf-8")
+    example = re.search(r"```toml\n(.*?)```", text, re.S).group(1)
+    s = parse_study_text(example, source="docs/studies.md")
+    bare = parse_study_text(
+        '[vary.K_t]\ndistribution = "uniform"\nrange = "+-10 %"\n', source="bare"
+    )
+    for key in ("model", "formulation", "rule", "design", "n_samples", "seed", "chunk_size",
+                "output_dir", "n_frequencies", "gradients"):  # fmt: skip
+        assert getattr(s, key) == getattr(bare, key), key
+    assert s.varied_names == ("K_S", "zeta_fp") and s.correlation[0, 1] == 0.3
 
 
 def test_default_study_is_table_iii():
@@ -282,15 +298,15 @@ BAD = [
     ("normal-on-length", BASE + '[vary.zeta_fp]\ndistribution = "normal"\nsd = 0.1\n',
      "[vary.zeta_fp]", "zeta_fp is a distance"),
     ("uniform-negative-stiffness", BASE + '[vary.K_t]\ndistribution = "uniform"\nlow = -1e4\n'
-     "high = 3e5\n", "[vary.K_t]", "K_t is a stiffness and must stay > 0"),
+     "high = 3e5\n", "[vary.K_t]", "K_t is a stiffness and must be > 0"),
     ("zero-mass", BASE + '[vary.m_dv]\ndistribution = "uniform"\nlow = 0.0\nhigh = 300\n',
-     "[vary.m_dv]", "must stay > 0"),
+     "[vary.m_dv]", "must be > 0"),
     ("relative-below-zero", BASE + '[vary.m_dv]\ndistribution = "uniform"\nrange = "+-120 %"\n',
-     "[vary.m_dv]", "must stay > 0"),
+     "[vary.m_dv]", "must be > 0"),
     ("truncnormal-below-zero", BASE + '[vary.K_t]\ndistribution = "truncnormal"\nmean = 1e5\n'
-     "sd = 5e4\nlow = -1e4\nhigh = 3e5\n", "[vary.K_t]", "must stay > 0"),
+     "sd = 5e4\nlow = -1e4\nhigh = 3e5\n", "[vary.K_t]", "must be > 0"),
     ("negative-length", BASE + '[vary.zeta_fp]\ndistribution = "uniform"\nlow = -0.5\nhigh = 1\n',
-     "[vary.zeta_fp]", "must stay >= 0"),
+     "[vary.zeta_fp]", "must be >= 0"),
     ("shifted-mass-negative", BASE + '[vary.m_dv]\noffsets = { m_rp = -1000.0 }\n'
      'distribution = "uniform"\nlow = 500\nhigh = 900\n', "[vary.m_dv]", "m_rp is a mass"),
     ("truncnormal-empty", BASE + '[vary.K_t]\ndistribution = "truncnormal"\nmean = 0.0\nsd = 1.0\n'

@@ -67,6 +67,7 @@ from functools import lru_cache
 
 import numpy as np
 from scipy import special, stats
+from scipy.stats import qmc
 
 DESIGNS = ("mc", "lhs", "sobol")
 DISTRIBUTIONS: dict[str, tuple[str, ...]] = {
@@ -132,20 +133,6 @@ def _ppf(dist, u: np.ndarray, q: np.ndarray | None = None) -> np.ndarray:
             x[upper] = dist.isf(q[upper])
     lo, hi = dist.support()
     return np.clip(x, lo, hi) if math.isfinite(lo) or math.isfinite(hi) else x
-
-
-def dist_mean(distribution: str, args: Mapping[str, float]) -> float:
-    return float(frozen(distribution, args).mean())
-
-
-def dist_variance(distribution: str, args: Mapping[str, float]) -> float:
-    return float(frozen(distribution, args).var())
-
-
-def support(distribution: str, args: Mapping[str, float]) -> tuple[float, float]:
-    """(lowest, highest) value the distribution can take (may be +-inf; lognormal open at 0)."""
-    lo, hi = frozen(distribution, args).support()
-    return float(lo), float(hi)
 
 
 def truncated_mass(args: Mapping[str, float]) -> float:
@@ -259,8 +246,6 @@ _SOBOL_LOCK = threading.Lock()
 
 
 def _sobol_engine(n_dims: int, seed: int):
-    from scipy.stats import qmc
-
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), _STREAM_SOBOL, n_dims]))
     return qmc.Sobol(n_dims, scramble=True, bits=SOBOL_BITS, rng=rng)
 
@@ -326,12 +311,12 @@ def correlate(u: np.ndarray, cholesky: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 
 def sample_inputs(
-    design,
-    dists: Mapping[str, object] | None = None,
-    seed: int = 0,
-    start: int = 0,
-    stop: int = 0,
-    n_total: int = 0,
+    design: str,
+    dists: Mapping[str, object],
+    seed: int,
+    start: int,
+    stop: int,
+    n_total: int,
     correlation: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """float64 values of each input for global sample ids ``start..stop-1``.
@@ -341,10 +326,6 @@ def sample_inputs(
     correlation matrix of a Gaussian copula over them (module doc). Any chunking gives the
     same values.
     """
-    if not isinstance(design, str) and hasattr(design, "sample_inputs"):
-        # transitional: engine.py still calls sample_inputs(study, start, stop); the driver
-        # calls Study.sample_inputs. Duck-typed, so this module never imports the study.
-        return design.sample_inputs(dists, seed)
     names = list(dists)
     u = unit_samples(design, len(names), seed, start, stop, n_total)
     if correlation is None:

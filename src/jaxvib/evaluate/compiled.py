@@ -31,8 +31,8 @@ from jaxvib.core.selection import select_mode
 from jaxvib.models import MODELS
 from jaxvib.status import Status, usable
 
-# Largest batch compiled: a chunk of 4096 with gradients evaluated in one call peaked at
-# 1.63 GB RSS, in pieces of 1024 at 0.88 GB, and was not slower.
+# Largest batch compiled: a larger piece only raises the peak memory (it holds every
+# design's matrices and gradients at once); pieces of this size keep the devices busy.
 MAX_BATCH = 1024
 # Per-design diagnostics of the selected mode, passed through as the compiled pass gives them.
 DIAGNOSTICS = ("mlrf_frame_share", "mlrf_gap", "mlrf_cluster")
@@ -58,7 +58,9 @@ class CompiledBatch:
             details=details,
         )
         key = program_key(model, formulation, rule, self.inputs, n_frequencies, gradients, details)
-        self._fn = TwoStage(model, formulation, self.inputs, evaluate_one, key)
+        # the compiled pass itself, (x, p, force) -> raw outputs: the host stage (tracking,
+        # labels) and the one-design report run it on rows of their own
+        self.program = TwoStage(model, formulation, self.inputs, evaluate_one, key)
         self.batch_size: int | None = None
         self._tangent = None
         self._select = None
@@ -68,7 +70,7 @@ class CompiledBatch:
     @property
     def compilations(self) -> int:
         """How many times the batch function has been compiled."""
-        return int(self._fn._cache_size())
+        return int(self.program._cache_size())
 
     def __call__(self, x: Mapping, p: Mapping, *, batch_size: int | None = None) -> dict:
         return self.finish(self.submit(x, p, batch_size=batch_size))
@@ -87,7 +89,7 @@ class CompiledBatch:
         # host float64 scalars: each call places them once (``Mapped.shared``), not twice
         pj = {k: np.float64(v) for k, v in p.items()}
         force = np.full(n, -1, dtype=np.int32)
-        return x, pj, batch, dispatch(self._fn, x, pj, batch, force)
+        return x, pj, batch, dispatch(self.program, x, pj, batch, force)
 
     def finish(self, submitted: tuple) -> dict:
         """The outputs of a :meth:`submit`: see :class:`~jaxvib.evaluate.BatchEvaluator`."""

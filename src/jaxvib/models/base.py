@@ -17,6 +17,8 @@ from functools import cached_property
 from importlib.resources import files
 from pathlib import Path
 
+from jaxvib.params import ParameterSet, read_reference
+
 
 @dataclass(frozen=True)
 class NamedInput:
@@ -57,6 +59,9 @@ class Model:
     ``bodies`` order for generalized velocities ``qd`` (n,); the total kinetic energy is their
     sum. ``potential(q, p)`` returns the potential energy (J). Both are pure JAX functions of a
     parameter mapping ``p`` (name -> scalar, SI units) and are quadratic in ``q``/``qd``.
+    ``formulation`` is one of ``formulations``: :meth:`check_formulation`, the one check, runs
+    where a formulation enters (the assembly of M and K, the one-design evaluator), so the
+    energies do not check it again.
     """
 
     name: str
@@ -107,16 +112,15 @@ class Model:
         return data_path(self.reference_data[name])
 
     @cached_property
-    def _reference(self):
-        from jaxvib.params import read_reference
-
+    def _reference(self) -> ParameterSet:
         return read_reference(self.reference_path)
 
-    def reference_parameters(self):
-        """The model's built-in parameter set (a :class:`jaxvib.params.ParameterSet`)."""
+    def reference_parameters(self) -> ParameterSet:
+        """The model's built-in parameter set (read once, on first use)."""
         return self._reference
 
     def check_formulation(self, formulation: str) -> str:
+        """``formulation`` if it is one of the model's ``formulations``; else a ValueError."""
         if formulation not in self.formulations:
             raise ValueError(
                 f"model {self.name!r}: formulation must be one of "

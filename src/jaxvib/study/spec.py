@@ -2,7 +2,7 @@
 
 The TOML reader (:mod:`jaxvib.study.toml_io`) resolves a file into these types and calls
 :func:`validate`; :meth:`Study.replace` is ``dataclasses.replace`` plus :func:`validate`. The
-file format is documented in :mod:`jaxvib.study`.
+file format is documented in ``docs/studies.md``.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from functools import cached_property
 from os import PathLike
 
 import numpy as np
+import scipy
 
 from jaxvib import sampling
 from jaxvib.core.mlrf import RuleError, parse_rule
@@ -23,6 +24,7 @@ from jaxvib.models import MODELS, get_model
 from jaxvib.sampling import sample_inputs as _sample_inputs
 from jaxvib.study import checks
 from jaxvib.study.checks import StudyError
+from jaxvib.study.toml_write import study_to_toml
 
 DEFAULT_SOURCE = "<built-in default>"
 
@@ -54,20 +56,22 @@ class VariedParameter:
         return sampling.ppf(self.distribution, self.args, u)
 
     def mean(self) -> float:
+        """The input's mean (SI): the one owner of a distribution's moments."""
         return float(self.dist.mean())
 
     def variance(self) -> float:
+        """The input's variance (SI units squared)."""
         return float(self.dist.var())
 
     def support(self) -> tuple[float, float]:
-        """(lowest, highest) value the input can take (may be infinite)."""
+        """(lowest, highest) value the input can take (may be infinite; lognormal open at 0)."""
         lo, hi = self.dist.support()
         return float(lo), float(hi)
 
 
 @dataclass(frozen=True, eq=False)
 class Study:
-    """A validated study. Equality ignores ``source``; see :mod:`jaxvib.study` for the file.
+    """A validated study. Equality ignores ``source``; ``docs/studies.md`` describes the file.
 
     ``correlation`` is None (independent inputs) or the read-only (d, d) normal-scores
     correlation matrix of a Gaussian copula over ``varied`` (in that order).
@@ -177,8 +181,6 @@ class Study:
         if self.correlation is not None:
             out["correlation"] = self.correlation.tolist()
         if self.design == "sobol":  # scrambling comes from scipy's generator
-            import scipy
-
             out["sobol_impl"] = "scipy-" + ".".join(scipy.__version__.split(".")[:2])
         return out
 
@@ -192,8 +194,6 @@ class Study:
     def to_toml(self) -> str:
         """Canonical TOML (absolute values; targets written as given); reading it back gives
         an equal Study."""
-        from jaxvib.study.toml_write import study_to_toml
-
         return study_to_toml(self)
 
     def replace(self, **changes) -> Study:
@@ -206,8 +206,8 @@ class Study:
 
 
 # A chunk is evaluated whole, two at a time (one on the devices while the host finishes the
-# other), so memory grows with chunk_size (2**30 asked 48 GiB for its inputs alone, before
-# any matrix). The default 4096 already amortises the per-chunk overhead; 16 times that is
+# other), so memory grows with chunk_size (2**30 rows are 8 GiB per varied input before any
+# matrix). The default 4096 already amortises the per-chunk overhead; 16 times that is
 # allowed, more would only run out of memory.
 MAX_CHUNK_SIZE = 2**16
 
