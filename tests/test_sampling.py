@@ -10,7 +10,7 @@ import pytest
 from scipy import stats
 
 from jaxvib import sampling
-from jaxvib.sampling import permutation, ppf, unit_samples
+from jaxvib.sampling import permutation, ppf, truncated_mass, unit_samples
 from jaxvib.study import VariedParameter, default_study, parse_study_text
 
 # (name, args, the same distribution in scipy.stats)
@@ -53,6 +53,21 @@ def test_mean_variance_closed_form_match_scipy(name, args, ref):
     vp = _input(name, args)
     assert vp.mean() == pytest.approx(ref.mean(), rel=1e-10, abs=1e-12)
     assert vp.variance() == pytest.approx(ref.var(), rel=1e-8)
+
+
+@pytest.mark.parametrize(("name", "args", "ref"), CASES, ids=IDS)
+def test_support_and_truncated_mass_are_scipys(name, args, ref):
+    """The closed forms a study's validation uses (no scipy.stats import) against scipy."""
+    assert _input(name, args).support() == tuple(float(v) for v in ref.support())
+    if name == "truncnormal":
+        parent = stats.norm(args["mean"], args["sd"])
+        tail = args["low"] > args["mean"]  # the survival-function branch keeps the digits
+        want = (
+            parent.sf(args["low"]) - parent.sf(args["high"])
+            if tail
+            else parent.cdf(args["high"]) - parent.cdf(args["low"])
+        )
+        assert truncated_mass(args) == pytest.approx(want, rel=1e-13)
 
 
 @pytest.mark.parametrize(("name", "args", "ref"), CASES, ids=IDS)

@@ -66,8 +66,6 @@ from collections.abc import Mapping
 from functools import lru_cache
 
 import numpy as np
-from scipy import special, stats
-from scipy.stats import qmc
 
 DESIGNS = ("mc", "lhs", "sobol")
 DISTRIBUTIONS: dict[str, tuple[str, ...]] = {
@@ -98,6 +96,8 @@ _STREAM_MC, _STREAM_LHS_PERM, _STREAM_LHS_JITTER, _STREAM_SOBOL = 1, 2, 3, 4
 
 @lru_cache(maxsize=1024)
 def _frozen(distribution: str, items: tuple[tuple[str, float], ...]):
+    from scipy import stats  # scipy.stats: heavy, and a study's validation never needs it
+
     a = dict(items)
     if distribution == "uniform":
         return stats.uniform(loc=a["low"], scale=a["high"] - a["low"])
@@ -136,12 +136,13 @@ def _ppf(dist, u: np.ndarray, q: np.ndarray | None = None) -> np.ndarray:
 
 
 def truncated_mass(args: Mapping[str, float]) -> float:
-    """Probability the parent normal of a truncnormal gives to [low, high]."""
+    """Probability the parent normal of a truncnormal gives to [low, high] (math.erfc: the
+    validation of a study imports no scipy)."""
     mu, sd, lo, hi = args["mean"], args["sd"], args["low"], args["high"]
     alpha, beta = (lo - mu) / sd, (hi - mu) / sd
     if alpha > 0:  # upper tail: differences of survival functions keep their digits
-        return float(special.ndtr(-alpha) - special.ndtr(-beta))
-    return float(special.ndtr(beta) - special.ndtr(alpha))
+        return 0.5 * (math.erfc(alpha / math.sqrt(2)) - math.erfc(beta / math.sqrt(2)))
+    return 0.5 * (math.erfc(-beta / math.sqrt(2)) - math.erfc(-alpha / math.sqrt(2)))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -247,6 +248,8 @@ _SOBOL_LOCK = threading.Lock()
 
 def _sobol_engine(n_dims: int, seed: int):
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), _STREAM_SOBOL, n_dims]))
+    from scipy.stats import qmc
+
     return qmc.Sobol(n_dims, scramble=True, bits=SOBOL_BITS, rng=rng)
 
 
@@ -305,6 +308,8 @@ def unit_samples(
 def correlate(u: np.ndarray, cholesky: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Gaussian copula of unit rows ``u`` (n, d) with the lower Cholesky factor of R:
     (u', q') with u' = Phi(Phi^-1(u) L^T) and q' = 1 - u' computed without cancellation."""
+    from scipy import special
+
     z = special.ndtri(u) @ np.asarray(cholesky, dtype=np.float64).T
     tiny = np.finfo(np.float64).tiny  # |z| <= sqrt(d) * 8.3: Phi stays > 0 for d < 20
     return np.maximum(special.ndtr(z), tiny), np.maximum(special.ndtr(-z), tiny)

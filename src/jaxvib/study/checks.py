@@ -154,7 +154,10 @@ def _check_physical(study, w: str, vp, specs) -> None:
             points["low"] = lo
         if math.isfinite(hi):
             points["high"] = hi
-        points["median"] = float(vp.ppf(np.array([0.5]))[0])
+        # the physical range is an interval, so two checked ends decide; a lognormal's ends are
+        # open (0) and infinite, so its median is checked too
+        if vp.distribution == "lognormal":
+            points["median"] = float(vp.args["median"])
         for name, value in points.items():
             problem = physical_problem(target, spec.kind, spec.unit, value + offset)
             if problem is not None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -64,9 +65,16 @@ class VariedParameter:
         return float(self.dist.var())
 
     def support(self) -> tuple[float, float]:
-        """(lowest, highest) value the input can take (may be infinite; lognormal open at 0)."""
-        lo, hi = self.dist.support()
-        return float(lo), float(hi)
+        """(lowest, highest) value the input can take (may be infinite; lognormal open at 0).
+
+        Closed forms (the tests hold them to scipy's ``support()``), so that validating a study
+        does not import scipy.stats."""
+        a = self.args
+        if self.distribution == "normal":
+            return (-math.inf, math.inf)
+        if self.distribution == "lognormal":
+            return (0.0, math.inf)
+        return (float(a["low"]), float(a["high"]))  # uniform, triangular, truncnormal
 
 
 @dataclass(frozen=True, eq=False)
