@@ -116,8 +116,7 @@ def setup(study):
     import numpy as np
 
     from jaxvib.core.assemble import mass_stiffness
-    from jaxvib.evaluate import apply_inputs
-    from jaxvib.models import get_model
+    from jaxvib.models import apply_inputs, get_model
 
     model = get_model(study.model)
     targets = {v.name: dict(v.targets) for v in study.varied}
@@ -180,8 +179,8 @@ def jax_blocks(study, model, targets, p, x, m, k, a) -> list:
     import jax.numpy as jnp
 
     from jaxvib.core.assemble import mass_stiffness
-    from jaxvib.evaluate import apply_inputs
     from jaxvib.core.modal import generalized_eigh
+    from jaxvib.models import apply_inputs
 
     n = study.n_samples
 
@@ -293,10 +292,10 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
 
     from jaxvib import store
     from jaxvib.core.assemble import mass_stiffness
-    from jaxvib.evaluate import BatchEvaluator, apply_inputs, make_evaluator
+    from jaxvib.evaluate import BatchEvaluator, make_evaluator
     from jaxvib.core.mlrf import parse_rule
     from jaxvib.core.modal import generalized_eigh
-    from jaxvib.models import get_model
+    from jaxvib.models import apply_inputs, get_model
     from jaxvib.core.selection import bind
     from jaxvib.store.schema import rows_table
 

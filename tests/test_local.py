@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from jaxvib.analysis.local import DEFAULT_REL_STEP, local_sensitivity
+from jaxvib.analysis.local import local_sensitivity
 from jaxvib.models import HOWITZER
 from jaxvib.report.tornado import tornado_chart
 
@@ -45,7 +45,7 @@ def coarse(appendix):
         formulation="paper",
         rule="paper-number",
         fd=True,
-        rel_step=2 * DEFAULT_REL_STEP,
+        rel_step=2 * HOWITZER.fd_rel_step,
     )
     return {r.name: r for r in res.rows}
 
@@ -64,7 +64,7 @@ def test_gradients_match_central_differences(appendix, coarse):
     ~ eps (f_max / f)^2 / delta ~ 1e-10 here, so parameters the mode does not feel (|e| ~ 1e-29
     by autodiff) must show |FD elasticity| < 1e-8, i.e. FD also sees nothing."""
     pset, res = appendix
-    assert res.rel_step == DEFAULT_REL_STEP
+    assert res.rel_step == HOWITZER.fd_rel_step
     assert len(res.rows) == len(pset.values)
     strong = [r for r in res.rows if abs(r.elasticity) > 1e-6]
     assert {r.name for r in strong} >= {"m_t", "K_t", "K_SM", "K_SB"}

@@ -24,7 +24,7 @@ from reference_matrices import DOFS, mass, stiffness
 
 from jaxvib.analysis.table3 import load_table3, table3_inputs
 from jaxvib.evaluate import BatchEvaluator, compiled_batch
-from jaxvib.models import get_model
+from jaxvib.models import get_model, input_value
 from jaxvib.status import Status
 from jaxvib.study import default_study
 
@@ -112,9 +112,7 @@ def _table3_evaluator(formulation):
         model, formulation=formulation, rule="longitudinal", inputs=inputs, n_frequencies=23,
         gradients=False, nominal=base.values,
     )  # fmt: skip
-    anchor = {
-        n: float(base.values[next(iter(t))]) - next(iter(t.values())) for n, t in inputs.items()
-    }
+    anchor = {n: input_value(t, base.values) for n, t in inputs.items()}
 
     def at(name, values):
         x = {n: np.full(len(values), v) for n, v in anchor.items()}

@@ -15,14 +15,13 @@ from jaxvib.analysis.sweep import (
     SweepError,
     check_values,
     compile_sweep,
-    input_targets,
     resolve_rule,
     run_sweep,
     sweep_values,
 )
 from jaxvib.analysis.table3 import pearson
-from jaxvib.core.assemble import mass_stiffness
 from jaxvib.cli import app
+from jaxvib.core.assemble import mass_stiffness
 from jaxvib.evaluate import analyse
 
 K_S_VALUES = np.array([5.0e4, 2.1e5, 4.0e5])  # 2.1e5 N/m: the appendix K_SM = K_SB
@@ -50,13 +49,15 @@ def k_s_sweep(model, nominal):
 
 
 def test_table3_inputs_set_their_targets(model, nominal):
-    assert input_targets("K_S", nominal, model) == {"K_SM": 0.0, "K_SB": 0.0}
-    fp = input_targets("zeta_fp", nominal, model)
+    assert model.input_targets("K_S", nominal) == {"K_SM": 0.0, "K_SB": 0.0}
+    fp = model.input_targets("zeta_fp", nominal)
     assert fp["zeta_fp"] == 0.0 and fp["zeta_fpB"] == pytest.approx(0.0, abs=1e-12)
     assert fp["zeta_fpF"] == pytest.approx(3.12 - 2.26, abs=1e-12)
-    assert input_targets("m_dv", nominal, model) == {"m_dv": 0.0}
-    with pytest.raises(SweepError, match="nope"):
-        input_targets("nope", nominal, model)
+    assert model.input_targets("m_dv", nominal) == {"m_dv": 0.0}
+    with pytest.raises(ValueError, match="nope"):
+        model.input_targets("nope", nominal)
+    with pytest.raises(SweepError, match="sweep input 'nope'"):
+        run_sweep(model, nominal, "nope", [1.0])
 
 
 @pytest.mark.slow
@@ -90,7 +91,7 @@ def test_moved_block_against_scipy(model, nominal):
         model,
         formulation="absolute",
         rule="lowest",
-        inputs={"zeta_fp": input_targets("zeta_fp", nominal, model)},
+        inputs={"zeta_fp": model.input_targets("zeta_fp", nominal)},
         nominal=nominal,
         n_frequencies=4,
     )
@@ -192,9 +193,8 @@ def test_sweep_values_are_checked_like_set(model, nominal):
         run_sweep(model, nominal, "K_S", [1e5, 0.0], formulation=model.formulation, rule="lowest")
     # a depot moved so far back that a shifted mount distance crosses zero is a signed
     # position, accepted as a study accepts it (the default study reaches zeta_rp = 0.1)
-    check_values(
-        model, nominal, "zeta_rp", np.array([0.1]), input_targets("zeta_rp", nominal, model)
-    )
+    targets = model.input_targets("zeta_rp", nominal)
+    check_values(model, nominal, "zeta_rp", np.array([0.1]), targets)
 
 
 @pytest.mark.slow

@@ -7,7 +7,6 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from jaxvib.analysis.sweep import input_targets
 from jaxvib.analysis.table3 import load_table3, table3_inputs
 from jaxvib.cli import app
 from jaxvib.models import HOWITZER
@@ -58,7 +57,7 @@ def test_readings_match_the_input_mechanism(sweeps, model, nominal):
     inputs = table3_inputs(sweeps)
     assert set(inputs) == {"K_S", "K_t", "zeta_fp", "zeta_rp", "m_dv", "m_rp"}
     for name, targets in inputs.items():
-        expected = input_targets(name, nominal, model)
+        expected = model.input_targets(name, nominal)
         assert set(targets) == set(expected)
         for t, offset in targets.items():
             assert offset == pytest.approx(expected[t], abs=1e-12)

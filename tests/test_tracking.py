@@ -177,8 +177,8 @@ def _reference_continuation(assemble, rule, inputs, nominal, x_nominal, x):
     sum over steps of 8 eps lambda_max / gap (gap: the chosen modes' distance to the rest)."""
     import scipy.linalg
 
-    from jaxvib.evaluate import apply_inputs
     from jaxvib.core.mlrf import CONTINUATION_STEPS
+    from jaxvib.models import apply_inputs
 
     members = np.asarray(rule.clusters) == rule.clusters[rule.target]
     ref = np.asarray(rule.reference)[:, members]

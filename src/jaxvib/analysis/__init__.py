@@ -37,7 +37,6 @@ from jaxvib.analysis.sobol import (
 
 # these load the evaluators (and so JAX) on first use
 _LAZY = {
-    "DEFAULT_REL_STEP": "local",
     "LocalRow": "local",
     "LocalSensitivity": "local",
     "central_differences": "local",
@@ -60,7 +59,6 @@ def __dir__() -> list[str]:
 
 
 __all__ = [
-    "DEFAULT_REL_STEP",
     "DgsmResult",
     "LocalRow",
     "LocalSensitivity",

@@ -2,7 +2,7 @@
 
 The gradient dMLRF/dp of every model parameter comes from autodiff through the assembled
 (M, K) and the eigenvalue's exact derivative (`jaxvib.evaluate.analyse(gradient=True)`; for a
-simple eigenvalue d lambda = phi^T (dK - lambda dM) phi, paper eq. (6) gives M and K). The
+simple eigenvalue d lambda = phi^T (dK - lambda dM) phi, M and K from the model's energies). The
 elasticity e_p = d ln f / d ln p = (p / f) df/dp is the relative change of the MLRF per relative
 change of p, comparable across units: +1 % in p moves the MLRF by about e_p %.
 
@@ -24,16 +24,7 @@ from jaxvib.models import Model
 from jaxvib.params import ParameterSet
 from jaxvib.status import usable
 
-# Relative FD step. Truncation error of the central difference is ~ C delta^2 relative, rounding
-# error ~ eps_eig / (delta e) with eps_eig ~ 1e-15 the eigenvalue's relative accuracy and e the
-# elasticity. At the appendix design the selected mode (10.9080 Hz) has a nearly degenerate
-# neighbour (10.9095 Hz, gap 1.4e-4 relative), which makes C large for the springs that couple
-# the pair (measured for K_SB: relative error 5.4e-5, 5.4e-7, 5.6e-9, 2.6e-9, 4.8e-8 at
-# delta = 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, i.e. C ~ 54). delta = 1e-5 keeps both errors below
-# 1e-8 and the perturbation (delta e f ~ 5e-5 Hz) far below the 1.5e-3 Hz gap, so the pair
-# neither crosses nor switches within the stencil.
-DEFAULT_REL_STEP = 1e-5
-# An elasticity below this is FD rounding noise at DEFAULT_REL_STEP (~1e-10): treat it as zero.
+# An elasticity below this is FD rounding noise at a relative step of 1e-5 (~1e-10): zero.
 NEGLIGIBLE_ELASTICITY = 1e-8
 
 
@@ -165,11 +156,12 @@ def central_differences(
     formulation: str,
     rule: str | MlrfRule,
     nominal: Mapping[str, float] | None = None,
-    rel_step: float = DEFAULT_REL_STEP,
+    rel_step: float | None = None,
 ) -> dict[str, tuple[float, float, bool]]:
     """Central differences (f(p + h) - f(p - h)) / 2h of the MLRF for each parameter in names.
 
-    h = rel_step |p| (rel_step where p = 0). All 2 len(names) designs are one batch of the
+    h = rel_step |p| (rel_step where p = 0; default the model's ``fd_rel_step``). All
+    2 len(names) designs are one batch of the
     cached compiled evaluator (:func:`jaxvib.evaluate.compiled_batch`).
     Returns name -> (derivative in Hz per SI unit, h, mode_switched) where mode_switched says
     the rule selected a different mode index at p + h or p - h than at p (the difference then
@@ -178,6 +170,7 @@ def central_differences(
     from jaxvib.evaluate import compiled_batch
 
     nominal = nominal if nominal is not None else model.reference_parameters().values
+    rel_step = model.fd_rel_step if rel_step is None else rel_step
     base = {k: float(v) for k, v in params.items()}
     evaluate = compiled_batch(
         model,
@@ -217,14 +210,16 @@ def local_sensitivity(
     rule: str | MlrfRule,
     nominal: Mapping[str, float] | None = None,
     fd: bool = False,
-    rel_step: float = DEFAULT_REL_STEP,
+    rel_step: float | None = None,
 ) -> LocalSensitivity:
     """Gradient and elasticity of the MLRF w.r.t. every parameter, ranked by |elasticity|.
 
     ``params``: a `ParameterSet` (units are taken from its specs) or a mapping name -> value
-    (SI). ``fd=True`` adds the central finite-difference derivative of each parameter.
+    (SI). ``fd=True`` adds the central finite-difference derivative of each parameter, with
+    the relative step ``rel_step`` (default the model's ``fd_rel_step``).
     """
     configure()  # float64 before any array: see jaxvib.jaxsetup
+    rel_step = model.fd_rel_step if rel_step is None else rel_step
     values = dict(params.values if isinstance(params, ParameterSet) else params)
     specs = getattr(params, "specs", None) or model.reference_parameters().specs
     report = analyse(

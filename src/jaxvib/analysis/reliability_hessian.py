@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from jaxvib.models import apply_inputs, get_model
+
 
 class MlrfHessian:
     """``(f, grad_x f, H_x f)`` of mode ``index`` of a study at inputs x (d,), compiled once."""
@@ -26,8 +28,6 @@ class MlrfHessian:
         import jax.numpy as jnp
 
         from jaxvib.core.assemble import mass_stiffness
-        from jaxvib.evaluate.one import apply_inputs
-        from jaxvib.models import get_model
 
         model = get_model(study.model)
         names = tuple(study.varied_names)

@@ -34,7 +34,7 @@ from scipy import optimize, special
 from jaxvib import sampling
 from jaxvib.evaluate import compiled_batch
 from jaxvib.jaxsetup import configure
-from jaxvib.models import Model, get_model
+from jaxvib.models import Model, get_model, input_value
 from jaxvib.status import usable
 
 STATISTICS = ("mean", "quantile", "mean-ksd", "prob-below")
@@ -170,24 +170,20 @@ def problem_from_study(
         if name in varied:
             targets = dict(varied[name].targets)
             lo, hi = varied[name].support()
-        elif name in model.inputs:
-            targets = model.inputs[name].offsets(nominal)
-            lo = hi = float("nan")
-        elif name in nominal:
-            targets, lo, hi = {name: 0.0}, float("nan"), float("nan")
         else:
-            raise ValueError(f"design variable {name!r} is neither a study input nor a parameter")
+            try:
+                targets = model.input_targets(name, nominal)
+            except ValueError:
+                raise ValueError(
+                    f"design variable {name!r} is neither a study input nor a parameter or "
+                    f"named input of {model.name}"
+                ) from None
+            lo = hi = float("nan")
         lo, hi = bounds.pop(name, (lo, hi))
         if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
-            raise ValueError(f"design variable {name!r}: give finite bounds low < high; got "
-                             f"{lo}, {hi} (--bounds {name}=LOW:HIGH)")  # fmt: skip
-        if name in start:
-            x0 = start.pop(name)
-        elif name in nominal:
-            x0 = nominal[name]
-        else:  # an alias (a tied input): its first target's nominal minus the offset
-            first = next(iter(targets))
-            x0 = nominal[first] - targets[first]
+            raise ValueError(f"design variable {name!r}: give finite bounds low < high in "
+                             f"bounds[{name!r}]; got {lo}, {hi}")  # fmt: skip
+        x0 = start.pop(name) if name in start else input_value(targets, nominal)
         out.append(DesignVariable(name, targets, float(lo), float(hi), float(np.clip(x0, lo, hi))))
     if bounds:
         raise ValueError(f"bounds given for {sorted(bounds)}, which are not design variables")

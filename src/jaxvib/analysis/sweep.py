@@ -3,10 +3,11 @@
 A sweep varies one *input* over given values with every other parameter held at a base design.
 An input is either a model parameter (it sets itself) or one of the model's named inputs that sets
 several parameters at once, with the same ``{target: offset}`` mechanism as
-:func:`jaxvib.evaluate.make_evaluator` (``inputs=``): each target takes ``x + offset``.
+:func:`jaxvib.evaluate.make_evaluator` (``inputs=``): each target takes ``x + offset``
+(:func:`jaxvib.models.apply_inputs`).
 
 The model's named inputs (``model.inputs``: tied springs, a block moved with its mounts) take
-their offsets from the base design.
+their offsets from the base design (:meth:`jaxvib.models.Model.input_targets`).
 
 Numerics: one compiled batch evaluator per (formulation, rule, input set) and process, from
 :func:`jaxvib.evaluate.compiled_batch` (the evaluate path's cache), reused for every sweep
@@ -56,22 +57,6 @@ def check_values(model: Model, base, name: str, values: np.ndarray, targets) -> 
             {t: float(value) + o for t, o in targets.items() if t not in signed},
             where=f"sweep of {name} at {float(value):g}",
         )
-
-
-def input_targets(name: str, base: Mapping[str, float], model: Model) -> dict[str, float]:
-    """``{target: offset}`` of input ``name`` at the base design (see module doc).
-
-    ``name`` is one of the model's named inputs (``model.inputs``) or any model parameter
-    (then ``{name: 0.0}``).
-    """
-    if name in model.inputs:
-        return model.inputs[name].offsets(base)
-    if name in base:
-        return {name: 0.0}
-    raise SweepError(
-        f"sweep input {name!r} is neither a {model.name} parameter nor one of its named inputs "
-        f"({', '.join(model.inputs)})"
-    )
 
 
 @dataclass(frozen=True)
@@ -198,7 +183,7 @@ def run_sweep(
     ``formulation`` and ``rule`` default to the model's. ``base``: a
     :class:`jaxvib.params.ParameterSet` or a mapping of SI values; every value
     is checked like ``--set`` checks it (:func:`check_values`). Pass ``compiled`` (from
-    :func:`compile_sweep` with ``inputs={name: input_targets(...)}``) to reuse one
+    :func:`compile_sweep` with ``inputs={name: model.input_targets(...)}``) to reuse one
     compilation across calls.
     """
     configure()  # float64 before any array: see jaxvib.jaxsetup
@@ -211,7 +196,10 @@ def run_sweep(
         raise SweepError(f"sweep of {name!r}: values must be finite; got {values.tolist()}")
     check_sweep_size(values.size, model.n_dof)
     values_of_base = dict(base.values if isinstance(base, ParameterSet) else base)
-    targets = input_targets(name, values_of_base, model)
+    try:
+        targets = model.input_targets(name, values_of_base)
+    except ValueError as exc:
+        raise SweepError(f"sweep input {exc}") from None
     check_values(model, base, name, values, targets)
     base = values_of_base
     if compiled is None:

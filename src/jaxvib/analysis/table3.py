@@ -19,7 +19,7 @@ import numpy as np
 
 from jaxvib.analysis.sweep import SweepError, compile_sweep
 from jaxvib.jaxsetup import configure
-from jaxvib.models import Model
+from jaxvib.models import Model, input_value
 from jaxvib.status import STATUS_NAMES
 
 
@@ -138,9 +138,7 @@ def table3_points(sweeps: Mapping[str, Table3Sweep], base: Mapping[str, float]):
         for target in targets:
             if target not in base:
                 raise SweepError(f"table3.toml: input {name!r} target {target!r} is no parameter")
-    anchor = {
-        name: float(base[next(iter(t))]) - next(iter(t.values())) for name, t in inputs.items()
-    }
+    anchor = {name: input_value(t, base) for name, t in inputs.items()}
     blocks, x = [], {name: [] for name in inputs}
     for sweep in sweeps.values():
         for reading in sweep.readings.values():

@@ -26,7 +26,7 @@ import numpy as np
 
 from jaxvib.analysis.table3 import Table3Sweep, pearson, table3_points
 from jaxvib.jaxsetup import configure
-from jaxvib.models import Model
+from jaxvib.models import Model, apply_inputs
 
 SHARE_THRESHOLDS = (0.3, 0.5, 0.7)
 
@@ -60,7 +60,6 @@ def solve_table3(model: Model, base: Mapping[str, float], sweeps, *, formulation
     import jax.numpy as jnp
 
     from jaxvib.core.assemble import mass_stiffness
-    from jaxvib.evaluate import apply_inputs
     from jaxvib.core.modal import modes_from_matrices
 
     inputs, blocks, x = table3_points(sweeps, base)

@@ -30,11 +30,11 @@ import numpy as np
 from scipy import optimize
 
 from jaxvib.core.assemble import mass_stiffness
-from jaxvib.jaxsetup import configure
 from jaxvib.core.mlrf import parse_rule
 from jaxvib.core.modal import modes_from_matrices
-from jaxvib.models import Model
 from jaxvib.core.selection import solve_and_select
+from jaxvib.jaxsetup import configure
+from jaxvib.models import Model, input_value, move_inputs
 
 RCOND = 1e-8  # singular values below RCOND * s_max count as zero
 NULL_LOADING = 1e-6  # squared loading on a zero direction that makes a parameter unseen
@@ -105,22 +105,6 @@ def resolve_rule(model: Model, text: str) -> str:
     return preset.rule if preset is not None else text
 
 
-def parameter_targets(model: Model, nominal: Mapping[str, float], name: str) -> dict:
-    """``{target: offset}`` of a calibrated name: a model input or a plain parameter."""
-    if name in model.inputs:
-        return model.inputs[name].offsets(nominal)
-    if name in nominal:
-        return {name: 0.0}
-    raise ValueError(f"unknown parameter {name!r}: not a parameter or input of {model.name}")
-
-
-def _nominal_value(name: str, targets: Mapping[str, float], nominal: Mapping) -> float:
-    if name in nominal:
-        return float(nominal[name])
-    first = next(iter(targets))
-    return float(nominal[first] - targets[first])
-
-
 def reference_mode(model, nominal, rule: str, *, formulation) -> tuple[np.ndarray, float]:
     """(M-normalised shape, Hz) of the mode ``rule`` picks at ``nominal`` (a ``mac:RULE``
     family is defined by its RULE there). Raises if M is not PD or no mode passes the rule."""
@@ -144,8 +128,8 @@ class FamilyModel:
         self.model, self.formulation = model, formulation
         self.nominal = {k: float(v) for k, v in nominal.items()}
         self.names = tuple(names)
-        self.inputs = {n: parameter_targets(model, self.nominal, n) for n in self.names}
-        self.x0 = np.array([_nominal_value(n, self.inputs[n], self.nominal) for n in self.names])
+        self.inputs = {n: model.input_targets(n, self.nominal) for n in self.names}
+        self.x0 = np.array([input_value(self.inputs[n], self.nominal) for n in self.names])
         for n, x0 in zip(self.names, self.x0, strict=True):
             for t, off in self.inputs[n].items():
                 if not np.isclose(self.nominal[t], x0 + off, rtol=1e-12, atol=0.0):
@@ -168,13 +152,10 @@ class FamilyModel:
         self.n_evaluations = 0
 
     def _evaluate(self, theta, p):
-        # additive moves from nominal, so overlapping inputs (K_S and K_SB) both act:
-        # target = nominal + sum over inputs setting it of (x_i - x0_i)
-        full = dict(p)
-        for i, n in enumerate(self.names):
-            delta = self._x0[i] * jnp.expm1(theta[i])
-            for t in self.inputs[n]:
-                full[t] = full[t] + delta
+        # moved, not set: two unknowns may share a target (models.move_inputs says why);
+        # x0 expm1(theta) is x - x0 without the cancellation of x0 e^theta - x0
+        moves = {n: self._x0[i] * jnp.expm1(theta[i]) for i, n in enumerate(self.names)}
+        full = move_inputs(self.inputs, moves, p)
         m, k = mass_stiffness(self.model, full, formulation=self.formulation)
         modes = modes_from_matrices(self.model, full, m, k, formulation=self.formulation)
         ms = jax.lax.stop_gradient(m)
@@ -314,8 +295,7 @@ REACHED = 1e-6  # relative residual under which a single-parameter fit hits its 
 
 def positive_names(model, nominal, names) -> list[str]:
     """The ``names`` whose nominal value is > 0 (log-parameters need it)."""
-    return [n for n in names
-            if _nominal_value(n, parameter_targets(model, nominal, n), nominal) > 0]  # fmt: skip
+    return [n for n in names if input_value(model.input_targets(n, nominal), nominal) > 0]
 
 
 def elasticities(fm: FamilyModel) -> np.ndarray:
@@ -362,7 +342,7 @@ def as_targets(model: Model, targets) -> tuple[Target, ...]:
             rule, hz = item
         except (TypeError, ValueError):
             raise ValueError(
-                f"target {item!r}: expected a Target or a (rule, hz) pair, e.g. ('mode:18', 10.86)"
+                f"target {item!r}: expected a Target or a (rule, hz) pair, e.g. ('mode:1', 2.5)"
             ) from None
         out.append(make_target(model, str(rule), float(hz)))
     return tuple(out)

@@ -7,10 +7,9 @@ from jaxvib.evaluate.cache import cache_size, compiled_batch
 from jaxvib.evaluate.cluster import ClusterDerivatives
 from jaxvib.evaluate.compiled import CompiledBatch
 from jaxvib.evaluate.design import DesignReport, UnstableDesignError, analyse
-from jaxvib.evaluate.one import CLUSTER_RTOL, apply_inputs, make_evaluator
+from jaxvib.evaluate.one import CLUSTER_RTOL, make_evaluator
 
 __all__ = [
     "BatchEvaluator", "CLUSTER_RTOL", "ClusterDerivatives", "CompiledBatch", "DesignReport",
-    "UnstableDesignError", "analyse", "apply_inputs", "cache_size", "compiled_batch",
-    "make_evaluator",
+    "UnstableDesignError", "analyse", "cache_size", "compiled_batch", "make_evaluator",
 ]  # fmt: skip

@@ -16,7 +16,7 @@ import numpy as np
 
 from jaxvib.core.assemble import mass_stiffness
 from jaxvib.evaluate.devices import Mapped
-from jaxvib.evaluate.one import apply_inputs, make_evaluator
+from jaxvib.evaluate.one import make_evaluator
 from jaxvib.evaluate.pieces import collect, dispatch
 from jaxvib.evaluate.tracking import MacTracking
 from jaxvib.core.modal import (
@@ -28,6 +28,7 @@ from jaxvib.core.modal import (
     names_second,
 )
 from jaxvib.core.selection import select_mode
+from jaxvib.models import apply_inputs
 from jaxvib.status import Status, usable
 
 # Largest batch compiled: a chunk of 4096 with gradients evaluated in one call peaked at

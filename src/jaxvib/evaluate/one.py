@@ -43,21 +43,12 @@ import jax.numpy as jnp
 from jaxvib.jaxsetup import configure
 from jaxvib.core.mlrf import MlrfRule
 from jaxvib.core.modal import CLUSTER_RTOL, mass_resolved, roundoff_tolerance
-from jaxvib.models import Model
+from jaxvib.models import Model, apply_inputs
 from jaxvib.core.selection import solve_and_select
 from jaxvib.status import Status
 
 # Statuses whose row carries the selected mode's numbers (frequency, gradient, confidence).
 _NUMBERED = (Status.OK, Status.MIXED, Status.AMBIGUOUS)
-
-
-def apply_inputs(inputs: Mapping[str, Mapping[str, float]], x: Mapping, p: Mapping) -> dict:
-    """The full parameter mapping of one design: each input sets its targets to x + offset."""
-    full = dict(p)
-    for name, offsets in inputs.items():
-        for target, offset in offsets.items():
-            full[target] = x[name] + offset
-    return full
 
 
 def make_evaluator(

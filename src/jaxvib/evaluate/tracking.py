@@ -25,7 +25,6 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from jaxvib.evaluate.devices import Mapped
-from jaxvib.evaluate.one import apply_inputs
 from jaxvib.evaluate.pieces import padded, run, trim
 from jaxvib.core.mlrf import (
     CONTINUATION_STEPS,
@@ -35,6 +34,7 @@ from jaxvib.core.mlrf import (
 )
 from jaxvib.core.modal import assemble_and_solve
 from jaxvib.core.selection import fixed_order_matmul
+from jaxvib.models import apply_inputs, input_value
 from jaxvib.status import Status
 
 # Continuation paths per compiled call (each path solves CONTINUATION_STEPS designs).
@@ -149,10 +149,7 @@ class MacTracking:
         self.batch = batch  # the jaxvib.evaluate.compiled.CompiledBatch it completes
         self._step = None  # the continuation step, compiled on the first ambiguous row
         # input values at the nominal design (the start of a continuation path)
-        self.x_nominal = {
-            n: float(nominal[next(iter(t))]) - next(iter(t.values()))
-            for n, t in batch.inputs.items()
-        }
+        self.x_nominal = {n: input_value(t, nominal) for n, t in batch.inputs.items()}
 
     def follow_step(self):
         """jit(vmap) of :func:`~jaxvib.evaluate.tracking.follow_step` from the nominal

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from jaxvib.models.base import Model
+from jaxvib.models.base import Model, apply_inputs, input_value, move_inputs
 from jaxvib.models.halfcar import MODEL as HALFCAR
 from jaxvib.models.howitzer import MODEL as HOWITZER
 
@@ -18,4 +18,7 @@ def get_model(name: str) -> Model:
         raise ValueError(f"unknown model {name!r}; known models: {', '.join(MODELS)}") from None
 
 
-__all__ = ["DEFAULT_MODEL", "HALFCAR", "HOWITZER", "MODELS", "Model", "get_model"]
+__all__ = [
+    "DEFAULT_MODEL", "HALFCAR", "HOWITZER", "MODELS", "Model", "apply_inputs", "get_model",
+    "input_value", "move_inputs",
+]  # fmt: skip

@@ -5,8 +5,12 @@ A new model is one module under ``jaxvib.models`` that builds a :class:`Model` a
 change. Besides the energies a model declares its body groups (for MLRF share rules), its label
 groups (how a near-degenerate cluster is named), its named inputs (one input setting several
 parameters), its named MLRF presets and default formulation, the bodies whose energy share says
-a mode is a "frame" mode, its default study and any reference data (files under
-``jaxvib.data``).
+a mode is a "frame" mode, its default study, any reference data (files under ``jaxvib.data``)
+and the step of its finite-difference gradient check.
+
+How an input reaches the parameters is written here once: :func:`apply_inputs` sets each
+target to x + offset, :func:`move_inputs` moves targets additively, :func:`input_value` reads
+an input back from a design.
 """
 
 from __future__ import annotations
@@ -16,6 +20,40 @@ from dataclasses import dataclass, field
 from functools import cached_property
 from importlib.resources import files
 from pathlib import Path
+
+Offsets = Mapping[str, float]  # {target parameter: offset} of one input: target = x + offset
+
+
+def input_value(offsets: Offsets, design: Mapping[str, float]) -> float:
+    """The value of an input at a design whose parameters it set: target = x + offset read
+    back at its first target (the input itself where it is a parameter)."""
+    first = next(iter(offsets))
+    return float(design[first]) - float(offsets[first])
+
+
+def apply_inputs(inputs: Mapping[str, Offsets], x: Mapping, p: Mapping) -> dict:
+    """The full parameter mapping of one design: each input SETS its targets to x + offset.
+
+    A study's inputs and the evaluator's (each parameter set by at most one input, which the
+    study's validation holds)."""
+    full = dict(p)
+    for name, offsets in inputs.items():
+        for target, offset in offsets.items():
+            full[target] = x[name] + offset
+    return full
+
+
+def move_inputs(inputs: Mapping[str, Offsets], moves: Mapping, p: Mapping) -> dict:
+    """The full parameter mapping after MOVES: each target of an input moves by the input's
+    move from ``p``, target = p + sum of the moves of the inputs that set it.
+
+    Not :func:`apply_inputs`: calibrated unknowns may share a target (a tied input and one of
+    its targets alone), and then both must act, which setting cannot express."""
+    full = dict(p)
+    for name, offsets in inputs.items():
+        for target in offsets:
+            full[target] = full[target] + moves[name]
+    return full
 
 
 @dataclass(frozen=True)
@@ -81,6 +119,10 @@ class Model:
     diagonal_mass: tuple[str, ...] = ()
     default_study_file: str = ""  # study TOML under jaxvib.data
     reference_data: Mapping[str, str] = field(default_factory=dict)  # name -> jaxvib.data file
+    # relative step of the central-difference check of local gradients: truncation ~ C delta^2
+    # and rounding ~ 1e-15 / (delta e) (e the elasticity) balance near 1e-5 when C ~ 1; a
+    # model whose modes make C large (a near-degenerate pair) sets and argues its own
+    fd_rel_step: float = 1e-5
 
     @property
     def n_dof(self) -> int:
@@ -115,6 +157,18 @@ class Model:
     def reference_parameters(self):
         """The model's built-in parameter set (a :class:`jaxvib.params.ParameterSet`)."""
         return self._reference
+
+    def input_targets(self, name: str, nominal: Mapping[str, float]) -> dict[str, float]:
+        """``{target: offset}`` of ``name`` at the ``nominal`` design: one of the model's
+        named inputs, or a parameter setting itself."""
+        if name in self.inputs:
+            return self.inputs[name].offsets(nominal)
+        if name in nominal:
+            return {name: 0.0}
+        raise ValueError(
+            f"{name!r} is neither a {self.name} parameter nor one of its named inputs "
+            f"({', '.join(self.inputs) or 'none'})"
+        )
 
     def check_formulation(self, formulation: str) -> str:
         if formulation not in self.formulations:

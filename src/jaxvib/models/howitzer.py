@@ -223,4 +223,10 @@ MODEL = Model(
     frame_bodies=("Tg",),
     default_study_file="howitzer_study.toml",
     reference_data={"table3": "howitzer_table3.toml"},
+    # at the appendix design the paper-number mode (10.9080 Hz) has a neighbour 1.4e-4 apart
+    # relative (10.9095 Hz), which makes C large for the springs that couple the pair (for
+    # K_SB the relative FD error is 5.4e-5, 5.4e-7, 5.6e-9, 2.6e-9, 4.8e-8 at delta = 1e-3 ..
+    # 1e-7, C ~ 54): 1e-5 keeps both errors below 1e-8 and the step (delta e f ~ 5e-5 Hz) far
+    # inside the 1.5e-3 Hz gap, so the pair neither crosses nor switches within the stencil
+    fd_rel_step=1e-5,
 )
