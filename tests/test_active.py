@@ -6,7 +6,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jaxvib.analysis.active import active_subspace, analyse_frame
+from jaxvib.analysis.active import analyse_frame
+from jaxvib.estimators.active import active_subspace
 from jaxvib.study import parse_study_text
 
 EPS = np.finfo(float).eps

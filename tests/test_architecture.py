@@ -10,7 +10,11 @@ which, exactly as docs/architecture.md draws it. Lazy (function-level) imports c
 from __future__ import annotations
 
 import ast
+import os
 import re
+import subprocess
+import sys
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -23,6 +27,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("cli", ("jaxvib.cli", "jaxvib.__main__")),
     ("report", ("jaxvib.report",)),
     ("analysis", ("jaxvib.analysis",)),
+    ("estimators", ("jaxvib.estimators",)),
     ("driver", ("jaxvib.driver",)),
     ("study", ("jaxvib.study",)),
     ("sampling", ("jaxvib.sampling",)),
@@ -39,11 +44,12 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
 # layer -> the layers it imports (docs/architecture.md draws this graph; a change to the code's
 # graph must change both)
 EDGES: dict[str, tuple[str, ...]] = {
-    "cli": ("report", "analysis", "driver", "study", "evaluate", "store", "mlrf", "models",
-            "params"),
-    "report": ("analysis", "study", "store", "mlrf", "models", "params"),
-    "analysis": ("study", "sampling", "evaluate", "store", "mlrf", "modal", "assemble", "models",
-                 "params"),
+    "cli": ("report", "analysis", "estimators", "driver", "study", "evaluate", "store", "mlrf",
+            "models", "params"),
+    "report": ("analysis", "estimators", "study", "store", "mlrf", "models", "params"),
+    "analysis": ("estimators", "study", "sampling", "evaluate", "store", "mlrf", "modal",
+                 "assemble", "models", "params"),
+    "estimators": ("params",),
     "driver": ("study", "sampling", "evaluate", "store", "params"),
     "study": ("sampling", "mlrf", "models", "params"),
     "sampling": (),
@@ -226,3 +232,38 @@ def test_no_howitzer_names_outside_models():
         if hits:
             bad[module] = hits
     assert not bad, f"howitzer names in model-agnostic code (move them into models/): {bad}"
+
+
+def test_estimators_import_no_jaxvib_layer_but_params():
+    """The estimators are functions of arrays: no model, study, evaluator or sampler."""
+    rank = next(i for i, (name, _) in enumerate(LAYERS) if name == "estimators")
+    bad = {
+        module: sorted(d for d in deps if _layer(d) not in (rank, len(LAYERS) - 1))
+        for module, deps in GRAPH.items()
+        if _layer(module) == rank
+    }
+    assert not {m: d for m, d in bad.items() if d}, bad
+
+
+def test_estimators_load_without_jax():
+    """Every estimator module imports in a fresh interpreter without loading JAX."""
+    names = sorted(m for m in MODULES if m.startswith("jaxvib.estimators"))
+    code = (
+        "import importlib, sys\n"
+        f"for name in {names!r}:\n"
+        "    importlib.import_module(name)\n"
+        "print(sorted(m for m in sys.modules if m == 'jax' or m.startswith('jax.')))\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True,
+        env={**os.environ, "PYTHONPATH": str(SRC.parent)},
+    )  # fmt: skip
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr
+
+
+def test_every_package_ships():
+    """pyproject.toml lists the packages by name: a new folder of modules must be among them."""
+    project = tomllib.loads((SRC.parents[1] / "pyproject.toml").read_text(encoding="utf-8"))
+    listed = set(project["tool"]["setuptools"]["packages"])
+    found = {m for m, p in MODULES.items() if p.name == "__init__.py"}
+    assert found <= listed, f"packages missing from pyproject.toml: {sorted(found - listed)}"

@@ -11,8 +11,8 @@ import typer
 from scipy.stats import norm
 from typer.testing import CliRunner
 
-from jaxvib.analysis.summary import mlrf_summary, wilson_interval
 from jaxvib.cli.run import register
+from jaxvib.estimators.summary import mlrf_summary, wilson_interval
 
 app = typer.Typer()  # only this module's commands: others' modules may be mid-change
 register(app)

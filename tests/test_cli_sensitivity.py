@@ -137,7 +137,7 @@ def test_gradient_command(runner, tmp_path):
 
 def test_sensitivity_refuses_a_design_that_does_not_fit(runner, study_file, tmp_path):
     """The memory a design needs is estimated before anything is allocated."""
-    from jaxvib.analysis.sobol_memory import check_memory, memory_estimate
+    from jaxvib.estimators.sobol_memory import check_memory, memory_estimate
 
     result = runner.invoke(app, ["sensitivity", str(study_file), "--n", "100000000000"])
     assert result.exit_code == 2, result.output

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from jaxvib.analysis.dgsm import dgsm, poincare_constant
+from jaxvib.estimators.dgsm import dgsm, poincare_constant
 
 PI = np.pi
 A, B = 7.0, 0.1

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from test_sobol import G_A, ISHIGAMI_S1, assert_inside_widened_ci, g_exact, g_function, ishigami
 
-from jaxvib.analysis.given_data import (
+from jaxvib.estimators.given_data import (
     GRID_POINTS,
     borgonovo_delta,
     class_count,
@@ -149,7 +149,7 @@ high = 300.0
 def test_run_frame_keeps_and_drops_mixed_rows(tmp_path):
     import pandas as pd
 
-    from jaxvib.analysis.given_data_run import given_data_frame
+    from jaxvib.analysis.given_data import given_data_frame
     from jaxvib.report.given_data import (
         given_data_json,
         given_data_lines,

@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 from test_sobol import G_A, SMALL_STUDY, FakeEvaluator, g_function
 
-from jaxvib.analysis.morris import (
+from jaxvib.analysis.morris import study_morris
+from jaxvib.estimators.morris import (
     gradient_agreement,
     morris_indices,
     morris_trajectories,
     step,
-    study_morris,
     unit_to_quantile,
 )
 

@@ -9,8 +9,8 @@ import pytest
 from scipy import integrate, special, stats
 
 from jaxvib.analysis.reliability import ReliabilityProblem, mc_estimate, reliability
-from jaxvib.analysis.reliability_form import form_ihlrf, importance_sampling, inverse_form
 from jaxvib.analysis.reliability_transform import NatafTransform
+from jaxvib.estimators.reliability_form import form_ihlrf, importance_sampling, inverse_form
 from jaxvib.study import VariedParameter
 
 EPS = np.finfo(float).eps

@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from jaxvib.analysis.sobol import sobol_indices
 from jaxvib.analysis.sweep import SweepResult
 from jaxvib.analysis.updating import Target, UpdateResult
+from jaxvib.estimators.sobol import sobol_indices
 from jaxvib.report.fig4 import _default_axis
 from jaxvib.report.figure import pyplot
 from jaxvib.report.sobol_chart import sobol_png
@@ -75,7 +75,7 @@ def test_the_default_curve_gets_an_axis_of_its_own_range(low, high):
 def test_summary_statistics_use_ok_and_mixed_rows_by_default():
     """Mixed rows are usable (their number is the rule's choice); keep_mixed=False leaves them
     out, and either way the rows left out are counted by status."""
-    from jaxvib.analysis.summary import mlrf_summary
+    from jaxvib.estimators.summary import mlrf_summary
 
     mlrf = np.array([10.0, 12.0, 20.0, 1.0])
     status = np.array(["ok", "ok", "mixed", "unstable"])

@@ -40,9 +40,9 @@ REL_PRINTED = 5e-6
 
 def _sobol_table(run, study_file):
     """A ``jaxvib sensitivity`` table inside the run, from a hand-made result (no solve)."""
-    from jaxvib.analysis.dgsm import dgsm
-    from jaxvib.analysis.sobol import sobol_indices
     from jaxvib.analysis.study_sensitivity import StudySensitivity
+    from jaxvib.estimators.dgsm import dgsm
+    from jaxvib.estimators.sobol import sobol_indices
     from jaxvib.report.sensitivity import write_study_parquet
     from jaxvib.study import load_study
 

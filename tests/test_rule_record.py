@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from jaxvib.analysis.summary import LOW_FRAME_SHARE, low_frame_fraction, mlrf_summary
 from jaxvib.cli import app
+from jaxvib.estimators.summary import LOW_FRAME_SHARE, low_frame_fraction, mlrf_summary
 
 
 def test_low_frame_fraction_counts_ok_rows_only():

@@ -11,7 +11,7 @@ from SALib.test_functions import Ishigami
 from SALib.util import ResultDict, _nonuniform_scale_samples
 
 from jaxvib.analysis.salib_export import to_salib
-from jaxvib.analysis.sobol import sobol_indices
+from jaxvib.estimators.sobol import sobol_indices
 from jaxvib.study import StudyError, default_study
 from jaxvib.study.salib import from_salib
 
@@ -102,7 +102,7 @@ def test_results_have_to_frame():
     assert list(frame.index) == ["a", "b"]
     np.testing.assert_array_equal(frame["S1"], res.s1)
     np.testing.assert_array_equal(frame["ST_hi"], res.st_ci[:, 1])
-    from jaxvib.analysis.dgsm import dgsm
+    from jaxvib.estimators.dgsm import dgsm
 
     g = dgsm(
         rng.normal(size=(64, 2)), input_variances=[1.0, 2.0], poincare=[1.0, 1.0],

@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from jaxvib.analysis.shapley import (
+from jaxvib.analysis.shapley import study_shapley
+from jaxvib.estimators.shapley import (
     conditional_normal,
     linear_gaussian_shapley,
     shapley_design,
     shapley_effects,
-    study_shapley,
 )
 
 SD = np.array([1.0, 1.0, 2.0])

@@ -5,15 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from jaxvib.analysis.sobol import (
-    adaptive_sobol,
+from jaxvib.analysis.saltelli import adaptive_sobol, saltelli_unit
+from jaxvib.analysis.study_sensitivity import study_sensitivity
+from jaxvib.estimators.sobol import (
+    ba_design,
     saltelli_design,
-    saltelli_unit,
     sobol_indices,
     split_outputs,
+    split_outputs_second_order,
     stack_design,
 )
-from jaxvib.analysis.study_sensitivity import study_sensitivity
 
 PI = np.pi
 
@@ -155,7 +156,7 @@ def test_adaptive_growth_evaluates_each_point_once_and_stops_at_target():
         return ishigami(x)
 
     steps = []
-    res, data = adaptive_sobol(
+    grown = adaptive_sobol(
         evaluate,
         ppfs,
         n_start=256,
@@ -165,8 +166,9 @@ def test_adaptive_growth_evaluates_each_point_once_and_stops_at_target():
         n_boot=300,
         on_step=steps.append,
     )
+    res = grown.result
     n_steps = len(steps)
-    assert res.max_halfwidth < 0.05 and data["converged"]
+    assert res.max_halfwidth < 0.05 and grown.converged and grown.steps == tuple(steps)
     assert all(s.max_halfwidth >= 0.05 for s in steps[:-1])
     assert [s.n for s in steps] == [256 * 2**k for k in range(n_steps)]
     assert sum(seen) == res.n * 5  # N (d + 2) evaluations in all: none repeated
@@ -174,10 +176,10 @@ def test_adaptive_growth_evaluates_each_point_once_and_stops_at_target():
     whole, _ = run(ishigami, ppfs, res.n, "sobol", seed=3)
     np.testing.assert_allclose(res.s1, whole.s1, rtol=0, atol=1e-13)
     # max_n caps the growth
-    capped, cdata = adaptive_sobol(
+    capped = adaptive_sobol(
         ishigami, ppfs, n_start=256, target_halfwidth=1e-6, max_n=1024, seed=3, n_boot=100
     )
-    assert capped.n == 1024 and not cdata["converged"]
+    assert capped.result.n == capped.n == 1024 and not capped.converged
 
 
 # --- the study driver, with a closed-form stand-in for the engine's BatchEvaluator ----------
@@ -325,8 +327,6 @@ def test_unit_sample_is_the_studies_unit_sample():
 
 
 def run_second_order(func, ppfs, n, seed=11, n_boot=1000):
-    from jaxvib.analysis.sobol import ba_design, split_outputs_second_order
-
     d = len(ppfs)
     a, b, ab = saltelli_design(saltelli_unit(d, 0, n, seed=seed), ppfs)
     ba = ba_design(a, b)
@@ -389,7 +389,7 @@ def test_adaptive_second_order_grows_once_and_records_the_history():
         seen.append(x.shape[0])
         return ishigami(x)
 
-    res, data = adaptive_sobol(
+    grown = adaptive_sobol(
         evaluate,
         ppfs,
         n_start=128,
@@ -399,11 +399,12 @@ def test_adaptive_second_order_grows_once_and_records_the_history():
         n_boot=100,
         second_order=True,
     )
-    assert [s.n for s in data["steps"]] == [128, 256, 512]
-    assert sum(seen) == 512 * (2 * 3 + 2) and data["fba"].shape == (512, 3)
+    res = grown.result
+    assert [s.n for s in grown.steps] == [128, 256, 512]
+    assert sum(seen) == 512 * (2 * 3 + 2) and grown.fba.shape == (512, 3)
     whole, _ = run_second_order(ishigami, ppfs, 512, seed=3, n_boot=100)
     np.testing.assert_allclose(res.s2, whole.s2, rtol=0, atol=1e-13, equal_nan=True)
-    rows = convergence_rows(data["steps"])
+    rows = convergence_rows(grown.steps)
     assert len(rows) == 3 * (3 + 3 + 3)  # per N: S1 and ST of 3 inputs, S2 of 3 pairs
     s2_13 = [r for r in rows if r["index"] == "S2" and r["parameter"] == "x1:x3"]
     assert [r["n"] for r in s2_13] == [128, 256, 512]

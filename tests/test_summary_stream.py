@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from synthetic_run import write_fake_run
 
-from jaxvib.analysis.summary import mlrf_summary
+from jaxvib.estimators.summary import mlrf_summary
 from jaxvib.report.summary import format_summary, summarize_directory
 from jaxvib.store import read_results
 from jaxvib.study import default_study

@@ -1,78 +1,18 @@
-"""Sensitivity analysis of the MLRF: one-at-a-time sweeps, local gradients, Sobol, DGSM.
+"""The studies: each samples a study's inputs, runs the model and hands the outputs to the
+estimators of :mod:`jaxvib.estimators`. Nothing is re-exported here: import a module by its
+full name (the user verbs are re-exported by :mod:`jaxvib`).
 
-- `sweep`: one-at-a-time sweeps (import it as `jaxvib.analysis.sweep`).
-- `table3`: the paper's Table III as data and its six sweeps re-run, scored and bounded.
-- `local`: dMLRF/dp and elasticities d ln f / d ln p of every parameter at one design,
-  ranked, with a central finite-difference check (the tornado chart is in
-  `jaxvib.report.tornado`).
-- `table3_search`: every fixed mode index and share rule scored against Table III.
-- `sobol`: Saltelli A, B, AB_i design; Saltelli 2010 first-order and Jansen total-order
-  indices; row-bootstrap percentile CIs; adaptive doubling of N to a CI half-width target;
-  the memory estimate of a design.
-- `study_sensitivity`: Sobol, DGSM and linear shares of a study's MLRF through the batch
-  evaluator, with the rule for samples at repeated eigenvalues.
-- `dgsm`: nu_i = E[(df/dx_i)^2], the Sobol-Kucherenko upper bounds on ST_i, linear shares.
-
-The names of ``local`` and ``study_sensitivity`` load on first use, so importing one module of
-this package (the summary statistics of ``jaxvib summary``, say) loads no JAX. Once the
-``study_sensitivity`` module has loaded, ``jaxvib.analysis.study_sensitivity`` is that module
-(Python binds a package's submodule to its name); the function is
-``jaxvib.study_sensitivity``.
+- ``local``: gradients and elasticities of every parameter at one design, with an FD check.
+- ``sweep``: one-at-a-time sweeps of one input.
+- ``table3``, ``table3_search``: the paper's Table III re-run and every rule searched.
+- ``saltelli``: a Saltelli design from the one sample source, grown to a CI target.
+- ``study_sensitivity``: Sobol, DGSM and linear shares of a study's MLRF.
+- ``shapley``, ``morris``: Shapley effects and Morris screening of a study's MLRF.
+- ``active``, ``given_data``: active subspace, DGSM and given-data indices of a finished run.
+- ``reliability``: P(MLRF below or above F) by MC, FORM, IS, subset simulation, NAIS, SORM.
+- ``reliability_problem``, ``reliability_transform``, ``reliability_hessian``: the study as a
+  limit state in standard-normal space, its Nataf map, its exact Hessian.
+- ``robust``: robust design of a statistic of the MLRF.
+- ``updating``: model updating to target frequencies.
+- ``salib_export``: Sobol results as SALib's ``ResultDict``.
 """
-
-from __future__ import annotations
-
-import importlib
-
-from jaxvib.analysis.dgsm import DgsmResult, dgsm, poincare_constant
-from jaxvib.analysis.sobol import (
-    SobolResult,
-    adaptive_sobol,
-    saltelli_design,
-    saltelli_unit,
-    sobol_indices,
-    split_outputs,
-    stack_design,
-)
-
-# these load the evaluators (and so JAX) on first use
-_LAZY = {
-    "LocalRow": "local",
-    "LocalSensitivity": "local",
-    "central_differences": "local",
-    "local_sensitivity": "local",
-    "StudySensitivity": "study_sensitivity",
-    "study_sensitivity": "study_sensitivity",
-}
-
-
-def __getattr__(name: str):
-    if name in _LAZY:
-        value = getattr(importlib.import_module(f"jaxvib.analysis.{_LAZY[name]}"), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'jaxvib.analysis' has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *_LAZY})
-
-
-__all__ = [
-    "DgsmResult",
-    "LocalRow",
-    "LocalSensitivity",
-    "SobolResult",
-    "StudySensitivity",
-    "adaptive_sobol",
-    "central_differences",
-    "dgsm",
-    "local_sensitivity",
-    "poincare_constant",
-    "saltelli_design",
-    "saltelli_unit",
-    "sobol_indices",
-    "split_outputs",
-    "stack_design",
-    "study_sensitivity",
-]

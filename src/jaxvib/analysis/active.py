@@ -7,64 +7,36 @@ Gaussian copula, ``study.correlation``) the normalised coordinates are the indep
 normals u of the Nataf map (:mod:`jaxvib.analysis.reliability_transform`), with
 grad_u f = J^T grad_x f, so that C's eigenvectors are directions of an isotropic input space.
 
-C is estimated by the sample mean over the usable rows, its eigenpairs by ``numpy.linalg.eigh``,
-and their uncertainty by a row bootstrap (Constantine 2015, section 3.3): percentile intervals
-of each eigenvalue, of each weight of the first eigenvector (each replicate's sign aligned with
-the full-sample vector), and of the subspace distance ||W_k W_k^T - W_k^b W_k^b^T||_2 for each
-dimension k. The first direction is signed so that its largest weight is positive.
+The estimate of C, its eigenpairs and their bootstrap intervals are
+:func:`jaxvib.estimators.active.active_subspace`; this module chooses the rows and normalises
+them.
 
 Usable rows: status usable (:func:`jaxvib.status.usable`: ``ok``, and ``mixed`` unless
 ``keep_mixed`` is False), finite MLRF and gradients, and (where the run has the column) a
 simple selected mode, ``mlrf_cluster <= 1``: the lowest eigenvalue of a degenerate cluster is
 not differentiable, so its gradient is one of several directional derivatives. How many rows
 each rule excluded is reported. DGSM and linear shares are computed from the same rows by
-:func:`jaxvib.analysis.dgsm.dgsm` (raw units, as ``jaxvib sensitivity`` reports them).
+:func:`jaxvib.estimators.dgsm.dgsm` (raw units, as ``jaxvib sensitivity`` reports them).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from jaxvib.analysis.dgsm import DgsmResult, dgsm, poincare_constant
-from jaxvib.analysis.reliability_transform import NatafTransform, correlation_of
+from jaxvib.analysis.reliability_transform import NatafTransform
+from jaxvib.estimators.active import ActiveSubspace, active_subspace
+from jaxvib.estimators.dgsm import DgsmResult, dgsm, poincare_constant
 from jaxvib.jaxsetup import configure
+from jaxvib.status import Status, usable
+from jaxvib.store import read_results, read_study_text
+from jaxvib.study import Study, parse_study_text
 
-DEFAULT_BOOT = 500
-
-
-@dataclass(frozen=True)
-class ActiveSubspace:
-    """Eigen-decomposition of C (descending), bootstrap intervals and the summary data."""
-
-    names: tuple[str, ...]
-    scaling: tuple[str, ...]  # per input: "[-1, 1]", "sd" or "nataf u"
-    eigenvalues: np.ndarray  # (d,)
-    eigenvalue_ci: np.ndarray  # (d, 2)
-    eigenvectors: np.ndarray  # (d, d), column k is w_{k+1}
-    w1_ci: np.ndarray  # (d, 2)
-    subspace_distance: np.ndarray  # (d - 1,) bootstrap mean for k = 1..d-1
-    subspace_distance_ci: np.ndarray  # (d - 1, 2)
-    summary_coordinate: np.ndarray  # (n,) w1^T x_n of each usable row
-    mlrf_hz: np.ndarray  # (n,)
-    n_boot: int
-    confidence: float
-
-    @property
-    def w1(self) -> np.ndarray:
-        return self.eigenvectors[:, 0]
-
-    def to_frame(self):
-        """One row per input: its weight in w1 with the interval, and the scaling used."""
-        import pandas as pd
-
-        return pd.DataFrame(
-            {"w1": self.w1, "w1_lo": self.w1_ci[:, 0], "w1_hi": self.w1_ci[:, 1],
-             "scaling": list(self.scaling)},
-            index=pd.Index(self.names, name="parameter"),
-        )  # fmt: skip
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 @dataclass(frozen=True)
@@ -88,67 +60,9 @@ class RunAnalysis:
         return self.active.to_frame().join(self.dgsm.to_frame())
 
 
-def active_subspace(
-    x_n: np.ndarray,
-    grad_n: np.ndarray,
-    mlrf: np.ndarray,
-    *,
-    names,
-    scaling,
-    n_boot: int = DEFAULT_BOOT,
-    confidence: float = 0.95,
-    seed: int = 0,
-) -> ActiveSubspace:
-    """Active subspace from normalised inputs x_n (n, d) and gradients grad_n (n, d)."""
-    g = np.asarray(grad_n, dtype=np.float64)
-    n, d = g.shape
-    if n < 2:
-        raise ValueError(f"need at least 2 usable rows for an active subspace; got {n}")
-    lam, w = _eig(g.T @ g / n)
-    w = w * np.where(w[np.argmax(np.abs(w), axis=0), np.arange(d)] < 0, -1.0, 1.0)
-    rng = np.random.default_rng(seed)
-    lam_b = np.empty((n_boot, d))
-    w1_b = np.empty((n_boot, d))
-    dist_b = np.empty((n_boot, max(d - 1, 0)))
-    for b in range(n_boot):
-        gb = g[rng.integers(0, n, n)]
-        lb, wb = _eig(gb.T @ gb / n)
-        lam_b[b] = lb
-        w1_b[b] = wb[:, 0] * (1.0 if wb[:, 0] @ w[:, 0] >= 0 else -1.0)
-        for k in range(1, d):
-            diff = w[:, :k] @ w[:, :k].T - wb[:, :k] @ wb[:, :k].T
-            dist_b[b, k - 1] = np.linalg.norm(diff, 2)
-    q = [50 * (1 - confidence), 50 * (1 + confidence)]
-    pct = (
-        (lambda a: np.percentile(a, q, axis=0).T)
-        if n_boot
-        else (lambda a: np.full((a.shape[1], 2), np.nan))
-    )
-    return ActiveSubspace(
-        names=tuple(names),
-        scaling=tuple(scaling),
-        eigenvalues=lam,
-        eigenvalue_ci=pct(lam_b),
-        eigenvectors=w,
-        w1_ci=pct(w1_b),
-        subspace_distance=dist_b.mean(axis=0) if n_boot else np.full(d - 1, np.nan),
-        subspace_distance_ci=pct(dist_b),
-        summary_coordinate=np.asarray(x_n, dtype=np.float64) @ w[:, 0],
-        mlrf_hz=np.asarray(mlrf, dtype=np.float64),
-        n_boot=n_boot,
-        confidence=confidence,
-    )
-
-
-def _eig(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    lam, w = np.linalg.eigh(0.5 * (c + c.T))
-    order = np.argsort(lam)[::-1]
-    return np.clip(lam[order], 0.0, None), w[:, order]
-
-
-def normalise(study, x: np.ndarray, grad_x: np.ndarray):
+def normalise(study: Study, x: np.ndarray, grad_x: np.ndarray):
     """(x_n, grad_n, scaling labels) of raw inputs and gradients (n, d), as the module says."""
-    if correlation_of(study) is not None:
+    if study.correlation is not None:
         t = NatafTransform.from_study(study)
         u = t.u_of_x(x)
         return u, t.grad_u(u, grad_x), ("nataf u",) * len(study.varied)
@@ -167,23 +81,21 @@ def normalise(study, x: np.ndarray, grad_x: np.ndarray):
     return np.column_stack(xs), np.column_stack(gs), tuple(labels)
 
 
-def has_gradients(frame, study) -> bool:
+def has_gradients(frame: pd.DataFrame, study: Study) -> bool:
     """Whether a results frame holds the gradient of every varied input."""
     return all(f"grad_{n}" in frame.columns for n in study.varied_names)
 
 
 def analyse_frame(
-    frame,
-    study,
+    frame: pd.DataFrame,
+    study: Study,
     *,
     directory: str = "",
     keep_clusters: bool = False,
     keep_mixed: bool = True,
     **kw,
-):
+) -> RunAnalysis:
     """:class:`RunAnalysis` of a results frame (the store's columns) of ``study``."""
-    from jaxvib.status import Status, usable
-
     names = study.varied_names
     missing = [
         c
@@ -249,20 +161,10 @@ def analyse_frame(
     )
 
 
-def run_study(run_dir: Path):
-    """The study a run directory was made with (from its manifest or ``_study.toml``)."""
-    from jaxvib.study import parse_study_text
-
+def run_study(run_dir: Path) -> Study:
+    """The study a run directory was made with (the TOML its manifest records)."""
     run_dir = Path(run_dir)
-    text = None
-    try:
-        from jaxvib.store import read_study_text
-
-        text = read_study_text(run_dir)
-    except ImportError:  # pragma: no cover - older store layout
-        pass
-    if text is None and (run_dir / "_study.toml").is_file():
-        text = (run_dir / "_study.toml").read_text(encoding="utf-8")
+    text = read_study_text(run_dir)
     if text is None:
         raise ValueError(f"{run_dir}: no study recorded (not a directory written by jaxvib run)")
     return parse_study_text(text, source=f"{run_dir} (recorded study)")
@@ -271,8 +173,6 @@ def run_study(run_dir: Path):
 def analyse_run(run_dir: Path, *, keep_clusters: bool = False, **kw) -> RunAnalysis:
     """:func:`analyse_frame` of the rows of ``run_dir`` (read with the store's reader)."""
     configure()  # float64 before any array: see jaxvib.jaxsetup
-    from jaxvib.store import read_results
-
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise ValueError(f"{run_dir}: no such run directory")

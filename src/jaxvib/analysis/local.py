@@ -13,13 +13,13 @@ every parameter in one compiled, vmapped batch (two designs per parameter).
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from jaxvib.evaluate import analyse
-from jaxvib.jaxsetup import configure
 from jaxvib.core.mlrf import MlrfRule
+from jaxvib.evaluate import ClusterDerivatives, analyse, compiled_batch
+from jaxvib.jaxsetup import configure
 from jaxvib.models import Model
 from jaxvib.params import ParameterSet
 from jaxvib.status import usable
@@ -67,7 +67,7 @@ class LocalSensitivity:
     rel_step: float | None  # FD relative step, None without FD
     frequencies_hz: tuple[float, ...] = ()  # all natural frequencies of the design, ascending
     rule_name: str = ""  # the preset name, or the rule text
-    cluster: object = None  # jaxvib.evaluate.ClusterDerivatives at a repeated eigenvalue
+    cluster: ClusterDerivatives | None = None  # at a repeated selected eigenvalue
 
     @property
     def gradient_defined(self) -> bool:
@@ -87,8 +87,6 @@ class LocalSensitivity:
 
     def to_frame(self):
         """One row per parameter, ranked by |elasticity| (the FD columns are NaN without FD)."""
-        from dataclasses import asdict
-
         import pandas as pd
 
         frame = pd.DataFrame([asdict(r) for r in self.rows])
@@ -167,8 +165,6 @@ def central_differences(
     the rule selected a different mode index at p + h or p - h than at p (the difference then
     mixes two branches and does not approximate the derivative).
     """
-    from jaxvib.evaluate import compiled_batch
-
     nominal = nominal if nominal is not None else model.reference_parameters().values
     rel_step = model.fd_rel_step if rel_step is None else rel_step
     base = {k: float(v) for k, v in params.items()}
@@ -204,7 +200,7 @@ def central_differences(
 
 def local_sensitivity(
     model: Model,
-    params,
+    params: ParameterSet | Mapping[str, float],
     *,
     formulation: str,
     rule: str | MlrfRule,
@@ -219,9 +215,11 @@ def local_sensitivity(
     the relative step ``rel_step`` (default the model's ``fd_rel_step``).
     """
     configure()  # float64 before any array: see jaxvib.jaxsetup
+    if isinstance(params, ParameterSet):
+        values, specs = dict(params.values), params.specs
+    else:
+        values, specs = dict(params), model.reference_parameters().specs
     rel_step = model.fd_rel_step if rel_step is None else rel_step
-    values = dict(params.values if isinstance(params, ParameterSet) else params)
-    specs = getattr(params, "specs", None) or model.reference_parameters().specs
     report = analyse(
         model, values, formulation=formulation, rule=rule, nominal=nominal, gradient=True
     )
@@ -272,6 +270,6 @@ def local_sensitivity(
         rows=tuple(rows),
         rel_step=rel_step if fd else None,
         frequencies_hz=tuple(float(v) for v in report.frequencies_hz),
-        rule_name=getattr(report, "rule_name", report.rule),
-        cluster=getattr(report, "cluster", None),
+        rule_name=report.rule_name,
+        cluster=report.cluster,
     )

@@ -7,21 +7,25 @@ simulation and NAIS.
   ``SELECT_SEED_OFFSET``): the quantile of the very sample that then estimates P makes that
   estimate near the target by construction.
 - FORM: the design point in standard-normal space by iHL-RF
-  (:func:`jaxvib.analysis.reliability_form.form_ihlrf`) on g(u) = s (MLRF(x(u)) - F),
+  (:func:`jaxvib.estimators.reliability_form.form_ihlrf`) on g(u) = s (MLRF(x(u)) - F),
   s = +1 for ``below`` and -1 for ``above``, with the evaluator's exact dMLRF/dx taken through
   the Nataf map (:mod:`jaxvib.analysis.reliability_transform`): correlated inputs (a Gaussian
   copula, ``study.correlation``) enter as z = L u. beta, P = Phi(-beta), alpha_i^2 (for
   correlated inputs the alpha refer to the independent u_j, j in the inputs' order).
 - Importance sampling: N(u*, I) at FORM's design point. Both sample or linearise one failure
   region only, and say so (``regions_found`` 1 and a warning).
-- Subset simulation (:mod:`reliability_subset`) and NAIS (:mod:`reliability_nais`) on the
-  same g(u): they find every region their levels reach, and report them. NAIS is the
-  recommended estimate (its interval's coverage was 95 % on two separated regions down to
-  1e-6; subset simulation's Au-Beck interval 89-94 %).
+- Subset simulation (:mod:`jaxvib.estimators.reliability_subset`) and NAIS
+  (:mod:`jaxvib.estimators.reliability_nais`) on the same g(u): they find every region their
+  levels reach, and report them. NAIS is the recommended estimate (its interval's coverage
+  was 95 % on two separated regions down to 1e-6; subset simulation's Au-Beck interval
+  89-94 %).
 - Multi-start FORM: iHL-RF from the origin and from the most probable failure point of each
   region the samplers found; every distinct design point and the series-system bounds.
 - SORM at each design point from the exact Hessian of the MLRF
-  (:mod:`reliability_hessian`) taken through the Nataf map.
+  (:mod:`jaxvib.analysis.reliability_hessian`) taken through the Nataf map.
+
+The methods are :mod:`jaxvib.estimators`' functions of a limit-state callable; this module and
+:mod:`jaxvib.analysis.reliability_problem` give them the study's.
 
 Every design evaluated is counted as one solver call. Rows whose status is not usable
 (:func:`jaxvib.status.usable`: ok and, by default, mixed) enter no estimate: MC, IS,
@@ -35,17 +39,18 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from jaxvib.analysis.reliability_form import (
+from jaxvib.analysis.reliability_problem import ReliabilityProblem, direction_sign
+from jaxvib.estimators.reliability_form import (
     FormResult,
     ImportanceSampling,
 )
-from jaxvib.analysis.reliability_nais import NaisResult, nais
-from jaxvib.analysis.reliability_problem import ReliabilityProblem, _sign
-from jaxvib.analysis.reliability_series import MultiFormResult, multi_start_form
-from jaxvib.analysis.reliability_sorm import SormResult, series_sorm, sorm
-from jaxvib.analysis.reliability_subset import SubsetResult, subset_simulation
-from jaxvib.analysis.summary import wilson_interval
+from jaxvib.estimators.reliability_nais import NaisResult, nais
+from jaxvib.estimators.reliability_series import MultiFormResult, multi_start_form
+from jaxvib.estimators.reliability_sorm import SormResult, series_sorm, sorm
+from jaxvib.estimators.reliability_subset import SubsetResult, subset_simulation
+from jaxvib.estimators.summary import wilson_interval
 from jaxvib.jaxsetup import configure
+from jaxvib.study import Study
 
 TARGETS = (1e-1, 1e-2, 1e-4)
 MIN_MC_HITS = 50  # a target P is set from an MC quantile only if n P >= this, else inverse FORM
@@ -156,7 +161,7 @@ def mc_estimate(values, n, calls, threshold, direction, confidence=0.95) -> Mont
 
 
 def reliability(
-    study,
+    study: Study,
     *,
     thresholds: Sequence[float] = (),
     direction: str = "below",
@@ -182,7 +187,7 @@ def reliability(
     and ``n_nais_final`` in its estimating sample).
     """
     configure()  # float64 before any array: see jaxvib.jaxsetup
-    _sign(direction)
+    direction_sign(direction)
     n_select = n_mc if n_select is None else int(n_select)
     counts = {
         "n_mc": n_mc, "n_select": n_select, "n_is": n_is, "n_subset": n_subset,

@@ -18,12 +18,13 @@ from __future__ import annotations
 import numpy as np
 
 from jaxvib.models import apply_inputs, get_model
+from jaxvib.study import Study
 
 
 class MlrfHessian:
     """``(f, grad_x f, H_x f)`` of mode ``index`` of a study at inputs x (d,), compiled once."""
 
-    def __init__(self, study):
+    def __init__(self, study: Study):
         import jax
         import jax.numpy as jnp
 
@@ -31,7 +32,7 @@ class MlrfHessian:
 
         model = get_model(study.model)
         names = tuple(study.varied_names)
-        targets = {v.name: dict(v.targets) for v in study.varied}
+        targets = study.inputs
         formulation = study.formulation
         self.names = names
         self._p = {k: jnp.asarray(float(v), dtype=jnp.float64) for k, v in study.parameters.items()}

@@ -3,22 +3,29 @@ reliability method of :mod:`jaxvib.analysis.reliability` calls, with the solves 
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from scipy import special
 
-from jaxvib.analysis.reliability_form import (
+from jaxvib.analysis.reliability_hessian import MlrfHessian
+from jaxvib.analysis.reliability_transform import NatafTransform
+from jaxvib.estimators.reliability_form import (
     FormResult,
     form_ihlrf,
     importance_sampling,
     inverse_form,
 )
-from jaxvib.analysis.reliability_regions import values_of
-from jaxvib.analysis.reliability_transform import NatafTransform
+from jaxvib.estimators.reliability_regions import values_of
 from jaxvib.sampling import unit_samples
 from jaxvib.status import usable
+from jaxvib.study import Study
+
+if TYPE_CHECKING:
+    from jaxvib.evaluate import BatchEvaluator
 
 DIRECTIONS = ("below", "above")
-DEFAULT_BATCH = 64  # evaluator batch: ~10 ms per call, so one FORM step costs one small call
+DEFAULT_BATCH = 64  # a small evaluator batch: a FORM step evaluates one point per trial
 CLUSTER_NOTE = (
     "the MLRF is a {}-fold repeated frequency at the design point: its Hessian is not defined"
 )
@@ -30,7 +37,13 @@ class ReliabilityProblem:
     One compiled :class:`jaxvib.evaluate.BatchEvaluator` (gradients on) serves MC, FORM and IS.
     """
 
-    def __init__(self, study, *, batch_size: int = DEFAULT_BATCH, evaluator=None):
+    def __init__(
+        self,
+        study: Study,
+        *,
+        batch_size: int = DEFAULT_BATCH,
+        evaluator: BatchEvaluator | None = None,
+    ):
         if not study.gradients:
             study = study.replace(gradients=True)
         self.study = study
@@ -58,7 +71,7 @@ class ReliabilityProblem:
 
     def limit_state(self, threshold: float, direction: str):
         """g(u) = s (MLRF - F): failure (g <= 0) is MLRF <= F for below, >= F for above."""
-        s = _sign(direction)
+        s = direction_sign(direction)
 
         def g(u):
             mlrf, grad, ok = self.mlrf_u(u)
@@ -76,11 +89,9 @@ class ReliabilityProblem:
         (:class:`~jaxvib.analysis.reliability_hessian.MlrfHessian`) through the Nataf map.
         ``note`` is a warning where the selected frequency is repeated there (a cluster: the
         branch's Hessian is not defined), else ""."""
-        from jaxvib.analysis.reliability_hessian import MlrfHessian
-
         if self._hessian is None:
             self._hessian = MlrfHessian(self.study)
-        s = _sign(direction)
+        s = direction_sign(direction)
         u = np.asarray(u, dtype=np.float64)
         x = self.transform.x_of_u(u[None, :])
         out = self.evaluator({n: x[:, j] for j, n in enumerate(self.names)})
@@ -99,7 +110,7 @@ class ReliabilityProblem:
         d = len(self.names)
         before = self.solver_calls
         values = []
-        step = max(self.evaluator.batch if hasattr(self.evaluator, "batch") else 1024, 4096)
+        step = max(self.evaluator.batch, 4096)
         for lo in range(0, n, step):
             hi = min(n, lo + step)
             u = special.ndtri(unit_samples("mc", d, seed, lo, hi, n))
@@ -123,7 +134,7 @@ class ReliabilityProblem:
 
     def threshold_for(self, p: float, direction: str) -> tuple[float, int]:
         """The threshold at which FORM gives P = p (inverse FORM); (F, solver calls)."""
-        s = _sign(direction)
+        s = direction_sign(direction)
 
         def h(u):
             mlrf, grad, ok = self.mlrf_u(u)
@@ -134,7 +145,7 @@ class ReliabilityProblem:
         return s * value, calls
 
 
-def _sign(direction: str) -> float:
+def direction_sign(direction: str) -> float:
     if direction not in DIRECTIONS:
         raise ValueError(f"direction must be 'below' or 'above'; got {direction!r}")
     return 1.0 if direction == "below" else -1.0

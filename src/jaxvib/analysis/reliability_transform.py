@@ -14,9 +14,9 @@ derivative of each marginal map, x_i'' = x_i' (-z_i - (d ln f_i / dx) x_i'), wit
 in closed form for each distribution of :mod:`jaxvib.sampling`, gives the exact Hessian
 
     H_u f = L^T (D H_x f D + diag(grad_x f * x'')) L,   D = diag(x').
+
 x_i is computed by the input's own ``ppf`` (the same function the sampler uses); the density
-f_i by the frozen scipy.stats distribution of the input (``VariedParameter.dist`` when the study
-provides it, else the sampler's own `jaxvib.sampling.frozen`).
+f_i by its frozen scipy.stats distribution (``VariedParameter.dist``).
 """
 
 from __future__ import annotations
@@ -27,26 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import special
 
-from jaxvib import sampling
-
-
-def frozen_distribution(vp):
-    """The frozen scipy.stats distribution of a varied input (the sampler's own)."""
-    return getattr(vp, "dist", None) or sampling.frozen(vp.distribution, vp.args)
-
-
-def correlation_of(study) -> np.ndarray | None:
-    """The study's Gaussian-copula correlation (d, d), or None for independent inputs."""
-    r = getattr(study, "correlation", None)
-    if r is None:
-        return None
-    r = np.asarray(r, dtype=np.float64)
-    d = len(study.varied)
-    if r.shape != (d, d):
-        raise ValueError(f"{study.source}: correlation has shape {r.shape}, expected ({d}, {d})")
-    if np.allclose(r, np.eye(d), rtol=0.0, atol=0.0):
-        return None
-    return r
+from jaxvib.study import Study, VariedParameter
 
 
 @dataclass(frozen=True)
@@ -54,15 +35,17 @@ class NatafTransform:
     """u (standard normal, independent) -> inputs x, with its Jacobian."""
 
     names: tuple[str, ...]
-    varied: tuple
+    varied: tuple[VariedParameter, ...]
     chol: np.ndarray | None  # lower Cholesky factor of the copula correlation, or None
 
     @classmethod
-    def from_study(cls, study) -> NatafTransform:
-        return cls.from_inputs(study.varied, correlation_of(study))
+    def from_study(cls, study: Study) -> NatafTransform:
+        return cls.from_inputs(study.varied, study.correlation)
 
     @classmethod
-    def from_inputs(cls, varied: Sequence, correlation: np.ndarray | None = None):
+    def from_inputs(
+        cls, varied: Sequence[VariedParameter], correlation: np.ndarray | None = None
+    ) -> NatafTransform:
         chol = None
         if correlation is not None:
             try:
@@ -92,7 +75,7 @@ class NatafTransform:
             x = vp.ppf(np.clip(p, 1e-300, 1.0 - 2**-53))
             up = z[:, j] > 0
             if np.any(up):
-                x[up] = frozen_distribution(vp).isf(special.ndtr(-z[up, j]))
+                x[up] = vp.dist.isf(special.ndtr(-z[up, j]))
             cols.append(x)
         return np.column_stack(cols)
 
@@ -101,7 +84,7 @@ class NatafTransform:
         out = np.empty_like(x)
         phi = np.exp(-0.5 * z * z) / np.sqrt(2.0 * np.pi)
         for j, vp in enumerate(self.varied):
-            dens = frozen_distribution(vp).pdf(x[:, j])
+            dens = vp.dist.pdf(x[:, j])
             with np.errstate(divide="ignore", invalid="ignore"):
                 out[:, j] = np.where(dens > 0, phi[:, j] / dens, 0.0)
         return np.where(np.isfinite(out), out, 0.0)
@@ -129,9 +112,9 @@ class NatafTransform:
         z = np.column_stack(
             [
                 np.where(
-                    x[:, j] > frozen_distribution(vp).median(),
-                    -special.ndtri(frozen_distribution(vp).sf(x[:, j])),
-                    special.ndtri(frozen_distribution(vp).cdf(x[:, j])),
+                    x[:, j] > vp.dist.median(),
+                    -special.ndtri(vp.dist.sf(x[:, j])),
+                    special.ndtri(vp.dist.cdf(x[:, j])),
                 )
                 for j, vp in enumerate(self.varied)
             ]
@@ -141,7 +124,7 @@ class NatafTransform:
         return np.linalg.solve(self.chol, z.T).T
 
 
-def dlogpdf(vp, x: float) -> float:
+def dlogpdf(vp: VariedParameter, x: float) -> float:
     """d ln f / dx of a varied input's density at x (inside its support)."""
     a, kind = vp.args, vp.distribution
     if kind == "uniform":

@@ -36,6 +36,7 @@ from jaxvib.evaluate import compiled_batch
 from jaxvib.jaxsetup import configure
 from jaxvib.models import Model, get_model, input_value
 from jaxvib.status import usable
+from jaxvib.study import Study, VariedParameter
 
 STATISTICS = ("mean", "quantile", "mean-ksd", "prob-below")
 MAX_BATCH = 1024  # samples per compiled call (memory; see evaluate.compiled.MAX_BATCH)
@@ -86,7 +87,7 @@ class RobustProblem:
     rule: str
     nominal: Mapping[str, float]
     design: tuple[DesignVariable, ...]
-    tolerances: tuple  # VariedParameter-like: name, targets, ppf(u)
+    tolerances: tuple[VariedParameter, ...]
     sample_design: str = "sobol"
     seed: int = 0
     correlation: np.ndarray | None = None  # Gaussian-copula R over ``tolerances`` (or None)
@@ -151,7 +152,7 @@ class RobustResult:
 
 
 def problem_from_study(
-    study,
+    study: Study,
     design: Sequence[str],
     *,
     bounds: Mapping[str, tuple[float, float]] | None = None,
@@ -193,7 +194,7 @@ def problem_from_study(
         raise ValueError("no tolerance inputs left: every varied input is a design variable")
     # The copula's marginal over the tolerances is the copula of the sub-matrix; correlations
     # with design variables are dropped (a design variable is chosen, not drawn).
-    corr = getattr(study, "correlation", None)
+    corr = study.correlation
     corr = None if corr is None else np.asarray(corr)[np.ix_(keep, keep)]
     return RobustProblem(
         model, study.formulation, rule or study.rule, nominal, tuple(out), tolerances,

@@ -11,15 +11,18 @@ from __future__ import annotations
 
 from types import MethodType
 
+import numpy as np
 
-def to_salib(result, problem: dict | None = None):
-    """A :class:`~jaxvib.analysis.sobol.SobolResult` or a
+from jaxvib.analysis.study_sensitivity import StudySensitivity
+from jaxvib.estimators.sobol import SobolResult
+
+
+def to_salib(result: SobolResult | StudySensitivity, problem: dict | None = None):
+    """A :class:`~jaxvib.estimators.sobol.SobolResult` or a
     :class:`~jaxvib.analysis.study_sensitivity.StudySensitivity` as a SALib ``ResultDict``.
 
     ``problem``: the SALib problem the indices belong to (default: one built from the names),
     kept as ``.problem`` like SALib does; its names must be the result's."""
-    import numpy as np
-
     try:
         from SALib.util import ResultDict
     except ImportError:
@@ -27,7 +30,7 @@ def to_salib(result, problem: dict | None = None):
             "to_salib needs SALib, which is not installed: pip install SALib"
         ) from None
 
-    sobol = getattr(result, "sobol", result)
+    sobol = result.sobol if isinstance(result, StudySensitivity) else result
     names = list(sobol.names)
     if problem is None:
         problem = {"num_vars": len(names), "names": names}

@@ -13,18 +13,23 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from jaxvib.analysis.sobol import (
-    DEFAULT_BOOTSTRAP,
-    DEFAULT_CONFIDENCE,
-    SobolResult,
-    adaptive_sobol,
-)
-from jaxvib.analysis.sobol_memory import check_memory
-from jaxvib.analysis.summary import LOW_FRAME_FRACTION, LOW_FRAME_SHARE
+from jaxvib.analysis.saltelli import adaptive_sobol
+from jaxvib.core.mlrf import parse_rule
+from jaxvib.estimators.dgsm import DgsmResult, dgsm, poincare_constant
+from jaxvib.estimators.sobol import DEFAULT_BOOTSTRAP, DEFAULT_CONFIDENCE, SobolResult
+from jaxvib.estimators.sobol_memory import check_memory
+from jaxvib.estimators.summary import LOW_FRAME_FRACTION, LOW_FRAME_SHARE
 from jaxvib.jaxsetup import configure
+from jaxvib.models import get_model
+from jaxvib.status import Status, usable
+from jaxvib.study import Study
+
+if TYPE_CHECKING:
+    from jaxvib.evaluate import BatchEvaluator
 
 GRADIENT_RULE_NAME = "exclude-clustered"
 GRADIENT_RULE = (
@@ -46,7 +51,7 @@ class StudySensitivity:
     """
 
     sobol: SobolResult
-    dgsm: object  # jaxvib.analysis.dgsm.DgsmResult
+    dgsm: DgsmResult
     distributions: tuple[str, ...]
     labels: dict[str, int]
     study_hash: str
@@ -137,14 +142,14 @@ class StudySensitivity:
 
 
 def study_sensitivity(
-    study,
+    study: Study,
     *,
     n: int,
     target_halfwidth: float | None = None,
     max_n: int | None = None,
     n_boot: int = DEFAULT_BOOTSTRAP,
     confidence: float = DEFAULT_CONFIDENCE,
-    evaluator=None,
+    evaluator: BatchEvaluator | None = None,
     on_step: Callable[[SobolResult], None] | None = None,
     second_order: bool = False,
     keep_mixed: bool = True,
@@ -163,13 +168,7 @@ def study_sensitivity(
     evaluations as failed (their base rows dropped), for the comparison with them kept.
     """
     configure()  # float64 before any array: see jaxvib.jaxsetup
-    from jaxvib.analysis.dgsm import dgsm, poincare_constant
-    from jaxvib.evaluate import BatchEvaluator
-    from jaxvib.core.mlrf import parse_rule
-    from jaxvib.models import get_model
-    from jaxvib.status import Status, usable
-
-    if not getattr(study, "independent", True):
+    if not study.independent:
         raise ValueError(
             f"{study.source}: Sobol indices and the Saltelli design assume independent inputs, "
             "and this study's [correlation] block correlates them (a variance decomposition "
@@ -185,6 +184,8 @@ def study_sensitivity(
     )
     rule = parse_rule(study.rule, get_model(study.model))
     if evaluator is None:
+        from jaxvib.evaluate import BatchEvaluator
+
         evaluator = BatchEvaluator(study)
     names = study.varied_names
     d = len(names)
@@ -213,7 +214,7 @@ def study_sensitivity(
             counts["low"] += int(np.count_nonzero(ok & (out["mlrf_frame_share"] < LOW_FRAME_SHARE)))
         return np.where(ok, out["mlrf_hz"], np.nan)
 
-    result, data = adaptive_sobol(
+    grown = adaptive_sobol(
         evaluate,
         [v.ppf for v in study.varied],
         names=names,
@@ -235,29 +236,29 @@ def study_sensitivity(
         grads,
         input_variances=variances,
         poincare=constants,
-        output_variance=result.variance,
+        output_variance=grown.result.variance,
         names=names,
     )
     labels, label_counts = np.unique(np.concatenate(labels_a).astype(str), return_counts=True)
     order = np.argsort(-label_counts)
     return StudySensitivity(
-        sobol=result,
+        sobol=grown.result,
         dgsm=measures,
         distributions=tuple(v.distribution for v in study.varied),
         labels={str(labels[i]): int(label_counts[i]) for i in order},
         study_hash=study.content_hash(),
         seed=int(study.seed),
         sequence=sequence,
-        converged=bool(data["converged"]),
+        converged=grown.converged,
         target_halfwidth=target_halfwidth,
-        n_evaluations=int(data["fa"].size * per_row),
+        n_evaluations=grown.n * per_row,
         n_failed=counts["failed"],
         rule_name=rule.name,
         rule_text=rule.text,
         n_flagged=flags["cluster"],
         n_not_ok=flags["not_ok"],
         low_frame_fraction=counts["low"] / counts["ok"] if counts["ok"] else 0.0,
-        steps=tuple(data["steps"]),
+        steps=grown.steps,
         keep_mixed=keep_mixed,
         n_mixed=counts["mixed"],
     )

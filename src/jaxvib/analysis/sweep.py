@@ -21,10 +21,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from jaxvib.analysis.summary import low_frame_fraction, low_frame_warning
-from jaxvib.evaluate import compiled_batch
-from jaxvib.jaxsetup import configure
 from jaxvib.core.mlrf import MlrfRule, parse_rule
+from jaxvib.estimators.sobol_memory import MEMORY_FRACTION, available_memory
+from jaxvib.estimators.summary import low_frame_fraction, low_frame_warning
+from jaxvib.evaluate import CompiledBatch, compiled_batch
+from jaxvib.jaxsetup import configure
 from jaxvib.models import Model
 from jaxvib.params import ParameterSet
 from jaxvib.status import STATUS_NAMES, usable
@@ -68,7 +69,7 @@ class CompiledSweep:
     rule: MlrfRule
     inputs: Mapping[str, Mapping[str, float]]
     n_frequencies: int
-    _evaluate: object = field(repr=False)  # a jaxvib.evaluate.CompiledBatch
+    _evaluate: CompiledBatch = field(repr=False)
 
     def __call__(self, x: Mapping[str, np.ndarray], p: Mapping[str, float]) -> dict:
         """Evaluate every point: ``x[input]`` (n,) in SI units, ``p`` the base design.
@@ -130,7 +131,8 @@ class SweepResult:
 
     @property
     def low_frame_warning(self) -> str | None:
-        """The warning when the selected mode is rarely a frame mode (see analysis.summary)."""
+        """The warning when the selected mode is rarely a frame mode
+        (:func:`jaxvib.estimators.summary.low_frame_warning`)."""
         if self.frame_share is None:
             return None
         ok = usable(self.status)
@@ -239,8 +241,6 @@ def sweep_memory_estimate(n_points: int, n_dof: int) -> int:
 def check_sweep_size(n_points: int, n_dof: int, *, available: int | None = None) -> None:
     """Refuse (SweepError) a sweep whose :func:`sweep_memory_estimate` exceeds
     ``MEMORY_FRACTION`` of the available memory, before any array is allocated."""
-    from jaxvib.analysis.sobol_memory import MEMORY_FRACTION, available_memory
-
     need = sweep_memory_estimate(n_points, n_dof)
     have = available_memory() if available is None else int(available)
     if need > MEMORY_FRACTION * have:

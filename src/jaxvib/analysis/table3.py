@@ -12,8 +12,10 @@ most sqrt(k2/k1), a heavier mass lowers it by at most sqrt(m1/m2)).
 
 from __future__ import annotations
 
+import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -60,9 +62,6 @@ def load_table3(toml_path) -> dict[str, Table3Sweep]:
 
     The model's own copy is ``model.reference_data_path("table3")``.
     """
-    import tomllib
-    from pathlib import Path
-
     import pandas as pd
 
     toml_path = Path(toml_path)
@@ -197,7 +196,7 @@ def run_table3(
                         "value": sweep.values,
                         "paper_hz": sweep.paper_hz,
                         "jaxvib_hz": jax_hz,
-                        "rule": getattr(rule, "text", rule),
+                        "rule": rule,
                         "formulation": formulation,
                         "reading": reading.name,
                         "input": reading.input,

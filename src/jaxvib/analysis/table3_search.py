@@ -9,8 +9,8 @@ every candidate reading a rule can make of one solved spectrum:
   :data:`SHARE_THRESHOLDS` (the lowest mode whose share in T is at least X).
 
 Those are selected here, in numpy, from the same :class:`jaxvib.core.modal.Modes` arrays
-:func:`jaxvib.core.selection.select_mode` reads (``share = mask @ shares``; the lowest passing mode);
-the tests compare both on every family. The model's presets and their MAC-tracked forms
+:func:`jaxvib.core.selection.select_mode` reads (``share = mask @ shares``; the lowest passing
+mode); the tests compare both on every family. The model's presets and their MAC-tracked forms
 (``mac:RULE``) go through the evaluator itself (:func:`jaxvib.analysis.table3.run_table3`),
 so tracking has one implementation. Candidate names come from the model (bodies, DOF
 names, groups, presets); nothing is fitted: every candidate is a rule a user could write
@@ -21,12 +21,22 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from jaxvib.analysis.table3 import Table3Sweep, pearson, table3_points
+from jaxvib.analysis.table3 import (
+    Table3Sweep,
+    pearson,
+    run_table3,
+    table3_metrics,
+    table3_points,
+)
 from jaxvib.jaxsetup import configure
 from jaxvib.models import Model, apply_inputs
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 SHARE_THRESHOLDS = (0.3, 0.5, 0.7)
 
@@ -212,16 +222,16 @@ class Table3Run:
     """Everything ``jaxvib table3`` reports: the evaluator's rules (``results``, ``metrics``),
     the spectrum search (``search``, ``curves``) and the per-sweep ``summary``."""
 
-    results: object  # DataFrame, run_table3
-    metrics: object  # DataFrame, table3_metrics(results)
-    search: object  # DataFrame, search_table3
-    curves: dict
-    summary: object  # DataFrame, summarise_search
+    results: pd.DataFrame  # run_table3
+    metrics: pd.DataFrame  # table3_metrics(results)
+    search: pd.DataFrame  # search_table3
+    curves: dict[tuple[str, str, str, str], np.ndarray]  # (sweep, reading, formulation, rule)
+    summary: pd.DataFrame  # summarise_search
     rules: tuple[str, ...]
     default_rule: str
     default_formulation: str
 
-    def to_frame(self):
+    def to_frame(self) -> pd.DataFrame:
         """The per-sweep summary (best rule, best fixed mode, floor, default's error)."""
         return self.summary
 
@@ -250,8 +260,6 @@ def run_table3_search(
     """The evaluator's rules (default :func:`table3_rules`; the model's default preset is
     always among them, first) and the whole spectrum search."""
     configure()  # float64 before any array: see jaxvib.jaxsetup
-    from jaxvib.analysis.table3 import run_table3, table3_metrics
-
     if rules:
         rules = tuple(dict.fromkeys([model.default_preset, *rules]))
     else:

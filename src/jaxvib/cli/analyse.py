@@ -56,7 +56,7 @@ def register(app: typer.Typer) -> None:
         stored gradients, the active subspace (eigenvalues, first direction, bootstrap
         intervals, sufficient-summary plot), DGSM and linear shares."""
         from jaxvib.analysis.active import analyse_frame, has_gradients, run_study
-        from jaxvib.analysis.given_data_run import given_data_frame
+        from jaxvib.analysis.given_data import given_data_frame
         from jaxvib.report.active import (
             active_json,
             active_lines,

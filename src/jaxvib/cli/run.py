@@ -79,8 +79,8 @@ def register(app: typer.Typer) -> None:
         as_json: bool = JSON_OPTION,
     ) -> None:
         """Run a study (or resume or grow it in the same directory) and print its summary."""
-        from jaxvib.analysis.summary import check_threshold
         from jaxvib.driver import run_study
+        from jaxvib.estimators.summary import check_threshold
         from jaxvib.report.summary import format_summary, summarize_directory
         from jaxvib.study import load_study
 
@@ -166,7 +166,7 @@ def register(app: typer.Typer) -> None:
 
         Statistics use the usable rows (ok and mixed; the others are counted by status);
         --hist writes a histogram."""
-        from jaxvib.analysis.summary import check_threshold
+        from jaxvib.estimators.summary import check_threshold
         from jaxvib.report.summary import format_summary, summarize_directory
 
         check_positive_finite(below, "--below", "Hz")

@@ -1,8 +1,17 @@
-"""Figures and markdown reports: everything jaxvib draws or writes for a person to read.
+"""Figures and reports: everything jaxvib draws or writes for a person to read. The report
+layer may import ``jaxvib.analysis`` and ``jaxvib.estimators``; neither imports it. Nothing is
+re-exported here: import a module by its full name.
 
-One module per report (``table3``: the Table III REPORT.md and Fig. 4; ``tornado``: the
-elasticity tornado chart; ``sensitivity``: the Sobol/DGSM and local-sensitivity tables and the
-sensitivity Parquet file; ``markdown``: GitHub tables). The report layer may import
-``jaxvib.analysis``; analysis never imports it. Nothing is re-exported here, so a new report
-module needs no change to this file: import it by its full name.
+- ``summary``: a results directory's summary as text lines and a histogram.
+- ``html``: ``jaxvib report RUN_DIR``, one self-contained HTML page of a run and its analyses.
+- ``sensitivity``, ``convergence``, ``sobol_chart``: the Sobol/DGSM and local tables, JSON and
+  Parquet; the convergence of a grown design; the Sobol bar chart.
+- ``tornado``: the elasticity tornado chart of one design.
+- ``shapley``, ``morris``: the Shapley-effect and Morris-screening reports.
+- ``active``, ``given_data``: a run's active subspace and given-data indices (``jaxvib analyse``).
+- ``reliability``, ``reliability_json``: the reliability tables and figure; its JSON object.
+- ``robust``, ``updating``: the robust-design and model-updating reports.
+- ``sweep``: the text table of a one-at-a-time sweep.
+- ``table3``, ``fig4``: the Table III report and REPORT.md; Fig. 4 of the paper.
+- ``figure``, ``markdown``: saving a figure; GitHub markdown tables.
 """

@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-from jaxvib.analysis.sobol import SobolResult
+from jaxvib.estimators.sobol import SobolResult
 
 
 def convergence_rows(steps: Sequence[SobolResult]) -> list[dict]:

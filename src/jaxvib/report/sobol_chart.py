@@ -12,7 +12,7 @@ from jaxvib.report.figure import pyplot, save_figure
 def sobol_png(result, path: Path, *, title: str = "") -> Path:
     """S1 and ST of each input as paired bars with the bootstrap intervals as error bars,
     inputs ordered by ST (largest first). ``result``: a
-    :class:`~jaxvib.analysis.sobol.SobolResult` or a
+    :class:`~jaxvib.estimators.sobol.SobolResult` or a
     :class:`~jaxvib.analysis.study_sensitivity.StudySensitivity`. The intervals are percentile
     intervals, so the bars are asymmetric where the bootstrap distribution is."""
     sobol = getattr(result, "sobol", result)

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxvib.analysis.summary import MlrfTally, check_threshold
+from jaxvib.estimators.summary import MlrfTally, check_threshold
 from jaxvib.report.figure import pyplot, save_figure
 
 

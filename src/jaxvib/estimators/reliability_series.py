@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import special, stats
 
-from jaxvib.analysis.reliability_form import (
+from jaxvib.estimators.reliability_form import (
     SINGLE_POINT_WARNING,
     FormResult,
     LimitState,

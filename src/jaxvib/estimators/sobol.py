@@ -33,28 +33,6 @@ DEFAULT_BOOTSTRAP = 1000
 DEFAULT_CONFIDENCE = 0.95
 
 
-def saltelli_unit(
-    n_dims: int, start: int, stop: int, *, seed: int, sequence: str = "sobol"
-) -> np.ndarray:
-    """Base points ``start..stop-1`` of the 2d-dimensional unit sample, shape (stop-start, 2d).
-
-    The points come from :func:`jaxvib.sampling.unit_samples`, the one source of unit-cube
-    points: ``sequence="sobol"`` is its scrambled Sobol design, ``sequence="random"`` its
-    counter-keyed Monte-Carlo design (``"mc"``). Point k is a function of (seed, k) alone, so
-    a design can grow without re-evaluating the points it already has (keep N a power of 2
-    for the Sobol sequence's balance).
-    """
-    from jaxvib.sampling import unit_samples
-
-    if not 0 <= start <= stop:
-        raise ValueError(f"need 0 <= start <= stop; got start={start}, stop={stop}")
-    designs = {"sobol": "sobol", "random": "mc"}
-    if sequence not in designs:
-        raise ValueError(f"sequence must be 'sobol' or 'random'; got {sequence!r}")
-    width = 2 * int(n_dims)
-    return unit_samples(designs[sequence], width, int(seed), start, stop, stop)
-
-
 def saltelli_design(
     unit: np.ndarray, ppfs: Sequence[Callable[[np.ndarray], np.ndarray]]
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -327,74 +305,3 @@ def sobol_indices(
         s2=s2_full,
         s2_ci=s2_ci,
     )
-
-
-def adaptive_sobol(
-    evaluate: Callable[[np.ndarray], np.ndarray],
-    ppfs: Sequence[Callable[[np.ndarray], np.ndarray]],
-    *,
-    names: Sequence[str] | None = None,
-    n_start: int,
-    target_halfwidth: float | None,
-    max_n: int,
-    seed: int,
-    sequence: str = "sobol",
-    n_boot: int = DEFAULT_BOOTSTRAP,
-    confidence: float = DEFAULT_CONFIDENCE,
-    on_step: Callable[[SobolResult], None] | None = None,
-    second_order: bool = False,
-) -> tuple[SobolResult, dict]:
-    """Sobol indices, doubling N until every CI half-width < ``target_halfwidth`` or N = max_n.
-
-    ``evaluate(x)`` maps points (m, d) in input units to outputs (m,) (NaN for a failed
-    design); it only ever sees the NEW base rows of each doubling, so no point is evaluated
-    twice. ``target_halfwidth=None`` runs N = ``n_start`` once. ``second_order`` adds the BA_i
-    matrices (N (2d + 2) evaluations, the points ordered as `stack_design` with ``ba``) and
-    S2. Returns the last result and a dict with the design (``a``, ``b``, ``ab``, ``ba``) and
-    outputs (``fa``, ``fb``, ``fab``, ``fba``) of all N rows, for callers that need them
-    (gradients at A, storage), and ``steps``: the result of every doubling (the convergence
-    history).
-    """
-    d = len(ppfs)
-    if n_start < 2 or max_n < n_start:
-        raise ValueError(f"need 2 <= n_start <= max_n; got n_start={n_start}, max_n={max_n}")
-    keys = ("a", "b", "ab", "fa", "fb", "fab") + (("ba", "fba") if second_order else ())
-    parts: dict[str, list[np.ndarray]] = {k: [] for k in keys}
-    steps: list[SobolResult] = []
-    have, want = 0, int(n_start)
-    while True:
-        unit = saltelli_unit(d, have, want, seed=seed, sequence=sequence)
-        new = dict(zip(("a", "b", "ab"), saltelli_design(unit, ppfs), strict=True))
-        if second_order:
-            new["ba"] = ba_design(new["a"], new["b"])
-        y = np.asarray(
-            evaluate(stack_design(new["a"], new["b"], new["ab"], new.get("ba"))), dtype=np.float64
-        )
-        if second_order:
-            outs = split_outputs_second_order(y, want - have, d)
-        else:
-            outs = split_outputs(y, want - have, d)
-        new.update(zip(("fa", "fb", "fab", "fba"), outs, strict=False))
-        for key in keys:
-            parts[key].append(new[key])
-        have = want
-        result = sobol_indices(
-            np.concatenate(parts["fa"]),
-            np.concatenate(parts["fb"]),
-            np.concatenate(parts["fab"]),
-            np.concatenate(parts["fba"]) if second_order else None,
-            names=names,
-            n_boot=n_boot,
-            confidence=confidence,
-            seed=seed,
-        )
-        steps.append(result)
-        if on_step is not None:
-            on_step(result)
-        if target_halfwidth is None or result.max_halfwidth < target_halfwidth or have >= max_n:
-            break
-        want = min(2 * have, int(max_n))
-    data = {k: np.concatenate(v, axis=1 if k in ("ab", "ba") else 0) for k, v in parts.items()}
-    data["converged"] = target_halfwidth is None or result.max_halfwidth < target_halfwidth
-    data["steps"] = steps
-    return result, data

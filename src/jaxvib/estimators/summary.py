@@ -17,6 +17,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from jaxvib.status import usable
+
 QUANTILES = (0.01, 0.05, 0.50, 0.95, 0.99)
 LOW_FRAME_SHARE = 0.01  # a selected mode with < 1 % of its kinetic energy in the frame bodies
 LOW_FRAME_FRACTION = 0.01  # ... in more than 1 % of the ok samples: the MLRF is not a frame mode
@@ -76,8 +78,6 @@ class MlrfTally:
     def add(self, mlrf_hz, status, frame_share=None) -> None:
         """One part: ``mlrf_hz`` (n,) Hz, ``status`` (n,) status names, ``frame_share`` (n,)
         the selected mode's frame energy share or None."""
-        from jaxvib.status import usable
-
         mlrf = np.asarray(mlrf_hz, dtype=np.float64)
         status = np.asarray(status, dtype=object).astype(str)
         if status.shape != mlrf.shape:
