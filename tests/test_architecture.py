@@ -1,6 +1,7 @@
 """The package's shape, checked: the layer graph of docs/architecture.md exactly, one-way
-imports, no circles, small modules, and no howitzer names outside ``models/`` (a second model
-must need no change elsewhere).
+imports, no circles, small modules, no howitzer names outside ``models/`` (a second model
+must need no change elsewhere), estimators that import no layer but params and no JAX, and
+every package folder listed in pyproject.toml.
 
 ``LAYERS`` places every module in a layer, in a topological order (a module may import only
 from its own layer or from layers below it); ``EDGES`` is the graph itself: which layer imports
