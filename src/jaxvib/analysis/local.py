@@ -159,8 +159,8 @@ def central_differences(
     """Central differences (f(p + h) - f(p - h)) / 2h of the MLRF for each parameter in names.
 
     h = rel_step |p| (rel_step where p = 0; default the model's ``fd_rel_step``). All
-    2 len(names) designs are one batch of the
-    cached compiled evaluator (:func:`jaxvib.evaluate.compiled_batch`).
+    2 len(names) designs are one batch of the cached compiled evaluator
+    (:func:`jaxvib.evaluate.compiled_batch`).
     Returns name -> (derivative in Hz per SI unit, h, mode_switched) where mode_switched says
     the rule selected a different mode index at p + h or p - h than at p (the difference then
     mixes two branches and does not approximate the derivative).
