@@ -2,7 +2,7 @@
 
 The gradient dMLRF/dp of every model parameter comes from autodiff through the assembled
 (M, K) and the eigenvalue's exact derivative (`jaxvib.evaluate.analyse(gradient=True)`; for a
-simple eigenvalue d lambda = phi^T (dK - lambda dM) phi, paper eq. (6) gives M and K). The
+simple eigenvalue d lambda = phi^T (dK - lambda dM) phi, M and K from the model's energies). The
 elasticity e_p = d ln f / d ln p = (p / f) df/dp is the relative change of the MLRF per relative
 change of p, comparable across units: +1 % in p moves the MLRF by about e_p %.
 
@@ -13,27 +13,18 @@ every parameter in one compiled, vmapped batch (two designs per parameter).
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from jaxvib.evaluate import analyse
-from jaxvib.jaxsetup import configure
 from jaxvib.core.mlrf import MlrfRule
+from jaxvib.evaluate import ClusterDerivatives, analyse, compiled_batch
+from jaxvib.jaxsetup import configure
 from jaxvib.models import Model
 from jaxvib.params import ParameterSet
 from jaxvib.status import usable
 
-# Relative FD step. Truncation error of the central difference is ~ C delta^2 relative, rounding
-# error ~ eps_eig / (delta e) with eps_eig ~ 1e-15 the eigenvalue's relative accuracy and e the
-# elasticity. At the appendix design the selected mode (10.9080 Hz) has a nearly degenerate
-# neighbour (10.9095 Hz, gap 1.4e-4 relative), which makes C large for the springs that couple
-# the pair (measured for K_SB: relative error 5.4e-5, 5.4e-7, 5.6e-9, 2.6e-9, 4.8e-8 at
-# delta = 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, i.e. C ~ 54). delta = 1e-5 keeps both errors below
-# 1e-8 and the perturbation (delta e f ~ 5e-5 Hz) far below the 1.5e-3 Hz gap, so the pair
-# neither crosses nor switches within the stencil.
-DEFAULT_REL_STEP = 1e-5
-# An elasticity below this is FD rounding noise at DEFAULT_REL_STEP (~1e-10): treat it as zero.
+# An elasticity below this is FD rounding noise at a relative step of 1e-5 (~1e-10): zero.
 NEGLIGIBLE_ELASTICITY = 1e-8
 
 
@@ -76,7 +67,7 @@ class LocalSensitivity:
     rel_step: float | None  # FD relative step, None without FD
     frequencies_hz: tuple[float, ...] = ()  # all natural frequencies of the design, ascending
     rule_name: str = ""  # the preset name, or the rule text
-    cluster: object = None  # jaxvib.evaluate.ClusterDerivatives at a repeated eigenvalue
+    cluster: ClusterDerivatives | None = None  # at a repeated selected eigenvalue
 
     @property
     def gradient_defined(self) -> bool:
@@ -96,8 +87,6 @@ class LocalSensitivity:
 
     def to_frame(self):
         """One row per parameter, ranked by |elasticity| (the FD columns are NaN without FD)."""
-        from dataclasses import asdict
-
         import pandas as pd
 
         frame = pd.DataFrame([asdict(r) for r in self.rows])
@@ -165,19 +154,19 @@ def central_differences(
     formulation: str,
     rule: str | MlrfRule,
     nominal: Mapping[str, float] | None = None,
-    rel_step: float = DEFAULT_REL_STEP,
+    rel_step: float | None = None,
 ) -> dict[str, tuple[float, float, bool]]:
     """Central differences (f(p + h) - f(p - h)) / 2h of the MLRF for each parameter in names.
 
-    h = rel_step |p| (rel_step where p = 0). All 2 len(names) designs are one batch of the
-    cached compiled evaluator (:func:`jaxvib.evaluate.compiled_batch`).
+    h = rel_step |p| (rel_step where p = 0; default the model's ``fd_rel_step``). All
+    2 len(names) designs are one batch of the cached compiled evaluator
+    (:func:`jaxvib.evaluate.compiled_batch`).
     Returns name -> (derivative in Hz per SI unit, h, mode_switched) where mode_switched says
     the rule selected a different mode index at p + h or p - h than at p (the difference then
     mixes two branches and does not approximate the derivative).
     """
-    from jaxvib.evaluate import compiled_batch
-
     nominal = nominal if nominal is not None else model.reference_parameters().values
+    rel_step = model.fd_rel_step if rel_step is None else rel_step
     base = {k: float(v) for k, v in params.items()}
     evaluate = compiled_batch(
         model,
@@ -211,22 +200,26 @@ def central_differences(
 
 def local_sensitivity(
     model: Model,
-    params,
+    params: ParameterSet | Mapping[str, float],
     *,
     formulation: str,
     rule: str | MlrfRule,
     nominal: Mapping[str, float] | None = None,
     fd: bool = False,
-    rel_step: float = DEFAULT_REL_STEP,
+    rel_step: float | None = None,
 ) -> LocalSensitivity:
     """Gradient and elasticity of the MLRF w.r.t. every parameter, ranked by |elasticity|.
 
     ``params``: a `ParameterSet` (units are taken from its specs) or a mapping name -> value
-    (SI). ``fd=True`` adds the central finite-difference derivative of each parameter.
+    (SI). ``fd=True`` adds the central finite-difference derivative of each parameter, with
+    the relative step ``rel_step`` (default the model's ``fd_rel_step``).
     """
     configure()  # float64 before any array: see jaxvib.jaxsetup
-    values = dict(params.values if isinstance(params, ParameterSet) else params)
-    specs = getattr(params, "specs", None) or model.reference_parameters().specs
+    if isinstance(params, ParameterSet):
+        values, specs = dict(params.values), params.specs
+    else:
+        values, specs = dict(params), model.reference_parameters().specs
+    rel_step = model.fd_rel_step if rel_step is None else rel_step
     report = analyse(
         model, values, formulation=formulation, rule=rule, nominal=nominal, gradient=True
     )
@@ -277,6 +270,6 @@ def local_sensitivity(
         rows=tuple(rows),
         rel_step=rel_step if fd else None,
         frequencies_hz=tuple(float(v) for v in report.frequencies_hz),
-        rule_name=getattr(report, "rule_name", report.rule),
-        cluster=getattr(report, "cluster", None),
+        rule_name=report.rule_name,
+        cluster=report.cluster,
     )

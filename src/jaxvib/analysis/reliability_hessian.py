@@ -17,21 +17,22 @@ from __future__ import annotations
 
 import numpy as np
 
+from jaxvib.models import apply_inputs, get_model
+from jaxvib.study import Study
+
 
 class MlrfHessian:
     """``(f, grad_x f, H_x f)`` of mode ``index`` of a study at inputs x (d,), compiled once."""
 
-    def __init__(self, study):
+    def __init__(self, study: Study):
         import jax
         import jax.numpy as jnp
 
         from jaxvib.core.assemble import mass_stiffness
-        from jaxvib.evaluate.one import apply_inputs
-        from jaxvib.models import get_model
 
         model = get_model(study.model)
         names = tuple(study.varied_names)
-        targets = {v.name: dict(v.targets) for v in study.varied}
+        targets = study.inputs
         formulation = study.formulation
         self.names = names
         self._p = {k: jnp.asarray(float(v), dtype=jnp.float64) for k, v in study.parameters.items()}

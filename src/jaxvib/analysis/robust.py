@@ -34,8 +34,9 @@ from scipy import optimize, special
 from jaxvib import sampling
 from jaxvib.evaluate import compiled_batch
 from jaxvib.jaxsetup import configure
-from jaxvib.models import Model, get_model
+from jaxvib.models import Model, get_model, input_value
 from jaxvib.status import usable
+from jaxvib.study import Study, VariedParameter
 
 STATISTICS = ("mean", "quantile", "mean-ksd", "prob-below")
 MAX_BATCH = 1024  # samples per compiled call (memory; see evaluate.compiled.MAX_BATCH)
@@ -86,7 +87,7 @@ class RobustProblem:
     rule: str
     nominal: Mapping[str, float]
     design: tuple[DesignVariable, ...]
-    tolerances: tuple  # VariedParameter-like: name, targets, ppf(u)
+    tolerances: tuple[VariedParameter, ...]
     sample_design: str = "sobol"
     seed: int = 0
     correlation: np.ndarray | None = None  # Gaussian-copula R over ``tolerances`` (or None)
@@ -151,7 +152,7 @@ class RobustResult:
 
 
 def problem_from_study(
-    study,
+    study: Study,
     design: Sequence[str],
     *,
     bounds: Mapping[str, tuple[float, float]] | None = None,
@@ -170,24 +171,20 @@ def problem_from_study(
         if name in varied:
             targets = dict(varied[name].targets)
             lo, hi = varied[name].support()
-        elif name in model.inputs:
-            targets = model.inputs[name].offsets(nominal)
-            lo = hi = float("nan")
-        elif name in nominal:
-            targets, lo, hi = {name: 0.0}, float("nan"), float("nan")
         else:
-            raise ValueError(f"design variable {name!r} is neither a study input nor a parameter")
+            try:
+                targets = model.input_targets(name, nominal)
+            except ValueError:
+                raise ValueError(
+                    f"design variable {name!r} is neither a study input nor a parameter or "
+                    f"named input of {model.name}"
+                ) from None
+            lo = hi = float("nan")
         lo, hi = bounds.pop(name, (lo, hi))
         if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
-            raise ValueError(f"design variable {name!r}: give finite bounds low < high; got "
-                             f"{lo}, {hi} (--bounds {name}=LOW:HIGH)")  # fmt: skip
-        if name in start:
-            x0 = start.pop(name)
-        elif name in nominal:
-            x0 = nominal[name]
-        else:  # an alias (a tied input): its first target's nominal minus the offset
-            first = next(iter(targets))
-            x0 = nominal[first] - targets[first]
+            raise ValueError(f"design variable {name!r}: give finite bounds low < high in "
+                             f"bounds[{name!r}]; got {lo}, {hi}")  # fmt: skip
+        x0 = start.pop(name) if name in start else input_value(targets, nominal)
         out.append(DesignVariable(name, targets, float(lo), float(hi), float(np.clip(x0, lo, hi))))
     if bounds:
         raise ValueError(f"bounds given for {sorted(bounds)}, which are not design variables")
@@ -197,7 +194,7 @@ def problem_from_study(
         raise ValueError("no tolerance inputs left: every varied input is a design variable")
     # The copula's marginal over the tolerances is the copula of the sub-matrix; correlations
     # with design variables are dropped (a design variable is chosen, not drawn).
-    corr = getattr(study, "correlation", None)
+    corr = study.correlation
     corr = None if corr is None else np.asarray(corr)[np.ix_(keep, keep)]
     return RobustProblem(
         model, study.formulation, rule or study.rule, nominal, tuple(out), tolerances,

@@ -3,10 +3,11 @@
 A sweep varies one *input* over given values with every other parameter held at a base design.
 An input is either a model parameter (it sets itself) or one of the model's named inputs that sets
 several parameters at once, with the same ``{target: offset}`` mechanism as
-:func:`jaxvib.evaluate.make_evaluator` (``inputs=``): each target takes ``x + offset``.
+:func:`jaxvib.evaluate.make_evaluator` (``inputs=``): each target takes ``x + offset``
+(:func:`jaxvib.models.apply_inputs`).
 
 The model's named inputs (``model.inputs``: tied springs, a block moved with its mounts) take
-their offsets from the base design.
+their offsets from the base design (:meth:`jaxvib.models.Model.input_targets`).
 
 Numerics: one compiled batch evaluator per (formulation, rule, input set) and process, from
 :func:`jaxvib.evaluate.compiled_batch` (the evaluate path's cache), reused for every sweep
@@ -20,10 +21,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from jaxvib.analysis.summary import low_frame_fraction, low_frame_warning
-from jaxvib.evaluate import compiled_batch
-from jaxvib.jaxsetup import configure
 from jaxvib.core.mlrf import MlrfRule, parse_rule
+from jaxvib.estimators.sobol_memory import MEMORY_FRACTION, available_memory
+from jaxvib.estimators.summary import low_frame_fraction, low_frame_warning
+from jaxvib.evaluate import CompiledBatch, compiled_batch
+from jaxvib.jaxsetup import configure
 from jaxvib.models import Model
 from jaxvib.params import ParameterSet
 from jaxvib.status import STATUS_NAMES, usable
@@ -58,22 +60,6 @@ def check_values(model: Model, base, name: str, values: np.ndarray, targets) -> 
         )
 
 
-def input_targets(name: str, base: Mapping[str, float], model: Model) -> dict[str, float]:
-    """``{target: offset}`` of input ``name`` at the base design (see module doc).
-
-    ``name`` is one of the model's named inputs (``model.inputs``) or any model parameter
-    (then ``{name: 0.0}``).
-    """
-    if name in model.inputs:
-        return model.inputs[name].offsets(base)
-    if name in base:
-        return {name: 0.0}
-    raise SweepError(
-        f"sweep input {name!r} is neither a {model.name} parameter nor one of its named inputs "
-        f"({', '.join(model.inputs)})"
-    )
-
-
 @dataclass(frozen=True)
 class CompiledSweep:
     """Batched evaluator for one (formulation, rule, input set); call with arrays per input."""
@@ -83,7 +69,7 @@ class CompiledSweep:
     rule: MlrfRule
     inputs: Mapping[str, Mapping[str, float]]
     n_frequencies: int
-    _evaluate: object = field(repr=False)  # a jaxvib.evaluate.CompiledBatch
+    _evaluate: CompiledBatch = field(repr=False)
 
     def __call__(self, x: Mapping[str, np.ndarray], p: Mapping[str, float]) -> dict:
         """Evaluate every point: ``x[input]`` (n,) in SI units, ``p`` the base design.
@@ -145,7 +131,8 @@ class SweepResult:
 
     @property
     def low_frame_warning(self) -> str | None:
-        """The warning when the selected mode is rarely a frame mode (see analysis.summary)."""
+        """The warning when the selected mode is rarely a frame mode
+        (:func:`jaxvib.estimators.summary.low_frame_warning`)."""
         if self.frame_share is None:
             return None
         ok = usable(self.status)
@@ -198,7 +185,7 @@ def run_sweep(
     ``formulation`` and ``rule`` default to the model's. ``base``: a
     :class:`jaxvib.params.ParameterSet` or a mapping of SI values; every value
     is checked like ``--set`` checks it (:func:`check_values`). Pass ``compiled`` (from
-    :func:`compile_sweep` with ``inputs={name: input_targets(...)}``) to reuse one
+    :func:`compile_sweep` with ``inputs={name: model.input_targets(...)}``) to reuse one
     compilation across calls.
     """
     configure()  # float64 before any array: see jaxvib.jaxsetup
@@ -211,7 +198,10 @@ def run_sweep(
         raise SweepError(f"sweep of {name!r}: values must be finite; got {values.tolist()}")
     check_sweep_size(values.size, model.n_dof)
     values_of_base = dict(base.values if isinstance(base, ParameterSet) else base)
-    targets = input_targets(name, values_of_base, model)
+    try:
+        targets = model.input_targets(name, values_of_base)
+    except ValueError as exc:
+        raise SweepError(f"sweep input {exc}") from None
     check_values(model, base, name, values, targets)
     base = values_of_base
     if compiled is None:
@@ -251,8 +241,6 @@ def sweep_memory_estimate(n_points: int, n_dof: int) -> int:
 def check_sweep_size(n_points: int, n_dof: int, *, available: int | None = None) -> None:
     """Refuse (SweepError) a sweep whose :func:`sweep_memory_estimate` exceeds
     ``MEMORY_FRACTION`` of the available memory, before any array is allocated."""
-    from jaxvib.analysis.sobol_memory import MEMORY_FRACTION, available_memory
-
     need = sweep_memory_estimate(n_points, n_dof)
     have = available_memory() if available is None else int(available)
     if need > MEMORY_FRACTION * have:

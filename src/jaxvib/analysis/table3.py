@@ -12,14 +12,16 @@ most sqrt(k2/k1), a heavier mass lowers it by at most sqrt(m1/m2)).
 
 from __future__ import annotations
 
+import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from jaxvib.analysis.sweep import SweepError, compile_sweep
 from jaxvib.jaxsetup import configure
-from jaxvib.models import Model
+from jaxvib.models import Model, input_value
 from jaxvib.status import STATUS_NAMES
 
 
@@ -60,9 +62,6 @@ def load_table3(toml_path) -> dict[str, Table3Sweep]:
 
     The model's own copy is ``model.reference_data_path("table3")``.
     """
-    import tomllib
-    from pathlib import Path
-
     import pandas as pd
 
     toml_path = Path(toml_path)
@@ -138,9 +137,7 @@ def table3_points(sweeps: Mapping[str, Table3Sweep], base: Mapping[str, float]):
         for target in targets:
             if target not in base:
                 raise SweepError(f"table3.toml: input {name!r} target {target!r} is no parameter")
-    anchor = {
-        name: float(base[next(iter(t))]) - next(iter(t.values())) for name, t in inputs.items()
-    }
+    anchor = {name: input_value(t, base) for name, t in inputs.items()}
     blocks, x = [], {name: [] for name in inputs}
     for sweep in sweeps.values():
         for reading in sweep.readings.values():
@@ -199,7 +196,7 @@ def run_table3(
                         "value": sweep.values,
                         "paper_hz": sweep.paper_hz,
                         "jaxvib_hz": jax_hz,
-                        "rule": getattr(rule, "text", rule),
+                        "rule": rule,
                         "formulation": formulation,
                         "reading": reading.name,
                         "input": reading.input,
