@@ -143,9 +143,13 @@ def verify_part(
     except StoreError as exc:
         return None, str(exc).removeprefix(f"{path}: ")
     try:
-        # ParquetFile, not read_table: read_table imports pyarrow.dataset (and pandas)
-        parquet = pq.ParquetFile(pa.BufferReader(data), page_checksum_verification=True)
-        table = parquet.read()
+        # ParquetFile, not read_table: read_table imports pyarrow.dataset (and pandas). One
+        # thread, no pre-buffering: Arrow's pool threads can abort the process at exit
+        # (apache/arrow#34314), and a part is one chunk read from memory
+        parquet = pq.ParquetFile(
+            pa.BufferReader(data), page_checksum_verification=True, pre_buffer=False
+        )
+        table = parquet.read(use_threads=False)
         footer = parquet.metadata.metadata
     except Exception as exc:  # noqa: BLE001 - any read failure means "damaged"
         return None, f"unreadable ({type(exc).__name__}: {exc})"
@@ -226,7 +230,8 @@ def part_is_whole(path: Path, study, chunk: int, start: int, stop: int, hashes=(
 def count_failed(path: Path) -> int:
     """Rows of one part whose status is not ``ok``."""
     with open_regular(path) as handle:
-        status = pq.ParquetFile(handle).read(columns=["status"]).column("status").to_pylist()
+        parquet = pq.ParquetFile(handle, pre_buffer=False)
+        status = parquet.read(columns=["status"], use_threads=False).column("status").to_pylist()
     return sum(s != "ok" for s in status)
 
 
