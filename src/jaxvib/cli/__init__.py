@@ -1,11 +1,13 @@
 """The ``jaxvib`` command line (typer). Parsing, validation and printing only; no numerics.
 
-Each command group lives in its own module here with a ``register(app)`` function; add a new
-one by writing the module and naming it in ``COMMAND_MODULES``. A command module imports its
-heavy modules (JAX, pandas, the evaluators) inside the command, so ``--help``, ``--version``
-and the small commands start without them; every command not named in
-``NOT_CONFIGURED_HERE`` runs after :func:`jaxvib.jaxsetup.configure` (float64, CPU devices,
-compile cache).
+Each command is a module-level function (its options declared with ``Annotated``, so it can
+also be called as a plain function), and its module's ``register(app)`` puts it on the app; add
+a command by writing the function, registering it there, and naming a new module in
+``COMMAND_MODULES``. A command imports its heavy modules (JAX, pandas, the evaluators) inside
+its body, so ``--help``, ``--version`` and the small commands start without them; every
+command not named in ``NOT_CONFIGURED_HERE`` runs after :func:`jaxvib.jaxsetup.configure`
+(float64, CPU devices, compile cache). Called as a plain function, a command raises the
+library's errors (``UsageError``, ``ValueError``) where the app prints one ``error:`` line.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from __future__ import annotations
 import functools
 import importlib
 import os
+from typing import Annotated
 
 import typer
 
@@ -48,14 +51,19 @@ def _print_version(value: bool) -> None:
 
 @app.callback()
 def _main(
-    version: bool = typer.Option(
-        False, "--version", callback=_print_version, is_eager=True, help="Print the version."
-    ),
-    no_compile_cache: bool = typer.Option(
-        False,
-        "--no-compile-cache",
-        help=f"Neither read nor write the persistent compilation cache (as {ENV_NO_CACHE}=1).",
-    ),
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", callback=_print_version, is_eager=True, help="Print the version."
+        ),
+    ] = False,
+    no_compile_cache: Annotated[
+        bool,
+        typer.Option(
+            "--no-compile-cache",
+            help=f"Neither read nor write the persistent compilation cache (as {ENV_NO_CACHE}=1).",
+        ),
+    ] = False,
 ) -> None:
     """Spatial free vibration: modes, MLRF, Monte-Carlo studies and sensitivities."""
     if no_compile_cache:
@@ -67,6 +75,7 @@ COMMAND_MODULES = (
     "run",
     "sweep",
     "sensitivity",
+    "gradient",
     "reliability",
     "analyse",
     "optimise",

@@ -5,155 +5,166 @@ solves)."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Annotated
 
 import typer
 
-from jaxvib.cli.common import JSON_OPTION, UsageError, check_output_path, cli_errors, echo_json
+from jaxvib.cli.common import JsonFlag, UsageError, check_output_path, cli_errors, echo_json
 
 
-def register(app: typer.Typer) -> None:
-    @app.command()
-    @cli_errors
-    def analyse(
-        run_dir: Path = typer.Argument(..., help="A results directory written by jaxvib run."),
-        n_boot: int = typer.Option(
-            500, "--boot", help="Bootstrap replicates of the active subspace (0: none)."
-        ),
-        gd_boot: int = typer.Option(
-            100, "--gd-boot", help="Bootstrap replicates of the given-data S1 and delta."
-        ),
-        hsic_rows: int = typer.Option(
-            1000, "--hsic-rows", help="Rows (a seeded random subset) the n x n HSIC uses."
-        ),
-        hsic_permutations: int = typer.Option(
-            100, "--hsic-permutations", help="Permutations for the HSIC p-value (0: none)."
-        ),
-        given_data: bool = typer.Option(
-            True, "--given-data/--no-given-data", help="Compute the given-data indices."
-        ),
-        confidence: float = typer.Option(0.95, "--confidence", help="Interval level."),
-        keep_clusters: bool = typer.Option(
-            False,
+def analyse(
+    run_dir: Annotated[Path, typer.Argument(help="A results directory written by jaxvib run.")],
+    n_boot: Annotated[
+        int, typer.Option("--boot", help="Bootstrap replicates of the active subspace (0: none).")
+    ] = 500,
+    gd_boot: Annotated[
+        int, typer.Option("--gd-boot", help="Bootstrap replicates of the given-data S1 and delta.")
+    ] = 100,
+    hsic_rows: Annotated[
+        int, typer.Option("--hsic-rows", help="Rows (a seeded random subset) the n x n HSIC uses.")
+    ] = 1000,
+    hsic_permutations: Annotated[
+        int,
+        typer.Option("--hsic-permutations", help="Permutations for the HSIC p-value (0: none)."),
+    ] = 100,
+    given_data: Annotated[
+        bool,
+        typer.Option("--given-data/--no-given-data", help="Compute the given-data indices."),
+    ] = True,
+    confidence: Annotated[float, typer.Option("--confidence", help="Interval level.")] = 0.95,
+    keep_clusters: Annotated[
+        bool,
+        typer.Option(
             "--keep-clusters",
             help="Keep rows whose selected mode is in a cluster (mlrf_cluster > 1).",
         ),
-        drop_mixed: bool = typer.Option(
-            False,
+    ] = False,
+    drop_mixed: Annotated[
+        bool,
+        typer.Option(
             "--drop-mixed",
             help="Leave rows with status mixed out of the active subspace and DGSM (the "
             "given-data indices are reported both ways).",
         ),
-        out: Path = typer.Option(
-            None, "--out", "-o", help="Directory for the tables and PNG (default RUN_DIR_analysis)."
+    ] = False,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out", "-o", help="Directory for the tables and PNG (default RUN_DIR_analysis)."
         ),
-        fmt: str = typer.Option("parquet", "--format", help="Table format: parquet or csv."),
-        as_json: bool = JSON_OPTION,
-    ) -> None:
-        """Given-data indices, active subspace and DGSM of a finished run, with no new solves.
+    ] = None,
+    fmt: Annotated[str, typer.Option("--format", help="Table format: parquet or csv.")] = "parquet",
+    as_json: JsonFlag = False,
+) -> None:
+    """Given-data indices, active subspace and DGSM of a finished run, with no new solves.
 
-        Given-data first-order indices (rank partition), Borgonovo's delta and HSIC from the
-        rows of any mc/lhs/sobol run, with the mixed rows kept and dropped; where the run
-        stored gradients, the active subspace (eigenvalues, first direction, bootstrap
-        intervals, sufficient-summary plot), DGSM and linear shares."""
-        from jaxvib.analysis.active import analyse_frame, has_gradients, run_study
-        from jaxvib.analysis.given_data_run import given_data_frame
-        from jaxvib.report.active import (
-            active_json,
-            active_lines,
-            active_png,
-            mixed_comparison,
-            mixed_comparison_lines,
-            write_active,
-        )
-        from jaxvib.report.given_data import (
-            given_data_json,
-            given_data_lines,
-            given_data_png,
-            write_given_data,
-        )
-        from jaxvib.store import read_results
+    Given-data first-order indices (rank partition), Borgonovo's delta and HSIC from the
+    rows of any mc/lhs/sobol run, with the mixed rows kept and dropped; where the run
+    stored gradients, the active subspace (eigenvalues, first direction, bootstrap
+    intervals, sufficient-summary plot), DGSM and linear shares."""
+    from jaxvib.analysis.active import analyse_frame, has_gradients, run_study
+    from jaxvib.analysis.given_data_run import given_data_frame
+    from jaxvib.report.active import (
+        active_json,
+        active_lines,
+        active_png,
+        mixed_comparison,
+        mixed_comparison_lines,
+        write_active,
+    )
+    from jaxvib.report.given_data import (
+        given_data_json,
+        given_data_lines,
+        given_data_png,
+        write_given_data,
+    )
+    from jaxvib.store import read_results
 
-        if fmt not in ("parquet", "csv"):
-            raise UsageError(f"--format must be parquet or csv; got {fmt!r}")
-        for flag, value, low in (
-            ("--boot", n_boot, 0),
-            ("--gd-boot", gd_boot, 2),
-            ("--hsic-rows", hsic_rows, 4),
-            ("--hsic-permutations", hsic_permutations, 0),
-        ):
-            if value < low:
-                raise UsageError(f"{flag} must be >= {low}; got {value}")
-        if not 0.0 < confidence < 1.0:
-            raise UsageError(f"--confidence must be in (0, 1); got {confidence}")
-        if not run_dir.is_dir():
-            raise UsageError(f"{run_dir}: no such run directory")
-        study = run_study(run_dir)
-        frame = read_results(run_dir)
-        gradients = has_gradients(frame, study)
-        if not gradients and not given_data:
-            raise UsageError(
-                f"{run_dir}: the run stored no gradients ([outputs] gradients = false), so "
-                "only the given-data indices apply and --no-given-data leaves nothing to do"
+    if fmt not in ("parquet", "csv"):
+        raise UsageError(f"--format must be parquet or csv; got {fmt!r}")
+    for flag, value, low in (
+        ("--boot", n_boot, 0),
+        ("--gd-boot", gd_boot, 2),
+        ("--hsic-rows", hsic_rows, 4),
+        ("--hsic-permutations", hsic_permutations, 0),
+    ):
+        if value < low:
+            raise UsageError(f"{flag} must be >= {low}; got {value}")
+    if not 0.0 < confidence < 1.0:
+        raise UsageError(f"--confidence must be in (0, 1); got {confidence}")
+    if not run_dir.is_dir():
+        raise UsageError(f"{run_dir}: no such run directory")
+    study = run_study(run_dir)
+    frame = read_results(run_dir)
+    gradients = has_gradients(frame, study)
+    if not gradients and not given_data:
+        raise UsageError(
+            f"{run_dir}: the run stored no gradients ([outputs] gradients = false), so "
+            "only the given-data indices apply and --no-given-data leaves nothing to do"
+        )
+    # outside the run directory: a run directory holds only what the store writes
+    out_dir = out if out is not None else run_dir.with_name(run_dir.name + "_analysis")
+    check_output_path(out_dir, "--out", directory=True)
+    files, lines, obj = {}, [], {}
+    try:
+        if gradients:
+            res = analyse_frame(
+                frame,
+                study,
+                directory=str(run_dir),
+                keep_clusters=keep_clusters,
+                keep_mixed=not drop_mixed,
+                n_boot=n_boot,
+                confidence=confidence,
             )
-        # outside the run directory: a run directory holds only what the store writes
-        out_dir = out if out is not None else run_dir.with_name(run_dir.name + "_analysis")
-        check_output_path(out_dir, "--out", directory=True)
-        files, lines, obj = {}, [], {}
-        try:
-            if gradients:
-                res = analyse_frame(
+            table, eig = write_active(res, out_dir / f"active.{fmt}")
+            png = active_png(res, out_dir / "active.png")
+            files.update(inputs=str(table), eigenvalues=str(eig), png=str(png))
+            obj = active_json(res, files)
+            lines += active_lines(res)
+            if not drop_mixed and res.n_mixed:
+                # the default keeps mixed rows; the same statistics without them beside it
+                alt = analyse_frame(
                     frame,
                     study,
                     directory=str(run_dir),
                     keep_clusters=keep_clusters,
-                    keep_mixed=not drop_mixed,
+                    keep_mixed=False,
                     n_boot=n_boot,
                     confidence=confidence,
                 )
-                table, eig = write_active(res, out_dir / f"active.{fmt}")
-                png = active_png(res, out_dir / "active.png")
-                files.update(inputs=str(table), eigenvalues=str(eig), png=str(png))
-                obj = active_json(res, files)
-                lines += active_lines(res)
-                if not drop_mixed and res.n_mixed:
-                    # the default keeps mixed rows; the same statistics without them beside it
-                    alt = analyse_frame(
-                        frame,
-                        study,
-                        directory=str(run_dir),
-                        keep_clusters=keep_clusters,
-                        keep_mixed=False,
-                        n_boot=n_boot,
-                        confidence=confidence,
-                    )
-                    obj["mixed_dropped"] = mixed_comparison(res, alt)
-                    lines += mixed_comparison_lines(res, alt)
-            else:
-                obj = {"directory": str(run_dir), "active": None}
-                lines.append(
-                    f"{run_dir}: no gradients stored ([outputs] gradients = false): active "
-                    "subspace and DGSM skipped"
-                )
-            if given_data:
-                gd = given_data_frame(
-                    frame,
-                    study,
-                    directory=str(run_dir),
-                    n_boot=gd_boot,
-                    confidence=confidence,
-                    hsic_rows=hsic_rows,
-                    hsic_permutations=hsic_permutations,
-                )
-                files["given_data"] = str(write_given_data(gd, out_dir / f"given_data.{fmt}"))
-                files["given_data_png"] = str(given_data_png(gd, out_dir / "given_data.png"))
-                obj["given_data"] = given_data_json(gd)
-                lines += given_data_lines(gd)
-        except OSError as exc:
-            raise UsageError(f"{out_dir}: {exc}") from None
-        obj["files"] = files
-        if as_json:
-            echo_json(obj)
-            return
-        for line in lines:
-            typer.echo(line)
-        typer.echo(f"wrote {', '.join(files.values())}")
+                obj["mixed_dropped"] = mixed_comparison(res, alt)
+                lines += mixed_comparison_lines(res, alt)
+        else:
+            obj = {"directory": str(run_dir), "active": None}
+            lines.append(
+                f"{run_dir}: no gradients stored ([outputs] gradients = false): active "
+                "subspace and DGSM skipped"
+            )
+        if given_data:
+            gd = given_data_frame(
+                frame,
+                study,
+                directory=str(run_dir),
+                n_boot=gd_boot,
+                confidence=confidence,
+                hsic_rows=hsic_rows,
+                hsic_permutations=hsic_permutations,
+            )
+            files["given_data"] = str(write_given_data(gd, out_dir / f"given_data.{fmt}"))
+            files["given_data_png"] = str(given_data_png(gd, out_dir / "given_data.png"))
+            obj["given_data"] = given_data_json(gd)
+            lines += given_data_lines(gd)
+    except OSError as exc:
+        raise UsageError(f"{out_dir}: {exc}") from None
+    obj["files"] = files
+    if as_json:
+        echo_json(obj)
+        return
+    for line in lines:
+        typer.echo(line)
+    typer.echo(f"wrote {', '.join(files.values())}")
+
+
+def register(app: typer.Typer) -> None:
+    app.command()(cli_errors(analyse))

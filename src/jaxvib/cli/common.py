@@ -5,33 +5,38 @@ from __future__ import annotations
 import functools
 import sys
 from pathlib import Path
+from typing import Annotated
 
 import typer
 
-from jaxvib.models import DEFAULT_MODEL, MODELS, get_model
+from jaxvib.models import MODELS, get_model
 from jaxvib.params import ParameterSet, parse_assignments, read_user_file
 
-# Options several commands share (typer reads an OptionInfo as the parameter's default).
-PARAMS_OPTION = typer.Option(
-    None, "--params", "-p", help="Your own complete parameter file (TOML).", dir_okay=False
-)
-SET_OPTION = typer.Option(
-    [],
-    "--set",
-    "-s",
-    metavar="NAME=VALUE",
-    help="Override one parameter, NAME=VALUE in SI units; repeatable.",
-)
-MODEL_OPTION = typer.Option(
-    DEFAULT_MODEL, "--model", help=f"Registered model: {', '.join(MODELS)}."
-)
-JSON_OPTION = typer.Option(False, "--json", help="Print one JSON object instead.")
-STUDY_ARGUMENT = typer.Argument(
-    None,
-    help="Study file (TOML). Without one: the built-in default study (the six Table III "
-    "variables, uniform over Table III's ranges).",
-    dir_okay=False,
-)
+# Parameter types several commands share: ``name: ParamsFile = None`` declares the option,
+# and the plain Python default is what a call of the command as a function gets.
+ParamsFile = Annotated[
+    Path | None,
+    typer.Option("--params", "-p", help="Your own complete parameter file (TOML).", dir_okay=False),
+]
+Assignments = Annotated[
+    list[str],
+    typer.Option(
+        "--set",
+        "-s",
+        metavar="NAME=VALUE",
+        help="Override one parameter, NAME=VALUE in SI units; repeatable.",
+    ),
+]
+ModelName = Annotated[str, typer.Option("--model", help=f"Registered model: {', '.join(MODELS)}.")]
+JsonFlag = Annotated[bool, typer.Option("--json", help="Print one JSON object instead.")]
+StudyFile = Annotated[
+    Path | None,
+    typer.Argument(
+        help="Study file (TOML). Without one: the built-in default study (the six Table III "
+        "variables, uniform over Table III's ranges).",
+        dir_okay=False,
+    ),
+]
 
 
 class UsageError(Exception):

@@ -4,20 +4,22 @@ parameter listing, and where the documentation those listings cite is installed.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 import typer
 
 from jaxvib.cli.common import (
-    JSON_OPTION,
-    MODEL_OPTION,
-    PARAMS_OPTION,
-    SET_OPTION,
+    Assignments,
+    JsonFlag,
+    ModelName,
+    ParamsFile,
     UsageError,
     cli_errors,
     echo_json,
     load_parameters,
 )
+from jaxvib.models import DEFAULT_MODEL, get_model
 
 FORMULATION_HELP = (
     "One of the model's formulations (default: the model's own), or 'both' (every one). "
@@ -106,99 +108,93 @@ def _print_table(model, report, top: int) -> None:
         typer.echo("  " + "; ".join(notes))
 
 
-def register(app: typer.Typer) -> None:
-    @app.command()
-    @cli_errors
-    def modes(
-        formulation: str = typer.Option(
-            None, "--formulation", "-f", help=FORMULATION_HELP + " Default: the model's."
-        ),
-        rule: str = typer.Option(None, "--rule", "-r", help=RULE_HELP),
-        params: Path = PARAMS_OPTION,
-        set_: list[str] = SET_OPTION,
-        model: str = MODEL_OPTION,
-        top: int = typer.Option(3, "--top", help="How many body shares to show per mode."),
-        json_: bool = JSON_OPTION,
-    ) -> None:
-        """Natural frequencies, mode labels, energy shares and the MLRF of one design.
+def modes(
+    formulation: Annotated[
+        str | None,
+        typer.Option("--formulation", "-f", help=FORMULATION_HELP + " Default: the model's."),
+    ] = None,
+    rule: Annotated[str | None, typer.Option("--rule", "-r", help=RULE_HELP)] = None,
+    params: ParamsFile = None,
+    set_: Assignments = (),
+    model: ModelName = DEFAULT_MODEL,
+    top: Annotated[int, typer.Option("--top", help="How many body shares to show per mode.")] = 3,
+    json_: JsonFlag = False,
+) -> None:
+    """Natural frequencies, mode labels, energy shares and the MLRF of one design.
 
-        The model's reference values unless --params/--set say otherwise.
+    The model's reference values unless --params/--set say otherwise.
 
-        Example: jaxvib modes --model halfcar --set k_f=5e4 --rule lowest
-        """
-        from jaxvib.evaluate import analyse
-        from jaxvib.models import get_model
+    Example: jaxvib modes --model halfcar --set k_f=5e4 --rule lowest
+    """
+    from jaxvib.evaluate import analyse
 
-        mdl = get_model(model)
-        if not 1 <= top <= len(mdl.bodies):
-            raise UsageError(
-                f"--top must be in 1..{len(mdl.bodies)} (the model's bodies); got {top}"
-            )
-        values = load_parameters(model, params, set_).values
-        # one formulation unless asked: each one is a compile of its own
-        formulation = formulation or mdl.formulation
-        names = mdl.formulations if formulation == "both" else (formulation,)
-        for name in names:
-            mdl.check_formulation(name)
-        rule = rule or mdl.default_preset
-        reports = [analyse(mdl, values, formulation=n, rule=rule) for n in names]
-        if json_:
-            first = _as_json(mdl, reports[0], top)
-            if len(reports) > 1:
-                first["by_formulation"] = {r.formulation: _as_json(mdl, r, top) for r in reports}
-            echo_json(first)
-            return
-        for i, report in enumerate(reports):
-            if i:
-                typer.echo("")
-            _print_table(mdl, report, top)
+    mdl = get_model(model)
+    if not 1 <= top <= len(mdl.bodies):
+        raise UsageError(f"--top must be in 1..{len(mdl.bodies)} (the model's bodies); got {top}")
+    values = load_parameters(model, params, set_).values
+    # one formulation unless asked: each one is a compile of its own
+    formulation = formulation or mdl.formulation
+    names = mdl.formulations if formulation == "both" else (formulation,)
+    for name in names:
+        mdl.check_formulation(name)
+    rule = rule or mdl.default_preset
+    reports = [analyse(mdl, values, formulation=n, rule=rule) for n in names]
+    if json_:
+        first = _as_json(mdl, reports[0], top)
+        if len(reports) > 1:
+            first["by_formulation"] = {r.formulation: _as_json(mdl, r, top) for r in reports}
+        echo_json(first)
+        return
+    for i, report in enumerate(reports):
+        if i:
+            typer.echo("")
+        _print_table(mdl, report, top)
 
-    @app.command()
-    @cli_errors
-    def params(
-        params: Path = typer.Option(
-            None, "--params", "-p", help="List this parameter file instead.", dir_okay=False
-        ),
-        set_: list[str] = SET_OPTION,
-        model: str = MODEL_OPTION,
-        json_: bool = JSON_OPTION,
-    ) -> None:
-        """Every model parameter with its value, unit, kind and source.
 
-        The source is the paper's appendix row, or the assumption (docs/model.md; `jaxvib docs`
-        prints where it is installed) that supplies the value."""
-        pset = load_parameters(model, params, set_)
-        if json_:
-            echo_json(
-                {
-                    name: {
-                        "value": pset.values[name],
-                        "unit": spec.unit,
-                        "kind": spec.kind,
-                        "source": spec.source,
-                        "overridden": name in pset.overrides,
-                    }
-                    for name, spec in pset.specs.items()
+def params(
+    params: Annotated[
+        Path | None,
+        typer.Option("--params", "-p", help="List this parameter file instead.", dir_okay=False),
+    ] = None,
+    set_: Assignments = (),
+    model: ModelName = DEFAULT_MODEL,
+    json_: JsonFlag = False,
+) -> None:
+    """Every model parameter with its value, unit, kind and source.
+
+    The source is the paper's appendix row, or the assumption (docs/model.md; `jaxvib docs`
+    prints where it is installed) that supplies the value."""
+    pset = load_parameters(model, params, set_)
+    if json_:
+        echo_json(
+            {
+                name: {
+                    "value": pset.values[name],
+                    "unit": spec.unit,
+                    "kind": spec.kind,
+                    "source": spec.source,
+                    "overridden": name in pset.overrides,
                 }
-            )
-            return
-        typer.echo(f"parameters from {pset.origin}")
-        typer.echo(f"{'name':<10} {'value':>12}  {'unit':<7} {'kind':<9} source")
-        for name, spec in pset.specs.items():
-            mark = " (overridden)" if name in pset.overrides else ""
-            typer.echo(
-                f"{name:<10} {pset.values[name]:>12.6g}  {spec.unit:<7} {spec.kind:<9} "
-                f"{spec.source}{mark}"
-            )
+                for name, spec in pset.specs.items()
+            }
+        )
+        return
+    typer.echo(f"parameters from {pset.origin}")
+    typer.echo(f"{'name':<10} {'value':>12}  {'unit':<7} {'kind':<9} source")
+    for name, spec in pset.specs.items():
+        mark = " (overridden)" if name in pset.overrides else ""
+        typer.echo(
+            f"{name:<10} {pset.values[name]:>12.6g}  {spec.unit:<7} {spec.kind:<9} "
+            f"{spec.source}{mark}"
+        )
 
-    @app.command()
-    @cli_errors
-    def docs() -> None:
-        """Print the folder of the installed documentation (model.md and the other pages)."""
-        folder = docs_folder()
-        typer.echo(str(folder))
-        for page in sorted(folder.glob("*.md")):
-            typer.echo(f"  {page.name}")
+
+def docs() -> None:
+    """Print the folder of the installed documentation (model.md and the other pages)."""
+    folder = docs_folder()
+    typer.echo(str(folder))
+    for page in sorted(folder.glob("*.md")):
+        typer.echo(f"  {page.name}")
 
 
 def docs_folder() -> Path:
@@ -213,3 +209,8 @@ def docs_folder() -> Path:
     if not (folder / "model.md").is_file():
         raise UsageError(f"no documentation found at {folder} (model.md is missing)")
     return folder
+
+
+def register(app: typer.Typer) -> None:
+    for command in (modes, params, docs):
+        app.command()(cli_errors(command))

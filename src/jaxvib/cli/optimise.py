@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Annotated
 
 import typer
 
 from jaxvib.cli.common import (
-    JSON_OPTION,
-    STUDY_ARGUMENT,
+    JsonFlag,
+    StudyFile,
     UsageError,
     check_output_path,
     check_positive_finite,
@@ -49,99 +50,118 @@ def parse_values(items: list[str], *, option: str) -> dict[str, float]:
     return out
 
 
-def register(app: typer.Typer) -> None:
-    @app.command()
-    @cli_errors
-    def optimise(
-        study_file: Path = STUDY_ARGUMENT,
-        design: list[str] = typer.Option(
-            [],
+def optimise(
+    study_file: StudyFile = None,
+    design: Annotated[
+        list[str],
+        typer.Option(
             "--design",
             "-d",
             help="Design variable (a study input or model parameter); "
             "repeatable. The study's other varied inputs are the tolerances.",
-        ),  # fmt: skip
-        statistic: str = typer.Option(
-            "quantile", "--statistic", help="mean | quantile | mean-ksd | prob-below"
         ),
-        q: float = typer.Option(0.05, "--q", help="Quantile level for --statistic quantile."),
-        k: float = typer.Option(2.0, "--k", help="k of mean - k sd."),
-        below: float = typer.Option(None, "--below", help="F (Hz) of P(MLRF < F)."),
-        bandwidth: float = typer.Option(
-            None,
+    ] = (),
+    statistic: Annotated[
+        str, typer.Option("--statistic", help="mean | quantile | mean-ksd | prob-below")
+    ] = "quantile",
+    q: Annotated[
+        float, typer.Option("--q", help="Quantile level for --statistic quantile.")
+    ] = 0.05,
+    k: Annotated[float, typer.Option("--k", help="k of mean - k sd.")] = 2.0,
+    below: Annotated[float | None, typer.Option("--below", help="F (Hz) of P(MLRF < F).")] = None,
+    bandwidth: Annotated[
+        float | None,
+        typer.Option(
             "--bandwidth",
             help="Logistic smoothing width h (Hz) for prob-below "
             "(default 0.25 sd(f) n^-1/5 at the start design).",
-        ),  # fmt: skip
-        bounds: list[str] = typer.Option(
-            [], "--bounds", help="NAME=LOW:HIGH (SI); default: a varied input's range."
         ),
-        start: list[str] = typer.Option([], "--start", help="NAME=VALUE start (default nominal)."),
-        rule: str = typer.Option(None, "--rule", "-r", help="MLRF rule (default: the study's)."),
-        n: int = typer.Option(1024, "--n", "-n", help="SAA sample size (common random numbers)."),
-        n_verify: int = typer.Option(4096, "--n-verify", help="Fresh MC rows for the check."),
-        verify_seed: int = typer.Option(None, "--verify-seed", help="Default: study seed + 1."),
-        max_iter: int = typer.Option(50, "--max-iter", help="L-BFGS-B iterations at most."),
-        confidence: float = typer.Option(0.95, "--confidence", help="CI level."),
-        out: Path = typer.Option(
-            None, "--out", "-o", help="Output directory (default <study output_dir>/robust)."
-        ),
-        json_: bool = JSON_OPTION,
-    ) -> None:
-        """Robust design: optimise a statistic of the MLRF over bounded design variables.
+    ] = None,
+    bounds: Annotated[
+        list[str],
+        typer.Option("--bounds", help="NAME=LOW:HIGH (SI); default: a varied input's range."),
+    ] = (),
+    start: Annotated[
+        list[str], typer.Option("--start", help="NAME=VALUE start (default nominal).")
+    ] = (),
+    rule: Annotated[
+        str | None, typer.Option("--rule", "-r", help="MLRF rule (default: the study's).")
+    ] = None,
+    n: Annotated[
+        int, typer.Option("--n", "-n", help="SAA sample size (common random numbers).")
+    ] = 1024,
+    n_verify: Annotated[
+        int, typer.Option("--n-verify", help="Fresh MC rows for the check.")
+    ] = 4096,
+    verify_seed: Annotated[
+        int | None, typer.Option("--verify-seed", help="Default: study seed + 1.")
+    ] = None,
+    max_iter: Annotated[int, typer.Option("--max-iter", help="L-BFGS-B iterations at most.")] = 50,
+    confidence: Annotated[float, typer.Option("--confidence", help="CI level.")] = 0.95,
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", "-o", help="Output directory (default <study output_dir>/robust)."),
+    ] = None,
+    json_: JsonFlag = False,
+) -> None:
+    """Robust design: optimise a statistic of the MLRF over bounded design variables.
 
-        Maximise a statistic of the MLRF (mean, quantile, mean - k sd) or minimise
-        P(MLRF < F) over bounded design variables, with exact pathwise gradients of the
-        Monte-Carlo statistic (common random numbers) and L-BFGS-B; the improvement is
-        verified on an independent fresh sample.
+    Maximise a statistic of the MLRF (mean, quantile, mean - k sd) or minimise
+    P(MLRF < F) over bounded design variables, with exact pathwise gradients of the
+    Monte-Carlo statistic (common random numbers) and L-BFGS-B; the improvement is
+    verified on an independent fresh sample.
 
-        Example: jaxvib optimise STUDY -d NAME -d NAME --statistic quantile (design variables
-        are varied inputs of the study; the other varied inputs act as tolerances)
-        """
-        from jaxvib.analysis.robust import STATISTICS, Statistic, optimise, problem_from_study
-        from jaxvib.report.robust import as_json, table_text, write_outputs
-        from jaxvib.study import load_study
+    Example: jaxvib optimise STUDY -d NAME -d NAME --statistic quantile (design variables
+    are varied inputs of the study; the other varied inputs act as tolerances)
+    """
+    from jaxvib.analysis.robust import STATISTICS, Statistic, optimise, problem_from_study
+    from jaxvib.report.robust import as_json, table_text, write_outputs
+    from jaxvib.study import load_study
 
-        if not design:
-            raise UsageError("give at least one --design NAME")
-        if statistic not in STATISTICS:
-            raise UsageError(f"--statistic {statistic!r}: use one of {', '.join(STATISTICS)}")
-        if statistic == "prob-below" and below is None:
-            raise UsageError("--statistic prob-below needs --below F (Hz)")
-        check_positive_finite(below, "--below", "Hz")
-        check_positive_finite(bandwidth, "--bandwidth", "Hz")
-        if n < 8:
-            raise UsageError(f"--n must be >= 8; got {n}")
-        if n_verify < 0:
-            raise UsageError(f"--n-verify must be >= 0; got {n_verify}")
-        if not 0 < confidence < 1:
-            raise UsageError(f"--confidence must be in (0, 1); got {confidence}")
-        study = load_study(study_file)
-        out_dir = out if out is not None else Path(study.output_dir) / "robust"
-        check_output_path(out_dir, "--out", directory=True)
-        problem = problem_from_study(
-            study, design, bounds=parse_bounds(bounds),
-            start=parse_values(start, option="--start"), rule=rule,
+    if not design:
+        raise UsageError("give at least one --design NAME")
+    if statistic not in STATISTICS:
+        raise UsageError(f"--statistic {statistic!r}: use one of {', '.join(STATISTICS)}")
+    if statistic == "prob-below" and below is None:
+        raise UsageError("--statistic prob-below needs --below F (Hz)")
+    check_positive_finite(below, "--below", "Hz")
+    check_positive_finite(bandwidth, "--bandwidth", "Hz")
+    if n < 8:
+        raise UsageError(f"--n must be >= 8; got {n}")
+    if n_verify < 0:
+        raise UsageError(f"--n-verify must be >= 0; got {n_verify}")
+    if not 0 < confidence < 1:
+        raise UsageError(f"--confidence must be in (0, 1); got {confidence}")
+    study = load_study(study_file)
+    out_dir = out if out is not None else Path(study.output_dir) / "robust"
+    check_output_path(out_dir, "--out", directory=True)
+    problem = problem_from_study(
+        study, design, bounds=parse_bounds(bounds),
+        start=parse_values(start, option="--start"), rule=rule,
+    )  # fmt: skip
+    stat = Statistic(
+        statistic, q=q, k=k, below=float("nan") if below is None else below,
+        bandwidth=float("nan") if bandwidth is None else bandwidth,
+    )  # fmt: skip
+    typer.echo(
+        f"study {study.source}: {stat.describe()} over {', '.join(design)}; "
+        f"tolerances {', '.join(t.name for t in problem.tolerances)}",
+        err=True,
+    )
+    with Progress("optimise") as bar:
+        bar.phase("compiling, optimising (L-BFGS-B) and verifying on a fresh sample")
+        res = optimise(
+            problem, stat, n=n, n_verify=n_verify, verify_seed=verify_seed,
+            max_iter=max_iter, confidence=confidence,
         )  # fmt: skip
-        stat = Statistic(
-            statistic, q=q, k=k, below=float("nan") if below is None else below,
-            bandwidth=float("nan") if bandwidth is None else bandwidth,
-        )  # fmt: skip
-        typer.echo(
-            f"study {study.source}: {stat.describe()} over {', '.join(design)}; "
-            f"tolerances {', '.join(t.name for t in problem.tolerances)}",
-            err=True,
-        )
-        with Progress("optimise") as bar:
-            bar.phase("compiling, optimising (L-BFGS-B) and verifying on a fresh sample")
-            res = optimise(
-                problem, stat, n=n, n_verify=n_verify, verify_seed=verify_seed,
-                max_iter=max_iter, confidence=confidence,
-            )  # fmt: skip
-            bar.phase("writing")
-            files = write_outputs(res, out_dir)
-        if json_:
-            echo_json(as_json(res, files))
-            return
-        typer.echo(table_text(res))
-        typer.echo(f"wrote {', '.join(files.values())}")
+        bar.phase("writing")
+        files = write_outputs(res, out_dir)
+    if json_:
+        echo_json(as_json(res, files))
+        return
+    typer.echo(table_text(res))
+    typer.echo(f"wrote {', '.join(files.values())}")
+
+
+def register(app: typer.Typer) -> None:
+    app.command()(cli_errors(optimise))

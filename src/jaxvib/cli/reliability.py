@@ -5,12 +5,13 @@ calls each used and the failure regions found."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Annotated
 
 import typer
 
 from jaxvib.cli.common import (
-    JSON_OPTION,
-    STUDY_ARGUMENT,
+    JsonFlag,
+    StudyFile,
     UsageError,
     check_output_path,
     check_positive_finite,
@@ -32,119 +33,127 @@ def _targets(text: str) -> list[float]:
     return values
 
 
-def register(app: typer.Typer) -> None:
-    @app.command()
-    @cli_errors
-    def reliability(
-        study_file: Path = STUDY_ARGUMENT,
-        below: list[float] = typer.Option(
-            [], "--below", help="Threshold F (Hz): P(MLRF < F); repeatable."
-        ),
-        above: list[float] = typer.Option(
-            [], "--above", help="Threshold F (Hz): P(MLRF > F); repeatable."
-        ),
-        targets: str = typer.Option(
-            "1e-1,1e-2,1e-4",
+def reliability(
+    study_file: StudyFile = None,
+    below: Annotated[
+        list[float], typer.Option("--below", help="Threshold F (Hz): P(MLRF < F); repeatable.")
+    ] = (),
+    above: Annotated[
+        list[float], typer.Option("--above", help="Threshold F (Hz): P(MLRF > F); repeatable.")
+    ] = (),
+    targets: Annotated[
+        str,
+        typer.Option(
             "--targets",
             help="Without --below/--above: choose one threshold (below) per target P, from the "
             "quantile of an independent selection sample where it has >= 50 hits, else by "
             "inverse FORM.",
         ),
-        n_mc: int = typer.Option(20000, "--mc", help="Monte-Carlo samples (0: skip MC)."),
-        n_select: int = typer.Option(
-            None, "--select", help="Selection sample for --targets (default: --mc)."
-        ),
-        n_is: int = typer.Option(
-            2000, "--is", help="Importance samples at FORM's design point (0: skip IS)."
-        ),
-        n_subset: int = typer.Option(
-            1000, "--subset", help="Subset simulation: points per level, p0 = 0.1 (0: skip)."
-        ),
-        n_nais: int = typer.Option(
-            1000, "--nais", help="NAIS: points per adaptation level (0: skip)."
-        ),
-        n_nais_final: int = typer.Option(
-            2000, "--nais-final", help="NAIS: points of its estimating sample."
-        ),
-        with_sorm: bool = typer.Option(
-            True, "--sorm/--no-sorm", help="SORM at each design point (exact Hessian)."
-        ),
-        seed: int = typer.Option(None, "--seed", help="MC/IS seed (default: the study's)."),
-        out: Path = typer.Option(
-            None,
+    ] = "1e-1,1e-2,1e-4",
+    n_mc: Annotated[int, typer.Option("--mc", help="Monte-Carlo samples (0: skip MC).")] = 20000,
+    n_select: Annotated[
+        int | None, typer.Option("--select", help="Selection sample for --targets (default: --mc).")
+    ] = None,
+    n_is: Annotated[
+        int, typer.Option("--is", help="Importance samples at FORM's design point (0: skip IS).")
+    ] = 2000,
+    n_subset: Annotated[
+        int,
+        typer.Option("--subset", help="Subset simulation: points per level, p0 = 0.1 (0: skip)."),
+    ] = 1000,
+    n_nais: Annotated[
+        int, typer.Option("--nais", help="NAIS: points per adaptation level (0: skip).")
+    ] = 1000,
+    n_nais_final: Annotated[
+        int, typer.Option("--nais-final", help="NAIS: points of its estimating sample.")
+    ] = 2000,
+    with_sorm: Annotated[
+        bool, typer.Option("--sorm/--no-sorm", help="SORM at each design point (exact Hessian).")
+    ] = True,
+    seed: Annotated[
+        int | None, typer.Option("--seed", help="MC/IS seed (default: the study's).")
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
             "--out",
             "-o",
             help="Directory for the tables and PNG (default: <study output_dir>_reliability, "
             "where jaxvib report finds it).",
         ),
-        fmt: str = typer.Option("parquet", "--format", help="Table format: parquet or csv."),
-        as_json: bool = JSON_OPTION,
-    ) -> None:
-        """Reliability of the MLRF by every method, side by side.
+    ] = None,
+    fmt: Annotated[str, typer.Option("--format", help="Table format: parquet or csv.")] = "parquet",
+    as_json: JsonFlag = False,
+) -> None:
+    """Reliability of the MLRF by every method, side by side.
 
-        Monte Carlo (Wilson CI), FORM (iHL-RF design point, beta, importance factors) and
-        importance sampling at its design point (both see one failure region only), subset
-        simulation (Au-Beck CI) and NAIS (the recommended estimate; both find every region
-        their levels reach and list them), FORM from a start in each region (every design
-        point, Ditlevsen's series bounds) and SORM (Breitung, Tvedt) from the exact Hessian."""
-        from jaxvib.analysis.reliability import reliability as run
-        from jaxvib.report.reliability import (
-            reliability_lines,
-            reliability_png,
-            write_reliability,
-        )
-        from jaxvib.report.reliability_json import reliability_json
-        from jaxvib.study import load_study
+    Monte Carlo (Wilson CI), FORM (iHL-RF design point, beta, importance factors) and
+    importance sampling at its design point (both see one failure region only), subset
+    simulation (Au-Beck CI) and NAIS (the recommended estimate; both find every region
+    their levels reach and list them), FORM from a start in each region (every design
+    point, Ditlevsen's series bounds) and SORM (Breitung, Tvedt) from the exact Hessian."""
+    from jaxvib.analysis.reliability import reliability as run
+    from jaxvib.report.reliability import (
+        reliability_lines,
+        reliability_png,
+        write_reliability,
+    )
+    from jaxvib.report.reliability_json import reliability_json
+    from jaxvib.study import load_study
 
-        if below and above:
-            raise UsageError("give --below or --above, not both (one direction per run)")
-        if fmt not in ("parquet", "csv"):
-            raise UsageError(f"--format must be parquet or csv; got {fmt!r}")
-        counts = {"--mc": n_mc, "--is": n_is, "--subset": n_subset, "--nais": n_nais}
-        counts["--nais-final"] = n_nais_final
-        if n_select is not None:
-            counts["--select"] = n_select
-        bad = [f"{k} {v}" for k, v in counts.items() if v < 0]
-        if bad:
-            raise UsageError(f"sample counts must be >= 0; got {', '.join(bad)}")
-        if n_subset and (n_subset < 20 or n_subset % 10):
-            raise UsageError(f"--subset must be a multiple of 10, >= 20; got {n_subset}")
-        if n_nais and n_nais_final < 2:
-            raise UsageError(f"--nais-final must be >= 2; got {n_nais_final}")
-        direction = "above" if above else "below"
-        thresholds = list(above or below)
-        for f in thresholds:
-            check_positive_finite(f, f"--{direction}", "Hz")
-        chosen = [] if thresholds else _targets(targets)
-        study = load_study(study_file)
-        if out is None:
-            run_dir = Path(study.output_dir)
-            out = run_dir.with_name(run_dir.name + "_reliability")
-        check_output_path(out, "--out", directory=True)
-        res = run(
-            study,
-            thresholds=thresholds,
-            direction=direction,
-            targets=chosen,
-            n_mc=n_mc,
-            n_select=n_select,
-            n_is=n_is,
-            n_subset=n_subset,
-            n_nais=n_nais,
-            n_nais_final=n_nais_final,
-            with_sorm=with_sorm,
-            seed=seed,
-        )
-        try:
-            written = write_reliability(res, out / f"reliability.{fmt}")
-            png = reliability_png(res, out / "reliability.png")
-        except OSError as exc:
-            raise UsageError(f"{out}: {exc}") from None
-        files = dict(zip(("table", "importance", "regions"), map(str, written), strict=False))
-        files["png"] = str(png)
-        if as_json:
-            echo_json(reliability_json(res, files))
-            return
-        for line in reliability_lines(res):
-            typer.echo(line)
-        typer.echo(f"wrote {', '.join(files.values())}")
+    if below and above:
+        raise UsageError("give --below or --above, not both (one direction per run)")
+    if fmt not in ("parquet", "csv"):
+        raise UsageError(f"--format must be parquet or csv; got {fmt!r}")
+    counts = {"--mc": n_mc, "--is": n_is, "--subset": n_subset, "--nais": n_nais}
+    counts["--nais-final"] = n_nais_final
+    if n_select is not None:
+        counts["--select"] = n_select
+    bad = [f"{k} {v}" for k, v in counts.items() if v < 0]
+    if bad:
+        raise UsageError(f"sample counts must be >= 0; got {', '.join(bad)}")
+    if n_subset and (n_subset < 20 or n_subset % 10):
+        raise UsageError(f"--subset must be a multiple of 10, >= 20; got {n_subset}")
+    if n_nais and n_nais_final < 2:
+        raise UsageError(f"--nais-final must be >= 2; got {n_nais_final}")
+    direction = "above" if above else "below"
+    thresholds = list(above or below)
+    for f in thresholds:
+        check_positive_finite(f, f"--{direction}", "Hz")
+    chosen = [] if thresholds else _targets(targets)
+    study = load_study(study_file)
+    if out is None:
+        run_dir = Path(study.output_dir)
+        out = run_dir.with_name(run_dir.name + "_reliability")
+    check_output_path(out, "--out", directory=True)
+    res = run(
+        study,
+        thresholds=thresholds,
+        direction=direction,
+        targets=chosen,
+        n_mc=n_mc,
+        n_select=n_select,
+        n_is=n_is,
+        n_subset=n_subset,
+        n_nais=n_nais,
+        n_nais_final=n_nais_final,
+        with_sorm=with_sorm,
+        seed=seed,
+    )
+    try:
+        written = write_reliability(res, out / f"reliability.{fmt}")
+        png = reliability_png(res, out / "reliability.png")
+    except OSError as exc:
+        raise UsageError(f"{out}: {exc}") from None
+    files = dict(zip(("table", "importance", "regions"), map(str, written), strict=False))
+    files["png"] = str(png)
+    if as_json:
+        echo_json(reliability_json(res, files))
+        return
+    for line in reliability_lines(res):
+        typer.echo(line)
+    typer.echo(f"wrote {', '.join(files.values())}")
+
+
+def register(app: typer.Typer) -> None:
+    app.command()(cli_errors(reliability))

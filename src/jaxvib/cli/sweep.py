@@ -4,14 +4,15 @@ Table III and Fig. 4 re-run for every formulation and MLRF rule, with a report).
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Annotated
 
 import typer
 
 from jaxvib.cli.common import (
-    JSON_OPTION,
-    MODEL_OPTION,
-    PARAMS_OPTION,
-    SET_OPTION,
+    Assignments,
+    JsonFlag,
+    ModelName,
+    ParamsFile,
     UsageError,
     check_output_path,
     cli_errors,
@@ -20,6 +21,7 @@ from jaxvib.cli.common import (
 )
 from jaxvib.cli.modes import FORMULATION_HELP
 from jaxvib.cli.progress import Progress
+from jaxvib.models import DEFAULT_MODEL, get_model
 from jaxvib.report.sweep import sweep_lines
 
 DEFAULT_OUT = Path("experiments/table3")
@@ -48,148 +50,164 @@ def _write_table(rows: list[dict], out: Path) -> None:
         write_text(out, pd.DataFrame(rows).to_csv(index=False))
 
 
-def register(app: typer.Typer) -> None:
-    @app.command()
-    @cli_errors
-    def sweep(
-        param: str = typer.Option(
-            ...,
+def sweep(
+    param: Annotated[
+        str,
+        typer.Option(
             "--param",
             help="A model parameter (see jaxvib params) or one of the model's named inputs.",
         ),
-        values: str = typer.Option(None, "--values", help="Comma list of values (SI units)."),
-        range_: str = typer.Option(None, "--range", help="LOW:HIGH:N, N points (SI units)."),
-        log: bool = typer.Option(False, "--log", help="Geometric spacing for --range."),
-        formulation: str = typer.Option(
-            None, "--formulation", "-f", help=FORMULATION_HELP + " Default: the model's."
+    ],
+    values: Annotated[
+        str | None, typer.Option("--values", help="Comma list of values (SI units).")
+    ] = None,
+    range_: Annotated[
+        str | None, typer.Option("--range", help="LOW:HIGH:N, N points (SI units).")
+    ] = None,
+    log: Annotated[bool, typer.Option("--log", help="Geometric spacing for --range.")] = False,
+    formulation: Annotated[
+        str | None,
+        typer.Option("--formulation", "-f", help=FORMULATION_HELP + " Default: the model's."),
+    ] = None,
+    rule: Annotated[
+        str | None,
+        typer.Option(
+            "--rule", "-r", help="MLRF rule or preset name (default: the model's preset)."
         ),
-        rule: str = typer.Option(
-            None, "--rule", "-r", help="MLRF rule or preset name (default: the model's preset)."
-        ),
-        params: Path = PARAMS_OPTION,
-        set_: list[str] = SET_OPTION,
-        k: int = typer.Option(6, "--k", help="How many lowest frequencies to report."),
-        out: Path = typer.Option(None, "--out", "-o", help="Store rows in FILE (.csv/.parquet)."),
-        figure: Path = typer.Option(
-            None, "--figure", help="Write the sweep curve (MLRF against the input) as a PNG."
-        ),
-        model: str = MODEL_OPTION,
-        json_: bool = JSON_OPTION,
-    ) -> None:
-        """MLRF and the lowest frequencies along a one-at-a-time sweep.
+    ] = None,
+    params: ParamsFile = None,
+    set_: Assignments = (),
+    k: Annotated[int, typer.Option("--k", help="How many lowest frequencies to report.")] = 6,
+    out: Annotated[
+        Path | None, typer.Option("--out", "-o", help="Store rows in FILE (.csv/.parquet).")
+    ] = None,
+    figure: Annotated[
+        Path | None,
+        typer.Option("--figure", help="Write the sweep curve (MLRF against the input) as a PNG."),
+    ] = None,
+    model: ModelName = DEFAULT_MODEL,
+    json_: JsonFlag = False,
+) -> None:
+    """MLRF and the lowest frequencies along a one-at-a-time sweep.
 
-        A named input of the model sets several parameters (tied springs, a block moved with
-        its mounts). Every value is checked like --set checks it. -f both runs each
-        formulation.
+    A named input of the model sets several parameters (tied springs, a block moved with
+    its mounts). Every value is checked like --set checks it. -f both runs each
+    formulation.
 
-        Example: jaxvib sweep --param NAME --range LOW:HIGH:8 -f both
-        """
-        from jaxvib.analysis.sweep import resolve_rule, run_sweep, sweep_values
-        from jaxvib.models import get_model
+    Example: jaxvib sweep --param NAME --range LOW:HIGH:8 -f both
+    """
+    from jaxvib.analysis.sweep import resolve_rule, run_sweep, sweep_values
 
-        mdl = get_model(model)
-        formulations = _formulations(mdl, formulation)
-        if not 1 <= k <= mdl.n_dof:
-            raise UsageError(f"--k must be in 1..{mdl.n_dof}; got {k}")
-        if (values is None) == (range_ is None):
-            raise UsageError("give exactly one of --values V1,V2,... or --range LOW:HIGH:N")
-        if out is not None:
-            check_output_path(out, "--out", suffixes=(".csv", ".parquet"))
-        if figure is not None:
-            check_output_path(figure, "--figure", suffixes=(".png",))
-        points = sweep_values(values, range_, log=log, n_dof=mdl.n_dof)
-        base = load_parameters(model, params, set_)
-        mlrf_rule = resolve_rule(mdl, rule if rule is not None else mdl.default_preset)
-        with Progress("sweep", unit="points") as bar:
-            results = []
-            for f in formulations:
-                bar.phase(f"compiling and sweeping ({f})")
-                results.append(
-                    run_sweep(
-                        mdl, base, param, points, formulation=f, rule=mlrf_rule, n_frequencies=k
-                    )
-                )
-                bar.update(len(results) * points.size, len(formulations) * points.size)
-            rows = [row for result in results for row in result.rows()]
-            bar.phase("writing")
-            if out is not None:
-                _write_table(rows, out)
-            if figure is not None:
-                from jaxvib.report.sweep import sweep_png
-
-                sweep_png(results, figure, log_x=log)
-        for result in results:
-            if result.low_frame_warning:
-                typer.echo(f"warning: {result.formulation}: {result.low_frame_warning}", err=True)
-        if json_:
-            echo_json(
-                {
-                    "input": param,
-                    "targets": dict(results[0].targets),
-                    "formulations": list(formulations),
-                    "rule": results[0].rule,
-                    "rule_name": mlrf_rule.name,
-                    "rows": rows,
-                }
+    mdl = get_model(model)
+    formulations = _formulations(mdl, formulation)
+    if not 1 <= k <= mdl.n_dof:
+        raise UsageError(f"--k must be in 1..{mdl.n_dof}; got {k}")
+    if (values is None) == (range_ is None):
+        raise UsageError("give exactly one of --values V1,V2,... or --range LOW:HIGH:N")
+    if out is not None:
+        check_output_path(out, "--out", suffixes=(".csv", ".parquet"))
+    if figure is not None:
+        check_output_path(figure, "--figure", suffixes=(".png",))
+    points = sweep_values(values, range_, log=log, n_dof=mdl.n_dof)
+    base = load_parameters(model, params, set_)
+    mlrf_rule = resolve_rule(mdl, rule if rule is not None else mdl.default_preset)
+    with Progress("sweep", unit="points") as bar:
+        results = []
+        for f in formulations:
+            bar.phase(f"compiling and sweeping ({f})")
+            results.append(
+                run_sweep(mdl, base, param, points, formulation=f, rule=mlrf_rule, n_frequencies=k)
             )
-            return
-        for line in sweep_lines(results, k):
-            typer.echo(line)
-        for path in (out, figure):
-            if path is not None:
-                typer.echo(f"wrote {path}")
+            bar.update(len(results) * points.size, len(formulations) * points.size)
+        rows = [row for result in results for row in result.rows()]
+        bar.phase("writing")
+        if out is not None:
+            _write_table(rows, out)
+        if figure is not None:
+            from jaxvib.report.sweep import sweep_png
 
-    @app.command()
-    @cli_errors
-    def table3(
-        out: Path = typer.Option(DEFAULT_OUT, "--out", "-o", help="Output directory."),
-        data: Path = typer.Option(
-            None,
+            sweep_png(results, figure, log_x=log)
+    for result in results:
+        if result.low_frame_warning:
+            typer.echo(f"warning: {result.formulation}: {result.low_frame_warning}", err=True)
+    if json_:
+        echo_json(
+            {
+                "input": param,
+                "targets": dict(results[0].targets),
+                "formulations": list(formulations),
+                "rule": results[0].rule,
+                "rule_name": mlrf_rule.name,
+                "rows": rows,
+            }
+        )
+        return
+    for line in sweep_lines(results, k):
+        typer.echo(line)
+    for path in (out, figure):
+        if path is not None:
+            typer.echo(f"wrote {path}")
+
+
+def table3(
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.")] = DEFAULT_OUT,
+    data: Annotated[
+        Path | None,
+        typer.Option(
             "--data",
             help="A Table III description (TOML, with the CSV of the same name beside it); "
             "default: the copy shipped with the model.",
         ),
-        formulation: str = typer.Option("both", "--formulation", "-f", help=FORMULATION_HELP),
-        rule: list[str] = typer.Option(
-            [],
+    ] = None,
+    formulation: Annotated[
+        str, typer.Option("--formulation", "-f", help=FORMULATION_HELP)
+    ] = "both",
+    rule: Annotated[
+        list[str],
+        typer.Option(
             "--rule",
             "-r",
             help="Rules to run through the evaluator besides the default preset (repeatable; "
             "default: every preset and its MAC-tracked form).",
         ),
-        no_figure: bool = typer.Option(False, "--no-figure", help="Skip the PNG."),
-        model: str = MODEL_OPTION,
-    ) -> None:
-        """Re-run the model's Table III sweeps and write a report.
+    ] = (),
+    no_figure: Annotated[bool, typer.Option("--no-figure", help="Skip the PNG.")] = False,
+    model: ModelName = DEFAULT_MODEL,
+) -> None:
+    """Re-run the model's Table III sweeps and write a report.
 
-        For each formulation and MLRF rule: results.csv, per-sweep tables, metrics.csv,
-        fig4.png and REPORT.md under --out.
-        """
-        from jaxvib.analysis.table3 import load_table3
-        from jaxvib.analysis.table3_search import run_table3_search
-        from jaxvib.models import get_model
-        from jaxvib.report.table3 import write_table3_report
+    For each formulation and MLRF rule: results.csv, per-sweep tables, metrics.csv,
+    fig4.png and REPORT.md under --out.
+    """
+    from jaxvib.analysis.table3 import load_table3
+    from jaxvib.analysis.table3_search import run_table3_search
+    from jaxvib.report.table3 import write_table3_report
 
-        mdl = get_model(model)
-        names = _formulations(mdl, formulation)
-        check_output_path(out, "--out", directory=True)
-        sweeps = load_table3(data if data is not None else mdl.reference_data_path("table3"))
-        base = mdl.reference_parameters().values
+    mdl = get_model(model)
+    names = _formulations(mdl, formulation)
+    check_output_path(out, "--out", directory=True)
+    sweeps = load_table3(data if data is not None else mdl.reference_data_path("table3"))
+    base = mdl.reference_parameters().values
+    typer.echo(
+        f"Table III: {len(sweeps)} sweeps x {len(names)} formulation(s): every fixed mode, "
+        "share rule, preset and tracked preset"
+    )
+    with Progress("table3") as bar:
+        bar.phase("compiling and evaluating every sweep, formulation and rule")
+        run = run_table3_search(mdl, base, sweeps, formulations=names, rules=tuple(rule))
+        bar.phase("writing the report")
+        paths = write_table3_report(out, run, mdl, sweeps, figure=not no_figure)
+    for row in run.summary.itertuples(index=False):
         typer.echo(
-            f"Table III: {len(sweeps)} sweeps x {len(names)} formulation(s): every fixed mode, "
-            "share rule, preset and tracked preset"
+            f"  {row.sweep:<11} best {row.best_rule} ({row.best_reading}, "
+            f"{row.best_formulation}) {row.best_mean_rel_err:.3f}; best fixed mode "
+            f"{row.best_mode} {row.best_mode_mean_rel_err:.3f}; floor "
+            f"{row.nearest_floor:.3f}; default {row.default_mean_rel_err:.3f}"
         )
-        with Progress("table3") as bar:
-            bar.phase("compiling and evaluating every sweep, formulation and rule")
-            run = run_table3_search(mdl, base, sweeps, formulations=names, rules=tuple(rule))
-            bar.phase("writing the report")
-            paths = write_table3_report(out, run, mdl, sweeps, figure=not no_figure)
-        for row in run.summary.itertuples(index=False):
-            typer.echo(
-                f"  {row.sweep:<11} best {row.best_rule} ({row.best_reading}, "
-                f"{row.best_formulation}) {row.best_mean_rel_err:.3f}; best fixed mode "
-                f"{row.best_mode} {row.best_mode_mean_rel_err:.3f}; floor "
-                f"{row.nearest_floor:.3f}; default {row.default_mean_rel_err:.3f}"
-            )
-        for path in paths:
-            typer.echo(f"wrote {path}")
+    for path in paths:
+        typer.echo(f"wrote {path}")
+
+
+def register(app: typer.Typer) -> None:
+    for command in (sweep, table3):
+        app.command()(cli_errors(command))

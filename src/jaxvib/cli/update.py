@@ -4,14 +4,15 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Annotated
 
 import typer
 
 from jaxvib.cli.common import (
-    JSON_OPTION,
-    MODEL_OPTION,
-    PARAMS_OPTION,
-    SET_OPTION,
+    Assignments,
+    JsonFlag,
+    ModelName,
+    ParamsFile,
     UsageError,
     check_output_path,
     cli_errors,
@@ -20,6 +21,7 @@ from jaxvib.cli.common import (
 )
 from jaxvib.cli.optimise import parse_bounds
 from jaxvib.cli.progress import Progress
+from jaxvib.models import DEFAULT_MODEL, get_model
 
 
 def parse_targets(items: list[str]) -> list[tuple[str, float]]:
@@ -43,89 +45,97 @@ def parse_targets(items: list[str]) -> list[tuple[str, float]]:
     return out
 
 
-def register(app: typer.Typer) -> None:
-    @app.command()
-    @cli_errors
-    def update(
-        target: list[str] = typer.Option(
-            [],
+def update(
+    target: Annotated[
+        list[str],
+        typer.Option(
             "--target",
             "-t",
             help="RULE=HZ: the mode RULE (or preset) picks at the nominal "
             "design, followed by MAC, should have HZ; repeatable.",
-        ),  # fmt: skip
-        fit: list[str] = typer.Option(
-            [], "--fit", help="Parameter or model input to calibrate; repeatable."
         ),
-        bounds: list[str] = typer.Option(
-            [], "--bounds", help="NAME=LOW:HIGH (SI); default from --factor."
-        ),
-        factor: float = typer.Option(
-            10.0, "--factor", help="Default bounds nominal/FACTOR .. FACTOR x nominal."
-        ),
-        sigma: float = typer.Option(
-            0.01, "--sigma", help="Relative frequency error assumed when targets <= unknowns."
-        ),
-        each: bool = typer.Option(
-            False, "--each", help="Also: for each target, every parameter (or --fit) alone."
-        ),
-        formulation: str = typer.Option(None, "--formulation", "-f", help="Model formulation."),
-        model_name: str = MODEL_OPTION,
-        params_file: Path = PARAMS_OPTION,
-        assignments: list[str] = SET_OPTION,
-        out: Path = typer.Option(Path("runs/update"), "--out", "-o", help="Output directory."),
-        json_: bool = JSON_OPTION,
-    ) -> None:
-        """Model updating: calibrate parameters to target frequencies of mode families.
+    ] = (),
+    fit: Annotated[
+        list[str], typer.Option("--fit", help="Parameter or model input to calibrate; repeatable.")
+    ] = (),
+    bounds: Annotated[
+        list[str], typer.Option("--bounds", help="NAME=LOW:HIGH (SI); default from --factor.")
+    ] = (),
+    factor: Annotated[
+        float, typer.Option("--factor", help="Default bounds nominal/FACTOR .. FACTOR x nominal.")
+    ] = 10.0,
+    sigma: Annotated[
+        float,
+        typer.Option("--sigma", help="Relative frequency error assumed when targets <= unknowns."),
+    ] = 0.01,
+    each: Annotated[
+        bool,
+        typer.Option("--each", help="Also: for each target, every parameter (or --fit) alone."),
+    ] = False,
+    formulation: Annotated[
+        str | None, typer.Option("--formulation", "-f", help="Model formulation.")
+    ] = None,
+    model_name: ModelName = DEFAULT_MODEL,
+    params_file: ParamsFile = None,
+    assignments: Assignments = (),
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.")] = Path(
+        "runs/update"
+    ),
+    json_: JsonFlag = False,
+) -> None:
+    """Model updating: calibrate parameters to target frequencies of mode families.
 
-        Bounded least-squares (trust-region reflective) calibration on the exact Jacobian,
-        in log-parameters; estimates, standard errors, correlations, singular values and the
-        parameters the data cannot determine. --each adds the one-parameter changes.
+    Bounded least-squares (trust-region reflective) calibration on the exact Jacobian,
+    in log-parameters; estimates, standard errors, correlations, singular values and the
+    parameters the data cannot determine. --each adds the one-parameter changes.
 
-        Example: jaxvib update -t mode:18=10.86 --fit K_t --fit m_t --each
-        """
-        from jaxvib.analysis.updating import make_target, single_changes
-        from jaxvib.analysis.updating import update as run_update
-        from jaxvib.models import get_model
-        from jaxvib.report.updating import as_json, table_lines, write_outputs
+    Example: jaxvib update -t mode:18=10.86 --fit K_t --fit m_t --each
+    """
+    from jaxvib.analysis.updating import make_target, single_changes
+    from jaxvib.analysis.updating import update as run_update
+    from jaxvib.report.updating import as_json, table_lines, write_outputs
 
-        model = get_model(model_name)
-        formulation = model.check_formulation(formulation or model.formulation)
-        if not target:
-            raise UsageError("give at least one --target RULE=HZ")
-        if not fit and not each:
-            raise UsageError("give --fit NAME (repeatable), or --each to scan every parameter")
-        if not factor > 1:
-            raise UsageError(f"--factor must be > 1; got {factor}")
-        if not 0 < sigma < 1:
-            raise UsageError(f"--sigma must be in (0, 1); got {sigma}")
-        check_output_path(out, "--out", directory=True)
-        nominal = load_parameters(model_name, params_file, assignments).as_dict()
-        targets = [make_target(model, r, hz) for r, hz in parse_targets(target)]
-        names = list(fit) or list(nominal) + list(model.inputs)
-        parsed_bounds = parse_bounds(bounds)
-        single = {}
-        with Progress("update") as bar:
-            if each:
-                for t in targets:
-                    bar.phase(f"compiling and scanning single changes for {t.name}={t.hz:g} Hz")
-                    single[f"{t.name}={t.hz:g}"] = single_changes(
-                        model, nominal, t, names, formulation=formulation, factor=factor
-                    )
-            if not fit:  # a scan alone: the joint fit is over the parameters the scan found
-                names = list(dict.fromkeys(c.parameter for v in single.values() for c in v))
-                tied = {t for i in model.inputs.values() for t in i.targets if i.name in names}
-                names = [n for n in names if n not in tied]
-            if not names:
-                raise UsageError("no parameter moves these targets (all elasticities < 1e-3)")
-            bar.phase(f"compiling and calibrating {', '.join(names)}")
-            res = run_update(model, nominal, names, targets, formulation=formulation,
-                             bounds=parsed_bounds, sigma=sigma, factor=factor)  # fmt: skip
-            bar.phase("writing")
-            files = write_outputs(res, out, single)
-        if json_:
-            echo_json(as_json(res, single, files))
-            return
-        for line in table_lines(res, single):
-            typer.echo(line)
-        typer.echo(f"wrote {', '.join(files.values())}")
+    model = get_model(model_name)
+    formulation = model.check_formulation(formulation or model.formulation)
+    if not target:
+        raise UsageError("give at least one --target RULE=HZ")
+    if not fit and not each:
+        raise UsageError("give --fit NAME (repeatable), or --each to scan every parameter")
+    if not factor > 1:
+        raise UsageError(f"--factor must be > 1; got {factor}")
+    if not 0 < sigma < 1:
+        raise UsageError(f"--sigma must be in (0, 1); got {sigma}")
+    check_output_path(out, "--out", directory=True)
+    nominal = load_parameters(model_name, params_file, assignments).as_dict()
+    targets = [make_target(model, r, hz) for r, hz in parse_targets(target)]
+    names = list(fit) or list(nominal) + list(model.inputs)
+    parsed_bounds = parse_bounds(bounds)
+    single = {}
+    with Progress("update") as bar:
+        if each:
+            for t in targets:
+                bar.phase(f"compiling and scanning single changes for {t.name}={t.hz:g} Hz")
+                single[f"{t.name}={t.hz:g}"] = single_changes(
+                    model, nominal, t, names, formulation=formulation, factor=factor
+                )
+        if not fit:  # a scan alone: the joint fit is over the parameters the scan found
+            names = list(dict.fromkeys(c.parameter for v in single.values() for c in v))
+            tied = {t for i in model.inputs.values() for t in i.targets if i.name in names}
+            names = [n for n in names if n not in tied]
+        if not names:
+            raise UsageError("no parameter moves these targets (all elasticities < 1e-3)")
+        bar.phase(f"compiling and calibrating {', '.join(names)}")
+        res = run_update(model, nominal, names, targets, formulation=formulation,
+                         bounds=parsed_bounds, sigma=sigma, factor=factor)  # fmt: skip
+        bar.phase("writing")
+        files = write_outputs(res, out, single)
+    if json_:
+        echo_json(as_json(res, single, files))
+        return
+    for line in table_lines(res, single):
+        typer.echo(line)
+    typer.echo(f"wrote {', '.join(files.values())}")
+
+
+def register(app: typer.Typer) -> None:
+    app.command()(cli_errors(update))
