@@ -9,7 +9,7 @@ from typing import Annotated
 
 import typer
 
-from jaxvib.models import MODELS, get_model
+from jaxvib.models import DEFAULT_MODEL, MODELS, get_model
 from jaxvib.params import ParameterSet, parse_assignments, read_user_file
 
 # Parameter types several commands share: ``name: ParamsFile = None`` declares the option,
@@ -32,8 +32,8 @@ JsonFlag = Annotated[bool, typer.Option("--json", help="Print one JSON object in
 StudyFile = Annotated[
     Path | None,
     typer.Argument(
-        help="Study file (TOML). Without one: the built-in default study (the six Table III "
-        "variables, uniform over Table III's ranges).",
+        help="Study file (TOML). Without one: the built-in study of the default model "
+        f"({DEFAULT_MODEL}).",
         dir_okay=False,
     ),
 ]
