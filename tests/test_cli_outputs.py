@@ -116,6 +116,7 @@ def test_every_output_path_is_refused_before_any_work(tmp_path, study):
         (["run", "--below", "-1"], "--below"),
         (["run", "--below", "inf"], "--below"),
         (["run", "--connect-timeout", "nan"], "--connect-timeout"),
+        (["run", "--model", "nosuch"], "--model: unknown model 'nosuch'"),
         (["summary", ".", "--below", "-1"], "--below"),
         (["modes", "--top", "-3"], "--top"),
         (["optimise", "-d", "K_t", "--statistic", "prob-below", "--below", "inf"], "--below"),

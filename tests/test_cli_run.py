@@ -11,8 +11,12 @@ import typer
 from scipy.stats import norm
 from typer.testing import CliRunner
 
+from synthetic_run import write_fake_run
+
 from jaxvib.analysis.summary import mlrf_summary, wilson_interval
 from jaxvib.cli.run import register
+from jaxvib.models import DEFAULT_MODEL, MODELS
+from jaxvib.study import default_study
 
 app = typer.Typer()  # only this module's commands: others' modules may be mid-change
 register(app)
@@ -117,6 +121,42 @@ def test_run_refuses_to_grow_an_lhs_study_with_the_reason(small_run):
     assert result.exit_code == 2
     assert "cannot grow this lhs study from 2000 to 3000" in result.stderr
     assert sorted(p.name for p in out.rglob("*")) == listing
+
+
+def test_run_refuses_a_model_the_study_file_does_not_name(small_run, tmp_path):
+    study, done, _ = small_run  # names no model: a study of the default model
+    other = next(name for name in MODELS if name != DEFAULT_MODEL)
+    out = tmp_path / "never"
+    result = runner.invoke(app, ["run", str(study), "--model", other, "--out", str(out)])
+    assert result.exit_code == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: --model {other}: {study}")
+    assert f"is a study of model {DEFAULT_MODEL!r}" in lines[0]
+    assert not out.exists()
+    # the model the file names is no conflict (the finished run: nothing is computed again)
+    same = runner.invoke(app, ["run", str(study), "--model", DEFAULT_MODEL, "--out", str(done)])
+    assert same.exit_code == 0, same.output
+
+
+@pytest.mark.parametrize("name", list(MODELS))
+def test_run_model_without_a_study_runs_that_models_builtin_study(name, tmp_path, monkeypatch):
+    import jaxvib.driver
+
+    ran = []
+
+    def fake_run_study(study, out_dir, **kwargs):  # the rows, without the solves
+        ran.append(study)
+        write_fake_run(study, out_dir)
+        return {"computed": 1, "skipped": 0, "cores_used": 1.0, "executor": "fake"}
+
+    monkeypatch.setattr(jaxvib.driver, "run_study", fake_run_study)
+    out = tmp_path / name
+    args = ["run", "--model", name, "--out", str(out), "-n", "64", "-c", "64", "--json"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    expected = default_study(name).replace(n_samples=64, chunk_size=64, output_dir=str(out))
+    assert ran == [expected] and ran[0].model == name
+    assert json.loads(result.stdout)["n"] == 64
 
 
 def test_run_bad_study_is_one_line(tmp_path):

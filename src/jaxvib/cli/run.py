@@ -10,7 +10,6 @@ import typer
 
 from jaxvib.cli.common import (
     JsonFlag,
-    StudyFile,
     UsageError,
     check_output_path,
     check_positive_finite,
@@ -18,20 +17,56 @@ from jaxvib.cli.common import (
     echo_json,
 )
 from jaxvib.cli.progress import Progress
+from jaxvib.models import DEFAULT_MODEL, MODELS, get_model
 
 
 def _rule_line(study) -> str:
     """``name = text, formulation F`` of a study's MLRF rule (a preset shows its meaning)."""
     from jaxvib.core.mlrf import parse_rule
-    from jaxvib.models import get_model
 
     rule = parse_rule(study.rule, get_model(study.model))
     named = rule.text if rule.name == rule.text else f"{rule.name} = {rule.text}"
     return f"{named}, formulation {study.formulation}"
 
 
+def _study_of(study_file: Path | None, model: str | None):
+    """The study file, or without one the built-in study of ``model`` (the default model's
+    when None); a study file of another model than ``model`` is refused."""
+    from jaxvib.study import default_study, load_study
+
+    if model is not None:
+        try:
+            get_model(model)
+        except ValueError as exc:
+            raise UsageError(f"--model: {exc}") from None
+    if study_file is None:
+        return default_study(model)
+    study = load_study(study_file)
+    if model is not None and study.model != model:
+        raise UsageError(
+            f"--model {model}: {study_file} is a study of model {study.model!r} (a study file "
+            f"names its model); give a study of {model}, or leave --model out"
+        )
+    return study
+
+
 def run(
-    study_file: StudyFile = None,
+    study_file: Annotated[
+        Path | None,
+        typer.Argument(
+            help="Study file (TOML); it names its model. Without one: the built-in study of "
+            f"--model (default: {DEFAULT_MODEL}).",
+            dir_okay=False,
+        ),
+    ] = None,
+    model: Annotated[
+        str | None,
+        typer.Option(
+            "--model",
+            help=f"Registered model ({', '.join(MODELS)}) whose built-in study runs when no "
+            "study file is given; with a study file it must be the model the file names.",
+        ),
+    ] = None,
     out: Annotated[
         Path | None,
         typer.Option("--out", "-o", help="Output directory (default: the study's output_dir)."),
@@ -96,12 +131,11 @@ def run(
     from jaxvib.analysis.summary import check_threshold
     from jaxvib.driver import run_study
     from jaxvib.report.summary import format_summary, summarize_directory
-    from jaxvib.study import load_study
 
     check_positive_finite(below, "--below", "Hz")
     check_threshold(below)
     check_positive_finite(connect_timeout, "--connect-timeout", "s")
-    study = load_study(study_file)
+    study = _study_of(study_file, model)
     changes = {}
     if n_samples is not None:
         changes["n_samples"] = n_samples
