@@ -1,4 +1,5 @@
-"""`jaxvib run` and `jaxvib summary` through typer's test runner; summary statistics."""
+"""`jaxvib run`, `jaxvib summary` and `jaxvib report` through typer's test runner; summary
+statistics."""
 
 from __future__ import annotations
 
@@ -9,9 +10,8 @@ import pandas as pd
 import pytest
 import typer
 from scipy.stats import norm
-from typer.testing import CliRunner
-
 from synthetic_run import write_fake_run
+from typer.testing import CliRunner
 
 from jaxvib.analysis.summary import mlrf_summary, wilson_interval
 from jaxvib.cli.run import register
@@ -157,6 +157,24 @@ def test_run_model_without_a_study_runs_that_models_builtin_study(name, tmp_path
     expected = default_study(name).replace(n_samples=64, chunk_size=64, output_dir=str(out))
     assert ran == [expected] and ran[0].model == name
     assert json.loads(result.stdout)["n"] == 64
+
+
+def test_report_json_holds_the_summary_the_page_shows(tmp_path):
+    run_dir = write_fake_run(
+        default_study().replace(n_samples=300, chunk_size=100), tmp_path / "run"
+    )
+    beside = tmp_path / "run_reliability"  # an analysis folder where the commands write it
+    beside.mkdir()
+    pd.DataFrame({"method": ["mc"], "p": [0.25]}).to_csv(beside / "reliability.csv", index=False)
+    result = runner.invoke(app, ["report", str(run_dir), "--below", "1.5", "--json"])
+    assert result.exit_code == 0, result.output
+    obj = json.loads(result.stdout)
+    assert obj["report"] == str(tmp_path / "run_report.html")
+    assert 'data-key="below_p"' in (tmp_path / "run_report.html").read_text()
+    assert obj["directory"] == str(run_dir) and obj["analyses"] == [str(beside)]
+    summary = runner.invoke(app, ["summary", str(run_dir), "--below", "1.5", "--json"])
+    assert obj["summary"] == json.loads(summary.stdout)
+    assert obj["summary"]["n"] == 300 and obj["summary"]["below"]["x_hz"] == 1.5
 
 
 def test_run_bad_study_is_one_line(tmp_path):

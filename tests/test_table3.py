@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -66,6 +68,44 @@ def test_readings_match_the_input_mechanism(sweeps, model, nominal):
     assert sweeps["suspension"].readings["baseline"].input == "K_t"
 
 
+def test_cli_table3_json_is_the_summary_and_the_metrics(tmp_path, model, sweeps, monkeypatch):
+    """``--json``: one JSON object on stdout holding the run's numbers (the search and the
+    report writer replaced by stand-ins: this checks what the command prints)."""
+    import jaxvib.analysis.table3_search as search_module
+    import jaxvib.report.table3 as report_module
+    from jaxvib.analysis.table3_search import Table3Run
+
+    summary = pd.DataFrame(
+        [
+            {"sweep": name, "best_rule": "mode:15", "best_reading": "baseline",
+             "best_formulation": "paper", "best_mean_rel_err": 0.1 + i / 100,
+             "best_pearson": 0.9, "best_mode": "mode:15", "best_mode_reading": "baseline",
+             "best_mode_formulation": "paper", "best_mode_mean_rel_err": 0.2 + i / 100,
+             "nearest_floor": 0.05, "default_mean_rel_err": float("nan") if i else 0.3}
+            for i, name in enumerate(sweeps)
+        ]
+    )  # fmt: skip
+    metrics = pd.DataFrame(
+        {"sweep": list(sweeps), "mean_rel_err": np.linspace(0.1, 0.2, len(sweeps))}
+    )
+    run = Table3Run(None, metrics, None, {}, summary, ("lowest",), "lowest", "paper")
+    written = [tmp_path / "out" / "summary.csv"]
+    monkeypatch.setattr(search_module, "run_table3_search", lambda *a, **k: run)
+    monkeypatch.setattr(report_module, "write_table3_report", lambda *a, **k: written)
+    result = CliRunner().invoke(
+        app, ["table3", "--out", str(tmp_path / "out"), "-f", "paper", "--json"]
+    )
+    assert result.exit_code == 0, result.output
+    obj = json.loads(result.stdout)  # stdout is the object alone; the header went to stderr
+    assert "Table III:" in result.stderr
+    assert obj["model"] == model.name and obj["formulations"] == ["paper"]
+    assert obj["sweeps"] == list(sweeps) and obj["files"] == [str(written[0])]
+    assert obj["rules"] == ["lowest"] and obj["default_rule"] == "lowest"
+    assert pd.DataFrame(obj["summary"]).fillna(np.nan).equals(summary)  # NaN is null in JSON
+    assert obj["summary"][1]["default_mean_rel_err"] is None
+    assert [r["mean_rel_err"] for r in obj["metrics"]] == metrics["mean_rel_err"].tolist()
+
+
 @pytest.mark.slow
 def test_cli_table3_one_rule(tmp_path, model, nominal, monkeypatch):
     """Works from any directory: the data are the model's package data."""
@@ -82,9 +122,11 @@ def test_cli_table3_one_rule(tmp_path, model, nominal, monkeypatch):
             "paper",
             "--rule",
             "lowest",
+            "--json",
         ],
     )
     assert result.exit_code == 0, result.output
+    obj = json.loads(result.stdout)
     tmp_path = tmp_path / "out"
     res = pd.read_csv(tmp_path / "results.csv")
     assert list(res.columns[:6]) == REQUIRED
@@ -106,6 +148,10 @@ def test_cli_table3_one_rule(tmp_path, model, nominal, monkeypatch):
     assert "## The whole search" in report and "`lowest`" in report
     summary = pd.read_csv(tmp_path / "summary.csv")
     assert list(summary["sweep"]) == list(load_table3(DATA))
+    printed = pd.DataFrame(obj["summary"])  # --json prints the numbers summary.csv holds
+    numbers = summary.select_dtypes("number").columns
+    np.testing.assert_allclose(printed[numbers], summary[numbers], rtol=1e-5)
+    assert sorted(obj["files"]) == sorted(str(p) for p in tmp_path.rglob("*") if p.is_file())
     assert (summary["best_mean_rel_err"] <= summary["default_mean_rel_err"]).all()
     assert (summary["nearest_floor"] <= summary["best_mean_rel_err"]).all()
 

@@ -267,6 +267,12 @@ def report(
         float | None,
         typer.Option("--below", help="Also report P(MLRF < X Hz) with a Wilson interval."),
     ] = None,
+    as_json: Annotated[
+        bool,
+        typer.Option(
+            "--json", help="Print one JSON object: the page, its summary and its analyses."
+        ),
+    ] = False,
 ) -> None:
     """Write one self-contained HTML page of a run and of its analyses.
 
@@ -282,7 +288,17 @@ def report(
     with Progress("report") as bar:
         bar.phase("reading the run and its analyses, drawing the figures")
         written = write_report(directory, path, below=below)
-    typer.echo(f"wrote {written}")
+    if as_json:
+        echo_json(
+            {
+                "report": str(written.path),
+                "directory": str(directory),
+                "summary": written.summary,
+                "analyses": [str(folder) for folder in written.analyses],
+            }
+        )
+        return
+    typer.echo(f"wrote {written.path}")
 
 
 def register(app: typer.Typer) -> None:

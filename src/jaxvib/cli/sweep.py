@@ -173,6 +173,13 @@ def table3(
     ] = (),
     no_figure: Annotated[bool, typer.Option("--no-figure", help="Skip the PNG.")] = False,
     model: ModelName = DEFAULT_MODEL,
+    json_: Annotated[
+        bool,
+        typer.Option(
+            "--json",
+            help="Print one JSON object: the per-sweep summary, the metrics and the files.",
+        ),
+    ] = False,
 ) -> None:
     """Re-run the model's Table III sweeps and write a report.
 
@@ -190,13 +197,29 @@ def table3(
     base = mdl.reference_parameters().values
     typer.echo(
         f"Table III: {len(sweeps)} sweeps x {len(names)} formulation(s): every fixed mode, "
-        "share rule, preset and tracked preset"
+        "share rule, preset and tracked preset",
+        err=json_,  # stdout holds the JSON object alone
     )
     with Progress("table3") as bar:
         bar.phase("compiling and evaluating every sweep, formulation and rule")
         run = run_table3_search(mdl, base, sweeps, formulations=names, rules=tuple(rule))
         bar.phase("writing the report")
         paths = write_table3_report(out, run, mdl, sweeps, figure=not no_figure)
+    if json_:
+        echo_json(
+            {
+                "model": mdl.name,
+                "formulations": list(names),
+                "sweeps": list(sweeps),
+                "rules": list(run.rules),
+                "default_rule": run.default_rule,
+                "default_formulation": run.default_formulation,
+                "summary": run.summary.to_dict("records"),
+                "metrics": run.metrics.to_dict("records"),
+                "files": [str(path) for path in paths],
+            }
+        )
+        return
     for row in run.summary.itertuples(index=False):
         typer.echo(
             f"  {row.sweep:<11} best {row.best_rule} ({row.best_reading}, "

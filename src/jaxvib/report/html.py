@@ -18,6 +18,7 @@ import base64
 import html
 import math
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -190,8 +191,19 @@ img { max-width: 100%; display: block; margin: 0.6em 0; }
 """
 
 
-def write_report(run_dir: Path, out: Path, *, below: float | None = None) -> Path:
-    """Write the page for ``run_dir`` to ``out`` (atomically) and return ``out``."""
+@dataclass(frozen=True)
+class HtmlReport:
+    """What :func:`write_report` wrote: the page, the summary it shows (the object
+    ``summarize_directory`` returns, as ``jaxvib summary --json`` prints it) and the analysis
+    folders it embedded."""
+
+    path: Path
+    summary: dict
+    analyses: tuple[Path, ...]
+
+
+def write_report(run_dir: Path, out: Path, *, below: float | None = None) -> HtmlReport:
+    """Write the page for ``run_dir`` to ``out`` (atomically); what it holds is returned."""
     from jaxvib.report.summary import summarize_directory
     from jaxvib.store.atomic import write_text
 
@@ -221,4 +233,6 @@ def write_report(run_dir: Path, out: Path, *, below: float | None = None) -> Pat
             f"<title>jaxvib report: {html.escape(run_dir.name)}</title>"
             f"<style>{STYLE}</style></head><body>{''.join(sections)}</body></html>"
         )
-    return write_text(Path(out), page)
+    # the histogram's file lived in the temporary folder only: the page embeds it
+    shown = {k: v for k, v in summary.items() if k != "histogram"}
+    return HtmlReport(write_text(Path(out), page), shown, tuple(folders))
