@@ -16,6 +16,9 @@ from typer.testing import CliRunner
 from jaxvib.cli import app
 from jaxvib.cli.common import UsageError, check_output_path
 from jaxvib.cli.progress import Progress
+from jaxvib.cli.update import default_out
+from jaxvib.models import DEFAULT_MODEL, MODELS
+from jaxvib.study import default_study
 
 runner = CliRunner()
 
@@ -127,6 +130,18 @@ def test_every_output_path_is_refused_before_any_work(tmp_path, study):
 )
 def test_bad_flag_values_are_refused_before_any_work(args, words):
     assert words in _refused(args)
+
+
+def test_update_out_defaults_beside_the_run_of_the_models_study(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    for model in MODELS.values():
+        run = Path(default_study(model.name).output_dir)
+        assert default_out(model) == run.with_name(run.name + "_update")
+    expected = default_out(MODELS[DEFAULT_MODEL])
+    expected.parent.mkdir(parents=True, exist_ok=True)
+    expected.write_text("x")  # the default is checked before any work, as a given --out is
+    line = _refused(["update", "-t", "mode:18=10.86", "--fit", "K_t"])
+    assert line == f"error: --out {expected}: exists and is not a directory"
 
 
 def test_a_writable_output_passes_and_leaves_nothing(tmp_path):

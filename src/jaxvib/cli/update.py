@@ -45,6 +45,18 @@ def parse_targets(items: list[str]) -> list[tuple[str, float]]:
     return out
 
 
+def default_out(model) -> Path:
+    """``<output_dir>_update`` beside the run of the model's built-in study (as reliability
+    puts its results beside the study's run): an update has no study of its own, and the
+    model's is the run ``jaxvib report`` shows it with."""
+    from jaxvib.study import default_study
+
+    if not model.default_study_text():
+        raise UsageError(f"model {model.name!r} has no built-in study to write beside; give --out")
+    run_dir = Path(default_study(model.name).output_dir)
+    return run_dir.with_name(run_dir.name + "_update")
+
+
 def update(
     target: Annotated[
         list[str],
@@ -78,9 +90,15 @@ def update(
     model_name: ModelName = DEFAULT_MODEL,
     params_file: ParamsFile = None,
     assignments: Assignments = (),
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.")] = Path(
-        "runs/update"
-    ),
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out",
+            "-o",
+            help="Output directory (default: <output_dir>_update beside the run of the model's "
+            "built-in study, where jaxvib report of that run finds it).",
+        ),
+    ] = None,
     json_: JsonFlag = False,
 ) -> None:
     """Model updating: calibrate parameters to target frequencies of mode families.
@@ -105,6 +123,7 @@ def update(
         raise UsageError(f"--factor must be > 1; got {factor}")
     if not 0 < sigma < 1:
         raise UsageError(f"--sigma must be in (0, 1); got {sigma}")
+    out = out if out is not None else default_out(model)
     check_output_path(out, "--out", directory=True)
     nominal = load_parameters(model_name, params_file, assignments).as_dict()
     targets = [make_target(model, r, hz) for r, hz in parse_targets(target)]
