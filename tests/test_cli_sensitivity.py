@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -171,11 +172,16 @@ def test_gradient_at_a_repeated_eigenvalue_flags_it(runner):
     text = runner.invoke(app, args)
     assert text.exit_code == 0, text.output
     assert "FLAG: the selected eigenvalue is repeated" in text.stdout and "d mean/dp" in text.stdout
+    # a derivative at the round-off of its parameter's is printed as 0, not as 1e-22 (the
+    # first two lines give the modes' relative gap, which is round-off-sized here)
+    derivatives = "\n".join(text.stdout.splitlines()[2:])
+    assert not re.search(r"e-(1[3-9]|[2-9]\d)", derivatives), text.stdout
     result = runner.invoke(app, [*args, "--json"])
     obj = json.loads(result.stdout)
     assert obj["gradient_defined"] is False and obj["cluster"]["size"] == 3
     c = obj["cluster"]
     assert len(c["modes"]) == 3 and obj["mlrf_mode"] in c["modes"]
+    assert 0.0 in c["directional_derivatives"]["K_SF"] and c["right"]["K_SF"] == 0.0
     for row in obj["parameters"]:  # the rows hold the cluster mean's gradient, and say so
         assert row["gradient"] == pytest.approx(c["mean_gradient"][row["name"]], rel=1e-12)
         slopes = c["directional_derivatives"][row["name"]]

@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from jaxvib.core.modal import roundoff_tolerance
+
 
 @dataclass(frozen=True)
 class ClusterDerivatives:
@@ -30,6 +32,8 @@ class ClusterDerivatives:
     ``directional_derivatives[p]`` the ``size`` branch slopes along +p, ascending;
     ``right``/``left`` the selected branch's one-sided derivatives d f / d p for p increasing /
     decreasing; ``mean_gradient[p]`` the derivative of the cluster's mean frequency (smooth).
+    ``roundoff[p]`` is the round-off of those derivatives along p: a value at or below it is
+    given as an exact 0.
     """
 
     size: int
@@ -41,6 +45,7 @@ class ClusterDerivatives:
     right: dict[str, float]
     left: dict[str, float]
     mean_gradient: dict[str, float]
+    roundoff: dict[str, float]
 
 
 def cluster_derivatives(
@@ -63,15 +68,22 @@ def cluster_derivatives(
     to_hz = 1.0 / (8 * np.pi**2 * f)
     rank = int(np.searchsorted(idx, selected))
     c = idx.size
-    directional, right, left, mean = {}, {}, {}, {}
+    # A slope is x_i^T (dK - lambda dM) x_j with eigenvectors accurate to about
+    # roundoff_tolerance * ||X||: below that bound it is the rounding of eigenvector entries
+    # that vanish in exact arithmetic (the DOFs p does not reach), and it is given as 0.
+    scale = roundoff_tolerance(x.shape[0]) * np.linalg.norm(x, 2) ** 2 * to_hz
+    directional, right, left, mean, roundoff = {}, {}, {}, {}, {}
     for name in dstiffness:
-        d = x.T @ (np.asarray(dstiffness[name]) - lam * np.asarray(dmass[name])) @ x
+        dk, dm = np.asarray(dstiffness[name]), np.asarray(dmass[name])
+        bound = float(scale * (np.linalg.norm(dk, 2) + lam * np.linalg.norm(dm, 2)))
+        d = x.T @ (dk - lam * dm) @ x
         mu, v = np.linalg.eigh(0.5 * (d + d.T))
-        mu = mu * to_hz
+        mu = _zero_below(mu * to_hz, bound)  # monotone: the slopes stay ascending
         directional[name] = tuple(float(m) for m in mu)
         right[name] = _side(pick, shapes, idx, x @ v, mu)
         left[name] = _side(pick, shapes, idx, (x @ v)[:, ::-1], mu[::-1])
-        mean[name] = float(np.trace(d) / c * to_hz)
+        mean[name] = float(_zero_below(np.trace(d) / c * to_hz, bound))
+        roundoff[name] = bound
     freqs = np.asarray(frequencies_hz)
     others = np.delete(freqs, idx)
     f_sel = freqs[selected]
@@ -79,7 +91,12 @@ def cluster_derivatives(
     gap = float(np.min(np.abs(inside - f_sel)) / f_sel) if inside.size else np.inf
     sep = float(np.min(np.abs(others - f_sel)) / f_sel) if others.size else np.inf
     return ClusterDerivatives(c, tuple(int(i) for i in idx), gap, sep, rank, directional,
-                              right, left, mean)  # fmt: skip
+                              right, left, mean, roundoff)  # fmt: skip
+
+
+def _zero_below(values, bound: float):
+    """``values`` with every entry of magnitude <= ``bound`` an exact 0."""
+    return np.where(np.abs(values) <= bound, 0.0, values)
 
 
 def _side(pick, shapes, idx, limit, mu) -> float:

@@ -137,6 +137,8 @@ def analyse(
         cluster = cluster_derivatives(
             freqs, lam, np.asarray(modes.shapes[0]), members, index, dmass, dstiffness, pick
         )
+        # the cluster mean's gradient, to the same round-off as its directional derivatives
+        grad = {n: 0.0 if abs(g) <= cluster.roundoff[n] else g for n, g in grad.items()}
     one = {k: modes._asdict()[k][0] for k in ("dof_shares", "body_shares", "shapes")}
     labels = mode_labels(model, type(modes)(**{k: v[0] for k, v in modes._asdict().items()}))
     return DesignReport(
