@@ -11,6 +11,7 @@ from typer.testing import CliRunner
 
 from jaxvib.cli.common import UsageError
 from jaxvib.cli.optimise import parse_bounds, register
+from jaxvib.report.robust import ABNORMAL, optimiser_message
 
 
 def _app():
@@ -36,6 +37,23 @@ def test_bad_input_is_one_clear_line():
         parse_bounds(["m_dv=9:1"])
     with pytest.raises(UsageError, match="NAME=LOW:HIGH"):
         parse_bounds(["m_dv=9"])
+
+
+def test_an_abnormal_stop_says_why():
+    """scipy's L-BFGS-B ends a failed line search with "ABNORMAL: " and nothing after it."""
+    import numpy as np
+    from scipy import optimize
+
+    def wrong_slope(x):  # the gradient's sign flipped: no step along it lowers f
+        return float(np.sum(x**2)), -2 * x
+
+    res = optimize.minimize(
+        wrong_slope, np.array([1.0, 2.0]), jac=True, method="L-BFGS-B", bounds=[(-5, 5)] * 2
+    )
+    assert not res.success and res.message.split(":")[1].strip() == ""
+    assert optimiser_message(res.message) == ABNORMAL and "line search" in ABNORMAL
+    ok = "CONVERGENCE: RELATIVE REDUCTION OF F <= FACTR*EPSMCH"
+    assert optimiser_message(ok) == ok
 
 
 @pytest.mark.slow

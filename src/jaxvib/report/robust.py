@@ -8,6 +8,19 @@ from jaxvib.analysis.robust import RobustResult
 from jaxvib.report.figure import save_figure
 
 FLAT = 1e-9  # |gradient| (normalised coordinates) / |S| below this: S does not see the design
+# scipy's L-BFGS-B states its ABNORMAL stop with an empty reason ("ABNORMAL: "): what it means
+ABNORMAL = (
+    "ABNORMAL: the line search found no step that improves the statistic, even after "
+    "resetting the BFGS memory; the optimum is the last accepted point"
+)
+
+
+def optimiser_message(message: str) -> str:
+    """The optimiser's stop ``message``, with the reason scipy leaves out where it gives none."""
+    status, _, reason = message.partition(":")
+    if reason.strip():
+        return message
+    return ABNORMAL if status.strip() == "ABNORMAL" else status.strip()
 
 
 def design_rows(res: RobustResult) -> list[dict]:
@@ -65,7 +78,7 @@ def as_json(res: RobustResult, files: dict | None = None) -> dict:
             "n_ok_optimum": v.n_ok_optimum,
         },  # fmt: skip
         "converged": res.converged,
-        "message": res.message,
+        "message": optimiser_message(res.message),
         "n_function_evals": res.n_function_evals,
         "n_solves": res.n_solves,
         "history": history_rows(res),
@@ -94,7 +107,7 @@ def table_text(res: RobustResult) -> str:
     lines.append(
         f"SAA statistic: start {res.saa_start:.6g}, optimum {res.saa_optimum:.6g} "
         f"({len(res.history) - 1} iterations, {res.n_function_evals} evaluations, "
-        f"{res.n_solves} solves; {res.message})"
+        f"{res.n_solves} solves; {optimiser_message(res.message)})"
     )
     v = res.verification
     if v is not None:
