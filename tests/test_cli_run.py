@@ -110,8 +110,8 @@ def test_run_refuses_a_changed_study(small_run):
     result = runner.invoke(app, ["run", str(study), "--out", str(out), "--chunk-size", "512"])
     assert result.exit_code == 2
     lines = result.stderr.strip().splitlines()
-    assert lines[-1].startswith("error: ") and "different study" in lines[-1]
-    assert str(out) in lines[-1]
+    assert lines[-1].startswith("error: ") and "holds this study" in lines[-1]
+    assert str(out) in lines[-1] and "chunk_size 1024" in lines[-1]
 
 
 def test_run_refuses_to_grow_an_lhs_study_with_the_reason(small_run):

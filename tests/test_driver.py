@@ -239,8 +239,11 @@ def test_different_study_is_refused(study, reference_run, tmp_path, change):
     with pytest.raises(store.StoreError) as err:
         run_study(other, out, executor="inprocess")
     text = str(err.value)
-    assert str(out) in text and "different study" in text
-    assert study.content_hash()[:12] in text and other.content_hash()[:12] in text
+    assert str(out) in text and study.content_hash()[:12] in text
+    if other.content_hash() == study.content_hash():  # chunk_size: the same rows, other chunks
+        assert "holds this study" in text and text.count(study.content_hash()[:12]) == 1
+    else:
+        assert "different study" in text and other.content_hash()[:12] in text
     assert sorted(p.name for p in out.iterdir()) == listing  # nothing touched
 
 

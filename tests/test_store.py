@@ -146,9 +146,13 @@ def test_part_of_another_study_is_a_problem(study, filled):
 
 
 def test_open_run_refuses_another_study_and_foreign_files(study, filled, tmp_path):
-    with pytest.raises(store.StoreError, match="different study") as err:
-        store.open_run(study.replace(chunk_size=50), filled)
-    assert str(filled) in str(err.value) and "chunk_size 100" in str(err.value)
+    with pytest.raises(store.StoreError, match="different study"):
+        store.open_run(study.replace(seed=study.seed + 1), filled)
+    with pytest.raises(store.StoreError, match="holds this study") as err:
+        store.open_run(study.replace(chunk_size=50), filled)  # the same rows, other chunks
+    text = str(err.value)
+    assert str(filled) in text and "chunk_size 100" in text and "chunk_size 50" in text
+    assert text.count(study.content_hash()[:12]) == 1
     foreign = tmp_path / "home"
     foreign.mkdir()
     (foreign / "notes.txt").write_text("mine")

@@ -136,6 +136,13 @@ def _check(study, out_dir: Path) -> tuple[dict | None, list[str], list[str]]:
         return manifest, lineage, notes
     if old_hash == digest and old_chunk == study.chunk_size:
         return manifest, lineage, notes
+    if old_hash == digest:  # the same rows in other chunks: one hash, said once
+        raise StoreError(
+            f"{out_dir} holds this study (hash {digest[:12]}, n_samples {old_n}) in chunks of "
+            f"chunk_size {old_chunk}; this run has chunk_size {study.chunk_size}, and parts of "
+            f"two chunk sizes do not line up; refusing to mix them: use chunk_size {old_chunk} "
+            "or another --out directory"
+        )
     raise StoreError(
         f"{out_dir} holds a different study (hash {str(old_hash)[:12]}, n_samples {old_n}, "
         f"chunk_size {old_chunk}); this study has hash {digest[:12]}, n_samples "
