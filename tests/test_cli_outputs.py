@@ -200,6 +200,12 @@ def test_help_shows_no_type_for_a_flag():
         assert any(t in result.output for t in ("<float>", "<int>", "<path>")), command
 
 
+def test_help_prints_brackets_as_written():
+    """The help is rich markup: an unescaped ``jaxvib[dask]`` would print as ``jaxvib``."""
+    result = CliRunner().invoke(app, ["run", "--help"], env={"COLUMNS": "200"})
+    assert "(needs jaxvib[dask];" in result.output
+
+
 def test_reliability_refuses_an_infinite_threshold_and_a_bad_out_before_any_solve(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("x")

@@ -105,7 +105,7 @@ def run(
         typer.Option(
             "--workers",
             "-w",
-            help="Run on a local Dask cluster of N worker processes (needs jaxvib[dask]; "
+            help="Run on a local Dask cluster of N worker processes (needs jaxvib\\[dask]; "
             "0: one per core). Same rows as without it.",
         ),
     ] = None,
