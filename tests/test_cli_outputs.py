@@ -7,6 +7,7 @@ the entry points of the work, replaced here by functions that fail the test when
 
 from __future__ import annotations
 
+import importlib
 import os
 from pathlib import Path
 
@@ -48,6 +49,9 @@ WORK = (
     "jaxvib.evaluate.analyse",
     "jaxvib.store.load_results",
     "jaxvib.report.html.write_report",
+    "jaxvib.analysis.study_sensitivity.study_sensitivity",
+    "jaxvib.analysis.shapley.study_shapley",
+    "jaxvib.analysis.morris.study_morris",
 )
 
 
@@ -56,8 +60,9 @@ def no_work(monkeypatch):
     def started(*args, **kwargs):
         raise AssertionError("the command started its work before refusing")
 
-    for target in WORK:
-        monkeypatch.setattr(target, started)
+    for target in WORK:  # by module: a package may export a function of its module's name
+        module, _, name = target.rpartition(".")
+        monkeypatch.setattr(importlib.import_module(module), name, started)
 
 
 @pytest.fixture
@@ -96,6 +101,9 @@ def _output_cases(tmp: Path, study: Path) -> list[tuple[list[str], str]]:
         (["sweep", "--param", "K_t", "--values", "1e5", "--out", str(tmp / "x.txt")], ".csv"),
         (["sweep", "--param", "K_t", "--values", "1e5", "--figure", "/proc/x.png"], "cannot"),
         (["table3", "--out", "/proc/t3"], "cannot write"),
+        (["sensitivity", str(study), "--out", "/proc/s"], "cannot write"),
+        (["shapley", str(study), "--out", "/proc/s"], "cannot write"),
+        (["morris", str(study), "--out", str(a_file)], "not a directory"),
         (["optimise", str(study), "-d", "K_t", "--out", "/proc/r"], "cannot write"),
         (["update", "-t", "mode:18=10.86", "--fit", "K_t", "--out", "/proc/u"], "cannot write"),
         (["report", str(tmp), "--out", str(a_dir)], "is a directory"),

@@ -200,6 +200,8 @@ def shapley(
             raise UsageError(f"{flag} must be >= {low}; got {value}")
     if not 0.0 < confidence < 1.0:
         raise UsageError(f"--confidence must be in (0, 1); got {confidence}")
+    out_dir = out if out is not None else Path(study.output_dir) / "sensitivity"
+    check_output_path(out_dir, "--out", directory=True)
     d = len(study.varied)
     typer.echo(
         f"study {study.source}: Shapley effects of the MLRF over "
@@ -216,7 +218,6 @@ def shapley(
         confidence=confidence,
         keep_mixed=not drop_mixed,
     )
-    out_dir = out if out is not None else Path(study.output_dir) / "sensitivity"
     r = res.result
     files = {
         "table": str(
@@ -288,6 +289,8 @@ def morris(
         raise UsageError(f"--bootstrap must be >= 10; got {bootstrap}")
     if not 0.0 < confidence < 1.0:
         raise UsageError(f"--confidence must be in (0, 1); got {confidence}")
+    out_dir = out if out is not None else Path(study.output_dir) / "sensitivity"
+    check_output_path(out_dir, "--out", directory=True)
     typer.echo(
         f"study {study.source}: Morris screening of the MLRF over "
         f"{', '.join(study.varied_names)}, {trajectories * (len(study.varied) + 1)} "
@@ -302,7 +305,6 @@ def morris(
         confidence=confidence,
         keep_mixed=not drop_mixed,
     )
-    out_dir = out if out is not None else Path(study.output_dir) / "sensitivity"
     rows = res.to_frame().to_dict("records")
     files = {
         "table": str(write_rows(rows, out_dir / "morris.parquet", res.metadata())),
