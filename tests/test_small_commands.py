@@ -1,5 +1,5 @@
 """Small commands start without JAX: ``--version``, ``--help``, ``params``, ``cache info``,
-``summary`` and the refusal of a bad study file, each in a fresh interpreter (the model
+``docs``, ``summary`` and the refusal of a bad study file, each in a fresh interpreter (the model
 names, parameters and rule grammar they need load without JAX)."""
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ def run_dir(tmp_path_factory):
 
 @pytest.mark.parametrize(
     "args, rc",
-    [(["--version"], 0), (["--help"], 0), (["params"], 0), (["cache", "info"], 0)],
+    [(["--version"], 0), (["--help"], 0), (["params"], 0), (["cache", "info"], 0), (["docs"], 0)],
 )
 def test_small_command_starts_without_jax(args, rc):
     out = _fresh(RUN_CLI, *args)

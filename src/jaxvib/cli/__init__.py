@@ -85,7 +85,7 @@ COMMAND_MODULES = (
 # commands not configured here: those that compute nothing with JAX leave it alone, and
 # ``run``'s entry point (run_study) configures it after the study file is read, so a bad
 # study is refused before JAX loads
-NOT_CONFIGURED_HERE = frozenset({"params", "summary", "cache", "run"})
+NOT_CONFIGURED_HERE = frozenset({"params", "summary", "cache", "docs", "run"})
 
 
 def _configured(callback):
