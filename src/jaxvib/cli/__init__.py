@@ -10,8 +10,6 @@ command not named in ``NOT_CONFIGURED_HERE`` runs after :func:`jaxvib.jaxsetup.c
 library's errors (``UsageError``, ``ValueError``) where the app prints one ``error:`` line.
 """
 
-from __future__ import annotations
-
 import functools
 import importlib
 import os

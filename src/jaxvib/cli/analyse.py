@@ -2,8 +2,6 @@
 run's rows, and active subspace, DGSM and linear shares from its stored gradients (no new
 solves)."""
 
-from __future__ import annotations
-
 from pathlib import Path
 from typing import Annotated
 

@@ -1,7 +1,5 @@
 """``jaxvib cache info`` and ``jaxvib cache clear``: the persistent compilation cache."""
 
-from __future__ import annotations
-
 import typer
 
 from jaxvib.cli.common import JsonFlag, cli_errors, echo_json

@@ -1,7 +1,5 @@
 """Options and error handling shared by the CLI commands."""
 
-from __future__ import annotations
-
 import functools
 import sys
 from pathlib import Path

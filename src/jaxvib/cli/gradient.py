@@ -1,7 +1,5 @@
 """``jaxvib gradient``: dMLRF/dp and elasticities of every parameter at one design."""
 
-from __future__ import annotations
-
 from pathlib import Path
 from typing import Annotated
 

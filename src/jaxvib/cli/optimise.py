@@ -1,7 +1,5 @@
 """``jaxvib optimise``: robust design of chosen variables against a study's other inputs."""
 
-from __future__ import annotations
-
 from pathlib import Path
 from typing import Annotated
 

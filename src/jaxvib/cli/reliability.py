@@ -2,8 +2,6 @@
 sampling, subset simulation, NAIS, multi-start FORM and SORM side by side, with the solver
 calls each used and the failure regions found."""
 
-from __future__ import annotations
-
 from pathlib import Path
 from typing import Annotated
 

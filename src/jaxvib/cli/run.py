@@ -1,8 +1,6 @@
 """``jaxvib run``, ``jaxvib summary`` and ``jaxvib report``: run (or resume, or grow) a study,
 summarise one, write its HTML report."""
 
-from __future__ import annotations
-
 from pathlib import Path
 from typing import Annotated
 

@@ -1,8 +1,6 @@
 """``jaxvib sensitivity`` (Sobol + DGSM + linear shares of a study's MLRF), ``jaxvib shapley``
 (Shapley effects, for dependent inputs) and ``jaxvib morris`` (screening)."""
 
-from __future__ import annotations
-
 from pathlib import Path
 from typing import Annotated
 

@@ -1,8 +1,6 @@
 """``jaxvib sweep`` (one-at-a-time sweep of one input) and ``jaxvib table3`` (the paper's
 Table III and Fig. 4 re-run for every formulation and MLRF rule, with a report)."""
 
-from __future__ import annotations
-
 from pathlib import Path
 from typing import Annotated
 

@@ -1,7 +1,5 @@
 """``jaxvib update``: calibrate parameters to target frequencies of MAC-matched mode families."""
 
-from __future__ import annotations
-
 import math
 from pathlib import Path
 from typing import Annotated
