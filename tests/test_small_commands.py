@@ -53,6 +53,14 @@ def test_small_command_starts_without_jax(args, rc):
     assert out.stderr.strip().splitlines()[-1] == f"jax loaded: False rc: {rc}", out.stderr
 
 
+@pytest.mark.parametrize("args", [["--version"], ["--help"], ["params"]])
+def test_version_help_and_params_start_without_numpy(args):
+    """numpy is most of their start-up: only the commands that compute load it."""
+    code = RUN_CLI.replace('"jax loaded:", "jax" in', '"numpy loaded:", "numpy" in')
+    out = _fresh(code, *args)
+    assert out.stderr.strip().splitlines()[-1] == "numpy loaded: False rc: 0", out.stderr
+
+
 def test_summary_starts_without_jax(run_dir):
     out = _fresh(RUN_CLI, "summary", str(run_dir))
     assert "N = 300" in out.stdout

@@ -1,12 +1,9 @@
 """``jaxvib modes``, ``jaxvib params`` and ``jaxvib docs``: one design's modes and MLRF, the
 parameter listing, and where the documentation those listings cite is installed."""
 
-from __future__ import annotations
-
 from pathlib import Path
 from typing import Annotated
 
-import numpy as np
 import typer
 
 from jaxvib.cli.common import (
@@ -32,6 +29,8 @@ RULE_HELP = (
 
 
 def _mode_rows(model, report, top: int) -> list[dict]:
+    import numpy as np  # lazy: numpy is most of the start-up of --help and the small commands
+
     rows = []
     for j, f in enumerate(report.frequencies_hz):
         shares = report.body_shares[:, j]
@@ -72,6 +71,8 @@ def _as_json(model, report, top: int) -> dict:
 
 
 def _print_table(model, report, top: int) -> None:
+    import numpy as np  # lazy: see _mode_rows
+
     typer.echo(f"{model.name}, formulation '{report.formulation}': {model.n_dof} modes")
     typer.echo(f"{'mode':>4}  {'Hz':>9}  {'label':<44} top kinetic-energy shares by body")
     for row in _mode_rows(model, report, top):
