@@ -8,6 +8,8 @@ its body, so ``--help``, ``--version`` and the small commands start without them
 command not named in ``NOT_CONFIGURED_HERE`` runs after :func:`jaxvib.jaxsetup.configure`
 (float64, CPU devices, compile cache). Called as a plain function, a command raises the
 library's errors (``UsageError``, ``ValueError``) where the app prints one ``error:`` line.
+The command modules leave out ``from __future__ import annotations``: typer would then
+evaluate every option's annotation from its text on each start.
 """
 
 import functools
