@@ -151,7 +151,8 @@ def test_cli_table3_one_rule(tmp_path, model, nominal, monkeypatch):
     printed = pd.DataFrame(obj["summary"])  # --json prints the numbers summary.csv holds
     numbers = summary.select_dtypes("number").columns
     np.testing.assert_allclose(printed[numbers], summary[numbers], rtol=1e-5)
-    assert sorted(obj["files"]) == sorted(str(p) for p in tmp_path.rglob("*") if p.is_file())
+    written = [str("out" / p.relative_to(tmp_path)) for p in tmp_path.rglob("*") if p.is_file()]
+    assert sorted(obj["files"]) == sorted(written)  # as given: --out out
     assert (summary["best_mean_rel_err"] <= summary["default_mean_rel_err"]).all()
     assert (summary["nearest_floor"] <= summary["best_mean_rel_err"]).all()
 
