@@ -7,6 +7,7 @@ the entry points of the work, replaced here by functions that fail the test when
 
 from __future__ import annotations
 
+import importlib
 import os
 from pathlib import Path
 
@@ -16,6 +17,9 @@ from typer.testing import CliRunner
 from jaxvib.cli import app
 from jaxvib.cli.common import UsageError, check_output_path
 from jaxvib.cli.progress import Progress
+from jaxvib.cli.update import default_out
+from jaxvib.models import DEFAULT_MODEL, MODELS
+from jaxvib.study import default_study
 
 runner = CliRunner()
 
@@ -45,6 +49,9 @@ WORK = (
     "jaxvib.evaluate.analyse",
     "jaxvib.store.load_results",
     "jaxvib.report.html.write_report",
+    "jaxvib.analysis.study_sensitivity.study_sensitivity",
+    "jaxvib.analysis.shapley.study_shapley",
+    "jaxvib.analysis.morris.study_morris",
 )
 
 
@@ -53,8 +60,9 @@ def no_work(monkeypatch):
     def started(*args, **kwargs):
         raise AssertionError("the command started its work before refusing")
 
-    for target in WORK:
-        monkeypatch.setattr(target, started)
+    for target in WORK:  # by module: a package may export a function of its module's name
+        module, _, name = target.rpartition(".")
+        monkeypatch.setattr(importlib.import_module(module), name, started)
 
 
 @pytest.fixture
@@ -93,6 +101,9 @@ def _output_cases(tmp: Path, study: Path) -> list[tuple[list[str], str]]:
         (["sweep", "--param", "K_t", "--values", "1e5", "--out", str(tmp / "x.txt")], ".csv"),
         (["sweep", "--param", "K_t", "--values", "1e5", "--figure", "/proc/x.png"], "cannot"),
         (["table3", "--out", "/proc/t3"], "cannot write"),
+        (["sensitivity", str(study), "--out", "/proc/s"], "cannot write"),
+        (["shapley", str(study), "--out", "/proc/s"], "cannot write"),
+        (["morris", str(study), "--out", str(a_file)], "not a directory"),
         (["optimise", str(study), "-d", "K_t", "--out", "/proc/r"], "cannot write"),
         (["update", "-t", "mode:18=10.86", "--fit", "K_t", "--out", "/proc/u"], "cannot write"),
         (["report", str(tmp), "--out", str(a_dir)], "is a directory"),
@@ -116,6 +127,7 @@ def test_every_output_path_is_refused_before_any_work(tmp_path, study):
         (["run", "--below", "-1"], "--below"),
         (["run", "--below", "inf"], "--below"),
         (["run", "--connect-timeout", "nan"], "--connect-timeout"),
+        (["run", "--model", "nosuch"], "--model: unknown model 'nosuch'"),
         (["summary", ".", "--below", "-1"], "--below"),
         (["modes", "--top", "-3"], "--top"),
         (["optimise", "-d", "K_t", "--statistic", "prob-below", "--below", "inf"], "--below"),
@@ -126,6 +138,18 @@ def test_every_output_path_is_refused_before_any_work(tmp_path, study):
 )
 def test_bad_flag_values_are_refused_before_any_work(args, words):
     assert words in _refused(args)
+
+
+def test_update_out_defaults_beside_the_run_of_the_models_study(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    for model in MODELS.values():
+        run = Path(default_study(model.name).output_dir)
+        assert default_out(model) == run.with_name(run.name + "_update")
+    expected = default_out(MODELS[DEFAULT_MODEL])
+    expected.parent.mkdir(parents=True, exist_ok=True)
+    expected.write_text("x")  # the default is checked before any work, as a given --out is
+    line = _refused(["update", "-t", "mode:18=10.86", "--fit", "K_t"])
+    assert line == f"error: --out {expected}: exists and is not a directory"
 
 
 def test_a_writable_output_passes_and_leaves_nothing(tmp_path):
@@ -182,6 +206,12 @@ def test_help_shows_no_type_for_a_flag():
         assert result.exit_code == 0, result.output
         assert "--help" in result.output and "<bool>" not in result.output
         assert any(t in result.output for t in ("<float>", "<int>", "<path>")), command
+
+
+def test_help_prints_brackets_as_written():
+    """The help is rich markup: an unescaped ``jaxvib[dask]`` would print as ``jaxvib``."""
+    result = CliRunner().invoke(app, ["run", "--help"], env={"COLUMNS": "200"})
+    assert "(needs jaxvib[dask];" in result.output
 
 
 def test_reliability_refuses_an_infinite_threshold_and_a_bad_out_before_any_solve(tmp_path):

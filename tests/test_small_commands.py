@@ -1,5 +1,5 @@
 """Small commands start without JAX: ``--version``, ``--help``, ``params``, ``cache info``,
-``summary`` and the refusal of a bad study file, each in a fresh interpreter (the model
+``docs``, ``summary`` and the refusal of a bad study file, each in a fresh interpreter (the model
 names, parameters and rule grammar they need load without JAX)."""
 
 from __future__ import annotations
@@ -46,11 +46,19 @@ def run_dir(tmp_path_factory):
 
 @pytest.mark.parametrize(
     "args, rc",
-    [(["--version"], 0), (["--help"], 0), (["params"], 0), (["cache", "info"], 0)],
+    [(["--version"], 0), (["--help"], 0), (["params"], 0), (["cache", "info"], 0), (["docs"], 0)],
 )
 def test_small_command_starts_without_jax(args, rc):
     out = _fresh(RUN_CLI, *args)
     assert out.stderr.strip().splitlines()[-1] == f"jax loaded: False rc: {rc}", out.stderr
+
+
+@pytest.mark.parametrize("args", [["--version"], ["--help"], ["params"]])
+def test_version_help_and_params_start_without_numpy(args):
+    """numpy is most of their start-up: only the commands that compute load it."""
+    code = RUN_CLI.replace('"jax loaded:", "jax" in', '"numpy loaded:", "numpy" in')
+    out = _fresh(code, *args)
+    assert out.stderr.strip().splitlines()[-1] == "numpy loaded: False rc: 0", out.stderr
 
 
 def test_summary_starts_without_jax(run_dir):
