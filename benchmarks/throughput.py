@@ -249,9 +249,9 @@ def end_to_end(study, executor: str = "auto") -> tuple[list, dict]:
         def run(s=s, ev=ev, grads=grads):
             with tempfile.TemporaryDirectory() as tmp:
                 t0, c0 = time.perf_counter(), cpu_seconds()
-                rec = driver.run_study(s, Path(tmp) / "run", executor=executor, evaluator=ev)
+                res = driver.run_study(s, Path(tmp) / "run", executor=executor, evaluator=ev)
                 wall = time.perf_counter() - t0
-                rec["cores_measured"] = (cpu_seconds() - c0) / wall
+                rec = {**res.to_dict(), "cores_measured": (cpu_seconds() - c0) / wall}
                 rec["wall"] = wall
             if grads not in records or wall < records[grads]["wall"]:
                 records[grads] = rec
@@ -261,19 +261,21 @@ def end_to_end(study, executor: str = "auto") -> tuple[list, dict]:
     # the process pool kept open across rounds: the first round pays its start-up (spawn,
     # import, compile per worker), the best round is warm
     from jaxvib.driver.executors import ProcessPool
-    from jaxvib.driver.chunk import cpu_cores
+    from jaxvib.jaxsetup import cpu_cores
 
     pool = ProcessPool(cpu_cores())
     s = study.replace(gradients=True)
+    workers: set[int] = set()  # the pool's worker PIDs, from the records of the chunks they wrote
 
     def run_pool():
         with tempfile.TemporaryDirectory() as tmp:
-            t0, c0 = time.perf_counter(), cpu_seconds() + pids_cpu(pool.alive_pids())
-            rec = driver.run_study(s, Path(tmp) / "run", executor=pool)
+            t0, c0 = time.perf_counter(), cpu_seconds() + pids_cpu(workers)
+            res = driver.run_study(
+                s, Path(tmp) / "run", executor=pool, progress=lambda r, *_: workers.add(r.pid)
+            )
             wall = time.perf_counter() - t0
-            c1 = cpu_seconds() + pids_cpu(pool.alive_pids())
-            rec["cores_measured"] = (c1 - c0) / wall
-            rec["wall"] = wall
+            c1 = cpu_seconds() + pids_cpu(workers)
+            rec = {**res.to_dict(), "cores_measured": (c1 - c0) / wall, "wall": wall}
         if "pool" not in records or wall < records["pool"]["wall"]:
             records["pool"] = rec
 
@@ -298,6 +300,7 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
     from jaxvib.core.modal import generalized_eigh
     from jaxvib.models import get_model
     from jaxvib.core.selection import bind
+    from jaxvib.driver.spec import part_spec
     from jaxvib.store.schema import rows_table
 
     model = get_model(study.model)
@@ -375,8 +378,11 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
     out = ev(x)
     fns.append(lambda: ev(x))
     with tempfile.TemporaryDirectory() as tmp:
-        meta = store.part_metadata(s, 0, 0, n)
-        fns.append(lambda: store.write_part(Path(tmp), 0, rows_table(s, 0, x, out), meta))
+        spec = part_spec(s)
+        meta = store.part_metadata(spec, 0, 0, n)
+        fns.append(
+            lambda: store.write_part(Path(tmp), 0, rows_table(spec, 0, x, out, out.gradient), meta)
+        )
         times = race(fns, repeat)
     times[-1] += times[-2]
     # a prefix after the assembly ran on assembled matrices: its cost includes the assembly's
@@ -437,7 +443,7 @@ def child_memory(study_text: str, n: int) -> None:
     study = parse_study_text(study_text, source="<benchmark>").replace(n_samples=n, gradients=True)
     with tempfile.TemporaryDirectory() as tmp:
         t0, c0 = time.perf_counter(), cpu_seconds()
-        rec = driver.run_study(study, Path(tmp) / "run")
+        rec = driver.run_study(study, Path(tmp) / "run").to_dict()
         wall = time.perf_counter() - t0
         cores = (cpu_seconds() - c0) / wall
     own = peak_rss_mb()

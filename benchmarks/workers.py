@@ -44,7 +44,7 @@ cpu = sum(getattr(c1, k) - getattr(c0, k) for k in keys)
 self_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 child_rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
 print(json.dumps({"wall": wall, "rate": n / wall, "cores": cpu / wall, "rss_mb": self_rss,
-                  "child_rss_mb": child_rss, "executor": info["executor"]}))
+                  "child_rss_mb": child_rss, "executor": info.executor}))
 """
 
 

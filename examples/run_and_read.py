@@ -21,7 +21,7 @@ out = Path(sys.argv[1] if len(sys.argv) > 1 else "runs/example_run")
 # gradient columns (they cost a reverse pass per sample).
 study = jaxvib.default_study().replace(n_samples=512, chunk_size=256, design="mc", gradients=False)
 info = jaxvib.run_study(study, out)
-print(f"computed {info['computed']} chunk(s) in {info['seconds']:.1f} s")
+print(f"computed {info.computed} chunk(s) in {info.seconds:.1f} s")
 
 rows = jaxvib.read_results(out)  # verified read: a pandas DataFrame, one row per sample
 print(rows[["sample_id", "K_t", "m_dv", "mlrf_hz", "status"]].head())

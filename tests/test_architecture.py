@@ -44,7 +44,7 @@ EDGES: dict[str, tuple[str, ...]] = {
     "report": ("analysis", "study", "store", "mlrf", "models", "params"),
     "analysis": ("study", "sampling", "evaluate", "store", "mlrf", "modal", "assemble", "models",
                  "params"),
-    "driver": ("study", "sampling", "evaluate", "store", "params"),
+    "driver": ("study", "evaluate", "store", "params"),
     "study": ("sampling", "mlrf", "models", "params"),
     "sampling": (),
     "evaluate": ("mlrf", "modal", "assemble", "models", "params"),

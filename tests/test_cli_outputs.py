@@ -43,7 +43,7 @@ WORK = (
     "jaxvib.analysis.updating.update",
     "jaxvib.analysis.updating.make_target",
     "jaxvib.evaluate.analyse",
-    "jaxvib.store.load_results",
+    "jaxvib.store.read_results",
     "jaxvib.report.html.write_report",
 )
 

@@ -123,4 +123,6 @@ def test_batch_gives_the_cluster_mean_gradient_and_flags_it(model, nominal):
             p[target] = x[v.name][0] + offset
     report = analyse(model, p, formulation=FORMULATION, rule="paper-number", gradient=True)
     mean = report.cluster.mean_gradient
-    np.testing.assert_allclose(out["grad_K_S"][0], mean["K_SM"] + mean["K_SB"], rtol=1e-8)
+    np.testing.assert_allclose(
+        out.gradient_of(["K_S"])[0, 0], mean["K_SM"] + mean["K_SB"], rtol=1e-8
+    )

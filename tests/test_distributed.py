@@ -65,7 +65,7 @@ def local_rows(study, tmp_path_factory):
     """The in-process rows: the reference every distributed run must equal."""
     out = tmp_path_factory.mktemp("local") / "run"
     info = run_study(study, out, executor="inprocess")
-    assert info["complete"]
+    assert info.complete
     return frame(out)
 
 
@@ -92,9 +92,9 @@ def distributed_run(study, executor, tmp_path_factory):
 
 def test_two_workers_give_the_local_rows(study, local_rows, distributed_run):
     out, info = distributed_run
-    assert info["complete"] and info["computed"] == N_CHUNKS and info["skipped"] == 0
-    assert info["workers"] == 2 and info["tasks"] == N_CHUNKS
-    assert sum(info["chunks_by_worker"].values()) == N_CHUNKS
+    assert info.complete and info.computed == N_CHUNKS and info.skipped == 0
+    assert info.cluster.workers == 2 and info.cluster.tasks == N_CHUNKS
+    assert sum(info.chunks_by_worker.values()) == N_CHUNKS
     rows = frame(out)
     assert len(rows) == study.n_samples
     pd.testing.assert_frame_equal(rows, local_rows, check_exact=True)
@@ -113,11 +113,11 @@ def test_run_through_the_scheduler_address(study, cluster, local_rows, distribut
         (out / store.part_name(chunk)).unlink()
     kept = {c: p.stat().st_mtime_ns for c, p in store.part_files(out).items()}
     info = run_study(study, out, scheduler=cluster.scheduler_address)
-    assert info["computed"] == 2 and info["skipped"] == N_CHUNKS - 2 and info["complete"]
+    assert info.computed == 2 and info.skipped == N_CHUNKS - 2 and info.complete
     assert {c: p.stat().st_mtime_ns for c, p in store.part_files(out).items() if c in kept} == kept
     pd.testing.assert_frame_equal(frame(out), local_rows, check_exact=True)
     again = run_study(study, out, scheduler=cluster.scheduler_address)
-    assert again["computed"] == 0 and again["complete"]
+    assert again.computed == 0 and again.complete
 
 
 class _Stop(Exception):
@@ -129,7 +129,7 @@ def test_resume_after_the_client_stops(study, executor, local_rows, tmp_path):
     seen = []
 
     def stop_after_two(record, done, total):
-        seen.append(record["chunk"])
+        seen.append(record.chunk)
         if len(seen) == 2:
             raise _Stop
 
@@ -139,8 +139,8 @@ def test_resume_after_the_client_stops(study, executor, local_rows, tmp_path):
     assert manifest is not None and not manifest["complete"]
     reported = {c: (out / store.part_name(c)).stat().st_mtime_ns for c in seen}
     info = run_study(study, out, executor=executor)
-    assert info["skipped"] >= 2 and info["computed"] + info["skipped"] == N_CHUNKS
-    assert info["computed"] >= 1 and info["complete"]
+    assert info.skipped >= 2 and info.computed + info.skipped == N_CHUNKS
+    assert info.computed >= 1 and info.complete
     assert {c: (out / store.part_name(c)).stat().st_mtime_ns for c in seen} == reported
     rows = frame(out)
     assert rows["sample_id"].is_unique and len(rows) == study.n_samples
@@ -163,7 +163,7 @@ def test_a_corrupt_part_is_set_aside_and_recomputed(
     path = out / store.part_name(3)
     path.write_bytes(path.read_bytes()[:-100])
     info = run_study(study, out, executor=executor)
-    assert info["computed"] == 1 and len(info["problems"]) == 1
+    assert info.computed == 1 and len(info.problems) == 1
     assert leftovers(out) == [f"{store.part_name(3)}.bad"]
     pd.testing.assert_frame_equal(frame(out), local_rows, check_exact=True)
 
@@ -174,7 +174,7 @@ def test_several_chunks_per_task(study, cluster, local_rows, tmp_path):
         info = run_study(study, tmp_path / "run", executor=ex)
     finally:
         ex.close()
-    assert info["tasks"] == 3 and info["complete"]  # chunks 0-2, 3-5, 6-7
+    assert info.cluster.tasks == 3 and info.complete  # chunks 0-2, 3-5, 6-7
     pd.testing.assert_frame_equal(frame(tmp_path / "run"), local_rows, check_exact=True)
 
 
@@ -193,7 +193,7 @@ def test_task_refuses_other_rows_or_an_unseen_directory(study, tmp_path):
     text, digest = study.to_toml(), study.content_hash()
     with pytest.raises(jd.ClusterError, match="cannot see .*manifest.*shared"):
         jd.run_chunks_task(text, digest, jd.build_id(), [(0, 0, 500)], str(tmp_path / "nowhere"))
-    with pytest.raises(jd.ClusterError, match="computes study hash"):
+    with pytest.raises(jd.ExecutorError, match="computes study hash"):
         jd.run_chunks_task(text, "0" * 64, jd.build_id(), [(0, 0, 500)], str(tmp_path))
 
 
@@ -265,11 +265,11 @@ def test_a_killed_worker_loses_nothing(study, executor, local_rows, tmp_path):
 
     def kill_first_reporter(record, done, total):
         if not killed:
-            killed.append(record["worker"])
-            client.run(_exit_now, workers=[record["worker"]], wait=False)
+            killed.append(record.worker)
+            client.run(_exit_now, workers=[record.worker], wait=False)
 
     info = run_study(study, out, executor=executor, progress=kill_first_reporter)
-    assert len(killed) == 1 and info["complete"] and info["computed"] == N_CHUNKS
+    assert len(killed) == 1 and info.complete and info.computed == N_CHUNKS
     gone = client.run_on_scheduler(lambda dask_scheduler: killed[0] not in dask_scheduler.workers)
     assert gone, f"worker {killed[0]} was not removed from the scheduler"
     rows = frame(out)

@@ -4,6 +4,7 @@ vs differences."""
 
 from __future__ import annotations
 
+import pickle
 import shutil
 
 import jax.numpy as jnp
@@ -18,13 +19,14 @@ from studies import THREE_INPUTS
 from jaxvib import store
 from jaxvib.core.assemble import mass_stiffness
 from jaxvib.driver import run_study
-from jaxvib.evaluate import BatchEvaluator
+from jaxvib.evaluate import BatchEvaluator, EvaluatedRows
 from jaxvib.driver import chunk
+from jaxvib.driver.spec import part_spec
 from jaxvib.driver.executors import InProcess
 from jaxvib.core.modal import mode_label
 from jaxvib.models import HOWITZER
 from jaxvib.report.summary import summarize_directory
-from jaxvib.study import parse_study_text
+from jaxvib.study import Study, parse_study_text
 
 # The module compiles a batch evaluator (~5 s alone, more on a busy machine): the fast lane
 # keeps the CLI's end-to-end run (test_cli_run.py) and the store tests without JAX.
@@ -94,7 +96,7 @@ def copy_run(reference_run, tmp_path):
 
 
 def test_evaluator_matches_scipy_eigh(study, evaluator):
-    x = chunk.sample(study, 10, 15)
+    x = study.sample_inputs(10, 15)
     out = evaluator(x)
     model = HOWITZER
     for i in range(5):
@@ -138,7 +140,7 @@ def test_evaluator_matches_scipy_eigh(study, evaluator):
 
 
 def test_any_batch_size_compiles_once(study, evaluator):
-    x = chunk.sample(study, 0, 2500)
+    x = study.sample_inputs(0, 2500)
     whole = evaluator(x)
     small = evaluator({k: v[:3] for k, v in x.items()})
     assert evaluator.compilations == 1  # 2500 = 1000 + 1000 + padded 500; 3 = padded 3
@@ -148,16 +150,21 @@ def test_any_batch_size_compiles_once(study, evaluator):
 
 def test_run_writes_every_row(study, reference_run):
     out, info, df = reference_run
-    assert info["computed"] == 5 and info["complete"] and info["compilations"] == 1
+    assert info.computed == 5 and info.complete and info.compilations == 1
+    assert info.rows == 5000 and info.skipped == 0 and not info.resumed and info.cluster is None
+    record = info.to_dict()  # the run's record as `jaxvib run --json` prints it
+    assert record["out_dir"] == str(out) and record["n_chunks"] == 5 and record["failed"] == 0
+    assert record["samples_per_s"] == pytest.approx(5000 / info.seconds)
+    assert "scheduler" not in record and record["executor"] == "in-process"
     assert sorted(p.name for p in out.iterdir()) == [
         "_jaxvib",
         *[store.part_name(c) for c in range(5)],
     ]
     assert sorted(p.name for p in (out / "_jaxvib").iterdir()) == ["lock", "manifest.parquet"]
     assert (out / "_jaxvib" / "lock").stat().st_size == 0
-    assert list(df.columns) == store.result_columns(study)
+    assert list(df.columns) == store.result_columns(part_spec(study))
     np.testing.assert_array_equal(df["sample_id"], np.arange(5000))
-    x = chunk.sample(study, 0, 5000)
+    x = study.sample_inputs(0, 5000)
     for name in study.varied_names:
         np.testing.assert_array_equal(df[name], x[name])
     assert (df["status"] == "ok").all() and np.isfinite(df["mlrf_hz"]).all()
@@ -176,7 +183,7 @@ def test_resume_after_deleted_part(study, evaluator, reference_run, tmp_path):
     (out / store.part_name(3)).unlink()
     before = {c: p.stat().st_mtime_ns for c, p in store.part_files(out).items()}
     info = run_study(study, out, executor=InProcess(evaluator))
-    assert info["computed"] == 1 and info["skipped"] == 4
+    assert info.computed == 1 and info.skipped == 4 and info.resumed and info.rows == 1000
     after = {c: p.stat().st_mtime_ns for c, p in store.part_files(out).items()}
     assert all(after[c] == t for c, t in before.items())  # written parts untouched
     pd.testing.assert_frame_equal(frame(out), reference_run[2], check_exact=True)
@@ -190,7 +197,7 @@ def test_resume_removes_leftover_temporary(study, evaluator, reference_run, tmp_
     tmp.write_bytes(b"PAR1 half a file")
     assert pd.read_parquet(out).shape[0] == 4000  # readers ignore the hidden temporary
     info = run_study(study, out, executor=InProcess(evaluator))
-    assert info["removed"] == [tmp.name] and info["computed"] == 1
+    assert info.removed == (tmp.name,) and info.computed == 1
     assert not tmp.exists()
     pd.testing.assert_frame_equal(frame(out), reference_run[2], check_exact=True)
 
@@ -202,9 +209,9 @@ def test_resume_after_truncated_part(study, evaluator, reference_run, tmp_path):
     with open(part, "r+b") as handle:
         handle.truncate(size // 2)
     info = run_study(study, out, executor=InProcess(evaluator))
-    assert info["computed"] == 1
-    assert len(info["problems"]) == 1 and info["problems"][0].startswith("part-000001.parquet")
-    assert "unreadable" in info["problems"][0]
+    assert info.computed == 1
+    assert len(info.problems) == 1 and info.problems[0].startswith("part-000001.parquet")
+    assert "unreadable" in info.problems[0]
     assert (out / "_jaxvib/bad/part-000001.parquet.bad").stat().st_size == size // 2  # kept
     pd.testing.assert_frame_equal(frame(out), reference_run[2], check_exact=True)
 
@@ -214,7 +221,7 @@ def test_resume_after_inconsistent_part(study, evaluator, reference_run, tmp_pat
     out = copy_run(reference_run, tmp_path)
     part = out / store.part_name(4)
     table = pq.read_table(part)
-    meta = store.part_metadata(study, 4, 4000, 5000)
+    meta = store.part_metadata(part_spec(study), 4, 4000, 5000)
     if damage == "rows":
         table = table.slice(0, 10)
     elif damage == "sample_id":
@@ -224,9 +231,9 @@ def test_resume_after_inconsistent_part(study, evaluator, reference_run, tmp_pat
         meta["start"] = "4001"
     store.write_part(out, 4, table, meta)
     info = run_study(study, out, executor=InProcess(evaluator))
-    assert info["computed"] == 1 and "part-000004.parquet" in info["problems"][0]
+    assert info.computed == 1 and "part-000004.parquet" in info.problems[0]
     assert {"rows": "rows", "sample_id": "sample_id", "metadata": "start"}[damage] in (
-        info["problems"][0]
+        info.problems[0]
     )
     pd.testing.assert_frame_equal(frame(out), reference_run[2], check_exact=True)
 
@@ -246,23 +253,24 @@ def test_different_study_is_refused(study, reference_run, tmp_path, change):
 
 def test_run_chunk_is_idempotent(study, evaluator, reference_run, tmp_path):
     out = copy_run(reference_run, tmp_path)
-    record = chunk.run_chunk(study, 0, 0, 1000, out, evaluator)
-    assert record["skipped"] and record["rows"] == 1000 and record["failed"] == 0
+    job = chunk.chunk_job(study, evaluator)
+    record = chunk.run_chunk(job, 0, 0, 1000, out)
+    assert record.skipped and record.rows == 1000 and record.failed == 0
     (out / store.part_name(0)).unlink()
-    record = chunk.run_chunk(study, 0, 0, 1000, out, evaluator)
-    assert not record["skipped"] and (record["start"], record["stop"]) == (0, 1000)
+    record = chunk.run_chunk(job, 0, 0, 1000, out)
+    assert not record.skipped and (record.start, record.stop) == (0, 1000)
     info = run_study(study, out, executor=InProcess(evaluator))
-    assert info["complete"] and info["computed"] == 0
+    assert info.complete and info.computed == 0
     assert store.read_manifest(out)["chunks_done"]["4"] == 1000
     pd.testing.assert_frame_equal(frame(out), reference_run[2], check_exact=True)
 
 
 def test_failed_samples_are_kept_flagged_and_counted(study, evaluator, tmp_path, monkeypatch):
     # The study's validation refuses any distribution that can give a negative mass, so the
-    # failures are injected below the engine: sample_inputs is wrapped to give sample 17 a
-    # negative cab mass (M not positive definite) and sample 1203 a NaN tyre stiffness (M is
-    # fine, the eigensolve of K is not). Both must be kept, flagged and counted.
-    real = chunk.sample
+    # failures are injected below the engine: Study.sample_inputs is wrapped to give sample
+    # 17 a negative cab mass (M not positive definite) and sample 1203 a NaN tyre stiffness
+    # (M is fine, the eigensolve of K is not). Both must be kept, flagged and counted.
+    real = Study.sample_inputs
 
     def injected(st, start, stop):
         x = {k: v.copy() for k, v in real(st, start, stop).items()}
@@ -272,22 +280,42 @@ def test_failed_samples_are_kept_flagged_and_counted(study, evaluator, tmp_path,
             x["K_t"][1203 - start] = np.nan
         return x
 
-    monkeypatch.setattr(chunk, "sample", injected)
+    monkeypatch.setattr(Study, "sample_inputs", injected)
     small = study.replace(n_samples=2000)
     info = run_study(small, tmp_path / "bad", executor=InProcess(evaluator))
-    assert info["failed"] == 2
+    assert info.failed == 2
     df = frame(tmp_path / "bad")
     assert len(df) == 2000
     assert df.loc[17, "status"] == "mass_not_pd" and df.loc[1203, "status"] == "solve_failed"
     assert np.isnan(df.loc[[17, 1203], "mlrf_hz"]).all()
     assert df.loc[[17, 1203], "mlrf_mode"].isna().all()
     assert (df.drop(index=[17, 1203])["status"] == "ok").all()
-    summary = summarize_directory(tmp_path / "bad")
+    summary = summarize_directory(tmp_path / "bad").statistics
     assert summary["n"] == 2000 and summary["failed"] == 2
     assert summary["status_counts"] == {"mass_not_pd": 1, "ok": 1998, "solve_failed": 1}
     assert summary["excluded"] == {"mass_not_pd": 1, "solve_failed": 1}
     ok = df["status"] == "ok"
     assert summary["mlrf_mean_hz"] == pytest.approx(df.loc[ok, "mlrf_hz"].mean(), rel=1e-12)
+
+
+def test_evaluated_rows_are_read_only_with_a_typed_gradient():
+    rows = EvaluatedRows(
+        {"mlrf_hz": np.array([1.0, 2.0]), "status": np.zeros(2, dtype=np.int8)},
+        gradient=np.array([[1.0, 2.0], [3.0, 4.0]]),
+        gradient_names=("a", "b"),
+    )
+    assert dict(rows).keys() == {"mlrf_hz", "status"} and rows.n_rows == 2
+    np.testing.assert_array_equal(rows.gradient_of(["b", "a"]), [[2.0, 1.0], [4.0, 3.0]])
+    with pytest.raises(ValueError, match="read-only"):
+        rows["mlrf_hz"][0] = 5.0
+    with pytest.raises(TypeError):
+        rows["status"] = np.ones(2)
+    with pytest.raises(KeyError, match="no gradient with respect to"):
+        rows.gradient_of(["c"])
+    with pytest.raises(ValueError, match="expected"):
+        EvaluatedRows({"mlrf_hz": np.zeros(3)}, gradient=np.zeros((3, 1)), gradient_names=())
+    again = pickle.loads(pickle.dumps(rows))  # a result pickles like any value
+    assert again.gradient_names == ("a", "b") and list(again["mlrf_hz"]) == [1.0, 2.0]
 
 
 def test_gradients_match_central_differences():
@@ -298,7 +326,7 @@ def test_gradients_match_central_differences():
         source="test_driver.py",
     )
     ev = BatchEvaluator(study)
-    x0 = {k: float(v[0]) for k, v in chunk.sample(study, 0, 1).items()}
+    x0 = {k: float(v[0]) for k, v in study.sample_inputs(0, 1).items()}
     rel_steps = (2e-5, 1e-5)
     rows = [x0]
     for name in study.varied_names:
@@ -307,8 +335,10 @@ def test_gradients_match_central_differences():
             rows += [{**x0, name: x0[name] + h}, {**x0, name: x0[name] - h}]
     batch = {n: np.array([row[n] for row in rows]) for n in study.varied_names}
     out = ev(batch)
+    assert out.gradient_names == study.varied_names and not any(k.startswith("grad") for k in out)
     assert len(set(out["mlrf_mode"])) == 1  # the same mode is selected at every step
     f, eps = out["mlrf_hz"], np.finfo(float).eps
+    gradient = dict(zip(out.gradient_names, out.gradient[0], strict=True))
     for i, name in enumerate(study.varied_names):
         fds = []
         for j, r in enumerate(rel_steps):
@@ -318,5 +348,5 @@ def test_gradients_match_central_differences():
         # plus the round-off bound of the smaller step: a few eps * |f| / h
         truncation = abs(fds[0] - fds[1]) / 3
         roundoff = 8 * eps * abs(f[0]) / (rel_steps[1] * abs(x0[name]))
-        assert abs(out[f"grad_{name}"][0] - fds[1]) <= 4 * (truncation + roundoff), name
+        assert abs(gradient[name] - fds[1]) <= 4 * (truncation + roundoff), name
     assert ev.compilations == 1

@@ -56,6 +56,18 @@ def test_auto_choice(monkeypatch):
         executors.choose("pool", processes=0)
 
 
+def test_every_executor_satisfies_the_protocol():
+    """run_study drives executors through executors.Executor alone: each one has it all."""
+    from jaxvib.driver.dask import DaskExecutor
+
+    assert isinstance(InProcess(), executors.Executor)
+    pool = ProcessPool(1)  # no worker starts before a run
+    assert isinstance(pool, executors.Executor) and pool.cluster() is None
+    # a DaskExecutor connects when made: the class is checked on an instance never started
+    assert isinstance(object.__new__(DaskExecutor), executors.Executor)
+    assert not isinstance(object(), executors.Executor)
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(280)
 def test_pool_rows_are_bit_identical_to_in_process(study, tmp_path):
@@ -63,15 +75,15 @@ def test_pool_rows_are_bit_identical_to_in_process(study, tmp_path):
     pool = ProcessPool(2)
     try:
         info = run_study(study, tmp_path / "pool", executor=pool)
-        assert info["complete"] and info["computed"] == 8
-        assert info["executor"] == "2 local worker process(es)"
+        assert info.complete and info.computed == 8
+        assert info.executor == "2 local worker process(es)"
         # a second run of the same study reuses the workers (no new compile)
         (tmp_path / "pool" / store.part_name(5)).unlink()
         again = run_study(study, tmp_path / "pool", executor=pool)
-        assert again["computed"] == 1 and pool.compilations == 2
+        assert again.computed == 1 and pool.compilations == 2
     finally:
         pool.close()
-    assert local["complete"]
+    assert local.complete
     a, b = store.read_results(tmp_path / "local"), store.read_results(tmp_path / "pool")
     pd.testing.assert_frame_equal(a, b, check_exact=True)
     assert not list((tmp_path / "pool").glob(".*.tmp"))

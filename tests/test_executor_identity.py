@@ -50,23 +50,23 @@ def test_every_executor_gives_the_same_bits(formulation, dask_executor, tmp_path
     study = base.replace(n_samples=N_SAMPLES, chunk_size=CHUNK, formulation=formulation)
     assert study.gradients and study.rule == base.rule
     local = InProcess(BatchEvaluator(study))
-    assert run_study(study, tmp_path / "local", executor=local)["complete"]
+    assert run_study(study, tmp_path / "local", executor=local).complete
     reference = _frame(tmp_path / "local")
     assert len(reference) == N_SAMPLES and study.varied_names == base.varied_names
 
     pool = ProcessPool(1)
     try:
-        assert run_study(study, tmp_path / "pool", executor=pool)["complete"]
+        assert run_study(study, tmp_path / "pool", executor=pool).complete
     finally:
         pool.close()
     pd.testing.assert_frame_equal(_frame(tmp_path / "pool"), reference, check_exact=True)
 
     # started by the pool, resumed in-process: one directory, two executors
     (tmp_path / "pool" / store.part_name(1)).unlink()
-    assert run_study(study, tmp_path / "pool", executor=local)["computed"] == 1
+    assert run_study(study, tmp_path / "pool", executor=local).computed == 1
     pd.testing.assert_frame_equal(_frame(tmp_path / "pool"), reference, check_exact=True)
 
     if dask_executor is None:
         pytest.skip("Dask is not installed (pip install 'jaxvib[dask]'): in-process and pool only")
-    assert run_study(study, tmp_path / "dask", executor=dask_executor)["complete"]
+    assert run_study(study, tmp_path / "dask", executor=dask_executor).complete
     pd.testing.assert_frame_equal(_frame(tmp_path / "dask"), reference, check_exact=True)

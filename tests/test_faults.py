@@ -40,7 +40,7 @@ high = 1500.0
 RUN = (
     "import sys; from jaxvib.driver import run_study; from jaxvib.study import load_study; "
     "info = run_study(load_study(sys.argv[1]), sys.argv[2], executor='inprocess'); "
-    "print('complete', info['complete'], flush=True)"
+    "print('complete', info.complete, flush=True)"
 )
 
 

@@ -84,7 +84,7 @@ def test_presets_and_default_study_run(car):
     assert np.mean(out["mlrf_label"] == "body pitch") >= 0.9
     bounce = BatchEvaluator(study.replace(rule="body-bounce"))(x)
     assert np.mean(bounce["mlrf_label"] == "body bounce") >= 0.9
-    assert np.all(np.isfinite(out["grad_k_t"]))
+    assert np.all(np.isfinite(out.gradient_of(["k_t"])))
     assert np.all(out["mlrf_frame_share"] > 0.5)
 
 

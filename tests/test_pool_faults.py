@@ -99,8 +99,8 @@ def test_a_killed_worker_ends_the_run_with_one_clear_error(tmp_path):
     out = tmp_path / "run"
 
     def kill_worker(record, done, total):
-        if done == record["rows"]:  # after the first part: kill the worker that wrote it
-            os.kill(record["pid"], signal.SIGKILL)
+        if done == record.rows:  # after the first part: kill the worker that wrote it
+            os.kill(record.pid, signal.SIGKILL)
 
     pool = ProcessPool(1)
     try:
@@ -112,7 +112,7 @@ def test_a_killed_worker_ends_the_run_with_one_clear_error(tmp_path):
         pool.close()
     local = InProcess()
     info = run_study(study, out, executor=local)
-    assert info["complete"] and info["skipped"] >= 1
+    assert info.complete and info.skipped >= 1
     again = tmp_path / "again"
     run_study(study, again, executor=local)
     pd.testing.assert_frame_equal(

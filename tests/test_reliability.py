@@ -11,6 +11,7 @@ from scipy import integrate, special, stats
 from jaxvib.analysis.reliability import ReliabilityProblem, mc_estimate, reliability
 from jaxvib.analysis.reliability_form import form_ihlrf, importance_sampling, inverse_form
 from jaxvib.analysis.reliability_transform import NatafTransform
+from jaxvib.evaluate import EvaluatedRows
 from jaxvib.study import VariedParameter
 
 EPS = np.finfo(float).eps
@@ -335,7 +336,7 @@ def test_mlrf_hessian_of_the_model_against_its_own_gradient():
     assert f == pytest.approx(out["mlrf_hz"][0], rel=1e-12)
     # compared as x_j df/dx_j (Hz): a component that is zero up to round-off (m_dv here) has
     # no relative accuracy, its absolute one is a few eps f
-    ref = np.array([out[f"grad_{n}"][0] for n in study.varied_names])
+    ref = out.gradient_of(study.varied_names)[0]
     tiny = 64 * EPS * f
     np.testing.assert_allclose(g * x0, ref * x0, rtol=1e-9, atol=tiny)
     hs = h * np.outer(x0, x0)
@@ -388,12 +389,14 @@ def test_study_correlation_is_used_by_the_problem():
 
         def __call__(self, x):  # MLRF = K_t / 1e4 + m_dv / 100 (a linear response)
             n = len(x["K_t"])
-            return {
-                "mlrf_hz": x["K_t"] / 1e4 + x["m_dv"] / 100.0,
-                "status": np.zeros(n, dtype=np.int8),
-                "grad_K_t": np.full(n, 1e-4),
-                "grad_m_dv": np.full(n, 1e-2),
-            }
+            return EvaluatedRows(
+                {
+                    "mlrf_hz": x["K_t"] / 1e4 + x["m_dv"] / 100.0,
+                    "status": np.zeros(n, dtype=np.int8),
+                },
+                gradient=np.tile([1e-4, 1e-2], (n, 1)),
+                gradient_names=("K_t", "m_dv"),
+            )
 
     prob = ReliabilityProblem(study, evaluator=Stub())
     assert prob.transform.chol is not None
@@ -461,13 +464,15 @@ class TwoRegionStub:
         dz = [d.pdf(v) / stats.norm.pdf(zz) for d, v, zz in zip(self.dists, xs, z, strict=True)]
         first = B1 + z[0] <= B2 + z[1]
         n = len(xs[0])
-        return {
-            "mlrf_hz": np.minimum(B1 + z[0], B2 + z[1]),
-            "mlrf_mode": np.zeros(n, dtype=np.int32),
-            "status": np.zeros(n, dtype=np.int8),
-            "grad_K_t": np.where(first, dz[0], 0.0),
-            "grad_m_dv": np.where(first, 0.0, dz[1]),
-        }
+        return EvaluatedRows(
+            {
+                "mlrf_hz": np.minimum(B1 + z[0], B2 + z[1]),
+                "mlrf_mode": np.zeros(n, dtype=np.int32),
+                "status": np.zeros(n, dtype=np.int8),
+            },
+            gradient=np.column_stack([np.where(first, dz[0], 0.0), np.where(first, 0.0, dz[1])]),
+            gradient_names=("K_t", "m_dv"),
+        )
 
 
 def _two_region_problem():

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from jaxvib.analysis.study_sensitivity import study_sensitivity
+from jaxvib.evaluate import EvaluatedRows
 from jaxvib.report.sensitivity import study_json, study_lines
 
 STUDY = """
@@ -31,14 +32,14 @@ class StepEvaluator:
     def __call__(self, inputs):
         k, m = inputs["K_t"], inputs["m_t"]
         n = k.size
-        return {
+        columns = {
             "mlrf_hz": 10.0 + (k > 2.5e5) + 0.01 * m,
             "status": np.zeros(n, dtype=np.int8),
             "mlrf_label": np.full(n, "hop"),
             "mlrf_cluster": np.ones(n, dtype=np.int8),
-            "grad_K_t": np.zeros(n),
-            "grad_m_t": np.full(n, 0.01),
         }
+        gradient = np.column_stack([np.zeros(n), np.full(n, 0.01)])
+        return EvaluatedRows(columns, gradient, ("K_t", "m_t"))
 
 
 def test_report_says_rule_counts_and_a_broken_dgsm_bound():
@@ -61,8 +62,8 @@ class MixedEvaluator(StepEvaluator):
 
     def __call__(self, inputs):
         out = super().__call__(inputs)
-        out["status"] = np.where(inputs["m_t"] > 98.0, 6, 0).astype(np.int8)
-        return out
+        status = np.where(inputs["m_t"] > 98.0, 6, 0).astype(np.int8)
+        return EvaluatedRows({**out, "status": status}, out.gradient, out.gradient_names)
 
 
 def test_second_order_convergence_and_mixed_rows(tmp_path):

@@ -14,6 +14,7 @@ from jaxvib.analysis.sobol import (
     stack_design,
 )
 from jaxvib.analysis.study_sensitivity import study_sensitivity
+from jaxvib.evaluate import EvaluatedRows
 
 PI = np.pi
 
@@ -216,13 +217,11 @@ class FakeEvaluator:
         if self.fail is not None:
             status[self.fail(k, m)] = 1
         f = np.where(status == 0, C1 * k + C2 * (m - M0) ** 2, np.nan)
-        return {
-            "mlrf_hz": f,
-            "status": status,
-            "mlrf_label": np.where(m > M0, "heavy", "light"),
-            "grad_K_t": np.full(k.size, C1),
-            "grad_m_t": 2 * C2 * (m - M0),
-        }
+        return EvaluatedRows(
+            {"mlrf_hz": f, "status": status, "mlrf_label": np.where(m > M0, "heavy", "light")},
+            gradient=np.column_stack([np.full(k.size, C1), 2 * C2 * (m - M0)]),
+            gradient_names=("K_t", "m_t"),
+        )
 
 
 @pytest.mark.slow
@@ -280,10 +279,14 @@ class ClusteredEvaluator(FakeEvaluator):
     def __call__(self, inputs):
         out = super().__call__(inputs)
         k, m = inputs["K_t"], inputs["m_t"]
-        out["mlrf_cluster"] = np.where(m > 100.0, 2, 1).astype(np.int8)
-        out["grad_m_t"] = np.where(m > 100.0, 1e9, out["grad_m_t"])
-        out["mlrf_frame_share"] = np.where(k > 3e5, 0.001, 0.5)
-        return out
+        gradient = out.gradient.copy()
+        gradient[m > 100.0, 1] = 1e9
+        columns = {
+            **out,
+            "mlrf_cluster": np.where(m > 100.0, 2, 1).astype(np.int8),
+            "mlrf_frame_share": np.where(k > 3e5, 0.001, 0.5),
+        }
+        return EvaluatedRows(columns, gradient, out.gradient_names)
 
 
 def test_gradient_statistics_exclude_clustered_samples():

@@ -11,6 +11,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from jaxvib import __version__, store
+from jaxvib.driver.spec import part_spec, run_spec
 from jaxvib.status import Status
 from jaxvib.study import default_study, parse_study_text
 
@@ -34,25 +35,24 @@ def fake_table(study, start: int, stop: int):
         "status": status,
         "frequencies_hz": np.tile(np.array([1.0, 2.0, 3.0]), (n, 1)) + ids[:, None],
     }
-    for name in study.varied_names:
-        outputs[f"grad_{name}"] = ids * 1e-3
-    return store.rows_table(study, start, inputs, outputs)
+    gradient = np.tile(ids[:, None] * 1e-3, (1, len(study.varied_names)))
+    return store.rows_table(part_spec(study), start, inputs, outputs, gradient)
 
 
 def write_chunk(study, out, chunk):
     _, lo, hi = store.plan_chunks(study.n_samples, study.chunk_size)[chunk]
     return store.write_part(
-        out, chunk, fake_table(study, lo, hi), store.part_metadata(study, chunk, lo, hi)
+        out, chunk, fake_table(study, lo, hi), store.part_metadata(part_spec(study), chunk, lo, hi)
     )
 
 
 @pytest.fixture
 def filled(study, tmp_path):
     out = tmp_path / "run"
-    prepared = store.open_run(study, out)
+    prepared = store.open_run(run_spec(study, out), out)
     for chunk in range(3):
         write_chunk(study, out, chunk)
-    store.finalize(study, prepared)
+    store.finalize(prepared)
     prepared.close()
     return out
 
@@ -81,7 +81,7 @@ def test_metadata_round_trips(study, filled):
 def test_rows_round_trip_and_read_parquet_ignores_side_files(study, filled):
     (filled / ".part-000005.parquet.h.1.0123abcd.tmp").write_bytes(b"half a part")
     df = pd.read_parquet(filled)  # _jaxvib/ and .tmp must not break this
-    assert len(df) == 250 and list(df.columns) == store.result_columns(study)
+    assert len(df) == 250 and list(df.columns) == store.result_columns(part_spec(study))
     df = df.sort_values("sample_id").reset_index(drop=True)
     np.testing.assert_array_equal(df["sample_id"], np.arange(250))
     np.testing.assert_array_equal(df["K_S"], np.arange(250) * 10.0)
@@ -99,7 +99,9 @@ def test_rows_round_trip_and_read_parquet_ignores_side_files(study, filled):
 
 
 def test_manifest_and_study_file(study, filled):
-    manifest = store.write_manifest(filled, study, {0: 100, 1: 100, 2: 50}, n_chunks=3)
+    manifest = store.write_manifest(
+        filled, run_spec(study, filled), {0: 100, 1: 100, 2: 50}, n_chunks=3
+    )
     on_disk = store.read_manifest(filled)
     assert on_disk == manifest
     assert on_disk["study_hash"] == study.content_hash() and on_disk["n_samples"] == 250
@@ -111,54 +113,61 @@ def test_manifest_and_study_file(study, filled):
     assert again.output_dir == str(filled)  # the study file describes the run that made it
     # the manifest is a zero-row file of the row schema, so any reader of DIR ignores it
     assert pq.read_table(filled / store.MANIFEST_NAME).num_rows == 0
-    assert pq.read_schema(filled / store.MANIFEST_NAME).names == store.result_columns(study)
+    assert pq.read_schema(filled / store.MANIFEST_NAME).names == store.result_columns(
+        part_spec(study)
+    )
 
 
 def test_check_part_accepts_a_good_part(study, filled):
-    cols = store.result_columns(study)
-    assert store.check_part(filled / "part-000001.parquet", study, 1, 100, 200, cols) is None
-    assert store.part_is_whole(filled / "part-000001.parquet", study, 1, 100, 200)
+    cols = store.result_columns(part_spec(study))
+    assert (
+        store.check_part(filled / "part-000001.parquet", part_spec(study), 1, 100, 200, cols)
+        is None
+    )
+    assert store.part_is_whole(filled / "part-000001.parquet", part_spec(study), 1, 100, 200)
 
 
 def test_check_part_names_what_is_wrong(study, filled):
-    cols = store.result_columns(study)
+    cols = store.result_columns(part_spec(study))
     path = filled / "part-000001.parquet"
-    assert "chunk" in store.check_part(path, study, 2, 100, 200, cols)
-    assert "metadata start" in store.check_part(path, study, 1, 101, 200, cols)
+    assert "chunk" in store.check_part(path, part_spec(study), 2, 100, 200, cols)
+    assert "metadata start" in store.check_part(path, part_spec(study), 1, 101, 200, cols)
     # right metadata, wrong rows: a part claiming chunk 2 but holding 100..199
     table = fake_table(study, 100, 200)
-    store.write_part(filled, 2, table, store.part_metadata(study, 2, 200, 250))
-    problem = store.check_part(filled / "part-000002.parquet", study, 2, 200, 250, cols)
+    store.write_part(filled, 2, table, store.part_metadata(part_spec(study), 2, 200, 250))
+    problem = store.check_part(filled / "part-000002.parquet", part_spec(study), 2, 200, 250, cols)
     assert problem == "100 rows, expected 50"
-    store.write_part(filled, 2, table.slice(0, 50), store.part_metadata(study, 2, 200, 250))
-    problem = store.check_part(filled / "part-000002.parquet", study, 2, 200, 250, cols)
+    store.write_part(
+        filled, 2, table.slice(0, 50), store.part_metadata(part_spec(study), 2, 200, 250)
+    )
+    problem = store.check_part(filled / "part-000002.parquet", part_spec(study), 2, 200, 250, cols)
     assert problem == "sample_id is not 200..249"
     path.write_bytes(path.read_bytes()[:-40])  # truncated footer
-    assert store.check_part(path, study, 1, 100, 200, cols).startswith("unreadable")
-    assert not store.part_is_whole(path, study, 1, 100, 200)
+    assert store.check_part(path, part_spec(study), 1, 100, 200, cols).startswith("unreadable")
+    assert not store.part_is_whole(path, part_spec(study), 1, 100, 200)
 
 
 def test_part_of_another_study_is_a_problem(study, filled):
     other = study.replace(seed=study.seed + 1)
-    cols = store.result_columns(other)
-    problem = store.check_part(filled / "part-000000.parquet", other, 0, 0, 100, cols)
+    cols = store.result_columns(part_spec(other))
+    problem = store.check_part(filled / "part-000000.parquet", part_spec(other), 0, 0, 100, cols)
     assert problem == f"study_hash {study.content_hash()[:12]} is not this study's"
 
 
 def test_open_run_refuses_another_study_and_foreign_files(study, filled, tmp_path):
     with pytest.raises(store.StoreError, match="different study") as err:
-        store.open_run(study.replace(chunk_size=50), filled)
+        store.open_run(run_spec(study.replace(chunk_size=50), filled), filled)
     assert str(filled) in str(err.value) and "chunk_size 100" in str(err.value)
     foreign = tmp_path / "home"
     foreign.mkdir()
     (foreign / "notes.txt").write_text("mine")
     with pytest.raises(store.StoreError, match="not a jaxvib results directory"):
-        store.open_run(study, foreign)
+        store.open_run(run_spec(study, foreign), foreign)
     assert sorted(p.name for p in foreign.iterdir()) == ["notes.txt"]  # nothing written
     afile = tmp_path / "afile"
     afile.write_text("x")
     with pytest.raises(store.StoreError, match="not a directory"):
-        store.open_run(study, afile)
+        store.open_run(run_spec(study, afile), afile)
 
 
 def test_set_aside_keeps_every_copy(filled):

@@ -70,5 +70,4 @@ def test_only_dead_local_writers_are_dead(tmp_path):
     assert atomic.owner_is_dead(f".p.parquet.{host}.{proc.pid}.0123abcd.tmp")
     assert not atomic.owner_is_dead(f".p.parquet.{host}.1.0123abcd.tmp")  # init is alive
     assert not atomic.owner_is_dead(f".p.parquet.otherhost.{proc.pid}.0123abcd.tmp")
-    assert not atomic.owner_is_dead(f".p.parquet.{host}.{proc.pid}.0123abcd.tmp", {proc.pid})
     assert not atomic.owner_is_dead("._manifest.json.tmp")

@@ -15,6 +15,7 @@ import pytest
 from test_store_integrity import make_run
 
 from jaxvib import store
+from jaxvib.driver.spec import part_spec, run_spec
 from jaxvib.store.atomic import host_tag
 from jaxvib.study import default_study
 
@@ -35,10 +36,10 @@ def _dead_pid() -> int:
     return proc.pid
 
 
-def _quiet_load(run, **kwargs):
+def _quiet_verify(run, **kwargs):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", store.ResultsWarning)
-        return store.load_results(run, **kwargs)
+        return store.verify_results(run, **kwargs)
 
 
 def test_a_part_rewritten_with_valid_checksums_is_damaged(study, run):
@@ -52,7 +53,7 @@ def test_a_part_rewritten_with_valid_checksums_is_damaged(study, run):
                    write_page_checksum=True)  # fmt: skip
     with pytest.raises(store.DamagedError, match=r"part-000001.parquet: content .* not what"):
         store.read_results(run)
-    prepared = store.open_run(study, run)
+    prepared = store.open_run(run_spec(study, run), run)
     prepared.close()
     assert [c for c, _, _ in prepared.missing] == [1]
     assert "part-000001.parquet: content" in prepared.problems[0]
@@ -71,13 +72,14 @@ def test_a_part_the_manifest_does_not_record_is_not_read(study, run):
     in) is not read; a run verifies it and records it."""
     manifest = store.read_manifest(run)
     digests = {int(c): d for c, d in manifest["digests"].items() if c != "2"}
-    store.write_manifest(run, study, {0: 100, 1: 100}, n_chunks=3, digests=digests)
+    store.write_manifest(run, run_spec(study, run), {0: 100, 1: 100}, n_chunks=3, digests=digests)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        res = store.load_results(run)  # a run may be writing it: missing, not damaged
+        res = store.verify_results(run)  # a run may be writing it: missing, not damaged
+        frame = store.read_results(run)
     assert any("part-000002.parquet: not recorded in the" in str(w.message) for w in caught)
-    assert res.missing == [2] and not res.complete and len(res.frame) == 200
-    prepared = store.open_run(study, run)
+    assert res.missing == (2,) and not res.complete and len(frame) == 200
+    prepared = store.open_run(run_spec(study, run), run)
     prepared.close()
     assert prepared.missing == [] and prepared.problems == []
     assert store.read_results(run).shape[0] == 250
@@ -98,13 +100,13 @@ def test_a_footer_byte_that_is_not_utf8_names_the_part(study, run):
     _with_bad_byte(path, b"study_hash")
     with pytest.raises(store.DamagedError, match="part-000001.parquet"):
         store.read_results(run)
-    cols = store.result_columns(study)
+    cols = store.result_columns(part_spec(study))
     _, problem = store.parts.verify_part(
         path, hashes={study.content_hash()}, chunk=1, start=100, stop=200, columns=cols
     )
     assert problem.startswith("metadata is not valid UTF-8")
     assert store.parts.part_footer(path) is None
-    prepared = store.open_run(study, run)
+    prepared = store.open_run(run_spec(study, run), run)
     prepared.close()
     assert [c for c, _, _ in prepared.missing] == [1]
 
@@ -113,7 +115,7 @@ def test_a_manifest_byte_that_is_not_utf8_is_a_damaged_manifest(study, run):
     _with_bad_byte(run / store.MANIFEST_NAME, b"jaxvib.manifest")
     with pytest.raises(store.StoreError, match="damaged manifest"):
         store.read_manifest(run)
-    prepared = store.open_run(study, run)
+    prepared = store.open_run(run_spec(study, run), run)
     prepared.close()
     assert prepared.missing == [] and "rebuilding it from the parts" in prepared.notes[0]
 
@@ -130,9 +132,9 @@ def test_foreign_files_named_like_parts_are_set_aside_by_a_run(study, run, tmp_p
     pq.write_table(pq.read_table(run / "part-000002.parquet").replace_schema_metadata(None),
                    run / "part-000002.parquet")  # fmt: skip
     with pytest.raises(store.StoreError, match="no part passed verification") as err:
-        _quiet_load(run, on_damage="exclude")
+        _quiet_verify(run, on_damage="exclude")
     assert all(f"part-00000{c}.parquet" in str(err.value) for c in range(3))
-    prepared = store.open_run(study, run)
+    prepared = store.open_run(run_spec(study, run), run)
     prepared.close()
     assert [c for c, _, _ in prepared.missing] == [0, 1, 2] and len(prepared.problems) == 3
     assert "symbolic link" in " ".join(prepared.problems)
@@ -146,11 +148,11 @@ def test_a_fifo_named_like_a_part_is_never_opened_for_reading(study, run):
     path = run / "part-000001.parquet"
     path.unlink()
     os.mkfifo(path)
-    res = _quiet_load(run, on_damage="exclude")
+    res = _quiet_verify(run, on_damage="exclude")
     assert any("part-000001.parquet: is not a regular file" in d for d in res.damaged)
     assert store.parts.part_footer(path) is None
-    assert not store.part_is_whole(path, study, 1, 100, 200)
-    prepared = store.open_run(study, run)
+    assert not store.part_is_whole(path, part_spec(study), 1, 100, 200)
+    prepared = store.open_run(run_spec(study, run), run)
     prepared.close()
     assert [c for c, _, _ in prepared.missing] == [1]
 
@@ -162,7 +164,7 @@ def test_dead_manifest_temporaries_are_removed(study, run):
     live = run / store.RUN_DIR / f".manifest.parquet.{host_tag()}.{os.getppid()}.0123abcd.tmp"
     dead.write_bytes(b"half a manifest")
     live.write_bytes(b"a live writer's manifest")
-    prepared = store.open_run(study, run)
+    prepared = store.open_run(run_spec(study, run), run)
     prepared.close()
     assert not dead.exists() and live.exists() and dead.name in prepared.removed
     live.unlink()
@@ -186,13 +188,13 @@ def test_links_inside_the_run_directory_are_refused(study, run, tmp_path):
     bad.symlink_to(outside)
     (run / "part-000001.parquet").write_bytes(b"damaged")
     with pytest.raises(store.StoreError, match=r"_jaxvib/bad: is a symbolic link"):
-        store.open_run(study, run)
+        store.open_run(run_spec(study, run), run)
     assert list(outside.iterdir()) == [] and (run / "part-000001.parquet").exists()
     fresh = tmp_path / "fresh"
     fresh.mkdir()
     (fresh / "_jaxvib").symlink_to(outside)
     with pytest.raises(store.StoreError, match=r"_jaxvib: is a symbolic link"):
-        store.open_run(study, fresh)
+        store.open_run(run_spec(study, fresh), fresh)
     with pytest.raises(store.StoreError, match=r"_jaxvib: is a symbolic link"):
         store.RunLock(fresh).acquire()
     assert list(outside.iterdir()) == []
@@ -217,10 +219,12 @@ def test_a_run_refused_as_the_holder_starts_names_it(study, tmp_path):
     out = tmp_path / "fresh"
     lock = store.RunLock(out).acquire()  # the holder, before its first manifest
     try:
-        record = threading.Timer(0.3, store.write_manifest, (out, study, {}), {"n_chunks": 3})
+        record = threading.Timer(
+            0.3, store.write_manifest, (out, run_spec(study, out), {}), {"n_chunks": 3}
+        )
         record.start()
         with pytest.raises(store.LockedError, match=rf"PID {os.getpid()} on host"):
-            store.open_run(study, out)
+            store.open_run(run_spec(study, out), out)
         record.join()
     finally:
         lock.release()
@@ -239,8 +243,8 @@ def test_a_complete_read_only_directory_can_be_run_again(study, run, monkeypatch
     listing = {p: p.stat().st_mtime_ns for p in run.rglob("*")}
     monkeypatch.setattr(store.RunLock, "acquire", read_only)
     info = run_study(study, run, executor="inprocess")
-    assert info["complete"] and info["computed"] == 0 and "cannot be written" in info["notes"][0]
+    assert info.complete and info.computed == 0 and "cannot be written" in info.notes[0]
     assert {p: p.stat().st_mtime_ns for p in run.rglob("*")} == listing  # nothing written
     (run / "part-000002.parquet").unlink()
     with pytest.raises(store.StoreError, match=r"Read-only file system\) and part-000002.parquet"):
-        store.open_run(study, run)
+        store.open_run(run_spec(study, run), run)

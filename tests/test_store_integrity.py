@@ -15,6 +15,7 @@ import pytest
 import typer
 
 from jaxvib import store
+from jaxvib.driver.spec import part_spec, run_spec
 from jaxvib.status import Status
 from jaxvib.study import default_study
 
@@ -40,18 +41,18 @@ def fake_table(study, start, stop):
         "status": status,
         "frequencies_hz": np.tile([1.0, 2.0, 3.0], (len(ids), 1)) + ids[:, None],
     }
-    outputs.update({f"grad_{n}": ids * 1e-3 for n in study.varied_names})
+    gradient = np.tile(ids[:, None] * 1e-3, (1, len(study.varied_names)))
     inputs = {n: ids * 10.0 + j for j, n in enumerate(study.varied_names)}
-    return store.rows_table(study, start, inputs, outputs)
+    return store.rows_table(part_spec(study), start, inputs, outputs, gradient)
 
 
 def make_run(study, out, chunks=None):
-    prepared = store.open_run(study, out)
+    prepared = store.open_run(run_spec(study, out), out)
     for chunk, lo, hi in prepared.plan:
         if chunks is None or chunk in chunks:
             store.write_part(out, chunk, fake_table(study, lo, hi),
-                             store.part_metadata(study, chunk, lo, hi))  # fmt: skip
-    store.finalize(study, prepared)
+                             store.part_metadata(part_spec(study), chunk, lo, hi))  # fmt: skip
+    store.finalize(prepared)
     prepared.close()
     return out
 
@@ -134,8 +135,9 @@ def test_a_flipped_byte_is_detected_by_name(run):
         store.read_results(run)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        res = store.load_results(run, on_damage="exclude")
-    assert not res.complete and len(res.frame) == 150
+        res = store.verify_results(run, on_damage="exclude")
+        frame = store.read_results(run, on_damage="exclude")
+    assert not res.complete and len(frame) == 150
     assert any("EXCLUDED damaged part part-000001.parquet" in str(w.message) for w in caught)
 
 
@@ -143,8 +145,10 @@ def test_missing_parts_make_it_incomplete(run):
     (run / "part-000000.parquet").unlink()
     (run / "part-000002.parquet").unlink()
     with pytest.warns(store.ResultsWarning, match=r"2 of 3 part\(s\) missing"):
-        res = store.load_results(run)
-    assert not res.complete and res.missing == [0, 2] and len(res.frame) == 100
+        res = store.verify_results(run)
+    with pytest.warns(store.ResultsWarning, match=r"2 of 3 part\(s\) missing"):
+        frame = store.read_results(run)
+    assert not res.complete and res.missing == (0, 2) and len(frame) == 100
 
 
 def test_summary_cli_names_damage_and_exits_non_zero(run):
@@ -170,9 +174,10 @@ def test_summary_cli_names_damage_and_exits_non_zero(run):
 def test_summary_counts_only_ok_rows(study, run):
     from jaxvib.report.summary import summarize_directory
 
-    s = summarize_directory(run)
+    summary = summarize_directory(run)
+    s = summary.statistics
     assert (
-        s["complete"] and s["n"] == 250 and s["excluded"] == {"unstable": 15 + 15 + 8}
+        summary.complete and s["n"] == 250 and s["excluded"] == {"unstable": 15 + 15 + 8}
     )  # every 7th row of each part
     df = pd.read_parquet(run)
     ok = df["status"].astype(str) == "ok"
@@ -180,17 +185,19 @@ def test_summary_counts_only_ok_rows(study, run):
 
 
 def test_a_second_writer_is_refused_naming_the_holder(study, run):
-    holder = store.open_run(study, run)  # flock is per open file: this process conflicts too
+    holder = store.open_run(
+        run_spec(study, run), run
+    )  # flock is per open file: this process conflicts too
     try:
         listing = {p: p.stat().st_mtime_ns for p in run.rglob("*")}
         with pytest.raises(store.LockedError, match=rf"PID {os.getpid()} on host"):
-            store.open_run(study, run)
+            store.open_run(run_spec(study, run), run)
         with pytest.raises(store.LockedError, match="after waiting"):
-            store.open_run(study, run, wait=True, timeout=0.5)
+            store.open_run(run_spec(study, run), run, wait=True, timeout=0.5)
         assert {p: p.stat().st_mtime_ns for p in run.rglob("*")} == listing
     finally:
         holder.close()
-    store.open_run(study, run).close()
+    store.open_run(run_spec(study, run), run).close()
     assert (run / "_jaxvib" / "lock").stat().st_size == 0  # polars skips the empty lock
 
 
@@ -199,16 +206,16 @@ def test_a_refused_run_writes_nothing(study, run, tmp_path):
     other = study.replace(seed=study.seed + 1)
     before = {p: p.stat().st_mtime_ns for p in run.rglob("*")}
     with pytest.raises(store.StoreError, match="different study"):
-        store.open_run(other, run)
+        store.open_run(run_spec(other, run), run)
     assert {p: p.stat().st_mtime_ns for p in run.rglob("*")} == before
-    prepared = store.open_run(study, run)  # the original study still opens it
+    prepared = store.open_run(run_spec(study, run), run)  # the original study still opens it
     assert prepared.done == {0: 100, 1: 100, 2: 50}
     prepared.close()
 
 
 def test_a_garbage_manifest_is_rebuilt_from_the_parts(study, run):
     (run / store.MANIFEST_NAME).write_bytes(b"garbage, not parquet")
-    prepared = store.open_run(study, run)
+    prepared = store.open_run(run_spec(study, run), run)
     prepared.close()
     assert prepared.missing == [] and "rebuilding it from the parts" in prepared.notes[0]
     assert store.read_manifest(run)["study_hash"] == study.content_hash()
@@ -218,7 +225,7 @@ def test_growth_of_a_prefix_stable_study_keeps_the_full_parts(study, tmp_path):
     out = make_run(study, tmp_path / "grow")
     before = {c: p.stat().st_mtime_ns for c, p in store.part_files(out).items()}
     bigger = study.replace(n_samples=420)
-    prepared = store.open_run(bigger, out)
+    prepared = store.open_run(run_spec(bigger, out), out)
     prepared.close()
     assert "growing the study from 250 to 420" in prepared.notes[0]
     assert sorted(prepared.done) == [0, 1]  # full chunks kept
@@ -229,7 +236,7 @@ def test_growth_of_a_prefix_stable_study_keeps_the_full_parts(study, tmp_path):
     manifest = store.read_manifest(out)
     assert manifest["study_hash"] == bigger.content_hash() and manifest["n_samples"] == 420
     with pytest.raises(store.StoreError, match="refusing to shrink"):
-        store.open_run(study, out)
+        store.open_run(run_spec(study, out), out)
 
 
 def test_lhs_cannot_grow(study, tmp_path):
@@ -237,7 +244,7 @@ def test_lhs_cannot_grow(study, tmp_path):
     out = make_run(lhs, tmp_path / "lhs")
     listing = {p: p.stat().st_mtime_ns for p in out.rglob("*")}
     with pytest.raises(store.StoreError, match="cannot grow this lhs study from 250 to 400"):
-        store.open_run(lhs.replace(n_samples=400), out)
+        store.open_run(run_spec(lhs.replace(n_samples=400), out), out)
     assert {p: p.stat().st_mtime_ns for p in out.rglob("*")} == listing
 
 
@@ -246,5 +253,5 @@ def test_only_dead_temporaries_are_removed_at_start(study, run):
 
     live = run / f".part-000001.parquet.{host_tag()}.{os.getppid()}.0123abcd.tmp"
     live.write_bytes(b"someone else's part in flight")
-    store.open_run(study, run).close()
+    store.open_run(run_spec(study, run), run).close()
     assert live.exists()

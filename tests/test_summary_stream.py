@@ -23,7 +23,8 @@ def run_dir(tmp_path_factory):
 
 
 def test_streamed_summary_equals_the_whole_column_summary(run_dir):
-    s = summarize_directory(run_dir, below=1.25)
+    summary = summarize_directory(run_dir, below=1.25)
+    s = summary.statistics
     frame = read_results(run_dir)
     whole = mlrf_summary(
         frame["mlrf_hz"].to_numpy(dtype=np.float64, na_value=np.nan),
@@ -45,13 +46,22 @@ def test_streamed_summary_equals_the_whole_column_summary(run_dir):
     assert s["statuses_used"] == ["ok", "mixed"] and s["excluded"] == {"mass_not_pd": bad.sum()}
     used = 1.0 + (ids[~bad] % 1000) / 1000.0
     assert s["n_used"] == used.size and s["mlrf_quantiles_hz"]["0.5"] == np.quantile(used, 0.5)
-    text = format_summary(s)
+    text = format_summary(summary)
     assert f"used = {used.size}" in text
     assert f"ok ({(~bad & ~mixed).sum()}) and mixed ({mixed.sum()})" in text
 
 
+def test_the_summary_is_typed_and_its_json_object_keeps_its_order(run_dir):
+    summary = summarize_directory(run_dir)
+    assert summary.complete and summary.damaged_parts == () and summary.histogram is None
+    assert summary.n_samples_planned == 5000 and len(summary.study_hash) == 64
+    obj = summary.to_dict()  # what `jaxvib summary --json` prints
+    head = ["directory", "study_hash", "n_samples_planned", "complete", "damaged_parts"]
+    assert list(obj) == [*head, "missing_chunks", "warnings", *summary.statistics]
+
+
 def test_ok_only_statistics_leave_mixed_rows_out(run_dir):
-    s = summarize_directory(run_dir, keep_mixed=False)
+    s = summarize_directory(run_dir, keep_mixed=False).statistics
     ids = np.arange(5000)
     bad, mixed = ids % 7 == 0, (ids % 11 == 0) & (ids % 7 != 0)
     assert s["statuses_used"] == ["ok"]
@@ -80,7 +90,7 @@ def test_summary_memory_grows_by_the_float_column_only(tmp_path):
         study = default_study().replace(n_samples=n, chunk_size=1000)
         out = write_fake_run(study, tmp_path / f"r{n}")
         peaks.append(_peak_bytes(out))
-        used.append(summarize_directory(out)["n_used"])
+        used.append(summarize_directory(out).statistics["n_used"])
         parts.append(n // 1000)
     bound = 3 * 8 * (used[1] - used[0]) + 1024 * (parts[1] - parts[0])
     assert peaks[1] - peaks[0] <= bound, (peaks, bound)

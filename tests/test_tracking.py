@@ -73,7 +73,9 @@ def test_two_mode_crossing_is_tracked():
     assert np.all(out["mlrf_mode"][k1 < 1000] == 0) and np.all(out["mlrf_mode"][k1 > 1000] == 1)
     np.testing.assert_allclose(out["mlrf_mac"], 1.0, atol=1e-9)
     # d f / d k1 = 1 / (4 pi sqrt(k1 m)) on both sides of the crossing
-    np.testing.assert_allclose(out["grad_k1"], 1 / (4 * np.pi * np.sqrt(k1)), rtol=1e-10)
+    np.testing.assert_allclose(
+        out.gradient_of(["k1"])[:, 0], 1 / (4 * np.pi * np.sqrt(k1)), rtol=1e-10
+    )
 
 
 @pytest.mark.slow

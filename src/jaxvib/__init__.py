@@ -9,8 +9,9 @@ The public API, for a Python user::
     report = jaxvib.analyse(model, model.reference_parameters().values,
                             gradient=True)          # one design: modes, MLRF, dMLRF/dp
     study = jaxvib.default_study()                  # or jaxvib.load_study("my.toml")
-    info = jaxvib.run_study(study, "runs/mine")     # chunked, resumable, both cores
-    rows = jaxvib.read_results("runs/mine")         # verified read (checksums, metadata)
+    info = jaxvib.run_study(study, "runs/mine")     # chunked, resumable, both cores: a RunResult
+    rows = jaxvib.read_results("runs/mine")         # verified rows (checksums, metadata)
+    check = jaxvib.verify_results("runs/mine")      # what the verification found: complete?
     sens = jaxvib.study_sensitivity(study, n=4096)  # Sobol, DGSM, linear shares
     sweep = jaxvib.run_sweep(model, model.reference_parameters().values, "K_t", [1e5, 2e5])
     study = jaxvib.from_salib(problem)              # a SALib problem dict -> a Study
@@ -63,8 +64,10 @@ _LAZY = {
     "default_study": "jaxvib.study",
     "load_study": "jaxvib.study",
     "run_study": "jaxvib.driver",
+    "RunResult": "jaxvib.driver",
     "read_results": "jaxvib.store",
-    "load_results": "jaxvib.store",
+    "verify_results": "jaxvib.store",
+    "Verification": "jaxvib.store",
     "StoreError": "jaxvib.store",
     "run_sweep": "jaxvib.analysis.sweep",
     "SweepResult": "jaxvib.analysis.sweep",

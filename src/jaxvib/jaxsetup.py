@@ -85,6 +85,14 @@ def cache_disabled() -> bool:
     return text == "1"
 
 
+def cpu_cores() -> int:
+    """CPU cores this process may run on (its affinity mask; all cores where unknown)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - platforms without affinity masks
+        return os.cpu_count() or 1
+
+
 def wanted_devices() -> int:
     """CPU devices jaxvib asks for: ``JAXVIB_CPU_DEVICES``, or this process's cores."""
     text = os.environ.get(ENV_DEVICES, "").strip()
@@ -98,10 +106,7 @@ def wanted_devices() -> int:
                 f"environment variable {ENV_DEVICES} must be an integer >= 1; got {text!r}"
             )
         return wanted
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - platforms without affinity masks
-        return os.cpu_count() or 1
+    return cpu_cores()
 
 
 # The XLA flags every jaxvib process computes with: in-process runs, pool workers (which

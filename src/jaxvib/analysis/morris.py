@@ -333,7 +333,7 @@ def study_morris(
     density = np.column_stack(
         [frozen_distribution(vp).pdf(x[:, i]) for i, vp in enumerate(study.varied)]
     )
-    grad_x = np.column_stack([out[f"grad_{name}"] for name in names])
+    grad_x = out.gradient_of(names)
     grad_u = grad_x * (levels - 1) / levels / density
     grad_u[~keep | cluster] = np.nan
     return StudyMorris(

@@ -51,7 +51,7 @@ class ReliabilityProblem:
         out = self.evaluator({n: x[:, j] for j, n in enumerate(self.names)})
         self.solver_calls += len(u)
         mlrf = np.asarray(out["mlrf_hz"], dtype=np.float64)
-        grad_x = np.column_stack([out[f"grad_{n}"] for n in self.names])
+        grad_x = out.gradient_of(self.names)
         ok = usable(out["status"]) & np.isfinite(mlrf)
         ok &= np.all(np.isfinite(grad_x), axis=1)
         return mlrf, self.transform.grad_u(u, grad_x), ok

@@ -231,7 +231,7 @@ class SampleEvaluator:
         x.update({k: np.full(n, float(d[k])) for k in names})
         out = self._fn(x, self._p)
         self.n_solves += n
-        grads = np.stack([out[f"grad_{k}"] for k in names], axis=1)
+        grads = out.gradient_of(names)
         return out["mlrf_hz"], usable(out["status"]), grads
 
 

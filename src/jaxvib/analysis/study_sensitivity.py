@@ -201,7 +201,7 @@ def study_sensitivity(
         ok = usable(out["status"], keep_mixed=keep_mixed)
         counts["mixed"] += int(np.count_nonzero(np.asarray(out["status"]) == Status.MIXED))
         cluster = np.asarray(out.get("mlrf_cluster", np.ones(ok.size)))[:m]
-        grads_a.append(np.column_stack([out[f"grad_{name}"][:m] for name in names]))
+        grads_a.append(out.gradient_of(names)[:m])
         labels_a.append(out["mlrf_label"][:m])
         clustered = ok[:m] & (cluster > 1)
         keep_a.append(ok[:m] & ~clustered)

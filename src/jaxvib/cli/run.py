@@ -131,15 +131,15 @@ def register(app: typer.Typer) -> None:
             except OSError as exc:  # a directory or part that cannot be written or moved
                 raise UsageError(f"{out_dir}: {exc}") from None
             bar.detail = (
-                f"computed {info['computed']} chunk(s), kept {info['skipped']}, "
-                f"{info['cores_used']:.2f} cores on {info['executor']}"
+                f"computed {info.computed} chunk(s), kept {info.skipped}, "
+                f"{info.cores_used:.2f} cores on {info.executor}"
             )
             bar.phase("reading the summary")
             result = summarize_directory(out_dir, below=below)
-        for line in result.get("warnings", []):
+        for line in result.warnings:
             typer.echo(f"warning: {line}", err=True)
         if as_json:  # the run's own record beside the summary of its directory
-            echo_json({**result, "run": {k: v for k, v in info.items() if not k.startswith("_")}})
+            echo_json({**result.to_dict(), "run": info.to_dict()})
             return
         typer.echo(format_summary(result))
 
@@ -192,13 +192,13 @@ def register(app: typer.Typer) -> None:
             hist=hist,
             on_damage="exclude" if exclude_damaged else "raise",
         )
-        for line in result["warnings"]:
+        for line in result.warnings:
             typer.echo(f"warning: {line}", err=True)
         if as_json:
-            echo_json(result)
+            echo_json(result.to_dict())
         else:
             typer.echo(format_summary(result))
-        if result["damaged_parts"]:
+        if result.damaged_parts:
             raise typer.Exit(code=1)
 
     @app.command()

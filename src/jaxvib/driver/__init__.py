@@ -1,7 +1,10 @@
-"""One study run: :func:`run_study` (``run.py``) plans the chunks and hands the missing ones to
-an executor (``executors.py`` chooses: in-process ``local.py``, a process pool ``pool.py``, or
-Dask ``dask.py``); ``chunk.py`` computes and writes one chunk, the same in every executor."""
+"""One study run: :func:`run_study` (``run.py``) plans the chunks, hands the missing ones to
+an executor (``executors.py``: the :class:`Executor` protocol and the choice among in-process
+``local.py``, a process pool ``pool.py`` and Dask ``dask.py``) and returns a
+:class:`RunResult`; ``chunk.py`` computes and writes one chunk, the same in every executor;
+``spec.py`` builds the store's view of the study."""
 
-from jaxvib.driver.run import run_study
+from jaxvib.driver.executors import Executor
+from jaxvib.driver.run import RunResult, run_study
 
-__all__ = ["run_study"]
+__all__ = ["Executor", "RunResult", "run_study"]

@@ -1,13 +1,25 @@
-"""One chunk's work, the same in every executor: sample by global id, evaluate, build rows."""
+"""One chunk's work, the same in every executor: sample by global id, evaluate, build rows,
+and hand them to the store, which writes the part and its :class:`~jaxvib.store.ChunkRecord`."""
 
 from __future__ import annotations
 
-import os
 import time
+from collections import OrderedDict
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+import pyarrow as pa
 
 from jaxvib import store
+from jaxvib.driver.spec import part_spec
+from jaxvib.jaxsetup import configure
+from jaxvib.store import ChunkRecord, PartSpec
 from jaxvib.store.schema import count_not_ok, rows_table
+
+if TYPE_CHECKING:
+    from jaxvib.evaluate import BatchEvaluator
+    from jaxvib.study import Study
 
 
 class ExecutorError(ValueError):
@@ -15,66 +27,74 @@ class ExecutorError(ValueError):
     why."""
 
 
-def cpu_cores() -> int:
-    """CPU cores this process may run on (its affinity mask; all cores where unknown)."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - platforms without affinity masks
-        return os.cpu_count() or 1
+@dataclass(frozen=True)
+class ChunkJob:
+    """What computing a study's chunks needs in one process: the study (its samples), what
+    each part carries (``spec``) and the study's compiled evaluator (a
+    :class:`~jaxvib.evaluate.BatchEvaluator`)."""
+
+    study: Study
+    spec: PartSpec
+    evaluator: BatchEvaluator
 
 
-def local_devices() -> int:
-    """JAX devices this process computes on (one CPU device per core unless told otherwise:
-    see :mod:`jaxvib.jaxsetup`)."""
-    import jax
-
-    return jax.local_device_count()
+# studies a worker process keeps compiled (a Dask worker may serve several clients' studies)
+WORKER_STUDIES = 4
+_WORKER_JOBS: OrderedDict[tuple[str, str], ChunkJob] = OrderedDict()
 
 
-def sample(study, start: int, stop: int) -> dict:
-    """The study's inputs for global sample ids ``start..stop-1``."""
-    if hasattr(study, "sample_inputs"):
-        return study.sample_inputs(start, stop)
-    from jaxvib.sampling import sample_inputs  # until the study owner adds Study.sample_inputs
+def chunk_job(study: Study, evaluator: BatchEvaluator | None = None) -> ChunkJob:
+    """The :class:`ChunkJob` of ``study``, compiling its evaluator unless one is given."""
+    if evaluator is None:
+        from jaxvib.evaluate import BatchEvaluator  # JAX: loaded only where a chunk is computed
 
-    return sample_inputs(study, start, stop)
-
-
-def compute_chunk(study, start: int, stop: int, evaluator):
-    """(Arrow table, samples not ok) of the rows ``start..stop-1``."""
-    return finish_chunk(study, start_chunk(study, start, stop, evaluator), evaluator)
+        evaluator = BatchEvaluator(study)
+    return ChunkJob(study, part_spec(study), evaluator)
 
 
-def start_chunk(study, start: int, stop: int, evaluator):
-    """Sample rows ``start..stop-1`` and start their evaluation on the devices (a
-    :class:`~jaxvib.evaluate.BatchEvaluator`'s ``submit``); :func:`finish_chunk` ends it."""
-    inputs = sample(study, start, stop)
-    return start, inputs, evaluator.submit(inputs)
+def worker_job(study_text: str, study_hash: str, where: str) -> ChunkJob:
+    """A worker process's :class:`ChunkJob` of the study its client sent as canonical TOML,
+    built on first use and then reused; refuses a study whose hash here differs from the
+    client's (``where`` names this worker in the message)."""
+    from jaxvib.study import parse_study_text  # scipy: loaded only in a worker
+
+    key = (study_text, study_hash)
+    if key not in _WORKER_JOBS:
+        configure()  # float64 and the compile cache, as in the client
+        study = parse_study_text(study_text, source=f"<study sent to {where}>")
+        if study.content_hash() != study_hash:
+            raise ExecutorError(
+                f"{where} computes study hash {study.content_hash()[:12]}, the client "
+                f"{study_hash[:12]}: its packages (jaxvib, scipy) differ from the client's"
+            )
+        _WORKER_JOBS[key] = chunk_job(study)
+        while len(_WORKER_JOBS) > WORKER_STUDIES:
+            _WORKER_JOBS.popitem(last=False)
+    _WORKER_JOBS.move_to_end(key)
+    return _WORKER_JOBS[key]
 
 
-def finish_chunk(study, started, evaluator):
-    """(Arrow table, samples not ok) of a :func:`start_chunk`."""
+def start_chunk(job: ChunkJob, start: int, stop: int):
+    """Sample rows ``start..stop-1`` and start their evaluation on the devices (the
+    evaluator's ``submit``); :func:`finish_chunk` ends it."""
+    inputs = job.study.sample_inputs(start, stop)
+    return start, inputs, job.evaluator.submit(inputs)
+
+
+def finish_chunk(job: ChunkJob, started) -> tuple[pa.Table, int]:
+    """(Arrow table, rows not ok) of a :func:`start_chunk`."""
     start, inputs, handle = started
-    outputs = evaluator.finish(handle)
-    return rows_table(study, start, inputs, outputs), count_not_ok(outputs)
+    rows = job.evaluator.finish(handle)
+    gradient = rows.gradient_of(job.spec.inputs) if job.spec.gradients else None
+    return rows_table(job.spec, start, inputs, rows, gradient), count_not_ok(rows)
 
 
-def run_chunk(study, chunk: int, start: int, stop: int, out_dir: Path, evaluator) -> dict:
-    """Compute and write one chunk's part (keeps a valid existing part: idempotent); the
-    record carries the part's content digest (``sha256``) for the manifest."""
-    out_dir = Path(out_dir)
+def run_chunk(job: ChunkJob, chunk: int, start: int, stop: int, out_dir: Path) -> ChunkRecord:
+    """Compute and write one chunk's part, or keep a valid part already there (so a task run
+    twice writes once)."""
+    kept = store.kept_chunk(out_dir, job.spec, chunk, start, stop)
+    if kept is not None:
+        return kept
     t0 = time.perf_counter()
-    record = {"chunk": chunk, "start": start, "stop": stop, "rows": stop - start}
-    path = out_dir / store.part_name(chunk)
-    if path.exists() and store.part_is_whole(path, study, chunk, start, stop):
-        cols = store.result_columns(study)
-        if store.check_part(path, study, chunk, start, stop, cols) is None:
-            failed, digest = store.count_failed(path), store.part_digest(path)
-            record.update(failed=failed, skipped=True, seconds=0.0, sha256=digest)
-            return {**record, "pid": os.getpid()}
-    table, failed = compute_chunk(study, start, stop, evaluator)
-    meta = store.part_metadata(study, chunk, start, stop)
-    digest = store.write_part(out_dir, chunk, table, meta)
-    seconds = time.perf_counter() - t0
-    record.update(failed=failed, skipped=False, seconds=seconds, sha256=digest)
-    return {**record, "pid": os.getpid()}
+    table, failed = finish_chunk(job, start_chunk(job, start, stop))
+    return store.write_chunk(out_dir, job.spec, chunk, start, stop, table, failed, t0)

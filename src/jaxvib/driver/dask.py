@@ -7,31 +7,34 @@ its own parts with the store's atomic writer, so a re-run task skips a part alre
 Workers write under the client's directory lock; a per-chunk ``lockf`` record lock serialises
 two copies of one task. Dask is optional: ``pip install 'jaxvib[dask]'``.
 
-Trust: Dask sends task results back pickled, and unpickling runs code, so ``--scheduler``
+Trust: Dask sends task results back pickled, and unpickling runs code, so ``scheduler=``
 must name a cluster trusted as much as this process (the local cluster listens on 127.0.0.1
 only, without a dashboard).
 
-Traps (measured on 2 cores): two JAX computations at once in one process deadlock jaxlib's
-batched eigh, so workers run one thread each and a process lock serialises tasks;
-``dask.dataframe.to_parquet`` is not atomic and is not used.
+Traps: two JAX computations at once in one process deadlock jaxlib's batched eigh, so workers
+run one thread each and a process lock serialises tasks; ``dask.dataframe.to_parquet`` is not
+atomic and is not used.
 """
 
 from __future__ import annotations
 
+import asyncio
+import concurrent.futures
 import fcntl
 import math
 import os
 import sys
 import threading
 import uuid
-from collections import OrderedDict
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from dataclasses import dataclass, replace
 from pathlib import Path
 
-from jaxvib import store
-from jaxvib.driver.chunk import cpu_cores, run_chunk
-from jaxvib.jaxsetup import configure
+from jaxvib import _version, store
+from jaxvib.driver.chunk import ExecutorError, run_chunk, worker_job
+from jaxvib.jaxsetup import cpu_cores
+from jaxvib.store import ChunkRecord
 
 try:
     import dask
@@ -40,16 +43,24 @@ try:
 except ImportError:  # pragma: no cover - exercised without the extra installed
     dask = distributed = None
 
-CONNECT_TIMEOUT_S = 5.0  # default bound on reaching a scheduler (--connect-timeout)
+CONNECT_TIMEOUT_S = 5.0  # default bound on reaching a scheduler (``connect_timeout``)
 WORKER_WAIT_S = 60.0  # how long to wait for a first worker on a scheduler that has none
 MAX_TASKS = 10_000  # more missing chunks than this are grouped, several chunks per task
 CHUNK_LOCK = f"{store.RUN_DIR}/chunks.lock"
-_EVALUATORS: OrderedDict = OrderedDict()
 _TASK_LOCK = threading.Lock()  # one JAX computation at a time per process
 
 
-class ClusterError(ValueError):
+class ClusterError(ExecutorError):
     """The cluster cannot run the study; the message says which and why."""
+
+
+@dataclass(frozen=True)
+class ClusterUse:
+    """The Dask cluster a run used: its scheduler, the workers it found, the tasks sent."""
+
+    scheduler: str
+    workers: int
+    tasks: int
 
 
 def _require() -> None:
@@ -63,23 +74,7 @@ def _require() -> None:
 
 def build_id() -> str:
     """This process's jaxvib version and source fingerprint (client and workers compare)."""
-    from jaxvib import _version
-
     return f"{_version.__version__} (code {store.code_fingerprint()})"
-
-
-def worker_evaluator(study):
-    """This process's compiled evaluator of ``study``, built on first use and then reused."""
-    from jaxvib.evaluate import BatchEvaluator
-
-    configure()  # float64 and the compile cache; a local cluster's env asks for one device
-    key = (study.content_hash(), int(study.chunk_size))
-    if key not in _EVALUATORS:
-        _EVALUATORS[key] = BatchEvaluator(study)
-        while len(_EVALUATORS) > 4:
-            _EVALUATORS.popitem(last=False)
-    _EVALUATORS.move_to_end(key)
-    return _EVALUATORS[key]
 
 
 @contextmanager
@@ -97,10 +92,8 @@ def _chunk_lock(out_dir: Path, chunk: int):
         os.close(fd)
 
 
-def run_chunks_task(study_text, study_hash, version, chunks, out_dir) -> list[dict]:
+def run_chunks_task(study_text, study_hash, version, chunks, out_dir) -> list[ChunkRecord]:
     """One Dask task: compute and write ``chunks`` [(chunk, start, stop)] into ``out_dir``."""
-    from jaxvib.study import parse_study_text
-
     try:
         where = distributed.get_worker().address
     except ValueError:
@@ -110,25 +103,21 @@ def run_chunks_task(study_text, study_hash, version, chunks, out_dir) -> list[di
             f"worker {where} runs jaxvib {build_id()}, the client {version}: "
             "install the same jaxvib (same version and source) on every worker"
         )
-    study = parse_study_text(study_text, source=f"<study sent to worker {where}>")
-    if study.content_hash() != study_hash:
-        raise ClusterError(
-            f"worker {where} computes study hash {study.content_hash()[:12]}, the client "
-            f"{study_hash[:12]}: its packages (jaxvib, scipy) differ from the client's"
-        )
     out = Path(out_dir)
-    if not (out / store.MANIFEST_NAME).is_file():
-        raise ClusterError(
-            f"worker {where} cannot see {out / store.MANIFEST_NAME}: the output directory "
-            "must be on storage shared by every worker, at the same path as on the client"
-        )
     records = []
     with _TASK_LOCK:
-        evaluator = worker_evaluator(study)
+        # a local cluster's environment asks for one CPU device per worker process; the
+        # evaluator compiles on its first chunk, after the checks
+        job = worker_job(study_text, study_hash, f"worker {where}")
+        if not (out / store.MANIFEST_NAME).is_file():
+            raise ClusterError(
+                f"worker {where} cannot see {out / store.MANIFEST_NAME}: the output directory "
+                "must be on storage shared by every worker, at the same path as on the client"
+            )
         for chunk, start, stop in chunks:
             with _chunk_lock(out, int(chunk)):
-                record = run_chunk(study, int(chunk), int(start), int(stop), out, evaluator)
-            records.append({**record, "worker": where})
+                record = run_chunk(job, int(chunk), int(start), int(stop), out)
+            records.append(replace(record, worker=where))
     return records
 
 
@@ -175,8 +164,6 @@ def probe(address: str, timeout: float) -> None:
     distributed's ``connect`` bounds the TCP connect but then awaits the peer's handshake
     without a bound, so a listener that accepts and never answers hangs a ``Client``; this
     probe bounds the whole exchange (in a fresh event loop, on a helper thread)."""
-    import asyncio
-    import concurrent.futures
 
     def attempt():
         return asyncio.run(asyncio.wait_for(_handshake(address, timeout), timeout))
@@ -204,9 +191,11 @@ def connect(address: str, *, timeout: float = CONNECT_TIMEOUT_S):
 
 
 class DaskExecutor:
-    """Chunks as Dask tasks: ``workers=N`` (a local cluster) or ``scheduler=ADDRESS``."""
+    """Chunks as Dask tasks: ``workers=N`` (a local cluster) or ``scheduler=ADDRESS``.
 
-    name = "dask"
+    The workers compile their own evaluators: ``compilations`` is 0 here."""
+
+    compilations = 0
 
     def __init__(
         self,
@@ -220,7 +209,7 @@ class DaskExecutor:
         _require()
         if (workers is None) == (scheduler is None):
             raise ClusterError("give exactly one of workers=N and scheduler=ADDRESS")
-        self._cluster_cm = None
+        self._cluster_cm, self.client = None, None
         if workers is not None:
             self._cluster_cm = local_cluster(workers)
             cluster = self._cluster_cm.__enter__()
@@ -233,13 +222,13 @@ class DaskExecutor:
             self.close()
             raise
         self.address, self.chunks_per_task, self.worker_wait = address, chunks_per_task, worker_wait
-        self.workers, self.by_worker, self.tasks = 0, {}, 0
+        self.workers, self.tasks = 0, 0
 
     def describe(self) -> str:
         return f"{self.workers} Dask worker(s) at {self.address}"
 
-    def alive_pids(self) -> set[int]:
-        return set()
+    def cluster(self) -> ClusterUse:
+        return ClusterUse(self.address, self.workers, self.tasks)
 
     def _wait_for_workers(self) -> int:
         if not self.client.nthreads():
@@ -258,11 +247,14 @@ class DaskExecutor:
                 )
         return len(self.client.nthreads())
 
-    def run(self, study, out_dir: Path, chunks) -> Iterator[dict]:
+    def run(
+        self, study, out_dir: Path, chunks: Sequence[tuple[int, int, int]]
+    ) -> Iterator[ChunkRecord]:
         if not chunks:
             return
         self.workers = self._wait_for_workers()
         size = self.chunks_per_task or max(1, math.ceil(len(chunks) / MAX_TASKS))
+        chunks = list(chunks)
         groups = [chunks[i : i + size] for i in range(0, len(chunks), size)]
         self.tasks = len(groups)
         text, digest, run_id = study.to_toml(), study.content_hash(), uuid.uuid4().hex[:8]
@@ -289,17 +281,14 @@ class DaskExecutor:
                         f"a task ({future.key}) failed on the cluster: {type(exc).__name__}: {exc}"
                     ) from exc
                 future.release()
-                for record in records:
-                    self.by_worker[record["worker"]] = self.by_worker.get(record["worker"], 0) + 1
-                    yield record
+                yield from records
         except BaseException:
             self.client.cancel(list(pending.futures))
             raise
 
     def close(self) -> None:
-        client = getattr(self, "client", None)
-        if client is not None:
-            client.close()
+        if self.client is not None:
+            self.client.close()
             self.client = None
         if self._cluster_cm is not None:
             self._cluster_cm.__exit__(None, None, None)

@@ -1,6 +1,7 @@
 """Where a study's chunks are computed: in this process, in a pool of local processes, or
-on Dask. Each executor's ``run(study, out_dir, chunks)`` yields one record per chunk once
-its part is written; :func:`jaxvib.driver.run_study` drives any of them.
+on Dask. Every executor is an :class:`Executor`: its ``run(study, out_dir, chunks)`` yields
+one :class:`~jaxvib.store.ChunkRecord` per chunk once its part is written;
+:func:`jaxvib.driver.run_study` drives any of them through that protocol alone.
 
 :func:`choose` picks one: Dask when asked (``workers``/``scheduler``), else in-process when
 this process has one JAX CPU device per core (the default: the batch is split over them), else
@@ -10,17 +11,57 @@ usable cores), else in-process.
 
 from __future__ import annotations
 
-from jaxvib.driver.chunk import ExecutorError, cpu_cores, local_devices
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
+
+from jaxvib.driver.chunk import ExecutorError
 from jaxvib.driver.local import InProcess
 from jaxvib.driver.pool import ProcessPool
+from jaxvib.jaxsetup import cpu_cores
+from jaxvib.store import ChunkRecord
 
-# With one CPU device per core the in-process run uses the cores itself and beat the pool at
-# 1e5 samples with gradients on 2 cores (22.8 s, 644 MB against 25.3 s, 252 MB + 2 x 656 MB
-# workers: each worker compiles on its own). With one device (JAXVIB_CPU_DEVICES=1, or JAX
-# started before jaxvib) studies at least this big use the pool: each worker pays a spawn,
-# the jax import and its own compilation, repaid after ~50k samples (benchmarks/workers.py).
+if TYPE_CHECKING:
+    from jaxvib.driver.dask import ClusterUse
+    from jaxvib.study import Study
+
+# Below this many samples a pool's start-up (a spawn, the jax import and a compilation per
+# worker) costs more than it saves over one process on a single device.
 POOL_MIN_SAMPLES = 65536
 EXECUTORS = ("auto", "inprocess", "pool", "dask")
+
+
+@runtime_checkable
+class Executor(Protocol):
+    """What :func:`jaxvib.driver.run_study` needs of an executor.
+
+    ``run`` computes and writes the parts of ``chunks`` [(chunk, start, stop)] into
+    ``out_dir`` and yields each one's record as it lands (in any order); ``compilations``
+    counts the evaluator compilations this executor caused (0 where they happen elsewhere);
+    ``cluster`` is the Dask cluster of the last run (None for a local executor); ``close``
+    releases its processes (a no-op for the in-process executor).
+    """
+
+    def describe(self) -> str: ...
+
+    @property
+    def compilations(self) -> int: ...
+
+    def cluster(self) -> ClusterUse | None: ...
+
+    def run(
+        self, study: Study, out_dir: Path, chunks: Sequence[tuple[int, int, int]]
+    ) -> Iterator[ChunkRecord]: ...
+
+    def close(self) -> None: ...
+
+
+def local_devices() -> int:
+    """JAX devices this process computes on (one CPU device per core unless told otherwise:
+    see :mod:`jaxvib.jaxsetup`)."""
+    import jax  # only when choosing among local executors: jax starts with the computation
+
+    return jax.local_device_count()
 
 
 def choose(
@@ -32,7 +73,7 @@ def choose(
     scheduler: str | None = None,
     connect_timeout: float | None = None,
     evaluator=None,
-):
+) -> Executor:
     """An executor instance for a run with ``n_todo`` samples to compute."""
     if executor not in EXECUTORS:
         raise ExecutorError(f"unknown executor {executor!r}; known: {', '.join(EXECUTORS)}")
@@ -54,4 +95,7 @@ def choose(
     return InProcess(evaluator)
 
 
-__all__ = ["EXECUTORS", "ExecutorError", "InProcess", "POOL_MIN_SAMPLES", "ProcessPool", "choose"]
+__all__ = [
+    "EXECUTORS", "Executor", "ExecutorError", "InProcess", "POOL_MIN_SAMPLES", "ProcessPool",
+    "choose",
+]  # fmt: skip

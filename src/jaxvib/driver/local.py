@@ -8,36 +8,33 @@ bounded by the chunk size, not by N.
 
 from __future__ import annotations
 
-import os
 import queue
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from jaxvib import store
-from jaxvib.driver.chunk import finish_chunk, start_chunk
+from jaxvib.driver.chunk import ChunkJob, chunk_job, finish_chunk, start_chunk
+from jaxvib.store import ChunkRecord
 
 
 class _Writer(threading.Thread):
-    def __init__(self, study, out_dir: Path):
+    """Writes each (chunk, start, stop, table, failed, t0) it is given as the chunk's part."""
+
+    def __init__(self, job: ChunkJob, out_dir: Path):
         super().__init__(daemon=True, name="jaxvib-writer")
-        self.study, self.out_dir = study, out_dir
+        self.job, self.out_dir = job, out_dir
         self.todo: queue.Queue = queue.Queue(maxsize=1)
-        self.written: queue.Queue = queue.Queue()
+        self.written: queue.Queue[ChunkRecord] = queue.Queue()
         self.error: BaseException | None = None
 
     def run(self) -> None:
         while (item := self.todo.get()) is not None:
             if self.error is not None:
                 continue
-            record, table = item
             try:
-                meta = store.part_metadata(
-                    self.study, record["chunk"], record["start"], record["stop"]
-                )
-                record["sha256"] = store.write_part(self.out_dir, record["chunk"], table, meta)
-                self.written.put(record)
+                self.written.put(store.write_chunk(self.out_dir, self.job.spec, *item))
             except BaseException as exc:  # noqa: BLE001 - re-raised in the main thread
                 self.error = exc
 
@@ -51,7 +48,7 @@ class _Writer(threading.Thread):
             except queue.Full:
                 continue
 
-    def drain(self) -> Iterator[dict]:
+    def drain(self) -> Iterator[ChunkRecord]:
         while True:
             try:
                 yield self.written.get_nowait()
@@ -62,26 +59,23 @@ class _Writer(threading.Thread):
 class InProcess:
     """Compute every chunk in this process (one compiled evaluator, reused)."""
 
-    name = "in-process"
-
     def __init__(self, evaluator=None):
         self.evaluator = evaluator
-        self.workers = 1
 
     def describe(self) -> str:
         return "in-process"
 
-    def alive_pids(self) -> set[int]:
-        return set()
+    def cluster(self) -> None:
+        return None
 
-    def run(self, study, out_dir: Path, chunks) -> Iterator[dict]:
+    def run(
+        self, study, out_dir: Path, chunks: Sequence[tuple[int, int, int]]
+    ) -> Iterator[ChunkRecord]:
         if not chunks:
             return
-        if self.evaluator is None:
-            from jaxvib.evaluate import BatchEvaluator
-
-            self.evaluator = BatchEvaluator(study)
-        writer = _Writer(study, Path(out_dir))
+        job = chunk_job(study, self.evaluator)
+        self.evaluator = job.evaluator
+        writer = _Writer(job, Path(out_dir))
         writer.start()
         try:
             ahead = None  # (chunk, start, stop, t0, started): evaluating on the devices
@@ -89,14 +83,11 @@ class InProcess:
                 started = None
                 if item is not None:
                     t0 = time.perf_counter()
-                    started = (*item, t0, start_chunk(study, item[1], item[2], self.evaluator))
+                    started = (*item, t0, start_chunk(job, item[1], item[2]))
                 if ahead is not None:
                     chunk, start, stop, t0, work = ahead
-                    table, failed = finish_chunk(study, work, self.evaluator)
-                    record = {"chunk": chunk, "start": start, "stop": stop, "rows": stop - start}
-                    record.update(failed=failed, skipped=False, pid=os.getpid())
-                    record["seconds"] = time.perf_counter() - t0
-                    writer.put((record, table))
+                    table, failed = finish_chunk(job, work)
+                    writer.put((chunk, start, stop, table, failed, t0))
                     del table, work
                     yield from writer.drain()
                 ahead = started

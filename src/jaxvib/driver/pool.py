@@ -19,16 +19,16 @@ import sys
 import threading
 import time
 import types
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from pathlib import Path
 
-from jaxvib.driver.chunk import ExecutorError, run_chunk
-from jaxvib.jaxsetup import configure
+from jaxvib.driver.chunk import ChunkJob, ExecutorError, run_chunk, worker_job
+from jaxvib.store import ChunkRecord
 
-_STATE: dict = {}  # in a worker process: the study and its compiled evaluator
+_JOB: ChunkJob | None = None  # in a worker process: its study's job, set by the initializer
 PARENT_POLL_S = 0.1  # how often a worker checks that the process that started it lives
 
 
@@ -60,30 +60,22 @@ def _main_not_rerun():
 
 
 def _init_worker(study_text: str, study_hash: str, parent: int) -> None:
+    global _JOB
     _exit_with_parent(parent)
-    import jax
+    import jax  # heavy: configured here, before anything in this worker has run
 
     # the parallelism comes from the processes: one CPU device each (nothing has run yet, so
-    # this still applies); then float64 and the compile cache, as in the parent
+    # this still applies)
     jax.config.update("jax_num_cpu_devices", 1)
-    configure()
-    from jaxvib.evaluate import BatchEvaluator
-    from jaxvib.study import parse_study_text
-
-    study = parse_study_text(study_text, source="<study sent to a pool worker>")
-    if study.content_hash() != study_hash:
-        raise RuntimeError("pool worker computes another study hash than its parent")
-    _STATE["study"], _STATE["evaluator"] = study, BatchEvaluator(study)
+    _JOB = worker_job(study_text, study_hash, f"pool worker pid {os.getpid()}")
 
 
-def _task(chunk: int, start: int, stop: int, out_dir: str) -> dict:
-    return run_chunk(_STATE["study"], chunk, start, stop, Path(out_dir), _STATE["evaluator"])
+def _task(chunk: int, start: int, stop: int, out_dir: str) -> ChunkRecord:
+    return run_chunk(_JOB, chunk, start, stop, Path(out_dir))
 
 
 class ProcessPool:
     """``ProcessPool(n)``: n spawned worker processes, kept for every run given to it."""
-
-    name = "pool"
 
     def __init__(self, workers: int):
         if workers < 1:
@@ -95,6 +87,9 @@ class ProcessPool:
 
     def describe(self) -> str:
         return f"{self.workers} local worker process(es)"
+
+    def cluster(self) -> None:
+        return None
 
     def _ensure(self, study) -> ProcessPoolExecutor:
         key = study.content_hash() + f":{study.chunk_size}"
@@ -111,11 +106,9 @@ class ProcessPool:
             self.compilations += self.workers
         return self._pool
 
-    def alive_pids(self) -> set[int]:
-        procs = getattr(self._pool, "_processes", None) or {}
-        return {p.pid for p in procs.values() if p.is_alive()}
-
-    def run(self, study, out_dir: Path, chunks) -> Iterator[dict]:
+    def run(
+        self, study, out_dir: Path, chunks: Sequence[tuple[int, int, int]]
+    ) -> Iterator[ChunkRecord]:
         if not chunks:
             return
         pool = self._ensure(study)

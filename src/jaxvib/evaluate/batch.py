@@ -9,22 +9,21 @@ import numpy as np
 
 from jaxvib.evaluate.cache import compiled_batch
 from jaxvib.evaluate.compiled import MAX_BATCH
+from jaxvib.evaluate.rows import EvaluatedRows
 from jaxvib.models import get_model
 
 
 class BatchEvaluator:
-    """One study's compiled batch evaluator: inputs (n,) per varied name -> numpy outputs.
+    """One study's compiled batch evaluator: inputs (n,) per varied name -> the rows.
 
     Compiles ``jit(vmap(evaluate_one))`` once per process for batches of ``batch_size``
     (default min(study.chunk_size, MAX_BATCH)); any n is evaluated in pieces of that size, the
     last one padded by repeating its first row, so a call never recompiles. Fixed parameters
     (``study.parameters``) go in as float64 scalars, so new fixed values would not recompile.
 
-    Returns ``mlrf_hz`` (n,) Hz, ``mlrf_mode`` (n,) 0-based (-1 where status is not ok),
-    ``mlrf_label`` (n,) str ("" where not ok), ``mlrf_frame_share``, ``mlrf_gap`` (n,) float64,
-    ``mlrf_cluster`` (n,) int8, ``mlrf_mac``, ``mlrf_mac_margin`` (n,) float64 (NaN unless the
-    rule tracks), ``status`` (n,) int8 (a Status), ``frequencies_hz`` (n, k) Hz and
-    ``grad_<name>`` (n,) Hz per SI unit if study.gradients (see :mod:`jaxvib.evaluate.one`).
+    The rows carry ``mlrf_hz``, ``mlrf_mode``, ``mlrf_label``, ``status``, ``frequencies_hz``
+    and the selected mode's diagnostics, and with ``study.gradients`` the gradient (n, d) in
+    ``study.varied_names`` order (see :class:`EvaluatedRows`, :mod:`jaxvib.evaluate.one`).
     """
 
     def __init__(self, study, *, batch_size: int | None = None):
@@ -50,7 +49,7 @@ class BatchEvaluator:
         """How many times the batch function has been compiled (1 after any number of calls)."""
         return self._compiled.compilations
 
-    def __call__(self, inputs: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    def __call__(self, inputs: Mapping[str, np.ndarray]) -> EvaluatedRows:
         return self.finish(self.submit(inputs))
 
     def submit(self, inputs: Mapping[str, np.ndarray]):
@@ -62,6 +61,6 @@ class BatchEvaluator:
         x = {n: np.asarray(inputs[n], dtype=np.float64) for n in self.names}
         return self._compiled.submit(x, self.study.parameters, batch_size=self.batch)
 
-    def finish(self, handle) -> dict[str, np.ndarray]:
-        """The outputs of a :meth:`submit` (as :meth:`__call__` returns them)."""
+    def finish(self, handle) -> EvaluatedRows:
+        """The rows of a :meth:`submit` (as :meth:`__call__` returns them)."""
         return self._compiled.finish(handle)

@@ -18,6 +18,7 @@ from jaxvib.core.assemble import mass_stiffness
 from jaxvib.evaluate.devices import Mapped
 from jaxvib.evaluate.one import apply_inputs, make_evaluator
 from jaxvib.evaluate.pieces import collect, dispatch
+from jaxvib.evaluate.rows import EvaluatedRows
 from jaxvib.evaluate.tracking import MacTracking
 from jaxvib.core.modal import (
     Modes,
@@ -68,7 +69,7 @@ class CompiledBatch:
         """How many times the batch function has been compiled."""
         return int(self._fn._cache_size())
 
-    def __call__(self, x: Mapping, p: Mapping, *, batch_size: int | None = None) -> dict:
+    def __call__(self, x: Mapping, p: Mapping, *, batch_size: int | None = None) -> EvaluatedRows:
         return self.finish(self.submit(x, p, batch_size=batch_size))
 
     def submit(self, x: Mapping, p: Mapping, *, batch_size: int | None = None) -> tuple:
@@ -87,8 +88,8 @@ class CompiledBatch:
         force = np.full(n, -1, dtype=np.int32)
         return x, pj, batch, dispatch(self._fn, x, pj, batch, force)
 
-    def finish(self, submitted: tuple) -> dict:
-        """The outputs of a :meth:`submit`: see :class:`~jaxvib.evaluate.BatchEvaluator`."""
+    def finish(self, submitted: tuple) -> EvaluatedRows:
+        """The rows of a :meth:`submit`."""
         x, pj, batch, pending = submitted
         raw = collect(pending)
         status = np.asarray(raw["status"], dtype=np.int8).copy()
@@ -114,12 +115,12 @@ class CompiledBatch:
             out[name] = np.asarray(raw[name])
         for name in CONFIDENCE:
             out[name] = np.where(numbered, raw[name], np.nan)
-        if self.details:
-            out.update(modes=raw["modes"], mass=raw["mass"])
-        if self.gradients:
-            for name in self.names:
-                out[f"grad_{name}"] = np.asarray(raw["grad"][name], dtype=np.float64)
-        return out
+        details = {"modes": raw["modes"], "mass": raw["mass"]} if self.details else {}
+        if not self.gradients:
+            return EvaluatedRows(out, **details)
+        grad = [np.asarray(raw["grad"][name], dtype=np.float64) for name in self.names]
+        gradient = np.stack(grad, axis=1) if grad else np.empty((len(status), 0))
+        return EvaluatedRows(out, gradient, self.names, **details)
 
     def matrix_derivatives(self, x: Mapping[str, float], p: Mapping) -> tuple[dict, dict]:
         """({input: dM/dx}, {input: dK/dx}) of one design, one compiled JVP per input."""

@@ -102,9 +102,9 @@ def analyse(
         details=True,
     )
     out = evaluate({k: np.array([v]) for k, v in values.items()}, values)
-    modes = out["modes"]
+    modes = out.modes
     check_mass_matrix(
-        out["mass"][0],
+        out.mass[0],
         where=f"{model.name} ({formulation}) mass matrix",
         diagonal=formulation in model.diagonal_mass,
     )
@@ -124,12 +124,12 @@ def analyse(
         index = _best_guess(evaluate, values)
     freqs = np.asarray(modes.frequencies_hz[0])
     cluster_size = int(out["mlrf_cluster"][0])
-    grad = {n: float(out[f"grad_{n}"][0]) for n in values} if gradient else {}
+    grad = dict(zip(out.gradient_names, out.gradient[0].tolist(), strict=True)) if gradient else {}
     cluster = None
     if gradient and cluster_size > 1:
         members = np.abs(freqs - freqs[index]) / abs(freqs[index]) <= CLUSTER_RTOL
         dmass, dstiffness = evaluate.matrix_derivatives(values, values)
-        m = np.asarray(out["mass"][0])
+        m = np.asarray(out.mass[0])
 
         def pick(shapes):
             return evaluate.select(lam, shapes, m, values)

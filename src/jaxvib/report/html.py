@@ -68,6 +68,7 @@ def _frame_table(frame, caption: str = "") -> str:
 
 
 def _summary_section(summary: dict) -> str:
+    """The summary's table; ``summary`` is its JSON object, whose keys the cells name."""
     rows = [
         ("samples", "n", summary["n"]),
         ("rows in the statistics", "n_used", summary["n_used"]),
@@ -203,10 +204,10 @@ def write_report(run_dir: Path, out: Path, *, below: float | None = None) -> Pat
         sections = [
             f"<h1>jaxvib run {html.escape(run_dir.name)}</h1>",
             f"<p class=note>directory {html.escape(str(run_dir))}; study hash "
-            f"{html.escape(str(summary.get('study_hash')))}; MLRF rule "
-            f"{html.escape(summary.get('rule', '?'))}</p>",
-            _summary_section(summary),
-            "<h2>Histogram</h2>" + _png_tag(Path(summary["histogram"]), "histogram"),
+            f"{html.escape(str(summary.study_hash))}; MLRF rule "
+            f"{html.escape(summary.statistics.get('rule', '?'))}</p>",
+            _summary_section(summary.to_dict()),
+            "<h2>Histogram</h2>" + _png_tag(Path(summary.histogram), "histogram"),
             _gradient_section(run_dir, work),
         ]
         folders = analysis_folders(run_dir)

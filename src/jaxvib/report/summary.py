@@ -8,12 +8,20 @@ false``) and missing parts make ``complete: false``.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
+from types import MappingProxyType
+from typing import Any
 
 import numpy as np
 
 from jaxvib.analysis.summary import MlrfTally, check_threshold
+from jaxvib.core.mlrf import parse_rule
+from jaxvib.models import get_model
 from jaxvib.report.figure import pyplot, save_figure
+from jaxvib.store import read_study_text
+from jaxvib.store.reader import scan_results
 
 
 def histogram_png(
@@ -60,6 +68,47 @@ def histogram_png(
     return save_figure(fig, path)
 
 
+@dataclass(frozen=True)
+class DirectorySummary:
+    """The verified summary of a results directory.
+
+    ``study_hash`` and ``n_samples_planned`` come from its manifest (None without one);
+    ``complete``, ``damaged_parts`` and ``missing_chunks`` from the verified read;
+    ``warnings``: the read's and the statistics' warnings; ``statistics``: the MLRF statistics
+    of the rows read (the keys of :func:`jaxvib.analysis.summary.mlrf_summary` but its
+    warnings); ``histogram``: the PNG written, if one was asked for.
+    """
+
+    directory: str
+    study_hash: str | None
+    n_samples_planned: int | None
+    complete: bool
+    damaged_parts: tuple[str, ...]
+    missing_chunks: tuple[int, ...]
+    warnings: tuple[str, ...]
+    statistics: Mapping[str, Any]
+    histogram: str | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "statistics", MappingProxyType(dict(self.statistics)))
+
+    def to_dict(self) -> dict:
+        """The summary as one JSON object (``jaxvib summary --json``): the directory's fields,
+        then the statistics' keys, then ``histogram``; ``study_hash`` only with a manifest."""
+        out: dict[str, Any] = {"directory": self.directory}
+        if self.study_hash is not None:
+            out["study_hash"] = self.study_hash
+        out["n_samples_planned"] = self.n_samples_planned
+        out["complete"] = self.complete
+        out["damaged_parts"] = list(self.damaged_parts)
+        out["missing_chunks"] = list(self.missing_chunks)
+        out["warnings"] = list(self.warnings)
+        out.update(self.statistics)
+        if self.histogram is not None:
+            out["histogram"] = self.histogram
+        return out
+
+
 def summarize_directory(
     out_dir: Path,
     *,
@@ -68,15 +117,12 @@ def summarize_directory(
     hist: Path | None = None,
     on_damage: str = "raise",
     keep_mixed: bool = True,
-) -> dict:
-    """:func:`mlrf_summary` of a results directory, with ``complete``, ``damaged_parts``,
-    ``missing_chunks`` and ``warnings`` from the verified read.
+) -> DirectorySummary:
+    """:func:`mlrf_summary` of a results directory, with what the verified read found.
 
     Streams: each verified part gives its status, MLRF and frame-share columns to an
     :class:`MlrfTally` and is dropped, so memory holds one part and the one float column of
     the rows used (8 MB per 10^6 rows), whatever N."""
-    from jaxvib.store.reader import scan_results
-
     check_threshold(below)
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence must be in (0, 1); got {confidence}")
@@ -99,32 +145,32 @@ def summarize_directory(
 
     try:
         tally, res = scan(["mlrf_hz", "status", "mlrf_frame_share"])
-    except KeyError:  # results written before the frame share was a column
+    except KeyError:  # a directory whose row schema has no mlrf_frame_share column
         tally, res = scan(["mlrf_hz", "status"])
-    out = {"directory": str(out_dir)}
-    if res.manifest is not None:
-        out["study_hash"] = res.manifest.get("study_hash")
-    out["n_samples_planned"] = res.n_planned
-    out["complete"] = res.complete
-    out["damaged_parts"] = res.damaged
-    out["missing_chunks"] = res.missing
     stats = tally.summary(below=below, confidence=confidence, rule=rule)
-    out["warnings"] = [*res.warnings, *stats.pop("warnings", [])]
-    out.update(stats)
+    stats_warnings = stats.pop("warnings", [])
+    histogram = None
     if hist is not None:
         values = np.concatenate(tally.values) if tally.values else np.empty(0)
-        title = f"MLRF distribution, {values.size} rows ({', '.join(out['statuses_used'])})"
-        path = histogram_png(values, hist, title=title, below=below, left_out=out["excluded"])
-        out["histogram"] = str(path)
-    return out
+        title = f"MLRF distribution, {values.size} rows ({', '.join(stats['statuses_used'])})"
+        path = histogram_png(values, hist, title=title, below=below, left_out=stats["excluded"])
+        histogram = str(path)
+    return DirectorySummary(
+        directory=str(out_dir),
+        study_hash=None if res.manifest is None else res.manifest.get("study_hash"),
+        n_samples_planned=res.n_planned,
+        complete=res.complete,
+        damaged_parts=res.damaged,
+        missing_chunks=res.missing,
+        warnings=(*res.warnings, *stats_warnings),
+        statistics=stats,
+        histogram=histogram,
+    )
 
 
 def _recorded_rule(out_dir: Path) -> str:
     """``name = text (formulation)`` of the MLRF rule of the study that made the run."""
-    from jaxvib.core.mlrf import parse_rule
-    from jaxvib.models import get_model
-    from jaxvib.store import read_study_text
-    from jaxvib.study import parse_study_text
+    from jaxvib.study import parse_study_text  # scipy: only where a run recorded its study
 
     text = read_study_text(out_dir)
     if text is None:
@@ -138,39 +184,38 @@ def _recorded_rule(out_dir: Path) -> str:
     return f"{named} ({study.formulation})"
 
 
-def format_summary(summary: dict) -> str:
+def format_summary(summary: DirectorySummary) -> str:
     """The summary as a few readable lines."""
-    excluded = summary.get("excluded", {})
-    counts = summary.get("status_counts", {})
+    stats = summary.statistics
+    excluded = stats.get("excluded", {})
+    counts = stats.get("status_counts", {})
     used = " and ".join(
-        f"{name} ({counts.get(name, 0)})" for name in summary.get("statuses_used", ["ok"])
+        f"{name} ({counts.get(name, 0)})" for name in stats.get("statuses_used", ["ok"])
     )
     lines = [
-        f"results: {summary.get('directory', '')}"
-        + (f"; MLRF rule {summary['rule']}" if summary.get("rule") else ""),
-        f"N = {summary['n']}  used = {summary['n_used']}  excluded = {summary['failed']}"
+        f"results: {summary.directory}"
+        + (f"; MLRF rule {stats['rule']}" if stats.get("rule") else ""),
+        f"N = {stats['n']}  used = {stats['n_used']}  excluded = {stats['failed']}"
         + ("  (" + ", ".join(f"{k}: {v}" for k, v in excluded.items()) + ")" if excluded else ""),
-        f"MLRF mean = {summary['mlrf_mean_hz']:.4f} Hz  sd = {summary['mlrf_sd_hz']:.4f} Hz  "
-        f"min = {summary['mlrf_min_hz']:.4f}  max = {summary['mlrf_max_hz']:.4f}  "
+        f"MLRF mean = {stats['mlrf_mean_hz']:.4f} Hz  sd = {stats['mlrf_sd_hz']:.4f} Hz  "
+        f"min = {stats['mlrf_min_hz']:.4f}  max = {stats['mlrf_max_hz']:.4f}  "
         f"({used} rows)",
         "quantiles (Hz): "
-        + "  ".join(
-            f"{float(q) * 100:g}%: {v:.4f}" for q, v in summary["mlrf_quantiles_hz"].items()
-        ),
+        + "  ".join(f"{float(q) * 100:g}%: {v:.4f}" for q, v in stats["mlrf_quantiles_hz"].items()),
     ]
-    if "below" in summary:
-        b = summary["below"]
+    if "below" in stats:
+        b = stats["below"]
         lines.append(
-            f"P(MLRF < {b['x_hz']:g} Hz) = {b['p']:.4f}  ({b['count']}/{summary['n_used']}; "
+            f"P(MLRF < {b['x_hz']:g} Hz) = {b['p']:.4f}  ({b['count']}/{stats['n_used']}; "
             f"{b['confidence'] * 100:g}% Wilson CI [{b['ci'][0]:.4f}, {b['ci'][1]:.4f}])"
         )
-    for line in summary.get("warnings", []):
+    for line in summary.warnings:
         lines.append(f"WARNING: {line}")
-    if summary.get("complete") is False:
+    if not summary.complete:
         lines.append(
-            f"note: incomplete results ({summary['n']} of {summary.get('n_samples_planned')}"
+            f"note: incomplete results ({stats['n']} of {summary.n_samples_planned}"
             " planned samples read): complete = false"
         )
-    if "histogram" in summary:
-        lines.append(f"histogram: {summary['histogram']}")
+    if summary.histogram is not None:
+        lines.append(f"histogram: {summary.histogram}")
     return "\n".join(lines)

@@ -40,11 +40,11 @@ def temporary_owner(name: str) -> tuple[str, int] | None:
     return (match.group("host"), int(match.group("pid"))) if match else None
 
 
-def owner_is_dead(name: str, alive: set[int] = frozenset()) -> bool:
+def owner_is_dead(name: str) -> bool:
     """True only if the temporary ``name`` was written on this host by a process that no
-    longer exists (and is not in ``alive``); a temporary of another host is never dead."""
+    longer exists (or by this one); a temporary of another host is never dead."""
     owner = temporary_owner(name)
-    if owner is None or owner[0] != host_tag() or owner[1] in alive:
+    if owner is None or owner[0] != host_tag():
         return False
     if owner[1] == os.getpid():
         return True  # this process's own leftover from an earlier, failed write

@@ -88,7 +88,7 @@ class RunLock:
                     waited = " after waiting" if self.wait else ""
                     raise LockedError(
                         f"{self.path.parents[1]}: another jaxvib run writes here{waited}: "
-                        f"{who}; wait for it (--wait) or use another --out directory"
+                        f"{who}; wait for it to end or use another output directory"
                     ) from None
                 time.sleep(0.2)
         self.fd = fd

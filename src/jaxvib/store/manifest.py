@@ -18,12 +18,15 @@ from collections import Counter
 from datetime import UTC, datetime
 from pathlib import Path
 
+import pyarrow as pa
 import pyarrow.parquet as pq
 
+from jaxvib import _version
 from jaxvib.store.atomic import write_table
 from jaxvib.store.layout import MANIFEST_NAME, StoreError, part_files
-from jaxvib.store.parts import _version, open_regular, part_footer
+from jaxvib.store.parts import open_regular, part_footer
 from jaxvib.store.schema import result_schema
+from jaxvib.store.spec import RunSpec
 
 MANIFEST_KEY = "jaxvib.manifest"
 STUDY_KEY = "jaxvib.study"
@@ -33,16 +36,9 @@ def _now() -> str:
     return datetime.now(UTC).isoformat(timespec="seconds")
 
 
-def study_for_directory(study, out_dir: Path):
-    """The study as run into ``out_dir``: its ``output_dir`` is that directory."""
-    if str(study.output_dir) == str(out_dir):
-        return study
-    return study.replace(output_dir=str(out_dir))
-
-
 def write_manifest(
     out_dir: Path,
-    study,
+    spec: RunSpec,
     chunks: dict[int, int],
     *,
     n_chunks: int,
@@ -54,30 +50,25 @@ def write_manifest(
     """Write the manifest atomically; ``chunks`` maps each chunk done to its row count,
     ``digests`` each to its part's content digest (sha256 of its bytes as written, which the
     verified reader checks); ``since``: when this writer took the directory's lock."""
-    import pyarrow as pa
-
     out_dir = Path(out_dir)
     manifest = {
-        "study_hash": study.content_hash(),
+        "study_hash": spec.study_hash,
         "grown_from": list(grown_from),
-        "n_samples": int(study.n_samples),
-        "chunk_size": int(study.chunk_size),
+        "n_samples": int(spec.n_samples),
+        "chunk_size": int(spec.chunk_size),
         "n_chunks": int(n_chunks),
         "chunks_done": {str(c): int(r) for c, r in sorted(chunks.items())},
         "digests": {str(c): str(digests[c]) for c in sorted(chunks) if c in (digests or {})},
         "complete": len(chunks) == n_chunks,
-        "jaxvib_version": _version(),
+        "jaxvib_version": _version.__version__,
         "created": created or _now(),
         "updated": _now(),
         "writer": {"pid": os.getpid(), "host": socket.gethostname(), "since": since or _now()},
     }
-    text = study_for_directory(study, out_dir).to_toml()
-    schema = result_schema(study)
-    table = pa.Table.from_batches([], schema=schema)
+    table = pa.Table.from_batches([], schema=result_schema(spec.part))
     (out_dir / MANIFEST_NAME).parent.mkdir(parents=True, exist_ok=True)
-    write_table(
-        out_dir / MANIFEST_NAME, table, {MANIFEST_KEY: json.dumps(manifest), STUDY_KEY: text}
-    )
+    meta = {MANIFEST_KEY: json.dumps(manifest), STUDY_KEY: spec.study_toml}
+    write_table(out_dir / MANIFEST_NAME, table, meta)
     return manifest
 
 

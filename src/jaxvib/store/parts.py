@@ -6,14 +6,18 @@ import functools
 import hashlib
 import os
 import stat
+import time
 from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from jaxvib import _version
 from jaxvib.store.atomic import TEMPORARY_RE, owner_is_dead, parquet_bytes, write_bytes
 from jaxvib.store.layout import BAD_DIR, RUN_DIR, StoreError, check_run_dirs, part_name
+from jaxvib.store.schema import result_columns
+from jaxvib.store.spec import ChunkRecord, PartSpec
 
 # O_NONBLOCK: opening a FIFO for reading must not wait for a writer (it is then refused)
 _READ_FLAGS = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0)
@@ -31,12 +35,6 @@ METADATA_KEYS = (
     "stop",
 )
 CHECKED_KEYS = ("model", "formulation", "rule", "seed", "chunk", "start", "stop")
-
-
-def _version() -> str:
-    from jaxvib._version import __version__
-
-    return __version__
 
 
 @functools.cache
@@ -57,16 +55,16 @@ def code_fingerprint() -> str:
     return digest.hexdigest()[:16]
 
 
-def part_metadata(study, chunk: int, start: int, stop: int) -> dict[str, str]:
+def part_metadata(spec: PartSpec, chunk: int, start: int, stop: int) -> dict[str, str]:
     """Key-value metadata written on chunk ``chunk``'s part (all values strings)."""
     return {
-        "jaxvib_version": _version(),
+        "jaxvib_version": _version.__version__,
         "jaxvib_code": code_fingerprint(),
-        "model": study.model,
-        "formulation": study.formulation,
-        "rule": study.rule,
-        "study_hash": study.content_hash(),
-        "seed": str(study.seed),
+        "model": spec.model,
+        "formulation": spec.formulation,
+        "rule": spec.rule,
+        "study_hash": spec.study_hash,
+        "seed": str(spec.seed),
         "chunk": str(chunk),
         "start": str(start),
         "stop": str(stop),
@@ -175,16 +173,16 @@ def verify_part(
 
 
 def check_part(
-    path: Path, study, chunk: int, start: int, stop: int, columns, hashes=None, digest=None
+    path: Path, spec: PartSpec, chunk: int, start: int, stop: int, columns, hashes=None, digest=None
 ):
-    """What is wrong with the part at ``path`` for this chunk of ``study``; None if valid.
+    """What is wrong with the part at ``path`` for this chunk of the run; None if valid.
 
     A part of another study (or a Parquet file without jaxvib's metadata) is one more
     problem: the caller sets it aside like any damaged part. ``digest``: see
     :func:`verify_part`.
     """
-    hashes = set(hashes or ()) | {study.content_hash()}
-    want = {k: v for k, v in part_metadata(study, chunk, start, stop).items() if k in CHECKED_KEYS}
+    hashes = set(hashes or ()) | {spec.study_hash}
+    want = {k: v for k, v in part_metadata(spec, chunk, start, stop).items() if k in CHECKED_KEYS}
     _, problem = verify_part(
         path,
         hashes=hashes,
@@ -208,13 +206,13 @@ def part_footer(path: Path) -> tuple[dict[str, str], int] | None:
         return None
 
 
-def part_is_whole(path: Path, study, chunk: int, start: int, stop: int, hashes=()) -> bool:
+def part_is_whole(path: Path, spec: PartSpec, chunk: int, start: int, stop: int, hashes=()) -> bool:
     """Cheap check from the footer: this chunk's metadata and row count."""
     footer = part_footer(path)
     if footer is None:
         return False
     raw, rows = footer
-    ok_hash = raw.get("study_hash") in set(hashes) | {study.content_hash()}
+    ok_hash = raw.get("study_hash") in set(hashes) | {spec.study_hash}
     same = all(
         raw.get(k) == str(v) for k, v in (("chunk", chunk), ("start", start), ("stop", stop))
     )
@@ -226,6 +224,29 @@ def count_failed(path: Path) -> int:
     with open_regular(path) as handle:
         status = pq.read_table(handle, columns=["status"]).column("status").to_pylist()
     return sum(s != "ok" for s in status)
+
+
+def write_chunk(
+    out_dir: Path, spec: PartSpec, chunk: int, start: int, stop: int, table, failed: int, t0: float
+) -> ChunkRecord:
+    """Write ``table`` as the chunk's part (its metadata from ``spec``) and say so; ``failed``:
+    its rows not ``ok``; ``t0``: when the chunk's work began (``time.perf_counter``)."""
+    digest = write_part(out_dir, chunk, table, part_metadata(spec, chunk, start, stop))
+    seconds = time.perf_counter() - t0
+    return ChunkRecord(chunk, start, stop, failed, False, seconds, digest, os.getpid())
+
+
+def kept_chunk(out_dir: Path, spec: PartSpec, chunk: int, start: int, stop: int):
+    """The record of the chunk's part already in ``out_dir`` if it is valid (a re-run task
+    keeps it), else None."""
+    path = Path(out_dir) / part_name(chunk)
+    if not (path.exists() and part_is_whole(path, spec, chunk, start, stop)):
+        return None
+    if check_part(path, spec, chunk, start, stop, result_columns(spec)) is not None:
+        return None
+    return ChunkRecord(
+        chunk, start, stop, count_failed(path), True, 0.0, part_digest(path), os.getpid()
+    )
 
 
 def set_aside(path: Path) -> Path:
@@ -244,7 +265,7 @@ def set_aside(path: Path) -> Path:
     return target
 
 
-def stale_temporaries(out_dir: Path, alive: set[int] = frozenset()) -> list[Path]:
+def stale_temporaries(out_dir: Path) -> list[Path]:
     """Temporaries of parts (in ``out_dir``) and of the manifest (in ``out_dir/_jaxvib``)
     left by a dead process of this host (or this one)."""
     out_dir = Path(out_dir)
@@ -254,15 +275,15 @@ def stale_temporaries(out_dir: Path, alive: set[int] = frozenset()) -> list[Path
             continue
         for tmp in sorted(folder.glob(".*.tmp")):
             match = TEMPORARY_RE.match(tmp.name)
-            if match and match.group("name").startswith(names) and owner_is_dead(tmp.name, alive):
+            if match and match.group("name").startswith(names) and owner_is_dead(tmp.name):
                 found.append(tmp)
     return found
 
 
-def remove_temporaries(out_dir: Path, alive: set[int] = frozenset()) -> list[str]:
+def remove_temporaries(out_dir: Path) -> list[str]:
     """Delete the :func:`stale_temporaries`; their names. A live writer's are kept."""
     removed = []
-    for tmp in stale_temporaries(out_dir, alive):
+    for tmp in stale_temporaries(out_dir):
         tmp.unlink(missing_ok=True)
         removed.append(tmp.name)
     return removed

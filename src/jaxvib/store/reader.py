@@ -9,13 +9,19 @@ rows, columns, sample ids). A damaged part is named: ``on_damage="raise"`` raise
 :class:`DamagedError`; ``"exclude"`` leaves it out with a loud warning and the result is not
 complete. Missing parts make it not complete, with a warning. (A plain
 ``pd.read_parquet(DIR)`` verifies none of this.)
+
+Two readers with two jobs: :func:`read_results` gives the verified rows (a pandas DataFrame);
+:func:`verify_results` gives what the verification found (a :class:`Verification`) and keeps
+no rows. Both stream the parts through :func:`scan_results`.
 """
 
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass, field
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -30,6 +36,9 @@ from jaxvib.store.layout import (
 from jaxvib.store.manifest import read_manifest, rebuild_from_parts
 from jaxvib.store.parts import open_regular, part_footer, verify_part
 
+if TYPE_CHECKING:
+    import pandas as pd
+
 
 class DamagedError(StoreError):
     """One or more parts failed verification; the message names each."""
@@ -39,39 +48,55 @@ class ResultsWarning(UserWarning):
     """Results read with parts missing or excluded."""
 
 
-@dataclass
-class Results:
-    """Rows read from a directory, with what the verification found."""
+@dataclass(frozen=True)
+class Verification:
+    """What a verified read of a results directory found.
 
-    frame: object  # pandas DataFrame sorted by sample_id (None from scan_results)
+    ``complete``: every planned part is there and passed; ``n_planned``: the samples the
+    manifest plans (None without one); ``damaged``: ``"part-...: why"`` of each part left out;
+    ``missing``: chunk ids without a (recorded) part; ``warnings``: every line warned;
+    ``manifest``: the directory's manifest (None if it has no readable one).
+    """
+
     complete: bool
     n_planned: int | None
-    damaged: list[str] = field(default_factory=list)  # "part-...: why"
-    missing: list[int] = field(default_factory=list)  # chunk ids without a part
-    warnings: list[str] = field(default_factory=list)
-    manifest: dict | None = None
+    damaged: tuple[str, ...] = ()
+    missing: tuple[int, ...] = ()
+    warnings: tuple[str, ...] = ()
+    manifest: Mapping[str, Any] | None = None
 
 
-def load_results(out_dir: Path, columns: list[str] | None = None, *, on_damage: str = "raise"):
-    """Verified :class:`Results` of ``out_dir`` (see the module doc)."""
+def read_results(
+    out_dir: Path, columns: list[str] | None = None, *, on_damage: str = "raise"
+) -> pd.DataFrame:
+    """All verified rows of a results directory (``columns``, default all) as a pandas
+    DataFrame sorted by sample_id; see the module doc for what is verified."""
     tables: list[pa.Table] = []
-    res = scan_results(out_dir, tables.append, columns, on_damage=on_damage)
+    scan_results(out_dir, tables.append, columns, on_damage=on_damage)
     table = pa.concat_tables(
         [t.replace_schema_metadata(None) for t in tables], promote_options="permissive"
     )
     frame = table.to_pandas()
     if "sample_id" in frame:
         frame = frame.sort_values("sample_id", kind="stable").reset_index(drop=True)
-    res.frame = frame
-    return res
+    return frame
+
+
+def verify_results(out_dir: Path, *, on_damage: str = "raise") -> Verification:
+    """Verify every part of a results directory and say what was found; no rows are kept."""
+    return scan_results(out_dir, lambda table: None, on_damage=on_damage)
 
 
 def scan_results(
-    out_dir: Path, consume, columns: list[str] | None = None, *, on_damage: str = "raise"
-) -> Results:
-    """:func:`load_results` part by part: ``consume(table)`` gets each verified part's
+    out_dir: Path,
+    consume: Callable[[pa.Table], None],
+    columns: list[str] | None = None,
+    *,
+    on_damage: str = "raise",
+) -> Verification:
+    """The verified read, part by part: ``consume(table)`` gets each verified part's
     ``columns`` (in chunk order) and no rows are kept here, so a reader that reduces each
-    part holds one part at a time; the :class:`Results` returned has ``frame=None``."""
+    part holds one part at a time."""
     if on_damage not in ("raise", "exclude"):
         raise ValueError(f"on_damage must be 'raise' or 'exclude'; got {on_damage!r}")
     out_dir = Path(out_dir)
@@ -80,32 +105,7 @@ def scan_results(
     if not parts:
         raise StoreError(f"{out_dir}: no result parts (part-*.parquet) found")
     notes: list[str] = []
-    try:
-        manifest = read_manifest(out_dir)
-    except StoreError as exc:
-        manifest = None
-        notes.append(str(exc))
-    if manifest is not None:
-        hashes = {manifest["study_hash"], *manifest.get("grown_from", [])}
-        plan = plan_chunks(manifest["n_samples"], manifest["chunk_size"])
-        with open_regular(out_dir / MANIFEST_NAME) as handle:
-            expected = pq.read_schema(handle).names
-        digests = manifest.get("digests")
-        if digests is None:
-            notes.append(
-                f"{out_dir}: the manifest records no content digests (written by a jaxvib "
-                "that did not); parts checked by page checksums and metadata only: run the "
-                "study again on this directory to record them"
-            )
-    else:
-        digests = None
-        rebuilt = rebuild_from_parts(out_dir)
-        hashes = {rebuilt["study_hash"]} if rebuilt else set()
-        plan, expected = None, None
-        notes.append(
-            f"{out_dir}: no readable manifest; completeness is unknown and the parts' "
-            "content digests cannot be checked"
-        )
+    manifest, hashes, plan, expected, digests = _expected(out_dir, notes)
     bounds = {c: (lo, hi) for c, lo, hi in plan} if plan else {}
     damaged, unrecorded, reference, passed = [], [], None, 0
     for chunk, path in parts.items():
@@ -161,7 +161,37 @@ def scan_results(
         raise StoreError(f"{out_dir}: no part passed verification ({'; '.join(damaged)})")
     complete = plan is not None and not damaged and not missing
     n_planned = manifest["n_samples"] if manifest is not None else None
-    return Results(None, complete, n_planned, damaged, missing, notes, manifest)
+    return Verification(complete, n_planned, tuple(damaged), tuple(missing), tuple(notes), manifest)
+
+
+def _expected(out_dir: Path, notes: list[str]):
+    """(manifest, study hashes accepted, plan, column names, digests) a verified read holds
+    the parts to: the manifest's, or without one what the parts' footers say (no plan, no
+    columns, no digests); appends to ``notes`` what cannot be checked."""
+    try:
+        manifest = read_manifest(out_dir)
+    except StoreError as exc:
+        manifest = None
+        notes.append(str(exc))
+    if manifest is None:
+        rebuilt = rebuild_from_parts(out_dir)
+        notes.append(
+            f"{out_dir}: no readable manifest; completeness is unknown and the parts' "
+            "content digests cannot be checked"
+        )
+        return None, ({rebuilt["study_hash"]} if rebuilt else set()), None, None, None
+    hashes = {manifest["study_hash"], *manifest.get("grown_from", [])}
+    plan = plan_chunks(manifest["n_samples"], manifest["chunk_size"])
+    with open_regular(out_dir / MANIFEST_NAME) as handle:
+        expected = pq.read_schema(handle).names
+    digests = manifest.get("digests")
+    if digests is None:
+        notes.append(
+            f"{out_dir}: the manifest records no content digests (written by a jaxvib "
+            "that did not); parts checked by page checksums and metadata only: run the "
+            "study again on this directory to record them"
+        )
+    return manifest, hashes, plan, expected, digests
 
 
 def _columns_of(path: Path) -> list[str]:
@@ -170,8 +200,3 @@ def _columns_of(path: Path) -> list[str]:
             return pq.read_schema(handle).names
     except Exception:  # noqa: BLE001 - verify_part reports the unreadable file
         return []
-
-
-def read_results(out_dir: Path, columns: list[str] | None = None, *, on_damage: str = "raise"):
-    """All verified rows of a results directory as a pandas DataFrame sorted by sample_id."""
-    return load_results(out_dir, columns, on_damage=on_damage).frame

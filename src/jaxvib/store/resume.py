@@ -1,8 +1,9 @@
 """Open a results directory for a run: check everything, then lock, then scan and repair.
 
-Order matters (issue 10.3): every check that can refuse the run is made before anything is
-written; then the writer lock is taken and the checks are made again under it; only then are
-dead temporaries removed, damaged parts set aside and the manifest written.
+Order matters, so that a refused run leaves the directory as it found it: every check that
+can refuse the run is made before anything is written; then the writer lock is taken and the
+checks are made again under it; only then are dead temporaries removed, damaged parts set
+aside and the manifest written.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from jaxvib.store.layout import (
     StoreError,
     check_run_dirs,
     part_files,
+    part_name,
     plan_chunks,
 )
 from jaxvib.store.lock import RunLock
@@ -29,12 +31,14 @@ from jaxvib.store.parts import (
     set_aside,
 )
 from jaxvib.store.schema import result_columns
+from jaxvib.store.spec import RunSpec
 
 
 @dataclass
 class Prepared:
-    """A directory opened for a run (holding its lock until :meth:`close`)."""
+    """A directory opened for the run ``spec`` (holding its lock until :meth:`close`)."""
 
+    spec: RunSpec
     out_dir: Path
     plan: list[tuple[int, int, int]]
     done: dict[int, int]  # chunk -> rows of each valid part
@@ -53,12 +57,12 @@ class Prepared:
         """When this run took the directory's lock."""
         return self.lock.since if self.lock is not None else None
 
-    def record(self, study, done: dict[int, int], digests: dict[int, str]) -> dict:
+    def record(self, done: dict[int, int], digests: dict[int, str]) -> dict:
         """Write the run's manifest with ``done`` (chunk -> rows) as its chunks done and
         ``digests`` (chunk -> sha256) as their parts' content digests."""
         return write_manifest(
             self.out_dir,
-            study,
+            self.spec,
             done,
             n_chunks=len(self.plan),
             created=self.created,
@@ -73,12 +77,7 @@ class Prepared:
             self.lock = None
 
 
-def _prefix_stable(study) -> bool:
-    stable = getattr(study, "prefix_stable", None)
-    return bool(stable) if stable is not None else study.design != "lhs"
-
-
-def _check(study, out_dir: Path) -> tuple[dict | None, list[str], list[str]]:
+def _check(spec: RunSpec, out_dir: Path) -> tuple[dict | None, list[str], list[str]]:
     """Read-only checks: (manifest or None, hashes the study grew from, notes); raises."""
     if out_dir.exists() and not out_dir.is_dir():
         raise StoreError(f"{out_dir}: exists and is not a directory")
@@ -100,57 +99,53 @@ def _check(study, out_dir: Path) -> tuple[dict | None, list[str], list[str]]:
         if stray:
             raise StoreError(
                 f"{out_dir} is not a jaxvib results directory (it holds {', '.join(stray[:5])});"
-                " use an empty or new --out directory"
+                " use an empty or new output directory"
             )
         rebuilt = rebuild_from_parts(out_dir)
         if rebuilt is None:
             return None, [], notes
-        if rebuilt["study_hash"] != study.content_hash() or rebuilt["other_hashes"]:
+        if rebuilt["study_hash"] != spec.study_hash or rebuilt["other_hashes"]:
             raise StoreError(
                 f"{out_dir} holds parts of a different study (hash "
                 f"{rebuilt['study_hash'][:12]}); this study has hash "
-                f"{study.content_hash()[:12]}; refusing to mix them: use another --out directory"
+                f"{spec.study_hash[:12]}; refusing to mix them: use another output directory"
             )
         return None, [], notes
-    digest, old_hash = study.content_hash(), manifest.get("study_hash")
+    digest, old_hash = spec.study_hash, manifest.get("study_hash")
     old_n, old_chunk = manifest.get("n_samples"), manifest.get("chunk_size")
     lineage = list(manifest.get("grown_from", []))
-    same_rows = old_hash == digest or (
-        isinstance(old_n, int) and study.replace(n_samples=old_n).content_hash() == old_hash
-    )
-    if same_rows and old_chunk == study.chunk_size and old_n != study.n_samples:
-        if old_n > study.n_samples:
+    same_rows = old_hash == digest or (isinstance(old_n, int) and spec.hash_at(old_n) == old_hash)
+    if same_rows and old_chunk == spec.chunk_size and old_n != spec.n_samples:
+        if old_n > spec.n_samples:
             raise StoreError(
                 f"{out_dir} holds {old_n} samples of this study; refusing to shrink it to "
-                f"{study.n_samples}: use --n-samples {old_n} or more, or another --out directory"
+                f"{spec.n_samples}: use n_samples >= {old_n}, or another output directory"
             )
-        if not _prefix_stable(study) or old_hash != digest:
-            reason = getattr(study, "growth_refusal", None) or (
-                f"the first {old_n} rows of a {study.design} design depend on n_samples"
-            )
+        if not spec.prefix_stable:
             raise StoreError(
-                f"{out_dir}: cannot grow this {study.design} study from {old_n} to "
-                f"{study.n_samples} samples in place: {reason}; use another --out directory"
+                f"{out_dir}: cannot grow this {spec.design} study from {old_n} to "
+                f"{spec.n_samples} samples in place: {spec.growth_refusal}; use another "
+                "output directory"
             )
-        notes.append(f"growing the study from {old_n} to {study.n_samples} samples")
+        notes.append(f"growing the study from {old_n} to {spec.n_samples} samples")
         return manifest, lineage, notes
-    if old_hash == digest and old_chunk == study.chunk_size:
+    if old_hash == digest and old_chunk == spec.chunk_size:
         return manifest, lineage, notes
     raise StoreError(
         f"{out_dir} holds a different study (hash {str(old_hash)[:12]}, n_samples {old_n}, "
         f"chunk_size {old_chunk}); this study has hash {digest[:12]}, n_samples "
-        f"{study.n_samples}, chunk_size {study.chunk_size}; refusing to mix them: use another "
-        "--out directory"
+        f"{spec.n_samples}, chunk_size {spec.chunk_size}; refusing to mix them: use another "
+        "output directory"
     )
 
 
-def _scan(study, out_dir: Path, plan, lineage: list[str], old_n: int | None, recorded):
+def _scan(spec: RunSpec, out_dir: Path, plan, lineage: list[str], old_n: int | None, recorded):
     """(done, digests, missing, problems): every part verified (against the digest the
     manifest recorded for it, where it recorded one), the others set aside. ``recorded``:
     chunk -> digest from the manifest; a part it does not list (its writer ended before
     recording it, or the manifest predates digests or is lost) is verified and its digest
     recorded now."""
-    columns = result_columns(study)
+    columns = result_columns(spec.part)
     bounds = {c: (lo, hi) for c, lo, hi in plan}
     done, digests, problems = {}, {}, []
     for chunk, path in part_files(out_dir).items():
@@ -162,11 +157,11 @@ def _scan(study, out_dir: Path, plan, lineage: list[str], old_n: int | None, rec
             continue
         lo, hi = bounds[chunk]
         footer = part_footer(path)
-        if footer is not None and footer[0].get("study_hash") in {*lineage, study.content_hash()}:
+        if footer is not None and footer[0].get("study_hash") in {*lineage, spec.study_hash}:
             if old_n is not None and hi != old_n and footer[0].get("stop") == str(old_n):
                 continue  # the old last chunk of a grown study: recomputed whole, replaced
         digest = (recorded or {}).get(chunk)
-        problem = check_part(path, study, chunk, lo, hi, columns, hashes=lineage, digest=digest)
+        problem = check_part(path, spec.part, chunk, lo, hi, columns, hashes=lineage, digest=digest)
         if problem is None:
             done[chunk], digests[chunk] = hi - lo, digest or part_digest(path)
         else:
@@ -180,27 +175,29 @@ def _recorded(manifest: dict | None) -> dict[int, str]:
     return {int(c): str(d) for c, d in ((manifest or {}).get("digests") or {}).items()}
 
 
-def open_run(study, out_dir: Path, *, wait: bool = False, timeout: float | None = None) -> Prepared:
-    """Check, lock and prepare ``out_dir`` for ``study``; the caller closes the result."""
+def open_run(
+    spec: RunSpec, out_dir: Path, *, wait: bool = False, timeout: float | None = None
+) -> Prepared:
+    """Check, lock and prepare ``out_dir`` for the run ``spec``; the caller closes the result."""
     out_dir = Path(out_dir)
-    manifest, lineage, _ = _check(study, out_dir)  # refuse before writing anything
+    manifest, lineage, _ = _check(spec, out_dir)  # refuse before writing anything
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
         lock = RunLock(out_dir, wait=wait, timeout=timeout).acquire()
     except OSError as exc:
         if exc.errno not in _READ_ONLY or manifest is None:
             raise
-        return _open_complete(study, out_dir, manifest, lineage, exc)
+        return _open_complete(spec, out_dir, manifest, lineage, exc)
     try:
-        manifest, lineage, notes = _check(study, out_dir)  # again, now that we hold the lock
+        manifest, lineage, notes = _check(spec, out_dir)  # again, now that we hold the lock
         created = manifest.get("created") if manifest else None
         old = {int(c): r for c, r in (manifest or {}).get("chunks_done", {}).items()}
         recorded = _recorded(manifest)
-        if manifest is not None and manifest.get("n_samples") == study.n_samples:
+        if manifest is not None and manifest.get("n_samples") == spec.n_samples:
             # record this writer at once (a refused run names it); the chunks as they were
             write_manifest(
                 out_dir,
-                study,
+                spec,
                 old,
                 n_chunks=manifest.get("n_chunks", 0),
                 created=created,
@@ -208,14 +205,15 @@ def open_run(study, out_dir: Path, *, wait: bool = False, timeout: float | None 
                 since=lock.since,
                 digests=recorded,
             )
-        plan = plan_chunks(study.n_samples, study.chunk_size)
+        plan = plan_chunks(spec.n_samples, spec.chunk_size)
         removed = remove_temporaries(out_dir)
         old_n = manifest.get("n_samples") if manifest else None
-        done, digests, missing, problems = _scan(study, out_dir, plan, lineage, old_n, recorded)
+        done, digests, missing, problems = _scan(spec, out_dir, plan, lineage, old_n, recorded)
         prepared = Prepared(
-            out_dir, plan, done, missing, problems, removed, notes, created, lineage, lock, digests
-        )
-        prepared.record(study, done, digests)
+            spec, out_dir, plan, done, missing, problems, removed, notes, created, lineage, lock,
+            digests,
+        )  # fmt: skip
+        prepared.record(done, digests)
         return prepared
     except BaseException:
         lock.release()
@@ -225,28 +223,26 @@ def open_run(study, out_dir: Path, *, wait: bool = False, timeout: float | None 
 _READ_ONLY = (errno.EROFS, errno.EACCES, errno.EPERM)
 
 
-def _open_complete(study, out_dir: Path, manifest: dict, lineage, exc: OSError) -> Prepared:
+def _open_complete(spec: RunSpec, out_dir: Path, manifest: dict, lineage, exc: OSError) -> Prepared:
     """A directory that cannot be written (no lock can be taken): usable only if it is
     complete and every part verifies against its recorded digest; nothing is written."""
-    plan = plan_chunks(study.n_samples, study.chunk_size)
-    recorded, columns = _recorded(manifest), result_columns(study)
+    plan = plan_chunks(spec.n_samples, spec.chunk_size)
+    recorded, columns = _recorded(manifest), result_columns(spec.part)
     why = f"{out_dir}: cannot take the writer lock ({exc.strerror})"
-    if manifest.get("n_samples") != study.n_samples or set(recorded) != {c for c, _, _ in plan}:
+    if manifest.get("n_samples") != spec.n_samples or set(recorded) != {c for c, _, _ in plan}:
         raise StoreError(f"{why} and the run is not complete: make it writable to finish it")
     for chunk, lo, hi in plan:
-        path = out_dir / f"part-{chunk:06d}.parquet"
-        problem = check_part(path, study, chunk, lo, hi, columns, lineage, recorded[chunk])
+        path = out_dir / part_name(chunk)
+        problem = check_part(path, spec.part, chunk, lo, hi, columns, lineage, recorded[chunk])
         if problem is not None:
             raise StoreError(f"{why} and {path.name}: {problem}; make it writable to repair it")
     done = {c: hi - lo for c, lo, hi in plan}
     notes = [f"{out_dir} is complete and cannot be written: nothing to compute, nothing written"]
-    return Prepared(out_dir, plan, done, [], notes=notes, created=manifest.get("created"),
+    return Prepared(spec, out_dir, plan, done, [], notes=notes, created=manifest.get("created"),
                     grown_from=lineage, digests=recorded, manifest=manifest)  # fmt: skip
 
 
-def finalize(
-    study, prepared: Prepared, alive: set[int] = frozenset(), digests: dict | None = None
-) -> dict:
+def finalize(prepared: Prepared, digests: dict | None = None) -> dict:
     """Remove dead temporaries and write the manifest from the parts on disk.
 
     ``digests`` (chunk -> sha256) are those the run's writers reported (default: the ones
@@ -255,14 +251,14 @@ def finalize(
     """
     if prepared.manifest is not None:  # opened without the lock: read-only and complete
         return prepared.manifest
-    out_dir = prepared.out_dir
-    prepared.removed += remove_temporaries(out_dir, alive)
+    spec, out_dir = prepared.spec, prepared.out_dir
+    prepared.removed += remove_temporaries(out_dir)
     digests = dict(prepared.digests if digests is None else digests)
-    hashes = {study.content_hash(), *prepared.grown_from}
-    columns = result_columns(study)
+    hashes = {spec.study_hash, *prepared.grown_from}
+    columns = result_columns(spec.part)
     done, kept = {}, {}
     for chunk, lo, hi in prepared.plan:
-        path = out_dir / f"part-{chunk:06d}.parquet"
+        path = out_dir / part_name(chunk)
         footer = part_footer(path)
         if footer is None:
             continue
@@ -270,11 +266,11 @@ def finalize(
         if meta.get("study_hash") not in hashes or meta.get("stop") != str(hi) or rows != hi - lo:
             continue
         if chunk not in digests:
-            if check_part(path, study, chunk, lo, hi, columns, hashes=prepared.grown_from):
+            if check_part(path, spec.part, chunk, lo, hi, columns, hashes=prepared.grown_from):
                 continue
             digests[chunk] = part_digest(path)
         done[chunk], kept[chunk] = rows, digests[chunk]
-    return prepared.record(study, done, kept)
+    return prepared.record(done, kept)
 
 
 __all__ = ["Prepared", "RUN_DIR", "finalize", "open_run"]

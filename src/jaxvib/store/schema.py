@@ -17,6 +17,7 @@ import numpy as np
 import pyarrow as pa
 
 from jaxvib.status import STATUS_NAMES
+from jaxvib.store.spec import PartSpec
 
 # The selected mode's diagnostics (evaluator keys = column names) and their Arrow types.
 MLRF_DETAILS: tuple[tuple[str, pa.DataType], ...] = (
@@ -32,42 +33,49 @@ MLRF_DETAILS: tuple[tuple[str, pa.DataType], ...] = (
 _LABELS = pa.dictionary(pa.int32(), pa.string())
 
 
-def result_schema(study) -> pa.Schema:
-    """The Arrow schema of ``study``'s rows (no key-value metadata)."""
+def result_schema(spec: PartSpec) -> pa.Schema:
+    """The Arrow schema of a run's rows (no key-value metadata)."""
     fields = [pa.field("sample_id", pa.int64(), nullable=False)]
-    fields += [pa.field(name, pa.float64()) for name in study.varied_names]
+    fields += [pa.field(name, pa.float64()) for name in spec.inputs]
     fields += [
         pa.field("mlrf_hz", pa.float64()),
         pa.field("mlrf_mode", pa.int32()),
         pa.field("mlrf_label", _LABELS),
     ]
     fields += [pa.field(name, kind) for name, kind in MLRF_DETAILS]
-    fields += [pa.field(f"f{j + 1}_hz", pa.float64()) for j in range(study.n_frequencies)]
-    if study.gradients:
-        fields += [pa.field(f"grad_{name}", pa.float64()) for name in study.varied_names]
+    fields += [pa.field(f"f{j + 1}_hz", pa.float64()) for j in range(spec.n_frequencies)]
+    if spec.gradients:
+        fields += [pa.field(f"grad_{name}", pa.float64()) for name in spec.inputs]
     fields.append(pa.field("status", _LABELS))
     return pa.schema(fields)
 
 
-def result_columns(study) -> list[str]:
-    """The Parquet column names of a study's rows, in order."""
-    return result_schema(study).names
+def result_columns(spec: PartSpec) -> list[str]:
+    """The Parquet column names of a run's rows, in order."""
+    return result_schema(spec).names
 
 
 def _floats(values) -> pa.Array:
     return pa.array(np.asarray(values, dtype=np.float64), type=pa.float64(), from_pandas=True)
 
 
-def rows_table(study, start: int, inputs: Mapping, outputs: Mapping) -> pa.Table:
+def rows_table(
+    spec: PartSpec,
+    start: int,
+    inputs: Mapping[str, np.ndarray],
+    outputs: Mapping[str, np.ndarray],
+    gradient: np.ndarray | None = None,
+) -> pa.Table:
     """One chunk's rows (sample ids ``start..``) from the evaluator's ``outputs``.
 
-    A diagnostic key of :data:`MLRF_DETAILS` that the evaluator does not return is written
-    as an all-null column (unknown, never a made-up value).
+    ``gradient`` (n, len(spec.inputs)), columns in ``spec.inputs`` order, is required when
+    ``spec.gradients``. A diagnostic key of :data:`MLRF_DETAILS` that the evaluator does not
+    return is written as an all-null column (unknown, never a made-up value).
     """
     n = len(outputs["mlrf_hz"])
-    schema = result_schema(study)
+    schema = result_schema(spec)
     cols: dict[str, pa.Array] = {"sample_id": pa.array(np.arange(start, start + n, dtype=np.int64))}
-    for name in study.varied_names:
+    for name in spec.inputs:
         cols[name] = _floats(inputs[name])
     cols["mlrf_hz"] = _floats(outputs["mlrf_hz"])
     index = np.asarray(outputs["mlrf_mode"]).astype(np.int32)  # 0-based, -1 for none
@@ -82,11 +90,14 @@ def rows_table(study, start: int, inputs: Mapping, outputs: Mapping) -> pa.Table
         else:
             cols[name] = pa.array(np.asarray(outputs[name]).astype(np.int8))
     freqs = np.asarray(outputs["frequencies_hz"], dtype=np.float64)
-    for j in range(study.n_frequencies):
+    for j in range(spec.n_frequencies):
         cols[f"f{j + 1}_hz"] = _floats(freqs[:, j])
-    if study.gradients:
-        for name in study.varied_names:
-            cols[f"grad_{name}"] = _floats(outputs[f"grad_{name}"])
+    if spec.gradients:
+        grad = np.asarray(gradient, dtype=np.float64)
+        if grad.shape != (n, len(spec.inputs)):
+            raise ValueError(f"gradient has shape {grad.shape}, expected {(n, len(spec.inputs))}")
+        for j, name in enumerate(spec.inputs):
+            cols[f"grad_{name}"] = _floats(grad[:, j])
     names = np.array([STATUS_NAMES[s] for s in range(max(STATUS_NAMES) + 1)], dtype=object)
     status = pa.array(names[np.asarray(outputs["status"]).astype(np.int64)], type=pa.string())
     cols["status"] = status.dictionary_encode()
