@@ -265,6 +265,16 @@ def test_run_chunk_is_idempotent(study, evaluator, reference_run, tmp_path):
     pd.testing.assert_frame_equal(frame(out), reference_run[2], check_exact=True)
 
 
+def test_a_kept_in_process_executor_evaluates_each_study_with_its_own_rule(
+    study, evaluator, tmp_path
+):
+    other = study.replace(rule="lowest", n_samples=16, chunk_size=16)
+    run_study(other, tmp_path / "other", executor=InProcess(evaluator))
+    fresh = BatchEvaluator(other)(other.sample_inputs(0, 16))
+    np.testing.assert_array_equal(frame(tmp_path / "other")["mlrf_hz"], fresh["mlrf_hz"])
+    assert not np.array_equal(fresh["mlrf_hz"], evaluator(other.sample_inputs(0, 16))["mlrf_hz"])
+
+
 def test_failed_samples_are_kept_flagged_and_counted(study, evaluator, tmp_path, monkeypatch):
     # The study's validation refuses any distribution that can give a negative mass, so the
     # failures are injected below the engine: Study.sample_inputs is wrapped to give sample

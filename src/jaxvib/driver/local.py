@@ -73,7 +73,10 @@ class InProcess:
     ) -> Iterator[ChunkRecord]:
         if not chunks:
             return
-        job = chunk_job(study, self.evaluator)
+        kept = self.evaluator
+        if kept is not None and kept.study.content_hash() != study.content_hash():
+            kept = None  # an evaluator of another study's rows: this study gets its own
+        job = chunk_job(study, kept)
         self.evaluator = job.evaluator
         writer = _Writer(job, Path(out_dir))
         writer.start()
