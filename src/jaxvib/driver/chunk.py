@@ -16,10 +16,10 @@ from jaxvib.driver.spec import part_spec
 from jaxvib.jaxsetup import configure
 from jaxvib.store import ChunkRecord, PartSpec
 from jaxvib.store.schema import count_not_ok, rows_table
+from jaxvib.study import Study, parse_study_text
 
 if TYPE_CHECKING:
     from jaxvib.evaluate import BatchEvaluator
-    from jaxvib.study import Study
 
 
 class ExecutorError(ValueError):
@@ -56,8 +56,6 @@ def worker_job(study_text: str, study_hash: str, where: str) -> ChunkJob:
     """A worker process's :class:`ChunkJob` of the study its client sent as canonical TOML,
     built on first use and then reused; refuses a study whose hash here differs from the
     client's (``where`` names this worker in the message)."""
-    from jaxvib.study import parse_study_text  # scipy: loaded only in a worker
-
     key = (study_text, study_hash)
     if key not in _WORKER_JOBS:
         configure()  # float64 and the compile cache, as in the client

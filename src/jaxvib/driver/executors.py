@@ -20,10 +20,10 @@ from jaxvib.driver.local import InProcess
 from jaxvib.driver.pool import ProcessPool
 from jaxvib.jaxsetup import cpu_cores
 from jaxvib.store import ChunkRecord
+from jaxvib.study import Study
 
 if TYPE_CHECKING:
     from jaxvib.driver.dask import ClusterUse
-    from jaxvib.study import Study
 
 # Below this many samples a pool's start-up (a spawn, the jax import and a compilation per
 # worker) costs more than it saves over one process on a single device.

@@ -22,6 +22,7 @@ from jaxvib.models import get_model
 from jaxvib.report.figure import pyplot, save_figure
 from jaxvib.store import read_study_text
 from jaxvib.store.reader import scan_results
+from jaxvib.study import parse_study_text
 
 
 def histogram_png(
@@ -170,8 +171,6 @@ def summarize_directory(
 
 def _recorded_rule(out_dir: Path) -> str:
     """``name = text (formulation)`` of the MLRF rule of the study that made the run."""
-    from jaxvib.study import parse_study_text  # scipy: only where a run recorded its study
-
     text = read_study_text(out_dir)
     if text is None:
         return ""

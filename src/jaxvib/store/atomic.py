@@ -16,6 +16,9 @@ import secrets
 import socket
 from pathlib import Path
 
+import pyarrow as pa
+import pyarrow.parquet as pq
+
 TEMPORARY_RE = re.compile(
     r"^\.(?P<name>.+)\.(?P<host>[A-Za-z0-9-]+)\.(?P<pid>\d+)\.(?P<tag>[0-9a-f]{8})\.tmp$"
 )
@@ -114,9 +117,6 @@ def _text(value: bytes | str) -> str:
 def parquet_bytes(table, metadata: dict[str, str] | None = None) -> bytes:
     """An Arrow ``table`` as Parquet bytes: zstd, page checksums (which the verified reader
     checks), ``metadata`` (str -> str) merged into the schema's key-value metadata."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
     if metadata:
         old = {_text(k): _text(v) for k, v in (table.schema.metadata or {}).items()}
         table = table.replace_schema_metadata({**old, **metadata})

@@ -18,6 +18,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from jaxvib.store.layout import RUN_DIR, StoreError, check_run_dirs
+from jaxvib.store.manifest import read_manifest
 
 LOCK_NAME = "lock"
 
@@ -33,8 +34,6 @@ HOLDER_WAIT_S = 2.0
 
 def _recorded_holder(out_dir: Path) -> str | None:
     """The live writer the manifest records, or None."""
-    from jaxvib.store.manifest import read_manifest
-
     try:
         writer = (read_manifest(out_dir) or {}).get("writer") or {}
         pid, host = int(writer["pid"]), str(writer["host"])

@@ -7,6 +7,7 @@ import hashlib
 import os
 import stat
 import time
+from importlib.resources import files
 from pathlib import Path
 
 import numpy as np
@@ -45,8 +46,6 @@ def code_fingerprint() -> str:
     rows can (a changed assembly changes the last bits); the fingerprint on every part, and
     the workers' check against the client's, make such a mix visible.
     """
-    from importlib.resources import files
-
     digest = hashlib.sha256()
     for root in (Path(__file__).parents[1], Path(str(files("jaxvib.data")))):
         for path in sorted(p for p in root.rglob("*") if p.suffix in (".py", ".toml")):
