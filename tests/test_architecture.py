@@ -51,7 +51,7 @@ EDGES: dict[str, tuple[str, ...]] = {
     "analysis": ("estimators", "study", "sampling", "evaluate", "store", "mlrf", "modal",
                  "assemble", "models", "params"),
     "estimators": ("params",),
-    "driver": ("study", "sampling", "evaluate", "store", "params"),
+    "driver": ("study", "evaluate", "store", "params"),
     "study": ("sampling", "mlrf", "models", "params"),
     "sampling": (),
     "evaluate": ("mlrf", "modal", "assemble", "models", "params"),

@@ -47,7 +47,7 @@ WORK = (
     "jaxvib.analysis.updating.update",
     "jaxvib.analysis.updating.make_target",
     "jaxvib.evaluate.analyse",
-    "jaxvib.store.load_results",
+    "jaxvib.store.read_results",
     "jaxvib.report.html.write_report",
     "jaxvib.analysis.study_sensitivity.study_sensitivity",
     "jaxvib.analysis.shapley.study_shapley",

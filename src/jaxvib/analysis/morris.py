@@ -130,7 +130,7 @@ def study_morris(
     )
     cluster = np.asarray(out.get("mlrf_cluster", np.ones(keep.size))) > 1
     density = np.column_stack([vp.dist.pdf(x[:, i]) for i, vp in enumerate(study.varied)])
-    grad_x = np.column_stack([out[f"grad_{name}"] for name in names])
+    grad_x = out.gradient_of(names)
     grad_u = grad_x * (levels - 1) / levels / density
     grad_u[~keep | cluster] = np.nan
     return StudyMorris(

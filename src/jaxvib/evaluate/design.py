@@ -102,7 +102,7 @@ def analyse(
         details=True,
     )
     out = evaluate({k: np.array([v]) for k, v in values.items()}, values)
-    modes = out["modes"]
+    modes = out.modes
     status = Status(int(out["status"][0]))
     if status == Status.MASS_NOT_PD:  # the batch's verdict; the check names the numbers
         check_mass_matrix(
@@ -125,12 +125,12 @@ def analyse(
         index = _best_guess(evaluate, values)
     freqs = np.asarray(modes.frequencies_hz[0])
     cluster_size = int(out["mlrf_cluster"][0])
-    grad = {n: float(out[f"grad_{n}"][0]) for n in values} if gradient else {}
+    grad = dict(zip(out.gradient_names, out.gradient[0].tolist(), strict=True)) if gradient else {}
     cluster = None
     if gradient and cluster_size > 1:
         members = np.abs(freqs - freqs[index]) / abs(freqs[index]) <= CLUSTER_RTOL
         dmass, dstiffness = evaluate.matrix_derivatives(values, values)
-        m = np.asarray(out["mass"][0])
+        m = np.asarray(out.mass[0])
 
         def pick(shapes):
             return evaluate.select(lam, shapes, m, values)

@@ -16,6 +16,9 @@ import secrets
 import socket
 from pathlib import Path
 
+import pyarrow as pa
+import pyarrow.parquet as pq
+
 TEMPORARY_RE = re.compile(
     r"^\.(?P<name>.+)\.(?P<host>[A-Za-z0-9-]+)\.(?P<pid>\d+)\.(?P<tag>[0-9a-f]{8})\.tmp$"
 )
@@ -40,11 +43,11 @@ def temporary_owner(name: str) -> tuple[str, int] | None:
     return (match.group("host"), int(match.group("pid"))) if match else None
 
 
-def owner_is_dead(name: str, alive: set[int] = frozenset()) -> bool:
+def owner_is_dead(name: str) -> bool:
     """True only if the temporary ``name`` was written on this host by a process that no
-    longer exists (and is not in ``alive``); a temporary of another host is never dead."""
+    longer exists (or by this one); a temporary of another host is never dead."""
     owner = temporary_owner(name)
-    if owner is None or owner[0] != host_tag() or owner[1] in alive:
+    if owner is None or owner[0] != host_tag():
         return False
     if owner[1] == os.getpid():
         return True  # this process's own leftover from an earlier, failed write
@@ -114,9 +117,6 @@ def _text(value: bytes | str) -> str:
 def parquet_bytes(table, metadata: dict[str, str] | None = None) -> bytes:
     """An Arrow ``table`` as Parquet bytes: zstd, page checksums (which the verified reader
     checks), ``metadata`` (str -> str) merged into the schema's key-value metadata."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
     if metadata:
         old = {_text(k): _text(v) for k, v in (table.schema.metadata or {}).items()}
         table = table.replace_schema_metadata({**old, **metadata})
