@@ -14,6 +14,7 @@ from synthetic_run import write_fake_run
 from typer.testing import CliRunner
 
 from jaxvib.cli.run import register
+from jaxvib.driver.run import RunResult
 from jaxvib.estimators.summary import mlrf_summary, wilson_interval
 from jaxvib.models import DEFAULT_MODEL, MODELS
 from jaxvib.study import default_study
@@ -147,7 +148,11 @@ def test_run_model_without_a_study_runs_that_models_builtin_study(name, tmp_path
     def fake_run_study(study, out_dir, **kwargs):  # the rows, without the solves
         ran.append(study)
         write_fake_run(study, out_dir)
-        return {"computed": 1, "skipped": 0, "cores_used": 1.0, "executor": "fake"}
+        return RunResult(
+            out_dir=out_dir, n_chunks=1, computed=1, skipped=0, rows=64, failed=0, problems=(),
+            removed=(), notes=(), complete=True, seconds=1.0, cpu_seconds=1.0,
+            executor="fake", compilations=0,
+        )  # fmt: skip
 
     monkeypatch.setattr(jaxvib.driver, "run_study", fake_run_study)
     out = tmp_path / name

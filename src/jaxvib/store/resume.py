@@ -134,9 +134,9 @@ def _check(spec: RunSpec, out_dir: Path) -> tuple[dict | None, list[str], list[s
     if old_hash == digest:  # the same rows in other chunks: one hash, said once
         raise StoreError(
             f"{out_dir} holds this study (hash {digest[:12]}, n_samples {old_n}) in chunks of "
-            f"chunk_size {old_chunk}; this run has chunk_size {study.chunk_size}, and parts of "
+            f"chunk_size {old_chunk}; this run has chunk_size {spec.chunk_size}, and parts of "
             f"two chunk sizes do not line up; refusing to mix them: use chunk_size {old_chunk} "
-            "or another --out directory"
+            "or another output directory"
         )
     raise StoreError(
         f"{out_dir} holds a different study (hash {str(old_hash)[:12]}, n_samples {old_n}, "
