@@ -24,15 +24,6 @@ from jaxvib.jaxsetup import ENV_NO_CACHE
 from jaxvib.models import DEFAULT_MODEL
 
 
-def _flag_type(option, ctx):
-    """The type typer's rich help prints beside an option: none for a flag, which takes no
-    value (typer 0.29 prints ``<bool>`` there, which reads as if ``--json`` wanted one)."""
-    return None if option.is_flag else _TYPE_OF(option, ctx)
-
-
-_TYPE_OF = typer.core.TyperOption.display_type_rich
-typer.core.TyperOption.display_type_rich = _flag_type
-
 app = typer.Typer(
     name="jaxvib",
     help="Spatial free vibration of rigid bodies on springs (default model: "

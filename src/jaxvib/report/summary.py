@@ -22,6 +22,7 @@ from jaxvib.models import get_model
 from jaxvib.report.figure import pyplot, save_figure
 from jaxvib.store import read_study_text
 from jaxvib.store.reader import scan_results
+from jaxvib.store.schema import column_values
 from jaxvib.study import parse_study_text
 
 
@@ -135,9 +136,9 @@ def summarize_directory(
         def consume(table):
             share = table.column("mlrf_frame_share") if len(columns) > 2 else None
             tally.add(
-                table.column("mlrf_hz").to_numpy(zero_copy_only=False),
-                table.column("status").to_numpy(zero_copy_only=False),
-                None if share is None else share.to_numpy(zero_copy_only=False),
+                column_values(table.column("mlrf_hz")),
+                column_values(table.column("status")),
+                None if share is None else column_values(share),
             )
 
         with warnings.catch_warnings(record=True):

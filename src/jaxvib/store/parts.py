@@ -17,7 +17,7 @@ import pyarrow.parquet as pq
 from jaxvib import _version
 from jaxvib.store.atomic import TEMPORARY_RE, owner_is_dead, parquet_bytes, write_bytes
 from jaxvib.store.layout import BAD_DIR, RUN_DIR, StoreError, check_run_dirs, part_name
-from jaxvib.store.schema import result_columns
+from jaxvib.store.schema import column_values, result_columns
 from jaxvib.store.spec import ChunkRecord, PartSpec
 
 # O_NONBLOCK: opening a FIFO for reading must not wait for a writer (it is then refused)
@@ -166,7 +166,7 @@ def verify_part(
     names = list(columns)
     if table.column_names != names:
         return table, f"columns {table.column_names}, expected {names}"
-    ids = table.column("sample_id").to_numpy()
+    ids = column_values(table.column("sample_id"))
     if not np.array_equal(ids, np.arange(start, stop, dtype=np.int64)):
         return table, f"sample_id is not {start}..{stop - 1}"
     if digest is not None and content_digest(data) != digest:  # last: the other checks say more

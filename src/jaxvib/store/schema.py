@@ -107,3 +107,35 @@ def rows_table(
 def count_not_ok(outputs: Mapping) -> int:
     """Samples of an evaluator output whose status is not ``ok``."""
     return int(np.count_nonzero(np.asarray(outputs["status"]) != 0))
+
+
+def column_values(column: pa.ChunkedArray | pa.Array) -> np.ndarray:
+    """A column of this schema as numpy: float64 with NaN for nulls, integers as stored,
+    dictionary<string> as an object array of the labels (None for nulls).
+
+    Read from the Arrow buffers because pyarrow's ``to_numpy`` imports pandas, which a
+    summary of a run does not otherwise need."""
+    chunks = column.chunks if isinstance(column, pa.ChunkedArray) else [column]
+    if not chunks:
+        labels = pa.types.is_dictionary(column.type)
+        return np.empty(0, dtype=object if labels else np.dtype(column.type.to_pandas_dtype()))
+    return np.concatenate([_chunk_values(chunk) for chunk in chunks])
+
+
+def _chunk_values(chunk: pa.Array) -> np.ndarray:
+    n, start = len(chunk), chunk.offset
+    if pa.types.is_dictionary(chunk.type):
+        labels = np.array([*chunk.dictionary.to_pylist(), None], dtype=object)
+        codes = _chunk_values(chunk.indices)  # float64 with NaN where a label is null
+        if codes.dtype.kind == "f":
+            codes = np.where(np.isnan(codes), -1, codes).astype(np.int64)
+        return labels[codes]
+    if not (pa.types.is_integer(chunk.type) or pa.types.is_floating(chunk.type)):
+        raise TypeError(f"column of type {chunk.type} is not one of the schema's")
+    dtype = np.dtype(chunk.type.to_pandas_dtype())
+    values = np.frombuffer(chunk.buffers()[1], dtype=dtype, count=start + n)[start:]
+    if not chunk.null_count:
+        return values.copy()
+    bits = np.frombuffer(chunk.buffers()[0], dtype=np.uint8)
+    valid = np.unpackbits(bits, bitorder="little")[start : start + n].astype(bool)
+    return np.where(valid, values.astype(np.float64), np.nan)
