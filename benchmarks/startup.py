@@ -14,10 +14,10 @@ Cases: ``jaxvib run`` of the default study at ``--n`` designs with a cold compil
 (an empty ``JAXVIB_CACHE_DIR`` every time) and a warm one (filled by an untimed first run);
 the peer (benchmarks/peer.py, same designs); ``--version``, ``--help``, ``params``,
 ``summary`` of a run, ``modes`` (cold and warm), a bare ``import jax`` (the floor of every
-command that computes, printed with the jax, jaxlib and ml_dtypes versions); then ``--grow`` sizes of run and peer
-(warm cache) for the gap as N grows; and one ``jaxvib run -n BIG`` for its peak RSS
-(``--big 0`` skips it). Every run writes into a new directory (a run into an existing one
-would resume and compute nothing).
+command that computes, printed with the jax, jaxlib and ml_dtypes versions); then ``--grow``
+sizes of run and peer (warm cache) for the gap as N grows; and one ``jaxvib run -n BIG`` for
+its peak RSS (``--big 0`` skips it). Every run writes into a new directory (a run into an
+existing one would resume and compute nothing).
 """
 
 from __future__ import annotations

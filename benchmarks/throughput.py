@@ -294,12 +294,12 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
 
     from jaxvib import store
     from jaxvib.core.assemble import mass_stiffness
-    from jaxvib.evaluate import BatchEvaluator, make_evaluator
     from jaxvib.core.mlrf import parse_rule
     from jaxvib.core.modal import generalized_eigh
-    from jaxvib.models import apply_inputs, get_model
     from jaxvib.core.selection import bind
     from jaxvib.driver.spec import part_spec
+    from jaxvib.evaluate import BatchEvaluator, make_evaluator
+    from jaxvib.models import apply_inputs, get_model
     from jaxvib.store.schema import rows_table
 
     model = get_model(study.model)

@@ -20,8 +20,8 @@ import typer
 from studies import THREE_INPUTS
 
 from jaxvib import store
-from jaxvib.driver import run_study
 from jaxvib.driver import dask as jd
+from jaxvib.driver import run_study
 from jaxvib.study import parse_study_text
 
 # 3 inputs, plain Monte Carlo, 4 frequencies, gradients on: 8 chunks of 500.

@@ -18,12 +18,11 @@ from studies import THREE_INPUTS
 
 from jaxvib import store
 from jaxvib.core.assemble import mass_stiffness
-from jaxvib.driver import run_study
-from jaxvib.evaluate import BatchEvaluator, EvaluatedRows
-from jaxvib.driver import chunk
-from jaxvib.driver.spec import part_spec
-from jaxvib.driver.executors import InProcess
 from jaxvib.core.modal import mode_label
+from jaxvib.driver import chunk, run_study
+from jaxvib.driver.executors import InProcess
+from jaxvib.driver.spec import part_spec
+from jaxvib.evaluate import BatchEvaluator, EvaluatedRows
 from jaxvib.models import HOWITZER
 from jaxvib.report.summary import summarize_directory
 from jaxvib.study import Study, parse_study_text

@@ -8,8 +8,7 @@ import pytest
 from studies import THREE_INPUTS
 
 from jaxvib import store
-from jaxvib.driver import executors
-from jaxvib.driver import run_study
+from jaxvib.driver import executors, run_study
 from jaxvib.driver.executors import InProcess, ProcessPool
 from jaxvib.study import parse_study_text
 

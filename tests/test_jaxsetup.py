@@ -185,14 +185,17 @@ def test_cache_commands(monkeypatch, tmp_path):
     monkeypatch.setenv("JAXVIB_CACHE_DIR", str(tmp_path))
     (jaxsetup.cache_dir()).mkdir()
     (jaxsetup.cache_dir() / "k-cache").write_bytes(b"z" * 2048)
+    (jaxsetup.cache_dir() / "programs").mkdir()
+    (jaxsetup.cache_dir() / "programs" / "p.exported").write_bytes(b"")
     runner = CliRunner()
     info = runner.invoke(app, ["cache", "info", "--json"])
     assert info.exit_code == 0, info.output
     got = json.loads(info.stdout)
     assert got["root"] == str(tmp_path) and got["disabled"] is False
-    assert [(r["current"], r["entries"], r["bytes"]) for r in got["caches"]] == [(True, 1, 2048)]
+    rows = [(r["current"], r["entries"], r["programs"], r["bytes"]) for r in got["caches"]]
+    assert rows == [(True, 1, 1, 2048)]
     text = runner.invoke(app, ["cache", "info"]).stdout
-    assert "this jax and CPU): 1 entries, 2.0 KiB" in text
+    assert "this jax and CPU): 1 entries, 1 traced programs, 2.0 KiB" in text
     cleared = runner.invoke(app, ["cache", "clear"])
     assert cleared.exit_code == 0 and "removed 1 cache folder(s), 2.0 KiB" in cleared.stdout
     assert not jaxsetup.cache_dir().exists()

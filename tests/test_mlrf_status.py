@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from jaxvib.evaluate import BatchEvaluator, analyse, compiled_batch
 from jaxvib.core.modal import NotPositiveDefiniteError
+from jaxvib.evaluate import BatchEvaluator, analyse, compiled_batch
 from jaxvib.status import Status, usable
 from jaxvib.study import default_study
 

@@ -62,7 +62,7 @@ def test_a_program_is_stored_once_and_loaded_without_tracing(tmp_path, monkeypat
     monkeypatch.setattr(programs.export, "export", no_trace)
     again = Program(jax.jit(_double), "test|double")
     assert np.array_equal(again(*args)["y"], first(*args)["y"])
-    assert again._cache_size() == 1
+    assert again.compilations() == 1
 
 
 def test_every_key_part_names_its_own_entry(tmp_path, monkeypatch):

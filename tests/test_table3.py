@@ -44,7 +44,7 @@ def test_units_round_trip(sweeps):
         ("m_rp", 1443.0, "m_rp"),
         ("zeta_fp", 2.26, "zeta_fpB"),
         ("zeta_rp", 1.515, "zeta_rpB"),
-        ("suspension", 2.4e5, "K_t"),  # swapped against the appendix (MODEL.md)
+        ("suspension", 2.4e5, "K_t"),  # swapped against the appendix (docs/model.md)
         ("tyres", 2.1e5, "K_SM"),
     ],
 )

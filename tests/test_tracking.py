@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from jaxvib.core.assemble import mass_stiffness
-from jaxvib.evaluate import BatchEvaluator, compiled_batch
 from jaxvib.core.mlrf import TRACK_MAC_MIN, TRACK_MARGIN_MIN
+from jaxvib.evaluate import BatchEvaluator, compiled_batch
 from jaxvib.models.base import Model
 from jaxvib.status import Status
 from jaxvib.study import default_study
@@ -133,9 +133,9 @@ def test_fraction_of_ambiguous_samples_in_a_random_study(model):
 
 
 def test_host_assignment_where_the_argmax_is_not_one_to_one():
-    from jaxvib.evaluate.tracking import assignment_members
     from jaxvib.core.mlrf import MlrfRule
     from jaxvib.core.selection import pick_in_cluster
+    from jaxvib.evaluate.tracking import assignment_members
 
     rule = MlrfRule("mac:lowest", "mac", reference=((1.0, 0.0), (0.0, 1.0)), clusters=(0, 1),
                     target=1)  # fmt: skip
@@ -149,9 +149,9 @@ def test_host_assignment_where_the_argmax_is_not_one_to_one():
 def test_batched_host_tracking_equals_the_per_sample_form():
     """The vectorised assignment and pick give, bit for bit, what the per-sample forms
     (``assignment_members``, ``pick_in_cluster``) give."""
-    from jaxvib.evaluate.tracking import assignment_members, batch_members, pick_rows
     from jaxvib.core.mlrf import MlrfRule
     from jaxvib.core.selection import pick_in_cluster
+    from jaxvib.evaluate.tracking import assignment_members, batch_members, pick_rows
 
     rng = np.random.default_rng(3)
     n, k = 9, 12

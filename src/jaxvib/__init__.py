@@ -91,6 +91,7 @@ _LAZY = {
     "from_salib": "jaxvib.study.salib",
     "to_salib": "jaxvib.analysis.salib_export",
     "write_report": "jaxvib.report.html",
+    "HtmlReport": "jaxvib.report.html",
 }
 
 

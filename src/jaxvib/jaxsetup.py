@@ -206,6 +206,7 @@ def cache_listing() -> list[dict]:
                 "current": path == current,
                 "exists": path.is_dir(),
                 "entries": sum(f.name.endswith("-cache") for f in files),  # JAX's entry suffix
+                "programs": sum(f.name.endswith(".exported") for f in files),  # traced ones
                 "bytes": sum(f.stat().st_size for f in files),
             }
         )

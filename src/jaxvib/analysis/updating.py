@@ -99,12 +99,6 @@ class UpdateResult:
         ).set_index("parameter")  # fmt: skip
 
 
-def resolve_rule(model: Model, text: str) -> str:
-    """A preset name -> its rule text; any other text is returned as is."""
-    preset = model.presets.get(text)
-    return preset.rule if preset is not None else text
-
-
 def reference_mode(model, nominal, rule: str, *, formulation) -> tuple[np.ndarray, float]:
     """(M-normalised shape, Hz) of the mode ``rule`` picks at ``nominal`` (a ``mac:RULE``
     family is defined by its RULE there). Raises if M is not PD or no mode passes the rule."""
@@ -327,7 +321,7 @@ def single_changes(
 
 def make_target(model: Model, text: str, hz: float) -> Target:
     """A target from a rule or preset name and a frequency in Hz."""
-    return Target(text, resolve_rule(model, text), float(hz))
+    return Target(text, parse_rule(text, model).text, float(hz))
 
 
 def as_targets(model: Model, targets) -> tuple[Target, ...]:

@@ -23,7 +23,6 @@ from jaxvib._version import __version__
 from jaxvib.jaxsetup import ENV_NO_CACHE
 from jaxvib.models import DEFAULT_MODEL
 
-
 app = typer.Typer(
     name="jaxvib",
     help="Spatial free vibration of rigid bodies on springs (default model: "

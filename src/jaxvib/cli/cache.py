@@ -20,7 +20,11 @@ def cache_info(json_: JsonFlag = False) -> None:
     typer.echo(f"compile cache root: {cache_root()}{note}")
     for row in rows:
         what = "this jax and CPU" if row["current"] else "other jax or CPU"
-        state = f"{row['entries']} entries, {_size(row['bytes'])}" if row["exists"] else "empty"
+        state = (
+            f"{row['entries']} entries, {row['programs']} traced programs, {_size(row['bytes'])}"
+            if row["exists"]
+            else "empty"
+        )
         typer.echo(f"  {row['path']}  ({what}): {state}")
 
 

@@ -126,8 +126,8 @@ def run(
     as_json: JsonFlag = False,
 ) -> None:
     """Run a study (or resume or grow it in the same directory) and print its summary."""
-    from jaxvib.estimators.summary import check_threshold
     from jaxvib.driver import run_study
+    from jaxvib.estimators.summary import check_threshold
     from jaxvib.report.summary import format_summary, summarize_directory
 
     check_positive_finite(below, "--below", "Hz")

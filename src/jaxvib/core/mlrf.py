@@ -50,6 +50,8 @@ eigenvalue (see :mod:`jaxvib.core.modal`), or of its cluster's mean where it is 
 
 from __future__ import annotations
 
+import dataclasses
+
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -204,9 +206,7 @@ def _parse_compliance(text: str, rest: str, model: Model) -> MlrfRule:
 
 
 def _renamed(rule: MlrfRule, name: str) -> MlrfRule:
-    from dataclasses import replace
-
-    return replace(rule, name=name)
+    return dataclasses.replace(rule, name=name)
 
 
 def nominal_clusters(frequencies_hz) -> tuple[int, ...]:

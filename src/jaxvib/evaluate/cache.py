@@ -11,11 +11,11 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
+from jaxvib.core.mlrf import MlrfRule, parse_rule
+from jaxvib.core.selection import bind
 from jaxvib.evaluate.compiled import CompiledBatch
 from jaxvib.jaxsetup import configure
-from jaxvib.core.mlrf import MlrfRule, parse_rule
 from jaxvib.models import Model
-from jaxvib.core.selection import bind
 
 _CACHE: dict = {}
 

@@ -15,11 +15,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxvib.core.assemble import mass_stiffness
-from jaxvib.evaluate.devices import Mapped
-from jaxvib.evaluate.one import make_evaluator
-from jaxvib.evaluate.pieces import collect, dispatch
-from jaxvib.evaluate.rows import EvaluatedRows
-from jaxvib.evaluate.tracking import MacTracking
 from jaxvib.core.modal import (
     Modes,
     assemble_and_solve,
@@ -29,6 +24,11 @@ from jaxvib.core.modal import (
     names_second,
 )
 from jaxvib.core.selection import select_mode
+from jaxvib.evaluate.devices import Mapped
+from jaxvib.evaluate.one import make_evaluator
+from jaxvib.evaluate.pieces import collect, dispatch
+from jaxvib.evaluate.rows import EvaluatedRows
+from jaxvib.evaluate.tracking import MacTracking
 from jaxvib.models import MODELS, apply_inputs
 from jaxvib.status import Status, usable
 
@@ -71,7 +71,7 @@ class CompiledBatch:
     @property
     def compilations(self) -> int:
         """How many times the batch function has been compiled."""
-        return int(self.program._cache_size())
+        return int(self.program.compilations())
 
     def __call__(self, x: Mapping, p: Mapping, *, batch_size: int | None = None) -> EvaluatedRows:
         return self.finish(self.submit(x, p, batch_size=batch_size))
@@ -228,8 +228,8 @@ class TwoStage:
         """Whether a batch the devices divide runs split over them."""
         return self._main._split is not None
 
-    def _cache_size(self) -> int:
-        return self._main._cache_size()
+    def compilations(self) -> int:
+        return self._main.compilations()
 
     def shared(self, p):
         return self._main.shared(p)

@@ -12,11 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from jaxvib.core.mlrf import MlrfRule, parse_rule
+from jaxvib.core.modal import CLUSTER_RTOL, check_mass_matrix, mode_labels
 from jaxvib.evaluate.cache import compiled_batch
 from jaxvib.evaluate.cluster import ClusterDerivatives, cluster_derivatives
 from jaxvib.jaxsetup import configure
-from jaxvib.core.mlrf import MlrfRule, parse_rule
-from jaxvib.core.modal import CLUSTER_RTOL, check_mass_matrix, mode_labels
 from jaxvib.models import Model
 from jaxvib.status import USABLE, Status
 

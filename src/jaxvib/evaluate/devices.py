@@ -51,8 +51,8 @@ class Mapped:
             return self._split(*args)
         return self._plain(*args)
 
-    def _cache_size(self) -> int:
-        return self._plain._cache_size() + (self._split._cache_size() if self._split else 0)
+    def compilations(self) -> int:
+        return self._plain.compilations() + (self._split.compilations() if self._split else 0)
 
     def shared(self, p):
         """``p`` (an unbatched argument) placed on every device once per call, not once per

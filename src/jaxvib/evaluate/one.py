@@ -41,11 +41,11 @@ from collections.abc import Callable, Mapping
 import jax
 import jax.numpy as jnp
 
-from jaxvib.jaxsetup import configure
 from jaxvib.core.mlrf import MlrfRule
 from jaxvib.core.modal import CLUSTER_RTOL, mass_resolved, roundoff_tolerance
-from jaxvib.models import Model, apply_inputs
 from jaxvib.core.selection import solve_and_select
+from jaxvib.jaxsetup import configure
+from jaxvib.models import Model, apply_inputs
 from jaxvib.status import Status
 
 # Statuses whose row carries the selected mode's numbers (frequency, gradient, confidence).

@@ -66,7 +66,9 @@ def _signature(args) -> str:
     parts = [str(tree)]
     for leaf in leaves:
         sharding = getattr(leaf, "sharding", None)
-        parts.append(f"{getattr(leaf, 'shape', ())}|{getattr(leaf, 'dtype', type(leaf))}|{sharding}")
+        parts.append(
+            f"{getattr(leaf, 'shape', ())}|{getattr(leaf, 'dtype', type(leaf))}|{sharding}"
+        )
     return "\n".join(parts)
 
 
@@ -98,8 +100,9 @@ class Program:
         ins, outs = self._shardings
         return jax.jit(exported.call, in_shardings=ins, out_shardings=outs)
 
-    def _cache_size(self) -> int:
-        """Compiled variants: one per argument signature called."""
+    def compilations(self) -> int:
+        """Compiled variants: one per argument signature called (jit's own count: JAX has
+        no public one)."""
         return sum(call._cache_size() for call in self._calls.values())
 
     def _exported(self, args, signature: str) -> export.Exported:

@@ -23,8 +23,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxvib.evaluate.devices import Mapped
-from jaxvib.evaluate.pieces import padded, run, trim
 from jaxvib.core.mlrf import (
     CONTINUATION_STEPS,
     TRACK_MAC_MIN,
@@ -33,6 +31,8 @@ from jaxvib.core.mlrf import (
 )
 from jaxvib.core.modal import assemble_and_solve
 from jaxvib.core.selection import fixed_order_matmul
+from jaxvib.evaluate.devices import Mapped
+from jaxvib.evaluate.pieces import padded, run, trim
 from jaxvib.models import apply_inputs, input_value
 from jaxvib.status import Status
 

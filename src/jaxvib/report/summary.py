@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from jaxvib.estimators.summary import MlrfTally, check_threshold
 from jaxvib.core.mlrf import parse_rule
+from jaxvib.estimators.summary import MlrfTally, check_threshold
 from jaxvib.models import get_model
 from jaxvib.report.figure import pyplot, save_figure
 from jaxvib.store import read_study_text
