@@ -51,7 +51,6 @@ eigenvalue (see :mod:`jaxvib.core.modal`), or of its cluster's mean where it is 
 from __future__ import annotations
 
 import dataclasses
-
 from dataclasses import dataclass, field
 
 import numpy as np
