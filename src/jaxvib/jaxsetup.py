@@ -28,6 +28,8 @@ from __future__ import annotations
 import hashlib
 import os
 import platform
+import shutil
+import sys
 import threading
 import warnings
 from importlib.metadata import version
@@ -123,8 +125,6 @@ def _xla_flags() -> None:
     flags = os.environ.get("XLA_FLAGS", "")
     if "xla_cpu_multi_thread_eigen" in flags:
         return
-    import sys
-
     started = True
     if "jax" not in sys.modules:
         started = False
@@ -216,8 +216,6 @@ def cache_listing() -> list[dict]:
 def clear_caches() -> list[dict]:
     """Delete every compile cache under :func:`cache_root` (only jaxvib's ``xla-*``
     folders: the root may be a folder the user shares); what was deleted, as listed before."""
-    import shutil
-
     removed = [row for row in cache_listing() if row["exists"]]
     for row in removed:
         shutil.rmtree(row["path"])

@@ -1,7 +1,11 @@
 """Options and error handling shared by the CLI commands."""
 
 import functools
+import json
+import math
+import os
 import sys
+import tempfile
 from pathlib import Path
 from typing import Annotated
 
@@ -74,8 +78,6 @@ def load_parameters(
 def strict_json(obj):
     """``obj`` with every non-finite float (NaN, inf) as None and numpy scalars as Python
     numbers, so ``json.dumps(..., allow_nan=False)`` writes standard JSON (no ``NaN``)."""
-    import math
-
     import numpy as np
 
     if isinstance(obj, dict):
@@ -95,8 +97,6 @@ def strict_json(obj):
 
 def echo_json(obj) -> None:
     """Print ``obj`` as strict JSON (NaN and inf as null): the one JSON writer of the CLI."""
-    import json
-
     sys.stdout.write(json.dumps(strict_json(obj), indent=2, allow_nan=False) + "\n")
 
 
@@ -143,9 +143,6 @@ def check_output_path(
 
 
 def _probe_writable(folder: Path, what: str, path: Path) -> None:
-    import os
-    import tempfile
-
     try:
         fd, name = tempfile.mkstemp(prefix=".jaxvib-write-check-", dir=folder)
     except OSError as exc:
@@ -159,8 +156,6 @@ def check_positive_finite(value: float | None, what: str, unit: str = "") -> Non
     """Refuse (UsageError) a value that is not a finite number > 0 (None passes: not given).
     ``not value > 0`` alone lets NaN through comparisons written the other way round, and
     ``inf`` is no threshold."""
-    import math
-
     if value is not None and not (math.isfinite(value) and value > 0):
         raise UsageError(
             f"{what} must be a finite number > 0{' ' + unit if unit else ''}; got {value}"

@@ -3,6 +3,8 @@ refusal of a design that does not fit."""
 
 from __future__ import annotations
 
+import os
+
 MEMORY_FRACTION = 0.5  # refuse a design whose estimate exceeds this share of available memory
 
 
@@ -24,8 +26,6 @@ def memory_estimate(n: int, d: int, n_frequencies: int, second_order: bool = Fal
 
 def available_memory() -> int:
     """Bytes of memory available to this process now (physical memory where unknown)."""
-    import os
-
     try:
         return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
     except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX

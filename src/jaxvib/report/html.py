@@ -20,6 +20,7 @@ import math
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -135,8 +136,6 @@ def _gradient_section(run_dir: Path, folder: Path) -> str:
 
 def _sobol_section(parquet: Path, folder: Path) -> str:
     """Sobol indices with their intervals from a ``jaxvib sensitivity`` table."""
-    from types import SimpleNamespace
-
     import pyarrow.parquet as pq
 
     from jaxvib.report.sobol_chart import sobol_png

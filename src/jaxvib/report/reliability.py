@@ -4,6 +4,7 @@ Parquet/CSV tables and the exceedance-probability figure (the JSON: :mod:`reliab
 
 from __future__ import annotations
 
+import io
 import math
 from pathlib import Path
 
@@ -217,8 +218,6 @@ def write_rows(rows: list[dict], path: Path, metadata: dict | None = None) -> Pa
     path.parent.mkdir(parents=True, exist_ok=True)
     table = pa.Table.from_pylist(rows)
     if path.suffix == ".csv":
-        import io
-
         import pyarrow.csv as pcsv
 
         buf = io.BytesIO()
