@@ -106,7 +106,7 @@ def analyse(
     status = Status(int(out["status"][0]))
     if status == Status.MASS_NOT_PD:  # the batch's verdict; the check names the numbers
         check_mass_matrix(
-            out["mass"][0],
+            out.mass[0],
             where=f"{model.name} ({formulation}) mass matrix",
             diagonal=formulation in model.diagonal_mass,
         )
