@@ -16,7 +16,8 @@ e. the engine's batch evaluator (``jaxvib.evaluate.BatchEvaluator``), no I/O, +/
 f. end to end through ``jaxvib.driver.run_study`` (sample, assemble, solve, select, labels,
    gradients, Parquet), +/- gradients, default executor; cores used = (process + children CPU
    time) / wall;
-g. compile time per study and the latency of a second one-design ``analyse`` (fresh process);
+g. compile time per study and the latency of a second one-design ``analyse`` (fresh process,
+   an empty compile cache, then the same cache again);
 h. peak RSS of 1e5 (and without ``--quick`` 1e6) samples with gradients, fresh process each;
 i. per-stage profile of the evaluator: cumulative prefixes of the pipeline compiled and timed
    on the same batch; each stage's cost is the difference to the previous prefix.
@@ -462,10 +463,12 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # pragma: no cover
 
 
-def in_child(*args: str) -> dict:
+def in_child(*args: str, env: dict | None = None) -> dict:
+    full = None if env is None else {**os.environ, **env}
     out = subprocess.run(
-        [sys.executable, __file__, "--child", *args], check=True, capture_output=True, text=True
-    )
+        [sys.executable, __file__, "--child", *args],
+        check=True, capture_output=True, text=True, env=full,
+    )  # fmt: skip
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -551,15 +554,18 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         text = Path(tmp) / "study.toml"
         text.write_text(study.to_toml())
-        c = in_child("compile", str(text))
-        print(
-            f"\ncompile (fresh process): {c['compile_s_gradients_off']:.2f} s without, "
-            f"{c['compile_s_gradients_on']:.2f} s with gradients; one-design analyse: first "
-            f"{c['analyse_first_s_gradient_off']:.2f} s, second "
-            f"{c['analyse_second_s_gradient_off'] * 1e3:.0f} ms (gradient: first "
-            f"{c['analyse_first_s_gradient_on']:.2f} s, second "
-            f"{c['analyse_second_s_gradient_on'] * 1e3:.0f} ms)"
-        )
+        # an empty compile cache (trace, export, compile), then the same one again (load)
+        cache = {"JAXVIB_CACHE_DIR": str(Path(tmp) / "cache")}
+        for label in ("empty compile cache", "the same cache again"):
+            c = in_child("compile", str(text), env=cache)
+            print(
+                f"\ncompile (fresh process, {label}): {c['compile_s_gradients_off']:.2f} s "
+                f"without, {c['compile_s_gradients_on']:.2f} s with gradients; one-design "
+                f"analyse: first {c['analyse_first_s_gradient_off']:.2f} s, second "
+                f"{c['analyse_second_s_gradient_off'] * 1e3:.0f} ms (gradient: first "
+                f"{c['analyse_first_s_gradient_on']:.2f} s, second "
+                f"{c['analyse_second_s_gradient_on'] * 1e3:.0f} ms)"
+            )
         sizes = [100_000] if args.quick else [100_000, 1_000_000]
         print("peak memory, driver runs with gradients, default executor, fresh process each:")
         for size in sizes:
