@@ -244,19 +244,23 @@ def test_mlrf_summary_excludes_and_counts_failures():
     mlrf = np.array([10.0, np.nan, 12.0, 14.0, np.nan])
     status = np.array(["ok", "mass_not_pd", "ok", "ok", "no_mode"])
     s = mlrf_summary(mlrf, status, below=13.0)
-    assert s["n"] == 5 and s["n_ok"] == 3 and s["failed"] == 2
-    assert s["status_counts"] == {"mass_not_pd": 1, "no_mode": 1, "ok": 3}
-    assert s["excluded"] == {"mass_not_pd": 1, "no_mode": 1}
-    assert s["mlrf_mean_hz"] == 12.0 and s["mlrf_sd_hz"] == 2.0
-    assert s["mlrf_quantiles_hz"]["0.5"] == 12.0
-    assert s["below"]["count"] == 2 and s["below"]["p"] == pytest.approx(2 / 3)
+    assert s.n == 5 and s.n_ok == 3 and s.failed == 2
+    assert s.status_counts == {"mass_not_pd": 1, "no_mode": 1, "ok": 3}
+    assert s.excluded == {"mass_not_pd": 1, "no_mode": 1}
+    assert s.mlrf_mean_hz == 12.0 and s.mlrf_sd_hz == 2.0
+    assert s.mlrf_quantiles_hz[0.5] == 12.0
+    assert s.below.count == 2 and s.below.p == pytest.approx(2 / 3)
+    assert s.below.ci == wilson_interval(2, 3) and s.below.method == "wilson"
+    obj = s.to_dict()  # the JSON object: quantile levels as text, lists for tuples
+    assert obj["mlrf_quantiles_hz"]["0.5"] == 12.0 and obj["below"]["ci"] == list(s.below.ci)
+    assert "rule" not in obj and "warnings" not in obj
 
 
 def test_mlrf_summary_excludes_unstable_and_ambiguous_rows():
     mlrf = np.array([10.0, -3.0, 1e9, 12.0, np.nan])
     status = np.array(["ok", "unstable", "ambiguous", "ok", "ok"])
     s = mlrf_summary(mlrf, status)
-    assert s["n_ok"] == 2 and s["mlrf_mean_hz"] == 11.0 and s["mlrf_max_hz"] == 12.0
-    assert s["excluded"] == {"ambiguous": 1, "unstable": 1, "ok_not_finite": 1}
+    assert s.n_ok == 2 and s.mlrf_mean_hz == 11.0 and s.mlrf_max_hz == 12.0
+    assert s.excluded == {"ambiguous": 1, "unstable": 1, "ok_not_finite": 1}
     with pytest.raises(ValueError, match="finite"):
         mlrf_summary(mlrf, status, below=float("nan"))

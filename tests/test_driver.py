@@ -303,11 +303,11 @@ def test_failed_samples_are_kept_flagged_and_counted(study, evaluator, tmp_path,
     assert df.loc[[17, 1203], "mlrf_mode"].isna().all()
     assert (df.drop(index=[17, 1203])["status"] == "ok").all()
     summary = summarize_directory(tmp_path / "bad").statistics
-    assert summary["n"] == 2000 and summary["failed"] == 2
-    assert summary["status_counts"] == {"mass_not_pd": 1, "ok": 1998, "solve_failed": 1}
-    assert summary["excluded"] == {"mass_not_pd": 1, "solve_failed": 1}
+    assert summary.n == 2000 and summary.failed == 2
+    assert summary.status_counts == {"mass_not_pd": 1, "ok": 1998, "solve_failed": 1}
+    assert summary.excluded == {"mass_not_pd": 1, "solve_failed": 1}
     ok = df["status"] == "ok"
-    assert summary["mlrf_mean_hz"] == pytest.approx(df.loc[ok, "mlrf_hz"].mean(), rel=1e-12)
+    assert summary.mlrf_mean_hz == pytest.approx(df.loc[ok, "mlrf_hz"].mean(), rel=1e-12)
 
 
 def test_evaluated_rows_are_read_only_with_a_typed_gradient():

@@ -80,8 +80,8 @@ def test_summary_statistics_use_ok_and_mixed_rows_by_default():
     mlrf = np.array([10.0, 12.0, 20.0, 1.0])
     status = np.array(["ok", "ok", "mixed", "unstable"])
     both = mlrf_summary(mlrf, status)
-    assert both["n_used"] == 3 and both["mlrf_max_hz"] == 20.0
-    assert both["statuses_used"] == ["ok", "mixed"] and both["excluded"] == {"unstable": 1}
+    assert both.n_used == 3 and both.mlrf_max_hz == 20.0
+    assert both.statuses_used == ("ok", "mixed") and both.excluded == {"unstable": 1}
     ok = mlrf_summary(mlrf, status, keep_mixed=False)
-    assert ok["n_ok"] == 2 and ok["mlrf_mean_hz"] == 11.0
-    assert ok["excluded"] == {"mixed": 1, "unstable": 1}
+    assert ok.n_ok == 2 and ok.mlrf_mean_hz == 11.0
+    assert ok.excluded == {"mixed": 1, "unstable": 1}

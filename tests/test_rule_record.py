@@ -24,10 +24,11 @@ def test_summary_warns_past_one_percent_and_names_the_rule():
     share = np.full(n, 0.3)
     share[:10] = LOW_FRAME_SHARE / 2  # exactly 1 %: not more than 1 %, no warning
     quiet = mlrf_summary(np.full(n, 1.0), status, frame_share=share, rule="r = share:x>=0.3")
-    assert quiet["warnings"] == [] and quiet["rule"] == "r = share:x>=0.3"
+    assert quiet.warnings == () and quiet.rule == "r = share:x>=0.3"
+    assert quiet.to_dict()["warnings"] == [] and quiet.low_frame_fraction == 0.01
     share[10] = 0.0  # 1.1 %
     loud = mlrf_summary(np.full(n, 1.0), status, frame_share=share, rule="r = share:x>=0.3")
-    assert len(loud["warnings"]) == 1 and "r = share:x>=0.3" in loud["warnings"][0]
+    assert len(loud.warnings) == 1 and "r = share:x>=0.3" in loud.warnings[0]
 
 
 @pytest.mark.slow

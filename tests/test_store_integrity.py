@@ -177,11 +177,11 @@ def test_summary_counts_only_ok_rows(study, run):
     summary = summarize_directory(run)
     s = summary.statistics
     assert (
-        summary.complete and s["n"] == 250 and s["excluded"] == {"unstable": 15 + 15 + 8}
+        summary.complete and s.n == 250 and s.excluded == {"unstable": 15 + 15 + 8}
     )  # every 7th row of each part
     df = pd.read_parquet(run)
     ok = df["status"].astype(str) == "ok"
-    assert s["mlrf_mean_hz"] == pytest.approx(df.loc[ok, "mlrf_hz"].mean(), rel=1e-12)
+    assert s.mlrf_mean_hz == pytest.approx(df.loc[ok, "mlrf_hz"].mean(), rel=1e-12)
 
 
 def test_a_second_writer_is_refused_naming_the_holder(study, run):

@@ -31,21 +31,19 @@ def test_streamed_summary_equals_the_whole_column_summary(run_dir):
         frame["status"].astype(str).to_numpy(),
         below=1.25,
         frame_share=frame["mlrf_frame_share"].to_numpy(),
-        rule=s.get("rule", ""),
+        rule=s.rule,
     )
-    for key, value in whole.items():
-        if key != "warnings":
-            assert s[key] == value, key  # exact: the same rows, the same float operations
+    assert s == whole  # exact: the same rows, the same float operations
     ids = np.arange(5000)
     bad, mixed = ids % 7 == 0, (ids % 11 == 0) & (ids % 7 != 0)
-    assert s["status_counts"] == {
+    assert s.status_counts == {
         "mass_not_pd": int(bad.sum()),
         "mixed": int(mixed.sum()),
         "ok": int((~bad & ~mixed).sum()),
     }
-    assert s["statuses_used"] == ["ok", "mixed"] and s["excluded"] == {"mass_not_pd": bad.sum()}
+    assert s.statuses_used == ("ok", "mixed") and s.excluded == {"mass_not_pd": bad.sum()}
     used = 1.0 + (ids[~bad] % 1000) / 1000.0
-    assert s["n_used"] == used.size and s["mlrf_quantiles_hz"]["0.5"] == np.quantile(used, 0.5)
+    assert s.n_used == used.size and s.mlrf_quantiles_hz[0.5] == np.quantile(used, 0.5)
     text = format_summary(summary)
     assert f"used = {used.size}" in text
     assert f"ok ({(~bad & ~mixed).sum()}) and mixed ({mixed.sum()})" in text
@@ -57,16 +55,21 @@ def test_the_summary_is_typed_and_its_json_object_keeps_its_order(run_dir):
     assert summary.n_samples_planned == 5000 and len(summary.study_hash) == 64
     obj = summary.to_dict()  # what `jaxvib summary --json` prints
     head = ["directory", "study_hash", "n_samples_planned", "complete", "damaged_parts"]
-    assert list(obj) == [*head, "missing_chunks", "warnings", *summary.statistics]
+    stats = [k for k in summary.statistics.to_dict() if k != "warnings"]  # in "warnings"
+    assert list(obj) == [*head, "missing_chunks", "warnings", *stats]
+    with pytest.raises(AttributeError):
+        summary.statistics.n = 0
+    with pytest.raises(TypeError):
+        summary.statistics.status_counts["ok"] = 0
 
 
 def test_ok_only_statistics_leave_mixed_rows_out(run_dir):
     s = summarize_directory(run_dir, keep_mixed=False).statistics
     ids = np.arange(5000)
     bad, mixed = ids % 7 == 0, (ids % 11 == 0) & (ids % 7 != 0)
-    assert s["statuses_used"] == ["ok"]
-    assert s["excluded"] == {"mass_not_pd": int(bad.sum()), "mixed": int(mixed.sum())}
-    assert s["n_used"] == s["n_ok"] == int((~bad & ~mixed).sum())
+    assert s.statuses_used == ("ok",)
+    assert s.excluded == {"mass_not_pd": int(bad.sum()), "mixed": int(mixed.sum())}
+    assert s.n_used == s.n_ok == int((~bad & ~mixed).sum())
 
 
 def _peak_bytes(out) -> int:
@@ -90,7 +93,7 @@ def test_summary_memory_grows_by_the_float_column_only(tmp_path):
         study = default_study().replace(n_samples=n, chunk_size=1000)
         out = write_fake_run(study, tmp_path / f"r{n}")
         peaks.append(_peak_bytes(out))
-        used.append(summarize_directory(out).statistics["n_used"])
+        used.append(summarize_directory(out).statistics.n_used)
         parts.append(n // 1000)
     bound = 3 * 8 * (used[1] - used[0]) + 1024 * (parts[1] - parts[0])
     assert peaks[1] - peaks[0] <= bound, (peaks, bound)

@@ -291,7 +291,7 @@ def report(
             {
                 "report": str(written.path),
                 "directory": str(directory),
-                "summary": written.summary,
+                "summary": written.summary.to_dict(),
                 "analyses": [str(folder) for folder in written.analyses],
             }
         )

@@ -8,13 +8,16 @@ every other row is counted in ``excluded`` by status (``unstable``, ``ambiguous`
 ``<status>_not_finite``). P(MLRF < x) is the fraction of those rows below x with a Wilson
 score interval (:func:`wilson_interval`). Quantiles are
 exact: the tally keeps the one float column of the rows used (8 bytes a row), nothing else.
+The result is an :class:`MlrfSummary`; its ``to_dict()`` is the JSON object of the statistics.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from statistics import NormalDist
+from types import MappingProxyType
 
 import numpy as np
 
@@ -23,6 +26,88 @@ from jaxvib.status import usable
 QUANTILES = (0.01, 0.05, 0.50, 0.95, 0.99)
 LOW_FRAME_SHARE = 0.01  # a selected mode with < 1 % of its kinetic energy in the frame bodies
 LOW_FRAME_FRACTION = 0.01  # ... in more than 1 % of the ok samples: the MLRF is not a frame mode
+
+
+@dataclass(frozen=True)
+class ProbabilityBelow:
+    """P(MLRF < ``x_hz``): ``count`` of the rows used below it, ``p`` = count / rows used (nan
+    with none), and its ``confidence`` Wilson score interval ``ci`` = (low, high)."""
+
+    x_hz: float
+    count: int
+    p: float
+    ci: tuple[float, float]
+    confidence: float
+    method: str = "wilson"
+
+
+@dataclass(frozen=True)
+class MlrfSummary:
+    """The MLRF statistics of a set of rows (see the module doc for which rows are used).
+
+    ``n`` rows, ``n_used`` of them in the statistics (their statuses ``statuses_used``),
+    ``n_ok`` of those ``ok``, ``failed`` = n - n_used; ``status_counts`` (status -> rows, by
+    name) and ``excluded`` (status or ``<status>_not_finite`` -> rows left out); the mean, the
+    sample sd (ddof=1), min, max and ``mlrf_quantiles_hz`` (level -> Hz) of the rows used, nan
+    without rows; ``rule`` the MLRF rule's text ("" when unknown); ``low_frame_fraction`` (None
+    without a frame-share column) with its ``warnings``; ``below``: P(MLRF < x), if asked."""
+
+    n: int
+    n_used: int
+    n_ok: int
+    statuses_used: tuple[str, ...]
+    failed: int
+    status_counts: Mapping[str, int]
+    excluded: Mapping[str, int]
+    mlrf_mean_hz: float
+    mlrf_sd_hz: float
+    mlrf_min_hz: float
+    mlrf_max_hz: float
+    mlrf_quantiles_hz: Mapping[float, float]
+    rule: str = ""
+    low_frame_fraction: float | None = None
+    warnings: tuple[str, ...] = ()
+    below: ProbabilityBelow | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("status_counts", "excluded", "mlrf_quantiles_hz"):
+            object.__setattr__(self, name, MappingProxyType(dict(getattr(self, name))))
+        object.__setattr__(self, "statuses_used", tuple(self.statuses_used))
+        object.__setattr__(self, "warnings", tuple(self.warnings))
+
+    def to_dict(self) -> dict:
+        """The statistics as one JSON object: ``rule`` only when known, ``low_frame_fraction``
+        and ``warnings`` only with a frame-share column, ``below`` only when asked."""
+        out = {
+            "n": self.n,
+            "n_used": self.n_used,
+            "n_ok": self.n_ok,
+            "statuses_used": list(self.statuses_used),
+            "failed": self.failed,
+            "status_counts": dict(self.status_counts),
+            "excluded": dict(self.excluded),
+            "mlrf_mean_hz": self.mlrf_mean_hz,
+            "mlrf_sd_hz": self.mlrf_sd_hz,
+            "mlrf_min_hz": self.mlrf_min_hz,
+            "mlrf_max_hz": self.mlrf_max_hz,
+            "mlrf_quantiles_hz": {f"{q:g}": v for q, v in self.mlrf_quantiles_hz.items()},
+        }
+        if self.rule:
+            out["rule"] = self.rule
+        if self.low_frame_fraction is not None:
+            out["low_frame_fraction"] = self.low_frame_fraction
+            out["warnings"] = list(self.warnings)
+        if self.below is not None:
+            b = self.below
+            out["below"] = {
+                "x_hz": b.x_hz,
+                "count": b.count,
+                "p": b.p,
+                "ci": list(b.ci),
+                "confidence": b.confidence,
+                "method": b.method,
+            }
+        return out
 
 
 def low_frame_fraction(frame_share: np.ndarray, ok: np.ndarray) -> float:
@@ -115,53 +200,52 @@ class MlrfTally:
         confidence: float = 0.95,
         quantiles: Sequence[float] = QUANTILES,
         rule: str = "",
-    ) -> dict:
-        """The statistics of every part added (the keys of :func:`mlrf_summary`)."""
+    ) -> MlrfSummary:
+        """The statistics of every part added, as :func:`mlrf_summary` gives them."""
         check_threshold(below)
         if not 0.0 < confidence < 1.0:
             raise ValueError(f"confidence must be in (0, 1); got {confidence}")
         values = np.concatenate(self.values) if self.values else np.empty(0)
-        used = ["ok", "mixed"] if self.keep_mixed else ["ok"]
+        used = ("ok", "mixed") if self.keep_mixed else ("ok",)
         by_status = dict(sorted(self.counts.items()))
         excluded = {k: c for k, c in by_status.items() if k not in used}
         excluded.update(self.not_finite)
-        n_ok = by_status.get("ok", 0) - self.not_finite.get("ok_not_finite", 0)
-        out = {
-            "n": self.n,
-            "n_used": int(values.size),
-            "n_ok": n_ok,
-            "statuses_used": used,
-            "failed": int(self.n - values.size),
-            "status_counts": by_status,
-            "excluded": excluded,
-            "mlrf_mean_hz": float(values.mean()) if values.size else math.nan,
-            "mlrf_sd_hz": float(values.std(ddof=1)) if values.size > 1 else math.nan,
-            "mlrf_min_hz": float(values.min()) if values.size else math.nan,
-            "mlrf_max_hz": float(values.max()) if values.size else math.nan,
-            "mlrf_quantiles_hz": {
-                f"{q:g}": (float(np.quantile(values, q)) if values.size else math.nan)
-                for q in quantiles
-            },
-        }
-        if rule:
-            out["rule"] = rule
+        fraction, warnings = None, ()
         if self.with_share:
             fraction = self.low_frame / values.size if values.size else 0.0
-            out["low_frame_fraction"] = fraction
             warning = low_frame_warning(fraction, rule or "?")
-            out["warnings"] = [warning] if warning else []
+            warnings = (warning,) if warning else ()
+        prob = None
         if below is not None:
             k = int(np.count_nonzero(values < below))
-            lo, hi = wilson_interval(k, values.size, confidence)
-            out["below"] = {
-                "x_hz": float(below),
-                "count": k,
-                "p": k / values.size if values.size else math.nan,
-                "ci": [lo, hi],
-                "confidence": confidence,
-                "method": "wilson",
-            }
-        return out
+            prob = ProbabilityBelow(
+                x_hz=float(below),
+                count=k,
+                p=k / values.size if values.size else math.nan,
+                ci=wilson_interval(k, values.size, confidence),
+                confidence=confidence,
+            )
+        return MlrfSummary(
+            n=self.n,
+            n_used=int(values.size),
+            n_ok=by_status.get("ok", 0) - self.not_finite.get("ok_not_finite", 0),
+            statuses_used=used,
+            failed=int(self.n - values.size),
+            status_counts=by_status,
+            excluded=excluded,
+            mlrf_mean_hz=float(values.mean()) if values.size else math.nan,
+            mlrf_sd_hz=float(values.std(ddof=1)) if values.size > 1 else math.nan,
+            mlrf_min_hz=float(values.min()) if values.size else math.nan,
+            mlrf_max_hz=float(values.max()) if values.size else math.nan,
+            mlrf_quantiles_hz={
+                float(q): (float(np.quantile(values, q)) if values.size else math.nan)
+                for q in quantiles
+            },
+            rule=rule,
+            low_frame_fraction=fraction,
+            warnings=warnings,
+            below=prob,
+        )
 
 
 def mlrf_summary(
@@ -174,9 +258,10 @@ def mlrf_summary(
     frame_share: np.ndarray | None = None,
     rule: str = "",
     keep_mixed: bool = True,
-) -> dict:
-    """N, counts by status, MLRF mean/sd/min/max/quantiles (Hz) of the rows used (see the
-    module doc), and optionally P(MLRF < below) with its Wilson interval.
+) -> MlrfSummary:
+    """The :class:`MlrfSummary` of one set of rows: N, counts by status, MLRF
+    mean/sd/min/max/quantiles (Hz) of the rows used (see the module doc), and optionally
+    P(MLRF < below) with its Wilson interval.
 
     ``mlrf_hz`` (n,) Hz; ``status`` (n,) status labels. ``n_used`` rows enter the
     statistics (``statuses_used``), ``n_ok`` of them ``ok``; ``failed`` = n - n_used. The

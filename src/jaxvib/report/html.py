@@ -18,11 +18,14 @@ import base64
 import html
 import math
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
+
+from jaxvib.report.summary import DirectorySummary, summarize_directory
+from jaxvib.store.atomic import write_text
 
 MAX_TABLE_ROWS = 60  # a longer table is cut, with the number of rows left out said
 STORE_FOLDER = "_jaxvib"
@@ -69,35 +72,35 @@ def _frame_table(frame, caption: str = "") -> str:
     return f"<table>{cap}<tr>{head}</tr>{body}</table>{note}"
 
 
-def _summary_section(summary: dict) -> str:
-    """The summary's table; ``summary`` is its JSON object, whose keys the cells name."""
+def _summary_section(summary: DirectorySummary) -> str:
+    """The summary's table; each cell names the key of ``jaxvib summary --json`` it shows
+    (``q<level>`` for a quantile, ``below_p``, ``below_lo``, ``below_hi`` for P(MLRF < x))."""
+    stats = summary.statistics
     rows = [
-        ("samples", "n", summary["n"]),
-        ("rows in the statistics", "n_used", summary["n_used"]),
-        ("rows left out", "failed", summary["failed"]),
-        ("MLRF mean (Hz)", "mlrf_mean_hz", summary["mlrf_mean_hz"]),
-        ("MLRF sd (Hz)", "mlrf_sd_hz", summary["mlrf_sd_hz"]),
-        ("MLRF min (Hz)", "mlrf_min_hz", summary["mlrf_min_hz"]),
-        ("MLRF max (Hz)", "mlrf_max_hz", summary["mlrf_max_hz"]),
+        ("samples", "n", stats.n),
+        ("rows in the statistics", "n_used", stats.n_used),
+        ("rows left out", "failed", stats.failed),
+        ("MLRF mean (Hz)", "mlrf_mean_hz", stats.mlrf_mean_hz),
+        ("MLRF sd (Hz)", "mlrf_sd_hz", stats.mlrf_sd_hz),
+        ("MLRF min (Hz)", "mlrf_min_hz", stats.mlrf_min_hz),
+        ("MLRF max (Hz)", "mlrf_max_hz", stats.mlrf_max_hz),
     ]
     rows += [
-        (f"{float(q) * 100:g} % quantile (Hz)", f"q{q}", v)
-        for q, v in summary["mlrf_quantiles_hz"].items()
+        (f"{q * 100:g} % quantile (Hz)", f"q{q:g}", v) for q, v in stats.mlrf_quantiles_hz.items()
     ]
-    if "below" in summary:
-        b = summary["below"]
+    if stats.below is not None:
+        b = stats.below
         rows += [
-            (f"P(MLRF < {b['x_hz']:g} Hz)", "below_p", b["p"]),
-            (f"{b['confidence']:.0%} Wilson CI, low", "below_lo", b["ci"][0]),
-            (f"{b['confidence']:.0%} Wilson CI, high", "below_hi", b["ci"][1]),
+            (f"P(MLRF < {b.x_hz:g} Hz)", "below_p", b.p),
+            (f"{b.confidence:.0%} Wilson CI, low", "below_lo", b.ci[0]),
+            (f"{b.confidence:.0%} Wilson CI, high", "below_hi", b.ci[1]),
         ]
     body = "".join(f"<tr><th>{html.escape(t)}</th>{_cell(k, v)}</tr>" for t, k, v in rows)
-    left = summary.get("excluded", {})
-    left_text = ", ".join(f"{k}: {v}" for k, v in left.items()) or "none"
+    left_text = ", ".join(f"{k}: {v}" for k, v in stats.excluded.items()) or "none"
     notes = [f"rows left out of the statistics by status: {html.escape(left_text)}"]
-    if summary.get("complete") is False:
+    if not summary.complete:
         notes.append("incomplete results: not every planned chunk was read")
-    notes += [html.escape(w) for w in summary.get("warnings", [])]
+    notes += [html.escape(w) for w in summary.warnings]
     items = "".join(f"<li>{n}</li>" for n in notes)
     return f"<h2>Summary</h2><table class=summary>{body}</table><ul>{items}</ul>"
 
@@ -193,20 +196,17 @@ img { max-width: 100%; display: block; margin: 0.6em 0; }
 
 @dataclass(frozen=True)
 class HtmlReport:
-    """What :func:`write_report` wrote: the page, the summary it shows (the object
-    ``summarize_directory`` returns, as ``jaxvib summary --json`` prints it) and the analysis
-    folders it embedded."""
+    """What :func:`write_report` wrote: the page, the summary it shows (what
+    ``summarize_directory`` returns, without a histogram file: the page embeds the picture)
+    and the analysis folders it embedded."""
 
     path: Path
-    summary: dict
+    summary: DirectorySummary
     analyses: tuple[Path, ...]
 
 
 def write_report(run_dir: Path, out: Path, *, below: float | None = None) -> HtmlReport:
     """Write the page for ``run_dir`` to ``out`` (atomically); what it holds is returned."""
-    from jaxvib.report.summary import summarize_directory
-    from jaxvib.store.atomic import write_text
-
     run_dir = Path(run_dir)
     with tempfile.TemporaryDirectory(prefix="jaxvib-report-") as tmp:
         work = Path(tmp)
@@ -216,8 +216,8 @@ def write_report(run_dir: Path, out: Path, *, below: float | None = None) -> Htm
             f"<h1>jaxvib run {html.escape(run_dir.name)}</h1>",
             f"<p class=note>directory {html.escape(str(run_dir))}; study hash "
             f"{html.escape(str(summary.study_hash))}; MLRF rule "
-            f"{html.escape(summary.statistics.get('rule', '?'))}</p>",
-            _summary_section(summary.to_dict()),
+            f"{html.escape(summary.statistics.rule or '?')}</p>",
+            _summary_section(summary),
             "<h2>Histogram</h2>" + _png_tag(Path(summary.histogram), "histogram"),
             _gradient_section(run_dir, work),
         ]
@@ -234,5 +234,5 @@ def write_report(run_dir: Path, out: Path, *, below: float | None = None) -> Htm
             f"<style>{STYLE}</style></head><body>{''.join(sections)}</body></html>"
         )
     # the histogram's file lived in the temporary folder only: the page embeds it
-    shown = {k: v for k, v in summary.to_dict().items() if k != "histogram"}
+    shown = replace(summary, histogram=None)
     return HtmlReport(write_text(Path(out), page), shown, tuple(folders))

@@ -8,16 +8,14 @@ false``) and missing parts make ``complete: false``.
 from __future__ import annotations
 
 import warnings
-from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from types import MappingProxyType
 from typing import Any
 
 import numpy as np
 
 from jaxvib.core.mlrf import parse_rule
-from jaxvib.estimators.summary import MlrfTally, check_threshold
+from jaxvib.estimators.summary import MlrfSummary, MlrfTally, check_threshold
 from jaxvib.models import get_model
 from jaxvib.report.figure import pyplot, save_figure
 from jaxvib.store import read_study_text
@@ -77,8 +75,8 @@ class DirectorySummary:
     ``study_hash`` and ``n_samples_planned`` come from its manifest (None without one);
     ``complete``, ``damaged_parts`` and ``missing_chunks`` from the verified read;
     ``warnings``: the read's and the statistics' warnings; ``statistics``: the MLRF statistics
-    of the rows read (the keys of :func:`jaxvib.analysis.summary.mlrf_summary` but its
-    warnings); ``histogram``: the PNG written, if one was asked for.
+    of the rows read (:class:`jaxvib.estimators.summary.MlrfSummary`); ``histogram``: the PNG
+    written, if one was asked for.
     """
 
     directory: str
@@ -88,15 +86,14 @@ class DirectorySummary:
     damaged_parts: tuple[str, ...]
     missing_chunks: tuple[int, ...]
     warnings: tuple[str, ...]
-    statistics: Mapping[str, Any]
+    statistics: MlrfSummary
     histogram: str | None = None
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "statistics", MappingProxyType(dict(self.statistics)))
 
     def to_dict(self) -> dict:
         """The summary as one JSON object (``jaxvib summary --json``): the directory's fields,
-        then the statistics' keys, then ``histogram``; ``study_hash`` only with a manifest."""
+        then the statistics' keys, then ``histogram``; ``study_hash`` only with a manifest.
+        The statistics' warnings are in ``warnings`` with the read's, so their own key is
+        left out."""
         out: dict[str, Any] = {"directory": self.directory}
         if self.study_hash is not None:
             out["study_hash"] = self.study_hash
@@ -105,7 +102,7 @@ class DirectorySummary:
         out["damaged_parts"] = list(self.damaged_parts)
         out["missing_chunks"] = list(self.missing_chunks)
         out["warnings"] = list(self.warnings)
-        out.update(self.statistics)
+        out.update((k, v) for k, v in self.statistics.to_dict().items() if k != "warnings")
         if self.histogram is not None:
             out["histogram"] = self.histogram
         return out
@@ -150,12 +147,12 @@ def summarize_directory(
     except KeyError:  # a directory whose row schema has no mlrf_frame_share column
         tally, res = scan(["mlrf_hz", "status"])
     stats = tally.summary(below=below, confidence=confidence, rule=rule)
-    stats_warnings = stats.pop("warnings", [])
     histogram = None
     if hist is not None:
         values = np.concatenate(tally.values) if tally.values else np.empty(0)
-        title = f"MLRF distribution, {values.size} rows ({', '.join(stats['statuses_used'])})"
-        path = histogram_png(values, hist, title=title, below=below, left_out=stats["excluded"])
+        title = f"MLRF distribution, {values.size} rows ({', '.join(stats.statuses_used)})"
+        left_out = dict(stats.excluded)
+        path = histogram_png(values, hist, title=title, below=below, left_out=left_out)
         histogram = str(path)
     return DirectorySummary(
         directory=str(out_dir),
@@ -164,7 +161,7 @@ def summarize_directory(
         complete=res.complete,
         damaged_parts=res.damaged,
         missing_chunks=res.missing,
-        warnings=(*res.warnings, *stats_warnings),
+        warnings=(*res.warnings, *stats.warnings),
         statistics=stats,
         histogram=histogram,
     )
@@ -187,33 +184,30 @@ def _recorded_rule(out_dir: Path) -> str:
 def format_summary(summary: DirectorySummary) -> str:
     """The summary as a few readable lines."""
     stats = summary.statistics
-    excluded = stats.get("excluded", {})
-    counts = stats.get("status_counts", {})
-    used = " and ".join(
-        f"{name} ({counts.get(name, 0)})" for name in stats.get("statuses_used", ["ok"])
-    )
+    counts = stats.status_counts
+    used = " and ".join(f"{name} ({counts.get(name, 0)})" for name in stats.statuses_used)
+    excluded = stats.excluded
     lines = [
-        f"results: {summary.directory}"
-        + (f"; MLRF rule {stats['rule']}" if stats.get("rule") else ""),
-        f"N = {stats['n']}  used = {stats['n_used']}  excluded = {stats['failed']}"
+        f"results: {summary.directory}" + (f"; MLRF rule {stats.rule}" if stats.rule else ""),
+        f"N = {stats.n}  used = {stats.n_used}  excluded = {stats.failed}"
         + ("  (" + ", ".join(f"{k}: {v}" for k, v in excluded.items()) + ")" if excluded else ""),
-        f"MLRF mean = {stats['mlrf_mean_hz']:.4f} Hz  sd = {stats['mlrf_sd_hz']:.4f} Hz  "
-        f"min = {stats['mlrf_min_hz']:.4f}  max = {stats['mlrf_max_hz']:.4f}  "
+        f"MLRF mean = {stats.mlrf_mean_hz:.4f} Hz  sd = {stats.mlrf_sd_hz:.4f} Hz  "
+        f"min = {stats.mlrf_min_hz:.4f}  max = {stats.mlrf_max_hz:.4f}  "
         f"({used} rows)",
         "quantiles (Hz): "
-        + "  ".join(f"{float(q) * 100:g}%: {v:.4f}" for q, v in stats["mlrf_quantiles_hz"].items()),
+        + "  ".join(f"{q * 100:g}%: {v:.4f}" for q, v in stats.mlrf_quantiles_hz.items()),
     ]
-    if "below" in stats:
-        b = stats["below"]
+    if stats.below is not None:
+        b = stats.below
         lines.append(
-            f"P(MLRF < {b['x_hz']:g} Hz) = {b['p']:.4f}  ({b['count']}/{stats['n_used']}; "
-            f"{b['confidence'] * 100:g}% Wilson CI [{b['ci'][0]:.4f}, {b['ci'][1]:.4f}])"
+            f"P(MLRF < {b.x_hz:g} Hz) = {b.p:.4f}  ({b.count}/{stats.n_used}; "
+            f"{b.confidence * 100:g}% Wilson CI [{b.ci[0]:.4f}, {b.ci[1]:.4f}])"
         )
     for line in summary.warnings:
         lines.append(f"WARNING: {line}")
     if not summary.complete:
         lines.append(
-            f"note: incomplete results ({stats['n']} of {summary.n_samples_planned}"
+            f"note: incomplete results ({stats.n} of {summary.n_samples_planned}"
             " planned samples read): complete = false"
         )
     if summary.histogram is not None:
