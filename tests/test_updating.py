@@ -65,6 +65,13 @@ def test_two_dof_closed_form_and_standard_errors():
     assert not r.undetermined
 
 
+def test_a_repeated_unknown_is_refused():
+    """A name given twice would be two columns of theta of which only one moves it."""
+    with pytest.raises(ValueError, match="repeated: k1"):
+        FamilyModel(TWO, NOM, ["k1", "m1", "k1"], [make_target(TWO, "lowest", 1.0)],
+                    formulation="one")  # fmt: skip
+
+
 @pytest.mark.slow
 def test_two_dof_unidentifiable_pair_is_flagged():
     """k1 and m1 from f1 alone: only k1/m1 is seen; both SEs infinite, both undetermined."""

@@ -60,3 +60,16 @@ def test_update_json_recovers_a_generated_frequency(tmp_path):
     assert obj["s2_source"] == "assumed sigma"
     assert pd.read_parquet(tmp_path / "update.parquet")["parameter"].tolist() == ["K_t"]
     assert (tmp_path / "update.png").stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_each_scans_an_input_named_after_its_parameter_once(tmp_path):
+    """zeta_fp is a parameter and the input that moves the front depot with its mounts: --each
+    scans it once, as the input, and the scan moves it (listed twice, it never moved)."""
+    args = ["update", "-t", "longitudinal=10.86", "--each", "-o", str(tmp_path), "--json"]
+    r = CliRunner().invoke(_app(), args)
+    assert r.exit_code == 0, r.output
+    obj = json.loads(r.output[r.output.index("{") :])
+    rows = [row for row in obj["single_changes"] if row["parameter"] in ("zeta_fp", "zeta_rp")]
+    assert sorted(row["parameter"] for row in rows) == ["zeta_fp", "zeta_rp"]
+    assert all(row["ratio"] < 0.9 for row in rows)  # both fall (negative elasticities)

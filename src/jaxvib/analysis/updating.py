@@ -122,6 +122,9 @@ class FamilyModel:
         self.model, self.formulation = model, formulation
         self.nominal = {k: float(v) for k, v in nominal.items()}
         self.names = tuple(names)
+        repeated = sorted({n for n in self.names if self.names.count(n) > 1})
+        if repeated:  # each unknown is one column of theta: a repeat would never move
+            raise ValueError(f"parameters to calibrate are repeated: {', '.join(repeated)}")
         self.inputs = {n: model.input_targets(n, self.nominal) for n in self.names}
         self.x0 = np.array([input_value(self.inputs[n], self.nominal) for n in self.names])
         for n, x0 in zip(self.names, self.x0, strict=True):

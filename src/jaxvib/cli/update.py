@@ -125,7 +125,8 @@ def update(
     check_output_path(out, "--out", directory=True)
     nominal = load_parameters(model_name, params_file, assignments).as_dict()
     targets = [make_target(model, r, hz) for r, hz in parse_targets(target)]
-    names = list(fit) or list(nominal) + list(model.inputs)
+    # an input named after its own first parameter (a block moved with its mounts) once
+    names = list(dict.fromkeys(list(fit) or [*nominal, *model.inputs]))
     parsed_bounds = parse_bounds(bounds)
     single = {}
     with Progress("update") as bar:
