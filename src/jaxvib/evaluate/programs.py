@@ -61,15 +61,17 @@ def store_dir() -> Path | None:
     return None if cache is None else Path(cache) / "programs"
 
 
-def _signature(args) -> str:
+def _signature(args) -> tuple:
+    """The arguments' tree and each leaf's (shape, dtype, placement): hashable and cheap, as
+    it is taken on every call; :func:`_signature_text` names an entry after it."""
     leaves, tree = jax.tree_util.tree_flatten(args)
-    parts = [str(tree)]
-    for leaf in leaves:
-        sharding = getattr(leaf, "sharding", None)
-        parts.append(
-            f"{getattr(leaf, 'shape', ())}|{getattr(leaf, 'dtype', type(leaf))}|{sharding}"
-        )
-    return "\n".join(parts)
+    return (tree, *((getattr(a, "shape", ()), getattr(a, "dtype", type(a)),
+                     getattr(a, "sharding", None)) for a in leaves))  # fmt: skip
+
+
+def _signature_text(signature: tuple) -> str:
+    tree, *leaves = signature
+    return "\n".join([str(tree), *(f"{shape}|{dtype}|{where}" for shape, dtype, where in leaves)])
 
 
 class Program:
@@ -80,7 +82,7 @@ class Program:
         """``shardings``: (in_shardings, out_shardings) of a ``fn`` split over several devices
         (its exported module is for that many; the call places its arguments so)."""
         self._fn, self._key, self._shardings = fn, key, shardings
-        self._calls: dict[str, object] = {}
+        self._calls: dict[tuple, object] = {}
         self._lock = threading.Lock()
 
     def __call__(self, *args):
@@ -105,7 +107,7 @@ class Program:
         no public one)."""
         return sum(call._cache_size() for call in self._calls.values())
 
-    def _exported(self, args, signature: str) -> export.Exported:
+    def _exported(self, args, signature: tuple) -> export.Exported:
         path = self._path(signature)
         if path is not None and path.is_file():
             try:
@@ -120,7 +122,7 @@ class Program:
             _write(path, exported.serialize())
         return exported
 
-    def _path(self, signature: str) -> Path | None:
+    def _path(self, signature: tuple) -> Path | None:
         if self._key is None:
             return None
         folder = store_dir()
@@ -128,7 +130,7 @@ class Program:
             return None
         words = (
             source_digest(), version("jax"), version("jaxlib"),
-            str(jax.config.jax_enable_x64), self._key, signature,
+            str(jax.config.jax_enable_x64), self._key, _signature_text(signature),
         )  # fmt: skip
         name = hashlib.sha256("\n\0".join(words).encode()).hexdigest()
         return folder / f"{name}{SUFFIX}"
