@@ -27,6 +27,7 @@ from jaxvib.core.selection import select_mode
 from jaxvib.evaluate.devices import Mapped
 from jaxvib.evaluate.one import make_evaluator
 from jaxvib.evaluate.pieces import collect, dispatch
+from jaxvib.evaluate.programs import part_key
 from jaxvib.evaluate.rows import EvaluatedRows
 from jaxvib.evaluate.tracking import MacTracking
 from jaxvib.models import MODELS, apply_inputs
@@ -197,10 +198,6 @@ def program_key(model, formulation, rule, inputs, n_frequencies, gradients, deta
     )
 
 
-def _named(key: str | None, stage: str) -> str | None:
-    return None if key is None else f"{key}|{stage}"
-
-
 class TwoStage:
     """The compiled pass as two programs per piece: the assembly of (M, K), then the solve,
     selection and outputs from them. XLA CPU runs the eigensolver markedly slower inside one
@@ -212,8 +209,8 @@ class TwoStage:
         def assemble(xi, p):
             return mass_stiffness(model, apply_inputs(inputs, xi, p), formulation=formulation)
 
-        self._assemble = Mapped(assemble, (0, None), _named(key, "assemble"))
-        self._main = Mapped(evaluate_one, (0, None, 0, 0), _named(key, "main"))
+        self._assemble = Mapped(assemble, (0, None), part_key(key, "assemble"))
+        self._main = Mapped(evaluate_one, (0, None, 0, 0), part_key(key, "main"))
         self.devices = self._main.devices
 
     def __call__(self, x, p, force):

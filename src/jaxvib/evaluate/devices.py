@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from jaxvib.evaluate.programs import Program
+from jaxvib.evaluate.programs import Program, part_key
 
 
 class Mapped:
@@ -23,7 +23,7 @@ class Mapped:
     def __init__(self, one, in_axes, key: str | None = None):
         """``key`` names what ``one`` closes over (see :class:`~jaxvib.evaluate.programs.Program`;
         None: its traced programs are not stored)."""
-        self._plain = Program(jax.jit(jax.vmap(one, in_axes=in_axes)), _named(key, "plain"))
+        self._plain = Program(jax.jit(jax.vmap(one, in_axes=in_axes)), part_key(key, "plain"))
         devices = jax.local_devices()
         self.devices = len(devices)
         self._split = self._replicated = self._rows = None
@@ -42,7 +42,7 @@ class Mapped:
                 )
             )
             ins = tuple(self._replicated if a is None else self._rows for a in in_axes)
-            variant = _named(key, f"split over {self.devices}")
+            variant = part_key(key, f"split over {self.devices}")
             self._split = Program(split, variant, (ins, self._rows))
 
     def __call__(self, *args):
@@ -65,7 +65,3 @@ class Mapped:
         if self._split is None or n % self.devices:
             return jnp.asarray(a)
         return jax.device_put(a, self._rows)
-
-
-def _named(key: str | None, variant: str) -> str | None:
-    return None if key is None else f"{key}|{variant}"

@@ -54,6 +54,11 @@ def source_digest() -> str:
     return h.hexdigest()
 
 
+def part_key(key: str | None, part: str) -> str | None:
+    """The key of one part of a keyed program (a stage, a device split); None stays None."""
+    return None if key is None else f"{key}|{part}"
+
+
 def store_dir() -> Path | None:
     """Where exported programs are kept: ``programs/`` in the compile cache jaxvib configured,
     or None when the compile cache is off (then nothing is stored)."""
