@@ -58,7 +58,9 @@ def test_mean_variance_closed_form_match_scipy(name, args, ref):
 @pytest.mark.parametrize(("name", "args", "ref"), CASES, ids=IDS)
 def test_support_and_truncated_mass_are_scipys(name, args, ref):
     """The closed forms a study's validation uses (no scipy.stats import) against scipy."""
-    assert _input(name, args).support() == tuple(float(v) for v in ref.support())
+    # scipy's ends are loc + a * scale: the given end up to its rounding (a few ulps)
+    want = tuple(float(v) for v in ref.support())
+    assert _input(name, args).support() == pytest.approx(want, rel=8 * np.finfo(float).eps)
     if name == "truncnormal":
         parent = stats.norm(args["mean"], args["sd"])
         tail = args["low"] > args["mean"]  # the survival-function branch keeps the digits
