@@ -46,6 +46,58 @@ def test_matrices_equal_independent_construction(matrices, nominal, formulation)
     np.testing.assert_allclose(k, ref.stiffness(nominal), rtol=1e-12, atol=1e-6)
 
 
+@pytest.mark.parametrize("formulation", FORMULATIONS)
+def test_written_out_hessians_equal_the_energies_differentiated_twice(model, nominal, formulation):
+    """The howitzer's energies are squared linear forms, so the assembly writes their Hessian
+    out (sum_s w_s c_s c_s^T); differentiating the same energy functions twice by autodiff must
+    give it. Both sum the same S products per entry in their own order, so each is within
+    S eps sum_s |w_s c_si c_sj| of the exact entry, and the two within twice that."""
+    p = {k: jnp.float64(v) for k, v in nominal.items()}
+    zero = jnp.zeros(model.n_dof)
+
+    def twice(energy):
+        return np.asarray(jax.jacfwd(jax.jacfwd(energy))(zero))
+
+    by_autodiff = (
+        twice(lambda qd: jnp.sum(model.kinetic_terms(qd, p, formulation))),
+        twice(lambda q: model.potential(q, p)),
+    )
+    written = mass_stiffness(model, p, formulation=formulation)
+    for forms, h, ad in zip(
+        (model.forms.kinetic[formulation], model.forms.potential), written, by_autodiff,
+        strict=True,
+    ):  # fmt: skip
+        c = np.abs(np.asarray(forms.coefficients(p)))
+        w = np.abs(np.array([float(p[name]) for name in forms.weights]))
+        bound = 2 * forms.n_squares * np.finfo(float).eps * ((c.T * w) @ c)
+        assert np.all(np.abs(np.asarray(h) - ad) <= bound)
+
+
+@pytest.mark.parametrize("formulation", FORMULATIONS)
+def test_energies_are_the_independent_quadratic_forms(model, nominal, formulation):
+    """V(q) = q^T K q / 2 and T(qd) = qd^T M qd / 2 with the independently built K and M, at
+    random displacements: the energies the shares and gradients read are the matrices'."""
+    rng = np.random.default_rng(7)
+    k_ref, m_ref = ref.stiffness(nominal), ref.mass(nominal, formulation)
+    for q in rng.normal(size=(5, model.n_dof)):
+        v = float(model.potential(jnp.asarray(q), nominal))
+        t = float(jnp.sum(model.kinetic_terms(jnp.asarray(q), nominal, formulation)))
+        # each is a sum of ~30 squares of a few terms: a few hundred eps of its size
+        np.testing.assert_allclose(v, 0.5 * q @ k_ref @ q, rtol=1e-12)
+        np.testing.assert_allclose(t, 0.5 * q @ m_ref @ q, rtol=1e-12)
+
+
+def test_a_square_needs_known_coordinates_unit_signs_and_known_parts():
+    from jaxvib.models.forms import Square, SquaredForms
+
+    with pytest.raises(ValueError, match=r"known coordinate.*\('z', 1.0\)"):
+        SquaredForms([Square("k", (("z", 1.0, None),))], ("y",))
+    with pytest.raises(ValueError, match=r"sign of \+1 or -1.*\('y', 2.0\)"):
+        SquaredForms([Square("k", (("y", 2.0, None),))], ("y",))
+    with pytest.raises(ValueError, match="part 'wheel' is not in"):
+        SquaredForms([Square("m", (("y", 1.0, None),), "wheel")], ("y",), ("body",))
+
+
 def test_absolute_mass_is_diagonal_paper_is_not(matrices):
     m_abs, _ = matrices["absolute"]
     m_pap, _ = matrices["paper"]

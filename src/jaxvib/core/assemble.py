@@ -18,11 +18,15 @@ def mass_stiffness(
     Pure in ``p`` (a mapping of scalars), so it jits, vmaps and differentiates. The energies
     are quadratic forms, so their Hessian at zero is exact and independent of the point.
 
-    Forward-over-forward (``jacfwd(jacfwd)``) rather than ``jax.hessian``'s forward-over-reverse:
-    both give the exact Hessian, and for inputs this short the forward-only program is the
-    faster one to run and to compile (``benchmarks/throughput.py`` times the assembly stage).
+    A model that writes its energies as weighted squares of linear forms (``model.forms``)
+    gets them written out, sum_s w_s c_s c_s^T (:meth:`~jaxvib.models.forms.SquaredForms.hessian`);
+    any other is differentiated twice, forward over forward (``jacfwd(jacfwd)``), which for
+    inputs this short is faster to run and to compile than ``jax.hessian``'s forward over
+    reverse. Both are exactly symmetric: the mean of the two triangles is taken.
     """
     model.check_formulation(formulation)
+    if model.forms is not None:
+        return model.forms.kinetic[formulation].hessian(p), model.forms.potential.hessian(p)
     zero = jnp.zeros(model.n_dof, dtype=jnp.result_type(float))
 
     def kinetic(qd):
@@ -33,7 +37,5 @@ def mass_stiffness(
 
     m = jax.jacfwd(jax.jacfwd(kinetic))(zero)
     k = jax.jacfwd(jax.jacfwd(potential))(zero)
-    # Not symmetrized: forward-over-forward Hessians of these sums of products come out
-    # exactly symmetric (tests/test_model.py asserts it), and the solver reads one triangle
-    # (Cholesky) or symmetrizes itself (eigh).
-    return m, k
+    # the two orders of differentiation may sum the same products in different orders
+    return 0.5 * (m + m.T), 0.5 * (k + k.T)

@@ -21,6 +21,7 @@ from functools import cached_property
 from importlib.resources import files
 from pathlib import Path
 
+from jaxvib.models.forms import Energies
 from jaxvib.params import ParameterSet, read_reference
 
 Offsets = Mapping[str, float]  # {target parameter: offset} of one input: target = x + offset
@@ -128,6 +129,10 @@ class Model:
     # and rounding ~ 1e-15 / (delta e) (e the elasticity) balance near 1e-5 when C ~ 1; a
     # model whose modes make C large (a near-degenerate pair) sets and argues its own
     fd_rel_step: float = 1e-5
+    # the energies as weighted squares of linear forms (:class:`~jaxvib.models.forms.Energies`),
+    # where the model writes them so: the assembly then writes their Hessians out (M, K)
+    # instead of differentiating ``kinetic_terms`` and ``potential`` twice
+    forms: Energies | None = None
 
     @property
     def n_dof(self) -> int:

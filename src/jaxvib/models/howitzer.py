@@ -23,6 +23,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 from jaxvib.models.base import Model, NamedInput, Preset
+from jaxvib.models.forms import Energies, Square, SquaredForms
 
 # eq. (5), in the paper's order.
 DOF_NAMES = (
@@ -74,76 +75,92 @@ _MOUNTS = (("F", 1.0), ("B", -1.0))  # front mount +a*ph_block, back mount -a*ph
 _SIDES = (("R", RIGHT), ("L", LEFT))
 
 
-def _tg_point(q, roll: float, psi, pitch: float, zeta):
-    """Vertical motion of a point of Tg at lateral ``psi`` and longitudinal ``zeta``."""
-    return q[_I["y_Tg"]] + roll * psi * q[_I["th_Tg"]] + pitch * zeta * q[_I["ph_Tg"]]
+def _tg_point(roll: float, psi: str, pitch: float, zeta: str) -> tuple:
+    """Terms of the vertical motion of a point of Tg at lateral ``psi``, longitudinal ``zeta``."""
+    return (("y_Tg", 1.0, None), ("th_Tg", roll, psi), ("ph_Tg", pitch, zeta))
+
+
+def _minus(terms: tuple) -> tuple:
+    return tuple((dof, -sign, arm) for dof, sign, arm in terms)
+
+
+def _springs() -> tuple[Square, ...]:
+    """The springs of eq. (2), each its stiffness and its deflection."""
+    springs = [Square("K_t", (("y_" + t, 1.0, None),)) for t in TYRES]  # tyres to ground
+    for tyre in TYRES:  # suspension: Tg above the axle end minus the axle end
+        axle, side = tyre[1], tyre[2]
+        roll = RIGHT if side == "R" else LEFT
+        tg = _tg_point(roll, "psi_t" + side, _AXLE_SIDE[axle], "zeta_t" + axle)
+        springs.append(Square("K_S" + axle, tg + (("y_" + tyre, -1.0, None),)))
+    for block in BLOCKS:  # four mounts per block: block point minus Tg point
+        for mount, fore in _MOUNTS:
+            for side, roll in _SIDES:
+                point = (
+                    ("y_" + block, 1.0, None),
+                    ("th_" + block, roll, f"b_{block}{side}"),
+                    ("ph_" + block, fore, f"a_{block}{mount}"),
+                )
+                tg = _tg_point(
+                    roll, f"psi_{block}{side}", _BLOCK_SIDE[block], f"zeta_{block}{mount}"
+                )
+                springs.append(Square("K_" + block, point + _minus(tg)))
+    for hopper in HOPPERS:
+        roll, pitch = _HOPPER_SIGNS[hopper]
+        tg = _tg_point(roll, "psi_" + hopper, pitch, "zeta_" + hopper)
+        springs.append(Square("K_" + hopper, tg + (("y_" + hopper, -1.0, None),)))
+    return tuple(springs)
+
+
+def _riding(body: str) -> tuple[Square, Square]:
+    """A block's inertia about the Tg axes, which rides on Tg."""
+    return (
+        Square("I_X" + body, (("th_Tg", 1.0, None),), body),
+        Square("I_Z" + body, (("ph_Tg", 1.0, None),), body),
+    )
+
+
+def _motions(formulation: str) -> tuple[Square, ...]:
+    """The kinetic energy of eq. (1), each mass or inertia with its velocity and body."""
+    paper = formulation == "paper"
+    own = [Square("m_t", (("y_" + t, 1.0, None),), t) for t in TYRES]
+    own += [
+        Square("m_Tg", (("y_Tg", 1.0, None),), "Tg"),
+        Square("I_XTg", (("th_Tg", 1.0, None),), "Tg"),
+        Square("I_ZTg", (("ph_Tg", 1.0, None),), "Tg"),
+    ]
+    for block in BLOCKS:
+        hop = (("y_" + block, 1.0, None),)
+        if paper:  # block hop relative to Tg
+            hop += (("y_Tg", 1.0, None), ("ph_Tg", _BLOCK_SIDE[block], "zeta_" + block))
+        own.append(Square("m_" + block, hop, block))
+        own.append(Square("i_x" + block, (("th_" + block, 1.0, None),), block))
+        own.append(Square("i_z" + block, (("ph_" + block, 1.0, None),), block))
+        if paper:
+            own += _riding(block)
+    for hopper in HOPPERS:
+        hop = (("y_" + hopper, 1.0, None),)
+        if paper:
+            roll, pitch = _HOPPER_SIGNS[hopper]
+            hop += _tg_point(roll, "psi_" + hopper, pitch, "zeta_" + hopper)
+        own.append(Square("m_" + hopper, hop, hopper))
+        own += _riding(hopper)
+    return tuple(own)
+
+
+FORMS = Energies(
+    kinetic={f: SquaredForms(_motions(f), DOF_NAMES, BODIES) for f in ("paper", "absolute")},
+    potential=SquaredForms(_springs(), DOF_NAMES),
+)
 
 
 def potential_energy(q, p: Mapping):
     """Potential energy, eq. (2), in joules for displacements ``q`` (23,) in m and rad."""
-    v = 0.5 * p["K_t"] * sum(q[_I["y_" + t]] ** 2 for t in TYRES)  # tyres to ground
-    for tyre in TYRES:  # suspension: Tg above the axle end minus the axle end
-        axle, side = tyre[1], tyre[2]
-        roll = RIGHT if side == "R" else LEFT
-        deflection = (
-            _tg_point(q, roll, p["psi_t" + side], _AXLE_SIDE[axle], p["zeta_t" + axle])
-            - q[_I["y_" + tyre]]
-        )
-        v += 0.5 * p["K_S" + axle] * deflection**2
-    for block in BLOCKS:  # four mounts per block: block point minus Tg point
-        y, th, ph = (q[_I[f"{m}_{block}"]] for m in ("y", "th", "ph"))
-        for mount, fore in _MOUNTS:
-            for side, roll in _SIDES:
-                block_point = (
-                    y + roll * p[f"b_{block}{side}"] * th + fore * p[f"a_{block}{mount}"] * ph
-                )
-                tg_point = _tg_point(
-                    q, roll, p[f"psi_{block}{side}"], _BLOCK_SIDE[block], p[f"zeta_{block}{mount}"]
-                )
-                v += 0.5 * p["K_" + block] * (block_point - tg_point) ** 2
-    for hopper in HOPPERS:
-        roll, pitch = _HOPPER_SIGNS[hopper]
-        deflection = (
-            _tg_point(q, roll, p["psi_" + hopper], pitch, p["zeta_" + hopper])
-            - q[_I["y_" + hopper]]
-        )
-        v += 0.5 * p["K_" + hopper] * deflection**2
-    return v
+    return FORMS.potential_energy(q, p)
 
 
 def kinetic_terms(qd, p: Mapping, formulation: str):
     """Kinetic energy of each body (``BODIES`` order) in joules, eq. (1); ``qd`` (23,)."""
-    thd, phd = qd[_I["th_Tg"]], qd[_I["ph_Tg"]]
-    ydtg = qd[_I["y_Tg"]]
-    paper = formulation == "paper"
-    terms = [0.5 * p["m_t"] * qd[_I["y_" + t]] ** 2 for t in TYRES]
-    terms.append(0.5 * (p["m_Tg"] * ydtg**2 + p["I_XTg"] * thd**2 + p["I_ZTg"] * phd**2))
-    for block in BLOCKS:
-        yd = qd[_I["y_" + block]]
-        own = 0.5 * (
-            p["i_x" + block] * qd[_I["th_" + block]] ** 2
-            + p["i_z" + block] * qd[_I["ph_" + block]] ** 2
-        )
-        if paper:  # block hop relative to Tg; its inertia about the Tg axes rides on Tg
-            absolute = yd + ydtg + _BLOCK_SIDE[block] * p["zeta_" + block] * phd
-            riding = 0.5 * (p["I_X" + block] * thd**2 + p["I_Z" + block] * phd**2)
-            terms.append(0.5 * p["m_" + block] * absolute**2 + own + riding)
-        else:
-            terms.append(0.5 * p["m_" + block] * yd**2 + own)
-    for hopper in HOPPERS:
-        yd = qd[_I["y_" + hopper]]
-        riding = 0.5 * (p["I_X" + hopper] * thd**2 + p["I_Z" + hopper] * phd**2)
-        if paper:
-            roll, pitch = _HOPPER_SIGNS[hopper]
-            absolute = (
-                yd + ydtg + roll * p["psi_" + hopper] * thd + pitch * p["zeta_" + hopper] * phd
-            )
-            terms.append(0.5 * p["m_" + hopper] * absolute**2 + riding)
-        else:
-            terms.append(0.5 * p["m_" + hopper] * yd**2 + riding)
-    import jax.numpy as jnp  # energies are traced by JAX; the model's names load without it
-
-    return jnp.stack(terms)
+    return FORMS.kinetic_terms(qd, p, formulation)
 
 
 # Body groups usable in share rules (``share:rear_tyres>=0.5``).
@@ -229,4 +246,5 @@ MODEL = Model(
     # 1e-7, C ~ 54): 1e-5 keeps both errors below 1e-8 and the step (delta e f ~ 5e-5 Hz) far
     # inside the 1.5e-3 Hz gap, so the pair neither crosses nor switches within the stencil
     fd_rel_step=1e-5,
+    forms=FORMS,
 )

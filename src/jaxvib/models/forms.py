@@ -1,0 +1,150 @@
+"""Energies as weighted squares of linear forms: E = sum_s w_s (c_s . q)^2 / 2.
+
+A lumped model's energies have that shape: a spring's deflection and a body's absolute
+velocity are linear combinations of the coordinates, with signed lever arms as coefficients,
+and the weights are stiffnesses, masses and inertias. Written as one coefficient matrix C and
+one product C q, an energy traces as a handful of array operations instead of one scalar
+operation per term, so its Hessian (M, K, :mod:`jaxvib.core.assemble`) and every derivative
+through it trace and compile in a fraction of the time. C does not depend on q, so the energy
+is exactly quadratic and its Hessian is sum_s w_s c_s c_s^T.
+
+The tables are plain tuples (no numpy or JAX at import): a model's names load without either.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from functools import cached_property
+
+# One coefficient of a form: (coordinate, sign, lever-arm parameter or None for 1).
+Term = tuple[str, float, str | None]
+
+
+@dataclass(frozen=True)
+class Square:
+    """One w (c . q)^2 / 2: ``weight`` names the parameter w, ``terms`` the coefficients of c,
+    ``part`` what the energy belongs to (a body: :meth:`SquaredForms.by_part` sums per part)."""
+
+    weight: str
+    terms: tuple[Term, ...]
+    part: str = ""
+
+
+class SquaredForms:
+    """The squares of one energy over the coordinates ``coordinates``, summed per ``parts``."""
+
+    def __init__(self, squares: Sequence[Square], coordinates: Sequence[str], parts=()):
+        column = {name: j for j, name in enumerate(coordinates)}
+        for s in squares:
+            for c, sign, _ in s.terms:
+                if c not in column or sign not in (-1.0, 1.0):
+                    raise ValueError(
+                        f"square of {s.weight!r}: a term needs a known coordinate and a sign "
+                        f"of +1 or -1 (lever arms are parameters); got ({c!r}, {sign!r})"
+                    )
+            if parts and s.part not in parts:
+                raise ValueError(f"square of {s.weight!r}: part {s.part!r} is not in {parts}")
+        read = {s.weight for s in squares} | {a for s in squares for *_, a in s.terms if a}
+        self.parameters = tuple(sorted(read))  # what the energy reads from p
+        slot = {name: k + 1 for k, name in enumerate(self.parameters)}  # slot 0 holds 1
+        self.n_coordinates = len(coordinates)
+        self.n_squares = len(squares)
+        self.weights = tuple(s.weight for s in squares)  # each square's weight parameter
+        # (slot, square, coordinate, sign) of every coefficient; (slot, square) of every weight
+        self._entries = tuple(
+            (0 if a is None else slot[a], i, column[c], float(sign))
+            for i, s in enumerate(squares)
+            for c, sign, a in s.terms
+        )
+        self._weights = tuple((slot[s.weight], i) for i, s in enumerate(squares))
+        part = {name: g for g, name in enumerate(parts)}
+        self.n_parts = len(parts)
+        self._parts = tuple((part[s.part], i) for i, s in enumerate(squares)) if parts else ()
+
+    @cached_property
+    def _constants(self):
+        """(signs (slots, squares, coordinates), select (slots, squares), member (parts,
+        squares)), int8: C = v . signs, w = v . select, part energies = member @ energies,
+        for the slot vector v = (1, parameters...). Small integers, so a traced program
+        stores them in a byte each (the float64 tensor would be most of its size)."""
+        import numpy as np
+
+        slots = len(self.parameters) + 1
+        signs = np.zeros((slots, self.n_squares, self.n_coordinates), dtype=np.int8)
+        for k, i, j, sign in self._entries:
+            signs[k, i, j] += int(sign)
+        select = np.zeros((slots, self.n_squares), dtype=np.int8)
+        for k, i in self._weights:
+            select[k, i] = 1
+        member = np.zeros((self.n_parts, self.n_squares), dtype=np.int8)
+        for g, i in self._parts:
+            member[g, i] = 1
+        return signs, select, member
+
+    def _coefficients_and_weights(self, p: Mapping):
+        """(C, w) for the parameters ``p``.
+
+        Both are products of the slot vector with constant tensors: one stack of the
+        parameters, not a scatter or a stack per coefficient. The stack passes an
+        optimization barrier, because XLA otherwise rewrites a product of a concatenation
+        into one product per parameter: a long chain of small operations, slower to compile
+        and to run than the one matrix product."""
+        import jax
+        import jax.numpy as jnp  # traced by JAX; the tables load without it
+
+        dtype = jnp.result_type(float)
+        values = [jnp.asarray(p[name], dtype) for name in self.parameters]
+        v = jax.lax.optimization_barrier(jnp.stack([jnp.ones((), dtype), *values]))
+        signs, select, _ = self._constants
+        c = jnp.tensordot(v, jnp.asarray(signs).astype(dtype), axes=1)
+        return c, v @ jnp.asarray(select).astype(dtype)
+
+    def coefficients(self, p: Mapping):
+        """C, (squares, coordinates): row s holds c_s for the parameters ``p``."""
+        return self._coefficients_and_weights(p)[0]
+
+    def hessian(self, p: Mapping):
+        """The energy's Hessian, sum_s w_s c_s c_s^T, (coordinates, coordinates): exact, as the
+        energy is quadratic. Written out, it is two small matrix products; differentiating the
+        energy twice (jacfwd(jacfwd)) gives the same matrix to round-off (tests/test_model.py)
+        but XLA runs it several times slower here. Symmetric bit for bit: the two triangles'
+        products are rounded in different orders, and their mean is taken."""
+        c, w = self._coefficients_and_weights(p)
+        h = (c.T * w) @ c
+        return 0.5 * (h + h.T)
+
+    def energies(self, q, p: Mapping):
+        """Each square's energy w_s (c_s . q)^2 / 2, (squares,)."""
+        c, w = self._coefficients_and_weights(p)
+        form = c @ q
+        return 0.5 * w * form * form
+
+    def total(self, q, p: Mapping):
+        """The energy, sum over the squares."""
+        import jax.numpy as jnp
+
+        return jnp.sum(self.energies(q, p))
+
+    def by_part(self, q, p: Mapping):
+        """The energy of each part, (parts,) in ``parts`` order."""
+        import jax.numpy as jnp
+
+        energies = self.energies(q, p)
+        return jnp.asarray(self._constants[2]).astype(energies.dtype) @ energies
+
+
+@dataclass(frozen=True)
+class Energies:
+    """A model's two energies as squares: ``kinetic`` per formulation (its parts the model's
+    bodies), ``potential`` one. :meth:`kinetic_terms` and :meth:`potential_energy` are the
+    model's ``kinetic_terms`` and ``potential``."""
+
+    kinetic: Mapping[str, SquaredForms]
+    potential: SquaredForms
+
+    def kinetic_terms(self, qd, p: Mapping, formulation: str):
+        return self.kinetic[formulation].by_part(qd, p)
+
+    def potential_energy(self, q, p: Mapping):
+        return self.potential.total(q, p)
