@@ -314,10 +314,9 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
 
     diagonal = form in model.diagonal_mass
 
-    # every stage after the assembly runs on assembled matrices, in a program of its own, as
-    # the evaluator does (jaxvib.evaluate.compiled.TwoStage); the assembly's cost is added back
-    def reduced(xi, mk):
-        m, k = mk
+    # each prefix is one program from the inputs, as the evaluator's (jaxvib.evaluate.compiled)
+    def reduced(xi):
+        m, k = assembled(xi)
         if diagonal:  # as jaxvib.core.modal.generalized_eigh: scaling by sqrt(M_ii)
             scale = 1.0 / jnp.sqrt(jnp.diagonal(m))
             return scale, k * scale[:, None] * scale[None, :]
@@ -326,8 +325,8 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
         a = linv @ k @ linv.T
         return linv, 0.5 * (a + a.T)
 
-    def solved(xi, mk):
-        return generalized_eigh(*mk, diagonal)
+    def solved(xi):
+        return generalized_eigh(*assembled(xi), diagonal)
 
     common = dict(formulation=form, rule=rule, n_frequencies=study.n_frequencies, inputs=targets)
     plain = make_evaluator(model, gradients=False, **common)
@@ -335,13 +334,14 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
     # (the shares are not a prefix of their own: a checksum of all 23 x 23 DOF shares costs
     # more than the evaluator, which reads one column of them)
     prefixes = [  # fmt: skip
+        ("assembly (M, K Hessians)", assembled),
         ("reduction (Cholesky L^-1 K L^-T, or sqrt(M_ii) scaling)", reduced),
         ("solve (eigh + back-transform)", solved),
         (
             "selection, status, selected mode's shares, top-2 DOFs, diagnostics",
-            lambda xi, mk: plain(xi, p, -1, mk),
+            lambda xi: plain(xi, p, -1),
         ),
-        ("gradient (from the energies at the fixed modes)", lambda xi, mk: graded(xi, p, -1, mk)),
+        ("gradient (from the energies at the fixed modes)", lambda xi: graded(xi, p, -1)),
     ]
     x = {kk: v[:size] for kk, v in x.items()}
     repeat = 4 * repeat
@@ -351,23 +351,20 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
     def checksum(fn):
         # one scalar per design that depends on every output of the prefix: the cost of the
         # computation, not of writing its (n, 23, 23) intermediates back to memory
-        def one(xi, mk):
-            leaves = jax.tree_util.tree_leaves(fn(xi, mk))
+        def one(xi):
+            leaves = jax.tree_util.tree_leaves(fn(xi))
             return sum(jnp.sum(jnp.asarray(v, dtype=jnp.float64)) for v in leaves)
 
         return one
 
-    assemble = jax.jit(jax.vmap(assembled))
-    fns.append(lambda: batched(assemble, x))
-    inputs = [{kk: v[lo : lo + BATCH] for kk, v in x.items()} for lo in range(0, n, BATCH)]
-    pieces = [(xi, jax.block_until_ready(assemble(xi))) for xi in inputs]
+    pieces = [{kk: v[lo : lo + BATCH] for kk, v in x.items()} for lo in range(0, n, BATCH)]
     for _, fn in prefixes:
         f = jax.jit(jax.vmap(checksum(fn)))
-        jax.block_until_ready(f(*pieces[0]))
+        jax.block_until_ready(f(pieces[0]))
 
         def timed_prefix(f=f):
-            for xi, mk in pieces:
-                out = jax.block_until_ready(f(xi, mk))
+            for xi in pieces:
+                out = jax.block_until_ready(f(xi))
             return out
 
         fns.append(timed_prefix)
@@ -385,18 +382,11 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
         )
         times = race(fns, repeat)
     times[-1] += times[-2]
-    # a prefix after the assembly ran on assembled matrices: its cost includes the assembly's
-    times[1:-2] = [t + times[0] for t in times[1:-2]]
-    names = (
-        ["assembly (M, K Hessians)"]
-        + [name for name, _ in prefixes]
-        + [
-            "host: outputs, labels (and a mac rule's tracking of its ambiguous rows)",
-            "rows (Arrow) + Parquet write",
-        ]
-    )
+    names = [name for name, _ in prefixes] + [
+        "host: outputs, labels (and a mac rule's tracking of its ambiguous rows)",
+        "rows (Arrow) + Parquet write",
+    ]
     cpus = list(CPU_TIMES)
-    cpus[1:-2] = [c + cpus[0] for c in cpus[1:-2]]
     cpus[-1] += cpus[-2]
     cost = np.diff([0.0] + times) / n * 1e6
     cost_cpu = np.diff([0.0] + cpus) / n * 1e6

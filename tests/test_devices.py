@@ -50,8 +50,8 @@ def test_a_user_who_started_jax_first_keeps_their_devices():
 @pytest.mark.skipif(jax.local_device_count() < 2, reason="one device in this process")
 def test_rows_split_over_devices_equal_the_one_device_rows():
     """The half-car study (its tracked rule, so the tracking scores are compared too)
-    evaluated as ``shard_map`` over the devices and as plain ``jit(vmap)`` on one device,
-    both stages (assembly, then the rest): every output bit for bit."""
+    evaluated as ``shard_map`` over the devices and as plain ``jit(vmap)`` on one device:
+    every output bit for bit."""
     study = default_study("halfcar").replace(n_samples=256, chunk_size=256, rule="body-pitch-mac")
     fn = BatchEvaluator(study)._compiled.program
     assert fn.devices >= 2 and fn.split

@@ -32,16 +32,16 @@ def _modes(tmp_path, *flags) -> tuple[dict, str]:
 
 @pytest.mark.slow
 def test_a_second_process_loads_the_programs_and_computes_the_same(tmp_path):
-    """`jaxvib modes` twice on one cache: the first traces and stores both stages, the second
+    """`jaxvib modes` twice on one cache: the first traces and stores its program, the second
     (a fresh process, so jaxlib's LAPACK kernels are loaded by the module, not by a trace)
-    traces neither and prints the same numbers."""
+    traces nothing and prints the same numbers."""
     first, log1 = _modes(tmp_path)
     stored = sorted((tmp_path / "cache").rglob(f"*{SUFFIX}"))
-    assert len(stored) == 2  # the assembly and the solve of one batch shape
+    assert len(stored) == 1  # the one program of one batch shape
     second, log2 = _modes(tmp_path)
     assert second == first
-    assert "Finished tracing + transforming assemble" in log1
-    assert "Finished tracing + transforming assemble" not in log2
+    assert "Finished tracing + transforming evaluate_one" in log1
+    assert "Finished tracing + transforming evaluate_one" not in log2
     assert sorted((tmp_path / "cache").rglob(f"*{SUFFIX}")) == stored
 
 

@@ -69,26 +69,19 @@ def solve_table3(model: Model, base: Mapping[str, float], sweeps, *, formulation
     import jax
     import jax.numpy as jnp
 
-    from jaxvib.core.assemble import mass_stiffness
-    from jaxvib.core.modal import modes_from_matrices
+    from jaxvib.core.modal import assemble_and_solve
 
     inputs, blocks, x = table3_points(sweeps, base)
 
-    def assemble(xi, p):
-        return mass_stiffness(model, apply_inputs(inputs, xi, p), formulation=formulation)
-
-    def solve(xi, p, mk):
-        modes = modes_from_matrices(
-            model, apply_inputs(inputs, xi, p), *mk, formulation=formulation
-        )
+    def solve(xi, p):
+        full = apply_inputs(inputs, xi, p)
+        modes = assemble_and_solve(model, full, formulation=formulation)[2]
         return modes.frequencies_hz, modes.body_shares, modes.dof_shares, modes.ok
 
     p = {k: jnp.asarray(float(v), dtype=jnp.float64) for k, v in base.items()}
     xj = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in x.items()}
-    # assembled in a program of its own, as the evaluator does, so the shares that a threshold
-    # compares carry the evaluator's bits (evaluate.compiled.TwoStage)
-    mk = jax.jit(jax.vmap(assemble, in_axes=(0, None)))(xj, p)
-    solved = jax.jit(jax.vmap(solve, in_axes=(0, None, 0)))(xj, p, mk)
+    # assembled and solved in one program, as the evaluator does
+    solved = jax.jit(jax.vmap(solve, in_axes=(0, None)))(xj, p)
     f, bs, ds, ok = (np.asarray(v) for v in solved)
     return blocks, f, bs, ds, ok
 

@@ -106,26 +106,34 @@ def body_shares(model: Model, p: Mapping, shapes: jnp.ndarray, *, formulation: s
     return energy / jnp.sum(energy, axis=0, keepdims=True)
 
 
-def modes_from_matrices(model: Model, p: Mapping, m, k, *, formulation: str) -> Modes:
-    """Solve (eq. 7) one design whose (M, K) are already assembled. Pure and jittable."""
+def modes_from_matrices(
+    model: Model, p: Mapping, m, k, *, formulation: str, shares: bool = True
+) -> Modes:
+    """Solve (eq. 7) one design whose (M, K) are already assembled. Pure and jittable.
+    ``shares=False`` leaves ``dof_shares`` and ``body_shares`` None, for a caller that reads
+    none of them (they are a third of the program to trace)."""
     lam, x = generalized_eigh(m, k, formulation in model.diagonal_mass)
     xs = jax.lax.stop_gradient(x)
-    dof_shares = xs * (jax.lax.stop_gradient(m) @ xs)
+    dof = bodies = None
+    if shares:
+        dof = xs * (jax.lax.stop_gradient(m) @ xs)
+        bodies = body_shares(model, jax.lax.stop_gradient(p), xs, formulation=formulation)
     return Modes(
         eigenvalues=lam,
         frequencies_hz=frequencies_hz(lam),
         shapes=xs,
-        dof_shares=dof_shares,
-        body_shares=body_shares(model, jax.lax.stop_gradient(p), xs, formulation=formulation),
+        dof_shares=dof,
+        body_shares=bodies,
         ok=jnp.all(jnp.isfinite(lam)),
     )
 
 
-def assemble_and_solve(model: Model, p: Mapping, *, formulation: str):
+def assemble_and_solve(model: Model, p: Mapping, *, formulation: str, shares: bool = True):
     """(M, K, Modes) of one design: assemble (eq. 6) and solve (eq. 7); the one place both
-    steps are chained. Pure: jits, vmaps, differentiates."""
+    steps are chained (``shares``: see :func:`modes_from_matrices`). Pure: jits, vmaps,
+    differentiates."""
     m, k = mass_stiffness(model, p, formulation=formulation)
-    return m, k, modes_from_matrices(model, p, m, k, formulation=formulation)
+    return m, k, modes_from_matrices(model, p, m, k, formulation=formulation, shares=shares)
 
 
 def solve_modes(model: Model, p: Mapping, *, formulation: str) -> Modes:

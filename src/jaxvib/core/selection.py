@@ -22,7 +22,7 @@ from jaxvib.core.mlrf import (
     RuleError,
     nominal_clusters,
 )
-from jaxvib.core.modal import CLUSTER_RTOL, Modes, assemble_and_solve, modes_from_matrices
+from jaxvib.core.modal import CLUSTER_RTOL, Modes, assemble_and_solve
 from jaxvib.models import Model
 
 
@@ -131,15 +131,16 @@ def select_mode(rule: MlrfRule, modes: Modes, m: jnp.ndarray) -> Selection:
     raise RuleError(f"unknown rule kind {rule.kind!r}")
 
 
-def solve_and_select(model: Model, p: Mapping, rule: MlrfRule, *, formulation: str, matrices=None):
+def solve_and_select(
+    model: Model, p: Mapping, rule: MlrfRule, *, formulation: str, shares: bool = True
+):
     """(M, K, Modes, Selection) of one design: assemble (eq. 6), solve (eq. 7) and apply the
-    rule; the one place the three steps are chained. ``matrices`` = (M, K) already assembled
-    (the compiled batch assembles in a program of its own). Pure: jits, vmaps, differentiates."""
-    if matrices is None:
-        m, k, modes = assemble_and_solve(model, p, formulation=formulation)
-    else:
-        m, k = matrices
-        modes = modes_from_matrices(model, p, m, k, formulation=formulation)
+    rule; the one place the three steps are chained. ``shares=False``: the modes' shares are
+    not computed (None), for a rule that does not read them (not ``share``) and a caller that
+    needs only the selected mode's. Pure: jits, vmaps, differentiates."""
+    if not shares and rule.kind == "share":
+        raise ValueError(f"rule {rule.text!r} reads the modes' shares")
+    m, k, modes = assemble_and_solve(model, p, formulation=formulation, shares=shares)
     return m, k, modes, select_mode(rule, modes, m)
 
 

@@ -14,7 +14,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxvib.core.assemble import mass_stiffness
 from jaxvib.core.modal import (
     Modes,
     assemble_and_solve,
@@ -60,9 +59,10 @@ class CompiledBatch:
             details=details,
         )
         key = program_key(model, formulation, rule, self.inputs, n_frequencies, gradients, details)
-        # the compiled pass itself, (x, p, force) -> raw outputs: the host stage (tracking,
-        # labels) and the one-design report run it on rows of their own
-        self.program = TwoStage(model, formulation, self.inputs, evaluate_one, key)
+        # the compiled pass itself, (x, p, force) -> raw outputs, one program from the inputs
+        # to the selected mode and its gradient: the host stage (tracking, labels) and the
+        # one-design report run it on rows of their own
+        self.program = Mapped(evaluate_one, (0, None, 0), part_key(key, "evaluate"))
         self.batch_size: int | None = None
         self._tangent = None
         self._select = None
@@ -196,40 +196,3 @@ def program_key(model, formulation, rule, inputs, n_frequencies, gradients, deta
         f"model={model.name}|formulation={formulation}|inputs={targets}|rule={rule.text}"
         f"|n_frequencies={int(n_frequencies)}|gradients={bool(gradients)}|details={bool(details)}"
     )
-
-
-class TwoStage:
-    """The compiled pass as two programs per piece: the assembly of (M, K), then the solve,
-    selection and outputs from them. XLA CPU runs the eigensolver markedly slower inside one
-    program with the assembly than on the assembled matrices (benchmarks/throughput.py,
-    "solve" stage); the matrices stay on the devices between the two. Called like a
-    :class:`~jaxvib.evaluate.devices.Mapped` of ``evaluate_one(x, p, force)``."""
-
-    def __init__(self, model, formulation, inputs, evaluate_one, key: str | None = None):
-        def assemble(xi, p):
-            return mass_stiffness(model, apply_inputs(inputs, xi, p), formulation=formulation)
-
-        self._assemble = Mapped(assemble, (0, None), part_key(key, "assemble"))
-        self._main = Mapped(evaluate_one, (0, None, 0, 0), part_key(key, "main"))
-        self.devices = self._main.devices
-
-    def __call__(self, x, p, force):
-        return self._main(x, p, force, self._assemble(x, p))
-
-    def plain(self, x, p, force):
-        """Both stages as plain ``jit(vmap)`` on one device (the split's reference)."""
-        return self._main._plain(x, p, force, self._assemble._plain(x, p))
-
-    @property
-    def split(self) -> bool:
-        """Whether a batch the devices divide runs split over them."""
-        return self._main._split is not None
-
-    def compilations(self) -> int:
-        return self._main.compilations()
-
-    def shared(self, p):
-        return self._main.shared(p)
-
-    def placed(self, a, n):
-        return self._main.placed(a, n)

@@ -51,6 +51,15 @@ class Mapped:
             return self._split(*args)
         return self._plain(*args)
 
+    def plain(self, *args):
+        """The plain ``jit(vmap)`` on one device (the split's reference)."""
+        return self._plain(*args)
+
+    @property
+    def split(self) -> bool:
+        """Whether a batch the devices divide runs split over them."""
+        return self._split is not None
+
     def compilations(self) -> int:
         return self._plain.compilations() + (self._split.compilations() if self._split else 0)
 

@@ -95,10 +95,10 @@ def make_evaluator(
     tracked = rule.kind == "mac"
     diagonal = formulation in model.diagonal_mass
 
-    def solve(x: Mapping, p: Mapping, force, matrices=None):
+    def solve(x: Mapping, p: Mapping, force):
         full = apply_inputs(targets, x, p)
         m, _, modes, sel = solve_and_select(
-            model, full, rule, formulation=formulation, matrices=matrices
+            model, full, rule, formulation=formulation, shares=not lean
         )
         forced = force >= 0
         index = jnp.where(forced, force, sel.index).astype(jnp.int32)
@@ -151,9 +151,9 @@ def make_evaluator(
             status = jnp.where(condition, jnp.int8(int(code)), status)
         return status
 
-    def evaluate_one(x: Mapping, p: Mapping, force=-1, matrices=None) -> dict:
+    def evaluate_one(x: Mapping, p: Mapping, force=-1) -> dict:
         force = jnp.asarray(force, dtype=jnp.int32)
-        modes, m, index, found, sel, rel, in_cluster, weights = solve(x, p, force, matrices)
+        modes, m, index, found, sel, rel, in_cluster, weights = solve(x, p, force)
         if gradients:
             grad = energy_gradient(x, p, modes, weights)
         lam = modes.eigenvalues
