@@ -112,18 +112,23 @@ def wanted_devices() -> int:
 
 
 # The XLA flags every jaxvib process computes with: in-process runs, pool workers (which
-# inherit this environment) and Dask workers (which call configure too). XLA's multi-threaded
-# Eigen kernels do not give the single-threaded kernels' last bits: with the flag in the
-# workers only, their rows differed from in-process rows in mlrf_frame_share and gradients.
-XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false"
+# inherit this environment) and Dask workers (which call configure too).
+# - XLA's multi-threaded Eigen kernels do not give the single-threaded kernels' last bits: with
+#   the flag in the workers only, their rows differed from in-process rows in
+#   mlrf_frame_share and gradients.
+# - XLA CPU's loop emitter instead of its MLIR fusion emitters: they compile the evaluator's
+#   small fused kernels in about 60 % of the time, and run them as fast
+#   (benchmarks/throughput.py prints the first compile and the rates).
+XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false --xla_cpu_use_fusion_emitters=false"
 
 
 def _xla_flags() -> None:
-    """Add :data:`XLA_FLAGS` to the environment unless the user set the flag or this process
-    has started JAX's backend already (too late for it: its workers then inherit the
-    environment unchanged and compute as it does)."""
+    """Add each flag of :data:`XLA_FLAGS` to the environment unless the user set that flag or
+    this process has started JAX's backend already (too late for it: its workers then inherit
+    the environment unchanged and compute as it does)."""
     flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_cpu_multi_thread_eigen" in flags:
+    missing = [f for f in XLA_FLAGS.split() if f.split("=", 1)[0] not in flags]
+    if not missing:
         return
     started = True
     if "jax" not in sys.modules:
@@ -136,7 +141,7 @@ def _xla_flags() -> None:
         except (ImportError, AttributeError):  # pragma: no cover - another JAX layout
             pass
     if not started:
-        os.environ["XLA_FLAGS"] = f"{flags} {XLA_FLAGS}".strip()
+        os.environ["XLA_FLAGS"] = " ".join([flags, *missing]).strip()
 
 
 def configure(*, compile_cache: bool | None = None) -> dict:
