@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from jaxvib.evaluate import BatchEvaluator
+from jaxvib.evaluate.devices import fetch
 from jaxvib.study import default_study
 
 
@@ -48,17 +49,25 @@ def test_a_user_who_started_jax_first_keeps_their_devices():
 
 
 @pytest.mark.skipif(jax.local_device_count() < 2, reason="one device in this process")
-def test_rows_split_over_devices_equal_the_one_device_rows():
-    """The half-car study (its tracked rule, so the tracking scores are compared too)
-    evaluated as ``shard_map`` over the devices and as plain ``jit(vmap)`` on one device:
-    every output bit for bit."""
-    study = default_study("halfcar").replace(n_samples=256, chunk_size=256, rule="body-pitch-mac")
+@pytest.mark.parametrize(
+    "model, rule, gradients", [("halfcar", "body-pitch-mac", False), ("howitzer", None, True)]
+)
+def test_rows_split_over_devices_equal_the_one_device_rows(model, rule, gradients):
+    """A batch split over the devices and the same batch on one device in one call: every
+    output bit for bit. The half-car with its tracked rule (the tracking scores are compared
+    too) and the howitzer's default study with gradients (its squared forms' products, which a
+    program partitioned over the devices summed in another order)."""
+    study = default_study(model).replace(n_samples=256, chunk_size=256, gradients=gradients)
+    if rule:
+        study = study.replace(rule=rule)
     fn = BatchEvaluator(study)._compiled.program
     assert fn.devices >= 2 and fn.split
     x = study.sample_inputs(0, 256)
     p = {k: np.float64(v) for k, v in study.parameters.items()}
     force = np.full(256, -1, dtype=np.int32)
-    split = jax.device_get(fn(x, p, force))
+    out = fn(x, p, force)
+    assert len(out.parts) == fn.devices
+    split = fetch(out)
     plain = jax.device_get(fn.plain(x, p, force))
     leaves = zip(jax.tree_util.tree_leaves(split), jax.tree_util.tree_leaves(plain), strict=True)
     for a, b in leaves:

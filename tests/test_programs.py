@@ -123,3 +123,38 @@ def test_only_registered_models_and_text_rules_get_a_key():
     assert program_key(copy, "absolute", rule, {}, 23, True, False) is None
     mac = parse_rule("longitudinal-mac", HOWITZER)
     assert program_key(HOWITZER, "absolute", mac, {}, 23, True, False) is None
+
+
+@pytest.mark.slow
+def test_a_batch_split_over_two_devices_compiles_its_program_once(tmp_path):
+    """A fresh process with two devices and an empty cache evaluates one batch split over
+    both: the second device loads the first one's executable from the compile cache (one
+    entry of the program), and the rows equal those of the whole batch on one device."""
+    code = """
+import json, pathlib, numpy as np
+import jaxvib, jax
+cache = pathlib.Path(jaxvib.configure()["compile_cache"])
+from jaxvib.evaluate import BatchEvaluator
+from jaxvib.evaluate.devices import fetch
+from jaxvib.study import default_study
+study = default_study().replace(n_samples=64, chunk_size=64)
+fn = BatchEvaluator(study)._compiled.program
+x = study.sample_inputs(0, 64)
+p = {k: np.float64(v) for k, v in study.parameters.items()}
+force = np.full(64, -1, dtype=np.int32)
+split = fetch(fn(x, p, force))
+entries = [f.name for f in cache.rglob("jit_call-*-cache")]
+plain = jax.device_get(fn.plain(x, p, force))
+same = all(np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True) for a, b in
+           zip(jax.tree_util.tree_leaves(split), jax.tree_util.tree_leaves(plain)))
+print(json.dumps({"devices": jax.local_device_count(), "same": same, "entries": entries}))
+"""
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("JAXVIB_", "JAX_"))}
+    env.update(JAXVIB_CACHE_DIR=str(tmp_path / "cache"), JAXVIB_CPU_DEVICES="2")
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                          text=True, timeout=300)  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    out = json.loads(done.stdout)
+    assert out["devices"] == 2 and out["same"]
+    # the slices' program (32 rows), compiled on one device and loaded on the other
+    assert len(out["entries"]) == 1, out["entries"]

@@ -89,7 +89,9 @@ def test_continuation_resolves_an_ambiguous_rotation():
         n_frequencies=2, gradients=False, nominal=nominal,
     )  # fmt: skip
     t = np.deg2rad([10.0, 44.0, 45.0, 46.0])
-    raw = fn.program({"t": t}, {k: jnp.float64(v) for k, v in nominal.items()}, np.full(4, -1))
+    raw = fn.program.plain(
+        {"t": t}, {k: jnp.float64(v) for k, v in nominal.items()}, np.full(4, -1)
+    )
     direct = np.asarray(raw["mlrf_mac"])
     np.testing.assert_allclose(direct, np.maximum(np.cos(t) ** 2, np.sin(t) ** 2), atol=1e-9)
     assert np.asarray(raw["status"])[1:].tolist() == [Status.AMBIGUOUS] * 3

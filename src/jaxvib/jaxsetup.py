@@ -15,7 +15,9 @@ changes process-wide JAX settings, because JAX cannot scope them to jaxvib's com
   backends (their devices are fixed then).
 - the persistent compilation cache in :func:`cache_dir`, so a process reuses what an earlier
   one compiled, unless ``JAXVIB_NO_COMPILE_CACHE=1`` (the CLI's ``--no-compile-cache``) or
-  the user set ``jax_compilation_cache_dir`` already.
+  the user set ``jax_compilation_cache_dir`` already; with either cache its entries are keyed
+  without the CPU device a program was compiled for, so a program that runs on every device
+  compiles once (:func:`_one_entry_for_every_device`).
 
 The cache directory is keyed by the jax and jaxlib versions and a hash of the CPU's feature
 flags: XLA compiles for the CPU it runs on, and an executable loaded on a CPU without those
@@ -116,10 +118,14 @@ def wanted_devices() -> int:
 # - XLA's multi-threaded Eigen kernels do not give the single-threaded kernels' last bits: with
 #   the flag in the workers only, their rows differed from in-process rows in
 #   mlrf_frame_share and gradients.
-# - XLA CPU's loop emitter instead of its MLIR fusion emitters: they compile the evaluator's
-#   small fused kernels in about 60 % of the time, and run them as fast
-#   (benchmarks/throughput.py prints the first compile and the rates).
-XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false --xla_cpu_use_fusion_emitters=false"
+# - XLA CPU's loop emitter instead of its MLIR fusion emitters, and LLVM's optimisation level
+#   1 instead of 2: together they compile the evaluator in a little over half the time, and
+#   it runs as fast (its time is the eigensolver's; benchmarks/throughput.py prints the first
+#   compile and the rates).
+XLA_FLAGS = (
+    "--xla_cpu_multi_thread_eigen=false --xla_cpu_use_fusion_emitters=false "
+    "--xla_backend_optimization_level=1"
+)
 
 
 def _xla_flags() -> None:
@@ -180,8 +186,36 @@ def configure(*, compile_cache: bool | None = None) -> dict:
             jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
             jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
             applied["compile_cache"] = str(path)
+        if jax.config.jax_compilation_cache_dir is not None:
+            _one_entry_for_every_device()
         _APPLIED = applied
         return dict(applied)
+
+
+def _one_entry_for_every_device() -> None:
+    """Key the compile cache's entries without the device a program was compiled for.
+
+    jaxvib runs one single-device program on every CPU device (``evaluate.devices``), and
+    JAX compiles a jitted function once per device it runs on. An XLA CPU executable does
+    not depend on that device (JAX loads a cached one onto whichever devices the call names),
+    but JAX's cache key keeps the device assignment on every platform except GPU
+    (``jax/_src/cache_key.py``), so each device would compile the same program again. With
+    the assignment left out of the key, the second device loads the first one's executable:
+    one compile per machine. A JAX without that private helper keeps its own key (then each
+    device compiles, as correct and slower)."""
+    try:
+        from jax._src import cache_key
+    except ImportError:  # pragma: no cover - another JAX layout
+        return
+    hash_options = getattr(cache_key, "_hash_serialized_compile_options", None)
+    if hash_options is None or getattr(hash_options, "_jaxvib", False):
+        return
+
+    def stripped(hash_obj, compile_options, strip_device_assignment=False):
+        return hash_options(hash_obj, compile_options, strip_device_assignment=True)
+
+    stripped._jaxvib = True
+    cache_key._hash_serialized_compile_options = stripped
 
 
 def _set_devices(jax, wanted: int) -> int | None:

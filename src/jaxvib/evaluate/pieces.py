@@ -10,6 +10,7 @@ from __future__ import annotations
 import jax
 import numpy as np
 
+from jaxvib.evaluate.devices import fetch
 from jaxvib.status import Status
 
 
@@ -42,7 +43,7 @@ def collect(pending: list) -> dict:
     a reference-cluster x mode matrix per design)."""
     pieces = []
     for out, size in pending:
-        out = trim(jax.device_get(out), size)
+        out = trim(fetch(out), size)
         if isinstance(out, dict) and "track_scores" in out:
             out["track_scores"] = out["track_scores"][out["status"] == Status.AMBIGUOUS]
         pieces.append(out)

@@ -55,7 +55,7 @@ def source_digest() -> str:
 
 
 def part_key(key: str | None, part: str) -> str | None:
-    """The key of one part of a keyed program (a stage, a device split); None stays None."""
+    """The key of one part of a keyed program; None stays None."""
     return None if key is None else f"{key}|{part}"
 
 
@@ -68,10 +68,17 @@ def store_dir() -> Path | None:
 
 def _signature(args) -> tuple:
     """The arguments' tree and each leaf's (shape, dtype, placement): hashable and cheap, as
-    it is taken on every call; :func:`_signature_text` names an entry after it."""
+    it is taken on every call; :func:`_signature_text` names an entry after it. An array on
+    one device has no placement here: the module is the same whichever device runs it (the
+    call compiles it once per device)."""
     leaves, tree = jax.tree_util.tree_flatten(args)
-    return (tree, *((getattr(a, "shape", ()), getattr(a, "dtype", type(a)),
-                     getattr(a, "sharding", None)) for a in leaves))  # fmt: skip
+    return (tree, *((getattr(a, "shape", ()), getattr(a, "dtype", type(a)), _placement(a))
+                    for a in leaves))  # fmt: skip
+
+
+def _placement(a):
+    sharding = getattr(a, "sharding", None)
+    return sharding if sharding is not None and len(sharding.device_set) > 1 else None
 
 
 def _signature_text(signature: tuple) -> str:
@@ -83,10 +90,8 @@ class Program:
     """``fn(*args)`` (``fn`` a ``jax.jit`` function) called through its exported module, one
     export per argument signature, stored under ``key`` (None: kept in this process only)."""
 
-    def __init__(self, fn, key: str | None, shardings: tuple | None = None):
-        """``shardings``: (in_shardings, out_shardings) of a ``fn`` split over several devices
-        (its exported module is for that many; the call places its arguments so)."""
-        self._fn, self._key, self._shardings = fn, key, shardings
+    def __init__(self, fn, key: str | None):
+        self._fn, self._key = fn, key
         self._calls: dict[tuple, object] = {}
         self._lock = threading.Lock()
 
@@ -97,20 +102,14 @@ class Program:
             with self._lock:
                 call = self._calls.get(signature)
                 if call is None:
-                    call = self._callable(self._exported(args, signature))
+                    call = jax.jit(self._exported(args, signature).call)
                     self._calls[signature] = call
         return call(*args)
 
-    def _callable(self, exported: export.Exported):
-        if self._shardings is None:
-            return jax.jit(exported.call)
-        ins, outs = self._shardings
-        return jax.jit(exported.call, in_shardings=ins, out_shardings=outs)
-
     def compilations(self) -> int:
-        """Compiled variants: one per argument signature called (jit's own count: JAX has
-        no public one)."""
-        return sum(call._cache_size() for call in self._calls.values())
+        """Compiled variants: one per argument signature called (each compiled once per
+        device it runs on)."""
+        return len(self._calls)
 
     def _exported(self, args, signature: tuple) -> export.Exported:
         path = self._path(signature)

@@ -31,7 +31,7 @@ from jaxvib.core.mlrf import (
 )
 from jaxvib.core.modal import assemble_and_solve
 from jaxvib.core.selection import fixed_order_matmul
-from jaxvib.evaluate.devices import Mapped
+from jaxvib.evaluate.devices import Mapped, fetch
 from jaxvib.evaluate.pieces import padded, run, trim
 from jaxvib.models import apply_inputs, input_value
 from jaxvib.status import Status
@@ -185,9 +185,10 @@ class MacTracking:
             piece = padded({k: v[lo : lo + size] for k, v in x.items()}, PATH_BATCH)
             ref = fn.placed(np.broadcast_to(start, (PATH_BATCH, *start.shape)), PATH_BATCH)
             for t in path_times():
-                ref, index, mac, margin = fn(piece, ref, np.float64(t), p)
-            pending.append(((index, mac, margin), size))
-        pieces = [trim(jax.device_get(out), size) for out, size in pending]
+                out = fn(piece, ref, np.float64(t), p)
+                ref = out[0]
+            pending.append((out[1:], size))  # (index, mac, margin) of the path's last step
+        pieces = [trim(fetch(out), size) for out, size in pending]
         return tuple(np.concatenate(parts) for parts in zip(*pieces, strict=True))
 
     def track(self, raw, x, pj, unsure, mac, margin, batch):

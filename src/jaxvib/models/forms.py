@@ -43,17 +43,21 @@ class SquaredForms:
                         f"square of {s.weight!r}: a term needs a known coordinate and a sign "
                         f"of +1 or -1 (lever arms are parameters); got ({c!r}, {sign!r})"
                     )
+            coordinates_read = [c for c, _, _ in s.terms]
+            if len(set(coordinates_read)) < len(coordinates_read):
+                raise ValueError(f"square of {s.weight!r} lists a coordinate twice: {s.terms}")
             if parts and s.part not in parts:
                 raise ValueError(f"square of {s.weight!r}: part {s.part!r} is not in {parts}")
         read = {s.weight for s in squares} | {a for s in squares for *_, a in s.terms if a}
         self.parameters = tuple(sorted(read))  # what the energy reads from p
-        slot = {name: k + 1 for k, name in enumerate(self.parameters)}  # slot 0 holds 1
+        # slots of the vector v = (0, 1, parameters...) C and w are read from
+        slot = {name: k + 2 for k, name in enumerate(self.parameters)}
         self.n_coordinates = len(coordinates)
         self.n_squares = len(squares)
         self.weights = tuple(s.weight for s in squares)  # each square's weight parameter
         # (slot, square, coordinate, sign) of every coefficient; (slot, square) of every weight
         self._entries = tuple(
-            (0 if a is None else slot[a], i, column[c], float(sign))
+            (1 if a is None else slot[a], i, column[c], float(sign))
             for i, s in enumerate(squares)
             for c, sign, a in s.terms
         )
@@ -63,42 +67,40 @@ class SquaredForms:
         self._parts = tuple((part[s.part], i) for i, s in enumerate(squares)) if parts else ()
 
     @cached_property
-    def _constants(self):
-        """(signs (slots, squares, coordinates), select (slots, squares), member (parts,
-        squares)), int8: C = v . signs, w = v . select, part energies = member @ energies,
-        for the slot vector v = (1, parameters...). Small integers, so a traced program
-        stores them in a byte each (the float64 tensor would be most of its size)."""
+    def _indices(self):
+        """(slot (squares, coordinates) int32, sign (squares, coordinates) int8, weight slot
+        (squares,) int32, part (squares,) int32): C = sign * v[slot] and w = v[weight slot]
+        for v = (0, 1, parameters...); an entry no term sets reads slot 0, the 0."""
         import numpy as np
 
-        slots = len(self.parameters) + 1
-        signs = np.zeros((slots, self.n_squares, self.n_coordinates), dtype=np.int8)
-        for k, i, j, sign in self._entries:
-            signs[k, i, j] += int(sign)
-        select = np.zeros((slots, self.n_squares), dtype=np.int8)
-        for k, i in self._weights:
-            select[k, i] = 1
-        member = np.zeros((self.n_parts, self.n_squares), dtype=np.int8)
-        for g, i in self._parts:
-            member[g, i] = 1
-        return signs, select, member
+        slot = np.zeros((self.n_squares, self.n_coordinates), dtype=np.int32)
+        sign = np.zeros((self.n_squares, self.n_coordinates), dtype=np.int8)
+        for k, i, j, s in self._entries:
+            slot[i, j], sign[i, j] = k, int(s)
+        weight = np.array([k for k, _ in self._weights], dtype=np.int32)
+        part = np.array([g for g, _ in self._parts], dtype=np.int32)
+        return slot, sign, weight, part
 
     def _coefficients_and_weights(self, p: Mapping):
         """(C, w) for the parameters ``p``.
 
-        Both are products of the slot vector with constant tensors: one stack of the
-        parameters, not a scatter or a stack per coefficient. The stack passes an
-        optimization barrier, because XLA otherwise rewrites a product of a concatenation
-        into one product per parameter: a long chain of small operations, slower to compile
-        and to run than the one matrix product."""
+        Both are gathered from one vector of the parameters, so every entry is a parameter
+        times a sign, exactly, and the gradient sums back into each parameter in a fixed
+        order (a product with constant 0/1 tensors would sum in an order the matrix-product
+        kernel picks by the batch's size, and rows would depend on the batch they are
+        evaluated in). The vector passes an optimization barrier, because XLA otherwise
+        rewrites what is read from a concatenation into one operation per parameter: a long
+        chain of small operations, slower to compile and to run."""
         import jax
         import jax.numpy as jnp  # traced by JAX; the tables load without it
 
         dtype = jnp.result_type(float)
         values = [jnp.asarray(p[name], dtype) for name in self.parameters]
-        v = jax.lax.optimization_barrier(jnp.stack([jnp.ones((), dtype), *values]))
-        signs, select, _ = self._constants
-        c = jnp.tensordot(v, jnp.asarray(signs).astype(dtype), axes=1)
-        return c, v @ jnp.asarray(select).astype(dtype)
+        v = jax.lax.optimization_barrier(
+            jnp.stack([jnp.zeros((), dtype), jnp.ones((), dtype), *values])
+        )
+        slot, sign, weight, _ = self._indices
+        return jnp.asarray(sign).astype(dtype) * v[slot], v[weight]
 
     def coefficients(self, p: Mapping):
         """C, (squares, coordinates): row s holds c_s for the parameters ``p``."""
@@ -108,8 +110,8 @@ class SquaredForms:
         """The energy's Hessian, sum_s w_s c_s c_s^T, (coordinates, coordinates): exact, as the
         energy is quadratic. Written out, it is two small matrix products; differentiating the
         energy twice (jacfwd(jacfwd)) gives the same matrix to round-off (tests/test_model.py)
-        but XLA runs it several times slower here. Symmetric bit for bit: the two triangles'
-        products are rounded in different orders, and their mean is taken."""
+        but traces, compiles and runs several times slower. Symmetric bit for bit: the two
+        triangles' products are rounded in different orders, and their mean is taken."""
         c, w = self._coefficients_and_weights(p)
         h = (c.T * w) @ c
         return 0.5 * (h + h.T)
@@ -131,7 +133,8 @@ class SquaredForms:
         import jax.numpy as jnp
 
         energies = self.energies(q, p)
-        return jnp.asarray(self._constants[2]).astype(energies.dtype) @ energies
+        # added square by square in a fixed order (a product with a 0/1 matrix would not be)
+        return jnp.zeros(self.n_parts, energies.dtype).at[self._indices[3]].add(energies)
 
 
 @dataclass(frozen=True)
