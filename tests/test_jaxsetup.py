@@ -164,14 +164,15 @@ def _run_counting(tmp_path, out: str) -> dict:
 @pytest.mark.slow
 def test_a_second_run_compiles_nothing(tmp_path):
     """The default study run twice in two fresh processes on one cache: the first compiles
-    and writes entries; every compile request of the second is a cache hit (JAX's own
-    monitoring events: a miss is an XLA compile); the run computed in float64 on one device
-    per core."""
+    and writes entries, and its only hits are the devices after the first loading the
+    evaluator the first compiled; every compile request of the second is a cache hit (JAX's
+    own monitoring events: a miss is an XLA compile); the run computed in float64 on one
+    device per core."""
     first = _run_counting(tmp_path, "run1")
     # run configures JAX itself (in run_study, after reading the study)
     assert first["x64"] is True and first["devices"] == len(os.sched_getaffinity(0))
-    assert first["compile_requests_use_cache"] > 0 and first["cache_hits"] == 0
-    assert first["cache_misses"] == first["compile_requests_use_cache"]
+    assert first["compile_requests_use_cache"] > 0 and first["cache_hits"] == first["devices"] - 1
+    assert first["cache_misses"] + first["cache_hits"] == first["compile_requests_use_cache"]
     second = _run_counting(tmp_path, "run2")
     assert second["cache_misses"] == 0
     assert second["cache_hits"] == second["compile_requests_use_cache"] > 0
@@ -199,3 +200,26 @@ def test_cache_commands(monkeypatch, tmp_path):
     cleared = runner.invoke(app, ["cache", "clear"])
     assert cleared.exit_code == 0 and "removed 1 cache folder(s), 2.0 KiB" in cleared.stdout
     assert not jaxsetup.cache_dir().exists()
+
+
+def test_the_cli_loads_lapack_without_scipy_linalg():
+    """A computing command's process loads scipy's LAPACK pointer modules by their files:
+    an eigensolve is right without scipy.linalg imported, and scipy.linalg imports and
+    solves afterwards."""
+    code = """
+import sys, numpy as np
+from jaxvib.jaxsetup import configure, load_lapack_pointers
+load_lapack_pointers()
+configure()
+import jax.numpy as jnp
+w = np.asarray(jnp.linalg.eigh(jnp.array([[2.0, 1.0], [1.0, 2.0]]))[0])
+print(w.tolist(), "scipy.linalg" in sys.modules)
+import scipy.linalg
+print(scipy.linalg.eigh(np.array([[2.0, 1.0], [1.0, 2.0]]), eigvals_only=True).tolist())
+"""
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    first, second = done.stdout.splitlines()
+    assert first == "[1.0, 3.0] False"
+    assert second == "[1.0, 3.0]"

@@ -192,6 +192,51 @@ def configure(*, compile_cache: bool | None = None) -> dict:
         return dict(applied)
 
 
+def load_lapack_pointers() -> None:
+    """Load scipy's two Cython modules of LAPACK and BLAS pointers without the scipy.linalg
+    package around them; for a process jaxvib owns (the CLI calls it).
+
+    jaxlib takes its LAPACK kernels from ``scipy.linalg.cython_lapack`` and ``cython_blas``
+    when a program first calls one (every eigensolve), and importing those imports all of
+    scipy.linalg first: a quarter of a second that a one-design command would pay on every
+    start, for two extension modules. They are loaded from their files under their own
+    names, so jaxlib's import finds them and the kernels are scipy's own; scipy.linalg loads
+    as usual if anything imports it later (it then lacks the two as attributes until they are
+    imported by name, which is why a library user's process is left alone). Nothing happens
+    where scipy.linalg is loaded already or the files are not found (jaxlib imports it)."""
+    if "scipy.linalg" in sys.modules or "scipy.linalg.cython_lapack" in sys.modules:
+        return
+    import importlib.machinery
+    import importlib.util
+
+    try:
+        scipy = importlib.util.find_spec("scipy")
+    except (ImportError, ValueError):
+        return
+    if scipy is None or not scipy.submodule_search_locations:
+        return
+    folder = Path(next(iter(scipy.submodule_search_locations))) / "linalg"
+    loaded = []
+    for name in ("cython_blas", "cython_lapack"):  # lapack's module imports blas's
+        files = [folder / f"{name}{suffix}" for suffix in importlib.machinery.EXTENSION_SUFFIXES]
+        path = next((f for f in files if f.is_file()), None)
+        full = f"scipy.linalg.{name}"
+        spec = None if path is None else importlib.util.spec_from_file_location(full, path)
+        if spec is None or spec.loader is None:
+            break
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[full] = module
+        try:
+            spec.loader.exec_module(module)
+        except Exception:  # noqa: BLE001 - any failure: leave the import to jaxlib
+            break
+        loaded.append(full)
+    else:
+        return
+    for full in [*loaded, f"scipy.linalg.{name}"]:
+        sys.modules.pop(full, None)
+
+
 def _one_entry_for_every_device() -> None:
     """Key the compile cache's entries without the device a program was compiled for.
 

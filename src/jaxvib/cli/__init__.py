@@ -83,8 +83,9 @@ def _configured(callback):
 
     @functools.wraps(callback)
     def wrapper(*args, **kwargs):
-        from jaxvib.jaxsetup import configure
+        from jaxvib.jaxsetup import configure, load_lapack_pointers
 
+        load_lapack_pointers()
         try:
             configure()
         except ValueError as exc:

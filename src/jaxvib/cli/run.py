@@ -128,6 +128,7 @@ def run(
     """Run a study (or resume or grow it in the same directory) and print its summary."""
     from jaxvib.driver import run_study
     from jaxvib.estimators.summary import check_threshold
+    from jaxvib.jaxsetup import load_lapack_pointers
     from jaxvib.report.summary import format_summary, summarize_directory
 
     check_positive_finite(below, "--below", "Hz")
@@ -157,6 +158,7 @@ def run(
         bar.phase("computing")
         bar.update(done, total)
 
+    load_lapack_pointers()  # the study is read and checked: now the process starts computing
     with bar:
         # the first chunk's evaluation includes the compile, so the line says both
         bar.phase("compiling and computing the first chunk")
