@@ -403,11 +403,15 @@ def child_compile(study_text: str) -> None:
 
     study = parse_study_text(study_text, source="<benchmark>")
     res = {}
-    for grads in (False, True):
+    # the study as given first (the default study's gradients are on): its compile pays the
+    # process's first JAX and LAPACK set-up, as a user's first run does
+    # (the design is sampled first: the sampler's own import, scipy.stats, is not compile)
+    first = {kk: v[:1] for kk, v in study.sample_inputs(0, 1).items()}
+    for grads in (study.gradients, not study.gradients):
         s = study.replace(gradients=grads)
         t0 = time.perf_counter()
         ev = BatchEvaluator(s)
-        ev({kk: v[:1] for kk, v in s.sample_inputs(0, 1).items()})
+        ev(first)
         res[f"compile_s_gradients_{'on' if grads else 'off'}"] = time.perf_counter() - t0
     model = get_model(study.model)
     params = model.reference_parameters().values
@@ -549,8 +553,9 @@ def main() -> None:
         for label in ("empty compile cache", "the same cache again"):
             c = in_child("compile", str(text), env=cache)
             print(
-                f"\ncompile (fresh process, {label}): {c['compile_s_gradients_off']:.2f} s "
-                f"without, {c['compile_s_gradients_on']:.2f} s with gradients; one-design "
+                f"\ncompile (fresh process, {label}; the study's own first): "
+                f"{c['compile_s_gradients_on']:.2f} s with gradients, "
+                f"{c['compile_s_gradients_off']:.2f} s without; one-design "
                 f"analyse: first {c['analyse_first_s_gradient_off']:.2f} s, second "
                 f"{c['analyse_second_s_gradient_off'] * 1e3:.0f} ms (gradient: first "
                 f"{c['analyse_first_s_gradient_on']:.2f} s, second "

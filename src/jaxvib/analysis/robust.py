@@ -39,7 +39,7 @@ from jaxvib.status import usable
 from jaxvib.study import Study, VariedParameter
 
 STATISTICS = ("mean", "quantile", "mean-ksd", "prob-below")
-MAX_BATCH = 1024  # samples per compiled call (memory; see evaluate.compiled.MAX_BATCH)
+MAX_BATCH = 1024  # samples per compiled call (memory; see evaluate.compiled.max_batch)
 ACTIVE_TOL = 1e-6  # a normalised coordinate within this of 0 or 1 sits on its bound
 
 

@@ -8,7 +8,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from jaxvib.evaluate.cache import compiled_batch
-from jaxvib.evaluate.compiled import MAX_BATCH
+from jaxvib.evaluate.compiled import max_batch
 from jaxvib.evaluate.rows import EvaluatedRows
 from jaxvib.models import get_model
 
@@ -17,7 +17,7 @@ class BatchEvaluator:
     """One study's compiled batch evaluator: inputs (n,) per varied name -> the rows.
 
     Compiles ``jit(vmap(evaluate_one))`` once per process for batches of ``batch_size``
-    (default min(study.chunk_size, MAX_BATCH)); any n is evaluated in pieces of that size, the
+    (default min(study.chunk_size, max_batch())); any n is evaluated in pieces of that size, the
     last one padded by repeating its first row, so a call never recompiles. Fixed parameters
     (``study.parameters``) go in as float64 scalars, so new fixed values would not recompile.
 
@@ -30,7 +30,7 @@ class BatchEvaluator:
         self.study = study
         self.model = get_model(study.model)
         self.names = tuple(study.varied_names)
-        self.batch = int(batch_size or min(study.chunk_size, MAX_BATCH))
+        self.batch = int(batch_size or min(study.chunk_size, max_batch()))
         self.targets = {v.name: dict(v.targets) for v in study.varied}
         self._compiled = compiled_batch(
             self.model,

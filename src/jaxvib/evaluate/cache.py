@@ -39,7 +39,7 @@ def compiled_batch(
     ``nominal`` (which must hold every parameter). ``details=True`` adds the full per-design
     ``modes`` and ``mass`` for one-design reports. ``batch_size`` fixes the compiled batch
     shape (part of the key, so each caller's ``compilations`` counts its own shapes); without
-    it a call pads to the next power of two up to ``MAX_BATCH``.
+    it a call pads to the next power of two up to ``max_batch()``.
     """
     configure()
     if isinstance(rule, str):

@@ -29,12 +29,23 @@ from jaxvib.evaluate.pieces import collect, dispatch
 from jaxvib.evaluate.programs import part_key
 from jaxvib.evaluate.rows import EvaluatedRows
 from jaxvib.evaluate.tracking import MacTracking
+from jaxvib.jaxsetup import configure
 from jaxvib.models import MODELS, apply_inputs
 from jaxvib.status import Status, usable
 
-# Largest batch compiled: a larger piece only raises the peak memory (it holds every
-# design's matrices and gradients at once); pieces of this size keep the devices busy.
-MAX_BATCH = 1024
+# Rows a device evaluates in one call, at most: a piece holds every design's matrices and
+# gradients at once, and above this XLA CPU's rate per row falls (a one-device program ran
+# 1024-row calls at 0.7x the rate of 512-row ones); pieces this size keep the devices busy.
+ROWS_PER_DEVICE = 512
+
+
+def max_batch() -> int:
+    """The largest batch compiled: :data:`ROWS_PER_DEVICE` for each of this process's
+    devices (a piece is split over them)."""
+    configure()
+    return ROWS_PER_DEVICE * jax.local_device_count()
+
+
 # Per-design diagnostics of the selected mode, passed through as the compiled pass gives them.
 DIAGNOSTICS = ("mlrf_frame_share", "mlrf_gap", "mlrf_cluster")
 # A compliance rule's confidence, NaN where the row carries no number.
@@ -87,7 +98,7 @@ class CompiledBatch:
         x = {n: np.atleast_1d(np.asarray(x[n], dtype=np.float64)) for n in self.names}
         n = len(x[self.names[0]]) if self.names else 1
         batch = batch_size or self.batch_size
-        batch = int(batch or min(MAX_BATCH, 1 << max(n - 1, 0).bit_length()))
+        batch = int(batch or min(max_batch(), 1 << max(n - 1, 0).bit_length()))
         # host float64 scalars: each call places them once (``Mapped.shared``), not twice
         pj = {k: np.float64(v) for k, v in p.items()}
         force = np.full(n, -1, dtype=np.int32)
