@@ -79,12 +79,19 @@ def test_energies_are_the_independent_quadratic_forms(model, nominal, formulatio
     random displacements: the energies the shares and gradients read are the matrices'."""
     rng = np.random.default_rng(7)
     k_ref, m_ref = ref.stiffness(nominal), ref.mass(nominal, formulation)
-    for q in rng.normal(size=(5, model.n_dof)):
+    eps, n = np.finfo(float).eps, model.n_dof
+    for q in rng.normal(size=(5, n)):
         v = float(model.potential(jnp.asarray(q), nominal))
         t = float(jnp.sum(model.kinetic_terms(jnp.asarray(q), nominal, formulation)))
-        # each is a sum of ~30 squares of a few terms: a few hundred eps of its size
-        np.testing.assert_allclose(v, 0.5 * q @ k_ref @ q, rtol=1e-12)
-        np.testing.assert_allclose(t, 0.5 * q @ m_ref @ q, rtol=1e-12)
+        # q^T A q / 2 sums n^2 products of entries A_ij = sum_s w_s c_si c_sj, and the energy
+        # sums the squares: each within n^2 eps of E_abs = sum_s w_s (|c_s| . |q|)^2 / 2 (which
+        # no cancellation inside an entry of A can shrink), so the two within twice that
+        forms = (model.forms.potential, model.forms.kinetic[formulation])
+        for energy, a, form in zip((v, t), (k_ref, m_ref), forms, strict=True):
+            c = np.abs(np.asarray(form.coefficients(nominal)))
+            w = np.array([float(nominal[name]) for name in form.weights])
+            bound = 2 * n * n * eps * 0.5 * np.sum(w * (c @ np.abs(q)) ** 2)
+            assert abs(energy - 0.5 * q @ a @ q) <= bound
 
 
 def test_a_square_needs_known_coordinates_unit_signs_and_known_parts():
