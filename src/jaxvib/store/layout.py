@@ -12,6 +12,13 @@
     _jaxvib/lock                   the writer lock (flock; always empty)
     _jaxvib/bad/                   parts found damaged, set aside (never deleted)
 
+Everything else a command writes about a run goes BESIDE it, never inside (the one output
+rule, :func:`analysis_dir` and :func:`report_path`), so that ``DIR`` stays one dataset::
+
+    DIR_analyses/<command>/        one folder per analysis command (sensitivity, morris, ...),
+                                   each with its tables, figures and its ``record.json``
+    DIR_report.html                the HTML report of the run and its analyses
+
 Only regular files are read, and ``_jaxvib`` and ``_jaxvib/bad`` must be real directories
 (:func:`check_run_dirs`): no link inside ``DIR`` is followed.
 
@@ -35,6 +42,9 @@ RUN_DIR = "_jaxvib"
 MANIFEST_NAME = f"{RUN_DIR}/manifest.parquet"
 BAD_DIR = f"{RUN_DIR}/bad"
 PART_RE = re.compile(r"^part-(\d{6})\.parquet$")
+ANALYSES_SUFFIX = "_analyses"
+REPORT_SUFFIX = "_report.html"
+RECORD_NAME = "record.json"
 
 
 class StoreError(ValueError):
@@ -77,3 +87,21 @@ def plan_chunks(n_samples: int, chunk_size: int) -> list[tuple[int, int, int]]:
     """(chunk id, start, stop) for every chunk; the last may be shorter."""
     n, size = int(n_samples), int(chunk_size)
     return [(c, lo, min(lo + size, n)) for c, lo in enumerate(range(0, n, size))]
+
+
+def analyses_dir(run_dir: Path) -> Path:
+    """``DIR_analyses``: the folder beside run directory ``DIR`` that holds its analyses."""
+    run_dir = Path(run_dir)
+    return run_dir.with_name(run_dir.name + ANALYSES_SUFFIX)
+
+
+def analysis_dir(run_dir: Path, command: str) -> Path:
+    """``DIR_analyses/<command>``: the default output folder of analysis ``command`` of the
+    study whose run directory (``output_dir``) is ``DIR``; never inside ``DIR``."""
+    return analyses_dir(run_dir) / command
+
+
+def report_path(run_dir: Path) -> Path:
+    """``DIR_report.html``: the default HTML report of run directory ``DIR``."""
+    run_dir = Path(run_dir)
+    return run_dir.with_name(run_dir.name + REPORT_SUFFIX)
