@@ -74,6 +74,7 @@ def analyse(
         given_data_json,
         given_data_lines,
         given_data_png,
+        write_analyse_record,
         write_given_data,
     )
     from jaxvib.store import read_results
@@ -104,6 +105,7 @@ def analyse(
     out_dir = out if out is not None else run_dir.with_name(run_dir.name + "_analysis")
     check_output_path(out_dir, "--out", directory=True)
     files, lines, obj = {}, [], {}
+    res = gd = None
     try:
         if gradients:
             res = analyse_frame(
@@ -153,6 +155,7 @@ def analyse(
             files["given_data_png"] = str(given_data_png(gd, out_dir / "given_data.png"))
             obj["given_data"] = given_data_json(gd)
             lines += given_data_lines(gd)
+        write_analyse_record(out_dir, study, res, gd, fmt=fmt)
     except OSError as exc:
         raise UsageError(f"{out_dir}: {exc}") from None
     obj["files"] = files

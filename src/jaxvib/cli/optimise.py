@@ -153,7 +153,7 @@ def optimise(
             max_iter=max_iter, confidence=confidence,
         )  # fmt: skip
         bar.phase("writing")
-        files = write_outputs(res, out_dir)
+        files = write_outputs(res, out_dir, study)
     if json_:
         echo_json(as_json(res, files))
         return

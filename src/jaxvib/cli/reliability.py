@@ -91,11 +91,7 @@ def reliability(
     their levels reach and list them), FORM from a start in each region (every design
     point, Ditlevsen's series bounds) and SORM (Breitung, Tvedt) from the exact Hessian."""
     from jaxvib.analysis.reliability import reliability as run
-    from jaxvib.report.reliability import (
-        reliability_lines,
-        reliability_png,
-        write_reliability,
-    )
+    from jaxvib.report.reliability import reliability_lines, write_reliability_outputs
     from jaxvib.report.reliability_json import reliability_json
     from jaxvib.study import load_study
 
@@ -139,12 +135,9 @@ def reliability(
         seed=seed,
     )
     try:
-        written = write_reliability(res, out / f"reliability.{fmt}")
-        png = reliability_png(res, out / "reliability.png")
+        files = write_reliability_outputs(res, out, study, fmt=fmt)
     except OSError as exc:
         raise UsageError(f"{out}: {exc}") from None
-    files = dict(zip(("table", "importance", "regions"), map(str, written), strict=False))
-    files["png"] = str(png)
     if as_json:
         echo_json(reliability_json(res, files))
         return

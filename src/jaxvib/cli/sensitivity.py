@@ -80,10 +80,7 @@ def sensitivity(
     Example: jaxvib sensitivity --n 4096 --target-halfwidth 0.02 --max-n 32768
     """
     from jaxvib.analysis.study_sensitivity import study_sensitivity
-    from jaxvib.report.convergence import convergence_png, write_convergence
-    from jaxvib.report.reliability import write_rows
-    from jaxvib.report.sensitivity import study_json, study_lines, write_study_parquet
-    from jaxvib.report.sobol_chart import sobol_png
+    from jaxvib.report.sensitivity import study_json, study_lines, write_study_outputs
     from jaxvib.study import load_study
 
     study = load_study(study_file)
@@ -122,19 +119,9 @@ def sensitivity(
     )
     if res.low_frame_warning:
         typer.echo(res.low_frame_warning, err=True)
-    path = write_study_parquet(res, out_dir / "sobol.parquet", study)
-    files = {"png": str(sobol_png(res.sobol, out_dir / "sobol.png"))}
-    if second_order:
-        files["second_order"] = str(
-            write_rows(res.sobol.s2_rows(), out_dir / "sobol_s2.parquet", res.metadata())
-        )
-    if target_halfwidth is not None:
-        files["convergence"] = str(
-            write_convergence(res.steps, out_dir / "convergence.parquet", res.metadata())
-        )
-        files["convergence_png"] = str(
-            convergence_png(res.steps, target_halfwidth, out_dir / "convergence.png")
-        )
+    files = write_study_outputs(res, out_dir, study, second_order=second_order,
+                                target_halfwidth=target_halfwidth)  # fmt: skip
+    path = Path(files.pop("table"))
     if json_:
         echo_json({**study_json(res, path), "files": files})
         return
@@ -183,8 +170,7 @@ def shapley(
     Example: jaxvib shapley study.toml --permutations 2000 --n-var 4000
     """
     from jaxvib.analysis.shapley import study_shapley
-    from jaxvib.report.reliability import write_rows
-    from jaxvib.report.shapley import indices_png, shapley_json, shapley_lines
+    from jaxvib.report.shapley import shapley_json, shapley_lines, write_shapley_outputs
     from jaxvib.study import load_study
 
     study = load_study(study_file)
@@ -216,24 +202,7 @@ def shapley(
         confidence=confidence,
         keep_mixed=not drop_mixed,
     )
-    r = res.result
-    files = {
-        "table": str(
-            write_rows(
-                res.to_frame().to_dict("records"), out_dir / "shapley.parquet", res.metadata()
-            )
-        ),
-        "png": str(
-            indices_png(
-                r.names,
-                r.effects,
-                r.ci,
-                out_dir / "shapley.png",
-                title=f"Shapley effects of the MLRF, {round(100 * confidence)}% CI",
-                label="Shapley effect",
-            )
-        ),
-    }
+    files = write_shapley_outputs(res, out_dir, study)
     if json_:
         echo_json(shapley_json(res, files))
         return
@@ -274,8 +243,7 @@ def morris(
     Example: jaxvib morris --trajectories 200 --levels 4
     """
     from jaxvib.analysis.morris import study_morris
-    from jaxvib.report.morris import morris_json, morris_lines, morris_png
-    from jaxvib.report.reliability import write_rows
+    from jaxvib.report.morris import morris_json, morris_lines, write_morris_outputs
     from jaxvib.study import load_study
 
     study = load_study(study_file)
@@ -303,11 +271,7 @@ def morris(
         confidence=confidence,
         keep_mixed=not drop_mixed,
     )
-    rows = res.to_frame().to_dict("records")
-    files = {
-        "table": str(write_rows(rows, out_dir / "morris.parquet", res.metadata())),
-        "png": str(morris_png(res, out_dir / "morris.png")),
-    }
+    files = write_morris_outputs(res, out_dir, study)
     if json_:
         echo_json(morris_json(res, files))
         return

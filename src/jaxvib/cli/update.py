@@ -146,7 +146,7 @@ def update(
         res = run_update(model, nominal, names, targets, formulation=formulation,
                          bounds=parsed_bounds, sigma=sigma, factor=factor)  # fmt: skip
         bar.phase("writing")
-        files = write_outputs(res, out, single)
+        files = write_outputs(res, out, single, model=model.name)
     if json_:
         echo_json(as_json(res, single, files))
         return

@@ -131,3 +131,41 @@ def given_data_png(res, path: Path) -> Path:
     ax.legend(fontsize=7)
     fig.tight_layout()
     return save_figure(fig, path)
+
+
+def write_analyse_record(out_dir: Path, study, active=None, given=None, *,
+                         fmt: str = "parquet") -> Path:  # fmt: skip
+    """``record.json`` of ``jaxvib analyse``: the given-data table shown (else the active
+    subspace's), the other named; the headline from the given-data S1 and the DGSM."""
+    from jaxvib.report.record import Column, Figure, Table, ranked_headline, write_record
+
+    tables, figures, lines = [], [], []
+    if given is not None:
+        k = given.kept
+        pct = round(100 * k.confidence)
+        tables.append(Table(f"given_data.{fmt}", f"given-data indices per input ({pct} % "
+                            "bootstrap CI); 'rows' says which rows each line uses", (
+            Column("parameter"), Column("rows"), Column("n"), Column("S1", "1", ("S1_lo", "S1_hi")),
+            Column("delta", "1", ("delta_lo", "delta_hi")), Column("r2_hsic", "1"),
+            Column("hsic_pvalue", "1"))))  # fmt: skip
+        figures.append(Figure("given_data.png", f"Given-data S1, Borgonovo delta ({pct} % CI) "
+                              "and R2-HSIC per input, mixed rows kept"))  # fmt: skip
+        lines.append(ranked_headline(
+            k.names, k.s1, k.s1_ci, statistic="given-data S1",
+            subject="explains most of the MLRF's variance", confidence=k.confidence,
+            rows=f"{k.n} rows of the run, ok and mixed"))  # fmt: skip
+    if active is not None:
+        d, a = active.dgsm, active.active
+        tables.append(Table(f"active.{fmt}", "active direction w1 (bootstrap CI), DGSM bound "
+                            "and linear share per input, from the run's gradients", (
+            Column("input"), Column("w1", "1", ("w1_lo", "w1_hi")), Column("dgsm_bound", "1"),
+            Column("linear_share", "1"))))  # fmt: skip
+        tables.append(Table(f"active_eigen.{fmt}", "active-subspace eigenvalues", (
+            Column("k"), Column("eigenvalue", "Hz^2", ("lo", "hi")), Column("share", "1"))))
+        figures.append(Figure("active.png", "Sufficient summary (MLRF against w1^T x) and the "
+                              "eigenvalues with their CIs"))  # fmt: skip
+        top = int(np.nanargmax(d.linear_share)) if len(d.names) else 0
+        lines.append(f"from {active.n_used} rows with gradients: {a.names[top]} carries the "
+                     f"largest linear share of Var(MLRF), {d.linear_share[top]:.3g}")
+    return write_record(out_dir, "analyse", "; ".join(lines), study=study, tables=tables,
+                        figures=figures)  # fmt: skip

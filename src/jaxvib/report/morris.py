@@ -93,3 +93,35 @@ def morris_png(res, path: Path) -> Path:
     bx.grid(True, axis="y", alpha=0.3)
     fig.tight_layout()
     return save_figure(fig, path)
+
+
+def write_morris_outputs(res, out_dir: Path, study) -> dict[str, str]:
+    """``morris.parquet``, ``morris.png`` and the folder's ``record.json`` in ``out_dir``."""
+    from jaxvib.report.record import Column, Figure, Table, ranked_headline, write_record
+    from jaxvib.report.reliability import write_rows
+
+    out_dir = Path(out_dir)
+    m = res.morris
+    rows = res.to_frame().to_dict("records")
+    files = {
+        "table": str(write_rows(rows, out_dir / "morris.parquet", res.metadata())),
+        "png": str(morris_png(res, out_dir / "morris.png")),
+    }
+    unit = "Hz per unit u"  # an elementary effect is df/du on the unit grid
+    columns = (Column("parameter"), Column("distribution"), Column("mu", unit),
+               Column("mu_star", unit, ("mu_star_lo", "mu_star_hi")), Column("sigma", unit),
+               Column("gradient_mu_star", unit))  # fmt: skip
+    headline = ranked_headline(
+        m.names, m.mu_star, m.mu_star_ci, statistic="mu*", subject="moves the MLRF most",
+        confidence=m.confidence,
+        rows=f"{m.n_trajectories} trajectories, {m.levels} levels; Spearman rank agreement "
+        f"with the exact gradients' E|df/du| {res.agreement.spearman_mu_star_dgsm:.2f}",
+    )  # fmt: skip
+    write_record(
+        out_dir, "morris", headline, study=study,
+        tables=[Table("morris.parquet", "Morris elementary effects per input (mu* with its "
+                      "bootstrap CI) and the exact gradients' E|df/du|", columns)],
+        figures=[Figure("morris.png", "The Morris plane (sigma against mu*) and mu* against "
+                        "the gradient's E|df/du|")],
+    )  # fmt: skip
+    return files

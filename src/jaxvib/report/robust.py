@@ -134,11 +134,13 @@ def table_text(res: RobustResult) -> str:
     return "\n".join(lines)
 
 
-def write_outputs(res: RobustResult, out_dir: Path) -> dict[str, str]:
-    """``history.parquet``, ``history.csv``, ``optimum.csv`` and ``history.png`` in out_dir."""
+def write_outputs(res: RobustResult, out_dir: Path, study=None) -> dict[str, str]:
+    """``history.parquet``, ``history.csv``, ``optimum.csv`` (with each variable's unit where
+    the ``study`` is given), ``history.png`` and the folder's ``record.json`` in out_dir."""
     import pandas as pd
     import pyarrow as pa
 
+    from jaxvib.report.record import input_units
     from jaxvib.store.atomic import write_table
 
     out_dir = Path(out_dir)
@@ -148,10 +150,13 @@ def write_outputs(res: RobustResult, out_dir: Path) -> dict[str, str]:
     write_table(out_dir / "history.parquet", pa.Table.from_pandas(hist, preserve_index=False),
                 metadata=meta)  # fmt: skip
     hist.to_csv(out_dir / "history.csv", index=False, float_format="%.10g")
-    pd.DataFrame(design_rows(res)).to_csv(out_dir / "optimum.csv", index=False,
-                                          float_format="%.10g")  # fmt: skip
+    optimum = pd.DataFrame(design_rows(res))
+    if study is not None:
+        optimum.insert(1, "unit", optimum["variable"].map(input_units(study.model)))
+    optimum.to_csv(out_dir / "optimum.csv", index=False, float_format="%.10g")
     png = out_dir / "history.png"
     history_figure(res, png)
+    write_robust_record(res, out_dir, study)
     return {k: str(out_dir / k) for k in ("history.parquet", "history.csv", "optimum.csv")} | {
         "history.png": str(png)
     }
@@ -186,3 +191,37 @@ def history_figure(res: RobustResult, path: Path) -> None:
         )
     fig.tight_layout()
     save_figure(fig, path, dpi=110)
+
+
+def write_robust_record(res: RobustResult, out_dir: Path, study) -> Path:
+    """``record.json`` of a robust design: the optimum table shown, the history named."""
+    from jaxvib.report.record import Column, Figure, Table, write_record
+
+    s = res.statistic
+    unit = "1" if s.kind == "prob-below" else "Hz"
+    per_unit = f"{unit} per unit of the variable"
+    columns = [Column("variable")] + ([Column("unit")] if study is not None else []) + [
+        Column("low", "SI"), Column("high", "SI"), Column("start", "SI"),
+        Column("optimum", "SI"), Column("active_bound"), Column("gradient", per_unit)]
+    moved = ", ".join(
+        f"{n} {res.start[n]:.4g} -> {res.optimum[n]:.4g}"
+        + (f" (at its {res.active_bounds[n]} bound)" if n in res.active_bounds else "")
+        for n in res.design_names
+    )
+    headline = f"{s.describe()}: {moved}; SAA {res.saa_start:.4g} -> {res.saa_optimum:.4g}"
+    v = res.verification
+    if v is not None:
+        verdict = "significant" if v.ci[0] > 0 else "not significant"
+        headline += (f"; on a fresh sample of {v.n} the improvement is {v.improvement:.3g} "
+                     f"[{v.ci[0]:.3g}, {v.ci[1]:.3g}] ({round(100 * v.confidence)} % CI, "
+                     f"{verdict})")  # fmt: skip
+    return write_record(
+        out_dir, "optimise", headline, study=study,
+        tables=[Table("optimum.csv", "design variables: bounds, start and optimum (the "
+                      "'unit' column gives each row's unit), dS/dx at the optimum", columns),
+                Table("history.parquet", "the statistic and design at each L-BFGS-B "
+                      "iteration (also history.csv)", (Column("iteration"),
+                                                      Column("statistic", unit)))],
+        figures=[Figure("history.png", "The statistic and the normalised design variables "
+                        "per iteration")],
+    )  # fmt: skip

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from jaxvib.analysis.local import NEGLIGIBLE_ELASTICITY
 from jaxvib.report.convergence import convergence_lines, convergence_rows
+from jaxvib.report.record import Column
 
 
 def study_json(res, out_path: Path | None) -> dict:
@@ -207,3 +208,57 @@ def local_lines(res, top: int | None) -> list[str]:
             f"{NEGLIGIBLE_ELASTICITY:g} the check compares elasticities (|de|) instead"
         )
     return lines
+
+
+def write_study_outputs(res, out_dir: Path, study, *, second_order: bool = False,
+                        target_halfwidth: float | None = None) -> dict[str, str]:  # fmt: skip
+    """Everything ``jaxvib sensitivity`` writes into ``out_dir``: ``sobol.parquet``, its bar
+    chart, S2 and the convergence history where asked, and the folder's ``record.json``;
+    returns the files (key -> path) as the JSON output names them."""
+    from jaxvib.report.convergence import convergence_png, write_convergence
+    from jaxvib.report.record import Column, Figure, Table, ranked_headline, write_record
+    from jaxvib.report.reliability import write_rows
+    from jaxvib.report.sobol_chart import sobol_png
+
+    out_dir = Path(out_dir)
+    s = res.sobol
+    pct = round(100 * s.confidence)
+    files = {"table": str(write_study_parquet(res, out_dir / "sobol.parquet", study))}
+    files["png"] = str(sobol_png(s, out_dir / "sobol.png"))
+    tables = [Table("sobol.parquet", f"Sobol indices ({pct} % bootstrap CI), DGSM bound and "
+                    "linear share of Var(MLRF) per input", SOBOL_COLUMNS)]  # fmt: skip
+    figures = [Figure("sobol.png", f"First-order (S1) and total (ST) Sobol indices, {pct} % CI, "
+                      f"N = {s.n} base rows")]  # fmt: skip
+    if second_order:
+        files["second_order"] = str(
+            write_rows(s.s2_rows(), out_dir / "sobol_s2.parquet", res.metadata())
+        )
+        tables.append(Table("sobol_s2.parquet", "second-order indices S2 per pair", (
+            Column("parameter_i"), Column("parameter_j"), Column("S2", "1", ("S2_lo", "S2_hi")))))
+    if target_halfwidth is not None:
+        files["convergence"] = str(
+            write_convergence(res.steps, out_dir / "convergence.parquet", res.metadata())
+        )
+        files["convergence_png"] = str(
+            convergence_png(res.steps, target_halfwidth, out_dir / "convergence.png")
+        )
+        figures.append(Figure("convergence.png", "CI half-widths per doubling of N"))
+    rows = f"N = {s.n} base rows, {res.n_evaluations} evaluations, mixed rows " + (
+        "kept" if res.keep_mixed else "dropped"
+    )
+    headline = ranked_headline(
+        s.names, s.st, s.st_ci, statistic="ST", subject="explains most of the MLRF's variance",
+        confidence=s.confidence, rows=rows,
+    )  # fmt: skip
+    write_record(out_dir, "sensitivity", headline, study=study, tables=tables, figures=figures)
+    return files
+
+
+SOBOL_COLUMNS = (
+    Column("parameter"),
+    Column("distribution"),
+    Column("S1", "1", ("S1_lo", "S1_hi")),
+    Column("ST", "1", ("ST_lo", "ST_hi")),
+    Column("dgsm_bound", "1"),
+    Column("linear_share", "1"),
+)

@@ -74,3 +74,35 @@ def indices_png(names, values, ci, path: Path, *, title: str, label: str) -> Pat
     ax.grid(True, axis="y", alpha=0.3)
     fig.tight_layout()
     return save_figure(fig, path)
+
+
+def write_shapley_outputs(res, out_dir: Path, study) -> dict[str, str]:
+    """``shapley.parquet``, ``shapley.png`` and the folder's ``record.json`` in ``out_dir``."""
+    from jaxvib.report.record import Column, Figure, Table, ranked_headline, write_record
+    from jaxvib.report.reliability import write_rows
+
+    out_dir = Path(out_dir)
+    r = res.result
+    pct = round(100 * r.confidence)
+    rows = res.to_frame().to_dict("records")
+    files = {
+        "table": str(write_rows(rows, out_dir / "shapley.parquet", res.metadata())),
+        "png": str(indices_png(r.names, r.effects, r.ci, out_dir / "shapley.png",
+                               title=f"Shapley effects of the MLRF, {pct}% CI",
+                               label="Shapley effect")),
+    }  # fmt: skip
+    columns = (Column("parameter"), Column("distribution"),
+               Column("shapley", "1", ("lo", "hi")), Column("shapley_unnormalised", "Hz^2"))
+    mixed = "kept" if res.keep_mixed else "dropped"
+    headline = ranked_headline(
+        r.names, r.effects, r.ci, statistic="Shapley effect",
+        subject="has the largest share of the MLRF's variance", confidence=r.confidence,
+        rows=f"{r.n_permutations} permutations, {r.n_evaluations} evaluations, mixed {mixed}",
+    )  # fmt: skip
+    write_record(
+        out_dir, "shapley", headline, study=study,
+        tables=[Table("shapley.parquet", f"Shapley effects ({pct} % CI, delta method) per "
+                      "input; they sum to 1", columns)],
+        figures=[Figure("shapley.png", f"Shapley effects of the MLRF with {pct} % CIs")],
+    )  # fmt: skip
+    return files

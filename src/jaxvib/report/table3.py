@@ -10,6 +10,7 @@ from pathlib import Path
 
 from jaxvib.analysis.table3 import eigenvalue_bounds
 from jaxvib.report.markdown import md_table
+from jaxvib.report.record import Column
 
 TOP_READINGS = 5  # readings listed per sweep in the ranking table
 
@@ -196,4 +197,43 @@ def write_table3_report(out: Path, run, model, sweeps, *, figure: bool = True) -
     if analysis.exists():
         lines += ["", analysis.read_text().rstrip(), ""]
     written.append(write_text(out / "REPORT.md", "\n".join(lines) + "\n"))
+    written.append(write_table3_record(out, run, model, figure=figure))
     return written
+
+
+SUMMARY_COLUMNS = tuple(
+    Column(name, unit)
+    for name, unit in (
+        ("sweep", ""), ("best_rule", ""), ("best_reading", ""), ("best_mean_rel_err", "1"),
+        ("best_pearson", "1"), ("nearest_floor", "1"), ("default_mean_rel_err", "1"),
+    )
+)  # fmt: skip
+
+
+def write_table3_record(out: Path, run, model, *, figure: bool) -> Path:
+    """``record.json`` of a Table III re-run: the per-sweep summary shown, the others named
+    (the per-sweep tables under ``tables/`` are not: a record names files of its folder)."""
+    from jaxvib.report.record import Figure, Table, write_record
+
+    summary = run.summary
+    default = summary["default_mean_rel_err"]
+    best = summary["best_mean_rel_err"]
+    headline = (
+        f"the default rule {run.default_rule} is off the paper's Table III by "
+        f"{float(default.mean()):.1%} on average over {len(summary)} sweeps; the best reading "
+        f"of each sweep by {float(best.mean()):.1%} (largest {float(best.max()):.1%}, "
+        f"{summary.loc[best.idxmax(), 'sweep']})"
+    )
+    tables = [
+        Table("summary.csv", "per sweep: the best rule and reading found, the nearest-mode "
+              "floor and the default rule's mean relative error to the paper", SUMMARY_COLUMNS),
+        Table("metrics.csv", "every (sweep, reading, rule, formulation): errors to the paper",
+              (Column("sweep"), Column("reading"), Column("rule"), Column("mean_rel_err", "1"))),
+        Table("results.csv", "every computed point", (Column("sweep"),)),
+        Table("search.csv", "the spectrum search", (Column("sweep"),)),
+    ]
+    figures = [Figure("fig4.png", f"Fig. 4 re-run with jaxvib (model {model.name}): the "
+                      "paper's points, the other rules, and the default rule in its own "
+                      "panel below")] if figure else []  # fmt: skip
+    return write_record(out, "table3", headline, model=model.name, tables=tables,
+                        figures=figures)  # fmt: skip

@@ -138,9 +138,11 @@ def table_lines(res: UpdateResult, single: dict | None = None) -> list[str]:
     return lines
 
 
-def write_outputs(res: UpdateResult, out_dir: Path, single: dict | None = None) -> dict:
+def write_outputs(res: UpdateResult, out_dir: Path, single: dict | None = None,
+                  model: str | None = None) -> dict:
     """``update.parquet``/``update.csv`` (parameters), ``targets.csv``, ``single.csv`` (if
-    any), ``update.png``."""
+    any), ``update.png`` and the folder's ``record.json``; with ``model`` a ``unit``
+    column gives each parameter's SI unit."""
     import pandas as pd
     import pyarrow as pa
 
@@ -149,6 +151,10 @@ def write_outputs(res: UpdateResult, out_dir: Path, single: dict | None = None) 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     params = pd.DataFrame(parameter_rows(res))
+    if model is not None:
+        from jaxvib.report.record import input_units
+
+        params.insert(1, "unit", params["parameter"].map(input_units(model)))
     write_table(out_dir / "update.parquet", pa.Table.from_pandas(params, preserve_index=False),
                 metadata={"jaxvib.update.s2_source": res.s2_source})  # fmt: skip
     params.to_csv(out_dir / "update.csv", index=False, float_format="%.10g")
@@ -161,7 +167,42 @@ def write_outputs(res: UpdateResult, out_dir: Path, single: dict | None = None) 
         files["single.csv"] = str(out_dir / "single.csv")
     figure(res, out_dir / "update.png")
     files["update.png"] = str(out_dir / "update.png")
+    write_update_record(res, out_dir, model, single=bool(single))
     return files
+
+
+def write_update_record(res: UpdateResult, out_dir: Path, model: str | None, *,
+                        single: bool) -> Path:  # fmt: skip
+    """``record.json`` of a calibration: the parameter table shown, the others named."""
+    from jaxvib.report.record import Column, Figure, Table, write_record
+
+    found = ", ".join(
+        f"{p} x{res.ratio[p]:.4g} ({_fmt_se(res.se_log[p])} SE)"
+        for p in res.parameters if p not in res.undetermined
+    )  # fmt: skip
+    headline = f"calibrated to {len(res.targets)} target(s): {found or 'no parameter determined'}"
+    if res.undetermined:
+        headline += f"; undetermined by the targets: {', '.join(res.undetermined)}"
+    worst = float(np.max(np.abs(res.residuals))) if len(res.residuals) else math.nan
+    headline += f"; largest relative residual {worst:.2g}"
+    columns = [Column("parameter")] + ([Column("unit")] if model is not None else []) + [
+        Column("nominal", "SI"), Column("estimate", "SI"), Column("ratio", "1"),
+        Column("se_log", "1"), Column("active_bound"), Column("undetermined")]
+    tables = [
+        Table("update.csv", "calibrated parameters (SI units, per row in 'unit'): estimate, "
+              "ratio to nominal, standard error of ln x (also update.parquet)", columns),
+        Table("targets.csv", "targets and the fitted frequencies", (
+            Column("target"), Column("target_hz", "Hz"), Column("fitted_hz", "Hz"),
+            Column("mac", "1"))),
+    ]
+    if single:
+        tables.append(Table("single.csv", "one-parameter changes reaching each target", (
+            Column("target"), Column("parameter"), Column("change_pct", "%"))))
+    return write_record(
+        out_dir, "update", headline, model=model, tables=tables,
+        figures=[Figure("update.png", "Calibrated parameters with +-1 SE, and the singular "
+                        "values of the Jacobian")],
+    )  # fmt: skip
 
 
 def figure(res: UpdateResult, path: Path) -> None:
