@@ -168,15 +168,22 @@ def test_report_json_holds_the_summary_the_page_shows(tmp_path):
     run_dir = write_fake_run(
         default_study().replace(n_samples=300, chunk_size=100), tmp_path / "run"
     )
-    beside = tmp_path / "run_reliability"  # an analysis folder where the commands write it
-    beside.mkdir()
+    from jaxvib.report.record import Column, Table, write_record
+
+    beside = tmp_path / "run_analyses" / "reliability"  # where the commands write it
+    beside.mkdir(parents=True)
     pd.DataFrame({"method": ["mc"], "p": [0.25]}).to_csv(beside / "reliability.csv", index=False)
+    table = Table("reliability.csv", "P", (Column("method"), Column("p", "1")))
+    write_record(beside, "reliability", "P = 0.25", tables=[table])
+    unrecorded = tmp_path / "run_analyses" / "old"  # no record: not in the page, but named
+    unrecorded.mkdir()
     result = runner.invoke(app, ["report", str(run_dir), "--below", "1.5", "--json"])
     assert result.exit_code == 0, result.output
     obj = json.loads(result.stdout)
     assert obj["report"] == str(tmp_path / "run_report.html")
     assert 'data-key="below_p"' in (tmp_path / "run_report.html").read_text()
     assert obj["directory"] == str(run_dir) and obj["analyses"] == [str(beside)]
+    assert [line.split(":")[0] for line in obj["skipped"]] == [str(unrecorded)]
     summary = runner.invoke(app, ["summary", str(run_dir), "--below", "1.5", "--json"])
     assert obj["summary"] == json.loads(summary.stdout)
     assert obj["summary"]["n"] == 300 and obj["summary"]["below"]["x_hz"] == 1.5

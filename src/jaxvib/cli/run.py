@@ -276,18 +276,22 @@ def report(
 ) -> None:
     """Write one self-contained HTML page of a run and of its analyses.
 
-    Summary, histogram, the sensitivity and tornado of the run's gradients, and every
-    figure and table the analyses next to the run wrote (figures embedded as PNG)."""
+    The study (file, hash, inputs), the MLRF distribution, and one section per analysis
+    recorded beside the run (DIR_analyses/<command>/record.json): its figures, one table with
+    units and intervals and its headline. Figures are embedded; no link is followed."""
     from jaxvib.report.html import write_report
+    from jaxvib.store.layout import report_path
 
     check_positive_finite(below, "--below", "Hz")
-    path = out if out is not None else directory.with_name(directory.name + "_report.html")
+    if not directory.is_dir():  # the run first: a missing run is not a bad --out
+        raise UsageError(f"{directory}: no such results directory")
+    path = out if out is not None else report_path(directory)
     check_output_path(path, "--out", suffixes=(".html",))
-    if not directory.is_dir():
-        raise ValueError(f"{directory}: no such results directory")
     with Progress("report") as bar:
-        bar.phase("reading the run and its analyses, drawing the figures")
+        bar.phase("reading the run and its analyses' records, drawing the histogram")
         written = write_report(directory, path, below=below)
+    for line in written.skipped:
+        typer.echo(f"warning: skipped {line}", err=True)
     if as_json:
         echo_json(
             {
@@ -295,6 +299,7 @@ def report(
                 "directory": str(directory),
                 "summary": written.summary.to_dict(),
                 "analyses": [str(folder) for folder in written.analyses],
+                "skipped": list(written.skipped),
             }
         )
         return
