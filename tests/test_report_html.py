@@ -169,8 +169,11 @@ def test_the_page_in_a_headless_browser(reported, tmp_path):
     assert errors == [] and scripts == 0
     assert len(widths) == 4 and all(w > 0 for w in widths), widths
     assert scroll[0] <= scroll[1] == 1280, scroll  # no horizontal scroll at 1280 x 800
-    assert [s.split(":")[0] for s in sections] == ["Sensitivity", "Reliability", "Given-data "
-                                                   "indices and active subspace of the run"]
+    assert [s.split(":")[0] for s in sections] == [
+        "Sensitivity",
+        "Reliability",
+        "Given-data indices and active subspace of the run",
+    ]
     assert HOSTILE in text  # shown as the text it is
     expected = {"n": summary["n"], "n_used": summary["n_used"], "below_p": summary["below"]["p"],
                 "mlrf_mean_hz": summary["mlrf_mean_hz"], "mlrf_sd_hz": summary["mlrf_sd_hz"],

@@ -160,12 +160,19 @@ def write_analyse_record(out_dir: Path, study, active=None, given=None, *,
                             "and linear share per input, from the run's gradients", (
             Column("input"), Column("w1", "1", ("w1_lo", "w1_hi")), Column("dgsm_bound", "1"),
             Column("linear_share", "1"))))  # fmt: skip
-        tables.append(Table(f"active_eigen.{fmt}", "active-subspace eigenvalues", (
-            Column("k"), Column("eigenvalue", "Hz^2", ("lo", "hi")), Column("share", "1"))))
+        tables.append(
+            Table(
+                f"active_eigen.{fmt}",
+                "active-subspace eigenvalues",
+                (Column("k"), Column("eigenvalue", "Hz^2", ("lo", "hi")), Column("share", "1")),
+            )
+        )
         figures.append(Figure("active.png", "Sufficient summary (MLRF against w1^T x) and the "
                               "eigenvalues with their CIs"))  # fmt: skip
         top = int(np.nanargmax(d.linear_share)) if len(d.names) else 0
-        lines.append(f"from {active.n_used} rows with gradients: {a.names[top]} carries the "
-                     f"largest linear share of Var(MLRF), {d.linear_share[top]:.3g}")
+        lines.append(
+            f"from {active.n_used} rows with gradients: {a.names[top]} carries the "
+            f"largest linear share of Var(MLRF), {d.linear_share[top]:.3g}"
+        )
     return write_record(out_dir, "analyse", "; ".join(lines), study=study, tables=tables,
                         figures=figures)  # fmt: skip

@@ -163,7 +163,7 @@ def record_section(folder: Path, record: Record, run_hash: str | None) -> tuple[
     skipped: list[str] = []
     title = SECTIONS.get(record.command, f"jaxvib {record.command}")
     parts = [
-        f"<section class=analysis data-command=\"{html.escape(record.command)}\">"
+        f'<section class=analysis data-command="{html.escape(record.command)}">'
         f"<h2>{html.escape(title)}</h2>",
         f"<p class=headline>{html.escape(record.headline)}</p>",
         f"<p class=note>jaxvib {html.escape(record.command)}, {html.escape(record.date)}, "

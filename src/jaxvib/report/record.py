@@ -261,9 +261,8 @@ def ranked_headline(names, values, ci, *, statistic: str, subject: str, confiden
     if values.size > 1:
         j = int(order[1])
         apart = ci[i, 0] > ci[j, 1]
-        line += (
-            f"; next {names[j]} {values[j]:.3g} [{ci[j, 0]:.3g}, {ci[j, 1]:.3g}]"
-            + ("" if apart else ": the two intervals overlap, the order is not resolved")
+        line += f"; next {names[j]} {values[j]:.3g} [{ci[j, 0]:.3g}, {ci[j, 1]:.3g}]" + (
+            "" if apart else ": the two intervals overlap, the order is not resolved"
         )
     return line
 

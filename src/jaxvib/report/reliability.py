@@ -327,12 +327,27 @@ def write_reliability_outputs(res, out_dir: Path, study, *, fmt: str = "parquet"
     tables = [Table(names[0], "P(MLRF " + SYMBOL[res.rows[0].direction] + " F) by every "
                     "method (CI: Wilson, bootstrap or Au-Beck; FORM-multi: Ditlevsen's bounds)",
                     METHOD_COLUMNS)]  # fmt: skip
-    tables.append(Table(names[1], "FORM importance factors and design point per input", (
-        Column("threshold_hz", "Hz"), Column("input"), Column("alpha", "1"),
-        Column("importance", "1"), Column("u_star", "1"))))
+    tables.append(
+        Table(
+            names[1],
+            "FORM importance factors and design point per input",
+            (
+                Column("threshold_hz", "Hz"),
+                Column("input"),
+                Column("alpha", "1"),
+                Column("importance", "1"),
+                Column("u_star", "1"),
+            ),
+        )
+    )
     if len(names) > 2:
-        tables.append(Table(names[2], "failure regions of the recommended sampler", (
-            Column("threshold_id"), Column("method"), Column("region"))))
+        tables.append(
+            Table(
+                names[2],
+                "failure regions of the recommended sampler",
+                (Column("threshold_id"), Column("method"), Column("region")),
+            )
+        )
     figure = Figure("reliability.png", "Failure probability against the threshold: the MC "
                     "curve, FORM and importance sampling with their intervals")  # fmt: skip
     write_record(out_dir, "reliability", reliability_headline(res), study=study,

@@ -200,9 +200,18 @@ def write_robust_record(res: RobustResult, out_dir: Path, study) -> Path:
     s = res.statistic
     unit = "1" if s.kind == "prob-below" else "Hz"
     per_unit = f"{unit} per unit of the variable"
-    columns = [Column("variable")] + ([Column("unit")] if study is not None else []) + [
-        Column("low", "SI"), Column("high", "SI"), Column("start", "SI"),
-        Column("optimum", "SI"), Column("active_bound"), Column("gradient", per_unit)]
+    columns = (
+        [Column("variable")]
+        + ([Column("unit")] if study is not None else [])
+        + [
+            Column("low", "SI"),
+            Column("high", "SI"),
+            Column("start", "SI"),
+            Column("optimum", "SI"),
+            Column("active_bound"),
+            Column("gradient", per_unit),
+        ]
+    )
     moved = ", ".join(
         f"{n} {res.start[n]:.4g} -> {res.optimum[n]:.4g}"
         + (f" (at its {res.active_bounds[n]} bound)" if n in res.active_bounds else "")

@@ -233,8 +233,17 @@ def write_study_outputs(res, out_dir: Path, study, *, second_order: bool = False
         files["second_order"] = str(
             write_rows(s.s2_rows(), out_dir / "sobol_s2.parquet", res.metadata())
         )
-        tables.append(Table("sobol_s2.parquet", "second-order indices S2 per pair", (
-            Column("parameter_i"), Column("parameter_j"), Column("S2", "1", ("S2_lo", "S2_hi")))))
+        tables.append(
+            Table(
+                "sobol_s2.parquet",
+                "second-order indices S2 per pair",
+                (
+                    Column("parameter_i"),
+                    Column("parameter_j"),
+                    Column("S2", "1", ("S2_lo", "S2_hi")),
+                ),
+            )
+        )
     if target_halfwidth is not None:
         files["convergence"] = str(
             write_convergence(res.steps, out_dir / "convergence.parquet", res.metadata())

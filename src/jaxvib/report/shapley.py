@@ -91,8 +91,12 @@ def write_shapley_outputs(res, out_dir: Path, study) -> dict[str, str]:
                                title=f"Shapley effects of the MLRF, {pct}% CI",
                                label="Shapley effect")),
     }  # fmt: skip
-    columns = (Column("parameter"), Column("distribution"),
-               Column("shapley", "1", ("lo", "hi")), Column("shapley_unnormalised", "Hz^2"))
+    columns = (
+        Column("parameter"),
+        Column("distribution"),
+        Column("shapley", "1", ("lo", "hi")),
+        Column("shapley_unnormalised", "Hz^2"),
+    )
     mixed = "kept" if res.keep_mixed else "dropped"
     headline = ranked_headline(
         r.names, r.effects, r.ci, statistic="Shapley effect",

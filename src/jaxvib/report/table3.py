@@ -225,10 +225,17 @@ def write_table3_record(out: Path, run, model, *, figure: bool) -> Path:
         f"{summary.loc[best.idxmax(), 'sweep']})"
     )
     tables = [
-        Table("summary.csv", "per sweep: the best rule and reading found, the nearest-mode "
-              "floor and the default rule's mean relative error to the paper", SUMMARY_COLUMNS),
-        Table("metrics.csv", "every (sweep, reading, rule, formulation): errors to the paper",
-              (Column("sweep"), Column("reading"), Column("rule"), Column("mean_rel_err", "1"))),
+        Table(
+            "summary.csv",
+            "per sweep: the best rule and reading found, the nearest-mode "
+            "floor and the default rule's mean relative error to the paper",
+            SUMMARY_COLUMNS,
+        ),
+        Table(
+            "metrics.csv",
+            "every (sweep, reading, rule, formulation): errors to the paper",
+            (Column("sweep"), Column("reading"), Column("rule"), Column("mean_rel_err", "1")),
+        ),
         Table("results.csv", "every computed point", (Column("sweep"),)),
         Table("search.csv", "the spectrum search", (Column("sweep"),)),
     ]

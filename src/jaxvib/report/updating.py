@@ -138,8 +138,9 @@ def table_lines(res: UpdateResult, single: dict | None = None) -> list[str]:
     return lines
 
 
-def write_outputs(res: UpdateResult, out_dir: Path, single: dict | None = None,
-                  model: str | None = None) -> dict:
+def write_outputs(
+    res: UpdateResult, out_dir: Path, single: dict | None = None, model: str | None = None
+) -> dict:
     """``update.parquet``/``update.csv`` (parameters), ``targets.csv``, ``single.csv`` (if
     any), ``update.png`` and the folder's ``record.json``; with ``model`` a ``unit``
     column gives each parameter's SI unit."""
@@ -185,19 +186,44 @@ def write_update_record(res: UpdateResult, out_dir: Path, model: str | None, *,
         headline += f"; undetermined by the targets: {', '.join(res.undetermined)}"
     worst = float(np.max(np.abs(res.residuals))) if len(res.residuals) else math.nan
     headline += f"; largest relative residual {worst:.2g}"
-    columns = [Column("parameter")] + ([Column("unit")] if model is not None else []) + [
-        Column("nominal", "SI"), Column("estimate", "SI"), Column("ratio", "1"),
-        Column("se_log", "1"), Column("active_bound"), Column("undetermined")]
+    columns = (
+        [Column("parameter")]
+        + ([Column("unit")] if model is not None else [])
+        + [
+            Column("nominal", "SI"),
+            Column("estimate", "SI"),
+            Column("ratio", "1"),
+            Column("se_log", "1"),
+            Column("active_bound"),
+            Column("undetermined"),
+        ]
+    )
     tables = [
-        Table("update.csv", "calibrated parameters (SI units, per row in 'unit'): estimate, "
-              "ratio to nominal, standard error of ln x (also update.parquet)", columns),
-        Table("targets.csv", "targets and the fitted frequencies", (
-            Column("target"), Column("target_hz", "Hz"), Column("fitted_hz", "Hz"),
-            Column("mac", "1"))),
+        Table(
+            "update.csv",
+            "calibrated parameters (SI units, per row in 'unit'): estimate, "
+            "ratio to nominal, standard error of ln x (also update.parquet)",
+            columns,
+        ),
+        Table(
+            "targets.csv",
+            "targets and the fitted frequencies",
+            (
+                Column("target"),
+                Column("target_hz", "Hz"),
+                Column("fitted_hz", "Hz"),
+                Column("mac", "1"),
+            ),
+        ),
     ]
     if single:
-        tables.append(Table("single.csv", "one-parameter changes reaching each target", (
-            Column("target"), Column("parameter"), Column("change_pct", "%"))))
+        tables.append(
+            Table(
+                "single.csv",
+                "one-parameter changes reaching each target",
+                (Column("target"), Column("parameter"), Column("change_pct", "%")),
+            )
+        )
     return write_record(
         out_dir, "update", headline, model=model, tables=tables,
         figures=[Figure("update.png", "Calibrated parameters with +-1 SE, and the singular "
