@@ -9,7 +9,7 @@ import pytest
 from jaxvib.analysis.sweep import SweepResult
 from jaxvib.analysis.updating import Target, UpdateResult
 from jaxvib.estimators.sobol import sobol_indices
-from jaxvib.report.fig4 import _default_axis
+from jaxvib.report.fig4 import _default_axis, draw_panel
 from jaxvib.report.figure import pyplot
 from jaxvib.report.sobol_chart import sobol_png
 from jaxvib.report.summary import histogram_png
@@ -69,6 +69,40 @@ def test_the_default_curve_gets_an_axis_of_its_own_range(low, high):
     assert bottom <= low and top >= high
     span = max(high - low, 0.05 * high)
     assert top - bottom <= 1.2 * span * (1 + 1e-12) or (bottom == 0.0 and top <= high + span)
+    plt.close(fig)
+
+
+def test_fig4_draws_the_default_rule_in_a_strip_of_its_own():
+    """Issue 26.4: the default curve on a second y-axis of the same plot read as if it were on
+    the first. Now it is alone in the strip below (its own axis, labelled as its own scale),
+    and the plot above holds the paper and the other rules on one axis: no twinned axes."""
+    from types import SimpleNamespace
+
+    import pandas as pd
+
+    values = np.array([1.0, 2.0, 3.0])
+    curves = {"default": np.array([0.6, 0.65, 0.7]), "best": np.array([9.0, 10.0, 11.0])}
+    run = SimpleNamespace(
+        summary=pd.DataFrame({"sweep": ["k"], "best_rule": ["best"], "best_reading": ["r"],
+                              "best_formulation": ["f"], "best_mean_rel_err": [0.1]}),
+        default_formulation="f", default_rule="default", rules=("default", "best"),
+        curve=lambda sweep, reading, formulation, rule: curves[rule],
+    )  # fmt: skip
+    sweep = SimpleNamespace(name="k", label="k sweep", unit="N/m x", default_reading="r",
+                            values=values, paper_hz=np.array([10.0, 11.0, 12.0]))  # fmt: skip
+    model = SimpleNamespace(presets={})
+    plt = pyplot()
+    fig, (ax, strip) = plt.subplots(2, 1, sharex=True)
+    draw_panel(ax, strip, run, model, sweep)
+    assert len(fig.axes) == 2  # no twin: each plotted curve has exactly one y axis
+    assert [list(line.get_ydata()) for line in strip.get_lines()] == [[0.6, 0.65, 0.7]]
+    above = [list(line.get_ydata()) for line in ax.get_lines()]
+    assert [0.6, 0.65, 0.7] not in above and [9.0, 10.0, 11.0] in above
+    assert "own scale" in strip.get_ylabel() and "other rules" in ax.get_ylabel()
+    low, high = strip.get_ylim()
+    assert low <= 0.6 and high >= 0.7 and high - low < 0.2  # the strip spans its own curve
+    legend = [t.get_text() for t in strip.get_legend().get_texts()]
+    assert any("lower strip" in t for t in legend) and any("paper" in t for t in legend)
     plt.close(fig)
 
 

@@ -1,9 +1,11 @@
 """Fig. 4 of the paper as a designer would show it: one panel per Table III sweep.
 
-Each panel has the paper's points and at most four curves: the model's default MLRF rule (on
-its own right-hand axis: its mode can sit an order of magnitude below the paper's points,
-where a shared axis draws it flat), the best single reading the whole search found for that
-sweep, and the model's other presets (the number-matching reading, if the model has one), each
+Each panel has two stacked plots over the same swept input. Above: the paper's points, the
+best single reading the whole search found for that sweep, and the model's other presets (the
+number-matching reading, if the model has one), on one MLRF axis. Below, in a strip of its own
+with its own labelled axis: the model's default MLRF rule, whose mode can sit an order of
+magnitude below the paper's points (on a shared axis it would be drawn flat; on a second
+y-axis of the same plot it read as if it were on the first). At most four curves in all, each
 at the formulation and reading named in the legend. The full comparison of every rule is a
 table in REPORT.md, not more curves.
 """
@@ -47,16 +49,52 @@ def panel_curves(run, model, sweep) -> list[tuple[str, str, str, str]]:
 
 
 def _default_axis(ax, hz: np.ndarray, color: str) -> None:
-    """The right axis of the default rule: limits from its own curve (10 % margin each side,
+    """The axis of the default rule's strip: limits from its own curve (10 % margin each side,
     from 0 where the curve is near it), in the curve's colour, so its trend is readable."""
     finite = hz[np.isfinite(hz)] if hz.size else hz
     if finite.size:
         low, high = float(finite.min()), float(finite.max())
         pad = 0.1 * max(high - low, 0.05 * abs(high), 1e-12)
         ax.set_ylim(max(low - pad, 0.0) if low - pad < 0.25 * high else low - pad, high + pad)
-    ax.set_ylabel("default rule's MLRF (Hz)", color=color, fontsize=9)
+    ax.set_ylabel("default rule\n(Hz, own scale)", color=color, fontsize=8)
     ax.tick_params(axis="y", colors=color, labelsize=8)
-    ax.spines["right"].set_color(color)
+    for side in ("left", "top", "bottom", "right"):
+        ax.spines[side].set_color(color)
+
+
+def draw_panel(ax, default_ax, run, model, sweep) -> None:
+    """One sweep: the paper and the other rules on ``ax``, the default rule alone on
+    ``default_ax`` (the strip below, sharing the x axis), one legend for both."""
+    order = sweep.values.argsort()
+    top = float(sweep.paper_hz.max())
+    handles = []
+    for i, (style, (label, rule, reading, formulation)) in enumerate(
+        zip(STYLES, panel_curves(run, model, sweep), strict=False)
+    ):
+        hz = run.curve(sweep.name, reading, formulation, rule)
+        target = default_ax if i == 0 else ax
+        label = f"{label} (lower strip, own scale)" if i == 0 else label
+        (line,) = target.plot(sweep.values[order], hz[order], marker=".", label=label, **style)
+        handles.append(line)
+        if i == 0:
+            _default_axis(default_ax, hz, style["color"])
+        elif hz.size and np.isfinite(hz).any():
+            top = max(top, float(np.nanmax(hz)))
+    handles.insert(
+        0, ax.plot(sweep.values, sweep.paper_hz, "ko", ms=6, label="paper, Table III", zorder=5)[0]
+    )
+    ax.set_title(sweep.label, fontsize=10)
+    ax.set_ylabel("MLRF (Hz): paper and the other rules", fontsize=9)
+    ax.set_ylim(0.0, 1.08 * top)
+    ax.tick_params(axis="x", labelbottom=False)
+    ax.grid(alpha=0.3)
+    default_ax.grid(alpha=0.3)
+    default_ax.set_xlabel(f"{sweep.name} ({sweep.unit.split(' ')[0]})", fontsize=9)
+    # below the strip, so no legend hides a paper point
+    default_ax.legend(
+        handles=handles, fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.45),
+        frameon=False,
+    )  # fmt: skip
 
 
 def fig4(path: Path, run, model, sweeps, *, dpi: int = 150) -> Path:
@@ -69,46 +107,19 @@ def fig4(path: Path, run, model, sweeps, *, dpi: int = 150) -> Path:
     n = len(sweeps)
     cols = 3 if n > 4 else max(n, 1)
     rows = math.ceil(n / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(5.4 * cols, 5.6 * rows), squeeze=False)
-    for ax, sweep in zip(axes.flat, sweeps.values(), strict=False):
-        order = sweep.values.argsort()
-        top = float(sweep.paper_hz.max())
-        curves = panel_curves(run, model, sweep)
-        default_ax = ax.twinx()  # the default rule's own scale: its mode sits far below
-        handles = []
-        for i, (style, (label, rule, reading, formulation)) in enumerate(
-            zip(STYLES, curves, strict=False)
-        ):
-            hz = run.curve(sweep.name, reading, formulation, rule)
-            target = default_ax if i == 0 else ax
-            (line,) = target.plot(
-                sweep.values[order], hz[order], marker=".",
-                label=f"{label} (right axis)" if i == 0 else label, **style,
-            )  # fmt: skip
-            handles.append(line)
-            if i and hz.size and np.isfinite(hz).any():
-                top = max(top, float(np.nanmax(hz)))
-            if i == 0:
-                _default_axis(default_ax, hz, style["color"])
-        handles.append(
-            ax.plot(sweep.values, sweep.paper_hz, "ko", ms=6, label="paper, Table III", zorder=5)[0]
-        )
-        ax.set_title(sweep.label, fontsize=10)
-        ax.set_xlabel(f"{sweep.name} ({sweep.unit.split(' ')[0]})", fontsize=9)
-        ax.set_ylabel("MLRF (Hz): paper and the other rules", fontsize=9)
-        ax.set_ylim(0.0, 1.08 * top)
-        ax.grid(alpha=0.3)
-        # below the panel, so no legend hides a paper point
-        ax.legend(
-            handles=handles, fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.16),
-            frameon=False,
-        )  # fmt: skip
-    for ax in list(axes.flat)[n:]:
-        ax.set_visible(False)
+    height = 7.0 * rows
+    fig = plt.figure(figsize=(5.4 * cols, height))
+    outer = fig.add_gridspec(rows, cols, hspace=0.55, wspace=0.3)
+    for k, sweep in enumerate(sweeps.values()):
+        inner = outer[k // cols, k % cols].subgridspec(2, 1, height_ratios=(3.0, 1.1), hspace=0.08)
+        ax = fig.add_subplot(inner[0])
+        draw_panel(ax, fig.add_subplot(inner[1], sharex=ax), run, model, sweep)
     fig.suptitle(
         f"Table III / Fig. 4 re-run with jaxvib (model {model.name}; default formulation "
         f"{run.default_formulation}); dots: the paper's points",
         fontsize=11,
+        y=1 - 0.3 / height,
     )
-    fig.tight_layout(rect=(0, 0, 1, 0.96))
+    # room at the foot for the last row's legends (about 1.6 in), at the head for the title
+    fig.subplots_adjust(left=0.06, right=0.98, top=1 - 0.9 / height, bottom=1.6 / height)
     return save_figure(fig, path, dpi=dpi, palette=True)  # six panels of line art
