@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
+from records import assert_recorded
 
 from jaxvib.analysis.active import analyse_frame
 from jaxvib.estimators.active import active_subspace
@@ -189,6 +190,8 @@ def test_cli_analyse_a_real_run(tmp_path):
     assert gd["m_dv"]["hsic_pvalue"] > 0.01 and gd["K_t"]["hsic_pvalue"] < 0.05
     assert (tmp_path / "run_analysis" / "given_data.png").stat().st_size > 0
     assert not (run / "active.parquet").exists()  # nothing written into the run directory
+    record = assert_recorded(tmp_path / "run_analysis", "analyse")
+    assert "given-data S1 = " in record.headline and "linear share" in record.headline
 
 
 def test_correlated_inputs_use_the_independent_nataf_coordinates():

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 
 import pytest
+from records import assert_recorded
 from typer.testing import CliRunner
 
 from jaxvib.cli import app
@@ -80,6 +81,7 @@ def test_shapley_on_a_correlated_study(runner, files, tmp_path):
     assert sum(values) == pytest.approx(1.0, abs=1e-12)
     assert obj["correlated"] == "true" and obj["n_evaluations"] == str(200 + 100 * 1 * 3)
     assert (tmp_path / "shapley.parquet").exists() and (tmp_path / "shapley.png").exists()
+    assert "Shapley effect = " in assert_recorded(tmp_path, "shapley").headline
 
 
 @pytest.mark.slow
@@ -90,6 +92,7 @@ def test_morris_and_second_order_convergence(runner, files, tmp_path):
     )
     assert result.exit_code == 0, result.output
     assert "Morris screening: " in result.stdout and "Spearman" in result.stdout
+    assert "mu* = " in assert_recorded(tmp_path, "morris").headline
     args = ["sensitivity", str(plain), "--n", "32", "--max-n", "64", "--bootstrap", "50"]
     result = runner.invoke(
         app,

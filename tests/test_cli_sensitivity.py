@@ -8,6 +8,7 @@ import re
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from records import assert_recorded
 from typer.testing import CliRunner
 
 from jaxvib.cli import app
@@ -54,6 +55,8 @@ def sensitivity_json(runner, study_file, tmp_path_factory):
     args = ["sensitivity", str(study_file), "--n", "256", "--bootstrap", "200"]
     result = runner.invoke(app, [*args, "--out", str(out), "--json"])
     assert result.exit_code == 0, result.output
+    record = assert_recorded(out, "sensitivity")
+    assert [t.file for t in record.tables] == ["sobol.parquet"] and "ST = " in record.headline
     return json.loads(result.stdout), out
 
 

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from records import assert_recorded
 from scipy import integrate, special, stats
 
 from jaxvib.analysis.reliability import ReliabilityProblem, mc_estimate, reliability
@@ -276,6 +277,7 @@ def test_cli_reliability_json_and_files(tmp_path):
     assert list(table["method"]) == ["MC", "FORM", "IS", "FORM-multi", "SORM", "subset", "NAIS"]
     assert (out / "reliability.png").stat().st_size > 0
     assert (out / "reliability_regions.csv").stat().st_size > 0
+    assert "P(MLRF < 10 Hz) = " in assert_recorded(out, "reliability").headline
     assert data["solver_calls"] == int(table["solver_calls"].sum())  # one threshold: no sharing
 
 

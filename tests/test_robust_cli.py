@@ -7,6 +7,7 @@ import json
 import pandas as pd
 import pytest
 import typer
+from records import assert_recorded
 from typer.testing import CliRunner
 
 from jaxvib.cli.common import UsageError
@@ -70,3 +71,5 @@ def test_optimise_default_study_json(tmp_path):
     hist = pd.read_parquet(tmp_path / "history.parquet")
     assert len(hist) == len(obj["history"]) and {"m_dv", "zeta_rp"} <= set(hist.columns)
     assert (tmp_path / "history.png").stat().st_size > 0
+    record = assert_recorded(tmp_path, "optimise")
+    assert "fresh sample of 64" in record.headline

@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
+from records import assert_recorded
 from typer.testing import CliRunner
 
 from jaxvib.analysis.table3 import load_table3, table3_inputs
@@ -154,6 +155,7 @@ def test_cli_table3_one_rule(tmp_path, model, nominal, monkeypatch):
     assert sorted(obj["files"]) == sorted(written)  # as given: --out out
     assert (summary["best_mean_rel_err"] <= summary["default_mean_rel_err"]).all()
     assert (summary["nearest_floor"] <= summary["best_mean_rel_err"]).all()
+    assert "the default rule" in assert_recorded(tmp_path, "table3").headline
 
 
 # The best mean relative error per sweep that the seven hand-picked rules reached before the

@@ -7,6 +7,7 @@ import json
 import pandas as pd
 import pytest
 import typer
+from records import assert_recorded
 from typer.testing import CliRunner
 
 from jaxvib.cli.common import UsageError
@@ -60,6 +61,7 @@ def test_update_json_recovers_a_generated_frequency(tmp_path):
     assert obj["s2_source"] == "assumed sigma"
     assert pd.read_parquet(tmp_path / "update.parquet")["parameter"].tolist() == ["K_t"]
     assert (tmp_path / "update.png").stat().st_size > 0
+    assert "K_t x1.2" in assert_recorded(tmp_path, "update").headline
 
 
 @pytest.mark.slow
