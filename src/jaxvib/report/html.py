@@ -207,8 +207,10 @@ def write_report(run_dir: Path, out: Path, *, below: float | None = None) -> Htm
         histogram = Path(summary.histogram).read_bytes()
     found = find_records(run_dir)
     study = _recorded_study(run_dir)
-    files = [r.study_file for _, r in found.records if r.study_file
-             and r.study_hash == summary.study_hash]  # fmt: skip
+    # the study's name as the analyses of the same study (hash) recorded it
+    same = [r for _, r in found.records if r.study_hash and r.study_hash == summary.study_hash]
+    files = [r.study_file for r in same if r.study_file]
+    files += [f"the built-in default study of {r.model}" for r in same if r.builtin]
     sections = [
         _header(run_dir, summary, study, files[0] if files else None),
         _warnings(summary),

@@ -5,7 +5,8 @@ page). One record per analysis folder (``DIR_analyses/<command>/record.json``)::
 
     {"schema": "jaxvib.record/1",
      "command": "sensitivity",                  # the jaxvib command that wrote the folder
-     "study": {"file": "study.toml" | null,     # plain file name of the study (null: built-in)
+     "study": {"file": "study.toml" | null,     # plain file name of the study file, if any
+               "builtin": false,                # true: the model's built-in default study
                "hash": "<sha256>" | null,       # Study.content_hash(): the run's study_hash
                "model": "howitzer"},
      "jaxvib_version": "0.5.0", "date": "2026-12-23T16:00:00+00:00",
@@ -74,6 +75,7 @@ class Record:
     study_file: str | None = None
     study_hash: str | None = None
     model: str | None = None
+    builtin: bool = False
     jaxvib_version: str = ""
     date: str = ""
     notes: tuple[str, ...] = field(default=())
@@ -82,7 +84,12 @@ class Record:
         return {
             "schema": SCHEMA,
             "command": self.command,
-            "study": {"file": self.study_file, "hash": self.study_hash, "model": self.model},
+            "study": {
+                "file": self.study_file,
+                "builtin": self.builtin,
+                "hash": self.study_hash,
+                "model": self.model,
+            },
             "jaxvib_version": self.jaxvib_version,
             "date": self.date,
             "headline": self.headline,
@@ -103,14 +110,19 @@ class Record:
 
 
 def study_fields(study) -> dict:
-    """``study_file``, ``study_hash`` and ``model`` of a :class:`jaxvib.study.Study` (None
-    for an analysis of no study: a file name only where the study came from a file)."""
+    """``study_file``, ``builtin``, ``study_hash`` and ``model`` of a
+    :class:`jaxvib.study.Study` ({} for an analysis of no study). The file name only where
+    the study was read from a file; a study read back from a run ("DIR (recorded study)") or
+    made in memory ("<...>") has none."""
+    from jaxvib.study import DEFAULT_SOURCE
+
     if study is None:
         return {}
     source = str(study.source)
-    named = not (source.startswith("<") or "(" in source)  # "<built-in default>", "DIR (recorded"
+    named = not (source.startswith("<") or source.endswith(" (recorded study)"))
     return {
         "study_file": Path(source).name if named else None,
+        "builtin": source == DEFAULT_SOURCE,
         "study_hash": study.content_hash(),
         "model": study.model,
     }
@@ -182,6 +194,7 @@ def read_record(folder: Path) -> Record:
         study_file=_optional_text(study, "file", f"{where}: study"),
         study_hash=_optional_text(study, "hash", f"{where}: study"),
         model=_optional_text(study, "model", f"{where}: study"),
+        builtin=_get(study, "builtin", bool, f"{where}: study"),
         notes=tuple(_text({"n": n}, "n", f"{where}: notes") for n in _get(obj, "notes", list,
                                                                            where)),
         tables=tuple(_table(t, f"{where}: tables[{i}]") for i, t in
