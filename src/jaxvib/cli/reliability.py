@@ -91,7 +91,8 @@ def reliability(
     their levels reach and list them), FORM from a start in each region (every design
     point, Ditlevsen's series bounds) and SORM (Breitung, Tvedt) from the exact Hessian."""
     from jaxvib.analysis.reliability import reliability as run
-    from jaxvib.report.reliability import reliability_lines, write_reliability_outputs
+    from jaxvib.report.reliability import reliability_lines
+    from jaxvib.report.reliability_files import write_reliability_outputs
     from jaxvib.report.reliability_json import reliability_json
     from jaxvib.study import load_study
 

@@ -141,13 +141,14 @@ def table_html(frame, table: Table) -> str:
         label = c.name + (f" [{c.unit}]" if c.unit else "") + (" (CI)" if c.ci else "")
         head.append(f"<th>{html.escape(label)}</th>")
     body = []
-    for _, row in frame.iterrows():
+    at = {name: i for i, name in enumerate(frame.columns)}
+    for row in frame.itertuples(index=False, name=None):  # each column keeps its own type
         cells = []
         for c in table.columns:
-            text = number(row[c.name])
+            text = number(row[at[c.name]])
             if c.ci:
-                text += f" <span class=ci>[{number(row[c.ci[0]], '.3g')}, " \
-                        f"{number(row[c.ci[1]], '.3g')}]</span>"  # fmt: skip
+                low, high = (number(row[at[b]], ".3g") for b in c.ci)
+                text += f" <span class=ci>[{low}, {high}]</span>"
             cells.append(f"<td>{text}</td>")
         body.append("<tr>" + "".join(cells) + "</tr>")
     note = f"<p class=note>{cut} more rows in {html.escape(table.file)}</p>" if cut > 0 else ""
