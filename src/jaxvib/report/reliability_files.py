@@ -60,12 +60,16 @@ METHOD_COLUMNS = tuple(
 )  # fmt: skip
 
 
+SAMPLERS = {"nais": "NAIS", "subset": "subset simulation"}
+
+
 def reliability_headline(res) -> str:
     """The recommended estimate of each threshold (NAIS or subset; else MC, else FORM)."""
     parts = []
     for r in res.rows:
         if r.recommended is not None:
-            best, name = r.recommended, r.recommended.method
+            best = r.recommended
+            name = SAMPLERS.get(best.method, best.method) + " (recommended)"
         elif r.mc is not None:
             best, name = r.mc, f"MC ({r.mc.count} of {r.mc.n})"
         else:
