@@ -164,11 +164,18 @@ def test_the_page_in_a_headless_browser(reported, tmp_path):
             scripts = page.evaluate("document.scripts.length")
             text = page.inner_text("body")
             page.screenshot(path=str(tmp_path / "report.png"), full_page=True)
+            # A4 with the page's 14 mm margins leaves 182 mm = 688 CSS px for the content
+            page.set_viewport_size({"width": 688, "height": 1000})
+            page.emulate_media(media="print")
+            printed = page.evaluate("document.documentElement.scrollWidth")
+            page.pdf(path=str(tmp_path / "report.pdf"), format="A4")
         finally:
             browser.close()
     assert errors == [] and scripts == 0
     assert len(widths) == 4 and all(w > 0 for w in widths), widths
     assert scroll[0] <= scroll[1] == 1280, scroll  # no horizontal scroll at 1280 x 800
+    assert printed <= 688, printed  # nothing cut off the right of an A4 page
+    assert (tmp_path / "report.pdf").read_bytes()[:5] == b"%PDF-"
     assert [s.split(":")[0] for s in sections] == [
         "Sensitivity",
         "Reliability",
