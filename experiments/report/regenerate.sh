@@ -4,7 +4,8 @@
 # Commands as a new user types them; each analysis writes beside the run, in
 # DIR_analyses/<command>/ with its record.json, where `jaxvib report` finds it (--out is
 # given so that the script does not depend on the commands' default folders).
-# Committed: report.html, report.png and the commands' text output (*.txt).
+# Committed: report.html, report.png and the commands' text output (*.txt). The run and
+# the analyses (minutes on 2 cores) stay in ../../runs/report, outside the repository.
 set -euo pipefail
 cd "$(dirname "$0")"
 out=../../runs/report
@@ -13,5 +14,5 @@ mkdir -p "$out"
 jaxvib run --out "$run" --no-progress > run.txt 2>&1
 jaxvib sensitivity --out "${run}_analyses/sensitivity" > sensitivity.txt 2>&1
 jaxvib reliability --out "${run}_analyses/reliability" > reliability.txt 2>&1
-jaxvib report "$run" --below 10 --out report.html > report.txt 2>&1
-python screenshot.py report.html report.png
+jaxvib report "$run" --below 0.3 --out report.html > report.txt 2>&1
+python screenshot.py report.html report.png > screenshot.txt 2>&1

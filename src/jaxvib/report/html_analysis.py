@@ -146,9 +146,9 @@ def table_html(frame, table: Table) -> str:
         cells = []
         for c in table.columns:
             text = number(row[at[c.name]])
-            if c.ci:
-                low, high = (number(row[at[b]], ".3g") for b in c.ci)
-                text += f" <span class=ci>[{low}, {high}]</span>"
+            bounds = [number(row[at[b]], ".3g") for b in c.ci or ()]
+            if bounds and bounds != ["n/a", "n/a"]:  # a method without an interval: none
+                text += f" <span class=ci>[{bounds[0]}, {bounds[1]}]</span>"
             cells.append(f"<td>{text}</td>")
         body.append("<tr>" + "".join(cells) + "</tr>")
     note = f"<p class=note>{cut} more rows in {html.escape(table.file)}</p>" if cut > 0 else ""
