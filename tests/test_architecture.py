@@ -38,7 +38,8 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("modal", ("jaxvib.core.modal",)),
     ("assemble", ("jaxvib.core.assemble", "jaxvib.core")),
     ("models", ("jaxvib.models",)),
-    ("params", ("jaxvib.params", "jaxvib._version", "jaxvib.jaxsetup", "jaxvib.status")),
+    ("params", ("jaxvib.params", "jaxvib._version", "jaxvib.jaxsetup", "jaxvib.compile_cache",
+                "jaxvib.status")),
 )
 
 

@@ -177,10 +177,14 @@ def configure(*, compile_cache: bool | None = None) -> dict:
             try:
                 path.mkdir(parents=True, exist_ok=True)
             except OSError as exc:  # a read-only home: compile as without a cache
-                warnings.warn(f"compile cache {path}: {exc}; compiling without it", stacklevel=2)
+                from jaxvib.compile_cache import CacheWarning
+
+                why = exc.strerror or type(exc).__name__
+                text = f"compile cache {path} cannot be created ({why}); compiling without it"
+                warnings.warn(text, CacheWarning, stacklevel=2)
                 _APPLIED = applied
                 return dict(applied)
-            jax.config.update("jax_compilation_cache_dir", str(path))
+            _checked_entries(jax, path)
             # jaxvib's functions compile in well under JAX's default 1 s threshold each, and
             # their sum is what a process start pays: cache every one, whatever its size
             jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
@@ -190,6 +194,22 @@ def configure(*, compile_cache: bool | None = None) -> dict:
             _one_entry_for_every_device()
         _APPLIED = applied
         return dict(applied)
+
+
+def _checked_entries(jax, path: Path) -> None:
+    """Use ``path`` as JAX's cache, its entries sealed and read safely
+    (:mod:`jaxvib.compile_cache`), and keyed without the folder's own path.
+
+    JAX's default ``jax_persistent_cache_enable_xla_caches`` names a GPU autotuning folder
+    inside the cache folder in every compile's options, and the cache key hashes those
+    options: a cache moved or copied elsewhere (``JAXVIB_CACHE_DIR`` pointed at a copy) had a
+    new key for every entry and compiled everything again. jaxvib compiles for CPUs only, so
+    that GPU cache is turned off and the key no longer depends on where the folder is."""
+    from jaxvib.compile_cache import install
+
+    install(str(path))
+    jax.config.update("jax_compilation_cache_dir", str(path))
+    jax.config.update("jax_persistent_cache_enable_xla_caches", "none")
 
 
 def load_lapack_pointers() -> None:

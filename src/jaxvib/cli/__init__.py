@@ -15,6 +15,7 @@ evaluate every option's annotation from its text on each start.
 import functools
 import importlib
 import os
+import warnings
 from typing import Annotated
 
 import typer
@@ -104,5 +105,13 @@ for _info in app.registered_commands:
         _info.callback = _configured(_info.callback)
 
 
-def main() -> None:  # pragma: no cover - console entry point
+def one_line_warning(message, category, filename, lineno, line=None) -> str:
+    """A warning as the CLI prints it: ``warning: <text>`` on one line, without the source
+    path and line Python's own format adds (a user reads the message, not jaxvib's code)."""
+    text = " ".join(str(message).split())
+    return f"warning: {text}\n"
+
+
+def main() -> None:  # pragma: no cover - console entry point (tests run it as python -m jaxvib)
+    warnings.formatwarning = one_line_warning
     app()

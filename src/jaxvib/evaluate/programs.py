@@ -16,12 +16,17 @@ formulation, rule, inputs, outputs: what the function closes over) and the argum
 shapes, dtypes and placements. A changed source file or argument is a new entry, never a
 stale program; a caller that cannot name what its function closes over (a model built outside
 jaxvib's sources, a rule bound to reference shapes) passes ``key=None`` and is not stored.
+
+Nothing stored is called unchecked (:mod:`jaxvib.evaluate.program_entries`): an entry is
+sealed with a checksum over its name and content, and holds the arguments of the call that
+created it and a digest of that call's outputs (computed by the traced module compiled
+without reading the cache); a loaded program must reproduce those outputs bit for bit before
+it is used, or it is traced again and replaced.
 """
 
 from __future__ import annotations
 
 import hashlib
-import os
 import threading
 from functools import lru_cache
 from importlib.metadata import version
@@ -29,11 +34,11 @@ from importlib.resources import files
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
-import numpy as np
 from jax import export
 
+from jaxvib.compile_cache import fresh
 from jaxvib.core.modal import Modes
+from jaxvib.evaluate.program_entries import known_answer, loaded, store
 from jaxvib.jaxsetup import configure
 
 export.register_namedtuple_serialization(Modes, serialized_name="jaxvib.core.modal.Modes")
@@ -102,8 +107,10 @@ class Program:
             with self._lock:
                 call = self._calls.get(signature)
                 if call is None:
-                    call = jax.jit(self._exported(args, signature).call)
+                    call, first = self._prepared(args, signature)
                     self._calls[signature] = call
+                    if first is not None:  # this call's output, computed on the way
+                        return first
         return call(*args)
 
     def compilations(self) -> int:
@@ -111,20 +118,24 @@ class Program:
         device it runs on)."""
         return len(self._calls)
 
-    def _exported(self, args, signature: tuple) -> export.Exported:
+    def _prepared(self, args, signature: tuple) -> tuple:
+        """(the jitted call of this signature, ``fn(*args)`` or None): the stored program
+        where one passes its known-answer check, else traced and exported now (and stored,
+        with its known answer, computed from a compile that read nothing from the cache)."""
         path = self._path(signature)
-        if path is not None and path.is_file():
-            try:
-                exported = export.deserialize(bytearray(path.read_bytes()))
-            except Exception:  # noqa: BLE001 - an unreadable entry is traced again and replaced
-                pass
-            else:
-                _initialize_lapack()
-                return exported
-        exported = export.export(self._fn)(*args)
         if path is not None:
-            _write(path, exported.serialize())
-        return exported
+            call = loaded(path, signature, args)
+            if call is not None:
+                return call, None
+        exported = export.export(self._fn)(*args)
+        call = jax.jit(exported.call)
+        if path is None:
+            return call, None
+        with fresh():  # the known answer from a compile of the traced module, not the cache
+            first = call(*args)
+            answer = known_answer(first)
+        store(path, exported, args, answer)
+        return call, first
 
     def _path(self, signature: tuple) -> Path | None:
         if self._key is None:
@@ -138,23 +149,3 @@ class Program:
         )  # fmt: skip
         name = hashlib.sha256("\n\0".join(words).encode()).hexdigest()
         return folder / f"{name}{SUFFIX}"
-
-
-@lru_cache(maxsize=1)
-def _initialize_lapack() -> None:
-    """Load jaxlib's LAPACK kernels: jaxlib fills their function pointers when it lowers a
-    LAPACK call, so a deserialized program run in a process that lowered none would call a
-    null pointer (jax-ml/jax#29610). Lowering one float64 eigh loads them all."""
-    jax.jit(jnp.linalg.eigh).lower(np.eye(2))
-
-
-def _write(path: Path, blob: bytes) -> None:
-    """Write ``blob`` atomically (a temporary beside it, then a rename); a cache that cannot be
-    written is no error: the program is traced again next time."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp.write_bytes(blob)
-        os.replace(tmp, path)
-    except OSError:
-        tmp.unlink(missing_ok=True)
