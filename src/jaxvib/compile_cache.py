@@ -121,7 +121,7 @@ def read_entry(path: Path) -> bytes | None:
     :func:`write_entry` replaces it)."""
     try:
         data = read_regular(path)
-    except FileNotFoundError:
+    except (FileNotFoundError, NotADirectoryError):  # nothing there (a write warns, if any)
         return None
     except OSError as exc:  # NotRegularFile included
         payload, why = None, exc.strerror or type(exc).__name__
