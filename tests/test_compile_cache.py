@@ -261,3 +261,17 @@ def test_fresh_compiles_read_nothing(tmp_path):
     with compile_cache.fresh():
         assert cache.get("k") is None
     assert cache.get("k") == b"executable"
+
+
+def test_the_cli_prints_each_warning_on_one_line(monkeypatch):
+    """The console entry point installs the warning format `warning: <text>`: one line, no
+    source path (tests/test_cache_faults.py reads it from real commands' stderr)."""
+    import warnings
+
+    from jaxvib import cli
+
+    monkeypatch.setattr(warnings, "formatwarning", warnings.formatwarning)
+    monkeypatch.setattr(cli, "app", lambda: None)
+    cli.main()
+    text = warnings.formatwarning("an entry\n  of two lines", CacheWarning, "/src/x.py", 7)
+    assert text == "warning: an entry of two lines\n"
