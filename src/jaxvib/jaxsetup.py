@@ -17,7 +17,9 @@ changes process-wide JAX settings, because JAX cannot scope them to jaxvib's com
   one compiled, unless ``JAXVIB_NO_COMPILE_CACHE=1`` (the CLI's ``--no-compile-cache``) or
   the user set ``jax_compilation_cache_dir`` already; with either cache its entries are keyed
   without the CPU device a program was compiled for, so a program that runs on every device
-  compiles once (:func:`_one_entry_for_every_device`).
+  compiles once (:func:`_one_entry_for_every_device`). jaxvib's own cache keeps JAX's entries
+  sealed and reads them safely (:mod:`jaxvib.compile_cache`; docs/trust.md), and its keys do
+  not name the folder, so a moved cache is still hit (:func:`_checked_entries`).
 
 The cache directory is keyed by the jax and jaxlib versions and a hash of the CPU's feature
 flags: XLA compiles for the CPU it runs on, and an executable loaded on a CPU without those
