@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxvib.compile_cache import CacheWarning
 from jaxvib.evaluate import programs
 from jaxvib.evaluate.programs import SUFFIX, Program
 
@@ -91,7 +92,8 @@ def test_a_damaged_entry_is_traced_again_and_replaced(tmp_path, monkeypatch):
     Program(jax.jit(_double), "test|double")(*args)
     (entry,) = tmp_path.glob(f"*{SUFFIX}")
     entry.write_bytes(b"not a program")
-    out = Program(jax.jit(_double), "test|double")(*args)
+    with pytest.warns(CacheWarning, match="no jaxvib checksum"):
+        out = Program(jax.jit(_double), "test|double")(*args)
     assert np.array_equal(out["y"], 2.0 * np.arange(4.0) + 1.0)
     assert entry.read_bytes() != b"not a program"
 

@@ -11,7 +11,8 @@ depend on whether the store was on (XLA fuses a module embedded in a call slight
 differently from the plain one: a share's last bit).
 
 An entry's name is a sha256 over everything the traced module depends on: the source of
-jaxvib and its data files, the jax and jaxlib versions, the x64 flag, the caller's key (model,
+jaxvib and its data files, the jax and jaxlib versions, the x64 flag, XLA's flags (which
+its compiled code, and so its known answer, depends on), the caller's key (model,
 formulation, rule, inputs, outputs: what the function closes over) and the arguments' tree,
 shapes, dtypes and placements. A changed source file or argument is a new entry, never a
 stale program; a caller that cannot name what its function closes over (a model built outside
@@ -27,6 +28,7 @@ it is used, or it is traced again and replaced.
 from __future__ import annotations
 
 import hashlib
+import os
 import threading
 from functools import lru_cache
 from importlib.metadata import version
@@ -143,9 +145,11 @@ class Program:
         folder = store_dir()
         if folder is None:
             return None
+        # XLA's flags change the compiled code's last bits: a program's known answer holds
+        # for the flags it was compiled with, so each set of flags has entries of its own
         words = (
-            source_digest(), version("jax"), version("jaxlib"),
-            str(jax.config.jax_enable_x64), self._key, _signature_text(signature),
+            source_digest(), version("jax"), version("jaxlib"), str(jax.config.jax_enable_x64),
+            os.environ.get("XLA_FLAGS", ""), self._key, _signature_text(signature),
         )  # fmt: skip
         name = hashlib.sha256("\n\0".join(words).encode()).hexdigest()
         return folder / f"{name}{SUFFIX}"
