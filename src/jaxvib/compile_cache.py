@@ -140,7 +140,10 @@ def write_entry(path: Path, payload: bytes) -> bool:
     tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        with open(tmp, "xb") as fh:
+        # a temporary left by a killed process of the same id is overwritten, a link at its
+        # name is not followed
+        flags = os.O_WRONLY | os.O_CREAT | os.O_TRUNC | getattr(os, "O_NOFOLLOW", 0)
+        with os.fdopen(os.open(tmp, flags | getattr(os, "O_CLOEXEC", 0), 0o644), "wb") as fh:
             fh.write(seal(path.name, payload))
         os.replace(tmp, path)
     except OSError as exc:
