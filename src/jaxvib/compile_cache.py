@@ -161,6 +161,24 @@ def write_entry(path: Path, payload: bytes) -> bool:
     return True
 
 
+def writable(folder: Path) -> bool:
+    """Whether entries can be written in ``folder`` (made if missing); False after the same
+    one warning line per folder as :func:`write_entry`'s. A caller that cannot store what
+    it computes need not compute it as for storing."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        if not os.access(folder, os.W_OK | os.X_OK):
+            raise PermissionError(errno.EACCES, "Permission denied", str(folder))
+    except OSError as exc:
+        why = exc.strerror or type(exc).__name__
+        warn_once(
+            ("write", str(folder)),
+            f"compile cache {folder} cannot be written ({why}); computing without storing there",
+        )
+        return False
+    return True
+
+
 @contextmanager
 def fresh() -> Iterator[None]:
     """Compiles in this block (on this thread) read nothing from jaxvib's compile cache: the

@@ -38,7 +38,7 @@ from pathlib import Path
 import jax
 from jax import export
 
-from jaxvib.compile_cache import fresh
+from jaxvib.compile_cache import fresh, writable
 from jaxvib.core.modal import Modes
 from jaxvib.evaluate.program_entries import known_answer, loaded, store
 from jaxvib.jaxsetup import configure
@@ -131,7 +131,7 @@ class Program:
                 return call, None
         exported = export.export(self._fn)(*args)
         call = jax.jit(exported.call)
-        if path is None:
+        if path is None or not writable(path.parent):  # nothing to store: compiled as usual
             return call, None
         with fresh():  # the known answer from a compile of the traced module, not the cache
             first = call(*args)
