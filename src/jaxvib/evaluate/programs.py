@@ -11,11 +11,18 @@ depend on whether the store was on (XLA fuses a module embedded in a call slight
 differently from the plain one: a share's last bit).
 
 An entry's name is a sha256 over everything the traced module depends on: the source of
-jaxvib and its data files, the jax and jaxlib versions, the x64 flag, the caller's key (model,
+jaxvib and its data files, the jax and jaxlib versions, the x64 flag, XLA's flags (which
+its compiled code, and so its known answer, depends on), the caller's key (model,
 formulation, rule, inputs, outputs: what the function closes over) and the arguments' tree,
 shapes, dtypes and placements. A changed source file or argument is a new entry, never a
 stale program; a caller that cannot name what its function closes over (a model built outside
 jaxvib's sources, a rule bound to reference shapes) passes ``key=None`` and is not stored.
+
+Nothing stored is called unchecked (:mod:`jaxvib.evaluate.program_entries`): an entry is
+sealed with a checksum over its name and content, and holds the arguments of the call that
+created it and a digest of that call's outputs (computed by the traced module compiled
+without reading the cache); a loaded program must reproduce those outputs bit for bit before
+it is used, or it is traced again and replaced.
 """
 
 from __future__ import annotations
@@ -29,11 +36,11 @@ from importlib.resources import files
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
-import numpy as np
 from jax import export
 
+from jaxvib.compile_cache import fresh, writable
 from jaxvib.core.modal import Modes
+from jaxvib.evaluate.program_entries import known_answer, loaded, store
 from jaxvib.jaxsetup import configure
 
 export.register_namedtuple_serialization(Modes, serialized_name="jaxvib.core.modal.Modes")
@@ -102,8 +109,10 @@ class Program:
             with self._lock:
                 call = self._calls.get(signature)
                 if call is None:
-                    call = jax.jit(self._exported(args, signature).call)
+                    call, first = self._prepared(args, signature)
                     self._calls[signature] = call
+                    if first is not None:  # this call's output, computed on the way
+                        return first
         return call(*args)
 
     def compilations(self) -> int:
@@ -111,20 +120,24 @@ class Program:
         device it runs on)."""
         return len(self._calls)
 
-    def _exported(self, args, signature: tuple) -> export.Exported:
+    def _prepared(self, args, signature: tuple) -> tuple:
+        """(the jitted call of this signature, ``fn(*args)`` or None): the stored program
+        where one passes its known-answer check, else traced and exported now (and stored,
+        with its known answer, computed from a compile that read nothing from the cache)."""
         path = self._path(signature)
-        if path is not None and path.is_file():
-            try:
-                exported = export.deserialize(bytearray(path.read_bytes()))
-            except Exception:  # noqa: BLE001 - an unreadable entry is traced again and replaced
-                pass
-            else:
-                _initialize_lapack()
-                return exported
-        exported = export.export(self._fn)(*args)
         if path is not None:
-            _write(path, exported.serialize())
-        return exported
+            call = loaded(path, signature, args)
+            if call is not None:
+                return call, None
+        exported = export.export(self._fn)(*args)
+        call = jax.jit(exported.call)
+        if path is None or not writable(path.parent):  # nothing to store: compiled as usual
+            return call, None
+        with fresh():  # the known answer from a compile of the traced module, not the cache
+            first = call(*args)
+            answer = known_answer(first)
+        store(path, exported, args, answer)
+        return call, first
 
     def _path(self, signature: tuple) -> Path | None:
         if self._key is None:
@@ -132,29 +145,11 @@ class Program:
         folder = store_dir()
         if folder is None:
             return None
+        # XLA's flags change the compiled code's last bits: a program's known answer holds
+        # for the flags it was compiled with, so each set of flags has entries of its own
         words = (
-            source_digest(), version("jax"), version("jaxlib"),
-            str(jax.config.jax_enable_x64), self._key, _signature_text(signature),
+            source_digest(), version("jax"), version("jaxlib"), str(jax.config.jax_enable_x64),
+            os.environ.get("XLA_FLAGS", ""), self._key, _signature_text(signature),
         )  # fmt: skip
         name = hashlib.sha256("\n\0".join(words).encode()).hexdigest()
         return folder / f"{name}{SUFFIX}"
-
-
-@lru_cache(maxsize=1)
-def _initialize_lapack() -> None:
-    """Load jaxlib's LAPACK kernels: jaxlib fills their function pointers when it lowers a
-    LAPACK call, so a deserialized program run in a process that lowered none would call a
-    null pointer (jax-ml/jax#29610). Lowering one float64 eigh loads them all."""
-    jax.jit(jnp.linalg.eigh).lower(np.eye(2))
-
-
-def _write(path: Path, blob: bytes) -> None:
-    """Write ``blob`` atomically (a temporary beside it, then a rename); a cache that cannot be
-    written is no error: the program is traced again next time."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp.write_bytes(blob)
-        os.replace(tmp, path)
-    except OSError:
-        tmp.unlink(missing_ok=True)
