@@ -69,7 +69,8 @@ def test_the_manifest_records_each_parts_digest(study, run):
 
 def test_a_part_the_manifest_does_not_record_is_not_read(study, run):
     """A part that no commit recorded (its writer died before the manifest, or it was copied
-    in) is not read; a run verifies it and records it."""
+    in) is not read; a run sets it aside and recomputes it (issue 28 G3: nothing vouches for
+    it, so a run must not bless it)."""
     manifest = store.read_manifest(run)
     digests = {int(c): d for c, d in manifest["digests"].items() if c != "2"}
     store.write_manifest(run, run_spec(study, run), {0: 100, 1: 100}, n_chunks=3, digests=digests)
@@ -81,8 +82,9 @@ def test_a_part_the_manifest_does_not_record_is_not_read(study, run):
     assert res.missing == (2,) and not res.complete and len(frame) == 200
     prepared = store.open_run(run_spec(study, run), run)
     prepared.close()
-    assert prepared.missing == [] and prepared.problems == []
-    assert store.read_results(run).shape[0] == 250
+    assert [c for c, _, _ in prepared.missing] == [2]
+    assert "part-000002.parquet: not recorded in the manifest" in prepared.problems[0]
+    assert (run / "_jaxvib/bad/part-000002.parquet.bad").exists()
 
 
 def _with_bad_byte(path, key: bytes):

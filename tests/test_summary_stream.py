@@ -56,7 +56,8 @@ def test_the_summary_is_typed_and_its_json_object_keeps_its_order(run_dir):
     obj = summary.to_dict()  # what `jaxvib summary --json` prints
     head = ["directory", "study_hash", "n_samples_planned", "complete", "damaged_parts"]
     stats = [k for k in summary.statistics.to_dict() if k != "warnings"]  # in "warnings"
-    assert list(obj) == [*head, "missing_chunks", "warnings", *stats]
+    assert list(obj) == [*head, "missing_chunks", "unverified", "warnings", *stats]
+    assert summary.unverified == () and obj["unverified"] == []
     with pytest.raises(AttributeError):
         summary.statistics.n = 0
     with pytest.raises(TypeError):

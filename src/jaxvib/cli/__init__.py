@@ -71,11 +71,12 @@ COMMAND_MODULES = (
     "optimise",
     "update",
     "cache",
+    "verify",
 )
-# commands not configured here: those that compute nothing with JAX leave it alone, and
+# commands not configured here: those that compute nothing with JAX leave it alone,
 # ``run``'s entry point (run_study) configures it after the study file is read, so a bad
-# study is refused before JAX loads
-NOT_CONFIGURED_HERE = frozenset({"params", "summary", "cache", "docs", "run"})
+# study is refused before JAX loads, and ``verify`` configures it without the compile cache
+NOT_CONFIGURED_HERE = frozenset({"params", "summary", "cache", "docs", "run", "verify"})
 
 
 def _configured(callback):

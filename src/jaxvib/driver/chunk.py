@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numpy as np
 import pyarrow as pa
 
 from jaxvib import store
@@ -96,3 +97,22 @@ def run_chunk(job: ChunkJob, chunk: int, start: int, stop: int, out_dir: Path) -
     t0 = time.perf_counter()
     table, failed = finish_chunk(job, start_chunk(job, start, stop))
     return store.write_chunk(out_dir, job.spec, chunk, start, stop, table, failed, t0)
+
+
+def recompute_rows(job: ChunkJob, pieces) -> list[pa.Table]:
+    """The rows ``start + offsets`` of each (start, stop, offsets) in ``pieces``, computed
+    afresh as a chunk computes them (sampled by global id, evaluated in the evaluator's own
+    batches: every piece's rows in one pass, so few rows of many parts cost few batches)."""
+    if not pieces:
+        return []
+    names = job.spec.inputs
+    chosen = [job.study.sample_inputs(start, stop) for start, stop, _ in pieces]
+    pairs = list(zip(chosen, (offsets for _, _, offsets in pieces), strict=True))
+    together = {k: np.concatenate([x[k][offsets] for x, offsets in pairs]) for k in names}
+    rows = job.evaluator.finish(job.evaluator.submit(together))
+    gradient = rows.gradient_of(names) if job.spec.gradients else None
+    table = rows_table(job.spec, 0, together, rows, gradient)
+    ids = np.concatenate([start + offsets for start, _, offsets in pieces]).astype(np.int64)
+    table = table.set_column(0, table.schema.field(0), pa.array(ids, type=pa.int64()))
+    bounds = np.cumsum([0, *(len(offsets) for _, _, offsets in pieces)])
+    return [table.slice(a, b - a) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]

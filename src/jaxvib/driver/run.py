@@ -130,6 +130,7 @@ def _land(records, prepared: store.Prepared, progress, todo: int) -> _Landed:
     for record in records:
         done[record.chunk] = record.rows
         landed.digests[record.chunk] = record.sha256
+        prepared.unverified.discard(record.chunk)  # written (or checked) under this lock
         landed.failed += record.failed
         landed.rows += record.rows
         if record.worker is not None:

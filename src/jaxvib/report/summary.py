@@ -74,6 +74,9 @@ class DirectorySummary:
 
     ``study_hash`` and ``n_samples_planned`` come from its manifest (None without one);
     ``complete``, ``damaged_parts`` and ``missing_chunks`` from the verified read;
+    ``unverified``: chunk ids of the parts read (their rows are in the statistics) that no
+    digest recorded at their writing vouches for (a lost or rebuilt manifest; ``jaxvib
+    verify`` checks them);
     ``warnings``: the read's and the statistics' warnings; ``statistics``: the MLRF statistics
     of the rows read (:class:`jaxvib.estimators.summary.MlrfSummary`); ``histogram``: the PNG
     written, if one was asked for.
@@ -88,6 +91,7 @@ class DirectorySummary:
     warnings: tuple[str, ...]
     statistics: MlrfSummary
     histogram: str | None = None
+    unverified: tuple[int, ...] = ()
 
     def to_dict(self) -> dict:
         """The summary as one JSON object (``jaxvib summary --json``): the directory's fields,
@@ -101,6 +105,7 @@ class DirectorySummary:
         out["complete"] = self.complete
         out["damaged_parts"] = list(self.damaged_parts)
         out["missing_chunks"] = list(self.missing_chunks)
+        out["unverified"] = list(self.unverified)
         out["warnings"] = list(self.warnings)
         out.update((k, v) for k, v in self.statistics.to_dict().items() if k != "warnings")
         if self.histogram is not None:
@@ -164,6 +169,7 @@ def summarize_directory(
         warnings=(*res.warnings, *stats.warnings),
         statistics=stats,
         histogram=histogram,
+        unverified=res.unverified,
     )
 
 
@@ -205,6 +211,13 @@ def format_summary(summary: DirectorySummary) -> str:
         )
     for line in summary.warnings:
         lines.append(f"WARNING: {line}")
+    if summary.unverified:
+        lines.append(
+            f"UNVERIFIED: {len(summary.unverified)} part(s), chunks "
+            f"{list(summary.unverified[:10])}{' ...' if len(summary.unverified) > 10 else ''}"
+            f": these statistics include rows nothing vouches for; `jaxvib verify "
+            f"{summary.directory}` checks them"
+        )
     if not summary.complete:
         lines.append(
             f"note: incomplete results ({stats.n} of {summary.n_samples_planned}"

@@ -3,10 +3,13 @@
 A zero-row Parquet file of the run's row schema (see :mod:`jaxvib.store.layout` for why
 not JSON beside the parts) whose key-value metadata holds ``jaxvib.manifest`` (JSON: study
 hash, the hashes it grew from, n_samples, chunk_size, chunks done and the sha256 of each
-one's part as written, complete, version,
+one's part as written, the chunks whose parts are ``unverified``, complete, version,
 created/updated, the writer's PID and host) and ``jaxvib.study`` (the study's TOML, with
 ``output_dir`` set to the directory itself). A missing or damaged manifest is rebuilt from
-the parts, whose metadata carry the study hash (:func:`rebuild_from_parts`).
+the parts, whose metadata carry the study hash (:func:`rebuild_from_parts`); the parts it
+adopts so are ``unverified``: their digests are recorded from the files as found, which says
+they have not changed since, never that they are what jaxvib wrote. Only recomputing their
+rows (``jaxvib verify``) or the part (a run) makes them verified again.
 """
 
 from __future__ import annotations
@@ -46,10 +49,13 @@ def write_manifest(
     grown_from: list[str] | tuple = (),
     since: str | None = None,
     digests: dict[int, str] | None = None,
+    unverified=(),
 ) -> dict:
     """Write the manifest atomically; ``chunks`` maps each chunk done to its row count,
     ``digests`` each to its part's content digest (sha256 of its bytes as written, which the
-    verified reader checks); ``since``: when this writer took the directory's lock."""
+    verified reader checks); ``unverified``: the chunks done whose digest was taken from a
+    part found on disk, not recorded when it was written (see the module doc); ``since``:
+    when this writer took the directory's lock."""
     out_dir = Path(out_dir)
     manifest = {
         "study_hash": spec.study_hash,
@@ -59,6 +65,7 @@ def write_manifest(
         "n_chunks": int(n_chunks),
         "chunks_done": {str(c): int(r) for c, r in sorted(chunks.items())},
         "digests": {str(c): str(digests[c]) for c in sorted(chunks) if c in (digests or {})},
+        "unverified": sorted(int(c) for c in unverified if c in chunks),
         "complete": len(chunks) == n_chunks,
         "jaxvib_version": _version.__version__,
         "created": created or _now(),

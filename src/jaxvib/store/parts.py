@@ -177,18 +177,15 @@ def verify_part(
     return table, None
 
 
-def check_part(
+def checked_part(
     path: Path, spec: PartSpec, chunk: int, start: int, stop: int, columns, hashes=None, digest=None
 ):
-    """What is wrong with the part at ``path`` for this chunk of the run; None if valid.
-
-    A part of another study (or a Parquet file without jaxvib's metadata) is one more
-    problem: the caller sets it aside like any damaged part. ``digest``: see
-    :func:`verify_part`.
-    """
+    """(table, problem) of the part at ``path`` for this chunk of the run (problem None if
+    valid; see :func:`verify_part`). A part of another study (or a Parquet file without
+    jaxvib's metadata) is one more problem: the caller sets it aside like any damaged part."""
     hashes = set(hashes or ()) | {spec.study_hash}
     want = {k: v for k, v in part_metadata(spec, chunk, start, stop).items() if k in CHECKED_KEYS}
-    _, problem = verify_part(
+    return verify_part(
         path,
         hashes=hashes,
         chunk=chunk,
@@ -198,7 +195,14 @@ def check_part(
         want=want,
         digest=digest,
     )
-    return problem
+
+
+def check_part(
+    path: Path, spec: PartSpec, chunk: int, start: int, stop: int, columns, hashes=None, digest=None
+):
+    """What is wrong with the part at ``path`` for this chunk of the run; None if valid
+    (:func:`checked_part` without its rows)."""
+    return checked_part(path, spec, chunk, start, stop, columns, hashes, digest)[1]
 
 
 def part_footer(path: Path) -> tuple[dict[str, str], int] | None:

@@ -7,8 +7,11 @@ since is damaged, one the manifest does not list is left out as missing), its Pa
 checksums verified and its metadata checked against the manifest (study hash, chunk bounds,
 rows, columns, sample ids). A damaged part is named: ``on_damage="raise"`` raises
 :class:`DamagedError`; ``"exclude"`` leaves it out with a loud warning and the result is not
-complete. Missing parts make it not complete, with a warning. (A plain
-``pd.read_parquet(DIR)`` verifies none of this.)
+complete. Missing parts make it not complete, with a warning. A part no digest recorded when
+it was written vouches for (the manifest lists it as ``unverified``: it was lost or damaged
+and rebuilt; or the manifest is older than digests, or unreadable) is read, but named
+``unverified`` in :class:`Verification` and in a warning until ``jaxvib verify`` or a new
+run checks it. (A plain ``pd.read_parquet(DIR)`` verifies none of this.)
 
 Two readers with two jobs: :func:`read_results` gives the verified rows (a pandas DataFrame);
 :func:`verify_results` gives what the verification found (a :class:`Verification`) and keeps
@@ -54,8 +57,10 @@ class Verification:
 
     ``complete``: every planned part is there and passed; ``n_planned``: the samples the
     manifest plans (None without one); ``damaged``: ``"part-...: why"`` of each part left out;
-    ``missing``: chunk ids without a (recorded) part; ``warnings``: every line warned;
-    ``manifest``: the directory's manifest (None if it has no readable one).
+    ``missing``: chunk ids without a (recorded) part; ``unverified``: chunk ids of the parts
+    read whose content no digest recorded at their writing vouches for (see the module doc;
+    their rows are in the result); ``warnings``: every line warned; ``manifest``: the
+    directory's manifest (None if it has no readable one).
     """
 
     complete: bool
@@ -64,6 +69,7 @@ class Verification:
     missing: tuple[int, ...] = ()
     warnings: tuple[str, ...] = ()
     manifest: Mapping[str, Any] | None = None
+    unverified: tuple[int, ...] = ()
 
 
 def read_results(
@@ -108,6 +114,8 @@ def scan_results(
     manifest, hashes, plan, expected, digests = _expected(out_dir, notes)
     bounds = {c: (lo, hi) for c, lo, hi in plan} if plan else {}
     damaged, unrecorded, reference, passed = [], [], None, 0
+    doubtful = _doubtful(manifest, digests)
+    unverified = []
     for chunk, path in parts.items():
         if plan is not None and chunk not in bounds:
             damaged.append(f"{path.name}: chunk {chunk} is not in the study's plan")
@@ -140,6 +148,8 @@ def scan_results(
             continue
         reference = reference or table
         passed += 1
+        if doubtful is None or chunk in doubtful:
+            unverified.append(chunk)
         consume(table.select(columns) if columns else table)
         del table
     if damaged and on_damage == "raise":
@@ -151,6 +161,8 @@ def scan_results(
     missing = sorted(set(bounds) - set(parts) | set(unrecorded)) if plan is not None else []
     for line in damaged:
         notes.append(f"EXCLUDED damaged part {line}")
+    if unverified:
+        notes.append(unverified_line(out_dir, unverified))
     if missing:
         notes.append(
             f"{out_dir}: {len(missing)} of {len(plan)} part(s) missing: chunks {missing[:10]}"
@@ -161,7 +173,30 @@ def scan_results(
         raise StoreError(f"{out_dir}: no part passed verification ({'; '.join(damaged)})")
     complete = plan is not None and not damaged and not missing
     n_planned = manifest["n_samples"] if manifest is not None else None
-    return Verification(complete, n_planned, tuple(damaged), tuple(missing), tuple(notes), manifest)
+    return Verification(
+        complete, n_planned, tuple(damaged), tuple(missing), tuple(notes), manifest,
+        tuple(unverified),
+    )  # fmt: skip
+
+
+def _doubtful(manifest, digests) -> set[int] | None:
+    """The chunks a read calls unverified: those the manifest lists so; None (every part)
+    without a manifest or its digests."""
+    if manifest is None or digests is None:
+        return None
+    return {int(c) for c in manifest.get("unverified") or ()}
+
+
+def unverified_line(out_dir: Path, chunks) -> str:
+    """The warning that names the unverified parts read and what checks them."""
+    shown = sorted(chunks)
+    more = " ..." if len(shown) > 10 else ""
+    return (
+        f"{out_dir}: {len(shown)} part(s) UNVERIFIED (chunks {shown[:10]}{more}): their rows "
+        "are read, but no digest recorded when they were written vouches for them (the "
+        f"manifest was lost, damaged or rebuilt); `jaxvib verify {out_dir}` recomputes and "
+        "checks them"
+    )
 
 
 def _expected(out_dir: Path, notes: list[str]):

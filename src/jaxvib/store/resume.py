@@ -25,11 +25,13 @@ from jaxvib.store.lock import RunLock
 from jaxvib.store.manifest import read_manifest, rebuild_from_parts, write_manifest
 from jaxvib.store.parts import (
     check_part,
+    checked_part,
     part_digest,
     part_footer,
     remove_temporaries,
     set_aside,
 )
+from jaxvib.store.reader import unverified_line
 from jaxvib.store.schema import result_columns
 from jaxvib.store.spec import RunSpec
 
@@ -51,6 +53,9 @@ class Prepared:
     lock: RunLock | None = None
     digests: dict[int, str] = field(default_factory=dict)  # chunk -> sha256 of its part
     manifest: dict | None = None  # set only when opened read-only (complete, nothing to write)
+    # chunks done whose digest was taken from the part as found (a lost manifest), not
+    # recorded when it was written: kept, said, never called verified (store.manifest)
+    unverified: set[int] = field(default_factory=set)
 
     @property
     def since(self) -> str | None:
@@ -69,7 +74,40 @@ class Prepared:
             grown_from=self.grown_from,
             since=self.since,
             digests=digests,
+            unverified=self.unverified,
         )
+
+    def part_table(self, chunk: int):
+        """The rows of chunk ``chunk``'s part, read whole and checked (its recorded digest
+        included); :class:`StoreError` naming the part if it fails."""
+        _, lo, hi = self.plan[chunk]
+        path = self.out_dir / part_name(chunk)
+        table, problem = checked_part(
+            path, self.spec.part, chunk, lo, hi, result_columns(self.spec.part),
+            self.grown_from, self.digests.get(chunk),
+        )  # fmt: skip
+        if problem is not None:
+            raise StoreError(f"{path}: {problem}")
+        return table
+
+    def vouch(self, chunk: int) -> None:
+        """Chunk ``chunk``'s rows were recomputed and matched: its part is verified again,
+        its digest recorded from the file as it is (by the next :meth:`record`)."""
+        self.digests[chunk] = part_digest(self.out_dir / part_name(chunk))
+        self.unverified.discard(chunk)
+
+    def reject(self, chunk: int, why: str) -> str:
+        """Set chunk ``chunk``'s part aside (``why`` it is wrong) and count it missing; the
+        problem line, which names the part and where it went."""
+        path = self.out_dir / part_name(chunk)
+        aside = set_aside(path)
+        for table in (self.done, self.digests):
+            table.pop(chunk, None)
+        self.unverified.discard(chunk)
+        self.missing = sorted({*self.missing, self.plan[chunk]})
+        line = f"{path.name}: {why}; set aside as {aside}: run the study again to recompute it"
+        self.problems.append(line)
+        return line
 
     def close(self) -> None:
         if self.lock is not None:
@@ -146,15 +184,19 @@ def _check(spec: RunSpec, out_dir: Path) -> tuple[dict | None, list[str], list[s
     )
 
 
-def _scan(spec: RunSpec, out_dir: Path, plan, lineage: list[str], old_n: int | None, recorded):
-    """(done, digests, missing, problems): every part verified (against the digest the
-    manifest recorded for it, where it recorded one), the others set aside. ``recorded``:
-    chunk -> digest from the manifest; a part it does not list (its writer ended before
-    recording it, or the manifest predates digests or is lost) is verified and its digest
-    recorded now."""
+def _scan(spec: RunSpec, out_dir: Path, plan, lineage: list[str], old_n: int | None, manifest):
+    """(done, digests, unverified, missing, problems): every part verified, the others set
+    aside, against ``manifest`` (None if lost or damaged).
+
+    A part with a recorded digest must match it. A part the manifest does not record (its
+    writer ended between the rename and the manifest, or it was put here) is set aside and
+    recomputed: nothing vouches for it. Without a recording manifest every part that passes
+    the other checks is kept as unverified (see :mod:`jaxvib.store.manifest`), and a part
+    the manifest says is unverified stays so."""
+    recorded, carried = _recorded(manifest), _unverified(manifest)
     columns = result_columns(spec.part)
     bounds = {c: (lo, hi) for c, lo, hi in plan}
-    done, digests, problems = {}, {}, []
+    done, digests, unverified, problems = {}, {}, set(), []
     for chunk, path in part_files(out_dir).items():
         if chunk not in bounds:
             aside = set_aside(path)
@@ -167,19 +209,34 @@ def _scan(spec: RunSpec, out_dir: Path, plan, lineage: list[str], old_n: int | N
         if footer is not None and footer[0].get("study_hash") in {*lineage, spec.study_hash}:
             if old_n is not None and hi != old_n and footer[0].get("stop") == str(old_n):
                 continue  # the old last chunk of a grown study: recomputed whole, replaced
-        digest = (recorded or {}).get(chunk)
-        problem = check_part(path, spec.part, chunk, lo, hi, columns, hashes=lineage, digest=digest)
+        digest = None if recorded is None else recorded.get(chunk)
+        if recorded is not None and digest is None:
+            problem = (
+                "not recorded in the manifest (its writer ended before recording it, or it was "
+                "put here), so nothing vouches for its rows"
+            )
+        else:
+            problem = check_part(path, spec.part, chunk, lo, hi, columns, lineage, digest)
         if problem is None:
             done[chunk], digests[chunk] = hi - lo, digest or part_digest(path)
+            if digest is None or chunk in carried:
+                unverified.add(chunk)
         else:
             aside = set_aside(path)
             problems.append(f"{path.name}: {problem}; set aside as {aside}, recomputing")
     missing = [(c, lo, hi) for c, lo, hi in plan if c not in done]
-    return done, digests, missing, problems
+    return done, digests, unverified, missing, problems
 
 
-def _recorded(manifest: dict | None) -> dict[int, str]:
-    return {int(c): str(d) for c, d in ((manifest or {}).get("digests") or {}).items()}
+def _recorded(manifest: dict | None) -> dict[int, str] | None:
+    """chunk -> digest the manifest recorded; None without a manifest that records them."""
+    if manifest is None or manifest.get("digests") is None:
+        return None
+    return {int(c): str(d) for c, d in manifest["digests"].items()}
+
+
+def _unverified(manifest: dict | None) -> set[int]:
+    return {int(c) for c in (manifest or {}).get("unverified") or ()}
 
 
 def open_run(
@@ -211,14 +268,19 @@ def open_run(
                 grown_from=lineage,
                 since=lock.since,
                 digests=recorded,
+                unverified=_unverified(manifest),
             )
         plan = plan_chunks(spec.n_samples, spec.chunk_size)
         removed = remove_temporaries(out_dir)
         old_n = manifest.get("n_samples") if manifest else None
-        done, digests, missing, problems = _scan(spec, out_dir, plan, lineage, old_n, recorded)
+        done, digests, unverified, missing, problems = _scan(
+            spec, out_dir, plan, lineage, old_n, manifest
+        )
+        if unverified:
+            notes.append(unverified_line(out_dir, unverified))
         prepared = Prepared(
             spec, out_dir, plan, done, missing, problems, removed, notes, created, lineage, lock,
-            digests,
+            digests, unverified=unverified,
         )  # fmt: skip
         prepared.record(done, digests)
         return prepared
@@ -234,7 +296,7 @@ def _open_complete(spec: RunSpec, out_dir: Path, manifest: dict, lineage, exc: O
     """A directory that cannot be written (no lock can be taken): usable only if it is
     complete and every part verifies against its recorded digest; nothing is written."""
     plan = plan_chunks(spec.n_samples, spec.chunk_size)
-    recorded, columns = _recorded(manifest), result_columns(spec.part)
+    recorded, columns = _recorded(manifest) or {}, result_columns(spec.part)
     why = f"{out_dir}: cannot take the writer lock ({exc.strerror})"
     if manifest.get("n_samples") != spec.n_samples or set(recorded) != {c for c, _, _ in plan}:
         raise StoreError(f"{why} and the run is not complete: make it writable to finish it")
@@ -246,15 +308,17 @@ def _open_complete(spec: RunSpec, out_dir: Path, manifest: dict, lineage, exc: O
     done = {c: hi - lo for c, lo, hi in plan}
     notes = [f"{out_dir} is complete and cannot be written: nothing to compute, nothing written"]
     return Prepared(spec, out_dir, plan, done, [], notes=notes, created=manifest.get("created"),
-                    grown_from=lineage, digests=recorded, manifest=manifest)  # fmt: skip
+                    grown_from=lineage, digests=recorded, manifest=manifest,
+                    unverified=_unverified(manifest))  # fmt: skip
 
 
 def finalize(prepared: Prepared, digests: dict | None = None) -> dict:
     """Remove dead temporaries and write the manifest from the parts on disk.
 
     ``digests`` (chunk -> sha256) are those the run's writers reported (default: the ones
-    found when the directory was opened). A part on disk whose digest nobody reported (its
-    writer ended before reporting it) is verified whole and its digest recorded.
+    found when the directory was opened). A part on disk whose digest nobody reported (an
+    executor's writer ended before reporting it) appeared while this run held the lock, so it
+    is this run's: it is verified whole and its digest recorded.
     """
     if prepared.manifest is not None:  # opened without the lock: read-only and complete
         return prepared.manifest

@@ -139,3 +139,24 @@ def _chunk_values(chunk: pa.Array) -> np.ndarray:
     bits = np.frombuffer(chunk.buffers()[0], dtype=np.uint8)
     valid = np.unpackbits(bits, bitorder="little")[start : start + n].astype(bool)
     return np.where(valid, values.astype(np.float64), np.nan)
+
+
+def rows_differ(stored: pa.Table, fresh: pa.Table) -> str | None:
+    """Where ``stored`` and ``fresh`` (the same rows, in the same order, of this schema)
+    differ: "column C at sample_id I: stored X, recomputed Y"; None if every value is the
+    same bit for bit (floats compared as their 64 bits, a null as a null)."""
+    if stored.column_names != fresh.column_names or stored.num_rows != fresh.num_rows:
+        return f"columns or rows differ ({stored.num_rows} stored, {fresh.num_rows} recomputed)"
+    ids = column_values(fresh.column("sample_id"))
+    for name in fresh.column_names:
+        a, b = column_values(stored.column(name)), column_values(fresh.column(name))
+        if "O" in (a.dtype.kind, b.dtype.kind):  # labels: strings or None
+            same = np.array([x == y for x, y in zip(a, b, strict=True)], dtype=bool)
+        else:  # an integer column with nulls reads as float64 with NaN: compare as float64
+            same = a.astype(np.float64).view(np.uint64) == b.astype(np.float64).view(np.uint64)
+        if not same.all():
+            at = int(np.flatnonzero(~same)[0])
+            return (
+                f"column {name} at sample_id {int(ids[at])}: stored {a[at]!r}, recomputed {b[at]!r}"
+            )
+    return None
