@@ -156,7 +156,9 @@ def rows_differ(stored: pa.Table, fresh: pa.Table) -> str | None:
             same = a.astype(np.float64).view(np.uint64) == b.astype(np.float64).view(np.uint64)
         if not same.all():
             at = int(np.flatnonzero(~same)[0])
+            shown = [x[at] if x.dtype.kind == "O" else float(x[at]) for x in (a, b)]
             return (
-                f"column {name} at sample_id {int(ids[at])}: stored {a[at]!r}, recomputed {b[at]!r}"
+                f"column {name} at sample_id {int(ids[at])}: stored {shown[0]!r}, "
+                f"recomputed {shown[1]!r}"
             )
     return None
