@@ -348,7 +348,7 @@ BAD = [
     ("varied-huge-mass", BASE + '[vary.m_dv]\ndistribution = "uniform"\nlow = 500\n'
      "high = 1e300\n", "[vary.m_dv]", "high gives 1e+300"),
     ("lognormal-huge-median", BASE + '[vary.m_dv]\ndistribution = "lognormal"\n'
-     "median = 1e300\nsigma = 0.1\n", "[vary.m_dv]", "median gives 1e+300"),
+     "median = 1e300\nsigma = 0.1\n", "[vary.m_dv]", "1e-09 quantile gives 5.489"),
     ("huge-stiffness", BASE + '[vary.K_t]\ndistribution = "uniform"\nlow = 1e5\n'
      "high = 1e300\n", "[vary.K_t]", "K_t is a stiffness and must lie in"),
 ]  # fmt: skip

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import difflib
 import math
+import os
+import stat
 import tomllib
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -123,20 +125,104 @@ def _check_value(key: str, value: object, spec: ParameterSpec, where: str) -> fl
 
 
 def _read_toml(path: Path) -> dict:
+    text = read_input_text(path, "parameter file", ParameterError)
     try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise ParameterError(f"{path}: parameter file not found") from None
-    except UnicodeDecodeError as exc:  # tomllib decodes the bytes before parsing
-        raise ParameterError(
-            f"{path}: not a text file (byte {exc.object[exc.start]:#04x} at offset {exc.start} "
-            "is not UTF-8); a parameter file is TOML"
-        ) from None
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"{path}: not valid TOML: {exc}") from None
+
+
+# Bounds on an input file (a study, a parameter file): a real one is a few kB and nested three
+# deep (a correlation matrix); beyond these a file is a mistake (/dev/zero) or an attack, and
+# reading it whole or parsing it (tomllib recurses once per level) would fail with a
+# MemoryError or RecursionError instead of one line.
+MAX_INPUT_BYTES = 1 << 20
+MAX_INPUT_DEPTH = 16
+_READ_FLAGS = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0)  # a FIFO must not block the open
+_KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISCHR, "a character device"),
+          (stat.S_ISFIFO, "a FIFO"), (stat.S_ISBLK, "a block device"),
+          (stat.S_ISSOCK, "a socket"))  # fmt: skip
+
+
+def read_input_text(path: Path, what: str, error: type[ValueError]) -> str:
+    """The text of input file ``path`` (``what`` names it: "study file"), refused with one
+    ``error`` line unless it is a regular UTF-8 file of at most :data:`MAX_INPUT_BYTES` whose
+    TOML nests at most :data:`MAX_INPUT_DEPTH` deep (:func:`check_input_text`)."""
+    try:
+        fd = os.open(path, _READ_FLAGS)
+    except FileNotFoundError:
+        raise error(f"{path}: {what} not found") from None
     except OSError as exc:
-        raise ParameterError(f"{path}: cannot read the parameter file ({exc.strerror})") from None
+        raise error(f"{path}: cannot read the {what} ({exc.strerror})") from None
+    mode = os.fstat(fd).st_mode
+    if not stat.S_ISREG(mode):
+        os.close(fd)
+        kind = next((name for test, name in _KINDS if test(mode)), stat.filemode(mode))
+        raise error(f"{path}: cannot read the {what} (it is {kind}, not a regular file)")
+    with os.fdopen(fd, "rb") as handle:
+        data = handle.read(MAX_INPUT_BYTES + 1)  # never more, whatever the file claims
+    if len(data) > MAX_INPUT_BYTES:
+        raise error(f"{path}: larger than {MAX_INPUT_BYTES} bytes (1 MiB); a {what} is TOML text")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise error(
+            f"{path}: not a text file (byte {exc.object[exc.start]:#04x} at offset {exc.start} "
+            f"is not UTF-8); a {what} is TOML"
+        ) from None
+    check_input_text(text, str(path), error)
+    return text
+
+
+def check_input_text(text: str, source: str, error: type[ValueError]) -> None:
+    """Refuse TOML ``text`` longer than :data:`MAX_INPUT_BYTES` or whose arrays and inline
+    tables nest deeper than :data:`MAX_INPUT_DEPTH`, before a parser sees it."""
+    if len(text) > MAX_INPUT_BYTES:
+        raise error(f"{source}: larger than {MAX_INPUT_BYTES} characters (1 MiB)")
+    depth = toml_depth(text)
+    if depth > MAX_INPUT_DEPTH:
+        raise error(
+            f"{source}: arrays or inline tables nested {depth} deep; at most "
+            f"{MAX_INPUT_DEPTH} are read"
+        )
+
+
+def toml_depth(text: str) -> int:
+    """The deepest nesting of ``[``/``{`` in TOML ``text`` outside strings and comments (a
+    table header counts too: at most 2). An unterminated string ends the scan (the parser
+    refuses the file then)."""
+    depth = deepest = i = 0
+    while i < len(text):
+        c = text[i]
+        if c == "#":
+            i = text.find("\n", i)
+            if i < 0:
+                break
+        elif c in "\"'":
+            i = _string_end(text, i)
+            if i < 0:
+                break
+            continue
+        elif c in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif c in "]}":
+            depth = max(depth - 1, 0)
+        i += 1
+    return deepest
+
+
+def _string_end(text: str, i: int) -> int:
+    """Index just past the TOML string that opens at ``i`` (-1 if it never closes)."""
+    quote = text[i] * 3 if text.startswith(text[i] * 3, i) else text[i]
+    j = i + len(quote)
+    while (k := text.find(quote, j)) >= 0:
+        escapes = len(text[j:k]) - len(text[j:k].rstrip("\\"))
+        if quote[0] == '"' and escapes % 2:  # an escaped quote inside a basic string
+            j = k + 1
+            continue
+        return k + len(quote)
+    return -1
 
 
 def read_reference(path: Path) -> ParameterSet:

@@ -48,6 +48,11 @@ def _study_of(study_file: Path | None, model: str | None):
     return study
 
 
+# the run options as a person types them, for check_options' messages
+_OPTIONS = {"executor": "--executor", "processes": "--processes (-j)", "workers": "--workers",
+            "scheduler": "--scheduler", "connect_timeout": "--connect-timeout"}  # fmt: skip
+
+
 def run(
     study_file: Annotated[
         Path | None,
@@ -117,7 +122,10 @@ def run(
     ] = None,
     connect_timeout: Annotated[
         float,
-        typer.Option("--connect-timeout", help="Seconds to wait for a Dask scheduler to answer."),
+        typer.Option(
+            "--connect-timeout",
+            help="Seconds to wait for a Dask scheduler to answer (at most 3600).",
+        ),
     ] = 5.0,
     wait: Annotated[
         bool,
@@ -127,13 +135,17 @@ def run(
 ) -> None:
     """Run a study (or resume or grow it in the same directory) and print its summary."""
     from jaxvib.driver import run_study
+    from jaxvib.driver.executors import check_options
     from jaxvib.estimators.summary import check_threshold
     from jaxvib.jaxsetup import load_lapack_pointers
     from jaxvib.report.summary import format_summary, summarize_directory
 
     check_positive_finite(below, "--below", "Hz")
     check_threshold(below)
-    check_positive_finite(connect_timeout, "--connect-timeout", "s")
+    check_options(
+        executor, processes=processes, workers=workers, scheduler=scheduler,
+        connect_timeout=connect_timeout, names=_OPTIONS,
+    )  # fmt: skip
     study = _study_of(study_file, model)
     changes = {}
     if n_samples is not None:

@@ -64,6 +64,49 @@ def local_devices() -> int:
     return jax.local_device_count()
 
 
+# the longest wait for a Dask scheduler to answer: a bound a person may still mean (an hour),
+# so that no value (1e308, inf) makes a run wait without end
+MAX_CONNECT_TIMEOUT_S = 3600.0
+_OPTION_NAMES = {"executor": "executor", "processes": "processes", "workers": "workers",
+                 "scheduler": "scheduler", "connect_timeout": "connect_timeout"}  # fmt: skip
+
+
+def check_options(
+    executor="auto",
+    *,
+    processes=None,
+    workers=None,
+    scheduler=None,
+    connect_timeout=None,
+    names: dict[str, str] | None = None,
+) -> None:
+    """Refuse (:class:`ExecutorError`, one line naming the option and its value) a choice of
+    executor that :func:`choose` would refuse, before a run opens (and so writes) its
+    directory; ``names`` maps each keyword to the name the caller knows it by (``--processes``).
+    """
+    say = {**_OPTION_NAMES, **(names or {})}
+    if isinstance(executor, str) and executor not in EXECUTORS:
+        raise ExecutorError(
+            f"{say['executor']}: unknown executor {executor!r}; known: {', '.join(EXECUTORS)}"
+        )
+    for key, value, low in (("processes", processes, 1), ("workers", workers, 0)):
+        if value is None:
+            continue
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            extra = " (0: one per core)" if key == "workers" else ""
+            raise ExecutorError(f"{say[key]} must be an integer >= {low}{extra}; got {value!r}")
+    if workers is not None and scheduler is not None:
+        raise ExecutorError(f"give {say['workers']} or {say['scheduler']}, not both")
+    if connect_timeout is not None and not (
+        isinstance(connect_timeout, int | float)
+        and 0 < connect_timeout <= MAX_CONNECT_TIMEOUT_S  # NaN and inf fail too
+    ):
+        raise ExecutorError(
+            f"{say['connect_timeout']} must be a number of seconds in (0, "
+            f"{MAX_CONNECT_TIMEOUT_S:g}]; got {connect_timeout!r}"
+        )
+
+
 def choose(
     executor: str = "auto",
     *,
@@ -96,6 +139,6 @@ def choose(
 
 
 __all__ = [
-    "EXECUTORS", "Executor", "ExecutorError", "InProcess", "POOL_MIN_SAMPLES", "ProcessPool",
-    "choose",
+    "EXECUTORS", "Executor", "ExecutorError", "InProcess", "MAX_CONNECT_TIMEOUT_S",
+    "POOL_MIN_SAMPLES", "ProcessPool", "check_options", "choose",
 ]  # fmt: skip

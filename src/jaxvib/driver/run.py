@@ -22,7 +22,7 @@ from types import MappingProxyType
 from typing import TYPE_CHECKING
 
 from jaxvib import store
-from jaxvib.driver.executors import Executor, choose
+from jaxvib.driver.executors import Executor, check_options, choose
 from jaxvib.driver.spec import run_spec
 from jaxvib.jaxsetup import configure
 from jaxvib.store import ChunkRecord
@@ -167,12 +167,17 @@ def run_study(
     """
     # one function (over 80 lines): the executor, the lock and the manifest open and close in
     # one nest of try blocks, which a split would spread over several frames
+    owned = isinstance(executor, str)
+    if owned:  # every option checked before the directory is opened (and so written)
+        check_options(
+            executor, processes=processes, workers=workers, scheduler=scheduler,
+            connect_timeout=connect_timeout,
+        )  # fmt: skip
     configure()  # float64 before any array: see jaxvib.jaxsetup
     out_dir = Path(out_dir if out_dir is not None else study.output_dir)
     warn = warn or (lambda line: sys.stderr.write(f"warning: {line}\n"))
     inform = inform or (lambda line: sys.stderr.write(f"note: {line}\n"))
     t0, cpu0 = time.perf_counter(), _cpu_seconds()
-    owned = isinstance(executor, str)
     runner = None
     if owned and (executor == "dask" or workers is not None or scheduler is not None):
         runner = choose(

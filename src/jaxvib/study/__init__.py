@@ -12,6 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from jaxvib.models import DEFAULT_MODEL, get_model
+from jaxvib.params import read_input_text
 from jaxvib.study.spec import DEFAULT_SOURCE, Study, StudyError, VariedParameter, validate
 from jaxvib.study.toml_io import parse_study_text
 
@@ -26,12 +27,7 @@ def load_study(path: str | Path | None = None) -> Study:
     if path is None:
         return default_study()
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise StudyError(f"{path}: study file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise StudyError(f"{path}: cannot read study file: {exc}") from None
+    text = read_input_text(path, "study file", StudyError)  # bounded: size, depth, regular
     return parse_study_text(text, source=str(path))
 
 

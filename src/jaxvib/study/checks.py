@@ -6,6 +6,7 @@ from __future__ import annotations
 import difflib
 import math
 from collections.abc import Mapping
+from statistics import NormalDist
 
 import numpy as np
 
@@ -129,36 +130,48 @@ def _check_args(study, w: str, dist: str, a: Mapping[str, float]) -> None:
             )
 
 
+# the tail quantiles checked where a distribution is unbounded (a lognormal's two tails):
+# z = -Phi^-1(TAIL_PROBABILITY) from the stdlib (no scipy to validate a study), taken in the
+# lower tail: Phi^-1(1 - 1e-9) would lose 7 digits to the rounding of 1 - 1e-9
+TAIL_PROBABILITY = 1e-9
+TAIL_Z = -NormalDist().inv_cdf(TAIL_PROBABILITY)
+
+
+def _checked_points(vp, offset: float) -> dict[str, float]:
+    """The values of input ``vp`` that decide whether all it takes lie in a physical range
+    (an interval): the ends of a bounded support; for a lognormal (support (0, inf)) its
+    1e-9 and 1 - 1e-9 quantiles, median * exp(-+ z sigma)."""
+    if vp.distribution == "lognormal":
+        median, sigma = float(vp.args["median"]), float(vp.args["sigma"])
+        with np.errstate(over="ignore", under="ignore"):
+            low, high = (float(median * np.exp(s * TAIL_Z * sigma)) for s in (-1.0, 1.0))
+        return {f"the {TAIL_PROBABILITY:g} quantile": low,
+                f"the 1 - {TAIL_PROBABILITY:g} quantile": high}  # fmt: skip
+    lo, hi = vp.support()
+    return {"low": lo, "high": hi}
+
+
 def _check_physical(study, w: str, vp, specs) -> None:
     """Every value a target can take lies in its physical range
-    (:func:`jaxvib.params.physical_problem`): the input's support ends and its median, moved
-    by the target's offset. A length reached through a non-zero offset (``shift``) may cross
-    zero and is not checked: the model's lengths are distances whose side the energies fix by
-    sign, and they stay exact for a point moved past the reference line. A lognormal's open
-    end at 0 is not a value it takes."""
-    lo, hi = vp.support()
+    (:func:`jaxvib.params.physical_problem`): the input's support ends, or for a lognormal
+    (unbounded) its 1e-9 and 1 - 1e-9 quantiles, moved by the target's offset. A length
+    reached through a non-zero offset (``shift``) may cross zero and is not checked: the
+    model's lengths are distances whose side the energies fix by sign, and they stay exact for
+    a point moved past the reference line. A normal is unbounded below: refused."""
     for target, offset in vp.targets.items():
         spec = specs[target]
         if spec.kind == "length" and offset != 0.0:
             continue
-        if lo == -math.inf:
-            problem = physical_problem(target, spec.kind, spec.unit, lo)
+        if vp.distribution == "normal":
+            problem = physical_problem(target, spec.kind, spec.unit, -math.inf)
             raise fail(
                 study,
                 w,
                 f"{problem}, but a {vp.distribution} distribution is unbounded below; use "
                 "truncnormal (with low) or lognormal",
             )
-        points = {}
-        if not (vp.distribution == "lognormal" and offset == 0.0):
-            points["low"] = lo
-        if math.isfinite(hi):
-            points["high"] = hi
-        # the physical range is an interval, so two checked ends decide; a lognormal's ends are
-        # open (0) and infinite, so its median is checked too
-        if vp.distribution == "lognormal":
-            points["median"] = float(vp.args["median"])
-        for name, value in points.items():
+        # the physical range is an interval, so the two extreme points decide
+        for name, value in _checked_points(vp, offset).items():
             problem = physical_problem(target, spec.kind, spec.unit, value + offset)
             if problem is not None:
                 src = name if offset == 0.0 else f"{name} + offset ({value!r} + {offset!r})"

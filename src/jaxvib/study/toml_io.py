@@ -17,6 +17,7 @@ import numpy as np
 from jaxvib import sampling
 from jaxvib.core.mlrf import RuleError, parse_rule
 from jaxvib.models import DEFAULT_MODEL, MODELS, get_model
+from jaxvib.params import check_input_text
 from jaxvib.study.checks import suggest
 from jaxvib.study.spec import Study, StudyError, VariedParameter, validate
 from jaxvib.study.toml_write import OUTPUT_KEYS as _OUTPUT_KEYS
@@ -46,7 +47,10 @@ def default_rule(model) -> str:
 
 
 def parse_study_text(text: str, *, source: str) -> Study:
-    """Validate study TOML ``text``; ``source`` names it in errors (a path or a label)."""
+    """Validate study TOML ``text``; ``source`` names it in errors (a path or a label).
+    A text over the input bounds (:func:`jaxvib.params.check_input_text`: 1 MiB, nesting) is
+    refused before it is parsed, also one read back from a manifest."""
+    check_input_text(text, source, StudyError)
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
