@@ -30,8 +30,7 @@ def verify(
         typer.Option(
             "--fraction",
             "-f",
-            help="Share of each part's rows to recompute (at least 4 rows a part; default "
-            "0.01).",
+            help="Share of each part's rows to recompute (at least 4 rows a part; default 0.01).",
         ),
     ] = None,
     every: Annotated[bool, typer.Option("--all", help="Recompute every row.")] = False,
