@@ -61,9 +61,8 @@ def _alive(pid: int) -> bool:
 
 @pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads the process table from /proc")
 def test_workers_end_with_their_parent(tmp_path):
-    """Item 2: after kill -9 (or an unhandled SIGTERM, which ends the parent the same way
-    without any cleanup) of a pool run, its workers lived on and wrote more parts, under the
-    lock of the next run."""
+    """Item 2: after kill -9 of a pool run, its workers lived on and wrote more parts, under
+    the lock of the next run (a SIGTERM: tests/test_pool_parent.py)."""
     study_file = tmp_path / "study.toml"
     study_file.write_text(_study_text(64 * 400, 64))
     out = tmp_path / "run"
@@ -76,21 +75,35 @@ def test_workers_end_with_their_parent(tmp_path):
             assert parent.poll() is None, parent.stderr.read().decode()
             assert time.monotonic() < deadline, "no part written in 300 s"
             time.sleep(0.2)
-        workers = _children(parent.pid)
+        workers = {pid for pid in _children(parent.pid) if not _tracker(pid)}
         assert workers
         parent.send_signal(signal.SIGKILL)
+        t0, killed_ns = time.monotonic(), time.time_ns()
+        while any(_alive(pid) for pid in workers) and time.monotonic() - t0 < 10:
+            time.sleep(0.002)
+        gone = time.monotonic() - t0
         parent.wait(timeout=30)
     finally:
         if parent.poll() is None:
             parent.kill()
         parent.stderr.close()
-    deadline = time.monotonic() + 10
-    while any(_alive(pid) for pid in workers) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert not any(_alive(pid) for pid in workers), "a pool worker outlived its parent"
-    parts = {p.name for p in store.part_files(out).values()}
-    time.sleep(1.0)
-    assert {p.name for p in store.part_files(out).values()} == parts  # nothing written since
+    # issue 28 G8: the kernel kills the workers with their parent (they lived 0.10-0.26 s on,
+    # polling); 1 s only says "not a poll plus a chunk" (experiments/pool_parent_kill.py
+    # measures it)
+    assert gone < 1.0, f"a pool worker outlived its parent by {gone:.3f} s"
+    time.sleep(0.5)
+    # a rename sets the part's ctime from the kernel's coarse clock, never ahead of
+    # time.time_ns(): a part committed after the kill (1 of 10 trials before) has a later one
+    late = [p.name for p in store.part_files(out).values() if p.stat().st_ctime_ns > killed_ns]
+    assert late == [], f"parts committed after the parent was killed: {late}"
+
+
+def _tracker(pid: int) -> bool:
+    """multiprocessing's resource tracker (a child of the parent, not a pool worker)."""
+    try:
+        return b"resource_tracker" in Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return False
 
 
 def test_a_killed_worker_ends_the_run_with_one_clear_error(tmp_path):

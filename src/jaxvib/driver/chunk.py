@@ -88,15 +88,18 @@ def finish_chunk(job: ChunkJob, started) -> tuple[pa.Table, int]:
     return rows_table(job.spec, start, inputs, rows, gradient), count_not_ok(rows)
 
 
-def run_chunk(job: ChunkJob, chunk: int, start: int, stop: int, out_dir: Path) -> ChunkRecord:
+def run_chunk(
+    job: ChunkJob, chunk: int, start: int, stop: int, out_dir: Path, *, guard=None
+) -> ChunkRecord:
     """Compute and write one chunk's part, or keep a valid part already there (so a task run
-    twice writes once)."""
+    twice writes once); ``guard()`` is called just before the part is committed (it raises to
+    refuse: see :func:`jaxvib.store.atomic.write_bytes`)."""
     kept = store.kept_chunk(out_dir, job.spec, chunk, start, stop)
     if kept is not None:
         return kept
     t0 = time.perf_counter()
     table, failed = finish_chunk(job, start_chunk(job, start, stop))
-    return store.write_chunk(out_dir, job.spec, chunk, start, stop, table, failed, t0)
+    return store.write_chunk(out_dir, job.spec, chunk, start, stop, table, failed, t0, guard=guard)
 
 
 def recompute_rows(job: ChunkJob, pieces) -> list[pa.Table]:

@@ -202,9 +202,12 @@ def run_study(
                 if not owned
                 else choose(executor, n_todo=todo, processes=processes, evaluator=evaluator)
             )
+        records = runner.run(study, out_dir, prepared.missing)
         try:
-            landed = _land(runner.run(study, out_dir, prepared.missing), prepared, progress, todo)
+            landed = _land(records, prepared, progress, todo)
         finally:
+            if hasattr(records, "close"):
+                records.close()  # an executor's run ends before its lock is let go
             if owned:
                 runner.close()
         manifest = store.finalize(prepared, landed.digests)

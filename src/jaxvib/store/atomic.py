@@ -82,16 +82,25 @@ def _open_exclusive(path: Path) -> tuple[Path, int]:
     raise FileExistsError(f"{path}: could not create a unique temporary beside it")
 
 
-def _commit(tmp: Path, path: Path, fd: int) -> Path:
+def _commit(tmp: Path, path: Path, fd: int, guard=None) -> Path:
     os.fsync(fd)
     os.close(fd)
+    if guard is not None:  # the last moment before the file is there: nothing to undo after
+        try:
+            guard()
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
     os.replace(tmp, path)
     fsync_dir(path.parent)
     return path
 
 
-def write_bytes(path: Path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically (exclusive unique temporary, fsync, rename)."""
+def write_bytes(path: Path, data: bytes, *, guard=None) -> Path:
+    """Write ``data`` to ``path`` atomically (exclusive unique temporary, fsync, rename).
+
+    ``guard()`` (optional) is called just before the rename; if it raises, the temporary is
+    removed and nothing is committed (a pool worker so checks that its parent still runs)."""
     path = Path(path)
     tmp, fd = _open_exclusive(path)
     try:
@@ -102,7 +111,7 @@ def write_bytes(path: Path, data: bytes) -> Path:
         os.close(fd)
         tmp.unlink(missing_ok=True)
         raise
-    return _commit(tmp, path, fd)
+    return _commit(tmp, path, fd, guard)
 
 
 def write_text(path: Path, text: str) -> Path:

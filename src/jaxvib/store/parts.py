@@ -75,11 +75,12 @@ def content_digest(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
-def write_part(out_dir: Path, chunk: int, table, metadata: dict[str, str]) -> str:
+def write_part(out_dir: Path, chunk: int, table, metadata: dict[str, str], *, guard=None) -> str:
     """Write ``table`` as chunk ``chunk``'s part atomically; returns its
-    :func:`content_digest`, which the manifest records (the reader checks it)."""
+    :func:`content_digest`, which the manifest records (the reader checks it). ``guard``:
+    see :func:`~jaxvib.store.atomic.write_bytes`."""
     data = parquet_bytes(table, metadata)
-    write_bytes(Path(out_dir) / part_name(chunk), data)
+    write_bytes(Path(out_dir) / part_name(chunk), data, guard=guard)
     return content_digest(data)
 
 
@@ -237,11 +238,22 @@ def count_failed(path: Path) -> int:
 
 
 def write_chunk(
-    out_dir: Path, spec: PartSpec, chunk: int, start: int, stop: int, table, failed: int, t0: float
+    out_dir: Path,
+    spec: PartSpec,
+    chunk: int,
+    start: int,
+    stop: int,
+    table,
+    failed: int,
+    t0: float,
+    *,
+    guard=None,
 ) -> ChunkRecord:
     """Write ``table`` as the chunk's part (its metadata from ``spec``) and say so; ``failed``:
-    its rows not ``ok``; ``t0``: when the chunk's work began (``time.perf_counter``)."""
-    digest = write_part(out_dir, chunk, table, part_metadata(spec, chunk, start, stop))
+    its rows not ``ok``; ``t0``: when the chunk's work began (``time.perf_counter``);
+    ``guard``: see :func:`~jaxvib.store.atomic.write_bytes`."""
+    meta = part_metadata(spec, chunk, start, stop)
+    digest = write_part(out_dir, chunk, table, meta, guard=guard)
     seconds = time.perf_counter() - t0
     return ChunkRecord(chunk, start, stop, failed, False, seconds, digest, os.getpid())
 
