@@ -3,6 +3,9 @@ and whether any part is committed after the kill.
 
     python experiments/pool_parent_kill.py [TRIALS] [WORKERS]
 
+Then, as the baseline in the same run, as many trials that kill one worker itself with SIGKILL:
+how long a killed worker takes to be gone at all (its memory unmapped) on this machine now.
+
 Each trial starts ``jaxvib run --executor pool -j WORKERS`` on a three-input study, waits for
 its first part, kills the parent with SIGKILL at a random moment 0-2 s later, then polls
 /proc every 1 ms until no worker is alive (a zombie counts as gone; the parent's own end is
@@ -14,6 +17,7 @@ the worst case.
 
 from __future__ import annotations
 
+import os
 import random
 import signal
 import subprocess
@@ -30,7 +34,7 @@ from test_pool_faults import _alive, _children, _study_text, _tracker  # noqa: E
 from jaxvib import store  # noqa: E402
 
 
-def trial(base: Path, workers: int, rng: random.Random) -> tuple[float, list[str]]:
+def trial(base: Path, workers: int, rng: random.Random, direct: bool = False):
     study_file = base / "study.toml"
     study_file.write_text(_study_text(64 * 2000, 64))
     out = base / "run"
@@ -43,7 +47,11 @@ def trial(base: Path, workers: int, rng: random.Random) -> tuple[float, list[str
         time.sleep(0.05)
     time.sleep(rng.uniform(0.0, 2.0))
     pids = {pid for pid in _children(parent.pid) if not _tracker(pid)}
-    parent.send_signal(signal.SIGKILL)
+    if direct:  # the baseline: one worker killed itself
+        pids = {min(pids)}
+        os.kill(min(pids), signal.SIGKILL)
+    else:
+        parent.send_signal(signal.SIGKILL)
     t0, killed_ns = time.monotonic(), time.time_ns()
     parent_gone = None
     while any(_alive(pid) for pid in pids) and time.monotonic() - t0 < 30:
@@ -52,6 +60,8 @@ def trial(base: Path, workers: int, rng: random.Random) -> tuple[float, list[str
         time.sleep(0.001)
     gone = time.monotonic() - t0
     parent_gone = gone if parent_gone is None else parent_gone
+    if direct:
+        parent.kill()
     parent.wait()
     time.sleep(1.0)
     late = [p.name for p in store.part_files(out).values() if p.stat().st_ctime_ns > killed_ns]
@@ -71,6 +81,12 @@ def main() -> None:
               f"{gone * 1e3:.1f} ms after kill -9; parts committed after it: "
               f"{late or 'none'}", flush=True)  # fmt: skip
     print(f"{trials} trials, {workers} workers: worst {worst * 1e3:.1f} ms; late: {late_total}")
+    times = []
+    for _ in range(trials):
+        with tempfile.TemporaryDirectory() as tmp:
+            times.append(trial(Path(tmp), workers, rng, direct=True)[1])
+    print("baseline, one worker killed itself: gone after "
+          + ", ".join(f"{t * 1e3:.1f}" for t in times) + " ms", flush=True)  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -59,22 +59,30 @@ def _alive(pid: int) -> bool:
     return fields[0] != "Z"
 
 
-@pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads the process table from /proc")
-def test_workers_end_with_their_parent(tmp_path):
-    """Item 2: after kill -9 of a pool run, its workers lived on and wrote more parts, under
-    the lock of the next run (a SIGTERM: tests/test_pool_parent.py)."""
+def start_pool_run(tmp_path, *, processes: int) -> tuple[subprocess.Popen, Path]:
+    """`jaxvib run --executor pool` of a long study in a child process, once it has written
+    its first part: (the process, its run directory)."""
     study_file = tmp_path / "study.toml"
     study_file.write_text(_study_text(64 * 400, 64))
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "jaxvib", "run", str(study_file), "--out", str(out),
-           "--executor", "pool", "--processes", "1", "--no-progress"]  # fmt: skip
+           "--executor", "pool", "--processes", str(processes), "--no-progress"]  # fmt: skip
     parent = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 300
+    while not store.part_files(out):
+        if parent.poll() is not None or time.monotonic() > deadline:
+            parent.kill()
+            raise AssertionError(f"no part written: {parent.stderr.read().decode()}")
+        time.sleep(0.05)
+    return parent, out
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads the process table from /proc")
+def test_workers_end_with_their_parent(tmp_path):
+    """Item 2: after kill -9 of a pool run, its workers lived on and wrote more parts, under
+    the lock of the next run (a SIGTERM: tests/test_pool_parent.py)."""
+    parent, out = start_pool_run(tmp_path, processes=1)
     try:
-        deadline = time.monotonic() + 300
-        while not store.part_files(out):
-            assert parent.poll() is None, parent.stderr.read().decode()
-            assert time.monotonic() < deadline, "no part written in 300 s"
-            time.sleep(0.2)
         workers = {pid for pid in _children(parent.pid) if not _tracker(pid)}
         assert workers
         parent.send_signal(signal.SIGKILL)

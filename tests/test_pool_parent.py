@@ -9,13 +9,12 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import pytest
-from test_pool_faults import _alive, _children, _study_text, _tracker
+from test_pool_faults import _alive, _children, _tracker, start_pool_run
 
 from jaxvib import store
 from jaxvib.store.atomic import write_bytes
@@ -71,26 +70,11 @@ def test_a_worker_commits_only_while_its_parents_run_holds_the_lock(monkeypatch)
         pool._commit_guard()
 
 
-def _start_pool_run(tmp_path):
-    study_file = tmp_path / "study.toml"
-    study_file.write_text(_study_text(64 * 400, 64))
-    out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "jaxvib", "run", str(study_file), "--out", str(out),
-           "--executor", "pool", "--processes", "2", "--no-progress"]  # fmt: skip
-    parent = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 300
-    while not store.part_files(out):
-        assert parent.poll() is None, parent.stderr.read().decode()
-        assert time.monotonic() < deadline, "no part written in 300 s"
-        time.sleep(0.05)
-    return parent, out
-
-
 @pytest.mark.slow
 @pytest.mark.timeout(400)
 @pytest.mark.skipif(not LINUX, reason="reads the process table from /proc")
 def test_sigterm_to_a_pool_parent_stops_its_workers_and_leaks_nothing(tmp_path):
-    parent, out = _start_pool_run(tmp_path)
+    parent, out = start_pool_run(tmp_path, processes=2)
     try:
         workers = {p for p in _children(parent.pid) if not _tracker(p)}
         parent.send_signal(signal.SIGTERM)

@@ -144,6 +144,7 @@ class ProcessPool:
         self._pool: ProcessPoolExecutor | None = None
         self._key: str | None = None
         self._running = None  # shared with the workers: 1 while a run holds the lock
+        self._owner = None  # the thread that spawns the workers (their death signal's parent)
         self.compilations = 0
 
     def describe(self) -> str:
@@ -153,9 +154,9 @@ class ProcessPool:
         return None
 
     def _ensure(self, study) -> ProcessPoolExecutor:
-        key = f"{study.content_hash()}:{study.chunk_size}:{threading.get_ident()}"
-        if self._pool is not None and self._key != key:
-            self.close()
+        key, here = f"{study.content_hash()}:{study.chunk_size}", threading.current_thread()
+        if self._pool is not None and (self._key != key or self._owner is not here):
+            self.close()  # another study, or a thread that did not spawn these workers
         if self._pool is None:
             context = multiprocessing.get_context("spawn")
             self._running = context.RawValue("b", 0)  # shared memory: no lock, no semaphore
@@ -165,7 +166,7 @@ class ProcessPool:
                 initializer=_init_worker,
                 initargs=(study.to_toml(), study.content_hash(), os.getpid(), self._running),
             )
-            self._key = key
+            self._key, self._owner = key, here
             self.compilations += self.workers
         return self._pool
 

@@ -6,7 +6,8 @@
     .part-000003.parquet.H.P.R.tmp a part being written by PID P on host H (renamed when whole)
     _jaxvib/manifest.parquet       zero rows of the row schema; its key-value metadata holds
                                    the manifest (JSON: study hash, chunks done and the
-                                   sha256 of each one's part as written, writer) and the
+                                   sha256 of each one's part as written, the chunks kept
+                                   unverified after a lost manifest, writer) and the
                                    study TOML that made the run (output_dir: this DIR)
     _jaxvib/.manifest.parquet.H.P.R.tmp  the manifest being written (removed once dead)
     _jaxvib/lock                   the writer lock (flock; always empty)
