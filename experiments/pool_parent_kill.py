@@ -40,13 +40,18 @@ def trial(base: Path, workers: int, rng: random.Random, direct: bool = False):
     out = base / "run"
     cmd = [sys.executable, "-m", "jaxvib", "run", str(study_file), "--out", str(out),
            "--executor", "pool", "-j", str(workers), "--no-progress"]  # fmt: skip
-    parent = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    log = (base / "stderr.txt").open("wb")
+    parent = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log)
     while not store.part_files(out):
         if parent.poll() is not None:
             raise RuntimeError(f"the run ended with {parent.returncode} before a part")
         time.sleep(0.05)
     time.sleep(rng.uniform(0.0, 2.0))
     pids = {pid for pid in _children(parent.pid) if not _tracker(pid)}
+    if parent.poll() is not None or not pids:  # not a kill of a running pool: say so
+        parent.wait()
+        tail = (base / "stderr.txt").read_text().strip().splitlines()[-1:]
+        raise RuntimeError(f"the run ended ({parent.returncode}) before the kill: {tail}")
     if direct:  # the baseline: one worker killed itself
         pids = {min(pids)}
         os.kill(min(pids), signal.SIGKILL)
