@@ -75,11 +75,12 @@ def content_digest(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
-def write_part(out_dir: Path, chunk: int, table, metadata: dict[str, str]) -> str:
+def write_part(out_dir: Path, chunk: int, table, metadata: dict[str, str], *, guard=None) -> str:
     """Write ``table`` as chunk ``chunk``'s part atomically; returns its
-    :func:`content_digest`, which the manifest records (the reader checks it)."""
+    :func:`content_digest`, which the manifest records (the reader checks it). ``guard``:
+    see :func:`~jaxvib.store.atomic.write_bytes`."""
     data = parquet_bytes(table, metadata)
-    write_bytes(Path(out_dir) / part_name(chunk), data)
+    write_bytes(Path(out_dir) / part_name(chunk), data, guard=guard)
     return content_digest(data)
 
 
@@ -177,18 +178,15 @@ def verify_part(
     return table, None
 
 
-def check_part(
+def checked_part(
     path: Path, spec: PartSpec, chunk: int, start: int, stop: int, columns, hashes=None, digest=None
 ):
-    """What is wrong with the part at ``path`` for this chunk of the run; None if valid.
-
-    A part of another study (or a Parquet file without jaxvib's metadata) is one more
-    problem: the caller sets it aside like any damaged part. ``digest``: see
-    :func:`verify_part`.
-    """
+    """(table, problem) of the part at ``path`` for this chunk of the run (problem None if
+    valid; see :func:`verify_part`). A part of another study (or a Parquet file without
+    jaxvib's metadata) is one more problem: the caller sets it aside like any damaged part."""
     hashes = set(hashes or ()) | {spec.study_hash}
     want = {k: v for k, v in part_metadata(spec, chunk, start, stop).items() if k in CHECKED_KEYS}
-    _, problem = verify_part(
+    return verify_part(
         path,
         hashes=hashes,
         chunk=chunk,
@@ -198,7 +196,14 @@ def check_part(
         want=want,
         digest=digest,
     )
-    return problem
+
+
+def check_part(
+    path: Path, spec: PartSpec, chunk: int, start: int, stop: int, columns, hashes=None, digest=None
+):
+    """What is wrong with the part at ``path`` for this chunk of the run; None if valid
+    (:func:`checked_part` without its rows)."""
+    return checked_part(path, spec, chunk, start, stop, columns, hashes, digest)[1]
 
 
 def part_footer(path: Path) -> tuple[dict[str, str], int] | None:
@@ -233,11 +238,22 @@ def count_failed(path: Path) -> int:
 
 
 def write_chunk(
-    out_dir: Path, spec: PartSpec, chunk: int, start: int, stop: int, table, failed: int, t0: float
+    out_dir: Path,
+    spec: PartSpec,
+    chunk: int,
+    start: int,
+    stop: int,
+    table,
+    failed: int,
+    t0: float,
+    *,
+    guard=None,
 ) -> ChunkRecord:
     """Write ``table`` as the chunk's part (its metadata from ``spec``) and say so; ``failed``:
-    its rows not ``ok``; ``t0``: when the chunk's work began (``time.perf_counter``)."""
-    digest = write_part(out_dir, chunk, table, part_metadata(spec, chunk, start, stop))
+    its rows not ``ok``; ``t0``: when the chunk's work began (``time.perf_counter``);
+    ``guard``: see :func:`~jaxvib.store.atomic.write_bytes`."""
+    meta = part_metadata(spec, chunk, start, stop)
+    digest = write_part(out_dir, chunk, table, meta, guard=guard)
     seconds = time.perf_counter() - t0
     return ChunkRecord(chunk, start, stop, failed, False, seconds, digest, os.getpid())
 
