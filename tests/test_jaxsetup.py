@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 
 import pytest
 
 from jaxvib import jaxsetup
+from jaxvib.jaxsetup import ENV_CACHE_DIR, ENV_NO_CACHE
 
 
 def _python(code: str, tmp_path, **env) -> subprocess.CompletedProcess:
@@ -223,3 +225,37 @@ print(scipy.linalg.eigh(np.array([[2.0, 1.0], [1.0, 2.0]]), eigvals_only=True).t
     first, second = done.stdout.splitlines()
     assert first == "[1.0, 3.0] False"
     assert second == "[1.0, 3.0]"
+
+
+API_SCRIPT = """
+import jax  # first, as a script may: jaxlib's C++ log is loaded before jaxvib configures it
+import jaxvib
+from jaxvib.evaluate import analyse, cache
+from jaxvib.models import MODELS
+
+m = MODELS["halfcar"]
+print(analyse(m, m.reference_parameters().values).mlrf_hz)
+cache._CACHE.clear()  # forget the compiled programs in memory: the next call loads them from
+jax.clear_caches()  # the compile cache on disk, which is what XLA warns about
+print(analyse(m, m.reference_parameters().values).mlrf_hz)
+"""
+
+
+def test_an_api_script_prints_no_xla_warning(tmp_path):
+    """XLA logs a warning on each compile-cache load; a script that imports JAX before jaxvib
+    must not get it on its stderr. The same script with TF_CPP_MIN_LOG_LEVEL=0 (the user asks
+    for warnings) shows that this jaxlib does log one, so the test can fail."""
+    env = {k: v for k, v in os.environ.items() if k not in ("TF_CPP_MIN_LOG_LEVEL", ENV_NO_CACHE)}
+    env[ENV_CACHE_DIR] = str(tmp_path / "cache")
+
+    def run(**extra):
+        out = subprocess.run([sys.executable, "-c", API_SCRIPT], env={**env, **extra},
+                             capture_output=True, text=True, timeout=120)  # fmt: skip
+        assert out.returncode == 0, out.stderr
+        return out.stderr
+
+    quiet = run()  # compiles, then loads from the compile cache
+    loud = run(TF_CPP_MIN_LOG_LEVEL="0")
+    assert "pjrt_executable" not in quiet and not re.search(r"^W\d{4} ", quiet, re.M), quiet
+    if "Assume version compatibility" not in loud:
+        pytest.skip("this jaxlib logs no warning on a compile-cache load")

@@ -165,10 +165,11 @@ def configure(*, compile_cache: bool | None = None) -> dict:
         use_cache = (not cache_disabled()) if compile_cache is None else bool(compile_cache)
         devices = wanted_devices()  # bad input fails before JAX is touched
         _xla_flags()
-        # XLA's C++ log prints a warning on every compile-cache load ("Assume version
-        # compatibility"); warnings of that log stay hidden unless the user asks for them
-        os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+        level = _cpp_log_level()
         import jax
+
+        if level is not None:
+            _set_loaded_cpp_log_level(level)
 
         jax.config.update("jax_enable_x64", True)
         applied = {"x64": True, "cpu_devices": _set_devices(jax, devices), "compile_cache": None}
@@ -190,6 +191,42 @@ def configure(*, compile_cache: bool | None = None) -> dict:
             _one_entry_for_every_device()
         _APPLIED = applied
         return dict(applied)
+
+
+def _cpp_log_level() -> int | None:
+    """Hide the warnings of XLA's C++ log unless the user chose to see them.
+
+    XLA logs a warning on every compile-cache load ("Assume version compatibility. PjRt-IFRT
+    does not track XLA executable versions"), which would land in every script's stderr.
+    ``TF_CPP_MIN_LOG_LEVEL`` is read once, when jaxlib loads, and ``import jax`` itself sets
+    it to ``1`` (warnings shown) where it is unset: so a script that imported JAX before
+    jaxvib configured it (``from jaxvib.evaluate import ...`` does) had the level fixed
+    already, and setting the variable here was too late. Unset or ``1`` (JAX's own default)
+    counts as not chosen: the level becomes 2 for this process and the worker processes it
+    starts. The level to apply to the loaded log (2 or 3), or None where the user asked for
+    warnings (``0``) or wrote no number."""
+    value = os.environ.get("TF_CPP_MIN_LOG_LEVEL")
+    if value in (None, "1"):
+        os.environ["TF_CPP_MIN_LOG_LEVEL"] = value = "2"
+    try:
+        level = int(value)
+    except ValueError:
+        return None
+    return min(level, 3) if level >= 2 else None
+
+
+def _set_loaded_cpp_log_level(level: int) -> None:
+    """Set the minimum level of the already loaded C++ log, as JAX's own
+    ``jax_logging_level`` option does (without that option's Python-logger side effects);
+    a jaxlib without the setter keeps its level."""
+    try:
+        from jax._src.lib import utils
+
+        # TF_CPP_MIN_LOG_LEVEL 2 (no warnings) and 3 are absl's minimum severities 2 (error)
+        # and 3 (fatal)
+        utils.absl_set_min_log_level(level)
+    except (ImportError, AttributeError):  # pragma: no cover - another jaxlib layout
+        pass
 
 
 def load_lapack_pointers() -> None:
