@@ -15,6 +15,7 @@ import pyarrow.parquet as pq
 import pytest
 import scipy.linalg
 from studies import THREE_INPUTS
+from synthetic_run import fake_outputs
 
 from jaxvib import store
 from jaxvib.core.assemble import mass_stiffness
@@ -362,3 +363,40 @@ def test_gradients_match_central_differences():
         roundoff = 8 * eps * abs(f[0]) / (rel_steps[1] * abs(x0[name]))
         assert abs(gradient[name] - fds[1]) <= 4 * (truncation + roundoff), name
     assert ev.compilations == 1
+
+
+class _SyntheticEvaluator:
+    """Rows of tests/synthetic_run.py for any study (every 7th mass_not_pd, every 11th not 7th
+    mixed), with the evaluator's submit/finish: a run whose statuses are known, no JAX."""
+
+    compilations = 0
+
+    def __init__(self, study):
+        self.study = study
+
+    def submit(self, inputs):
+        n = len(next(iter(inputs.values())))
+        start = int(round(next(iter(inputs.values()))[0] / 10.0))  # synthetic inputs: id * 10
+        return start, n
+
+    def finish(self, handle):
+        start, n = handle
+        _, outputs, _ = fake_outputs(self.study, start, start + n)
+        return EvaluatedRows(outputs)
+
+
+def test_run_result_counts_mixed_rows_as_usable_not_failed(tmp_path, monkeypatch):
+    """``RunResult.failed`` and a kept part's count are the rows that are not usable: a mixed
+    row has its MLRF (statistics use it), so it is not a failure."""
+    small = parse_study_text(STUDY_TEXT, source="test_driver.py").replace(
+        n_samples=770, chunk_size=100
+    )
+    monkeypatch.setattr(Study, "sample_inputs", lambda st, lo, hi: fake_outputs(st, lo, hi)[0])
+    info = run_study(small, tmp_path / "run", executor=InProcess(_SyntheticEvaluator(small)))
+    ids = np.arange(770)
+    mass_not_pd, mixed = ids % 7 == 0, (ids % 11 == 0) & (ids % 7 != 0)
+    assert mixed.sum() > 0 and info.failed == mass_not_pd.sum() == 110
+    df = frame(tmp_path / "run")
+    assert (df["status"] == "mixed").sum() == mixed.sum()
+    parts = store.part_files(tmp_path / "run")
+    assert sum(store.count_failed(p) for p in parts.values()) == 110

@@ -15,7 +15,7 @@ from jaxvib import store
 from jaxvib.driver.spec import part_spec
 from jaxvib.jaxsetup import configure
 from jaxvib.store import ChunkRecord, PartSpec
-from jaxvib.store.schema import count_not_ok, rows_table
+from jaxvib.store.schema import count_failed_rows, rows_table
 from jaxvib.study import Study, parse_study_text
 
 if TYPE_CHECKING:
@@ -80,11 +80,11 @@ def start_chunk(job: ChunkJob, start: int, stop: int):
 
 
 def finish_chunk(job: ChunkJob, started) -> tuple[pa.Table, int]:
-    """(Arrow table, rows not ok) of a :func:`start_chunk`."""
+    """(Arrow table, rows failed) of a :func:`start_chunk`."""
     start, inputs, handle = started
     rows = job.evaluator.finish(handle)
     gradient = rows.gradient_of(job.spec.inputs) if job.spec.gradients else None
-    return rows_table(job.spec, start, inputs, rows, gradient), count_not_ok(rows)
+    return rows_table(job.spec, start, inputs, rows, gradient), count_failed_rows(rows)
 
 
 def run_chunk(job: ChunkJob, chunk: int, start: int, stop: int, out_dir: Path) -> ChunkRecord:

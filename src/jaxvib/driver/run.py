@@ -36,7 +36,8 @@ class RunResult:
     """What one :func:`run_study` did.
 
     ``computed``: chunks this run handed to its executor (``rows`` rows, ``failed`` of them
-    not ``ok``); ``skipped``: chunks whose valid part was there already (a resumed run);
+    failed: status neither ``ok`` nor ``mixed``, whose MLRF is a number); ``skipped``: chunks
+    whose valid part was there already (a resumed run);
     ``problems``: parts found damaged and set aside; ``removed``: dead temporaries deleted;
     ``complete``: every chunk of the study has a valid part now; ``seconds`` wall time and
     ``cpu_seconds`` of this process and its waited-for children; ``executor``: where the

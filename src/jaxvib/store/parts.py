@@ -15,6 +15,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from jaxvib import _version
+from jaxvib.status import usable
 from jaxvib.store.atomic import TEMPORARY_RE, owner_is_dead, parquet_bytes, write_bytes
 from jaxvib.store.layout import BAD_DIR, RUN_DIR, StoreError, check_run_dirs, part_name
 from jaxvib.store.schema import column_values, result_columns
@@ -225,18 +226,20 @@ def part_is_whole(path: Path, spec: PartSpec, chunk: int, start: int, stop: int,
 
 
 def count_failed(path: Path) -> int:
-    """Rows of one part whose status is not ``ok``."""
+    """Rows of one part that failed: status neither ``ok`` nor ``mixed`` (as
+    :func:`jaxvib.store.schema.count_failed_rows` counts them when the part is written)."""
     with open_regular(path) as handle:
         parquet = pq.ParquetFile(handle, pre_buffer=False)
         status = parquet.read(columns=["status"], use_threads=False).column("status").to_pylist()
-    return sum(s != "ok" for s in status)
+    return int(np.count_nonzero(~usable(np.array(status, dtype=object))))
 
 
 def write_chunk(
     out_dir: Path, spec: PartSpec, chunk: int, start: int, stop: int, table, failed: int, t0: float
 ) -> ChunkRecord:
     """Write ``table`` as the chunk's part (its metadata from ``spec``) and say so; ``failed``:
-    its rows not ``ok``; ``t0``: when the chunk's work began (``time.perf_counter``)."""
+    its rows failed (neither ok nor mixed); ``t0``: when the chunk's work began
+    (``time.perf_counter``)."""
     digest = write_part(out_dir, chunk, table, part_metadata(spec, chunk, start, stop))
     seconds = time.perf_counter() - t0
     return ChunkRecord(chunk, start, stop, failed, False, seconds, digest, os.getpid())

@@ -16,7 +16,7 @@ from collections.abc import Mapping
 import numpy as np
 import pyarrow as pa
 
-from jaxvib.status import STATUS_NAMES
+from jaxvib.status import STATUS_NAMES, usable
 from jaxvib.store.spec import PartSpec
 
 # The selected mode's diagnostics (evaluator keys = column names) and their Arrow types.
@@ -104,9 +104,10 @@ def rows_table(
     return pa.table([cols[f.name] for f in schema], schema=schema)
 
 
-def count_not_ok(outputs: Mapping) -> int:
-    """Samples of an evaluator output whose status is not ``ok``."""
-    return int(np.count_nonzero(np.asarray(outputs["status"]) != 0))
+def count_failed_rows(outputs: Mapping) -> int:
+    """Samples of an evaluator output that failed: status neither ``ok`` nor ``mixed`` (a
+    mixed row has its MLRF, only its dominance is weak: :func:`jaxvib.status.usable`)."""
+    return int(np.count_nonzero(~usable(outputs["status"])))
 
 
 def column_values(column: pa.ChunkedArray | pa.Array) -> np.ndarray:

@@ -62,7 +62,7 @@ class RunSpec:
 @dataclass(frozen=True)
 class ChunkRecord:
     """One chunk's part as an executor left it: written now, or kept (``skipped``) because a
-    valid part was already there. ``failed``: its rows whose status is not ``ok``;
+    valid part was already there. ``failed``: its rows that failed (neither ok nor mixed);
     ``sha256``: the part's content digest (the manifest records it); ``pid``: the process that
     wrote or checked it; ``worker``: the Dask worker's address (None elsewhere)."""
 
