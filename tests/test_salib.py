@@ -66,6 +66,11 @@ def test_bad_problems_name_the_key_and_value():
         from_salib({"names": ["m_dv"], "bounds": [[1.0, 2.0]], "groups": ["g"]})
     with pytest.raises(StudyError, match="m_dv"):  # a mass must stay > 0: normal refused
         from_salib({"names": ["m_dv"], "bounds": [[900.0, 100.0]], "dists": ["norm"]})
+    # SALib's lognorm entry is [ln-mean, ln-sd]: a median in its place overflowed exp
+    with pytest.raises(StudyError, match=r"input 'K_t': .*\[ln-mean, ln-sd\].* logarithm 12\.388"):
+        from_salib({"names": ["K_t"], "bounds": [[2.4e5, 0.1]], "dists": ["lognorm"]})
+    with pytest.raises(StudyError, match="K_t is a stiffness"):  # finite but absurd: the check
+        from_salib({"names": ["K_t"], "bounds": [[700.0, 0.1]], "dists": ["lognorm"]})
 
 
 def test_jaxvib_indices_as_salib_result_match_salib_analyze():

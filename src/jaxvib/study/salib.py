@@ -109,7 +109,15 @@ def _distribution(name: str, dist: str, bound) -> dict:
     if dist == "norm":
         return {"distribution": "normal", "mean": b[0], "sd": b[1]}
     if dist == "lognorm":
-        return {"distribution": "lognormal", "median": math.exp(b[0]), "sigma": b[1]}
+        try:
+            median = math.exp(b[0])
+        except OverflowError:  # a median written where SALib wants its logarithm
+            raise StudyError(
+                f"{where}: a 'lognorm' bounds entry is [ln-mean, ln-sd] (SALib's convention); "
+                f"got ln-mean {b[0]:g}, whose median exp({b[0]:g}) overflows: if {b[0]:g} is "
+                f"the median, give its logarithm {math.log(b[0]):.6g}"
+            ) from None
+        return {"distribution": "lognormal", "median": median, "sigma": b[1]}
     if dist == "truncnorm":
         return {"distribution": "truncnormal", "low": b[0], "high": b[1], "mean": b[2], "sd": b[3]}
     low, high, c = b
