@@ -14,6 +14,7 @@ evaluate every option's annotation from its text on each start.
 
 import functools
 import importlib
+import inspect
 import os
 from typing import Annotated
 
@@ -96,12 +97,41 @@ def _configured(callback):
     return wrapper
 
 
+def reflow(text: str | None) -> str | None:
+    """A docstring as typer should show it: each paragraph (blank-line separated) one line, so
+    rich wraps it to the terminal. typer keeps a docstring's line breaks, so a text wrapped
+    for the source at 92 columns broke mid-sentence at every other width. A line that starts
+    a list item (``- ``) or is indented keeps its own line."""
+    if text is None:
+        return None
+    paragraphs = []
+    for block in inspect.cleandoc(text).split("\n\n"):
+        lines: list[str] = []
+        for line in block.splitlines():
+            if lines and not line.startswith(("- ", " ")):
+                lines[-1] += " " + line.strip()
+            else:
+                lines.append(line.rstrip())
+        paragraphs.append("\n".join(lines))
+    return "\n\n".join(paragraphs)
+
+
+def _reflow_help(typer_app: typer.Typer) -> None:
+    """:func:`reflow` the help of every command of ``typer_app`` and of its groups."""
+    typer_app.info.help = reflow(typer_app.info.help)
+    for info in typer_app.registered_commands:
+        info.help = reflow(info.help or inspect.getdoc(info.callback))
+    for group in typer_app.registered_groups:
+        _reflow_help(group.typer_instance)
+
+
 for _name in COMMAND_MODULES:
     importlib.import_module(f"jaxvib.cli.{_name}").register(app)
 for _info in app.registered_commands:
     _command = _info.name or _info.callback.__name__.replace("_", "-")
     if _command not in NOT_CONFIGURED_HERE:
         _info.callback = _configured(_info.callback)
+_reflow_help(app)
 
 
 def main() -> None:  # pragma: no cover - console entry point
