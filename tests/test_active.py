@@ -180,14 +180,14 @@ def test_cli_analyse_a_real_run(tmp_path):
     w1 = data["w1"]
     assert abs(w1["m_dv"]) < 0.05 and abs(w1["K_S"] - w1["K_t"]) < 0.05
     assert data["n_used"] + sum(data["excluded"].values()) >= 1024
-    assert (tmp_path / "run_analysis" / "active.png").stat().st_size > 0
+    assert (tmp_path / "run_analyses" / "analyse" / "active.png").stat().st_size > 0
     # given data from the same rows: the MLRF does not depend on m_dv, so its S1 and delta
     # intervals reach 0 and its HSIC does not reject independence, while K_S and K_t matter
     gd = data["given_data"]["rows_ok_and_mixed"]["parameters"]
     assert gd["m_dv"]["S1"]["ci"][0] <= 0.0 < gd["K_t"]["S1"]["ci"][0]
     assert gd["m_dv"]["delta"]["ci"][0] <= 0.0 < gd["K_S"]["delta"]["ci"][0]
     assert gd["m_dv"]["hsic_pvalue"] > 0.01 and gd["K_t"]["hsic_pvalue"] < 0.05
-    assert (tmp_path / "run_analysis" / "given_data.png").stat().st_size > 0
+    assert (tmp_path / "run_analyses" / "analyse" / "given_data.png").stat().st_size > 0
     assert not (run / "active.parquet").exists()  # nothing written into the run directory
 
 

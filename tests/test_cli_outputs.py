@@ -15,10 +15,10 @@ import pytest
 from typer.testing import CliRunner
 
 from jaxvib.cli import app
-from jaxvib.cli.common import UsageError, check_output_path
-from jaxvib.cli.progress import Progress
-from jaxvib.cli.update import default_out
+from jaxvib.cli.common import UsageError, check_output_path, model_analysis_out
+from jaxvib.cli.progress import WIDTH, Progress
 from jaxvib.models import DEFAULT_MODEL, MODELS
+from jaxvib.store.layout import analysis_dir
 from jaxvib.study import default_study
 
 runner = CliRunner()
@@ -52,6 +52,7 @@ WORK = (
     "jaxvib.analysis.study_sensitivity.study_sensitivity",
     "jaxvib.analysis.shapley.study_shapley",
     "jaxvib.analysis.morris.study_morris",
+    "jaxvib.analysis.reliability.reliability",
 )
 
 
@@ -86,15 +87,17 @@ def _output_cases(tmp: Path, study: Path) -> list[tuple[list[str], str]]:
     a_dir.mkdir(exist_ok=True)
     a_file = tmp / "a_file"
     a_file.write_text("x")
-    missing = tmp / "no" / "such"
     return [
         (["run", str(study), "--out", "/proc/x"], "cannot write"),
         (["run", str(study), "--out", str(a_file)], "not a directory"),
         (["run", str(study), "--out", str(a_file / "sub")], "not a directory"),
         (["summary", str(tmp), "--hist", str(a_dir)], "is a directory"),
         (["summary", str(tmp), "--hist", str(tmp / "h")], ".png"),
-        (["summary", str(tmp), "--hist", str(missing / "h.png")], "does not exist"),
-        (["summary", str(tmp), "--hist", "/proc/nope/h.png"], "does not exist"),
+        (["summary", str(tmp), "--hist", str(a_file / "h.png")], "not a directory"),
+        (["summary", str(tmp), "--hist", "/proc/nope/h.png"], "cannot write"),
+        (["report", str(tmp), "--out", str(a_file / "r.html")], "not a directory"),
+        (["analyse", str(tmp), "--out", "/proc/a"], "cannot write"),
+        (["reliability", str(study), "--below", "1", "--out", "/proc/rel"], "cannot write"),
         (["summary", str(tmp), "--hist", "/proc/h.png"], "cannot write"),
         (["sweep", "--param", "K_t", "--values", "1e5", "--out", "/proc/x.csv"], "cannot write"),
         (["sweep", "--param", "K_t", "--values", "1e5", "--out", str(a_dir)], "is a directory"),
@@ -140,21 +143,29 @@ def test_bad_flag_values_are_refused_before_any_work(args, words):
     assert words in _refused(args)
 
 
-def test_update_out_defaults_beside_the_run_of_the_models_study(tmp_path, monkeypatch):
+@pytest.mark.parametrize("command", ["update", "table3"])
+def test_model_commands_default_beside_the_run_of_the_models_study(tmp_path, monkeypatch, command):
     monkeypatch.chdir(tmp_path)
     for model in MODELS.values():
         run = Path(default_study(model.name).output_dir)
-        assert default_out(model) == run.with_name(run.name + "_update")
-    expected = default_out(MODELS[DEFAULT_MODEL])
-    expected.parent.mkdir(parents=True, exist_ok=True)
+        expected = analysis_dir(run, command)
+        assert model_analysis_out(None, model, command) == expected
+        assert run.name + "_analyses" in expected.parts  # beside the run, never inside
+    expected = model_analysis_out(None, MODELS[DEFAULT_MODEL], command)
+    assert not expected.parent.exists()  # checked, not created
+    expected.parent.mkdir(parents=True)
     expected.write_text("x")  # the default is checked before any work, as a given --out is
-    line = _refused(["update", "-t", "mode:18=10.86", "--fit", "K_t"])
+    args = {"update": ["update", "-t", "mode:18=10.86", "--fit", "K_t"], "table3": ["table3"]}
+    line = _refused(args[command])
     assert line == f"error: --out {expected}: exists and is not a directory"
 
 
 def test_a_writable_output_passes_and_leaves_nothing(tmp_path):
+    """Missing parents are no error, for a file as for a folder (the writer creates them);
+    checking creates nothing."""
     assert check_output_path(tmp_path / "new" / "deeper", "--out", directory=True)
     assert check_output_path(tmp_path / "h.png", "--hist", suffixes=(".png",))
+    assert check_output_path(tmp_path / "new" / "deeper" / "h.png", "--hist", suffixes=(".png",))
     assert list(tmp_path.iterdir()) == []
     fifo = tmp_path / "fifo.png"
     os.mkfifo(fifo)
@@ -178,15 +189,61 @@ def test_progress_prints_one_final_line_off_a_terminal(tmp_path):
     )
 
 
-def test_progress_rate_and_eta_count_the_whole_run():
-    """Rate and ETA from the command's start: time spent before the first unit (the compile)
-    is in them, so the ETA is the whole run's pace, not the fastest chunk's."""
-    bar = Progress("run", unit="samples", live=False, stream=open(os.devnull, "w"))
-    bar.elapsed = lambda: 12.5  # 10 s of compile, then 100 samples in 2.5 s
-    bar.update(100, 300)
-    assert bar.rate() == 8.0 and bar.eta() == 25.0
-    assert "100/300 samples  8 samples/s" in bar._counts()[0]
-    assert bar._counts()[1] == "ETA 0:00:25"
+class _Clock:
+    def __init__(self):
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def test_progress_rate_and_eta_leave_the_compile_out(tmp_path):
+    """The compiling phase (which ends with the first chunk's count) counts no rate; the rate
+    and ETA are those of the work after it, and the final line names the compile's time."""
+    log = (tmp_path / "log").open("w+")
+    bar = Progress("run", unit="samples", stream=log)
+    bar.elapsed = clock = _Clock()
+    bar.phase("compiling and computing the first chunk")
+    clock.now = 10.0  # 10 s of compile, the first 100 samples with it
+    bar.step("computing", 100, 500)
+    assert bar.rate() == 0.0 and bar.eta() is None  # no rate from one point
+    clock.now = 12.0  # then 100 samples in 2 s: 50/s, 300 left
+    bar.step("computing", 200, 500)
+    assert bar.rate() == 50.0 and bar.eta() == 6.0
+    assert "200/500 samples  50/s  ETA 6.0 s  0:12" in bar.line()
+    clock.now = 18.0
+    bar.step("computing", 500, 500)
+    bar.close()
+    log.seek(0)
+    assert log.read() == "run: done, 500/500 samples in 18.0 s (compiling 10.0 s; 50/s)\n"
+
+
+def test_a_new_total_starts_a_new_rate():
+    bar = Progress("reliability", unit="steps", live=False, stream=open(os.devnull, "w"))
+    bar.elapsed = clock = _Clock()
+    bar.step("compiling and Monte Carlo", 0)
+    clock.now = 5.0
+    bar.step("F = 1 Hz: FORM", 0, 4)
+    clock.now = 7.0
+    bar.step("F = 1 Hz: IS", 1, 4)
+    assert bar.rate() == 0.5 and bar.eta() == 6.0  # one step in 2 s, not in 7 s
+    clock.now = 8.0
+    bar.step("evaluating N = 32", 10, 100)  # other units: counted afresh from here
+    assert bar.rate() == 0.0
+
+
+def test_progress_line_fits_80_columns_whatever_the_phase():
+    bar = Progress("sensitivity", unit="evaluations", live=False, stream=open(os.devnull, "w"))
+    bar.elapsed = clock = _Clock()
+    bar.phase("compiling and evaluating the first step of a phase with a very long name indeed")
+    assert len(bar.line(200)) <= WIDTH - 1 and bar.line(200).startswith("sensitivity: compil")
+    bar.step("evaluating", 123456, 9999999)
+    clock.now = 3725.0
+    bar.step("evaluating", 223456, 9999999)
+    for width in (40, 80, 200):
+        line = bar.line(width)
+        assert len(line) <= min(width, WIDTH) - 1, line
+    assert "1:02:05" in bar.line(80)  # the elapsed field is kept whole
     bar.close()
 
 
@@ -221,3 +278,35 @@ def test_reliability_refuses_an_infinite_threshold_and_a_bad_out_before_any_solv
         result = CliRunner().invoke(app, ["reliability", *args])
         assert result.exit_code == 2, result.output
         assert result.output.count("error:") == 1
+
+
+def _command_paths(group, prefix=()) -> list[tuple[str, ...]]:
+    paths = []
+    for name, command in group.commands.items():
+        if hasattr(command, "commands"):  # a group (typer's own, whatever click it wraps)
+            paths += _command_paths(command, (*prefix, name))
+        else:
+            paths.append((*prefix, name))
+    return paths
+
+
+@pytest.mark.parametrize("columns", [60, 100])
+def test_no_help_text_breaks_mid_sentence(columns):
+    """Each paragraph of a command's description is filled to the terminal's width: a line
+    followed by another of its paragraph is full (the next word would not have fit). A
+    docstring's own line breaks, kept by typer, broke lines short wherever the terminal was
+    not as wide as the source."""
+    import typer.main
+
+    paths = _command_paths(typer.main.get_command(app))
+    assert ("sensitivity",) in paths and ("cache", "info") in paths
+    for path in paths:
+        result = CliRunner().invoke(app, [*path, "--help"], env={"COLUMNS": str(columns)})
+        assert result.exit_code == 0, (path, result.output)
+        lines = result.output.splitlines()
+        start = next(i for i, line in enumerate(lines) if "Usage:" in line) + 1
+        stop = next(i for i, line in enumerate(lines) if line.startswith("╭"))
+        block = [line.strip() for line in lines[start:stop]]
+        for line, following in zip(block, block[1:], strict=False):
+            if line and following:
+                assert len(line) + 1 + len(following.split()[0]) > columns - 2, (path, line)

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from jaxvib.analysis.steps import ProgressCallback, evaluate_in_steps
 from jaxvib.core.mlrf import parse_rule
 from jaxvib.estimators.morris import (
     DEFAULT_BOOT,
@@ -89,6 +90,7 @@ def study_morris(
     confidence: float = DEFAULT_CONFIDENCE,
     keep_mixed: bool = True,
     evaluator: BatchEvaluator | None = None,
+    progress: ProgressCallback | None = None,
 ) -> StudyMorris:
     """Morris screening of a study's MLRF over its varied inputs (independent inputs: the
     one-at-a-time steps assume them) and the comparison with the exact gradients.
@@ -96,7 +98,8 @@ def study_morris(
     ``evaluator``: a `jaxvib.BatchEvaluator` of the study with gradients on (built if None).
     A trajectory with a design that is not usable is dropped; gradients enter only at usable
     points whose selected eigenvalue is simple (``mlrf_cluster <= 1``: no gradient exists at
-    a repeated one).
+    a repeated one). ``progress(phase, done, total)`` hears of the trajectories evaluated
+    (:mod:`jaxvib.analysis.steps`).
     """
     configure()  # float64 before any array: see jaxvib.jaxsetup
     if not study.independent:
@@ -116,7 +119,10 @@ def study_morris(
         from jaxvib.evaluate import BatchEvaluator
 
         evaluator = BatchEvaluator(study.replace(gradients=True))
-    out = evaluator({name: x[:, i] for i, name in enumerate(names)})
+    out = evaluate_in_steps(
+        evaluator, {name: x[:, i] for i, name in enumerate(names)}, progress=progress,
+        per_unit=d + 1,
+    )  # fmt: skip
     keep = usable(out["status"], keep_mixed=keep_mixed)
     y = np.where(keep, out["mlrf_hz"], np.nan).reshape(r, d + 1)
     morris = morris_indices(

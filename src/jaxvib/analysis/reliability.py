@@ -40,6 +40,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from jaxvib.analysis.reliability_problem import ReliabilityProblem, direction_sign
+from jaxvib.analysis.steps import ProgressCallback, report
 from jaxvib.estimators.reliability_form import (
     FormResult,
     ImportanceSampling,
@@ -160,6 +161,16 @@ def mc_estimate(values, n, calls, threshold, direction, confidence=0.95) -> Mont
     )
 
 
+def _stepper(progress, steps: list[str], n_thresholds: int):
+    """``step(k, f, method)``: report the start of ``method`` at threshold ``k`` (F = ``f``)."""
+    total = n_thresholds * len(steps)
+
+    def step(k: int, f: float, method: str) -> None:
+        report(progress, f"F = {f:.4g} Hz: {method}", k * len(steps) + steps.index(method), total)
+
+    return step
+
+
 def reliability(
     study: Study,
     *,
@@ -176,6 +187,7 @@ def reliability(
     seed: int | None = None,
     confidence: float = 0.95,
     problem: ReliabilityProblem | None = None,
+    progress: ProgressCallback | None = None,
 ) -> ReliabilityResult:
     """MC, FORM, IS, subset simulation, NAIS, multi-start FORM and SORM of P(MLRF below/above
     F) for each threshold.
@@ -184,7 +196,8 @@ def reliability(
     selection sample of ``n_select`` points (default ``n_mc``) where it has at least
     MIN_MC_HITS hits at that P, else the inverse-FORM threshold (FORM P equal to the target).
     A count of 0 skips that method (``n_subset`` points per level, ``n_nais`` per NAIS level
-    and ``n_nais_final`` in its estimating sample).
+    and ``n_nais_final`` in its estimating sample). ``progress(phase, done, total)`` hears of
+    each method started, counted in (threshold, method) steps (:mod:`jaxvib.analysis.steps`).
     """
     configure()  # float64 before any array: see jaxvib.jaxsetup
     direction_sign(direction)
@@ -211,6 +224,7 @@ def reliability(
     d = len(prob.names)
     values, mc_calls = np.empty(0), 0
     if n_mc:
+        report(progress, "compiling and Monte Carlo", 0, None)
         values, _, mc_calls = prob.monte_carlo_values(n_mc, seed)
     chosen: list[tuple[float, float | None, str]] = [(float(f), None, "user") for f in thresholds]
     selection = 0
@@ -227,19 +241,26 @@ def reliability(
                 selection += calls
                 chosen.append((f, p, "inverse-form"))
     rows = []
+    steps = [m for m, n in (("FORM", 1), ("IS", n_is), ("subset", n_subset), ("NAIS", n_nais),
+                            ("multi-start FORM", 1), ("SORM", with_sorm)) if n]  # fmt: skip
+    step = _stepper(progress, steps, len(chosen))
     for k, (f, p, how) in enumerate(chosen):
+        step(k, f, "FORM")
         mc = mc_estimate(values, n_mc, mc_calls, f, direction, confidence) if n_mc else None
         form, x_star = prob.form(f, direction)
         imp = None
         if n_is:
+            step(k, f, "IS")
             imp = prob.importance(f, direction, form.u_star, n_is, seed + IS_SEED_OFFSET + k)
         g = prob.values(f, direction)
         sub = nai = None
         if n_subset:
+            step(k, f, "subset")
             sub = subset_simulation(
                 g, d, n=n_subset, seed=seed + SUBSET_SEED_OFFSET + k, confidence=confidence
             )
         if n_nais:
+            step(k, f, "NAIS")
             nai = nais(
                 g,
                 d,
@@ -249,9 +270,11 @@ def reliability(
                 confidence=confidence,
             )
         starts = [np.zeros(d)] + [r.u_min for m in (sub, nai) if m for r in m.regions]
+        step(k, f, "multi-start FORM")
         multi = multi_start_form(prob.limit_state(f, direction), d, np.array(starts))
         sorms, sorm_calls, series = [], 0, float("nan")
         if with_sorm and multi.points:
+            step(k, f, "SORM")
             for point in multi.points:
                 grad, hess, note = prob.hessian_u(point.u_star, direction)
                 sorm_calls += 1
@@ -280,6 +303,7 @@ def reliability(
                 design_points_x=tuple(prob.x_of(pt.u_star) for pt in multi.points),
             )  # fmt: skip
         )
+    report(progress, "done", len(chosen) * len(steps), len(chosen) * len(steps))
     return ReliabilityResult(
         names=prob.names,
         rows=tuple(rows),

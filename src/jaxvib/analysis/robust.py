@@ -25,13 +25,14 @@ bootstrap interval; ``prob-below`` is verified with the exact (unsmoothed) indic
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from scipy import optimize, special
 
 from jaxvib import sampling
+from jaxvib.analysis.steps import report
 from jaxvib.evaluate import compiled_batch
 from jaxvib.jaxsetup import configure
 from jaxvib.models import Model, get_model, input_value
@@ -288,8 +289,9 @@ def optimise(
     tol: float = 1e-9,
     confidence: float = 0.95,
     n_boot: int = 2000,
+    progress: Callable | None = None,
 ) -> RobustResult:
-    """Run the SAA search with L-BFGS-B and verify the improvement on fresh rows."""
+    """SAA search by L-BFGS-B (``progress``: :mod:`jaxvib.analysis.steps`), verified afresh."""
     configure()  # float64 before any array: see jaxvib.jaxsetup
     statistic = Statistic(statistic) if isinstance(statistic, str) else statistic  # a kind
     if statistic.kind not in STATISTICS:
@@ -335,6 +337,7 @@ def optimise(
         return sign * s, sign * gz
 
     def record(z):
+        report(progress, "optimising" if history else "compiling", len(history), max_iter + 1)
         s, gz = fun(z)
         history.append(HistoryRow(len(history), sign * s, float(np.linalg.norm(gz)), at(z)))
 

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from jaxvib.analysis.reliability_transform import NatafTransform
+from jaxvib.analysis.steps import ProgressCallback, evaluate_in_steps
 from jaxvib.core.mlrf import parse_rule
 from jaxvib.estimators.shapley import (
     DEFAULT_CONFIDENCE,
@@ -84,12 +85,14 @@ def study_shapley(
     confidence: float = DEFAULT_CONFIDENCE,
     keep_mixed: bool = True,
     evaluator: BatchEvaluator | None = None,
+    progress: ProgressCallback | None = None,
 ) -> StudyShapley:
     """Shapley effects of a study's MLRF over its varied inputs and their Gaussian copula.
 
     The design's points are evaluated in one batch by ``evaluator`` (a
     `jaxvib.BatchEvaluator` of the study without gradients, built if None); an evaluation that
     is not usable counts as failed, which drops its permutation (or its variance draw).
+    ``progress(phase, done, total)`` hears of the evaluations (:mod:`jaxvib.analysis.steps`).
     """
     configure()  # float64 before any array: see jaxvib.jaxsetup
     names = study.varied_names
@@ -113,7 +116,9 @@ def study_shapley(
         from jaxvib.evaluate import BatchEvaluator
 
         evaluator = BatchEvaluator(study.replace(gradients=False))
-    out = evaluator({name: design.points[:, i] for i, name in enumerate(names)})
+    out = evaluate_in_steps(
+        evaluator, {name: design.points[:, i] for i, name in enumerate(names)}, progress=progress
+    )
     keep = usable(out["status"], keep_mixed=keep_mixed)
     y = np.where(keep, out["mlrf_hz"], np.nan)
     result = shapley_effects(design, y, confidence=confidence)

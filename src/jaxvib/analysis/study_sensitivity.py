@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from jaxvib.analysis.saltelli import adaptive_sobol
+from jaxvib.analysis.steps import ProgressCallback, evaluate_in_steps
 from jaxvib.core.mlrf import parse_rule
 from jaxvib.estimators.dgsm import DgsmResult, dgsm, poincare_constant
 from jaxvib.estimators.sobol import DEFAULT_BOOTSTRAP, DEFAULT_CONFIDENCE, SobolResult
@@ -153,6 +154,7 @@ def study_sensitivity(
     on_step: Callable[[SobolResult], None] | None = None,
     second_order: bool = False,
     keep_mixed: bool = True,
+    progress: ProgressCallback | None = None,
 ) -> StudySensitivity:
     """Sobol indices (with bootstrap CIs, optionally grown to a target) and DGSM of the MLRF.
 
@@ -166,6 +168,8 @@ def study_sensitivity(
     estimators; gradient statistics follow :data:`GRADIENT_RULE`. ``second_order`` adds the
     BA_i matrices and S2 (N (2d + 2) evaluations). ``keep_mixed=False`` treats ``mixed``
     evaluations as failed (their base rows dropped), for the comparison with them kept.
+    ``progress(phase, done, total)`` hears of each step of each design's evaluations
+    (:mod:`jaxvib.analysis.steps`).
     """
     configure()  # float64 before any array: see jaxvib.jaxsetup
     if not study.independent:
@@ -197,7 +201,12 @@ def study_sensitivity(
     flags = {"cluster": 0, "not_ok": 0}
 
     def evaluate(x: np.ndarray) -> np.ndarray:
-        out = evaluator({name: x[:, i] for i, name in enumerate(names)})
+        out = evaluate_in_steps(
+            evaluator,
+            {name: x[:, i] for i, name in enumerate(names)},
+            progress=progress,
+            phase=f"evaluating N = {x.shape[0] // per_row}",
+        )
         m = x.shape[0] // per_row  # the first m rows of each call are the new A rows
         ok = usable(out["status"], keep_mixed=keep_mixed)
         counts["mixed"] += int(np.count_nonzero(np.asarray(out["status"]) == Status.MIXED))

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxvib.analysis.steps import ProgressCallback, report
 from jaxvib.analysis.sweep import SweepError, compile_sweep
 from jaxvib.jaxsetup import configure
 from jaxvib.models import Model, input_value
@@ -158,6 +159,7 @@ def run_table3(
     formulations: Sequence[str],
     rules: Sequence[str],
     n_frequencies: int | None = None,
+    progress: ProgressCallback | None = None,
 ):
     """Every sweep and reading for every (formulation, rule): a long pandas DataFrame.
 
@@ -166,7 +168,8 @@ def run_table3(
     ``nearest_hz`` is the model frequency (of all ``n_frequencies``, default every mode)
     closest to the paper's value: the best any selection rule could do at that point.
     One compile per (formulation, rule): the evaluator takes every input at once and each
-    sweep's points hold the other inputs at the base design.
+    sweep's points hold the other inputs at the base design. ``progress(phase, done,
+    total)`` hears of each (formulation, rule) done (:mod:`jaxvib.analysis.steps`).
     """
     configure()  # float64 before any array: see jaxvib.jaxsetup
     import pandas as pd
@@ -174,42 +177,44 @@ def run_table3(
     inputs, blocks, x = table3_points(sweeps, base)
     n_frequencies = model.n_dof if n_frequencies is None else int(n_frequencies)
     frames = []
-    for formulation in formulations:
-        for rule in rules:
-            compiled = compile_sweep(
-                model,
-                formulation=formulation,
-                rule=rule,
-                inputs=inputs,
-                nominal=base,
-                n_frequencies=n_frequencies,
+    pairs = [(formulation, rule) for formulation in formulations for rule in rules]
+    for k, (formulation, rule) in enumerate(pairs):
+        report(progress, f"evaluating {rule} ({formulation})", k, len(pairs))
+        compiled = compile_sweep(
+            model,
+            formulation=formulation,
+            rule=rule,
+            inputs=inputs,
+            nominal=base,
+            n_frequencies=n_frequencies,
+        )
+        out = compiled(x, base)
+        start = 0
+        for sweep, reading in blocks:
+            sl = slice(start, start + sweep.values.size)
+            start = sl.stop
+            jax_hz = out["mlrf_hz"][sl]
+            frame = pd.DataFrame(
+                {
+                    "sweep": sweep.name,
+                    "value": sweep.values,
+                    "paper_hz": sweep.paper_hz,
+                    "jaxvib_hz": jax_hz,
+                    "rule": rule,
+                    "formulation": formulation,
+                    "reading": reading.name,
+                    "input": reading.input,
+                    "value_si": sweep.values_si(),
+                    "mlrf_mode": out["mlrf_mode"][sl] + 1,
+                    "mlrf_label": out["mlrf_label"][sl],
+                    "status": [STATUS_NAMES[int(s)] for s in out["status"][sl]],
+                    "abs_err_hz": jax_hz - sweep.paper_hz,
+                    "rel_err": (jax_hz - sweep.paper_hz) / sweep.paper_hz,
+                    "nearest_hz": _nearest(out["frequencies_hz"][sl], sweep.paper_hz),
+                }
             )
-            out = compiled(x, base)
-            start = 0
-            for sweep, reading in blocks:
-                sl = slice(start, start + sweep.values.size)
-                start = sl.stop
-                jax_hz = out["mlrf_hz"][sl]
-                frame = pd.DataFrame(
-                    {
-                        "sweep": sweep.name,
-                        "value": sweep.values,
-                        "paper_hz": sweep.paper_hz,
-                        "jaxvib_hz": jax_hz,
-                        "rule": rule,
-                        "formulation": formulation,
-                        "reading": reading.name,
-                        "input": reading.input,
-                        "value_si": sweep.values_si(),
-                        "mlrf_mode": out["mlrf_mode"][sl] + 1,
-                        "mlrf_label": out["mlrf_label"][sl],
-                        "status": [STATUS_NAMES[int(s)] for s in out["status"][sl]],
-                        "abs_err_hz": jax_hz - sweep.paper_hz,
-                        "rel_err": (jax_hz - sweep.paper_hz) / sweep.paper_hz,
-                        "nearest_hz": _nearest(out["frequencies_hz"][sl], sweep.paper_hz),
-                    }
-                )
-                frames.append(frame)
+            frames.append(frame)
+    report(progress, "evaluated every rule", len(pairs), len(pairs))
     return pd.concat(frames, ignore_index=True)
 
 

@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from jaxvib.analysis.steps import ProgressCallback, report
 from jaxvib.analysis.table3 import (
     Table3Sweep,
     pearson,
@@ -249,9 +250,11 @@ def run_table3_search(
     *,
     formulations: Sequence[str],
     rules: Sequence[str] | None = None,
+    progress: ProgressCallback | None = None,
 ) -> Table3Run:
     """The evaluator's rules (default :func:`table3_rules`; the model's default preset is
-    always among them, first) and the whole spectrum search."""
+    always among them, first) and the whole spectrum search; ``progress(phase, done, total)``
+    hears of each (formulation, rule) (:mod:`jaxvib.analysis.steps`)."""
     configure()  # float64 before any array: see jaxvib.jaxsetup
     if rules:
         rules = tuple(dict.fromkeys([model.default_preset, *rules]))
@@ -260,8 +263,11 @@ def run_table3_search(
     default_formulation = model.formulation
     if default_formulation not in formulations:
         default_formulation = formulations[0]
-    results = run_table3(model, base, sweeps, formulations=formulations, rules=rules)
+    results = run_table3(
+        model, base, sweeps, formulations=formulations, rules=rules, progress=progress
+    )
     metrics = table3_metrics(results)
+    report(progress, "searching every spectrum-only rule")
     search, curves = search_table3(model, base, sweeps, formulations=formulations)
     summary = summarise_search(
         search, metrics, sweeps, default_rule=rules[0], default_formulation=default_formulation

@@ -29,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy import optimize
 
+from jaxvib.analysis.steps import ProgressCallback, report
 from jaxvib.core.assemble import mass_stiffness
 from jaxvib.core.mlrf import parse_rule
 from jaxvib.core.modal import modes_from_matrices
@@ -41,6 +42,7 @@ NULL_LOADING = 1e-6  # squared loading on a zero direction that makes a paramete
 UNDETERMINED_SE = float(np.log(2.0))  # SE of ln(x) above this: the data do not fix x
 DEFAULT_SIGMA = 0.01  # relative frequency error assumed when m <= n
 DEFAULT_FACTOR = 10.0  # default bounds: x0 / factor .. x0 * factor
+MAX_EVALUATIONS = 200  # residual evaluations of one least-squares fit at most
 
 
 @dataclass(frozen=True)
@@ -184,6 +186,7 @@ def update(
     tol: float = 1e-12,
     family: FamilyModel | None = None,
     factor: float = DEFAULT_FACTOR,
+    progress: ProgressCallback | None = None,
 ) -> UpdateResult:
     """Bounded least-squares calibration of ``parameters`` to ``targets`` (see module doc).
 
@@ -191,6 +194,8 @@ def update(
     (a rule is a rule text or a preset name of the model, as :func:`make_target` takes).
     ``family`` (a :class:`FamilyModel` over a superset of ``parameters`` for these targets)
     avoids a recompile: the parameters it has but ``parameters`` lacks stay at nominal.
+    ``progress(phase, done, total)`` hears of each evaluation of the residuals (of at most
+    :data:`MAX_EVALUATIONS`; :mod:`jaxvib.analysis.steps`).
     """
     configure()  # float64 before any array: see jaxvib.jaxsetup
     targets = as_targets(model, targets)
@@ -199,6 +204,7 @@ def update(
     for t in targets:
         if not (np.isfinite(t.hz) and t.hz > 0):
             raise ValueError(f"target {t.name}: frequency must be > 0 Hz; got {t.hz}")
+    report(progress, "compiling the family model", 0, MAX_EVALUATIONS)
     fm = family or FamilyModel(model, nominal, parameters, targets, formulation=formulation)
     free = np.array([fm.names.index(p) for p in parameters])
     names = tuple(parameters)
@@ -220,7 +226,12 @@ def update(
         full[free] = theta
         return full
 
+    calls = [0]
+
     def res(theta):
+        report(progress, "compiling and calibrating" if not calls[0] else "calibrating",
+               calls[0], MAX_EVALUATIONS)  # fmt: skip
+        calls[0] += 1
         return (fm.frequencies(embed(theta))[0] - hz) / hz
 
     def jac(theta):
@@ -228,7 +239,7 @@ def update(
 
     sol = optimize.least_squares(
         res, np.zeros(len(names)), jac=jac, bounds=(np.array(lo), np.array(hi)),
-        method="trf", xtol=tol, ftol=tol, gtol=tol, max_nfev=200,
+        method="trf", xtol=tol, ftol=tol, gtol=tol, max_nfev=MAX_EVALUATIONS,
     )  # fmt: skip
     theta = sol.x
     f, mac, margin, index = fm.frequencies(embed(theta))

@@ -7,7 +7,16 @@ from typing import Annotated
 
 import typer
 
-from jaxvib.cli.common import JsonFlag, UsageError, check_output_path, cli_errors, echo_json
+from jaxvib.cli.common import (
+    JsonFlag,
+    NoProgress,
+    OutDir,
+    UsageError,
+    check_output_path,
+    cli_errors,
+    echo_json,
+)
+from jaxvib.cli.progress import Progress
 
 
 def analyse(
@@ -45,14 +54,10 @@ def analyse(
             "given-data indices are reported both ways).",
         ),
     ] = False,
-    out: Annotated[
-        Path | None,
-        typer.Option(
-            "--out", "-o", help="Directory for the tables and PNG (default RUN_DIR_analysis)."
-        ),
-    ] = None,
+    out: OutDir = None,
     fmt: Annotated[str, typer.Option("--format", help="Table format: parquet or csv.")] = "parquet",
     as_json: JsonFlag = False,
+    no_progress: NoProgress = False,
 ) -> None:
     """Given-data indices, active subspace and DGSM of a finished run, with no new solves.
 
@@ -60,23 +65,9 @@ def analyse(
     rows of any mc/lhs/sobol run, with the mixed rows kept and dropped; where the run
     stored gradients, the active subspace (eigenvalues, first direction, bootstrap
     intervals, sufficient-summary plot), DGSM and linear shares."""
-    from jaxvib.analysis.active import analyse_frame, has_gradients, run_study
-    from jaxvib.analysis.given_data import given_data_frame
-    from jaxvib.report.active import (
-        active_json,
-        active_lines,
-        active_png,
-        mixed_comparison,
-        mixed_comparison_lines,
-        write_active,
-    )
-    from jaxvib.report.given_data import (
-        given_data_json,
-        given_data_lines,
-        given_data_png,
-        write_given_data,
-    )
+    from jaxvib.analysis.active import has_gradients, run_study
     from jaxvib.store import read_results
+    from jaxvib.store.layout import analysis_dir
 
     if fmt not in ("parquet", "csv"):
         raise UsageError(f"--format must be parquet or csv; got {fmt!r}")
@@ -92,20 +83,62 @@ def analyse(
         raise UsageError(f"--confidence must be in (0, 1); got {confidence}")
     if not run_dir.is_dir():
         raise UsageError(f"{run_dir}: no such run directory")
-    study = run_study(run_dir)
-    frame = read_results(run_dir)
-    gradients = has_gradients(frame, study)
-    if not gradients and not given_data:
-        raise UsageError(
-            f"{run_dir}: the run stored no gradients ([outputs] gradients = false), so "
-            "only the given-data indices apply and --no-given-data leaves nothing to do"
-        )
     # outside the run directory: a run directory holds only what the store writes
-    out_dir = out if out is not None else run_dir.with_name(run_dir.name + "_analysis")
+    out_dir = out if out is not None else analysis_dir(run_dir, "analyse")
     check_output_path(out_dir, "--out", directory=True)
+    study = run_study(run_dir)
+    bar = Progress("analyse", unit="steps", live=not no_progress)
+    with bar:
+        bar.phase("reading the run")
+        frame = read_results(run_dir)
+        gradients = has_gradients(frame, study)
+        if not gradients and not given_data:
+            raise UsageError(
+                f"{run_dir}: the run stored no gradients ([outputs] gradients = false), so "
+                "only the given-data indices apply and --no-given-data leaves nothing to do"
+            )
+        files, lines, obj = _analyse(
+            run_dir, out_dir, fmt, frame, study, bar, gradients=gradients,
+            given_data=given_data, drop_mixed=drop_mixed, keep_clusters=keep_clusters,
+            n_boot=n_boot, gd_boot=gd_boot, hsic_rows=hsic_rows,
+            hsic_permutations=hsic_permutations, confidence=confidence,
+        )  # fmt: skip
+    obj["files"] = files
+    if as_json:
+        echo_json(obj)
+        return
+    for line in lines:
+        typer.echo(line)
+    typer.echo(f"wrote {', '.join(files.values())}")
+
+
+def _analyse(run_dir, out_dir, fmt, frame, study, bar, *, gradients, given_data, drop_mixed,
+             keep_clusters, n_boot, gd_boot, hsic_rows, hsic_permutations,
+             confidence) -> tuple[dict, list, dict]:  # fmt: skip
+    """The active subspace (mixed rows kept, and dropped beside it) and the given-data
+    indices, each step reported to ``bar``; (files, lines, JSON object)."""
+    from jaxvib.analysis.active import analyse_frame
+    from jaxvib.analysis.given_data import given_data_frame
+    from jaxvib.report.active import (
+        active_json,
+        active_lines,
+        active_png,
+        mixed_comparison,
+        mixed_comparison_lines,
+        write_active,
+    )
+    from jaxvib.report.given_data import (
+        given_data_json,
+        given_data_lines,
+        given_data_png,
+        write_given_data,
+    )
+
     files, lines, obj = {}, [], {}
+    n_steps = (2 if gradients else 0) + (1 if given_data else 0)
     try:
         if gradients:
+            bar.step("active subspace and DGSM", 0, n_steps)
             res = analyse_frame(
                 frame,
                 study,
@@ -122,6 +155,7 @@ def analyse(
             lines += active_lines(res)
             if not drop_mixed and res.n_mixed:
                 # the default keeps mixed rows; the same statistics without them beside it
+                bar.step("active subspace and DGSM without the mixed rows", 1, n_steps)
                 alt = analyse_frame(
                     frame,
                     study,
@@ -140,6 +174,7 @@ def analyse(
                 "subspace and DGSM skipped"
             )
         if given_data:
+            bar.step("given-data indices (S1, delta, HSIC)", n_steps - 1, n_steps)
             gd = given_data_frame(
                 frame,
                 study,
@@ -155,13 +190,8 @@ def analyse(
             lines += given_data_lines(gd)
     except OSError as exc:
         raise UsageError(f"{out_dir}: {exc}") from None
-    obj["files"] = files
-    if as_json:
-        echo_json(obj)
-        return
-    for line in lines:
-        typer.echo(line)
-    typer.echo(f"wrote {', '.join(files.values())}")
+    bar.step("written", n_steps, n_steps)
+    return files, lines, obj
 
 
 def register(app: typer.Typer) -> None:

@@ -31,6 +31,22 @@ Assignments = Annotated[
 ]
 ModelName = Annotated[str, typer.Option("--model", help=f"Registered model: {', '.join(MODELS)}.")]
 JsonFlag = Annotated[bool, typer.Option("--json", help="Print one JSON object instead.")]
+NoProgress = Annotated[
+    bool,
+    typer.Option(
+        "--no-progress",
+        help="No live progress line on a terminal (the final line on stderr stays).",
+    ),
+]
+OutDir = Annotated[
+    Path | None,
+    typer.Option(
+        "--out",
+        "-o",
+        help="Output directory (default: DIR_analyses/COMMAND beside the study's run "
+        "directory DIR, never inside it). Missing folders are created.",
+    ),
+]
 StudyFile = Annotated[
     Path | None,
     typer.Argument(
@@ -109,25 +125,21 @@ def check_output_path(
 ) -> Path:
     """Refuse (UsageError) an output path that the command could not write, before any work.
 
-    ``what`` names the option (``--out``) in the message. A file (``directory=False``) must not
-    be an existing directory or a non-regular file, must end in one of ``suffixes`` when given
-    (``--hist DIR`` would otherwise make matplotlib write ``DIR.png``), and its folder must
-    already exist: a mistyped folder is an error, not a new tree. A directory (``directory=True``)
-    may be created, below its nearest existing ancestor. Either way a file is created and
-    removed in the folder that receives the output: as root, permission bits say nothing, and
-    only a real write tells ``/proc`` or a read-only mount from a usable folder.
+    The one rule for every output of the CLI: ``what`` names the option (``--out``) in the
+    message. A file (``directory=False``) must not be an existing directory or a non-regular
+    file and must end in one of ``suffixes`` when given (``--hist DIR`` would otherwise make
+    matplotlib write ``DIR.png``); a directory must not be an existing non-directory. Missing
+    parent folders are no error for either: the writer creates them (``mkdir -p``), below the
+    nearest existing ancestor, which must be a directory this process can write in. That is
+    probed by creating and removing a file there: as root, permission bits say nothing, and
+    only a real write tells ``/proc`` or a read-only mount from a usable folder. Nothing is
+    left behind, so a refusal of a later option loses nothing.
     """
     path = Path(path)
     if directory:
         if path.exists() and not path.is_dir():
             raise UsageError(f"{what} {path}: exists and is not a directory")
-        probe_in = path
-        while not probe_in.exists():
-            if probe_in.parent == probe_in:
-                break
-            probe_in = probe_in.parent
-        if not probe_in.is_dir():
-            raise UsageError(f"{what} {path}: cannot create it, {probe_in} is not a directory")
+        folder = path
     else:
         if path.is_dir():
             raise UsageError(f"{what} {path}: is a directory; give a file name")
@@ -135,11 +147,48 @@ def check_output_path(
             raise UsageError(f"{what} {path}: exists and is not a regular file")
         if suffixes and path.suffix.lower() not in suffixes:
             raise UsageError(f"{what} {path}: use a {' or '.join(suffixes)} file name")
-        probe_in = path.parent
-        if not probe_in.is_dir():
-            raise UsageError(f"{what} {path}: folder {probe_in} does not exist")
+        folder = path.parent
+    probe_in = _nearest_existing(folder)
+    if not probe_in.is_dir():
+        raise UsageError(f"{what} {path}: cannot create it, {probe_in} is not a directory")
     _probe_writable(probe_in, what, path)
     return path
+
+
+def make_parents(path: Path) -> Path:
+    """Create the missing parent folders of output file ``path`` (checked writable by
+    :func:`check_output_path`), for a writer that does not create them itself."""
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    return Path(path)
+
+
+def _nearest_existing(folder: Path) -> Path:
+    """``folder`` or its nearest ancestor that exists (``.`` for a relative path's top)."""
+    probe = Path(folder)
+    while not probe.exists() and probe.parent != probe:
+        probe = probe.parent
+    return probe
+
+
+def analysis_out(out: Path | None, study, command: str) -> Path:
+    """``--out`` if given, else ``DIR_analyses/<command>`` beside ``study``'s run directory
+    (:func:`jaxvib.store.layout.analysis_dir`); checked writable before any work."""
+    from jaxvib.store.layout import analysis_dir
+
+    path = out if out is not None else analysis_dir(Path(study.output_dir), command)
+    return check_output_path(path, "--out", directory=True)
+
+
+def model_analysis_out(out: Path | None, model, command: str) -> Path:
+    """:func:`analysis_out` for a command that takes only ``--model``: the output sits beside
+    the run of the model's built-in study, where ``jaxvib report`` of that run finds it."""
+    if out is not None:
+        return check_output_path(out, "--out", directory=True)
+    from jaxvib.study import default_study
+
+    if not model.default_study_text():
+        raise UsageError(f"model {model.name!r} has no built-in study to write beside; give --out")
+    return analysis_out(None, default_study(model.name), command)
 
 
 def _probe_writable(folder: Path, what: str, path: Path) -> None:

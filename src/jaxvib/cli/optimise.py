@@ -1,15 +1,16 @@
 """``jaxvib optimise``: robust design of chosen variables against a study's other inputs."""
 
-from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from jaxvib.cli.common import (
     JsonFlag,
+    NoProgress,
+    OutDir,
     StudyFile,
     UsageError,
-    check_output_path,
+    analysis_out,
     check_positive_finite,
     cli_errors,
     echo_json,
@@ -96,11 +97,9 @@ def optimise(
     ] = None,
     max_iter: Annotated[int, typer.Option("--max-iter", help="L-BFGS-B iterations at most.")] = 50,
     confidence: Annotated[float, typer.Option("--confidence", help="CI level.")] = 0.95,
-    out: Annotated[
-        Path | None,
-        typer.Option("--out", "-o", help="Output directory (default <study output_dir>/robust)."),
-    ] = None,
+    out: OutDir = None,
     json_: JsonFlag = False,
+    no_progress: NoProgress = False,
 ) -> None:
     """Robust design: optimise a statistic of the MLRF over bounded design variables.
 
@@ -131,8 +130,7 @@ def optimise(
     if not 0 < confidence < 1:
         raise UsageError(f"--confidence must be in (0, 1); got {confidence}")
     study = load_study(study_file)
-    out_dir = out if out is not None else Path(study.output_dir) / "robust"
-    check_output_path(out_dir, "--out", directory=True)
+    out_dir = analysis_out(out, study, "optimise")
     problem = problem_from_study(
         study, design, bounds=parse_bounds(bounds),
         start=parse_values(start, option="--start"), rule=rule,
@@ -146,11 +144,10 @@ def optimise(
         f"tolerances {', '.join(t.name for t in problem.tolerances)}",
         err=True,
     )
-    with Progress("optimise") as bar:
-        bar.phase("compiling, optimising (L-BFGS-B) and verifying on a fresh sample")
+    with Progress("optimise", unit="iterations", live=not no_progress) as bar:
         res = optimise(
             problem, stat, n=n, n_verify=n_verify, verify_seed=verify_seed,
-            max_iter=max_iter, confidence=confidence,
+            max_iter=max_iter, confidence=confidence, progress=bar,
         )  # fmt: skip
         bar.phase("writing")
         files = write_outputs(res, out_dir)

@@ -2,20 +2,24 @@
 sampling, subset simulation, NAIS, multi-start FORM and SORM side by side, with the solver
 calls each used and the failure regions found."""
 
-from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from jaxvib.cli.common import (
     JsonFlag,
+    NoProgress,
+    OutDir,
     StudyFile,
     UsageError,
-    check_output_path,
+    analysis_out,
     check_positive_finite,
     cli_errors,
     echo_json,
 )
+from jaxvib.cli.progress import Progress
+
+BETA_CERTAIN = 4.753  # FORM beta below -BETA_CERTAIN: P(event) > 1 - 1e-6
 
 
 def _targets(text: str) -> list[float]:
@@ -71,17 +75,10 @@ def reliability(
     seed: Annotated[
         int | None, typer.Option("--seed", help="MC/IS seed (default: the study's).")
     ] = None,
-    out: Annotated[
-        Path | None,
-        typer.Option(
-            "--out",
-            "-o",
-            help="Directory for the tables and PNG (default: <study output_dir>_reliability, "
-            "where jaxvib report finds it).",
-        ),
-    ] = None,
+    out: OutDir = None,
     fmt: Annotated[str, typer.Option("--format", help="Table format: parquet or csv.")] = "parquet",
     as_json: JsonFlag = False,
+    no_progress: NoProgress = False,
 ) -> None:
     """Reliability of the MLRF by every method, side by side.
 
@@ -120,29 +117,31 @@ def reliability(
         check_positive_finite(f, f"--{direction}", "Hz")
     chosen = [] if thresholds else _targets(targets)
     study = load_study(study_file)
-    if out is None:
-        run_dir = Path(study.output_dir)
-        out = run_dir.with_name(run_dir.name + "_reliability")
-    check_output_path(out, "--out", directory=True)
-    res = run(
-        study,
-        thresholds=thresholds,
-        direction=direction,
-        targets=chosen,
-        n_mc=n_mc,
-        n_select=n_select,
-        n_is=n_is,
-        n_subset=n_subset,
-        n_nais=n_nais,
-        n_nais_final=n_nais_final,
-        with_sorm=with_sorm,
-        seed=seed,
-    )
-    try:
-        written = write_reliability(res, out / f"reliability.{fmt}")
-        png = reliability_png(res, out / "reliability.png")
-    except OSError as exc:
-        raise UsageError(f"{out}: {exc}") from None
+    out = analysis_out(out, study, "reliability")
+    with Progress("reliability", unit="steps", live=not no_progress) as bar:
+        res = run(
+            study,
+            thresholds=thresholds,
+            direction=direction,
+            targets=chosen,
+            n_mc=n_mc,
+            n_select=n_select,
+            n_is=n_is,
+            n_subset=n_subset,
+            n_nais=n_nais,
+            n_nais_final=n_nais_final,
+            with_sorm=with_sorm,
+            seed=seed,
+            progress=bar,
+        )
+        bar.phase("writing")
+        try:
+            written = write_reliability(res, out / f"reliability.{fmt}")
+            png = reliability_png(res, out / "reliability.png")
+        except OSError as exc:
+            raise UsageError(f"{out}: {exc}") from None
+    for line in trivial_thresholds(res):
+        typer.echo(f"warning: {line}", err=True)
     files = dict(zip(("table", "importance", "regions"), map(str, written), strict=False))
     files["png"] = str(png)
     if as_json:
@@ -151,6 +150,37 @@ def reliability(
     for line in reliability_lines(res):
         typer.echo(line)
     typer.echo(f"wrote {', '.join(files.values())}")
+
+
+def trivial_thresholds(res) -> list[str]:
+    """A warning for each threshold whose event holds for every Monte-Carlo sample, or (without
+    MC) whose FORM index says P > 1 - 1e-6: F beyond the whole MLRF distribution is almost
+    always a slip (a unit, a digit), and its P = 1 with beta << 0 answers no question."""
+    import numpy as np  # lazy: see jaxvib.cli
+
+    values = np.asarray(res.mc_values, dtype=np.float64)
+    values = values[np.isfinite(values)]
+    lines = []
+    for row in res.rows:
+        f, sense = row.threshold, row.direction
+        if values.size:
+            inside = np.all(values < f) if sense == "below" else np.all(values > f)
+            if inside:
+                side = "above" if sense == "below" else "below"
+                edge = values.max() if sense == "below" else values.min()
+                lines.append(
+                    f"--{sense} {f:g} Hz is {side} every one of the {values.size} Monte-Carlo "
+                    f"MLRF values ({'max' if sense == 'below' else 'min'} {edge:.4g} Hz): "
+                    f"P(MLRF {'<' if sense == 'below' else '>'} F) is 1 to sampling precision "
+                    "and FORM's beta is meaningless; choose F inside the MLRF's range"
+                )
+        elif np.isfinite(row.form.beta) and row.form.beta < -BETA_CERTAIN:
+            lines.append(
+                f"--{sense} {f:g} Hz: FORM beta = {row.form.beta:.3g}, P(MLRF "
+                f"{'<' if sense == 'below' else '>'} F) > 1 - 1e-6: F lies beyond the MLRF's "
+                "range; choose F inside it"
+            )
+    return lines
 
 
 def register(app: typer.Typer) -> None:

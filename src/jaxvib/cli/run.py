@@ -8,11 +8,13 @@ import typer
 
 from jaxvib.cli.common import (
     JsonFlag,
+    NoProgress,
     UsageError,
     check_output_path,
     check_positive_finite,
     cli_errors,
     echo_json,
+    make_parents,
 )
 from jaxvib.cli.progress import Progress
 from jaxvib.models import DEFAULT_MODEL, MODELS, get_model
@@ -80,9 +82,7 @@ def run(
         float | None,
         typer.Option("--below", help="Also report P(MLRF < X Hz) with a 95 % Wilson interval."),
     ] = None,
-    no_progress: Annotated[
-        bool, typer.Option("--no-progress", help="No live progress line (the final line stays).")
-    ] = False,
+    no_progress: NoProgress = False,
     executor: Annotated[
         str,
         typer.Option(
@@ -155,12 +155,11 @@ def run(
     bar = Progress("run", unit="samples", live=not no_progress)
 
     def progress(record, done, total):
-        bar.phase("computing")
-        bar.update(done, total)
+        bar.step("computing", done, total)  # the first chunk's step ends the compile phase
 
     load_lapack_pointers()  # the study is read and checked: now the process starts computing
     with bar:
-        # the first chunk's evaluation includes the compile, so the line says both
+        # the first chunk's evaluation includes the compile: a compiling phase (no rate)
         bar.phase("compiling and computing the first chunk")
         try:
             info = run_study(
@@ -260,7 +259,7 @@ def report(
     out: Annotated[
         Path | None,
         typer.Option(
-            "--out", "-o", help="HTML file (default: RUN_DIR_report.html beside the run)."
+            "--out", "-o", help="HTML file (default: DIR_report.html beside the run DIR)."
         ),
     ] = None,
     below: Annotated[
@@ -279,12 +278,13 @@ def report(
     Summary, histogram, the sensitivity and tornado of the run's gradients, and every
     figure and table the analyses next to the run wrote (figures embedded as PNG)."""
     from jaxvib.report.html import write_report
+    from jaxvib.store.layout import report_path
 
     check_positive_finite(below, "--below", "Hz")
-    path = out if out is not None else directory.with_name(directory.name + "_report.html")
-    check_output_path(path, "--out", suffixes=(".html",))
-    if not directory.is_dir():
-        raise ValueError(f"{directory}: no such results directory")
+    if not directory.is_dir():  # before --out, whose default is named after it
+        raise UsageError(f"{directory}: no such results directory")
+    path = out if out is not None else report_path(directory)
+    make_parents(check_output_path(path, "--out", suffixes=(".html",)))
     with Progress("report") as bar:
         bar.phase("reading the run and its analyses, drawing the figures")
         written = write_report(directory, path, below=below)

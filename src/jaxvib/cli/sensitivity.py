@@ -8,12 +8,15 @@ import typer
 
 from jaxvib.cli.common import (
     JsonFlag,
+    NoProgress,
+    OutDir,
     StudyFile,
     UsageError,
-    check_output_path,
+    analysis_out,
     cli_errors,
     echo_json,
 )
+from jaxvib.cli.progress import Progress
 
 DEFAULT_N = 4096  # base rows: 4096 (d + 2) = 32768 MLRF evaluations for the default study
 
@@ -58,15 +61,9 @@ def sensitivity(
         ),
     ] = False,
     drop_mixed: DropMixed = False,
-    out: Annotated[
-        Path | None,
-        typer.Option(
-            "--out",
-            "-o",
-            help="Directory for sobol.parquet (default: <study output_dir>/sensitivity).",
-        ),
-    ] = None,
+    out: OutDir = None,
     json_: JsonFlag = False,
+    no_progress: NoProgress = False,
 ) -> None:
     """Sobol, DGSM and linear-share sensitivities of a study's MLRF.
 
@@ -97,8 +94,7 @@ def sensitivity(
         max_n = 16 * n if target_halfwidth is not None else n
     if max_n < n:
         raise UsageError(f"--max-n ({max_n}) must be >= --n ({n})")
-    out_dir = out if out is not None else Path(study.output_dir) / "sensitivity"
-    check_output_path(out_dir, "--out", directory=True)
+    out_dir = analysis_out(out, study, "sensitivity")
     per_row = (2 if second_order else 1) * len(study.varied) + 2
     typer.echo(
         f"study {study.source}: Sobol/DGSM of the MLRF over {', '.join(study.varied_names)}"
@@ -106,35 +102,39 @@ def sensitivity(
         err=True,
     )
 
-    def step(r) -> None:
-        typer.echo(f"  N = {r.n}: max CI half-width {r.max_halfwidth:.4f}", err=True)
+    with Progress("sensitivity", unit="evaluations", live=not no_progress) as bar:
 
-    res = study_sensitivity(
-        study,
-        n=n,
-        target_halfwidth=target_halfwidth,
-        max_n=max_n,
-        n_boot=bootstrap,
-        confidence=confidence,
-        on_step=step,
-        second_order=second_order,
-        keep_mixed=not drop_mixed,
-    )
+        def step(r) -> None:
+            bar.note(f"  N = {r.n}: max CI half-width {r.max_halfwidth:.4f}")
+
+        res = study_sensitivity(
+            study,
+            n=n,
+            target_halfwidth=target_halfwidth,
+            max_n=max_n,
+            n_boot=bootstrap,
+            confidence=confidence,
+            on_step=step,
+            second_order=second_order,
+            keep_mixed=not drop_mixed,
+            progress=bar,
+        )
+        bar.phase("writing")
+        path = write_study_parquet(res, out_dir / "sobol.parquet", study)
+        files = {"png": str(sobol_png(res.sobol, out_dir / "sobol.png"))}
+        if second_order:
+            files["second_order"] = str(
+                write_rows(res.sobol.s2_rows(), out_dir / "sobol_s2.parquet", res.metadata())
+            )
+        if target_halfwidth is not None:
+            files["convergence"] = str(
+                write_convergence(res.steps, out_dir / "convergence.parquet", res.metadata())
+            )
+            files["convergence_png"] = str(
+                convergence_png(res.steps, target_halfwidth, out_dir / "convergence.png")
+            )
     if res.low_frame_warning:
         typer.echo(res.low_frame_warning, err=True)
-    path = write_study_parquet(res, out_dir / "sobol.parquet", study)
-    files = {"png": str(sobol_png(res.sobol, out_dir / "sobol.png"))}
-    if second_order:
-        files["second_order"] = str(
-            write_rows(res.sobol.s2_rows(), out_dir / "sobol_s2.parquet", res.metadata())
-        )
-    if target_halfwidth is not None:
-        files["convergence"] = str(
-            write_convergence(res.steps, out_dir / "convergence.parquet", res.metadata())
-        )
-        files["convergence_png"] = str(
-            convergence_png(res.steps, target_halfwidth, out_dir / "convergence.png")
-        )
     if json_:
         echo_json({**study_json(res, path), "files": files})
         return
@@ -163,16 +163,9 @@ def shapley(
     inner: Annotated[int, typer.Option("--inner", help="Inner draws N_i per outer draw.")] = 3,
     confidence: Annotated[float, typer.Option("--confidence", help="CI level.")] = 0.95,
     drop_mixed: DropMixed = False,
-    out: Annotated[
-        Path | None,
-        typer.Option(
-            "--out",
-            "-o",
-            help="Directory for shapley.parquet and shapley.png (default: <study "
-            "output_dir>/sensitivity).",
-        ),
-    ] = None,
+    out: OutDir = None,
     json_: JsonFlag = False,
+    no_progress: NoProgress = False,
 ) -> None:
     """Shapley effects of a study's MLRF, for correlated (or independent) inputs.
 
@@ -183,8 +176,7 @@ def shapley(
     Example: jaxvib shapley study.toml --permutations 2000 --n-var 4000
     """
     from jaxvib.analysis.shapley import study_shapley
-    from jaxvib.report.reliability import write_rows
-    from jaxvib.report.shapley import indices_png, shapley_json, shapley_lines
+    from jaxvib.report.shapley import shapley_json, shapley_lines
     from jaxvib.study import load_study
 
     study = load_study(study_file)
@@ -198,8 +190,7 @@ def shapley(
             raise UsageError(f"{flag} must be >= {low}; got {value}")
     if not 0.0 < confidence < 1.0:
         raise UsageError(f"--confidence must be in (0, 1); got {confidence}")
-    out_dir = out if out is not None else Path(study.output_dir) / "sensitivity"
-    check_output_path(out_dir, "--out", directory=True)
+    out_dir = analysis_out(out, study, "shapley")
     d = len(study.varied)
     typer.echo(
         f"study {study.source}: Shapley effects of the MLRF over "
@@ -207,33 +198,19 @@ def shapley(
         "evaluations",
         err=True,
     )
-    res = study_shapley(
-        study,
-        n_permutations=permutations,
-        n_var=n_var,
-        n_outer=outer,
-        n_inner=inner,
-        confidence=confidence,
-        keep_mixed=not drop_mixed,
-    )
-    r = res.result
-    files = {
-        "table": str(
-            write_rows(
-                res.to_frame().to_dict("records"), out_dir / "shapley.parquet", res.metadata()
-            )
-        ),
-        "png": str(
-            indices_png(
-                r.names,
-                r.effects,
-                r.ci,
-                out_dir / "shapley.png",
-                title=f"Shapley effects of the MLRF, {round(100 * confidence)}% CI",
-                label="Shapley effect",
-            )
-        ),
-    }
+    with Progress("shapley", unit="evaluations", live=not no_progress) as bar:
+        res = study_shapley(
+            study,
+            n_permutations=permutations,
+            n_var=n_var,
+            n_outer=outer,
+            n_inner=inner,
+            confidence=confidence,
+            keep_mixed=not drop_mixed,
+            progress=bar,
+        )
+        bar.phase("writing")
+        files = _write_shapley(res, out_dir, confidence)
     if json_:
         echo_json(shapley_json(res, files))
         return
@@ -254,16 +231,9 @@ def morris(
     ] = 1000,
     confidence: Annotated[float, typer.Option("--confidence", help="CI level.")] = 0.95,
     drop_mixed: DropMixed = False,
-    out: Annotated[
-        Path | None,
-        typer.Option(
-            "--out",
-            "-o",
-            help="Directory for morris.parquet and morris.png (default: <study "
-            "output_dir>/sensitivity).",
-        ),
-    ] = None,
+    out: OutDir = None,
     json_: JsonFlag = False,
+    no_progress: NoProgress = False,
 ) -> None:
     """Morris screening of a study's MLRF, compared with its exact-gradient DGSM.
 
@@ -287,33 +257,50 @@ def morris(
         raise UsageError(f"--bootstrap must be >= 10; got {bootstrap}")
     if not 0.0 < confidence < 1.0:
         raise UsageError(f"--confidence must be in (0, 1); got {confidence}")
-    out_dir = out if out is not None else Path(study.output_dir) / "sensitivity"
-    check_output_path(out_dir, "--out", directory=True)
+    out_dir = analysis_out(out, study, "morris")
     typer.echo(
         f"study {study.source}: Morris screening of the MLRF over "
         f"{', '.join(study.varied_names)}, {trajectories * (len(study.varied) + 1)} "
         "evaluations",
         err=True,
     )
-    res = study_morris(
-        study,
-        r=trajectories,
-        levels=levels,
-        n_boot=bootstrap,
-        confidence=confidence,
-        keep_mixed=not drop_mixed,
-    )
-    rows = res.to_frame().to_dict("records")
-    files = {
-        "table": str(write_rows(rows, out_dir / "morris.parquet", res.metadata())),
-        "png": str(morris_png(res, out_dir / "morris.png")),
-    }
+    with Progress("morris", unit="trajectories", live=not no_progress) as bar:
+        res = study_morris(
+            study,
+            r=trajectories,
+            levels=levels,
+            n_boot=bootstrap,
+            confidence=confidence,
+            keep_mixed=not drop_mixed,
+            progress=bar,
+        )
+        bar.phase("writing")
+        rows = res.to_frame().to_dict("records")
+        files = {
+            "table": str(write_rows(rows, out_dir / "morris.parquet", res.metadata())),
+            "png": str(morris_png(res, out_dir / "morris.png")),
+        }
     if json_:
         echo_json(morris_json(res, files))
         return
     for line in morris_lines(res):
         typer.echo(line)
     typer.echo(f"wrote {files['table']}, {files['png']}")
+
+
+def _write_shapley(res, out_dir: Path, confidence: float) -> dict[str, str]:
+    from jaxvib.report.reliability import write_rows
+    from jaxvib.report.shapley import indices_png
+
+    r = res.result
+    table = write_rows(res.to_frame().to_dict("records"), out_dir / "shapley.parquet",
+                       res.metadata())  # fmt: skip
+    png = indices_png(
+        r.names, r.effects, r.ci, out_dir / "shapley.png",
+        title=f"Shapley effects of the MLRF, {round(100 * confidence)}% CI",
+        label="Shapley effect",
+    )  # fmt: skip
+    return {"table": str(table), "png": str(png)}
 
 
 def register(app: typer.Typer) -> None:

@@ -10,19 +10,21 @@ from jaxvib.cli.common import (
     Assignments,
     JsonFlag,
     ModelName,
+    NoProgress,
+    OutDir,
     ParamsFile,
     UsageError,
     check_output_path,
     cli_errors,
     echo_json,
     load_parameters,
+    make_parents,
+    model_analysis_out,
 )
 from jaxvib.cli.modes import FORMULATION_HELP
 from jaxvib.cli.progress import Progress
 from jaxvib.models import DEFAULT_MODEL, get_model
 from jaxvib.report.sweep import sweep_lines
-
-DEFAULT_OUT = Path("experiments/table3")
 
 
 def _formulations(model, option: str | None) -> tuple[str, ...]:
@@ -40,6 +42,7 @@ def _write_table(rows: list[dict], out: Path) -> None:
 
     from jaxvib.store.atomic import write_table, write_text
 
+    make_parents(out)
     if out.suffix == ".parquet":
         write_table(out, pa.Table.from_pylist(rows))
     else:
@@ -75,7 +78,10 @@ def sweep(
     ] = None,
     params: ParamsFile = None,
     set_: Assignments = (),
-    k: Annotated[int, typer.Option("--k", help="How many lowest frequencies to report.")] = 6,
+    k: Annotated[
+        int | None,
+        typer.Option("--k", help="How many lowest frequencies to report (default: 6, or all)."),
+    ] = None,
     out: Annotated[
         Path | None, typer.Option("--out", "-o", help="Store rows in FILE (.csv/.parquet).")
     ] = None,
@@ -85,6 +91,7 @@ def sweep(
     ] = None,
     model: ModelName = DEFAULT_MODEL,
     json_: JsonFlag = False,
+    no_progress: NoProgress = False,
 ) -> None:
     """MLRF and the lowest frequencies along a one-at-a-time sweep.
 
@@ -98,6 +105,7 @@ def sweep(
 
     mdl = get_model(model)
     formulations = _formulations(mdl, formulation)
+    k = min(6, mdl.n_dof) if k is None else k  # a model may have fewer than 6 modes
     if not 1 <= k <= mdl.n_dof:
         raise UsageError(f"--k must be in 1..{mdl.n_dof}; got {k}")
     if (values is None) == (range_ is None):
@@ -109,14 +117,15 @@ def sweep(
     points = sweep_values(values, range_, log=log, n_dof=mdl.n_dof)
     base = load_parameters(model, params, set_)
     mlrf_rule = resolve_rule(mdl, rule if rule is not None else mdl.default_preset)
-    with Progress("sweep", unit="points") as bar:
+    with Progress("sweep", unit="designs", live=not no_progress) as bar:
         results = []
         for f in formulations:
-            bar.phase(f"compiling and sweeping ({f})")
+            bar.step(f"compiling and sweeping ({f})", len(results) * points.size,
+                     len(formulations) * points.size)  # fmt: skip
             results.append(
                 run_sweep(mdl, base, param, points, formulation=f, rule=mlrf_rule, n_frequencies=k)
             )
-            bar.update(len(results) * points.size, len(formulations) * points.size)
+        bar.step("swept", len(results) * points.size)
         rows = [row for result in results for row in result.rows()]
         bar.phase("writing")
         if out is not None:
@@ -148,7 +157,7 @@ def sweep(
 
 
 def table3(
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.")] = DEFAULT_OUT,
+    out: OutDir = None,
     data: Annotated[
         Path | None,
         typer.Option(
@@ -178,11 +187,13 @@ def table3(
             help="Print one JSON object: the per-sweep summary, the metrics and the files.",
         ),
     ] = False,
+    no_progress: NoProgress = False,
 ) -> None:
     """Re-run the model's Table III sweeps and write a report.
 
     For each formulation and MLRF rule: results.csv, per-sweep tables, metrics.csv,
-    fig4.png and REPORT.md under --out.
+    fig4.png and REPORT.md under --out (default: DIR_analyses/table3 beside the run DIR of
+    the model's built-in study, where jaxvib report of that run finds it).
     """
     from jaxvib.analysis.table3 import load_table3
     from jaxvib.analysis.table3_search import run_table3_search
@@ -190,7 +201,7 @@ def table3(
 
     mdl = get_model(model)
     names = _formulations(mdl, formulation)
-    check_output_path(out, "--out", directory=True)
+    out = model_analysis_out(out, mdl, "table3")
     sweeps = load_table3(data if data is not None else mdl.reference_data_path("table3"))
     base = mdl.reference_parameters().values
     typer.echo(
@@ -198,9 +209,10 @@ def table3(
         "share rule, preset and tracked preset",
         err=json_,  # stdout holds the JSON object alone
     )
-    with Progress("table3") as bar:
-        bar.phase("compiling and evaluating every sweep, formulation and rule")
-        run = run_table3_search(mdl, base, sweeps, formulations=names, rules=tuple(rule))
+    with Progress("table3", unit="rules", live=not no_progress) as bar:
+        run = run_table3_search(
+            mdl, base, sweeps, formulations=names, rules=tuple(rule), progress=bar
+        )
         bar.phase("writing the report")
         paths = write_table3_report(out, run, mdl, sweeps, figure=not no_figure)
     if json_:

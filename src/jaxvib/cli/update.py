@@ -1,7 +1,6 @@
 """``jaxvib update``: calibrate parameters to target frequencies of MAC-matched mode families."""
 
 import math
-from pathlib import Path
 from typing import Annotated
 
 import typer
@@ -10,12 +9,14 @@ from jaxvib.cli.common import (
     Assignments,
     JsonFlag,
     ModelName,
+    NoProgress,
+    OutDir,
     ParamsFile,
     UsageError,
-    check_output_path,
     cli_errors,
     echo_json,
     load_parameters,
+    model_analysis_out,
 )
 from jaxvib.cli.optimise import parse_bounds
 from jaxvib.cli.progress import Progress
@@ -41,18 +42,6 @@ def parse_targets(items: list[str]) -> list[tuple[str, float]]:
             )
         out.append((rule.strip(), hz))
     return out
-
-
-def default_out(model) -> Path:
-    """``<output_dir>_update`` beside the run of the model's built-in study (as reliability
-    puts its results beside the study's run): an update has no study of its own, and the
-    model's is the run ``jaxvib report`` shows it with."""
-    from jaxvib.study import default_study
-
-    if not model.default_study_text():
-        raise UsageError(f"model {model.name!r} has no built-in study to write beside; give --out")
-    run_dir = Path(default_study(model.name).output_dir)
-    return run_dir.with_name(run_dir.name + "_update")
 
 
 def update(
@@ -88,22 +77,18 @@ def update(
     model_name: ModelName = DEFAULT_MODEL,
     params_file: ParamsFile = None,
     assignments: Assignments = (),
-    out: Annotated[
-        Path | None,
-        typer.Option(
-            "--out",
-            "-o",
-            help="Output directory (default: <output_dir>_update beside the run of the model's "
-            "built-in study, where jaxvib report of that run finds it).",
-        ),
-    ] = None,
+    out: OutDir = None,
     json_: JsonFlag = False,
+    no_progress: NoProgress = False,
 ) -> None:
     """Model updating: calibrate parameters to target frequencies of mode families.
 
     Bounded least-squares (trust-region reflective) calibration on the exact Jacobian,
     in log-parameters; estimates, standard errors, correlations, singular values and the
     parameters the data cannot determine. --each adds the one-parameter changes.
+
+    An update has no study of its own: by default it writes beside the run of the model's
+    built-in study (DIR_analyses/update), where jaxvib report of that run finds it.
 
     Example: jaxvib update -t mode:18=10.86 --fit K_t --fit m_t --each
     """
@@ -121,18 +106,18 @@ def update(
         raise UsageError(f"--factor must be > 1; got {factor}")
     if not 0 < sigma < 1:
         raise UsageError(f"--sigma must be in (0, 1); got {sigma}")
-    out = out if out is not None else default_out(model)
-    check_output_path(out, "--out", directory=True)
+    out = model_analysis_out(out, model, "update")
     nominal = load_parameters(model_name, params_file, assignments).as_dict()
     targets = [make_target(model, r, hz) for r, hz in parse_targets(target)]
     # an input named after its own first parameter (a block moved with its mounts) once
     names = list(dict.fromkeys(list(fit) or [*nominal, *model.inputs]))
     parsed_bounds = parse_bounds(bounds)
     single = {}
-    with Progress("update") as bar:
+    with Progress("update", unit="evaluations", live=not no_progress) as bar:
         if each:
-            for t in targets:
-                bar.phase(f"compiling and scanning single changes for {t.name}={t.hz:g} Hz")
+            for k, t in enumerate(targets):
+                bar.step(f"compiling and scanning single changes for {t.name}={t.hz:g} Hz",
+                         k, len(targets))  # fmt: skip
                 single[f"{t.name}={t.hz:g}"] = single_changes(
                     model, nominal, t, names, formulation=formulation, factor=factor
                 )
@@ -142,9 +127,9 @@ def update(
             names = [n for n in names if n not in tied]
         if not names:
             raise UsageError("no parameter moves these targets (all elasticities < 1e-3)")
-        bar.phase(f"compiling and calibrating {', '.join(names)}")
         res = run_update(model, nominal, names, targets, formulation=formulation,
-                         bounds=parsed_bounds, sigma=sigma, factor=factor)  # fmt: skip
+                         bounds=parsed_bounds, sigma=sigma, factor=factor,
+                         progress=bar)  # fmt: skip
         bar.phase("writing")
         files = write_outputs(res, out, single)
     if json_:
