@@ -56,11 +56,18 @@ WORK = (
 )
 
 
+# modules that import a patched function by name at their import: imported before the
+# patching, so none of them keeps the stand-in for the tests after this file
+BY_NAME = ("jaxvib.analysis.active", "jaxvib.report.html", "jaxvib.report.reliability")
+
+
 @pytest.fixture(autouse=True)
 def no_work(monkeypatch):
     def started(*args, **kwargs):
         raise AssertionError("the command started its work before refusing")
 
+    for module in BY_NAME:
+        importlib.import_module(module)
     for target in WORK:  # by module: a package may export a function of its module's name
         module, _, name = target.rpartition(".")
         monkeypatch.setattr(importlib.import_module(module), name, started)
@@ -310,3 +317,10 @@ def test_no_help_text_breaks_mid_sentence(columns):
         for line, following in zip(block, block[1:], strict=False):
             if line and following:
                 assert len(line) + 1 + len(following.split()[0]) > columns - 2, (path, line)
+
+
+def test_report_of_a_missing_directory_names_the_directory_not_out(tmp_path):
+    """The default --out is named after the directory, so a missing directory must be the
+    error, before --out is looked at."""
+    line = _refused(["report", str(tmp_path / "no" / "run")])
+    assert line == f"error: {tmp_path / 'no' / 'run'}: no such results directory"

@@ -200,7 +200,7 @@ def summary(
     confidence: Annotated[
         float, typer.Option("--confidence", help="Level of that interval.")
     ] = 0.95,
-    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    as_json: JsonFlag = False,
     hist: Annotated[Path | None, typer.Option("--hist", help="Write a histogram PNG here.")] = None,
     exclude_damaged: Annotated[
         bool,
@@ -266,17 +266,13 @@ def report(
         float | None,
         typer.Option("--below", help="Also report P(MLRF < X Hz) with a Wilson interval."),
     ] = None,
-    as_json: Annotated[
-        bool,
-        typer.Option(
-            "--json", help="Print one JSON object: the page, its summary and its analyses."
-        ),
-    ] = False,
+    as_json: JsonFlag = False,
 ) -> None:
     """Write one self-contained HTML page of a run and of its analyses.
 
     Summary, histogram, the sensitivity and tornado of the run's gradients, and every
-    figure and table the analyses next to the run wrote (figures embedded as PNG)."""
+    figure and table the analyses next to the run wrote (figures embedded as PNG). --json
+    prints the page's path, its summary and its analyses."""
     from jaxvib.report.html import write_report
     from jaxvib.store.layout import report_path
 

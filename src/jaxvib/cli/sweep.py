@@ -180,20 +180,15 @@ def table3(
     ] = (),
     no_figure: Annotated[bool, typer.Option("--no-figure", help="Skip the PNG.")] = False,
     model: ModelName = DEFAULT_MODEL,
-    json_: Annotated[
-        bool,
-        typer.Option(
-            "--json",
-            help="Print one JSON object: the per-sweep summary, the metrics and the files.",
-        ),
-    ] = False,
+    json_: JsonFlag = False,
     no_progress: NoProgress = False,
 ) -> None:
     """Re-run the model's Table III sweeps and write a report.
 
     For each formulation and MLRF rule: results.csv, per-sweep tables, metrics.csv,
     fig4.png and REPORT.md under --out (default: DIR_analyses/table3 beside the run DIR of
-    the model's built-in study, where jaxvib report of that run finds it).
+    the model's built-in study, where jaxvib report of that run finds it). --json prints the
+    per-sweep summary, the metrics and the files.
     """
     from jaxvib.analysis.table3 import load_table3
     from jaxvib.analysis.table3_search import run_table3_search
