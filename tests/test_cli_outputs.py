@@ -324,3 +324,21 @@ def test_report_of_a_missing_directory_names_the_directory_not_out(tmp_path):
     error, before --out is looked at."""
     line = _refused(["report", str(tmp_path / "no" / "run")])
     assert line == f"error: {tmp_path / 'no' / 'run'}: no such results directory"
+
+
+def test_a_count_without_a_total_shows_no_eta(tmp_path):
+    """update counts residual evaluations up to a maximum it rarely reaches: no total, so no
+    bar and no ETA promising the maximum; the final line gives the count."""
+    log = (tmp_path / "log").open("w+")
+    bar = Progress("update", unit="evaluations", stream=log)
+    bar.elapsed = clock = _Clock()
+    bar.step("compiling and calibrating", 0)
+    clock.now = 4.0
+    bar.step("calibrating", 1)
+    clock.now = 5.0
+    bar.step("calibrating", 11)
+    assert bar.eta() is None and bar.rate() == 10.0
+    assert "11 evaluations  10/s  0:05" in bar.line() and "ETA" not in bar.line()
+    bar.close()
+    log.seek(0)
+    assert log.read().startswith("update: done, 11 evaluations in 5.0 s (compiling 4.0 s; 10/s)")

@@ -194,8 +194,8 @@ def update(
     (a rule is a rule text or a preset name of the model, as :func:`make_target` takes).
     ``family`` (a :class:`FamilyModel` over a superset of ``parameters`` for these targets)
     avoids a recompile: the parameters it has but ``parameters`` lacks stay at nominal.
-    ``progress(phase, done, total)`` hears of each evaluation of the residuals (of at most
-    :data:`MAX_EVALUATIONS`; :mod:`jaxvib.analysis.steps`).
+    ``progress(phase, done, None)`` hears of each evaluation of the residuals (at most
+    :data:`MAX_EVALUATIONS`, and usually far fewer: no total; :mod:`jaxvib.analysis.steps`).
     """
     configure()  # float64 before any array: see jaxvib.jaxsetup
     targets = as_targets(model, targets)
@@ -204,7 +204,7 @@ def update(
     for t in targets:
         if not (np.isfinite(t.hz) and t.hz > 0):
             raise ValueError(f"target {t.name}: frequency must be > 0 Hz; got {t.hz}")
-    report(progress, "compiling the family model", 0, MAX_EVALUATIONS)
+    report(progress, "compiling the family model")
     fm = family or FamilyModel(model, nominal, parameters, targets, formulation=formulation)
     free = np.array([fm.names.index(p) for p in parameters])
     names = tuple(parameters)
@@ -229,8 +229,7 @@ def update(
     calls = [0]
 
     def res(theta):
-        report(progress, "compiling and calibrating" if not calls[0] else "calibrating",
-               calls[0], MAX_EVALUATIONS)  # fmt: skip
+        report(progress, "compiling and calibrating" if not calls[0] else "calibrating", calls[0])
         calls[0] += 1
         return (fm.frequencies(embed(theta))[0] - hz) / hz
 

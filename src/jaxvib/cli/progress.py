@@ -89,12 +89,12 @@ class Progress:
         return self.phase_name.startswith(COMPILING)
 
     def step(self, phase: str, done: int, total: int | None = None) -> None:
-        """``done`` of ``total`` units finished, in ``phase``: the count first, then the phase,
-        so a step that ends a compiling phase starts the next phase's rate after it."""
-        recount = total is not None and total != self.total
-        self.done = int(done)
-        if total is not None:
-            self.total = int(total)
+        """``done`` of ``total`` units finished (None: a count without a known total), in
+        ``phase``: the count first, then the phase, so a step that ends a compiling phase
+        starts the next phase's rate after it."""
+        total = None if total is None else int(total)
+        recount = total != self.total
+        self.done, self.total = int(done), total
         self.phase(phase, recount=recount)
 
     def phase(self, name: str, *, recount: bool = False) -> None:
@@ -150,6 +150,10 @@ class Progress:
             eta = self.eta()
             if eta is not None:
                 tail.append(f"ETA {_clock(eta)}")
+        elif self.done:  # a count with no total: no bar, no ETA
+            tail.append(f"{self.done} {self.unit}".rstrip())
+            if self.rate():
+                tail.append(f"{_number(self.rate())}/s")
         tail.append(_clock(self.elapsed(), always_minutes=True))
         right = "  ".join(tail)
         left = f"{self.command}: {self.phase_name}"
@@ -173,6 +177,8 @@ class Progress:
         line = f"{self.command}: {state}"
         if self.total is not None:
             line += f", {self.done}/{self.total} {self.unit}".rstrip()
+        elif self.done:
+            line += f", {self.done} {self.unit}".rstrip()
         line += f" in {self.elapsed():.1f} s"
         notes = []
         if self.compiling():
