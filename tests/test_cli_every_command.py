@@ -269,4 +269,5 @@ def test_run_eta_at_a_quarter_of_the_work_is_within_1_5_of_what_was_left(session
     t, done, total, eta = next(c for c in counted if c[1] >= c[2] / 4)
     assert done <= 0.75 * total, counted  # drawn near the quarter, with most work left
     left = end - t
+    print(f"run: at {done}/{total} the ETA said {eta} s, {left:.2f} s were left")
     assert left / 1.5 <= eta <= 1.5 * left, (eta, left, counted)
