@@ -8,11 +8,13 @@ import typer
 
 from jaxvib.cli.common import (
     JsonFlag,
+    NoProgress,
     UsageError,
     check_output_path,
     check_positive_finite,
     cli_errors,
     echo_json,
+    make_parents,
 )
 from jaxvib.cli.progress import Progress
 from jaxvib.models import DEFAULT_MODEL, MODELS, get_model
@@ -85,9 +87,7 @@ def run(
         float | None,
         typer.Option("--below", help="Also report P(MLRF < X Hz) with a 95 % Wilson interval."),
     ] = None,
-    no_progress: Annotated[
-        bool, typer.Option("--no-progress", help="No live progress line (the final line stays).")
-    ] = False,
+    no_progress: NoProgress = False,
     executor: Annotated[
         str,
         typer.Option(
@@ -167,12 +167,11 @@ def run(
     bar = Progress("run", unit="samples", live=not no_progress)
 
     def progress(record, done, total):
-        bar.phase("computing")
-        bar.update(done, total)
+        bar.step("computing", done, total)  # the first chunk's step ends the compile phase
 
     load_lapack_pointers()  # the study is read and checked: now the process starts computing
     with bar:
-        # the first chunk's evaluation includes the compile, so the line says both
+        # the first chunk's evaluation includes the compile: a compiling phase (no rate)
         bar.phase("compiling and computing the first chunk")
         try:
             info = run_study(
@@ -213,7 +212,7 @@ def summary(
     confidence: Annotated[
         float, typer.Option("--confidence", help="Level of that interval.")
     ] = 0.95,
-    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    as_json: JsonFlag = False,
     hist: Annotated[Path | None, typer.Option("--hist", help="Write a histogram PNG here.")] = None,
     exclude_damaged: Annotated[
         bool,
@@ -272,19 +271,14 @@ def report(
     out: Annotated[
         Path | None,
         typer.Option(
-            "--out", "-o", help="HTML file (default: RUN_DIR_report.html beside the run)."
+            "--out", "-o", help="HTML file (default: DIR_report.html beside the run DIR)."
         ),
     ] = None,
     below: Annotated[
         float | None,
         typer.Option("--below", help="Also report P(MLRF < X Hz) with a Wilson interval."),
     ] = None,
-    as_json: Annotated[
-        bool,
-        typer.Option(
-            "--json", help="Print one JSON object: the page, its summary and its analyses."
-        ),
-    ] = False,
+    as_json: JsonFlag = False,
 ) -> None:
     """Write one self-contained HTML page of a run and of its analyses.
 
@@ -295,10 +289,10 @@ def report(
     from jaxvib.store.layout import report_path
 
     check_positive_finite(below, "--below", "Hz")
-    if not directory.is_dir():  # the run first: a missing run is not a bad --out
+    if not directory.is_dir():  # before --out, whose default is named after it
         raise UsageError(f"{directory}: no such results directory")
     path = out if out is not None else report_path(directory)
-    check_output_path(path, "--out", suffixes=(".html",))
+    make_parents(check_output_path(path, "--out", suffixes=(".html",)))
     with Progress("report") as bar:
         bar.phase("reading the run and its analyses' records, drawing the histogram")
         written = write_report(directory, path, below=below)

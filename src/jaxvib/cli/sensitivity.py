@@ -8,12 +8,15 @@ import typer
 
 from jaxvib.cli.common import (
     JsonFlag,
+    NoProgress,
+    OutDir,
     StudyFile,
     UsageError,
-    check_output_path,
+    analysis_out,
     cli_errors,
     echo_json,
 )
+from jaxvib.cli.progress import Progress
 
 DEFAULT_N = 4096  # base rows: 4096 (d + 2) = 32768 MLRF evaluations for the default study
 
@@ -58,15 +61,9 @@ def sensitivity(
         ),
     ] = False,
     drop_mixed: DropMixed = False,
-    out: Annotated[
-        Path | None,
-        typer.Option(
-            "--out",
-            "-o",
-            help="Directory for sobol.parquet (default: <study output_dir>/sensitivity).",
-        ),
-    ] = None,
+    out: OutDir = None,
     json_: JsonFlag = False,
+    no_progress: NoProgress = False,
 ) -> None:
     """Sobol, DGSM and linear-share sensitivities of a study's MLRF.
 
@@ -94,8 +91,7 @@ def sensitivity(
         max_n = 16 * n if target_halfwidth is not None else n
     if max_n < n:
         raise UsageError(f"--max-n ({max_n}) must be >= --n ({n})")
-    out_dir = out if out is not None else Path(study.output_dir) / "sensitivity"
-    check_output_path(out_dir, "--out", directory=True)
+    out_dir = analysis_out(out, study, "sensitivity")
     per_row = (2 if second_order else 1) * len(study.varied) + 2
     typer.echo(
         f"study {study.source}: Sobol/DGSM of the MLRF over {', '.join(study.varied_names)}"
@@ -103,25 +99,29 @@ def sensitivity(
         err=True,
     )
 
-    def step(r) -> None:
-        typer.echo(f"  N = {r.n}: max CI half-width {r.max_halfwidth:.4f}", err=True)
+    with Progress("sensitivity", unit="evaluations", live=not no_progress) as bar:
 
-    res = study_sensitivity(
-        study,
-        n=n,
-        target_halfwidth=target_halfwidth,
-        max_n=max_n,
-        n_boot=bootstrap,
-        confidence=confidence,
-        on_step=step,
-        second_order=second_order,
-        keep_mixed=not drop_mixed,
-    )
+        def step(r) -> None:
+            bar.note(f"  N = {r.n}: max CI half-width {r.max_halfwidth:.4f}")
+
+        res = study_sensitivity(
+            study,
+            n=n,
+            target_halfwidth=target_halfwidth,
+            max_n=max_n,
+            n_boot=bootstrap,
+            confidence=confidence,
+            on_step=step,
+            second_order=second_order,
+            keep_mixed=not drop_mixed,
+            progress=bar,
+        )
+        bar.phase("writing")
+        files = write_study_outputs(res, out_dir, study, second_order=second_order,
+                                    target_halfwidth=target_halfwidth)  # fmt: skip
+    path = Path(files.pop("table"))
     if res.low_frame_warning:
         typer.echo(res.low_frame_warning, err=True)
-    files = write_study_outputs(res, out_dir, study, second_order=second_order,
-                                target_halfwidth=target_halfwidth)  # fmt: skip
-    path = Path(files.pop("table"))
     if json_:
         echo_json({**study_json(res, path), "files": files})
         return
@@ -150,16 +150,9 @@ def shapley(
     inner: Annotated[int, typer.Option("--inner", help="Inner draws N_i per outer draw.")] = 3,
     confidence: Annotated[float, typer.Option("--confidence", help="CI level.")] = 0.95,
     drop_mixed: DropMixed = False,
-    out: Annotated[
-        Path | None,
-        typer.Option(
-            "--out",
-            "-o",
-            help="Directory for shapley.parquet and shapley.png (default: <study "
-            "output_dir>/sensitivity).",
-        ),
-    ] = None,
+    out: OutDir = None,
     json_: JsonFlag = False,
+    no_progress: NoProgress = False,
 ) -> None:
     """Shapley effects of a study's MLRF, for correlated (or independent) inputs.
 
@@ -184,8 +177,7 @@ def shapley(
             raise UsageError(f"{flag} must be >= {low}; got {value}")
     if not 0.0 < confidence < 1.0:
         raise UsageError(f"--confidence must be in (0, 1); got {confidence}")
-    out_dir = out if out is not None else Path(study.output_dir) / "sensitivity"
-    check_output_path(out_dir, "--out", directory=True)
+    out_dir = analysis_out(out, study, "shapley")
     d = len(study.varied)
     typer.echo(
         f"study {study.source}: Shapley effects of the MLRF over "
@@ -193,16 +185,19 @@ def shapley(
         "evaluations",
         err=True,
     )
-    res = study_shapley(
-        study,
-        n_permutations=permutations,
-        n_var=n_var,
-        n_outer=outer,
-        n_inner=inner,
-        confidence=confidence,
-        keep_mixed=not drop_mixed,
-    )
-    files = write_shapley_outputs(res, out_dir, study)
+    with Progress("shapley", unit="evaluations", live=not no_progress) as bar:
+        res = study_shapley(
+            study,
+            n_permutations=permutations,
+            n_var=n_var,
+            n_outer=outer,
+            n_inner=inner,
+            confidence=confidence,
+            keep_mixed=not drop_mixed,
+            progress=bar,
+        )
+        bar.phase("writing")
+        files = write_shapley_outputs(res, out_dir, study)
     if json_:
         echo_json(shapley_json(res, files))
         return
@@ -223,16 +218,9 @@ def morris(
     ] = 1000,
     confidence: Annotated[float, typer.Option("--confidence", help="CI level.")] = 0.95,
     drop_mixed: DropMixed = False,
-    out: Annotated[
-        Path | None,
-        typer.Option(
-            "--out",
-            "-o",
-            help="Directory for morris.parquet and morris.png (default: <study "
-            "output_dir>/sensitivity).",
-        ),
-    ] = None,
+    out: OutDir = None,
     json_: JsonFlag = False,
+    no_progress: NoProgress = False,
 ) -> None:
     """Morris screening of a study's MLRF, compared with its exact-gradient DGSM.
 
@@ -255,23 +243,25 @@ def morris(
         raise UsageError(f"--bootstrap must be >= 10; got {bootstrap}")
     if not 0.0 < confidence < 1.0:
         raise UsageError(f"--confidence must be in (0, 1); got {confidence}")
-    out_dir = out if out is not None else Path(study.output_dir) / "sensitivity"
-    check_output_path(out_dir, "--out", directory=True)
+    out_dir = analysis_out(out, study, "morris")
     typer.echo(
         f"study {study.source}: Morris screening of the MLRF over "
         f"{', '.join(study.varied_names)}, {trajectories * (len(study.varied) + 1)} "
         "evaluations",
         err=True,
     )
-    res = study_morris(
-        study,
-        r=trajectories,
-        levels=levels,
-        n_boot=bootstrap,
-        confidence=confidence,
-        keep_mixed=not drop_mixed,
-    )
-    files = write_morris_outputs(res, out_dir, study)
+    with Progress("morris", unit="trajectories", live=not no_progress) as bar:
+        res = study_morris(
+            study,
+            r=trajectories,
+            levels=levels,
+            n_boot=bootstrap,
+            confidence=confidence,
+            keep_mixed=not drop_mixed,
+            progress=bar,
+        )
+        bar.phase("writing")
+        files = write_morris_outputs(res, out_dir, study)
     if json_:
         echo_json(morris_json(res, files))
         return
