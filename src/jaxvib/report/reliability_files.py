@@ -67,13 +67,16 @@ def reliability_headline(res) -> str:
     """The recommended estimate of each threshold (NAIS or subset; else MC, else FORM)."""
     parts = []
     for r in res.rows:
-        if r.recommended is not None:
-            best = r.recommended
+        best = r.recommended
+        if best is not None and best is not r.mc:  # NAIS or subset simulation
             name = SAMPLERS.get(best.method, best.method) + " (recommended)"
-        elif r.mc is not None:
+        elif r.mc is not None:  # the recommended estimate falls back to MC
             best, name = r.mc, f"MC ({r.mc.count} of {r.mc.n})"
-        else:
+        elif r.form is not None:
             best, name = r.form, f"FORM (beta {r.form.beta:.3g}; no interval)"
+        else:
+            parts.append(f"P(MLRF {SYMBOL[r.direction]} {r.threshold:.4g} Hz): no estimate")
+            continue
         ci = getattr(best, "ci", None)
         interval = f" [{format_p(ci[0])}, {format_p(ci[1])}]" if ci is not None else ""
         parts.append(f"P(MLRF {SYMBOL[r.direction]} {r.threshold:.4g} Hz) = "
