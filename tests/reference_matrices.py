@@ -118,3 +118,20 @@ def roundoff_hz(p, formulation, f_hz: float) -> float:
     stability of the symmetric solve), in Hz via d f = d lambda / (8 pi^2 f)."""
     lam_max = (2 * np.pi * frequencies(p, formulation)[-1]) ** 2
     return 4 * len(DOFS) * np.finfo(float).eps * lam_max / (8 * np.pi**2 * abs(f_hz))
+
+
+def halfcar_matrices(p) -> tuple[np.ndarray, np.ndarray]:
+    """The half-car's M and K written directly from its energies (jaxvib.models.halfcar's
+    docstring): each spring k a a^T with a its deflection's coefficients in (y_b, ph_b, y_wf,
+    y_wr)."""
+    m = np.diag([p["m_b"], p["I_b"], p["m_wf"], p["m_wr"]])
+    k = np.zeros((4, 4))
+    for stiff, a in (
+        (p["k_f"], [1.0, p["a"], -1.0, 0.0]),
+        (p["k_r"], [1.0, -p["b"], 0.0, -1.0]),
+        (p["k_tf"], [0.0, 0.0, 1.0, 0.0]),
+        (p["k_tr"], [0.0, 0.0, 0.0, 1.0]),
+    ):
+        a = np.asarray(a)
+        k += stiff * np.outer(a, a)
+    return m, k

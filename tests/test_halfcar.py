@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 import scipy.linalg as sla
+from reference_matrices import halfcar_matrices
 from typer.testing import CliRunner
 
 from jaxvib import mass_stiffness
@@ -27,24 +28,9 @@ def values(car):
     return dict(car.reference_parameters().values)
 
 
-def _reference(p):
-    """M and K written directly: each spring k a a^T with a its deflection's coefficients."""
-    m = np.diag([p["m_b"], p["I_b"], p["m_wf"], p["m_wr"]])
-    k = np.zeros((4, 4))
-    for stiff, a in (
-        (p["k_f"], [1.0, p["a"], -1.0, 0.0]),
-        (p["k_r"], [1.0, -p["b"], 0.0, -1.0]),
-        (p["k_tf"], [0.0, 0.0, 1.0, 0.0]),
-        (p["k_tr"], [0.0, 0.0, 0.0, 1.0]),
-    ):
-        a = np.asarray(a)
-        k += stiff * np.outer(a, a)
-    return m, k
-
-
 def test_matrices_and_frequencies_equal_independent_construction(car, values):
     m, k = (np.asarray(a) for a in mass_stiffness(car, values, formulation="absolute"))
-    m_ref, k_ref = _reference(values)
+    m_ref, k_ref = halfcar_matrices(values)
     np.testing.assert_allclose(m, m_ref, rtol=1e-15)
     np.testing.assert_allclose(k, k_ref, rtol=1e-15, atol=1e-15 * np.abs(k_ref).max())
     w = sla.eigh(k_ref, m_ref, eigvals_only=True)

@@ -1,18 +1,24 @@
 """The default MLRF computed exactly as defined, checked by an independent implementation.
 
-The definition (README, "Which mode is the MLRF"): the mode carrying the largest part of the
-frame's static pitch compliance (K^-1)_dd, d = ph_Tg; repeated eigenvalues (relative gap <=
-1e-6) count as one; the row is mixed unless that part exceeds one half. The reference here
+The definition (docs/mlrf.md, "Which mode is the MLRF"): the mode carrying the largest part of
+the DOF's static compliance (K^-1)_dd, d = ph_Tg on the howitzer, ph_b on the half-car;
+repeated eigenvalues (relative gap <= 1e-6) count as one; the row is mixed unless that part
+exceeds ``LEAD`` times the runner-up's and the mode holds at least ``PARTICIPATION`` of its
+kinetic energy in d. The numbers are written here from the docs, not imported. The reference
 shares no code with the evaluator: M and K from ``reference_matrices`` (written from
-docs/model.md), ``scipy.linalg.eigh`` one design at a time, the compliance total from
-``numpy.linalg.solve``. Only the designs (inputs and fixed parameters) come from the study.
+docs/model.md and the half-car's energies), ``scipy.linalg.eigh`` one design at a time, the
+compliance total from ``numpy.linalg.solve``. Only the designs (inputs and fixed parameters)
+come from the study. A registered model without matrices written here (``REFERENCES``) is not
+checked by this file.
 
 Error estimate: a computed M-normalised eigenvector of a symmetric-definite pair is within an
 angle of about n eps lambda_max / gap of the exact one (Davis-Kahan with the solve's backward
 error n eps ||A||), so a mode's compliance fraction, a square of one entry over the total, is
 known to ``FRACTION_TOL`` = 4 n eps lambda_max / gap relative to its size (two factors of 2:
-the square and the two implementations). Rows whose top two reference fractions lie closer
-than that are ties that no float64 implementation decides; any other disagreement fails.
+the square and the two implementations); its energy share x_d (M x)_d, a product of two
+entries, likewise. Rows whose reference lead or participation lies closer than that to its
+threshold, or whose top two fractions tie within it, are ones no float64 implementation
+decides; any other disagreement fails.
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.linalg as sla
-from reference_matrices import DOFS, mass, stiffness
+from reference_matrices import DOFS, halfcar_matrices, mass, stiffness
 
 from jaxvib.analysis.table3 import load_table3, table3_inputs
 from jaxvib.evaluate import BatchEvaluator, compiled_batch
@@ -30,33 +36,54 @@ from jaxvib.study import default_study
 
 PITCH = DOFS.index("ph_Tg")
 EPS = np.finfo(np.float64).eps
+LEAD = 2.0  # docs/mlrf.md: ok needs the pick's part > 2 x the runner-up's
+PARTICIPATION = 0.2  # ... and >= 0.2 of the pick's kinetic energy in the DOF
+
+# model -> (M, K builder of one design and formulation, the compliance DOF's index)
+REFERENCES = {
+    "howitzer": (lambda p, formulation: (mass(p, formulation), stiffness(p)), PITCH),
+    "halfcar": (lambda p, formulation: halfcar_matrices(p), 1),  # ph_b
+}
 
 
-def reference_choice(p: dict, formulation: str) -> dict:
+def reference_choice(p: dict, formulation: str, model: str = "howitzer") -> dict:
     """The definition, computed directly for one design (see module doc)."""
-    m, k = mass(p, formulation), stiffness(p)
+    build, dof = REFERENCES[model]
+    m, k = build(p, formulation)
+    n = len(k)
     lam, x = sla.eigh(k, m)
-    total = np.linalg.solve(k, np.eye(len(DOFS))[PITCH])[PITCH]
-    part = x[PITCH] ** 2 / lam
+    total = np.linalg.solve(k, np.eye(n)[dof])[dof]
+    part = x[dof] ** 2 / lam
     f = np.sqrt(lam) / (2 * np.pi)
     same = np.abs(f[:, None] - f[None, :]) <= 1e-6 * f[None, :]
     fraction = (same * part[:, None]).sum(axis=0) / total
     order = np.argsort(-fraction, kind="stable")
     best = order[0]
-    runner = next(j for j in order if not same[j, best])
+    runner = next((j for j in order if not same[j, best]), None)
+    runner_fraction = 0.0 if runner is None else float(fraction[runner])
+    energy = x[dof] * (m @ x)[dof]  # each mode's kinetic-energy share in the DOF
+    participation = float(energy[same[:, best]].mean())
     gaps = np.abs(lam[:, None] - lam[None, :]) + np.diag(np.full(len(lam), np.inf))
-    tol = 4 * len(DOFS) * EPS * lam[-1] / gaps.min(axis=0)
+    tol = 4 * n * EPS * lam[-1] / gaps.min(axis=0)
+    tol_runner = 0.0 if runner is None else tol[runner]
+    lead_gap = fraction[best] - LEAD * runner_fraction
     return {
         "index": int(best),
         "hz": float(f[best]),
         "fraction": float(fraction[best]),
-        "runner_fraction": float(fraction[runner]),
-        "tie": fraction[best] - fraction[runner] <= tol[best] + tol[runner],
+        "runner_fraction": runner_fraction,
+        "participation": participation,
+        "mixed": not (lead_gap > 0) or participation < PARTICIPATION,
+        # the status is decided in float64 unless a test sits within round-off of its level
+        "decided": abs(lead_gap) > 2 * (tol[best] + LEAD * tol_runner)
+        and abs(participation - PARTICIPATION) > 2 * tol[best],
+        "tie": fraction[best] - runner_fraction <= tol[best] + tol_runner,
         "tol": float(tol[best]),
         "sum_check": abs(part.sum() - total) / total,
         # both sides carry the solves' relative error n eps lambda_max / lambda_min at most
-        "sum_tol": 4 * len(DOFS) * EPS * lam[-1] / lam[0],
+        "sum_tol": 4 * n * EPS * lam[-1] / lam[0],
         "lam_max": float(lam[-1]),
+        "n": n,
     }
 
 
@@ -82,23 +109,33 @@ def compare(out: dict, refs: list[dict]) -> None:
         r = refs[i]
         assert r["sum_check"] <= r["sum_tol"]  # sum_j x_j[d]^2 / lambda_j = (K^-1)_dd
         assert out["mlrf_dominance"][i] == pytest.approx(r["fraction"], abs=2 * r["tol"] + 1e-12)
+        assert out["mlrf_participation"][i] == pytest.approx(
+            r["participation"], abs=2 * r["tol"] + 1e-12
+        )
         # frequency round-off: eps lambda_max in the eigenvalue, d f = d lambda / (8 pi^2 f)
-        hz_tol = 4 * len(DOFS) * EPS * r["lam_max"] / (8 * np.pi**2 * r["hz"])
+        hz_tol = 4 * r["n"] * EPS * r["lam_max"] / (8 * np.pi**2 * r["hz"])
         assert abs(out["mlrf_hz"][i] - r["hz"]) <= hz_tol
-        margin = abs(r["fraction"] - 0.5) > 2 * r["tol"]
-        if margin:
-            assert (status[i] == Status.MIXED) == (r["fraction"] <= 0.5)
+        if r["decided"]:
+            assert (status[i] == Status.MIXED) == r["mixed"], (i, r)
 
 
 @pytest.mark.slow
-def test_default_study_is_computed_as_defined():
-    """Every row of the default study (16384 designs, both the ok and the mixed ones)."""
-    study = default_study()
-    assert study.rule == "longitudinal"
+@pytest.mark.parametrize("name", sorted(REFERENCES))
+def test_default_study_is_computed_as_defined(name):
+    """Every row of each model's default study (16384 howitzer, 4096 half-car designs, both
+    the ok and the mixed ones)."""
+    study = default_study(name)
+    model = get_model(name)
+    assert study.rule == model.default_preset
     x = study.sample_inputs(0, study.n_samples)
     out = BatchEvaluator(study)(x)
-    refs = [reference_choice(design(study, x, i), study.formulation) for i in range(len(x["K_S"]))]
+    refs = [
+        reference_choice(design(study, x, i), study.formulation, name)
+        for i in range(study.n_samples)
+    ]
     compare(out, refs)
+    mixed = np.asarray(out["status"]) == Status.MIXED
+    assert mixed.mean() == pytest.approx(np.mean([r["mixed"] for r in refs]), abs=1e-3)
 
 
 def _table3_evaluator(formulation):

@@ -32,6 +32,7 @@ def test_streamed_summary_equals_the_whole_column_summary(run_dir):
         below=1.25,
         frame_share=frame["mlrf_frame_share"].to_numpy(),
         rule=s.rule,
+        inputs={n: frame[n].to_numpy() for n in default_study().varied_names},
     )
     assert s == whole  # exact: the same rows, the same float operations
     ids = np.arange(5000)
@@ -46,6 +47,14 @@ def test_streamed_summary_equals_the_whole_column_summary(run_dir):
     assert s.n_used == used.size and s.mlrf_quantiles_hz[0.5] == np.quantile(used, 0.5)
     text = format_summary(summary)
     assert f"used = {used.size}" in text
+    # rows are left out (mass_not_pd): every statistic says it is conditional, and on what
+    label = f"conditional on status ok or mixed: {used.size} of 5000 rows"
+    assert s.conditional.label == label and label in text
+    assert s.to_dict()["below"]["conditional"] == label
+    k_s = frame["K_S"].to_numpy()
+    shift = k_s[~bad].mean() - k_s.mean()
+    assert s.conditional.mean_shift["K_S"] == pytest.approx(shift, rel=1e-9)
+    assert s.conditional.mean_shift_sd["K_S"] == pytest.approx(shift / k_s.std(), rel=1e-9)
     assert f"ok ({(~bad & ~mixed).sum()}) and mixed ({mixed.sum()})" in text
 
 

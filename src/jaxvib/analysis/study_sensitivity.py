@@ -20,8 +20,9 @@ import numpy as np
 from jaxvib.analysis.saltelli import adaptive_sobol
 from jaxvib.core.mlrf import parse_rule
 from jaxvib.estimators.dgsm import DgsmResult, dgsm, poincare_constant
-from jaxvib.estimators.sobol import DEFAULT_BOOTSTRAP, DEFAULT_CONFIDENCE, SobolResult
+from jaxvib.estimators.sobol import DEFAULT_BOOTSTRAP, DEFAULT_CONFIDENCE, SobolResult, finite_rows
 from jaxvib.estimators.sobol_memory import check_memory
+from jaxvib.estimators.subset import Conditional, conditional_of
 from jaxvib.estimators.summary import LOW_FRAME_FRACTION, LOW_FRAME_SHARE
 from jaxvib.jaxsetup import configure
 from jaxvib.models import get_model
@@ -47,7 +48,11 @@ class StudySensitivity:
     :data:`GRADIENT_RULE` keeps; ``labels`` counts the label of the selected MLRF mode over the
     A rows; ``n_flagged`` A rows at a cluster, ``n_not_ok`` A rows not ok (both excluded
     from the gradient statistics); ``low_frame_fraction`` the share of ok evaluations whose
-    mode has < 1 % frame energy; provenance fields say which study, rule, N, seed and design.
+    mode has < 1 % frame energy; provenance fields say which study, rule, N, seed and design;
+    ``conditional`` is None when the indices use every base row, else what they are
+    conditional on (the base rows whose evaluations all have the statuses used, with the
+    shift of each input's mean over the A rows kept): indices on such a subset are not a
+    variance decomposition over the study's inputs, whose product the subset no longer is.
     """
 
     sobol: SobolResult
@@ -69,6 +74,7 @@ class StudySensitivity:
     steps: tuple[SobolResult, ...] = ()  # the result at every doubling (convergence history)
     keep_mixed: bool = True
     n_mixed: int = 0  # evaluations with status mixed (kept or dropped per keep_mixed)
+    conditional: Conditional | None = None
 
     @property
     def low_frame_warning(self) -> str | None:
@@ -136,6 +142,7 @@ class StudySensitivity:
             "converged": str(self.converged).lower(),
             "target_halfwidth": repr(self.target_halfwidth),
             "second_order": str(s.s2 is not None).lower(),
+            "conditional": "" if self.conditional is None else self.conditional.label,
             "estimators": "S1 Saltelli 2010, ST Jansen 1999, S2 Saltelli 2002, "
             "DGSM Sobol-Kucherenko 2009",
         }
@@ -239,6 +246,13 @@ def study_sensitivity(
         output_variance=grown.result.variance,
         names=names,
     )
+    kept = finite_rows(grown.fa, grown.fb, grown.fab)
+    if grown.fba is not None:
+        kept &= np.all(np.isfinite(grown.fba), axis=1)
+    conditional = conditional_of(
+        {name: grown.a[:, i] for i, name in enumerate(names)}, kept,
+        ("ok", "mixed") if keep_mixed else ("ok",), "base rows",
+    )  # fmt: skip
     labels, label_counts = np.unique(np.concatenate(labels_a).astype(str), return_counts=True)
     order = np.argsort(-label_counts)
     return StudySensitivity(
@@ -261,4 +275,5 @@ def study_sensitivity(
         steps=grown.steps,
         keep_mixed=keep_mixed,
         n_mixed=counts["mixed"],
+        conditional=conditional,
     )

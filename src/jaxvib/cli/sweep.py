@@ -23,6 +23,7 @@ from jaxvib.models import DEFAULT_MODEL, get_model
 from jaxvib.report.sweep import sweep_lines
 
 DEFAULT_OUT = Path("experiments/table3")
+DEFAULT_K = 6  # frequencies a sweep reports unless told (fewer on a model with fewer modes)
 
 
 def _formulations(model, option: str | None) -> tuple[str, ...]:
@@ -75,7 +76,14 @@ def sweep(
     ] = None,
     params: ParamsFile = None,
     set_: Assignments = (),
-    k: Annotated[int, typer.Option("--k", help="How many lowest frequencies to report.")] = 6,
+    k: Annotated[
+        int | None,
+        typer.Option(
+            "--k",
+            help="How many lowest frequencies to report (default: 6, or all "
+            "of the model's modes if it has fewer).",
+        ),
+    ] = None,
     out: Annotated[
         Path | None, typer.Option("--out", "-o", help="Store rows in FILE (.csv/.parquet).")
     ] = None,
@@ -98,6 +106,7 @@ def sweep(
 
     mdl = get_model(model)
     formulations = _formulations(mdl, formulation)
+    k = min(DEFAULT_K, mdl.n_dof) if k is None else k
     if not 1 <= k <= mdl.n_dof:
         raise UsageError(f"--k must be in 1..{mdl.n_dof}; got {k}")
     if (values is None) == (range_ is None):

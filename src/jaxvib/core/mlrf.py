@@ -12,17 +12,20 @@ name of one of the model's presets (``model.presets``; :attr:`MlrfRule.name` kee
 ``share:TARGETS>=X``
     the lowest mode whose kinetic-energy share in TARGETS is at least X (0 < X <= 1). TARGETS
     is a comma list of the model's bodies, DOF names or body groups (``model.groups``).
-``compliance:DOF`` (or ``compliance:DOF>X``)
+``compliance:DOF`` (or ``compliance:DOF>R``)
     the mode that carries the largest part of the static compliance of DOF: for M-normalised
-    modes x_j, (K^-1)_dd = sum_j x_j[d]^2 / lambda_j, and mode j's fraction is
-    x_j[d]^2 / lambda_j / (K^-1)_dd (modes within ``modal.CLUSTER_RTOL`` of each other are one
-    eigenvalue: their contributions are summed, because inside a repeated eigenvalue single
-    eigenvectors are arbitrary). A static generalised force on DOF d stores the strain energy
-    F^2 (K^-1)_dd / 2, and this is the mode that stores most of it: the resonance a load on d
-    excites most. The row is MIXED unless the chosen fraction exceeds X (default
-    ``DOMINANCE_MIN`` = 1/2): above one half the largest contributor is unique and stays the
-    largest along any path on which it stays above one half, so the MLRF is continuous there.
-    Confidence: ``mlrf_dominance`` (the fraction) and the runner-up's frequency and fraction.
+    modes x_j, (K^-1)_dd = sum_j x_j[d]^2 / lambda_j, and mode j's part is x_j[d]^2 /
+    lambda_j (modes within ``modal.CLUSTER_RTOL`` of each other are one eigenvalue: their
+    parts are summed, because inside a repeated eigenvalue single eigenvectors are arbitrary).
+    A static generalised force on DOF d stores the strain energy F^2 (K^-1)_dd / 2, and this
+    is the mode that stores most of it: the resonance a load on d excites most. Confidence
+    compares the pick with its runner-up (docs/mlrf.md): the row is MIXED unless the pick's
+    part exceeds R times the runner-up's (default ``LEAD_MIN``; R > 1) and the pick holds at
+    least ``PARTICIPATION_MIN`` of its kinetic energy in DOF. The choice can change only where
+    the two largest parts are equal (lead 1), and the lead is continuous in the design between
+    such points, so every change of the pick along a path lies inside a band of MIXED designs
+    of positive width. Confidence columns: ``mlrf_dominance`` (the part over the total), the
+    runner-up's frequency and part (``mlrf_runner_up_share``) and ``mlrf_participation``.
 ``mac:RULE``
     at the nominal design pick a mode by RULE, then follow it into every other design by the
     mass-weighted modal assurance criterion (MAC). The nominal modes are grouped into clusters
@@ -57,10 +60,14 @@ import numpy as np
 
 from jaxvib.models import Model
 
-# A compliance rule's choice is MIXED unless it holds more than this fraction: the majority is
-# the one level at which the largest contributor is unique and cannot change along a path
-# without passing through a mixed design (README, "Which mode is the MLRF").
-DOMINANCE_MIN = 0.5
+# A compliance rule's choice is MIXED unless its part of the compliance exceeds LEAD_MIN times
+# the runner-up's: the pick changes only where the two largest parts tie (lead 1), so a lead
+# threshold above 1 puts a band of mixed designs around every change (docs/mlrf.md argues 2).
+LEAD_MIN = 2.0
+# ... and unless the picked mode holds at least this share of its kinetic energy in the rule's
+# DOF: a mode that stores the most pitch compliance while moving mostly in bounce and hop is
+# not one an engineer would call a pitch mode (docs/mlrf.md, "A pitch mode").
+PARTICIPATION_MIN = 0.2
 # A tracked mode is AMBIGUOUS when its (summed) MAC is below TRACK_MAC_MIN or beats the
 # runner-up by less than TRACK_MARGIN_MIN, after the continuation fallback.
 TRACK_MAC_MIN = 0.5
@@ -89,7 +96,8 @@ class MlrfRule:
     mode: int = 0  # 0-based index for "mode"; the DOF index for "compliance"
     body_mask: tuple[float, ...] = ()  # per body, 1.0 if targeted ("share")
     dof_mask: tuple[float, ...] = ()  # per DOF, 1.0 if targeted ("share")
-    threshold: float = 0.5
+    threshold: float = 0.5  # "share": the minimum share; "compliance": the minimum lead
+    participation: float = 0.0  # "compliance": the pick's minimum energy share in the DOF
     base: MlrfRule | None = None  # "mac": the rule that picks the reference mode
     reference: tuple[tuple[float, ...], ...] | None = None  # "mac": nominal shapes (bind)
     clusters: tuple[int, ...] = ()
@@ -192,16 +200,23 @@ def _parse_compliance(text: str, rest: str, model: Model) -> MlrfRule:
             f"rule {text!r}: compliance:DOF needs one of the model's DOFs "
             f"({', '.join(model.dof_names)}); got {dof!r}"
         )
-    threshold = DOMINANCE_MIN
+    threshold = LEAD_MIN
     if sep:
         try:
             threshold = float(value)
         except ValueError:
             raise RuleError(f"rule {text!r}: threshold must be a number; got {value!r}") from None
-        if not 0.0 <= threshold < 1.0:
-            raise RuleError(f"rule {text!r}: threshold must be in [0, 1); got {threshold}")
-    canonical = f"compliance:{dof}" + (f">{threshold:g}" if threshold != DOMINANCE_MIN else "")
-    return MlrfRule(canonical, "compliance", mode=model.dof_names.index(dof), threshold=threshold)
+        if not 1.0 < threshold < float("inf"):
+            raise RuleError(
+                f"rule {text!r}: R in compliance:DOF>R is the least ratio of the pick's part of "
+                f"the compliance to the runner-up's and must be a finite number above 1; got "
+                f"{threshold:g} (before 0.6 it was a share of the total)"
+            )
+    canonical = f"compliance:{dof}" + (f">{threshold:g}" if threshold != LEAD_MIN else "")
+    return MlrfRule(
+        canonical, "compliance", mode=model.dof_names.index(dof), threshold=threshold,
+        participation=PARTICIPATION_MIN,
+    )  # fmt: skip
 
 
 def _renamed(rule: MlrfRule, name: str) -> MlrfRule:

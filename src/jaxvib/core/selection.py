@@ -36,8 +36,10 @@ class Selection(NamedTuple):
     match is below the thresholds (the evaluator gives such samples status AMBIGUOUS).
     ``dominance`` the chosen mode's fraction of a ``compliance`` rule's measure, ``runner_up``
     the largest other contributor (int32, -1 for other rules) and ``runner_share`` its
-    fraction (NaN for other rules); ``mixed`` whether the fraction is at or below the rule's
-    threshold (the evaluator gives such samples status MIXED).
+    fraction (NaN for other rules); ``participation`` the chosen mode's kinetic-energy share in
+    the rule's DOF (NaN for other rules); ``mixed`` whether the choice's lead over the runner-up
+    is at or below the rule's threshold or its participation below the rule's minimum (the
+    evaluator gives such samples status MIXED).
     """
 
     index: jnp.ndarray
@@ -50,6 +52,7 @@ class Selection(NamedTuple):
     dominance: jnp.ndarray
     runner_up: jnp.ndarray
     runner_share: jnp.ndarray
+    participation: jnp.ndarray
     mixed: jnp.ndarray
 
 
@@ -58,7 +61,7 @@ def _selection(index, found, **fields) -> Selection:
     base = {
         "mac": nan, "margin": nan, "scores": jnp.zeros((1, 1)), "injective": jnp.bool_(True),
         "ambiguous": jnp.bool_(False), "dominance": nan, "runner_up": jnp.int32(-1),
-        "runner_share": nan, "mixed": jnp.bool_(False),
+        "runner_share": nan, "participation": nan, "mixed": jnp.bool_(False),
     }  # fmt: skip
     base.update(fields)
     return Selection(jnp.asarray(index, jnp.int32), found, **base)
@@ -79,7 +82,7 @@ def compliance_fractions(eigenvalues, shapes_row, frequencies):
     return summed / jnp.sum(contribution), same
 
 
-def _select_compliance(rule: MlrfRule, modes: Modes) -> Selection:
+def _select_compliance(rule: MlrfRule, modes: Modes, m: jnp.ndarray) -> Selection:
     fraction, same = compliance_fractions(
         modes.eigenvalues, modes.shapes[rule.mode], modes.frequencies_hz
     )
@@ -87,10 +90,20 @@ def _select_compliance(rule: MlrfRule, modes: Modes) -> Selection:
     others = jnp.where(same[:, index], -jnp.inf, fraction)
     runner = jnp.argmax(others)
     dominance = fraction[index]
+    runner_share = jnp.where(jnp.isfinite(others[runner]), others[runner], 0.0)
+    # the pick's lead: its part over the runner-up's (the parts share one total); a lone
+    # contributor leads by any factor
+    leads = dominance > rule.threshold * runner_share
+    # the DOF's kinetic-energy share x_d (M x)_d, averaged over a repeated eigenvalue's members
+    # (their sum is that of the M-orthogonal projector on its space: basis-free)
+    d = rule.mode
+    energy = modes.shapes[d] * (jax.lax.stop_gradient(m)[d] @ modes.shapes)
+    members = same[:, index]
+    participation = jnp.sum(jnp.where(members, energy, 0.0)) / jnp.sum(members)
     return _selection(
         index, modes.ok, dominance=dominance, runner_up=runner.astype(jnp.int32),
-        runner_share=jnp.where(jnp.isfinite(others[runner]), others[runner], 0.0),
-        mixed=~(dominance > rule.threshold),
+        runner_share=runner_share, participation=participation,
+        mixed=~leads | ~(participation >= rule.participation),
     )  # fmt: skip
 
 
@@ -105,7 +118,7 @@ def select_mode(rule: MlrfRule, modes: Modes, m: jnp.ndarray) -> Selection:
     if rule.kind == "mode":
         return _selection(rule.mode, modes.ok)
     if rule.kind == "compliance":
-        return _select_compliance(rule, modes)
+        return _select_compliance(rule, modes, m)
     if rule.kind == "share":
         if rule.body_mask:
             share = jnp.asarray(rule.body_mask) @ modes.body_shares

@@ -6,7 +6,10 @@ by default, ``ok`` only with ``keep_mixed=False``) whose MLRF is a positive fini
 every other row is counted in ``excluded`` by status (``unstable``, ``ambiguous``,
 ``no_mode``, ``solve_failed``, ``mass_not_pd``; a usable row with a non-finite MLRF as
 ``<status>_not_finite``). P(MLRF < x) is the fraction of those rows below x with a Wilson
-score interval (:func:`wilson_interval`). Quantiles are
+score interval (:func:`wilson_interval`). When rows are left out the summary is
+conditional on the statuses used and says so (``conditional``,
+:class:`jaxvib.estimators.subset.Conditional`: "conditional on status ok: N of M rows", with
+the shift of each input's mean the subset causes when the inputs are given). Quantiles are
 exact: the tally keeps the one float column of the rows used (8 bytes a row), nothing else.
 The result is an :class:`MlrfSummary`; its ``to_dict()`` is the JSON object of the statistics.
 """
@@ -21,6 +24,7 @@ from types import MappingProxyType
 
 import numpy as np
 
+from jaxvib.estimators.subset import Conditional, SubsetMeans
 from jaxvib.status import usable
 
 QUANTILES = (0.01, 0.05, 0.50, 0.95, 0.99)
@@ -50,7 +54,9 @@ class MlrfSummary:
     name) and ``excluded`` (status or ``<status>_not_finite`` -> rows left out); the mean, the
     sample sd (ddof=1), min, max and ``mlrf_quantiles_hz`` (level -> Hz) of the rows used, nan
     without rows; ``rule`` the MLRF rule's text ("" when unknown); ``low_frame_fraction`` (None
-    without a frame-share column) with its ``warnings``; ``below``: P(MLRF < x), if asked."""
+    without a frame-share column) with its ``warnings``; ``below``: P(MLRF < x), if asked;
+    ``conditional``: None when every row was used, else what the statistics (``below``
+    included) are conditional on."""
 
     n: int
     n_used: int
@@ -68,6 +74,7 @@ class MlrfSummary:
     low_frame_fraction: float | None = None
     warnings: tuple[str, ...] = ()
     below: ProbabilityBelow | None = None
+    conditional: Conditional | None = None
 
     def __post_init__(self) -> None:
         for name in ("status_counts", "excluded", "mlrf_quantiles_hz"):
@@ -77,7 +84,8 @@ class MlrfSummary:
 
     def to_dict(self) -> dict:
         """The statistics as one JSON object: ``rule`` only when known, ``low_frame_fraction``
-        and ``warnings`` only with a frame-share column, ``below`` only when asked."""
+        and ``warnings`` only with a frame-share column, ``below`` only when asked;
+        ``conditional`` null when every row was used."""
         out = {
             "n": self.n,
             "n_used": self.n_used,
@@ -91,6 +99,7 @@ class MlrfSummary:
             "mlrf_min_hz": self.mlrf_min_hz,
             "mlrf_max_hz": self.mlrf_max_hz,
             "mlrf_quantiles_hz": {f"{q:g}": v for q, v in self.mlrf_quantiles_hz.items()},
+            "conditional": None if self.conditional is None else self.conditional.to_dict(),
         }
         if self.rule:
             out["rule"] = self.rule
@@ -106,6 +115,7 @@ class MlrfSummary:
                 "ci": list(b.ci),
                 "confidence": b.confidence,
                 "method": b.method,
+                "conditional": None if self.conditional is None else self.conditional.label,
             }
         return out
 
@@ -168,10 +178,12 @@ class MlrfTally:
         self.n = 0
         self.low_frame = 0
         self.with_share = False
+        self.means = SubsetMeans()
 
-    def add(self, mlrf_hz, status, frame_share=None) -> None:
+    def add(self, mlrf_hz, status, frame_share=None, inputs=None) -> None:
         """One part: ``mlrf_hz`` (n,) Hz, ``status`` (n,) status names, ``frame_share`` (n,)
-        the selected mode's frame energy share or None."""
+        the selected mode's frame energy share or None, ``inputs`` (name -> (n,)) the varied
+        inputs' values or None (for the mean shifts of a conditional summary)."""
         mlrf = np.asarray(mlrf_hz, dtype=np.float64)
         status = np.asarray(status, dtype=object).astype(str)
         if status.shape != mlrf.shape:
@@ -187,6 +199,7 @@ class MlrfTally:
                 np.count_nonzero(wanted & ~good & (status == name))
             )
         self.values.append(mlrf[good])
+        self.means.add(inputs or {}, good)
         self.n += mlrf.size
         if frame_share is not None:
             self.with_share = True
@@ -245,6 +258,7 @@ class MlrfTally:
             low_frame_fraction=fraction,
             warnings=warnings,
             below=prob,
+            conditional=self.means.conditional(used),
         )
 
 
@@ -258,6 +272,7 @@ def mlrf_summary(
     frame_share: np.ndarray | None = None,
     rule: str = "",
     keep_mixed: bool = True,
+    inputs: dict | None = None,
 ) -> MlrfSummary:
     """The :class:`MlrfSummary` of one set of rows: N, counts by status, MLRF
     mean/sd/min/max/quantiles (Hz) of the rows used (see the module doc), and optionally
@@ -267,11 +282,12 @@ def mlrf_summary(
     statistics (``statuses_used``), ``n_ok`` of them ``ok``; ``failed`` = n - n_used. The
     sd is the sample sd (ddof=1); quantiles use numpy's default (linear) interpolation.
     ``frame_share`` (n,), the selected mode's frame energy share, adds ``low_frame_fraction``
-    (of the rows used) and, when it is due, a warning naming ``rule`` in ``warnings``.
+    (of the rows used) and, when it is due, a warning naming ``rule`` in ``warnings``;
+    ``inputs`` (name -> (n,)) adds the input mean shifts to a conditional summary.
     """
     check_threshold(below)
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence must be in (0, 1); got {confidence}")
     tally = MlrfTally(keep_mixed=keep_mixed)
-    tally.add(mlrf_hz, status, frame_share)
+    tally.add(mlrf_hz, status, frame_share, inputs)
     return tally.summary(below=below, confidence=confidence, quantiles=quantiles, rule=rule)

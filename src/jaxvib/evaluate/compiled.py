@@ -49,7 +49,9 @@ def max_batch() -> int:
 # Per-design diagnostics of the selected mode, passed through as the compiled pass gives them.
 DIAGNOSTICS = ("mlrf_frame_share", "mlrf_gap", "mlrf_cluster")
 # A compliance rule's confidence, NaN where the row carries no number.
-CONFIDENCE = ("mlrf_dominance", "mlrf_runner_up_hz", "mlrf_runner_up_share")
+CONFIDENCE = (
+    "mlrf_dominance", "mlrf_runner_up_hz", "mlrf_runner_up_share", "mlrf_participation",
+)  # fmt: skip
 
 
 class CompiledBatch:

@@ -21,6 +21,9 @@ Diagnostics of the selected mode (all per design):
 ``mlrf_dominance``, ``mlrf_runner_up_hz``, ``mlrf_runner_up_share``
     a ``compliance`` rule's confidence: the selected mode's fraction of the DOF's static
     compliance, and the frequency and fraction of the largest other contributor; NaN otherwise.
+``mlrf_participation``
+    a ``compliance`` rule's selected mode's kinetic-energy share in the rule's DOF (the
+    mode's "pitch participation" under ``longitudinal``); NaN otherwise.
 
 Status (:class:`jaxvib.status.Status`), in this order: ``MASS_NOT_PD`` when M is not
 positive definite beyond round-off (:func:`jaxvib.core.modal.mass_resolved`, the same verdict the
@@ -31,7 +34,8 @@ a modest multiple of n eps ||A||: such a frequency is round-off, and both models
 springs, so a zero or negative one means K is not positive definite in float64); ``NO_MODE``
 when the rule finds no mode; ``AMBIGUOUS`` for a ``mac`` match below
 :data:`jaxvib.core.mlrf.TRACK_MAC_MIN` / :data:`jaxvib.core.mlrf.TRACK_MARGIN_MIN`; ``MIXED`` for a
-``compliance`` choice at or below the rule's dominance threshold (its numbers stand).
+``compliance`` choice whose lead over the runner-up is at or below the rule's threshold or whose
+participation is below the rule's minimum (:mod:`jaxvib.core.mlrf`; its numbers stand).
 """
 
 from __future__ import annotations
@@ -189,6 +193,7 @@ def make_evaluator(
                 good & (sel.runner_up >= 0), f[jnp.maximum(sel.runner_up, 0)], jnp.nan
             ),
             "mlrf_runner_up_share": jnp.where(good, sel.runner_share, jnp.nan),
+            "mlrf_participation": jnp.where(good, sel.participation, jnp.nan),
             "status": status,
         }
         if tracked:

@@ -29,7 +29,8 @@ class EvaluatedRows(Mapping[str, np.ndarray]):
     ``mlrf_mode`` (0-based, -1 where none), ``mlrf_label`` (str, "" where none), ``status``
     (int8 :class:`~jaxvib.status.Status` codes), ``frequencies_hz`` (n, k) Hz, the selected
     mode's diagnostics ``mlrf_frame_share``, ``mlrf_gap``, ``mlrf_cluster``, ``mlrf_mac``,
-    ``mlrf_mac_margin``, ``mlrf_dominance``, ``mlrf_runner_up_hz``, ``mlrf_runner_up_share``.
+    ``mlrf_mac_margin``, ``mlrf_dominance``, ``mlrf_runner_up_hz``, ``mlrf_runner_up_share``,
+    ``mlrf_participation``.
     The store writes each as the row schema's column of that name (the mode 1-based, the
     frequencies as ``f1_hz..``).
 

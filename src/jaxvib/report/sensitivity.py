@@ -51,6 +51,7 @@ def study_json(res, out_path: Path | None) -> dict:
         "estimators": meta["estimators"],
         "keep_mixed": res.keep_mixed,
         "n_mixed": res.n_mixed,
+        "conditional": None if res.conditional is None else res.conditional.to_dict(),
         "second_order": [
             {
                 "parameters": [r["parameter_i"], r["parameter_j"]],
@@ -94,6 +95,12 @@ def study_lines(res, out_path: Path | None) -> list[str]:
         lines.append(f"{s.n_dropped} base rows dropped (a failed design among their evaluations)")
     mixed = "kept" if res.keep_mixed else "dropped (--drop-mixed)"
     lines.append(f"{res.n_mixed} evaluations with status mixed: {mixed}")
+    if res.conditional is not None:
+        lines.append(
+            f"indices {res.conditional.label}: not a variance decomposition over the study's "
+            "inputs (the rows kept are no longer a sample of their product)"
+        )
+        lines.append(res.conditional.shift_line())
     lines += second_order_lines(s)
     if res.target_halfwidth is not None:
         lines += convergence_lines(res.steps, res.target_halfwidth)

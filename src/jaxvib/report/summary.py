@@ -125,17 +125,19 @@ def summarize_directory(
     check_threshold(below)
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence must be in (0, 1); got {confidence}")
-    rule = _recorded_rule(out_dir)
+    rule, inputs = _recorded_rule(out_dir)
 
     def scan(columns):
         tally = MlrfTally(keep_mixed=keep_mixed)
 
         def consume(table):
-            share = table.column("mlrf_frame_share") if len(columns) > 2 else None
+            names = table.column_names
+            share = table.column("mlrf_frame_share") if "mlrf_frame_share" in names else None
             tally.add(
                 column_values(table.column("mlrf_hz")),
                 column_values(table.column("status")),
                 None if share is None else column_values(share),
+                {n: column_values(table.column(n)) for n in inputs},
             )
 
         with warnings.catch_warnings(record=True):
@@ -143,9 +145,9 @@ def summarize_directory(
             return tally, scan_results(out_dir, consume, columns, on_damage=on_damage)
 
     try:
-        tally, res = scan(["mlrf_hz", "status", "mlrf_frame_share"])
+        tally, res = scan(["mlrf_hz", "status", "mlrf_frame_share", *inputs])
     except KeyError:  # a directory whose row schema has no mlrf_frame_share column
-        tally, res = scan(["mlrf_hz", "status"])
+        tally, res = scan(["mlrf_hz", "status", *inputs])
     stats = tally.summary(below=below, confidence=confidence, rule=rule)
     histogram = None
     if hist is not None:
@@ -167,18 +169,19 @@ def summarize_directory(
     )
 
 
-def _recorded_rule(out_dir: Path) -> str:
-    """``name = text (formulation)`` of the MLRF rule of the study that made the run."""
+def _recorded_rule(out_dir: Path) -> tuple[str, tuple[str, ...]]:
+    """``name = text (formulation)`` of the MLRF rule of the study that made the run, and its
+    varied inputs' names (their columns give a conditional summary's mean shifts)."""
     text = read_study_text(out_dir)
     if text is None:
-        return ""
+        return "", ()
     try:
         study = parse_study_text(text, source=f"{out_dir} (recorded study)")
         rule = parse_rule(study.rule, get_model(study.model))
     except ValueError:
-        return ""
+        return "", ()
     named = rule.text if rule.name == rule.text else f"{rule.name} = {rule.text}"
-    return f"{named} ({study.formulation})"
+    return f"{named} ({study.formulation})", study.varied_names
 
 
 def format_summary(summary: DirectorySummary) -> str:
@@ -202,7 +205,12 @@ def format_summary(summary: DirectorySummary) -> str:
         lines.append(
             f"P(MLRF < {b.x_hz:g} Hz) = {b.p:.4f}  ({b.count}/{stats.n_used}; "
             f"{b.confidence * 100:g}% Wilson CI [{b.ci[0]:.4f}, {b.ci[1]:.4f}])"
+            + (f"  {stats.conditional.label}" if stats.conditional is not None else "")
         )
+    if stats.conditional is not None:
+        lines.append(f"statistics {stats.conditional.label}")
+        if stats.conditional.mean_shift:
+            lines.append(stats.conditional.shift_line())
     for line in summary.warnings:
         lines.append(f"WARNING: {line}")
     if not summary.complete:
