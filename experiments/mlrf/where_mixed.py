@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from jaxvib.core.mlrf import LEAD_MIN, PARTICIPATION_MIN
+from jaxvib.core.mlrf import LEAD_MIN, PARTICIPATION_MIN, parse_rule
 from jaxvib.evaluate import BatchEvaluator
 from jaxvib.models import MODELS
 from jaxvib.status import Status
@@ -71,11 +71,31 @@ def participation_table(out, x, study) -> None:
         print("  their labels: " + ", ".join(f"{labels[i]} {counts[i]}" for i in top))
 
 
+BELOW_HZ = 0.2256  # the threshold docs/mlrf.md quotes P(MLRF < X) at
+
+
 def distribution(hz: np.ndarray) -> str:
     q = np.quantile(hz, (0.01, 0.05, 0.5, 0.95))
-    return f"mean {hz.mean():.4f} Hz, sd {hz.std(ddof=1):.4f}, 1/5/50/95 % " + " / ".join(
-        f"{v:.4f}" for v in q
+    return (
+        f"mean {hz.mean():.4f} Hz, sd {hz.std(ddof=1):.4f}, 1/5/50/95 % "
+        + " / ".join(f"{v:.4f}" for v in q)
+        + f"; P(MLRF < {BELOW_HZ} Hz) {100 * np.mean(hz < BELOW_HZ):.2f} %"
     )
+
+
+def label_table(model, out) -> None:
+    """How often a pick's label (its two largest DOF energies) names the rule's DOF, by the
+    pick's participation: where a pick stops being a mode of that DOF."""
+    dof = model.dof_names[parse_rule(model.default_preset, model).mode]
+    name = model.dof_labels[model.dof_names.index(dof)]
+    p, labels = out["mlrf_participation"], out["mlrf_label"].astype(str)
+    print(f"picks whose label names {name!r}, by participation:")
+    edges = (0.0, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5, 1.01)
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        rows = (p >= lo) & (p < hi)
+        if rows.any():
+            named = np.mean([name in label for label in labels[rows]])
+            print(f"  {lo:4.2f}-{hi:4.2f}: {rows.sum():5d} picks, {100 * named:5.1f} % named")
 
 
 def corner(study, x, mixed) -> None:
@@ -102,6 +122,7 @@ def main() -> None:
         )
         threshold_table(out)
         participation_table(out, x, study)
+        label_table(MODELS[name], out)
         mixed = status == Status.MIXED
         quintile_table(study, x, mixed, f"R = {LEAD_MIN:g}, P = {PARTICIPATION_MIN:g}")
         quintile_table(study, x, ~(out["mlrf_dominance"] > 0.5), "0.5's rule: dominance <= 1/2")

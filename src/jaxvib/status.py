@@ -14,8 +14,8 @@ class Status(IntEnum):
     """Why a design's MLRF is (or is not) a usable number.
 
     Statistics use ``OK`` and ``MIXED`` rows by default (:func:`usable`): a ``MIXED`` row's
-    number is the rule's choice, only its dominance is weak, and dropping those rows would bias
-    every statistic towards the designs where one mode dominates."""
+    number is the rule's choice, only its confidence is weak, and a statistic without those rows
+    is conditional on status ok (:mod:`jaxvib.estimators.subset`), not one of the study."""
 
     OK = 0
     SOLVE_FAILED = 1  # the eigenproblem gave a non-finite eigenvalue
@@ -25,8 +25,9 @@ class Status(IntEnum):
     # tol = jaxvib.core.modal.roundoff_tolerance(n) (both models are held by springs)
     UNSTABLE = 4
     AMBIGUOUS = 5  # a tracked (mac) mode whose match is below jaxvib.core.mlrf's stated threshold
-    # no mode dominates the rule's measure (the chosen mode's fraction is at or below the
-    # rule's dominance threshold): the number is that of the largest contributor, flagged
+    # the rule's choice is not clearly its mode: a compliance pick whose part does not exceed
+    # the rule's lead over the runner-up's, or that holds too little of its energy in the DOF
+    # (jaxvib.core.mlrf); the number is that of the largest contributor, flagged
     MIXED = 6
 
     @property

@@ -23,7 +23,8 @@ from jaxvib.status import Status
 from jaxvib.study import Study
 
 JUMP_RTOL = 1e-5  # ten times modal.CLUSTER_RTOL: above any split inside a repeated eigenvalue
-BISECTIONS = 40  # halvings of a grid step: 2^-40 of it, far below any band measured
+BISECTIONS = 40  # halvings of a grid step to a change: 2^-40 of it, far below any band
+EDGE_BISECTIONS = 20  # halvings to a band's edge: its width to 1e-6 of a grid step
 
 
 def study_box(study: Study) -> tuple[np.ndarray, np.ndarray]:
@@ -130,7 +131,7 @@ def status_at(evaluate, line: Line, t) -> np.ndarray:
     return _picks(evaluate, line, np.atleast_1d(t))[2]
 
 
-def band(evaluate, line: Line, change: Change, n_grid: int = 129) -> tuple[float, float]:
+def band(evaluate, line: Line, change: Change, n_grid: int = 33) -> tuple[float, float]:
     """Distance (in t) from the change to the nearest ``ok`` design before and after it: the
     first ok grid point on each side, bisected back towards the change to the edge of the
     mixed rows (the line's end where none is ok)."""
@@ -144,7 +145,7 @@ def band(evaluate, line: Line, change: Change, n_grid: int = 129) -> tuple[float
             continue
         i = int(np.argmax(ok))
         inside, outside = t[max(i - 1, 0)], t[i]
-        for _ in range(BISECTIONS):
+        for _ in range(EDGE_BISECTIONS):
             mid = 0.5 * (inside + outside)
             if status_at(evaluate, line, mid)[0] == Status.OK:
                 outside = mid

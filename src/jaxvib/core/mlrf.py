@@ -210,7 +210,7 @@ def _parse_compliance(text: str, rest: str, model: Model) -> MlrfRule:
             raise RuleError(
                 f"rule {text!r}: R in compliance:DOF>R is the least ratio of the pick's part of "
                 f"the compliance to the runner-up's and must be a finite number above 1; got "
-                f"{threshold:g} (before 0.6 it was a share of the total)"
+                f"{threshold:g} (up to 0.5.0 it was a share of the total)"
             )
     canonical = f"compliance:{dof}" + (f">{threshold:g}" if threshold != LEAD_MIN else "")
     return MlrfRule(

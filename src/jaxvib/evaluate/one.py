@@ -7,7 +7,11 @@ the one-design report (:func:`jaxvib.evaluate.analyse`) all call :func:`make_eva
 Diagnostics of the selected mode (all per design):
 
 ``mlrf_frame_share``
-    the share of its kinetic energy in ``model.frame_bodies``.
+    the share of its kinetic energy in the frame bodies' own terms: ``model.kinetic_terms`` of
+    ``model.frame_bodies`` over the sum of all bodies' (each frame body's own mass and
+    inertias). It is not the energy share of the frame's DOFs, which also move the inertia of
+    the bodies that ride on the frame: those terms count as their own bodies' energy
+    (docs/mlrf.md, "Columns").
 ``mlrf_gap``
     relative frequency gap to the nearest other mode, min_j |f_j - f_sel| / f_sel.
 ``mlrf_cluster``
