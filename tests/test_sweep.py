@@ -23,6 +23,8 @@ from jaxvib.analysis.table3 import pearson
 from jaxvib.cli import app
 from jaxvib.core.assemble import mass_stiffness
 from jaxvib.evaluate import analyse
+from jaxvib.models import MODELS, get_model
+from jaxvib.study import default_study
 
 K_S_VALUES = np.array([5.0e4, 2.1e5, 4.0e5])  # 2.1e5 N/m: the appendix K_SM = K_SB
 
@@ -255,3 +257,19 @@ def test_bounds_flag_the_paper_mass_rows():
     assert m_rp.loc[654.5, "allowed_low_hz"] == pytest.approx(9.94 * np.sqrt(654.5 / 657.7))
     assert m_rp.loc[226.8, "allowed"]
     assert eigenvalue_bounds(sweeps["zeta_fp"]) is None
+
+
+@pytest.mark.parametrize("name", sorted(MODELS))
+def test_cli_sweep_defaults_fit_every_model(name):
+    """Issue 27.5: without --k a sweep reports min(6, n_dof) frequencies of the model it is
+    given (the half-car has 4 modes); an explicit --k is still checked against the model."""
+    mdl = get_model(name)
+    first = default_study(name).varied[0]
+    args = ["sweep", "--model", name, "--param", first.name, "--values", repr(first.mean())]
+    args.append("--json")
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    row = json.loads(result.stdout)["rows"][0]
+    assert sum(key.startswith("f") and key.endswith("_hz") for key in row) == min(6, mdl.n_dof)
+    bad = CliRunner().invoke(app, [*args[:-1], "--k", str(mdl.n_dof + 1)])
+    assert bad.exit_code != 0 and f"--k must be in 1..{mdl.n_dof}" in bad.output
