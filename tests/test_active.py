@@ -229,4 +229,4 @@ def test_mixed_rows_are_compared_kept_and_dropped():
     assert w1["kept"] == pytest.approx(float(kept.active.w1[0]))
     assert w1["dropped"] == pytest.approx(float(dropped.active.w1[0]))
     text = "\n".join(mixed_comparison_lines(kept, dropped))
-    assert "with the mixed rows dropped (300 rows used, 400 with them)" in text
+    assert "with the mixed rows dropped, conditional on status ok: 300 of 400 usable rows" in text

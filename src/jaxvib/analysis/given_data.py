@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from jaxvib.estimators.given_data import GivenDataResult, given_data_indices
+from jaxvib.estimators.subset import Conditional, conditional_of
 from jaxvib.status import Status, usable
 from jaxvib.study import Study
 
@@ -21,7 +22,8 @@ if TYPE_CHECKING:
 class RunGivenData:
     """Given-data indices of a finished run's MLRF: with the ``mixed`` rows kept (the
     default statistic) and with them dropped (None when the run has no mixed row: the two
-    are then the same rows)."""
+    are then the same rows). ``conditional_kept`` / ``conditional_dropped``: what each is
+    conditional on, with the input mean shifts (None where it uses every row)."""
 
     directory: str
     kept: GivenDataResult
@@ -34,6 +36,8 @@ class RunGivenData:
     study_hash: str
     model: str
     rule: str
+    conditional_kept: Conditional | None = None
+    conditional_dropped: Conditional | None = None
 
     def to_frame(self):
         """One row per (input, rows): ``rows`` is "ok+mixed" or "ok"."""
@@ -98,12 +102,17 @@ def given_data_frame(
         return given_data_indices(x[rows], y[rows], names=names, seed=seed, **kw)
 
     n_mixed = int(np.count_nonzero(use & mixed))
+    columns = {n: x[:, i] for i, n in enumerate(names)}
     return RunGivenData(
         directory=directory,
         kept=indices(use),
         dropped=indices(use & ~mixed) if n_mixed else None,
         n_rows=len(frame),
         n_mixed=n_mixed,
+        conditional_kept=conditional_of(columns, use, ("ok", "mixed"), "rows"),
+        conditional_dropped=conditional_of(columns, use & ~mixed, ("ok",), "rows")
+        if n_mixed
+        else None,
         excluded=excluded,
         correlated=study.correlation is not None,
         design=study.design,

@@ -191,7 +191,8 @@ def mixed_comparison_lines(kept, dropped) -> list[str]:
     c = mixed_comparison(kept, dropped)
     share = c["eigenvalue_share_1"]
     lines = [
-        f"with the mixed rows dropped ({dropped.n_used} rows used, {kept.n_used} with them): "
+        f"with the mixed rows dropped, conditional on status ok: {dropped.n_used} of "
+        f"{kept.n_used} usable rows: "
         f"first eigenvalue's share {share['dropped']:.4f} (kept {share['kept']:.4f})",
         f"{'input':<10} {'w1 kept':>8} {'dropped':>8}  {'bound kept':>10} {'dropped':>8}  "
         f"{'linear kept':>11} {'dropped':>8}",

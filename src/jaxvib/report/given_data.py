@@ -28,6 +28,15 @@ def _json_of(r) -> dict:
     }
 
 
+def _conditional(c) -> dict | None:
+    return None if c is None else c.to_dict()
+
+
+def _conditional_lines(c) -> list[str]:
+    """A subset's label and input mean shifts (nothing where every row is used)."""
+    return [] if c is None else [f"indices {c.label}", c.shift_line()]
+
+
 def given_data_json(res) -> dict:
     """The ``given_data`` object of ``jaxvib analyse --json``."""
     k = res.kept
@@ -36,6 +45,8 @@ def given_data_json(res) -> dict:
         "rows_ok_only": _json_of(res.dropped) if res.dropped is not None else None,
         "n_rows": res.n_rows,
         "n_mixed": res.n_mixed,
+        "conditional_ok_and_mixed": _conditional(res.conditional_kept),
+        "conditional_ok_only": _conditional(res.conditional_dropped),
         "excluded": res.excluded,
         "correlated": res.correlated,
         "design": res.design,
@@ -75,6 +86,7 @@ def given_data_lines(res) -> list[str]:
         f"excluded: {excl}); {k.n_classes} rank classes per input, {k.n_boot} bootstraps, "
         f"HSIC on {k.n_hsic_rows} rows",
         f"rows ok and mixed ({res.n_mixed} mixed, the default):",
+        *_conditional_lines(res.conditional_kept),
         *_table(k, pct),
     ]
     quiet = [
@@ -89,7 +101,11 @@ def given_data_lines(res) -> list[str]:
             "delta up, the more the fewer rows per class)"
         )
     if res.dropped is not None:
-        lines += [f"rows ok only ({res.n_mixed} mixed rows dropped):", *_table(res.dropped, pct)]
+        lines += [
+            f"rows ok only ({res.n_mixed} mixed rows dropped):",
+            *_conditional_lines(res.conditional_dropped),
+            *_table(res.dropped, pct),
+        ]
     else:
         lines.append("no mixed rows: the ok-only indices are the same")
     if res.correlated:
