@@ -21,10 +21,13 @@ from jaxvib.study import default_study
 
 LINES = 3
 # Rows this far from a change (in units of the chord's length) must still be mixed: below the
-# smallest half-band experiments/mlrf/bands.txt measured on 100 lines per model (4.9e-3,
-# howitzer), and ten times the half-band the 0.5 rule left at the half-car's k_f switch
-# (+-2.5 N/m of a 24 kN/m range: 1e-4), which this test therefore fails.
-BAND = 1e-3
+# smallest half-band experiments/mlrf/bands.txt measured on 40 lines per model (7.2e-4 of the
+# chord, howitzer; half-car 3.1e-2). Under 0.5.0's share-of-the-total confidence the half-car
+# had no mixed row at all, so this test fails there at the change itself.
+BAND = 5e-4
+# the seeded lines cross changes of the pick on the models the suite was written on (4 on the
+# howitzer's, 1 on the half-car's); a later model's three lines may cross none
+CROSSES = {"howitzer": 4, "halfcar": 1}
 
 
 @pytest.mark.slow
@@ -34,6 +37,7 @@ def test_every_pick_change_along_random_lines_is_inside_mixed_rows(name):
     model = get_model(name)
     evaluate = BatchEvaluator(study)
     rng = np.random.default_rng(2027)
+    found = 0
     for _ in range(LINES):
         line = random_line(study, rng)
         lo, hi = line.t_range
@@ -45,6 +49,8 @@ def test_every_pick_change_along_random_lines_is_inside_mixed_rows(name):
             ]  # fmt: skip
             status = status_at(evaluate, line, around)
             assert np.all(status == Status.MIXED), (model.name, change, status)
+            found += 1
+    assert found >= CROSSES.get(name, 0)
 
 
 # The three half-car switches of issue 27 (at the model's reference design, the sweeps it
