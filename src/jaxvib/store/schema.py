@@ -6,7 +6,8 @@ no mode is selected), ``mlrf_label`` dictionary<string>, ``mlrf_frame_share``, `
 float64, ``mlrf_cluster`` int8, ``mlrf_mac``, ``mlrf_mac_margin``, ``mlrf_dominance``,
 ``mlrf_runner_up_hz``, ``mlrf_runner_up_share``, ``mlrf_participation`` float64,
 ``f1_hz..fk_hz`` float64, ``grad_<input>`` float64 (if gradients) and ``status``
-dictionary<string> (the :class:`~jaxvib.status.Status` label). A NaN from the evaluator is written as a null.
+dictionary<string> (the :class:`~jaxvib.status.Status` label). A NaN from the evaluator is
+written as a null.
 """
 
 from __future__ import annotations
