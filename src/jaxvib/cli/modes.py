@@ -66,6 +66,7 @@ def _as_json(model, report, top: int) -> dict:
         "mlrf_dominance": report.dominance,
         "mlrf_runner_up_hz": report.runner_up_hz,
         "mlrf_runner_up_share": report.runner_up_share,
+        "mlrf_participation": report.participation,
         "modes": _mode_rows(model, report, top),
     }
 
@@ -97,7 +98,8 @@ def _print_table(model, report, top: int) -> None:
         runner = int(np.argmin(np.abs(report.frequencies_hz - report.runner_up_hz))) + 1
         notes.append(
             f"{report.dominance:.3f} of the compliance (runner-up mode {runner}, "
-            f"{report.runner_up_hz:.4f} Hz, {report.runner_up_share:.3f})"
+            f"{report.runner_up_hz:.4f} Hz, {report.runner_up_share:.3f}); "
+            f"{report.participation:.3f} of its kinetic energy in the rule's DOF"
         )
     if report.cluster_size > 1:
         notes.append(

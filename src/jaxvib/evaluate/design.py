@@ -55,6 +55,7 @@ class DesignReport:
     dominance: float = float("nan")  # a compliance rule's fraction for the selected mode
     runner_up_hz: float = float("nan")  # ... and the largest other contributor's frequency
     runner_up_share: float = float("nan")  # ... and fraction
+    participation: float = float("nan")  # ... and the mode's energy share in the rule's DOF
     cluster: ClusterDerivatives | None = None
 
     @property
@@ -163,6 +164,7 @@ def analyse(
         dominance=float(out["mlrf_dominance"][0]),
         runner_up_hz=float(out["mlrf_runner_up_hz"][0]),
         runner_up_share=float(out["mlrf_runner_up_share"][0]),
+        participation=float(out["mlrf_participation"][0]),
         cluster=cluster,
     )
 
