@@ -57,3 +57,12 @@ def test_sobol_indices_without_the_mixed_rows_are_labelled_conditional():
     assert res.metadata()["conditional"] == c.label
     assert any(c.label in line for line in study_lines(res, None))
     assert study_sensitivity(study, n=64, n_boot=50).conditional is None  # every row usable
+
+
+def test_a_monte_carlo_probability_with_rows_left_out_says_so():
+    from jaxvib.analysis.reliability import mc_estimate
+
+    every = mc_estimate(np.linspace(0.1, 1.0, 10), 10, 10, 0.5, "below")
+    assert every.conditional is None
+    some = mc_estimate(np.linspace(0.1, 1.0, 8), 10, 10, 0.5, "below")
+    assert some.conditional == "conditional on status ok or mixed: 8 of 10 rows"

@@ -72,6 +72,13 @@ class MonteCarlo:
     solver_calls: int
     confidence: float
 
+    @property
+    def conditional(self) -> str | None:
+        """What P is conditional on when rows were left out (None when it uses every row)."""
+        if not self.n_failed:
+            return None
+        return f"conditional on status ok or mixed: {self.n_ok} of {self.n} rows"
+
 
 @dataclass(frozen=True)
 class ThresholdResult:

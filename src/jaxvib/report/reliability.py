@@ -195,6 +195,8 @@ def reliability_lines(res) -> list[str]:
         failed = [f"{e['method']} {e['n_failed']}" for e in method_entries(r) if e["n_failed"]]
         if failed:
             lines.append(f"{pad}rows not usable (not ok or mixed), left out: {', '.join(failed)}")
+        if r.mc is not None and r.mc.conditional:
+            lines.append(f"{pad}MC P {r.mc.conditional}")
     lines.append(
         f"solver calls: {res.solver_calls} in all (MC {res.n_mc} shared by every threshold"
         + (

@@ -34,6 +34,7 @@ def reliability_json(res, files: dict | None = None) -> dict:
                 "count": r.mc.count,
                 "n_ok": r.mc.n_ok,
                 "n_failed": r.mc.n_failed,
+                "conditional": r.mc.conditional,
                 "solver_calls": r.mc.solver_calls,
                 "confidence": r.mc.confidence,
                 "interval": "wilson",
