@@ -26,6 +26,8 @@ from jaxvib.cli.progress import Progress
 from jaxvib.models import DEFAULT_MODEL, get_model
 from jaxvib.report.sweep import sweep_lines
 
+DEFAULT_K = 6  # frequencies a sweep reports unless told (fewer on a model with fewer modes)
+
 
 def _formulations(model, option: str | None) -> tuple[str, ...]:
     """``--formulation``: one of the model's, ``both`` (all of them) or None (the default)."""
@@ -80,7 +82,11 @@ def sweep(
     set_: Assignments = (),
     k: Annotated[
         int | None,
-        typer.Option("--k", help="How many lowest frequencies to report (default: 6, or all)."),
+        typer.Option(
+            "--k",
+            help="How many lowest frequencies to report (default: 6, or all "
+            "of the model's modes if it has fewer).",
+        ),
     ] = None,
     out: Annotated[
         Path | None, typer.Option("--out", "-o", help="Store rows in FILE (.csv/.parquet).")
@@ -105,7 +111,7 @@ def sweep(
 
     mdl = get_model(model)
     formulations = _formulations(mdl, formulation)
-    k = min(6, mdl.n_dof) if k is None else k  # a model may have fewer than 6 modes
+    k = min(DEFAULT_K, mdl.n_dof) if k is None else k
     if not 1 <= k <= mdl.n_dof:
         raise UsageError(f"--k must be in 1..{mdl.n_dof}; got {k}")
     if (values is None) == (range_ is None):
