@@ -23,8 +23,9 @@ from jaxvib.report.summary import DirectorySummary, summarize_directory
 from jaxvib.store.atomic import write_text
 
 MIXED_MEANING = (
-    "no mode dominates the rule's measure (the chosen mode's share is at or below the rule's "
-    "dominance threshold): the number is that of the largest contributor, flagged"
+    "no mode stands clear of the others by the rule's measure (the chosen mode's part is not "
+    "above the rule's lead over its runner-up, or too little of its energy is in the rule's "
+    "DOF): the number is that of the largest contributor, flagged (docs/mlrf.md)"
 )
 
 
