@@ -3,10 +3,15 @@
 from __future__ import annotations
 
 from jaxvib.models.base import Model, apply_inputs, input_value, move_inputs
+from jaxvib.models.flexframe import MODEL as FLEXFRAME
 from jaxvib.models.halfcar import MODEL as HALFCAR
 from jaxvib.models.howitzer import MODEL as HOWITZER
 
-MODELS: dict[str, Model] = {HOWITZER.name: HOWITZER, HALFCAR.name: HALFCAR}
+MODELS: dict[str, Model] = {
+    HOWITZER.name: HOWITZER,
+    HALFCAR.name: HALFCAR,
+    FLEXFRAME.name: FLEXFRAME,
+}
 DEFAULT_MODEL = HOWITZER.name  # what every command and the default study use unless told
 
 
@@ -19,6 +24,6 @@ def get_model(name: str) -> Model:
 
 
 __all__ = [
-    "DEFAULT_MODEL", "HALFCAR", "HOWITZER", "MODELS", "Model", "apply_inputs", "get_model",
-    "input_value", "move_inputs",
+    "DEFAULT_MODEL", "FLEXFRAME", "HALFCAR", "HOWITZER", "MODELS", "Model", "apply_inputs",
+    "get_model", "input_value", "move_inputs",
 ]  # fmt: skip

@@ -22,7 +22,7 @@ from importlib.resources import files
 from pathlib import Path
 
 from jaxvib.models.forms import Energies
-from jaxvib.params import ParameterSet, read_reference
+from jaxvib.params import ParameterError, ParameterSet, read_reference
 
 Offsets = Mapping[str, float]  # {target parameter: offset} of one input: target = x + offset
 
@@ -113,6 +113,9 @@ class Model:
     kinetic_terms: Callable
     potential: Callable
     reference_file: str
+    # a second file under jaxvib.data whose parameters the model reads as well (a model built
+    # on another shares its parameter set instead of copying it); the two may not share a name
+    base_reference_file: str = ""
     groups: Mapping[str, tuple[str, ...]] = field(default_factory=dict)  # body groups, rules
     label_groups: Mapping[str, str] = field(default_factory=dict)  # body -> cluster name
     inputs: Mapping[str, NamedInput] = field(default_factory=dict)
@@ -160,7 +163,18 @@ class Model:
 
     @cached_property
     def _reference(self) -> ParameterSet:
-        return read_reference(self.reference_path)
+        own = read_reference(self.reference_path)
+        if not self.base_reference_file:
+            return own
+        base = read_reference(data_path(self.base_reference_file))
+        both = sorted(set(base.values) & set(own.values))
+        if both:
+            raise ParameterError(
+                f"{self.reference_path}: {', '.join(both)} already defined in "
+                f"{self.base_reference_file}, which the model reads too"
+            )
+        values, specs = {**base.values, **own.values}, {**base.specs, **own.specs}
+        return ParameterSet(values, specs, f"{base.origin} + {own.origin}")
 
     def reference_parameters(self) -> ParameterSet:
         """The model's built-in parameter set (read once, on first use)."""

@@ -31,76 +31,18 @@ class Square:
     part: str = ""
 
 
-class SquaredForms:
-    """The squares of one energy over the coordinates ``coordinates``, summed per ``parts``."""
+class WeightedSquares:
+    """What every table of squares E = sum_s w_s (c_s . q)^2 / 2 answers, given its (C, w)
+    for the parameters (``_coefficients_and_weights``) and each square's part
+    (``_part_of_square``, ``n_parts``): the Hessian, the energies, their sum and their sum
+    per part. :class:`SquaredForms` gathers C from lever-arm parameters; :class:`ComputedForms`
+    takes C from a model's own function (a beam's shape functions)."""
 
-    def __init__(self, squares: Sequence[Square], coordinates: Sequence[str], parts=()):
-        column = {name: j for j, name in enumerate(coordinates)}
-        for s in squares:
-            for c, sign, _ in s.terms:
-                if c not in column or sign not in (-1.0, 1.0):
-                    raise ValueError(
-                        f"square of {s.weight!r}: a term needs a known coordinate and a sign "
-                        f"of +1 or -1 (lever arms are parameters); got ({c!r}, {sign!r})"
-                    )
-            coordinates_read = [c for c, _, _ in s.terms]
-            if len(set(coordinates_read)) < len(coordinates_read):
-                raise ValueError(f"square of {s.weight!r} lists a coordinate twice: {s.terms}")
-            if parts and s.part not in parts:
-                raise ValueError(f"square of {s.weight!r}: part {s.part!r} is not in {parts}")
-        read = {s.weight for s in squares} | {a for s in squares for *_, a in s.terms if a}
-        self.parameters = tuple(sorted(read))  # what the energy reads from p
-        # slots of the vector v = (0, 1, parameters...) C and w are read from
-        slot = {name: k + 2 for k, name in enumerate(self.parameters)}
-        self.n_coordinates = len(coordinates)
-        self.n_squares = len(squares)
-        self.weights = tuple(s.weight for s in squares)  # each square's weight parameter
-        # (slot, square, coordinate, sign) of every coefficient; (slot, square) of every weight
-        self._entries = tuple(
-            (1 if a is None else slot[a], i, column[c], float(sign))
-            for i, s in enumerate(squares)
-            for c, sign, a in s.terms
-        )
-        self._weights = tuple((slot[s.weight], i) for i, s in enumerate(squares))
-        part = {name: g for g, name in enumerate(parts)}
-        self.n_parts = len(parts)
-        self._parts = tuple((part[s.part], i) for i, s in enumerate(squares)) if parts else ()
-
-    @cached_property
-    def _indices(self):
-        """(slot (squares, coordinates) int32, sign (squares, coordinates) int8, weight slot
-        (squares,) int32, part (squares,) int32): C = sign * v[slot] and w = v[weight slot]
-        for v = (0, 1, parameters...); an entry no term sets reads slot 0, the 0."""
-        import numpy as np
-
-        slot = np.zeros((self.n_squares, self.n_coordinates), dtype=np.int32)
-        sign = np.zeros((self.n_squares, self.n_coordinates), dtype=np.int8)
-        for k, i, j, s in self._entries:
-            slot[i, j], sign[i, j] = k, int(s)
-        weight = np.array([k for k, _ in self._weights], dtype=np.int32)
-        part = np.array([g for g, _ in self._parts], dtype=np.int32)
-        return slot, sign, weight, part
+    n_parts = 0
+    _part_of_square = ()
 
     def _coefficients_and_weights(self, p: Mapping):
-        """(C, w) for the parameters ``p``.
-
-        Both are gathered from one vector of the parameters, so every entry is a parameter
-        times a sign, exactly, and the gradient sums back into each parameter in a fixed
-        order (a product with constant 0/1 tensors would sum in an order the matrix-product
-        kernel picks by the batch's size, and rows would depend on the batch they are
-        evaluated in). The vector passes an optimization barrier, because XLA otherwise
-        rewrites what is read from a concatenation into one operation per parameter: a long
-        chain of small operations, slower to compile and to run."""
-        import jax
-        import jax.numpy as jnp  # traced by JAX; the tables load without it
-
-        dtype = jnp.result_type(float)
-        values = [jnp.asarray(p[name], dtype) for name in self.parameters]
-        v = jax.lax.optimization_barrier(
-            jnp.stack([jnp.zeros((), dtype), jnp.ones((), dtype), *values])
-        )
-        slot, sign, weight, _ = self._indices
-        return jnp.asarray(sign).astype(dtype) * v[slot], v[weight]
+        raise NotImplementedError(f"{type(self).__name__} must give its (C, w)")
 
     def coefficients(self, p: Mapping):
         """C, (squares, coordinates): row s holds c_s for the parameters ``p``."""
@@ -134,7 +76,101 @@ class SquaredForms:
 
         energies = self.energies(q, p)
         # added square by square in a fixed order (a product with a 0/1 matrix would not be)
-        return jnp.zeros(self.n_parts, energies.dtype).at[self._indices[3]].add(energies)
+        part = jnp.asarray(self._part_of_square, dtype=jnp.int32)
+        return jnp.zeros(self.n_parts, energies.dtype).at[part].add(energies)
+
+
+class ComputedForms(WeightedSquares):
+    """Squares whose coefficients a model computes itself: ``build(p) -> (C, w)`` (JAX
+    arrays, (squares, coordinates) and (squares,)), ``part_of_square`` (ints, one per square)
+    into ``n_parts`` parts. For energies whose coefficients are no single lever-arm parameter:
+    a beam's shape functions at a station, its curvature at a quadrature point. The energy is
+    still exactly quadratic in q, so its Hessian is written out as for :class:`SquaredForms`."""
+
+    def __init__(self, build, part_of_square=(), n_parts: int = 0):
+        self._build = build
+        self._part_of_square = tuple(int(g) for g in part_of_square)
+        self.n_parts = int(n_parts)
+        if any(not 0 <= g < self.n_parts for g in self._part_of_square):
+            raise ValueError(f"a square's part is outside 0..{self.n_parts - 1}")
+
+    def _coefficients_and_weights(self, p: Mapping):
+        c, w = self._build(p)
+        if self.n_parts and c.shape[0] != len(self._part_of_square):
+            raise ValueError(f"{c.shape[0]} squares but {len(self._part_of_square)} parts")
+        return c, w
+
+
+class SquaredForms(WeightedSquares):
+    """The squares of one energy over the coordinates ``coordinates``, summed per ``parts``."""
+
+    def __init__(self, squares: Sequence[Square], coordinates: Sequence[str], parts=()):
+        column = {name: j for j, name in enumerate(coordinates)}
+        for s in squares:
+            for c, sign, _ in s.terms:
+                if c not in column or sign not in (-1.0, 1.0):
+                    raise ValueError(
+                        f"square of {s.weight!r}: a term needs a known coordinate and a sign "
+                        f"of +1 or -1 (lever arms are parameters); got ({c!r}, {sign!r})"
+                    )
+            coordinates_read = [c for c, _, _ in s.terms]
+            if len(set(coordinates_read)) < len(coordinates_read):
+                raise ValueError(f"square of {s.weight!r} lists a coordinate twice: {s.terms}")
+            if parts and s.part not in parts:
+                raise ValueError(f"square of {s.weight!r}: part {s.part!r} is not in {parts}")
+        read = {s.weight for s in squares} | {a for s in squares for *_, a in s.terms if a}
+        self.parameters = tuple(sorted(read))  # what the energy reads from p
+        # slots of the vector v = (0, 1, parameters...) C and w are read from
+        slot = {name: k + 2 for k, name in enumerate(self.parameters)}
+        self.n_coordinates = len(coordinates)
+        self.n_squares = len(squares)
+        self.weights = tuple(s.weight for s in squares)  # each square's weight parameter
+        # (slot, square, coordinate, sign) of every coefficient; (slot, square) of every weight
+        self._entries = tuple(
+            (1 if a is None else slot[a], i, column[c], float(sign))
+            for i, s in enumerate(squares)
+            for c, sign, a in s.terms
+        )
+        self._weights = tuple((slot[s.weight], i) for i, s in enumerate(squares))
+        part = {name: g for g, name in enumerate(parts)}
+        self.n_parts = len(parts)
+        self._parts = tuple((part[s.part], i) for i, s in enumerate(squares)) if parts else ()
+        self._part_of_square = tuple(g for g, _ in self._parts)
+
+    @cached_property
+    def _indices(self):
+        """(slot (squares, coordinates) int32, sign (squares, coordinates) int8, weight slot
+        (squares,) int32): C = sign * v[slot] and w = v[weight slot]
+        for v = (0, 1, parameters...); an entry no term sets reads slot 0, the 0."""
+        import numpy as np
+
+        slot = np.zeros((self.n_squares, self.n_coordinates), dtype=np.int32)
+        sign = np.zeros((self.n_squares, self.n_coordinates), dtype=np.int8)
+        for k, i, j, s in self._entries:
+            slot[i, j], sign[i, j] = k, int(s)
+        weight = np.array([k for k, _ in self._weights], dtype=np.int32)
+        return slot, sign, weight
+
+    def _coefficients_and_weights(self, p: Mapping):
+        """(C, w) for the parameters ``p``.
+
+        Both are gathered from one vector of the parameters, so every entry is a parameter
+        times a sign, exactly, and the gradient sums back into each parameter in a fixed
+        order (a product with constant 0/1 tensors would sum in an order the matrix-product
+        kernel picks by the batch's size, and rows would depend on the batch they are
+        evaluated in). The vector passes an optimization barrier, because XLA otherwise
+        rewrites what is read from a concatenation into one operation per parameter: a long
+        chain of small operations, slower to compile and to run."""
+        import jax
+        import jax.numpy as jnp  # traced by JAX; the tables load without it
+
+        dtype = jnp.result_type(float)
+        values = [jnp.asarray(p[name], dtype) for name in self.parameters]
+        v = jax.lax.optimization_barrier(
+            jnp.stack([jnp.zeros((), dtype), jnp.ones((), dtype), *values])
+        )
+        slot, sign, weight = self._indices
+        return jnp.asarray(sign).astype(dtype) * v[slot], v[weight]
 
 
 @dataclass(frozen=True)
@@ -143,8 +179,8 @@ class Energies:
     bodies), ``potential`` one. :meth:`kinetic_terms` and :meth:`potential_energy` are the
     model's ``kinetic_terms`` and ``potential``."""
 
-    kinetic: Mapping[str, SquaredForms]
-    potential: SquaredForms
+    kinetic: Mapping[str, WeightedSquares]
+    potential: WeightedSquares
 
     def kinetic_terms(self, qd, p: Mapping, formulation: str):
         return self.kinetic[formulation].by_part(qd, p)
