@@ -10,7 +10,9 @@ import scipy.linalg as sla
 from scipy.optimize import brentq
 
 from jaxvib import mass_stiffness
-from jaxvib.core.modal import NotPositiveDefiniteError
+from jaxvib.core.mlrf import parse_rule
+from jaxvib.core.modal import NotPositiveDefiniteError, assemble_and_solve, mass_resolved
+from jaxvib.core.selection import select_mode
 from jaxvib.evaluate import analyse
 from jaxvib.models import HOWITZER, get_model
 from jaxvib.models.flexframe import (
@@ -36,10 +38,15 @@ def values(flex):
 
 
 @pytest.fixture(scope="module")
-def matrices(flex):
-    """(M, K) of the flexible model as numpy arrays, one compiled assembly for every EI."""
-    assemble = jax.jit(lambda p: mass_stiffness(flex, p, formulation="absolute"))
-    return lambda p: tuple(np.asarray(a) for a in assemble(p))
+def solved(flex):
+    """(M, K, Modes) of one design of the flexible model, one compiled solve for all."""
+    return jax.jit(lambda p: assemble_and_solve(flex, p, formulation="absolute"))
+
+
+@pytest.fixture(scope="module")
+def matrices(solved):
+    """(M, K) of the flexible model as numpy arrays, from the one compiled solve."""
+    return lambda p: tuple(np.asarray(a) for a in solved(p)[:2])
 
 
 def _roots():
@@ -144,8 +151,7 @@ def test_rigid_motions_have_the_rigid_models_energies_body_by_body(flex, values,
     np.testing.assert_allclose(embed.T @ m @ embed, m_rigid, rtol=1e-12, atol=1e-12 * m.max())
     np.testing.assert_allclose(embed.T @ k @ embed, k_rigid, rtol=1e-12, atol=1e-12 * k.max())
     q = np.random.default_rng(3).normal(size=HOWITZER.n_dof)
-    t_flex = np.asarray(jax.jit(flex.kinetic_terms, static_argnums=2)(
-        jnp.asarray(embed @ q), values, "absolute"))  # fmt: skip
+    t_flex = np.asarray(flex.kinetic_terms(jnp.asarray(embed @ q), values, "absolute"))
     t_rigid = np.asarray(HOWITZER.kinetic_terms(jnp.asarray(q), rigid_p, "absolute"))
     np.testing.assert_allclose(t_flex, t_rigid, rtol=1e-11, atol=1e-11 * t_rigid.max())
     rails, lumped, x_g, j = (float(v) for v in frame_mass(values))
@@ -196,26 +202,34 @@ def test_stiff_frame_tends_to_the_rigid_model_at_rate_one_over_ei(values, matric
     assert 9.0 < errors[0] / errors[1] < 11.0, errors
 
 
-def test_frame_bending_preset_picks_the_mode_with_most_bending_energy(flex, values):
+def test_frame_bending_preset_picks_the_mode_with_most_bending_energy(flex, values, solved):
     """Independent check of the preset: the lowest mode whose strain energy lies mostly in the
-    beam's bending (the last 2 n squares of V) is the one ``frame-bending`` picks."""
-    report = analyse(flex, values, rule="frame-bending")
-    forms = flex.forms.potential
-    c = np.asarray(forms.coefficients(values))
-    w = np.asarray(forms._coefficients_and_weights(values)[1])
-    x = np.asarray(report.shapes)
-    energy = w[:, None] * (c @ x) ** 2
+    beam's bending (the last 2 n squares of V) is the one ``frame-bending`` picks; it and the
+    default MLRF rule (compliance:ph_Tg, as on the rigid model) both dominate (> 1/2)."""
+    m, _, modes = solved(values)
+    bending_rule = select_mode(parse_rule("frame-bending", flex), modes, m)
+    c, w = (np.asarray(a) for a in flex.forms.potential._coefficients_and_weights(values))
+    energy = w[:, None] * (c @ np.asarray(modes.shapes)) ** 2
     bending = energy[-2 * 4 :].sum(axis=0) / energy.sum(axis=0)
-    assert report.mlrf_mode == int(np.argmax(bending > 0.5))
-    assert report.dominance > 0.5
-    assert 3.0 < report.mlrf_hz < 8.0
-    default = analyse(flex, values)  # compliance:ph_Tg, as on the rigid model
-    assert default.rule_name == "longitudinal" and default.dominance > 0.5
+    assert int(bending_rule.index) == int(np.argmax(bending > 0.5))
+    assert float(bending_rule.dominance) > 0.5 and not bool(bending_rule.mixed)
+    assert 3.0 < float(modes.frequencies_hz[bending_rule.index]) < 8.0
+    default = select_mode(parse_rule(flex.default_preset, flex), modes, m)
+    assert flex.presets[flex.default_preset].rule == "compliance:ph_Tg"
+    assert float(default.dominance) > 0.5 and not bool(default.mixed)
 
 
-def test_a_station_off_the_frame_or_rails_heavier_than_tg_is_not_ok(flex, values):
-    """A block past the frame's end has no frame under it (NaN rows: the solve fails, flagged);
-    rails heavier than all of Tg leave no lumped mass (NaN mass: refused as not PD)."""
+def test_a_station_off_the_frame_or_rails_heavier_than_tg_is_no_solution(values, solved):
+    """A block past the frame's end has no frame under it (NaN rows: the solve fails);
+    rails heavier than all of Tg leave no lumped mass (NaN mass: M is not resolved)."""
+    _, _, off = solved(dict(values, zeta_rp=3.5, zeta_rpB=3.5))
+    assert not bool(off.ok)
+    m, _, _ = solved(dict(values, mu_Tg=600.0))
+    assert not bool(mass_resolved(m))
+
+
+@pytest.mark.slow
+def test_analyse_names_the_failures(flex, values):
     off = analyse(flex, dict(values, zeta_rp=3.5, zeta_rpB=3.5))
     assert off.status == Status.SOLVE_FAILED.label
     with pytest.raises(NotPositiveDefiniteError, match="flexframe"):
