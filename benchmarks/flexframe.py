@@ -96,7 +96,8 @@ def main() -> int:
     jaxvib.configure()
     print(json.dumps(machine()))
     print("the machine may be shared: compare the ratios of one run, not its rates")
-    print(f"{'n':>3} {'DOF':>4} {'scipy eigh/s':>13} {'engine/s':>10} {'ratio':>7} {'compile s':>10}")
+    head = ("n", 3), ("DOF", 4), ("scipy eigh/s", 13), ("engine/s", 10), ("ratio", 7)
+    print(" ".join(f"{h:>{w}}" for h, w in head), f"{'compile s':>10}")
     rows = []
     for n in MESHES:
         row = one_mesh(n, min(args.n, BATCH), args.repeat, args.gradients, min(args.n, 256))

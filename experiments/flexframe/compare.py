@@ -26,7 +26,7 @@ def sobol(tag: str) -> pd.DataFrame:
 
 def gradient(tag: str) -> tuple[dict, dict]:
     obj = json.loads((HERE / f"gradient_{tag}.json").read_text())
-    return obj, {row["name"]: row["elasticity"] for row in obj["rows"]}
+    return obj, {row["name"]: row["elasticity"] for row in obj["parameters"]}
 
 
 def main() -> None:
