@@ -13,7 +13,7 @@ from jaxvib import mass_stiffness
 from jaxvib.core.mlrf import parse_rule
 from jaxvib.core.modal import NotPositiveDefiniteError, assemble_and_solve, mass_resolved
 from jaxvib.core.selection import select_mode
-from jaxvib.evaluate import analyse
+from jaxvib.evaluate import BatchEvaluator, analyse
 from jaxvib.models import HOWITZER, get_model
 from jaxvib.models.flexframe import (
     Layout,
@@ -22,7 +22,8 @@ from jaxvib.models.flexframe import (
     frame_mass,
     rear_elements,
 )
-from jaxvib.status import Status
+from jaxvib.status import Status, usable
+from jaxvib.study import default_study
 
 QUOTED = (4.7300, 7.8532, 10.9956)  # beta_n L of the free-free beam as the issue quotes them
 
@@ -244,3 +245,24 @@ def test_layout_and_parameters():
     specs = get_model("flexframe").reference_parameters().specs
     assert specs["EI_Tg"].unit == "N m^2" and specs["mu_Tg"].unit == "kg/m"
     assert set(HOWITZER.reference_parameters().names) < set(specs)
+
+
+@pytest.mark.slow
+def test_default_study_rows_and_the_bending_gradient(flex):
+    """The built-in study runs through the batch evaluator: every row usable, the rule's
+    confidence reported, the MLRF's gradient finite; and the frame-bending frequency's exact
+    d f / d EI matches a central difference (step 1e-4 relative: truncation ~ (1e-4)^2 of the
+    gently curved f(EI) ~ EI^0.48, rounding ~ 1e-15 / 1e-4, both far below 1e-6)."""
+    study = default_study("flexframe").replace(n_samples=64, chunk_size=64)
+    x = study.sample_inputs(0, 64)
+    out = BatchEvaluator(study)(x)
+    assert np.all(usable(out["status"]))
+    assert np.all((out["mlrf_dominance"] > 0) & (out["mlrf_dominance"] <= 1))
+    assert np.all(np.isfinite(out.gradient_of(["EI_Tg", "K_S"])))
+    bending = BatchEvaluator(study.replace(rule="frame-bending"))
+    one = {k: v[:1] for k, v in x.items()}
+    g = float(bending(one).gradient_of(["EI_Tg"])[0, 0])
+    ei, h = float(one["EI_Tg"][0]), 1e-4
+    f = [float(bending(dict(one, EI_Tg=np.array([ei * (1 + s * h)])))["mlrf_hz"][0])
+         for s in (1, -1)]  # fmt: skip
+    assert g == pytest.approx((f[0] - f[1]) / (2 * h * ei), rel=1e-6)
