@@ -100,7 +100,7 @@ def main() -> int:
     print(" ".join(f"{h:>{w}}" for h, w in head), f"{'compile s':>10}")
     rows = []
     for n in MESHES:
-        row = one_mesh(n, min(args.n, BATCH), args.repeat, args.gradients, min(args.n, 256))
+        row = one_mesh(n, min(args.n, BATCH), args.repeat, args.gradients, min(args.n, BATCH))
         rows.append(row)
         print(f"{row['n']:>3} {row['dof']:>4} {row['scipy_per_s']:>13.0f} "
               f"{row['engine_per_s']:>10.0f} {row['ratio']:>7.2f} {row['compile_s']:>10.1f}",

@@ -32,7 +32,7 @@ from jaxvib.models import howitzer as rigid
 from jaxvib.models.base import Model, Preset
 from jaxvib.models.forms import ComputedForms, Energies
 
-DEFAULT_ELEMENTS = 4  # 31 DOF; the bending family within 2 % of n = 32 (experiments/flexframe)
+DEFAULT_ELEMENTS = 4  # 31 DOF; the bending family 1 % above n = 32 (experiments/flexframe)
 # elements behind Tg's centre: its share of the nominal frame length (3.2 m of 8.5 m), so the
 # two parts' elements are about equally long
 REAR_FRACTION = 3.2 / 8.5
