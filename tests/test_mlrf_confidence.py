@@ -90,3 +90,15 @@ def test_the_compliance_threshold_is_a_lead_over_the_runner_up(model):
     for bad in ("0.5", "1", "inf", "x"):
         with pytest.raises(RuleError, match="compliance:ph_Tg>" + bad):
             parse_rule("compliance:ph_Tg>" + bad, model)
+
+
+def test_the_participation_minimum_is_part_of_the_rule():
+    """``compliance:DOF@P`` sets the least kinetic-energy share in DOF (``@0`` turns it off, as
+    the flexible frame's bending preset does); the canonical name keeps a non-default P, and
+    a P outside [0, 1) is refused in one line."""
+    model = get_model("howitzer")
+    assert parse_rule("compliance:ph_Tg", model).participation == PARTICIPATION_MIN
+    rule = parse_rule("compliance:ph_Tg>3@0", model)
+    assert (rule.text, rule.threshold, rule.participation) == ("compliance:ph_Tg>3@0", 3.0, 0.0)
+    with pytest.raises(RuleError, match=r"compliance:DOF@P .* \[0, 1\); got 2"):
+        parse_rule("compliance:ph_Tg@2", model)

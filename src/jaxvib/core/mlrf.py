@@ -12,7 +12,7 @@ name of one of the model's presets (``model.presets``; :attr:`MlrfRule.name` kee
 ``share:TARGETS>=X``
     the lowest mode whose kinetic-energy share in TARGETS is at least X (0 < X <= 1). TARGETS
     is a comma list of the model's bodies, DOF names or body groups (``model.groups``).
-``compliance:DOF`` (or ``compliance:DOF>R``)
+``compliance:DOF`` (or ``compliance:DOF>R``, ``compliance:DOF>R@P``)
     the mode that carries the largest part of the static compliance of DOF: for M-normalised
     modes x_j, (K^-1)_dd = sum_j x_j[d]^2 / lambda_j, and mode j's part is x_j[d]^2 /
     lambda_j (modes within ``modal.CLUSTER_RTOL`` of each other are one eigenvalue: their
@@ -21,11 +21,13 @@ name of one of the model's presets (``model.presets``; :attr:`MlrfRule.name` kee
     is the mode that stores most of it: the resonance a load on d excites most. Confidence
     compares the pick with its runner-up (docs/mlrf.md): the row is MIXED unless the pick's
     part exceeds R times the runner-up's (default ``LEAD_MIN``; R > 1) and the pick holds at
-    least ``PARTICIPATION_MIN`` of its kinetic energy in DOF. The choice can change only where
-    the two largest parts are equal (lead 1), and the lead is continuous in the design between
-    such points, so every change of the pick along a path lies inside a band of MIXED designs
-    of positive width. Confidence columns: ``mlrf_dominance`` (the part over the total), the
-    runner-up's frequency and part (``mlrf_runner_up_share``) and ``mlrf_participation``.
+    least P (default ``PARTICIPATION_MIN``; ``@0`` turns the check off, for a DOF whose
+    modes spread their energy over many coordinates) of its kinetic energy in DOF. The choice
+    can change only where the two largest parts are equal (lead 1), and the lead is continuous
+    in the design between such points, so every change of the pick along a path lies inside a
+    band of MIXED designs of positive width. Confidence columns: ``mlrf_dominance`` (the part
+    over the total), the runner-up's frequency and part (``mlrf_runner_up_share``) and
+    ``mlrf_participation``.
 ``mac:RULE``
     at the nominal design pick a mode by RULE, then follow it into every other design by the
     mass-weighted modal assurance criterion (MAC). The nominal modes are grouped into clusters
@@ -188,11 +190,12 @@ def parse_rule(text: str, model: Model) -> MlrfRule:
     presets = f" or a preset ({', '.join(model.presets)})" if model.presets else ""
     raise RuleError(
         f"unknown MLRF rule {text!r}; expected lowest, mode:N, share:TARGETS>=X, "
-        "compliance:DOF[>X], mac:RULE" + presets
+        "compliance:DOF[>R][@P], mac:RULE" + presets
     )
 
 
 def _parse_compliance(text: str, rest: str, model: Model) -> MlrfRule:
+    rest, at, min_part = rest.partition("@")
     dof, sep, value = rest.partition(">")
     dof = dof.strip()
     if dof not in model.dof_names:
@@ -202,21 +205,34 @@ def _parse_compliance(text: str, rest: str, model: Model) -> MlrfRule:
         )
     threshold = LEAD_MIN
     if sep:
-        try:
-            threshold = float(value)
-        except ValueError:
-            raise RuleError(f"rule {text!r}: threshold must be a number; got {value!r}") from None
+        threshold = _rule_number(text, value, "threshold")
         if not 1.0 < threshold < float("inf"):
             raise RuleError(
                 f"rule {text!r}: R in compliance:DOF>R is the least ratio of the pick's part of "
                 f"the compliance to the runner-up's and must be a finite number above 1; got "
                 f"{threshold:g} (up to 0.5.0 it was a share of the total)"
             )
+    participation = PARTICIPATION_MIN
+    if at:
+        participation = _rule_number(text, min_part, "participation")
+        if not 0.0 <= participation < 1.0:
+            raise RuleError(
+                f"rule {text!r}: P in compliance:DOF@P is the least share of the pick's kinetic "
+                f"energy in DOF and must be in [0, 1); got {participation:g}"
+            )
     canonical = f"compliance:{dof}" + (f">{threshold:g}" if threshold != LEAD_MIN else "")
+    canonical += f"@{participation:g}" if participation != PARTICIPATION_MIN else ""
     return MlrfRule(
         canonical, "compliance", mode=model.dof_names.index(dof), threshold=threshold,
-        participation=PARTICIPATION_MIN,
+        participation=participation,
     )  # fmt: skip
+
+
+def _rule_number(text: str, value: str, what: str) -> float:
+    try:
+        return float(value)
+    except ValueError:
+        raise RuleError(f"rule {text!r}: {what} must be a number; got {value!r}") from None
 
 
 def _renamed(rule: MlrfRule, name: str) -> MlrfRule:

@@ -321,10 +321,14 @@ def flexframe_model(n: int = DEFAULT_ELEMENTS) -> Model:
         **{k: rigid.PRESETS[k] for k in ("longitudinal", "longitudinal-mac", "paper-number")},
         "frame-bending": Preset(
             "frame-bending",
-            f"compliance:{front}",
+            # @0: a bending mode's kinetic energy is spread over every node of the beam, so
+            # the share in the one deflection DOF says nothing of whether it bends; the lead
+            # over the runner-up still flags ties
+            f"compliance:{front}@0",
             "the mode carrying the largest part of the frame's bending compliance: the front "
             "end's deflection off Tg's rigid line under a force there balanced at Tg's centre "
-            "(the first frame-bending family, the paper's measured 4.45 Hz)",
+            "(the first frame-bending family, the paper's measured 4.45 Hz); mixed unless it "
+            "leads its runner-up, with no minimum energy share in that one DOF",
         ),
     }
     return Model(
