@@ -286,62 +286,55 @@ def end_to_end(study, executor: str = "auto") -> tuple[list, dict]:
 
 
 def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
-    """[(stage, us/sample)] by cumulative prefixes of the evaluator on the same designs (the
-    first ``size``), each timed as the best of ``4 * repeat`` short rounds, round-robin."""
+    """[(stage, us/sample)] by cumulative prefixes of the evaluator's own stages
+    (:mod:`jaxvib.evaluate.one`: assemble, solve, select + status + outputs, gradient; then
+    the host stage and the Parquet write) on the same designs (the first ``size``), each timed
+    as the best of ``4 * repeat`` short rounds, round-robin."""
     import jax
     import jax.numpy as jnp
     import numpy as np
-    from jax.scipy.linalg import solve_triangular
 
     from jaxvib import store
-    from jaxvib.core.assemble import mass_stiffness
     from jaxvib.core.mlrf import parse_rule
-    from jaxvib.core.modal import generalized_eigh
+    from jaxvib.core.modal import mass_resolved
     from jaxvib.core.selection import bind
     from jaxvib.driver.spec import part_spec
-    from jaxvib.evaluate import BatchEvaluator, make_evaluator
-    from jaxvib.models import apply_inputs, get_model
+    from jaxvib.evaluate import BatchEvaluator
+    from jaxvib.evaluate import one as stages
+    from jaxvib.models import get_model
     from jaxvib.store.schema import rows_table
 
     model = get_model(study.model)
-    targets = {v.name: dict(v.targets) for v in study.varied}
     form = study.formulation
     rule = bind(parse_rule(study.rule, model), model, study.parameters, formulation=form)
     p = {kk: jnp.float64(v) for kk, v in study.parameters.items()}
-
-    def assembled(xi):
-        return mass_stiffness(model, apply_inputs(targets, xi, p), formulation=form)
-
-    diagonal = form in model.diagonal_mass
+    targets = {v.name: dict(v.targets) for v in study.varied}
+    plan = stages.make_plan(model, formulation=form, rule=rule, inputs=targets,
+                            n_frequencies=study.n_frequencies)  # fmt: skip
+    force = jnp.int32(-1)
 
     # each prefix is one program from the inputs, as the evaluator's (jaxvib.evaluate.compiled)
-    def reduced(xi):
-        m, k = assembled(xi)
-        if diagonal:  # as jaxvib.core.modal.generalized_eigh: scaling by sqrt(M_ii)
-            scale = 1.0 / jnp.sqrt(jnp.diagonal(m))
-            return scale, k * scale[:, None] * scale[None, :]
-        chol = jnp.linalg.cholesky(m)  # as jaxvib.core.modal.generalized_eigh: L^-1 once
-        linv = solve_triangular(chol, jnp.eye(m.shape[-1], dtype=m.dtype), lower=True)
-        a = linv @ k @ linv.T
-        return linv, 0.5 * (a + a.T)
+    def assembled(xi):
+        return stages.assemble(plan, xi, p)[1:]
 
     def solved(xi):
-        return generalized_eigh(*assembled(xi), diagonal)
+        full, m, k = stages.assemble(plan, xi, p)
+        return stages.solve(plan, full, m, k)
 
-    common = dict(formulation=form, rule=rule, n_frequencies=study.n_frequencies, inputs=targets)
-    plain = make_evaluator(model, gradients=False, **common)
-    graded = make_evaluator(model, gradients=True, **common)
-    # (the shares are not a prefix of their own: a checksum of all 23 x 23 DOF shares costs
-    # more than the evaluator, which reads one column of them)
+    def selected(xi):
+        full, m, k = stages.assemble(plan, xi, p)
+        modes = stages.solve(plan, full, m, k)
+        pick = stages.select(plan, modes, m, force)
+        mass_ok = mass_resolved(m, plan.diagonal)
+        status = stages.status_of(plan, modes, mass_ok, pick, force)
+        return stages.outputs(plan, full, modes, m, mass_ok, pick, status)
+
     prefixes = [  # fmt: skip
-        ("assembly (M, K Hessians)", assembled),
-        ("reduction (Cholesky L^-1 K L^-T, or sqrt(M_ii) scaling)", reduced),
-        ("solve (eigh + back-transform)", solved),
-        (
-            "selection, status, selected mode's shares, top-2 DOFs, diagnostics",
-            lambda xi: plain(xi, p, -1),
-        ),
-        ("gradient (from the energies at the fixed modes)", lambda xi: graded(xi, p, -1)),
+        ("assemble (M, K)", assembled),
+        ("solve (reduction, eigh, back-transform)", solved),
+        ("select, status, outputs (selected mode's shares, top-2 DOFs, diagnostics)", selected),
+        ("gradient (energies at the cluster's modes)",
+         lambda xi: stages.evaluate_stages(plan, xi, p, force, True)),
     ]
     x = {kk: v[:size] for kk, v in x.items()}
     repeat = 4 * repeat
@@ -391,6 +384,17 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
     cost = np.diff([0.0] + times) / n * 1e6
     cost_cpu = np.diff([0.0] + cpus) / n * 1e6
     return list(zip(names, cost, cost_cpu, strict=True))
+
+
+def print_profile(prof) -> None:
+    total = sum(c for _, c, _ in prof)
+    total_cpu = sum(c for _, _, c in prof)
+    print("\nper-stage profile (cumulative prefixes, same designs, gradients on):")
+    print("| stage | us/sample (wall) | share | us/sample (CPU) | share |")
+    print("|---|---:|---:|---:|---:|")
+    for name, c, cc in prof:
+        print(f"| {name} | {c:.1f} | {c / total:.0%} | {cc:.1f} | {cc / total_cpu:.0%} |")
+    print(f"| total | {total:.1f} | 100% | {total_cpu:.1f} | 100% |")
 
 
 def child_compile(study_text: str) -> None:
@@ -487,6 +491,7 @@ def main() -> None:
     parser.add_argument("--rule", help="override the default study's rule")
     parser.add_argument("--formulation", help="override the default study's formulation")
     parser.add_argument("--no-profile", action="store_true", help="skip the stage profile")
+    parser.add_argument("--stages", action="store_true", help="only the stage profile")
     parser.add_argument("--child", nargs="+", help=argparse.SUPPRESS)
     args = parser.parse_args()
     import jaxvib
@@ -501,6 +506,9 @@ def main() -> None:
 
     study = study_of(args)
     print("machine:", json.dumps(machine()))
+    if args.stages:
+        print_profile(stage_profile(study, study.sample_inputs(0, args.n), args.repeat))
+        return
     print(
         f"study: default ({study.formulation}, rule {study.rule!r}, {study.design}), first "
         f"N = {args.n} designs, {len(study.varied)} varied inputs; scipy loop on the first "
@@ -535,15 +543,7 @@ def main() -> None:
     print(f"load average now: {os.getloadavg()[0]:.2f}")
 
     if not args.no_profile:
-        prof = stage_profile(study, x, args.repeat)
-        total = sum(c for _, c, _ in prof)
-        total_cpu = sum(c for _, _, c in prof)
-        print("\nper-stage profile (cumulative prefixes, same designs, gradients on):")
-        print("| stage | us/sample (wall) | share | us/sample (CPU) | share |")
-        print("|---|---:|---:|---:|---:|")
-        for name, c, cc in prof:
-            print(f"| {name} | {c:.1f} | {c / total:.0%} | {cc:.1f} | {cc / total_cpu:.0%} |")
-        print(f"| total | {total:.1f} | 100% | {total_cpu:.1f} | 100% |")
+        print_profile(stage_profile(study, x, args.repeat))
 
     with tempfile.TemporaryDirectory() as tmp:
         text = Path(tmp) / "study.toml"

@@ -24,8 +24,8 @@ from jaxvib.core.modal import (
 )
 from jaxvib.core.selection import select_mode
 from jaxvib.evaluate.devices import Mapped
-from jaxvib.evaluate.one import make_evaluator
-from jaxvib.evaluate.pieces import collect, dispatch
+from jaxvib.evaluate.one import GRADIENT_COLUMNS, make_evaluator
+from jaxvib.evaluate.pieces import collect, dispatch, run
 from jaxvib.evaluate.programs import part_key
 from jaxvib.evaluate.rows import EvaluatedRows
 from jaxvib.evaluate.tracking import MacTracking
@@ -60,8 +60,7 @@ class CompiledBatch:
         self.inputs = {n: dict(t) for n, t in inputs.items()}
         self.names = tuple(self.inputs)
         self.gradients, self.details = bool(gradients), bool(details)
-        evaluate_one = make_evaluator(
-            model,
+        self._make = dict(
             formulation=formulation,
             rule=rule,
             n_frequencies=n_frequencies,
@@ -69,11 +68,15 @@ class CompiledBatch:
             gradients=gradients,
             details=details,
         )
-        key = program_key(model, formulation, rule, self.inputs, n_frequencies, gradients, details)
+        self.key = program_key(
+            model, formulation, rule, self.inputs, n_frequencies, gradients, details
+        )
         # the compiled pass itself, (x, p, force) -> raw outputs, one program from the inputs
         # to the selected mode and its gradient: the host stage (tracking, labels) and the
         # one-design report run it on rows of their own
-        self.program = Mapped(evaluate_one, (0, None, 0), part_key(key, "evaluate"))
+        evaluate_one = make_evaluator(model, **self._make)
+        self.program = Mapped(evaluate_one, (0, None, 0), part_key(self.key, "evaluate"))
+        self._wide = None
         self.batch_size: int | None = None
         self._tangent = None
         self._select = None
@@ -114,6 +117,8 @@ class CompiledBatch:
         unsure = np.flatnonzero(status == Status.AMBIGUOUS)
         if unsure.size and self.tracking is not None:
             raw, status, mac, margin = self.tracking.track(raw, x, pj, unsure, mac, margin, batch)
+        if self.gradients:
+            raw = self._wide_clusters(raw, x, pj, status, batch)
         # statistics read mlrf_hz of usable rows only; anything else (an unresolved match
         # included) is NaN
         numbered = usable(status)
@@ -137,6 +142,26 @@ class CompiledBatch:
         grad = [np.asarray(raw["grad"][name], dtype=np.float64) for name in self.names]
         gradient = np.stack(grad, axis=1) if grad else np.empty((len(status), 0))
         return EvaluatedRows(out, gradient, self.names, **details)
+
+    def _wide_clusters(self, raw, x, pj, status, batch) -> dict:
+        """The gradient of the rows whose selected mode's cluster is wider than the compiled
+        pass's gradient reads (:data:`~jaxvib.evaluate.one.GRADIENT_COLUMNS`), recomputed at
+        the same mode by a pass that reads every mode. Which rows those are depends on the
+        row alone, so a row's bits do not depend on its batch or executor."""
+        carry = np.isin(status, [Status.OK, Status.MIXED, Status.AMBIGUOUS])
+        wide = np.flatnonzero(carry & (np.asarray(raw["mlrf_cluster"]) > GRADIENT_COLUMNS))
+        if not wide.size:
+            return raw
+        if self._wide is None:
+            every = make_evaluator(self.model, **self._make, gradient_columns=None)
+            self._wide = Mapped(every, (0, None, 0), part_key(self.key, "evaluate-every-mode"))
+        rows = {k: v[wide] for k, v in x.items()}
+        index = np.asarray(raw["mlrf_mode"], dtype=np.int32)[wide]
+        redo = run(self._wide, rows, pj, batch, index)
+        grad = {name: np.array(g, dtype=np.float64) for name, g in raw["grad"].items()}
+        for name in grad:
+            grad[name][wide] = redo["grad"][name]
+        return {**raw, "grad": grad}
 
     def matrix_derivatives(self, x: Mapping[str, float], p: Mapping) -> tuple[dict, dict]:
         """({input: dM/dx}, {input: dK/dx}) of one design, one compiled JVP per input."""

@@ -1,5 +1,12 @@
 """The pure evaluator of ONE design: inputs -> (M, K) -> modes -> the MLRF rule's mode.
 
+Its stages, each a function of this module: :func:`assemble` (M, K), :func:`solve` (the
+modes), :func:`select` (the rule's mode and its cluster), :func:`status_of`, :func:`outputs`
+(the row) and :func:`gradient`; the host stage (labels, a ``mac`` rule's tracking, the
+gradient of a cluster wider than :data:`GRADIENT_COLUMNS`) is
+:meth:`jaxvib.evaluate.compiled.CompiledBatch.finish`. ``benchmarks/throughput.py`` times
+these same stages.
+
 This is the one place the assemble -> solve -> select path is written: the batch evaluator
 (:mod:`jaxvib.evaluate.batch`), the cached compiled batches (:mod:`jaxvib.evaluate.cache`) and
 the one-design report (:func:`jaxvib.evaluate.analyse`) all call :func:`make_evaluator`.
@@ -37,19 +44,243 @@ when the rule finds no mode; ``AMBIGUOUS`` for a ``mac`` match below
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
+from jaxvib.core.assemble import mass_stiffness
 from jaxvib.core.mlrf import MlrfRule
-from jaxvib.core.modal import CLUSTER_RTOL, mass_resolved, roundoff_tolerance
-from jaxvib.core.selection import solve_and_select
+from jaxvib.core.modal import (
+    CLUSTER_RTOL,
+    Modes,
+    mass_resolved,
+    modes_from_matrices,
+    roundoff_tolerance,
+)
+from jaxvib.core.selection import Selection, select_mode
 from jaxvib.jaxsetup import configure
 from jaxvib.models import Model, apply_inputs
 from jaxvib.status import Status
 
 # Statuses whose row carries the selected mode's numbers (frequency, gradient, confidence).
 _NUMBERED = (Status.OK, Status.MIXED, Status.AMBIGUOUS)
+
+# Consecutive modes the gradient stage reads: the selected mode's cluster (a mirror-image
+# pair at most, in every registered model's studies) lies inside them. A row whose cluster
+# is larger is flagged by ``mlrf_cluster`` and its gradient recomputed from every mode by
+# the host stage (:meth:`jaxvib.evaluate.compiled.CompiledBatch.finish`).
+GRADIENT_COLUMNS = 2
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What every stage of one evaluator reads: fixed when the evaluator is made."""
+
+    model: Model
+    formulation: str
+    rule: MlrfRule
+    targets: Mapping[str, Mapping[str, float]]
+    n_freq: int
+    columns: int  # modes the gradient stage reads (``model.n_dof``: all of them)
+    lean: bool  # only the selected mode's shares are formed
+    details: bool
+
+    @property
+    def diagonal(self) -> bool:
+        return self.formulation in self.model.diagonal_mass
+
+
+class Pick(NamedTuple):
+    """The select stage's result: the mode ``index`` (the rule's, or the forced one), whether
+    it was ``found``, the rule's :class:`Selection`, each mode's relative distance ``rel`` in
+    frequency, its ``in_cluster`` mask and the gradient's ``weights`` (the cluster mean's)."""
+
+    index: jnp.ndarray
+    found: jnp.ndarray
+    sel: Selection
+    rel: jnp.ndarray
+    in_cluster: jnp.ndarray
+    weights: jnp.ndarray
+
+
+def assemble(plan: Plan, x: Mapping, p: Mapping):
+    """(every parameter, M, K) of one design (eq. 6)."""
+    full = apply_inputs(plan.targets, x, p)
+    m, k = mass_stiffness(plan.model, full, formulation=plan.formulation)
+    return full, m, k
+
+
+def solve(plan: Plan, full: Mapping, m, k) -> Modes:
+    """The modes of (K, M) (eq. 7); every mode's shares only where the rule or a
+    one-design report reads them."""
+    return modes_from_matrices(
+        plan.model, full, m, k, formulation=plan.formulation, shares=not plan.lean
+    )
+
+
+def select(plan: Plan, modes: Modes, m, force) -> Pick:
+    """The rule's mode (or ``force`` >= 0), its cluster and the gradient's weights."""
+    sel = select_mode(plan.rule, modes, m)
+    forced = force >= 0
+    index = jnp.where(forced, force, sel.index).astype(jnp.int32)
+    found = jnp.where(forced, modes.ok, sel.found)
+    f = jax.lax.stop_gradient(modes.frequencies_hz)
+    rel = jnp.abs(f - f[index]) / jnp.abs(f[index])
+    in_cluster = rel <= CLUSTER_RTOL
+    # the gradient target: the selected frequency, or the cluster mean where repeated
+    weights = in_cluster / jnp.sum(in_cluster)
+    return Pick(index, found, sel, rel, in_cluster, weights)
+
+
+def gradient(plan: Plan, x: Mapping, p: Mapping, modes: Modes, pick: Pick) -> dict:
+    """d (weights @ f) / d x from the energies at the fixed M-normalised modes.
+
+    d lambda_i = x_i^T (dK - lambda_i dM) x_i (the rule of ``modal.generalized_eigh``). The
+    energies are quadratic forms (eq. 1, 2: no linear or constant terms), so x^T K x = 2 V(x)
+    and x^T M x = 2 T(x) exactly, and the gradient is that of sum_i c_i (2 V(x_i; theta) -
+    2 lambda_i T(x_i; theta)) with c_i = weights_i d f_i / d lambda_i = weights_i / (4 pi
+    sqrt(lambda_i)): one reverse pass through the energies at the modes, not through the
+    Hessian assembly and the solve. Only the cluster's weights are nonzero, so only
+    ``plan.columns`` consecutive modes from its first member are read: the sum over the
+    cluster is the cluster's trace, the same in any basis of its eigenspace.
+    """
+    lam = jax.lax.stop_gradient(modes.eigenvalues)
+    shapes = jax.lax.stop_gradient(modes.shapes)
+    c = pick.weights / (4.0 * jnp.pi * jnp.sqrt(jnp.abs(lam)))
+    n, g = lam.shape[0], plan.columns
+    if g < n:  # the window [start, start + g) holding the cluster (its members are adjacent)
+        start = jnp.minimum(jnp.argmax(pick.in_cluster), n - g)
+        lam, c = (jax.lax.dynamic_slice_in_dim(v, start, g) for v in (lam, c))
+        shapes = jax.lax.dynamic_slice_in_dim(shapes, start, g, axis=1)
+    model, form = plan.model, plan.formulation
+
+    def weighted(xx):
+        full = apply_inputs(plan.targets, xx, p)
+        kq = jax.vmap(lambda q: 2.0 * model.potential(q, full), in_axes=1)(shapes)
+        mq = jax.vmap(lambda q: 2.0 * jnp.sum(model.kinetic_terms(q, full, form)), in_axes=1)(
+            shapes
+        )
+        return jnp.sum(c * (kq - lam * mq))
+
+    return jax.grad(weighted)(x)
+
+
+def status_of(plan: Plan, modes: Modes, mass_ok, pick: Pick, force):
+    """The row's :class:`Status` (int8): the first true condition of the module doc's ladder."""
+    lam = modes.eigenvalues
+    tol = roundoff_tolerance(plan.model.n_dof)
+    resolved = jnp.all(lam > tol * jnp.max(jnp.abs(lam)))
+    ladder = (
+        (~mass_ok, Status.MASS_NOT_PD),
+        (~modes.ok, Status.SOLVE_FAILED),
+        (~resolved, Status.UNSTABLE),
+        (~pick.found, Status.NO_MODE),
+        (pick.sel.ambiguous & (force < 0), Status.AMBIGUOUS),
+        (pick.sel.mixed, Status.MIXED),
+    )
+    status = jnp.int8(int(Status.OK))
+    for condition, code in reversed(ladder):  # the first true condition wins
+        status = jnp.where(condition, jnp.int8(int(code)), status)
+    return status
+
+
+def selected_shares(plan: Plan, full: Mapping, modes: Modes, m, index):
+    """The selected mode's (DOF shares, body shares): from its own column where the solve
+    formed no shares (nothing else reads the others)."""
+    if not plan.lean:
+        return modes.dof_shares[:, index], modes.body_shares[:, index]
+    col = modes.shapes[:, index]
+    energy = plan.model.kinetic_terms(col, full, plan.formulation)
+    return col * (m @ col), energy / jnp.sum(energy)
+
+
+def outputs(plan: Plan, full: Mapping, modes: Modes, m, mass_ok, pick: Pick, status) -> dict:
+    """The row: frequencies, the selected mode's number, name and diagnostics, its status."""
+    model, index, sel = plan.model, pick.index, pick.sel
+    # MIXED rows keep their numbers (statistics use them by default); an AMBIGUOUS row keeps
+    # the compiled match's, for the host's tracking (evaluate.cache) to confirm or replace
+    good = numbered(status)
+    dof_column, body_column = selected_shares(plan, full, modes, m, index)
+    top_shares, top_dofs = jax.lax.top_k(dof_column, 2)
+    lam, f = modes.eigenvalues, modes.frequencies_hz
+    gap = jnp.min(jnp.where(jnp.arange(lam.shape[0]) == index, jnp.inf, pick.rel))
+    frame = jnp.asarray([float(b in model.frame_bodies) for b in model.bodies])
+    solved = modes.ok & mass_ok
+    out = {
+        "frequencies_hz": jnp.where(solved, f[: plan.n_freq], jnp.nan),
+        "mlrf_hz": jnp.where(good, f[index], jnp.nan),
+        "mlrf_mode": index,
+        "mlrf_top_dofs": top_dofs.astype(jnp.int32),
+        "mlrf_top_shares": top_shares,
+        "mlrf_frame_share": jnp.where(solved, frame @ body_column, jnp.nan),
+        "mlrf_gap": jnp.where(solved, gap, jnp.nan),
+        "mlrf_cluster": jnp.where(solved, jnp.sum(pick.in_cluster), 0).astype(jnp.int8),
+        "mlrf_mac": sel.mac,
+        "mlrf_mac_margin": sel.margin,
+        "mlrf_dominance": jnp.where(good, sel.dominance, jnp.nan),
+        "mlrf_runner_up_hz": jnp.where(
+            good & (sel.runner_up >= 0), f[jnp.maximum(sel.runner_up, 0)], jnp.nan
+        ),
+        "mlrf_runner_up_share": jnp.where(good, sel.runner_share, jnp.nan),
+        "status": status,
+    }
+    if plan.rule.kind == "mac":
+        out["track_scores"] = sel.scores
+        out["track_injective"] = sel.injective
+    if plan.details:
+        out["modes"] = modes
+        out["mass"] = m
+    return out
+
+
+def numbered(status):
+    """Whether a row carries the selected mode's numbers (ok, mixed or ambiguous)."""
+    return jnp.isin(status, jnp.asarray([int(s) for s in _NUMBERED], dtype=jnp.int8))
+
+
+def make_plan(
+    model: Model,
+    *,
+    formulation: str,
+    rule: MlrfRule,
+    n_frequencies: int = 6,
+    inputs: Mapping[str, Mapping[str, float]] | None = None,
+    details: bool = False,
+    gradient_columns: int | None = GRADIENT_COLUMNS,
+) -> Plan:
+    """The :class:`Plan` of :func:`make_evaluator`'s arguments, checked."""
+    configure()
+    model.check_formulation(formulation)
+    if rule.kind == "mac" and rule.reference is None:
+        raise ValueError(f"rule {rule.text!r} must be bound to a nominal design first (bind)")
+    columns = model.n_dof if gradient_columns is None else min(int(gradient_columns), model.n_dof)
+    return Plan(
+        model=model,
+        formulation=formulation,
+        rule=rule,
+        targets={name: dict(t) for name, t in (inputs or {}).items()},
+        n_freq=int(n_frequencies),
+        columns=columns,
+        # share rules read every mode's shares to choose, one-design reports output them all
+        lean=rule.kind != "share" and not details,
+        details=details,
+    )
+
+
+def evaluate_stages(plan: Plan, x: Mapping, p: Mapping, force, gradients: bool) -> dict:
+    """The stages in order, one design: assemble, solve, select, status, outputs, gradient."""
+    full, m, k = assemble(plan, x, p)
+    modes = solve(plan, full, m, k)
+    pick = select(plan, modes, m, force)
+    mass_ok = mass_resolved(m, plan.diagonal)
+    status = status_of(plan, modes, mass_ok, pick, force)
+    out = outputs(plan, full, modes, m, mass_ok, pick, status)
+    if gradients:
+        grad = gradient(plan, x, p, modes, pick)
+        out["grad"] = {n: jnp.where(numbered(status), g, jnp.nan) for n, g in grad.items()}
+    return out
 
 
 def make_evaluator(
@@ -61,6 +292,7 @@ def make_evaluator(
     inputs: Mapping[str, Mapping[str, float]] | None = None,
     gradients: bool = False,
     details: bool = False,
+    gradient_columns: int | None = GRADIENT_COLUMNS,
 ) -> Callable[..., dict]:
     """``evaluate_one(x, p, force=-1) -> dict`` for ONE design; pure, jit- and vmap-able.
 
@@ -80,125 +312,16 @@ def make_evaluator(
     ``mlrf_hz`` and ``grad`` are NaN unless status is ok, mixed or ambiguous (an ambiguous row
     carries the compiled match's numbers, for the host's tracking to confirm or replace).
     ``details=True`` adds ``modes`` (the :class:`~jaxvib.core.modal.Modes`) and ``mass`` (M). A
-    failed design's numbers are NaN.
+    failed design's numbers are NaN. ``gradient_columns``: how many consecutive modes around
+    the selected one the gradient reads (None: all); a row whose ``mlrf_cluster`` exceeds it
+    has a wrong gradient here, and the batch's host stage recomputes it with None.
     """
-    configure()
-    model.check_formulation(formulation)
-    if rule.kind == "mac" and rule.reference is None:
-        raise ValueError(f"rule {rule.text!r} must be bound to a nominal design first (bind)")
-    targets = {name: dict(t) for name, t in (inputs or {}).items()}
-    n_freq = int(n_frequencies)
-    frame = jnp.asarray([float(b in model.frame_bodies) for b in model.bodies])
-    tol = roundoff_tolerance(model.n_dof)
-    # share rules read every mode's shares to choose, one-design reports output them all
-    lean = rule.kind != "share" and not details
-    tracked = rule.kind == "mac"
-    diagonal = formulation in model.diagonal_mass
-
-    def solve(x: Mapping, p: Mapping, force):
-        full = apply_inputs(targets, x, p)
-        m, _, modes, sel = solve_and_select(
-            model, full, rule, formulation=formulation, shares=not lean
-        )
-        forced = force >= 0
-        index = jnp.where(forced, force, sel.index).astype(jnp.int32)
-        found = jnp.where(forced, modes.ok, sel.found)
-        f = jax.lax.stop_gradient(modes.frequencies_hz)
-        rel = jnp.abs(f - f[index]) / jnp.abs(f[index])
-        in_cluster = rel <= CLUSTER_RTOL
-        # the gradient target: the selected frequency, or the cluster mean where repeated
-        weights = in_cluster / jnp.sum(in_cluster)
-        return modes, m, index, found, sel, rel, in_cluster, weights
-
-    def energy_gradient(x: Mapping, p: Mapping, modes, weights) -> dict:
-        """d (weights @ f) / d x from the energies at the fixed M-normalised modes.
-
-        d lambda_i = x_i^T (dK - lambda_i dM) x_i (the rule of ``modal.generalized_eigh``).
-        The energies are quadratic forms (eq. 1, 2: no linear or constant terms), so
-        x^T K x = 2 V(x) and x^T M x = 2 T(x) exactly, and the gradient is that of
-        sum_i c_i (2 V(x_i; theta) - 2 lambda_i T(x_i; theta)) with c_i = weights_i d f_i /
-        d lambda_i = weights_i / (4 pi sqrt(lambda_i)): one reverse pass through the energies
-        at the n_dof mode shapes, not through the Hessian assembly and the solve (nor through
-        second derivatives of the energies along each mode, a larger program to compile).
-        """
-        lam = jax.lax.stop_gradient(modes.eigenvalues)
-        shapes = jax.lax.stop_gradient(modes.shapes)
-        c = weights / (4.0 * jnp.pi * jnp.sqrt(jnp.abs(lam)))
-
-        def weighted(xx):
-            full = apply_inputs(targets, xx, p)
-            kq = jax.vmap(lambda q: 2.0 * model.potential(q, full), in_axes=1)(shapes)
-            mq = jax.vmap(
-                lambda q: 2.0 * jnp.sum(model.kinetic_terms(q, full, formulation)), in_axes=1
-            )(shapes)
-            return jnp.sum(c * (kq - lam * mq))
-
-        return jax.grad(weighted)(x)
-
-    def status_of(modes, mass_ok, found, sel, force):
-        lam = modes.eigenvalues
-        resolved = jnp.all(lam > tol * jnp.max(jnp.abs(lam)))
-        ladder = (
-            (~mass_ok, Status.MASS_NOT_PD),
-            (~modes.ok, Status.SOLVE_FAILED),
-            (~resolved, Status.UNSTABLE),
-            (~found, Status.NO_MODE),
-            (sel.ambiguous & (force < 0), Status.AMBIGUOUS),
-            (sel.mixed, Status.MIXED),
-        )
-        status = jnp.int8(int(Status.OK))
-        for condition, code in reversed(ladder):  # the first true condition wins
-            status = jnp.where(condition, jnp.int8(int(code)), status)
-        return status
+    plan = make_plan(
+        model, formulation=formulation, rule=rule, n_frequencies=n_frequencies,
+        inputs=inputs, details=details, gradient_columns=gradient_columns,
+    )  # fmt: skip
 
     def evaluate_one(x: Mapping, p: Mapping, force=-1) -> dict:
-        force = jnp.asarray(force, dtype=jnp.int32)
-        modes, m, index, found, sel, rel, in_cluster, weights = solve(x, p, force)
-        if gradients:
-            grad = energy_gradient(x, p, modes, weights)
-        lam = modes.eigenvalues
-        mass_ok = mass_resolved(m, diagonal)
-        status = status_of(modes, mass_ok, found, sel, force)
-        # MIXED rows keep their numbers (statistics use them by default); an AMBIGUOUS row keeps
-        # the compiled match's, for the host's tracking (evaluate.cache) to confirm or replace
-        good = jnp.isin(status, jnp.asarray([int(s) for s in _NUMBERED], dtype=jnp.int8))
-        if lean:  # only the selected mode's shares: nothing else reads the others
-            col = modes.shapes[:, index]
-            dof_column = col * (m @ col)
-            energy = model.kinetic_terms(col, apply_inputs(targets, x, p), formulation)
-            body_column = energy / jnp.sum(energy)
-        else:
-            dof_column, body_column = modes.dof_shares[:, index], modes.body_shares[:, index]
-        top_shares, top_dofs = jax.lax.top_k(dof_column, 2)
-        gap = jnp.min(jnp.where(jnp.arange(lam.shape[0]) == index, jnp.inf, rel))
-        f = modes.frequencies_hz
-        solved = modes.ok & mass_ok
-        out = {
-            "frequencies_hz": jnp.where(solved, f[:n_freq], jnp.nan),
-            "mlrf_hz": jnp.where(good, f[index], jnp.nan),
-            "mlrf_mode": index,
-            "mlrf_top_dofs": top_dofs.astype(jnp.int32),
-            "mlrf_top_shares": top_shares,
-            "mlrf_frame_share": jnp.where(solved, frame @ body_column, jnp.nan),
-            "mlrf_gap": jnp.where(solved, gap, jnp.nan),
-            "mlrf_cluster": jnp.where(solved, jnp.sum(in_cluster), 0).astype(jnp.int8),
-            "mlrf_mac": sel.mac,
-            "mlrf_mac_margin": sel.margin,
-            "mlrf_dominance": jnp.where(good, sel.dominance, jnp.nan),
-            "mlrf_runner_up_hz": jnp.where(
-                good & (sel.runner_up >= 0), f[jnp.maximum(sel.runner_up, 0)], jnp.nan
-            ),
-            "mlrf_runner_up_share": jnp.where(good, sel.runner_share, jnp.nan),
-            "status": status,
-        }
-        if tracked:
-            out["track_scores"] = sel.scores
-            out["track_injective"] = sel.injective
-        if gradients:
-            out["grad"] = {n: jnp.where(good, g, jnp.nan) for n, g in grad.items()}
-        if details:
-            out["modes"] = modes
-            out["mass"] = m
-        return out
+        return evaluate_stages(plan, x, p, jnp.asarray(force, dtype=jnp.int32), gradients)
 
     return evaluate_one
