@@ -333,8 +333,10 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
         ("assemble (M, K)", assembled),
         ("solve (reduction, eigh, back-transform)", solved),
         ("select, status, outputs (selected mode's shares, top-2 DOFs, diagnostics)", selected),
-        ("gradient (energies at the cluster's modes)",
-         lambda xi: stages.evaluate_stages(plan, xi, p, force, True)),
+        (
+            "gradient (energies at the cluster's modes)",
+            lambda xi: stages.evaluate_stages(plan, xi, p, force, True),
+        ),
     ]
     x = {kk: v[:size] for kk, v in x.items()}
     repeat = 4 * repeat
@@ -433,21 +435,56 @@ def child_compile(study_text: str) -> None:
     print(json.dumps(res))
 
 
-def child_memory(study_text: str, n: int) -> None:
-    """One full driver run (gradients on) of n samples; time, cores and peak RSS."""
+def child_memory(study_text: str, n: int, executor: str = "auto") -> None:
+    """One full driver run (gradients on) of n samples on ``executor``: time, cores, peak RSS
+    of this process, the peak of the sum over this process and its workers (sampled every
+    0.1 s), and the chunks' times: the median interval between chunks landing in the first
+    and the last quarter of the run (a per-chunk cost that grows with the chunks done, a
+    manifest rewrite of every chunk so far, would show as a ratio above 1)."""
+    import threading
+
+    import numpy as np
+    import psutil
+
     from jaxvib import driver
     from jaxvib.study import parse_study_text
 
     study = parse_study_text(study_text, source="<benchmark>").replace(n_samples=n, gradients=True)
+    me, peak, stop = psutil.Process(), [0.0], threading.Event()
+
+    def sample():  # plain Python, no JAX: safe beside the run
+        while not stop.wait(0.1):
+            total = 0
+            for proc in [me, *me.children(recursive=True)]:
+                try:
+                    total += proc.memory_info().rss
+                except psutil.Error:
+                    pass
+            peak[0] = max(peak[0], total / 2**20)
+
+    landed = []
+    sampler = threading.Thread(target=sample, daemon=True)
+    sampler.start()
     with tempfile.TemporaryDirectory() as tmp:
         t0, c0 = time.perf_counter(), cpu_seconds()
-        rec = driver.run_study(study, Path(tmp) / "run").to_dict()
+        rec = driver.run_study(
+            study,
+            Path(tmp) / "run",
+            executor=executor,
+            progress=lambda *_: landed.append(time.perf_counter()),
+        )
         wall = time.perf_counter() - t0
         cores = (cpu_seconds() - c0) / wall
+    stop.set()
+    rec = rec.to_dict()
+    gaps = np.diff(landed)
+    q = max(len(gaps) // 4, 1)
     own = peak_rss_mb()
     kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024  # KiB on Linux
     print(json.dumps({"n": n, "seconds": wall, "samples_per_s": n / wall, "cores": cores,
-                      "peak_rss_mb": own, "peak_child_rss_mb": kids,
+                      "peak_rss_mb": own, "peak_child_rss_mb": kids, "peak_tree_mb": peak[0],
+                      "chunks": len(landed), "first_quarter_chunk_s": float(np.median(gaps[:q])),
+                      "last_quarter_chunk_s": float(np.median(gaps[-q:])),
                       "executor": rec["executor"], "failed": rec["failed"]}))  # fmt: skip
 
 
@@ -492,6 +529,8 @@ def main() -> None:
     parser.add_argument("--formulation", help="override the default study's formulation")
     parser.add_argument("--no-profile", action="store_true", help="skip the stage profile")
     parser.add_argument("--stages", action="store_true", help="only the stage profile")
+    parser.add_argument("--memory", help="only the memory runs, on these executors (a,b,..)")
+    parser.add_argument("--sizes", default="", help="the memory runs' sizes (default 1e5, 1e6)")
     parser.add_argument("--child", nargs="+", help=argparse.SUPPRESS)
     args = parser.parse_args()
     import jaxvib
@@ -499,7 +538,10 @@ def main() -> None:
     jaxvib.configure()  # float64, one CPU device per core, the compile cache (as the CLI)
     if args.child:
         kind, text = args.child[0], Path(args.child[1]).read_text()
-        child_compile(text) if kind == "compile" else child_memory(text, int(kind))
+        if kind == "compile":
+            child_compile(text)
+        else:
+            child_memory(text, int(kind), *args.child[2:])
         return
     if args.n % BATCH:
         parser.error(f"--n must be a multiple of {BATCH}")
@@ -508,6 +550,9 @@ def main() -> None:
     print("machine:", json.dumps(machine()))
     if args.stages:
         print_profile(stage_profile(study, study.sample_inputs(0, args.n), args.repeat))
+        return
+    if args.memory:
+        memory_runs(args, study, args.memory.split(","))
         return
     print(
         f"study: default ({study.formulation}, rule {study.rule!r}, {study.design}), first "
@@ -561,17 +606,29 @@ def main() -> None:
                 f"{c['analyse_first_s_gradient_on']:.2f} s, second "
                 f"{c['analyse_second_s_gradient_on'] * 1e3:.0f} ms)"
             )
-        sizes = [100_000] if args.quick else [100_000, 1_000_000]
-        print("peak memory, driver runs with gradients, default executor, fresh process each:")
-        for size in sizes:
-            r = in_child(str(size), str(text))
-            print(
-                f"  N = {size:>9,}: {r['seconds']:6.1f} s {r['samples_per_s']:7.0f} samples/s "
-                f"{r['cores']:.2f} cores ({r['executor']}); peak RSS {r['peak_rss_mb']:.0f} MB "
-                f"(largest worker {r['peak_child_rss_mb']:.0f} MB, an upper bound: a forked "
-                f"worker's peak includes its parent's at the fork); load avg "
-                f"{os.getloadavg()[0]:.1f}"
-            )
+    memory_runs(args, study, ["auto"])
+
+
+def memory_runs(args, study, executors) -> None:
+    """Peak memory and chunk times of driver runs, a fresh process each."""
+    sizes = [100_000] if args.quick else [100_000, 1_000_000]
+    sizes = [int(float(v)) for v in args.sizes.split(",")] if args.sizes else sizes
+    print("peak memory, driver runs with gradients, fresh process each:")
+    with tempfile.TemporaryDirectory() as tmp:
+        text = Path(tmp) / "study.toml"
+        text.write_text(study.to_toml())
+        for executor in executors:
+            for size in sizes:
+                r = in_child(str(size), str(text), executor)
+                print(
+                    f"  N = {size:>9,} {executor}: {r['seconds']:6.1f} s "
+                    f"{r['samples_per_s']:7.0f} samples/s {r['cores']:.2f} cores "
+                    f"({r['executor']}); peak RSS {r['peak_rss_mb']:.0f} MB, with its workers "
+                    f"{r['peak_tree_mb']:.0f} MB (sampled sum); {r['chunks']} chunks, median "
+                    f"{r['first_quarter_chunk_s'] * 1e3:.0f} ms apart in the first quarter, "
+                    f"{r['last_quarter_chunk_s'] * 1e3:.0f} ms in the last; load avg "
+                    f"{os.getloadavg()[0]:.1f}"
+                )
 
 
 if __name__ == "__main__":
