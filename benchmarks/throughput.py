@@ -610,20 +610,33 @@ def main() -> None:
 
 
 def memory_runs(args, study, executors) -> None:
-    """Peak memory and chunk times of driver runs, a fresh process each."""
+    """Peak memory, rate and chunk times of driver runs, a fresh process each; the scipy
+    loop's rate measured in this process before and after each run (their mean is the
+    run's baseline: the load of a shared machine drifts over a long run)."""
     sizes = [100_000] if args.quick else [100_000, 1_000_000]
     sizes = [int(float(v)) for v in args.sizes.split(",")] if args.sizes else sizes
+    loop_n = min(args.loop_n, study.n_samples, 2048)
+    _, _, _, _, m, k, a = setup(study.replace(n_samples=max(loop_n, BATCH)))
+    loop = baselines(m[:loop_n], k[:loop_n], a[:loop_n], loop_n)[0][0][2]
+
+    def loop_rate() -> float:
+        return loop_n / best(loop, args.repeat)
+
     print("peak memory, driver runs with gradients, fresh process each:")
     with tempfile.TemporaryDirectory() as tmp:
         text = Path(tmp) / "study.toml"
         text.write_text(study.to_toml())
+        before = loop_rate()
         for executor in executors:
             for size in sizes:
                 r = in_child(str(size), str(text), executor)
+                after = loop_rate()
+                ref, before = 0.5 * (before + after), after
                 print(
                     f"  N = {size:>9,} {executor}: {r['seconds']:6.1f} s "
-                    f"{r['samples_per_s']:7.0f} samples/s {r['cores']:.2f} cores "
-                    f"({r['executor']}); peak RSS {r['peak_rss_mb']:.0f} MB, with its workers "
+                    f"{r['samples_per_s']:7.0f} samples/s = {r['samples_per_s'] / ref:.2f}x "
+                    f"the scipy loop ({ref:.0f}/s) {r['cores']:.2f} cores ({r['executor']}); "
+                    f"peak RSS {r['peak_rss_mb']:.0f} MB, with its workers "
                     f"{r['peak_tree_mb']:.0f} MB (sampled sum); {r['chunks']} chunks, median "
                     f"{r['first_quarter_chunk_s'] * 1e3:.0f} ms apart in the first quarter, "
                     f"{r['last_quarter_chunk_s'] * 1e3:.0f} ms in the last; load avg "

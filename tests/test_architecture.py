@@ -54,7 +54,7 @@ EDGES: dict[str, tuple[str, ...]] = {
     "driver": ("study", "evaluate", "store", "params"),
     "study": ("sampling", "mlrf", "models", "params"),
     "sampling": (),
-    "evaluate": ("mlrf", "modal", "models", "params"),
+    "evaluate": ("mlrf", "modal", "assemble", "models", "params"),
     "store": ("params",),
     "mlrf": ("modal", "models"),
     "modal": ("assemble", "models", "params"),

@@ -76,4 +76,4 @@ def test_a_cluster_wider_than_the_window_gets_the_every_mode_gradient(nominal):
     scale = np.max(np.abs(every), axis=1, keepdims=True)
     assert np.max(np.abs(window[0] - every[0])) > 1e-3 * scale[0, 0]  # the window alone: wrong
     # another program (the host stage's, forced to the same mode): the same sums to round-off
-    np.testing.assert_allclose(out.gradient, every, rtol=0, atol=1e-12 * scale)
+    assert np.all(np.abs(out.gradient - every) <= 1e-12 * scale), (out.gradient, every)
