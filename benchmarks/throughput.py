@@ -467,11 +467,13 @@ def child_memory(study_text: str, n: int, executor: str = "auto") -> None:
     sampler.start()
     with tempfile.TemporaryDirectory() as tmp:
         t0, c0 = time.perf_counter(), cpu_seconds()
+        workers = {"workers": os.cpu_count()} if executor == "dask" else {}  # a local cluster
         rec = driver.run_study(
             study,
             Path(tmp) / "run",
             executor=executor,
             progress=lambda *_: landed.append(time.perf_counter()),
+            **workers,
         )
         wall = time.perf_counter() - t0
         cores = (cpu_seconds() - c0) / wall

@@ -143,8 +143,11 @@ def gradient(plan: Plan, x: Mapping, p: Mapping, modes: Modes, pick: Pick) -> di
     2 lambda_i T(x_i; theta)) with c_i = weights_i d f_i / d lambda_i = weights_i / (4 pi
     sqrt(lambda_i)): one reverse pass through the energies at the modes, not through the
     Hessian assembly and the solve. Only the cluster's weights are nonzero, so only
-    ``plan.columns`` consecutive modes from its first member are read: the sum over the
-    cluster is the cluster's trace, the same in any basis of its eigenspace.
+    ``plan.columns`` consecutive modes from its first member are read. Over a cluster the
+    sum of x_i^T dK x_i is the trace of dK on its eigenspace, the same in any basis of it;
+    the lambda_i and c_i of its members differ by at most the cluster's width (relative
+    2 CLUSTER_RTOL in frequency), and so may the gradient between two bases (tests/
+    test_cluster compares it with the basis-free form at the cluster's mean eigenvalue).
     """
     lam = jax.lax.stop_gradient(modes.eigenvalues)
     shapes = jax.lax.stop_gradient(modes.shapes)
