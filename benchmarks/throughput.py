@@ -363,6 +363,12 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
             return out
 
         fns.append(timed_prefix)
+    # 0.5's gradient, from every mode: timed in the same race, outside the chain of prefixes
+    every = stages.make_plan(model, formulation=form, rule=rule, inputs=targets,
+                             n_frequencies=study.n_frequencies, gradient_columns=None)  # fmt: skip
+    f_every = jax.jit(jax.vmap(checksum(lambda xi: stages.evaluate_stages(every, xi, p, force,
+                                                                          True))))  # fmt: skip
+    jax.block_until_ready(f_every(pieces[0]))
     # host side: the evaluator's full call (device work, its outputs, post-processing and
     # labels) minus the last prefix; then building the Arrow rows and writing the parts
     s = study.replace(gradients=True)
@@ -375,20 +381,26 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
         fns.append(
             lambda: store.write_part(Path(tmp), 0, rows_table(spec, 0, x, out, out.gradient), meta)
         )
-        times = race(fns, repeat)
+        times = race(fns + [lambda: [jax.block_until_ready(f_every(xi)) for xi in pieces]],
+                     repeat)  # fmt: skip
+    cpus = list(CPU_TIMES)
+    every_wall, every_cpu = times.pop() - times[2], cpus.pop() - cpus[2]
     times[-1] += times[-2]
     names = [name for name, _ in prefixes] + [
         "host: outputs, labels (and a mac rule's tracking of its ambiguous rows)",
         "rows (Arrow) + Parquet write",
     ]
-    cpus = list(CPU_TIMES)
     cpus[-1] += cpus[-2]
     cost = np.diff([0.0] + times) / n * 1e6
     cost_cpu = np.diff([0.0] + cpus) / n * 1e6
-    return list(zip(names, cost, cost_cpu, strict=True))
+    rows = list(zip(names, cost, cost_cpu, strict=True))
+    reference = "(not in the total) 0.5's gradient, from every mode"
+    return rows + [(reference, every_wall / n * 1e6, every_cpu / n * 1e6)]
 
 
 def print_profile(prof) -> None:
+    extra = [row for row in prof if row[0].startswith("(not in the total)")]
+    prof = [row for row in prof if row not in extra]
     total = sum(c for _, c, _ in prof)
     total_cpu = sum(c for _, _, c in prof)
     print("\nper-stage profile (cumulative prefixes, same designs, gradients on):")
@@ -397,6 +409,8 @@ def print_profile(prof) -> None:
     for name, c, cc in prof:
         print(f"| {name} | {c:.1f} | {c / total:.0%} | {cc:.1f} | {cc / total_cpu:.0%} |")
     print(f"| total | {total:.1f} | 100% | {total_cpu:.1f} | 100% |")
+    for name, c, cc in extra:
+        print(f"| {name} | {c:.1f} | | {cc:.1f} | |")
 
 
 def child_compile(study_text: str) -> None:
