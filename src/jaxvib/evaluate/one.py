@@ -67,10 +67,11 @@ from jaxvib.status import Status
 # Statuses whose row carries the selected mode's numbers (frequency, gradient, confidence).
 _NUMBERED = (Status.OK, Status.MIXED, Status.AMBIGUOUS)
 
-# Consecutive modes the gradient stage reads: the selected mode's cluster (a mirror-image
-# pair at most, in every registered model's studies) lies inside them. A row whose cluster
-# is larger is flagged by ``mlrf_cluster`` and its gradient recomputed from every mode by
-# the host stage (:meth:`jaxvib.evaluate.compiled.CompiledBatch.finish`).
+# Consecutive modes the gradient stage reads, from the first member of the selected mode's
+# cluster: a simple mode or a mirror-image pair (every row of the howitzer's default study
+# is simple). A row whose cluster is larger is flagged by ``mlrf_cluster`` and its gradient
+# recomputed from every mode by the host stage (:meth:`jaxvib.evaluate.compiled.
+# CompiledBatch.finish`): the window costs 2 modes' energies instead of n_dof.
 GRADIENT_COLUMNS = 2
 
 
