@@ -547,6 +547,7 @@ def main() -> None:
     parser.add_argument("--stages", action="store_true", help="only the stage profile")
     parser.add_argument("--memory", help="only the memory runs, on these executors (a,b,..)")
     parser.add_argument("--sizes", default="", help="the memory runs' sizes (default 1e5, 1e6)")
+    parser.add_argument("--manifest", action="store_true", help="only the manifest rewrite")
     parser.add_argument("--child", nargs="+", help=argparse.SUPPRESS)
     args = parser.parse_args()
     import jaxvib
@@ -569,6 +570,9 @@ def main() -> None:
         return
     if args.memory:
         memory_runs(args, study, args.memory.split(","))
+        return
+    if args.manifest:
+        manifest_times(study, args.repeat)
         return
     print(
         f"study: default ({study.formulation}, rule {study.rule!r}, {study.design}), first "
@@ -623,6 +627,24 @@ def main() -> None:
                 f"{c['analyse_second_s_gradient_on'] * 1e3:.0f} ms)"
             )
     memory_runs(args, study, ["auto"])
+
+
+def manifest_times(study, repeat: int) -> None:
+    """The driver rewrites the manifest as each chunk lands: its time with 1, 245 (10^6 rows
+    of 4096) and 2450 chunks done, best of ``repeat``."""
+    from jaxvib.driver.spec import run_spec
+    from jaxvib.store.manifest import write_manifest
+
+    study = study.replace(n_samples=10_000_000)
+    with tempfile.TemporaryDirectory() as tmp:
+        spec = run_spec(study, Path(tmp))
+        for n in (1, 245, 2450):
+            done, digests = {c: 4096 for c in range(n)}, {c: "0" * 64 for c in range(n)}
+
+            def rewrite(done=done, digests=digests):
+                write_manifest(Path(tmp), spec, done, n_chunks=2450, digests=digests)
+
+            print(f"manifest rewrite with {n:>4} chunks done: {best(rewrite, repeat) * 1e3:.1f} ms")
 
 
 def memory_runs(args, study, executors) -> None:
