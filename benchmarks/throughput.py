@@ -286,62 +286,57 @@ def end_to_end(study, executor: str = "auto") -> tuple[list, dict]:
 
 
 def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
-    """[(stage, us/sample)] by cumulative prefixes of the evaluator on the same designs (the
-    first ``size``), each timed as the best of ``4 * repeat`` short rounds, round-robin."""
+    """[(stage, us/sample)] by cumulative prefixes of the evaluator's own stages
+    (:mod:`jaxvib.evaluate.one`: assemble, solve, select + status + outputs, gradient; then
+    the host stage and the Parquet write) on the same designs (the first ``size``), each timed
+    as the best of ``4 * repeat`` short rounds, round-robin."""
     import jax
     import jax.numpy as jnp
     import numpy as np
-    from jax.scipy.linalg import solve_triangular
 
     from jaxvib import store
-    from jaxvib.core.assemble import mass_stiffness
     from jaxvib.core.mlrf import parse_rule
-    from jaxvib.core.modal import generalized_eigh
+    from jaxvib.core.modal import mass_resolved
     from jaxvib.core.selection import bind
     from jaxvib.driver.spec import part_spec
-    from jaxvib.evaluate import BatchEvaluator, make_evaluator
-    from jaxvib.models import apply_inputs, get_model
+    from jaxvib.evaluate import BatchEvaluator
+    from jaxvib.evaluate import one as stages
+    from jaxvib.models import get_model
     from jaxvib.store.schema import rows_table
 
     model = get_model(study.model)
-    targets = {v.name: dict(v.targets) for v in study.varied}
     form = study.formulation
     rule = bind(parse_rule(study.rule, model), model, study.parameters, formulation=form)
     p = {kk: jnp.float64(v) for kk, v in study.parameters.items()}
-
-    def assembled(xi):
-        return mass_stiffness(model, apply_inputs(targets, xi, p), formulation=form)
-
-    diagonal = form in model.diagonal_mass
+    targets = {v.name: dict(v.targets) for v in study.varied}
+    plan = stages.make_plan(model, formulation=form, rule=rule, inputs=targets,
+                            n_frequencies=study.n_frequencies)  # fmt: skip
+    force = jnp.int32(-1)
 
     # each prefix is one program from the inputs, as the evaluator's (jaxvib.evaluate.compiled)
-    def reduced(xi):
-        m, k = assembled(xi)
-        if diagonal:  # as jaxvib.core.modal.generalized_eigh: scaling by sqrt(M_ii)
-            scale = 1.0 / jnp.sqrt(jnp.diagonal(m))
-            return scale, k * scale[:, None] * scale[None, :]
-        chol = jnp.linalg.cholesky(m)  # as jaxvib.core.modal.generalized_eigh: L^-1 once
-        linv = solve_triangular(chol, jnp.eye(m.shape[-1], dtype=m.dtype), lower=True)
-        a = linv @ k @ linv.T
-        return linv, 0.5 * (a + a.T)
+    def assembled(xi):
+        return stages.assemble(plan, xi, p)[1:]
 
     def solved(xi):
-        return generalized_eigh(*assembled(xi), diagonal)
+        full, m, k = stages.assemble(plan, xi, p)
+        return stages.solve(plan, full, m, k)
 
-    common = dict(formulation=form, rule=rule, n_frequencies=study.n_frequencies, inputs=targets)
-    plain = make_evaluator(model, gradients=False, **common)
-    graded = make_evaluator(model, gradients=True, **common)
-    # (the shares are not a prefix of their own: a checksum of all 23 x 23 DOF shares costs
-    # more than the evaluator, which reads one column of them)
+    def selected(xi):
+        full, m, k = stages.assemble(plan, xi, p)
+        modes = stages.solve(plan, full, m, k)
+        pick = stages.select(plan, modes, m, force)
+        mass_ok = mass_resolved(m, plan.diagonal)
+        status = stages.status_of(plan, modes, mass_ok, pick, force)
+        return stages.outputs(plan, full, modes, m, mass_ok, pick, status)
+
     prefixes = [  # fmt: skip
-        ("assembly (M, K Hessians)", assembled),
-        ("reduction (Cholesky L^-1 K L^-T, or sqrt(M_ii) scaling)", reduced),
-        ("solve (eigh + back-transform)", solved),
+        ("assemble (M, K)", assembled),
+        ("solve (reduction, eigh, back-transform)", solved),
+        ("select, status, outputs (selected mode's shares, top-2 DOFs, diagnostics)", selected),
         (
-            "selection, status, selected mode's shares, top-2 DOFs, diagnostics",
-            lambda xi: plain(xi, p, -1),
+            "gradient (energies at the cluster's modes)",
+            lambda xi: stages.evaluate_stages(plan, xi, p, force, True),
         ),
-        ("gradient (from the energies at the fixed modes)", lambda xi: graded(xi, p, -1)),
     ]
     x = {kk: v[:size] for kk, v in x.items()}
     repeat = 4 * repeat
@@ -368,6 +363,12 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
             return out
 
         fns.append(timed_prefix)
+    # 0.5's gradient, from every mode: timed in the same race, outside the chain of prefixes
+    every = stages.make_plan(model, formulation=form, rule=rule, inputs=targets,
+                             n_frequencies=study.n_frequencies, gradient_columns=None)  # fmt: skip
+    f_every = jax.jit(jax.vmap(checksum(lambda xi: stages.evaluate_stages(every, xi, p, force,
+                                                                          True))))  # fmt: skip
+    jax.block_until_ready(f_every(pieces[0]))
     # host side: the evaluator's full call (device work, its outputs, post-processing and
     # labels) minus the last prefix; then building the Arrow rows and writing the parts
     s = study.replace(gradients=True)
@@ -380,17 +381,36 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
         fns.append(
             lambda: store.write_part(Path(tmp), 0, rows_table(spec, 0, x, out, out.gradient), meta)
         )
-        times = race(fns, repeat)
+        times = race(fns + [lambda: [jax.block_until_ready(f_every(xi)) for xi in pieces]],
+                     repeat)  # fmt: skip
+    cpus = list(CPU_TIMES)
+    every_wall, every_cpu = times.pop() - times[2], cpus.pop() - cpus[2]
     times[-1] += times[-2]
     names = [name for name, _ in prefixes] + [
         "host: outputs, labels (and a mac rule's tracking of its ambiguous rows)",
         "rows (Arrow) + Parquet write",
     ]
-    cpus = list(CPU_TIMES)
     cpus[-1] += cpus[-2]
     cost = np.diff([0.0] + times) / n * 1e6
     cost_cpu = np.diff([0.0] + cpus) / n * 1e6
-    return list(zip(names, cost, cost_cpu, strict=True))
+    rows = list(zip(names, cost, cost_cpu, strict=True))
+    reference = "(not in the total) 0.5's gradient, from every mode"
+    return rows + [(reference, every_wall / n * 1e6, every_cpu / n * 1e6)]
+
+
+def print_profile(prof) -> None:
+    extra = [row for row in prof if row[0].startswith("(not in the total)")]
+    prof = [row for row in prof if row not in extra]
+    total = sum(c for _, c, _ in prof)
+    total_cpu = sum(c for _, _, c in prof)
+    print("\nper-stage profile (cumulative prefixes, same designs, gradients on):")
+    print("| stage | us/sample (wall) | share | us/sample (CPU) | share |")
+    print("|---|---:|---:|---:|---:|")
+    for name, c, cc in prof:
+        print(f"| {name} | {c:.1f} | {c / total:.0%} | {cc:.1f} | {cc / total_cpu:.0%} |")
+    print(f"| total | {total:.1f} | 100% | {total_cpu:.1f} | 100% |")
+    for name, c, cc in extra:
+        print(f"| {name} | {c:.1f} | | {cc:.1f} | |")
 
 
 def child_compile(study_text: str) -> None:
@@ -429,21 +449,58 @@ def child_compile(study_text: str) -> None:
     print(json.dumps(res))
 
 
-def child_memory(study_text: str, n: int) -> None:
-    """One full driver run (gradients on) of n samples; time, cores and peak RSS."""
+def child_memory(study_text: str, n: int, executor: str = "auto") -> None:
+    """One full driver run (gradients on) of n samples on ``executor``: time, cores, peak RSS
+    of this process, the peak of the sum over this process and its workers (sampled every
+    0.1 s), and the chunks' times: the median interval between chunks landing in the first
+    and the last quarter of the run (a per-chunk cost that grows with the chunks done, a
+    manifest rewrite of every chunk so far, would show as a ratio above 1)."""
+    import threading
+
+    import numpy as np
+    import psutil
+
     from jaxvib import driver
     from jaxvib.study import parse_study_text
 
     study = parse_study_text(study_text, source="<benchmark>").replace(n_samples=n, gradients=True)
+    me, peak, stop = psutil.Process(), [0.0], threading.Event()
+
+    def sample():  # plain Python, no JAX: safe beside the run
+        while not stop.wait(0.1):
+            total = 0
+            for proc in [me, *me.children(recursive=True)]:
+                try:
+                    total += proc.memory_info().rss
+                except psutil.Error:
+                    pass
+            peak[0] = max(peak[0], total / 2**20)
+
+    landed = []
+    sampler = threading.Thread(target=sample, daemon=True)
+    sampler.start()
     with tempfile.TemporaryDirectory() as tmp:
         t0, c0 = time.perf_counter(), cpu_seconds()
-        rec = driver.run_study(study, Path(tmp) / "run").to_dict()
+        workers = {"workers": os.cpu_count()} if executor == "dask" else {}  # a local cluster
+        rec = driver.run_study(
+            study,
+            Path(tmp) / "run",
+            executor=executor,
+            progress=lambda *_: landed.append(time.perf_counter()),
+            **workers,
+        )
         wall = time.perf_counter() - t0
         cores = (cpu_seconds() - c0) / wall
+    stop.set()
+    rec = rec.to_dict()
+    gaps = np.diff(landed)
+    q = max(len(gaps) // 4, 1)
     own = peak_rss_mb()
     kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024  # KiB on Linux
     print(json.dumps({"n": n, "seconds": wall, "samples_per_s": n / wall, "cores": cores,
-                      "peak_rss_mb": own, "peak_child_rss_mb": kids,
+                      "peak_rss_mb": own, "peak_child_rss_mb": kids, "peak_tree_mb": peak[0],
+                      "chunks": len(landed), "first_quarter_chunk_s": float(np.median(gaps[:q])),
+                      "last_quarter_chunk_s": float(np.median(gaps[-q:])),
                       "executor": rec["executor"], "failed": rec["failed"]}))  # fmt: skip
 
 
@@ -487,6 +544,10 @@ def main() -> None:
     parser.add_argument("--rule", help="override the default study's rule")
     parser.add_argument("--formulation", help="override the default study's formulation")
     parser.add_argument("--no-profile", action="store_true", help="skip the stage profile")
+    parser.add_argument("--stages", action="store_true", help="only the stage profile")
+    parser.add_argument("--memory", help="only the memory runs, on these executors (a,b,..)")
+    parser.add_argument("--sizes", default="", help="the memory runs' sizes (default 1e5, 1e6)")
+    parser.add_argument("--manifest", action="store_true", help="only the manifest rewrite")
     parser.add_argument("--child", nargs="+", help=argparse.SUPPRESS)
     args = parser.parse_args()
     import jaxvib
@@ -494,13 +555,25 @@ def main() -> None:
     jaxvib.configure()  # float64, one CPU device per core, the compile cache (as the CLI)
     if args.child:
         kind, text = args.child[0], Path(args.child[1]).read_text()
-        child_compile(text) if kind == "compile" else child_memory(text, int(kind))
+        if kind == "compile":
+            child_compile(text)
+        else:
+            child_memory(text, int(kind), *args.child[2:])
         return
     if args.n % BATCH:
         parser.error(f"--n must be a multiple of {BATCH}")
 
     study = study_of(args)
     print("machine:", json.dumps(machine()))
+    if args.stages:
+        print_profile(stage_profile(study, study.sample_inputs(0, args.n), args.repeat))
+        return
+    if args.memory:
+        memory_runs(args, study, args.memory.split(","))
+        return
+    if args.manifest:
+        manifest_times(study, args.repeat)
+        return
     print(
         f"study: default ({study.formulation}, rule {study.rule!r}, {study.design}), first "
         f"N = {args.n} designs, {len(study.varied)} varied inputs; scipy loop on the first "
@@ -535,15 +608,7 @@ def main() -> None:
     print(f"load average now: {os.getloadavg()[0]:.2f}")
 
     if not args.no_profile:
-        prof = stage_profile(study, x, args.repeat)
-        total = sum(c for _, c, _ in prof)
-        total_cpu = sum(c for _, _, c in prof)
-        print("\nper-stage profile (cumulative prefixes, same designs, gradients on):")
-        print("| stage | us/sample (wall) | share | us/sample (CPU) | share |")
-        print("|---|---:|---:|---:|---:|")
-        for name, c, cc in prof:
-            print(f"| {name} | {c:.1f} | {c / total:.0%} | {cc:.1f} | {cc / total_cpu:.0%} |")
-        print(f"| total | {total:.1f} | 100% | {total_cpu:.1f} | 100% |")
+        print_profile(stage_profile(study, x, args.repeat))
 
     with tempfile.TemporaryDirectory() as tmp:
         text = Path(tmp) / "study.toml"
@@ -561,17 +626,60 @@ def main() -> None:
                 f"{c['analyse_first_s_gradient_on']:.2f} s, second "
                 f"{c['analyse_second_s_gradient_on'] * 1e3:.0f} ms)"
             )
-        sizes = [100_000] if args.quick else [100_000, 1_000_000]
-        print("peak memory, driver runs with gradients, default executor, fresh process each:")
-        for size in sizes:
-            r = in_child(str(size), str(text))
-            print(
-                f"  N = {size:>9,}: {r['seconds']:6.1f} s {r['samples_per_s']:7.0f} samples/s "
-                f"{r['cores']:.2f} cores ({r['executor']}); peak RSS {r['peak_rss_mb']:.0f} MB "
-                f"(largest worker {r['peak_child_rss_mb']:.0f} MB, an upper bound: a forked "
-                f"worker's peak includes its parent's at the fork); load avg "
-                f"{os.getloadavg()[0]:.1f}"
-            )
+    memory_runs(args, study, ["auto"])
+
+
+def manifest_times(study, repeat: int) -> None:
+    """The driver rewrites the manifest as each chunk lands: its time with 1, 245 (10^6 rows
+    of 4096) and 2450 chunks done, best of ``repeat``."""
+    from jaxvib.driver.spec import run_spec
+    from jaxvib.store.manifest import write_manifest
+
+    study = study.replace(n_samples=10_000_000)
+    with tempfile.TemporaryDirectory() as tmp:
+        spec = run_spec(study, Path(tmp))
+        for n in (1, 245, 2450):
+            done, digests = {c: 4096 for c in range(n)}, {c: "0" * 64 for c in range(n)}
+
+            def rewrite(done=done, digests=digests):
+                write_manifest(Path(tmp), spec, done, n_chunks=2450, digests=digests)
+
+            print(f"manifest rewrite with {n:>4} chunks done: {best(rewrite, repeat) * 1e3:.1f} ms")
+
+
+def memory_runs(args, study, executors) -> None:
+    """Peak memory, rate and chunk times of driver runs, a fresh process each; the scipy
+    loop's rate measured in this process before and after each run (their mean is the
+    run's baseline: the load of a shared machine drifts over a long run)."""
+    sizes = [100_000] if args.quick else [100_000, 1_000_000]
+    sizes = [int(float(v)) for v in args.sizes.split(",")] if args.sizes else sizes
+    loop_n = min(args.loop_n, study.n_samples, 2048)
+    _, _, _, _, m, k, a = setup(study.replace(n_samples=max(loop_n, BATCH)))
+    loop = baselines(m[:loop_n], k[:loop_n], a[:loop_n], loop_n)[0][0][2]
+
+    def loop_rate() -> float:
+        return loop_n / best(loop, args.repeat)
+
+    print("peak memory, driver runs with gradients, fresh process each:")
+    with tempfile.TemporaryDirectory() as tmp:
+        text = Path(tmp) / "study.toml"
+        text.write_text(study.to_toml())
+        before = loop_rate()
+        for executor in executors:
+            for size in sizes:
+                r = in_child(str(size), str(text), executor)
+                after = loop_rate()
+                ref, before = 0.5 * (before + after), after
+                print(
+                    f"  N = {size:>9,} {executor}: {r['seconds']:6.1f} s "
+                    f"{r['samples_per_s']:7.0f} samples/s = {r['samples_per_s'] / ref:.2f}x "
+                    f"the scipy loop ({ref:.0f}/s) {r['cores']:.2f} cores ({r['executor']}); "
+                    f"peak RSS {r['peak_rss_mb']:.0f} MB, with its workers "
+                    f"{r['peak_tree_mb']:.0f} MB (sampled sum); {r['chunks']} chunks, median "
+                    f"{r['first_quarter_chunk_s'] * 1e3:.0f} ms apart in the first quarter, "
+                    f"{r['last_quarter_chunk_s'] * 1e3:.0f} ms in the last; load avg "
+                    f"{os.getloadavg()[0]:.1f}"
+                )
 
 
 if __name__ == "__main__":
