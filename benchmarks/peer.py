@@ -60,7 +60,7 @@ class Tables:
 
     def __init__(self, forms):
         self.names = forms.parameters
-        slot, sign, weight, _ = forms._indices
+        slot, sign, weight = forms._indices[:3]
         square, coord = np.nonzero(sign)  # the terms, square by square
         self.square, self.coord = square, coord
         self.slot, self.sign, self.weight = slot[square, coord], sign[square, coord] * 1.0, weight
