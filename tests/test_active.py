@@ -190,7 +190,7 @@ def test_cli_analyse_a_real_run(tmp_path):
     assert gd["m_dv"]["hsic_pvalue"] > 0.01 and gd["K_t"]["hsic_pvalue"] < 0.05
     assert (tmp_path / "run_analyses" / "analyse" / "given_data.png").stat().st_size > 0
     assert not (run / "active.parquet").exists()  # nothing written into the run directory
-    record = assert_recorded(tmp_path / "run_analysis", "analyse")
+    record = assert_recorded(tmp_path / "run_analyses" / "analyse", "analyse")
     assert "given-data S1 = " in record.headline and "linear share" in record.headline
 
 

@@ -89,16 +89,17 @@ def test_study_b_program_over_study_a_name(filled, tmp_path):
     assert json.loads(again.stdout) == filled[RULE_A][1] and not _warnings(again.stderr)
 
 
-def test_damaged_jax_entries_warn_and_are_replaced(filled, tmp_path):
+@pytest.mark.parametrize("damage", ["fifo", "truncated"])
+def test_damaged_jax_entries_warn_and_are_replaced(filled, tmp_path, damage):
     """G5 (a FIFO at a JAX entry's name: `run` hung on it) and G6 (an entry cut short: a raw
-    UserWarning and a full compile on every later run), every entry one or the other: one
-    line per entry, the right numbers, every entry replaced, and the next run loads them
-    without a word."""
+    UserWarning and a full compile on every later run), every entry so damaged: one line per
+    entry, the right numbers, every entry replaced, and the next run loads them without a
+    word."""
     root = _copy(filled, RULE_A, tmp_path)
     entries = sorted(_folder(root).glob(f"*{JAX_SUFFIX}"))
-    assert len(entries) >= 2
-    for i, entry in enumerate(entries):
-        if i % 2:
+    assert entries
+    for entry in entries:
+        if damage == "fifo":
             entry.unlink()
             os.mkfifo(entry)
         else:
