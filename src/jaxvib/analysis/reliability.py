@@ -41,6 +41,7 @@ import numpy as np
 
 from jaxvib.analysis.reliability_problem import ReliabilityProblem, direction_sign
 from jaxvib.estimators.reliability_form import (
+    SINGLE_POINT_WARNING,
     FormResult,
     ImportanceSampling,
 )
@@ -57,6 +58,18 @@ MIN_MC_HITS = 50  # a target P is set from an MC quantile only if n P >= this, e
 IS_SEED_OFFSET = 0x15  # IS draws a stream apart from the study's own rows
 SELECT_SEED_OFFSET = 0x5E1EC7  # the sample that chooses thresholds, apart from the one estimating
 SUBSET_SEED_OFFSET, NAIS_SEED_OFFSET = 0x5B, 0xA15
+
+
+def threshold_seed(seed: int, offset: int, threshold: float, direction: str) -> int:
+    """The seed of one method's stream at one threshold: keyed by (seed, method offset, the
+    threshold's float64 bits, direction), never by its position in the list, so one line of a
+    table is reproduced by running its threshold alone."""
+    bits = int(np.float64(threshold).view(np.uint64))
+    key = [int(seed), int(offset), bits >> 32, bits & 0xFFFFFFFF, DIRECTION_KEY[direction]]
+    return int(np.random.SeedSequence(key).generate_state(1, np.uint32)[0])
+
+
+DIRECTION_KEY = {"below": 0, "above": 1}
 
 
 @dataclass(frozen=True)
@@ -93,6 +106,24 @@ class ThresholdResult:
     sorm_calls: int = 0
     regions_x: tuple[dict[str, float], ...] = ()  # the recommended method's regions, in x
     design_points_x: tuple[dict[str, float], ...] = ()  # the multi-start design points, in x
+    sorm_skipped: str = ""  # why SORM has no value at this threshold ("" where it has one)
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """'METHOD: why' for every method here that failed, did not converge or whose result
+        is degenerate (the one-design-point caveat of FORM and IS is in ``form.warnings``)."""
+        out = []
+        if not self.form.converged:
+            out.append(f"FORM: did not converge ({self.form.message}); P is not FORM's")
+        mf = self.multi_form
+        failures = [w for w in (mf.warnings if mf else ()) if w != SINGLE_POINT_WARNING]
+        out += [f"FORM-multi: {w}" for w in failures]
+        if self.sorm_skipped:
+            out.append(f"SORM: not computed: {self.sorm_skipped}")
+        out += [f"SORM: {w}" for x in self.sorm for w in x.warnings]
+        for m in (self.subset, self.nais):
+            out += [f"{m.method}: {w}" for w in (m.warnings if m else ())]
+        return tuple(out)
 
     @property
     def recommended(self):
@@ -117,6 +148,14 @@ class ReliabilityResult:
     model: str
     formulation: str
     rule: str
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """Every threshold's failures (:attr:`ThresholdResult.warnings`), each prefixed by its
+        threshold: empty only where every method ran and converged."""
+        return tuple(
+            f"{r.direction} {r.threshold:.6g} Hz: {w}" for r in self.rows for w in r.warnings
+        )
 
     def to_frame(self):
         """One row per threshold: the MC, FORM and IS estimates side by side (NaN where a
@@ -208,7 +247,6 @@ def reliability(
     prob = problem or ReliabilityProblem(study)
     study = prob.study
     seed = study.seed if seed is None else int(seed)
-    d = len(prob.names)
     values, mc_calls = np.empty(0), 0
     if n_mc:
         values, _, mc_calls = prob.monte_carlo_values(n_mc, seed)
@@ -226,60 +264,12 @@ def reliability(
                 f, calls = prob.threshold_for(p, direction)
                 selection += calls
                 chosen.append((f, p, "inverse-form"))
+    options = {"n_is": n_is, "n_subset": n_subset, "n_nais": n_nais,
+               "n_nais_final": n_nais_final, "with_sorm": with_sorm, "confidence": confidence}
     rows = []
-    for k, (f, p, how) in enumerate(chosen):
+    for f, p, how in chosen:
         mc = mc_estimate(values, n_mc, mc_calls, f, direction, confidence) if n_mc else None
-        form, x_star = prob.form(f, direction)
-        imp = None
-        if n_is:
-            imp = prob.importance(f, direction, form.u_star, n_is, seed + IS_SEED_OFFSET + k)
-        g = prob.values(f, direction)
-        sub = nai = None
-        if n_subset:
-            sub = subset_simulation(
-                g, d, n=n_subset, seed=seed + SUBSET_SEED_OFFSET + k, confidence=confidence
-            )
-        if n_nais:
-            nai = nais(
-                g,
-                d,
-                n=n_nais,
-                n_final=n_nais_final,
-                seed=seed + NAIS_SEED_OFFSET + k,
-                confidence=confidence,
-            )
-        starts = [np.zeros(d)] + [r.u_min for m in (sub, nai) if m for r in m.regions]
-        multi = multi_start_form(prob.limit_state(f, direction), d, np.array(starts))
-        sorms, sorm_calls, series = [], 0, float("nan")
-        if with_sorm and multi.points:
-            for point in multi.points:
-                grad, hess, note = prob.hessian_u(point.u_star, direction)
-                sorm_calls += 1
-                res = sorm(point, grad, hess, solver_calls=1)
-                sorms.append(replace(res, warnings=(*res.warnings, note)) if note else res)
-            series = series_sorm(sorms, multi.pair_tails)
-        best = nai or sub
-        regions_x = tuple(prob.x_of(r.u_min) for r in best.regions) if best else ()
-        rows.append(
-            ThresholdResult(
-                f,
-                direction,
-                p,
-                how,
-                mc,
-                form,
-                x_star,
-                imp,
-                subset=sub,
-                nais=nai,
-                multi_form=multi,
-                sorm=tuple(sorms),
-                sorm_series=series,
-                sorm_calls=sorm_calls,
-                regions_x=regions_x,
-                design_points_x=tuple(prob.x_of(pt.u_star) for pt in multi.points),
-            )  # fmt: skip
-        )
+        rows.append(_threshold_row(prob, f, direction, p, how, mc, seed, **options))
     return ReliabilityResult(
         names=prob.names,
         rows=tuple(rows),
@@ -297,3 +287,44 @@ def reliability(
         formulation=study.formulation,
         rule=study.rule,
     )
+
+
+def _threshold_row(prob, f, direction, p, how, mc, seed, *, n_is, n_subset, n_nais,
+                   n_nais_final, with_sorm, confidence) -> ThresholdResult:  # fmt: skip
+    """Every method but MC at one threshold, each on its own stream keyed by the threshold
+    (:func:`threshold_seed`)."""
+    d = len(prob.names)
+    form, x_star = prob.form(f, direction)
+    imp = None
+    if n_is:
+        s_is = threshold_seed(seed, IS_SEED_OFFSET, f, direction)
+        imp = prob.importance(f, direction, form.u_star, n_is, s_is, confidence)
+    g = prob.values(f, direction)
+    sub = nai = None
+    if n_subset:
+        s_sub = threshold_seed(seed, SUBSET_SEED_OFFSET, f, direction)
+        sub = subset_simulation(g, d, n=n_subset, seed=s_sub, confidence=confidence)
+    if n_nais:
+        s_nais = threshold_seed(seed, NAIS_SEED_OFFSET, f, direction)
+        nai = nais(g, d, n=n_nais, n_final=n_nais_final, seed=s_nais, confidence=confidence)
+    starts = [np.zeros(d)] + [r.u_min for m in (sub, nai) if m for r in m.regions]
+    multi = multi_start_form(prob.limit_state(f, direction), d, np.array(starts))
+    sorms, sorm_calls, series, skipped = [], 0, float("nan"), ""
+    if with_sorm and not multi.points:
+        skipped = "no FORM start converged to a design point"
+    elif with_sorm:
+        for point in multi.points:
+            grad, hess, note = prob.hessian_u(point.u_star, direction)
+            sorm_calls += 1
+            res = sorm(point, grad, hess, solver_calls=1)
+            sorms.append(replace(res, warnings=(*res.warnings, note)) if note else res)
+        series = series_sorm(sorms, multi.pair_tails)
+    best = nai or sub
+    return ThresholdResult(
+        f, direction, p, how, mc, form, x_star, imp,
+        subset=sub, nais=nai, multi_form=multi, sorm=tuple(sorms), sorm_series=series,
+        sorm_calls=sorm_calls,
+        regions_x=tuple(prob.x_of(r.u_min) for r in best.regions) if best else (),
+        design_points_x=tuple(prob.x_of(pt.u_star) for pt in multi.points),
+        sorm_skipped=skipped,
+    )  # fmt: skip

@@ -45,7 +45,24 @@ class MultiFormResult:
 
     @property
     def warnings(self) -> tuple[str, ...]:
-        return (SINGLE_POINT_WARNING,) if len(self.points) == 1 else ()
+        """Every start that failed (and, with none converged, that P and its bounds are
+        undefined), then the one-design-point caveat where only one point was found."""
+        out = []
+        if not self.points:
+            out.append(
+                f"no design point: all {self.starts} starts failed"
+                + (f" ({'; '.join(sorted(set(self.failed_starts)))})" if self.failed_starts else "")
+                + "; P and its bounds are undefined"
+            )
+        elif self.failed_starts:
+            out.append(
+                f"{len(self.failed_starts)} of {self.starts} starts did not converge "
+                f"({'; '.join(sorted(set(self.failed_starts)))}): a region they aimed at may lack "
+                "its design point"
+            )
+        if len(self.points) == 1:
+            out.append(SINGLE_POINT_WARNING)
+        return tuple(out)
 
     def to_frame(self):
         import pandas as pd

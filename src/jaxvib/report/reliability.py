@@ -15,14 +15,26 @@ from jaxvib.report.figure import save_figure
 SYMBOL = {"below": "<", "above": ">"}
 
 
-def _row(base, method, p, ci=(math.nan, math.nan), beta=math.nan, calls=0, failed=0,
-         converged=True, regions=math.nan, recommended=False) -> dict:  # fmt: skip
+NAN2 = (math.nan, math.nan)
+BOUNDS_KIND = "ditlevsen"  # FORM-multi's bounds: of the linearised union, no confidence interval
+SORM_LIMITS = (
+    "SORM is asymptotic in beta (Breitung; Tvedt beside it) from the curvatures at each design "
+    "point, joined to second order: no interval, and it misses what the design points miss"
+)
+
+
+def _row(base, method, p, ci=NAN2, beta=math.nan, calls=0, failed=0, converged=True,
+         regions=math.nan, recommended=False, bounds=NAN2, note="") -> dict:  # fmt: skip
     return {
         **base,
         "method": method,
         "p": p,
         "ci_lo": ci[0],
         "ci_hi": ci[1],
+        "bounds_lo": bounds[0],
+        "bounds_hi": bounds[1],
+        "bounds_kind": BOUNDS_KIND if math.isfinite(bounds[0]) else "",
+        "note": note,
         "beta": beta,
         "solver_calls": int(calls),
         "n_failed": int(failed),
@@ -41,7 +53,8 @@ def method_entries(r) -> list[dict]:
         out.append(_row(base, "MC", m.p, m.ci, calls=m.solver_calls, failed=m.n_failed))
     f = r.form
     out.append(_row(base, "FORM", f.p, beta=f.beta, calls=f.solver_calls,
-                    converged=f.converged, regions=1))  # fmt: skip
+                    converged=f.converged, regions=1,
+                    note="" if f.converged else f.message))  # fmt: skip
     if r.importance is not None:
         s = r.importance
         out.append(_row(base, "IS", s.p, s.ci, calls=s.solver_calls, failed=s.n_failed,
@@ -49,13 +62,18 @@ def method_entries(r) -> list[dict]:
     if r.multi_form is not None:
         mf = r.multi_form
         beta = mf.points[0].beta if mf.points else math.nan
-        out.append(_row(base, "FORM-multi", mf.p, mf.bounds, beta, mf.solver_calls,
-                        converged=bool(mf.points), regions=mf.regions_found))  # fmt: skip
+        note = "" if mf.points else f"all {mf.starts} starts failed"
+        out.append(_row(base, "FORM-multi", mf.p, beta=beta, calls=mf.solver_calls,
+                        converged=bool(mf.points), regions=mf.regions_found,
+                        bounds=mf.bounds, note=note))  # fmt: skip
     if r.sorm:
         beta = r.sorm[0].beta
         out.append(_row(base, "SORM", r.sorm_series, beta=beta, calls=r.sorm_calls,
                         converged=all(math.isfinite(x.p_breitung) for x in r.sorm),
                         regions=len(r.sorm)))  # fmt: skip
+    elif r.sorm_skipped:
+        out.append(_row(base, "SORM", math.nan, converged=False,
+                        note=f"not computed: {r.sorm_skipped}"))  # fmt: skip
     rec = r.recommended
     for name, m in (("subset", r.subset), ("NAIS", r.nais)):
         if m is not None:
@@ -66,9 +84,12 @@ def method_entries(r) -> list[dict]:
 
 
 def method_rows(res) -> list[dict]:
-    """One flat row per (threshold, method): the table written to Parquet/CSV. For
-    FORM-multi the CI columns hold Ditlevsen's series bounds; SORM is Breitung's, the union of
-    its design points to second order."""
+    """One flat row per (threshold, method): the table written to Parquet/CSV. ``ci_lo``,
+    ``ci_hi`` are confidence intervals only; FORM-multi's Ditlevsen series bounds (of the union
+    of the linearised regions, no interval: they hold P's approximation, not P) are in
+    ``bounds_lo``, ``bounds_hi`` (``bounds_kind`` "ditlevsen"). ``note`` says why a method
+    failed or was not computed (its row stays). SORM is Breitung's, the union of its design
+    points to second order."""
     rows = []
     for k, r in enumerate(res.rows):
         base = {
@@ -131,8 +152,8 @@ def reliability_lines(res) -> list[str]:
     lines = [
         f"{res.model}, formulation {res.formulation!r}, rule {res.rule!r}; "
         f"{len(res.names)} inputs ({', '.join(res.names)}), {dep}",
-        f"{'F (Hz)':>9} {'target':>7}  {'method':<11} {'P':>10} {'95% CI / bounds':>23} "
-        f"{'beta':>7} {'calls':>6} {'regions':>7}",
+        f"{'F (Hz)':>9} {'target':>7}  {'method':<11} {'P':>10} {'95% CI':>23} "
+        f"{'Ditlevsen bounds':>23} {'beta':>7} {'calls':>6} {'regions':>7}",
     ]
     pad = " " * 18
     for r in res.rows:
@@ -141,12 +162,13 @@ def reliability_lines(res) -> list[str]:
         head = f"{r.threshold:9.4f} {target:>7}"
         for i, e in enumerate(method_entries(r)):
             name = e["method"] + (" *" if e["recommended"] else "")
-            note = "" if e["converged"] else " (not converged)"
+            note = "" if e["converged"] else f" (failed: {e['note'] or 'not converged'})"
             beta = f"{e['beta']:7.3f}" if math.isfinite(e["beta"]) else ""
             reg = f"{e['regions_found']:.0f}" if math.isfinite(e["regions_found"]) else ""
             lines.append(
                 f"{head if i == 0 else ' ' * len(head)}  {name:<11} {_fmt_p(e['p']):>10} "
-                f"{_ci((e['ci_lo'], e['ci_hi'])):>23} {beta:>7} {e['solver_calls']:>6} "
+                f"{_ci((e['ci_lo'], e['ci_hi'])):>23} {_ci((e['bounds_lo'], e['bounds_hi'])):>23} "
+                f"{beta:>7} {e['solver_calls']:>6} "
                 f"{reg:>7}{note}"
             )
         how = (
@@ -186,12 +208,9 @@ def reliability_lines(res) -> list[str]:
         )
         if r.importance is not None:
             lines.append(f"{pad}FORM and IS: {r.form.warnings[0]}")
-        for m in (r.subset, r.nais):
-            for w in m.warnings if m is not None else ():
-                lines.append(f"{pad}{m.method}: {w}")
-        for x in r.sorm:
-            for w in x.warnings:
-                lines.append(f"{pad}SORM: {w}")
+        if r.sorm:
+            lines.append(f"{pad}{SORM_LIMITS}")
+        lines += [f"{pad}warning: {w}" for w in r.warnings]
         failed = [f"{e['method']} {e['n_failed']}" for e in method_entries(r) if e["n_failed"]]
         if failed:
             lines.append(f"{pad}rows not usable (not ok or mixed), left out: {', '.join(failed)}")
@@ -205,6 +224,8 @@ def reliability_lines(res) -> list[str]:
         )
         + f"); MC seed {res.seed}"
     )
+    n_warn = len(res.warnings)
+    lines.append(f"warnings: {n_warn}" + (" (above, at their thresholds)" if n_warn else ""))
     return lines
 
 

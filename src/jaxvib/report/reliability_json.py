@@ -3,6 +3,8 @@ failure regions and design points (numpy values as the CLI's strict JSON writes 
 
 from __future__ import annotations
 
+from jaxvib.report.reliability import SORM_LIMITS
+
 
 def reliability_json(res, files: dict | None = None) -> dict:
     """The JSON object `jaxvib reliability --json` prints."""
@@ -52,6 +54,7 @@ def reliability_json(res, files: dict | None = None) -> dict:
                 "confidence": s.confidence,
             }
         item.update(_rare_json(r, res.names))
+        item["warnings"] = list(r.warnings)
         thresholds.append(item)
     return {
         "model": res.model,
@@ -68,6 +71,7 @@ def reliability_json(res, files: dict | None = None) -> dict:
         "solver_calls": res.solver_calls,
         "selection_calls": res.selection_calls,
         "thresholds": thresholds,
+        "warnings": list(res.warnings),
         "files": files or {},
     }
 
@@ -110,7 +114,7 @@ def _rare_json(r, names) -> dict:
     if mf is not None:
         out["form_multi"] = {
             "p": mf.p,
-            "ditlevsen_bounds": list(mf.bounds),
+            "ditlevsen_bounds": list(mf.bounds),  # of the linearised union: no interval
             "simple_bounds": list(mf.simple_bounds),
             "regions_found": mf.regions_found,
             "starts": mf.starts,
@@ -131,8 +135,11 @@ def _rare_json(r, names) -> dict:
             ],
             "warnings": list(mf.warnings),
         }
+    if r.sorm_skipped:
+        out["sorm"] = {"p_series": None, "skipped": r.sorm_skipped, "points": []}
     if r.sorm:
         out["sorm"] = {
+            "limits": SORM_LIMITS,
             "p_series": r.sorm_series,
             "solver_calls": r.sorm_calls,
             "points": [
