@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_sobol import G_A, SMALL_STUDY, FakeEvaluator, g_function
+from test_sobol import C1, C2, G_A, M0, SMALL_STUDY, FakeEvaluator, g_function
 
 from jaxvib.analysis.morris import study_morris
 from jaxvib.estimators.morris import (
@@ -27,7 +27,8 @@ def test_trajectories_move_each_input_once_by_delta_on_the_grid():
     moved = np.abs(diff) > 1e-12
     assert np.all(moved.sum(axis=2) == 1) and np.all(moved.sum(axis=1) == 1)
     np.testing.assert_allclose(np.abs(diff[moved]), step(levels), rtol=0, atol=1e-12)
-    q = unit_to_quantile(traj, levels)
+    assert np.array_equal(unit_to_quantile(traj, levels), traj)  # the standard grid: q = u
+    q = unit_to_quantile(traj, levels, "centred-quantile")
     assert q.min() == pytest.approx(1 / (2 * levels)) and q.max() == pytest.approx(1 - q.min())
 
 
@@ -67,6 +68,78 @@ def test_same_indices_as_salib_on_the_same_trajectories():
     np.testing.assert_allclose(half, ref["mu_star_conf"], rtol=0.14)
 
 
+UNIFORM_STUDY = """
+[study]
+model = "howitzer"
+seed = 11
+[vary.K_t]
+distribution = "uniform"
+low = 1.5e5
+high = 3.5e5
+[vary.m_t]
+distribution = "uniform"
+low = 80.0
+high = 110.0
+"""
+
+
+class RecordingEvaluator(FakeEvaluator):
+    def __call__(self, inputs):
+        self.inputs = {k: np.asarray(v) for k, v in inputs.items()}
+        return super().__call__(inputs)
+
+
+def test_standard_grid_is_salibs_design_and_analysis():
+    """Default mapping: the levels at the bounds as SALib's ``morris.sample`` puts them, and
+    SALib's ``analyze`` on the very points and outputs the study evaluated gives the same mu,
+    mu*, sigma (SALib divides by the unit step Delta, as jaxvib does)."""
+    from SALib.analyze import morris as salib_morris
+    from SALib.sample import morris as salib_sample
+
+    from jaxvib.study import parse_study_text
+
+    study = parse_study_text(UNIFORM_STUDY, source="uniform.toml")
+    bounds = [[1.5e5, 3.5e5], [80.0, 110.0]]
+    problem = {"num_vars": 2, "names": ["K_t", "m_t"], "bounds": bounds}
+    ev = RecordingEvaluator()
+    r = 60
+    res = study_morris(study, r=r, n_boot=100, evaluator=ev)
+    x = np.column_stack([ev.inputs["K_t"], ev.inputs["m_t"]])
+    ref_x = salib_sample.sample(problem, 50, num_levels=4, seed=3)
+    for j, (lo, hi) in enumerate(bounds):
+        grid = lo + np.arange(4) / 3 * (hi - lo)
+        assert np.allclose(np.unique(x[:, j]), grid, rtol=1e-12)
+        assert set(np.round(np.unique(ref_x[:, j]), 6)) <= set(np.round(grid, 6))
+    y = C1 * x[:, 0] + C2 * (x[:, 1] - M0) ** 2
+    ref = salib_morris.analyze(problem, x, y, num_levels=4, num_resamples=100, seed=1)
+    m = res.morris
+    scale = np.max(np.abs(ref["mu_star"]))  # round-off of a differenced output: eps-sized
+    for key, ours in (("mu", m.mu), ("mu_star", m.mu_star), ("sigma", m.sigma)):
+        np.testing.assert_allclose(ours, ref[key], rtol=1e-12, atol=1e-12 * scale)
+    np.testing.assert_allclose(res.step_x[:, 0], [2e5 * 2 / 3, 30.0 * 2 / 3], rtol=1e-12)
+    # the centred mapping is another design: its K_t effects are (p - 1) / p of the grid's
+    centred = study_morris(study, r=r, n_boot=100, mapping="centred-quantile",
+                           evaluator=FakeEvaluator())  # fmt: skip
+    assert centred.morris.mu_star[0] == pytest.approx(0.75 * m.mu_star[0], rel=1e-12)
+
+
+def test_standard_grid_refuses_an_unbounded_input():
+    from jaxvib.study import parse_study_text
+
+    text = UNIFORM_STUDY.replace(
+        'distribution = "uniform"\nlow = 80.0\nhigh = 110.0',
+        'distribution = "lognormal"\nsigma = 0.05',
+    )
+    study = parse_study_text(text, source="open.toml")
+    with pytest.raises(ValueError, match=r"open.toml: .*m_t \(lognormal\) is unbounded"):
+        study_morris(study, r=10, evaluator=FakeEvaluator())
+    res = study_morris(study, r=10, n_boot=20, mapping="centred-quantile",
+                       evaluator=FakeEvaluator())  # fmt: skip
+    assert np.all(np.isfinite(res.morris.mu_star))
+    with pytest.raises(ValueError, match="mapping must be one of"):
+        study_morris(study, r=10, mapping="centered", evaluator=FakeEvaluator())
+
+
 def test_failed_trajectories_are_dropped():
     traj = morris_trajectories(3, 20, seed=6)
     y = traj.sum(axis=2)
@@ -92,12 +165,16 @@ def test_study_driver_maps_quantiles_and_compares_gradients():
     from jaxvib.study import parse_study_text
 
     study = parse_study_text(SMALL_STUDY, source="small.toml")
-    res = study_morris(study, r=200, n_boot=100, evaluator=FakeEvaluator())
-    m, a = res.morris, res.agreement
-    # K_t is uniform and f linear in it: EE = C1 (high - low) (p - 1) / p = its gradient in u
     c1, width = 1e-5, 2e5
-    assert m.mu[0] == pytest.approx(c1 * width * 3 / 4, rel=1e-12)
-    assert a.gradient_mu_star[0] == pytest.approx(m.mu_star[0], rel=1e-12)
+    # K_t is uniform and f linear in it: EE = C1 (high - low) dq/du = its gradient in u, with
+    # dq/du = 1 on the standard grid and (p - 1) / p centred
+    for mapping, slope in (("grid", 1.0), ("centred-quantile", 3 / 4)):
+        res = study_morris(study, r=200, n_boot=100, mapping=mapping, evaluator=FakeEvaluator())
+        m, a = res.morris, res.agreement
+        assert m.mu[0] == pytest.approx(c1 * width * slope, rel=1e-12)
+        assert a.gradient_mu_star[0] == pytest.approx(m.mu_star[0], rel=1e-12)
+        np.testing.assert_allclose(res.step_x[0], width * slope * 2 / 3, rtol=1e-12)
+        assert res.mapping == mapping and res.metadata()["mapping"] == mapping
     assert res.n_evaluations == 200 * 3 and res.n_failed == 0 and a.n_points == 600
     frame = res.to_frame()
     assert list(frame.columns[:2]) == ["parameter", "distribution"] and "ratio" in frame
@@ -118,6 +195,7 @@ def test_report_lines_json_and_figure(tmp_path):
     res = study_morris(study, r=40, n_boot=50, evaluator=FakeEvaluator())
     text = "\n".join(morris_lines(res))
     assert "Morris screening: 40 trajectories (0 dropped), 4 levels" in text
+    assert "mapping grid: quantile q = u, levels at each input's bounds" in text
     assert "Spearman rank correlation of mu* with sqrt(nu_u)" in text
     obj = morris_json(res, {})
     assert set(obj["parameters"]) == {"K_t", "m_t"} and obj["n_trajectories"] == "40"

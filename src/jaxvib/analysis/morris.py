@@ -15,11 +15,13 @@ from jaxvib.estimators.morris import (
     DEFAULT_BOOT,
     DEFAULT_CONFIDENCE,
     DEFAULT_LEVELS,
+    DEFAULT_MAPPING,
     GradientAgreement,
     MorrisResult,
     gradient_agreement,
     morris_indices,
     morris_trajectories,
+    quantile_slope,
     unit_to_quantile,
 )
 from jaxvib.jaxsetup import configure
@@ -48,11 +50,16 @@ class StudyMorris:
     n_mixed: int
     keep_mixed: bool
     n_flagged_cluster: int
+    mapping: str = DEFAULT_MAPPING
+    step_x: np.ndarray | None = None  # (d, 2) smallest, largest |step| of each input, its units
 
     def to_frame(self):
         frame = self.morris.to_frame()
         agree = self.agreement.to_frame().drop(columns=["parameter", "mu_star"])
         frame.insert(1, "distribution", list(self.distributions))
+        if self.step_x is not None:
+            frame.insert(2, "step_lo", self.step_x[:, 0])
+            frame.insert(3, "step_hi", self.step_x[:, 1])
         return frame.join(agree)
 
     def metadata(self) -> dict[str, str]:
@@ -63,6 +70,7 @@ class StudyMorris:
             "rule": self.rule_text,
             "seed": str(self.seed),
             "levels": str(m.levels),
+            "mapping": self.mapping,
             "delta": repr(m.delta),
             "n_trajectories": str(m.n_trajectories),
             "n_dropped": str(m.n_dropped),
@@ -88,6 +96,7 @@ def study_morris(
     n_boot: int = DEFAULT_BOOT,
     confidence: float = DEFAULT_CONFIDENCE,
     keep_mixed: bool = True,
+    mapping: str = DEFAULT_MAPPING,
     evaluator: BatchEvaluator | None = None,
 ) -> StudyMorris:
     """Morris screening of a study's MLRF over its varied inputs (independent inputs: the
@@ -96,7 +105,8 @@ def study_morris(
     ``evaluator``: a `jaxvib.BatchEvaluator` of the study with gradients on (built if None).
     A trajectory with a design that is not usable is dropped; gradients enter only at usable
     points whose selected eigenvalue is simple (``mlrf_cluster <= 1``: no gradient exists at
-    a repeated one).
+    a repeated one). ``mapping``: "grid" (levels at the bounds, the standard design; bounded
+    inputs only) or "centred-quantile" (:mod:`jaxvib.estimators.morris`).
     """
     configure()  # float64 before any array: see jaxvib.jaxsetup
     if not study.independent:
@@ -108,9 +118,10 @@ def study_morris(
     d = len(names)
     if d < 2:
         raise ValueError(f"{study.source}: Morris screening needs >= 2 varied inputs")
+    _check_grid_inputs(study, mapping)
     rule = parse_rule(study.rule, get_model(study.model))
     traj = morris_trajectories(d, r, levels=levels, seed=int(study.seed))
-    q = unit_to_quantile(traj.reshape(-1, d), levels)
+    q = unit_to_quantile(traj.reshape(-1, d), levels, mapping)
     x = np.column_stack([vp.ppf(q[:, i]) for i, vp in enumerate(study.varied)])
     if evaluator is None:
         from jaxvib.evaluate import BatchEvaluator
@@ -131,7 +142,7 @@ def study_morris(
     cluster = np.asarray(out.get("mlrf_cluster", np.ones(keep.size))) > 1
     density = np.column_stack([vp.dist.pdf(x[:, i]) for i, vp in enumerate(study.varied)])
     grad_x = out.gradient_of(names)
-    grad_u = grad_x * (levels - 1) / levels / density
+    grad_u = grad_x * quantile_slope(levels, mapping) / density
     grad_u[~keep | cluster] = np.nan
     return StudyMorris(
         morris=morris,
@@ -146,4 +157,34 @@ def study_morris(
         n_mixed=int(np.count_nonzero(np.asarray(out["status"]) == Status.MIXED)),
         keep_mixed=keep_mixed,
         n_flagged_cluster=int(np.count_nonzero(keep & cluster)),
+        mapping=mapping,
+        step_x=step_in_inputs(traj, x.reshape(r, d + 1, d)),
     )
+
+
+def _check_grid_inputs(study: Study, mapping: str) -> None:
+    """The standard grid puts levels at each input's bounds: refuse an unbounded input."""
+    quantile_slope(2, mapping)  # a bad mapping name fails here
+    if mapping != "grid":
+        return
+    open_ = [f"{v.name} ({v.distribution})" for v in study.varied
+             if not all(np.isfinite(v.support()))]  # fmt: skip
+    if open_:
+        raise ValueError(
+            f"{study.source}: the standard Morris grid puts levels at each input's bounds and "
+            f"{', '.join(open_)} is unbounded; use the centred-quantile mapping"
+        )
+
+
+def step_in_inputs(traj: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """(d, 2): the smallest and largest |x(after) - x(before)| of each input's steps, in its
+    own units (one value on the grid for a uniform input: Delta (high - low))."""
+    d = traj.shape[-1]
+    moved = np.argmax(np.abs(np.diff(traj, axis=1)), axis=2)  # (r, d) input of each step
+    dx = np.abs(np.diff(x, axis=1))  # (r, d, d)
+    size = np.take_along_axis(dx, moved[..., None], axis=2)[..., 0]
+    out = np.empty((d, 2))
+    for i in range(d):
+        s = size[moved == i]
+        out[i] = (s.min(), s.max())
+    return out

@@ -14,6 +14,7 @@ from jaxvib.cli.common import (
     cli_errors,
     echo_json,
 )
+from jaxvib.estimators.morris import MAPPINGS as MORRIS_MAPPINGS
 
 DEFAULT_N = 4096  # base rows: 4096 (d + 2) = 32768 MLRF evaluations for the default study
 
@@ -249,6 +250,15 @@ def morris(
         typer.Option("--trajectories", "-r", help="Trajectories r (r (d + 1) evaluations)."),
     ] = 200,
     levels: Annotated[int, typer.Option("--levels", help="Grid levels p (even).")] = 4,
+    mapping: Annotated[
+        str,
+        typer.Option(
+            "--mapping",
+            help="grid (levels at the bounds: the standard design, as SALib's; bounded inputs) "
+            "or centred-quantile (the centres of p equal-probability intervals: finite for "
+            "unbounded inputs, smaller steps).",
+        ),
+    ] = "grid",
     bootstrap: Annotated[
         int, typer.Option("--bootstrap", help="Bootstrap resamples of mu*.")
     ] = 1000,
@@ -283,6 +293,10 @@ def morris(
         raise UsageError(f"--trajectories must be >= 2; got {trajectories}")
     if levels < 2 or levels % 2:
         raise UsageError(f"--levels must be an even number >= 2; got {levels}")
+    if mapping not in MORRIS_MAPPINGS:
+        raise UsageError(
+            f"--mapping must be one of {', '.join(MORRIS_MAPPINGS)}; got {mapping!r}"
+        )
     if bootstrap < 10:
         raise UsageError(f"--bootstrap must be >= 10; got {bootstrap}")
     if not 0.0 < confidence < 1.0:
@@ -302,6 +316,7 @@ def morris(
         n_boot=bootstrap,
         confidence=confidence,
         keep_mixed=not drop_mixed,
+        mapping=mapping,
     )
     rows = res.to_frame().to_dict("records")
     files = {

@@ -6,9 +6,15 @@ unit cube and the step Delta = p / (2 (p - 1)); each of the r trajectories start
 base point x* (coordinates on {0, ..., 1 - Delta}) and moves each input once, in a random order,
 by +Delta or -Delta: d + 1 points, B* = (J x* + Delta/2 ((2B - J) D* + J)) P*.
 
-Inputs: the unit coordinate u maps to the input's quantile at the centre of its level's
-equal-probability interval, q = (u (p - 1) + 1/2) / p, x = F^-1(q), so every point is finite
-for unbounded inputs too (q in {1/(2p), ..., 1 - 1/(2p)}).
+Inputs (``mapping``): the unit coordinate u is the input's quantile q, x = F^-1(q).
+- ``grid`` (the default; Morris 1991, Saltelli et al. 2004 and SALib's ``morris.sample``):
+  q = u, the levels {0, 1/(p-1), ..., 1} at the input's bounds and the step Delta of the
+  quantile (of the range for a uniform input); defined for bounded inputs only.
+- ``centred-quantile``: q = (u (p - 1) + 1/2) / p, the centre of each level's
+  equal-probability interval (q in {1/(2p), ..., 1 - 1/(2p)}), so every point is finite for
+  unbounded inputs too; a step then moves q by Delta (p - 1) / p (p = 4: half the range, never
+  to a bound), so mu* and sigma are smaller than the standard grid's (ranking aside, they are
+  not comparable with a standard Morris run).
 
 Elementary effect of input i in a trajectory: EE_i = (f(after) - f(before)) / (u_i(after) -
 u_i(before)), in units of f per unit of u (SALib's convention, so mu, mu* and sigma equal
@@ -16,7 +22,8 @@ SALib's on the same trajectories); mu_i = mean EE_i, mu*_i = mean |EE_i|, sigma_
 (ddof 1). The interval of mu* is a percentile bootstrap over the trajectories.
 
 Gradient counterpart: as Delta -> 0, EE_i -> df/du_i = df/dx_i dx/dq dq/du =
-grad_i (p - 1) / (p f_i(x_i)), so mu*_i -> E|df/du_i| and a DGSM in u, nu_i = E[(df/du_i)^2];
+grad_i (dq/du) / f_i(x_i) (dq/du = 1 on the grid, (p - 1) / p centred), so
+mu*_i -> E|df/du_i| and a DGSM in u, nu_i = E[(df/du_i)^2];
 :func:`gradient_agreement` compares them at the trajectory points. Where the MLRF jumps
 between modes inside a step, EE sees the jump and the gradient does not.
 """
@@ -32,6 +39,8 @@ from scipy import stats
 DEFAULT_LEVELS = 4
 DEFAULT_BOOT = 1000
 DEFAULT_CONFIDENCE = 0.95
+MAPPINGS = ("grid", "centred-quantile")
+DEFAULT_MAPPING = "grid"
 
 
 def step(levels: int) -> float:
@@ -60,9 +69,24 @@ def morris_trajectories(d: int, r: int, *, levels: int = DEFAULT_LEVELS, seed: i
     return out
 
 
-def unit_to_quantile(u: np.ndarray, levels: int) -> np.ndarray:
-    """The quantile q = (u (p - 1) + 1/2) / p of each unit grid coordinate (module doc)."""
-    return (np.asarray(u) * (levels - 1) + 0.5) / levels
+def check_mapping(mapping: str) -> str:
+    if mapping not in MAPPINGS:
+        raise ValueError(f"mapping must be one of {', '.join(MAPPINGS)}; got {mapping!r}")
+    return mapping
+
+
+def quantile_slope(levels: int, mapping: str = DEFAULT_MAPPING) -> float:
+    """dq/du of :func:`unit_to_quantile`: 1 on the grid, (p - 1) / p centred."""
+    return 1.0 if check_mapping(mapping) == "grid" else (levels - 1) / levels
+
+
+def unit_to_quantile(u: np.ndarray, levels: int, mapping: str = DEFAULT_MAPPING) -> np.ndarray:
+    """The quantile q of each unit grid coordinate: u itself on the standard grid, or
+    (u (p - 1) + 1/2) / p centred (module doc)."""
+    u = np.asarray(u, dtype=np.float64)
+    if check_mapping(mapping) == "grid":
+        return u
+    return (u * (levels - 1) + 0.5) / levels
 
 
 def _steps(traj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

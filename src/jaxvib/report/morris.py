@@ -5,6 +5,18 @@ from __future__ import annotations
 
 from pathlib import Path
 
+MAPPING_TEXT = {
+    "grid": "grid: quantile q = u, levels at each input's bounds (the standard Morris design, "
+    "as SALib's)",
+    "centred-quantile": "centred-quantile: q = (u (p - 1) + 1/2) / p, the centres of p "
+    "equal-probability intervals; a step moves q by Delta (p - 1) / p and never reaches a "
+    "bound, so mu* and sigma are smaller than a standard Morris run's",
+}
+
+
+def _step_text(lo: float, hi: float) -> str:
+    return f"{lo:.4g}" if abs(hi - lo) <= 1e-9 * max(abs(hi), 1e-300) else f"{lo:.3g}-{hi:.3g}"
+
 
 def morris_json(res, files: dict) -> dict:
     """The JSON object ``jaxvib morris --json`` prints."""
@@ -16,6 +28,7 @@ def morris_json(res, files: dict) -> dict:
                 "mu": row["mu"],
                 "mu_star": {"value": row["mu_star"], "ci": [row["mu_star_lo"], row["mu_star_hi"]]},
                 "sigma": row["sigma"],
+                "step_in_input_units": [row["step_lo"], row["step_hi"]],
                 "gradient_mu_star": {
                     "value": row["gradient_mu_star"],
                     "se": row["gradient_mu_star_se"],
@@ -28,6 +41,7 @@ def morris_json(res, files: dict) -> dict:
         **{k: v for k, v in res.metadata().items() if k not in ("confidence", "delta")},
         "confidence": m.confidence,
         "delta": m.delta,
+        "mapping_text": MAPPING_TEXT[res.mapping],
         "spearman_mu_star_dgsm": a.spearman_mu_star_dgsm,
         "same_top": a.same_top,
         "files": files,
@@ -43,12 +57,14 @@ def morris_lines(res) -> list[str]:
         f"Morris screening: {m.n_trajectories} trajectories ({m.n_dropped} dropped), "
         f"{m.levels} levels, step {m.delta:.4g} in u; {res.n_evaluations} evaluations, seed "
         f"{res.seed}; effects in Hz per unit of u (the design's unit coordinate)",
-        f"{'parameter':<10} {'mu':>9} {'mu*':>9} {f'[{pct}% CI]':>21} {'sigma':>9}  "
-        f"{'E|df/du|':>9} {'mu*/grad':>8}",
+        f"mapping {MAPPING_TEXT[res.mapping]}; step = |x after - x before| in input units",
+        f"{'parameter':<10} {'step':>17} {'mu':>9} {'mu*':>9} {f'[{pct}% CI]':>21} "
+        f"{'sigma':>9}  {'E|df/du|':>9} {'mu*/grad':>8}",
     ]
     for row in res.to_frame().to_dict("records"):
         lines.append(
-            f"{row['parameter']:<10} {row['mu']:9.4g} {row['mu_star']:9.4g} "
+            f"{row['parameter']:<10} {_step_text(row['step_lo'], row['step_hi']):>17} "
+            f"{row['mu']:9.4g} {row['mu_star']:9.4g} "
             f"[{row['mu_star_lo']:9.4g},{row['mu_star_hi']:9.4g}] {row['sigma']:9.4g}  "
             f"{row['gradient_mu_star']:9.4g} {row['ratio']:8.3f}"
         )
