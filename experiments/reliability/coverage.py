@@ -138,9 +138,9 @@ def ridge_truth() -> tuple[float, float]:
     """(b, exact P) of P(u1 + k u2^2 >= b) = E[Phi(k u2^2 - b)] = RIDGE_P."""
 
     def p_of(b):
-        f = lambda t: math.exp(-t * t / 2) / math.sqrt(2 * math.pi) * special.ndtr(  # noqa: E731
-            RIDGE_K * t * t - b
-        )
+        def f(t):
+            return math.exp(-t * t / 2) / math.sqrt(2 * math.pi) * special.ndtr(RIDGE_K * t * t - b)
+
         return integrate.quad(f, -np.inf, np.inf, epsabs=0.0, epsrel=1e-12)[0]
 
     b = optimize.brentq(lambda b: p_of(b) - RIDGE_P, 0.0, 10.0, xtol=1e-14)
@@ -221,7 +221,9 @@ def mc_table(truth: list[dict], pooled: dict) -> list[str]:
     for i, f in enumerate(THRESHOLDS):
         p_true = pooled[f"{f}"][0]
         k, n = blocks[:, 1 + i], blocks[:, 0]
-        cov = sum(lo <= p_true <= hi for lo, hi in (_wilson(a, b) for a, b in zip(k, n)))
+        cov = sum(
+            lo <= p_true <= hi for lo, hi in (_wilson(a, b) for a, b in zip(k, n, strict=True))
+        )
         ratio = np.mean(k / n) / p_true
         lines.append(f"| {f} | {cov}/{len(blocks)} | {ratio:.3f} | {int(np.sum(k == 0))} |")
     return lines

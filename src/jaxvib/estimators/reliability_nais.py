@@ -8,8 +8,13 @@ gamma = max(0, rho quantile of g) and makes the next h the Gaussian kernel densi
 points with g <= gamma, weighted by phi(u) / h(u): a mixture with one component per point, so
 every failure region the levels reach keeps its mass, with the bandwidth of Silverman's rule
 for the weighted points (H = diag(s_j^2) (4 / ((d + 2) n_eff))^(2 / (d + 4)), s_j the weighted
-standard deviation, n_eff Kish's effective size). Once gamma = 0 the last proposal draws
-``n_final`` fresh points and only they estimate P = mean(1{g <= 0} phi / h): the plain
+standard deviation, n_eff Kish's effective size) times ``widen`` (default 2: the variances
+doubled). Silverman's rule is tuned to estimate a density; an importance proposal must not be
+lighter-tailed than its target, and on a curved limit state (the ridge b - u1 - 0.15 u2^2,
+d = 6, P = 1e-4) Silverman's own bandwidth misses the failure set's far flanks: its interval
+covered the exact P in 41 of 50 seeds (mean ratio 0.94), with ``widen = 2`` in 48 of 50 (mean
+ratio 0.99), the two-region case unchanged (``experiments/reliability``). Once gamma = 0 the
+last proposal draws ``n_final`` fresh points and only they estimate P = mean(1{g <= 0} phi / h): the plain
 importance-sampling mean of an independent sample, its CI the normal interval of the weights'
 sample variance (so the adaptation's randomness does not enter it).
 
@@ -64,8 +69,12 @@ class KernelMixture:
         )
 
 
-def kernel_mixture(u: np.ndarray, w: np.ndarray) -> KernelMixture:
-    """The weighted Gaussian kernel density of points u (n, d), Silverman's bandwidth."""
+WIDEN = 2.0  # the proposal's kernel variances over Silverman's (see the module doc)
+
+
+def kernel_mixture(u: np.ndarray, w: np.ndarray, widen: float = 1.0) -> KernelMixture:
+    """The weighted Gaussian kernel density of points u (n, d), Silverman's bandwidth (its
+    variances) times ``widen``."""
     u = np.asarray(u, dtype=np.float64)
     w = np.asarray(w, dtype=np.float64)
     w = w / w.sum()
@@ -74,7 +83,7 @@ def kernel_mixture(u: np.ndarray, w: np.ndarray) -> KernelMixture:
     mean = w @ u
     var = w @ (u - mean) ** 2
     factor = (4.0 / ((d + 2.0) * n_eff)) ** (2.0 / (d + 4.0))
-    return KernelMixture(w, u.copy(), np.maximum(var, 1e-12) * factor)
+    return KernelMixture(w, u.copy(), np.maximum(var, 1e-12) * factor * widen)
 
 
 @dataclass(frozen=True)
@@ -141,13 +150,14 @@ def nais(
     seed: int = 0,
     confidence: float = 0.95,
     max_levels: int = 30,
+    widen: float = WIDEN,
 ) -> NaisResult:
     """P(g(U) <= 0) by NAIS (see the module doc): ``n`` points per adaptation level,
-    ``n_final`` in the estimating sample."""
-    if not 0.0 < rho < 0.5 or n * rho < 2 or n_final < 2:
+    ``n_final`` in the estimating sample, kernel variances ``widen`` x Silverman's."""
+    if not 0.0 < rho < 0.5 or n * rho < 2 or n_final < 2 or not widen >= 1.0:
         raise ValueError(
-            f"NAIS: need 0 < rho < 0.5, n * rho >= 2 and n_final >= 2; got n={n}, rho={rho}, "
-            f"n_final={n_final}"
+            f"NAIS: need 0 < rho < 0.5, n * rho >= 2, n_final >= 2 and widen >= 1; got n={n}, "
+            f"rho={rho}, n_final={n_final}, widen={widen}"
         )
     rng = np.random.default_rng(seed)
     h = KernelMixture.standard(dim)
@@ -166,7 +176,7 @@ def nais(
         levels.append(gamma)
         elite = gv <= gamma
         logw = _log_phi(u[elite]) - h.logpdf(u[elite])
-        h = kernel_mixture(u[elite], np.exp(logw - logw.max()))
+        h = kernel_mixture(u[elite], np.exp(logw - logw.max()), widen)
         if gamma == 0.0:
             converged = True
             break
