@@ -169,7 +169,7 @@ def test_run_frame_keeps_and_drops_mixed_rows(tmp_path):
     frame.loc[:49, "status"] = "mixed"
     frame.loc[50:59, "status"] = "no_mode"
     frame.loc[50:59, "mlrf_hz"] = np.nan
-    kw = dict(n_boot=10, hsic_rows=200, hsic_permutations=10)
+    kw = dict(n_boot=10, hsic_rows=200, hsic_permutations=10, hsic_subsets=2)
     res = given_data_frame(frame, study, directory="runs/x", **kw)
     assert res.kept.n == 790 and res.dropped.n == 740 and res.n_mixed == 50
     assert res.excluded == {"not usable": 10, "non-finite": 0}
@@ -197,3 +197,34 @@ def test_run_frame_keeps_and_drops_mixed_rows(tmp_path):
     assert clean.dropped is None and "no mixed rows" in "\n".join(given_data_lines(clean))
     with pytest.raises(ValueError, match="runs/x: no column"):
         given_data_frame(frame.drop(columns=["m_rp"]), study, directory="runs/x")
+
+
+def test_hsic_verdict_rests_on_every_subset_not_one():
+    from jaxvib.estimators.given_data import HSIC_LEVEL, hsic_row_subsets
+
+    subs = hsic_row_subsets(1000, 200, 5, seed=1)
+    rows = np.concatenate(subs)
+    assert len(subs) == 5 and np.unique(rows).size == 1000  # disjoint blocks, all rows
+    few = hsic_row_subsets(600, 200, 5, seed=1)
+    assert len(few) == 5 and all(np.unique(s).size == 200 for s in few)  # each its own draw
+    assert [s.size for s in hsic_row_subsets(150, 200, 5, seed=1)] == [150]
+    # x1 acts strongly, x2 weakly (its test rejects in some subsets of 60 rows, not all),
+    # x3 not at all
+    rng = np.random.default_rng(4)
+    x = rng.uniform(-1, 1, (600, 3))
+    y = np.sin(3 * x[:, 0]) + 0.5 * x[:, 1] + 0.3 * rng.standard_normal(600)
+    res = given_data_indices(x, y, n_boot=5, hsic_rows=60, hsic_permutations=99, seed=2)
+    # the verdict counts the subsets' own permutation tests (recomputed here, same seeds)
+    subs = hsic_row_subsets(600, 60, 5, seed=3)
+    for i in range(3):
+        p = [hsic(x[s, i], y[s], n_permutations=99, seed=2 + i + 1000 * b)[2]
+             for b, s in enumerate(subs)]  # fmt: skip
+        r2 = [hsic(x[s, i], y[s])[1] for s in subs]
+        assert res.hsic_rejected[i] == sum(v <= HSIC_LEVEL for v in p)
+        assert res.hsic_pvalue[i] == np.median(p) and res.r2_hsic[i] == pytest.approx(np.mean(r2))
+        assert res.r2_hsic_ci[i, 0] <= res.r2_hsic[i] <= res.r2_hsic_ci[i, 1]
+    verdicts = res.hsic_verdicts()
+    assert verdicts[0] == "dependent" and verdicts[2] == "not shown", verdicts
+    assert verdicts[1].startswith("unstable"), verdicts
+    frame = res.to_frame()
+    assert list(frame["hsic_verdict"]) == verdicts and "r2_hsic_lo" in frame

@@ -58,6 +58,7 @@ class RunGivenData:
             "excluded": ", ".join(f"{r} {v}" for r, v in self.excluded.items()),
             "n_classes": str(k.n_classes),
             "n_hsic_rows": str(k.n_hsic_rows),
+            "n_hsic_subsets": str(k.hsic_subsets),
             "n_boot": str(k.n_boot),
             "confidence": repr(k.confidence),
             "estimators": "S1 by rank partition (Plischke-Borgonovo-Smith 2013, ANOVA-corrected)"

@@ -25,6 +25,14 @@ def analyse(
         int,
         typer.Option("--hsic-permutations", help="Permutations for the HSIC p-value (0: none)."),
     ] = 100,
+    hsic_subsets: Annotated[
+        int,
+        typer.Option(
+            "--hsic-subsets",
+            help="Row subsets (disjoint where the rows suffice) whose HSIC tests give the "
+            "interval of R2-HSIC and the verdict.",
+        ),
+    ] = 5,
     given_data: Annotated[
         bool,
         typer.Option("--given-data/--no-given-data", help="Compute the given-data indices."),
@@ -85,6 +93,7 @@ def analyse(
         ("--gd-boot", gd_boot, 2),
         ("--hsic-rows", hsic_rows, 4),
         ("--hsic-permutations", hsic_permutations, 0),
+        ("--hsic-subsets", hsic_subsets, 1),
     ):
         if value < low:
             raise UsageError(f"{flag} must be >= {low}; got {value}")
@@ -148,6 +157,7 @@ def analyse(
                 confidence=confidence,
                 hsic_rows=hsic_rows,
                 hsic_permutations=hsic_permutations,
+                hsic_subsets=hsic_subsets,
             )
             files["given_data"] = str(write_given_data(gd, out_dir / f"given_data.{fmt}"))
             files["given_data_png"] = str(given_data_png(gd, out_dir / "given_data.png"))

@@ -17,8 +17,11 @@ of the joint law, it needs no Saltelli design):
 * HSIC (Gretton et al. 2005; Da Veiga 2015) with Gaussian kernels of bandwidth the sample
   standard deviation of each variable: the unbiased U-statistic (Song et al. 2012) and the
   normalised R2-HSIC = HSIC(x_i, y) / sqrt(HSIC(x_i, x_i) HSIC(y, y)), with a permutation
-  p-value for independence. Kernel matrices are n x n, so at most ``max_rows`` rows (a seeded
-  random subset, reported) enter it.
+  p-value for independence. Kernel matrices are n x n, so ``hsic_rows`` rows enter one test;
+  ``hsic_subsets`` seeded subsets (disjoint where the rows suffice) each give R2-HSIC and a
+  p-value: the R2-HSIC reported is their mean with the percentile interval over the subsets,
+  and the verdict counts the subsets whose test rejects independence at 5 % (all: dependent;
+  none: not shown; else unstable, use more rows), so no single subset decides it.
 
 Confidence intervals: percentile intervals over row resamples of replicates whose resampling
 bias is removed (S1: each replicate corrected once for the sample's noise and once for the
@@ -40,6 +43,8 @@ DEFAULT_BOOT = 100
 DEFAULT_CONFIDENCE = 0.95
 DEFAULT_HSIC_ROWS = 1000
 DEFAULT_HSIC_PERMUTATIONS = 100
+DEFAULT_HSIC_SUBSETS = 5
+HSIC_LEVEL = 0.05  # a subset's test rejects independence where its p-value is <= this
 GRID_POINTS = 100  # the density grid of Plischke et al. 2013 (and SALib)
 MAX_CLASSES = 48
 
@@ -192,6 +197,18 @@ class GivenDataResult:
     confidence: float
     variance: float
     hsic_permutations: int = 0  # the p-value's resolution is 1 / (hsic_permutations + 1)
+    r2_hsic_ci: np.ndarray | None = None  # (d, 2) percentile interval over the subsets
+    hsic_rejected: np.ndarray | None = None  # (d,) subsets whose test rejects at HSIC_LEVEL
+    hsic_subsets: int = 1
+
+    def hsic_verdicts(self) -> list[str]:
+        """Per input: "dependent" (every subset's test rejects independence at 5 %), "not
+        shown" (none does) or "unstable k/B" (the subsets disagree: use more rows)."""
+        b = self.hsic_subsets
+        if self.hsic_rejected is None or not self.hsic_permutations:
+            return ["untested"] * len(self.names)
+        return ["dependent" if k == b else "not shown" if k == 0 else f"unstable {k}/{b}"
+                for k in self.hsic_rejected]  # fmt: skip
 
     def to_frame(self):
         """One row per input: S1, delta (with intervals), HSIC, R2-HSIC and its p-value."""
@@ -208,9 +225,17 @@ class GivenDataResult:
                 "delta_hi": self.delta_ci[:, 1],
                 "hsic": self.hsic,
                 "r2_hsic": self.r2_hsic,
+                "r2_hsic_lo": self._r2_ci[:, 0],
+                "r2_hsic_hi": self._r2_ci[:, 1],
                 "hsic_pvalue": self.hsic_pvalue,
+                "hsic_verdict": self.hsic_verdicts(),
             }
         )
+
+    @property
+    def _r2_ci(self) -> np.ndarray:
+        nan = np.full((len(self.names), 2), np.nan)
+        return self.r2_hsic_ci if self.r2_hsic_ci is not None else nan
 
 
 def _check(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -293,6 +318,7 @@ def given_data_indices(
     confidence: float = DEFAULT_CONFIDENCE,
     hsic_rows: int = DEFAULT_HSIC_ROWS,
     hsic_permutations: int = DEFAULT_HSIC_PERMUTATIONS,
+    hsic_subsets: int = DEFAULT_HSIC_SUBSETS,
     seed: int = 0,
 ) -> GivenDataResult:
     """First-order indices, Borgonovo's delta and HSIC of each column of x (n, d) for y (n,).
@@ -305,30 +331,49 @@ def given_data_indices(
     names = tuple(names) if names is not None else tuple(f"x{i + 1}" for i in range(d))
     if len(names) != d:
         raise ValueError(f"{len(names)} names for {d} inputs")
-    if hsic_rows < 4 or hsic_permutations < 0:
+    if hsic_rows < 4 or hsic_permutations < 0 or hsic_subsets < 1:
         raise ValueError(
-            f"need hsic_rows >= 4 and hsic_permutations >= 0; got {hsic_rows}, {hsic_permutations}"
+            f"need hsic_rows >= 4, hsic_permutations >= 0 and hsic_subsets >= 1; got "
+            f"{hsic_rows}, {hsic_permutations}, {hsic_subsets}"
         )
     kw = dict(n_boot=n_boot, confidence=confidence, seed=seed)
     s1, s1_ci = partition_first_order(x, y, **kw)
     delta, delta_ci = borgonovo_delta(x, y, **kw)
-    rng = np.random.default_rng(seed + 1)
-    sub = np.sort(rng.choice(n, hsic_rows, replace=False)) if n > hsic_rows else np.arange(n)
-    h = [hsic(x[sub, i], y[sub], n_permutations=hsic_permutations, seed=seed + i) for i in range(d)]
+    subs = hsic_row_subsets(n, hsic_rows, hsic_subsets, seed + 1)
+    h = np.array([[hsic(x[sub, i], y[sub], n_permutations=hsic_permutations,
+                        seed=seed + i + 1000 * b) for b, sub in enumerate(subs)]
+                  for i in range(d)])  # fmt: skip  # (d, B, 3)
+    tail = 50.0 * (1 - confidence)
     return GivenDataResult(
         names=names,
         s1=s1,
         s1_ci=s1_ci,
         delta=delta,
         delta_ci=delta_ci,
-        hsic=np.array([v[0] for v in h]),
-        r2_hsic=np.array([v[1] for v in h]),
-        hsic_pvalue=np.array([v[2] for v in h]),
+        hsic=h[..., 0].mean(axis=1),
+        r2_hsic=h[..., 1].mean(axis=1),
+        hsic_pvalue=np.median(h[..., 2], axis=1),
         n=n,
         n_classes=class_count(n),
-        n_hsic_rows=int(sub.size),
+        n_hsic_rows=int(subs[0].size),
         n_boot=int(n_boot),
         confidence=float(confidence),
         variance=float(np.var(y)),
         hsic_permutations=int(hsic_permutations),
+        r2_hsic_ci=np.percentile(h[..., 1], [tail, 100.0 - tail], axis=1).T,
+        hsic_rejected=np.sum(h[..., 2] <= HSIC_LEVEL, axis=1),
+        hsic_subsets=len(subs),
     )
+
+
+def hsic_row_subsets(n: int, rows: int, count: int, seed: int) -> list[np.ndarray]:
+    """``count`` sorted subsets of ``rows`` of n rows: consecutive blocks of one seeded
+    permutation (disjoint) where n >= count rows, else each its own seeded draw; all n rows
+    (one subset) where n <= rows."""
+    if n <= rows:
+        return [np.arange(n)]
+    rng = np.random.default_rng(seed)
+    if n >= count * rows:
+        perm = rng.permutation(n)
+        return [np.sort(perm[b * rows : (b + 1) * rows]) for b in range(count)]
+    return [np.sort(rng.choice(n, rows, replace=False)) for _ in range(count)]

@@ -19,8 +19,12 @@ def _json_of(r) -> dict:
                 "S1": {"value": row["S1"], "ci": [row["S1_lo"], row["S1_hi"]]},
                 "delta": {"value": row["delta"], "ci": [row["delta_lo"], row["delta_hi"]]},
                 "hsic": row["hsic"],
-                "r2_hsic": row["r2_hsic"],
-                "hsic_pvalue": row["hsic_pvalue"],
+                "r2_hsic": {
+                    "value": row["r2_hsic"],
+                    "interval_over_subsets": [row["r2_hsic_lo"], row["r2_hsic_hi"]],
+                },
+                "hsic_pvalue_median": row["hsic_pvalue"],
+                "hsic_verdict": row["hsic_verdict"],
             }
             for row in r.to_frame().to_dict("records")
         },
@@ -41,16 +45,25 @@ def given_data_json(res) -> dict:
         "design": res.design,
         "n_classes": k.n_classes,
         "n_hsic_rows": k.n_hsic_rows,
+        "n_hsic_subsets": k.hsic_subsets,
+        "hsic_verdict_rule": VERDICT_RULE,
         "n_boot": k.n_boot,
         "confidence": k.confidence,
         "estimators": res.metadata()["estimators"],
     }
 
 
+VERDICT_RULE = (
+    "HSIC verdict over the subsets: dependent where every subset's permutation test rejects "
+    "independence at 5 %, not shown where none does, unstable k/B where they disagree (more "
+    "rows per subset decide it); p is the subsets' median"
+)
+
+
 def _table(r, pct: int) -> list[str]:
     lines = [
         f"{'input':<10} {'S1':>7} {f'[{pct}% CI]':>17}  {'delta':>6} {f'[{pct}% CI]':>15}  "
-        f"{'R2-HSIC':>7} {'p':>7}"
+        f"{'R2-HSIC':>7} {'[over subsets]':>17} {'p':>7}  verdict"
     ]
     floor = 1.0 / (r.hsic_permutations + 1)
     for row in r.to_frame().to_dict("records"):
@@ -60,7 +73,8 @@ def _table(r, pct: int) -> list[str]:
         lines.append(
             f"{row['parameter']:<10} {row['S1']:7.4f} [{row['S1_lo']:7.4f},{row['S1_hi']:7.4f}]  "
             f"{row['delta']:6.4f} [{row['delta_lo']:6.4f},{row['delta_hi']:6.4f}]  "
-            f"{row['r2_hsic']:7.4f} {shown:>7}"
+            f"{row['r2_hsic']:7.4f} [{row['r2_hsic_lo']:7.4f},{row['r2_hsic_hi']:7.4f}] "
+            f"{shown:>7}  {row['hsic_verdict']}"
         )
     return lines
 
@@ -73,14 +87,14 @@ def given_data_lines(res) -> list[str]:
     lines = [
         f"given-data indices of the MLRF from {k.n} of {res.n_rows} rows ({res.design} design; "
         f"excluded: {excl}); {k.n_classes} rank classes per input, {k.n_boot} bootstraps, "
-        f"HSIC on {k.n_hsic_rows} rows",
+        f"HSIC on {k.hsic_subsets} subsets of {k.n_hsic_rows} rows",
         f"rows ok and mixed ({res.n_mixed} mixed, the default):",
         *_table(k, pct),
     ]
     quiet = [
         name
         for i, name in enumerate(k.names)
-        if k.s1_ci[i, 0] <= 0.0 <= k.s1_ci[i, 1] and k.hsic_pvalue[i] > 0.05
+        if k.s1_ci[i, 0] <= 0.0 <= k.s1_ci[i, 1] and k.hsic_verdicts()[i] == "not shown"
     ]
     if quiet:
         lines.append(
@@ -88,6 +102,7 @@ def given_data_lines(res) -> list[str]:
             "so their delta cannot be told from the noise of the class densities (which biases "
             "delta up, the more the fewer rows per class)"
         )
+    lines.append(VERDICT_RULE)
     if res.dropped is not None:
         lines += [f"rows ok only ({res.n_mixed} mixed rows dropped):", *_table(res.dropped, pct)]
     else:
