@@ -174,3 +174,45 @@ def test_study_driver_on_a_correlated_study():
     )
     assert dropped.n_failed == dropped.n_mixed > 0
     assert dropped.result.n_permutations_dropped > 0
+
+
+def test_target_halfwidth_doubles_the_permutations_until_every_interval_is_narrow():
+    from jaxvib.report.shapley import shapley_json, shapley_lines
+    from jaxvib.study import parse_study_text
+
+    study = parse_study_text(CORRELATED, source="corr.toml")
+    ev = LinearEvaluator()
+    res = study_shapley(study, n_permutations=100, n_var=2000, target_halfwidth=0.05,
+                        evaluator=ev)  # fmt: skip
+    m = [s[0] for s in res.steps]
+    assert m[0] == 100 and all(b == 2 * a for a, b in zip(m, m[1:], strict=False)), m
+    assert res.converged and res.steps[-1][1] == res.result.max_halfwidth < 0.05
+    assert all(h >= 0.05 for _, h in res.steps[:-1]) and len(m) >= 2
+    # the grown run estimates the closed form as a fixed-size run does
+    r = res.result
+    assert np.all(np.abs(r.effects - iooss_prieur()) <= 4.0 * r.se)
+    assert r.n_evaluations == 2000 + m[-1] * 2 * 3  # one variance sample, no point twice
+    text = "\n".join(shapley_lines(res))
+    assert "target half-width 0.05: reached" in text
+    capped = study_shapley(study, n_permutations=20, n_var=200, target_halfwidth=1e-4,
+                           max_permutations=80, evaluator=ev)  # fmt: skip
+    assert not capped.converged and [s[0] for s in capped.steps] == [20, 40, 80]
+    assert "NOT reached" in "\n".join(shapley_lines(capped))
+    assert shapley_json(capped, {})["convergence"][-1]["permutations"] == 80
+
+
+def test_an_interval_at_or_below_zero_gets_a_note():
+    from jaxvib.study import parse_study_text
+
+    class TinyThird(LinearEvaluator):  # K_S (and its partner m_t) nearly inert: noise only
+        def __call__(self, inputs):
+            out = super().__call__(inputs)
+            x = np.column_stack([inputs[n] for n in ("K_t", "m_t", "K_S")])
+            return {**out, "mlrf_hz": x @ np.array([1e-4, 1e-4, 1e-7])}
+
+    study = parse_study_text(CORRELATED, source="corr.toml")
+    res = study_shapley(study, n_permutations=50, n_var=200, evaluator=TinyThird())
+    notes = res.notes()
+    low = [n for n, (lo, _) in zip(res.result.names, res.result.ci, strict=True) if lo <= 0]
+    assert low and [n.split(":")[0] for n in notes] == low
+    assert all("not told from 0" in n for n in notes)

@@ -1,10 +1,12 @@
 """Shapley effects of a study's MLRF: the study's Gaussian copula drawn by
 :func:`jaxvib.estimators.shapley.shapley_design`, evaluated in one batch, and estimated by
-:func:`jaxvib.estimators.shapley.shapley_effects`."""
+:func:`jaxvib.estimators.shapley.shapley_effects`; with ``target_halfwidth`` the permutations
+double (each new block on its own stream, no point evaluated twice) until every interval's
+half-width is below it, as ``jaxvib sensitivity --target-halfwidth`` grows N."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -13,6 +15,7 @@ from jaxvib.analysis.reliability_transform import NatafTransform
 from jaxvib.core.mlrf import parse_rule
 from jaxvib.estimators.shapley import (
     DEFAULT_CONFIDENCE,
+    ShapleyDesign,
     ShapleyResult,
     shapley_design,
     shapley_effects,
@@ -43,11 +46,33 @@ class StudyShapley:
     n_failed: int
     n_mixed: int
     keep_mixed: bool
+    target_halfwidth: float | None = None
+    steps: tuple[tuple[int, float], ...] = ()  # (permutations, max half-width) at each size
+
+    @property
+    def converged(self) -> bool:
+        """The target half-width reached (True where none was asked)."""
+        t = self.target_halfwidth
+        return t is None or self.result.max_halfwidth < t
 
     def to_frame(self):
         frame = self.result.to_frame()
         frame.insert(1, "distribution", list(self.distributions))
         return frame
+
+    def notes(self) -> list[str]:
+        """Inputs whose interval reaches zero or whose estimate is negative: a Shapley effect
+        is >= 0 by definition, so there the estimate does not tell the effect from zero."""
+        r = self.result
+        out = []
+        for name, eta, (lo, _) in zip(r.names, r.effects, r.ci, strict=True):
+            if eta < 0:
+                out.append(f"{name}: estimate {eta:.4f} < 0 (an effect is >= 0): noise at "
+                           f"{r.n_permutations} permutations, not told from 0")  # fmt: skip
+            elif lo <= 0:
+                out.append(f"{name}: interval reaches 0: not told from 0 at "
+                           f"{r.n_permutations} permutations")  # fmt: skip
+        return out
 
     def metadata(self) -> dict[str, str]:
         r = self.result
@@ -68,6 +93,8 @@ class StudyShapley:
             "n_mixed": str(self.n_mixed),
             "keep_mixed": str(self.keep_mixed).lower(),
             "confidence": repr(r.confidence),
+            "target_halfwidth": repr(self.target_halfwidth),
+            "converged": str(self.converged).lower(),
             "variance_hz2": repr(r.variance),
             "estimator": "Shapley effects, Song-Nelson-Staum 2016 random permutations, "
             "Gaussian-copula conditional sampling, delta-method CI (Iooss-Prieur 2019)",
@@ -83,49 +110,90 @@ def study_shapley(
     n_inner: int = 3,
     confidence: float = DEFAULT_CONFIDENCE,
     keep_mixed: bool = True,
+    target_halfwidth: float | None = None,
+    max_permutations: int = 64000,
     evaluator: BatchEvaluator | None = None,
 ) -> StudyShapley:
     """Shapley effects of a study's MLRF over its varied inputs and their Gaussian copula.
 
     The design's points are evaluated in one batch by ``evaluator`` (a
     `jaxvib.BatchEvaluator` of the study without gradients, built if None); an evaluation that
-    is not usable counts as failed, which drops its permutation (or its variance draw).
+    is not usable counts as failed, which drops its permutation (or its variance draw). With
+    ``target_halfwidth`` the permutations double up to ``max_permutations`` until every
+    interval's half-width is below it (``steps`` the history, ``converged`` whether it was).
     """
     configure()  # float64 before any array: see jaxvib.jaxsetup
     names = study.varied_names
     if len(names) < 2:
         raise ValueError(f"{study.source}: Shapley effects need >= 2 varied inputs")
+    if target_halfwidth is not None and not target_halfwidth > 0:
+        raise ValueError(f"target_halfwidth must be > 0; got {target_halfwidth}")
     rule = parse_rule(study.rule, get_model(study.model))
-    corr = study.correlation
-    # with no correlation the transform is the marginal map z -> F^-1(Phi(z)) of each input
-    marginal = NatafTransform.from_inputs(study.varied, None)
-    design = shapley_design(
-        marginal.x_of_u,
-        corr,
-        names=names,
-        n_permutations=n_permutations,
-        n_var=n_var,
-        n_outer=n_outer,
-        n_inner=n_inner,
-        seed=int(study.seed),
-    )
     if evaluator is None:
         from jaxvib.evaluate import BatchEvaluator
 
         evaluator = BatchEvaluator(study.replace(gradients=False))
-    out = evaluator({name: design.points[:, i] for i, name in enumerate(names)})
-    keep = usable(out["status"], keep_mixed=keep_mixed)
-    y = np.where(keep, out["mlrf_hz"], np.nan)
-    result = shapley_effects(design, y, confidence=confidence)
+    kw = {"n_outer": n_outer, "n_inner": n_inner}
+    design, status = _evaluated(study, evaluator, n_permutations, n_var, int(study.seed), **kw)
+    steps = []
+    while True:
+        keep = usable(status, keep_mixed=keep_mixed)
+        y = np.where(keep, design.y, np.nan)
+        result = shapley_effects(design.design, y, confidence=confidence)
+        steps.append((result.n_permutations, result.max_halfwidth))
+        have = design.design.permutations.shape[0]
+        if target_halfwidth is None or result.max_halfwidth < target_halfwidth:
+            break
+        if have >= max_permutations:
+            break
+        block_seed = int(np.random.SeedSequence([int(study.seed), have]).generate_state(1)[0])
+        more, more_status = _evaluated(study, evaluator, min(have, max_permutations - have),
+                                       2, block_seed, **kw)  # fmt: skip
+        design, status = design.joined(more), np.concatenate([status, more_status[2:]])
     return StudyShapley(
         result=result,
         distributions=tuple(v.distribution for v in study.varied),
-        correlated=corr is not None,
+        correlated=study.correlation is not None,
         study_hash=study.content_hash(),
         seed=int(study.seed),
         rule_name=rule.name,
         rule_text=rule.text,
         n_failed=int(np.count_nonzero(~keep)),
-        n_mixed=int(np.count_nonzero(np.asarray(out["status"]) == Status.MIXED)),
+        n_mixed=int(np.count_nonzero(np.asarray(status) == Status.MIXED)),
         keep_mixed=keep_mixed,
+        target_halfwidth=target_halfwidth,
+        steps=tuple(steps),
     )
+
+
+@dataclass(frozen=True)
+class _Evaluated:
+    design: ShapleyDesign
+    y: np.ndarray
+
+    def joined(self, more: _Evaluated) -> _Evaluated:
+        """This design with ``more``'s permutation blocks appended (its variance draws,
+        the first ``more.design.n_var`` points, left out: the first design's estimate V)."""
+        a, b = self.design, more.design
+        points = np.concatenate([a.points, b.points[b.n_var :]])
+        perms = np.concatenate([a.permutations, b.permutations])
+        y = np.concatenate([self.y, more.y[b.n_var :]])
+        return _Evaluated(replace(a, points=points, permutations=perms), y)
+
+
+def _evaluated(study, evaluator, n_permutations, n_var, seed, *, n_outer, n_inner):
+    """(design with its MLRF values, status) of one block of permutations."""
+    marginal = NatafTransform.from_inputs(study.varied, None)
+    design = shapley_design(
+        marginal.x_of_u,
+        study.correlation,
+        names=study.varied_names,
+        n_permutations=n_permutations,
+        n_var=n_var,
+        n_outer=n_outer,
+        n_inner=n_inner,
+        seed=seed,
+    )
+    out = evaluator({name: design.points[:, i] for i, name in enumerate(study.varied_names)})
+    y = np.asarray(out["mlrf_hz"], dtype=np.float64)
+    return _Evaluated(design, y), np.asarray(out["status"])

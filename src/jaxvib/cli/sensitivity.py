@@ -163,6 +163,16 @@ def shapley(
     ] = 1,
     inner: Annotated[int, typer.Option("--inner", help="Inner draws N_i per outer draw.")] = 3,
     confidence: Annotated[float, typer.Option("--confidence", help="CI level.")] = 0.95,
+    target_halfwidth: Annotated[
+        float | None,
+        typer.Option(
+            "--target-halfwidth",
+            help="Double the permutations until every CI half-width is below this.",
+        ),
+    ] = None,
+    max_permutations: Annotated[
+        int, typer.Option("--max-permutations", help="Most permutations --target-halfwidth uses.")
+    ] = 64000,
     drop_mixed: DropMixed = False,
     out: Annotated[
         Path | None,
@@ -199,6 +209,12 @@ def shapley(
             raise UsageError(f"{flag} must be >= {low}; got {value}")
     if not 0.0 < confidence < 1.0:
         raise UsageError(f"--confidence must be in (0, 1); got {confidence}")
+    if target_halfwidth is not None and not target_halfwidth > 0:
+        raise UsageError(f"--target-halfwidth must be > 0; got {target_halfwidth}")
+    if max_permutations < permutations:
+        raise UsageError(
+            f"--max-permutations must be >= --permutations; got {max_permutations} < {permutations}"
+        )
     out_dir = out if out is not None else Path(study.output_dir) / "sensitivity"
     check_output_path(out_dir, "--out", directory=True)
     d = len(study.varied)
@@ -216,6 +232,8 @@ def shapley(
         n_inner=inner,
         confidence=confidence,
         keep_mixed=not drop_mixed,
+        target_halfwidth=target_halfwidth,
+        max_permutations=max_permutations,
     )
     r = res.result
     files = {
@@ -294,9 +312,7 @@ def morris(
     if levels < 2 or levels % 2:
         raise UsageError(f"--levels must be an even number >= 2; got {levels}")
     if mapping not in MORRIS_MAPPINGS:
-        raise UsageError(
-            f"--mapping must be one of {', '.join(MORRIS_MAPPINGS)}; got {mapping!r}"
-        )
+        raise UsageError(f"--mapping must be one of {', '.join(MORRIS_MAPPINGS)}; got {mapping!r}")
     if bootstrap < 10:
         raise UsageError(f"--bootstrap must be >= 10; got {bootstrap}")
     if not 0.0 < confidence < 1.0:

@@ -24,6 +24,8 @@ def shapley_json(res, files: dict) -> dict:
         "mlrf_variance_hz2": r.variance,
         "mlrf_variance_se_hz2": r.variance_se,
         "max_halfwidth": r.max_halfwidth,
+        "convergence": [{"permutations": m, "max_halfwidth": h} for m, h in res.steps],
+        "notes": res.notes(),
         "files": files,
     }
 
@@ -50,6 +52,14 @@ def shapley_lines(res) -> list[str]:
         f"not usable ({r.n_permutations_dropped} permutations and {r.n_var_dropped} variance "
         f"draws dropped); {res.n_mixed} evaluations with status mixed: {mixed}"
     )
+    if res.target_halfwidth is not None:
+        reached = "reached" if res.converged else "NOT reached"
+        steps = ", ".join(f"{m}: {h:.4f}" for m, h in res.steps)
+        lines.append(
+            f"target half-width {res.target_halfwidth:g}: {reached} (max half-width by "
+            f"permutations: {steps})"
+        )
+    lines += [f"note: {n}" for n in res.notes()]
     return lines
 
 
