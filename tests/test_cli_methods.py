@@ -58,6 +58,9 @@ def files(tmp_path_factory):
         (["morris", "{plain}", "--levels", "5"], "--levels must be an even number"),
         (["morris", "{plain}", "--trajectories", "1"], "--trajectories must be >= 2"),
         (["morris", "{corr}", "--trajectories", "4"], "independent inputs"),
+        (["morris", "{plain}", "--mapping", "centered"], "--mapping must be one of grid"),
+        (["shapley", "{corr}", "--target-halfwidth", "0"], "--target-halfwidth must be > 0"),
+        (["shapley", "{corr}", "--max-permutations", "10"], "--max-permutations must be >="),
         (["sensitivity", "{corr}", "--n", "8"], "jaxvib shapley"),
     ],
 )
