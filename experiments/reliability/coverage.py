@@ -1,8 +1,9 @@
 """Truth and coverage of the reliability methods: the numbers docs/analyses.md quotes.
 
     python experiments/reliability/coverage.py truth   # 4 x 10^6 MC designs, seeds 7-10
-    python experiments/reliability/coverage.py study   # every method, seeds 100-..., 3 levels
-    python experiments/reliability/coverage.py ridge   # NAIS on analytic limit states, 50+ seeds
+    python experiments/reliability/coverage.py study   # every method, seeds 100-139, 3 levels
+    python experiments/reliability/coverage.py study --reverse  # a second process, 139 down
+    python experiments/reliability/coverage.py ridge   # NAIS on analytic limit states, 100 seeds
     python experiments/reliability/coverage.py table   # TABLE.md from whatever has finished
 
 Resumable: each seed's result is one JSON file under results/ (written atomically when that
@@ -43,7 +44,7 @@ TRUTH_SEEDS = (7, 8, 9, 10)
 TRUTH_N = 10**6
 MC_N = 20000  # the reliability command's default Monte-Carlo sample
 STUDY_SEEDS = range(100, 140)
-RIDGE_SEEDS = range(0, 200)
+RIDGE_SEEDS = range(0, 100)
 RIDGE_K, RIDGE_D, RIDGE_P = 0.15, 6, 1e-4
 TWO_DIM, TWO_GAP, TWO_LEVELS = 4, 0.3, (1e-2, 1e-4, 1e-6)
 WIDENS = (1.0, None)  # Silverman's bandwidth, and NAIS's default
@@ -118,13 +119,13 @@ def _methods(r) -> dict:
     return out
 
 
-def run_study() -> None:
+def run_study(reverse: bool = False) -> None:
     from jaxvib.analysis.reliability import reliability
     from jaxvib.analysis.reliability_problem import ReliabilityProblem
     from jaxvib.study import default_study
 
     prob = ReliabilityProblem(default_study())
-    for seed in STUDY_SEEDS:
+    for seed in reversed(STUDY_SEEDS) if reverse else STUDY_SEEDS:
         path = RESULTS / "study" / f"seed-{seed:04d}.json"
         if path.exists():
             continue
@@ -306,10 +307,13 @@ def make_table() -> None:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("part", choices=("truth", "study", "ridge", "table", "all"))
-    part = parser.parse_args(argv).part
+    parser.add_argument(
+        "--reverse", action="store_true", help="study: last seed first (a second process)"
+    )
+    args = parser.parse_args(argv)
     for name, fn in (("truth", run_truth), ("ridge", run_ridge), ("study", run_study)):
-        if part in (name, "all"):
-            fn()
+        if args.part in (name, "all"):
+            fn(args.reverse) if name == "study" else fn()
     make_table()
     return 0
 
