@@ -61,9 +61,11 @@ def _covered(results, p):
 
 @pytest.mark.parametrize("p", LEVELS)
 def test_nais_interval_covers_both_regions(p):
+    """100 seeds (NAIS is cheap here): a 95 % interval covers >= 90 with probability 0.99,
+    one at 85 % with 0.07."""
     g, _, b1, b2, exact = two_regions(p)
-    runs = [nais(g, DIM, seed=s) for s in SEEDS]
-    assert _covered(runs, exact) >= 45
+    runs = [nais(g, DIM, seed=s) for s in range(1000, 1100)]
+    assert _covered(runs, exact) >= 90
     assert all(r.converged and r.regions_found == 2 for r in runs)
     # the first region's share of P: P(u1 >= b1) less half the corner both regions share
     q1, q2 = special.ndtr(-b1), special.ndtr(-b2)
@@ -218,3 +220,33 @@ def test_breitung_is_asymptotic_and_tvedt_is_exact_when_flat():
     assert errors[0] > errors[1] > errors[2]
     assert tvedt(3.0, np.zeros(3)) == pytest.approx(special.ndtr(-3.0), rel=1e-15)
     assert math.isnan(breitung(3.0, [-0.5]))  # 1 + beta kappa < 0: no paraboloid integral
+
+
+RIDGE_K, RIDGE_DIM = 0.15, 6
+
+
+def ridge(p):
+    """(g, exact P) of the curved limit state g = b - u1 - k u2^2 (d = 6) with P = p:
+    P = E[Phi(k U2^2 - b)], one quadrature."""
+
+    def p_of(b):
+        def f(t):
+            return stats.norm.pdf(t) * special.ndtr(RIDGE_K * t * t - b)
+
+        return integrate.quad(f, -np.inf, np.inf, epsabs=0.0, epsrel=1e-12)[0]
+
+    b = optimize.brentq(lambda b: p_of(b) - p, 0.0, 10.0, xtol=1e-14)
+    return (lambda u: b - u[:, 0] - RIDGE_K * u[:, 1] ** 2), p_of(b)
+
+
+def test_nais_on_a_curved_limit_state_a_few_seeds():
+    """The 100-seed check is experiments/reliability (ridge rows of TABLE.md): with
+    Silverman's bandwidth NAIS's interval under-covered this ridge, with the widened kernels
+    it covers at the nominal rate. Here 10 seeds: a 95 % interval covers >= 9 of 10 with
+    probability 0.91 (one at 85 % with 0.54), and the mean ratio stays within 4 s.e. of 1."""
+    g, exact = ridge(1e-4)
+    runs = [nais(g, RIDGE_DIM, seed=s) for s in range(10)]
+    assert _covered(runs, exact) >= 9
+    ratio = np.array([r.p / exact for r in runs])
+    assert abs(ratio.mean() - 1.0) <= 4 * ratio.std(ddof=1) / math.sqrt(ratio.size)
+    assert all(r.converged for r in runs)
