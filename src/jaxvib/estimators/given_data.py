@@ -13,7 +13,9 @@ of the joint law, it needs no Saltelli design):
 * Borgonovo's moment-independent delta, delta_i = 1/2 E_x_i int |f_y - f_{y|x_i}| dy, by the
   same partition with Gaussian kernel densities on a 100-point grid (Plischke et al. 2013,
   eq. 26) and their bootstrap bias reduction delta = 2 delta_hat - mean(delta_hat*) (eq. 30),
-  as SALib's ``delta`` (mode ``raw``);
+  delta_hat the plug-in value of the whole sample (equal to SALib's ``calc_delta`` on the same
+  data). SALib 1.6's ``delta.analyze`` takes delta_hat on a bootstrap resample instead, so its
+  ``delta_raw`` of a small delta sits higher (0.009-0.021 on the default study): not this;
 * HSIC (Gretton et al. 2005; Da Veiga 2015) with Gaussian kernels of bandwidth the sample
   standard deviation of each variable: the unbiased U-statistic (Song et al. 2012) and the
   normalised R2-HSIC = HSIC(x_i, y) / sqrt(HSIC(x_i, x_i) HSIC(y, y)), with a permutation
