@@ -72,12 +72,17 @@ def run_truth() -> None:
     """Per seed, the hits in each block of MC_N designs: pooled they are the truth, and each
     block is one replicate of the reliability command's Monte Carlo (n = MC_N), so the Wilson
     interval's coverage costs no further solves."""
-    from jaxvib.analysis.reliability_problem import ReliabilityProblem
+    from jaxvib.analysis.reliability_transform import NatafTransform
+    from jaxvib.evaluate import BatchEvaluator
     from jaxvib.sampling import unit_samples
+    from jaxvib.status import usable
     from jaxvib.study import default_study
 
-    prob = ReliabilityProblem(default_study())
-    d = len(prob.names)
+    study = default_study()
+    # the reliability command's MC map u -> x, without gradients (half the cost)
+    transform = NatafTransform.from_study(study)
+    evaluator = BatchEvaluator(study.replace(gradients=False), batch_size=1024)
+    d = len(transform.names)
     for seed in TRUTH_SEEDS:
         path = RESULTS / "truth" / f"seed-{seed:04d}.json"
         if path.exists():
@@ -85,8 +90,10 @@ def run_truth() -> None:
         blocks = []
         for lo in range(0, TRUTH_N, MC_N):
             u = special.ndtri(unit_samples("mc", d, seed, lo, lo + MC_N, TRUTH_N))
-            mlrf, _, ok = prob.mlrf_u(u)
-            v = mlrf[ok]
+            x = transform.x_of_u(u)
+            out = evaluator({n: x[:, j] for j, n in enumerate(transform.names)})
+            mlrf = np.asarray(out["mlrf_hz"], dtype=np.float64)
+            v = mlrf[usable(out["status"]) & np.isfinite(mlrf)]
             blocks.append([int(v.size)] + [int(np.count_nonzero(v < f)) for f in THRESHOLDS])
         b = np.array(blocks)
         hits = {f"{f}": int(b[:, 1 + i].sum()) for i, f in enumerate(THRESHOLDS)}
