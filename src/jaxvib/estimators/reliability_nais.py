@@ -12,11 +12,12 @@ standard deviation, n_eff Kish's effective size) times ``widen`` (default 2: the
 doubled). Silverman's rule is tuned to estimate a density; an importance proposal must not be
 lighter-tailed than its target, and on a curved limit state (the ridge b - u1 - 0.15 u2^2,
 d = 6, P = 1e-4) Silverman's own bandwidth misses the failure set's far flanks: its interval
-covered the exact P in 41 of 50 seeds (mean ratio 0.94), with ``widen = 2`` in 48 of 50 (mean
-ratio 0.99), the two-region case unchanged (``experiments/reliability``). Once gamma = 0 the
-last proposal draws ``n_final`` fresh points and only they estimate P = mean(1{g <= 0} phi / h): the plain
-importance-sampling mean of an independent sample, its CI the normal interval of the weights'
-sample variance (so the adaptation's randomness does not enter it).
+covered the exact P in 41 of 50 seeds (mean ratio 0.945), widened in 48 of 50 (0.991); the
+two-region case 47-49 of 50 widened, 43-49 with Silverman's
+(``experiments/reliability/TABLE.md``). Once gamma = 0 the last proposal draws ``n_final``
+fresh points and only they estimate P = mean(1{g <= 0} phi / h): the plain importance-sampling
+mean of an independent sample, its CI the normal interval of the weights' sample variance (so
+the adaptation's randomness does not enter it).
 
 A parametric Gaussian mixture fitted by weighted EM (cross-entropy, Kurtz and Song 2013) was
 tried first and abandoned: with rho n = 100 points per level its components' covariances
