@@ -68,7 +68,7 @@ def _read(folder: Path) -> list[dict]:
     return out
 
 
-def run_truth() -> None:
+def run_truth(reverse: bool = False) -> None:
     """Per seed, the hits in each block of MC_N designs: pooled they are the truth, and each
     block is one replicate of the reliability command's Monte Carlo (n = MC_N), so the Wilson
     interval's coverage costs no further solves."""
@@ -83,7 +83,7 @@ def run_truth() -> None:
     transform = NatafTransform.from_study(study)
     evaluator = BatchEvaluator(study.replace(gradients=False), batch_size=1024)
     d = len(transform.names)
-    for seed in TRUTH_SEEDS:
+    for seed in reversed(TRUTH_SEEDS) if reverse else TRUTH_SEEDS:
         path = RESULTS / "truth" / f"seed-{seed:04d}.json"
         if path.exists():
             continue
@@ -315,12 +315,12 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("part", choices=("truth", "study", "ridge", "table", "all"))
     parser.add_argument(
-        "--reverse", action="store_true", help="study: last seed first (a second process)"
+        "--reverse", action="store_true", help="truth, study: last seed first (a second process)"
     )
     args = parser.parse_args(argv)
     for name, fn in (("truth", run_truth), ("ridge", run_ridge), ("study", run_study)):
         if args.part in (name, "all"):
-            fn(args.reverse) if name == "study" else fn()
+            fn(args.reverse) if name in ("study", "truth") else fn()
     make_table()
     return 0
 
