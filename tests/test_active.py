@@ -187,6 +187,7 @@ def test_cli_analyse_a_real_run(tmp_path):
     assert gd["m_dv"]["S1"]["ci"][0] <= 0.0 < gd["K_t"]["S1"]["ci"][0]
     assert gd["m_dv"]["delta"]["ci"][0] <= 0.0 < gd["K_S"]["delta"]["ci"][0]
     assert gd["m_dv"]["hsic_pvalue"] > 0.01 and gd["K_t"]["hsic_pvalue"] < 0.05
+    assert gd["K_t"]["hsic_verdict"] == "dependent" != gd["m_dv"]["hsic_verdict"]
     assert (tmp_path / "run_analysis" / "given_data.png").stat().st_size > 0
     assert not (run / "active.parquet").exists()  # nothing written into the run directory
 

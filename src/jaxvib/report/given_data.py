@@ -19,11 +19,9 @@ def _json_of(r) -> dict:
                 "S1": {"value": row["S1"], "ci": [row["S1_lo"], row["S1_hi"]]},
                 "delta": {"value": row["delta"], "ci": [row["delta_lo"], row["delta_hi"]]},
                 "hsic": row["hsic"],
-                "r2_hsic": {
-                    "value": row["r2_hsic"],
-                    "interval_over_subsets": [row["r2_hsic_lo"], row["r2_hsic_hi"]],
-                },
-                "hsic_pvalue_median": row["hsic_pvalue"],
+                "r2_hsic": row["r2_hsic"],
+                "r2_hsic_interval_over_subsets": [row["r2_hsic_lo"], row["r2_hsic_hi"]],
+                "hsic_pvalue": row["hsic_pvalue"],  # the subsets' median
                 "hsic_verdict": row["hsic_verdict"],
             }
             for row in r.to_frame().to_dict("records")
