@@ -508,7 +508,7 @@ def test_every_method_side_by_side_on_two_regions_through_the_study_layer():
     names = [row["method"] for row in method_rows(res)]
     assert names == ["MC", "FORM", "IS", "FORM-multi", "subset", "NAIS"]
     text = "\n".join(reliability_lines(res))
-    assert "recommended: nais; it found 2 failure regions" in text and "one design point" in text
+    assert "recommended: nais; nais found 2 failure regions" in text and "one design point" in text
     data = json.loads(json.dumps(strict_json(reliability_json(res)), allow_nan=False))
     item = data["thresholds"][0]
     assert item["recommended"] == "nais" and len(item["form_multi"]["points"]) == 2

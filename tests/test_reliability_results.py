@@ -75,7 +75,10 @@ def test_every_failed_method_is_in_warnings_and_keeps_its_row():
     data = json.loads(json.dumps(strict_json(reliability_json(res)), allow_nan=False))
     assert data["warnings"] == list(res.warnings) and data["thresholds"][0]["warnings"]
     assert data["thresholds"][0]["sorm"]["skipped"]
+    # neither sampler converged: the estimate to quote falls back to MC, and says why
+    assert r.recommended is r.mc and data["thresholds"][0]["recommended"] == "mc"
     text = "\n".join(reliability_lines(res))
+    assert "recommended: mc (nais did not converge)" in text
     assert "SORM" in text and "warning: SORM: not computed" in text
     assert f"warnings: {len(res.warnings)}" in text
 

@@ -127,8 +127,12 @@ class ThresholdResult:
 
     @property
     def recommended(self):
-        """The estimate to quote: NAIS, else subset simulation, else MC."""
-        return self.nais or self.subset or self.mc
+        """The estimate to quote: NAIS, else subset simulation, each only where it converged,
+        else MC (None without any)."""
+        for m in (self.nais, self.subset):
+            if m is not None and m.converged:
+                return m
+        return self.mc
 
 
 @dataclass(frozen=True)
@@ -264,8 +268,14 @@ def reliability(
                 f, calls = prob.threshold_for(p, direction)
                 selection += calls
                 chosen.append((f, p, "inverse-form"))
-    options = {"n_is": n_is, "n_subset": n_subset, "n_nais": n_nais,
-               "n_nais_final": n_nais_final, "with_sorm": with_sorm, "confidence": confidence}
+    options = {
+        "n_is": n_is,
+        "n_subset": n_subset,
+        "n_nais": n_nais,
+        "n_nais_final": n_nais_final,
+        "with_sorm": with_sorm,
+        "confidence": confidence,
+    }
     rows = []
     for f, p, how in chosen:
         mc = mc_estimate(values, n_mc, mc_calls, f, direction, confidence) if n_mc else None

@@ -83,6 +83,12 @@ def method_entries(r) -> list[dict]:
     return out
 
 
+def recommended_name(r) -> str | None:
+    """The recommended method's name at one threshold row (None where it has none)."""
+    rec = r.recommended
+    return None if rec is None else getattr(rec, "method", "mc")
+
+
 def method_rows(res) -> list[dict]:
     """One flat row per (threshold, method): the table written to Parquet/CSV. ``ci_lo``,
     ``ci_hi`` are confidence intervals only; FORM-multi's Ditlevsen series bounds (of the union
@@ -179,9 +185,11 @@ def reliability_lines(res) -> list[str]:
         lines.append(f"{pad}P(MLRF {sym} {r.threshold:.4f} Hz); threshold from {how}")
         best = r.nais or r.subset
         if best is not None:
+            rec = recommended_name(r)
+            why = "" if rec == best.method else f" ({best.method} did not converge)"
             lines.append(
-                f"{pad}* recommended: {best.method}; it found {best.regions_found} failure "
-                f"region{'s' if best.regions_found != 1 else ''}:"
+                f"{pad}* recommended: {rec}{why}; {best.method} found {best.regions_found} "
+                f"failure region{'s' if best.regions_found != 1 else ''}:"
             )
             for i, (reg, x) in enumerate(zip(best.regions, r.regions_x, strict=True)):
                 lines.append(

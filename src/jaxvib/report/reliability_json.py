@@ -3,7 +3,7 @@ failure regions and design points (numpy values as the CLI's strict JSON writes 
 
 from __future__ import annotations
 
-from jaxvib.report.reliability import SORM_LIMITS
+from jaxvib.report.reliability import SORM_LIMITS, recommended_name
 
 
 def reliability_json(res, files: dict | None = None) -> dict:
@@ -106,7 +106,7 @@ def _rare_json(r, names) -> dict:
     """The region-finding methods of one threshold row."""
     out: dict = {"form_warnings": list(r.form.warnings)}
     best = r.nais or r.subset
-    out["recommended"] = best.method if best is not None else ("mc" if r.mc else None)
+    out["recommended"] = recommended_name(r)
     for key, m in (("subset", r.subset), ("nais", r.nais)):
         if m is not None:
             out[key] = _sampler_json(m, r.regions_x if m is best else ())
