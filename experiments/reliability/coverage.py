@@ -44,6 +44,7 @@ TRUTH_SEEDS = (7, 8, 9, 10)
 TRUTH_N = 10**6
 MC_N = 20000  # the reliability command's default Monte-Carlo sample
 STUDY_SEEDS = range(100, 140)
+STUDY_BATCH = 8
 RIDGE_SEEDS = range(0, 100)
 RIDGE_K, RIDGE_D, RIDGE_P = 0.15, 6, 1e-4
 TWO_DIM, TWO_GAP, TWO_LEVELS = 4, 0.3, (1e-2, 1e-4, 1e-6)
@@ -131,7 +132,9 @@ def run_study(reverse: bool = False) -> None:
     from jaxvib.analysis.reliability_problem import ReliabilityProblem
     from jaxvib.study import default_study
 
-    prob = ReliabilityProblem(default_study())
+    # FORM evaluates one point per trial, padded to the evaluator's batch: a batch of 8 makes
+    # its ~1000 calls per seed cheap (the samplers' 1000-point levels run as 8-point chunks)
+    prob = ReliabilityProblem(default_study(), batch_size=STUDY_BATCH)
     for seed in reversed(STUDY_SEEDS) if reverse else STUDY_SEEDS:
         path = RESULTS / "study" / f"seed-{seed:04d}.json"
         if path.exists():
