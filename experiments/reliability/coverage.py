@@ -127,7 +127,7 @@ def _methods(r) -> dict:
     return out
 
 
-def run_study(reverse: bool = False) -> None:
+def run_study(reverse: bool = False, seeds: range = STUDY_SEEDS) -> None:
     from jaxvib.analysis.reliability import reliability
     from jaxvib.analysis.reliability_problem import ReliabilityProblem
     from jaxvib.study import default_study
@@ -135,7 +135,7 @@ def run_study(reverse: bool = False) -> None:
     # FORM evaluates one point per trial, padded to the evaluator's batch: a batch of 8 makes
     # its ~1000 calls per seed cheap (the samplers' 1000-point levels run as 8-point chunks)
     prob = ReliabilityProblem(default_study(), batch_size=STUDY_BATCH)
-    for seed in reversed(STUDY_SEEDS) if reverse else STUDY_SEEDS:
+    for seed in reversed(seeds) if reverse else seeds:
         path = RESULTS / "study" / f"seed-{seed:04d}.json"
         if path.exists():
             continue
@@ -320,10 +320,18 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--reverse", action="store_true", help="truth, study: last seed first (a second process)"
     )
+    parser.add_argument("--seeds", help="study: a range of seeds A:B (more processes)")
     args = parser.parse_args(argv)
-    for name, fn in (("truth", run_truth), ("ridge", run_ridge), ("study", run_study)):
-        if args.part in (name, "all"):
-            fn(args.reverse) if name in ("study", "truth") else fn()
+    seeds = STUDY_SEEDS
+    if args.seeds:
+        lo, hi = (int(v) for v in args.seeds.split(":"))
+        seeds = range(lo, hi)
+    if args.part in ("truth", "all"):
+        run_truth(args.reverse)
+    if args.part in ("ridge", "all"):
+        run_ridge()
+    if args.part in ("study", "all"):
+        run_study(args.reverse, seeds)
     make_table()
     return 0
 
