@@ -243,11 +243,11 @@ def mc_table(truth: list[dict], pooled: dict) -> list[str]:
 def study_table(study: list[dict], truth: dict) -> list[str]:
     lines = [
         "",
-        f"Coverage over {len(study)} seeds ({study[0]['seed']}-{study[-1]['seed']}) of "
+        f"Coverage over {len(study)} seeds ({', '.join(str(s['seed']) for s in study)}) of "
         "`reliability` with the CLI's default counts: how often the pooled truth lies in the "
         "method's 95 % interval (FORM-multi: in its Ditlevsen bounds, which are no confidence "
-        "interval); ratio = mean P / truth (+- its standard error over the seeds); "
-        "failed = seeds where the method did not converge.",
+        "interval); ratio = mean P / truth over the seeds where the method converged (+- its "
+        "standard error over them); failed = seeds where it did not converge.",
         "",
         "| F (Hz) | method | covered | ratio | failed | mean calls |",
         "|---:|---|---:|---:|---:|---:|",
@@ -265,8 +265,9 @@ def study_table(study: list[dict], truth: dict) -> list[str]:
                    if box else "no interval")  # fmt: skip
             if box == "bounds":
                 cov += " (bounds)"
+            mean = f"{ratio.mean():.3f} +- {se:.3f}" if ratio.size else "n/a (none converged)"
             lines.append(
-                f"| {f} | {name} | {cov} | {ratio.mean():.3f} +- {se:.3f} | "
+                f"| {f} | {name} | {cov} | {mean} | "
                 f"{len(runs) - len(ok)} | {np.mean([r['calls'] for r in runs]):.0f} |"
             )
     return lines
