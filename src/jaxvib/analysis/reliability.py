@@ -16,9 +16,9 @@ simulation and NAIS.
   region only, and say so (``regions_found`` 1 and a warning).
 - Subset simulation (:mod:`jaxvib.estimators.reliability_subset`) and NAIS
   (:mod:`jaxvib.estimators.reliability_nais`) on the same g(u): they find every region their
-  levels reach, and report them. NAIS is the recommended estimate (its interval's coverage
-  was 95 % on two separated regions down to 1e-6; subset simulation's Au-Beck interval
-  89-94 %).
+  levels reach, and report them. NAIS is the recommended estimate where it converged (its
+  interval's coverage on analytic limit states and on the default study's three thresholds:
+  ``experiments/reliability/TABLE.md``), else subset simulation, else MC.
 - Multi-start FORM: iHL-RF from the origin and from the most probable failure point of each
   region the samplers found; every distinct design point and the series-system bounds.
 - SORM at each design point from the exact Hessian of the MLRF
