@@ -273,6 +273,37 @@ def study_table(study: list[dict], truth: dict) -> list[str]:
     return lines
 
 
+def summary_table(truth: list[dict], pooled: dict, study: list[dict]) -> list[str]:
+    """One row per method, one column per level: covered / runs, mean ratio (docs quote it)."""
+    blocks = np.array([b for t in truth for b in t["blocks"]])
+    head = " | ".join(f"F = {f} Hz" for f in THRESHOLDS)
+    lines = ["", f"| method | {head} |", "|---|" + "---|" * len(THRESHOLDS)]
+    cells = []
+    for i, f in enumerate(THRESHOLDS):
+        p_true = pooled[f"{f}"][0]
+        k, n = blocks[:, 1 + i], blocks[:, 0]
+        cov = sum(
+            lo <= p_true <= hi for lo, hi in (_wilson(a, b) for a, b in zip(k, n, strict=True))
+        )
+        cells.append(f"{cov}/{len(blocks)}, ratio {np.mean(k / n) / p_true:.2f}")
+    lines.append(f"| MC, n = {MC_N} | {' | '.join(cells)} |")
+    for name in study[0]["thresholds"][f"{THRESHOLDS[0]}"]:
+        cells = []
+        for f in THRESHOLDS:
+            p_true = pooled[f"{f}"][0]
+            runs = [s["thresholds"][f"{f}"][name] for s in study]
+            ok = [r["p"] / p_true for r in runs if r.get("converged", True) and _finite(r["p"])]
+            box = "ci" if "ci" in runs[0] else "bounds" if "bounds" in runs[0] else None
+            cov = f"{sum(_inside(r[box], p_true) for r in runs)}/{len(runs)}, " if box else ""
+            fail = f", {len(runs) - len(ok)} failed" if len(ok) < len(runs) else ""
+            ratio = f"ratio {np.mean(ok):.2f}" if ok else "no result"
+            cells.append(cov + ratio + fail)
+        label = {"FORM-multi": "FORM-multi (Ditlevsen bounds)", "FORM": "FORM (no interval)",
+                 "SORM": "SORM (no interval)"}.get(name, name)  # fmt: skip
+        lines.append(f"| {label} | {' | '.join(cells)} |")
+    return lines
+
+
 def _finite(x) -> bool:
     return x is not None and math.isfinite(x)
 
@@ -307,7 +338,7 @@ def make_table() -> None:
         lines += tl + mc_table(truth, t)
         study = _read(RESULTS / "study")
         if study:
-            lines += study_table(study, t)
+            lines += summary_table(truth, t, study) + study_table(study, t)
     ridge = _read(RESULTS / "ridge")
     if ridge:
         lines += ridge_table(ridge)
