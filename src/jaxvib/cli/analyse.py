@@ -34,6 +34,14 @@ def analyse(
         int,
         typer.Option("--hsic-permutations", help="Permutations for the HSIC p-value (0: none)."),
     ] = 100,
+    hsic_subsets: Annotated[
+        int,
+        typer.Option(
+            "--hsic-subsets",
+            help="Row subsets (disjoint where the rows suffice) whose HSIC tests give the "
+            "interval of R2-HSIC and the verdict.",
+        ),
+    ] = 5,
     given_data: Annotated[
         bool,
         typer.Option("--given-data/--no-given-data", help="Compute the given-data indices."),
@@ -76,6 +84,7 @@ def analyse(
         ("--gd-boot", gd_boot, 2),
         ("--hsic-rows", hsic_rows, 4),
         ("--hsic-permutations", hsic_permutations, 0),
+        ("--hsic-subsets", hsic_subsets, 1),
     ):
         if value < low:
             raise UsageError(f"{flag} must be >= {low}; got {value}")
@@ -101,7 +110,7 @@ def analyse(
             run_dir, out_dir, fmt, frame, study, bar, gradients=gradients,
             given_data=given_data, drop_mixed=drop_mixed, keep_clusters=keep_clusters,
             n_boot=n_boot, gd_boot=gd_boot, hsic_rows=hsic_rows,
-            hsic_permutations=hsic_permutations, confidence=confidence,
+            hsic_permutations=hsic_permutations, hsic_subsets=hsic_subsets, confidence=confidence,
         )  # fmt: skip
     obj["files"] = files
     if as_json:
@@ -113,7 +122,7 @@ def analyse(
 
 
 def _analyse(run_dir, out_dir, fmt, frame, study, bar, *, gradients, given_data, drop_mixed,
-             keep_clusters, n_boot, gd_boot, hsic_rows, hsic_permutations,
+             keep_clusters, n_boot, gd_boot, hsic_rows, hsic_permutations, hsic_subsets,
              confidence) -> tuple[dict, list, dict]:  # fmt: skip
     """The active subspace (mixed rows kept, and dropped beside it) and the given-data
     indices, each step reported to ``bar``; (files, lines, JSON object)."""
@@ -185,6 +194,7 @@ def _analyse(run_dir, out_dir, fmt, frame, study, bar, *, gradients, given_data,
                 confidence=confidence,
                 hsic_rows=hsic_rows,
                 hsic_permutations=hsic_permutations,
+                hsic_subsets=hsic_subsets,
             )
             files["given_data"] = str(write_given_data(gd, out_dir / f"given_data.{fmt}"))
             files["given_data_png"] = str(given_data_png(gd, out_dir / "given_data.png"))

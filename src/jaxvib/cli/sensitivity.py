@@ -17,6 +17,7 @@ from jaxvib.cli.common import (
     echo_json,
 )
 from jaxvib.cli.progress import Progress
+from jaxvib.estimators.morris import MAPPINGS as MORRIS_MAPPINGS
 
 DEFAULT_N = 4096  # base rows: 4096 (d + 2) = 32768 MLRF evaluations for the default study
 
@@ -149,6 +150,16 @@ def shapley(
     ] = 1,
     inner: Annotated[int, typer.Option("--inner", help="Inner draws N_i per outer draw.")] = 3,
     confidence: Annotated[float, typer.Option("--confidence", help="CI level.")] = 0.95,
+    target_halfwidth: Annotated[
+        float | None,
+        typer.Option(
+            "--target-halfwidth",
+            help="Double the permutations until every CI half-width is below this.",
+        ),
+    ] = None,
+    max_permutations: Annotated[
+        int, typer.Option("--max-permutations", help="Most permutations --target-halfwidth uses.")
+    ] = 64000,
     drop_mixed: DropMixed = False,
     out: OutDir = None,
     json_: JsonFlag = False,
@@ -177,6 +188,12 @@ def shapley(
             raise UsageError(f"{flag} must be >= {low}; got {value}")
     if not 0.0 < confidence < 1.0:
         raise UsageError(f"--confidence must be in (0, 1); got {confidence}")
+    if target_halfwidth is not None and not target_halfwidth > 0:
+        raise UsageError(f"--target-halfwidth must be > 0; got {target_halfwidth}")
+    if max_permutations < permutations:
+        raise UsageError(
+            f"--max-permutations must be >= --permutations; got {max_permutations} < {permutations}"
+        )
     out_dir = analysis_out(out, study, "shapley")
     d = len(study.varied)
     typer.echo(
@@ -194,6 +211,8 @@ def shapley(
             n_inner=inner,
             confidence=confidence,
             keep_mixed=not drop_mixed,
+            target_halfwidth=target_halfwidth,
+            max_permutations=max_permutations,
             progress=bar,
         )
         bar.phase("writing")
@@ -213,6 +232,15 @@ def morris(
         typer.Option("--trajectories", "-r", help="Trajectories r (r (d + 1) evaluations)."),
     ] = 200,
     levels: Annotated[int, typer.Option("--levels", help="Grid levels p (even).")] = 4,
+    mapping: Annotated[
+        str,
+        typer.Option(
+            "--mapping",
+            help="grid (levels at the bounds: the standard design, as SALib's; bounded inputs) "
+            "or centred-quantile (the centres of p equal-probability intervals: finite for "
+            "unbounded inputs, smaller steps).",
+        ),
+    ] = "grid",
     bootstrap: Annotated[
         int, typer.Option("--bootstrap", help="Bootstrap resamples of mu*.")
     ] = 1000,
@@ -239,6 +267,8 @@ def morris(
         raise UsageError(f"--trajectories must be >= 2; got {trajectories}")
     if levels < 2 or levels % 2:
         raise UsageError(f"--levels must be an even number >= 2; got {levels}")
+    if mapping not in MORRIS_MAPPINGS:
+        raise UsageError(f"--mapping must be one of {', '.join(MORRIS_MAPPINGS)}; got {mapping!r}")
     if bootstrap < 10:
         raise UsageError(f"--bootstrap must be >= 10; got {bootstrap}")
     if not 0.0 < confidence < 1.0:
@@ -258,6 +288,7 @@ def morris(
             n_boot=bootstrap,
             confidence=confidence,
             keep_mixed=not drop_mixed,
+            mapping=mapping,
             progress=bar,
         )
         bar.phase("writing")

@@ -3,6 +3,8 @@ failure regions and design points (numpy values as the CLI's strict JSON writes 
 
 from __future__ import annotations
 
+from jaxvib.report.reliability import SORM_LIMITS, recommended_name
+
 
 def reliability_json(res, files: dict | None = None) -> dict:
     """The JSON object `jaxvib reliability --json` prints."""
@@ -53,6 +55,7 @@ def reliability_json(res, files: dict | None = None) -> dict:
                 "confidence": s.confidence,
             }
         item.update(_rare_json(r, res.names))
+        item["warnings"] = list(r.warnings)
         thresholds.append(item)
     return {
         "model": res.model,
@@ -69,6 +72,7 @@ def reliability_json(res, files: dict | None = None) -> dict:
         "solver_calls": res.solver_calls,
         "selection_calls": res.selection_calls,
         "thresholds": thresholds,
+        "warnings": list(res.warnings),
         "files": files or {},
     }
 
@@ -103,7 +107,7 @@ def _rare_json(r, names) -> dict:
     """The region-finding methods of one threshold row."""
     out: dict = {"form_warnings": list(r.form.warnings)}
     best = r.nais or r.subset
-    out["recommended"] = best.method if best is not None else ("mc" if r.mc else None)
+    out["recommended"] = recommended_name(r)
     for key, m in (("subset", r.subset), ("nais", r.nais)):
         if m is not None:
             out[key] = _sampler_json(m, r.regions_x if m is best else ())
@@ -111,7 +115,7 @@ def _rare_json(r, names) -> dict:
     if mf is not None:
         out["form_multi"] = {
             "p": mf.p,
-            "ditlevsen_bounds": list(mf.bounds),
+            "ditlevsen_bounds": list(mf.bounds),  # of the linearised union: no interval
             "simple_bounds": list(mf.simple_bounds),
             "regions_found": mf.regions_found,
             "starts": mf.starts,
@@ -132,8 +136,11 @@ def _rare_json(r, names) -> dict:
             ],
             "warnings": list(mf.warnings),
         }
+    if r.sorm_skipped:
+        out["sorm"] = {"p_series": None, "skipped": r.sorm_skipped, "points": []}
     if r.sorm:
         out["sorm"] = {
+            "limits": SORM_LIMITS,
             "p_series": r.sorm_series,
             "solver_calls": r.sorm_calls,
             "points": [
