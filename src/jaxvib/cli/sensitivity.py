@@ -17,7 +17,6 @@ from jaxvib.cli.common import (
     echo_json,
 )
 from jaxvib.cli.progress import Progress
-from jaxvib.estimators.morris import MAPPINGS as MORRIS_MAPPINGS
 
 DEFAULT_N = 4096  # base rows: 4096 (d + 2) = 32768 MLRF evaluations for the default study
 
@@ -267,8 +266,10 @@ def morris(
         raise UsageError(f"--trajectories must be >= 2; got {trajectories}")
     if levels < 2 or levels % 2:
         raise UsageError(f"--levels must be an even number >= 2; got {levels}")
-    if mapping not in MORRIS_MAPPINGS:
-        raise UsageError(f"--mapping must be one of {', '.join(MORRIS_MAPPINGS)}; got {mapping!r}")
+    from jaxvib.estimators.morris import MAPPINGS  # lazy: numpy stays out of --help
+
+    if mapping not in MAPPINGS:
+        raise UsageError(f"--mapping must be one of {', '.join(MAPPINGS)}; got {mapping!r}")
     if bootstrap < 10:
         raise UsageError(f"--bootstrap must be >= 10; got {bootstrap}")
     if not 0.0 < confidence < 1.0:
