@@ -222,7 +222,9 @@ def test_progress_rate_and_eta_leave_the_compile_out(tmp_path):
     bar.step("computing", 500, 500)
     bar.close()
     log.seek(0)
-    assert log.read() == "run: done, 500/500 samples in 18.0 s (compiling 10.0 s; 50/s)\n"
+    assert log.read() == (
+        "run: done, 500/500 samples in 18.0 s (compiling 10.0 s; 50/s after it, 27.8/s overall)\n"
+    )
 
 
 def test_a_new_total_starts_a_new_rate():
@@ -341,4 +343,6 @@ def test_a_count_without_a_total_shows_no_eta(tmp_path):
     assert "11 evaluations  10/s  0:05" in bar.line() and "ETA" not in bar.line()
     bar.close()
     log.seek(0)
-    assert log.read().startswith("update: done, 11 evaluations in 5.0 s (compiling 4.0 s; 10/s)")
+    assert log.read().startswith(
+        "update: done, 11 evaluations in 5.0 s (compiling 4.0 s; 10/s after it, 2.2/s overall)"
+    )

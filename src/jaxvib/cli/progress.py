@@ -171,8 +171,9 @@ class Progress:
             self._live.refresh()
 
     def final_line(self, failed: bool = False) -> str:
-        """``run: done, 3000/3000 samples in 24.7 s (compiling 5.1 s; 155/s)``: the
-        one line a log gets (the rate is :meth:`rate`'s, after the compile)."""
+        """``run: done, 3000/3000 samples in 24.7 s (compiling 5.1 s; 155/s after it, 121/s
+        overall)``: the one line a log gets (:meth:`rate`'s pace after the compile, and the
+        whole command's)."""
         state = f"stopped while {self.phase_name}" if failed else "done"
         line = f"{self.command}: {state}"
         if self.total is not None:
@@ -187,7 +188,11 @@ class Progress:
         if self.compile_s >= 0.05:
             notes.append(f"compiling {self.compile_s:.1f} s")
         if self.rate():
-            notes.append(f"{_number(self.rate())}/s")
+            # the work's own pace, and the whole command's, so neither reads as the other
+            after = " after it" if self.compile_s >= 0.05 else ""
+            overall = self.done / self.elapsed() if self.elapsed() > 0 else 0.0
+            pace = f"{_number(self.rate())}/s{after}"
+            notes.append(f"{pace}, {_number(overall)}/s overall" if after else pace)
         if notes:
             line += f" ({'; '.join(notes)})"
         return f"{line}; {self.detail}" if self.detail else line
