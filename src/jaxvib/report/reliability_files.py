@@ -20,7 +20,8 @@ def write_reliability_outputs(res, out_dir: Path, study, *, fmt: str = "parquet"
     files["png"] = str(reliability_png(res, out_dir / "reliability.png"))
     names = [Path(p).name for p in written]
     tables = [Table(names[0], "P(MLRF " + SYMBOL[res.rows[0].direction] + " F) by every "
-                    "method (CI: Wilson, bootstrap or Au-Beck; FORM-multi: Ditlevsen's bounds)",
+                    "method (CI: Wilson, bootstrap or Au-Beck; bounds: FORM-multi's Ditlevsen "
+                    "bounds, no confidence interval)",
                     METHOD_COLUMNS)]  # fmt: skip
     tables.append(
         Table(
@@ -54,8 +55,8 @@ METHOD_COLUMNS = tuple(
     Column(name, unit, ci)
     for name, unit, ci in (
         ("threshold_hz", "Hz", None), ("method", "", None), ("p", "1", ("ci_lo", "ci_hi")),
-        ("beta", "1", None), ("solver_calls", "", None), ("converged", "", None),
-        ("recommended", "", None),
+        ("bounds_lo", "1", None), ("bounds_hi", "1", None), ("beta", "1", None),
+        ("solver_calls", "", None), ("converged", "", None), ("recommended", "", None),
     )
 )  # fmt: skip
 
