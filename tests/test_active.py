@@ -197,7 +197,7 @@ def test_cli_analyse_a_real_run(tmp_path):
 
 def test_correlated_inputs_use_the_independent_nataf_coordinates():
     """f = sin(b . u), u the independent normals of the copula: w1 = b / |b| in u-space."""
-    from jaxvib.analysis.reliability_transform import NatafTransform
+    from jaxvib.analysis.reliability.transform import NatafTransform
 
     study = parse_study_text(STUDY + '[correlation]\n"K_t,m_dv" = 0.7\n', source="test")
     t = NatafTransform.from_study(study)

@@ -10,8 +10,8 @@ from records import assert_recorded
 from scipy import integrate, special, stats
 
 from jaxvib.analysis.reliability import ReliabilityProblem, mc_estimate, reliability
-from jaxvib.analysis.reliability_transform import NatafTransform
-from jaxvib.estimators.reliability_form import form_ihlrf, importance_sampling, inverse_form
+from jaxvib.analysis.reliability.transform import NatafTransform
+from jaxvib.estimators.reliability.form import form_ihlrf, importance_sampling, inverse_form
 from jaxvib.evaluate import EvaluatedRows
 from jaxvib.study import VariedParameter
 
@@ -324,7 +324,7 @@ def test_transform_hessian_against_richardson_differences():
 def test_mlrf_hessian_of_the_model_against_its_own_gradient():
     """The exact MLRF Hessian in x at the nominal design: symmetric, its gradient the
     evaluator's exact one, and the derivative of that gradient by Richardson differences."""
-    from jaxvib.analysis.reliability_hessian import MlrfHessian
+    from jaxvib.analysis.reliability.hessian import MlrfHessian
     from jaxvib.evaluate import BatchEvaluator
     from jaxvib.study import parse_study_text
 
@@ -489,7 +489,7 @@ def test_every_method_side_by_side_on_two_regions_through_the_study_layer():
 
     from jaxvib.cli.common import strict_json
     from jaxvib.report.reliability import method_rows, reliability_lines
-    from jaxvib.report.reliability_json import reliability_json
+    from jaxvib.report.reliability.to_json import reliability_json
 
     study, prob = _two_region_problem()
     q1, q2 = special.ndtr(-B1), special.ndtr(-B2)
@@ -522,7 +522,7 @@ def test_every_method_side_by_side_on_two_regions_through_the_study_layer():
 
 
 def test_target_threshold_comes_from_a_sample_independent_of_the_estimate():
-    from jaxvib.analysis.reliability import SELECT_SEED_OFFSET
+    from jaxvib.analysis.reliability.study import SELECT_SEED_OFFSET
 
     study, prob = _two_region_problem()
     n = 5000

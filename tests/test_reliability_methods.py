@@ -15,16 +15,16 @@ import numpy as np
 import pytest
 from scipy import integrate, optimize, special, stats
 
-from jaxvib.estimators.reliability_form import (
+from jaxvib.estimators.reliability.form import (
     SINGLE_POINT_WARNING,
     form_ihlrf,
     importance_sampling,
 )
-from jaxvib.estimators.reliability_nais import nais
-from jaxvib.estimators.reliability_regions import failure_regions
-from jaxvib.estimators.reliability_series import bivariate_tail, multi_start_form
-from jaxvib.estimators.reliability_sorm import breitung, jax_hessian, sorm, tvedt
-from jaxvib.estimators.reliability_subset import subset_simulation
+from jaxvib.estimators.reliability.nais import nais
+from jaxvib.estimators.reliability.regions import failure_regions
+from jaxvib.estimators.reliability.series import bivariate_tail, multi_start_form
+from jaxvib.estimators.reliability.sorm import breitung, jax_hessian, sorm, tvedt
+from jaxvib.estimators.reliability.subset import subset_simulation
 
 DIM, GAP = 4, 0.3
 SEEDS = range(1000, 1050)

@@ -9,16 +9,16 @@ import json
 import numpy as np
 from test_reliability import TwoRegionStub, _two_region_problem
 
-from jaxvib.analysis.reliability import (
+from jaxvib.analysis.reliability.problem import ReliabilityProblem
+from jaxvib.analysis.reliability.study import (
     NAIS_SEED_OFFSET,
     SUBSET_SEED_OFFSET,
     reliability,
     threshold_seed,
 )
-from jaxvib.analysis.reliability_problem import ReliabilityProblem
 from jaxvib.cli.common import strict_json
 from jaxvib.report.reliability import method_rows, reliability_lines
-from jaxvib.report.reliability_json import reliability_json
+from jaxvib.report.reliability.to_json import reliability_json
 
 FAST = {"n_mc": 2000, "n_is": 500, "n_subset": 500, "n_nais": 500, "n_nais_final": 1000}
 

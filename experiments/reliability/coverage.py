@@ -73,7 +73,7 @@ def run_truth(reverse: bool = False) -> None:
     """Per seed, the hits in each block of MC_N designs: pooled they are the truth, and each
     block is one replicate of the reliability command's Monte Carlo (n = MC_N), so the Wilson
     interval's coverage costs no further solves."""
-    from jaxvib.analysis.reliability_transform import NatafTransform
+    from jaxvib.analysis.reliability.transform import NatafTransform
     from jaxvib.evaluate import BatchEvaluator
     from jaxvib.sampling import unit_samples
     from jaxvib.status import usable
@@ -129,7 +129,7 @@ def _methods(r) -> dict:
 
 def run_study(reverse: bool = False, seeds: range = STUDY_SEEDS) -> None:
     from jaxvib.analysis.reliability import reliability
-    from jaxvib.analysis.reliability_problem import ReliabilityProblem
+    from jaxvib.analysis.reliability.problem import ReliabilityProblem
     from jaxvib.study import default_study
 
     # FORM evaluates one point per trial, padded to the evaluator's batch: a batch of 8 makes
@@ -169,7 +169,7 @@ def _two_regions(p):
 
 
 def run_ridge() -> None:
-    from jaxvib.estimators.reliability_nais import WIDEN, nais
+    from jaxvib.estimators.reliability.nais import WIDEN, nais
 
     b, exact = ridge_truth()
     cases = {"ridge": (lambda u: b - u[:, 0] - RIDGE_K * u[:, 1] ** 2, RIDGE_D, exact)}

@@ -9,8 +9,8 @@ full name (the user verbs are re-exported by :mod:`jaxvib`).
 - ``study_sensitivity``: Sobol, DGSM and linear shares of a study's MLRF.
 - ``shapley``, ``morris``: Shapley effects and Morris screening of a study's MLRF.
 - ``active``, ``given_data``: active subspace, DGSM and given-data indices of a finished run.
-- ``reliability``: P(MLRF below or above F) by MC, FORM, IS, subset simulation, NAIS, SORM.
-- ``reliability_problem``, ``reliability_transform``, ``reliability_hessian``: the study as a
+- ``reliability`` (a package): P(MLRF below or above F) by MC, FORM, IS, subset simulation,
+  NAIS, SORM; its ``problem``, ``transform``, ``hessian``: the study as a
   limit state in standard-normal space, its Nataf map, its exact Hessian.
 - ``robust``: robust design of a statistic of the MLRF.
 - ``updating``: model updating to target frequencies.

@@ -4,7 +4,7 @@ C = E[grad f grad f^T] in normalised inputs (Constantine 2015, "Active Subspaces
 a uniform input on [a, b] is mapped to [-1, 1] (x_n = (2x - a - b) / (b - a), so
 df/dx_n = df/dx (b - a) / 2), any other input to (x - mean) / sd. For correlated inputs (a
 Gaussian copula, ``study.correlation``) the normalised coordinates are the independent standard
-normals u of the Nataf map (:mod:`jaxvib.analysis.reliability_transform`), with
+normals u of the Nataf map (:mod:`jaxvib.analysis.reliability.transform`), with
 grad_u f = J^T grad_x f, so that C's eigenvectors are directions of an isotropic input space.
 
 The estimate of C, its eigenpairs and their bootstrap intervals are
@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from jaxvib.analysis.reliability_transform import NatafTransform
+from jaxvib.analysis.reliability.transform import NatafTransform
 from jaxvib.estimators.active import ActiveSubspace, active_subspace
 from jaxvib.estimators.dgsm import DgsmResult, dgsm, poincare_constant
 from jaxvib.jaxsetup import configure

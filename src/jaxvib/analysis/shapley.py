@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from jaxvib.analysis.reliability_transform import NatafTransform
+from jaxvib.analysis.reliability.transform import NatafTransform
 from jaxvib.analysis.steps import ProgressCallback, evaluate_in_steps
 from jaxvib.core.mlrf import parse_rule
 from jaxvib.estimators.shapley import (

@@ -89,8 +89,8 @@ def reliability(
     point, Ditlevsen's series bounds) and SORM (Breitung, Tvedt) from the exact Hessian."""
     from jaxvib.analysis.reliability import reliability as run
     from jaxvib.report.reliability import reliability_lines
-    from jaxvib.report.reliability_files import write_reliability_outputs
-    from jaxvib.report.reliability_json import reliability_json
+    from jaxvib.report.reliability.files import write_reliability_outputs
+    from jaxvib.report.reliability.to_json import reliability_json
     from jaxvib.study import load_study
 
     if below and above:

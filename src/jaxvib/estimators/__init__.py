@@ -11,8 +11,8 @@ re-exported here: import a module by its full name.
 - ``given_data``: first-order indices, Borgonovo's delta and HSIC from any sample.
 - ``active``: the active subspace of a function from its gradients.
 - ``summary``: MLRF summary statistics by status, quantiles, P(MLRF < x) (Wilson).
-- ``reliability_form``, ``reliability_sorm``, ``reliability_series``: FORM (iHL-RF), importance
-  sampling and inverse FORM; SORM (Breitung, Tvedt); multi-start FORM and series bounds.
-- ``reliability_subset``, ``reliability_nais``, ``reliability_regions``: subset simulation,
+- ``reliability`` (a package, its entry points re-exported): ``form`` FORM (iHL-RF),
+  importance sampling and inverse FORM; ``sorm`` SORM (Breitung, Tvedt); ``series``
+  multi-start FORM and series bounds; ``subset``, ``nais``, ``regions`` subset simulation,
   NAIS and the failure regions their samples cover.
 """

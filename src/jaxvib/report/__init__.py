@@ -11,10 +11,11 @@ re-exported here: import a module by its full name.
 - ``tornado``: the elasticity tornado chart of one design.
 - ``shapley``, ``morris``: the Shapley-effect and Morris-screening reports.
 - ``active``, ``given_data``: a run's active subspace and given-data indices (``jaxvib analyse``).
-- ``reliability``, ``reliability_json``, ``reliability_files``: the reliability tables and
+- ``reliability`` (a package: ``tables``, ``to_json``, ``files``): the reliability tables and
   figure; its JSON object; everything its command writes (with the record).
 - ``robust``, ``updating``: the robust-design and model-updating reports.
 - ``sweep``: the text table of a one-at-a-time sweep.
 - ``table3``, ``fig4``: the Table III report and REPORT.md; Fig. 4 of the paper.
-- ``figure``, ``markdown``: saving a figure; GitHub markdown tables.
+- ``figure``, ``markdown``, ``table_file``: saving a figure; GitHub markdown tables; a table
+  as Parquet or CSV.
 """

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxvib.report.figure import save_figure
-from jaxvib.report.reliability import write_rows
+from jaxvib.report.table_file import write_rows
 
 
 def _f(v: float, spec: str = ".4f") -> str:

@@ -59,7 +59,7 @@ def convergence_lines(steps, target: float) -> list[str]:
 
 def write_convergence(steps, path: Path, metadata: dict) -> Path:
     """The convergence table (N, index, parameter, value, halfwidth per doubling)."""
-    from jaxvib.report.reliability import write_rows
+    from jaxvib.report.table_file import write_rows
 
     return write_rows(convergence_rows(steps), path, metadata)
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxvib.report.figure import pyplot, save_figure
-from jaxvib.report.reliability import write_rows
+from jaxvib.report.table_file import write_rows
 
 
 def _json_of(r) -> dict:

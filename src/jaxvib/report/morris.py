@@ -114,7 +114,7 @@ def morris_png(res, path: Path) -> Path:
 def write_morris_outputs(res, out_dir: Path, study) -> dict[str, str]:
     """``morris.parquet``, ``morris.png`` and the folder's ``record.json`` in ``out_dir``."""
     from jaxvib.report.record import Column, Figure, Table, ranked_headline, write_record
-    from jaxvib.report.reliability import write_rows
+    from jaxvib.report.table_file import write_rows
 
     out_dir = Path(out_dir)
     m = res.morris

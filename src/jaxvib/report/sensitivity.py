@@ -224,8 +224,8 @@ def write_study_outputs(res, out_dir: Path, study, *, second_order: bool = False
     returns the files (key -> path) as the JSON output names them."""
     from jaxvib.report.convergence import convergence_png, write_convergence
     from jaxvib.report.record import Column, Figure, Table, ranked_headline, write_record
-    from jaxvib.report.reliability import write_rows
     from jaxvib.report.sobol_chart import sobol_png
+    from jaxvib.report.table_file import write_rows
 
     out_dir = Path(out_dir)
     s = res.sobol

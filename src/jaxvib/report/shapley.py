@@ -89,7 +89,7 @@ def indices_png(names, values, ci, path: Path, *, title: str, label: str) -> Pat
 def write_shapley_outputs(res, out_dir: Path, study) -> dict[str, str]:
     """``shapley.parquet``, ``shapley.png`` and the folder's ``record.json`` in ``out_dir``."""
     from jaxvib.report.record import Column, Figure, Table, ranked_headline, write_record
-    from jaxvib.report.reliability import write_rows
+    from jaxvib.report.table_file import write_rows
 
     out_dir = Path(out_dir)
     r = res.result

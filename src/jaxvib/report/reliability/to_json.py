@@ -3,7 +3,7 @@ failure regions and design points (numpy values as the CLI's strict JSON writes 
 
 from __future__ import annotations
 
-from jaxvib.report.reliability import SORM_LIMITS, recommended_name
+from jaxvib.report.reliability.tables import SORM_LIMITS, recommended_name
 
 
 def reliability_json(res, files: dict | None = None) -> dict:

@@ -1,7 +1,7 @@
 """FORM from several starts: every distinct design point of a limit state and the series-system
 bounds of their linearisations (Ditlevsen 1979, "Narrow reliability bounds for structural
 systems", J. Struct. Mech. 7). Pure numpy on a limit-state callable (see
-:mod:`reliability_form`)."""
+:mod:`.form`)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import special, stats
 
-from jaxvib.estimators.reliability_form import (
+from jaxvib.estimators.reliability.form import (
     SINGLE_POINT_WARNING,
     FormResult,
     LimitState,

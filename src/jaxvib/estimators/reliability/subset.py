@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from jaxvib.estimators.reliability_regions import (
+from jaxvib.estimators.reliability.regions import (
     Region,
     failure_regions,
     lognormal_ci,

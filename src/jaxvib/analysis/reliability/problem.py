@@ -8,15 +8,15 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy import special
 
-from jaxvib.analysis.reliability_hessian import MlrfHessian
-from jaxvib.analysis.reliability_transform import NatafTransform
-from jaxvib.estimators.reliability_form import (
+from jaxvib.analysis.reliability.hessian import MlrfHessian
+from jaxvib.analysis.reliability.transform import NatafTransform
+from jaxvib.estimators.reliability.form import (
     FormResult,
     form_ihlrf,
     importance_sampling,
     inverse_form,
 )
-from jaxvib.estimators.reliability_regions import values_of
+from jaxvib.estimators.reliability.regions import values_of
 from jaxvib.sampling import unit_samples
 from jaxvib.status import usable
 from jaxvib.study import Study
@@ -86,7 +86,7 @@ class ReliabilityProblem:
     def hessian_u(self, u: np.ndarray, direction: str) -> tuple[np.ndarray, np.ndarray, str]:
         """(grad_u g, H_u g, note) of g = s (MLRF - F) at one point u (d,): the mode the rule
         selects there (one evaluator call), its exact Hessian in x
-        (:class:`~jaxvib.analysis.reliability_hessian.MlrfHessian`) through the Nataf map.
+        (:class:`~jaxvib.analysis.reliability.hessian.MlrfHessian`) through the Nataf map.
         ``note`` is a warning where the selected frequency is repeated there (a cluster: the
         branch's Hessian is not defined), else ""."""
         if self._hessian is None:

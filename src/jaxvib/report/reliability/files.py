@@ -7,8 +7,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from jaxvib.report.record import Column, Figure, Table, write_record
-from jaxvib.report.reliability import SYMBOL, reliability_png, write_reliability
-from jaxvib.report.reliability import _fmt_p as format_p  # the tables' P format, shared
+from jaxvib.report.reliability.tables import SYMBOL, reliability_png, write_reliability
+from jaxvib.report.reliability.tables import _fmt_p as format_p  # the tables' P format, shared
 
 
 def write_reliability_outputs(res, out_dir: Path, study, *, fmt: str = "parquet") -> dict:

@@ -1,5 +1,5 @@
 """FORM in standard-normal space: the improved HL-RF iteration and importance sampling at a
-design point (FORM from several starts: :mod:`reliability_series`).
+design point (FORM from several starts: :mod:`.series`).
 Pure numpy on a limit-state callable; no study, no JAX.
 
 A limit state is ``g(u) -> (g (n,), grad_u g (n, d), ok (n,) bool)`` on a batch of points

@@ -7,25 +7,25 @@ simulation and NAIS.
   ``SELECT_SEED_OFFSET``): the quantile of the very sample that then estimates P makes that
   estimate near the target by construction.
 - FORM: the design point in standard-normal space by iHL-RF
-  (:func:`jaxvib.estimators.reliability_form.form_ihlrf`) on g(u) = s (MLRF(x(u)) - F),
+  (:func:`jaxvib.estimators.reliability.form.form_ihlrf`) on g(u) = s (MLRF(x(u)) - F),
   s = +1 for ``below`` and -1 for ``above``, with the evaluator's exact dMLRF/dx taken through
-  the Nataf map (:mod:`jaxvib.analysis.reliability_transform`): correlated inputs (a Gaussian
+  the Nataf map (:mod:`jaxvib.analysis.reliability.transform`): correlated inputs (a Gaussian
   copula, ``study.correlation``) enter as z = L u. beta, P = Phi(-beta), alpha_i^2 (for
   correlated inputs the alpha refer to the independent u_j, j in the inputs' order).
 - Importance sampling: N(u*, I) at FORM's design point. Both sample or linearise one failure
   region only, and say so (``regions_found`` 1 and a warning).
-- Subset simulation (:mod:`jaxvib.estimators.reliability_subset`) and NAIS
-  (:mod:`jaxvib.estimators.reliability_nais`) on the same g(u): they find every region their
+- Subset simulation (:mod:`jaxvib.estimators.reliability.subset`) and NAIS
+  (:mod:`jaxvib.estimators.reliability.nais`) on the same g(u): they find every region their
   levels reach, and report them. NAIS is the recommended estimate where it converged (its
   interval's coverage on analytic limit states and on the default study's three thresholds:
   ``experiments/reliability/TABLE.md``), else subset simulation, else MC.
 - Multi-start FORM: iHL-RF from the origin and from the most probable failure point of each
   region the samplers found; every distinct design point and the series-system bounds.
 - SORM at each design point from the exact Hessian of the MLRF
-  (:mod:`jaxvib.analysis.reliability_hessian`) taken through the Nataf map.
+  (:mod:`jaxvib.analysis.reliability.hessian`) taken through the Nataf map.
 
 The methods are :mod:`jaxvib.estimators`' functions of a limit-state callable; this module and
-:mod:`jaxvib.analysis.reliability_problem` give them the study's.
+:mod:`jaxvib.analysis.reliability.problem` give them the study's.
 
 Every design evaluated is counted as one solver call. Rows whose status is not usable
 (:func:`jaxvib.status.usable`: ok and, by default, mixed) enter no estimate: MC, IS,
@@ -40,17 +40,17 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from jaxvib.analysis.reliability_problem import ReliabilityProblem, direction_sign
+from jaxvib.analysis.reliability.problem import ReliabilityProblem, direction_sign
 from jaxvib.analysis.steps import ProgressCallback, report
-from jaxvib.estimators.reliability_form import (
+from jaxvib.estimators.reliability.form import (
     SINGLE_POINT_WARNING,
     FormResult,
     ImportanceSampling,
 )
-from jaxvib.estimators.reliability_nais import NaisResult, nais
-from jaxvib.estimators.reliability_series import MultiFormResult, multi_start_form
-from jaxvib.estimators.reliability_sorm import SormResult, series_sorm, sorm
-from jaxvib.estimators.reliability_subset import SubsetResult, subset_simulation
+from jaxvib.estimators.reliability.nais import NaisResult, nais
+from jaxvib.estimators.reliability.series import MultiFormResult, multi_start_form
+from jaxvib.estimators.reliability.sorm import SormResult, series_sorm, sorm
+from jaxvib.estimators.reliability.subset import SubsetResult, subset_simulation
 from jaxvib.estimators.summary import wilson_interval
 from jaxvib.jaxsetup import configure
 from jaxvib.study import Study

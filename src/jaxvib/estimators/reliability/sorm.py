@@ -17,7 +17,7 @@ FORM's half-space). Then
 Both are asymptotic in beta (Breitung's relative error is O(1 / beta)); both need
 1 + beta kappa_i > 0 (else the paraboloid's integral diverges: NaN and a warning).
 The Hessian comes from the caller: by autodiff for an analytic g (:func:`jax_hessian`), and
-for a study from :mod:`jaxvib.analysis.reliability_hessian`. No finite differences.
+for a study from :mod:`jaxvib.analysis.reliability.hessian`. No finite differences.
 """
 
 from __future__ import annotations

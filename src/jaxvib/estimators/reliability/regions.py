@@ -1,5 +1,5 @@
 """The failure regions a sample of failure points covers, and the shared parts of the sampled
-rare-event results (:mod:`reliability_subset`, :mod:`reliability_nais`).
+rare-event results (:mod:`.subset`, :mod:`.nais`).
 
 A region is a cluster of failure points in standard-normal space by direction: average-linkage
 clustering (scipy.cluster.hierarchy) on the cosine distance between the points u / |u|, cut at

@@ -1,16 +1,17 @@
 """Reliability report: the comparison table of every method (MC, FORM, IS, multi-start FORM,
-SORM, subset simulation, NAIS), the failure regions, importance factors, JSON, the
-Parquet/CSV tables and the exceedance-probability figure (the JSON: :mod:`reliability_json`)."""
+SORM, subset simulation, NAIS), the failure regions, importance factors, the Parquet/CSV
+tables and the exceedance-probability figure (its JSON:
+:mod:`jaxvib.report.reliability.to_json`)."""
 
 from __future__ import annotations
 
-import io
 import math
 from pathlib import Path
 
 import numpy as np
 
 from jaxvib.report.figure import save_figure
+from jaxvib.report.table_file import write_rows
 
 SYMBOL = {"below": "<", "above": ">"}
 
@@ -237,26 +238,6 @@ def reliability_lines(res) -> list[str]:
     n_warn = len(res.warnings)
     lines.append(f"warnings: {n_warn}" + (" (above, at their thresholds)" if n_warn else ""))
     return lines
-
-
-def write_rows(rows: list[dict], path: Path, metadata: dict | None = None) -> Path:
-    """Write rows as Parquet (``.parquet``) or CSV (``.csv``), atomically."""
-    import pyarrow as pa
-
-    from jaxvib.store.atomic import write_table, write_text
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    table = pa.Table.from_pylist(rows)
-    if path.suffix == ".csv":
-        import pyarrow.csv as pcsv
-
-        buf = io.BytesIO()
-        pcsv.write_csv(table, buf)
-        return write_text(path, buf.getvalue().decode())
-    if path.suffix != ".parquet":
-        raise ValueError(f"{path}: table output must end in .parquet or .csv")
-    return write_table(path, table, metadata={k: str(v) for k, v in (metadata or {}).items()})
 
 
 def write_reliability(res, path: Path) -> list[Path]:

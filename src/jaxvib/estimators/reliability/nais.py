@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import special, stats
 
-from jaxvib.estimators.reliability_regions import Region, failure_regions, regions_frame
+from jaxvib.estimators.reliability.regions import Region, failure_regions, regions_frame
 
 Values = Callable[[np.ndarray], np.ndarray]
 
