@@ -51,12 +51,36 @@ def _children(pid: int) -> set[int]:
     return found
 
 
-def _alive(pid: int) -> bool:
+_PF_EXITING = 0x4  # linux/sched.h: set on a thread as it enters do_exit (no way back)
+
+
+def _threads(pid: int) -> list[tuple[str, int]]:
+    """(state, flags) of each thread of ``pid`` still listed; [] when the process is gone."""
+    found = []
     try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        tids = os.listdir(f"/proc/{pid}/task")
     except OSError:
-        return False
-    return fields[0] != "Z"
+        return found
+    for tid in tids:
+        try:
+            fields = Path(f"/proc/{pid}/task/{tid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue  # the thread exited while listed
+        found.append((fields[0], int(fields[6])))
+    return found
+
+
+def _alive(pid: int) -> bool:
+    """Whether ``pid`` is not gone: a thread of it that is not a zombie is still listed. A
+    group leader turns zombie while its other threads may still be exiting (one of them then
+    frees the memory), so the leader's own state alone is not enough."""
+    return any(state not in ("Z", "X") for state, _ in _threads(pid))
+
+
+def _stopped(pid: int) -> bool:
+    """Whether ``pid`` can run no more code of its own: every thread has entered the kernel's
+    exit path (PF_EXITING) or is gone. What is left is the kernel freeing its memory."""
+    return all(flags & _PF_EXITING or state in ("Z", "X") for state, flags in _threads(pid))
 
 
 def start_pool_run(tmp_path, *, processes: int) -> tuple[subprocess.Popen, Path]:

@@ -42,7 +42,7 @@ from jaxvib.store import ChunkRecord
 _JOB: ChunkJob | None = None  # in a worker process: its study's job, set by the initializer
 _PARENT: int | None = None  # in a worker process: the PID of the process that started it
 _RUNNING = None  # in a worker process: the parent's flag "a run holds the lock" (RawValue)
-PARENT_POLL_S = 0.05  # how often a worker checks that the process that started it lives
+PARENT_POLL_S = 0.01  # how often a worker checks that the process that started it lives
 _PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
