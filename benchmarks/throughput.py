@@ -547,7 +547,7 @@ def main() -> None:
     parser.add_argument("--stages", action="store_true", help="only the stage profile")
     parser.add_argument("--memory", help="only the memory runs, on these executors (a,b,..)")
     parser.add_argument("--sizes", default="", help="the memory runs' sizes (default 1e5, 1e6)")
-    parser.add_argument("--manifest", action="store_true", help="only the manifest rewrite")
+    parser.add_argument("--manifest", action="store_true", help="only what a landed chunk writes")
     parser.add_argument("--child", nargs="+", help=argparse.SUPPRESS)
     args = parser.parse_args()
     import jaxvib
@@ -630,21 +630,36 @@ def main() -> None:
 
 
 def manifest_times(study, repeat: int) -> None:
-    """The driver rewrites the manifest as each chunk lands: its time with 1, 245 (10^6 rows
-    of 4096) and 2450 chunks done, best of ``repeat``."""
+    """What the driver writes as each chunk lands, with 1, 245 (10^6 rows of 4096) and 2450
+    chunks done, best of ``repeat``: one line appended to the manifest's journal (what it
+    does), beside the whole manifest rewritten (what 0.6 did, and what a run's start and end
+    still do once)."""
     from jaxvib.driver.spec import run_spec
-    from jaxvib.store.manifest import write_manifest
+    from jaxvib.store import journal
+    from jaxvib.store.manifest import read_manifest, write_manifest
 
     study = study.replace(n_samples=10_000_000)
     with tempfile.TemporaryDirectory() as tmp:
-        spec = run_spec(study, Path(tmp))
+        out = Path(tmp)
+        spec = run_spec(study, out)
         for n in (1, 245, 2450):
             done, digests = {c: 4096 for c in range(n)}, {c: "0" * 64 for c in range(n)}
 
             def rewrite(done=done, digests=digests):
-                write_manifest(Path(tmp), spec, done, n_chunks=2450, digests=digests)
+                write_manifest(out, spec, done, n_chunks=2450, digests=digests)
 
-            print(f"manifest rewrite with {n:>4} chunks done: {best(rewrite, repeat) * 1e3:.1f} ms")
+            t_rewrite = best(rewrite, repeat)
+            token = write_manifest(out, spec, {}, n_chunks=2450)["journal"]
+            for c in range(n - 1):
+                journal.append(out, token, c, 4096, "0" * 64)
+
+            def append(n=n, token=token):
+                journal.append(out, token, n - 1, 4096, "0" * 64)
+
+            t_append = best(append, repeat)
+            assert len(read_manifest(out)["chunks_done"]) == n
+            print(f"with {n:>4} chunks done: journal line {t_append * 1e3:.1f} ms, whole "
+                  f"manifest rewrite {t_rewrite * 1e3:.1f} ms ({t_rewrite / t_append:.1f}x)")
 
 
 def memory_runs(args, study, executors) -> None:

@@ -117,7 +117,8 @@ def _cpu_seconds() -> float:
 
 @dataclass
 class _Landed:
-    """The chunks an executor reported so far: the manifest is rewritten as each lands."""
+    """The chunks an executor reported so far (each recorded in the manifest's journal as it
+    lands, :meth:`jaxvib.store.Prepared.land`)."""
 
     digests: dict[int, str]
     rows: int = 0
@@ -126,17 +127,15 @@ class _Landed:
 
 
 def _land(records, prepared: store.Prepared, progress, todo: int) -> _Landed:
-    """Record each chunk's part in the manifest as the executor reports it."""
-    done, landed = dict(prepared.done), _Landed(dict(prepared.digests))
+    """Record each chunk's part as the executor reports it (written, or checked, under this
+    run's lock)."""
+    landed = _Landed(prepared.digests)
     for record in records:
-        done[record.chunk] = record.rows
-        landed.digests[record.chunk] = record.sha256
-        prepared.unverified.discard(record.chunk)  # written (or checked) under this lock
+        prepared.land(record.chunk, record.rows, record.sha256)
         landed.failed += record.failed
         landed.rows += record.rows
         if record.worker is not None:
             landed.by_worker[record.worker] = landed.by_worker.get(record.worker, 0) + 1
-        prepared.record(done, landed.digests)
         if progress is not None:
             progress(record, landed.rows, todo)
     return landed

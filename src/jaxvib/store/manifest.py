@@ -1,21 +1,25 @@
 """The manifest of a results directory: ``DIR/_jaxvib/manifest.parquet``.
 
-A zero-row Parquet file of the run's row schema (see :mod:`jaxvib.store.layout` for why
-not JSON beside the parts) whose key-value metadata holds ``jaxvib.manifest`` (JSON: study
-hash, the hashes it grew from, n_samples, chunk_size, chunks done and the sha256 of each
-one's part as written, the chunks whose parts are ``unverified``, complete, version,
-created/updated, the writer's PID and host) and ``jaxvib.study`` (the study's TOML, with
-``output_dir`` set to the directory itself). A missing or damaged manifest is rebuilt from
-the parts, whose metadata carry the study hash (:func:`rebuild_from_parts`); the parts it
-adopts so are ``unverified``: their digests are recorded from the files as found, which says
-they have not changed since, never that they are what jaxvib wrote. Only recomputing their
-rows (``jaxvib verify``) or the part (a run) makes them verified again.
+A zero-row Parquet file of the run's row schema (see :mod:`jaxvib.store.layout` for why not
+JSON beside the parts) whose key-value metadata holds ``jaxvib.manifest`` (JSON: study hash,
+the hashes it grew from, n_samples, chunk_size, chunks done and the sha256 of each one's
+part as written, the chunks whose parts are ``unverified``, complete, version,
+created/updated, the writer's PID and host, the token of its journal) and ``jaxvib.study``
+(the study's TOML, with ``output_dir`` set to the directory itself). The chunks that land
+between two writes are appended to its journal (:mod:`jaxvib.store.journal`) and read back
+with it: :func:`read_manifest` returns the manifest with its journal's chunks. A missing or
+damaged manifest is rebuilt from the parts, whose metadata carry the study hash
+(:func:`rebuild_from_parts`); the parts it adopts so are ``unverified``: their digests are
+recorded from the files as found, which says they have not changed since, never that they
+are what jaxvib wrote. Only recomputing their rows (``jaxvib verify``) or the part (a run)
+makes them verified again.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import secrets
 import socket
 from collections import Counter
 from datetime import UTC, datetime
@@ -25,6 +29,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from jaxvib import _version
+from jaxvib.store import journal
 from jaxvib.store.atomic import write_table
 from jaxvib.store.layout import MANIFEST_NAME, StoreError, part_files
 from jaxvib.store.parts import open_regular, part_footer
@@ -55,7 +60,7 @@ def write_manifest(
     ``digests`` each to its part's content digest (sha256 of its bytes as written, which the
     verified reader checks); ``unverified``: the chunks done whose digest was taken from a
     part found on disk, not recorded when it was written (see the module doc); ``since``:
-    when this writer took the directory's lock."""
+    when this writer took the directory's lock. The journal it folds in is then removed."""
     out_dir = Path(out_dir)
     manifest = {
         "study_hash": spec.study_hash,
@@ -71,11 +76,13 @@ def write_manifest(
         "created": created or _now(),
         "updated": _now(),
         "writer": {"pid": os.getpid(), "host": socket.gethostname(), "since": since or _now()},
+        "journal": secrets.token_hex(8),
     }
     table = pa.Table.from_batches([], schema=result_schema(spec.part))
     (out_dir / MANIFEST_NAME).parent.mkdir(parents=True, exist_ok=True)
     meta = {MANIFEST_KEY: json.dumps(manifest), STUDY_KEY: spec.study_toml}
     write_table(out_dir / MANIFEST_NAME, table, meta)
+    journal.clear(out_dir)
     return manifest
 
 
@@ -98,11 +105,36 @@ def read_manifest(out_dir: Path) -> dict | None:
         manifest = json.loads(meta[MANIFEST_KEY])
         if not isinstance(manifest, dict) or "study_hash" not in manifest:
             raise ValueError("no study_hash")
-        return manifest
+        return _with_journal(out_dir, manifest)
     except (OSError, ValueError, KeyError) as exc:
         raise StoreError(f"{path}: damaged manifest ({type(exc).__name__}: {exc})") from None
     except Exception as exc:  # noqa: BLE001 - pyarrow raises its own errors on garbage
         raise StoreError(f"{path}: damaged manifest ({type(exc).__name__}: {exc})") from None
+
+
+def _with_journal(out_dir: Path, manifest: dict) -> dict:
+    """``manifest`` with the chunks its journal recorded since it was written; the lines the
+    journal could not vouch for named in ``journal_problems``."""
+    token = manifest.get("journal")
+    if not isinstance(token, str):  # written before journals, or by hand: nothing extends it
+        return manifest
+    n_chunks = manifest.get("n_chunks")
+    landed, problems = journal.read(out_dir, token, n_chunks if isinstance(n_chunks, int) else 0)
+    if not landed and not problems:
+        return manifest
+    done = dict(manifest.get("chunks_done") or {})
+    digests = dict(manifest.get("digests") or {})
+    for chunk, (rows, digest) in landed.items():
+        done[str(chunk)], digests[str(chunk)] = rows, digest
+    unverified = [c for c in manifest.get("unverified") or () if c not in landed]
+    return {
+        **manifest,
+        "chunks_done": dict(sorted(done.items(), key=lambda kv: int(kv[0]))),
+        "digests": dict(sorted(digests.items(), key=lambda kv: int(kv[0]))),
+        "unverified": unverified,
+        "complete": len(done) == manifest.get("n_chunks"),
+        "journal_problems": problems,
+    }
 
 
 def read_study_text(out_dir: Path) -> str | None:

@@ -215,6 +215,7 @@ def _expected(out_dir: Path, notes: list[str]):
             "content digests cannot be checked"
         )
         return None, ({rebuilt["study_hash"]} if rebuilt else set()), None, None, None
+    notes.extend(manifest.get("journal_problems") or ())
     hashes = {manifest["study_hash"], *manifest.get("grown_from", [])}
     plan = plan_chunks(manifest["n_samples"], manifest["chunk_size"])
     with open_regular(out_dir / MANIFEST_NAME) as handle:

@@ -12,6 +12,7 @@ import errno
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from jaxvib.store import journal
 from jaxvib.store.layout import (
     PART_RE,
     RUN_DIR,
@@ -56,6 +57,7 @@ class Prepared:
     # chunks done whose digest was taken from the part as found (a lost manifest), not
     # recorded when it was written: kept, said, never called verified (store.manifest)
     unverified: set[int] = field(default_factory=set)
+    journal: str | None = None  # the token of the manifest this run last wrote (store.journal)
 
     @property
     def since(self) -> str | None:
@@ -65,7 +67,7 @@ class Prepared:
     def record(self, done: dict[int, int], digests: dict[int, str]) -> dict:
         """Write the run's manifest with ``done`` (chunk -> rows) as its chunks done and
         ``digests`` (chunk -> sha256) as their parts' content digests."""
-        return write_manifest(
+        manifest = write_manifest(
             self.out_dir,
             self.spec,
             done,
@@ -76,6 +78,15 @@ class Prepared:
             digests=digests,
             unverified=self.unverified,
         )
+        self.journal = manifest["journal"]
+        return manifest
+
+    def land(self, chunk: int, rows: int, digest: str) -> None:
+        """Record one chunk's part as it lands: a line appended to the manifest's journal (a
+        cost that does not grow with the chunks done), its digest as this run wrote it."""
+        journal.append(self.out_dir, self.journal, chunk, rows, digest)
+        self.done[chunk], self.digests[chunk] = rows, digest
+        self.unverified.discard(chunk)
 
     def part_table(self, chunk: int):
         """The rows of chunk ``chunk``'s part, read whole and checked (its recorded digest
@@ -254,6 +265,7 @@ def open_run(
         return _open_complete(spec, out_dir, manifest, lineage, exc)
     try:
         manifest, lineage, notes = _check(spec, out_dir)  # again, now that we hold the lock
+        notes += (manifest or {}).get("journal_problems") or []
         created = manifest.get("created") if manifest else None
         old = {int(c): r for c, r in (manifest or {}).get("chunks_done", {}).items()}
         recorded = _recorded(manifest)
