@@ -192,8 +192,12 @@ def test_a_second_writer_is_refused_naming_the_holder(study, run):
         listing = {p: p.stat().st_mtime_ns for p in run.rglob("*")}
         with pytest.raises(store.LockedError, match=rf"PID {os.getpid()} on host"):
             store.open_run(run_spec(study, run), run)
-        with pytest.raises(store.LockedError, match="after waiting"):
+        with pytest.raises(store.LockedError, match="after waiting 0.5 s"):
             store.open_run(run_spec(study, run), run, wait=True, timeout=0.5)
+        # every wait is bounded (issue 28 item 6): by default an hour, at most a week
+        assert store.RunLock(run, wait=True).timeout == 3600.0
+        with pytest.raises(ValueError, match=r"lock timeout must be in \[0, 604800\] s"):
+            store.RunLock(run, wait=True, timeout=float("inf"))
         assert {p: p.stat().st_mtime_ns for p in run.rglob("*")} == listing
     finally:
         holder.close()

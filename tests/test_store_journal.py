@@ -55,7 +55,7 @@ def test_landed_chunks_are_read_back_with_the_manifest(study, tmp_path):
     assert set(manifest["digests"]) == {"0", "2"} and not manifest["complete"]
     assert manifest["digests"]["2"] == prepared.digests[2]
     lines = (out / journal.JOURNAL_NAME).read_text().splitlines()
-    assert len(lines) == 2 and all(json.loads(line)["journal"] == prepared.journal for line in lines)
+    assert [json.loads(line)["journal"] for line in lines] == [prepared.journal] * 2
     # the next run keeps both parts (verified: their digests were recorded as written),
     # folds the journal into its manifest and removes it
     again, missing = _resumed(study, out)

@@ -92,7 +92,7 @@ def _offsets(rows: int, fraction: float, seed: int, chunk: int) -> np.ndarray:
     return np.sort(rng.choice(rows, size=k, replace=False)).astype(np.int64)
 
 
-def _open(out_dir: Path, wait: bool):
+def _open(out_dir: Path, wait: bool, wait_timeout: float | None):
     """(study, prepared): the study the manifest records, and the directory opened for it
     (checked, locked and scanned: damaged parts set aside, as a run does)."""
     from jaxvib.study import parse_study_text
@@ -105,19 +105,27 @@ def _open(out_dir: Path, wait: bool):
             "the parts as unverified), then verify"
         )
     study = parse_study_text(text, source=f"{out_dir}/{store.MANIFEST_NAME} (recorded study)")
-    return study, store.open_run(run_spec(study, out_dir), out_dir, wait=wait)
+    spec = run_spec(study, out_dir)
+    return study, store.open_run(spec, out_dir, wait=wait, timeout=wait_timeout)
 
 
 def verify_run(
-    out_dir: Path | str, *, fraction: float = DEFAULT_FRACTION, seed: int = 0, wait: bool = False
+    out_dir: Path | str,
+    *,
+    fraction: float = DEFAULT_FRACTION,
+    seed: int = 0,
+    wait: bool = False,
+    wait_timeout: float | None = None,
 ) -> VerifyResult:
     """Recompute ``fraction`` of the rows of every part in ``out_dir`` (1.0: all) and compare
-    them bit for bit with the stored rows; see the module doc. ``seed`` picks the rows."""
+    them bit for bit with the stored rows; see the module doc. ``seed`` picks the rows;
+    ``wait`` waits for a run on ``out_dir`` to end, at most ``wait_timeout`` s (default
+    :data:`jaxvib.store.lock.WAIT_DEFAULT_S`)."""
     if not (isinstance(fraction, int | float) and 0.0 < fraction <= 1.0):
         raise ValueError(f"fraction must be in (0, 1]; got {fraction!r}")
     configure(compile_cache=False)  # no entry read back from disk computes the reference
     out_dir = Path(out_dir)
-    study, prepared = _open(out_dir, wait)
+    study, prepared = _open(out_dir, wait, wait_timeout)
     try:
         written = prepared.manifest is None  # None: opened with the lock, so it may write
         verdicts = _compare(study, prepared, fraction, seed, judge=written)

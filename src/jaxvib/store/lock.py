@@ -58,16 +58,25 @@ def _holder(out_dir: Path, patience: float = HOLDER_WAIT_S) -> str:
     return who or "a process that has not recorded itself yet"
 
 
+# How long ``wait=True`` waits for another writer by default, and at most: every wait is
+# bounded; a run of 10^7 designs takes tens of minutes on two cores.
+WAIT_DEFAULT_S = 3600.0
+WAIT_MAX_S = 7 * 24 * 3600.0
+
+
 class RunLock:
     """``with RunLock(out_dir, wait=False):`` hold the directory's writer lock.
 
     ``wait=False`` refuses at once with :class:`LockedError` if it is held; ``wait=True``
-    waits for it (at most ``timeout`` s when given). Creates ``DIR/_jaxvib/``.
+    waits for it, at most ``timeout`` s (default :data:`WAIT_DEFAULT_S`, at most
+    :data:`WAIT_MAX_S`). Creates ``DIR/_jaxvib/``.
     """
 
     def __init__(self, out_dir: Path, *, wait: bool = False, timeout: float | None = None):
         self.path = Path(out_dir) / RUN_DIR / LOCK_NAME
-        self.wait, self.timeout = wait, timeout
+        if timeout is not None and not 0.0 <= timeout <= WAIT_MAX_S:
+            raise ValueError(f"lock timeout must be in [0, {WAIT_MAX_S:.0f}] s; got {timeout!r}")
+        self.wait, self.timeout = wait, WAIT_DEFAULT_S if timeout is None else float(timeout)
         self.fd: int | None = None
 
     def acquire(self) -> RunLock:
@@ -75,16 +84,16 @@ class RunLock:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         check_run_dirs(self.path.parents[1])  # a link planted between the check and mkdir
         fd = os.open(self.path, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o644)
-        deadline = None if self.timeout is None else time.monotonic() + self.timeout
+        deadline = time.monotonic() + self.timeout
         while True:
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
                 break
             except BlockingIOError:
-                if not self.wait or (deadline is not None and time.monotonic() > deadline):
+                if not self.wait or time.monotonic() > deadline:
                     os.close(fd)
                     who = _holder(self.path.parents[1])
-                    waited = " after waiting" if self.wait else ""
+                    waited = f" after waiting {self.timeout:g} s" if self.wait else ""
                     raise LockedError(
                         f"{self.path.parents[1]}: another jaxvib run writes here{waited}: "
                         f"{who}; wait for it to end or use another output directory"
