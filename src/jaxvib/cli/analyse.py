@@ -2,7 +2,6 @@
 run's rows, and active subspace, DGSM and linear shares from its stored gradients (no new
 solves)."""
 
-from pathlib import Path
 from typing import Annotated
 
 import typer
@@ -11,16 +10,23 @@ from jaxvib.cli.common import (
     JsonFlag,
     NoProgress,
     OutDir,
+    RunDir,
+    TableFormat,
     UsageError,
-    check_output_path,
+    check_confidence,
+    check_minimums,
+    check_table_format,
     cli_errors,
     echo_json,
+    echo_lines,
+    run_analysis_out,
+    writing_to,
 )
 from jaxvib.cli.progress import Progress
 
 
 def analyse(
-    run_dir: Annotated[Path, typer.Argument(help="A results directory written by jaxvib run.")],
+    run_dir: RunDir,
     n_boot: Annotated[
         int, typer.Option("--boot", help="Bootstrap replicates of the active subspace (0: none).")
     ] = 500,
@@ -63,7 +69,7 @@ def analyse(
         ),
     ] = False,
     out: OutDir = None,
-    fmt: Annotated[str, typer.Option("--format", help="Table format: parquet or csv.")] = "parquet",
+    fmt: TableFormat = "parquet",
     as_json: JsonFlag = False,
     no_progress: NoProgress = False,
 ) -> None:
@@ -75,29 +81,17 @@ def analyse(
     intervals, sufficient-summary plot), DGSM and linear shares."""
     from jaxvib.analysis.active import has_gradients, run_study
     from jaxvib.store import read_results
-    from jaxvib.store.layout import analysis_dir
 
-    if fmt not in ("parquet", "csv"):
-        raise UsageError(f"--format must be parquet or csv; got {fmt!r}")
-    for flag, value, low in (
-        ("--boot", n_boot, 0),
-        ("--gd-boot", gd_boot, 2),
-        ("--hsic-rows", hsic_rows, 4),
-        ("--hsic-permutations", hsic_permutations, 0),
-        ("--hsic-subsets", hsic_subsets, 1),
-    ):
-        if value < low:
-            raise UsageError(f"{flag} must be >= {low}; got {value}")
-    if not 0.0 < confidence < 1.0:
-        raise UsageError(f"--confidence must be in (0, 1); got {confidence}")
+    check_table_format(fmt)
+    check_minimums(("--boot", n_boot, 0), ("--gd-boot", gd_boot, 2), ("--hsic-rows", hsic_rows, 4),
+                   ("--hsic-permutations", hsic_permutations, 0),
+                   ("--hsic-subsets", hsic_subsets, 1))  # fmt: skip
+    check_confidence(confidence)
     if not run_dir.is_dir():
         raise UsageError(f"{run_dir}: no such run directory")
-    # outside the run directory: a run directory holds only what the store writes
-    out_dir = out if out is not None else analysis_dir(run_dir, "analyse")
-    check_output_path(out_dir, "--out", directory=True)
+    out_dir = run_analysis_out(out, run_dir, "analyse")
     study = run_study(run_dir)
-    bar = Progress("analyse", unit="steps", live=not no_progress)
-    with bar:
+    with Progress("analyse", unit="steps", live=not no_progress) as bar:
         bar.phase("reading the run")
         frame = read_results(run_dir)
         gradients = has_gradients(frame, study)
@@ -106,105 +100,105 @@ def analyse(
                 f"{run_dir}: the run stored no gradients ([outputs] gradients = false), so "
                 "only the given-data indices apply and --no-given-data leaves nothing to do"
             )
-        files, lines, obj = _analyse(
-            run_dir, out_dir, fmt, frame, study, bar, gradients=gradients,
-            given_data=given_data, drop_mixed=drop_mixed, keep_clusters=keep_clusters,
-            n_boot=n_boot, gd_boot=gd_boot, hsic_rows=hsic_rows,
-            hsic_permutations=hsic_permutations, hsic_subsets=hsic_subsets, confidence=confidence,
-        )  # fmt: skip
-    obj["files"] = files
+        n_steps = (2 if gradients else 0) + (1 if given_data else 0)
+        analysis = _Analysis(run_dir, out_dir, fmt, frame, study, bar, n_steps=n_steps)
+        with writing_to(out_dir):
+            active = given = None
+            if gradients:
+                active = analysis.active(keep_clusters=keep_clusters, drop_mixed=drop_mixed,
+                                      n_boot=n_boot, confidence=confidence)  # fmt: skip
+            else:
+                analysis.no_gradients()
+            if given_data:
+                given = analysis.given_data(
+                    n_boot=gd_boot, confidence=confidence, hsic_rows=hsic_rows,
+                    hsic_permutations=hsic_permutations, hsic_subsets=hsic_subsets,
+                )  # fmt: skip
+            analysis.record(active, given)
+    analysis.obj["files"] = analysis.files
     if as_json:
-        echo_json(obj)
-        return
-    for line in lines:
-        typer.echo(line)
-    typer.echo(f"wrote {', '.join(files.values())}")
+        echo_json(analysis.obj)
+    else:
+        echo_lines(analysis.lines, wrote=analysis.files.values())
 
 
-def _analyse(run_dir, out_dir, fmt, frame, study, bar, *, gradients, given_data, drop_mixed,
-             keep_clusters, n_boot, gd_boot, hsic_rows, hsic_permutations, hsic_subsets,
-             confidence) -> tuple[dict, list, dict]:  # fmt: skip
-    """The active subspace (mixed rows kept, and dropped beside it) and the given-data
-    indices, each step reported to ``bar``; (files, lines, JSON object)."""
-    from jaxvib.analysis.active import analyse_frame
-    from jaxvib.analysis.given_data import given_data_frame
-    from jaxvib.report.active import (
-        active_json,
-        active_lines,
-        active_png,
-        mixed_comparison,
-        mixed_comparison_lines,
-        write_active,
-    )
-    from jaxvib.report.given_data import (
-        given_data_json,
-        given_data_lines,
-        given_data_png,
-        write_analyse_record,
-        write_given_data,
-    )
+class _Analysis:
+    """The steps of ``jaxvib analyse`` on one run's rows, each reported to ``bar`` and adding
+    what it wrote, the lines it prints and its JSON keys to ``files``, ``lines`` and ``obj``."""
 
-    files, lines, obj = {}, [], {}
-    res = gd = None
-    n_steps = (2 if gradients else 0) + (1 if given_data else 0)
-    try:
-        if gradients:
-            bar.step("active subspace and DGSM", 0, n_steps)
-            res = analyse_frame(
-                frame,
-                study,
-                directory=str(run_dir),
-                keep_clusters=keep_clusters,
-                keep_mixed=not drop_mixed,
-                n_boot=n_boot,
-                confidence=confidence,
-            )
-            table, eig = write_active(res, out_dir / f"active.{fmt}")
-            png = active_png(res, out_dir / "active.png")
-            files.update(inputs=str(table), eigenvalues=str(eig), png=str(png))
-            obj = active_json(res, files)
-            lines += active_lines(res)
-            if not drop_mixed and res.n_mixed:
-                # the default keeps mixed rows; the same statistics without them beside it
-                bar.step("active subspace and DGSM without the mixed rows", 1, n_steps)
-                alt = analyse_frame(
-                    frame,
-                    study,
-                    directory=str(run_dir),
-                    keep_clusters=keep_clusters,
-                    keep_mixed=False,
-                    n_boot=n_boot,
-                    confidence=confidence,
-                )
-                obj["mixed_dropped"] = mixed_comparison(res, alt)
-                lines += mixed_comparison_lines(res, alt)
-        else:
-            obj = {"directory": str(run_dir), "active": None}
-            lines.append(
-                f"{run_dir}: no gradients stored ([outputs] gradients = false): active "
-                "subspace and DGSM skipped"
-            )
-        if given_data:
-            bar.step("given-data indices (S1, delta, HSIC)", n_steps - 1, n_steps)
-            gd = given_data_frame(
-                frame,
-                study,
-                directory=str(run_dir),
-                n_boot=gd_boot,
-                confidence=confidence,
-                hsic_rows=hsic_rows,
-                hsic_permutations=hsic_permutations,
-                hsic_subsets=hsic_subsets,
-            )
-            files["given_data"] = str(write_given_data(gd, out_dir / f"given_data.{fmt}"))
-            files["given_data_png"] = str(given_data_png(gd, out_dir / "given_data.png"))
-            obj["given_data"] = given_data_json(gd)
-            lines += given_data_lines(gd)
-        write_analyse_record(out_dir, study, res, gd, fmt=fmt)
-    except OSError as exc:
-        raise UsageError(f"{out_dir}: {exc}") from None
-    bar.step("written", n_steps, n_steps)
-    return files, lines, obj
+    def __init__(self, run_dir, out_dir, fmt, frame, study, bar, *, n_steps: int):
+        self.run_dir, self.out_dir, self.fmt = run_dir, out_dir, fmt
+        self.frame, self.study, self.bar, self.n_steps = frame, study, bar, n_steps
+        self.files: dict = {}
+        self.lines: list = []
+        self.obj: dict = {}
+
+    def active(self, *, keep_clusters, drop_mixed, n_boot, confidence):
+        """The active subspace and DGSM (mixed rows kept unless ``drop_mixed``, and then the
+        same statistics without them beside it); its tables and figure."""
+        from jaxvib.analysis.active import analyse_frame
+        from jaxvib.report.active import (
+            active_json,
+            active_lines,
+            active_png,
+            mixed_comparison,
+            mixed_comparison_lines,
+            write_active,
+        )
+
+        def analysed(keep_mixed: bool):
+            return analyse_frame(self.frame, self.study, directory=str(self.run_dir),
+                                 keep_clusters=keep_clusters, keep_mixed=keep_mixed,
+                                 n_boot=n_boot, confidence=confidence)  # fmt: skip
+
+        self.bar.step("active subspace and DGSM", 0, self.n_steps)
+        res = analysed(keep_mixed=not drop_mixed)
+        table, eig = write_active(res, self.out_dir / f"active.{self.fmt}")
+        png = active_png(res, self.out_dir / "active.png")
+        self.files.update(inputs=str(table), eigenvalues=str(eig), png=str(png))
+        self.obj = active_json(res, self.files)
+        self.lines += active_lines(res)
+        if not drop_mixed and res.n_mixed:
+            # the default keeps mixed rows; the same statistics without them beside it
+            self.bar.step("active subspace and DGSM without the mixed rows", 1, self.n_steps)
+            alt = analysed(keep_mixed=False)
+            self.obj["mixed_dropped"] = mixed_comparison(res, alt)
+            self.lines += mixed_comparison_lines(res, alt)
+        return res
+
+    def no_gradients(self) -> None:
+        """What is said where the run stored no gradients: the active subspace is skipped."""
+        self.obj = {"directory": str(self.run_dir), "active": None}
+        self.lines.append(
+            f"{self.run_dir}: no gradients stored ([outputs] gradients = false): active "
+            "subspace and DGSM skipped"
+        )
+
+    def given_data(self, **options):
+        """The given-data indices (S1, Borgonovo's delta, HSIC), their table and figure."""
+        from jaxvib.analysis.given_data import given_data_frame
+        from jaxvib.report.given_data import (
+            given_data_json,
+            given_data_lines,
+            given_data_png,
+            write_given_data,
+        )
+
+        self.bar.step("given-data indices (S1, delta, HSIC)", self.n_steps - 1, self.n_steps)
+        gd = given_data_frame(self.frame, self.study, directory=str(self.run_dir), **options)
+        out = self.out_dir
+        self.files["given_data"] = str(write_given_data(gd, out / f"given_data.{self.fmt}"))
+        self.files["given_data_png"] = str(given_data_png(gd, out / "given_data.png"))
+        self.obj["given_data"] = given_data_json(gd)
+        self.lines += given_data_lines(gd)
+        return gd
+
+    def record(self, active, given) -> None:
+        """The folder's ``record.json``, the last step."""
+        from jaxvib.report.given_data import write_analyse_record
+
+        write_analyse_record(self.out_dir, self.study, active, given, fmt=self.fmt)
+        self.bar.step("written", self.n_steps, self.n_steps)
 
 
 def register(app: typer.Typer) -> None:

@@ -1,11 +1,14 @@
-"""Options and error handling shared by the CLI commands."""
+"""Options, input checks, output paths, printing and error handling shared by the CLI
+commands: each written once here, used by every command that has it."""
 
+import contextlib
 import functools
 import json
 import math
 import os
 import sys
 import tempfile
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Annotated
 
@@ -47,6 +50,21 @@ OutDir = Annotated[
         "directory DIR, never inside it). Missing folders are created.",
     ),
 ]
+RunDir = Annotated[Path, typer.Argument(help="A results directory written by jaxvib run.")]
+Confidence = Annotated[float, typer.Option("--confidence", help="CI level.")]
+TableFormat = Annotated[str, typer.Option("--format", help="Table format: parquet or csv.")]
+FORMULATION_HELP = (
+    "One of the model's formulations (default: the model's own), or 'both' (every one). "
+    "The formulations are described in docs/model.md (`jaxvib docs` prints where)."
+)
+FormulationOrBoth = Annotated[
+    str | None,
+    typer.Option("--formulation", "-f", help=FORMULATION_HELP + " Default: the model's."),
+]
+RuleOrPreset = Annotated[
+    str | None,
+    typer.Option("--rule", "-r", help="MLRF rule or preset name (default: the model's preset)."),
+]
 StudyFile = Annotated[
     Path | None,
     typer.Argument(
@@ -77,6 +95,31 @@ def cli_errors(func):
             raise typer.Exit(code=2) from None
 
     return wrapper
+
+
+def check_minimums(*checks: tuple[str, int, int]) -> None:
+    """Refuse (UsageError) the first ``(flag, value, low)`` whose value is below ``low``."""
+    for flag, value, low in checks:
+        if value < low:
+            raise UsageError(f"{flag} must be >= {low}; got {value}")
+
+
+def check_confidence(confidence: float, flag: str = "--confidence") -> None:
+    """Refuse (UsageError) an interval level outside (0, 1) (NaN fails the test too)."""
+    if not 0.0 < confidence < 1.0:
+        raise UsageError(f"{flag} must be in (0, 1); got {confidence}")
+
+
+def check_positive(value: float | None, flag: str) -> None:
+    """Refuse (UsageError) a given value that is not > 0 (None passes: not given)."""
+    if value is not None and not value > 0:
+        raise UsageError(f"{flag} must be > 0; got {value}")
+
+
+def check_table_format(fmt: str) -> None:
+    """Refuse (UsageError) a ``--format`` other than parquet or csv."""
+    if fmt not in ("parquet", "csv"):
+        raise UsageError(f"--format must be parquet or csv; got {fmt!r}")
 
 
 def load_parameters(
@@ -114,6 +157,38 @@ def strict_json(obj):
 def echo_json(obj) -> None:
     """Print ``obj`` as strict JSON (NaN and inf as null): the one JSON writer of the CLI."""
     sys.stdout.write(json.dumps(strict_json(obj), indent=2, allow_nan=False) + "\n")
+
+
+def echo_warnings(lines: Iterable[str], prefix: str = "") -> None:
+    """Each line on stderr as ``warning: <prefix><line>``: the CLI's one warning format."""
+    for line in lines:
+        typer.echo(f"warning: {prefix}{line}", err=True)
+
+
+def echo_lines(lines: Iterable[str], *, wrote: Iterable[str] = ()) -> None:
+    """A command's text answer: its lines, then ``wrote A, B`` where it wrote files."""
+    for line in lines:
+        typer.echo(line)
+    written = [str(path) for path in wrote]
+    if written:
+        typer.echo(f"wrote {', '.join(written)}")
+
+
+def echo_study(study, what: str, scope: str) -> None:
+    """``study SOURCE: WHAT over INPUT, INPUT, SCOPE`` on stderr: the line a study command
+    starts with, saying what it computes over which inputs and at what cost."""
+    names = ", ".join(study.varied_names)
+    typer.echo(f"study {study.source}: {what} over {names}, {scope}", err=True)
+
+
+@contextlib.contextmanager
+def writing_to(folder: Path):
+    """An OS error while the body writes under ``folder`` (full disk, permissions, a folder
+    that vanished) as one UsageError naming the folder, not a traceback."""
+    try:
+        yield
+    except OSError as exc:
+        raise UsageError(f"{folder}: {exc}") from None
 
 
 def check_output_path(
@@ -173,9 +248,15 @@ def _nearest_existing(folder: Path) -> Path:
 def analysis_out(out: Path | None, study, command: str) -> Path:
     """``--out`` if given, else ``DIR_analyses/<command>`` beside ``study``'s run directory
     (:func:`jaxvib.store.layout.analysis_dir`); checked writable before any work."""
+    return run_analysis_out(out, Path(study.output_dir), command)
+
+
+def run_analysis_out(out: Path | None, run_dir: Path, command: str) -> Path:
+    """:func:`analysis_out` beside the run directory ``run_dir`` itself (an analysis of a
+    finished run's rows), never inside it: a run directory holds only what the store writes."""
     from jaxvib.store.layout import analysis_dir
 
-    path = out if out is not None else analysis_dir(Path(study.output_dir), command)
+    path = out if out is not None else analysis_dir(Path(run_dir), command)
     return check_output_path(path, "--out", directory=True)
 
 

@@ -10,10 +10,12 @@ from jaxvib.cli.common import (
     JsonFlag,
     ModelName,
     ParamsFile,
+    RuleOrPreset,
     UsageError,
     check_output_path,
     cli_errors,
     echo_json,
+    echo_lines,
     load_parameters,
 )
 from jaxvib.models import DEFAULT_MODEL, get_model
@@ -26,12 +28,7 @@ def gradient(
             "--formulation", "-f", help="One of the model's formulations (default: its own)."
         ),
     ] = None,
-    rule: Annotated[
-        str | None,
-        typer.Option(
-            "--rule", "-r", help="MLRF rule or preset name (default: the model's preset)."
-        ),
-    ] = None,
+    rule: RuleOrPreset = None,
     params: ParamsFile = None,
     set_: Assignments = (),
     model: ModelName = DEFAULT_MODEL,
@@ -83,10 +80,7 @@ def gradient(
         obj["tornado"] = str(tornado) if tornado is not None else None
         echo_json(obj)
         return
-    for line in local_lines(res, top or None):
-        typer.echo(line)
-    if tornado is not None:
-        typer.echo(f"wrote {tornado}")
+    echo_lines(local_lines(res, top or None), wrote=() if tornado is None else (tornado,))
 
 
 def register(app: typer.Typer) -> None:

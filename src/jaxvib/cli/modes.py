@@ -8,6 +8,7 @@ import typer
 
 from jaxvib.cli.common import (
     Assignments,
+    FormulationOrBoth,
     JsonFlag,
     ModelName,
     ParamsFile,
@@ -18,10 +19,6 @@ from jaxvib.cli.common import (
 )
 from jaxvib.models import DEFAULT_MODEL, get_model
 
-FORMULATION_HELP = (
-    "One of the model's formulations (default: the model's own), or 'both' (every one). "
-    "The formulations are described in docs/model.md (`jaxvib docs` prints where)."
-)
 RULE_HELP = (
     "MLRF selection rule: a preset name of the model, or lowest | mode:N | "
     "share:TARGETS>=X | mac:RULE (default: the model's default preset; `jaxvib docs`)."
@@ -112,10 +109,7 @@ def _print_table(model, report, top: int) -> None:
 
 
 def modes(
-    formulation: Annotated[
-        str | None,
-        typer.Option("--formulation", "-f", help=FORMULATION_HELP + " Default: the model's."),
-    ] = None,
+    formulation: FormulationOrBoth = None,
     rule: Annotated[str | None, typer.Option("--rule", "-r", help=RULE_HELP)] = None,
     params: ParamsFile = None,
     set_: Assignments = (),

@@ -5,17 +5,21 @@ from typing import Annotated
 import typer
 
 from jaxvib.cli.common import (
+    Confidence,
     JsonFlag,
     NoProgress,
     OutDir,
     StudyFile,
     UsageError,
     analysis_out,
+    check_confidence,
+    check_minimums,
     check_positive_finite,
     cli_errors,
     echo_json,
+    echo_lines,
 )
-from jaxvib.cli.progress import Progress
+from jaxvib.cli.progress import compute_and_write
 
 
 def parse_bounds(items: list[str], *, option: str = "--bounds") -> dict[str, tuple[float, float]]:
@@ -96,7 +100,7 @@ def optimise(
         int | None, typer.Option("--verify-seed", help="Default: study seed + 1.")
     ] = None,
     max_iter: Annotated[int, typer.Option("--max-iter", help="L-BFGS-B iterations at most.")] = 50,
-    confidence: Annotated[float, typer.Option("--confidence", help="CI level.")] = 0.95,
+    confidence: Confidence = 0.95,
     out: OutDir = None,
     json_: JsonFlag = False,
     no_progress: NoProgress = False,
@@ -123,12 +127,8 @@ def optimise(
         raise UsageError("--statistic prob-below needs --below F (Hz)")
     check_positive_finite(below, "--below", "Hz")
     check_positive_finite(bandwidth, "--bandwidth", "Hz")
-    if n < 8:
-        raise UsageError(f"--n must be >= 8; got {n}")
-    if n_verify < 0:
-        raise UsageError(f"--n-verify must be >= 0; got {n_verify}")
-    if not 0 < confidence < 1:
-        raise UsageError(f"--confidence must be in (0, 1); got {confidence}")
+    check_minimums(("--n", n, 8), ("--n-verify", n_verify, 0))
+    check_confidence(confidence)
     study = load_study(study_file)
     out_dir = analysis_out(out, study, "optimise")
     problem = problem_from_study(
@@ -144,18 +144,18 @@ def optimise(
         f"tolerances {', '.join(t.name for t in problem.tolerances)}",
         err=True,
     )
-    with Progress("optimise", unit="iterations", live=not no_progress) as bar:
-        res = optimise(
+    res, files = compute_and_write(
+        "optimise", "iterations", live=not no_progress,
+        compute=lambda bar: optimise(
             problem, stat, n=n, n_verify=n_verify, verify_seed=verify_seed,
             max_iter=max_iter, confidence=confidence, progress=bar,
-        )  # fmt: skip
-        bar.phase("writing")
-        files = write_outputs(res, out_dir, study)
+        ),
+        write=lambda res: write_outputs(res, out_dir, study),
+    )  # fmt: skip
     if json_:
         echo_json(as_json(res, files))
-        return
-    typer.echo(table_text(res))
-    typer.echo(f"wrote {', '.join(files.values())}")
+    else:
+        echo_lines([table_text(res)], wrote=files.values())
 
 
 def register(app: typer.Typer) -> None:

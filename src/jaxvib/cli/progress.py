@@ -210,6 +210,18 @@ class Progress:
         print(self.final_line(failed), file=self.stream, flush=True)
 
 
+def compute_and_write(command: str, unit: str, *, live: bool, compute, write,
+                      writing: str = "writing"):  # fmt: skip
+    """The block every analysis command runs: ``compute(bar)`` under the progress line of
+    ``command`` (``done/total`` counted in ``unit``; ``live=False`` for ``--no-progress``), then
+    ``write(result)`` in the phase named ``writing``; the final line is printed before the
+    command's answer. Returns ``(result, what write returned)``."""
+    with Progress(command, unit=unit, live=live) as bar:
+        result = compute(bar)
+        bar.phase(writing)
+        return result, write(result)
+
+
 def _line_column(owner: Progress):
     """The whole line as one rich column (rich loads only when a live line is drawn)."""
     from rich.progress import ProgressColumn

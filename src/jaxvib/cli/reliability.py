@@ -11,13 +11,18 @@ from jaxvib.cli.common import (
     NoProgress,
     OutDir,
     StudyFile,
+    TableFormat,
     UsageError,
     analysis_out,
     check_positive_finite,
+    check_table_format,
     cli_errors,
     echo_json,
+    echo_lines,
+    echo_warnings,
+    writing_to,
 )
-from jaxvib.cli.progress import Progress
+from jaxvib.cli.progress import compute_and_write
 
 BETA_CERTAIN = 4.753  # FORM beta below -BETA_CERTAIN: P(event) > 1 - 1e-6
 
@@ -76,7 +81,7 @@ def reliability(
         int | None, typer.Option("--seed", help="MC/IS seed (default: the study's).")
     ] = None,
     out: OutDir = None,
-    fmt: Annotated[str, typer.Option("--format", help="Table format: parquet or csv.")] = "parquet",
+    fmt: TableFormat = "parquet",
     as_json: JsonFlag = False,
     no_progress: NoProgress = False,
 ) -> None:
@@ -95,8 +100,40 @@ def reliability(
 
     if below and above:
         raise UsageError("give --below or --above, not both (one direction per run)")
-    if fmt not in ("parquet", "csv"):
-        raise UsageError(f"--format must be parquet or csv; got {fmt!r}")
+    check_table_format(fmt)
+    _check_counts(n_mc=n_mc, n_select=n_select, n_is=n_is, n_subset=n_subset, n_nais=n_nais,
+                  n_nais_final=n_nais_final)  # fmt: skip
+    direction = "above" if above else "below"
+    thresholds = list(above or below)
+    for f in thresholds:
+        check_positive_finite(f, f"--{direction}", "Hz")
+    chosen = [] if thresholds else _targets(targets)
+    study = load_study(study_file)
+    out = analysis_out(out, study, "reliability")
+
+    def write(res):
+        with writing_to(out):
+            return write_reliability_outputs(res, out, study, fmt=fmt)
+
+    res, files = compute_and_write(
+        "reliability", "steps", live=not no_progress,
+        compute=lambda bar: run(
+            study, thresholds=thresholds, direction=direction, targets=chosen, n_mc=n_mc,
+            n_select=n_select, n_is=n_is, n_subset=n_subset, n_nais=n_nais,
+            n_nais_final=n_nais_final, with_sorm=with_sorm, seed=seed, progress=bar,
+        ),
+        write=write,
+    )  # fmt: skip
+    echo_warnings(trivial_thresholds(res))
+    if as_json:
+        echo_json(reliability_json(res, files))
+    else:
+        echo_lines(reliability_lines(res), wrote=files.values())
+
+
+def _check_counts(*, n_mc, n_select, n_is, n_subset, n_nais, n_nais_final) -> None:
+    """Every sample count >= 0, subset simulation's a multiple of 10 (p0 = 0.1), NAIS's final
+    sample >= 2 where NAIS runs."""
     counts = {"--mc": n_mc, "--is": n_is, "--subset": n_subset, "--nais": n_nais}
     counts["--nais-final"] = n_nais_final
     if n_select is not None:
@@ -108,42 +145,6 @@ def reliability(
         raise UsageError(f"--subset must be a multiple of 10, >= 20; got {n_subset}")
     if n_nais and n_nais_final < 2:
         raise UsageError(f"--nais-final must be >= 2; got {n_nais_final}")
-    direction = "above" if above else "below"
-    thresholds = list(above or below)
-    for f in thresholds:
-        check_positive_finite(f, f"--{direction}", "Hz")
-    chosen = [] if thresholds else _targets(targets)
-    study = load_study(study_file)
-    out = analysis_out(out, study, "reliability")
-    with Progress("reliability", unit="steps", live=not no_progress) as bar:
-        res = run(
-            study,
-            thresholds=thresholds,
-            direction=direction,
-            targets=chosen,
-            n_mc=n_mc,
-            n_select=n_select,
-            n_is=n_is,
-            n_subset=n_subset,
-            n_nais=n_nais,
-            n_nais_final=n_nais_final,
-            with_sorm=with_sorm,
-            seed=seed,
-            progress=bar,
-        )
-        bar.phase("writing")
-        try:
-            files = write_reliability_outputs(res, out, study, fmt=fmt)
-        except OSError as exc:
-            raise UsageError(f"{out}: {exc}") from None
-    for line in trivial_thresholds(res):
-        typer.echo(f"warning: {line}", err=True)
-    if as_json:
-        echo_json(reliability_json(res, files))
-        return
-    for line in reliability_lines(res):
-        typer.echo(line)
-    typer.echo(f"wrote {', '.join(files.values())}")
 
 
 def trivial_thresholds(res) -> list[str]:

@@ -9,12 +9,16 @@ import typer
 from jaxvib.cli.common import (
     JsonFlag,
     NoProgress,
+    RunDir,
     UsageError,
+    check_confidence,
     check_output_path,
     check_positive_finite,
     cli_errors,
     echo_json,
+    echo_warnings,
     make_parents,
+    writing_to,
 )
 from jaxvib.cli.progress import Progress
 from jaxvib.models import DEFAULT_MODEL, MODELS, get_model
@@ -134,7 +138,6 @@ def run(
     as_json: JsonFlag = False,
 ) -> None:
     """Run a study (or resume or grow it in the same directory) and print its summary."""
-    from jaxvib.driver import run_study
     from jaxvib.driver.executors import check_options
     from jaxvib.estimators.summary import check_threshold
     from jaxvib.jaxsetup import load_lapack_pointers
@@ -147,6 +150,26 @@ def run(
         connect_timeout=connect_timeout, names=_OPTIONS,
     )  # fmt: skip
     study = _study_of(study_file, model)
+    study, out_dir = _with_overrides(study, out=out, n_samples=n_samples, chunk_size=chunk_size)
+    _announce(study, out_dir)
+    bar = Progress("run", unit="samples", live=not no_progress)
+    load_lapack_pointers()  # the study is read and checked: now the process starts computing
+    with bar:
+        info = _computed(study, out_dir, bar, executor=executor, processes=processes,
+                         workers=workers, scheduler=scheduler, connect_timeout=connect_timeout,
+                         wait=wait)  # fmt: skip
+        bar.phase("reading the summary")
+        result = summarize_directory(out_dir, below=below)
+    echo_warnings(result.warnings)
+    if as_json:  # the run's own record beside the summary of its directory
+        echo_json({**result.to_dict(), "run": info.to_dict()})
+        return
+    typer.echo(format_summary(result))
+
+
+def _with_overrides(study, *, out: Path | None, n_samples: int | None, chunk_size: int | None):
+    """``study`` with the command line's --n-samples, --chunk-size and output folder (--out,
+    else the study's output_dir, checked writable); (study, output folder)."""
     changes = {}
     if n_samples is not None:
         changes["n_samples"] = n_samples
@@ -155,7 +178,11 @@ def run(
     out_dir = out if out is not None else Path(study.output_dir)
     check_output_path(out_dir, "--out", directory=True)
     changes["output_dir"] = str(out_dir)
-    study = study.replace(**changes)
+    return study.replace(**changes), out_dir
+
+
+def _announce(study, out_dir: Path) -> None:
+    """The study's notes, what runs where and the MLRF rule, on stderr before any work."""
     for note in study.notes():
         typer.echo(f"note: {note}", err=True)
     typer.echo(
@@ -164,47 +191,36 @@ def run(
         err=True,
     )
     typer.echo(f"MLRF rule {_rule_line(study)}", err=True)
-    bar = Progress("run", unit="samples", live=not no_progress)
+
+
+def _computed(study, out_dir: Path, bar: Progress, **options):
+    """Run (or resume, or grow) ``study`` in ``out_dir`` with the executor ``options``, each
+    chunk counted on ``bar``; the run's record (:class:`jaxvib.driver.RunResult`)."""
+    from jaxvib.driver import run_study
 
     def progress(record, done, total):
         bar.step("computing", done, total)  # the first chunk's step ends the compile phase
 
-    load_lapack_pointers()  # the study is read and checked: now the process starts computing
-    with bar:
-        # the first chunk's evaluation includes the compile: a compiling phase (no rate)
-        bar.phase("compiling and computing the first chunk")
-        try:
-            info = run_study(
-                study,
-                out_dir,
-                executor=executor,
-                processes=processes,
-                workers=workers,
-                scheduler=scheduler,
-                connect_timeout=connect_timeout,
-                wait=wait,
-                progress=progress,
-                warn=lambda line: typer.echo(f"warning: {line}", err=True),
-                inform=lambda line: typer.echo(f"note: {line}", err=True),
-            )
-        except OSError as exc:  # a directory or part that cannot be written or moved
-            raise UsageError(f"{out_dir}: {exc}") from None
-        bar.detail = (
-            f"computed {info.computed} chunk(s), kept {info.skipped}, "
-            f"{info.cores_used:.2f} cores on {info.executor}"
+    # the first chunk's evaluation includes the compile: a compiling phase (no rate)
+    bar.phase("compiling and computing the first chunk")
+    with writing_to(out_dir):  # a directory or part that cannot be written or moved
+        info = run_study(
+            study,
+            out_dir,
+            **options,
+            progress=progress,
+            warn=lambda line: echo_warnings([line]),
+            inform=lambda line: typer.echo(f"note: {line}", err=True),
         )
-        bar.phase("reading the summary")
-        result = summarize_directory(out_dir, below=below)
-    for line in result.warnings:
-        typer.echo(f"warning: {line}", err=True)
-    if as_json:  # the run's own record beside the summary of its directory
-        echo_json({**result.to_dict(), "run": info.to_dict()})
-        return
-    typer.echo(format_summary(result))
+    bar.detail = (
+        f"computed {info.computed} chunk(s), kept {info.skipped}, "
+        f"{info.cores_used:.2f} cores on {info.executor}"
+    )
+    return info
 
 
 def summary(
-    directory: Annotated[Path, typer.Argument(help="A results directory written by jaxvib run.")],
+    directory: RunDir,
     below: Annotated[
         float | None,
         typer.Option("--below", help="Report P(MLRF < X Hz) with a Wilson confidence interval."),
@@ -247,8 +263,7 @@ def summary(
             raise ValueError(f"{directory}: no readable manifest with the study")
         typer.echo(text, nl=False)
         return
-    if not 0.0 < confidence < 1.0:
-        raise ValueError(f"--confidence must be in (0, 1); got {confidence}")
+    check_confidence(confidence)
     result = summarize_directory(
         directory,
         below=below,
@@ -256,8 +271,7 @@ def summary(
         hist=hist,
         on_damage="exclude" if exclude_damaged else "raise",
     )
-    for line in result.warnings:
-        typer.echo(f"warning: {line}", err=True)
+    echo_warnings(result.warnings)
     if as_json:
         echo_json(result.to_dict())
     else:
@@ -267,7 +281,7 @@ def summary(
 
 
 def report(
-    directory: Annotated[Path, typer.Argument(help="A results directory written by jaxvib run.")],
+    directory: RunDir,
     out: Annotated[
         Path | None,
         typer.Option(
@@ -296,8 +310,7 @@ def report(
     with Progress("report") as bar:
         bar.phase("reading the run and its analyses' records, drawing the histogram")
         written = write_report(directory, path, below=below)
-    for line in written.skipped:
-        typer.echo(f"warning: skipped {line}", err=True)
+    echo_warnings(written.skipped, prefix="skipped ")
     if as_json:
         echo_json(
             {

@@ -7,16 +7,22 @@ from typing import Annotated
 import typer
 
 from jaxvib.cli.common import (
+    Confidence,
     JsonFlag,
     NoProgress,
     OutDir,
     StudyFile,
     UsageError,
     analysis_out,
+    check_confidence,
+    check_minimums,
+    check_positive,
     cli_errors,
     echo_json,
+    echo_lines,
+    echo_study,
 )
-from jaxvib.cli.progress import Progress
+from jaxvib.cli.progress import compute_and_write
 
 DEFAULT_N = 4096  # base rows: 4096 (d + 2) = 32768 MLRF evaluations for the default study
 
@@ -51,7 +57,7 @@ def sensitivity(
         int | None, typer.Option("--max-n", help="Largest N when growing (default 16 x --n).")
     ] = None,
     bootstrap: Annotated[int, typer.Option("--bootstrap", help="Bootstrap resamples.")] = 1000,
-    confidence: Annotated[float, typer.Option("--confidence", help="CI level.")] = 0.95,
+    confidence: Confidence = 0.95,
     second_order: Annotated[
         bool,
         typer.Option(
@@ -81,54 +87,39 @@ def sensitivity(
     from jaxvib.study import load_study
 
     study = load_study(study_file)
-    if n < 2:
-        raise UsageError(f"--n must be >= 2; got {n}")
-    if target_halfwidth is not None and not target_halfwidth > 0:
-        raise UsageError(f"--target-halfwidth must be > 0; got {target_halfwidth}")
-    if bootstrap < 10:
-        raise UsageError(f"--bootstrap must be >= 10; got {bootstrap}")
+    check_minimums(("--n", n, 2))
+    check_positive(target_halfwidth, "--target-halfwidth")
+    check_minimums(("--bootstrap", bootstrap, 10))
     if max_n is None:
         max_n = 16 * n if target_halfwidth is not None else n
     if max_n < n:
         raise UsageError(f"--max-n ({max_n}) must be >= --n ({n})")
     out_dir = analysis_out(out, study, "sensitivity")
     per_row = (2 if second_order else 1) * len(study.varied) + 2
-    typer.echo(
-        f"study {study.source}: Sobol/DGSM of the MLRF over {', '.join(study.varied_names)}"
-        f", N = {n} (x {per_row} evaluations)",
-        err=True,
-    )
+    echo_study(study, "Sobol/DGSM of the MLRF", f"N = {n} (x {per_row} evaluations)")
 
-    with Progress("sensitivity", unit="evaluations", live=not no_progress) as bar:
-
-        def step(r) -> None:
+    def compute(bar):
+        def step(r) -> None:  # each doubling of N, above the live line
             bar.note(f"  N = {r.n}: max CI half-width {r.max_halfwidth:.4f}")
 
-        res = study_sensitivity(
-            study,
-            n=n,
-            target_halfwidth=target_halfwidth,
-            max_n=max_n,
-            n_boot=bootstrap,
-            confidence=confidence,
-            on_step=step,
-            second_order=second_order,
-            keep_mixed=not drop_mixed,
-            progress=bar,
-        )
-        bar.phase("writing")
-        files = write_study_outputs(res, out_dir, study, second_order=second_order,
-                                    target_halfwidth=target_halfwidth)  # fmt: skip
+        return study_sensitivity(
+            study, n=n, target_halfwidth=target_halfwidth, max_n=max_n, n_boot=bootstrap,
+            confidence=confidence, on_step=step, second_order=second_order,
+            keep_mixed=not drop_mixed, progress=bar,
+        )  # fmt: skip
+
+    res, files = compute_and_write(
+        "sensitivity", "evaluations", live=not no_progress, compute=compute,
+        write=lambda res: write_study_outputs(res, out_dir, study, second_order=second_order,
+                                              target_halfwidth=target_halfwidth),
+    )  # fmt: skip
     path = Path(files.pop("table"))
     if res.low_frame_warning:
         typer.echo(res.low_frame_warning, err=True)
     if json_:
         echo_json({**study_json(res, path), "files": files})
-        return
-    for line in study_lines(res, path):
-        typer.echo(line)
-    if files:
-        typer.echo(f"wrote {', '.join(files.values())}")
+    else:
+        echo_lines(study_lines(res, path), wrote=files.values())
 
 
 def shapley(
@@ -148,7 +139,7 @@ def shapley(
         int, typer.Option("--outer", help="Outer draws N_o per conditional cost.")
     ] = 1,
     inner: Annotated[int, typer.Option("--inner", help="Inner draws N_i per outer draw.")] = 3,
-    confidence: Annotated[float, typer.Option("--confidence", help="CI level.")] = 0.95,
+    confidence: Confidence = 0.95,
     target_halfwidth: Annotated[
         float | None,
         typer.Option(
@@ -177,51 +168,30 @@ def shapley(
     from jaxvib.study import load_study
 
     study = load_study(study_file)
-    for flag, value, low in (
-        ("--permutations", permutations, 2),
-        ("--n-var", n_var, 2),
-        ("--outer", outer, 1),
-        ("--inner", inner, 2),
-    ):
-        if value < low:
-            raise UsageError(f"{flag} must be >= {low}; got {value}")
-    if not 0.0 < confidence < 1.0:
-        raise UsageError(f"--confidence must be in (0, 1); got {confidence}")
-    if target_halfwidth is not None and not target_halfwidth > 0:
-        raise UsageError(f"--target-halfwidth must be > 0; got {target_halfwidth}")
+    check_minimums(("--permutations", permutations, 2), ("--n-var", n_var, 2),
+                   ("--outer", outer, 1), ("--inner", inner, 2))  # fmt: skip
+    check_confidence(confidence)
+    check_positive(target_halfwidth, "--target-halfwidth")
     if max_permutations < permutations:
         raise UsageError(
             f"--max-permutations must be >= --permutations; got {max_permutations} < {permutations}"
         )
     out_dir = analysis_out(out, study, "shapley")
-    d = len(study.varied)
-    typer.echo(
-        f"study {study.source}: Shapley effects of the MLRF over "
-        f"{', '.join(study.varied_names)}, {n_var + permutations * (d - 1) * outer * inner} "
-        "evaluations",
-        err=True,
-    )
-    with Progress("shapley", unit="evaluations", live=not no_progress) as bar:
-        res = study_shapley(
-            study,
-            n_permutations=permutations,
-            n_var=n_var,
-            n_outer=outer,
-            n_inner=inner,
-            confidence=confidence,
-            keep_mixed=not drop_mixed,
-            target_halfwidth=target_halfwidth,
-            max_permutations=max_permutations,
-            progress=bar,
-        )
-        bar.phase("writing")
-        files = write_shapley_outputs(res, out_dir, study)
+    n_evaluations = n_var + permutations * (len(study.varied) - 1) * outer * inner
+    echo_study(study, "Shapley effects of the MLRF", f"{n_evaluations} evaluations")
+    res, files = compute_and_write(
+        "shapley", "evaluations", live=not no_progress,
+        compute=lambda bar: study_shapley(
+            study, n_permutations=permutations, n_var=n_var, n_outer=outer, n_inner=inner,
+            confidence=confidence, keep_mixed=not drop_mixed, target_halfwidth=target_halfwidth,
+            max_permutations=max_permutations, progress=bar,
+        ),
+        write=lambda res: write_shapley_outputs(res, out_dir, study),
+    )  # fmt: skip
     if json_:
         echo_json(shapley_json(res, files))
-        return
-    for line in shapley_lines(res):
-        typer.echo(line)
-    typer.echo(f"wrote {files['table']}, {files['png']}")
+    else:
+        echo_lines(shapley_lines(res), wrote=(files["table"], files["png"]))
 
 
 def morris(
@@ -243,7 +213,7 @@ def morris(
     bootstrap: Annotated[
         int, typer.Option("--bootstrap", help="Bootstrap resamples of mu*.")
     ] = 1000,
-    confidence: Annotated[float, typer.Option("--confidence", help="CI level.")] = 0.95,
+    confidence: Confidence = 0.95,
     drop_mixed: DropMixed = False,
     out: OutDir = None,
     json_: JsonFlag = False,
@@ -262,44 +232,30 @@ def morris(
     from jaxvib.study import load_study
 
     study = load_study(study_file)
-    if trajectories < 2:
-        raise UsageError(f"--trajectories must be >= 2; got {trajectories}")
+    check_minimums(("--trajectories", trajectories, 2))
     if levels < 2 or levels % 2:
         raise UsageError(f"--levels must be an even number >= 2; got {levels}")
     from jaxvib.estimators.morris import MAPPINGS  # lazy: numpy stays out of --help
 
     if mapping not in MAPPINGS:
         raise UsageError(f"--mapping must be one of {', '.join(MAPPINGS)}; got {mapping!r}")
-    if bootstrap < 10:
-        raise UsageError(f"--bootstrap must be >= 10; got {bootstrap}")
-    if not 0.0 < confidence < 1.0:
-        raise UsageError(f"--confidence must be in (0, 1); got {confidence}")
+    check_minimums(("--bootstrap", bootstrap, 10))
+    check_confidence(confidence)
     out_dir = analysis_out(out, study, "morris")
-    typer.echo(
-        f"study {study.source}: Morris screening of the MLRF over "
-        f"{', '.join(study.varied_names)}, {trajectories * (len(study.varied) + 1)} "
-        "evaluations",
-        err=True,
-    )
-    with Progress("morris", unit="trajectories", live=not no_progress) as bar:
-        res = study_morris(
-            study,
-            r=trajectories,
-            levels=levels,
-            n_boot=bootstrap,
-            confidence=confidence,
-            keep_mixed=not drop_mixed,
-            mapping=mapping,
-            progress=bar,
-        )
-        bar.phase("writing")
-        files = write_morris_outputs(res, out_dir, study)
+    n_evaluations = trajectories * (len(study.varied) + 1)
+    echo_study(study, "Morris screening of the MLRF", f"{n_evaluations} evaluations")
+    res, files = compute_and_write(
+        "morris", "trajectories", live=not no_progress,
+        compute=lambda bar: study_morris(
+            study, r=trajectories, levels=levels, n_boot=bootstrap, confidence=confidence,
+            keep_mixed=not drop_mixed, mapping=mapping, progress=bar,
+        ),
+        write=lambda res: write_morris_outputs(res, out_dir, study),
+    )  # fmt: skip
     if json_:
         echo_json(morris_json(res, files))
-        return
-    for line in morris_lines(res):
-        typer.echo(line)
-    typer.echo(f"wrote {files['table']}, {files['png']}")
+    else:
+        echo_lines(morris_lines(res), wrote=(files["table"], files["png"]))
 
 
 def register(app: typer.Typer) -> None:

@@ -7,22 +7,26 @@ from typing import Annotated
 import typer
 
 from jaxvib.cli.common import (
+    FORMULATION_HELP,
     Assignments,
+    FormulationOrBoth,
     JsonFlag,
     ModelName,
     NoProgress,
     OutDir,
     ParamsFile,
+    RuleOrPreset,
     UsageError,
     check_output_path,
     cli_errors,
     echo_json,
+    echo_lines,
+    echo_warnings,
     load_parameters,
     make_parents,
     model_analysis_out,
 )
-from jaxvib.cli.modes import FORMULATION_HELP
-from jaxvib.cli.progress import Progress
+from jaxvib.cli.progress import Progress, compute_and_write
 from jaxvib.models import DEFAULT_MODEL, get_model
 from jaxvib.report.sweep import sweep_lines
 
@@ -68,16 +72,8 @@ def sweep(
         str | None, typer.Option("--range", help="LOW:HIGH:N, N points (SI units).")
     ] = None,
     log: Annotated[bool, typer.Option("--log", help="Geometric spacing for --range.")] = False,
-    formulation: Annotated[
-        str | None,
-        typer.Option("--formulation", "-f", help=FORMULATION_HELP + " Default: the model's."),
-    ] = None,
-    rule: Annotated[
-        str | None,
-        typer.Option(
-            "--rule", "-r", help="MLRF rule or preset name (default: the model's preset)."
-        ),
-    ] = None,
+    formulation: FormulationOrBoth = None,
+    rule: RuleOrPreset = None,
     params: ParamsFile = None,
     set_: Assignments = (),
     k: Annotated[
@@ -140,9 +136,7 @@ def sweep(
             from jaxvib.report.sweep import sweep_png
 
             sweep_png(results, figure, log_x=log)
-    for result in results:
-        if result.low_frame_warning:
-            typer.echo(f"warning: {result.formulation}: {result.low_frame_warning}", err=True)
+    echo_warnings(f"{r.formulation}: {r.low_frame_warning}" for r in results if r.low_frame_warning)
     if json_:
         echo_json(
             {
@@ -155,9 +149,8 @@ def sweep(
             }
         )
         return
-    for line in sweep_lines(results, k):
-        typer.echo(line)
-    for path in (out, figure):
+    echo_lines(sweep_lines(results, k))
+    for path in (out, figure):  # one line a file, as table3's
         if path is not None:
             typer.echo(f"wrote {path}")
 
@@ -210,12 +203,12 @@ def table3(
         "share rule, preset and tracked preset",
         err=json_,  # stdout holds the JSON object alone
     )
-    with Progress("table3", unit="rules", live=not no_progress) as bar:
-        run = run_table3_search(
-            mdl, base, sweeps, formulations=names, rules=tuple(rule), progress=bar
-        )
-        bar.phase("writing the report")
-        paths = write_table3_report(out, run, mdl, sweeps, figure=not no_figure)
+    run, paths = compute_and_write(
+        "table3", "rules", live=not no_progress, writing="writing the report",
+        compute=lambda bar: run_table3_search(mdl, base, sweeps, formulations=names,
+                                              rules=tuple(rule), progress=bar),
+        write=lambda run: write_table3_report(out, run, mdl, sweeps, figure=not no_figure),
+    )  # fmt: skip
     if json_:
         echo_json(
             {

@@ -15,11 +15,12 @@ from jaxvib.cli.common import (
     UsageError,
     cli_errors,
     echo_json,
+    echo_lines,
     load_parameters,
     model_analysis_out,
 )
 from jaxvib.cli.optimise import parse_bounds
-from jaxvib.cli.progress import Progress
+from jaxvib.cli.progress import compute_and_write
 from jaxvib.models import DEFAULT_MODEL, get_model
 
 
@@ -92,7 +93,7 @@ def update(
 
     Example: jaxvib update -t mode:18=10.86 --fit K_t --fit m_t --each
     """
-    from jaxvib.analysis.updating import make_target, single_changes
+    from jaxvib.analysis.updating import make_target
     from jaxvib.analysis.updating import update as run_update
     from jaxvib.report.updating import as_json, table_lines, write_outputs
 
@@ -113,31 +114,48 @@ def update(
     names = list(dict.fromkeys(list(fit) or [*nominal, *model.inputs]))
     parsed_bounds = parse_bounds(bounds)
     single = {}
-    with Progress("update", unit="evaluations", live=not no_progress) as bar:
+
+    def compute(bar):
         if each:
-            for k, t in enumerate(targets):
-                bar.step(f"compiling and scanning single changes for {t.name}={t.hz:g} Hz",
-                         k, len(targets))  # fmt: skip
-                single[f"{t.name}={t.hz:g}"] = single_changes(
-                    model, nominal, t, names, formulation=formulation, factor=factor
-                )
-        if not fit:  # a scan alone: the joint fit is over the parameters the scan found
-            names = list(dict.fromkeys(c.parameter for v in single.values() for c in v))
-            tied = {t for i in model.inputs.values() for t in i.targets if i.name in names}
-            names = [n for n in names if n not in tied]
-        if not names:
+            single.update(_single_changes(model, nominal, targets, names, formulation, factor,
+                                          bar))  # fmt: skip
+        fitted = names if fit else _scanned(model, single)
+        if not fitted:
             raise UsageError("no parameter moves these targets (all elasticities < 1e-3)")
-        res = run_update(model, nominal, names, targets, formulation=formulation,
-                         bounds=parsed_bounds, sigma=sigma, factor=factor,
-                         progress=bar)  # fmt: skip
-        bar.phase("writing")
-        files = write_outputs(res, out, single, model=model.name)
+        return run_update(model, nominal, fitted, targets, formulation=formulation,
+                          bounds=parsed_bounds, sigma=sigma, factor=factor,
+                          progress=bar)  # fmt: skip
+
+    res, files = compute_and_write(
+        "update", "evaluations", live=not no_progress, compute=compute,
+        write=lambda res: write_outputs(res, out, single, model=model.name),
+    )  # fmt: skip
     if json_:
         echo_json(as_json(res, single, files))
-        return
-    for line in table_lines(res, single):
-        typer.echo(line)
-    typer.echo(f"wrote {', '.join(files.values())}")
+    else:
+        echo_lines(table_lines(res, single), wrote=files.values())
+
+
+def _single_changes(model, nominal, targets, names, formulation, factor, bar) -> dict:
+    """``--each``: for each target, every parameter (or --fit) changed alone."""
+    from jaxvib.analysis.updating import single_changes
+
+    single = {}
+    for k, t in enumerate(targets):
+        bar.step(f"compiling and scanning single changes for {t.name}={t.hz:g} Hz",
+                 k, len(targets))  # fmt: skip
+        single[f"{t.name}={t.hz:g}"] = single_changes(
+            model, nominal, t, names, formulation=formulation, factor=factor
+        )
+    return single
+
+
+def _scanned(model, single: dict) -> list[str]:
+    """A scan alone: the joint fit is over the parameters the scan found, less those a named
+    input found sets too (tied to it)."""
+    names = list(dict.fromkeys(c.parameter for v in single.values() for c in v))
+    tied = {t for i in model.inputs.values() for t in i.targets if i.name in names}
+    return [n for n in names if n not in tied]
 
 
 def register(app: typer.Typer) -> None:

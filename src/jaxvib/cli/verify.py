@@ -1,11 +1,10 @@
 """``jaxvib verify``: recompute rows of every part of a run and compare them bit for bit."""
 
-from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from jaxvib.cli.common import JsonFlag, UsageError, echo_json
+from jaxvib.cli.common import JsonFlag, RunDir, UsageError, echo_json, echo_warnings
 
 
 def _fraction(fraction: float | None, every: bool) -> float:
@@ -24,7 +23,7 @@ def _fraction(fraction: float | None, every: bool) -> float:
 
 
 def verify(
-    directory: Annotated[Path, typer.Argument(help="A results directory written by jaxvib run.")],
+    directory: RunDir,
     fraction: Annotated[
         float | None,
         typer.Option(
@@ -53,8 +52,7 @@ def verify(
 
     load_lapack_pointers()
     result = verify_run(directory, fraction=share, seed=seed, wait=wait)
-    for line in result.problems:
-        typer.echo(f"warning: {line}", err=True)
+    echo_warnings(result.problems)
     if as_json:
         echo_json(result.to_dict())
     else:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxvib.report.figure import save_figure
-from jaxvib.report.table_file import write_rows
+from jaxvib.report.table_file import result_metadata, write_rows
 
 
 def _f(v: float, spec: str = ".4f") -> str:
@@ -113,13 +113,7 @@ def active_json(res, files: dict | None = None) -> dict:
 
 def write_active(res, path: Path) -> list[Path]:
     """The per-input table at ``path`` and the eigenvalue table beside it (``*_eigen``)."""
-    meta = {
-        "model": res.model,
-        "formulation": res.formulation,
-        "rule": res.rule,
-        "study_hash": res.study_hash,
-        "directory": res.directory,
-    }
+    meta = result_metadata(res, "directory")
     path = Path(path)
     eig = path.with_name(path.stem + "_eigen" + path.suffix)
     return [write_rows(input_rows(res), path, meta), write_rows(eigen_rows(res), eig, meta)]

@@ -1,4 +1,5 @@
-"""Saving a figure: the one place that creates the folder, writes the PNG and frees the figure."""
+"""Saving a figure: the one place that creates the folder, writes the PNG and frees the figure;
+and the pieces the per-input charts share (interval error bars, the axis of one bar per input)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,24 @@ def pyplot():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def ci_errors(values, ci):
+    """The error-bar lengths below and above ``values`` (n) of their intervals ``ci`` (n x 2),
+    as the (2, n) array matplotlib's ``errorbar`` takes."""
+    import numpy as np
+
+    return np.abs(np.vstack([values - ci[:, 0], ci[:, 1] - values]))
+
+
+def per_input_axis(ax, names, title: str) -> None:
+    """An axis of one bar (or group of bars) per input: each name under its bar, turned 30
+    degrees, a small title and the horizontal grid lines."""
+    import numpy as np
+
+    ax.set_xticks(np.arange(len(names)), list(names), rotation=30)
+    ax.set_title(title, fontsize=9)
+    ax.grid(True, axis="y", alpha=0.3)
 
 
 def save_figure(fig, path, *, dpi: float | None = None, palette: bool = False) -> Path:

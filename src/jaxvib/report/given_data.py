@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxvib.report.figure import pyplot, save_figure
+from jaxvib.report.figure import ci_errors, per_input_axis, pyplot, save_figure
 from jaxvib.report.table_file import write_rows
 
 
@@ -148,15 +148,11 @@ def given_data_png(res, path: Path) -> Path:
     ):
         ax.bar(k + off, value, width, color=color, alpha=0.85, label=label)
         if ci is not None:
-            err = np.abs(np.vstack([value - ci[:, 0], ci[:, 1] - value]))
+            err = ci_errors(value, ci)
             ax.errorbar(k + off, value, yerr=err, fmt="none", color="k", capsize=2, lw=0.8)
-    ax.set_xticks(k, list(r.names), rotation=30)
     ax.set_ylabel("index")
-    ax.set_title(
-        f"given-data indices of the MLRF ({r.n} rows, {round(100 * r.confidence)}% CI)",
-        fontsize=9,
-    )
-    ax.grid(True, axis="y", alpha=0.3)
+    title = f"given-data indices of the MLRF ({r.n} rows, {round(100 * r.confidence)}% CI)"
+    per_input_axis(ax, r.names, title)
     ax.legend(fontsize=7)
     fig.tight_layout()
     return save_figure(fig, path)

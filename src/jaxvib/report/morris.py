@@ -87,12 +87,12 @@ def morris_png(res, path: Path) -> Path:
     """sigma against mu* (the Morris plane) and mu* against its gradient limit E|df/du|."""
     import numpy as np
 
-    from jaxvib.report.figure import pyplot, save_figure
+    from jaxvib.report.figure import ci_errors, per_input_axis, pyplot, save_figure
 
     plt = pyplot()
     m, a = res.morris, res.agreement
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(10.0, 4.0), dpi=120)
-    err = np.abs(np.vstack([m.mu_star - m.mu_star_ci[:, 0], m.mu_star_ci[:, 1] - m.mu_star]))
+    err = ci_errors(m.mu_star, m.mu_star_ci)
     ax.errorbar(m.mu_star, m.sigma, xerr=err, fmt="o", color="#0077bb", capsize=2)
     for name, xv, yv in zip(m.names, m.mu_star, m.sigma, strict=True):
         ax.annotate(name, (xv, yv), fontsize=7, xytext=(3, 3), textcoords="offset points")
@@ -103,10 +103,8 @@ def morris_png(res, path: Path) -> Path:
     k = np.arange(len(m.names))
     bx.bar(k - 0.2, m.mu_star, 0.4, color="#0077bb", label="mu* (elementary effects)")
     bx.bar(k + 0.2, a.gradient_mu_star, 0.4, color="#cc3311", label="E|df/du| (exact gradient)")
-    bx.set_xticks(k, list(m.names), rotation=30)
-    bx.set_title(f"agreement: Spearman {a.spearman_mu_star_dgsm:.2f}", fontsize=9)
+    per_input_axis(bx, m.names, f"agreement: Spearman {a.spearman_mu_star_dgsm:.2f}")
     bx.legend(fontsize=7)
-    bx.grid(True, axis="y", alpha=0.3)
     fig.tight_layout()
     return save_figure(fig, path)
 

@@ -68,20 +68,17 @@ def indices_png(names, values, ci, path: Path, *, title: str, label: str) -> Pat
     indices)."""
     import numpy as np
 
-    from jaxvib.report.figure import pyplot, save_figure
+    from jaxvib.report.figure import ci_errors, per_input_axis, pyplot, save_figure
 
     plt = pyplot()
     values = np.asarray(values, dtype=float)
     ci = np.asarray(ci, dtype=float)
     fig, ax = plt.subplots(figsize=(6.0, 3.6), dpi=120)
     k = np.arange(len(names))
-    err = np.abs(np.vstack([values - ci[:, 0], ci[:, 1] - values]))
     ax.bar(k, values, color="#0077bb", alpha=0.8)
-    ax.errorbar(k, values, yerr=err, fmt="none", color="k", capsize=3, lw=1)
-    ax.set_xticks(k, list(names), rotation=30)
+    ax.errorbar(k, values, yerr=ci_errors(values, ci), fmt="none", color="k", capsize=3, lw=1)
     ax.set_ylabel(label)
-    ax.set_title(title, fontsize=9)
-    ax.grid(True, axis="y", alpha=0.3)
+    per_input_axis(ax, names, title)
     fig.tight_layout()
     return save_figure(fig, path)
 

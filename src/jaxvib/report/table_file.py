@@ -1,9 +1,17 @@
-"""A report's table written as Parquet or CSV: the one writer every analysis report uses."""
+"""A report's table written as Parquet or CSV: the one writer every analysis report uses, and
+the metadata a result's table carries."""
 
 from __future__ import annotations
 
 import io
 from pathlib import Path
+
+
+def result_metadata(res, *extra: str) -> dict:
+    """The key-value metadata a result's table carries: its model, formulation, rule and study
+    hash, then the attributes of ``res`` named in ``extra``."""
+    keys = ("model", "formulation", "rule", "study_hash", *extra)
+    return {key: getattr(res, key) for key in keys}
 
 
 def write_rows(rows: list[dict], path: Path, metadata: dict | None = None) -> Path:

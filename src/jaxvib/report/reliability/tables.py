@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxvib.report.figure import save_figure
-from jaxvib.report.table_file import write_rows
+from jaxvib.report.table_file import result_metadata, write_rows
 
 SYMBOL = {"below": "<", "above": ">"}
 
@@ -153,8 +153,12 @@ def _x_text(x: dict) -> str:
     return ", ".join(f"{n} {v:.4g}" for n, v in x.items())
 
 
+PAD = " " * 18  # the notes under a threshold's methods start below the method column
+
+
 def reliability_lines(res) -> list[str]:
-    """The readable table `jaxvib reliability` prints."""
+    """The readable table `jaxvib reliability` prints: a header, then per threshold its
+    methods and the notes under them, then the solver calls and warnings in all."""
     dep = "Gaussian copula (Nataf)" if res.correlated else "independent"
     lines = [
         f"{res.model}, formulation {res.formulation!r}, rule {res.rule!r}; "
@@ -162,94 +166,108 @@ def reliability_lines(res) -> list[str]:
         f"{'F (Hz)':>9} {'target':>7}  {'method':<11} {'P':>10} {'95% CI':>23} "
         f"{'Ditlevsen bounds':>23} {'beta':>7} {'calls':>6} {'regions':>7}",
     ]
-    pad = " " * 18
     for r in res.rows:
-        sym = SYMBOL[r.direction]
-        target = f"{r.target:.0e}" if r.target is not None else "-"
-        head = f"{r.threshold:9.4f} {target:>7}"
-        for i, e in enumerate(method_entries(r)):
-            name = e["method"] + (" *" if e["recommended"] else "")
-            note = "" if e["converged"] else f" (failed: {e['note'] or 'not converged'})"
-            beta = f"{e['beta']:7.3f}" if math.isfinite(e["beta"]) else ""
-            reg = f"{e['regions_found']:.0f}" if math.isfinite(e["regions_found"]) else ""
-            lines.append(
-                f"{head if i == 0 else ' ' * len(head)}  {name:<11} {_fmt_p(e['p']):>10} "
-                f"{_ci((e['ci_lo'], e['ci_hi'])):>23} {_ci((e['bounds_lo'], e['bounds_hi'])):>23} "
-                f"{beta:>7} {e['solver_calls']:>6} "
-                f"{reg:>7}{note}"
-            )
-        how = (
-            "the independent selection sample's quantile"
-            if r.chosen_by == "mc-quantile"
-            else r.chosen_by
-        )
-        lines.append(f"{pad}P(MLRF {sym} {r.threshold:.4f} Hz); threshold from {how}")
-        best = r.nais or r.subset
-        if best is not None:
-            rec = recommended_name(r)
-            why = "" if rec == best.method else f" ({best.method} did not converge)"
-            lines.append(
-                f"{pad}* recommended: {rec}{why}; {best.method} found {best.regions_found} "
-                f"failure region{'s' if best.regions_found != 1 else ''}:"
-            )
-            for i, (reg, x) in enumerate(zip(best.regions, r.regions_x, strict=True)):
-                lines.append(
-                    f"{pad}  {i + 1}. {reg.share:6.1%} of P, nearest sampled point at "
-                    f"|u| {reg.beta_min:.2f}: {_x_text(x)}"
-                )
-        if r.multi_form is not None and r.multi_form.points:
-            for i, (pt, x) in enumerate(zip(r.multi_form.points, r.design_points_x, strict=True)):
-                lines.append(
-                    f"{pad}design point {i + 1}: beta {pt.beta:.3f}, P {_fmt_p(pt.p)}"
-                    + (f", SORM {_fmt_p(r.sorm[i].p_breitung)} (Tvedt {_fmt_p(r.sorm[i].p_tvedt)})"
-                       if i < len(r.sorm) else "")
-                    + f": {_x_text(x)}"
-                )  # fmt: skip
+        lines += _method_lines(r)
+        lines += _threshold_notes(r, res.names)
+    return lines + _totals_lines(res)
+
+
+def _method_lines(r) -> list[str]:
+    """One line per method of threshold row ``r``; the threshold and target on the first."""
+    target = f"{r.target:.0e}" if r.target is not None else "-"
+    head = f"{r.threshold:9.4f} {target:>7}"
+    lines = []
+    for i, e in enumerate(method_entries(r)):
+        name = e["method"] + (" *" if e["recommended"] else "")
+        note = "" if e["converged"] else f" (failed: {e['note'] or 'not converged'})"
+        beta = f"{e['beta']:7.3f}" if math.isfinite(e["beta"]) else ""
+        reg = f"{e['regions_found']:.0f}" if math.isfinite(e["regions_found"]) else ""
         lines.append(
-            f"{pad}FORM importance alpha^2: "
-            + ", ".join(
-                f"{n} {a:.3f}"
-                for n, a in sorted(
-                    zip(res.names, r.form.importance, strict=True), key=lambda t: -t[1]
-                )
-                if a >= 0.0005
-            )
+            f"{head if i == 0 else ' ' * len(head)}  {name:<11} {_fmt_p(e['p']):>10} "
+            f"{_ci((e['ci_lo'], e['ci_hi'])):>23} {_ci((e['bounds_lo'], e['bounds_hi'])):>23} "
+            f"{beta:>7} {e['solver_calls']:>6} "
+            f"{reg:>7}{note}"
         )
-        if r.importance is not None:
-            lines.append(f"{pad}FORM and IS: {r.form.warnings[0]}")
-        if r.sorm:
-            lines.append(f"{pad}{SORM_LIMITS}")
-        lines += [f"{pad}warning: {w}" for w in r.warnings]
-        failed = [f"{e['method']} {e['n_failed']}" for e in method_entries(r) if e["n_failed"]]
-        if failed:
-            lines.append(f"{pad}rows not usable (not ok or mixed), left out: {', '.join(failed)}")
-        if r.mc is not None and r.mc.conditional:
-            lines.append(f"{pad}MC P {r.mc.conditional}")
-    lines.append(
-        f"solver calls: {res.solver_calls} in all (MC {res.n_mc} shared by every threshold"
-        + (
-            f", {res.selection_calls} choosing thresholds (a selection sample of "
-            f"{res.n_select} apart from the MC estimate, or inverse FORM)"
-            if res.selection_calls
-            else ""
+    return lines
+
+
+def _threshold_notes(r, names) -> list[str]:
+    """The notes under threshold row ``r``'s methods: the event and how F was chosen, the
+    failure regions, the design points, FORM's importance factors, each method's limits and
+    warnings, the rows left out."""
+    how = r.chosen_by
+    if how == "mc-quantile":
+        how = "the independent selection sample's quantile"
+    lines = [f"{PAD}P(MLRF {SYMBOL[r.direction]} {r.threshold:.4f} Hz); threshold from {how}"]
+    lines += _region_lines(r) + _design_point_lines(r)
+    ranked = sorted(zip(names, r.form.importance, strict=True), key=lambda t: -t[1])
+    shown = ", ".join(f"{n} {a:.3f}" for n, a in ranked if a >= 0.0005)
+    lines.append(f"{PAD}FORM importance alpha^2: {shown}")
+    if r.importance is not None:
+        lines.append(f"{PAD}FORM and IS: {r.form.warnings[0]}")
+    if r.sorm:
+        lines.append(f"{PAD}{SORM_LIMITS}")
+    lines += [f"{PAD}warning: {w}" for w in r.warnings]
+    failed = [f"{e['method']} {e['n_failed']}" for e in method_entries(r) if e["n_failed"]]
+    if failed:
+        lines.append(f"{PAD}rows not usable (not ok or mixed), left out: {', '.join(failed)}")
+    if r.mc is not None and r.mc.conditional:
+        lines.append(f"{PAD}MC P {r.mc.conditional}")
+    return lines
+
+
+def _region_lines(r) -> list[str]:
+    """The recommended method, and the failure regions the region-finding sampler found."""
+    best = r.nais or r.subset
+    if best is None:
+        return []
+    rec = recommended_name(r)
+    why = "" if rec == best.method else f" ({best.method} did not converge)"
+    lines = [
+        f"{PAD}* recommended: {rec}{why}; {best.method} found {best.regions_found} "
+        f"failure region{'s' if best.regions_found != 1 else ''}:"
+    ]
+    for i, (reg, x) in enumerate(zip(best.regions, r.regions_x, strict=True)):
+        lines.append(
+            f"{PAD}  {i + 1}. {reg.share:6.1%} of P, nearest sampled point at "
+            f"|u| {reg.beta_min:.2f}: {_x_text(x)}"
         )
-        + f"); MC seed {res.seed}"
+    return lines
+
+
+def _design_point_lines(r) -> list[str]:
+    """Each design point of multi-start FORM, with its SORM probabilities where computed."""
+    if r.multi_form is None or not r.multi_form.points:
+        return []
+    lines = []
+    for i, (pt, x) in enumerate(zip(r.multi_form.points, r.design_points_x, strict=True)):
+        sorm = (f", SORM {_fmt_p(r.sorm[i].p_breitung)} (Tvedt {_fmt_p(r.sorm[i].p_tvedt)})"
+                if i < len(r.sorm) else "")  # fmt: skip
+        lines.append(f"{PAD}design point {i + 1}: beta {pt.beta:.3f}, P {_fmt_p(pt.p)}{sorm}: "
+                     f"{_x_text(x)}")  # fmt: skip
+    return lines
+
+
+def _totals_lines(res) -> list[str]:
+    """The solver calls of the whole command and the number of warnings."""
+    selection = (
+        f", {res.selection_calls} choosing thresholds (a selection sample of "
+        f"{res.n_select} apart from the MC estimate, or inverse FORM)"
+        if res.selection_calls
+        else ""
     )
     n_warn = len(res.warnings)
-    lines.append(f"warnings: {n_warn}" + (" (above, at their thresholds)" if n_warn else ""))
-    return lines
+    return [
+        f"solver calls: {res.solver_calls} in all (MC {res.n_mc} shared by every threshold"
+        f"{selection}); MC seed {res.seed}",
+        f"warnings: {n_warn}" + (" (above, at their thresholds)" if n_warn else ""),
+    ]
 
 
 def write_reliability(res, path: Path) -> list[Path]:
     """The method table at ``path``, the importance factors beside it (``*_alpha``) and the
     recommended sampler's failure regions (``*_regions``)."""
-    meta = {
-        "model": res.model,
-        "formulation": res.formulation,
-        "rule": res.rule,
-        "study_hash": res.study_hash,
-        "seed": res.seed,
-    }
+    meta = result_metadata(res, "seed")
     path = Path(path)
     alpha = path.with_name(path.stem + "_alpha" + path.suffix)
     regions = path.with_name(path.stem + "_regions" + path.suffix)
@@ -262,12 +280,9 @@ def write_reliability(res, path: Path) -> list[Path]:
 
 def reliability_png(res, path: Path) -> Path:
     """P(MLRF < F) (or > F) against F: the MC curve, FORM and IS with their intervals."""
-    import matplotlib
+    from jaxvib.report.figure import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=120)
+    fig, ax = pyplot().subplots(figsize=(6.4, 4.2), dpi=120)
     direction = res.rows[0].direction if res.rows else "below"
     v = res.mc_values
     if v.size:
@@ -275,46 +290,7 @@ def reliability_png(res, path: Path) -> Path:
         x, y = (v, p) if direction == "below" else (v[::-1], p)
         ax.step(x, y, where="post", color="#999999", lw=1.0, label=f"MC ({v.size} ok)")
     for k, r in enumerate(res.rows):
-        lab = k == 0
-        ax.plot(r.threshold, r.form.p, "s", color="#cc3311", label="FORM" if lab else None)
-        if r.importance is not None and r.importance.p > 0:
-            s = r.importance
-            err = [[s.p - s.ci[0]], [s.ci[1] - s.p]]
-            ax.errorbar(
-                r.threshold,
-                s.p,
-                yerr=err,
-                fmt="o",
-                color="#0077bb",
-                capsize=3,
-                label="IS (95% CI)" if lab else None,
-            )
-        for m, mark, colour in ((r.subset, "D", "#009988"), (r.nais, "v", "#ee7733")):
-            if m is not None and m.p > 0 and math.isfinite(m.ci[0]):
-                ax.errorbar(
-                    r.threshold,
-                    m.p,
-                    yerr=[[m.p - m.ci[0]], [m.ci[1] - m.p]],
-                    fmt=mark,
-                    color=colour,
-                    capsize=3,
-                    label=f"{m.method} (95% CI)" if lab else None,
-                )
-        if r.multi_form is not None and r.multi_form.points:
-            ax.plot(r.threshold, r.multi_form.p, "x", color="#aa3377",
-                    label="FORM, all design points" if lab else None)  # fmt: skip
-        if r.mc is not None and r.mc.p > 0:
-            err = [[r.mc.p - r.mc.ci[0]], [r.mc.ci[1] - r.mc.p]]
-            ax.errorbar(
-                r.threshold,
-                r.mc.p,
-                yerr=err,
-                fmt="^",
-                color="#444444",
-                capsize=3,
-                mfc="none",
-                label="MC (Wilson 95%)" if lab else None,
-            )
+        _plot_threshold(ax, r, labelled=k == 0)
     ax.set_yscale("log")
     ax.set_xlabel("threshold F (Hz)")
     ax.set_ylabel(f"P(MLRF {SYMBOL[direction]} F)")
@@ -323,3 +299,25 @@ def reliability_png(res, path: Path) -> Path:
     ax.legend(fontsize=8)
     fig.tight_layout()
     return save_figure(fig, path)
+
+
+def _plot_threshold(ax, r, *, labelled: bool) -> None:
+    """Each method's P at threshold row ``r``'s F, the samplers' with their intervals;
+    ``labelled`` (the first row) names them in the legend."""
+
+    def with_ci(m, fmt: str, colour: str, label: str, **style) -> None:
+        ax.errorbar(r.threshold, m.p, yerr=[[m.p - m.ci[0]], [m.ci[1] - m.p]], fmt=fmt,
+                    color=colour, capsize=3, label=label if labelled else None,
+                    **style)  # fmt: skip
+
+    ax.plot(r.threshold, r.form.p, "s", color="#cc3311", label="FORM" if labelled else None)
+    if r.importance is not None and r.importance.p > 0:
+        with_ci(r.importance, "o", "#0077bb", "IS (95% CI)")
+    for m, mark, colour in ((r.subset, "D", "#009988"), (r.nais, "v", "#ee7733")):
+        if m is not None and m.p > 0 and math.isfinite(m.ci[0]):
+            with_ci(m, mark, colour, f"{m.method} (95% CI)")
+    if r.multi_form is not None and r.multi_form.points:
+        ax.plot(r.threshold, r.multi_form.p, "x", color="#aa3377",
+                label="FORM, all design points" if labelled else None)  # fmt: skip
+    if r.mc is not None and r.mc.p > 0:
+        with_ci(r.mc, "^", "#444444", "MC (Wilson 95%)", mfc="none")

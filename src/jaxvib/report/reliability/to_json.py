@@ -8,55 +8,6 @@ from jaxvib.report.reliability.tables import SORM_LIMITS, recommended_name
 
 def reliability_json(res, files: dict | None = None) -> dict:
     """The JSON object `jaxvib reliability --json` prints."""
-    thresholds = []
-    for r in res.rows:
-        f = r.form
-        item = {
-            "threshold_hz": r.threshold,
-            "direction": r.direction,
-            "target_p": r.target,
-            "chosen_by": r.chosen_by,
-            "form": {
-                "beta": f.beta,
-                "p": f.p,
-                "converged": f.converged,
-                "message": f.message,
-                "iterations": f.iterations,
-                "solver_calls": f.solver_calls,
-                "u_star": f.u_star,
-                "x_star": r.x_star,
-                "alpha": dict(zip(res.names, f.alpha, strict=True)),
-                "importance": dict(zip(res.names, f.importance, strict=True)),
-            },
-        }
-        if r.mc is not None:
-            item["mc"] = {
-                "p": r.mc.p,
-                "ci": list(r.mc.ci),
-                "count": r.mc.count,
-                "n_ok": r.mc.n_ok,
-                "n_failed": r.mc.n_failed,
-                "conditional": r.mc.conditional,
-                "solver_calls": r.mc.solver_calls,
-                "confidence": r.mc.confidence,
-                "interval": "wilson",
-            }
-        if r.importance is not None:
-            s = r.importance
-            item["is"] = {
-                "p": s.p,
-                "se": s.se,
-                "ci": list(s.ci),
-                "cov": s.cov,
-                "n_ok": s.n_ok,
-                "n_failed": s.n_failed,
-                "n_hits": s.n_hits,
-                "solver_calls": s.solver_calls,
-                "confidence": s.confidence,
-            }
-        item.update(_rare_json(r, res.names))
-        item["warnings"] = list(r.warnings)
-        thresholds.append(item)
     return {
         "model": res.model,
         "formulation": res.formulation,
@@ -71,9 +22,70 @@ def reliability_json(res, files: dict | None = None) -> dict:
         "seed": res.seed,
         "solver_calls": res.solver_calls,
         "selection_calls": res.selection_calls,
-        "thresholds": thresholds,
+        "thresholds": [_threshold_json(r, res.names) for r in res.rows],
         "warnings": list(res.warnings),
         "files": files or {},
+    }
+
+
+def _threshold_json(r, names) -> dict:
+    """Every method of one threshold row: FORM, MC and IS where run, then the region-finding
+    ones (:func:`_rare_json`) and the row's warnings."""
+    f = r.form
+    item = {
+        "threshold_hz": r.threshold,
+        "direction": r.direction,
+        "target_p": r.target,
+        "chosen_by": r.chosen_by,
+        "form": {
+            "beta": f.beta,
+            "p": f.p,
+            "converged": f.converged,
+            "message": f.message,
+            "iterations": f.iterations,
+            "solver_calls": f.solver_calls,
+            "u_star": f.u_star,
+            "x_star": r.x_star,
+            "alpha": dict(zip(names, f.alpha, strict=True)),
+            "importance": dict(zip(names, f.importance, strict=True)),
+        },
+    }
+    if r.mc is not None:
+        item["mc"] = _mc_json(r.mc)
+    if r.importance is not None:
+        item["is"] = _is_json(r.importance)
+    item.update(_rare_json(r, names))
+    item["warnings"] = list(r.warnings)
+    return item
+
+
+def _mc_json(m) -> dict:
+    """Monte Carlo's estimate with its Wilson interval."""
+    return {
+        "p": m.p,
+        "ci": list(m.ci),
+        "count": m.count,
+        "n_ok": m.n_ok,
+        "n_failed": m.n_failed,
+        "conditional": m.conditional,
+        "solver_calls": m.solver_calls,
+        "confidence": m.confidence,
+        "interval": "wilson",
+    }
+
+
+def _is_json(s) -> dict:
+    """Importance sampling's estimate at FORM's design point."""
+    return {
+        "p": s.p,
+        "se": s.se,
+        "ci": list(s.ci),
+        "cov": s.cov,
+        "n_ok": s.n_ok,
+        "n_failed": s.n_failed,
+        "n_hits": s.n_hits,
+        "solver_calls": s.solver_calls,
+        "confidence": s.confidence,
     }
 
 
