@@ -47,8 +47,7 @@ def test_no_command_lost_an_option():
     snapshot = json.loads(SNAPSHOT.read_text())
     current = option_tree()
     lost = {
-        path: sorted(set(names) - set(current.get(path, ())))
-        for path, names in snapshot.items()
+        path: sorted(set(names) - set(current.get(path, ()))) for path, names in snapshot.items()
     }
     lost = {path: names for path, names in lost.items() if names or path not in current}
     assert not lost, f"commands that lost options or were removed (path: lost): {lost}"
