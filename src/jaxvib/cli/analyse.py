@@ -106,7 +106,7 @@ def analyse(
             active = given = None
             if gradients:
                 active = analysis.active(keep_clusters=keep_clusters, drop_mixed=drop_mixed,
-                                      n_boot=n_boot, confidence=confidence)  # fmt: skip
+                                         n_boot=n_boot, confidence=confidence)  # fmt: skip
             else:
                 analysis.no_gradients()
             if given_data:
