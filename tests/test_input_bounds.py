@@ -140,6 +140,8 @@ def test_a_lognormal_inside_its_range_is_kept():
         (["--connect-timeout", "1e308"], "--connect-timeout must be a number of seconds in (0, "),
         (["--connect-timeout", "inf"], "--connect-timeout must be a number of seconds"),
         (["--workers", "2", "--scheduler", "tcp://x:1"], "give --workers or --scheduler, not both"),
+        (["--wait", "--wait-timeout", "1e9"], "--wait-timeout must be in [0, 604800] s; got 1e"),
+        (["--wait-timeout", "nan"], "--wait-timeout must be in [0, 604800] s; got nan"),
     ],
 )  # fmt: skip
 def test_run_options_are_refused_before_the_directory_is_written(options, message, tmp_path):
@@ -151,6 +153,12 @@ def test_run_options_are_refused_before_the_directory_is_written(options, messag
         result = CliRunner().invoke(app, ["run", "-n", "64", "--out", str(out), *options])
         _one_line(result, message)
     assert not fresh.exists() and list(existing.iterdir()) == []
+
+
+def test_verify_refuses_an_unbounded_wait_before_any_work(tmp_path):
+    result = CliRunner().invoke(app, ["verify", str(tmp_path), "--wait", "--wait-timeout", "inf"])
+    _one_line(result, "--wait-timeout must be in [0, 604800] s; got inf")
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_run_study_checks_its_options_before_opening_the_directory(tmp_path):

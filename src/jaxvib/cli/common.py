@@ -41,6 +41,14 @@ NoProgress = Annotated[
         help="No live progress line on a terminal (the final line on stderr stays).",
     ),
 ]
+WaitTimeout = Annotated[
+    float,
+    typer.Option(
+        "--wait-timeout",
+        help="With --wait: give up after this many seconds (at most 604800, a week).",
+    ),
+]
+WAIT_TIMEOUT_S = 3600.0  # --wait-timeout's default: jaxvib.store.lock.WAIT_DEFAULT_S
 OutDir = Annotated[
     Path | None,
     typer.Option(
@@ -114,6 +122,14 @@ def check_positive(value: float | None, flag: str) -> None:
     """Refuse (UsageError) a given value that is not > 0 (None passes: not given)."""
     if value is not None and not value > 0:
         raise UsageError(f"{flag} must be > 0; got {value}")
+
+
+def check_wait_timeout(seconds: float) -> None:
+    """Refuse (UsageError) a ``--wait-timeout`` outside [0, a week]: every wait is bounded."""
+    from jaxvib.store.lock import WAIT_MAX_S
+
+    if not (math.isfinite(seconds) and 0 <= seconds <= WAIT_MAX_S):
+        raise UsageError(f"--wait-timeout must be in [0, {WAIT_MAX_S:.0f}] s; got {seconds}")
 
 
 def check_table_format(fmt: str) -> None:

@@ -7,13 +7,16 @@ from typing import Annotated
 import typer
 
 from jaxvib.cli.common import (
+    WAIT_TIMEOUT_S,
     JsonFlag,
     NoProgress,
     RunDir,
     UsageError,
+    WaitTimeout,
     check_confidence,
     check_output_path,
     check_positive_finite,
+    check_wait_timeout,
     cli_errors,
     echo_json,
     echo_warnings,
@@ -135,6 +138,7 @@ def run(
         bool,
         typer.Option("--wait", help="Wait for another run on --out to finish instead of refusing."),
     ] = False,
+    wait_timeout: WaitTimeout = WAIT_TIMEOUT_S,
     as_json: JsonFlag = False,
 ) -> None:
     """Run a study (or resume or grow it in the same directory) and print its summary."""
@@ -145,6 +149,7 @@ def run(
 
     check_positive_finite(below, "--below", "Hz")
     check_threshold(below)
+    check_wait_timeout(wait_timeout)
     check_options(
         executor, processes=processes, workers=workers, scheduler=scheduler,
         connect_timeout=connect_timeout, names=_OPTIONS,
@@ -157,7 +162,7 @@ def run(
     with bar:
         info = _computed(study, out_dir, bar, executor=executor, processes=processes,
                          workers=workers, scheduler=scheduler, connect_timeout=connect_timeout,
-                         wait=wait)  # fmt: skip
+                         wait=wait, lock_timeout=wait_timeout)  # fmt: skip
         bar.phase("reading the summary")
         result = summarize_directory(out_dir, below=below)
     echo_warnings(result.warnings)

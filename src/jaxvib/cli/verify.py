@@ -4,7 +4,16 @@ from typing import Annotated
 
 import typer
 
-from jaxvib.cli.common import JsonFlag, RunDir, UsageError, echo_json, echo_warnings
+from jaxvib.cli.common import (
+    WAIT_TIMEOUT_S,
+    JsonFlag,
+    RunDir,
+    UsageError,
+    WaitTimeout,
+    check_wait_timeout,
+    echo_json,
+    echo_warnings,
+)
 
 
 def _fraction(fraction: float | None, every: bool) -> float:
@@ -37,6 +46,7 @@ def verify(
     wait: Annotated[
         bool, typer.Option("--wait", help="Wait for a run on DIRECTORY to end instead of refusing.")
     ] = False,
+    wait_timeout: WaitTimeout = WAIT_TIMEOUT_S,
     as_json: JsonFlag = False,
 ) -> None:
     """Recompute rows of every part and compare them bit for bit with the stored rows.
@@ -45,13 +55,14 @@ def verify(
     lost); one that differs is named and set aside (_jaxvib/bad/) for a run to recompute.
     Exit code 1 if any part was set aside or could not be compared."""
     share = _fraction(fraction, every)
+    check_wait_timeout(wait_timeout)
     if not directory.is_dir():
         raise UsageError(f"{directory}: no such results directory")
     from jaxvib.driver.verify import verify_run
     from jaxvib.jaxsetup import load_lapack_pointers
 
     load_lapack_pointers()
-    result = verify_run(directory, fraction=share, seed=seed, wait=wait)
+    result = verify_run(directory, fraction=share, seed=seed, wait=wait, wait_timeout=wait_timeout)
     echo_warnings(result.problems)
     if as_json:
         echo_json(result.to_dict())
