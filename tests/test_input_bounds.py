@@ -140,7 +140,7 @@ def test_a_lognormal_inside_its_range_is_kept():
         (["--connect-timeout", "1e308"], "--connect-timeout must be a number of seconds in (0, "),
         (["--connect-timeout", "inf"], "--connect-timeout must be a number of seconds"),
         (["--workers", "2", "--scheduler", "tcp://x:1"], "give --workers or --scheduler, not both"),
-        (["--wait", "--wait-timeout", "1e9"], "--wait-timeout must be in [0, 604800] s; got 1e"),
+        (["--wait", "--wait-timeout", "1e9"], "--wait-timeout must be in [0, 604800] s; got 1"),
         (["--wait-timeout", "nan"], "--wait-timeout must be in [0, 604800] s; got nan"),
     ],
 )  # fmt: skip
