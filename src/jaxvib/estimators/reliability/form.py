@@ -29,13 +29,24 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import special, stats
+from scipy import special
+
+from jaxvib.estimators.reliability.results import (
+    SINGLE_POINT_WARNING,
+    OneDesignPoint,
+    interval_columns,
+    normal_ci,
+    one_row_frame,
+)
+
+__all__ = ["SINGLE_POINT_WARNING", "FormResult", "ImportanceSampling", "LimitState",
+           "form_ihlrf", "importance_sampling", "inverse_form"]  # fmt: skip
 
 LimitState = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
 
 @dataclass(frozen=True)
-class FormResult:
+class FormResult(OneDesignPoint):
     """Design point u* (d,), beta = sign(g(0)) |u*|, P = Phi(-beta), alpha = -grad g/|grad g|
     at u*, importance factors alpha^2 (sum 1); ``solver_calls`` designs evaluated."""
 
@@ -52,31 +63,21 @@ class FormResult:
     message: str
     history: tuple[tuple[int, float, float, float], ...]  # (iteration, |u|, g, step)
 
-    regions_found = 1
-
-    @property
-    def warnings(self) -> tuple[str, ...]:
-        return (SINGLE_POINT_WARNING,)
-
     def to_frame(self):
-        import pandas as pd
-
-        return pd.DataFrame(
-            [
-                {
-                    "method": "form",
-                    "beta": self.beta,
-                    "p": self.p,
-                    "solver_calls": self.solver_calls,
-                    "converged": self.converged,
-                    "regions_found": 1,
-                }
-            ]
+        return one_row_frame(
+            {
+                "method": "form",
+                "beta": self.beta,
+                "p": self.p,
+                "solver_calls": self.solver_calls,
+                "converged": self.converged,
+                "regions_found": 1,
+            }
         )
 
 
 @dataclass(frozen=True)
-class ImportanceSampling:
+class ImportanceSampling(OneDesignPoint):
     """IS estimate of P(g <= 0) with a N(u*, I) proposal; CI from the sample variance of the
     weighted indicator (normal approximation, clipped at 0). Centred at one design point it
     samples one failure region: ``regions_found`` is 1 and ``warnings`` says so."""
@@ -91,29 +92,16 @@ class ImportanceSampling:
     n_hits: int
     solver_calls: int
     confidence: float
-
-    regions_found = 1
-
-    @property
-    def warnings(self) -> tuple[str, ...]:
-        return (SINGLE_POINT_WARNING,)
+    method = "is"
 
     def to_frame(self):
-        import pandas as pd
-
-        return pd.DataFrame(
-            [
-                {
-                    "method": "is",
-                    "p": self.p,
-                    "ci_lo": self.ci[0],
-                    "ci_hi": self.ci[1],
-                    "cov": self.cov,
-                    "solver_calls": self.solver_calls,
-                    "n_failed": self.n_failed,
-                    "regions_found": 1,
-                }
-            ]
+        return one_row_frame(
+            {
+                **interval_columns(self),
+                "solver_calls": self.solver_calls,
+                "n_failed": self.n_failed,
+                "regions_found": 1,
+            }
         )
 
 
@@ -144,61 +132,87 @@ def form_ihlrf(
     -grad g: a stationary point of |u| on g = 0). Stops, not converged, when |u| passes
     ``beta_max`` with g still of the sign it has at the origin (no reachable failure set).
     """
-    calls = 0
-    origin = np.zeros(dim)
-    g0, grad0, ok0 = _one(limit_state, origin)
-    calls += 1
-    if not ok0:
-        raise ValueError("FORM: the model cannot be evaluated at the median point u = 0")
-    if u0 is None:
-        u, g, grad = origin, g0, grad0
-    else:
-        u = np.asarray(u0, dtype=np.float64)
-        g, grad, ok = _one(limit_state, u)
-        calls += 1
-        if not ok:
-            raise ValueError("FORM: the model cannot be evaluated at the start point u0")
+    g0, u, g, grad, calls = _start(limit_state, dim, u0)
     scale = abs(g0) if g0 != 0.0 else 1.0
     history = [(0, float(np.linalg.norm(u)), g, 0.0)]
     converged, message = False, f"not converged in {max_iter} iterations"
     it = 0
     for it in range(1, max_iter + 1):
-        norm = float(np.linalg.norm(grad))
-        if norm == 0.0:
+        if float(np.linalg.norm(grad)) == 0.0:
             message = "zero gradient of the limit state: no design point direction"
             break
-        d = ((grad @ u - g) / norm**2) * grad - u
-        c = gamma * max(float(np.linalg.norm(u)), float(np.linalg.norm(u + d))) / norm
-        merit = 0.5 * (u @ u) + c * abs(g)
-        slope = (u + c * np.sign(g) * grad) @ d
-        lam, accepted = 1.0, None
-        for _ in range(max_backtracks):
-            trial = u + lam * d
-            gt, gradt, okt = _one(limit_state, trial)
-            calls += 1
-            if okt and 0.5 * (trial @ trial) + c * abs(gt) <= merit + armijo_a * lam * slope:
-                accepted = (trial, gt, gradt)
-                break
-            lam *= armijo_b
+        accepted, lam, used = _armijo_step(
+            limit_state, u, g, grad, gamma=gamma, a=armijo_a, b=armijo_b, tries=max_backtracks
+        )
+        calls += used
         if accepted is None:
             message = f"line search failed at iteration {it} (no acceptable step)"
             break
         u, g, grad = accepted
         history.append((it, float(np.linalg.norm(u)), g, lam))
-        if np.linalg.norm(u) > beta_max and np.sign(g) == np.sign(g0):
-            message = (
-                f"the limit state is not reached within |u| <= {beta_max:g}: the failure set "
-                f"is empty or has P < Phi(-{beta_max:g}) = {special.ndtr(-beta_max):.1e}"
-            )
+        stop = _stop(u, g, grad, g0, it, tol_g=tol_g * scale, tol_u=tol_u, beta_max=beta_max)
+        if stop is not None:
+            converged, message = stop
             break
-        norm = float(np.linalg.norm(grad))
-        alpha = -grad / norm if norm > 0 else np.zeros(dim)
-        off = u - (alpha @ u) * alpha
-        if abs(g) <= tol_g * scale and np.linalg.norm(off) <= tol_u * max(1.0, np.linalg.norm(u)):
-            converged, message = True, f"converged in {it} iterations"
-            break
+    return _form_result(u, g, grad, g0, it, calls, converged, message, history)
+
+
+def _start(limit_state: LimitState, dim: int, u0):
+    """g(0), and the start point (the origin, or ``u0``) with g and grad g there and the
+    calls made; a ValueError where either cannot be evaluated."""
+    origin = np.zeros(dim)
+    g0, grad0, ok0 = _one(limit_state, origin)
+    if not ok0:
+        raise ValueError("FORM: the model cannot be evaluated at the median point u = 0")
+    if u0 is None:
+        return g0, origin, g0, grad0, 1
+    u = np.asarray(u0, dtype=np.float64)
+    g, grad, ok = _one(limit_state, u)
+    if not ok:
+        raise ValueError("FORM: the model cannot be evaluated at the start point u0")
+    return g0, u, g, grad, 2
+
+
+def _armijo_step(limit_state: LimitState, u, g, grad, *, gamma, a, b, tries):
+    """The iHL-RF step from u (see the module doc): the HL-RF direction, the step halved (by
+    ``b``) until Armijo's rule holds on the merit function. Returns ((u, g, grad) at the
+    accepted point or None, the step length, the calls made)."""
     norm = float(np.linalg.norm(grad))
-    alpha = -grad / norm if norm > 0 else np.full(dim, np.nan)
+    d = ((grad @ u - g) / norm**2) * grad - u
+    c = gamma * max(float(np.linalg.norm(u)), float(np.linalg.norm(u + d))) / norm
+    merit = 0.5 * (u @ u) + c * abs(g)
+    slope = (u + c * np.sign(g) * grad) @ d
+    lam, calls = 1.0, 0
+    for _ in range(tries):
+        trial = u + lam * d
+        gt, gradt, okt = _one(limit_state, trial)
+        calls += 1
+        if okt and 0.5 * (trial @ trial) + c * abs(gt) <= merit + a * lam * slope:
+            return (trial, gt, gradt), lam, calls
+        lam *= b
+    return None, lam, calls
+
+
+def _stop(u, g, grad, g0, it, *, tol_g, tol_u, beta_max) -> tuple[bool, str] | None:
+    """(converged, message) where the iteration ends at u: past ``beta_max`` with g of the
+    origin's sign, or converged (|g| <= tol_g, u parallel to -grad g); else None."""
+    if np.linalg.norm(u) > beta_max and np.sign(g) == np.sign(g0):
+        return False, (
+            f"the limit state is not reached within |u| <= {beta_max:g}: the failure set "
+            f"is empty or has P < Phi(-{beta_max:g}) = {special.ndtr(-beta_max):.1e}"
+        )
+    norm = float(np.linalg.norm(grad))
+    alpha = -grad / norm if norm > 0 else np.zeros(u.size)
+    off = u - (alpha @ u) * alpha
+    if abs(g) <= tol_g and np.linalg.norm(off) <= tol_u * max(1.0, np.linalg.norm(u)):
+        return True, f"converged in {it} iterations"
+    return None
+
+
+def _form_result(u, g, grad, g0, it, calls, converged, message, history) -> FormResult:
+    """The design point u with its beta, P, alpha and importance factors."""
+    norm = float(np.linalg.norm(grad))
+    alpha = -grad / norm if norm > 0 else np.full(u.size, np.nan)
     beta = float(np.copysign(np.linalg.norm(u), g0))
     return FormResult(
         beta=beta,
@@ -246,11 +260,10 @@ def importance_sampling(
     v = np.concatenate(vals) if vals else np.empty(0)
     p = float(v.mean()) if v.size else float("nan")
     se = float(v.std(ddof=1) / np.sqrt(v.size)) if v.size > 1 else float("nan")
-    z = float(stats.norm.ppf(0.5 + confidence / 2.0))
     return ImportanceSampling(
         p=p,
         se=se,
-        ci=(max(0.0, p - z * se), p + z * se),
+        ci=normal_ci(p, se, confidence),
         cov=se / p if p > 0 else float("nan"),
         n=n,
         n_ok=n_ok,
@@ -305,10 +318,3 @@ def inverse_form(
     u *= beta / np.linalg.norm(u)
     h, _ = fun(u)
     return u, h, calls[0]
-
-
-SINGLE_POINT_WARNING = (
-    "one design point: P counts only the failure region around it; where the failure set has "
-    "other regions P is too low and no interval shows it (use multi-start FORM, subset "
-    "simulation or NAIS)"
-)

@@ -32,9 +32,15 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import special, stats
+from scipy import special
 
-from jaxvib.estimators.reliability.regions import Region, failure_regions, regions_frame
+from jaxvib.estimators.reliability.regions import Region, failure_regions
+from jaxvib.estimators.reliability.results import (
+    RegionsOfHits,
+    interval_columns,
+    normal_ci,
+    one_row_frame,
+)
 
 Values = Callable[[np.ndarray], np.ndarray]
 
@@ -88,7 +94,7 @@ def kernel_mixture(u: np.ndarray, w: np.ndarray, widen: float = 1.0) -> KernelMi
 
 
 @dataclass(frozen=True)
-class NaisResult:
+class NaisResult(RegionsOfHits):
     """P of the final importance sample, its standard error and normal CI, the levels gamma,
     the final proposal, the limit-state calls (adaptation and final sample) and the regions the
     final sample's failure points cover (weighted by their share of P)."""
@@ -110,35 +116,18 @@ class NaisResult:
     warnings: tuple[str, ...] = field(default=())
     method: str = "nais"
 
-    @property
-    def regions_found(self) -> int:
-        return len(self.regions)
-
     def to_frame(self):
-        import pandas as pd
-
-        return pd.DataFrame(
-            [
-                {
-                    "method": self.method,
-                    "p": self.p,
-                    "ci_lo": self.ci[0],
-                    "ci_hi": self.ci[1],
-                    "cov": self.cov,
-                    "solver_calls": self.solver_calls,
-                    "n_failed": self.n_failed,
-                    "levels": len(self.levels),
-                    "ess": self.ess,
-                    "regions_found": self.regions_found,
-                    "converged": self.converged,
-                }
-            ]
+        return one_row_frame(
+            {
+                **interval_columns(self),
+                "solver_calls": self.solver_calls,
+                "n_failed": self.n_failed,
+                "levels": len(self.levels),
+                "ess": self.ess,
+                "regions_found": self.regions_found,
+                "converged": self.converged,
+            }
         )
-
-    def regions_frame(self):
-        import pandas as pd
-
-        return pd.DataFrame(regions_frame(self.regions))
 
 
 def nais(
@@ -161,44 +150,111 @@ def nais(
             f"rho={rho}, n_final={n_final}, widen={widen}"
         )
     rng = np.random.default_rng(seed)
-    h = KernelMixture.standard(dim)
-    levels, calls, n_failed, converged, gamma, stuck = [], 0, 0, False, np.inf, False
+    run = _Adaptation(h=KernelMixture.standard(dim))
     for _ in range(max_levels):
-        u = h.sample(n, rng)
-        gv = np.asarray(g(u), dtype=np.float64)
-        calls += n
-        bad = ~np.isfinite(gv)
-        n_failed += int(bad.sum())
-        u, gv = u[~bad], gv[~bad]
-        if gv.size < max(2, rho * n):  # too few solved points to set a level
-            stuck = True
+        if _adapt(run, g, n, rho, widen, rng):
             break
-        gamma = max(0.0, float(np.quantile(gv, rho)))
-        levels.append(gamma)
-        elite = gv <= gamma
-        logw = _log_phi(u[elite]) - h.logpdf(u[elite])
-        h = kernel_mixture(u[elite], np.exp(logw - logw.max()), widen)
-        if gamma == 0.0:
-            converged = True
-            break
-    u = h.sample(n_final, rng)
+    final = _final_sample(run, g, n_final, rng)
+    return NaisResult(
+        p=final.p,
+        se=final.se,
+        cov=final.se / final.p if final.p > 0 else float("nan"),
+        ci=normal_ci(final.p, final.se, confidence),
+        confidence=confidence,
+        levels=tuple(run.levels),
+        proposal=run.h,
+        n_final=n_final,
+        n_hits=int(final.hit.sum()),
+        ess=final.ess,
+        solver_calls=run.calls,
+        n_failed=run.n_failed,
+        converged=run.converged,
+        regions=failure_regions(final.u[final.hit], final.weights, seed=seed),
+        warnings=tuple(_warnings(run, final, n, rho, max_levels)),
+    )
+
+
+@dataclass
+class _Adaptation:
+    """The state of NAIS's levels: the current proposal h, the levels gamma so far, the calls
+    and failed solves (the final sample's added too), and how the levels ended."""
+
+    h: KernelMixture
+    levels: list = field(default_factory=list)
+    calls: int = 0
+    n_failed: int = 0
+    converged: bool = False
+    gamma: float = np.inf
+    stuck: bool = False
+
+
+@dataclass(frozen=True)
+class _Final:
+    """The final importance sample: its points u, which hit the failure set, the weights
+    phi / h of the hits, P and its standard error, and Kish's effective size of the hits."""
+
+    u: np.ndarray
+    hit: np.ndarray
+    weights: np.ndarray
+    p: float
+    se: float
+    ess: float
+
+
+def _adapt(run: _Adaptation, g, n, rho, widen, rng) -> bool:
+    """One level: n points of h, the level gamma and the next h from the points below it.
+    True when the levels end (gamma reached 0, or too few points were solved)."""
+    u = run.h.sample(n, rng)
     gv = np.asarray(g(u), dtype=np.float64)
-    calls += n_final
+    run.calls += n
+    bad = ~np.isfinite(gv)
+    run.n_failed += int(bad.sum())
+    u, gv = u[~bad], gv[~bad]
+    if gv.size < max(2, rho * n):  # too few solved points to set a level
+        run.stuck = True
+        return True
+    run.gamma = max(0.0, float(np.quantile(gv, rho)))
+    run.levels.append(run.gamma)
+    elite = gv <= run.gamma
+    logw = _log_phi(u[elite]) - run.h.logpdf(u[elite])
+    run.h = kernel_mixture(u[elite], np.exp(logw - logw.max()), widen)
+    if run.gamma == 0.0:
+        run.converged = True
+        return True
+    return False
+
+
+def _final_sample(run: _Adaptation, g, n_final, rng) -> _Final:
+    """P = mean(1{g <= 0} phi / h) over the solved points of n_final fresh points of h."""
+    u = run.h.sample(n_final, rng)
+    gv = np.asarray(g(u), dtype=np.float64)
+    run.calls += n_final
     ok = np.isfinite(gv)
-    n_failed += int(np.count_nonzero(~ok))
+    run.n_failed += int(np.count_nonzero(~ok))
     hit = ok & (gv <= 0.0)
     v = np.zeros(n_final)
-    v[hit] = np.exp(_log_phi(u[hit]) - h.logpdf(u[hit]))
-    p = float(v[ok].mean())
-    se = float(v[ok].std(ddof=1) / np.sqrt(np.count_nonzero(ok)))
-    z = float(stats.norm.ppf(0.5 + confidence / 2.0))
+    v[hit] = np.exp(_log_phi(u[hit]) - run.h.logpdf(u[hit]))
     wh = v[hit]
-    ess = float(wh.sum() ** 2 / np.sum(wh**2)) if wh.size else 0.0
-    warnings = []
-    if stuck:
+    return _Final(
+        u=u,
+        hit=hit,
+        weights=wh,
+        p=float(v[ok].mean()),
+        se=float(v[ok].std(ddof=1) / np.sqrt(np.count_nonzero(ok))),
+        ess=float(wh.sum() ** 2 / np.sum(wh**2)) if wh.size else 0.0,
+    )
+
+
+def _warnings(run: _Adaptation, final: _Final, n, rho, max_levels) -> list[str]:
+    """Why the levels stopped short, and a final sample without hits or with degenerate
+    weights."""
+    warnings, wh, ess = [], final.weights, final.ess
+    if run.stuck:
         warnings.append(f"stopped: fewer than {rho * n:.0f} of a level's {n} points were solved")
-    elif not converged:
-        warnings.append(f"the levels did not reach g = 0 in {max_levels} levels (last {gamma:g})")
+    elif not run.converged:
+        warnings.append(
+            f"the levels did not reach g = 0 in {max_levels} levels (last {run.gamma:g})"
+        )
     if not wh.size:
         warnings.append("no failure point in the final sample: P = 0 is only a bound")
     if wh.size and ess < 0.1 * wh.size:
@@ -206,23 +262,7 @@ def nais(
             f"the final weights are degenerate (effective sample size {ess:.0f} of {wh.size} "
             "hits): the standard error is unreliable"
         )
-    return NaisResult(
-        p=p,
-        se=se,
-        cov=se / p if p > 0 else float("nan"),
-        ci=(max(0.0, p - z * se), p + z * se),
-        confidence=confidence,
-        levels=tuple(levels),
-        proposal=h,
-        n_final=n_final,
-        n_hits=int(hit.sum()),
-        ess=ess,
-        solver_calls=calls,
-        n_failed=n_failed,
-        converged=converged,
-        regions=failure_regions(u[hit], wh, seed=seed),
-        warnings=tuple(warnings),
-    )
+    return warnings
 
 
 def _log_phi(u: np.ndarray) -> np.ndarray:

@@ -42,18 +42,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from jaxvib.estimators.reliability.regions import (
-    Region,
-    failure_regions,
-    lognormal_ci,
-    regions_frame,
-)
+from jaxvib.estimators.reliability.regions import Region, failure_regions, lognormal_ci
+from jaxvib.estimators.reliability.results import RegionsOfHits, interval_columns, one_row_frame
 
 Values = Callable[[np.ndarray], np.ndarray]
 
 
 @dataclass(frozen=True)
-class SubsetResult:
+class SubsetResult(RegionsOfHits):
     """P, its Au-Beck c.o.v. and log-normal CI, the levels' thresholds and acceptance rates,
     the limit-state calls and the failure regions the last level's failure points cover."""
 
@@ -76,36 +72,19 @@ class SubsetResult:
     sampler: str = "cs"
     method: str = "subset"
 
-    @property
-    def regions_found(self) -> int:
-        return len(self.regions)
-
     def to_frame(self):
-        import pandas as pd
-
-        return pd.DataFrame(
-            [
-                {
-                    "method": self.method,
-                    "p": self.p,
-                    "ci_lo": self.ci[0],
-                    "ci_hi": self.ci[1],
-                    "cov": self.cov,
-                    "ci_bound_lo": self.ci_bound[0],
-                    "ci_bound_hi": self.ci_bound[1],
-                    "solver_calls": self.solver_calls,
-                    "n_failed": self.n_failed,
-                    "levels": len(self.levels),
-                    "regions_found": self.regions_found,
-                    "converged": self.converged,
-                }
-            ]
+        return one_row_frame(
+            {
+                **interval_columns(self),
+                "ci_bound_lo": self.ci_bound[0],
+                "ci_bound_hi": self.ci_bound[1],
+                "solver_calls": self.solver_calls,
+                "n_failed": self.n_failed,
+                "levels": len(self.levels),
+                "regions_found": self.regions_found,
+                "converged": self.converged,
+            }
         )
-
-    def regions_frame(self):
-        import pandas as pd
-
-        return pd.DataFrame(regions_frame(self.regions))
 
 
 def _gamma(indicator: np.ndarray) -> float:
@@ -141,6 +120,41 @@ def subset_simulation(
     Au and Beck's: the spread of the prior). Stops unconverged after ``max_levels`` (P <
     p0^max_levels is then only bounded).
     """
+    width, n_chains, length = _check_options(n, p0, sampler, width)
+    rng = np.random.default_rng(seed)
+    run = _level_zero(g, n, dim, rng)
+    for _ in range(max_levels):
+        if _next_level(run, g, n_chains, length, p0, KERNELS[sampler], width, rng):
+            break
+    return _result(run, n_chains, max_levels, confidence, seed, p0, sampler)
+
+
+@dataclass
+class _Levels:
+    """The state of subset simulation between levels: the current level's points ``u`` and
+    their g (inf where a solve failed), what the levels so far found, and the counts."""
+
+    u: np.ndarray
+    gv: np.ndarray
+    calls: int
+    n_failed: int
+    levels: list = field(default_factory=list)  # thresholds b_j, then 0
+    covs: list = field(default_factory=list)  # delta_j
+    acc: list = field(default_factory=list)  # acceptance rates
+    p: float = 1.0
+    converged: bool = False
+    stuck: bool = False
+    chains: int | None = None  # the number of chains the level's points come from (None: iid)
+
+    @property
+    def n(self) -> int:
+        """Points per level."""
+        return self.gv.size
+
+
+def _check_options(n, p0, sampler, width):
+    """The proposal width (its default for ``sampler``), the number of chains and their
+    length; a ValueError for a sampler, width, n or p0 out of range."""
     if sampler not in KERNELS:
         raise ValueError(
             f"subset simulation: sampler must be one of {sorted(KERNELS)}; got {sampler!r}"
@@ -155,59 +169,73 @@ def subset_simulation(
             f"subset simulation: need 0 < p0 < 0.5 and n * p0 an integer >= 2 dividing n; "
             f"got n={n}, p0={p0}"
         )
-    rng = np.random.default_rng(seed)
+    return width, n_chains, length
+
+
+def _level_zero(g, n, dim, rng) -> _Levels:
+    """Level 0: plain Monte Carlo with n points, failed solves set to g = inf."""
     u = rng.standard_normal((n, dim))
     gv = np.asarray(g(u), dtype=np.float64)
-    calls = n
     failed = ~np.isfinite(gv)
-    n_failed = int(failed.sum())
-    gv = np.where(failed, np.inf, gv)
-    levels, covs, acc = [], [], []
-    p, converged, stuck = 1.0, False, False
-    chains = None  # the number of chains the current level's points come from (None: iid)
-    for _ in range(max_levels):
-        order = np.argsort(gv, kind="stable")
-        b = float(gv[order[n_chains - 1]])
-        if not np.isfinite(b):  # fewer than n p0 points of the level could be solved
-            stuck = True
-            break
-        if b <= 0.0:
-            hits = gv <= 0.0
-            p_last = float(hits.mean())
-            levels.append(0.0)
-            converged = True
-            covs.append(_level_cov(p_last, n, hits, chains))
-            p *= p_last
-            break
-        ind = gv <= b
-        covs.append(_level_cov(p0, n, ind, chains))
-        levels.append(b)
-        p *= p0
-        seeds = order[:n_chains]
-        u, gv, rate, used, bad = KERNELS[sampler](g, u[seeds], gv[seeds], b, length, width, rng)
-        calls += used
-        n_failed += bad
-        acc.append(rate)
-        chains = n_chains
-    delta2 = float(np.sum(np.square(covs)))
-    cov = float(np.sqrt(delta2)) if p > 0 else float("nan")
-    bound = float(np.sum(covs)) if p > 0 else float("nan")
-    hits = gv <= 0.0
-    regions = failure_regions(u[hits], seed=seed) if converged else ()
+    return _Levels(u=u, gv=np.where(failed, np.inf, gv), calls=n, n_failed=int(failed.sum()))
+
+
+def _next_level(run: _Levels, g, n_chains, length, p0, kernel, width, rng) -> bool:
+    """One level: its threshold, its delta_j and (unless it is the last) the chains that fill
+    the next one. True when the levels end (converged, or stuck on unsolved points)."""
+    n = run.n
+    order = np.argsort(run.gv, kind="stable")
+    b = float(run.gv[order[n_chains - 1]])
+    if not np.isfinite(b):  # fewer than n p0 points of the level could be solved
+        run.stuck = True
+        return True
+    if b <= 0.0:
+        hits = run.gv <= 0.0
+        p_last = float(hits.mean())
+        run.levels.append(0.0)
+        run.converged = True
+        run.covs.append(_level_cov(p_last, n, hits, run.chains))
+        run.p *= p_last
+        return True
+    run.covs.append(_level_cov(p0, n, run.gv <= b, run.chains))
+    run.levels.append(b)
+    run.p *= p0
+    seeds = order[:n_chains]
+    run.u, run.gv, rate, used, bad = kernel(g, run.u[seeds], run.gv[seeds], b, length, width, rng)
+    run.calls += used
+    run.n_failed += bad
+    run.acc.append(rate)
+    run.chains = n_chains
+    return False
+
+
+def _warnings(run: _Levels, n_chains, max_levels) -> list[str]:
+    """Why P is unknown or only bounded, and chains that barely move."""
     warnings = []
-    if stuck:
-        warnings.append(f"stopped: fewer than {n_chains} of a level's {n} points were solved")
-    elif not converged:
+    if run.stuck:
+        warnings.append(f"stopped: fewer than {n_chains} of a level's {run.n} points were solved")
+    elif not run.converged:
         warnings.append(
-            f"not converged in {max_levels} levels: P < {p:.1e} (last threshold {levels[-1]:g})"
+            f"not converged in {max_levels} levels: P < {run.p:.1e} (last threshold "
+            f"{run.levels[-1]:g})"
         )
-    if acc and min(acc) < 0.1:
+    if run.acc and min(run.acc) < 0.1:
         warnings.append(
-            f"Metropolis acceptance down to {min(acc):.2f}: the chains barely move, the c.o.v. "
-            "understates the error; lower the proposal width"
+            f"Metropolis acceptance down to {min(run.acc):.2f}: the chains barely move, the "
+            "c.o.v. understates the error; lower the proposal width"
         )
+    return warnings
+
+
+def _result(run: _Levels, n_chains, max_levels, confidence, seed, p0, sampler) -> SubsetResult:
+    """The result of the levels: P with its c.o.v. and intervals where they converged."""
+    p, covs, converged = run.p, run.covs, run.converged
+    cov = float(np.sqrt(float(np.sum(np.square(covs))))) if p > 0 else float("nan")
+    bound = float(np.sum(covs)) if p > 0 else float("nan")
+    hits = run.gv <= 0.0
+    regions = failure_regions(run.u[hits], seed=seed) if converged else ()
     # unconverged after max_levels, P is below the product so far; stuck, nothing is known
-    unknown = (float("nan"), float("nan")) if stuck else (0.0, float(p))
+    unknown = (float("nan"), float("nan")) if run.stuck else (0.0, float(p))
     return SubsetResult(
         p=float(p) if converged else float("nan"),
         cov=cov if converged else float("nan"),
@@ -215,16 +243,16 @@ def subset_simulation(
         cov_bound=bound if converged else float("nan"),
         ci_bound=lognormal_ci(p, bound, confidence) if converged else unknown,
         confidence=confidence,
-        levels=tuple(levels),
+        levels=tuple(run.levels),
         level_cov=tuple(map(float, covs)),
-        acceptance=tuple(acc),
-        n_per_level=n,
+        acceptance=tuple(run.acc),
+        n_per_level=run.n,
         p0=p0,
-        solver_calls=calls,
-        n_failed=n_failed,
+        solver_calls=run.calls,
+        n_failed=run.n_failed,
         converged=bool(converged),
         regions=regions,
-        warnings=tuple(warnings),
+        warnings=tuple(_warnings(run, n_chains, max_levels)),
         sampler=sampler,
     )
 
@@ -244,51 +272,55 @@ def _mma(g, u0, g0, b, length, width, rng):
     """n_chains modified-Metropolis chains of ``length`` states from the seeds u0 in
     {g <= b}; the states come back chain by chain (row c * length + l), with the acceptance
     rate, the calls and how many candidates failed to solve."""
-    nc, dim = u0.shape
-    states = np.empty((nc, length, dim))
-    values = np.empty((nc, length))
-    states[:, 0], values[:, 0] = u0, g0
-    cur, gcur = u0.copy(), g0.copy()
-    accepted, calls, bad = 0, 0, 0
-    for step in range(1, length):
+
+    def step(cur, gcur):
         xi = cur + width * rng.standard_normal(cur.shape)
         keep = np.log(rng.random(cur.shape)) < 0.5 * (cur * cur - xi * xi)
         cand = np.where(keep, xi, cur)
         moved = np.any(keep, axis=1)
-        gc = gcur.copy()
+        gc, calls, bad = gcur.copy(), 0, 0
         if np.any(moved):
             val = np.asarray(g(cand[moved]), dtype=np.float64)
-            calls += int(moved.sum())
-            bad += int(np.count_nonzero(~np.isfinite(val)))
+            calls = int(moved.sum())
+            bad = int(np.count_nonzero(~np.isfinite(val)))
             gc[moved] = np.where(np.isfinite(val), val, np.inf)
-        take = moved & (gc <= b)
-        cur = np.where(take[:, None], cand, cur)
-        gcur = np.where(take, gc, gcur)
-        accepted += int(take.sum())
-        states[:, step], values[:, step] = cur, gcur
-    rate = accepted / (nc * (length - 1)) if length > 1 else 1.0
-    return states.reshape(-1, dim), values.reshape(-1), rate, calls, bad
+        return cand, gc, moved & (gc <= b), calls, bad
+
+    return _chains(u0, g0, length, step)
 
 
 def _cs(g, u0, g0, b, length, width, rng):
     """n_chains conditional-sampling chains (as :func:`_mma` returns them)."""
-    nc, dim = u0.shape
     rho = np.sqrt(1.0 - width * width)
+
+    def step(cur, gcur):
+        cand = rho * cur + width * rng.standard_normal(cur.shape)
+        val = np.asarray(g(cand), dtype=np.float64)
+        bad = int(np.count_nonzero(~np.isfinite(val)))
+        return cand, val, np.isfinite(val) & (val <= b), len(cur), bad
+
+    return _chains(u0, g0, length, step)
+
+
+def _chains(u0, g0, length, step):
+    """Chains of ``length`` states from the seeds u0 (their g0), side by side: ``step(cur,
+    gcur) -> (candidates, their g, taken, calls, failed solves)`` proposes one move of every
+    chain; a taken candidate replaces the state. Returns the states chain by chain, their g,
+    the acceptance rate, the calls and the failed solves."""
+    nc, dim = u0.shape
     states = np.empty((nc, length, dim))
     values = np.empty((nc, length))
     states[:, 0], values[:, 0] = u0, g0
     cur, gcur = u0.copy(), g0.copy()
     accepted, calls, bad = 0, 0, 0
-    for step in range(1, length):
-        cand = rho * cur + width * rng.standard_normal(cur.shape)
-        val = np.asarray(g(cand), dtype=np.float64)
-        calls += nc
-        bad += int(np.count_nonzero(~np.isfinite(val)))
-        take = np.isfinite(val) & (val <= b)
+    for i in range(1, length):
+        cand, gc, take, used, failed = step(cur, gcur)
+        calls += used
+        bad += failed
         cur = np.where(take[:, None], cand, cur)
-        gcur = np.where(take, val, gcur)
+        gcur = np.where(take, gc, gcur)
         accepted += int(take.sum())
-        states[:, step], values[:, step] = cur, gcur
+        states[:, i], values[:, i] = cur, gcur
     rate = accepted / (nc * (length - 1)) if length > 1 else 1.0
     return states.reshape(-1, dim), values.reshape(-1), rate, calls, bad
 
