@@ -179,33 +179,18 @@ def study_sensitivity(
     (:mod:`jaxvib.analysis.steps`).
     """
     configure()  # float64 before any array: see jaxvib.jaxsetup
-    if not study.independent:
-        raise ValueError(
-            f"{study.source}: Sobol indices and the Saltelli design assume independent inputs, "
-            "and this study's [correlation] block correlates them (a variance decomposition "
-            "into per-input shares is not unique then); use `jaxvib shapley` (Shapley "
-            "effects, defined for dependent inputs), or run the study and use `jaxvib "
-            "analyse RUN_DIR` (given-data indices; active subspaces and DGSM in the copula's "
-            "independent normal space), or drop the correlation"
-        )
-    if not study.gradients:
-        study = study.replace(gradients=True)
-    check_memory(
-        max(n, max_n or n), len(study.varied), study.n_frequencies, second_order=second_order
-    )
+    study = _checked(study, n, max_n, second_order)
     rule = parse_rule(study.rule, get_model(study.model))
     if evaluator is None:
         from jaxvib.evaluate import BatchEvaluator
 
         evaluator = BatchEvaluator(study)
     names = study.varied_names
-    d = len(names)
-    if d == 0:
+    if not names:
         raise ValueError(f"{study.source}: the study varies no parameter")
     sequence = "sobol" if study.design == "sobol" else "random"
-    per_row = 2 * d + 2 if second_order else d + 2
-    grads_a, labels_a, keep_a, counts = [], [], [], {"failed": 0, "ok": 0, "low": 0, "mixed": 0}
-    flags = {"cluster": 0, "not_ok": 0}
+    per_row = 2 * len(names) + 2 if second_order else len(names) + 2
+    tally = _Tally(names, keep_mixed)
 
     def evaluate(x: np.ndarray) -> np.ndarray:
         out = evaluate_in_steps(
@@ -214,21 +199,7 @@ def study_sensitivity(
             progress=progress,
             phase=f"evaluating N = {x.shape[0] // per_row}",
         )
-        m = x.shape[0] // per_row  # the first m rows of each call are the new A rows
-        ok = usable(out["status"], keep_mixed=keep_mixed)
-        counts["mixed"] += int(np.count_nonzero(np.asarray(out["status"]) == Status.MIXED))
-        cluster = np.asarray(out.get("mlrf_cluster", np.ones(ok.size)))[:m]
-        grads_a.append(out.gradient_of(names)[:m])
-        labels_a.append(out["mlrf_label"][:m])
-        clustered = ok[:m] & (cluster > 1)
-        keep_a.append(ok[:m] & ~clustered)
-        flags["cluster"] += int(np.count_nonzero(clustered))
-        flags["not_ok"] += int(np.count_nonzero(~ok[:m]))
-        counts["failed"] += int(np.count_nonzero(~ok))
-        counts["ok"] += int(np.count_nonzero(ok))
-        if "mlrf_frame_share" in out:
-            counts["low"] += int(np.count_nonzero(ok & (out["mlrf_frame_share"] < LOW_FRAME_SHARE)))
-        return np.where(ok, out["mlrf_hz"], np.nan)
+        return tally.add(out, x.shape[0] // per_row)
 
     grown = adaptive_sobol(
         evaluate,
@@ -244,45 +215,109 @@ def study_sensitivity(
         on_step=on_step,
         second_order=second_order,
     )
-    variances = [v.variance() for v in study.varied]
-    constants = [poincare_constant(v.distribution, v.variance(), v.args) for v in study.varied]
-    grads = np.concatenate(grads_a)
-    grads[~np.concatenate(keep_a)] = np.nan  # dgsm drops non-finite rows
-    measures = dgsm(
-        grads,
-        input_variances=variances,
-        poincare=constants,
-        output_variance=grown.result.variance,
-        names=names,
-    )
-    kept = finite_rows(grown.fa, grown.fb, grown.fab)
-    if grown.fba is not None:
-        kept &= np.all(np.isfinite(grown.fba), axis=1)
-    conditional = conditional_of(
-        {name: grown.a[:, i] for i, name in enumerate(names)}, kept,
-        ("ok", "mixed") if keep_mixed else ("ok",), "base rows",
-    )  # fmt: skip
-    labels, label_counts = np.unique(np.concatenate(labels_a).astype(str), return_counts=True)
-    order = np.argsort(-label_counts)
     return StudySensitivity(
         sobol=grown.result,
-        dgsm=measures,
+        dgsm=_dgsm_of(study, tally, grown.result.variance),
         distributions=tuple(v.distribution for v in study.varied),
-        labels={str(labels[i]): int(label_counts[i]) for i in order},
+        labels=tally.label_counts(),
         study_hash=study.content_hash(),
         seed=int(study.seed),
         sequence=sequence,
         converged=grown.converged,
         target_halfwidth=target_halfwidth,
         n_evaluations=grown.n * per_row,
-        n_failed=counts["failed"],
+        n_failed=tally.failed,
         rule_name=rule.name,
         rule_text=rule.text,
-        n_flagged=flags["cluster"],
-        n_not_ok=flags["not_ok"],
-        low_frame_fraction=counts["low"] / counts["ok"] if counts["ok"] else 0.0,
+        n_flagged=tally.cluster,
+        n_not_ok=tally.not_ok,
+        low_frame_fraction=tally.low / tally.ok if tally.ok else 0.0,
         steps=grown.steps,
         keep_mixed=keep_mixed,
-        n_mixed=counts["mixed"],
-        conditional=conditional,
+        n_mixed=tally.mixed,
+        conditional=_conditional(grown, names, keep_mixed),
     )
+
+
+def _checked(study: Study, n: int, max_n: int | None, second_order: bool) -> Study:
+    """The study with gradients on; a ValueError for correlated inputs or a design whose
+    memory estimate does not fit."""
+    if not study.independent:
+        raise ValueError(
+            f"{study.source}: Sobol indices and the Saltelli design assume independent inputs, "
+            "and this study's [correlation] block correlates them (a variance decomposition "
+            "into per-input shares is not unique then); use `jaxvib shapley` (Shapley "
+            "effects, defined for dependent inputs), or run the study and use `jaxvib "
+            "analyse RUN_DIR` (given-data indices; active subspaces and DGSM in the copula's "
+            "independent normal space), or drop the correlation"
+        )
+    if not study.gradients:
+        study = study.replace(gradients=True)
+    check_memory(
+        max(n, max_n or n), len(study.varied), study.n_frequencies, second_order=second_order
+    )
+    return study
+
+
+class _Tally:
+    """What the Saltelli design's evaluations leave for the gradient statistics and the
+    counts: the gradients and mode labels of each call's new A rows, with which of them
+    :data:`GRADIENT_RULE` keeps."""
+
+    def __init__(self, names, keep_mixed: bool):
+        self.names, self.keep_mixed = names, keep_mixed
+        self.grads, self.labels, self.keep = [], [], []
+        self.failed = self.ok = self.low = self.mixed = 0  # over every evaluation
+        self.cluster = self.not_ok = 0  # over the A rows
+
+    def add(self, out, m: int) -> np.ndarray:
+        """Count one call's evaluations ``out`` (its first ``m`` rows the new A rows); its
+        MLRF, NaN where not usable."""
+        ok = usable(out["status"], keep_mixed=self.keep_mixed)
+        self.mixed += int(np.count_nonzero(np.asarray(out["status"]) == Status.MIXED))
+        cluster = np.asarray(out.get("mlrf_cluster", np.ones(ok.size)))[:m]
+        self.grads.append(out.gradient_of(self.names)[:m])
+        self.labels.append(out["mlrf_label"][:m])
+        clustered = ok[:m] & (cluster > 1)
+        self.keep.append(ok[:m] & ~clustered)
+        self.cluster += int(np.count_nonzero(clustered))
+        self.not_ok += int(np.count_nonzero(~ok[:m]))
+        self.failed += int(np.count_nonzero(~ok))
+        self.ok += int(np.count_nonzero(ok))
+        if "mlrf_frame_share" in out:
+            self.low += int(np.count_nonzero(ok & (out["mlrf_frame_share"] < LOW_FRAME_SHARE)))
+        return np.where(ok, out["mlrf_hz"], np.nan)
+
+    def gradients(self) -> np.ndarray:
+        """The A rows' gradients, NaN in the rows :data:`GRADIENT_RULE` leaves out."""
+        grads = np.concatenate(self.grads)
+        grads[~np.concatenate(self.keep)] = np.nan  # dgsm drops non-finite rows
+        return grads
+
+    def label_counts(self) -> dict[str, int]:
+        """How often each label of the selected mode stands in the A rows, most often first."""
+        labels, counts = np.unique(np.concatenate(self.labels).astype(str), return_counts=True)
+        return {str(labels[i]): int(counts[i]) for i in np.argsort(-counts)}
+
+
+def _dgsm_of(study: Study, tally: _Tally, output_variance: float) -> DgsmResult:
+    """DGSM and linear shares of the kept A rows' gradients."""
+    return dgsm(
+        tally.gradients(),
+        input_variances=[v.variance() for v in study.varied],
+        poincare=[poincare_constant(v.distribution, v.variance(), v.args) for v in study.varied],
+        output_variance=output_variance,
+        names=study.varied_names,
+    )
+
+
+def _conditional(grown, names, keep_mixed: bool) -> Conditional | None:
+    """What the indices are conditional on: the base rows all of whose evaluations are
+    usable (None when that is every row)."""
+    kept = finite_rows(grown.fa, grown.fb, grown.fab)
+    if grown.fba is not None:
+        kept &= np.all(np.isfinite(grown.fba), axis=1)
+    return conditional_of(
+        {name: grown.a[:, i] for i, name in enumerate(names)}, kept,
+        ("ok", "mixed") if keep_mixed else ("ok",), "base rows",
+    )  # fmt: skip
