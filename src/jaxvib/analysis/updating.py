@@ -198,18 +198,55 @@ def update(
     :data:`MAX_EVALUATIONS`, and usually far fewer: no total; :mod:`jaxvib.analysis.steps`).
     """
     configure()  # float64 before any array: see jaxvib.jaxsetup
+    targets = _checked_targets(model, parameters, targets)
+    report(progress, "compiling the family model")
+    fm = family or FamilyModel(model, nominal, parameters, targets, formulation=formulation)
+    names = tuple(parameters)
+    fit = _Fit(fm, np.array([fm.names.index(p) for p in parameters]), targets, progress)
+    x0 = fm.x0[fit.free]
+    lo, hi = _log_bounds(names, x0, bounds, factor)
+    sol = optimize.least_squares(
+        fit.residuals, np.zeros(len(names)), jac=fit.jacobian,
+        bounds=(np.array(lo), np.array(hi)), method="trf", xtol=tol, ftol=tol, gtol=tol,
+        max_nfev=MAX_EVALUATIONS,
+    )  # fmt: skip
+    theta = sol.x
+    f, mac, margin, index = fm.frequencies(fit.embed(theta))
+    r = (f - fit.hz) / fit.hz
+    stats = _Statistics.of(fit.jacobian(theta), r, sigma)
+    est = x0 * np.exp(theta)
+    return UpdateResult(
+        parameters=names, targets=tuple(targets),
+        nominal=dict(zip(names, x0.tolist(), strict=True)),
+        estimate=dict(zip(names, est.tolist(), strict=True)),
+        bounds={nm: (float(x0[i] * np.exp(lo[i])), float(x0[i] * np.exp(hi[i])))
+                for i, nm in enumerate(names)},  # fmt: skip
+        active_bounds=_active_bounds(names, theta, lo, hi),
+        se_log=dict(zip(names, stats.se.tolist(), strict=True)),
+        correlation=stats.corr, singular_values=stats.s_full, right_vectors=stats.vt,
+        undetermined=tuple(nm for nm, e in zip(names, stats.se, strict=True)
+                           if not e <= UNDETERMINED_SE),  # fmt: skip
+        nominal_hz=fm.nominal_hz, fitted_hz=f, residuals=r, mac=mac, mac_margin=margin,
+        fitted_mode=index, s2=stats.s2, s2_source=stats.source, success=bool(sol.success),
+        message=str(sol.message), n_evaluations=int(sol.nfev),
+    )  # fmt: skip
+
+
+def _checked_targets(model: Model, parameters, targets) -> tuple[Target, ...]:
+    """The targets as :class:`Target` objects; a ValueError for no parameter or target, or
+    a target frequency that is not > 0."""
     targets = as_targets(model, targets)
     if not parameters or not targets:
         raise ValueError("give at least one parameter to fit and one target")
     for t in targets:
         if not (np.isfinite(t.hz) and t.hz > 0):
             raise ValueError(f"target {t.name}: frequency must be > 0 Hz; got {t.hz}")
-    report(progress, "compiling the family model")
-    fm = family or FamilyModel(model, nominal, parameters, targets, formulation=formulation)
-    free = np.array([fm.names.index(p) for p in parameters])
-    names = tuple(parameters)
-    x0 = fm.x0[free]
-    hz = np.array([t.hz for t in targets])
+    return targets
+
+
+def _log_bounds(names, x0, bounds, factor) -> tuple[list, list]:
+    """The bounds of theta = ln(x / x0), from ``bounds`` or x0 / factor .. x0 factor; a
+    ValueError for bounds that do not hold x0 or name a parameter that is not fitted."""
     bounds = dict(bounds or {})
     lo, hi = [], []
     for name, x in zip(names, x0, strict=True):
@@ -220,68 +257,76 @@ def update(
         hi.append(np.log(b[1] / x))
     if bounds:
         raise ValueError(f"bounds given for {sorted(bounds)}, which are not fitted parameters")
+    return lo, hi
 
-    def embed(theta):
-        full = np.zeros(len(fm.names))
-        full[free] = theta
+
+class _Fit:
+    """The least-squares problem in the fitted unknowns (``free``, indices into the family
+    model's parameters; the others stay at 0, the nominal): relative residuals and their
+    Jacobian, each residual evaluation reported to ``progress``."""
+
+    def __init__(self, fm: FamilyModel, free: np.ndarray, targets, progress):
+        self.fm, self.free, self.progress = fm, free, progress
+        self.hz = np.array([t.hz for t in targets])
+        self.calls = 0
+
+    def embed(self, theta) -> np.ndarray:
+        full = np.zeros(len(self.fm.names))
+        full[self.free] = theta
         return full
 
-    calls = [0]
+    def residuals(self, theta) -> np.ndarray:
+        phase = "compiling and calibrating" if not self.calls else "calibrating"
+        report(self.progress, phase, self.calls)
+        self.calls += 1
+        return (self.fm.frequencies(self.embed(theta))[0] - self.hz) / self.hz
 
-    def res(theta):
-        report(progress, "compiling and calibrating" if not calls[0] else "calibrating", calls[0])
-        calls[0] += 1
-        return (fm.frequencies(embed(theta))[0] - hz) / hz
+    def jacobian(self, theta) -> np.ndarray:
+        return self.fm.jacobian(self.embed(theta))[:, self.free] / self.hz[:, None]
 
-    def jac(theta):
-        return fm.jacobian(embed(theta))[:, free] / hz[:, None]
 
-    sol = optimize.least_squares(
-        res, np.zeros(len(names)), jac=jac, bounds=(np.array(lo), np.array(hi)),
-        method="trf", xtol=tol, ftol=tol, gtol=tol, max_nfev=MAX_EVALUATIONS,
-    )  # fmt: skip
-    theta = sol.x
-    f, mac, margin, index = fm.frequencies(embed(theta))
-    r = (f - hz) / hz
-    J = jac(theta)
-    m, n = J.shape
-    _, s, vt = np.linalg.svd(J, full_matrices=True)
-    if m > n:
-        s2, source = float(r @ r / (m - n)), "residuals"
-    else:
-        s2, source = float(sigma**2), "assumed sigma"
-    s_full = np.zeros(n)
-    s_full[: len(s)] = s
-    keep = s_full > RCOND * max(s_full.max(), np.finfo(float).tiny)
-    v = vt.T  # columns = directions
-    cov = (v[:, keep] / s_full[keep] ** 2) @ v[:, keep].T * s2
-    null_loading = np.sum(v[:, ~keep] ** 2, axis=1)
-    var = np.where(null_loading > NULL_LOADING, np.inf, np.diag(cov))
-    se = np.sqrt(var)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        corr = cov / np.sqrt(np.outer(np.diag(cov), np.diag(cov)))
-    corr[~np.isfinite(np.outer(var, var))] = np.nan
-    est = x0 * np.exp(theta)
+@dataclass(frozen=True)
+class _Statistics:
+    """The statistics at the solution (see the module doc): singular values (padded to n),
+    right vectors, s^2 and its source, standard errors of theta and their correlations."""
+
+    s_full: np.ndarray
+    vt: np.ndarray
+    s2: float
+    source: str
+    se: np.ndarray
+    corr: np.ndarray
+
+    @classmethod
+    def of(cls, J: np.ndarray, r: np.ndarray, sigma: float) -> _Statistics:
+        m, n = J.shape
+        _, s, vt = np.linalg.svd(J, full_matrices=True)
+        if m > n:
+            s2, source = float(r @ r / (m - n)), "residuals"
+        else:
+            s2, source = float(sigma**2), "assumed sigma"
+        s_full = np.zeros(n)
+        s_full[: len(s)] = s
+        keep = s_full > RCOND * max(s_full.max(), np.finfo(float).tiny)
+        v = vt.T  # columns = directions
+        cov = (v[:, keep] / s_full[keep] ** 2) @ v[:, keep].T * s2
+        null_loading = np.sum(v[:, ~keep] ** 2, axis=1)
+        var = np.where(null_loading > NULL_LOADING, np.inf, np.diag(cov))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            corr = cov / np.sqrt(np.outer(np.diag(cov), np.diag(cov)))
+        corr[~np.isfinite(np.outer(var, var))] = np.nan
+        return cls(s_full, vt, s2, source, np.sqrt(var), corr)
+
+
+def _active_bounds(names, theta, lo, hi) -> dict[str, str]:
+    """The parameters whose estimate sits at a bound ("low" or "high")."""
     active = {}
     for i, name in enumerate(names):
         if theta[i] <= lo[i] + 1e-6:
             active[name] = "low"
         elif theta[i] >= hi[i] - 1e-6:
             active[name] = "high"
-    return UpdateResult(
-        parameters=names, targets=tuple(targets),
-        nominal=dict(zip(names, x0.tolist(), strict=True)),
-        estimate=dict(zip(names, est.tolist(), strict=True)),
-        bounds={nm: (float(x0[i] * np.exp(lo[i])), float(x0[i] * np.exp(hi[i])))
-                for i, nm in enumerate(names)},  # fmt: skip
-        active_bounds=active, se_log=dict(zip(names, se.tolist(), strict=True)),
-        correlation=corr, singular_values=s_full, right_vectors=vt,
-        undetermined=tuple(nm for nm, e in zip(names, se, strict=True)
-                           if not e <= UNDETERMINED_SE),  # fmt: skip
-        nominal_hz=fm.nominal_hz, fitted_hz=f, residuals=r, mac=mac, mac_margin=margin,
-        fitted_mode=index, s2=s2, s2_source=source, success=bool(sol.success),
-        message=str(sol.message), n_evaluations=int(sol.nfev),
-    )  # fmt: skip
+    return active
 
 
 @dataclass(frozen=True)
