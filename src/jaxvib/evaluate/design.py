@@ -103,7 +103,19 @@ def analyse(
         details=True,
     )
     out = evaluate({k: np.array([v]) for k, v in values.items()}, values)
-    modes = out.modes
+    status = _checked_status(out, model, formulation, rule)
+    index = int(np.asarray(out["mlrf_mode"])[0]) if status in USABLE else -1
+    if index < 0:  # ambiguous: report the host's best match, flagged
+        index = _best_guess(evaluate, values)
+    grad, cluster = {}, None
+    if gradient:
+        grad, cluster = _gradient(out, evaluate, values, index)
+    return _report(model, out, formulation, rule, status, index, grad, cluster)
+
+
+def _checked_status(out, model: Model, formulation: str, rule: MlrfRule) -> Status:
+    """The design's status; a non-PD mass matrix, an unstable design or no mode that
+    satisfies the rule raises (see :func:`analyse`)."""
     status = Status(int(out["status"][0]))
     if status == Status.MASS_NOT_PD:  # the batch's verdict; the check names the numbers
         check_mass_matrix(
@@ -111,7 +123,7 @@ def analyse(
             where=f"{model.name} ({formulation}) mass matrix",
             diagonal=formulation in model.diagonal_mass,
         )
-    lam = np.asarray(modes.eigenvalues[0])
+    lam = np.asarray(out.modes.eigenvalues[0])
     if status == Status.UNSTABLE:
         raise UnstableDesignError(
             f"{model.name} ({formulation}): the design is not physically valid: K is not positive"
@@ -121,26 +133,37 @@ def analyse(
         )
     if status == Status.NO_MODE:
         raise ValueError(f"no mode of this design satisfies the MLRF rule {rule.text!r}")
-    index = int(np.asarray(out["mlrf_mode"])[0]) if status in USABLE else -1
-    if index < 0:  # ambiguous: report the host's best match, flagged
-        index = _best_guess(evaluate, values)
+    return status
+
+
+def _gradient(out, evaluate, values, index: int) -> tuple[dict, ClusterDerivatives | None]:
+    """d mlrf / d p, and at a repeated selected eigenvalue the cluster's directional
+    derivatives with the cluster-mean gradient zeroed to their round-off."""
+    grad = dict(zip(out.gradient_names, out.gradient[0].tolist(), strict=True))
+    if int(out["mlrf_cluster"][0]) <= 1:
+        return grad, None
+    modes = out.modes
     freqs = np.asarray(modes.frequencies_hz[0])
-    cluster_size = int(out["mlrf_cluster"][0])
-    grad = dict(zip(out.gradient_names, out.gradient[0].tolist(), strict=True)) if gradient else {}
-    cluster = None
-    if gradient and cluster_size > 1:
-        members = np.abs(freqs - freqs[index]) / abs(freqs[index]) <= CLUSTER_RTOL
-        dmass, dstiffness = evaluate.matrix_derivatives(values, values)
-        m = np.asarray(out.mass[0])
+    lam = np.asarray(modes.eigenvalues[0])
+    members = np.abs(freqs - freqs[index]) / abs(freqs[index]) <= CLUSTER_RTOL
+    dmass, dstiffness = evaluate.matrix_derivatives(values, values)
+    m = np.asarray(out.mass[0])
 
-        def pick(shapes):
-            return evaluate.select(lam, shapes, m, values)
+    def pick(shapes):
+        return evaluate.select(lam, shapes, m, values)
 
-        cluster = cluster_derivatives(
-            freqs, lam, np.asarray(modes.shapes[0]), members, index, dmass, dstiffness, pick
-        )
-        # the cluster mean's gradient, to the same round-off as its directional derivatives
-        grad = {n: 0.0 if abs(g) <= cluster.roundoff[n] else g for n, g in grad.items()}
+    cluster = cluster_derivatives(
+        freqs, lam, np.asarray(modes.shapes[0]), members, index, dmass, dstiffness, pick
+    )
+    # the cluster mean's gradient, to the same round-off as its directional derivatives
+    grad = {n: 0.0 if abs(g) <= cluster.roundoff[n] else g for n, g in grad.items()}
+    return grad, cluster
+
+
+def _report(model, out, formulation, rule, status, index, grad, cluster) -> DesignReport:
+    """The :class:`DesignReport` of the batch of one ``out``, its selected mode ``index``."""
+    modes = out.modes
+    freqs = np.asarray(modes.frequencies_hz[0])
     one = {k: modes._asdict()[k][0] for k in ("dof_shares", "body_shares", "shapes")}
     labels = mode_labels(model, type(modes)(**{k: v[0] for k, v in modes._asdict().items()}))
     return DesignReport(
@@ -158,7 +181,7 @@ def analyse(
         status=status.label,
         frame_share=float(out["mlrf_frame_share"][0]),
         gap=float(out["mlrf_gap"][0]),
-        cluster_size=cluster_size,
+        cluster_size=int(out["mlrf_cluster"][0]),
         mac=float(out["mlrf_mac"][0]),
         mac_margin=float(out["mlrf_mac_margin"][0]),
         dominance=float(out["mlrf_dominance"][0]),
