@@ -29,9 +29,16 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import optimize, special
+from scipy import optimize
 
 from jaxvib import sampling
+from jaxvib.analysis.robust_statistics import (
+    STATISTICS,
+    Statistic,
+    exact_statistic,
+    harrell_davis_weights,
+    statistic_value,
+)
 from jaxvib.analysis.steps import report
 from jaxvib.evaluate import compiled_batch
 from jaxvib.jaxsetup import configure
@@ -39,9 +46,14 @@ from jaxvib.models import Model, get_model, input_value
 from jaxvib.status import usable
 from jaxvib.study import Study, VariedParameter
 
-STATISTICS = ("mean", "quantile", "mean-ksd", "prob-below")
 MAX_BATCH = 1024  # samples per compiled call (memory; see evaluate.compiled.max_batch)
 ACTIVE_TOL = 1e-6  # a normalised coordinate within this of 0 or 1 sits on its bound
+
+__all__ = [
+    "STATISTICS", "DesignVariable", "HistoryRow", "RobustProblem", "RobustResult",
+    "SampleEvaluator", "Statistic", "Verification", "exact_statistic", "harrell_davis_weights",
+    "optimise", "problem_from_study", "statistic_value", "tolerance_rows", "verify",
+]  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -53,30 +65,6 @@ class DesignVariable:
     low: float
     high: float
     start: float
-
-
-@dataclass(frozen=True)
-class Statistic:
-    """What to optimise: kind in STATISTICS; q (quantile), k (mean-ksd), below (prob-below)."""
-
-    kind: str = "quantile"
-    q: float = 0.05
-    k: float = 2.0
-    below: float = float("nan")
-    bandwidth: float = float("nan")  # prob-below: logistic width h in Hz (NaN: automatic)
-
-    @property
-    def maximise(self) -> bool:
-        return self.kind != "prob-below"
-
-    def describe(self) -> str:
-        if self.kind == "quantile":
-            return f"{100 * self.q:g} % quantile of the MLRF (Harrell-Davis), maximised"
-        if self.kind == "mean-ksd":
-            return f"MLRF mean - {self.k:g} sd, maximised"
-        if self.kind == "prob-below":
-            return f"P(MLRF < {self.below:g} Hz), minimised"
-        return "MLRF mean, maximised"
 
 
 @dataclass(frozen=True)
@@ -233,44 +221,6 @@ class SampleEvaluator:
         return out["mlrf_hz"], usable(out["status"]), grads
 
 
-def harrell_davis_weights(n: int, q: float) -> np.ndarray:
-    """Weights w_i (sum 1) of the Harrell-Davis quantile estimator for n sorted values."""
-    a, b = q * (n + 1), (1.0 - q) * (n + 1)
-    return np.diff(special.betainc(a, b, np.arange(n + 1) / n))
-
-
-def statistic_value(stat: Statistic, f: np.ndarray, g: np.ndarray | None = None, h: float = 0.0):
-    """(S, dS) of samples ``f`` (n,) with per-sample gradients ``g`` (n, d) (or None)."""
-    n = len(f)
-    if n < 2:
-        return float("nan"), None if g is None else np.full(g.shape[1], np.nan)
-    if stat.kind == "mean":
-        return float(f.mean()), None if g is None else g.mean(axis=0)
-    if stat.kind == "mean-ksd":
-        m, s = f.mean(), f.std(ddof=1)
-        dS = None
-        if g is not None:
-            dsd = ((f - m) @ g) / ((n - 1) * s) if s > 0 else np.zeros(g.shape[1])
-            dS = g.mean(axis=0) - stat.k * dsd
-        return float(m - stat.k * s), dS
-    if stat.kind == "quantile":
-        order = np.argsort(f, kind="stable")
-        w = harrell_davis_weights(n, stat.q)
-        return float(w @ f[order]), None if g is None else w @ g[order]
-    if stat.kind == "prob-below":
-        z = (stat.below - f) / h
-        s = special.expit(z)
-        return float(s.mean()), None if g is None else -((s * (1 - s)) @ g) / (n * h)
-    raise ValueError(f"unknown statistic {stat.kind!r}; known: {', '.join(STATISTICS)}")
-
-
-def exact_statistic(stat: Statistic, f: np.ndarray) -> float:
-    """The statistic as reported on fresh rows (prob-below: the exact indicator mean)."""
-    if stat.kind == "prob-below":
-        return float(np.mean(f < stat.below))
-    return statistic_value(stat, f)[0]
-
-
 def tolerance_rows(problem: RobustProblem, n: int, *, design: str, seed: int) -> dict:
     """n rows of the tolerance inputs: x = F^-1(u), u from the one unit-sample source
     (through the study's Gaussian copula when the tolerances are correlated)."""
@@ -293,6 +243,43 @@ def optimise(
 ) -> RobustResult:
     """SAA search by L-BFGS-B (``progress``: :mod:`jaxvib.analysis.steps`), verified afresh."""
     configure()  # float64 before any array: see jaxvib.jaxsetup
+    statistic = _checked_statistic(statistic)
+    rows = tolerance_rows(problem, n, design=problem.sample_design, seed=problem.seed)
+    search = _Search(problem, statistic, rows, SampleEvaluator(problem, n), n, progress, max_iter)
+    dv, names, z0 = problem.design, search.names, search.z0
+    search.record(z0)
+    n_ok_start, s_start = search.counts(z0)
+    res = optimize.minimize(
+        search.fun, z0, jac=True, method="L-BFGS-B", bounds=[(0.0, 1.0)] * len(dv),
+        callback=search.record, options={"maxiter": max_iter, "ftol": tol, "gtol": 1e-8},
+    )  # fmt: skip
+    z = np.clip(res.x, 0.0, 1.0)
+    _, gz = search.fun(z)
+    n_ok, s_opt = search.counts(z)
+    if search.history[-1].design != search.at(z):
+        search.record(z)
+    verification = None
+    if n_verify > 0:
+        seed = problem.seed + 1 if verify_seed is None else verify_seed
+        verification = verify(problem, statistic, search.at(z0), search.at(z), n=n_verify,
+                              seed=seed, confidence=confidence, n_boot=n_boot)  # fmt: skip
+    sign, span = search.sign, search.span
+    return RobustResult(
+        statistic=statistic, design_names=names,
+        tolerance_names=tuple(t.name for t in problem.tolerances),
+        start=search.at(z0), optimum=search.at(z), bounds={v.name: (v.low, v.high) for v in dv},
+        active_bounds=_active_bounds(names, z),
+        gradient=dict(zip(names, sign * gz / span, strict=True)),
+        saa_start=s_start, saa_optimum=s_opt, n_saa=n, n_ok=n_ok, n_ok_start=n_ok_start,
+        history=tuple(search.history), converged=bool(res.success), message=str(res.message),
+        n_function_evals=int(res.nfev), n_solves=search.ev.n_solves, verification=verification,
+        bandwidth=search.h,
+    )  # fmt: skip
+
+
+def _checked_statistic(statistic: Statistic | str) -> Statistic:
+    """The statistic (a kind alone: its defaults); a ValueError for an unknown kind, a
+    quantile outside (0, 1) or prob-below without a finite threshold."""
     statistic = Statistic(statistic) if isinstance(statistic, str) else statistic  # a kind
     if statistic.kind not in STATISTICS:
         raise ValueError(f"statistic {statistic.kind!r}: use one of {', '.join(STATISTICS)}")
@@ -300,80 +287,82 @@ def optimise(
         raise ValueError(f"quantile q must be in (0, 1); got {statistic.q}")
     if statistic.kind == "prob-below" and not np.isfinite(statistic.below):
         raise ValueError("prob-below needs a finite threshold below=F (Hz)")
-    dv = problem.design
-    names = tuple(v.name for v in dv)
-    lo = np.array([v.low for v in dv])
-    span = np.array([v.high - v.low for v in dv])
-    rows = tolerance_rows(problem, n, design=problem.sample_design, seed=problem.seed)
-    ev = SampleEvaluator(problem, n)
-    sign = -1.0 if statistic.maximise else 1.0
-    z0 = (np.array([v.start for v in dv]) - lo) / span
+    return statistic
 
-    def at(z):
-        return dict(zip(names, lo + np.asarray(z) * span, strict=True))
 
-    h = statistic.bandwidth
-    if statistic.kind == "prob-below" and not np.isfinite(h):
-        f0, ok0, _ = ev(at(z0), rows)
-        h = 0.25 * float(np.std(f0[ok0])) * ok0.sum() ** -0.2
-    h = float(h) if statistic.kind == "prob-below" else float("nan")
-    history: list[HistoryRow] = []
-    cache: dict = {}
+class _Search:
+    """The SAA objective in normalised coordinates z (design = low + z span) on the fixed
+    tolerance ``rows``: its value and gradient (the last design's kept), signed for a
+    minimiser, and the history of the designs the optimiser reported."""
 
-    def fun(z):
+    def __init__(self, problem, statistic, rows, ev, n, progress, max_iter):
+        dv = problem.design
+        self.statistic, self.rows, self.ev, self.n = statistic, rows, ev, n
+        self.progress, self.max_iter = progress, max_iter
+        self.names = tuple(v.name for v in dv)
+        self.lo = np.array([v.low for v in dv])
+        self.span = np.array([v.high - v.low for v in dv])
+        self.sign = -1.0 if statistic.maximise else 1.0
+        self.z0 = (np.array([v.start for v in dv]) - self.lo) / self.span
+        self.h = self._bandwidth()
+        self.history: list[HistoryRow] = []
+        self.cache: dict = {}
+
+    def at(self, z) -> dict[str, float]:
+        return dict(zip(self.names, self.lo + np.asarray(z) * self.span, strict=True))
+
+    def _bandwidth(self) -> float:
+        """prob-below's logistic width h: as given, else 0.25 sd n^-1/5 at the start."""
+        statistic = self.statistic
+        h = statistic.bandwidth
+        if statistic.kind == "prob-below" and not np.isfinite(h):
+            f0, ok0, _ = self.ev(self.at(self.z0), self.rows)
+            h = 0.25 * float(np.std(f0[ok0])) * ok0.sum() ** -0.2
+        return float(h) if statistic.kind == "prob-below" else float("nan")
+
+    def fun(self, z):
+        """(sign S, sign dS/dz) at z."""
         key = tuple(np.round(z, 15))
-        if key not in cache:
-            f, ok, g = ev(at(z), rows)
+        if key not in self.cache:
+            f, ok, g = self.ev(self.at(z), self.rows)
             # the search counts a row without a valid MLRF as 0 Hz (a failure, zero gradient)
             # so it cannot gain by pushing rows out of the rule; reports use OK rows only
             f, g = np.where(ok, f, 0.0), np.where(ok[:, None], g, 0.0)
-            s, ds = statistic_value(statistic, f, g, h)
+            s, ds = statistic_value(self.statistic, f, g, self.h)
             if not np.isfinite(s) or not np.all(np.isfinite(ds)):
-                raise ValueError(f"statistic not finite at design {at(z)} ({ok.sum()}/{n} ok)")
-            s_ok = statistic_value(statistic, f[ok], None, h)[0]
-            cache.clear()
-            cache[key] = (s, ds * span, int(ok.sum()), s_ok)
-        s, gz, _, _ = cache[key]
-        return sign * s, sign * gz
+                raise ValueError(
+                    f"statistic not finite at design {self.at(z)} ({ok.sum()}/{self.n} ok)"
+                )
+            s_ok = statistic_value(self.statistic, f[ok], None, self.h)[0]
+            self.cache.clear()
+            self.cache[key] = (s, ds * self.span, int(ok.sum()), s_ok)
+        s, gz, _, _ = self.cache[key]
+        return self.sign * s, self.sign * gz
 
-    def record(z):
-        report(progress, "optimising" if history else "compiling", len(history), max_iter + 1)
-        s, gz = fun(z)
-        history.append(HistoryRow(len(history), sign * s, float(np.linalg.norm(gz)), at(z)))
+    def counts(self, z) -> tuple[int, float]:
+        """The usable rows and the statistic over them at z, the design last evaluated."""
+        _, _, n_ok, s_ok = self.cache[tuple(np.round(z, 15))]
+        return n_ok, s_ok
 
-    record(z0)
-    key0 = tuple(np.round(z0, 15))
-    n_ok_start, s_start = cache[key0][2], cache[key0][3]
-    res = optimize.minimize(
-        fun, z0, jac=True, method="L-BFGS-B", bounds=[(0.0, 1.0)] * len(dv), callback=record,
-        options={"maxiter": max_iter, "ftol": tol, "gtol": 1e-8},
-    )  # fmt: skip
-    z = np.clip(res.x, 0.0, 1.0)
-    _, gz = fun(z)
-    n_ok, s_opt = cache[tuple(np.round(z, 15))][2:]
-    if history[-1].design != at(z):
-        record(z)
+    def record(self, z) -> None:
+        """The optimiser's callback: z joins the history (progress hears of it)."""
+        history = self.history
+        phase = "optimising" if history else "compiling"
+        report(self.progress, phase, len(history), self.max_iter + 1)
+        s, gz = self.fun(z)
+        history.append(HistoryRow(len(history), self.sign * s, float(np.linalg.norm(gz)),
+                                  self.at(z)))  # fmt: skip
+
+
+def _active_bounds(names, z) -> dict[str, str]:
+    """The design variables whose normalised coordinate sits on a bound."""
     active = {}
     for i, name in enumerate(names):
         if z[i] <= ACTIVE_TOL:
             active[name] = "low"
         elif z[i] >= 1.0 - ACTIVE_TOL:
             active[name] = "high"
-    verification = None
-    if n_verify > 0:
-        seed = problem.seed + 1 if verify_seed is None else verify_seed
-        verification = verify(problem, statistic, at(z0), at(z), n=n_verify, seed=seed,
-                              confidence=confidence, n_boot=n_boot)  # fmt: skip
-    return RobustResult(
-        statistic=statistic, design_names=names,
-        tolerance_names=tuple(t.name for t in problem.tolerances),
-        start=at(z0), optimum=at(z), bounds={v.name: (v.low, v.high) for v in dv},
-        active_bounds=active, gradient=dict(zip(names, sign * gz / span, strict=True)),
-        saa_start=s_start, saa_optimum=s_opt, n_saa=n, n_ok=n_ok, n_ok_start=n_ok_start,
-        history=tuple(history), converged=bool(res.success), message=str(res.message),
-        n_function_evals=int(res.nfev), n_solves=ev.n_solves, verification=verification,
-        bandwidth=h,
-    )  # fmt: skip
+    return active
 
 
 def verify(problem, statistic, start, optimum, *, n, seed, confidence=0.95, n_boot=2000):

@@ -6,6 +6,7 @@
 - ``subset``: subset simulation (conditional-sampling and modified-Metropolis kernels).
 - ``nais``: non-parametric adaptive importance sampling.
 - ``regions``: the failure regions a sampler's failed points cover.
+- ``results``: what the results share (one-row frame, interval columns, regions, caveats).
 """
 
 from jaxvib.estimators.reliability.form import (
