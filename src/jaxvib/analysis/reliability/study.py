@@ -253,22 +253,10 @@ def reliability(
     configure()  # float64 before any array: see jaxvib.jaxsetup
     direction_sign(direction)
     n_select = n_mc if n_select is None else int(n_select)
-    counts = {
-        "n_mc": n_mc, "n_select": n_select, "n_is": n_is, "n_subset": n_subset,
-        "n_nais": n_nais, "n_nais_final": n_nais_final,
-    }  # fmt: skip
-    bad = {k: v for k, v in counts.items() if v < 0}
-    if bad:
-        raise ValueError(f"sample counts must be >= 0; got {bad}")
-    if n_nais and n_nais_final < 2:
-        raise ValueError(f"n_nais_final must be >= 2 with NAIS; got {n_nais_final}")
-    if n_subset and (n_subset < 20 or n_subset % 10):
-        raise ValueError(f"n_subset must be a multiple of 10 (p0 = 0.1), >= 20; got {n_subset}")
-    if not thresholds and not targets:
-        raise ValueError("give thresholds or target probabilities")
-    for p in targets:
-        if not 0.0 < p < 1.0:
-            raise ValueError(f"target probabilities must be in (0, 1); got {p}")
+    _check_counts(
+        thresholds, targets, n_mc=n_mc, n_select=n_select, n_is=n_is, n_subset=n_subset,
+        n_nais=n_nais, n_nais_final=n_nais_final,
+    )  # fmt: skip
     prob = problem or ReliabilityProblem(study)
     study = prob.study
     seed = study.seed if seed is None else int(seed)
@@ -279,17 +267,8 @@ def reliability(
     chosen: list[tuple[float, float | None, str]] = [(float(f), None, "user") for f in thresholds]
     selection = 0
     if not thresholds:
-        picked = np.empty(0)
-        if n_select and any(p * n_select >= MIN_MC_HITS for p in targets):
-            picked, _, selection = prob.monte_carlo_values(n_select, seed + SELECT_SEED_OFFSET)
-        for p in targets:
-            if picked.size and p * picked.size >= MIN_MC_HITS:
-                q = p if direction == "below" else 1.0 - p
-                chosen.append((float(np.quantile(picked, q)), p, "mc-quantile"))
-            else:
-                f, calls = prob.threshold_for(p, direction)
-                selection += calls
-                chosen.append((f, p, "inverse-form"))
+        picked, selection = _chosen_for_targets(prob, targets, direction, n_select, seed)
+        chosen += picked
     options = {
         "n_is": n_is,
         "n_subset": n_subset,
@@ -325,6 +304,42 @@ def reliability(
         formulation=study.formulation,
         rule=study.rule,
     )
+
+
+def _check_counts(thresholds, targets, **counts) -> None:
+    """A ValueError for a negative sample count, NAIS or subset counts they cannot run with,
+    neither thresholds nor targets, or a target probability outside (0, 1)."""
+    n_nais, n_nais_final, n_subset = counts["n_nais"], counts["n_nais_final"], counts["n_subset"]
+    bad = {k: v for k, v in counts.items() if v < 0}
+    if bad:
+        raise ValueError(f"sample counts must be >= 0; got {bad}")
+    if n_nais and n_nais_final < 2:
+        raise ValueError(f"n_nais_final must be >= 2 with NAIS; got {n_nais_final}")
+    if n_subset and (n_subset < 20 or n_subset % 10):
+        raise ValueError(f"n_subset must be a multiple of 10 (p0 = 0.1), >= 20; got {n_subset}")
+    if not thresholds and not targets:
+        raise ValueError("give thresholds or target probabilities")
+    for p in targets:
+        if not 0.0 < p < 1.0:
+            raise ValueError(f"target probabilities must be in (0, 1); got {p}")
+
+
+def _chosen_for_targets(prob, targets, direction, n_select, seed):
+    """One (threshold, target, how chosen) per target P: the quantile of the independent
+    selection sample where it has MIN_MC_HITS hits at P, else inverse FORM; and the solves
+    the choice took."""
+    chosen, picked, selection = [], np.empty(0), 0
+    if n_select and any(p * n_select >= MIN_MC_HITS for p in targets):
+        picked, _, selection = prob.monte_carlo_values(n_select, seed + SELECT_SEED_OFFSET)
+    for p in targets:
+        if picked.size and p * picked.size >= MIN_MC_HITS:
+            q = p if direction == "below" else 1.0 - p
+            chosen.append((float(np.quantile(picked, q)), p, "mc-quantile"))
+        else:
+            f, calls = prob.threshold_for(p, direction)
+            selection += calls
+            chosen.append((f, p, "inverse-form"))
+    return chosen, selection
 
 
 def _threshold_row(prob, f, direction, p, how, mc, seed, started, *, n_is, n_subset, n_nais,
