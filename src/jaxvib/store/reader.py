@@ -112,31 +112,71 @@ def scan_results(
         raise StoreError(f"{out_dir}: no result parts (part-*.parquet) found")
     notes: list[str] = []
     manifest, hashes, plan, expected, digests = _expected(out_dir, notes)
-    bounds = {c: (lo, hi) for c, lo, hi in plan} if plan else {}
-    damaged, unrecorded, reference, passed = [], [], None, 0
-    doubtful = _doubtful(manifest, digests)
-    unverified = []
+    scan = _Scan(plan, hashes, expected, digests, _doubtful(manifest, digests), notes)
     for chunk, path in parts.items():
-        if plan is not None and chunk not in bounds:
-            damaged.append(f"{path.name}: chunk {chunk} is not in the study's plan")
-            continue
-        if plan is None:
+        table = scan.read(chunk, path)
+        if table is not None:
+            consume(table.select(columns) if columns else table)
+        del table
+    damaged = scan.damaged
+    if damaged and on_damage == "raise":
+        raise DamagedError(
+            f"{out_dir}: {len(damaged)} damaged part(s): "
+            + "; ".join(damaged)
+            + " (run the study again on this directory to set them aside and recompute them)"
+        )
+    missing = scan.missing(parts)
+    _note_gaps(out_dir, scan, missing)
+    for line in notes:
+        warnings.warn(line, ResultsWarning, stacklevel=3)
+    if not scan.passed:
+        raise StoreError(f"{out_dir}: no part passed verification ({'; '.join(damaged)})")
+    complete = plan is not None and not damaged and not missing
+    n_planned = manifest["n_samples"] if manifest is not None else None
+    return Verification(
+        complete, n_planned, tuple(damaged), tuple(missing), tuple(notes), manifest,
+        tuple(scan.unverified),
+    )  # fmt: skip
+
+
+class _Scan:
+    """The parts' verification, one part at a time, against what the manifest expects
+    (:func:`_expected`; ``doubtful`` from :func:`_doubtful`): the parts damaged, not recorded
+    and unverified so far, how many passed, and ``notes`` (appended to) to warn."""
+
+    def __init__(self, plan, hashes, expected, digests, doubtful, notes: list[str]):
+        self.plan, self.hashes, self.expected = plan, hashes, expected
+        self.digests, self.doubtful, self.notes = digests, doubtful, notes
+        self.bounds = {c: (lo, hi) for c, lo, hi in plan} if plan else {}
+        self.damaged: list[str] = []
+        self.unrecorded: list[int] = []
+        self.unverified: list[int] = []
+        self.reference = None  # the first part that passed: its columns hold the others
+        self.passed = 0
+
+    def read(self, chunk: int, path: Path):
+        """The part's verified table, or None where it is left out (and said why)."""
+        if self.plan is not None and chunk not in self.bounds:
+            self.damaged.append(f"{path.name}: chunk {chunk} is not in the study's plan")
+            return None
+        if self.plan is None:
             meta = (part_footer(path) or ({}, 0))[0]
             lo, hi = int(meta.get("start", -1)), int(meta.get("stop", -1))
         else:
-            lo, hi = bounds[chunk]
-        digest = None if digests is None else digests.get(str(chunk))
-        if digests is not None and digest is None:
-            unrecorded.append(chunk)
-            notes.append(
+            lo, hi = self.bounds[chunk]
+        digest = None if self.digests is None else self.digests.get(str(chunk))
+        if self.digests is not None and digest is None:
+            self.unrecorded.append(chunk)
+            self.notes.append(
                 f"{path.name}: not recorded in the manifest, left out (a run is writing it, "
                 "or one ended before recording it, or it was put here: a run verifies it)"
             )
-            continue
-        names = expected or (reference.column_names if reference is not None else None)
+            return None
+        reference = self.reference
+        names = self.expected or (reference.column_names if reference is not None else None)
         table, problem = verify_part(
             path,
-            hashes=hashes,
+            hashes=self.hashes,
             chunk=chunk,
             start=lo,
             stop=hi,
@@ -144,39 +184,32 @@ def scan_results(
             digest=digest,
         )
         if problem is not None:
-            damaged.append(f"{path.name}: {problem}")
-            continue
-        reference = reference or table
-        passed += 1
-        if doubtful is None or chunk in doubtful:
-            unverified.append(chunk)
-        consume(table.select(columns) if columns else table)
-        del table
-    if damaged and on_damage == "raise":
-        raise DamagedError(
-            f"{out_dir}: {len(damaged)} damaged part(s): "
-            + "; ".join(damaged)
-            + " (run the study again on this directory to set them aside and recompute them)"
-        )
-    missing = sorted(set(bounds) - set(parts) | set(unrecorded)) if plan is not None else []
-    for line in damaged:
+            self.damaged.append(f"{path.name}: {problem}")
+            return None
+        self.reference = reference or table
+        self.passed += 1
+        if self.doubtful is None or chunk in self.doubtful:
+            self.unverified.append(chunk)
+        return table
+
+    def missing(self, parts) -> list[int]:
+        """The planned chunks without a part, or with one the manifest did not record."""
+        if self.plan is None:
+            return []
+        return sorted(set(self.bounds) - set(parts) | set(self.unrecorded))
+
+
+def _note_gaps(out_dir: Path, scan: _Scan, missing: list[int]) -> None:
+    """Append to the scan's notes the parts excluded, unverified and missing."""
+    notes = scan.notes
+    for line in scan.damaged:
         notes.append(f"EXCLUDED damaged part {line}")
-    if unverified:
-        notes.append(unverified_line(out_dir, unverified))
+    if scan.unverified:
+        notes.append(unverified_line(out_dir, scan.unverified))
     if missing:
         notes.append(
-            f"{out_dir}: {len(missing)} of {len(plan)} part(s) missing: chunks {missing[:10]}"
+            f"{out_dir}: {len(missing)} of {len(scan.plan)} part(s) missing: chunks {missing[:10]}"
         )
-    for line in notes:
-        warnings.warn(line, ResultsWarning, stacklevel=3)
-    if not passed:
-        raise StoreError(f"{out_dir}: no part passed verification ({'; '.join(damaged)})")
-    complete = plan is not None and not damaged and not missing
-    n_planned = manifest["n_samples"] if manifest is not None else None
-    return Verification(
-        complete, n_planned, tuple(damaged), tuple(missing), tuple(notes), manifest,
-        tuple(unverified),
-    )  # fmt: skip
 
 
 def _doubtful(manifest, digests) -> set[int] | None:
