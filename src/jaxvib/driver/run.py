@@ -166,8 +166,6 @@ def run_study(
     for the caller). ``workers``/``scheduler`` choose Dask. ``wait`` waits for another run's
     lock instead of refusing. Returns what the run did (:class:`RunResult`).
     """
-    # one function (over 80 lines): the executor, the lock and the manifest open and close in
-    # one nest of try blocks, which a split would spread over several frames
     owned = isinstance(executor, str)
     if owned:  # every option checked before the directory is opened (and so written)
         check_options(
@@ -184,42 +182,20 @@ def run_study(
         runner = choose(
             executor, workers=workers, scheduler=scheduler, connect_timeout=connect_timeout
         )
-    try:
-        spec = run_spec(study, out_dir)
-        prepared = store.open_run(spec, out_dir, wait=wait, timeout=lock_timeout)
-    except BaseException:
-        if runner is not None:
-            runner.close()
-        raise
+    prepared = _open(study, out_dir, runner, wait=wait, timeout=lock_timeout)
     try:
         for line in prepared.notes:
             inform(line)
         for line in prepared.problems:
             warn(line)
-        todo = sum(hi - lo for _, lo, hi in prepared.missing)
-        if runner is None:
-            runner = (
-                executor
-                if not owned
-                else choose(executor, n_todo=todo, processes=processes, evaluator=evaluator)
-            )
-        records = runner.run(study, out_dir, prepared.missing)
-        try:
-            landed = _land(records, prepared, progress, todo)
-        finally:
-            if hasattr(records, "close"):
-                records.close()  # an executor's run ends before its lock is let go
-            if owned:
-                runner.close()
+        runner, landed = _compute(
+            study, out_dir, prepared, executor, runner, progress,
+            processes=processes, evaluator=evaluator,
+        )  # fmt: skip
         manifest = store.finalize(prepared, landed.digests)
     finally:
         prepared.close()
-    if prepared.missing and not manifest["complete"]:
-        lost = sorted({c for c, _, _ in prepared.plan} - {int(c) for c in manifest["chunks_done"]})
-        raise store.StoreError(
-            f"{out_dir}: chunks {lost[:10]} have no valid part after every task finished; "
-            "run again to compute them"
-        )
+    _check_complete(out_dir, prepared, manifest)
     return RunResult(
         out_dir=out_dir,
         n_chunks=len(prepared.plan),
@@ -238,3 +214,48 @@ def run_study(
         cluster=runner.cluster(),
         chunks_by_worker=landed.by_worker,
     )
+
+
+def _open(study, out_dir: Path, runner, *, wait: bool, timeout: float | None) -> store.Prepared:
+    """The run directory opened for writing (:func:`jaxvib.store.open_run`); a runner made
+    for this run is closed when that fails."""
+    try:
+        spec = run_spec(study, out_dir)
+        return store.open_run(spec, out_dir, wait=wait, timeout=timeout)
+    except BaseException:
+        if runner is not None:
+            runner.close()
+        raise
+
+
+def _compute(study, out_dir, prepared, executor, runner, progress, *, processes, evaluator):
+    """The missing chunks handed to the runner (chosen now for their number unless one was
+    made already or given), their records landed; a runner this run owns is closed after.
+    Returns (runner, :class:`_Landed`)."""
+    owned = isinstance(executor, str)
+    todo = sum(hi - lo for _, lo, hi in prepared.missing)
+    if runner is None:
+        runner = (
+            executor
+            if not owned
+            else choose(executor, n_todo=todo, processes=processes, evaluator=evaluator)
+        )
+    records = runner.run(study, out_dir, prepared.missing)
+    try:
+        landed = _land(records, prepared, progress, todo)
+    finally:
+        if hasattr(records, "close"):
+            records.close()  # an executor's run ends before its lock is let go
+        if owned:
+            runner.close()
+    return runner, landed
+
+
+def _check_complete(out_dir: Path, prepared, manifest) -> None:
+    """A StoreError where chunks this run computed have no valid part after every task."""
+    if prepared.missing and not manifest["complete"]:
+        lost = sorted({c for c, _, _ in prepared.plan} - {int(c) for c in manifest["chunks_done"]})
+        raise store.StoreError(
+            f"{out_dir}: chunks {lost[:10]} have no valid part after every task finished; "
+            "run again to compute them"
+        )
