@@ -129,26 +129,38 @@ def _check(spec: RunSpec, out_dir: Path) -> tuple[dict | None, list[str], list[s
         manifest = None
         notes.append(f"{exc}; rebuilding it from the parts' metadata")
     if manifest is None:
-        stray = [
-            p.name
-            for p in out_dir.iterdir()
-            if not p.name.startswith((".", "_")) and not PART_RE.match(p.name)
-        ]
-        if stray:
-            raise StoreError(
-                f"{out_dir} is not a jaxvib results directory (it holds {', '.join(stray[:5])});"
-                " use an empty or new output directory"
-            )
-        rebuilt = rebuild_from_parts(out_dir)
-        if rebuilt is None:
-            return None, [], notes
-        if rebuilt["study_hash"] != spec.study_hash or rebuilt["other_hashes"]:
-            raise StoreError(
-                f"{out_dir} holds parts of a different study (hash "
-                f"{rebuilt['study_hash'][:12]}); this study has hash "
-                f"{spec.study_hash[:12]}; refusing to mix them: use another output directory"
-            )
+        _check_parts_alone(spec, out_dir)
         return None, [], notes
+    return manifest, _check_manifest(spec, out_dir, manifest, notes), notes
+
+
+def _check_parts_alone(spec: RunSpec, out_dir: Path) -> None:
+    """Without a readable manifest: the directory holds only parts (and hidden or ``_``
+    entries), and parts of this study alone; raises."""
+    stray = [
+        p.name
+        for p in out_dir.iterdir()
+        if not p.name.startswith((".", "_")) and not PART_RE.match(p.name)
+    ]
+    if stray:
+        raise StoreError(
+            f"{out_dir} is not a jaxvib results directory (it holds {', '.join(stray[:5])});"
+            " use an empty or new output directory"
+        )
+    rebuilt = rebuild_from_parts(out_dir)
+    if rebuilt is None:
+        return
+    if rebuilt["study_hash"] != spec.study_hash or rebuilt["other_hashes"]:
+        raise StoreError(
+            f"{out_dir} holds parts of a different study (hash "
+            f"{rebuilt['study_hash'][:12]}); this study has hash "
+            f"{spec.study_hash[:12]}; refusing to mix them: use another output directory"
+        )
+
+
+def _check_manifest(spec: RunSpec, out_dir: Path, manifest: dict, notes: list[str]) -> list:
+    """The manifest's study is this one (same rows, same chunks), or its prefix that this
+    run grows (said in ``notes``); the hashes the study grew from; raises otherwise."""
     digest, old_hash = spec.study_hash, manifest.get("study_hash")
     old_n, old_chunk = manifest.get("n_samples"), manifest.get("chunk_size")
     lineage = list(manifest.get("grown_from", []))
@@ -166,9 +178,9 @@ def _check(spec: RunSpec, out_dir: Path) -> tuple[dict | None, list[str], list[s
                 "output directory"
             )
         notes.append(f"growing the study from {old_n} to {spec.n_samples} samples")
-        return manifest, lineage, notes
+        return lineage
     if old_hash == digest and old_chunk == spec.chunk_size:
-        return manifest, lineage, notes
+        return lineage
     if old_hash == digest:  # the same rows in other chunks: one hash, said once
         raise StoreError(
             f"{out_dir} holds this study (hash {digest[:12]}, n_samples {old_n}) in chunks of "
