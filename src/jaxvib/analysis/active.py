@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from jaxvib.analysis.frames import column_matrix, require_columns
 from jaxvib.analysis.reliability.transform import NatafTransform
 from jaxvib.estimators.active import ActiveSubspace, active_subspace
 from jaxvib.estimators.dgsm import DgsmResult, dgsm, poincare_constant
@@ -97,26 +98,36 @@ def analyse_frame(
 ) -> RunAnalysis:
     """:class:`RunAnalysis` of a results frame (the store's columns) of ``study``."""
     names = study.varied_names
-    missing = [
-        c
-        for c in [*names, "mlrf_hz", "status", *(f"grad_{n}" for n in names)]
-        if c not in frame.columns
-    ]
-    if missing:
-        raise ValueError(
-            f"{directory or 'results'}: no column(s) {', '.join(missing)}"
-            + (
-                " (the run stored no gradients: set [outputs] gradients = true)"
-                if any(c.startswith("grad_") for c in missing)
-                else ""
-            )
-        )
-    x = np.column_stack([frame[n].to_numpy(dtype=np.float64) for n in names])
-    gx = np.column_stack([frame[f"grad_{n}"].to_numpy(dtype=np.float64) for n in names])
+    grad_names = [f"grad_{n}" for n in names]
+    require_columns(frame, [*names, "mlrf_hz", "status", *grad_names], directory, gradients=True)
+    x, gx = column_matrix(frame, names), column_matrix(frame, grad_names)
     mlrf = frame["mlrf_hz"].to_numpy(dtype=np.float64)
     status = frame["status"].astype(str).to_numpy()
-    ok = usable(status, keep_mixed=keep_mixed)
     finite = np.isfinite(mlrf) & np.all(np.isfinite(gx), axis=1) & np.all(np.isfinite(x), axis=1)
+    use, excluded = _rows_used(frame, status, finite, keep_mixed, keep_clusters)
+    if np.count_nonzero(use) < 2:
+        raise ValueError(f"{directory or 'results'}: fewer than 2 usable rows ({excluded})")
+    x_n, g_n, labels = normalise(study, x[use], gx[use])
+    active = active_subspace(x_n, g_n, mlrf[use], names=names, scaling=labels, **kw)
+    return RunAnalysis(
+        n_mixed=int(np.count_nonzero((status == Status.MIXED.label) & finite)),
+        directory=directory,
+        active=active,
+        dgsm=_dgsm_of(study, gx[use], mlrf[use]),
+        n_rows=len(frame),
+        n_used=int(np.count_nonzero(use)),
+        excluded=excluded,
+        study_hash=study.content_hash(),
+        model=study.model,
+        formulation=study.formulation,
+        rule=study.rule,
+    )
+
+
+def _rows_used(frame, status, finite, keep_mixed: bool, keep_clusters: bool):
+    """(the rows used, rows excluded by each rule): usable status, finite values and
+    (unless ``keep_clusters``) a simple selected mode, as the module says."""
+    ok = usable(status, keep_mixed=keep_mixed)
     mixed = int(np.count_nonzero(status == Status.MIXED.label))
     excluded = {
         "not usable": int(np.count_nonzero(~ok)),
@@ -131,33 +142,21 @@ def analyse_frame(
         )
         if not keep_clusters:
             use &= ~cluster
-    if np.count_nonzero(use) < 2:
-        raise ValueError(f"{directory or 'results'}: fewer than 2 usable rows ({excluded})")
-    x_n, g_n, labels = normalise(study, x[use], gx[use])
-    active = active_subspace(x_n, g_n, mlrf[use], names=names, scaling=labels, **kw)
+    return use, excluded
+
+
+def _dgsm_of(study: Study, grads: np.ndarray, mlrf: np.ndarray) -> DgsmResult:
+    """DGSM and linear shares of the used rows, in raw units."""
     var = [vp.variance() for vp in study.varied]
-    dg = dgsm(
-        gx[use],
+    return dgsm(
+        grads,
         input_variances=var,
         poincare=[
             poincare_constant(vp.distribution, v, vp.args)
             for vp, v in zip(study.varied, var, strict=True)
         ],
-        output_variance=float(np.var(mlrf[use], ddof=1)),
-        names=names,
-    )
-    return RunAnalysis(
-        n_mixed=int(np.count_nonzero((status == Status.MIXED.label) & finite)),
-        directory=directory,
-        active=active,
-        dgsm=dg,
-        n_rows=len(frame),
-        n_used=int(np.count_nonzero(use)),
-        excluded=excluded,
-        study_hash=study.content_hash(),
-        model=study.model,
-        formulation=study.formulation,
-        rule=study.rule,
+        output_variance=float(np.var(mlrf, ddof=1)),
+        names=study.varied_names,
     )
 
 

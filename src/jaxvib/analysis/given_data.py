@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from jaxvib.analysis.frames import column_matrix, require_columns
 from jaxvib.estimators.given_data import GivenDataResult, given_data_indices
 from jaxvib.estimators.subset import Conditional, conditional_of
 from jaxvib.status import Status, usable
@@ -78,10 +79,8 @@ def given_data_frame(
     to :func:`given_data_indices`. Rows that are not usable (status other than ok and mixed)
     or have a non-finite input or MLRF are left out and counted."""
     names = study.varied_names
-    missing = [c for c in [*names, "mlrf_hz", "status"] if c not in frame.columns]
-    if missing:
-        raise ValueError(f"{directory or 'results'}: no column(s) {', '.join(missing)}")
-    x = np.column_stack([frame[n].to_numpy(dtype=np.float64) for n in names])
+    require_columns(frame, [*names, "mlrf_hz", "status"], directory)
+    x = column_matrix(frame, names)
     y = frame["mlrf_hz"].to_numpy(dtype=np.float64)
     status = frame["status"].astype(str).to_numpy()
     use = usable(status)
