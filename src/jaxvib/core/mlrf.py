@@ -138,48 +138,9 @@ def parse_rule(text: str, model: Model) -> MlrfRule:
     if head == "lowest" and not rest:
         return MlrfRule(text, "lowest")
     if head == "mode":
-        try:
-            number = int(rest)
-        except ValueError:
-            raise RuleError(f"rule {text!r}: mode:N needs an integer N; got {rest!r}") from None
-        if not 1 <= number <= model.n_dof:
-            raise RuleError(f"rule {text!r}: N must be in 1..{model.n_dof}; got {number}")
-        return MlrfRule(text, "mode", mode=number - 1)
+        return _parse_mode(text, rest, model)
     if head == "share":
-        targets, sep, value = rest.partition(">=")
-        if not sep:
-            raise RuleError(
-                f"rule {text!r}: expected share:TARGETS>=X, e.g. share:{model.bodies[0]}>=0.5"
-            )
-        try:
-            threshold = float(value)
-        except ValueError:
-            raise RuleError(f"rule {text!r}: threshold must be a number; got {value!r}") from None
-        if not 0.0 < threshold <= 1.0:
-            raise RuleError(f"rule {text!r}: threshold must be in (0, 1]; got {threshold}")
-        bodies, dofs = set(), set()
-        for name in (t.strip() for t in targets.split(",")):
-            if name in model.groups:
-                bodies.update(model.groups[name])
-            elif name in model.bodies:
-                bodies.add(name)
-            elif name in model.dof_names:
-                dofs.add(name)
-            else:
-                raise RuleError(
-                    f"rule {text!r}: unknown target {name!r}; use a body "
-                    f"({', '.join(model.bodies)}), a DOF ({', '.join(model.dof_names)}) "
-                    f"or a group ({', '.join(model.groups) or 'none'})"
-                )
-        if bodies and dofs:
-            raise RuleError(f"rule {text!r}: mix either bodies/groups or DOFs, not both")
-        return MlrfRule(
-            text,
-            "share",
-            body_mask=tuple(float(b in bodies) for b in model.bodies) if bodies else (),
-            dof_mask=tuple(float(d in dofs) for d in model.dof_names) if dofs else (),
-            threshold=threshold,
-        )
+        return _parse_share(text, rest, model)
     if head == "compliance":
         return _parse_compliance(text, rest, model)
     if head == "mac":
@@ -192,6 +153,62 @@ def parse_rule(text: str, model: Model) -> MlrfRule:
         f"unknown MLRF rule {text!r}; expected lowest, mode:N, share:TARGETS>=X, "
         "compliance:DOF[>R][@P], mac:RULE" + presets
     )
+
+
+def _parse_mode(text: str, rest: str, model: Model) -> MlrfRule:
+    """``mode:N``: the N-th lowest mode, 1 <= N <= the model's DOFs."""
+    try:
+        number = int(rest)
+    except ValueError:
+        raise RuleError(f"rule {text!r}: mode:N needs an integer N; got {rest!r}") from None
+    if not 1 <= number <= model.n_dof:
+        raise RuleError(f"rule {text!r}: N must be in 1..{model.n_dof}; got {number}")
+    return MlrfRule(text, "mode", mode=number - 1)
+
+
+def _parse_share(text: str, rest: str, model: Model) -> MlrfRule:
+    """``share:TARGETS>=X``: the lowest mode with at least X of its energy in the targets
+    (bodies and groups, or DOFs)."""
+    targets, sep, value = rest.partition(">=")
+    if not sep:
+        raise RuleError(
+            f"rule {text!r}: expected share:TARGETS>=X, e.g. share:{model.bodies[0]}>=0.5"
+        )
+    try:
+        threshold = float(value)
+    except ValueError:
+        raise RuleError(f"rule {text!r}: threshold must be a number; got {value!r}") from None
+    if not 0.0 < threshold <= 1.0:
+        raise RuleError(f"rule {text!r}: threshold must be in (0, 1]; got {threshold}")
+    bodies, dofs = _share_targets(text, targets, model)
+    return MlrfRule(
+        text,
+        "share",
+        body_mask=tuple(float(b in bodies) for b in model.bodies) if bodies else (),
+        dof_mask=tuple(float(d in dofs) for d in model.dof_names) if dofs else (),
+        threshold=threshold,
+    )
+
+
+def _share_targets(text: str, targets: str, model: Model) -> tuple[set, set]:
+    """The bodies (groups expanded) and the DOFs a share rule names; not both."""
+    bodies, dofs = set(), set()
+    for name in (t.strip() for t in targets.split(",")):
+        if name in model.groups:
+            bodies.update(model.groups[name])
+        elif name in model.bodies:
+            bodies.add(name)
+        elif name in model.dof_names:
+            dofs.add(name)
+        else:
+            raise RuleError(
+                f"rule {text!r}: unknown target {name!r}; use a body "
+                f"({', '.join(model.bodies)}), a DOF ({', '.join(model.dof_names)}) "
+                f"or a group ({', '.join(model.groups) or 'none'})"
+            )
+    if bodies and dofs:
+        raise RuleError(f"rule {text!r}: mix either bodies/groups or DOFs, not both")
+    return bodies, dofs
 
 
 def _parse_compliance(text: str, rest: str, model: Model) -> MlrfRule:
