@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from jaxvib.analysis.provenance import study_provenance
 from jaxvib.analysis.steps import ProgressCallback, evaluate_in_steps
 from jaxvib.core.mlrf import parse_rule
 from jaxvib.estimators.morris import (
@@ -66,9 +67,7 @@ class StudyMorris:
     def metadata(self) -> dict[str, str]:
         m = self.morris
         return {
-            "study_hash": self.study_hash,
-            "rule_name": self.rule_name,
-            "rule": self.rule_text,
+            **study_provenance(self),
             "seed": str(self.seed),
             "levels": str(m.levels),
             "mapping": self.mapping,

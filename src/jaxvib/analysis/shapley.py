@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from jaxvib.analysis.provenance import study_provenance
 from jaxvib.analysis.reliability.transform import NatafTransform
 from jaxvib.analysis.steps import ProgressCallback, evaluate_in_steps
 from jaxvib.core.mlrf import parse_rule
@@ -78,9 +79,7 @@ class StudyShapley:
     def metadata(self) -> dict[str, str]:
         r = self.result
         return {
-            "study_hash": self.study_hash,
-            "rule_name": self.rule_name,
-            "rule": self.rule_text,
+            **study_provenance(self),
             "seed": str(self.seed),
             "correlated": str(self.correlated).lower(),
             "n_permutations": str(r.n_permutations),

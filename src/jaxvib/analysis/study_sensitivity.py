@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from jaxvib.analysis.provenance import study_provenance
 from jaxvib.analysis.saltelli import adaptive_sobol
 from jaxvib.analysis.steps import ProgressCallback, evaluate_in_steps
 from jaxvib.core.mlrf import parse_rule
@@ -120,9 +121,7 @@ class StudySensitivity:
         """Provenance as string key-values (for Parquet metadata and JSON)."""
         s = self.sobol
         return {
-            "study_hash": self.study_hash,
-            "rule_name": self.rule_name,
-            "rule": self.rule_text,
+            **study_provenance(self),
             "n": str(s.n),
             "n_dropped": str(s.n_dropped),
             "n_evaluations": str(self.n_evaluations),
