@@ -250,3 +250,38 @@ def test_nais_on_a_curved_limit_state_a_few_seeds():
     ratio = np.array([r.p / exact for r in runs])
     assert abs(ratio.mean() - 1.0) <= 4 * ratio.std(ddof=1) / math.sqrt(ratio.size)
     assert all(r.converged for r in runs)
+
+
+def test_every_method_frames_its_result_in_its_published_columns():
+    """The one-row frames (written once in ``results``) keep each method's columns, in order,
+    and carry the result's own numbers; the sampling methods' regions tables one row each."""
+    g, ls, _, _, _ = two_regions(1e-2)
+    form = form_ihlrf(ls, DIM)
+    frames = {
+        "form": (form, ["method", "beta", "p", "solver_calls", "converged", "regions_found"]),
+        "is": (
+            importance_sampling(ls, form.u_star, 500, seed=3),
+            ["method", "p", "ci_lo", "ci_hi", "cov", "solver_calls", "n_failed", "regions_found"],
+        ),
+        "subset": (
+            subset_simulation(g, DIM, n=500, seed=3),
+            ["method", "p", "ci_lo", "ci_hi", "cov", "ci_bound_lo", "ci_bound_hi",
+             "solver_calls", "n_failed", "levels", "regions_found", "converged"],
+        ),
+        "nais": (
+            nais(g, DIM, n=500, n_final=500, seed=3),
+            ["method", "p", "ci_lo", "ci_hi", "cov", "solver_calls", "n_failed", "levels", "ess",
+             "regions_found", "converged"],
+        ),
+    }  # fmt: skip
+    for method, (result, columns) in frames.items():
+        frame = result.to_frame()
+        assert list(frame.columns) == columns and len(frame) == 1, method
+        row = frame.iloc[0]
+        assert row["method"] == method and row["p"] == result.p, method
+        assert row["regions_found"] == result.regions_found, method
+        if "ci_lo" in columns:
+            assert (row["ci_lo"], row["ci_hi"], row["cov"]) == (*result.ci, result.cov), method
+    for method in ("subset", "nais"):
+        result = frames[method][0]
+        assert len(result.regions_frame()) == result.regions_found >= 1, method
