@@ -269,3 +269,42 @@ def test_every_package_ships():
     listed = set(project["tool"]["setuptools"]["packages"])
     found = {m for m, p in MODULES.items() if p.name == "__init__.py"}
     assert found <= listed, f"packages missing from pyproject.toml: {sorted(found - listed)}"
+
+
+MAX_BODY_LINES = 60  # a function body (signature and docstring left out) read at once
+
+
+def _long_bodies(path: Path) -> list[str]:
+    """The functions of ``path`` whose body exceeds MAX_BODY_LINES, nested ones counted in
+    the body that holds them, unless the docstring argues it ("Long because ...")."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if not isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            continue
+        doc = ast.get_docstring(node)
+        body = node.body[1:] if doc is not None else node.body
+        if not body or (doc is not None and "Long because" in doc):
+            continue
+        lines = body[-1].end_lineno - body[0].lineno + 1
+        if lines > MAX_BODY_LINES:
+            found.append(f"{path.relative_to(SRC)}:{node.lineno} {node.name} ({lines} lines)")
+    return found
+
+
+def test_function_bodies_are_short():
+    """Issue 31: a function is read at once; a longer one says why in its docstring."""
+    long = [entry for path in sorted(SRC.rglob("*.py")) for entry in _long_bodies(path)]
+    assert long == [], "bodies over 60 lines without a 'Long because' reason: " + "; ".join(long)
+
+
+def test_families_are_packages():
+    """Issue 31: three or more modules of one folder sharing a name prefix (``family_x.py``)
+    are a package that was not made."""
+    families = {}
+    for path in SRC.rglob("*.py"):
+        if "_" in path.stem.strip("_"):
+            prefix = path.stem.split("_")[0]
+            families.setdefault((path.parent.relative_to(SRC), prefix), []).append(path.stem)
+    crowded = {f"{folder}/{prefix}_*": sorted(m) for (folder, prefix), m in families.items()
+               if len(m) >= 3}  # fmt: skip
+    assert crowded == {}, f"make these packages: {crowded}"
