@@ -96,9 +96,18 @@ def _commands() -> list[tuple[str, list[str]]]:
     ]  # fmt: skip
 
 
-def _pty_run(argv: list[str], cwd: Path) -> tuple[list[tuple[float, str]], int]:
+def _cpu_seconds(pid: int) -> float:
+    """CPU time (user + system, every thread) the process ``pid`` has used so far; it reads
+    the same once the process has exited and until it is waited for."""
+    with open(f"/proc/{pid}/stat") as fh:
+        fields = fh.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _pty_run(argv: list[str], cwd: Path) -> tuple[list[tuple[float, str, float]], int]:
     """Run ``argv`` with stderr on a pseudo-terminal of 80 columns; every line the terminal
-    received (ANSI codes removed, cut at carriage returns) with the time it arrived."""
+    received (ANSI codes removed, cut at carriage returns) with the time it arrived and the
+    CPU seconds the child had used then (its own pace, whatever else the machine runs)."""
     master, slave = os.openpty()
     fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, COLUMNS, 0, 0))
     env = {**os.environ, "TERM": "xterm-256color", "COLUMNS": str(COLUMNS)}
@@ -115,21 +124,21 @@ def _pty_run(argv: list[str], cwd: Path) -> tuple[list[tuple[float, str]], int]:
             break
         if not data:
             break
-        now = time.perf_counter() - t0
+        now, cpu = time.perf_counter() - t0, _cpu_seconds(proc.pid)
         text = pending + ANSI.sub("", data.decode("utf-8", errors="replace"))
         *done, pending = re.split(r"[\r\n]", text)
-        lines += [(now, line) for line in done if line.strip()]
+        lines += [(now, line, cpu) for line in done if line.strip()]
     os.close(master)
     if pending.strip():
-        lines.append((time.perf_counter() - t0, pending))
+        lines.append((time.perf_counter() - t0, pending, _cpu_seconds(proc.pid)))
     return lines, proc.wait(timeout=60)
 
 
-def _pieces(lines: list[tuple[float, str]]) -> tuple[dict[str, list[str]], dict[str, float]]:
+def _pieces(lines: list[tuple[float, str, float]]) -> tuple[dict[str, list[str]], dict[str, float]]:
     """Each command's lines, and the seconds each took (printed by the first test: where the
     suite's time goes)."""
     out, starts, name = {}, {}, None
-    for t, line in lines:
+    for t, line, _ in lines:
         if line.startswith("@@@ ") and not line.startswith("@@@ rc"):
             name = line[4:].strip()
             out[name], starts[name] = [], t
@@ -259,15 +268,26 @@ _COUNTS = re.compile(r"(\d+)/(\d+) samples .*ETA (\d+(?:\.\d+)?) s")
 
 def test_run_eta_at_a_quarter_of_the_work_is_within_1_5_of_what_was_left(session):
     """The ETA leaves the compile out: at 25 % of the rows, the time left (till the line
-    shows every row done) is within a factor 1.5 of the ETA shown."""
-    lines = [(t, line) for t, line in session["run"] if line.startswith("run: ")]
-    assert all(len(line) <= COLUMNS for _, line in lines if not line.startswith("run: done"))
-    counted = [(t, _COUNTS.search(line)) for t, line in lines]
-    counted = [(t, int(m[1]), int(m[2]), float(m[3])) for t, m in counted if m]
+    shows every row done) is within a factor 1.5 of the ETA shown.
+
+    Both sides are counted on the run's own clock: the ETA is the pace the process had while
+    its rate was measured (from its first drawn rate to the quarter), and a machine busy with
+    other work slows the rest of the run as much as it takes CPU from it, so wall seconds are
+    turned into the process's CPU seconds at its pace before and after the quarter (the
+    child's own CPU time as each line arrived). On an idle machine both paces are the same
+    and this is the wall-clock check itself."""
+    lines = [(t, line, cpu) for t, line, cpu in session["run"] if line.startswith("run: ")]
+    assert all(len(line) <= COLUMNS for _, line, _ in lines if not line.startswith("run: done"))
+    counted = [(t, _COUNTS.search(line), cpu) for t, line, cpu in lines]
+    counted = [(t, int(m[1]), int(m[2]), float(m[3]), cpu) for t, m, cpu in counted if m]
     assert counted, lines
-    end = next(t for t, done, total, _ in counted if done == total)
-    t, done, total, eta = next(c for c in counted if c[1] >= c[2] / 4)
+    end, cpu_end = next((t, cpu) for t, done, total, _, cpu in counted if done == total)
+    t, done, total, eta, cpu = next(c for c in counted if c[1] >= c[2] / 4)
     assert done <= 0.75 * total, counted  # drawn near the quarter, with most work left
-    left = end - t
-    print(f"run: at {done}/{total} the ETA said {eta} s, {left:.2f} s were left")
-    assert left / 1.5 <= eta <= 1.5 * left, (eta, left, counted)
+    t_rated, _, _, _, cpu_rated = counted[0]
+    assert t_rated < t and cpu_rated < cpu, counted  # a rate was shown before the quarter
+    pace = (cpu - cpu_rated) / (t - t_rated)  # CPU seconds per second while the ETA was rated
+    eta_cpu, left_cpu = eta * pace, cpu_end - cpu
+    print(f"run: at {done}/{total} the ETA said {eta} s, {end - t:.2f} s were left; on the "
+          f"run's clock {eta_cpu:.2f} s and {left_cpu:.2f} s")  # fmt: skip
+    assert left_cpu / 1.5 <= eta_cpu <= 1.5 * left_cpu, (eta_cpu, left_cpu, counted)
