@@ -38,6 +38,9 @@ PITCH = DOFS.index("ph_Tg")
 EPS = np.finfo(np.float64).eps
 LEAD = 2.0  # docs/mlrf.md: ok needs the pick's part > 2 x the runner-up's
 PARTICIPATION = 0.2  # ... and >= 0.2 of the pick's kinetic energy in the DOF
+# rows of each default study checked here (a power of two: a balanced Sobol prefix); the
+# whole studies are experiments/mlrf/reference_rows.py
+SUITE_ROWS = 2048
 
 # model -> (M, K builder of one design and formulation, the compliance DOF's index)
 REFERENCES = {
@@ -122,20 +125,26 @@ def compare(out: dict, refs: list[dict]) -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(REFERENCES))
 def test_default_study_is_computed_as_defined(name):
-    """Every row of each model's default study (16384 howitzer, 4096 half-car designs, both
-    the ok and the mixed ones)."""
+    """The first ``SUITE_ROWS`` rows of each model's default study (a balanced Sobol prefix,
+    ok and mixed rows both), row by row. Every row of both studies (16384 howitzer, 4096
+    half-car designs) is ``experiments/mlrf/reference_rows.py``, with the counts below.
+
+    The mixed share may differ only by rows the reference leaves undecided in float64 (a
+    decided row's verdict must match exactly, in ``compare``): at most their share, and
+    never more than the 1e-3 the whole studies were held to."""
     study = default_study(name)
     model = get_model(name)
     assert study.rule == model.default_preset
-    x = study.sample_inputs(0, study.n_samples)
+    n = min(SUITE_ROWS, study.n_samples)
+    x = study.sample_inputs(0, n)
     out = BatchEvaluator(study)(x)
-    refs = [
-        reference_choice(design(study, x, i), study.formulation, name)
-        for i in range(study.n_samples)
-    ]
+    refs = [reference_choice(design(study, x, i), study.formulation, name) for i in range(n)]
     compare(out, refs)
     mixed = np.asarray(out["status"]) == Status.MIXED
-    assert mixed.mean() == pytest.approx(np.mean([r["mixed"] for r in refs]), abs=1e-3)
+    assert 0 < mixed.sum() < n, "the prefix holds ok and mixed rows"
+    undecided = np.mean([not r["decided"] for r in refs])
+    difference = abs(mixed.mean() - np.mean([r["mixed"] for r in refs]))
+    assert difference <= min(undecided, 1e-3), (difference, undecided)
 
 
 def _table3_evaluator(formulation):
