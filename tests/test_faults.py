@@ -77,11 +77,12 @@ def test_kill_9_at_random_moments_then_resume(reference, tmp_path):
     kills = 0
     for _ in range(4):
         proc = start(study_file, out)
-        time.sleep(float(rng.uniform(1.0, 7.0)))
-        if proc.poll() is None:
+        try:  # the kill at a random moment, unless the run has ended by then (no idle wait)
+            proc.communicate(timeout=float(rng.uniform(1.0, 7.0)))
+        except subprocess.TimeoutExpired:
             proc.send_signal(signal.SIGKILL)
             kills += 1
-        proc.communicate(timeout=60)
+            proc.communicate(timeout=60)
     proc = start(study_file, out)
     _, err = proc.communicate(timeout=240)
     assert proc.returncode == 0, err
