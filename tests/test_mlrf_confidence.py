@@ -28,6 +28,10 @@ BAND = 5e-4
 # the seeded lines cross changes of the pick on the models the suite was written on (4 on the
 # howitzer's, 1 on the half-car's); a later model's three lines may cross none
 CROSSES = {"howitzer": 4, "halfcar": 1}
+# Rows do not depend on the batch they are computed in (tests/test_driver.py's chunk-size
+# invariance); the lines' calls are a 129-point grid and bisections of a few points, which a
+# default batch (1024 rows on two cores) would pad to 8x the work.
+LINE_BATCH = 128
 
 
 @pytest.mark.slow
@@ -35,7 +39,7 @@ CROSSES = {"howitzer": 4, "halfcar": 1}
 def test_every_pick_change_along_random_lines_is_inside_mixed_rows(name):
     study = default_study(name).replace(gradients=False)
     model = get_model(name)
-    evaluate = BatchEvaluator(study)
+    evaluate = BatchEvaluator(study, batch_size=LINE_BATCH)
     rng = np.random.default_rng(2027)
     found = 0
     for _ in range(LINES):
