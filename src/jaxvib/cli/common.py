@@ -8,7 +8,7 @@ import math
 import os
 import sys
 import tempfile
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Annotated
 
@@ -188,6 +188,20 @@ def echo_lines(lines: Iterable[str], *, wrote: Iterable[str] = ()) -> None:
     written = [str(path) for path in wrote]
     if written:
         typer.echo(f"wrote {', '.join(written)}")
+
+
+def echo_result(
+    json_: bool,
+    as_json: Callable[[], dict],
+    lines: Callable[[], Iterable[str]],
+    wrote: Iterable[str] = (),
+) -> None:
+    """A command's answer in the form asked: the JSON object alone on stdout (``--json``),
+    or its text lines and what it wrote. Both are built only when asked for."""
+    if json_:
+        echo_json(as_json())
+    else:
+        echo_lines(lines(), wrote=wrote)
 
 
 def echo_study(study, what: str, scope: str) -> None:

@@ -16,8 +16,7 @@ from jaxvib.cli.common import (
     check_minimums,
     check_positive_finite,
     cli_errors,
-    echo_json,
-    echo_lines,
+    echo_result,
 )
 from jaxvib.cli.progress import compute_and_write
 
@@ -152,10 +151,7 @@ def optimise(
         ),
         write=lambda res: write_outputs(res, out_dir, study),
     )  # fmt: skip
-    if json_:
-        echo_json(as_json(res, files))
-    else:
-        echo_lines([table_text(res)], wrote=files.values())
+    echo_result(json_, lambda: as_json(res, files), lambda: [table_text(res)], files.values())
 
 
 def register(app: typer.Typer) -> None:

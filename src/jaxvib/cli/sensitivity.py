@@ -18,8 +18,7 @@ from jaxvib.cli.common import (
     check_minimums,
     check_positive,
     cli_errors,
-    echo_json,
-    echo_lines,
+    echo_result,
     echo_study,
 )
 from jaxvib.cli.progress import compute_and_write
@@ -116,10 +115,10 @@ def sensitivity(
     path = Path(files.pop("table"))
     if res.low_frame_warning:
         typer.echo(res.low_frame_warning, err=True)
-    if json_:
-        echo_json({**study_json(res, path), "files": files})
-    else:
-        echo_lines(study_lines(res, path), wrote=files.values())
+    echo_result(
+        json_, lambda: {**study_json(res, path), "files": files}, lambda: study_lines(res, path),
+        files.values(),
+    )  # fmt: skip
 
 
 def shapley(
@@ -188,10 +187,8 @@ def shapley(
         ),
         write=lambda res: write_shapley_outputs(res, out_dir, study),
     )  # fmt: skip
-    if json_:
-        echo_json(shapley_json(res, files))
-    else:
-        echo_lines(shapley_lines(res), wrote=(files["table"], files["png"]))
+    wrote = (files["table"], files["png"])
+    echo_result(json_, lambda: shapley_json(res, files), lambda: shapley_lines(res), wrote)
 
 
 def morris(
@@ -252,10 +249,8 @@ def morris(
         ),
         write=lambda res: write_morris_outputs(res, out_dir, study),
     )  # fmt: skip
-    if json_:
-        echo_json(morris_json(res, files))
-    else:
-        echo_lines(morris_lines(res), wrote=(files["table"], files["png"]))
+    wrote = (files["table"], files["png"])
+    echo_result(json_, lambda: morris_json(res, files), lambda: morris_lines(res), wrote)
 
 
 def register(app: typer.Typer) -> None:

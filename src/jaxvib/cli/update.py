@@ -14,8 +14,7 @@ from jaxvib.cli.common import (
     ParamsFile,
     UsageError,
     cli_errors,
-    echo_json,
-    echo_lines,
+    echo_result,
     load_parameters,
     model_analysis_out,
 )
@@ -130,10 +129,9 @@ def update(
         "update", "evaluations", live=not no_progress, compute=compute,
         write=lambda res: write_outputs(res, out, single, model=model.name),
     )  # fmt: skip
-    if json_:
-        echo_json(as_json(res, single, files))
-    else:
-        echo_lines(table_lines(res, single), wrote=files.values())
+    echo_result(
+        json_, lambda: as_json(res, single, files), lambda: table_lines(res, single), files.values()
+    )
 
 
 def _single_changes(model, nominal, targets, names, formulation, factor, bar) -> dict:

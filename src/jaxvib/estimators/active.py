@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from jaxvib.estimators.tables import estimate, per_input_frame
+
 DEFAULT_BOOT = 500
 
 
@@ -40,13 +42,8 @@ class ActiveSubspace:
 
     def to_frame(self):
         """One row per input: its weight in w1 with the interval, and the scaling used."""
-        import pandas as pd
-
-        return pd.DataFrame(
-            {"w1": self.w1, "w1_lo": self.w1_ci[:, 0], "w1_hi": self.w1_ci[:, 1],
-             "scaling": list(self.scaling)},
-            index=pd.Index(self.names, name="parameter"),
-        )  # fmt: skip
+        columns = {**estimate("w1", self.w1, self.w1_ci), "scaling": list(self.scaling)}
+        return per_input_frame(self.names, columns, index=True)
 
 
 def active_subspace(

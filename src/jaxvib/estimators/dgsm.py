@@ -25,6 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from jaxvib.estimators.tables import per_input_frame
+
 
 def poincare_constant(distribution: str, variance: float, args: Mapping[str, float]) -> float:
     """Poincare constant C (input units squared) of a one-dimensional input distribution.
@@ -61,15 +63,11 @@ class DgsmResult:
 
     def to_frame(self):
         """One row per input: nu, its standard error, the ST bound and the linear share."""
-        import pandas as pd
-
-        return pd.DataFrame(
-            {
-                "nu": self.nu, "nu_se": self.nu_se, "mean_gradient": self.mean_gradient,
-                "bound": self.bound, "linear_share": self.linear_share,
-            },
-            index=pd.Index(self.names, name="parameter"),
-        )  # fmt: skip
+        columns = {
+            "nu": self.nu, "nu_se": self.nu_se, "mean_gradient": self.mean_gradient,
+            "bound": self.bound, "linear_share": self.linear_share,
+        }  # fmt: skip
+        return per_input_frame(self.names, columns, index=True)
 
 
 def dgsm(

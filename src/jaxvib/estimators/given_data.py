@@ -41,6 +41,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
+from jaxvib.estimators.tables import estimate, per_input_frame
+
 DEFAULT_BOOT = 100
 DEFAULT_CONFIDENCE = 0.95
 DEFAULT_HSIC_ROWS = 1000
@@ -214,24 +216,16 @@ class GivenDataResult:
 
     def to_frame(self):
         """One row per input: S1, delta (with intervals), HSIC, R2-HSIC and its p-value."""
-        import pandas as pd
-
-        return pd.DataFrame(
+        return per_input_frame(
+            self.names,
             {
-                "parameter": list(self.names),
-                "S1": self.s1,
-                "S1_lo": self.s1_ci[:, 0],
-                "S1_hi": self.s1_ci[:, 1],
-                "delta": self.delta,
-                "delta_lo": self.delta_ci[:, 0],
-                "delta_hi": self.delta_ci[:, 1],
+                **estimate("S1", self.s1, self.s1_ci),
+                **estimate("delta", self.delta, self.delta_ci),
                 "hsic": self.hsic,
-                "r2_hsic": self.r2_hsic,
-                "r2_hsic_lo": self._r2_ci[:, 0],
-                "r2_hsic_hi": self._r2_ci[:, 1],
+                **estimate("r2_hsic", self.r2_hsic, self._r2_ci),
                 "hsic_pvalue": self.hsic_pvalue,
                 "hsic_verdict": self.hsic_verdicts(),
-            }
+            },
         )
 
     @property

@@ -36,6 +36,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
+from jaxvib.estimators.tables import estimate, per_input_frame
+
 DEFAULT_LEVELS = 4
 DEFAULT_BOOT = 1000
 DEFAULT_CONFIDENCE = 0.95
@@ -115,18 +117,9 @@ class MorrisResult:
     confidence: float
 
     def to_frame(self):
-        import pandas as pd
-
-        return pd.DataFrame(
-            {
-                "parameter": list(self.names),
-                "mu": self.mu,
-                "mu_star": self.mu_star,
-                "mu_star_lo": self.mu_star_ci[:, 0],
-                "mu_star_hi": self.mu_star_ci[:, 1],
-                "sigma": self.sigma,
-            }
-        )
+        """One row per input: mu, mu* with its interval, sigma."""
+        mu_star = estimate("mu_star", self.mu_star, self.mu_star_ci)
+        return per_input_frame(self.names, {"mu": self.mu, **mu_star, "sigma": self.sigma})
 
 
 def elementary_effects(traj: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -209,17 +202,16 @@ class GradientAgreement:
     n_points: int
 
     def to_frame(self):
-        import pandas as pd
-
-        return pd.DataFrame(
+        """One row per input: mu* beside the gradients' mean |df/du| and the DGSM."""
+        return per_input_frame(
+            self.names,
             {
-                "parameter": list(self.names),
                 "mu_star": self.mu_star,
                 "gradient_mu_star": self.gradient_mu_star,
                 "gradient_mu_star_se": self.gradient_mu_star_se,
                 "dgsm_nu_u": self.dgsm_nu_u,
                 "ratio": self.ratio,
-            }
+            },
         )
 
 

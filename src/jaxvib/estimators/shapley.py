@@ -42,6 +42,8 @@ from math import factorial
 import numpy as np
 from scipy import stats
 
+from jaxvib.estimators.tables import ends, per_input_frame
+
 DEFAULT_CONFIDENCE = 0.95
 
 
@@ -87,18 +89,8 @@ class ShapleyResult:
 
     def to_frame(self):
         """One row per input: eta with its standard error and interval, Sh in units^2."""
-        import pandas as pd
-
-        return pd.DataFrame(
-            {
-                "parameter": list(self.names),
-                "shapley": self.effects,
-                "se": self.se,
-                "lo": self.ci[:, 0],
-                "hi": self.ci[:, 1],
-                "shapley_unnormalised": self.shapley,
-            }
-        )
+        columns = {"shapley": self.effects, "se": self.se, **ends(self.ci)}
+        return per_input_frame(self.names, {**columns, "shapley_unnormalised": self.shapley})
 
     @property
     def max_halfwidth(self) -> float:

@@ -29,6 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from jaxvib.estimators.tables import estimate, per_input_frame
+
 DEFAULT_BOOTSTRAP = 1000
 DEFAULT_CONFIDENCE = 0.95
 
@@ -208,14 +210,8 @@ class SobolResult:
 
     def to_frame(self):
         """One row per input: S1 and ST with their interval ends (pandas DataFrame)."""
-        import pandas as pd
-
-        lo_hi = {"S1": self.s1_ci, "ST": self.st_ci}
-        cols = {f"{k}{e}": v[:, j] for k, v in lo_hi.items() for j, e in enumerate(("_lo", "_hi"))}
-        frame = pd.DataFrame(cols, index=pd.Index(self.names, name="parameter"))
-        return frame.assign(S1=self.s1, ST=self.st)[
-            ["S1", "S1_lo", "S1_hi", "ST", "ST_lo", "ST_hi"]
-        ]
+        columns = {**estimate("S1", self.s1, self.s1_ci), **estimate("ST", self.st, self.st_ci)}
+        return per_input_frame(self.names, columns, index=True)
 
     def s2_rows(self) -> list[dict]:
         """One row per pair i < j: S2 with its interval ([] without second order)."""
