@@ -213,6 +213,8 @@ def _checked_entries(jax, path: Path) -> None:
     install(str(path))
     jax.config.update("jax_compilation_cache_dir", str(path))
     jax.config.update("jax_persistent_cache_enable_xla_caches", "none")
+
+
 def _cpp_log_level() -> int | None:
     """Hide the warnings of XLA's C++ log unless the user chose to see them.
 
