@@ -1,4 +1,42 @@
-"""Study-file pieces several test modules share."""
+"""Study-file pieces several test modules share: [vary] tables; each test adds its own [study]
+and [outputs] tables (the size, seed and outputs it is built on)."""
+
+# K_t uniform over 1.5e5..3.5e5 N/m (a width of 2e5) about its nominal 2.4e5, and m_t a normal
+# of sd 5 kg about its nominal 95.8 kg cut to 80..110: the two inputs of the small sensitivity
+# studies, whose closed forms (tests/test_sobol.py, tests/test_morris.py) use these numbers.
+K_T_NEAR = """\
+[vary.K_t]
+distribution = "uniform"
+low = 1.5e5
+high = 3.5e5
+"""
+M_T = """\
+[vary.m_t]
+distribution = "truncnormal"
+mean = 95.8
+sd = 5.0
+low = 80.0
+high = 110.0
+"""
+
+
+def cli_study(n_samples: int, chunk_size: int) -> str:
+    """The study file of the CLI sensitivity tests: Sobol over K_t and m_t, seed 7, the paper's
+    numbering rule, two frequencies and no gradients; each test module sizes it."""
+    head = f"""
+[study]
+model = "howitzer"
+design = "sobol"
+n_samples = {n_samples}
+seed = 7
+chunk_size = {chunk_size}
+rule = "paper-number"
+[outputs]
+n_frequencies = 2
+gradients = false
+"""
+    return head + K_T_NEAR + M_T
+
 
 # Three inputs of the howitzer over Table III's stiffness and cab-mass ranges: the cheap study
 # the driver, pool and Dask tests run (each adds its own [study] and [outputs] tables).

@@ -8,32 +8,12 @@ import json
 
 import pytest
 from records import assert_recorded
+from studies import cli_study
 from typer.testing import CliRunner
 
 from jaxvib.cli import app
 
-STUDY = """
-[study]
-model = "howitzer"
-design = "sobol"
-n_samples = 64
-seed = 7
-chunk_size = 256
-rule = "paper-number"
-[outputs]
-n_frequencies = 2
-gradients = false
-[vary.K_t]
-distribution = "uniform"
-low = 1.5e5
-high = 3.5e5
-[vary.m_t]
-distribution = "truncnormal"
-mean = 95.8
-sd = 5.0
-low = 80.0
-high = 110.0
-"""
+STUDY = cli_study(n_samples=64, chunk_size=256)
 CORRELATION = '[correlation]\n"K_t,m_t" = 0.5\n'
 
 

@@ -9,32 +9,12 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 from records import assert_recorded
+from studies import cli_study
 from typer.testing import CliRunner
 
 from jaxvib.cli import app
 
-STUDY = """
-[study]
-model = "howitzer"
-design = "sobol"
-n_samples = 256
-seed = 7
-chunk_size = 512
-rule = "paper-number"
-[outputs]
-n_frequencies = 2
-gradients = false
-[vary.K_t]
-distribution = "uniform"
-low = 1.5e5
-high = 3.5e5
-[vary.m_t]
-distribution = "truncnormal"
-mean = 95.8
-sd = 5.0
-low = 80.0
-high = 110.0
-"""
+STUDY = cli_study(n_samples=256, chunk_size=512)
 
 
 @pytest.fixture(scope="module")

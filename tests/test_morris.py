@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from studies import K_T_NEAR
 from test_sobol import C1, C2, G_A, M0, SMALL_STUDY, FakeEvaluator, g_function
 
 from jaxvib.analysis.morris import study_morris
@@ -68,19 +69,20 @@ def test_same_indices_as_salib_on_the_same_trajectories():
     np.testing.assert_allclose(half, ref["mu_star_conf"], rtol=0.14)
 
 
-UNIFORM_STUDY = """
+UNIFORM_STUDY = (
+    """
 [study]
 model = "howitzer"
 seed = 11
-[vary.K_t]
-distribution = "uniform"
-low = 1.5e5
-high = 3.5e5
+"""
+    + K_T_NEAR
+    + """\
 [vary.m_t]
 distribution = "uniform"
 low = 80.0
 high = 110.0
 """
+)
 
 
 class RecordingEvaluator(FakeEvaluator):

@@ -3,27 +3,29 @@
 from __future__ import annotations
 
 import numpy as np
+from studies import K_T_NEAR
 
 from jaxvib.analysis.study_sensitivity import study_sensitivity
 from jaxvib.evaluate import EvaluatedRows
 from jaxvib.report.sensitivity import study_json, study_lines
 
-STUDY = """
+STUDY = (
+    """
 [study]
 model = "howitzer"
 design = "sobol"
 n_samples = 256
 seed = 3
 rule = "paper-number"
-[vary.K_t]
-distribution = "uniform"
-low = 1.5e5
-high = 3.5e5
+"""
+    + K_T_NEAR
+    + """\
 [vary.m_t]
 distribution = "uniform"
 low = 90.0
 high = 100.0
 """
+)
 
 
 class StepEvaluator:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from studies import K_T_NEAR, M_T
 
 from jaxvib.analysis.saltelli import adaptive_sobol, saltelli_unit
 from jaxvib.analysis.study_sensitivity import study_sensitivity
@@ -185,23 +186,17 @@ def test_adaptive_growth_evaluates_each_point_once_and_stops_at_target():
 
 # --- the study driver, with a closed-form stand-in for the engine's BatchEvaluator ----------
 
-SMALL_STUDY = """
+SMALL_STUDY = (
+    """
 [study]
 model = "howitzer"
 design = "sobol"
 n_samples = 256
 seed = 7
-[vary.K_t]
-distribution = "uniform"
-low = 1.5e5
-high = 3.5e5
-[vary.m_t]
-distribution = "truncnormal"
-mean = 95.8
-sd = 5.0
-low = 80.0
-high = 110.0
 """
+    + K_T_NEAR
+    + M_T
+)
 C1, C2, M0 = 1e-5, 0.1, 95.8
 
 
