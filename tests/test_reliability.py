@@ -6,8 +6,9 @@ import math
 
 import numpy as np
 import pytest
+from closed_forms import parabola_exact
 from records import assert_recorded
-from scipy import integrate, special, stats
+from scipy import special, stats
 
 from jaxvib.analysis.reliability import ReliabilityProblem, mc_estimate, reliability
 from jaxvib.analysis.reliability.transform import NatafTransform
@@ -97,13 +98,7 @@ def test_curved_limit_state_form_error_is_measured_by_importance_sampling():
     def fn(u):
         return b0 - u[:, 0] + k * u[:, 1] ** 2, np.column_stack([-np.ones(len(u)), 2 * k * u[:, 1]])
 
-    exact = integrate.quad(
-        lambda t: stats.norm.pdf(t) * special.ndtr(-(b0 + k * t * t)),
-        -np.inf,
-        np.inf,
-        epsabs=0,
-        epsrel=1e-12,
-    )[0]
+    exact = parabola_exact(b0, k)
     res = form_ihlrf(_counted(fn), 2)
     assert res.converged and res.beta == pytest.approx(b0, rel=1e-10)
     imp = importance_sampling(_counted(fn), res.u_star, 20000, seed=5)

@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 import pytest
+from closed_forms import parabola_exact
 from scipy import integrate, optimize, special, stats
 
 from jaxvib.estimators.reliability.form import (
@@ -181,17 +182,6 @@ def test_failed_points_are_counted_and_left_out():
 B0, K = 3.0, 0.25
 
 
-def _parabola_exact(b0=B0, k=K):
-    """P(b0 - u1 + k u2^2 <= 0) = E Phi(-(b0 + k T^2)), T ~ N(0, 1)."""
-    return integrate.quad(
-        lambda t: stats.norm.pdf(t) * special.ndtr(-(b0 + k * t * t)),
-        -np.inf,
-        np.inf,
-        epsabs=0,
-        epsrel=1e-12,
-    )[0]
-
-
 def test_sorm_exact_curvature_by_autodiff_on_a_parabola():
     import jax.numpy as jnp
 
@@ -210,13 +200,13 @@ def test_sorm_exact_curvature_by_autodiff_on_a_parabola():
     np.testing.assert_allclose(res.curvatures, [0.0, 2 * K], atol=16 * eps)
     closed = special.ndtr(-B0) / math.sqrt(1 + 2 * K * B0)
     assert res.p_breitung == pytest.approx(closed, rel=64 * eps)
-    exact = _parabola_exact()
+    exact = parabola_exact(B0, K)
     # curvature moves the estimate towards the truth, Tvedt's three terms closer than one
     assert abs(res.p_tvedt - exact) < abs(res.p_breitung - exact) < abs(form.p - exact)
 
 
 def test_breitung_is_asymptotic_and_tvedt_is_exact_when_flat():
-    errors = [abs(breitung(b, [2 * K]) / _parabola_exact(b) - 1) for b in (2.0, 4.0, 8.0)]
+    errors = [abs(breitung(b, [2 * K]) / parabola_exact(b, K) - 1) for b in (2.0, 4.0, 8.0)]
     assert errors[0] > errors[1] > errors[2]
     assert tvedt(3.0, np.zeros(3)) == pytest.approx(special.ndtr(-3.0), rel=1e-15)
     assert math.isnan(breitung(3.0, [-0.5]))  # 1 + beta kappa < 0: no paraboloid integral
