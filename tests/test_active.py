@@ -6,6 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from records import assert_recorded
+from studies import K_T_SOFT, K_T_WIDE, M_DV
 
 from jaxvib.analysis.active import analyse_frame
 from jaxvib.estimators.active import active_subspace
@@ -13,25 +14,23 @@ from jaxvib.study import parse_study_text
 
 EPS = np.finfo(float).eps
 
-STUDY = """
+STUDY = (
+    """
 [study]
 design = "mc"
 n_samples = 4000
 seed = 3
 [outputs]
 gradients = true
-[vary.K_t]
-distribution = "uniform"
-low = 1.0e5
-high = 5.0e5
-[vary.m_dv]
-distribution = "uniform"
-low = 500.0
-high = 1500.0
+"""
+    + K_T_WIDE
+    + M_DV
+    + """\
 [vary.m_rp]
 distribution = "lognormal"
 sigma = 0.1
 """
+)
 
 
 def _ridge_frame(study, n, a, seed=0):
@@ -133,7 +132,9 @@ def test_cli_analyse_refuses_a_missing_directory(tmp_path):
     assert r.exit_code == 2 and "no such run directory" in r.output
 
 
-RUN_STUDY = """
+# K_S over the 5e4..5e5 of K_T_SOFT: the equal ranges the check of w1 below relies on
+RUN_STUDY = (
+    """
 [study]
 formulation = "paper"
 rule = "paper-number"  # the wheel hop these checks know in closed form
@@ -149,15 +150,10 @@ same = ["K_SM", "K_SB"]
 distribution = "uniform"
 low = 5.0e4
 high = 5.0e5
-[vary.K_t]
-distribution = "uniform"
-low = 5.0e4
-high = 5.0e5
-[vary.m_dv]
-distribution = "uniform"
-low = 500.0
-high = 1500.0
 """
+    + K_T_SOFT
+    + M_DV
+)
 
 
 @pytest.mark.slow

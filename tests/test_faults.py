@@ -15,10 +15,12 @@ import time
 import numpy as np
 import pandas as pd
 import pytest
+from studies import K_T_SOFT, M_DV
 
 from jaxvib import store
 
-STUDY_TEXT = """
+STUDY_TEXT = (
+    """
 [study]
 design = "mc"
 n_samples = 3000
@@ -28,15 +30,10 @@ output_dir = "unused"
 [outputs]
 n_frequencies = 3
 gradients = false
-[vary.K_t]
-distribution = "uniform"
-low = 5.0e4
-high = 5.0e5
-[vary.m_dv]
-distribution = "uniform"
-low = 500.0
-high = 1500.0
 """
+    + K_T_SOFT
+    + M_DV
+)
 RUN = (
     "import sys; from jaxvib.driver import run_study; from jaxvib.study import load_study; "
     "info = run_study(load_study(sys.argv[1]), sys.argv[2], executor='inprocess'); "

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from studies import K_T_WIDE, M_DV
 from test_sobol import G_A, ISHIGAMI_S1, assert_inside_widened_ci, g_exact, g_function, ishigami
 
 from jaxvib.estimators.given_data import (
@@ -126,24 +127,22 @@ def test_given_data_indices_frame_and_refusals():
         given_data_indices(x, y, n_boot=1)
 
 
-GD_STUDY = """
+GD_STUDY = (
+    """
 [study]
 design = "mc"
 n_samples = 800
 seed = 3
-[vary.K_t]
-distribution = "uniform"
-low = 1.0e5
-high = 5.0e5
-[vary.m_dv]
-distribution = "uniform"
-low = 500.0
-high = 1500.0
+"""
+    + K_T_WIDE
+    + M_DV
+    + """\
 [vary.m_rp]
 distribution = "uniform"
 low = 100.0
 high = 300.0
 """
+)
 
 
 def test_run_frame_keeps_and_drops_mixed_rows(tmp_path):

@@ -9,6 +9,7 @@ import pytest
 from closed_forms import parabola_exact
 from records import assert_recorded
 from scipy import special, stats
+from studies import K_T_WIDE
 
 from jaxvib.analysis.reliability import ReliabilityProblem, mc_estimate, reliability
 from jaxvib.analysis.reliability.transform import NatafTransform
@@ -185,7 +186,17 @@ def test_bad_direction_is_refused_before_any_solve():
         reliability(default_study(), thresholds=[8.0], direction="sideways")
 
 
-HOWITZER_STUDY = """
+# the two inputs of both howitzer studies here (TwoRegionStub reads their distributions)
+INPUTS = (
+    K_T_WIDE
+    + """\
+[vary.m_dv]
+distribution = "lognormal"
+sigma = 0.1
+"""
+)
+HOWITZER_STUDY = (
+    """
 [study]
 formulation = "paper"
 rule = "paper-number"  # the wheel hop these checks know in closed form
@@ -196,14 +207,9 @@ chunk_size = 1024
 [outputs]
 n_frequencies = 4
 gradients = true
-[vary.K_t]
-distribution = "uniform"
-low = 1.0e5
-high = 5.0e5
-[vary.m_dv]
-distribution = "lognormal"
-sigma = 0.1
 """
+    + INPUTS
+)
 
 
 @pytest.mark.slow
@@ -427,21 +433,17 @@ def test_failed_solves_are_stepped_back_in_form_and_left_out_of_is():
     assert abs(imp.p - special.ndtr(-3.0)) <= 4.5 * imp.se
 
 
-TWO_REGION_STUDY = """
+TWO_REGION_STUDY = (
+    """
 [study]
 formulation = "paper"
 rule = "paper-number"
 design = "mc"
 n_samples = 100
 seed = 7
-[vary.K_t]
-distribution = "uniform"
-low = 1.0e5
-high = 5.0e5
-[vary.m_dv]
-distribution = "lognormal"
-sigma = 0.1
 """
+    + INPUTS
+)
 B1, B2 = 2.6, 2.9  # the stub's failure set {MLRF < 0}: z1 < -B1 or z2 < -B2
 
 
