@@ -12,22 +12,16 @@ import warnings
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+import test_store_integrity
 from test_store_integrity import make_run
 
 from jaxvib import store
 from jaxvib.driver.spec import part_spec, run_spec
 from jaxvib.store.atomic import host_tag
-from jaxvib.study import default_study
 
-
-@pytest.fixture(scope="module")
-def study():
-    return default_study().replace(n_samples=250, chunk_size=100, n_frequencies=3, design="mc")
-
-
-@pytest.fixture
-def run(study, tmp_path):
-    return make_run(study, tmp_path / "run")
+# test_store_integrity's fixtures: its small mc study, and a run of its made-up rows written
+# afresh for each test
+study, run = test_store_integrity.study, test_store_integrity.run
 
 
 def _dead_pid() -> int:
