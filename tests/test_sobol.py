@@ -149,14 +149,20 @@ def test_design_columns():
     np.testing.assert_array_equal(ab[1][:, 1], b[:, 1])
 
 
-def test_adaptive_growth_evaluates_each_point_once_and_stops_at_target():
-    ppfs = [uniform_ppf(-PI, PI)] * 3
+def counting(func):
+    """``func`` wrapped, and the list it appends the number of points of each call to."""
     seen = []
 
     def evaluate(x):
         seen.append(x.shape[0])
-        return ishigami(x)
+        return func(x)
 
+    return evaluate, seen
+
+
+def test_adaptive_growth_evaluates_each_point_once_and_stops_at_target():
+    ppfs = [uniform_ppf(-PI, PI)] * 3
+    evaluate, seen = counting(ishigami)
     steps = []
     grown = adaptive_sobol(
         evaluate,
@@ -381,12 +387,7 @@ def test_adaptive_second_order_grows_once_and_records_the_history():
     from jaxvib.report.convergence import convergence_rows
 
     ppfs = [uniform_ppf(-PI, PI)] * 3
-    seen = []
-
-    def evaluate(x):
-        seen.append(x.shape[0])
-        return ishigami(x)
-
+    evaluate, seen = counting(ishigami)
     grown = adaptive_sobol(
         evaluate,
         ppfs,
