@@ -41,6 +41,7 @@ from test_pool_faults import (  # noqa: E402
     _children,
     _stopped,
     _study_text,
+    _thread_files,
     _tracker,
 )
 
@@ -97,18 +98,8 @@ def trial(base: Path, workers: int, rng: random.Random, direct: bool = False):
 
 def _schedstat(pid: int) -> dict[int, tuple[int, int]]:
     """(ns on a CPU, ns waiting for one) of each thread of ``pid`` still listed."""
-    found = {}
-    try:
-        tids = os.listdir(f"/proc/{pid}/task")
-    except OSError:
-        return found
-    for tid in tids:
-        try:
-            fields = Path(f"/proc/{pid}/task/{tid}/schedstat").read_text().split()
-        except OSError:
-            continue
-        found[int(tid)] = (int(fields[0]), int(fields[1]))
-    return found
+    fields = {tid: text.split() for tid, text in _thread_files(pid, "schedstat").items()}
+    return {tid: (int(f[0]), int(f[1])) for tid, f in fields.items()}
 
 
 def _teardown(first: dict, last: dict) -> str:

@@ -54,20 +54,26 @@ def _children(pid: int) -> set[int]:
 _PF_EXITING = 0x4  # linux/sched.h: set on a thread as it enters do_exit (no way back)
 
 
-def _threads(pid: int) -> list[tuple[str, int]]:
-    """(state, flags) of each thread of ``pid`` still listed; [] when the process is gone."""
-    found = []
+def _thread_files(pid: int, name: str) -> dict[int, str]:
+    """The text of /proc/PID/task/TID/``name`` of each thread of ``pid`` still listed, by TID;
+    {} when the process is gone (experiments/pool_parent_kill.py reads ``schedstat``)."""
+    found = {}
     try:
         tids = os.listdir(f"/proc/{pid}/task")
     except OSError:
         return found
     for tid in tids:
         try:
-            fields = Path(f"/proc/{pid}/task/{tid}/stat").read_text().rsplit(")", 1)[1].split()
+            found[int(tid)] = Path(f"/proc/{pid}/task/{tid}/{name}").read_text()
         except OSError:
             continue  # the thread exited while listed
-        found.append((fields[0], int(fields[6])))
     return found
+
+
+def _threads(pid: int) -> list[tuple[str, int]]:
+    """(state, flags) of each thread of ``pid`` still listed; [] when the process is gone."""
+    stats = (text.rsplit(")", 1)[1].split() for text in _thread_files(pid, "stat").values())
+    return [(fields[0], int(fields[6])) for fields in stats]
 
 
 def _alive(pid: int) -> bool:
