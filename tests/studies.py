@@ -44,6 +44,23 @@ gradients = false
     return head + K_T_NEAR + M_T
 
 
+def wheel_hop_head(design: str, n_samples: int, seed: int, chunk_size: int) -> str:
+    """[study] and [outputs] of a run whose MLRF the checks know in closed form (the wheel hop:
+    the paper formulation and numbering rule), four frequencies and their gradients."""
+    return f"""
+[study]
+formulation = "paper"
+rule = "paper-number"  # the wheel hop these checks know in closed form
+design = "{design}"
+n_samples = {n_samples}
+seed = {seed}
+chunk_size = {chunk_size}
+[outputs]
+n_frequencies = 4
+gradients = true
+"""
+
+
 # Three inputs of the howitzer over Table III's stiffness and cab-mass ranges: the cheap study
 # the driver, pool and Dask tests run (each adds its own [study] and [outputs] tables).
 THREE_INPUTS = (

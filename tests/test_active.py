@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from records import assert_recorded
-from studies import K_T_SOFT, K_T_WIDE, M_DV
+from studies import K_T_SOFT, K_T_WIDE, M_DV, wheel_hop_head
 
 from jaxvib.analysis.active import analyse_frame
 from jaxvib.estimators.active import active_subspace
@@ -134,17 +134,8 @@ def test_cli_analyse_refuses_a_missing_directory(tmp_path):
 
 # K_S over the 5e4..5e5 of K_T_SOFT: the equal ranges the check of w1 below relies on
 RUN_STUDY = (
-    """
-[study]
-formulation = "paper"
-rule = "paper-number"  # the wheel hop these checks know in closed form
-design = "sobol"
-n_samples = 1024
-seed = 4
-chunk_size = 512
-[outputs]
-n_frequencies = 4
-gradients = true
+    wheel_hop_head("sobol", n_samples=1024, seed=4, chunk_size=512)
+    + """\
 [vary.K_S]
 same = ["K_SM", "K_SB"]
 distribution = "uniform"

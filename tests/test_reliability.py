@@ -9,7 +9,7 @@ import pytest
 from closed_forms import parabola_exact
 from records import assert_recorded
 from scipy import special, stats
-from studies import K_T_WIDE
+from studies import K_T_WIDE, wheel_hop_head
 
 from jaxvib.analysis.reliability import ReliabilityProblem, mc_estimate, reliability
 from jaxvib.analysis.reliability.transform import NatafTransform
@@ -195,21 +195,7 @@ distribution = "lognormal"
 sigma = 0.1
 """
 )
-HOWITZER_STUDY = (
-    """
-[study]
-formulation = "paper"
-rule = "paper-number"  # the wheel hop these checks know in closed form
-design = "mc"
-n_samples = 1000
-seed = 5
-chunk_size = 1024
-[outputs]
-n_frequencies = 4
-gradients = true
-"""
-    + INPUTS
-)
+HOWITZER_STUDY = wheel_hop_head("mc", n_samples=1000, seed=5, chunk_size=1024) + INPUTS
 
 
 @pytest.mark.slow
