@@ -6,8 +6,10 @@ import math
 
 import numpy as np
 import pytest
+from closed_forms import parabola_exact
 from records import assert_recorded
-from scipy import integrate, special, stats
+from scipy import special, stats
+from studies import K_T_WIDE, wheel_hop_head
 
 from jaxvib.analysis.reliability import ReliabilityProblem, mc_estimate, reliability
 from jaxvib.analysis.reliability.transform import NatafTransform
@@ -97,13 +99,7 @@ def test_curved_limit_state_form_error_is_measured_by_importance_sampling():
     def fn(u):
         return b0 - u[:, 0] + k * u[:, 1] ** 2, np.column_stack([-np.ones(len(u)), 2 * k * u[:, 1]])
 
-    exact = integrate.quad(
-        lambda t: stats.norm.pdf(t) * special.ndtr(-(b0 + k * t * t)),
-        -np.inf,
-        np.inf,
-        epsabs=0,
-        epsrel=1e-12,
-    )[0]
+    exact = parabola_exact(b0, k)
     res = form_ihlrf(_counted(fn), 2)
     assert res.converged and res.beta == pytest.approx(b0, rel=1e-10)
     imp = importance_sampling(_counted(fn), res.u_star, 20000, seed=5)
@@ -190,25 +186,16 @@ def test_bad_direction_is_refused_before_any_solve():
         reliability(default_study(), thresholds=[8.0], direction="sideways")
 
 
-HOWITZER_STUDY = """
-[study]
-formulation = "paper"
-rule = "paper-number"  # the wheel hop these checks know in closed form
-design = "mc"
-n_samples = 1000
-seed = 5
-chunk_size = 1024
-[outputs]
-n_frequencies = 4
-gradients = true
-[vary.K_t]
-distribution = "uniform"
-low = 1.0e5
-high = 5.0e5
+# the two inputs of both howitzer studies here (TwoRegionStub reads their distributions)
+INPUTS = (
+    K_T_WIDE
+    + """\
 [vary.m_dv]
 distribution = "lognormal"
 sigma = 0.1
 """
+)
+HOWITZER_STUDY = wheel_hop_head("mc", n_samples=1000, seed=5, chunk_size=1024) + INPUTS
 
 
 @pytest.mark.slow
@@ -432,21 +419,17 @@ def test_failed_solves_are_stepped_back_in_form_and_left_out_of_is():
     assert abs(imp.p - special.ndtr(-3.0)) <= 4.5 * imp.se
 
 
-TWO_REGION_STUDY = """
+TWO_REGION_STUDY = (
+    """
 [study]
 formulation = "paper"
 rule = "paper-number"
 design = "mc"
 n_samples = 100
 seed = 7
-[vary.K_t]
-distribution = "uniform"
-low = 1.0e5
-high = 5.0e5
-[vary.m_dv]
-distribution = "lognormal"
-sigma = 0.1
 """
+    + INPUTS
+)
 B1, B2 = 2.6, 2.9  # the stub's failure set {MLRF < 0}: z1 < -B1 or z2 < -B2
 
 

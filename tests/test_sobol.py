@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from studies import K_T_NEAR, M_T
 
 from jaxvib.analysis.saltelli import adaptive_sobol, saltelli_unit
 from jaxvib.analysis.study_sensitivity import study_sensitivity
@@ -148,14 +149,20 @@ def test_design_columns():
     np.testing.assert_array_equal(ab[1][:, 1], b[:, 1])
 
 
-def test_adaptive_growth_evaluates_each_point_once_and_stops_at_target():
-    ppfs = [uniform_ppf(-PI, PI)] * 3
+def counting(func):
+    """``func`` wrapped, and the list it appends the number of points of each call to."""
     seen = []
 
     def evaluate(x):
         seen.append(x.shape[0])
-        return ishigami(x)
+        return func(x)
 
+    return evaluate, seen
+
+
+def test_adaptive_growth_evaluates_each_point_once_and_stops_at_target():
+    ppfs = [uniform_ppf(-PI, PI)] * 3
+    evaluate, seen = counting(ishigami)
     steps = []
     grown = adaptive_sobol(
         evaluate,
@@ -185,23 +192,17 @@ def test_adaptive_growth_evaluates_each_point_once_and_stops_at_target():
 
 # --- the study driver, with a closed-form stand-in for the engine's BatchEvaluator ----------
 
-SMALL_STUDY = """
+SMALL_STUDY = (
+    """
 [study]
 model = "howitzer"
 design = "sobol"
 n_samples = 256
 seed = 7
-[vary.K_t]
-distribution = "uniform"
-low = 1.5e5
-high = 3.5e5
-[vary.m_t]
-distribution = "truncnormal"
-mean = 95.8
-sd = 5.0
-low = 80.0
-high = 110.0
 """
+    + K_T_NEAR
+    + M_T
+)
 C1, C2, M0 = 1e-5, 0.1, 95.8
 
 
@@ -386,12 +387,7 @@ def test_adaptive_second_order_grows_once_and_records_the_history():
     from jaxvib.report.convergence import convergence_rows
 
     ppfs = [uniform_ppf(-PI, PI)] * 3
-    seen = []
-
-    def evaluate(x):
-        seen.append(x.shape[0])
-        return ishigami(x)
-
+    evaluate, seen = counting(ishigami)
     grown = adaptive_sobol(
         evaluate,
         ppfs,
