@@ -182,6 +182,7 @@ def run_study(
             executor, workers=workers, scheduler=scheduler, connect_timeout=connect_timeout
         )
     prepared = _open(study, out_dir, runner, wait=wait, timeout=lock_timeout)
+    skipped = len(prepared.done)  # found done: each chunk that lands is added to ``done``
     try:
         for line in prepared.notes:
             inform(line)
@@ -199,7 +200,7 @@ def run_study(
         out_dir=out_dir,
         n_chunks=len(prepared.plan),
         computed=len(prepared.missing),
-        skipped=len(prepared.done),
+        skipped=skipped,
         rows=landed.rows,
         failed=landed.failed,
         problems=tuple(prepared.problems),
