@@ -234,3 +234,124 @@ def mode_labels(model: Model, modes: Modes) -> list[str]:
     """Labels of every mode of one solved design, in ascending frequency."""
     shares = np.asarray(modes.dof_shares)
     return [mode_label(model, shares[:, j]) for j in range(shares.shape[1])]
+
+
+# --- One DOF's row of the spectrum without the eigenvectors (the compliance rules' solve) ---
+#
+# Tridiagonalise A (LAPACK sytrd, lower) with the rule's DOF permuted to the first row: the
+# reflectors leave e_1 alone (Q e_1 = e_1), so the DOF's entry of A's eigenvector i is the
+# first entry of T's. T's eigenvalues come from syevd without vectors (its own tridiagonal
+# reduction of a tridiagonal matrix does no work, the rest is sterf's root-free QL); the
+# eigenvectors of T (O(n) each) by a twisted factorisation of T - lambda_i I, and the picked
+# mode's back through the reflectors. Errors, as for the full solve: eps ||A|| / gap. (Not
+# the residue -1 / gamma'(lambda_i) of e_1^T (T - l)^-1 e_1 = 1 / gamma(l): at a computed
+# eigenvalue of a block of T that the rule's DOF barely couples to, e.g. an antisymmetric
+# mode of a symmetric design, it gives O(1) for an entry that is O(eps).)
+
+
+def eigenvalues_only(a: jnp.ndarray, uplo: str = "L") -> jnp.ndarray:
+    """Eigenvalues (ascending; NaN where LAPACK fails) of symmetric ``a`` (..., n, n) by the
+    LAPACK ``syevd`` kernel jaxlib registers, called without eigenvectors (jobz = N):
+    ``jnp.linalg.eigvalsh`` computes them on CPU. ``uplo`` names LAPACK's triangle, the
+    transpose of JAX's (row-major against column-major). No derivative."""
+    from jaxlib import lapack  # the kernel's LAPACK pointers are set on its first use
+
+    target = lapack.prepare_lapack_call("syevd_ffi", np.dtype(a.dtype))
+    batch, n = a.shape[:-2], a.shape[-1]
+    out = (
+        jax.ShapeDtypeStruct(a.shape, a.dtype),
+        jax.ShapeDtypeStruct((*batch, n), a.dtype),
+        jax.ShapeDtypeStruct(batch, jnp.int32),
+    )
+    call = jax.ffi.ffi_call(target, out, vmap_method="broadcast_all", input_output_aliases={0: 0})
+    _, w, info = call(a, mode=np.uint8(ord("N")), uplo=np.uint8(ord(uplo)))
+    return jnp.where((info == 0)[..., None], w, jnp.nan)
+
+
+def _nonzero(v):
+    # an exact zero pivot (lambda equal to an eigenvalue of a leading or trailing block) is
+    # replaced by a tiny one, as LAPACK's twisted factorisations do: the ratios stay finite
+    return jnp.where(v == 0, jnp.sqrt(jnp.finfo(v.dtype).tiny), v)
+
+
+def first_entries_squared(d, e, lam):
+    """z_i[0]^2 of the unit eigenvectors of the tridiagonal T (diagonal d, off-diagonal e) at
+    its eigenvalues ``lam``: -1 / gamma'(lambda_i), gamma the backward recurrence's last pivot
+    gamma_k = d_k - l - e_k^2 / gamma_(k+1), differentiated alongside. Exact to eps ||T|| /
+    gap where e_1 couples to every eigenvector; see :func:`dof_spectrum` for where not."""
+    n = d.shape[0]
+    pivot, slope = d[n - 1] - lam, -jnp.ones_like(lam)
+    for i in range(n - 2, -1, -1):
+        pivot = _nonzero(pivot)
+        ratio = e[i] * e[i] / pivot
+        pivot, slope = d[i] - lam - ratio, -1.0 + ratio * slope / pivot
+    return -1.0 / slope
+
+
+def tridiagonal_null_vector(d, e, lam):
+    """Unit vector z with (T - lam I) z ~ 0 for an eigenvalue ``lam`` of the tridiagonal T
+    (diagonal d, off-diagonal e): the twisted factorisation at its smallest twist pivot
+    (Parlett and Dhillon's choice), then z grown outward from the twist by the two bidiagonal
+    factors' ratios."""
+    n = d.shape[0]
+    s = d - lam
+    down, up = [_nonzero(s[0])], [_nonzero(s[n - 1])]
+    for i in range(1, n):
+        down.append(_nonzero(s[i] - e[i - 1] ** 2 / down[-1]))
+        up.append(_nonzero(s[n - 1 - i] - e[n - 1 - i] ** 2 / up[-1]))
+    down, up = jnp.stack(down), jnp.stack(up[::-1])
+    twist = jnp.argmin(jnp.abs(down + up - s))
+    k = np.arange(n - 1)
+    above = jnp.where(k < twist, -e / down[:-1], 1.0)  # z_k = above_k z_(k+1), k < twist
+    below = jnp.where(k >= twist, -e / up[1:], 1.0)  # z_(k+1) = below_k z_k, k >= twist
+    z = jnp.concatenate([jnp.flip(jnp.cumprod(jnp.flip(above))), jnp.ones(1, d.dtype)])
+    z = z * jnp.concatenate([jnp.ones(1, d.dtype), jnp.cumprod(below)])
+    return z / jnp.linalg.norm(z)
+
+
+def apply_reflectors(reduced, taus, z):
+    """Q z for Q = H_0 ... H_(n-2), sytrd's lower reflectors stored below the first
+    subdiagonal of ``reduced`` (H_i = I - tau_i v v^T, v = (0 .. 0, 1, reduced[i+2:, i]))."""
+    n = reduced.shape[0]
+    rows, cols = np.arange(n)[:, None], np.arange(n - 1)[None, :]
+    v = jnp.where(rows > cols + 1, reduced[:, : n - 1], (rows == cols + 1).astype(z.dtype))
+    for i in range(n - 2, -1, -1):
+        z = z - taus[i] * v[:, i] * (v[:, i] @ z)
+    return z
+
+
+class DofSpectrum(NamedTuple):
+    """Every eigenvalue of symmetric A and each unit eigenvector's squared entry at one DOF
+    (``row_squared``), with what :func:`dof_spectrum_vector` needs for one eigenvector."""
+
+    eigenvalues: jnp.ndarray
+    row_squared: jnp.ndarray
+    excess: jnp.ndarray  # sum(row_squared) - 1: 0 to round-off (:func:`dof_spectrum`)
+    bound: jnp.ndarray  # that round-off: n eps lambda_max / (the smallest gap)
+    reduced: jnp.ndarray
+    diagonal: jnp.ndarray
+    off: jnp.ndarray
+    taus: jnp.ndarray
+    perm: np.ndarray
+
+
+def dof_spectrum(a: jnp.ndarray, dof: int) -> DofSpectrum:
+    """A's eigenvalues (ascending) and every unit eigenvector's squared entry at ``dof`` (one
+    design; vmap for a batch), without the eigenvectors. No derivative."""
+    n = a.shape[-1]
+    perm = np.array([dof] + [i for i in range(n) if i != dof])
+    reduced, diag, off, taus = jax.lax.linalg.tridiagonal(a[perm][:, perm], lower=True)
+    band = np.subtract.outer(np.arange(n), np.arange(n))
+    t = jnp.where((band == 0) | (band == 1), reduced, 0.0)  # JAX's lower = LAPACK's upper
+    lam = eigenvalues_only(t, "U")
+    squares = first_entries_squared(diag, off, lam)
+    gap = jnp.min(jnp.diff(lam))
+    bound = n * jnp.finfo(a.dtype).eps * jnp.max(jnp.abs(lam)) / gap
+    excess = jnp.sum(squares) - 1.0
+    return DofSpectrum(lam, squares, excess, bound, reduced, diag, off, taus, perm)
+
+
+def dof_spectrum_vector(spec: DofSpectrum, index) -> jnp.ndarray:
+    """The unit eigenvector of eigenvalue ``index`` (traced int) of :func:`dof_spectrum`'s A."""
+    z = tridiagonal_null_vector(spec.diagonal, spec.off, spec.eigenvalues[index])
+    return apply_reflectors(spec.reduced, spec.taus, z)[np.argsort(spec.perm)]

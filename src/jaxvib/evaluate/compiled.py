@@ -24,7 +24,7 @@ from jaxvib.core.modal import (
 )
 from jaxvib.core.selection import select_mode
 from jaxvib.evaluate.devices import Mapped
-from jaxvib.evaluate.one import GRADIENT_COLUMNS, make_evaluator
+from jaxvib.evaluate.one import make_evaluator, make_plan
 from jaxvib.evaluate.pieces import collect, dispatch, run
 from jaxvib.evaluate.programs import part_key
 from jaxvib.evaluate.rows import EvaluatedRows
@@ -76,7 +76,15 @@ class CompiledBatch:
         # the compiled pass itself, (x, p, force) -> raw outputs, one program from the inputs
         # to the selected mode and its gradient: the host stage (tracking, labels) and the
         # one-design report run it on rows of their own
-        evaluate_one = make_evaluator(model, **self._make)
+        evaluate_one = make_evaluator(model, **self._make, spectral=True)
+        plan = make_plan(
+            model, formulation=formulation, rule=rule, n_frequencies=n_frequencies,
+            inputs=self.inputs, details=details, spectral=True,
+        )  # fmt: skip
+        # the modes its gradient reads (a wider cluster's is recomputed by _wide_clusters),
+        # and whether its solve leaves rows to the full one (``one.solve_spectral``)
+        self.columns, self.spectral = plan.columns, plan.spectral
+        self._full = None
         self.program = Mapped(evaluate_one, (0, None, 0), part_key(self.key, "evaluate"))
         self._wide = None
         self.batch_size: int | None = None
@@ -113,6 +121,8 @@ class CompiledBatch:
         """The rows of a :meth:`submit`."""
         x, pj, batch, pending = submitted
         raw = collect(pending)
+        if self.spectral:
+            raw = self._unresolved(raw, x, pj, batch)
         status = np.asarray(raw["status"], dtype=np.int8).copy()
         mac = np.asarray(raw["mlrf_mac"], dtype=np.float64).copy()
         margin = np.asarray(raw["mlrf_mac_margin"], dtype=np.float64).copy()
@@ -145,13 +155,34 @@ class CompiledBatch:
         gradient = np.stack(grad, axis=1) if grad else np.empty((len(status), 0))
         return EvaluatedRows(out, gradient, self.names, **details)
 
+    def _unresolved(self, raw, x, pj, batch) -> dict:
+        """The SOLVE_FAILED rows of a spectral pass (``one.solve_spectral``'s check failed,
+        or the solve did) recomputed whole by the full eigensolve: a row gets the same numbers
+        whatever batch or executor it came in."""
+        redo = np.flatnonzero(np.asarray(raw["status"]) == Status.SOLVE_FAILED)
+        if not redo.size:
+            return raw
+        if self._full is None:
+            full = make_evaluator(self.model, **self._make)
+            self._full = Mapped(full, (0, None, 0), part_key(self.key, "evaluate-full-solve"))
+        rows = {k: v[redo] for k, v in x.items()}
+        again = run(self._full, rows, pj, batch, np.full(redo.size, -1, dtype=np.int32))
+
+        def put(old, new):
+            old = np.array(old)
+            old[redo] = new
+            return old
+
+        return jax.tree.map(put, dict(raw), dict(again))
+
     def _wide_clusters(self, raw, x, pj, status, batch) -> dict:
         """The gradient of the rows whose selected mode's cluster is wider than the compiled
-        pass's gradient reads (:data:`~jaxvib.evaluate.one.GRADIENT_COLUMNS`), recomputed at
+        pass's gradient reads (its plan's ``columns``: :data:`~jaxvib.evaluate.one.
+        GRADIENT_COLUMNS`, or 1 for ``solve_spectral``'s one shape), recomputed at
         the same mode by a pass that reads every mode. Which rows those are depends on the
         row alone, so a row's bits do not depend on its batch or executor."""
         carry = np.isin(status, [Status.OK, Status.MIXED, Status.AMBIGUOUS])
-        wide = np.flatnonzero(carry & (np.asarray(raw["mlrf_cluster"]) > GRADIENT_COLUMNS))
+        wide = np.flatnonzero(carry & (np.asarray(raw["mlrf_cluster"]) > self.columns))
         if not wide.size:
             return raw
         if self._wide is None:

@@ -63,11 +63,14 @@ from jaxvib.core.mlrf import MlrfRule
 from jaxvib.core.modal import (
     CLUSTER_RTOL,
     Modes,
+    dof_spectrum,
+    dof_spectrum_vector,
+    frequencies_hz,
     mass_resolved,
     modes_from_matrices,
     roundoff_tolerance,
 )
-from jaxvib.core.selection import Selection, select_mode
+from jaxvib.core.selection import Selection, compliance_fractions, select_mode
 from jaxvib.jaxsetup import configure
 from jaxvib.models import Model, apply_inputs
 from jaxvib.status import Status
@@ -82,6 +85,13 @@ _NUMBERED = (Status.OK, Status.MIXED, Status.AMBIGUOUS)
 # CompiledBatch.finish`): the window costs 2 modes' energies instead of n_dof.
 GRADIENT_COLUMNS = 2
 
+# :func:`solve_spectral`'s check, in units of n eps: the sum of every mode's squared entry at
+# the rule's DOF is 1 (the unit vector e_d's norm); a residue taken at a mode the DOF barely
+# couples to comes out O(1) too large instead of O(eps). On the default studies the sum is
+# off by at most 2.8e-12 (howitzer, 560 n eps) and 6e-13 (half-car): 1e4 n eps leaves an
+# order of magnitude, and any larger error is caught.
+SPECTRAL_EXCESS = 1e4
+
 
 @dataclass(frozen=True)
 class Plan:
@@ -95,6 +105,9 @@ class Plan:
     columns: int  # modes the gradient stage reads (``model.n_dof``: all of them)
     lean: bool  # only the selected mode's shares are formed
     details: bool
+    # a compliance rule on a diagonal mass: the solve forms every eigenvalue, the rule DOF's
+    # entry of every mode and the selected mode's shape only (:func:`solve_spectral`)
+    spectral: bool = False
 
     @property
     def diagonal(self) -> bool:
@@ -121,12 +134,42 @@ def assemble(plan: Plan, x: Mapping, p: Mapping):
     return full, m, k
 
 
-def solve(plan: Plan, full: Mapping, m, k) -> Modes:
+def solve(plan: Plan, full: Mapping, m, k, force=-1) -> Modes:
     """The modes of (K, M) (eq. 7); every mode's shares only where the rule or a
-    one-design report reads them."""
+    one-design report reads them (:func:`solve_spectral` where ``plan.spectral``)."""
+    if plan.spectral:
+        return solve_spectral(plan, m, k, force)
     return modes_from_matrices(
         plan.model, full, m, k, formulation=plan.formulation, shares=not plan.lean
     )
+
+
+def solve_spectral(plan: Plan, m, k, force) -> Modes:
+    """:class:`Modes` holding what a compliance rule and the selected mode's row read, for a
+    diagonal M: every eigenvalue of A = D^-1/2 K D^-1/2, the rule DOF's row of the shapes
+    (|x_j[d]|, from ``modal.dof_spectrum``) and the shape of the rule's mode (or ``force``'s),
+    exact; every other entry of ``shapes`` is 0. Nothing reads them: the select stage reads
+    the row (its participation m_dd x_j[d]^2 too, M being diagonal), the outputs and the
+    gradient (``plan.columns`` = 1) the one column; a row whose mode is in a cluster has its
+    gradient recomputed from every mode by the host stage, as a wider cluster's is.
+
+    ``ok`` is also False where the row's squared entries do not sum to 1 within
+    :data:`SPECTRAL_EXCESS` (``modal.dof_spectrum``: where the DOF barely couples to some
+    mode): such a row is SOLVE_FAILED here, and the host stage recomputes every such row by
+    the full solve (:meth:`jaxvib.evaluate.compiled.CompiledBatch.finish`)."""
+    d = plan.rule.mode
+    scale = 1.0 / jnp.sqrt(jnp.diagonal(m))
+    a = k * scale[:, None] * scale[None, :]
+    spec = dof_spectrum(0.5 * (a + a.T), d)
+    lam = spec.eigenvalues
+    f = frequencies_hz(lam)
+    row = scale[d] * jnp.sqrt(spec.row_squared)
+    fraction, _ = compliance_fractions(lam, row, f)
+    index = jnp.where(force >= 0, force, jnp.argmax(fraction))
+    column = scale * dof_spectrum_vector(spec, index)
+    shapes = jnp.zeros_like(a).at[d].set(row).at[:, index].set(column)
+    resolved = jnp.abs(spec.excess) <= SPECTRAL_EXCESS * lam.shape[0] * jnp.finfo(a.dtype).eps
+    return Modes(lam, f, shapes, None, None, jnp.all(jnp.isfinite(lam)) & resolved)
 
 
 def select(plan: Plan, modes: Modes, m, force) -> Pick:
@@ -262,30 +305,40 @@ def make_plan(
     inputs: Mapping[str, Mapping[str, float]] | None = None,
     details: bool = False,
     gradient_columns: int | None = GRADIENT_COLUMNS,
+    spectral: bool = False,
 ) -> Plan:
-    """The :class:`Plan` of :func:`make_evaluator`'s arguments, checked."""
+    """The :class:`Plan` of :func:`make_evaluator`'s arguments, checked. ``spectral``: solve
+    by :func:`solve_spectral` where it serves (a compliance rule, a diagonal mass, no
+    details, a gradient window), for a caller whose host stage redoes its SOLVE_FAILED rows
+    and its clustered rows' gradients (:class:`jaxvib.evaluate.compiled.CompiledBatch`)."""
     configure()
     model.check_formulation(formulation)
     if rule.kind == "mac" and rule.reference is None:
         raise ValueError(f"rule {rule.text!r} must be bound to a nominal design first (bind)")
     columns = model.n_dof if gradient_columns is None else min(int(gradient_columns), model.n_dof)
+    # share rules read every mode's shares to choose, one-design reports output them all
+    lean = rule.kind != "share" and not details
+    spectral = bool(
+        spectral and lean and rule.kind == "compliance" and columns < model.n_dof
+        and formulation in model.diagonal_mass
+    )  # fmt: skip
     return Plan(
         model=model,
         formulation=formulation,
         rule=rule,
         targets={name: dict(t) for name, t in (inputs or {}).items()},
         n_freq=int(n_frequencies),
-        columns=columns,
-        # share rules read every mode's shares to choose, one-design reports output them all
-        lean=rule.kind != "share" and not details,
+        columns=1 if spectral else columns,
+        lean=lean,
         details=details,
+        spectral=spectral,
     )
 
 
 def evaluate_stages(plan: Plan, x: Mapping, p: Mapping, force, gradients: bool) -> dict:
     """The stages in order, one design: assemble, solve, select, status, outputs, gradient."""
     full, m, k = assemble(plan, x, p)
-    modes = solve(plan, full, m, k)
+    modes = solve(plan, full, m, k, force)
     pick = select(plan, modes, m, force)
     mass_ok = mass_resolved(m, plan.diagonal)
     status = status_of(plan, modes, mass_ok, pick, force)
@@ -306,6 +359,7 @@ def make_evaluator(
     gradients: bool = False,
     details: bool = False,
     gradient_columns: int | None = GRADIENT_COLUMNS,
+    spectral: bool = False,
 ) -> Callable[..., dict]:
     """``evaluate_one(x, p, force=-1) -> dict`` for ONE design; pure, jit- and vmap-able.
 
@@ -328,10 +382,11 @@ def make_evaluator(
     failed design's numbers are NaN. ``gradient_columns``: how many consecutive modes around
     the selected one the gradient reads (None: all); a row whose ``mlrf_cluster`` exceeds it
     has a wrong gradient here, and the batch's host stage recomputes it with None.
+    ``spectral``: see :func:`make_plan` (the batch's host stage completes such rows).
     """
     plan = make_plan(
         model, formulation=formulation, rule=rule, n_frequencies=n_frequencies,
-        inputs=inputs, details=details, gradient_columns=gradient_columns,
+        inputs=inputs, details=details, gradient_columns=gradient_columns, spectral=spectral,
     )  # fmt: skip
 
     def evaluate_one(x: Mapping, p: Mapping, force=-1) -> dict:
