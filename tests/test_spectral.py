@@ -11,6 +11,8 @@ implementations, a square), as in test_mlrf_reference.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -51,6 +53,7 @@ def _less(err, bound, err_msg=""):
 def _spectrum(a, dof):
     configure()
     spec = jax.jit(jax.vmap(lambda m: modal.dof_spectrum(m, dof)))(jnp.asarray(a))
+
     def one(m, i):
         return modal.dof_spectrum_vector(modal.dof_spectrum(m, dof), i)
 
@@ -69,7 +72,9 @@ def test_spectrum_row_and_vector_match_numpy_eigh():
     gap = np.minimum(np.pad(gaps, ((0, 0), (1, 0)), constant_values=np.inf),
                      np.pad(gaps, ((0, 0), (0, 1)), constant_values=np.inf))  # fmt: skip
     _less(np.abs(spec.row_squared - vec[:, 0, :] ** 2), 4 * scale / gap)
-    assert np.all(np.abs(spec.excess) <= 1e4 * 23 * EPS)  # the check passes where it holds
+    assert np.all(
+        np.abs(spec.excess) <= modal.SPECTRAL_EXCESS * 23 * EPS
+    )  # the check passes where it holds
     index = rng.integers(0, 23, len(a))
     got = np.asarray(vector(jnp.asarray(a), jnp.asarray(index)))
     want = vec[np.arange(len(a)), :, index]
@@ -86,7 +91,7 @@ def test_a_dof_decoupled_from_some_modes_fails_the_check():
     _, vec = np.linalg.eigh(a)
     wrong = np.abs(spec.row_squared - vec[:, 0, :] ** 2).max(axis=1) > 1e-8
     assert wrong.any()  # the case this test is about occurs
-    assert np.all(np.abs(spec.excess[wrong]) > 1e4 * 23 * EPS)
+    assert np.all(np.abs(spec.excess[wrong]) > modal.SPECTRAL_EXCESS * 23 * EPS)
 
 
 @pytest.mark.parametrize("name", sorted(MODELS))
@@ -108,48 +113,64 @@ def test_the_spectral_solve_serves_compliance_rules_on_a_diagonal_mass(name):
                                  details=True).spectral  # fmt: skip
 
 
-@pytest.mark.parametrize("name", [n for n in sorted(MODELS) if MODELS[n].diagonal_mass])
-def test_batch_rows_match_the_full_solve(name):
-    """The default study's compiled batch (spectral) against the evaluator with the full
-    solve, row by row, gradients included."""
-    study = default_study(name).replace(n_samples=256)
+def _batch(name, n, rule=None, nominal=None):
+    """The default study's first ``n`` designs and its compiled batch (gradients on)."""
+    study = default_study(name).replace(n_samples=n)
     model = get_model(study.model)
-    rule = parse_rule(study.rule, model)
+    rule = parse_rule(rule or study.rule, model)
     inputs = {v.name: dict(v.targets) for v in study.varied}
+    nominal = dict(study.parameters, **(nominal or {}))
     batch = compiled_batch(model, formulation=study.formulation, rule=rule, inputs=inputs,
                            n_frequencies=study.n_frequencies, gradients=True,
-                           nominal=study.parameters)  # fmt: skip
-    assert batch.spectral
-    x = study.sample_inputs(0, 256)
-    rows = batch(x, study.parameters)
+                           nominal=nominal)  # fmt: skip
+    return study, model, rule, inputs, nominal, batch
+
+
+def _full_rows(model, study, rule, inputs, nominal, x):
+    """Every row by the full solve, in a plain jit (every mode's frequency: n_frequencies =
+    n_dof), the reference the spectral rows are held to."""
     full = make_evaluator(model, formulation=study.formulation, rule=rule, inputs=inputs,
                           n_frequencies=model.n_dof, gradients=True)  # fmt: skip
-    p = {k: jnp.float64(v) for k, v in study.parameters.items()}
-    ref = jax.device_get(jax.jit(jax.vmap(lambda xi: full(xi, p, -1)))(x))
-    _compare(rows, ref, model.n_dof)
+    p = {k: jnp.float64(v) for k, v in nominal.items()}
+    return jax.device_get(jax.jit(jax.vmap(lambda xi: full(xi, p, -1)))(x))
+
+
+@pytest.mark.parametrize("name", sorted(MODELS))
+def test_batch_rows_match_the_full_solve(name):
+    """The default study's compiled batch (spectral where the model's mass is diagonal)
+    against the evaluator with the full solve, row by row, gradients included; a model
+    without a diagonal mass (the flexible frame) keeps the full solve in its batch."""
+    study, model, rule, inputs, nominal, batch = _batch(name, 256)
+    assert batch.spectral == (study.formulation in model.diagonal_mass)
+    if not batch.spectral:
+        return  # its pass is the evaluator it always was (test_driver and others hold it)
+    x = study.sample_inputs(0, 256)
+    rows = batch(x, study.parameters)
+    _compare(rows, _full_rows(model, study, rule, inputs, nominal, x), model.n_dof)
 
 
 def _compare(rows, ref, n):
-    out = rows
-    np.testing.assert_array_equal(out["status"], ref["status"])
+    """Spectral rows against the full solve's, each number within 4 x its error estimate."""
+    np.testing.assert_array_equal(rows["status"], ref["status"])
     good = np.isfinite(ref["mlrf_hz"])
-    np.testing.assert_array_equal(out["mlrf_mode"][good], ref["mlrf_mode"][good])
+    np.testing.assert_array_equal(rows["mlrf_mode"][good], ref["mlrf_mode"][good])
+    np.testing.assert_array_equal(rows["mlrf_cluster"], ref["mlrf_cluster"])
     f = np.asarray(ref["frequencies_hz"])  # every mode's
-    k = out["frequencies_hz"].shape[1]
+    k = rows["frequencies_hz"].shape[1]
     # f = sqrt(lambda) / 2 pi: relative error half of lambda's, n eps lambda_max / lambda
     tol = 4 * n * EPS * (f.max(axis=1, keepdims=True) / f[:, :k]) ** 2
-    _less(np.abs(out["frequencies_hz"] - f[:, :k]), tol * f[:, :k] + 1e-300, "frequencies")
-    if np.isfinite(ref["mlrf_dominance"]).any():
-        lam = (2 * np.pi * f) ** 2
-        gap = np.min(np.abs(np.diff(lam, axis=1)), axis=1)
-        bound = 4 * n * EPS * lam.max(axis=1) / gap
-        for key in ("mlrf_dominance", "mlrf_participation", "mlrf_runner_up_share"):
-            err = np.abs(out[key][good] - ref[key][good])
-            _less(err, bound[good], err_msg=key)
+    _less(np.abs(rows["frequencies_hz"] - f[:, :k]), tol * f[:, :k] + 1e-300, "frequencies")
+    lam = (2 * np.pi * f) ** 2
+    bound = 4 * n * EPS * lam.max(axis=1) / np.min(np.abs(np.diff(lam, axis=1)), axis=1)
+    # fractions and shares: squares of unit-vector entries (and their sums)
+    for key in ("mlrf_dominance", "mlrf_participation", "mlrf_runner_up_share",
+                "mlrf_frame_share"):  # fmt: skip
+        _less(np.abs(rows[key][good] - ref[key][good]), bound[good], err_msg=key)
+    # a gradient is a quadratic form in the selected shape: twice its relative error (a
+    # clustered row's is the full pass's own)
     for i, name in enumerate(rows.gradient_names):
         g, h = rows.gradient[good, i], ref["grad"][name][good]
-        scale = np.abs(h).max()
-        np.testing.assert_allclose(g, h, rtol=0, atol=1e-9 * scale, err_msg=name)
+        _less(np.abs(g - h), 2 * bound[good] * np.abs(h).max() + 1e-300, err_msg=name)
 
 
 def test_rows_failing_the_check_are_redone_by_the_full_solve():
@@ -181,3 +202,82 @@ def test_rows_failing_the_check_are_redone_by_the_full_solve():
     # the two differently in a last bit
     for key in ("mlrf_hz", "mlrf_dominance", "frequencies_hz"):
         np.testing.assert_allclose(redone[key], ref[key], rtol=1e-13, err_msg=key)
+
+
+# a mirror-symmetric half-car (a = b, k_f = k_r, equal wheels and tyres): bounce and pitch
+# decouple exactly, so the body pitch DOF has an O(eps) entry in the bounce modes
+SYMMETRIC = {"k_f": 40000.0, "k_r": 40000.0, "k_t": 4.0e5, "m_b": 1200.0, "a": 1.5}
+
+
+def test_a_decoupled_design_is_caught_and_redone_in_full():
+    """The uncoupled-block case in a model: the spectral pass marks the symmetric design
+    SOLVE_FAILED (its pitch row's squares sum to about 2), the host stage redoes it by the
+    full solve, and its bits do not depend on the batch it came in (between default-study
+    designs, at two batch sizes)."""
+    study, model, rule, inputs, nominal, batch = _batch("halfcar", 16, nominal={"b": 1.5})
+    assert batch.spectral and rule.text == "compliance:ph_b"
+    x = study.sample_inputs(0, 16)
+    x = {k: np.insert(v, 5, SYMMETRIC[k]) for k, v in x.items()}
+    from jaxvib.evaluate.pieces import collect
+
+    raw = collect(batch.submit(x, nominal, batch_size=32)[3])
+    assert raw["status"][5] == Status.SOLVE_FAILED  # caught by the sum check
+    assert np.sum(raw["status"] == Status.SOLVE_FAILED) == 1  # and only it
+    rows = batch(x, nominal, batch_size=32)
+    ref = _full_rows(model, study, rule, inputs, nominal, x)
+    assert ref["status"][5] == Status.OK
+    _compare(rows, ref, model.n_dof)
+    small = batch(x, nominal, batch_size=4)
+    for key in ("status", "mlrf_mode", "mlrf_hz", "mlrf_dominance", "frequencies_hz"):
+        np.testing.assert_array_equal(small[key], rows[key], err_msg=key)
+    np.testing.assert_array_equal(small.gradient, rows.gradient)
+
+
+def test_a_pick_whose_shape_was_not_formed_is_solve_failed():
+    """The spectral solve forms the shape of the mode it picks; were the select stage to
+    pick another (it reads the same bits, so it does not), the row would read a zero shape:
+    it is SOLVE_FAILED instead, and redone in full."""
+    from jaxvib.evaluate import one
+
+    model = get_model("halfcar")
+    plan = make_plan(model, formulation="absolute", rule=parse_rule("compliance:ph_b", model),
+                     spectral=True)  # fmt: skip
+    assert plan.spectral
+    p = {k: jnp.float64(v) for k, v in default_study("halfcar").parameters.items()}
+    full, m, k = one.assemble(plan, {}, p)
+    modes = one.solve_spectral(plan, m, k, -1)
+    pick = one.select(plan, modes, m, -1)
+    assert bool(one.shape_formed(plan, modes, pick.index))
+    mass_ok = jnp.bool_(True)
+    assert one.status_of(plan, modes, mass_ok, pick, -1) == one.status_of(
+        replace(plan, spectral=False), modes, mass_ok, pick, -1
+    )  # the check changes nothing where the shape is formed
+    other = pick._replace(index=(pick.index + 1) % model.n_dof)
+    assert not bool(one.shape_formed(plan, modes, other.index))
+    assert one.status_of(plan, modes, mass_ok, other, -1) == Status.SOLVE_FAILED
+
+
+def test_spectral_solve_runs_only_where_its_kernel_does(monkeypatch):
+    """``modal.spectral_supported``: jaxlib's CPU LAPACK syevd called with jobz = N through
+    its internals (present in the installed jaxlib, which the message names); on another
+    backend, or a jaxlib without them, plans fall back to the full solve without an error."""
+    import jaxlib
+    from jaxlib import lapack
+
+    model = get_model("howitzer")
+    rule = parse_rule("compliance:ph_Tg", model)
+
+    def spectral():
+        modal.spectral_supported.cache_clear()
+        return make_plan(model, formulation="absolute", rule=rule, spectral=True).spectral
+
+    assert modal.spectral_supported("cpu"), f"jaxlib {jaxlib.__version__}"
+    assert spectral()
+    assert not modal.spectral_supported("gpu") and not modal.spectral_supported("tpu")
+    monkeypatch.delattr(lapack, "prepare_lapack_call")
+    assert not spectral()
+    monkeypatch.undo()
+    monkeypatch.setattr(lapack, "registrations", lambda: {"cpu": []})
+    assert not spectral()
+    monkeypatch.undo()
+    assert spectral()

@@ -1,8 +1,9 @@
 """The evaluator with the compliance rule's spectral solve against the full eigensolve, same
 designs, same process: rows compared, and CPU and wall time per design of each, round-robin.
 
-Run: nice -n 10 python experiments/perf/spectral_vs_full.py [--model howitzer] [--n 4096]
-     [--repeat 5] [--rule R]
+Run: PYTHONPATH=src nice -n 10 python3 experiments/perf/spectral_vs_full.py [--model howitzer]
+     [--n 4096] [--repeat 5] [--rule R]; spectral_vs_full.txt holds its output on the default
+     howitzer and half-car studies.
 """
 
 from __future__ import annotations
@@ -46,13 +47,21 @@ def run(fn, x, n, piece=512):
 
 
 def compare(a, b):
-    """Largest differences of the spectral rows from the full solve's."""
+    """Largest differences of the spectral rows (``b``) from the full solve's (``a``). The
+    compiled batch redoes a spectral SOLVE_FAILED row by the full solve and a clustered
+    row's gradient by a pass over every mode; here neither is redone, so those are counted
+    and the gradients compared on simple rows only."""
+    from jaxvib.status import Status
+
+    redo = (b["status"] == Status.SOLVE_FAILED) & (a["status"] != Status.SOLVE_FAILED)
+    print("rows the spectral pass leaves to the full solve:", int(redo.sum()))
     print("status equal:", np.array_equal(a["status"], b["status"]),
           " mode equal:", np.array_equal(a["mlrf_mode"], b["mlrf_mode"]),
           " top DOFs equal:", np.array_equal(a["mlrf_top_dofs"], b["mlrf_top_dofs"]),
           " rows in a cluster:", int((a["mlrf_cluster"] > 1).sum()))  # fmt: skip
-    for key in ("frequencies_hz", "mlrf_hz", "mlrf_dominance", "mlrf_runner_up_share",
-                "mlrf_participation", "mlrf_top_shares", "mlrf_frame_share", "mlrf_gap"):  # fmt: skip
+    keys = ("frequencies_hz", "mlrf_hz", "mlrf_dominance", "mlrf_runner_up_share",
+            "mlrf_participation", "mlrf_top_shares", "mlrf_frame_share", "mlrf_gap")  # fmt: skip
+    for key in keys:
         u, v = np.asarray(a[key], float), np.asarray(b[key], float)
         fin = np.isfinite(u)
         rel = np.abs(u[fin] - v[fin]) / np.maximum(np.abs(u[fin]), 1e-300)
@@ -79,7 +88,7 @@ def main():
     from jaxvib.study import default_study
 
     study = default_study(args.model)
-    n = min(args.n, study.n_samples) if args.n <= 0 else args.n
+    n = args.n if args.n > 0 else study.n_samples  # --n 0: the whole study
     study = study.replace(n_samples=n)
     x = study.sample_inputs(0, n)
     fns = evaluators(study, args.rule)
@@ -94,13 +103,20 @@ def main():
             run(fn, x, n)
             wall[name] = min(wall[name], time.perf_counter() - t0)
             cpu[name] = min(cpu[name], time.process_time() - c0)
-    print("load average", os.getloadavg())
+    import jax
+    import jaxlib
+
+    print(f"model {study.model}, rule {args.rule or study.rule}, {n} designs; jax "
+          f"{jax.__version__}, jaxlib {jaxlib.__version__}, {os.cpu_count()} CPUs, "
+          f"load average {os.getloadavg()}")  # fmt: skip
     for name in fns:
         print(f"{name:9s} wall {1e6 * wall[name] / n:7.2f} us  CPU {1e6 * cpu[name] / n:7.2f} us "
               f"per design (one device)")  # fmt: skip
     if "spectral" in fns:
-        print(f"full / spectral: wall {wall['full'] / wall['spectral']:.2f}x, "
-              f"CPU {cpu['full'] / cpu['spectral']:.2f}x")
+        print(
+            f"full / spectral: wall {wall['full'] / wall['spectral']:.2f}x, "
+            f"CPU {cpu['full'] / cpu['spectral']:.2f}x"
+        )
 
 
 if __name__ == "__main__":

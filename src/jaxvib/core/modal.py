@@ -11,7 +11,7 @@ returned without a derivative (their tangent is zero by construction; see ``gene
 from __future__ import annotations
 
 from collections.abc import Mapping
-from functools import partial
+from functools import cache, partial
 from typing import NamedTuple
 
 import jax
@@ -47,9 +47,8 @@ def generalized_eigh(
     is False then, and :func:`check_mass_matrix` names it.
     """
     if diagonal:
-        scale = 1.0 / jnp.sqrt(jnp.diagonal(m))
-        a = k * scale[:, None] * scale[None, :]
-        lam, y = jnp.linalg.eigh(0.5 * (a + a.T))
+        scale, a = diagonal_reduction(m, k)
+        lam, y = jnp.linalg.eigh(a)
         return lam, scale[:, None] * y
     chol = jnp.linalg.cholesky(m)
     # L^-1 formed once: two matrix products replace three triangular solves; the extra
@@ -61,6 +60,14 @@ def generalized_eigh(
     lam, y = jnp.linalg.eigh(a)
     x = linv.T @ y
     return lam, x
+
+
+def diagonal_reduction(m, k):
+    """(D^-1/2 as a vector, A = D^-1/2 K D^-1/2 symmetrised) for a diagonal M = D: exact, and
+    K x = lambda M x becomes A y = lambda y with x = D^-1/2 y."""
+    scale = 1.0 / jnp.sqrt(jnp.diagonal(m))
+    a = k * scale[:, None] * scale[None, :]
+    return scale, 0.5 * (a + a.T)
 
 
 @generalized_eigh.defjvp
@@ -240,20 +247,59 @@ def mode_labels(model: Model, modes: Modes) -> list[str]:
 #
 # Tridiagonalise A (LAPACK sytrd, lower) with the rule's DOF permuted to the first row: the
 # reflectors leave e_1 alone (Q e_1 = e_1), so the DOF's entry of A's eigenvector i is the
-# first entry of T's. T's eigenvalues come from syevd without vectors (its own tridiagonal
-# reduction of a tridiagonal matrix does no work, the rest is sterf's root-free QL); the
-# eigenvectors of T (O(n) each) by a twisted factorisation of T - lambda_i I, and the picked
-# mode's back through the reflectors. Errors, as for the full solve: eps ||A|| / gap. (Not
-# the residue -1 / gamma'(lambda_i) of e_1^T (T - l)^-1 e_1 = 1 / gamma(l): at a computed
-# eigenvalue of a block of T that the rule's DOF barely couples to, e.g. an antisymmetric
-# mode of a symmetric design, it gives O(1) for an entry that is O(eps).)
+# first entry of T's eigenvector i. T's eigenvalues come from syevd without vectors (its own
+# reduction of a tridiagonal matrix does no work; the rest is sterf's root-free QL, no
+# rotations accumulated). The first entries' squares are the residues of
+# e_1^T (T - l)^-1 e_1 = 1 / gamma(l) at the eigenvalues, -1 / gamma'(lambda_i), by a pivot
+# recurrence (O(n) each); the picked mode's eigenvector of T by a twisted factorisation of
+# T - lambda_i I, then back through the reflectors. Error, as for the full solve:
+# ~ n eps lambda_max / gap for an entry (Davis-Kahan), n eps lambda_max for an eigenvalue.
+# Where the DOF barely couples to some eigenvector (an antisymmetric mode of a symmetric
+# design: T splits into blocks) a residue at that block's eigenvalue is O(1) for an entry
+# that is O(eps); the squares then no longer sum to 1 (``excess``), which the caller checks
+# (``jaxvib.evaluate.one.solve_spectral``) and hands such a design to the full solve.
+
+
+# The spectral solve's check, in n eps: the DOF's squared entries of all modes sum to 1 (e_d's
+# norm); a residue at a mode the DOF barely couples to is O(1) too large, not O(eps). On the
+# default studies the sum is off by at most 2.8e-12 (howitzer, 560 n eps) and 6e-13 (half-car):
+# 1e4 n eps leaves an order of magnitude, and a larger error is caught.
+SPECTRAL_EXCESS = 1e4
+
+
+@cache
+def spectral_supported(platform: str) -> bool:
+    """Whether :func:`eigenvalues_only` runs on ``platform`` (a JAX backend name) with the
+    installed jaxlib: it calls jaxlib's CPU LAPACK kernel ``syevd_ffi`` through internals
+    (``jaxlib.lapack.prepare_lapack_call``, its attributes ``mode`` and ``uplo``) that
+    jaxlib 0.9.2 has and a later one may rename. So: a CPU platform only (no GPU kernel is
+    called), the target registered, and a 3 x 3 known answer reproduced; any failure is
+    False, and the caller solves in full instead."""
+    if platform != "cpu":
+        return False
+    try:
+        from jaxlib import lapack
+
+        target = lapack.build_lapack_fn_target("syevd_ffi", np.dtype(np.float64))
+        if target not in {name for name, _, _ in lapack.registrations()["cpu"]}:
+            return False
+        a = np.array([[2.0, -1.0, 0.0], [-1.0, 2.0, -1.0], [0.0, -1.0, 2.0]])
+        # run op by op (not a jit, whose cache would skip the Python that reaches jaxlib),
+        # and concretely even if called inside a trace
+        with jax.ensure_compile_time_eval():
+            got = np.asarray(eigenvalues_only(jnp.asarray(a)))
+        want = 2.0 - np.sqrt(2.0) * np.array([1.0, 0.0, -1.0])  # 2 - 2 cos(k pi / 4)
+        return bool(np.allclose(got, want, rtol=0, atol=1e-14))
+    except Exception:  # noqa: BLE001 - any way the internals moved means "not here"
+        return False
 
 
 def eigenvalues_only(a: jnp.ndarray, uplo: str = "L") -> jnp.ndarray:
     """Eigenvalues (ascending; NaN where LAPACK fails) of symmetric ``a`` (..., n, n) by the
-    LAPACK ``syevd`` kernel jaxlib registers, called without eigenvectors (jobz = N):
-    ``jnp.linalg.eigvalsh`` computes them on CPU. ``uplo`` names LAPACK's triangle, the
-    transpose of JAX's (row-major against column-major). No derivative."""
+    LAPACK ``syevd`` kernel jaxlib registers, called without eigenvectors (jobz = N), where
+    ``jnp.linalg.eigvalsh`` lowers to the same kernel with jobz = V and drops them. ``uplo``
+    names LAPACK's triangle, the transpose of JAX's (row-major against column-major). CPU
+    only, jaxlib internals: check :func:`spectral_supported` first. No derivative."""
     from jaxlib import lapack  # the kernel's LAPACK pointers are set on its first use
 
     target = lapack.prepare_lapack_call("syevd_ffi", np.dtype(a.dtype))
@@ -278,7 +324,7 @@ def first_entries_squared(d, e, lam):
     """z_i[0]^2 of the unit eigenvectors of the tridiagonal T (diagonal d, off-diagonal e) at
     its eigenvalues ``lam``: -1 / gamma'(lambda_i), gamma the backward recurrence's last pivot
     gamma_k = d_k - l - e_k^2 / gamma_(k+1), differentiated alongside. Exact to eps ||T|| /
-    gap where e_1 couples to every eigenvector; see :func:`dof_spectrum` for where not."""
+    gap where e_1 couples to every eigenvector (this section's comment says where not)."""
     n = d.shape[0]
     pivot, slope = d[n - 1] - lam, -jnp.ones_like(lam)
     for i in range(n - 2, -1, -1):
@@ -326,8 +372,7 @@ class DofSpectrum(NamedTuple):
 
     eigenvalues: jnp.ndarray
     row_squared: jnp.ndarray
-    excess: jnp.ndarray  # sum(row_squared) - 1: 0 to round-off (:func:`dof_spectrum`)
-    bound: jnp.ndarray  # that round-off: n eps lambda_max / (the smallest gap)
+    excess: jnp.ndarray  # sum(row_squared) - 1: ~ n eps where every residue is exact
     reduced: jnp.ndarray
     diagonal: jnp.ndarray
     off: jnp.ndarray
@@ -345,10 +390,8 @@ def dof_spectrum(a: jnp.ndarray, dof: int) -> DofSpectrum:
     t = jnp.where((band == 0) | (band == 1), reduced, 0.0)  # JAX's lower = LAPACK's upper
     lam = eigenvalues_only(t, "U")
     squares = first_entries_squared(diag, off, lam)
-    gap = jnp.min(jnp.diff(lam))
-    bound = n * jnp.finfo(a.dtype).eps * jnp.max(jnp.abs(lam)) / gap
     excess = jnp.sum(squares) - 1.0
-    return DofSpectrum(lam, squares, excess, bound, reduced, diag, off, taus, perm)
+    return DofSpectrum(lam, squares, excess, reduced, diag, off, taus, perm)
 
 
 def dof_spectrum_vector(spec: DofSpectrum, index) -> jnp.ndarray:

@@ -38,7 +38,8 @@ Diagnostics of the selected mode (all per design):
 
 Status (:class:`jaxvib.status.Status`), in this order: ``MASS_NOT_PD`` when M is not
 positive definite beyond round-off (:func:`jaxvib.core.modal.mass_resolved`, the same verdict the
-one-design report gives); ``SOLVE_FAILED`` for another non-finite solve; ``UNSTABLE`` when some
+one-design report gives); ``SOLVE_FAILED`` for another non-finite solve (the batch redoes
+a spectral one by the full solve: :func:`solve_spectral`); ``UNSTABLE`` when some
 eigenvalue of (K, M) is not resolved above zero, ``<= tol * lambda_max`` with ``tol =
 modal.roundoff_tolerance(n)`` (the backward error of a Cholesky-reduced symmetric eigensolve is
 a modest multiple of n eps ||A||: such a frequency is round-off, and both models are held by
@@ -62,13 +63,16 @@ from jaxvib.core.assemble import mass_stiffness
 from jaxvib.core.mlrf import MlrfRule
 from jaxvib.core.modal import (
     CLUSTER_RTOL,
+    SPECTRAL_EXCESS,
     Modes,
+    diagonal_reduction,
     dof_spectrum,
     dof_spectrum_vector,
     frequencies_hz,
     mass_resolved,
     modes_from_matrices,
     roundoff_tolerance,
+    spectral_supported,
 )
 from jaxvib.core.selection import Selection, compliance_fractions, select_mode
 from jaxvib.jaxsetup import configure
@@ -85,13 +89,6 @@ _NUMBERED = (Status.OK, Status.MIXED, Status.AMBIGUOUS)
 # CompiledBatch.finish`): the window costs 2 modes' energies instead of n_dof.
 GRADIENT_COLUMNS = 2
 
-# :func:`solve_spectral`'s check, in units of n eps: the sum of every mode's squared entry at
-# the rule's DOF is 1 (the unit vector e_d's norm); a residue taken at a mode the DOF barely
-# couples to comes out O(1) too large instead of O(eps). On the default studies the sum is
-# off by at most 2.8e-12 (howitzer, 560 n eps) and 6e-13 (half-car): 1e4 n eps leaves an
-# order of magnitude, and any larger error is caught.
-SPECTRAL_EXCESS = 1e4
-
 
 @dataclass(frozen=True)
 class Plan:
@@ -105,8 +102,7 @@ class Plan:
     columns: int  # modes the gradient stage reads (``model.n_dof``: all of them)
     lean: bool  # only the selected mode's shares are formed
     details: bool
-    # a compliance rule on a diagonal mass: the solve forms every eigenvalue, the rule DOF's
-    # entry of every mode and the selected mode's shape only (:func:`solve_spectral`)
+    # the solve forms the rule DOF's row of the modes and one shape (:func:`solve_spectral`)
     spectral: bool = False
 
     @property
@@ -145,31 +141,38 @@ def solve(plan: Plan, full: Mapping, m, k, force=-1) -> Modes:
 
 
 def solve_spectral(plan: Plan, m, k, force) -> Modes:
-    """:class:`Modes` holding what a compliance rule and the selected mode's row read, for a
-    diagonal M: every eigenvalue of A = D^-1/2 K D^-1/2, the rule DOF's row of the shapes
-    (|x_j[d]|, from ``modal.dof_spectrum``) and the shape of the rule's mode (or ``force``'s),
-    exact; every other entry of ``shapes`` is 0. Nothing reads them: the select stage reads
-    the row (its participation m_dd x_j[d]^2 too, M being diagonal), the outputs and the
-    gradient (``plan.columns`` = 1) the one column; a row whose mode is in a cluster has its
-    gradient recomputed from every mode by the host stage, as a wider cluster's is.
-
-    ``ok`` is also False where the row's squared entries do not sum to 1 within
-    :data:`SPECTRAL_EXCESS` (``modal.dof_spectrum``: where the DOF barely couples to some
-    mode): such a row is SOLVE_FAILED here, and the host stage recomputes every such row by
-    the full solve (:meth:`jaxvib.evaluate.compiled.CompiledBatch.finish`)."""
+    """:class:`Modes` holding what a compliance rule and the row read, for a diagonal M:
+    every eigenvalue, the rule DOF's row of the shapes (``modal.dof_spectrum``) and the shape
+    of the rule's mode (or ``force``'s); the rest of ``shapes`` is 0 and unread (the select
+    stage reads the row, the outputs and the ``plan.columns`` = 1 gradient the column, and
+    the host stage redoes a clustered row's gradient from every mode). ``ok`` is also False
+    where the row's squares miss 1 by more than ``modal.SPECTRAL_EXCESS`` n eps (the DOF
+    barely couples to some mode): the host stage redoes such a SOLVE_FAILED row in full."""
     d = plan.rule.mode
-    scale = 1.0 / jnp.sqrt(jnp.diagonal(m))
-    a = k * scale[:, None] * scale[None, :]
-    spec = dof_spectrum(0.5 * (a + a.T), d)
+    scale, a = diagonal_reduction(m, k)
+    spec = dof_spectrum(a, d)
     lam = spec.eigenvalues
     f = frequencies_hz(lam)
     row = scale[d] * jnp.sqrt(spec.row_squared)
     fraction, _ = compliance_fractions(lam, row, f)
     index = jnp.where(force >= 0, force, jnp.argmax(fraction))
     column = scale * dof_spectrum_vector(spec, index)
-    shapes = jnp.zeros_like(a).at[d].set(row).at[:, index].set(column)
+    # the row last, so the select stage reads these bits and picks this index (``shape_formed``
+    # checks); at the pick, with the column's sign (same square) as the gradient reads it
+    row = row.at[index].set(jnp.copysign(row[index], column[d]))
+    shapes = jnp.zeros_like(a).at[:, index].set(column).at[d].set(row)
     resolved = jnp.abs(spec.excess) <= SPECTRAL_EXCESS * lam.shape[0] * jnp.finfo(a.dtype).eps
     return Modes(lam, f, shapes, None, None, jnp.all(jnp.isfinite(lam)) & resolved)
+
+
+def shape_formed(plan: Plan, modes: Modes, index):
+    """Whether the solve formed mode ``index``'s shape: :func:`solve_spectral` forms only its
+    own pick's (any other column is 0 off the rule DOF's row); a row that picked another is
+    SOLVE_FAILED, redone in full, rather than given a zero shape's numbers."""
+    if not plan.spectral:
+        return jnp.bool_(True)
+    off_row = jnp.arange(plan.model.n_dof) != plan.rule.mode
+    return jnp.any(off_row & (modes.shapes[:, index] != 0))
 
 
 def select(plan: Plan, modes: Modes, m, force) -> Pick:
@@ -229,7 +232,7 @@ def status_of(plan: Plan, modes: Modes, mass_ok, pick: Pick, force):
     resolved = jnp.all(lam > tol * jnp.max(jnp.abs(lam)))
     ladder = (
         (~mass_ok, Status.MASS_NOT_PD),
-        (~modes.ok, Status.SOLVE_FAILED),
+        (~modes.ok | ~shape_formed(plan, modes, pick.index), Status.SOLVE_FAILED),
         (~resolved, Status.UNSTABLE),
         (~pick.found, Status.NO_MODE),
         (pick.sel.ambiguous & (force < 0), Status.AMBIGUOUS),
@@ -307,10 +310,9 @@ def make_plan(
     gradient_columns: int | None = GRADIENT_COLUMNS,
     spectral: bool = False,
 ) -> Plan:
-    """The :class:`Plan` of :func:`make_evaluator`'s arguments, checked. ``spectral``: solve
-    by :func:`solve_spectral` where it serves (a compliance rule, a diagonal mass, no
-    details, a gradient window), for a caller whose host stage redoes its SOLVE_FAILED rows
-    and its clustered rows' gradients (:class:`jaxvib.evaluate.compiled.CompiledBatch`)."""
+    """The :class:`Plan` of :func:`make_evaluator`'s arguments, checked. ``spectral``: by
+    :func:`solve_spectral` where it serves, for a caller that redoes its SOLVE_FAILED rows and
+    clustered rows' gradients (:class:`jaxvib.evaluate.compiled.CompiledBatch`)."""
     configure()
     model.check_formulation(formulation)
     if rule.kind == "mac" and rule.reference is None:
@@ -318,9 +320,11 @@ def make_plan(
     columns = model.n_dof if gradient_columns is None else min(int(gradient_columns), model.n_dof)
     # share rules read every mode's shares to choose, one-design reports output them all
     lean = rule.kind != "share" and not details
+    # a compliance rule, a diagonal mass, no details, a gradient window, and jaxlib's CPU
+    # LAPACK kernel reachable (``modal.spectral_supported``); else the full solve, as before
     spectral = bool(
         spectral and lean and rule.kind == "compliance" and columns < model.n_dof
-        and formulation in model.diagonal_mass
+        and formulation in model.diagonal_mass and spectral_supported(jax.default_backend())
     )  # fmt: skip
     return Plan(
         model=model,
