@@ -309,8 +309,9 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
     rule = bind(parse_rule(study.rule, model), model, study.parameters, formulation=form)
     p = {kk: jnp.float64(v) for kk, v in study.parameters.items()}
     targets = {v.name: dict(v.targets) for v in study.varied}
+    # the compiled batch's own plan: the spectral solve where it serves (one.solve_spectral)
     plan = stages.make_plan(model, formulation=form, rule=rule, inputs=targets,
-                            n_frequencies=study.n_frequencies)  # fmt: skip
+                            n_frequencies=study.n_frequencies, spectral=True)  # fmt: skip
     force = jnp.int32(-1)
 
     # each prefix is one program from the inputs, as the evaluator's (jaxvib.evaluate.compiled)
@@ -331,7 +332,12 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
 
     prefixes = [  # fmt: skip
         ("assemble (M, K)", assembled),
-        ("solve (reduction, eigh, back-transform)", solved),
+        (
+            "solve (spectral: sytrd, eigenvalues, one DOF's row, one shape)"
+            if plan.spectral
+            else "solve (reduction, eigh, back-transform)",
+            solved,
+        ),
         ("select, status, outputs (selected mode's shares, top-2 DOFs, diagnostics)", selected),
         (
             "gradient (energies at the cluster's modes)",

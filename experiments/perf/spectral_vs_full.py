@@ -39,6 +39,33 @@ def evaluators(study, rule_text):
     return out
 
 
+def excess(study, rule_text, x):
+    """max |sum_j x_j[d]^2 - 1| over the designs in n eps (``modal.SPECTRAL_EXCESS`` is the
+    check's limit), and how many designs exceed the limit."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxvib.core import modal
+    from jaxvib.core.mlrf import parse_rule
+    from jaxvib.evaluate import one
+    from jaxvib.models import get_model
+
+    model = get_model(study.model)
+    rule = parse_rule(rule_text or study.rule, model)
+    targets = {v.name: dict(v.targets) for v in study.varied}
+    p = {k: jnp.float64(v) for k, v in study.parameters.items()}
+    plan = one.make_plan(model, formulation=study.formulation, rule=rule, inputs=targets)
+
+    def one_design(xi):
+        _, m, k = one.assemble(plan, xi, p)
+        return modal.dof_spectrum(modal.diagonal_reduction(m, k)[1], rule.mode).excess
+
+    e = np.abs(np.asarray(jax.jit(jax.vmap(one_design))(x))) / (model.n_dof * np.finfo(float).eps)
+    limit = modal.SPECTRAL_EXCESS
+    print(f"|sum of the DOF's squares - 1|: max {np.nanmax(e):.0f} n eps, "
+          f"{int(np.sum(e > limit))} designs above {limit:g} n eps")  # fmt: skip
+
+
 def run(fn, x, n, piece=512):
     import jax
 
@@ -94,6 +121,7 @@ def main():
     fns = evaluators(study, args.rule)
     rows = {name: run(fn, x, n) for name, fn in fns.items()}
     if "spectral" in rows:
+        excess(study, args.rule, x)
         compare(rows["full"], rows["spectral"])
     wall = {k: np.inf for k in fns}
     cpu = dict(wall)

@@ -262,8 +262,8 @@ def mode_labels(model: Model, modes: Modes) -> list[str]:
 
 # The spectral solve's check, in n eps: the DOF's squared entries of all modes sum to 1 (e_d's
 # norm); a residue at a mode the DOF barely couples to is O(1) too large, not O(eps). On the
-# default studies the sum is off by at most 2.8e-12 (howitzer, 560 n eps) and 6e-13 (half-car):
-# 1e4 n eps leaves an order of magnitude, and a larger error is caught.
+# first 4096 designs of the default studies it is off by at most 155 n eps (howitzer) and 681
+# (half-car; experiments/perf/spectral_vs_full.txt): 1e4 leaves an order of magnitude.
 SPECTRAL_EXCESS = 1e4
 
 
