@@ -3,7 +3,10 @@
 ``submit`` dispatches the compiled pass (:func:`jaxvib.evaluate.one.make_evaluator`, vmapped
 and split over the devices) on fixed-size pieces; ``finish`` collects it, hands a ``mac``
 rule's AMBIGUOUS rows to its host stage (:class:`jaxvib.evaluate.tracking.MacTracking`) and
-builds the output arrays and labels. Every other rule is complete after the compiled pass.
+builds the output arrays and labels. Every other rule is complete after the compiled pass,
+but for rows that depend on nothing but themselves: a clustered row's gradient (recomputed
+from every mode) and, where the pass solved spectrally (``one.solve_spectral``), a row it
+marked SOLVE_FAILED (recomputed whole by the full solve).
 """
 
 from __future__ import annotations
