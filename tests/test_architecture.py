@@ -35,11 +35,19 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("evaluate", ("jaxvib.evaluate",)),
     ("store", ("jaxvib.store",)),
     ("mlrf", ("jaxvib.core.selection", "jaxvib.core.mlrf")),
-    ("modal", ("jaxvib.core.modal",)),
+    ("modal", ("jaxvib.core.modal", "jaxvib.core.spectral")),
     ("assemble", ("jaxvib.core.assemble", "jaxvib.core")),
     ("models", ("jaxvib.models",)),
-    ("params", ("jaxvib.params", "jaxvib._version", "jaxvib.jaxsetup", "jaxvib.compile_cache",
-                "jaxvib.status")),
+    (
+        "params",
+        (
+            "jaxvib.params",
+            "jaxvib._version",
+            "jaxvib.jaxsetup",
+            "jaxvib.compile_cache",
+            "jaxvib.status",
+        ),
+    ),
 )
 
 

@@ -1,4 +1,4 @@
-"""The compliance rules' spectral solve (``modal.dof_spectrum``, ``one.solve_spectral``):
+"""The compliance rules' spectral solve (``spectral.dof_spectrum``, ``one.solve_spectral``):
 every eigenvalue, the rule DOF's entry of every mode and one mode's shape, without the other
 eigenvectors; checked against numpy's ``eigh`` and against the full solve's rows.
 
@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxvib.core import modal
+from jaxvib.core import spectral
 from jaxvib.core.mlrf import parse_rule
 from jaxvib.evaluate import compiled_batch, make_evaluator
 from jaxvib.evaluate.one import make_plan
@@ -52,10 +52,10 @@ def _less(err, bound, err_msg=""):
 
 def _spectrum(a, dof):
     configure()
-    spec = jax.jit(jax.vmap(lambda m: modal.dof_spectrum(m, dof)))(jnp.asarray(a))
+    spec = jax.jit(jax.vmap(lambda m: spectral.dof_spectrum(m, dof)))(jnp.asarray(a))
 
     def one(m, i):
-        return modal.dof_spectrum_vector(modal.dof_spectrum(m, dof), i)
+        return spectral.dof_spectrum_vector(spectral.dof_spectrum(m, dof), i)
 
     vector = jax.jit(jax.vmap(one))
     return jax.device_get(spec), vector
@@ -73,7 +73,7 @@ def test_spectrum_row_and_vector_match_numpy_eigh():
                      np.pad(gaps, ((0, 0), (0, 1)), constant_values=np.inf))  # fmt: skip
     _less(np.abs(spec.row_squared - vec[:, 0, :] ** 2), 4 * scale / gap)
     assert np.all(
-        np.abs(spec.excess) <= modal.SPECTRAL_EXCESS * 23 * EPS
+        np.abs(spec.excess) <= spectral.SPECTRAL_EXCESS * 23 * EPS
     )  # the check passes where it holds
     index = rng.integers(0, 23, len(a))
     got = np.asarray(vector(jnp.asarray(a), jnp.asarray(index)))
@@ -91,7 +91,7 @@ def test_a_dof_decoupled_from_some_modes_fails_the_check():
     _, vec = np.linalg.eigh(a)
     wrong = np.abs(spec.row_squared - vec[:, 0, :] ** 2).max(axis=1) > 1e-8
     assert wrong.any()  # the case this test is about occurs
-    assert np.all(np.abs(spec.excess[wrong]) > modal.SPECTRAL_EXCESS * 23 * EPS)
+    assert np.all(np.abs(spec.excess[wrong]) > spectral.SPECTRAL_EXCESS * 23 * EPS)
 
 
 @pytest.mark.parametrize("name", sorted(MODELS))
@@ -258,7 +258,7 @@ def test_a_pick_whose_shape_was_not_formed_is_solve_failed():
 
 
 def test_spectral_solve_runs_only_where_its_kernel_does(monkeypatch):
-    """``modal.spectral_supported``: jaxlib's CPU LAPACK syevd called with jobz = N through
+    """``spectral.spectral_supported``: jaxlib's CPU LAPACK syevd called with jobz = N through
     its internals (present in the installed jaxlib, which the message names); on another
     backend, or a jaxlib without them, plans fall back to the full solve without an error."""
     import jaxlib
@@ -267,17 +267,17 @@ def test_spectral_solve_runs_only_where_its_kernel_does(monkeypatch):
     model = get_model("howitzer")
     rule = parse_rule("compliance:ph_Tg", model)
 
-    def spectral():
-        modal.spectral_supported.cache_clear()
+    def planned():
+        spectral.spectral_supported.cache_clear()
         return make_plan(model, formulation="absolute", rule=rule, spectral=True).spectral
 
-    assert modal.spectral_supported("cpu"), f"jaxlib {jaxlib.__version__}"
-    assert spectral()
-    assert not modal.spectral_supported("gpu") and not modal.spectral_supported("tpu")
+    assert spectral.spectral_supported("cpu"), f"jaxlib {jaxlib.__version__}"
+    assert planned()
+    assert not spectral.spectral_supported("gpu") and not spectral.spectral_supported("tpu")
     monkeypatch.delattr(lapack, "prepare_lapack_call")
-    assert not spectral()
+    assert not planned()
     monkeypatch.undo()
     monkeypatch.setattr(lapack, "registrations", lambda: {"cpu": []})
-    assert not spectral()
+    assert not planned()
     monkeypatch.undo()
-    assert spectral()
+    assert planned()

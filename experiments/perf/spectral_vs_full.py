@@ -40,12 +40,12 @@ def evaluators(study, rule_text):
 
 
 def excess(study, rule_text, x):
-    """max |sum_j x_j[d]^2 - 1| over the designs in n eps (``modal.SPECTRAL_EXCESS`` is the
+    """max |sum_j x_j[d]^2 - 1| over the designs in n eps (``spectral.SPECTRAL_EXCESS`` is the
     check's limit), and how many designs exceed the limit."""
     import jax
     import jax.numpy as jnp
 
-    from jaxvib.core import modal
+    from jaxvib.core import modal, spectral
     from jaxvib.core.mlrf import parse_rule
     from jaxvib.evaluate import one
     from jaxvib.models import get_model
@@ -58,10 +58,10 @@ def excess(study, rule_text, x):
 
     def one_design(xi):
         _, m, k = one.assemble(plan, xi, p)
-        return modal.dof_spectrum(modal.diagonal_reduction(m, k)[1], rule.mode).excess
+        return spectral.dof_spectrum(modal.diagonal_reduction(m, k)[1], rule.mode).excess
 
     e = np.abs(np.asarray(jax.jit(jax.vmap(one_design))(x))) / (model.n_dof * np.finfo(float).eps)
-    limit = modal.SPECTRAL_EXCESS
+    limit = spectral.SPECTRAL_EXCESS
     print(f"|sum of the DOF's squares - 1|: max {np.nanmax(e):.0f} n eps, "
           f"{int(np.sum(e > limit))} designs above {limit:g} n eps")  # fmt: skip
 

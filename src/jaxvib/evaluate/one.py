@@ -59,20 +59,17 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from jaxvib.core import spectral as spectrum  # not `spectral`: make_plan's flag
 from jaxvib.core.assemble import mass_stiffness
 from jaxvib.core.mlrf import MlrfRule
 from jaxvib.core.modal import (
     CLUSTER_RTOL,
-    SPECTRAL_EXCESS,
     Modes,
     diagonal_reduction,
-    dof_spectrum,
-    dof_spectrum_vector,
     frequencies_hz,
     mass_resolved,
     modes_from_matrices,
     roundoff_tolerance,
-    spectral_supported,
 )
 from jaxvib.core.selection import Selection, compliance_fractions, select_mode
 from jaxvib.jaxsetup import configure
@@ -142,26 +139,27 @@ def solve(plan: Plan, full: Mapping, m, k, force=-1) -> Modes:
 
 def solve_spectral(plan: Plan, m, k, force) -> Modes:
     """:class:`Modes` holding what a compliance rule and the row read, for a diagonal M:
-    every eigenvalue, the rule DOF's row of the shapes (``modal.dof_spectrum``) and the shape
+    every eigenvalue, the rule DOF's row of the shapes (``spectral.dof_spectrum``) and the shape
     of the rule's mode (or ``force``'s); the rest of ``shapes`` is 0 and unread (the select
     stage reads the row, the outputs and the ``plan.columns`` = 1 gradient the column, and
     the host stage redoes a clustered row's gradient from every mode). ``ok`` is also False
-    where the row's squares miss 1 by more than ``modal.SPECTRAL_EXCESS`` n eps (the DOF
+    where the row's squares miss 1 by more than ``spectral.SPECTRAL_EXCESS`` n eps (the DOF
     barely couples to some mode): the host stage redoes such a SOLVE_FAILED row in full."""
     d = plan.rule.mode
     scale, a = diagonal_reduction(m, k)
-    spec = dof_spectrum(a, d)
+    spec = spectrum.dof_spectrum(a, d)
     lam = spec.eigenvalues
     f = frequencies_hz(lam)
     row = scale[d] * jnp.sqrt(spec.row_squared)
     fraction, _ = compliance_fractions(lam, row, f)
     index = jnp.where(force >= 0, force, jnp.argmax(fraction))
-    column = scale * dof_spectrum_vector(spec, index)
+    column = scale * spectrum.dof_spectrum_vector(spec, index)
     # the row last, so the select stage reads these bits and picks this index (``shape_formed``
     # checks); at the pick, with the column's sign (same square) as the gradient reads it
     row = row.at[index].set(jnp.copysign(row[index], column[d]))
     shapes = jnp.zeros_like(a).at[:, index].set(column).at[d].set(row)
-    resolved = jnp.abs(spec.excess) <= SPECTRAL_EXCESS * lam.shape[0] * jnp.finfo(a.dtype).eps
+    limit = spectrum.SPECTRAL_EXCESS * a.shape[0] * jnp.finfo(a.dtype).eps
+    resolved = jnp.abs(spec.excess) <= limit
     return Modes(lam, f, shapes, None, None, jnp.all(jnp.isfinite(lam)) & resolved)
 
 
@@ -321,10 +319,11 @@ def make_plan(
     # share rules read every mode's shares to choose, one-design reports output them all
     lean = rule.kind != "share" and not details
     # a compliance rule, a diagonal mass, no details, a gradient window, and jaxlib's CPU
-    # LAPACK kernel reachable (``modal.spectral_supported``); else the full solve, as before
+    # LAPACK kernel reachable (``spectral.spectral_supported``); else the full solve, as before
     spectral = bool(
         spectral and lean and rule.kind == "compliance" and columns < model.n_dof
-        and formulation in model.diagonal_mass and spectral_supported(jax.default_backend())
+        and formulation in model.diagonal_mass
+        and spectrum.spectral_supported(jax.default_backend())
     )  # fmt: skip
     return Plan(
         model=model,
