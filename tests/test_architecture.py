@@ -38,16 +38,8 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("modal", ("jaxvib.core.modal", "jaxvib.core.spectral")),
     ("assemble", ("jaxvib.core.assemble", "jaxvib.core")),
     ("models", ("jaxvib.models",)),
-    (
-        "params",
-        (
-            "jaxvib.params",
-            "jaxvib._version",
-            "jaxvib.jaxsetup",
-            "jaxvib.compile_cache",
-            "jaxvib.status",
-        ),
-    ),
+    ("params", ("jaxvib.params", "jaxvib._version", "jaxvib.jaxsetup", "jaxvib.compile_cache",
+                "jaxvib.status")),
 )
 
 
