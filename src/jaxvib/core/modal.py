@@ -47,9 +47,8 @@ def generalized_eigh(
     is False then, and :func:`check_mass_matrix` names it.
     """
     if diagonal:
-        scale = 1.0 / jnp.sqrt(jnp.diagonal(m))
-        a = k * scale[:, None] * scale[None, :]
-        lam, y = jnp.linalg.eigh(0.5 * (a + a.T))
+        scale, a = diagonal_reduction(m, k)
+        lam, y = jnp.linalg.eigh(a)
         return lam, scale[:, None] * y
     chol = jnp.linalg.cholesky(m)
     # L^-1 formed once: two matrix products replace three triangular solves; the extra
@@ -61,6 +60,14 @@ def generalized_eigh(
     lam, y = jnp.linalg.eigh(a)
     x = linv.T @ y
     return lam, x
+
+
+def diagonal_reduction(m, k):
+    """(D^-1/2 as a vector, A = D^-1/2 K D^-1/2 symmetrised) for a diagonal M = D: exact, and
+    K x = lambda M x becomes A y = lambda y with x = D^-1/2 y."""
+    scale = 1.0 / jnp.sqrt(jnp.diagonal(m))
+    a = k * scale[:, None] * scale[None, :]
+    return scale, 0.5 * (a + a.T)
 
 
 @generalized_eigh.defjvp

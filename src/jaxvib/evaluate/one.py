@@ -38,7 +38,8 @@ Diagnostics of the selected mode (all per design):
 
 Status (:class:`jaxvib.status.Status`), in this order: ``MASS_NOT_PD`` when M is not
 positive definite beyond round-off (:func:`jaxvib.core.modal.mass_resolved`, the same verdict the
-one-design report gives); ``SOLVE_FAILED`` for another non-finite solve; ``UNSTABLE`` when some
+one-design report gives); ``SOLVE_FAILED`` for another non-finite solve (the batch redoes
+a spectral one by the full solve: :func:`solve_spectral`); ``UNSTABLE`` when some
 eigenvalue of (K, M) is not resolved above zero, ``<= tol * lambda_max`` with ``tol =
 modal.roundoff_tolerance(n)`` (the backward error of a Cholesky-reduced symmetric eigensolve is
 a modest multiple of n eps ||A||: such a frequency is round-off, and both models are held by
@@ -58,16 +59,19 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from jaxvib.core import spectral as spectrum  # not `spectral`: make_plan's flag
 from jaxvib.core.assemble import mass_stiffness
 from jaxvib.core.mlrf import MlrfRule
 from jaxvib.core.modal import (
     CLUSTER_RTOL,
     Modes,
+    diagonal_reduction,
+    frequencies_hz,
     mass_resolved,
     modes_from_matrices,
     roundoff_tolerance,
 )
-from jaxvib.core.selection import Selection, select_mode
+from jaxvib.core.selection import Selection, compliance_fractions, select_mode
 from jaxvib.jaxsetup import configure
 from jaxvib.models import Model, apply_inputs
 from jaxvib.status import Status
@@ -95,6 +99,8 @@ class Plan:
     columns: int  # modes the gradient stage reads (``model.n_dof``: all of them)
     lean: bool  # only the selected mode's shares are formed
     details: bool
+    # the solve forms the rule DOF's row of the modes and one shape (:func:`solve_spectral`)
+    spectral: bool = False
 
     @property
     def diagonal(self) -> bool:
@@ -121,12 +127,50 @@ def assemble(plan: Plan, x: Mapping, p: Mapping):
     return full, m, k
 
 
-def solve(plan: Plan, full: Mapping, m, k) -> Modes:
+def solve(plan: Plan, full: Mapping, m, k, force=-1) -> Modes:
     """The modes of (K, M) (eq. 7); every mode's shares only where the rule or a
-    one-design report reads them."""
+    one-design report reads them (:func:`solve_spectral` where ``plan.spectral``)."""
+    if plan.spectral:
+        return solve_spectral(plan, m, k, force)
     return modes_from_matrices(
         plan.model, full, m, k, formulation=plan.formulation, shares=not plan.lean
     )
+
+
+def solve_spectral(plan: Plan, m, k, force) -> Modes:
+    """:class:`Modes` holding what a compliance rule and the row read, for a diagonal M:
+    every eigenvalue, the rule DOF's row of the shapes (``spectral.dof_spectrum``) and the shape
+    of the rule's mode (or ``force``'s); the rest of ``shapes`` is 0 and unread (the select
+    stage reads the row, the outputs and the ``plan.columns`` = 1 gradient the column, and
+    the host stage redoes a clustered row's gradient from every mode). ``ok`` is also False
+    where the row's squares miss 1 by more than ``spectral.SPECTRAL_EXCESS`` n eps (the DOF
+    barely couples to some mode): the host stage redoes such a SOLVE_FAILED row in full."""
+    d = plan.rule.mode
+    scale, a = diagonal_reduction(m, k)
+    spec = spectrum.dof_spectrum(a, d)
+    lam = spec.eigenvalues
+    f = frequencies_hz(lam)
+    row = scale[d] * jnp.sqrt(spec.row_squared)
+    fraction, _ = compliance_fractions(lam, row, f)
+    index = jnp.where(force >= 0, force, jnp.argmax(fraction))
+    column = scale * spectrum.dof_spectrum_vector(spec, index)
+    # the row last, so the select stage reads these bits and picks this index (``shape_formed``
+    # checks); at the pick, with the column's sign (same square) as the gradient reads it
+    row = row.at[index].set(jnp.copysign(row[index], column[d]))
+    shapes = jnp.zeros_like(a).at[:, index].set(column).at[d].set(row)
+    limit = spectrum.SPECTRAL_EXCESS * a.shape[0] * jnp.finfo(a.dtype).eps
+    resolved = jnp.abs(spec.excess) <= limit
+    return Modes(lam, f, shapes, None, None, jnp.all(jnp.isfinite(lam)) & resolved)
+
+
+def shape_formed(plan: Plan, modes: Modes, index):
+    """Whether the solve formed mode ``index``'s shape: :func:`solve_spectral` forms only its
+    own pick's (any other column is 0 off the rule DOF's row); a row that picked another is
+    SOLVE_FAILED, redone in full, rather than given a zero shape's numbers."""
+    if not plan.spectral:
+        return jnp.bool_(True)
+    off_row = jnp.arange(plan.model.n_dof) != plan.rule.mode
+    return jnp.any(off_row & (modes.shapes[:, index] != 0))
 
 
 def select(plan: Plan, modes: Modes, m, force) -> Pick:
@@ -186,7 +230,7 @@ def status_of(plan: Plan, modes: Modes, mass_ok, pick: Pick, force):
     resolved = jnp.all(lam > tol * jnp.max(jnp.abs(lam)))
     ladder = (
         (~mass_ok, Status.MASS_NOT_PD),
-        (~modes.ok, Status.SOLVE_FAILED),
+        (~modes.ok | ~shape_formed(plan, modes, pick.index), Status.SOLVE_FAILED),
         (~resolved, Status.UNSTABLE),
         (~pick.found, Status.NO_MODE),
         (pick.sel.ambiguous & (force < 0), Status.AMBIGUOUS),
@@ -262,30 +306,42 @@ def make_plan(
     inputs: Mapping[str, Mapping[str, float]] | None = None,
     details: bool = False,
     gradient_columns: int | None = GRADIENT_COLUMNS,
+    spectral: bool = False,
 ) -> Plan:
-    """The :class:`Plan` of :func:`make_evaluator`'s arguments, checked."""
+    """The :class:`Plan` of :func:`make_evaluator`'s arguments, checked. ``spectral``: by
+    :func:`solve_spectral` where it serves, for a caller that redoes its SOLVE_FAILED rows and
+    clustered rows' gradients (:class:`jaxvib.evaluate.compiled.CompiledBatch`)."""
     configure()
     model.check_formulation(formulation)
     if rule.kind == "mac" and rule.reference is None:
         raise ValueError(f"rule {rule.text!r} must be bound to a nominal design first (bind)")
     columns = model.n_dof if gradient_columns is None else min(int(gradient_columns), model.n_dof)
+    # share rules read every mode's shares to choose, one-design reports output them all
+    lean = rule.kind != "share" and not details
+    # a compliance rule, a diagonal mass, no details, a gradient window, and jaxlib's CPU
+    # LAPACK kernel reachable (``spectral.spectral_supported``); else the full solve, as before
+    spectral = bool(
+        spectral and lean and rule.kind == "compliance" and columns < model.n_dof
+        and formulation in model.diagonal_mass
+        and spectrum.spectral_supported(jax.default_backend())
+    )  # fmt: skip
     return Plan(
         model=model,
         formulation=formulation,
         rule=rule,
         targets={name: dict(t) for name, t in (inputs or {}).items()},
         n_freq=int(n_frequencies),
-        columns=columns,
-        # share rules read every mode's shares to choose, one-design reports output them all
-        lean=rule.kind != "share" and not details,
+        columns=1 if spectral else columns,
+        lean=lean,
         details=details,
+        spectral=spectral,
     )
 
 
 def evaluate_stages(plan: Plan, x: Mapping, p: Mapping, force, gradients: bool) -> dict:
     """The stages in order, one design: assemble, solve, select, status, outputs, gradient."""
     full, m, k = assemble(plan, x, p)
-    modes = solve(plan, full, m, k)
+    modes = solve(plan, full, m, k, force)
     pick = select(plan, modes, m, force)
     mass_ok = mass_resolved(m, plan.diagonal)
     status = status_of(plan, modes, mass_ok, pick, force)
@@ -306,6 +362,7 @@ def make_evaluator(
     gradients: bool = False,
     details: bool = False,
     gradient_columns: int | None = GRADIENT_COLUMNS,
+    spectral: bool = False,
 ) -> Callable[..., dict]:
     """``evaluate_one(x, p, force=-1) -> dict`` for ONE design; pure, jit- and vmap-able.
 
@@ -328,10 +385,11 @@ def make_evaluator(
     failed design's numbers are NaN. ``gradient_columns``: how many consecutive modes around
     the selected one the gradient reads (None: all); a row whose ``mlrf_cluster`` exceeds it
     has a wrong gradient here, and the batch's host stage recomputes it with None.
+    ``spectral``: see :func:`make_plan` (the batch's host stage completes such rows).
     """
     plan = make_plan(
         model, formulation=formulation, rule=rule, n_frequencies=n_frequencies,
-        inputs=inputs, details=details, gradient_columns=gradient_columns,
+        inputs=inputs, details=details, gradient_columns=gradient_columns, spectral=spectral,
     )  # fmt: skip
 
     def evaluate_one(x: Mapping, p: Mapping, force=-1) -> dict:
