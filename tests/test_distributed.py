@@ -145,7 +145,12 @@ def test_resume_after_the_client_stops(study, executor, local_rows, tmp_path):
     rows = frame(out)
     assert rows["sample_id"].is_unique and len(rows) == study.n_samples
     pd.testing.assert_frame_equal(rows, local_rows, check_exact=True)
-    assert [n for n in leftovers(out) if n.endswith(".bad")] == []
+    # a task already running when the client stopped may still write its part, which no
+    # manifest line vouches for: the resumed run sets it aside by name and recomputes it; a
+    # reported chunk is never among them
+    bad = [n for n in leftovers(out) if n.endswith(".bad")]
+    assert not {n.removesuffix(".bad") for n in bad} & {store.part_name(c) for c in seen}
+    assert all(any(n.removesuffix(".bad") in line for line in info.problems) for n in bad)
 
 
 def test_a_different_study_is_refused_as_locally(study, executor, distributed_run, tmp_path):
