@@ -89,3 +89,11 @@ def test_run_analysis_out_is_beside_the_run_never_inside(tmp_path):
     run = tmp_path / "run"
     assert run_analysis_out(None, run, "analyse") == tmp_path / "run_analyses" / "analyse"
     assert run_analysis_out(tmp_path / "mine", run, "analyse") == tmp_path / "mine"
+
+
+def test_wait_timeout_default_is_the_locks():
+    # the CLI spells the default out so that --help does not import the store
+    from jaxvib.cli.common import WAIT_TIMEOUT_S
+    from jaxvib.store.lock import WAIT_DEFAULT_S
+
+    assert WAIT_TIMEOUT_S == WAIT_DEFAULT_S

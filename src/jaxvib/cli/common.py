@@ -48,7 +48,7 @@ WaitTimeout = Annotated[
         help="With --wait: give up after this many seconds (at most 604800, a week).",
     ),
 ]
-WAIT_TIMEOUT_S = 3600.0  # --wait-timeout's default: jaxvib.store.lock.WAIT_DEFAULT_S
+WAIT_TIMEOUT_S = 3600.0  # store.lock.WAIT_DEFAULT_S, spelled out: --help imports no store (tested)
 OutDir = Annotated[
     Path | None,
     typer.Option(

@@ -27,7 +27,7 @@ from jaxvib.core.modal import (
 )
 from jaxvib.core.selection import select_mode
 from jaxvib.evaluate.devices import Mapped
-from jaxvib.evaluate.one import make_evaluator, make_plan
+from jaxvib.evaluate.one import evaluator_of, make_evaluator, make_plan
 from jaxvib.evaluate.pieces import collect, dispatch, run
 from jaxvib.evaluate.programs import part_key
 from jaxvib.evaluate.rows import EvaluatedRows
@@ -79,11 +79,11 @@ class CompiledBatch:
         # the compiled pass itself, (x, p, force) -> raw outputs, one program from the inputs
         # to the selected mode and its gradient: the host stage (tracking, labels) and the
         # one-design report run it on rows of their own
-        evaluate_one = make_evaluator(model, **self._make, spectral=True)
         plan = make_plan(
             model, formulation=formulation, rule=rule, n_frequencies=n_frequencies,
             inputs=self.inputs, details=details, spectral=True,
         )  # fmt: skip
+        evaluate_one = evaluator_of(plan, gradients)
         # the modes its gradient reads (a wider cluster's is recomputed by _wide_clusters),
         # and whether its solve leaves rows to the full one (``one.solve_spectral``)
         self.columns, self.spectral = plan.columns, plan.spectral

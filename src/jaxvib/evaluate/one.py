@@ -391,6 +391,12 @@ def make_evaluator(
         model, formulation=formulation, rule=rule, n_frequencies=n_frequencies,
         inputs=inputs, details=details, gradient_columns=gradient_columns, spectral=spectral,
     )  # fmt: skip
+    return evaluator_of(plan, gradients)
+
+
+def evaluator_of(plan: Plan, gradients: bool) -> Callable[..., dict]:
+    """``evaluate_one(x, p, force=-1)`` of a :class:`Plan` (:func:`make_evaluator`'s, for a
+    caller that reads the plan too)."""
 
     def evaluate_one(x: Mapping, p: Mapping, force=-1) -> dict:
         return evaluate_stages(plan, x, p, jnp.asarray(force, dtype=jnp.int32), gradients)
