@@ -164,9 +164,8 @@ def solve_spectral(plan: Plan, m, k, force) -> Modes:
 
 
 def shape_formed(plan: Plan, modes: Modes, index):
-    """Whether the solve formed mode ``index``'s shape: :func:`solve_spectral` forms only its
-    own pick's (any other column is 0 off the rule DOF's row); a row that picked another is
-    SOLVE_FAILED, redone in full, rather than given a zero shape's numbers."""
+    """Whether the solve formed mode ``index``'s shape (:func:`solve_spectral` forms its own
+    pick's only): a row that picked another is SOLVE_FAILED, redone in full, not zeros."""
     if not plan.spectral:
         return jnp.bool_(True)
     off_row = jnp.arange(plan.model.n_dof) != plan.rule.mode
@@ -318,8 +317,7 @@ def make_plan(
     columns = model.n_dof if gradient_columns is None else min(int(gradient_columns), model.n_dof)
     # share rules read every mode's shares to choose, one-design reports output them all
     lean = rule.kind != "share" and not details
-    # a compliance rule, a diagonal mass, no details, a gradient window, and jaxlib's CPU
-    # LAPACK kernel reachable (``spectral.spectral_supported``); else the full solve, as before
+    # compliance, diagonal mass, no details, a gradient window, the kernel reachable; else full
     spectral = bool(
         spectral and lean and rule.kind == "compliance" and columns < model.n_dof
         and formulation in model.diagonal_mass
@@ -385,8 +383,7 @@ def make_evaluator(
     failed design's numbers are NaN. ``gradient_columns``: how many consecutive modes around
     the selected one the gradient reads (None: all); a row whose ``mlrf_cluster`` exceeds it
     has a wrong gradient here, and the batch's host stage recomputes it with None.
-    ``spectral``: see :func:`make_plan` (the batch's host stage completes such rows).
-    """
+    ``spectral``: see :func:`make_plan` (the batch's host stage completes such rows)."""
     plan = make_plan(
         model, formulation=formulation, rule=rule, n_frequencies=n_frequencies,
         inputs=inputs, details=details, gradient_columns=gradient_columns, spectral=spectral,
@@ -395,8 +392,7 @@ def make_evaluator(
 
 
 def evaluator_of(plan: Plan, gradients: bool) -> Callable[..., dict]:
-    """``evaluate_one(x, p, force=-1)`` of a :class:`Plan` (:func:`make_evaluator`'s, for a
-    caller that reads the plan too)."""
+    """:func:`make_evaluator`'s ``evaluate_one(x, p, force=-1)`` of a :class:`Plan` made."""
 
     def evaluate_one(x: Mapping, p: Mapping, force=-1) -> dict:
         return evaluate_stages(plan, x, p, jnp.asarray(force, dtype=jnp.int32), gradients)
