@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from synthetic_run import write_fake_run
@@ -65,6 +66,30 @@ def test_summary_starts_without_jax(run_dir):
     out = _fresh(RUN_CLI, "summary", str(run_dir))
     assert "N = 300" in out.stdout
     assert out.stderr.strip().splitlines()[-1] == "jax loaded: False rc: 0", out.stderr
+
+
+def test_writing_parts_and_summarising_them_load_no_pandas(tmp_path):
+    """pandas is a second of a run's start-up: writing a run's parts and its summary (what
+    ``jaxvib run`` does besides computing) never import it."""
+    code = (
+        "import sys\n"
+        "from synthetic_run import write_fake_run\n"
+        "from jaxvib.cli import app\n"
+        "from jaxvib.study import default_study\n"
+        "study = default_study().replace(n_samples=300, chunk_size=100)\n"
+        f"write_fake_run(study, {str(tmp_path / 'run')!r})\n"
+        "try:\n"
+        f"    app(['summary', {str(tmp_path / 'run')!r}])\n"
+        "except SystemExit:\n"
+        "    pass\n"
+        "print('pandas loaded:', 'pandas' in sys.modules, file=sys.stderr)\n"
+    )
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).parent), *sys.path])}
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120
+    )
+    assert "N = 300" in out.stdout, out.stderr
+    assert out.stderr.strip().splitlines()[-1] == "pandas loaded: False", out.stderr
 
 
 def test_a_bad_study_is_refused_without_jax(tmp_path):

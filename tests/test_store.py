@@ -7,12 +7,13 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
 from jaxvib import __version__, store
 from jaxvib.driver.spec import part_spec, run_spec
-from jaxvib.status import Status
+from jaxvib.status import STATUS_NAMES, Status
 from jaxvib.study import default_study, parse_study_text
 
 
@@ -96,6 +97,54 @@ def test_rows_round_trip_and_read_parquet_ignores_side_files(study, filled):
     )
     frame = store.read_results(filled, columns=["sample_id", "status"])
     assert list(frame.columns) == ["sample_id", "status"] and len(frame) == 250
+
+
+def test_rows_table_matches_pyarrows_own_conversion(study):
+    """The columns built from their buffers equal pyarrow's own conversion of the same arrays
+    (``pa.array``: NaN as null, a masked mode, ``dictionary_encode``'s first-seen order)."""
+    ids = np.arange(100, 200)
+    inputs = {name: ids * 10.0 + j for j, name in enumerate(study.varied_names)}
+    status = np.where(ids % 3 == 0, Status.MIXED, Status.OK).astype(np.int8)
+    status[::7] = Status.MASS_NOT_PD
+    labels = np.array(["", "tyre MR hop", "frame pitch"], dtype=object)[ids % 3]
+    outputs = {
+        "mlrf_hz": np.where(status == Status.MASS_NOT_PD, np.nan, ids * 0.01),
+        "mlrf_mode": np.where(status == Status.MASS_NOT_PD, -1, ids % 23).astype(np.int32),
+        "mlrf_label": labels,
+        "mlrf_cluster": (ids % 3 + 1).astype(np.int32),
+        "status": status,
+        "frequencies_hz": np.tile(np.array([1.0, np.nan, 3.0]), (100, 1)),
+    }
+    gradient = np.tile(ids[:, None] * 1e-3, (1, len(study.varied_names)))
+    table = store.rows_table(part_spec(study), 100, inputs, outputs, gradient)
+    mode = outputs["mlrf_mode"]
+    names = np.array([STATUS_NAMES[s] for s in status], dtype=object)
+    want = {
+        "sample_id": pa.array(ids, type=pa.int64()),
+        "mlrf_hz": pa.array(outputs["mlrf_hz"], from_pandas=True),
+        "mlrf_mode": pa.array(mode + 1, type=pa.int32(), mask=mode < 0),
+        "mlrf_label": pa.array(labels, type=pa.string()).dictionary_encode(),
+        "mlrf_cluster": pa.array(outputs["mlrf_cluster"].astype(np.int8)),
+        "mlrf_gap": pa.nulls(100, type=pa.float64()),
+        "f2_hz": pa.nulls(100, type=pa.float64()),
+        "status": pa.array(names, type=pa.string()).dictionary_encode(),
+    }
+    for name, column in want.items():
+        assert table[name].combine_chunks().equals(column), name
+    assert table["mlrf_label"].combine_chunks().dictionary.to_pylist() == [
+        "tyre MR hop", "frame pitch", "",
+    ]  # fmt: skip
+
+
+def test_floats_are_written_without_a_dictionary_page(filled):
+    """A float column's values are nearly all distinct: it is plain-encoded, the labels and
+    statuses dictionary-encoded."""
+    meta = pq.ParquetFile(filled / "part-000000.parquet").metadata.row_group(0)
+    encodings = {
+        meta.column(i).path_in_schema: meta.column(i).encodings for i in range(meta.num_columns)
+    }
+    assert "RLE_DICTIONARY" not in encodings["mlrf_hz"]
+    assert "RLE_DICTIONARY" in encodings["mlrf_label"] and "RLE_DICTIONARY" in encodings["status"]
 
 
 def test_manifest_and_study_file(study, filled):

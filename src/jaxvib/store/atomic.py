@@ -125,12 +125,19 @@ def _text(value: bytes | str) -> str:
 
 def parquet_bytes(table, metadata: dict[str, str] | None = None) -> bytes:
     """An Arrow ``table`` as Parquet bytes: zstd, page checksums (which the verified reader
-    checks), ``metadata`` (str -> str) merged into the schema's key-value metadata."""
+    checks), ``metadata`` (str -> str) merged into the schema's key-value metadata.
+
+    Only columns that are not floating point get a dictionary page: a float column's values
+    are nearly all distinct, so building its dictionary is work the writer throws away (it
+    falls back to plain encoding) and the file comes out larger."""
     if metadata:
         old = {_text(k): _text(v) for k, v in (table.schema.metadata or {}).items()}
         table = table.replace_schema_metadata({**old, **metadata})
+    coded = [f.name for f in table.schema if not pa.types.is_floating(f.type)]
     sink = pa.BufferOutputStream()
-    pq.write_table(table, sink, compression="zstd", write_page_checksum=True)
+    pq.write_table(
+        table, sink, compression="zstd", write_page_checksum=True, use_dictionary=coded
+    )
     return sink.getvalue().to_pybytes()
 
 

@@ -57,8 +57,36 @@ def result_columns(spec: PartSpec) -> list[str]:
     return result_schema(spec).names
 
 
+# Columns are built from their buffers: ``pa.array`` imports pandas, which writing a part (and
+# so a whole ``jaxvib run``) does not otherwise need.
+
+
+def _column(kind: pa.DataType, values, null: np.ndarray | None = None) -> pa.Array:
+    """An Arrow array of ``kind`` holding ``values``, null where ``null`` is True."""
+    values = np.ascontiguousarray(values, dtype=np.dtype(kind.to_pandas_dtype()))
+    missing = 0 if null is None else int(np.count_nonzero(null))
+    bits = pa.py_buffer(np.packbits(~null, bitorder="little")) if missing else None
+    return pa.Array.from_buffers(kind, len(values), [bits, pa.py_buffer(values)], missing)
+
+
 def _floats(values) -> pa.Array:
-    return pa.array(np.asarray(values, dtype=np.float64), type=pa.float64(), from_pandas=True)
+    """A float64 column, NaN written as null."""
+    values = np.asarray(values, dtype=np.float64)
+    return _column(pa.float64(), values, np.isnan(values))
+
+
+def _dictionary(text: np.ndarray) -> pa.DictionaryArray:
+    """An object array of str as dictionary<int32, string>, its dictionary in order of first
+    appearance (as ``dictionary_encode`` orders it)."""
+    words, first, codes = np.unique(text, return_index=True, return_inverse=True)
+    order = np.argsort(first)
+    rank = np.empty(len(order), dtype=np.int32)
+    rank[order] = np.arange(len(order), dtype=np.int32)
+    encoded = [str(word).encode() for word in words[order]]
+    offsets = np.cumsum([0, *map(len, encoded)], dtype=np.int32)
+    buffers = [None, pa.py_buffer(offsets), pa.py_buffer(b"".join(encoded))]
+    dictionary = pa.Array.from_buffers(pa.string(), len(encoded), buffers, 0)
+    return pa.DictionaryArray.from_arrays(_column(pa.int32(), rank[codes.ravel()]), dictionary)
 
 
 def rows_table(
@@ -76,21 +104,20 @@ def rows_table(
     """
     n = len(outputs["mlrf_hz"])
     schema = result_schema(spec)
-    cols: dict[str, pa.Array] = {"sample_id": pa.array(np.arange(start, start + n, dtype=np.int64))}
+    cols: dict[str, pa.Array] = {"sample_id": _column(pa.int64(), np.arange(start, start + n))}
     for name in spec.inputs:
         cols[name] = _floats(inputs[name])
     cols["mlrf_hz"] = _floats(outputs["mlrf_hz"])
     index = np.asarray(outputs["mlrf_mode"]).astype(np.int32)  # 0-based, -1 for none
-    cols["mlrf_mode"] = pa.array(index + 1, type=pa.int32(), mask=index < 0)
-    labels = pa.array(np.asarray(outputs["mlrf_label"], dtype=object), type=pa.string())
-    cols["mlrf_label"] = labels.dictionary_encode()
+    cols["mlrf_mode"] = _column(pa.int32(), index + 1, index < 0)
+    cols["mlrf_label"] = _dictionary(np.asarray(outputs["mlrf_label"], dtype=object))
     for name, kind in MLRF_DETAILS:
         if name not in outputs:
             cols[name] = pa.nulls(n, type=kind)
         elif kind == pa.float64():
             cols[name] = _floats(outputs[name])
         else:
-            cols[name] = pa.array(np.asarray(outputs[name]).astype(np.int8))
+            cols[name] = _column(kind, np.asarray(outputs[name]))
     freqs = np.asarray(outputs["frequencies_hz"], dtype=np.float64)
     for j in range(spec.n_frequencies):
         cols[f"f{j + 1}_hz"] = _floats(freqs[:, j])
@@ -101,8 +128,7 @@ def rows_table(
         for j, name in enumerate(spec.inputs):
             cols[f"grad_{name}"] = _floats(grad[:, j])
     names = np.array([STATUS_NAMES[s] for s in range(max(STATUS_NAMES) + 1)], dtype=object)
-    status = pa.array(names[np.asarray(outputs["status"]).astype(np.int64)], type=pa.string())
-    cols["status"] = status.dictionary_encode()
+    cols["status"] = _dictionary(names[np.asarray(outputs["status"]).astype(np.int64)])
     return pa.table([cols[f.name] for f in schema], schema=schema)
 
 
