@@ -82,14 +82,21 @@ def test_ok_only_statistics_leave_mixed_rows_out(run_dir):
     assert s.n_used == s.n_ok == int((~bad & ~mixed).sum())
 
 
-def _peak_bytes(out) -> int:
+def _peak_bytes(out, repeat: int = 3) -> int:
+    """The least traced peak of ``repeat`` summaries: a process-wide table that grows now and
+    then (the interned-string dict, resized when its slots run out; pathlib interns every
+    path part) can land a one-off allocation of megabytes in one of them, which is not the
+    summary's memory."""
     summarize_directory(out)  # first-use imports and caches outside the measurement
-    tracemalloc.start()
-    try:
-        summarize_directory(out)
-        return tracemalloc.get_traced_memory()[1]
-    finally:
-        tracemalloc.stop()
+    peaks = []
+    for _ in range(repeat):
+        tracemalloc.start()
+        try:
+            summarize_directory(out)
+            peaks.append(tracemalloc.get_traced_memory()[1])
+        finally:
+            tracemalloc.stop()
+    return min(peaks)
 
 
 def test_summary_memory_grows_by_the_float_column_only(tmp_path):
