@@ -135,9 +135,7 @@ def parquet_bytes(table, metadata: dict[str, str] | None = None) -> bytes:
         table = table.replace_schema_metadata({**old, **metadata})
     coded = [f.name for f in table.schema if not pa.types.is_floating(f.type)]
     sink = pa.BufferOutputStream()
-    pq.write_table(
-        table, sink, compression="zstd", write_page_checksum=True, use_dictionary=coded
-    )
+    pq.write_table(table, sink, compression="zstd", write_page_checksum=True, use_dictionary=coded)
     return sink.getvalue().to_pybytes()
 
 
