@@ -301,6 +301,7 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
     from jaxvib.driver.spec import part_spec
     from jaxvib.evaluate import BatchEvaluator
     from jaxvib.evaluate import one as stages
+    from jaxvib.evaluate.devices import Mapped, fetch
     from jaxvib.models import get_model
     from jaxvib.store.schema import rows_table
 
@@ -358,23 +359,23 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
 
         return one
 
+    # every prefix runs as the evaluator runs its pass (jaxvib.evaluate.devices.Mapped: each
+    # piece split over this process's devices), so the host stage below, the evaluator's
+    # whole call less the last prefix, compares like with like
     pieces = [{kk: v[lo : lo + BATCH] for kk, v in x.items()} for lo in range(0, n, BATCH)]
     for _, fn in prefixes:
-        f = jax.jit(jax.vmap(checksum(fn)))
-        jax.block_until_ready(f(pieces[0]))
+        f = Mapped(checksum(fn), (0,))
+        fetch(f(pieces[0]))
 
         def timed_prefix(f=f):
-            for xi in pieces:
-                out = jax.block_until_ready(f(xi))
-            return out
+            return [fetch(f(xi)) for xi in pieces]
 
         fns.append(timed_prefix)
     # 0.5's gradient, from every mode: timed in the same race, outside the chain of prefixes
     every = stages.make_plan(model, formulation=form, rule=rule, inputs=targets,
                              n_frequencies=study.n_frequencies, gradient_columns=None)  # fmt: skip
-    f_every = jax.jit(jax.vmap(checksum(lambda xi: stages.evaluate_stages(every, xi, p, force,
-                                                                          True))))  # fmt: skip
-    jax.block_until_ready(f_every(pieces[0]))
+    f_every = Mapped(checksum(lambda xi: stages.evaluate_stages(every, xi, p, force, True)), (0,))
+    fetch(f_every(pieces[0]))
     # host side: the evaluator's full call (device work, its outputs, post-processing and
     # labels) minus the last prefix; then building the Arrow rows and writing the parts
     s = study.replace(gradients=True)
@@ -387,8 +388,7 @@ def stage_profile(study, x, repeat: int, size: int = 2 * BATCH) -> list:
         fns.append(
             lambda: store.write_part(Path(tmp), 0, rows_table(spec, 0, x, out, out.gradient), meta)
         )
-        times = race(fns + [lambda: [jax.block_until_ready(f_every(xi)) for xi in pieces]],
-                     repeat)  # fmt: skip
+        times = race(fns + [lambda: [fetch(f_every(xi)) for xi in pieces]], repeat)
     cpus = list(CPU_TIMES)
     every_wall, every_cpu = times.pop() - times[2], cpus.pop() - cpus[2]
     times[-1] += times[-2]
