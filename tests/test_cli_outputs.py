@@ -223,7 +223,7 @@ def test_progress_rate_and_eta_leave_the_compile_out(tmp_path):
     bar.close()
     log.seek(0)
     assert log.read() == (
-        "run: done, 500/500 samples in 18.0 s (compiling 10.0 s; 50/s after it, 27.8/s overall)\n"
+        "run: done, 500/500 samples in 18.0 s (start-up 10.0 s; 50/s after it, 27.8/s overall)\n"
     )
 
 
@@ -344,5 +344,5 @@ def test_a_count_without_a_total_shows_no_eta(tmp_path):
     bar.close()
     log.seek(0)
     assert log.read().startswith(
-        "update: done, 11 evaluations in 5.0 s (compiling 4.0 s; 10/s after it, 2.2/s overall)"
+        "update: done, 11 evaluations in 5.0 s (start-up 4.0 s; 10/s after it, 2.2/s overall)"
     )

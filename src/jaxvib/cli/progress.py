@@ -171,9 +171,12 @@ class Progress:
             self._live.refresh()
 
     def final_line(self, failed: bool = False) -> str:
-        """``run: done, 3000/3000 samples in 24.7 s (compiling 5.1 s; 155/s after it, 121/s
-        overall)``: the one line a log gets (:meth:`rate`'s pace after the compile, and the
-        whole command's)."""
+        """``run: done, 3000/3000 samples in 24.7 s (start-up 5.1 s; 155/s after it, 121/s
+        overall)``: the one line a log gets. ``start-up`` is the time in compiling phases:
+        the imports the work needs, tracing and compiling (or, from a warm cache, loading and
+        checking the compiled programs) and the first step they include, so a warm run that
+        compiles nothing still shows what it waited for. Then :meth:`rate`'s pace after it,
+        and the whole command's."""
         state = f"stopped while {self.phase_name}" if failed else "done"
         line = f"{self.command}: {state}"
         if self.total is not None:
@@ -186,7 +189,7 @@ class Progress:
             self.compile_s += self.elapsed() - self._phase_t
             self._phase_t = self.elapsed()
         if self.compile_s >= 0.05:
-            notes.append(f"compiling {self.compile_s:.1f} s")
+            notes.append(f"start-up {self.compile_s:.1f} s")
         if self.rate():
             # the work's own pace, and the whole command's, so neither reads as the other
             after = " after it" if self.compile_s >= 0.05 else ""

@@ -206,8 +206,9 @@ def _computed(study, out_dir: Path, bar: Progress, **options):
     def progress(record, done, total):
         bar.step("computing", done, total)  # the first chunk's step ends the compile phase
 
-    # the first chunk's evaluation includes the compile: a compiling phase (no rate)
-    bar.phase("compiling and computing the first chunk")
+    # the first chunk's evaluation includes the compile (or the cached programs' load and
+    # check) and the sampler's imports: a compiling phase (no rate)
+    bar.phase("compiling or loading, and computing the first chunk")
     with writing_to(out_dir):  # a directory or part that cannot be written or moved
         info = run_study(
             study,
