@@ -74,6 +74,32 @@ def test_written_out_hessians_equal_the_energies_differentiated_twice(model, nom
 
 
 @pytest.mark.parametrize("formulation", FORMULATIONS)
+def test_the_sparse_hessian_is_the_dense_product(model, nominal, formulation):
+    """``SquaredForms.hessian`` sums only each square's own coordinates; the dense product
+    C^T W C of the same C and w (numpy, every square at every coordinate) must agree within
+    S eps sum_s |w_s c_si c_sj| (each sums the same S products in its own order), for one
+    design and, vmapped, for a batch of different ones, row by row."""
+    rng = np.random.default_rng(7)
+    names = sorted(nominal)
+    scales = 1.0 + 0.2 * rng.random((5, len(names)))
+    designs = {k: jnp.asarray(float(nominal[k]) * scales[:, i]) for i, k in enumerate(names)}
+    for forms in (model.forms.kinetic[formulation], model.forms.potential):
+        batch = np.asarray(jax.jit(jax.vmap(forms.hessian))(designs))
+        for row in range(5):
+            p = {k: float(v[row]) for k, v in designs.items()}
+            c = np.asarray(forms.coefficients(p))
+            w = np.array([p[name] for name in forms.weights])
+            dense = (c.T * w) @ c
+            bound = (
+                2 * forms.n_squares * np.finfo(float).eps * ((np.abs(c).T * np.abs(w)) @ np.abs(c))
+            )
+            one = np.asarray(forms.hessian({k: jnp.float64(v) for k, v in p.items()}))
+            assert np.all(np.abs(one - dense) <= bound)
+            np.testing.assert_array_equal(one, one.T)
+            np.testing.assert_array_equal(batch[row], one)
+
+
+@pytest.mark.parametrize("formulation", FORMULATIONS)
 def test_energies_are_the_independent_quadratic_forms(model, nominal, formulation):
     """V(q) = q^T K q / 2 and T(qd) = qd^T M qd / 2 with the independently built K and M, at
     random displacements: the energies the shares and gradients read are the matrices'."""

@@ -151,6 +151,44 @@ class SquaredForms(WeightedSquares):
         weight = np.array([k for k, _ in self._weights], dtype=np.int32)
         return slot, sign, weight
 
+    @cached_property
+    def _products(self):
+        """The Hessian's upper triangle as products of the vector v (see :meth:`_indices`):
+        (flat index i n + j, sign, weight slot, slot of c_si, slot of c_sj) of every
+        w_s c_si c_sj with i <= j of a square's own coordinates, sorted by flat index."""
+        import numpy as np
+
+        n, weight = self.n_coordinates, dict((i, k) for k, i in self._weights)
+        terms: dict[int, list] = {}
+        for k, i, j, sign in self._entries:
+            terms.setdefault(i, []).append((j, sign, k))
+        rows = sorted(
+            (a * n + b, sa * sb, weight[i], ka, kb)
+            for i, read in terms.items()
+            for a, sa, ka in read
+            for b, sb, kb in read
+            if a <= b
+        )
+        flat, sign, w, first, second = (np.array(column) for column in zip(*rows, strict=True))
+        return flat.astype(np.int32), sign, w.astype(np.int32), first, second
+
+    def hessian(self, p: Mapping):
+        """sum_s w_s c_s c_s^T, summed over each square's own coordinates only: a square reads
+        one to six of them, so the product C^T W C of :class:`WeightedSquares` would be mostly
+        zeros (for the howitzer 29 squares of 23 coordinates, four each on average; it took
+        twice as long, experiments/perf/sparse_hessian.py). Each product of the upper
+        triangle is summed into its entry (a scatter-add in a fixed order, as the gradient of
+        the gathers of :meth:`_coefficients_and_weights` is) and mirrored, so the matrix is
+        symmetric bit for bit; it equals the dense product to round-off (tests/test_model.py)."""
+        import jax.numpy as jnp
+
+        n = self.n_coordinates
+        v = self._parameter_vector(p)
+        flat, sign, w, first, second = self._products
+        terms = jnp.asarray(sign, v.dtype) * v[w] * v[first] * v[second]
+        upper = jnp.zeros(n * n, v.dtype).at[flat].add(terms).reshape(n, n)
+        return jnp.triu(upper) + jnp.triu(upper, 1).T
+
     def _coefficients_and_weights(self, p: Mapping):
         """(C, w) for the parameters ``p``.
 
@@ -161,16 +199,23 @@ class SquaredForms(WeightedSquares):
         evaluated in). The vector passes an optimization barrier, because XLA otherwise
         rewrites what is read from a concatenation into one operation per parameter: a long
         chain of small operations, slower to compile and to run."""
-        import jax
         import jax.numpy as jnp  # traced by JAX; the tables load without it
+
+        v = self._parameter_vector(p)
+        slot, sign, weight = self._indices
+        return jnp.asarray(sign).astype(v.dtype) * v[slot], v[weight]
+
+    def _parameter_vector(self, p: Mapping):
+        """v = (0, 1, parameters...), behind the barrier :meth:`_coefficients_and_weights`
+        explains."""
+        import jax
+        import jax.numpy as jnp
 
         dtype = jnp.result_type(float)
         values = [jnp.asarray(p[name], dtype) for name in self.parameters]
-        v = jax.lax.optimization_barrier(
+        return jax.lax.optimization_barrier(
             jnp.stack([jnp.zeros((), dtype), jnp.ones((), dtype), *values])
         )
-        slot, sign, weight = self._indices
-        return jnp.asarray(sign).astype(dtype) * v[slot], v[weight]
 
 
 @dataclass(frozen=True)
