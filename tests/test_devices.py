@@ -72,3 +72,26 @@ def test_rows_split_over_devices_equal_the_one_device_rows(model, rule, gradient
     leaves = zip(jax.tree_util.tree_leaves(split), jax.tree_util.tree_leaves(plain), strict=True)
     for a, b in leaves:
         assert np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True)
+
+
+@pytest.mark.parametrize("model", ["howitzer", "halfcar", "flexframe"])
+def test_fixed_parameters_placed_once_are_never_stale(model):
+    """The shared parameters are placed on the devices once and reused while they hold the
+    same values; one compiled batch called with other fixed values (as a sweep of a fixed
+    parameter does) gets rows of those values, alternating, equal to each set's rows computed
+    alone."""
+    from jaxvib.evaluate.pieces import run
+
+    study = default_study(model).replace(n_samples=64, chunk_size=64, gradients=False)
+    fn = BatchEvaluator(study)._compiled.program
+    x = study.sample_inputs(0, 64)
+    force = np.full(64, -1, dtype=np.int32)
+    nominal = {k: np.float64(v) for k, v in study.parameters.items()}
+    name = next(k for k in sorted(nominal) if k not in study.varied_names and nominal[k] > 0)
+    other = {**nominal, name: np.float64(nominal[name] * 1.5)}
+    assert fn.shared(dict(nominal)) is fn.shared(dict(nominal))
+    assert fn.shared(other) is not fn.shared(nominal)
+    alone = {id(p): run(fn, x, p, 64, force)["frequencies_hz"] for p in (nominal, other)}
+    assert not np.array_equal(alone[id(nominal)], alone[id(other)])
+    for p in (nominal, other, nominal, other):
+        np.testing.assert_array_equal(run(fn, x, p, 64, force)["frequencies_hz"], alone[id(p)])

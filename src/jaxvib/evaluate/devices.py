@@ -58,6 +58,7 @@ class Mapped:
         self._in_axes = tuple(in_axes)
         self._devices = tuple(jax.local_devices())
         self.devices = len(self._devices)
+        self._placed = None  # (p's treedef and bytes, its Shared placement): see shared
 
     def __call__(self, *args):
         rows = next(a for a, axis in zip(args, self._in_axes, strict=True) if axis is not None)
@@ -88,9 +89,16 @@ class Mapped:
         return self._program.compilations()
 
     def shared(self, p):
-        """``p`` (an unbatched argument) placed on every device once per call, not once per
-        piece: every parameter is a scalar of its own, so placing them is a transfer each."""
-        return Shared([jax.device_put(p, device) for device in self._devices])
+        """``p`` (an unbatched argument) placed on every device once, not once per piece:
+        every parameter is a scalar of its own, so placing them is a transfer each (about
+        100 us a scalar and device, more than a chunk's dispatch). The last placement is
+        kept and reused while ``p`` holds the same values, as a study's fixed parameters do
+        for every chunk; the placed arrays are read-only, and no program donates them."""
+        leaves, tree = jax.tree_util.tree_flatten(p)
+        key = (tree, tuple((np.asarray(v).dtype.str, np.asarray(v).tobytes()) for v in leaves))
+        if self._placed is None or self._placed[0] != key:
+            self._placed = (key, Shared([jax.device_put(p, device) for device in self._devices]))
+        return self._placed[1]
 
     def placed(self, a: np.ndarray, n: int):
         """A batched argument of ``n`` rows placed as a split call's own outputs are, so a
