@@ -295,3 +295,15 @@ def test_the_local_cluster_serves_no_dashboard(cluster):
         with pytest.raises(urllib.error.HTTPError) as err:
             urllib.request.urlopen(f"http://127.0.0.1:{port}{path}", timeout=5)
         assert err.value.code == 404
+
+
+def test_the_local_clusters_workers_sample_no_stacks(executor):
+    """The workers' statistical profiler (every thread's stack every 10 ms, for a dashboard a
+    local run does not serve) is off in jaxvib's own local cluster: each worker says so, and
+    its profile holds no samples after a run."""
+    import dask
+
+    enabled = executor.client.run(lambda: dask.config.get("distributed.worker.profile.enabled"))
+    assert enabled and not any(enabled.values())  # a worker a test killed may be gone
+    profile = executor.client.profile()
+    assert profile["count"] == 0

@@ -133,11 +133,14 @@ def local_cluster(n_workers: int):
     # distributed's scheduler always starts an HTTP server (on :8787 when given no address,
     # even with the dashboard off): here it gets no routes, an ephemeral loopback port and
     # no dashboard, so a local run serves nothing and takes no well-known port
-    quiet_http = {
+    # and its workers' statistical profiler (every thread's stack sampled every 10 ms, for a
+    # dashboard a local run does not serve) is off: it held the GIL beside the chunks' work
+    quiet = {
         "distributed.worker.multiprocessing-method": "spawn",
         "distributed.scheduler.http.routes": [],
+        "distributed.worker.profile.enabled": False,
     }
-    with dask.config.set(quiet_http):
+    with dask.config.set(quiet):
         cluster = distributed.LocalCluster(
             n_workers=n_workers or cpu_cores(),
             threads_per_worker=1,
