@@ -134,7 +134,8 @@ def local_cluster(n_workers: int):
     # even with the dashboard off): here it gets no routes, an ephemeral loopback port and
     # no dashboard, so a local run serves nothing and takes no well-known port
     # and its workers' statistical profiler (every thread's stack sampled every 10 ms, for a
-    # dashboard a local run does not serve) is off: it held the GIL beside the chunks' work
+    # dashboard a local run does not serve) is off: it takes the GIL a hundred times a second
+    # beside the chunks' work
     quiet = {
         "distributed.worker.multiprocessing-method": "spawn",
         "distributed.scheduler.http.routes": [],
