@@ -297,11 +297,13 @@ def test_the_local_cluster_serves_no_dashboard(cluster):
         assert err.value.code == 404
 
 
-def test_the_local_clusters_workers_sample_no_stacks(executor):
+def test_the_local_clusters_workers_sample_no_stacks(executor, distributed_run):
     """The workers' statistical profiler (every thread's stack every 10 ms, for a dashboard a
     local run does not serve) is off in jaxvib's own local cluster: each worker says so, and
-    its profile holds no samples after a run."""
+    its profile holds no samples after a run (``distributed_run``'s tasks)."""
     import dask
+
+    assert distributed_run[1].complete
 
     enabled = executor.client.run(lambda: dask.config.get("distributed.worker.profile.enabled"))
     assert enabled and not any(enabled.values())  # a worker a test killed may be gone

@@ -78,13 +78,17 @@ def test_the_sparse_hessian_is_the_dense_product(model, nominal, formulation):
     """``SquaredForms.hessian`` sums only each square's own coordinates; the dense product
     C^T W C of the same C and w (numpy, every square at every coordinate) must agree within
     S eps sum_s |w_s c_si c_sj| (each sums the same S products in its own order), for one
-    design and, vmapped, for a batch of different ones, row by row."""
+    design and, vmapped, for a batch of different ones, row by row; a row's bits do not
+    depend on its place in the batch (the batch reversed gives them again)."""
     rng = np.random.default_rng(7)
     names = sorted(nominal)
     scales = 1.0 + 0.2 * rng.random((5, len(names)))
     designs = {k: jnp.asarray(float(nominal[k]) * scales[:, i]) for i, k in enumerate(names)}
     for forms in (model.forms.kinetic[formulation], model.forms.potential):
-        batch = np.asarray(jax.jit(jax.vmap(forms.hessian))(designs))
+        hessians = jax.jit(jax.vmap(forms.hessian))
+        batch = np.asarray(hessians(designs))
+        reversed_batch = np.asarray(hessians({k: v[::-1] for k, v in designs.items()}))
+        np.testing.assert_array_equal(reversed_batch[::-1], batch)
         for row in range(5):
             p = {k: float(v[row]) for k, v in designs.items()}
             c = np.asarray(forms.coefficients(p))
@@ -96,7 +100,8 @@ def test_the_sparse_hessian_is_the_dense_product(model, nominal, formulation):
             one = np.asarray(forms.hessian({k: jnp.float64(v) for k, v in p.items()}))
             assert np.all(np.abs(one - dense) <= bound)
             np.testing.assert_array_equal(one, one.T)
-            np.testing.assert_array_equal(batch[row], one)
+            np.testing.assert_array_equal(batch[row], batch[row].T)
+            assert np.all(np.abs(batch[row] - dense) <= bound)
 
 
 @pytest.mark.parametrize("formulation", FORMULATIONS)

@@ -190,18 +190,29 @@ def test_rows_failing_the_check_are_redone_by_the_full_solve():
     raw = collect(pending)
     marked = dict(raw, status=np.full_like(raw["status"], int(Status.SOLVE_FAILED)))
     redone = batch._unresolved(marked, x, pj, size)
-    plan_args = dict(formulation=study.formulation, rule=parse_rule(study.rule, model),
-                     inputs=inputs, n_frequencies=study.n_frequencies)  # fmt: skip
+    rule = parse_rule(study.rule, model)
+    plan_args = dict(formulation=study.formulation, rule=rule, inputs=inputs,
+                     n_frequencies=study.n_frequencies)  # fmt: skip
     assert not make_plan(model, **plan_args).spectral  # the default: the full solve
-    full = make_evaluator(model, **plan_args, gradients=True)
-    p = {k: jnp.float64(v) for k, v in study.parameters.items()}
-    ref = jax.device_get(jax.jit(jax.vmap(lambda xi: full(xi, p, -1)))(x))
+    ref = _full_rows(model, study, rule, inputs, study.parameters, x)
     for key in ("status", "mlrf_mode"):
         np.testing.assert_array_equal(redone[key], ref[key], err_msg=key)
     # the same full solve, in the batch's exported program and in a plain jit: XLA may fuse
-    # the two differently in a last bit
-    for key in ("mlrf_hz", "mlrf_dominance", "frequencies_hz"):
-        np.testing.assert_allclose(redone[key], ref[key], rtol=1e-13, err_msg=key)
+    # the two differently, so each number is held to the module's error estimate
+    f = np.asarray(ref["frequencies_hz"])  # every mode's
+    k = redone["frequencies_hz"].shape[1]
+    n = model.n_dof
+    tol = 4 * n * EPS * (f.max(axis=1, keepdims=True) / f[:, :k]) ** 2
+    _less(np.abs(redone["frequencies_hz"] - f[:, :k]), tol * f[:, :k] + 1e-300, "frequencies")
+    good = np.isfinite(ref["mlrf_hz"])  # a row without a number has none to compare
+    assert good.any()
+    picked = f[good, ref["mlrf_mode"][good]]
+    mlrf_tol = 4 * n * EPS * (f[good].max(axis=1) / picked) ** 2 * picked
+    _less(np.abs(redone["mlrf_hz"][good] - ref["mlrf_hz"][good]), mlrf_tol + 1e-300, "mlrf_hz")
+    lam = (2 * np.pi * f[good]) ** 2
+    bound = 4 * n * EPS * lam.max(axis=1) / np.min(np.abs(np.diff(lam, axis=1)), axis=1)
+    dominance = np.abs(redone["mlrf_dominance"][good] - ref["mlrf_dominance"][good])
+    _less(dominance, bound, "mlrf_dominance")
 
 
 # a mirror-symmetric half-car (a = b, k_f = k_r, equal wheels and tyres): bounce and pitch

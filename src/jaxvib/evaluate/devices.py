@@ -95,7 +95,8 @@ class Mapped:
         kept and reused while ``p`` holds the same values, as a study's fixed parameters do
         for every chunk; the placed arrays are read-only, and no program donates them."""
         leaves, tree = jax.tree_util.tree_flatten(p)
-        key = (tree, tuple((np.asarray(v).dtype.str, np.asarray(v).tobytes()) for v in leaves))
+        values = [np.asarray(v) for v in leaves]
+        key = (tree, tuple((v.dtype.str, v.tobytes()) for v in values))
         if self._placed is None or self._placed[0] != key:
             self._placed = (key, Shared([jax.device_put(p, device) for device in self._devices]))
         return self._placed[1]
